@@ -1,0 +1,360 @@
+"""Modal model of the one-link flexible arm (MODEL.md sections 1 to 4).
+
+The link is an Euler-Bernoulli beam clamped on a rotating hub, with a point mass at the tip.
+Its deflection in the rotating frame is expanded on the clamped-mass modes ``phi_i(x)``, which
+are normalised with the mass inner product
+
+    integral_0^l rho phi_i phi_j dx + M_t phi_i(l) phi_j(l) = delta_ij.
+
+With the hub angular acceleration ``u = theta''`` as input and ``f >= 0`` the wall force on the
+tip (pointing towards -x), each mode obeys
+
+    q_i'' + 2 zeta_i omega_i q_i' + omega_i^2 q_i = -b_i u - phi_i(l) f,
+
+and the tip coordinate is ``x = l theta + sum_i phi_i(l) q_i``.
+
+This module does not import rclpy: it is shared by the plant, the controller's design model,
+the batch engine and the analysis.
+"""
+
+from dataclasses import asdict, dataclass, fields
+import math
+
+import numpy as np
+from scipy.optimize import brentq
+
+__all__ = ['BeamParameters', 'ModalModel', 'frequency_equation', 'frequency_roots',
+           'PAPER_BEAM', 'MAX_MODES']
+
+#: Largest number of modes the model computes.
+MAX_MODES = 10
+
+# Gauss-Legendre nodes used for the modal integrals (exact to round-off for these shapes).
+_QUADRATURE_NODES = 256
+
+
+@dataclass(frozen=True)
+class BeamParameters:
+    """Physical parameters of the flexible link (MODEL.md section 1).
+
+    Parameters
+    ----------
+    length : float
+        Link length l [m], > 0.
+    youngs_modulus : float
+        Young's modulus E [Pa], > 0.
+    area_moment : float
+        Second moment of area I [m^4], > 0.
+    mass_per_length : float
+        Mass per unit length rho [kg/m], > 0.
+    tip_mass : float
+        Tip point mass M_t [kg], >= 0.
+    hub_inertia : float
+        Hub (rotor) inertia J [kg m^2], >= 0.
+    damping : float
+        Kelvin-Voigt structural damping coefficient delta [s], >= 0; the modal damping
+        ratio is ``zeta_i = delta omega_i / 2``.
+    """
+
+    length: float = 0.9
+    youngs_modulus: float = 2.06e11
+    area_moment: float = 1.41e-11
+    mass_per_length: float = 0.405
+    tip_mass: float = 0.66
+    hub_inertia: float = 0.2
+    damping: float = 1.2e-4
+
+    def __post_init__(self):
+        positive = ('length', 'youngs_modulus', 'area_moment', 'mass_per_length')
+        for field in fields(self):
+            value = getattr(self, field.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating,
+                                                                 np.integer)):
+                raise TypeError(f'beam.{field.name} must be a real number, '
+                                f'found {type(value).__name__} {value!r}')
+            if not math.isfinite(value):
+                raise ValueError(f'beam.{field.name} must be finite, found {value!r}')
+            if field.name in positive and value <= 0.0:
+                raise ValueError(f'beam.{field.name} must be > 0, found {value!r}')
+            if field.name not in positive and value < 0.0:
+                raise ValueError(f'beam.{field.name} must be >= 0, found {value!r}')
+            object.__setattr__(self, field.name, float(value))
+
+    @property
+    def flexural_rigidity(self):
+        """EI [N m^2]."""
+        return self.youngs_modulus * self.area_moment
+
+    @property
+    def mass_ratio(self):
+        """Tip mass over beam mass, mu = M_t / (rho l) [-]."""
+        return self.tip_mass / (self.mass_per_length * self.length)
+
+    @property
+    def total_inertia(self):
+        """J_tot = J + rho l^3 / 3 + M_t l^2 [kg m^2], the inertia about the hub."""
+        l = self.length
+        return self.hub_inertia + self.mass_per_length * l ** 3 / 3.0 + self.tip_mass * l ** 2
+
+    @property
+    def static_tip_stiffness(self):
+        """Static stiffness of the clamped beam at its tip, 3 EI / l^3 [N/m]."""
+        return 3.0 * self.flexural_rigidity / self.length ** 3
+
+    def as_dict(self):
+        """Return the parameters as a plain dict keyed by field name."""
+        return asdict(self)
+
+
+#: The paper's parameter set.
+PAPER_BEAM = BeamParameters()
+
+
+def frequency_equation(lam, mass_ratio):
+    """Clamped-mass frequency equation, scaled by 1/cosh(lambda) so it stays bounded.
+
+    ``1 + cos(l) cosh(l) + mu l (cos(l) sinh(l) - sin(l) cosh(l)) = 0`` divided by
+    ``cosh(l)``.
+
+    Parameters
+    ----------
+    lam : float or array_like
+        Dimensionless frequency lambda = beta l [-].
+    mass_ratio : float
+        mu = M_t / (rho l) [-].
+
+    Returns
+    -------
+    float or ndarray
+        The scaled residual [-].
+    """
+    lam = np.asarray(lam, dtype=float)
+    return (1.0 / np.cosh(lam) + np.cos(lam)
+            + mass_ratio * lam * (np.cos(lam) * np.tanh(lam) - np.sin(lam)))
+
+
+def frequency_roots(n_modes, mass_ratio):
+    """Return the first ``n_modes`` positive roots of the frequency equation.
+
+    The roots are bracketed by a sign scan of the scaled equation and refined with Brent's
+    method. Each interval ``[k pi, (k + 1) pi]`` holds exactly one root for ``k >= 1`` (and
+    the first lies in ``(0, pi)``), which the function checks, so no root is missed or
+    duplicated.
+
+    Parameters
+    ----------
+    n_modes : int
+        Number of roots, 0 to ``MAX_MODES``.
+    mass_ratio : float
+        mu = M_t / (rho l) >= 0 [-].
+
+    Returns
+    -------
+    ndarray, shape (n_modes,)
+        lambda_1 < lambda_2 < ... [-].
+    """
+    n_modes = _check_mode_count(n_modes)
+    if n_modes == 0:
+        return np.zeros(0)
+    upper = (n_modes + 1) * math.pi
+    grid = np.linspace(1e-6, upper, int(upper / 1e-3) + 1)
+    values = frequency_equation(grid, mass_ratio)
+    crossings = np.nonzero(np.sign(values[:-1]) * np.sign(values[1:]) <= 0)[0]
+    roots = []
+    for index in crossings:
+        left, right = grid[index], grid[index + 1]
+        if values[index] == 0.0:
+            root = left
+        else:
+            root = brentq(frequency_equation, left, right, args=(mass_ratio,),
+                          xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200)
+        if not roots or root - roots[-1] > 1e-9:
+            roots.append(root)
+    roots = np.array(roots[:n_modes])
+    if roots.size != n_modes:
+        raise ArithmeticError(f'found {roots.size} roots of the frequency equation, '
+                              f'expected {n_modes}')
+    # One root per pi-interval above the first: a missed or duplicated root would break this.
+    bins = np.floor(roots / math.pi).astype(int)
+    if np.any(np.diff(bins) != 1):
+        raise ArithmeticError(f'frequency roots {roots} are not one per pi-interval')
+    return roots
+
+
+def _check_mode_count(n_modes):
+    if isinstance(n_modes, bool) or not isinstance(n_modes, (int, np.integer)):
+        raise TypeError(f'number of modes must be an integer, found {n_modes!r}')
+    if not 0 <= n_modes <= MAX_MODES:
+        raise ValueError(f'number of modes must be in [0, {MAX_MODES}], found {n_modes}')
+    return int(n_modes)
+
+
+class ModalModel:
+    """Truncated modal model of the flexible link.
+
+    Parameters
+    ----------
+    beam : BeamParameters
+        Physical parameters.
+    n_modes : int
+        Number of flexible modes kept, 0 (rigid link) to ``MAX_MODES``.
+
+    Attributes
+    ----------
+    lam : ndarray, shape (n,)
+        Roots lambda_i of the frequency equation [-].
+    omega : ndarray, shape (n,)
+        Natural frequencies omega_i [rad/s].
+    zeta : ndarray, shape (n,)
+        Modal damping ratios zeta_i = delta omega_i / 2 [-].
+    phi_tip : ndarray, shape (n,)
+        Mass-normalised shapes at the tip, phi_i(l) [1/sqrt(kg)].
+    b : ndarray, shape (n,)
+        Hub couplings b_i = int rho x phi_i dx + M_t l phi_i(l) [m sqrt(kg)].
+    k_t : float
+        l - sum_i phi_i(l) b_i [m], the tip's response to a hub acceleration.
+    a : float
+        sum_i phi_i(l)^2 [1/kg], the tip's modal compliance to a tip force.
+    """
+
+    def __init__(self, beam=PAPER_BEAM, n_modes=4):
+        if not isinstance(beam, BeamParameters):
+            raise TypeError(f'beam must be a BeamParameters, found {type(beam).__name__}')
+        self.beam = beam
+        self.n_modes = _check_mode_count(n_modes)
+        l = beam.length
+        self.lam = frequency_roots(self.n_modes, beam.mass_ratio)
+        self.beta = self.lam / l
+        self.omega = self.lam ** 2 * math.sqrt(beam.flexural_rigidity / (beam.mass_per_length
+                                                                          * l ** 4))
+        self.zeta = beam.damping * self.omega / 2.0
+        # Unnormalised shapes are scaled by A_i so the mass inner product is 1.
+        nodes, weights = np.polynomial.legendre.leggauss(_QUADRATURE_NODES)
+        self._quad_x = 0.5 * l * (nodes + 1.0)
+        self._quad_w = 0.5 * l * weights
+        self.amplitude = np.ones(self.n_modes)
+        raw = self.shapes(self._quad_x)
+        raw_tip = self.shapes(np.array([l]))[:, 0]
+        norm = (beam.mass_per_length * (raw ** 2) @ self._quad_w
+                + beam.tip_mass * raw_tip ** 2)
+        self.amplitude = 1.0 / np.sqrt(norm)
+        self.phi_tip = self.shapes(np.array([l]))[:, 0]
+        shapes = self.shapes(self._quad_x)
+        self.b = (beam.mass_per_length * (shapes * self._quad_x) @ self._quad_w
+                  + beam.tip_mass * l * self.phi_tip)
+        self.k_t = l - float(self.phi_tip @ self.b)
+        self.a = float(self.phi_tip @ self.phi_tip)
+
+    def shapes(self, x):
+        """Mode shapes phi_i(x) at sample points.
+
+        Uses ``cosh(y) - sigma sinh(y) = (sinh(lambda - y) + cosh(y) sin(lambda)
+        - sinh(y) cos(lambda)) / (sinh(lambda) + sin(lambda))`` so that high modes do not
+        lose their digits to cancellation.
+
+        Parameters
+        ----------
+        x : array_like, shape (m,)
+            Positions along the link, 0 <= x <= l [m].
+
+        Returns
+        -------
+        ndarray, shape (n_modes, m)
+            phi_i(x) [1/sqrt(kg)].
+        """
+        x = np.atleast_1d(np.asarray(x, dtype=float))
+        if x.ndim != 1:
+            raise ValueError(f'x must be 1-D, found shape {x.shape}')
+        lam = self.lam[:, None]
+        y = self.beta[:, None] * x[None, :]
+        sigma = (np.cosh(lam) + np.cos(lam)) / (np.sinh(lam) + np.sin(lam))
+        # cosh(y) - sigma sinh(y), written without cancellation for large lambda.
+        hyperbolic = ((np.sinh(lam - y) + np.cosh(y) * np.sin(lam) - np.sinh(y) * np.cos(lam))
+                      / (np.sinh(lam) + np.sin(lam)))
+        shapes = hyperbolic - np.cos(y) + sigma * np.sin(y)
+        return self.amplitude[:, None] * shapes
+
+    def mass_inner_products(self):
+        """Matrix of mass inner products <phi_i, phi_j> (identity for a correct model) [-]."""
+        shapes = self.shapes(self._quad_x)
+        return (self.beam.mass_per_length * (shapes * self._quad_w) @ shapes.T
+                + self.beam.tip_mass * np.outer(self.phi_tip, self.phi_tip))
+
+    def stiffness_inner_products(self):
+        """Matrix of int EI phi_i'' phi_j'' dx, equal to diag(omega_i^2) [1/s^2].
+
+        Computed from the analytic second derivative of the shapes.
+        """
+        x = self._quad_x
+        lam = self.lam[:, None]
+        y = self.beta[:, None] * x[None, :]
+        sigma = (np.cosh(lam) + np.cos(lam)) / (np.sinh(lam) + np.sin(lam))
+        hyperbolic = ((np.sinh(lam - y) + np.cosh(y) * np.sin(lam) - np.sinh(y) * np.cos(lam))
+                      / (np.sinh(lam) + np.sin(lam)))
+        second = (self.amplitude[:, None] * self.beta[:, None] ** 2
+                  * (hyperbolic + np.cos(y) - sigma * np.sin(y)))
+        return self.beam.flexural_rigidity * (second * self._quad_w) @ second.T
+
+    def deflection(self, q, x):
+        """Deflection w(x) = sum_i phi_i(x) q_i in the rotating frame [m].
+
+        Parameters
+        ----------
+        q : array_like, shape (n_modes,)
+            Modal coordinates [sqrt(kg) m].
+        x : array_like, shape (m,)
+            Positions along the link [m].
+        """
+        q = _as_vector(q, self.n_modes, 'q')
+        return q @ self.shapes(x)
+
+    def tip_position(self, theta, q):
+        """Tip coordinate x = l theta + sum_i phi_i(l) q_i [m]."""
+        return self.beam.length * theta + float(self.phi_tip @ _as_vector(q, self.n_modes, 'q'))
+
+    def modal_accelerations(self, q, q_dot, u, force):
+        """q_i'' from the modal equations [sqrt(kg) m / s^2]."""
+        q = _as_vector(q, self.n_modes, 'q')
+        q_dot = _as_vector(q_dot, self.n_modes, 'q_dot')
+        return (-self.b * u - self.phi_tip * force - self.omega ** 2 * q
+                - 2.0 * self.zeta * self.omega * q_dot)
+
+    def hub_torque(self, q, q_dot, u, force):
+        """Hub torque tau = J_tot u + sum_i b_i q_i'' + l f [N m] (MODEL.md section 4)."""
+        q_ddot = self.modal_accelerations(q, q_dot, u, force)
+        return (self.beam.total_inertia * u + float(self.b @ q_ddot)
+                + self.beam.length * force)
+
+    def convergence_checks(self):
+        """Truncation checks of MODEL.md section 3 for this number of modes.
+
+        Returns
+        -------
+        dict
+            ``k_t`` [m] (tends to 0), ``sum_phi_tip_sq`` [1/kg] (tends to 1/M_t),
+            ``inverse_tip_mass`` [1/kg], ``static_compliance`` [m/N]
+            (sum phi_i(l)^2 / omega_i^2) and ``static_compliance_exact`` = l^3 / (3 EI).
+        """
+        beam = self.beam
+        return {
+            'k_t': self.k_t,
+            'sum_phi_tip_sq': self.a,
+            'inverse_tip_mass': (1.0 / beam.tip_mass) if beam.tip_mass > 0 else math.inf,
+            'static_compliance': float(np.sum(self.phi_tip ** 2 / self.omega ** 2)),
+            'static_compliance_exact': beam.length ** 3 / (3.0 * beam.flexural_rigidity),
+        }
+
+    def modal_table(self):
+        """Return the modes as a list of dicts (index, lambda, omega, zeta, phi_tip, b)."""
+        return [{'index': i + 1, 'lambda': float(self.lam[i]),
+                 'omega_rad_s': float(self.omega[i]),
+                 'omega_hz': float(self.omega[i] / (2.0 * math.pi)),
+                 'zeta': float(self.zeta[i]), 'phi_tip': float(self.phi_tip[i]),
+                 'b': float(self.b[i])} for i in range(self.n_modes)]
+
+
+def _as_vector(value, size, name):
+    array = np.asarray(value, dtype=float)
+    if array.shape != (size,):
+        raise ValueError(f'{name} must have shape ({size},), found {array.shape}')
+    return array

@@ -1,0 +1,445 @@
+"""Exact stepping of the flexible link against a unilateral wall (no rclpy).
+
+State vector (positions first, then velocities)::
+
+    z = [theta, q_1, ..., q_n, theta', q_1', ..., q_n']      (size 2 n + 2)
+
+with the hub angular acceleration ``u`` as input (MODEL.md section 4). The wall is a
+unilateral Kelvin-Voigt element at ``x_wall``: with penetration ``delta = x - x_wall``,
+
+    f = k_e delta + c_e delta'   while in contact,  f = 0 otherwise,
+
+and contact holds exactly while ``delta > 0`` and ``k_e delta + c_e delta' > 0``, so the force
+is never negative and never jumps (with ``c_e = 0`` it is the plain spring). In each regime
+the dynamics are affine and time-invariant for a command held over the step,
+
+    z' = A_r z + B u + c_r,
+
+so the step is integrated exactly with the matrix exponential of the augmented matrix
+``[[A_r, B, c_r], [0, 0, 0], [0, 0, 0]]`` acting on ``[z, u, 1]``. The instants where the
+regime changes (contact begins: ``min(delta, f / k_e)`` crosses zero upwards; contact ends:
+``f`` crosses zero downwards) are located inside the step by Brent's method on the exact
+solution, to ``EVENT_TOLERANCE``, and the step continues in the other regime from there.
+The event functions are sampled on a sub-grid at most a quarter of the fastest period of the
+regime apart, so a contact shorter than a step is not missed.
+"""
+
+from dataclasses import dataclass, replace
+import math
+
+import numpy as np
+from scipy.linalg import expm
+from scipy.optimize import brentq
+
+from .model import ModalModel
+
+__all__ = ['WallParameters', 'PlantSample', 'FlexiblePlant', 'PlantDiverged',
+           'EVENT_TOLERANCE', 'FREE', 'CONTACT']
+
+#: Accuracy to which a contact change is located inside a step [s].
+EVENT_TOLERANCE = 1e-13
+#: A regime change closer than this to the previous one is a grazing touch and ignored [s].
+_MIN_DWELL = 1e-12
+#: Regimes.
+FREE, CONTACT = 0, 1
+
+
+class PlantDiverged(ArithmeticError):
+    """The state became non-finite or left the configured bound; the plant stopped."""
+
+
+@dataclass(frozen=True)
+class WallParameters:
+    """The wall the tip pushes against.
+
+    Parameters
+    ----------
+    position : float
+        Wall surface x_wall along the tip coordinate [m].
+    stiffness : float
+        Spring stiffness k_e >= 0 [N/m].
+    damping : float
+        Damper c_e >= 0 [N s/m].
+    enabled : bool
+        False removes the wall (free motion only).
+    """
+
+    position: float = 0.16
+    stiffness: float = 100.0
+    damping: float = 0.0
+    enabled: bool = True
+
+    def __post_init__(self):
+        for name in ('position', 'stiffness', 'damping'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)):
+                raise TypeError(f'wall.{name} must be a real number, found {value!r}')
+            if not math.isfinite(value):
+                raise ValueError(f'wall.{name} must be finite, found {value!r}')
+            object.__setattr__(self, name, float(value))
+        if self.stiffness < 0.0 or self.damping < 0.0:
+            raise ValueError(f'wall.stiffness and wall.damping must be >= 0, found '
+                             f'{self.stiffness!r} and {self.damping!r}')
+        if not isinstance(self.enabled, (bool, np.bool_)):
+            raise TypeError(f'wall.enabled must be a bool, found {self.enabled!r}')
+        object.__setattr__(self, 'enabled', bool(self.enabled))
+
+    @property
+    def active(self):
+        """True when the wall can exert a force."""
+        return self.enabled and (self.stiffness > 0.0 or self.damping > 0.0)
+
+
+@dataclass(frozen=True)
+class PlantSample:
+    """Everything the plant publishes for one step (simulated time ``t_ns``).
+
+    Attributes
+    ----------
+    t_ns : int
+        Simulated time [ns].
+    step : int
+        Step index k (t = k * step).
+    theta, theta_dot : float
+        Hub angle [rad] and rate [rad/s].
+    q, q_dot : ndarray
+        Modal coordinates [sqrt(kg) m] and rates.
+    x, x_dot : float
+        Tip coordinate [m] and velocity [m/s].
+    force : float
+        Wall force on the tip, f >= 0 [N].
+    tau : float
+        Hub torque needed for the command held over the last step [N m].
+    in_contact : bool
+        Regime at this instant.
+    """
+
+    t_ns: int
+    step: int
+    theta: float
+    theta_dot: float
+    q: np.ndarray
+    q_dot: np.ndarray
+    x: float
+    x_dot: float
+    force: float
+    tau: float
+    in_contact: bool
+
+
+class FlexiblePlant:
+    """The flexible link and the wall, stepped exactly at a fixed step.
+
+    Parameters
+    ----------
+    model : ModalModel
+        Modal model of the link (its ``n_modes`` modes are simulated).
+    wall : WallParameters
+        The wall; may be changed between steps with :meth:`set_wall`.
+    step : float
+        Step [s]; must be a whole number of nanoseconds.
+    state_bound : float
+        The plant stops (raises :class:`PlantDiverged`) when an entry of the state, or the tip
+        position, exceeds this in magnitude.
+    """
+
+    def __init__(self, model, wall=WallParameters(), step=1e-3, state_bound=1e3):
+        if not isinstance(model, ModalModel):
+            raise TypeError(f'model must be a ModalModel, found {type(model).__name__}')
+        if not isinstance(wall, WallParameters):
+            raise TypeError(f'wall must be WallParameters, found {type(wall).__name__}')
+        step = float(step)
+        if not (math.isfinite(step) and step > 0.0):
+            raise ValueError(f'step must be finite and > 0, found {step!r}')
+        step_ns = int(round(step * 1e9))
+        if abs(step_ns - step * 1e9) > 1e-3 or step_ns <= 0:
+            raise ValueError(f'step must be a whole number of nanoseconds, found {step!r} s')
+        if not (math.isfinite(state_bound) and state_bound > 0):
+            raise ValueError(f'state_bound must be finite and > 0, found {state_bound!r}')
+        self.model = model
+        self.step_ns = step_ns
+        self.step_s = step_ns * 1e-9
+        self.state_bound = float(state_bound)
+        n = model.n_modes
+        self.n_states = 2 * n + 2
+        size = self.n_states
+        # Free dynamics z' = A z + B u + G f.
+        a = np.zeros((size, size))
+        a[:n + 1, n + 1:] = np.eye(n + 1)
+        a[n + 2:, 1:n + 1] = -np.diag(model.omega ** 2)
+        a[n + 2:, n + 2:] = -np.diag(2.0 * model.zeta * model.omega)
+        b = np.zeros(size)
+        b[n + 1] = 1.0
+        b[n + 2:] = -model.b
+        g = np.zeros(size)
+        g[n + 2:] = -model.phi_tip
+        self._a_free, self._b, self._g = a, b, g
+        # Tip position and velocity rows: x = hx z, x' = hv z.
+        self._hx = np.concatenate(([model.beam.length], model.phi_tip, np.zeros(n + 1)))
+        self._hv = np.concatenate((np.zeros(n + 1), [model.beam.length], model.phi_tip))
+        self._propagators = {}
+        self.diverged = None
+        self.set_wall(wall)
+        self.reset(0.0)
+
+    # --- configuration ------------------------------------------------------------------
+
+    def set_wall(self, wall):
+        """Change the wall; takes effect from the current instant (next step)."""
+        if not isinstance(wall, WallParameters):
+            raise TypeError(f'wall must be WallParameters, found {type(wall).__name__}')
+        self.wall = wall
+        size = self.n_states
+        aug = self.n_states + 2
+        k_e, c_e, x_w = wall.stiffness, wall.damping, wall.position
+        self._matrices = {}
+        for regime in (FREE, CONTACT):
+            matrix = np.zeros((aug, aug))
+            matrix[:size, :size] = self._a_free
+            matrix[:size, size] = self._b
+            if regime == CONTACT:
+                matrix[:size, :size] += np.outer(self._g, k_e * self._hx + c_e * self._hv)
+                matrix[:size, size + 1] = self._g * (-k_e * x_w)
+            self._matrices[regime] = matrix
+        # Event rows on the augmented state w = [z, u, 1].
+        self._row_penetration = np.concatenate((self._hx, [0.0, -x_w]))
+        self._row_force = np.concatenate((k_e * self._hx + c_e * self._hv, [0.0, -k_e * x_w]))
+        self._force_scale = k_e if k_e > 0 else 1.0
+        self._propagators = {}
+        self._full_step = {regime: self._propagator_grid(regime, self.step_s)
+                           for regime in (FREE, CONTACT)}
+        if hasattr(self, '_w'):
+            self._regime = self._regime_of(self._w)
+
+    def _propagator_grid(self, regime, horizon):
+        """Propagator over ``horizon`` and the event rows on a sub-grid of it."""
+        matrix = self._matrices[regime]
+        fastest = float(np.max(np.abs(np.linalg.eigvals(matrix[:self.n_states,
+                                                              :self.n_states])), initial=0.0))
+        count = max(2, int(math.ceil(horizon * fastest / (math.pi / 4.0))) + 1)
+        sub = expm(matrix * (horizon / count))
+        powers = [sub]
+        for _ in range(count - 1):
+            powers.append(sub @ powers[-1])
+        rows = self._event_rows(regime)
+        grid = np.array([[row @ power for power in powers] for row in rows])
+        times = horizon * np.arange(1, count + 1) / count
+        return powers[-1], grid, times
+
+    def _event_rows(self, regime):
+        if regime == FREE:
+            return (self._row_penetration, self._row_force / self._force_scale)
+        return (self._row_force / self._force_scale,)
+
+    # --- state --------------------------------------------------------------------------
+
+    def reset(self, tip_position, theta_dot=0.0, q=None, q_dot=None, time_ns=0):
+        """Reset to a state at rest with the link undeformed and the tip at ``tip_position``.
+
+        Parameters
+        ----------
+        tip_position : float
+            Tip coordinate x [m]; theta = x / l when ``q`` is zero.
+        theta_dot : float
+            Hub rate [rad/s].
+        q, q_dot : array_like, optional
+            Modal coordinates and rates (default zero); theta is chosen so the tip is at
+            ``tip_position``.
+        time_ns : int
+            Simulated time of the new state [ns].
+        """
+        n = self.model.n_modes
+        q = np.zeros(n) if q is None else np.asarray(q, dtype=float)
+        q_dot = np.zeros(n) if q_dot is None else np.asarray(q_dot, dtype=float)
+        if q.shape != (n,) or q_dot.shape != (n,):
+            raise ValueError(f'q and q_dot must have shape ({n},), found {q.shape} and '
+                             f'{q_dot.shape}')
+        values = np.concatenate(([tip_position, theta_dot], q, q_dot))
+        if not np.all(np.isfinite(values)):
+            raise ValueError(f'initial state must be finite, found {values}')
+        theta = (tip_position - float(self.model.phi_tip @ q)) / self.model.beam.length
+        z = np.concatenate(([theta], q, [theta_dot], q_dot))
+        self.set_state(z, time_ns=time_ns)
+
+    def set_state(self, z, u=0.0, time_ns=0):
+        """Set the full state vector ``z`` (layout in the module docstring)."""
+        z = np.asarray(z, dtype=float)
+        if z.shape != (self.n_states,):
+            raise ValueError(f'state must have shape ({self.n_states},), found {z.shape}')
+        if not np.all(np.isfinite(z)):
+            raise ValueError('state must be finite')
+        if int(time_ns) % self.step_ns:
+            raise ValueError(f'time {time_ns} ns is not a multiple of the step {self.step_ns}')
+        self._w = np.concatenate((z, [float(u), 1.0]))
+        self.step_index = int(time_ns) // self.step_ns
+        self.last_command = float(u)
+        self.diverged = None
+        self._regime = self._regime_of(self._w)
+        self.contact_events = []
+
+    def _regime_of(self, w):
+        if not self.wall.active:
+            return FREE
+        penetration = self._row_penetration @ w
+        force = self._row_force @ w
+        return CONTACT if (penetration > 0.0 and force > 0.0) else FREE
+
+    @property
+    def state(self):
+        """Copy of the state vector z."""
+        return self._w[:self.n_states].copy()
+
+    @property
+    def time_ns(self):
+        """Simulated time of the current state [ns]."""
+        return self.step_index * self.step_ns
+
+    @property
+    def in_contact(self):
+        """True when the tip is in contact with the wall."""
+        return self._regime == CONTACT
+
+    def contact_force(self, z=None):
+        """Wall force f >= 0 at state ``z`` (default: the current state) [N]."""
+        if z is None:
+            return self._force_of(self._w, self._regime)
+        w = np.concatenate((np.asarray(z, dtype=float), [0.0, 1.0]))
+        return self._force_of(w, self._regime_of(w))
+
+    def _force_of(self, w, regime):
+        if regime != CONTACT:
+            return 0.0
+        return max(0.0, float(self._row_force @ w))
+
+    def sample(self):
+        """The :class:`PlantSample` of the current instant."""
+        n = self.model.n_modes
+        z = self._w[:self.n_states]
+        force = self._force_of(self._w, self._regime)
+        q, q_dot = z[1:n + 1].copy(), z[n + 2:].copy()
+        return PlantSample(
+            t_ns=self.time_ns, step=self.step_index, theta=float(z[0]),
+            theta_dot=float(z[n + 1]), q=q, q_dot=q_dot, x=float(self._hx @ z),
+            x_dot=float(self._hv @ z), force=force,
+            tau=self.model.hub_torque(q, q_dot, self.last_command, force),
+            in_contact=self._regime == CONTACT)
+
+    def energy(self):
+        """Mechanical energy with the hub held still: modes plus wall spring [J].
+
+        ``sum_i (q_i'^2 + omega_i^2 q_i^2) / 2 + k_e delta^2 / 2`` (in contact) plus the
+        rigid-body kinetic energy ``J_tot theta'^2 / 2`` and the coupling
+        ``theta' sum_i b_i q_i'``. It is conserved when u = 0, the beam and the wall are
+        undamped and theta' = 0.
+        """
+        n = self.model.n_modes
+        z = self._w[:self.n_states]
+        q, theta_dot, q_dot = z[1:n + 1], z[n + 1], z[n + 2:]
+        energy = 0.5 * float(q_dot @ q_dot + (self.model.omega ** 2) @ (q ** 2))
+        energy += 0.5 * self.model.beam.total_inertia * theta_dot ** 2
+        energy += theta_dot * float(self.model.b @ q_dot)
+        if self._regime == CONTACT:
+            energy += 0.5 * self.wall.stiffness * float(self._row_penetration @ self._w) ** 2
+        return energy
+
+    # --- stepping -----------------------------------------------------------------------
+
+    def step(self, u):
+        """Advance one step with the hub acceleration ``u`` held [rad/s^2].
+
+        Raises
+        ------
+        ValueError
+            When ``u`` is not a finite real number (the state is left untouched).
+        PlantDiverged
+            When the new state is non-finite or out of bound (the state is left at the last
+            good value and the plant refuses further steps).
+        """
+        if isinstance(u, bool) or not isinstance(u, (int, float, np.floating, np.integer)):
+            raise TypeError(f'command must be a real number, found {type(u).__name__}')
+        u = float(u)
+        if not math.isfinite(u):
+            raise ValueError(f'command must be finite, found {u!r}')
+        if self.diverged is not None:
+            raise PlantDiverged(self.diverged)
+        w = self._w.copy()
+        w[self.n_states] = u
+        regime = self._regime
+        remaining = self.step_s
+        elapsed = 0.0
+        events = []
+        just_switched = False
+        for _ in range(64):
+            if remaining == self.step_s:
+                propagator, grid, times = self._full_step[regime]
+            else:
+                propagator, grid, times = self._propagator_grid(regime, remaining)
+            crossing = self._first_exit(regime, w, grid, times, just_switched)
+            if crossing is None:
+                w = propagator @ w
+                break
+            w = expm(self._matrices[regime] * crossing) @ w
+            elapsed += crossing
+            remaining = self.step_s - elapsed
+            regime = CONTACT if regime == FREE else FREE
+            events.append((self.time_ns + int(round(elapsed * 1e9)), regime))
+            just_switched = True
+            if remaining <= _MIN_DWELL:
+                break
+        else:  # pragma: no cover - would need 64 contact changes inside one step
+            raise PlantDiverged('more than 64 contact changes inside one step')
+        z = w[:self.n_states]
+        if not np.all(np.isfinite(z)) or np.max(np.abs(z)) > self.state_bound \
+                or abs(self._hx @ z) > self.state_bound:
+            self.diverged = (f'state left the bound {self.state_bound:g} (or became '
+                             f'non-finite) at t = {(self.step_index + 1) * self.step_s:.6f} s: '
+                             f'max |z| = {np.max(np.abs(z)):.6g}')
+            raise PlantDiverged(self.diverged)
+        self._w = w
+        self._regime = regime
+        self.last_command = u
+        self.step_index += 1
+        self.contact_events.extend(events)
+
+    def _first_exit(self, regime, w, grid, times, just_switched):
+        """Time of the first regime change inside the horizon, or None."""
+        if not self.wall.active:
+            return None
+        values = grid @ w  # (n_rows, n_times)
+        if regime == FREE:
+            exit_values = np.minimum(values[0], values[1])  # contact when both > 0
+            start = min(self._row_penetration @ w, self._row_force @ w / self._force_scale)
+            outside = exit_values > 0.0
+        else:
+            exit_values = values[0]
+            start = self._row_force @ w / self._force_scale
+            outside = exit_values < 0.0
+        hits = np.nonzero(outside)[0]
+        if hits.size == 0:
+            return None
+        index = int(hits[0])
+        low = 0.0 if index == 0 else float(times[index - 1])
+        high = float(times[index])
+        if just_switched and index == 0:
+            low = _MIN_DWELL
+        matrix = self._matrices[regime]
+
+        def exit_function(tau):
+            moved = expm(matrix * tau) @ w
+            if regime == FREE:
+                return min(self._row_penetration @ moved,
+                           self._row_force @ moved / self._force_scale)
+            return self._row_force @ moved / self._force_scale
+
+        low_value = exit_function(low) if low > 0.0 else start
+        if (regime == FREE and low_value > 0.0) or (regime == CONTACT and low_value < 0.0):
+            # Already outside at the start of the bracket: a grazing touch right after a
+            # switch. Stay in this regime for the rest of the step.
+            return None
+        if low_value == 0.0:
+            return None if just_switched else max(low, _MIN_DWELL)
+        return brentq(exit_function, low, high, xtol=EVENT_TOLERANCE, maxiter=200)
+
+    def copy_with_wall(self, **changes):
+        """A new :class:`WallParameters` with ``changes`` applied to the current one."""
+        return replace(self.wall, **changes)

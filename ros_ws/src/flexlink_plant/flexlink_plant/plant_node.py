@@ -1,0 +1,359 @@
+"""ROS 2 node ``flexlink_plant``: the flexible link and the wall on the topic contract.
+
+The node converts messages and parameters to and from :class:`~flexlink_plant.plant.
+FlexiblePlant`; all physics lives there.
+
+Clocks
+------
+``lockstep`` (default)
+    The state of step k is published, and the plant advances to k + 1 only when a command
+    stamped with step k's stamp arrives. Stepping starts once a command publisher has been
+    discovered; when no command comes for ``lockstep.resend_period`` the current state is sent
+    again (discovery may lose a first message; a restarted controller picks the loop up), and
+    after ``lockstep.warn_timeout`` a warning is logged once. No step is ever taken on
+    invented input.
+``realtime``
+    A wall-clock timer steps at ``plant.step`` with the latest valid command held; a step
+    whose command did not come in time is counted as late and ``realtime.fallback`` (hold the
+    last command or apply zero) is applied.
+
+Either way the plant is the time source and publishes ``/clock``.
+"""
+
+import math
+import time
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+
+from flexlink_msgs_py import contract
+from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
+
+from .model import ModalModel
+from .params import beam_from_values, PLANT_SPECS
+from .plant import FlexiblePlant, PlantDiverged, WallParameters
+
+__all__ = ['PlantNode', 'main']
+
+_MARKER_POINTS = 31
+
+
+def wall_from_values(values):
+    """Build :class:`WallParameters` from a dict holding the ``wall.*`` parameters."""
+    return WallParameters(position=values['wall.position'], stiffness=values['wall.stiffness'],
+                          damping=values['wall.damping'], enabled=values['wall.enabled'])
+
+
+class PlantNode(Node):
+    """The plant node (see the module docstring)."""
+
+    def __init__(self, **kwargs):
+        super().__init__('flexlink_plant', **kwargs)
+        self.values = declare_specs(self, PLANT_SPECS)
+        self.model = ModalModel(beam_from_values(self.values), self.values['plant.modes'])
+        self.plant = FlexiblePlant(self.model, wall_from_values(self.values),
+                                   self.values['plant.step'], self.values['state.max_abs'])
+        self.plant.reset(self.values['initial.tip_position'])
+        self._guard = ParameterGuard(PLANT_SPECS, self.values, check=self._check_values)
+        self.add_on_set_parameters_callback(self._guard)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
+        self._pending_wall = None
+
+        qos = contract.qos_profile()
+        self._pub_joint = self.create_publisher(contract.JOINT_STATES.python_class,
+                                                contract.JOINT_STATES.name, qos)
+        self._pub_modal = self.create_publisher(contract.MODAL_STATES.python_class,
+                                                contract.MODAL_STATES.name, qos)
+        self._pub_tip = self.create_publisher(contract.TIP_STATE.python_class,
+                                              contract.TIP_STATE.name, qos)
+        self._pub_wrench = self.create_publisher(contract.CONTACT_WRENCH.python_class,
+                                                 contract.CONTACT_WRENCH.name, qos)
+        self._pub_clock = self.create_publisher(contract.CLOCK.python_class,
+                                                contract.CLOCK.name, qos)
+        self._pub_marker = self.create_publisher(contract.BEAM_MARKER.python_class,
+                                                 contract.BEAM_MARKER.name, qos)
+        self._pub_faults = self.create_publisher(contract.PLANT_FAULTS.python_class,
+                                                 contract.PLANT_FAULTS.name, qos)
+        self._sub_command = self.create_subscription(
+            contract.COMMAND.python_class, contract.COMMAND.name, self._on_command, qos)
+        self._sub_progress = self.create_subscription(
+            contract.RECORDER_PROGRESS.python_class, contract.RECORDER_PROGRESS.name,
+            self._on_recorder_progress, qos)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(Trigger, '~/pause', self._on_pause)
+        self.create_service(Trigger, '~/resume', self._on_resume)
+
+        self.paused = False
+        self.stopped = None
+        self.fault_counts = {}
+        self.late_steps = 0
+        self._valid_command = 0.0
+        self._latest_command = None  # (t_ns, u) of the newest valid command
+        self._pending_command = None  # lockstep: command for the current step, awaiting sync
+        # Newest step on disk according to the recorder; below -1 until it says it is ready.
+        self._recorder_ns = -2
+        self._published_ns = None
+        self._last_activity = time.monotonic()
+        self._warned_waiting = False
+        self._next_marker_ns = 0
+        self._started = False
+        self._discovered_at = None
+
+        if self.values['plant.clock'] == 'lockstep':
+            self._timer = self.create_timer(0.05, self._lockstep_watchdog)
+        else:
+            self._timer = self.create_timer(self.plant.step_s, self._realtime_tick)
+            self._publish_state()
+        self.get_logger().info(
+            f'{self.model.n_modes} modes, step {self.plant.step_s:g} s, clock '
+            f'{self.values["plant.clock"]}, wall at {self.plant.wall.position:g} m '
+            f'(k_e {self.plant.wall.stiffness:g} N/m, '
+            f'{"enabled" if self.plant.wall.enabled else "disabled"})')
+
+    # --- parameters ---------------------------------------------------------------------
+
+    def _check_values(self, values):
+        wall_from_values(values)
+
+    def _on_parameters_set(self, parameters):
+        names = {p.name for p in parameters}
+        self.values.update(self._guard.candidate(parameters))
+        if names & {'wall.position', 'wall.stiffness', 'wall.damping', 'wall.enabled'}:
+            self._pending_wall = wall_from_values(self.values)  # applied at the next step
+        if 'state.max_abs' in names:
+            self.plant.state_bound = self.values['state.max_abs']
+
+    # --- services -----------------------------------------------------------------------
+
+    def _on_reset(self, request, response):
+        time_ns = self.plant.time_ns
+        self.plant.reset(self.values['initial.tip_position'], time_ns=time_ns)
+        self.stopped = None
+        response.success = True
+        response.message = (f'reset to tip position {self.values["initial.tip_position"]:g} m '
+                            f'at t = {time_ns * 1e-9:.6f} s')
+        self.get_logger().info(response.message)
+        self._publish_state()
+        return response
+
+    def _on_pause(self, request, response):
+        self.paused = True
+        response.success = True
+        response.message = f'paused at t = {self.plant.time_ns * 1e-9:.6f} s'
+        return response
+
+    def _on_resume(self, request, response):
+        self.paused = False
+        response.success = True
+        response.message = f'resumed at t = {self.plant.time_ns * 1e-9:.6f} s'
+        self._try_step()
+        return response
+
+    # --- faults -------------------------------------------------------------------------
+
+    def _fault(self, kind, message, level=1):
+        count = self.fault_counts.get(kind, 0) + 1
+        self.fault_counts[kind] = count
+        if count == 1:
+            log = self.get_logger().error if level >= 2 else self.get_logger().warning
+            log(f'{message} (further {kind} faults are counted on {contract.PLANT_FAULTS.name})')
+        self._pub_faults.publish(contract.build_events(
+            self.plant.time_ns, [{'name': kind, 'level': level, 'message': message,
+                                  'count': count}], self.get_name()))
+
+    def _valid(self, t_ns, u):
+        """Check one command; return the value to apply or None when it is refused."""
+        limit = self.values['command.max_abs']
+        if not math.isfinite(u):
+            self._fault('non_finite_command', f'command {u!r} at stamp {t_ns} ns refused: not '
+                        f'finite; holding {self._valid_command:g} rad/s^2')
+            return self._valid_command
+        if abs(u) > limit:
+            self._fault('command_limit', f'command {u!r} rad/s^2 at stamp {t_ns} ns refused: '
+                        f'|u| > command.max_abs = {limit:g}; holding {self._valid_command:g}')
+            return self._valid_command
+        self._valid_command = u
+        return u
+
+    # --- lockstep -----------------------------------------------------------------------
+
+    def _on_command(self, msg):
+        t_ns, u = contract.read_command(msg)
+        self._last_activity = time.monotonic()
+        self._warned_waiting = False
+        if self.values['plant.clock'] == 'realtime':
+            if self._latest_command is not None and t_ns <= self._latest_command[0]:
+                self._fault('stale_command', f'command stamped {t_ns} ns refused: not newer '
+                            f'than {self._latest_command[0]} ns')
+                return
+            self._latest_command = (t_ns, self._valid(t_ns, u))
+            return
+        if self._published_ns is None or t_ns != self._published_ns \
+                or self._pending_command is not None:
+            if self._published_ns is not None and t_ns < self._published_ns:
+                self._fault('stale_command', f'command stamped {t_ns} ns refused: the plant '
+                            f'is at {self._published_ns} ns (duplicate or out of order)')
+            elif self._pending_command is not None and t_ns == self._published_ns:
+                self._fault('duplicate_command', f'second command for stamp {t_ns} ns refused')
+            elif self._published_ns is not None:
+                self._fault('future_command', f'command stamped {t_ns} ns refused: no state '
+                            f'with that stamp was published (plant at {self._published_ns} ns)')
+            return
+        self._pending_command = self._valid(t_ns, u)
+        self._try_step()
+
+    def _on_recorder_progress(self, msg):
+        self._recorder_ns = max(self._recorder_ns, contract.stamp_to_ns(msg.stamp))
+        self._try_step()
+
+    def _try_step(self):
+        if self._pending_command is None or self.paused or self.stopped is not None:
+            return
+        window = self.values['sync.recorder_window']
+        if window > 0 and self.plant.time_ns - self._recorder_ns > window * self.plant.step_ns:
+            return  # flow control: wait for the recorder
+        u = self._pending_command
+        self._pending_command = None
+        if self._advance(u):
+            self._publish_state()
+
+    def _lockstep_watchdog(self):
+        if self.stopped is not None:
+            return
+        if not self._started:
+            if self.count_publishers(contract.COMMAND.name) == 0:
+                self._discovered_at = None
+                return
+            now = time.monotonic()
+            if self._discovered_at is None:
+                self._discovered_at = now
+            if now - self._discovered_at < self.values['lockstep.start_delay']:
+                return
+            if self.values['sync.recorder_window'] > 0 and self._recorder_ns < -1:
+                return  # the recorder has not said it is ready
+            self._started = True
+            self._publish_state()
+            return
+        idle = time.monotonic() - self._last_activity
+        if self.paused or self._pending_command is not None:
+            return
+        if idle > self.values['lockstep.warn_timeout'] and not self._warned_waiting:
+            self._warned_waiting = True
+            self.get_logger().warning(
+                f'no command for the state at t = {self.plant.time_ns * 1e-9:.6f} s for '
+                f'{idle:.1f} s; waiting (no step is taken without a command)')
+        if idle > self.values['lockstep.resend_period']:
+            self._publish_state()
+            self._last_activity = time.monotonic() - (
+                idle - self.values['lockstep.resend_period'])
+
+    # --- realtime -----------------------------------------------------------------------
+
+    def _realtime_tick(self):
+        if self.paused or self.stopped is not None:
+            return
+        latest = self._latest_command
+        if latest is not None and latest[0] == self.plant.time_ns:
+            u = latest[1]
+        else:
+            self.late_steps += 1
+            if self.late_steps == 1:
+                self.get_logger().warning(
+                    f'command for t = {self.plant.time_ns * 1e-9:.6f} s late; applying '
+                    f'realtime.fallback = {self.values["realtime.fallback"]} (late steps are '
+                    f'counted on {contract.PLANT_FAULTS.name})')
+            if self.late_steps % 100 == 1:
+                self._pub_faults.publish(contract.build_events(
+                    self.plant.time_ns, [{'name': 'late_command', 'level': 1,
+                                          'message': 'command late', 'count': self.late_steps}],
+                    self.get_name()))
+            u = self._valid_command if self.values['realtime.fallback'] == 'hold' else 0.0
+        if self._advance(u):
+            self._publish_state()
+
+    # --- stepping and publishing --------------------------------------------------------
+
+    def _advance(self, u):
+        if self._pending_wall is not None:
+            self.plant.set_wall(self._pending_wall)
+            self._pending_wall = None
+        try:
+            self.plant.step(u)
+        except PlantDiverged as error:
+            self.stopped = str(error)
+            self._fault('diverged', f'plant stopped: {error}', level=2)
+            return False
+        duration = self.values['plant.duration']
+        if duration > 0 and self.plant.time_ns >= contract.seconds_to_ns(duration):
+            self._publish_state()
+            self.stopped = f'duration {duration:g} s reached'
+            self.get_logger().info(self.stopped)
+            return False
+        return True
+
+    def _publish_state(self):
+        sample = self.plant.sample()
+        t_ns = sample.t_ns
+        self._published_ns = t_ns
+        self._last_activity = time.monotonic()
+        self._pub_clock.publish(contract.build_clock(t_ns))
+        self._pub_joint.publish(contract.build_joint_states(t_ns, sample.theta,
+                                                            sample.theta_dot, sample.tau))
+        self._pub_modal.publish(contract.build_modal_states(t_ns, sample.q, sample.q_dot))
+        self._pub_tip.publish(contract.build_tip_state(t_ns, sample.x, sample.x_dot))
+        self._pub_wrench.publish(contract.build_contact_wrench(t_ns, sample.force))
+        period = self.values['marker.period']
+        if period > 0 and t_ns >= self._next_marker_ns:
+            self._next_marker_ns = t_ns + contract.seconds_to_ns(period)
+            self._pub_marker.publish(self._marker(sample))
+
+    def _marker(self, sample):
+        from geometry_msgs.msg import Point
+        from visualization_msgs.msg import Marker, MarkerArray
+        length = self.model.beam.length
+        along = np.linspace(0.0, length, _MARKER_POINTS)
+        deflection = self.model.deflection(sample.q, along)
+        cos_t, sin_t = math.cos(sample.theta), math.sin(sample.theta)
+        link = Marker()
+        link.header.frame_id = 'world'
+        contract.ns_to_stamp(sample.t_ns, link.header.stamp)
+        link.ns, link.id, link.type, link.action = 'link', 0, Marker.LINE_STRIP, Marker.ADD
+        link.scale.x = 0.01
+        link.color.r, link.color.g, link.color.b, link.color.a = 0.1, 0.4, 0.9, 1.0
+        link.pose.orientation.w = 1.0
+        link.points = [Point(x=float(s * cos_t - w * sin_t), y=float(s * sin_t + w * cos_t))
+                       for s, w in zip(along, deflection)]
+        wall = Marker()
+        wall.header = link.header
+        wall.ns, wall.id, wall.type, wall.action = 'wall', 1, Marker.CUBE, Marker.ADD
+        wall.pose.position.x = float(length)
+        wall.pose.position.y = float(self.plant.wall.position + 0.01)
+        wall.pose.orientation.w = 1.0
+        wall.scale.x, wall.scale.y, wall.scale.z = 0.2, 0.02, 0.2
+        wall.color.r, wall.color.g, wall.color.b = 0.6, 0.6, 0.6
+        wall.color.a = 0.8 if self.plant.wall.enabled else 0.0
+        markers = MarkerArray()
+        markers.markers = [link, wall]
+        return markers
+
+
+def main(args=None):
+    """Entry point of ``plant_node`` (``ros2 run flexlink_plant plant_node``)."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PlantNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,14 @@
+"""Test-session isolation: every test run gets its own ROS domain, on localhost only.
+
+Set before any test imports rclpy, so the test's own nodes and every node process it starts
+(they inherit the environment) live in a domain no other run on this machine uses.
+"""
+
+import os
+
+# A domain id derived from the process id keeps two concurrent runs on one machine apart;
+# 1..100 stays inside the range Fast DDS maps to valid ports.
+os.environ['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 100)
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.pop('ROS_STATIC_PEERS', None)
+os.environ.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '1')

@@ -1,0 +1,110 @@
+"""Launch-free helpers for tests that start flexlink nodes as processes.
+
+The test process itself is an rclpy participant (:class:`RosGraph`) that can publish,
+subscribe and call parameter services; node processes are started with :func:`start_node`
+and always stopped by :meth:`RosGraph.close` (SIGINT, then SIGKILL after a grace period).
+"""
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rcl_interfaces.srv import GetParameters, SetParameters
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def executable(name):
+    """Path of a flexlink executable: on PATH, else next to the test interpreter."""
+    found = shutil.which(name)
+    if found:
+        return found
+    candidate = os.path.join(os.path.dirname(sys.executable), name)
+    if os.path.exists(candidate):
+        return candidate
+    raise FileNotFoundError(f'executable {name!r} not found; run make venv first')
+
+
+class RosGraph:
+    """One rclpy context for the test, plus the node processes it started."""
+
+    def __init__(self, name='test_driver'):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = Node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.processes = []
+
+    def start(self, exe, *ros_args, log=None):
+        """Start an executable with ``--ros-args`` arguments; return the Popen."""
+        command = [executable(exe)]
+        if ros_args:
+            command += ['--ros-args', *ros_args]
+        out = open(log, 'wb') if log else subprocess.DEVNULL
+        process = subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT,
+                                   env=dict(os.environ))
+        self.processes.append(process)
+        return process
+
+    def spin_until(self, predicate, timeout=60.0):
+        """Spin until ``predicate()`` is true; return whether it became true."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+        return predicate()
+
+    def set_parameters(self, node_name, values, timeout=30.0):
+        """Call ``<node>/set_parameters`` as ``ros2 param set`` does; return the results."""
+        client = self.node.create_client(SetParameters, f'{node_name}/set_parameters')
+        try:
+            if not self.spin_until(client.service_is_ready, timeout):
+                raise TimeoutError(f'{node_name}/set_parameters not available')
+            request = SetParameters.Request()
+            request.parameters = [Parameter(name, value=value).to_parameter_msg()
+                                  for name, value in values.items()]
+            future = client.call_async(request)
+            if not self.spin_until(future.done, timeout):
+                raise TimeoutError(f'{node_name}/set_parameters did not answer')
+            return future.result().results
+        finally:
+            self.node.destroy_client(client)
+
+    def get_parameters(self, node_name, names, timeout=30.0):
+        """Call ``<node>/get_parameters``; return a dict of plain values."""
+        client = self.node.create_client(GetParameters, f'{node_name}/get_parameters')
+        try:
+            if not self.spin_until(client.service_is_ready, timeout):
+                raise TimeoutError(f'{node_name}/get_parameters not available')
+            future = client.call_async(GetParameters.Request(names=list(names)))
+            if not self.spin_until(future.done, timeout):
+                raise TimeoutError(f'{node_name}/get_parameters did not answer')
+            return {name: Parameter.from_parameter_msg(
+                type('P', (), {'name': name, 'value': value})()).value
+                for name, value in zip(names, future.result().values)}
+        finally:
+            self.node.destroy_client(client)
+
+    def close(self):
+        """Stop every started process and shut the test's context down."""
+        for process in self.processes:
+            if process.poll() is None:
+                process.send_signal(signal.SIGINT)
+        for process in self.processes:
+            try:
+                process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
