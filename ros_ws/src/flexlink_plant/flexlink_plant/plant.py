@@ -275,6 +275,7 @@ class FlexiblePlant:
         self.last_command = float(u)
         self.diverged = None
         self._regime = self._regime_of(self._w)
+        #: Regime changes so far: (simulated time [s], new regime FREE or CONTACT).
         self.contact_events = []
 
     def _regime_of(self, w):
@@ -382,7 +383,7 @@ class FlexiblePlant:
             elapsed += crossing
             remaining = self.step_s - elapsed
             regime = CONTACT if regime == FREE else FREE
-            events.append((self.time_ns + int(round(elapsed * 1e9)), regime))
+            events.append((self.step_index * self.step_s + elapsed, regime))
             just_switched = True
             if remaining <= _MIN_DWELL:
                 break

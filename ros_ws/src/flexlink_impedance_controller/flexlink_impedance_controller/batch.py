@@ -1,0 +1,216 @@
+"""ROS-free batch engine: one scenario, the same plant, controller and schedule code as the nodes.
+
+The loop below is the lockstep node graph written as one function, in the same order:
+
+1. the plant's state of step k (what the plant publishes),
+2. the scenario's schedule sees the contact force of step k and, when contact detection
+   completes, switches the controller's gains (validated as the controller's on-set callback
+   does) and x_d,
+3. the scenario's x_d(t_k) (what it publishes on ``desired_tip`` stamped k),
+4. the controller swaps in a staged design, then computes the command for step k,
+5. the plant integrates step k -> k + 1 exactly with that command held.
+
+Because the nodes run exactly these calls on the same inputs, a lockstep ROS run and a batch
+run of one scenario give the same trajectories.
+"""
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+
+from flexlink_msgs_py.params import (parse_set_option, ParameterError, resolve_parameters,
+                                     validate_value)
+from flexlink_plant.model import ModalModel
+from flexlink_plant.params import beam_from_values, PLANT_SPECS
+from flexlink_plant.plant import FlexiblePlant, PlantDiverged, WallParameters
+
+from .analysis import RunData
+from .design import DesignError
+from .runtime import CONTROLLER_NODE_SPECS, ControllerCore
+from .scenario import ScenarioSchedule
+
+__all__ = ['BatchResult', 'run_batch', 'split_overrides', 'plant_values_for',
+           'controller_values_for']
+
+
+@dataclass
+class BatchResult:
+    """Outcome of :func:`run_batch`.
+
+    Attributes
+    ----------
+    run : RunData
+        The time series.
+    exit_code : int
+        0 when the scenario ran to its end, 1 when a switch was refused or the plant stopped.
+    reason : str
+        Why the run ended.
+    plant_values, controller_values : dict
+        The parameters the run started with.
+    """
+
+    run: RunData
+    exit_code: int
+    reason: str
+    plant_values: dict = field(default_factory=dict)
+    controller_values: dict = field(default_factory=dict)
+
+
+def split_overrides(sets):
+    """Sort ``--set name=value`` texts into plant and controller overrides.
+
+    A ``beam.*`` or ``plant.modes`` override goes to both (they share the beam).
+
+    Returns
+    -------
+    (list of str, list of str)
+    """
+    plant_names = {spec.name for spec in PLANT_SPECS}
+    controller_names = {spec.name for spec in CONTROLLER_NODE_SPECS}
+    plant, controller = [], []
+    for text in sets:
+        name = text.partition('=')[0].strip()
+        if name not in plant_names and name not in controller_names:
+            raise ParameterError(f'--set {text!r}: unknown parameter {name!r}; known: '
+                                 + ', '.join(sorted(plant_names | controller_names)))
+        if name in plant_names:
+            plant.append(text)
+        if name in controller_names:
+            controller.append(text)
+    return plant, controller
+
+
+def _layered(specs, node_name, scenario_values, where, sets, params_file):
+    """Defaults, then the parameter file, then the scenario's values, then ``--set``."""
+    values = resolve_parameters(specs, params_file=params_file, node_names=(node_name,))
+    by_name = {spec.name: spec for spec in specs}
+    for name, value in scenario_values.items():
+        if name not in by_name:
+            raise ParameterError(f'{where}: unknown parameter {name!r}')
+        values[name] = validate_value(by_name[name], value)
+    for text in sets:
+        name, value = parse_set_option(text, specs)
+        values[name] = value
+    return values
+
+
+def plant_values_for(scenario, sets=(), params_file=None):
+    """Plant parameters of a run: defaults, parameter file, scenario ``plant:``, ``--set``."""
+    return _layered(PLANT_SPECS, 'flexlink_plant', scenario.plant_params,
+                    f'{scenario.source}: plant', split_overrides(sets)[0], params_file)
+
+
+def controller_values_for(scenario, sets=(), params_file=None):
+    """Controller parameters of a run: defaults, file, scenario ``free.gains``, ``--set``."""
+    return _layered(CONTROLLER_NODE_SPECS, 'impedance_controller', scenario.free_gains,
+                    f'{scenario.source}: free.gains', split_overrides(sets)[1], params_file)
+
+
+def run_batch(scenario, sets=(), duration=None, params_file=None, progress=None):
+    """Run ``scenario`` without ROS.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        From :func:`flexlink_impedance_controller.scenario.load_scenario`.
+    sets : sequence of str
+        ``name=value`` overrides of plant or controller parameters.
+    duration : float, optional
+        Simulated duration [s] replacing the scenario's.
+    params_file : path, optional
+        ROS parameter file (sections ``/**``, ``flexlink_plant``, ``impedance_controller``).
+    progress : callable, optional
+        ``progress(t_s)`` called every simulated second.
+
+    Returns
+    -------
+    BatchResult
+    """
+    if duration is not None:
+        duration = float(duration)
+        if not (math.isfinite(duration) and duration > 0):
+            raise ValueError(f'--duration must be finite and > 0, found {duration!r}')
+        from dataclasses import replace
+        scenario = replace(scenario, duration_s=duration)
+    plant_values = plant_values_for(scenario, sets, params_file)
+    controller_values = controller_values_for(scenario, sets, params_file)
+    # The controller's design model and the plant describe the same beam.
+    for name in ('plant.modes',) + tuple(n for n in plant_values if n.startswith('beam.')):
+        controller_values[name] = plant_values[name]
+    model = ModalModel(beam_from_values(plant_values), plant_values['plant.modes'])
+    wall = WallParameters(position=plant_values['wall.position'],
+                          stiffness=plant_values['wall.stiffness'],
+                          damping=plant_values['wall.damping'],
+                          enabled=plant_values['wall.enabled'])
+    plant = FlexiblePlant(model, wall, plant_values['plant.step'],
+                          plant_values['state.max_abs'])
+    plant.reset(plant_values['initial.tip_position'])
+    try:
+        controller = ControllerCore(controller_values)
+    except DesignError as error:
+        raise DesignError(f'{scenario.source}: free-phase gains refused: {error}') from None
+    schedule = ScenarioSchedule(scenario, plant.step_ns)
+
+    n_steps = int(round(scenario.duration_s * 1e9)) // plant.step_ns + 1
+    n_modes = model.n_modes
+    columns = {name: np.full(n_steps, np.nan) for name in (
+        't', 'theta', 'theta_dot', 'tau', 'x', 'x_dot', 'force', 'u', 'x_d', 's', 'eta',
+        'impedance_error')}
+    q = np.full((n_steps, n_modes), np.nan)
+    q_dot = np.full((n_steps, n_modes), np.nan)
+    events = []
+    exit_code, reason = 0, f'duration {scenario.duration_s:g} s reached'
+    last = -1
+    for k in range(n_steps):
+        sample = plant.sample()
+        last = k
+        t_s = sample.t_ns * 1e-9
+        for name in ('theta', 'theta_dot', 'tau', 'x', 'x_dot', 'force'):
+            columns[name][k] = getattr(sample, name)
+        columns['t'][k] = t_s
+        q[k], q_dot[k] = sample.q, sample.q_dot
+        failed = None
+        for action in schedule.update(k, sample.force):
+            if action.what == 'contact_gains':
+                accepted, why = controller.try_set(action.parameters)
+                if not accepted:
+                    failed = f'switch at t = {action.time_s:.3f} s refused: {why}'
+            else:
+                accepted, why = True, (f'x_d = {action.desired_position_m:g} m; '
+                                       f'{action.reason}')
+            events.append({'time_s': action.time_s, 'what': action.what,
+                           'accepted': accepted, 'reason': why or action.reason})
+        x_d, x_d_dot, x_d_ddot = schedule.desired(t_s)
+        columns['x_d'][k] = x_d
+        if failed is not None:
+            exit_code, reason = 1, failed
+            break
+        if schedule.finished(k):
+            break
+        u = controller.compute(sample.x, sample.x_dot, sample.q, sample.q_dot, sample.force,
+                               x_d, x_d_dot, x_d_ddot)
+        state = controller.controller_state()
+        columns['u'][k] = u
+        columns['s'][k] = state['s']
+        columns['eta'][k] = state['eta']
+        columns['impedance_error'][k] = state['impedance_error']
+        try:
+            plant.step(u)
+        except (PlantDiverged, ValueError) as error:
+            exit_code, reason = 1, f'plant stopped: {error}'
+            break
+        if progress is not None and plant.step_index % int(round(1.0 / plant.step_s)) == 0:
+            progress(plant.step_index * plant.step_s)
+    size = last + 1
+    run = RunData(
+        t=columns['t'][:size], theta=columns['theta'][:size],
+        theta_dot=columns['theta_dot'][:size], q=q[:size], q_dot=q_dot[:size],
+        x=columns['x'][:size], x_dot=columns['x_dot'][:size], force=columns['force'][:size],
+        tau=columns['tau'][:size], u=columns['u'][:size], x_d=columns['x_d'][:size],
+        s=columns['s'][:size], eta=columns['eta'][:size],
+        impedance_error=columns['impedance_error'][:size], events=events,
+        metadata={'scenario': scenario, 'engine': 'batch', 'plant': plant_values,
+                  'controller': controller_values, 'exit_code': exit_code,
+                  'end_reason': reason})
+    return BatchResult(run, exit_code, reason, plant_values, controller_values)

@@ -1,0 +1,81 @@
+"""``design`` subcommand: design the sliding surface and analyse it against the full plant.
+
+Parameters are resolved as the controller node resolves them: defaults, then a ROS parameter
+file (sections ``/**`` and ``impedance_controller``), then ``--set name=value`` overrides.
+Exit codes: 0 all analysed loops stable, 1 a design refused or a loop unstable, 2 bad input.
+"""
+
+import json
+import math
+import sys
+
+from flexlink_msgs_py.params import ParameterError, resolve_parameters
+from flexlink_plant.model import ModalModel
+from flexlink_plant.params import BEAM_SPECS, beam_from_values, PLANT_SPECS
+
+from .design import (analysis_to_dict, analyze_design, CONTROLLER_SPECS, DesignError,
+                     design_surface, format_analysis, settings_from_values)
+
+__all__ = ['register', 'run', 'DESIGN_SPECS', 'NODE_NAME']
+
+#: Node whose parameter-file section is read.
+NODE_NAME = 'impedance_controller'
+
+_PLANT_MODES = next(spec for spec in PLANT_SPECS if spec.name == 'plant.modes')
+
+#: Every parameter the subcommand accepts.
+DESIGN_SPECS = CONTROLLER_SPECS + BEAM_SPECS + (_PLANT_MODES,)
+
+
+def register(subparsers):
+    """Add the ``design`` subcommand to an argparse subparsers object."""
+    parser = subparsers.add_parser(
+        'design', help='design the sliding surface and check the sampled closed loop',
+        description=__doc__)
+    parser.add_argument('--params-file', metavar='FILE', default=None,
+                        help='ROS 2 parameter YAML (sections /** and impedance_controller)')
+    parser.add_argument('--set', metavar='NAME=VALUE', action='append', default=[],
+                        dest='sets',
+                        help='override a controller, beam.* or plant.modes parameter '
+                             '(repeatable)')
+    parser.add_argument('--contact-stiffness', metavar='K', action='append', type=float,
+                        default=None, dest='contact_stiffness',
+                        help='wall stiffness k_e [N/m] to check (repeatable; default '
+                             'validation.contact_stiffness)')
+    parser.add_argument('--json', action='store_true', help='print the analysis as JSON')
+    parser.set_defaults(func=run)
+    return parser
+
+
+def run(args):
+    """Run the subcommand; return the exit code."""
+    try:
+        values = resolve_parameters(DESIGN_SPECS, params_file=args.params_file,
+                                    node_names=(NODE_NAME,), sets=args.sets)
+        settings = settings_from_values(values)
+        beam = beam_from_values(values)
+        stiffnesses = args.contact_stiffness
+        if stiffnesses is None:
+            stiffnesses = list(settings.contact_stiffness)
+        for k in stiffnesses:
+            if not (math.isfinite(k) and k >= 0.0):
+                raise ParameterError(f'--contact-stiffness {k!r} refused: must be a finite '
+                                     f'float >= 0 [N/m]')
+        n_plant = values['plant.modes']
+        if n_plant < settings.design_modes:
+            raise ParameterError(f'plant.modes = {n_plant} refused: must be >= design.modes '
+                                 f'= {settings.design_modes}')
+    except (ParameterError, DesignError, TypeError, ValueError) as error:
+        print(f'design: {error}', file=sys.stderr)
+        return 2
+    try:
+        design = design_surface(beam, settings)
+    except DesignError as error:
+        print(f'design refused: {error}', file=sys.stderr)
+        return 1
+    analysis = analyze_design(design, ModalModel(beam, n_plant), stiffnesses)
+    if args.json:
+        print(json.dumps(analysis_to_dict(analysis), indent=2))
+    else:
+        print(format_analysis(analysis))
+    return 0 if all(r.stable for r in analysis.closed_loop) else 1

@@ -1,0 +1,914 @@
+"""Sliding-surface design and sampled-data analysis of the impedance controller (no rclpy).
+
+The design follows MODEL.md sections 5 to 7 (the derivation of what MODEL.md leaves open is in
+``docs/controller.md``):
+
+* design model with ``n = design.modes`` modes, augmented state
+  ``z = [eta, e, e', q_1, q_1', ..., q_n, q_n']`` (order ``2n + 3``), ``eta' = K e + f``,
+  ``e = x - x_d``, so that ``z' = A z + B u + B_f f + B_d x_d''``;
+* QR of ``B``, ``T = Q^T`` with rows reordered so ``T B = [0; B_2]``, partition ``T A T^T``,
+  place the ``2n + 2`` eigenvalues of ``A11 - A12 F`` and set ``C = [F 1] T``, ``s = C z``;
+* linearised closed loop of the reaching law with the full plant, continuous and sampled.
+
+Sampled-data convention (the control law in :mod:`.law` uses exactly the same one): at the
+sampling instant ``t_k = k T_c`` the controller reads the measurements, computes ``u_k`` from
+them and from its states ``eta_k`` and ``sigma_k`` (the integral of ``s``), and holds ``u_k``
+over ``[t_k, t_k + T_c)`` (zero-order hold). The controller states are then advanced with
+forward Euler, ``eta_{k+1} = eta_k + T_c (K e_k + f_k)`` and
+``sigma_{k+1} = sigma_k + T_c s_k``.
+"""
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+from scipy.linalg import expm, hessenberg
+from scipy.optimize import linear_sum_assignment
+
+from flexlink_msgs_py.params import ParameterError, ParamSpec, validate_value
+from flexlink_plant.model import BeamParameters, MAX_MODES, ModalModel
+
+__all__ = ['CONTROLLER_SPECS', 'ControllerSettings', 'DesignError', 'settings_from_values',
+           'SurfaceDesign', 'ClosedLoopResult', 'DesignAnalysis', 'design_model_matrices',
+           'requested_sliding_poles', 'place_single_input', 'surface_input_gain',
+           'design_surface', 'closed_loop_matrices', 'sampled_closed_loop',
+           'realised_impedance', 'analyze_design', 'analysis_to_dict', 'format_analysis',
+           'check_design']
+
+#: Relative size of C B, against |C| |B|, under which the surface is refused.
+CB_RELATIVE_TOLERANCE = 1e-9
+
+#: Relative error allowed between requested and obtained sliding eigenvalues.
+POLE_RELATIVE_TOLERANCE = 1e-6
+
+#: Relative size of a Hessenberg subdiagonal under which a direction counts as uncontrollable.
+CONTROLLABILITY_TOLERANCE = 1e-10
+
+CONTROLLER_SPECS = (
+    ParamSpec('impedance.mass', float, 0.06, 'Target impedance mass M [kg]', 'kg', 0.0, None,
+              low_open=True),
+    ParamSpec('impedance.damping', float, 2.1, 'Target impedance damping C [N s/m]', 'N s/m',
+              0.0, None),
+    ParamSpec('impedance.stiffness', float, 16.0, 'Target impedance stiffness K [N/m]', 'N/m',
+              0.0, None),
+    ParamSpec('impedance.bandwidth', float, 15.0,
+              'Band (0, omega_0] where the impedance must hold, omega_0 [rad/s]', 'rad/s', 0.0,
+              None, low_open=True),
+    ParamSpec('vibration.alpha', float, 50.0,
+              'Vibration-pole factor alpha_v: poles -alpha_v zeta_i omega_i +/- j omega_i [-]',
+              '', 0.0, None, low_open=True),
+    ParamSpec('vibration.poles', list, [],
+              'Explicit vibration poles [rad/s]: flat list re_1, im_1, ..., re_n, im_n, one '
+              'pair per design mode, conjugates implied (im = 0 gives a double real pole); '
+              'empty: use vibration.alpha', 'rad/s'),
+    ParamSpec('reaching.k', float, 0.2, 'Reaching-law switching gain k [m/s^2]', 'm/s^2', 0.0,
+              None),
+    ParamSpec('reaching.alpha', float, 1000.0, 'Reaching-law proportional gain alpha [1/s]',
+              '1/s', 0.0, None),
+    ParamSpec('reaching.beta', float, 500.0, 'Reaching-law integral gain beta [1/s^2]',
+              '1/s^2', 0.0, None),
+    ParamSpec('reaching.boundary_layer', float, 0.01,
+              'Boundary layer phi of sat(s/phi) [m/s]; k/phi adds to alpha in the layer',
+              'm/s', 0.0, None, low_open=True),
+    ParamSpec('design.modes', int, 2,
+              f'Flexible modes in the design model, 0 (rigid) to {MAX_MODES}', '', 0, MAX_MODES),
+    ParamSpec('control.period', float, 0.001, 'Control period T_c [s]', 's', 0.0, 1.0,
+              low_open=True),
+    ParamSpec('validation.contact_stiffness', list, [100.0, 1000.0],
+              'Wall stiffnesses k_e the sampled contact loop is checked against [N/m]', 'N/m',
+              0.0, None),
+    ParamSpec('validation.strict', bool, True,
+              'Refuse a design whose contact loop is unstable (else only warn)'),
+)
+
+_SPEC_BY_NAME = {spec.name: spec for spec in CONTROLLER_SPECS}
+
+
+class DesignError(ValueError):
+    """A controller setting or a sliding-surface design is refused; the message says why."""
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """Validated controller settings (see ``CONTROLLER_SPECS`` for units and rules).
+
+    Attributes
+    ----------
+    mass, damping, stiffness : float
+        Target impedance M [kg], C [N s/m], K [N/m].
+    bandwidth : float
+        omega_0 [rad/s].
+    vibration_alpha : float
+        alpha_v [-].
+    vibration_poles : tuple of float
+        Flat (re, im) pairs [rad/s], empty to use ``vibration_alpha``.
+    reaching_k, reaching_alpha, reaching_beta : float
+        k [m/s^2], alpha [1/s], beta [1/s^2].
+    boundary_layer : float
+        phi [m/s].
+    design_modes : int
+        n_design.
+    control_period : float
+        T_c [s].
+    contact_stiffness : tuple of float
+        Wall stiffnesses checked [N/m].
+    strict : bool
+        Contact instability refuses the design when True.
+    """
+
+    mass: float = 0.06
+    damping: float = 2.1
+    stiffness: float = 16.0
+    bandwidth: float = 15.0
+    vibration_alpha: float = 50.0
+    vibration_poles: tuple = ()
+    reaching_k: float = 0.2
+    reaching_alpha: float = 1000.0
+    reaching_beta: float = 500.0
+    boundary_layer: float = 0.01
+    design_modes: int = 2
+    control_period: float = 0.001
+    contact_stiffness: tuple = (100.0, 1000.0)
+    strict: bool = True
+
+    def replace(self, **changes):
+        """Return a copy with some fields changed (validated again)."""
+        values = self.as_values()
+        for key, value in changes.items():
+            values[_FIELD_TO_NAME[key]] = value
+        return settings_from_values(values)
+
+    def as_values(self):
+        """Return the settings as a dict keyed by ROS parameter name."""
+        values = {name: getattr(self, key) for key, name in _FIELD_TO_NAME.items()}
+        values['vibration.poles'] = list(self.vibration_poles)
+        values['validation.contact_stiffness'] = list(self.contact_stiffness)
+        return values
+
+
+_FIELD_TO_NAME = {
+    'mass': 'impedance.mass', 'damping': 'impedance.damping',
+    'stiffness': 'impedance.stiffness', 'bandwidth': 'impedance.bandwidth',
+    'vibration_alpha': 'vibration.alpha', 'vibration_poles': 'vibration.poles',
+    'reaching_k': 'reaching.k', 'reaching_alpha': 'reaching.alpha',
+    'reaching_beta': 'reaching.beta', 'boundary_layer': 'reaching.boundary_layer',
+    'design_modes': 'design.modes', 'control_period': 'control.period',
+    'contact_stiffness': 'validation.contact_stiffness', 'strict': 'validation.strict',
+}
+
+
+def settings_from_values(values):
+    """Build :class:`ControllerSettings` from a dict keyed by parameter name.
+
+    Missing controller parameters take their defaults; keys that are not controller
+    parameters (``beam.*`` for example) are ignored.
+
+    Raises
+    ------
+    DesignError
+        Naming the parameter, the value and the rule it breaks.
+    """
+    if not isinstance(values, dict):
+        raise TypeError(f'values must be a dict of parameter name -> value, found '
+                        f'{type(values).__name__}')
+    checked = {}
+    for spec in CONTROLLER_SPECS:
+        value = values.get(spec.name, spec.default)
+        if spec.kind is float and isinstance(value, (np.floating, np.integer)):
+            value = float(value)
+        if spec.kind is int and isinstance(value, np.integer):
+            value = int(value)
+        try:
+            checked[spec.name] = validate_value(spec, value)
+        except ParameterError as error:
+            raise DesignError(str(error)) from None
+    n_design = checked['design.modes']
+    poles = checked['vibration.poles']
+    if poles and len(poles) != 2 * n_design:
+        raise DesignError(f'vibration.poles = {poles!r} refused: expected {2 * n_design} '
+                          f'numbers (one re, im pair per design mode, design.modes = '
+                          f'{n_design}), found {len(poles)}')
+    kwargs = {key: checked[name] for key, name in _FIELD_TO_NAME.items()}
+    kwargs['vibration_poles'] = tuple(poles)
+    kwargs['contact_stiffness'] = tuple(checked['validation.contact_stiffness'])
+    return ControllerSettings(**kwargs)
+
+
+@dataclass(frozen=True)
+class SurfaceDesign:
+    """A sliding surface s = C z designed on the n_design-mode model.
+
+    Attributes
+    ----------
+    C : ndarray, shape (2n+3,)
+        Surface row on z = [eta, e, e', q_1, q_1', ...]; s has the unit of e' [m/s].
+    CB : float
+        C B [m], the input gain of s' (u in rad/s^2).
+    A, B, B_f, B_d : ndarray
+        Design-model matrices of ``z' = A z + B u + B_f f + B_d x_d''``.
+    requested_poles, sliding_poles : ndarray of complex
+        Requested and obtained eigenvalues of A11 - A12 F [rad/s].
+    F : ndarray, shape (2n+2,)
+        Gain of the reduced system.
+    T : ndarray, shape (2n+3, 2n+3)
+        Orthogonal transform with T B = [0; CB].
+    settings : ControllerSettings
+    model : ModalModel
+        The design model (n_design modes).
+    """
+
+    C: np.ndarray
+    CB: float
+    A: np.ndarray
+    B: np.ndarray
+    B_f: np.ndarray
+    B_d: np.ndarray
+    requested_poles: np.ndarray
+    sliding_poles: np.ndarray
+    F: np.ndarray
+    T: np.ndarray
+    settings: ControllerSettings
+    model: ModalModel
+
+    @property
+    def n_design(self):
+        """Number of design modes."""
+        return self.model.n_modes
+
+    def linear_gains(self):
+        """Gains of the law in its linear region, u = G z + g_f f + g_d x_d'' + g_s sigma.
+
+        Returns
+        -------
+        dict
+            ``G`` (row on z), ``g_f`` [rad/(s^2 N)], ``g_d`` [rad/m], ``g_sigma``
+            [rad/(s m)] with sigma the integral of s.
+        """
+        st = self.settings
+        alpha_eff = st.reaching_alpha + st.reaching_k / st.boundary_layer
+        return {
+            'G': -(self.C @ self.A + alpha_eff * self.C) / self.CB,
+            'g_f': -float(self.C @ self.B_f) / self.CB,
+            'g_d': -float(self.C @ self.B_d) / self.CB,
+            'g_sigma': -st.reaching_beta / self.CB,
+        }
+
+
+@dataclass(frozen=True)
+class ClosedLoopResult:
+    """Linearised closed loop with the full plant for one wall stiffness.
+
+    Attributes
+    ----------
+    contact_stiffness : float
+        k_e [N/m], 0 for free motion.
+    continuous_eigenvalues : ndarray of complex
+        [rad/s].
+    continuous_max_real : float
+        [1/s].
+    sampled_eigenvalues : ndarray of complex
+        Eigenvalues of the one-period transition matrix [-].
+    sampled_spectral_radius : float
+        [-].
+    dominant_sampled_eigenvalue : complex
+        The sampled eigenvalue of largest modulus [-].
+    stable : bool
+        ``sampled_spectral_radius < 1`` (the loop that runs is the sampled one).
+    """
+
+    contact_stiffness: float
+    continuous_eigenvalues: np.ndarray
+    continuous_max_real: float
+    sampled_eigenvalues: np.ndarray
+    sampled_spectral_radius: float
+    dominant_sampled_eigenvalue: complex
+    stable: bool
+
+
+@dataclass(frozen=True)
+class DesignAnalysis:
+    """Analysis of a design against a full plant.
+
+    Attributes
+    ----------
+    C, CB, requested_poles, sliding_poles
+        As in :class:`SurfaceDesign`.
+    closed_loop : tuple of ClosedLoopResult
+        Free motion first, then each contact stiffness.
+    impedance_error_max : float
+        max over (0, omega_0] of |G(jw) - G_t(jw)| / |G_t(jw)| [-], with G the realised
+        continuous free-motion transfer function f -> e and G_t = -1/(M s^2 + C s + K).
+    impedance_error_frequency : float
+        Frequency of that maximum [rad/s].
+    control_period : float
+        [s].
+    n_plant, n_design : int
+    """
+
+    C: np.ndarray
+    CB: float
+    requested_poles: np.ndarray
+    sliding_poles: np.ndarray
+    closed_loop: tuple
+    impedance_error_max: float
+    impedance_error_frequency: float
+    control_period: float
+    n_plant: int
+    n_design: int
+    settings: ControllerSettings = field(repr=False, default=None)
+
+    @property
+    def free(self):
+        """The free-motion closed loop (k_e = 0)."""
+        return self.closed_loop[0]
+
+
+# --------------------------------------------------------------------------------------------
+# Design model and pole placement
+
+
+def design_model_matrices(model, stiffness):
+    """Matrices of the design model in z = [eta, e, e', q_1, q_1', ..., q_n, q_n'].
+
+    ``z' = A z + B u + B_f f + B_d x_d''`` with ``eta' = K e + f``, ``e'' = x'' - x_d''`` and
+    x'', q'' from MODEL.md section 4.
+
+    Parameters
+    ----------
+    model : ModalModel
+        Design model (n modes).
+    stiffness : float
+        Target stiffness K [N/m].
+
+    Returns
+    -------
+    A, B, B_f, B_d : ndarray
+        Shapes (2n+3, 2n+3) and (2n+3,) three times.
+    """
+    if not isinstance(model, ModalModel):
+        raise TypeError(f'model must be a ModalModel, found {type(model).__name__}')
+    n = model.n_modes
+    size = 2 * n + 3
+    A = np.zeros((size, size))
+    B = np.zeros(size)
+    B_f = np.zeros(size)
+    B_d = np.zeros(size)
+    A[0, 1] = stiffness
+    B_f[0] = 1.0
+    A[1, 2] = 1.0
+    B[2] = model.k_t
+    B_f[2] = -model.a
+    B_d[2] = -1.0
+    for i in range(n):
+        qi, vi = 3 + 2 * i, 4 + 2 * i
+        w2 = model.omega[i] ** 2
+        c = 2.0 * model.zeta[i] * model.omega[i]
+        A[2, qi] = -model.phi_tip[i] * w2
+        A[2, vi] = -model.phi_tip[i] * c
+        A[qi, vi] = 1.0
+        A[vi, qi] = -w2
+        A[vi, vi] = -c
+        B[vi] = -model.b[i]
+        B_f[vi] = -model.phi_tip[i]
+    return A, B, B_f, B_d
+
+
+def requested_sliding_poles(model, settings):
+    """The 2n+2 eigenvalues to assign (MODEL.md section 6) [rad/s].
+
+    Roots of M s^2 + C s + K (a double root when C^2 = 4 M K), then per design mode either
+    ``-alpha_v zeta_i omega_i +/- j omega_i`` or the explicit ``vibration.poles`` pair.
+    """
+    st = settings
+    disc = st.damping ** 2 - 4.0 * st.mass * st.stiffness
+    centre = -st.damping / (2.0 * st.mass)
+    if disc >= 0.0:
+        root = math.sqrt(disc) / (2.0 * st.mass)
+        poles = [centre - root, centre + root]
+    else:
+        root = math.sqrt(-disc) / (2.0 * st.mass)
+        poles = [complex(centre, root), complex(centre, -root)]
+    n = model.n_modes
+    if st.vibration_poles:
+        if len(st.vibration_poles) != 2 * n:
+            raise DesignError(f'vibration.poles: expected {2 * n} numbers for {n} design '
+                              f'modes, found {len(st.vibration_poles)}')
+        for i in range(n):
+            re, im = st.vibration_poles[2 * i], st.vibration_poles[2 * i + 1]
+            poles += [complex(re, abs(im)), complex(re, -abs(im))]
+    else:
+        for i in range(n):
+            re = -st.vibration_alpha * model.zeta[i] * model.omega[i]
+            poles += [complex(re, model.omega[i]), complex(re, -model.omega[i])]
+    return np.array(poles, dtype=complex)
+
+
+def _check_pole_set(poles, order):
+    poles = np.asarray(poles, dtype=complex).ravel()
+    if poles.size != order:
+        raise DesignError(f'cannot place {poles.size} poles: the reduced system has order '
+                          f'{order}, expected {order} poles')
+    if not np.all(np.isfinite(poles)):
+        raise DesignError(f'cannot place non-finite poles {poles}')
+    scale = max(1.0, float(np.max(np.abs(poles)))) if poles.size else 1.0
+    unmatched = list(range(poles.size))
+    fixed = []
+    while unmatched:
+        i = unmatched.pop(0)
+        p = poles[i]
+        if abs(p.imag) <= 1e-12 * scale:
+            fixed.append(complex(p.real, 0.0))
+            continue
+        partners = [j for j in unmatched if abs(poles[j] - np.conj(p)) <= 1e-10 * scale]
+        if not partners:
+            raise DesignError(f'cannot place pole {p:.6g}: complex pole without its conjugate '
+                              f'{np.conj(p):.6g} in the requested set')
+        unmatched.remove(partners[0])
+        fixed += [complex(p.real, abs(p.imag)), complex(p.real, -abs(p.imag))]
+    return np.array(fixed, dtype=complex)
+
+
+def _match_error(requested, obtained):
+    """Per-pole relative error after an optimal one-to-one matching."""
+    if requested.size == 0:
+        return np.zeros(0), obtained
+    cost = np.abs(requested[:, None] - obtained[None, :])
+    rows, cols = linear_sum_assignment(cost)
+    ordered = obtained[cols[np.argsort(rows)]]
+    error = np.abs(ordered - requested) / np.maximum(np.abs(requested), 1.0)
+    return error, ordered
+
+
+def place_single_input(A, b, poles):
+    """Single-input pole placement that accepts repeated poles.
+
+    Finds F with eig(A - b F) = poles. The pair (A, b) is brought to controller-Hessenberg
+    form by orthogonal transformations (``V^T b = beta e_1``, ``H = V^T A V`` upper Hessenberg),
+    where the controllability matrix is triangular and Ackermann's formula reduces to
+    ``F_h = e_r^T p(H) / (beta h_21 h_32 ... h_r,r-1)``; ``e_r^T p(H)`` is built as a row vector
+    with one real factor (H - lambda I) or quadratic factor (H^2 - 2 Re(lambda) H + |lambda|^2 I)
+    at a time, never forming p's coefficients. Eigenvalues of an uncontrollable part (a zero
+    subdiagonal) are kept and must be in the requested set.
+
+    Parameters
+    ----------
+    A : array_like, shape (m, m)
+    b : array_like, shape (m,) or (m, 1)
+    poles : array_like of complex, shape (m,)
+        Closed under conjugation; repeated values allowed [rad/s].
+
+    Returns
+    -------
+    F : ndarray, shape (m,)
+    obtained : ndarray of complex, shape (m,)
+        eig(A - b F), matched in order to ``poles``.
+
+    Raises
+    ------
+    DesignError
+        Wrong count, non-conjugate complex pole, an uncontrollable eigenvalue that is not
+        requested, or obtained eigenvalues off by more than ``POLE_RELATIVE_TOLERANCE``.
+    """
+    A = np.asarray(A, dtype=float)
+    if A.ndim != 2 or A.shape[0] != A.shape[1]:
+        raise ValueError(f'A must be a square matrix, found shape {A.shape}')
+    m = A.shape[0]
+    b = np.asarray(b, dtype=float).reshape(-1)
+    if b.shape != (m,):
+        raise ValueError(f'b must have shape ({m},), found {b.shape}')
+    poles = _check_pole_set(poles, m)
+    if m == 0:
+        return np.zeros(0), np.zeros(0, dtype=complex)
+    norm_b = float(np.linalg.norm(b))
+    scale = max(float(np.linalg.norm(A, 1)), 1e-300)
+    # Orthogonal P with P b = beta e_1, then Hessenberg reduction fixing e_1.
+    q_b, r_b = np.linalg.qr(b.reshape(-1, 1), mode='complete')
+    beta = float(r_b[0, 0])
+    H1 = q_b.T @ A @ q_b
+    H, Q = hessenberg(H1, calc_q=True)
+    V = q_b @ Q
+    # Controllable dimension: first negligible subdiagonal (or b itself negligible).
+    if norm_b <= CONTROLLABILITY_TOLERANCE * max(scale, 1.0):
+        r = 0
+    else:
+        r = m
+        for j in range(m - 1):
+            if abs(H[j + 1, j]) <= CONTROLLABILITY_TOLERANCE * scale:
+                r = j + 1
+                break
+    remaining = list(poles)
+    if r < m:
+        fixed = np.linalg.eigvals(H[r:, r:])
+        pscale = max(1.0, float(np.max(np.abs(poles))))
+        for lam in fixed:
+            dist = [abs(p - lam) for p in remaining]
+            k = int(np.argmin(dist)) if dist else -1
+            if k < 0 or dist[k] > 1e-6 * max(pscale, abs(lam)):
+                raise DesignError(f'cannot place the requested poles: eigenvalue {lam:.6g} of '
+                                  f'the design model is uncontrollable from u (controllable '
+                                  f'order {r} of {m}) and is not among the requested poles')
+            remaining.pop(k)
+    remaining = _check_pole_set(np.array(remaining, dtype=complex), r)
+    F_h = np.zeros(m)
+    if r > 0:
+        Hc = H[:r, :r]
+        row = np.zeros(r)
+        row[-1] = 1.0
+        i = 0
+        while i < remaining.size:
+            p = remaining[i]
+            if p.imag == 0.0:
+                row = row @ Hc - p.real * row
+                i += 1
+            else:
+                first = row @ Hc
+                row = first @ Hc - 2.0 * p.real * first + abs(p) ** 2 * row
+                i += 2
+        denominator = beta * float(np.prod(np.diag(Hc, -1)))
+        F_h[:r] = row / denominator
+    F = F_h @ V.T
+    obtained = np.linalg.eigvals(A - np.outer(b, F))
+    error, ordered = _match_error(poles, obtained)
+    if error.size and float(np.max(error)) > POLE_RELATIVE_TOLERANCE:
+        k = int(np.argmax(error))
+        raise DesignError(f'pole placement inaccurate: requested {poles[k]:.6g}, obtained '
+                          f'{ordered[k]:.6g} (relative error {error[k]:.3g} > '
+                          f'{POLE_RELATIVE_TOLERANCE:g}); the pair is nearly uncontrollable')
+    return F, ordered
+
+
+def surface_input_gain(C, B):
+    """C B, refused when it is (near) zero.
+
+    Parameters
+    ----------
+    C, B : array_like, shape (m,)
+
+    Returns
+    -------
+    float
+        C B.
+
+    Raises
+    ------
+    DesignError
+        When |C B| <= CB_RELATIVE_TOLERANCE |C| |B|, naming the value.
+    """
+    C = np.asarray(C, dtype=float).reshape(-1)
+    B = np.asarray(B, dtype=float).reshape(-1)
+    if C.shape != B.shape:
+        raise ValueError(f'C and B must have the same shape, found {C.shape} and {B.shape}')
+    cb = float(C @ B)
+    bound = CB_RELATIVE_TOLERANCE * float(np.linalg.norm(C) * np.linalg.norm(B))
+    if not abs(cb) > bound:
+        raise DesignError(f'C B = {cb:.6g} is (near) zero (|C B| <= {bound:.3g} = '
+                          f'{CB_RELATIVE_TOLERANCE:g} |C| |B|): the surface does not see the '
+                          f'input, u = -(C B)^-1 [...] is undefined')
+    return cb
+
+
+def design_surface(beam, settings):
+    """Design the sliding surface on the n_design-mode model (MODEL.md section 6).
+
+    Parameters
+    ----------
+    beam : BeamParameters
+    settings : ControllerSettings
+
+    Returns
+    -------
+    SurfaceDesign
+
+    Raises
+    ------
+    DesignError
+        Unplaceable pole set or C B near zero.
+    """
+    if not isinstance(beam, BeamParameters):
+        raise TypeError(f'beam must be a BeamParameters, found {type(beam).__name__}')
+    if not isinstance(settings, ControllerSettings):
+        raise TypeError(f'settings must be a ControllerSettings, found '
+                        f'{type(settings).__name__}')
+    model = ModalModel(beam, settings.design_modes)
+    A, B, B_f, B_d = design_model_matrices(model, settings.stiffness)
+    size = B.size
+    Q, R = np.linalg.qr(B.reshape(-1, 1), mode='complete')
+    if R[0, 0] < 0.0:
+        Q[:, 0] = -Q[:, 0]
+    # T = Q^T with its first row (along B) moved last: T B = [0, ..., 0, |B|].
+    T = np.vstack([Q[:, 1:].T, Q[:, :1].T])
+    A_bar = T @ A @ T.T
+    A11 = A_bar[:size - 1, :size - 1]
+    A12 = A_bar[:size - 1, size - 1]
+    requested = requested_sliding_poles(model, settings)
+    F, obtained = place_single_input(A11, A12, requested)
+    C = np.concatenate([F, [1.0]]) @ T
+    cb = surface_input_gain(C, B)
+    return SurfaceDesign(C=C, CB=cb, A=A, B=B, B_f=B_f, B_d=B_d,
+                         requested_poles=requested, sliding_poles=obtained, F=F, T=T,
+                         settings=settings, model=model)
+
+
+# --------------------------------------------------------------------------------------------
+# Closed loop with the full plant
+
+
+def _plant_matrices(plant_model):
+    """Full plant in p = [theta, theta', q_1, q_1', ..., q_N, q_N'].
+
+    Returns Ap, Bp (input u), Bfp (tip force f), Cx (x = Cx p), Cv (x' = Cv p).
+    """
+    N = plant_model.n_modes
+    size = 2 * N + 2
+    Ap = np.zeros((size, size))
+    Bp = np.zeros(size)
+    Bfp = np.zeros(size)
+    Cx = np.zeros(size)
+    Cv = np.zeros(size)
+    Ap[0, 1] = 1.0
+    Bp[1] = 1.0
+    Cx[0] = Cv[1] = plant_model.beam.length
+    for i in range(N):
+        qi, vi = 2 + 2 * i, 3 + 2 * i
+        Ap[qi, vi] = 1.0
+        Ap[vi, qi] = -plant_model.omega[i] ** 2
+        Ap[vi, vi] = -2.0 * plant_model.zeta[i] * plant_model.omega[i]
+        Bp[vi] = -plant_model.b[i]
+        Bfp[vi] = -plant_model.phi_tip[i]
+        Cx[qi] = plant_model.phi_tip[i]
+        Cv[vi] = plant_model.phi_tip[i]
+    return Ap, Bp, Bfp, Cx, Cv
+
+
+def closed_loop_matrices(design, plant_model, contact_stiffness=0.0):
+    """Linearised continuous closed loop of the law (sat in its linear region) and plant.
+
+    State w = [p, eta, sigma] with p = [theta, theta', q_1, q_1', ..., q_N, q_N'] the full
+    plant state, eta the impedance integral and sigma the integral of s; x_d = 0 and the wall
+    at x = 0 (offsets do not change the eigenvalues). The wall force is
+    f = k_e x + f_ext, measured and fed forward by the law.
+
+    Returns
+    -------
+    dict
+        ``A`` (w' = A w + B_ext f_ext), ``B_ext``, ``C_e`` (e = C_e w), and the pieces
+        ``Ap, Bp, Bfp, Cx, Cv, Pz, ez`` (z = Pz p + ez eta), ``gains``.
+    """
+    if not isinstance(plant_model, ModalModel):
+        raise TypeError(f'plant_model must be a ModalModel, found '
+                        f'{type(plant_model).__name__}')
+    n = design.n_design
+    if plant_model.n_modes < n:
+        raise ValueError(f'the plant must have at least design.modes = {n} modes, found '
+                         f'{plant_model.n_modes}')
+    k_e = float(contact_stiffness)
+    st = design.settings
+    Ap, Bp, Bfp, Cx, Cv = _plant_matrices(plant_model)
+    np_ = Ap.shape[0]
+    nz = design.C.size
+    Pz = np.zeros((nz, np_))
+    Pz[1] = Cx
+    Pz[2] = Cv
+    for i in range(n):
+        Pz[3 + 2 * i, 2 + 2 * i] = 1.0
+        Pz[4 + 2 * i, 3 + 2 * i] = 1.0
+    ez = np.zeros(nz)
+    ez[0] = 1.0
+    g = design.linear_gains()
+    # u = Gu_p p + gu_eta eta + gu_sigma sigma + gu_f f_ext
+    Gu_p = g['G'] @ Pz + g['g_f'] * k_e * Cx
+    gu_eta = float(g['G'] @ ez)
+    gu_f = g['g_f']
+    size = np_ + 2
+    A = np.zeros((size, size))
+    B_ext = np.zeros(size)
+    # plant
+    A[:np_, :np_] = Ap + np.outer(Bfp, k_e * Cx) + np.outer(Bp, Gu_p)
+    A[:np_, np_] = Bp * gu_eta
+    A[:np_, np_ + 1] = Bp * g['g_sigma']
+    B_ext[:np_] = Bfp + Bp * gu_f
+    # eta' = K e + f
+    A[np_, :np_] = (st.stiffness + k_e) * Cx
+    B_ext[np_] = 1.0
+    # sigma' = s = C z
+    A[np_ + 1, :np_] = design.C @ Pz
+    A[np_ + 1, np_] = float(design.C @ ez)
+    C_e = np.zeros(size)
+    C_e[:np_] = Cx
+    return {'A': A, 'B_ext': B_ext, 'C_e': C_e, 'Ap': Ap, 'Bp': Bp, 'Bfp': Bfp, 'Cx': Cx,
+            'Cv': Cv, 'Pz': Pz, 'ez': ez, 'gains': g}
+
+
+def sampled_closed_loop(design, plant_model, contact_stiffness=0.0, period=None):
+    """One-period transition matrix of the sampled loop, w_{k+1} = Phi w_k.
+
+    Zero-order hold of u over the period, exact integration of the plant (in contact the
+    wall spring acts continuously inside the period), controller states advanced with
+    forward Euler: eta_{k+1} = eta_k + T (K e_k + f_k), sigma_{k+1} = sigma_k + T s_k (the
+    convention of :class:`flexlink_impedance_controller.law.SlidingModeLaw`).
+
+    Parameters
+    ----------
+    period : float, optional
+        T [s]; default ``design.settings.control_period``.
+
+    Returns
+    -------
+    ndarray, shape (2N+4, 2N+4)
+        Phi on w = [p, eta, sigma].
+    """
+    T = design.settings.control_period if period is None else float(period)
+    if not (math.isfinite(T) and T > 0.0):
+        raise ValueError(f'period must be a finite number > 0, found {period!r}')
+    k_e = float(contact_stiffness)
+    st = design.settings
+    parts = closed_loop_matrices(design, plant_model, k_e)
+    Ap, Bp, Bfp, Cx = parts['Ap'], parts['Bp'], parts['Bfp'], parts['Cx']
+    Pz, ez, g = parts['Pz'], parts['ez'], parts['gains']
+    np_ = Ap.shape[0]
+    block = np.zeros((np_ + 1, np_ + 1))
+    block[:np_, :np_] = Ap + np.outer(Bfp, k_e * Cx)
+    block[:np_, np_] = Bp
+    E = expm(block * T)
+    Ad, Bd = E[:np_, :np_], E[:np_, np_]
+    Gu_p = g['G'] @ Pz + g['g_f'] * k_e * Cx
+    gu_eta = float(g['G'] @ ez)
+    size = np_ + 2
+    Phi = np.zeros((size, size))
+    Phi[:np_, :np_] = Ad + np.outer(Bd, Gu_p)
+    Phi[:np_, np_] = Bd * gu_eta
+    Phi[:np_, np_ + 1] = Bd * g['g_sigma']
+    Phi[np_, :np_] = T * (st.stiffness + k_e) * Cx
+    Phi[np_, np_] = 1.0
+    Phi[np_ + 1, :np_] = T * (design.C @ Pz)
+    Phi[np_ + 1, np_] = T * float(design.C @ ez)
+    Phi[np_ + 1, np_ + 1] = 1.0
+    return Phi
+
+
+def realised_impedance(design, plant_model, omegas):
+    """Realised continuous free-motion transfer function from tip force f to e.
+
+    Parameters
+    ----------
+    omegas : array_like, shape (m,)
+        Frequencies [rad/s].
+
+    Returns
+    -------
+    realised, target : ndarray of complex, shape (m,)
+        G(jw) and the target -1/(M (jw)^2 + C jw + K) [m/N].
+    """
+    omegas = np.asarray(omegas, dtype=float).reshape(-1)
+    parts = closed_loop_matrices(design, plant_model, 0.0)
+    A, B, Ce = parts['A'], parts['B_ext'], parts['C_e']
+    eye = np.eye(A.shape[0])
+    realised = np.array([Ce @ np.linalg.solve(1j * w * eye - A, B) for w in omegas])
+    st = design.settings
+    s = 1j * omegas
+    target = -1.0 / (st.mass * s ** 2 + st.damping * s + st.stiffness)
+    return realised, target
+
+
+def _closed_loop_result(design, plant_model, k_e):
+    parts = closed_loop_matrices(design, plant_model, k_e)
+    cont = np.linalg.eigvals(parts['A'])
+    disc = np.linalg.eigvals(sampled_closed_loop(design, plant_model, k_e))
+    k = int(np.argmax(np.abs(disc)))
+    rho = float(np.abs(disc[k]))
+    return ClosedLoopResult(contact_stiffness=float(k_e), continuous_eigenvalues=cont,
+                            continuous_max_real=float(np.max(cont.real)),
+                            sampled_eigenvalues=disc, sampled_spectral_radius=rho,
+                            dominant_sampled_eigenvalue=complex(disc[k]), stable=rho < 1.0)
+
+
+def analyze_design(design, plant_model, contact_stiffnesses=(100.0, 1000.0), n_frequencies=400):
+    """Analyse a design against the full plant (continuous and sampled).
+
+    The controller uses only the first n_design modal measurements; the plant keeps all of
+    ``plant_model``'s modes. The sampled loop follows :func:`sampled_closed_loop` (ZOH of u,
+    forward-Euler controller states). ``impedance_error_max`` is taken on the continuous
+    free-motion loop at ``n_frequencies`` log-spaced frequencies in [1e-3 omega_0, omega_0].
+
+    Returns
+    -------
+    DesignAnalysis
+    """
+    if not isinstance(design, SurfaceDesign):
+        raise TypeError(f'design must be a SurfaceDesign, found {type(design).__name__}')
+    stiffnesses = [float(k) for k in np.atleast_1d(np.asarray(contact_stiffnesses, float))]
+    for k in stiffnesses:
+        if not (math.isfinite(k) and k >= 0.0):
+            raise ValueError(f'contact stiffness must be finite and >= 0, found {k!r}')
+    results = [_closed_loop_result(design, plant_model, 0.0)]
+    results += [_closed_loop_result(design, plant_model, k) for k in stiffnesses]
+    omega0 = design.settings.bandwidth
+    omegas = np.geomspace(1e-3 * omega0, omega0, int(n_frequencies))
+    realised, target = realised_impedance(design, plant_model, omegas)
+    error = np.abs(realised - target) / np.abs(target)
+    k = int(np.argmax(error))
+    return DesignAnalysis(C=design.C, CB=design.CB, requested_poles=design.requested_poles,
+                          sliding_poles=design.sliding_poles, closed_loop=tuple(results),
+                          impedance_error_max=float(error[k]),
+                          impedance_error_frequency=float(omegas[k]),
+                          control_period=design.settings.control_period,
+                          n_plant=plant_model.n_modes, n_design=design.n_design,
+                          settings=design.settings)
+
+
+def _pair(value):
+    value = complex(value)
+    return [float(value.real), float(value.imag)]
+
+
+def analysis_to_dict(analysis):
+    """JSON-ready dict of an analysis; complex numbers as [re, im]."""
+    return {
+        'sliding_surface': [float(c) for c in analysis.C],
+        'cb': float(analysis.CB),
+        'requested_poles': [_pair(p) for p in analysis.requested_poles],
+        'sliding_poles': [_pair(p) for p in analysis.sliding_poles],
+        'closed_loop': [{
+            'contact_stiffness': r.contact_stiffness,
+            'continuous_max_real': r.continuous_max_real,
+            'sampled_spectral_radius': r.sampled_spectral_radius,
+            'dominant_sampled_eigenvalue': _pair(r.dominant_sampled_eigenvalue),
+            'stable': bool(r.stable),
+        } for r in analysis.closed_loop],
+        'impedance_error_max': analysis.impedance_error_max,
+        'impedance_error_frequency': analysis.impedance_error_frequency,
+        'control_period': analysis.control_period,
+        'n_plant': analysis.n_plant,
+        'n_design': analysis.n_design,
+    }
+
+
+def _fmt(value):
+    value = complex(value)
+    if value.imag == 0.0:
+        return f'{value.real:.6g}'
+    sign = '+' if value.imag >= 0 else '-'
+    return f'{value.real:.6g} {sign} {abs(value.imag):.6g}j'
+
+
+def format_analysis(analysis):
+    """Readable text of an analysis."""
+    lines = [f"sliding surface on z = [eta, e, e', q_1, q_1', ...] "
+             f'(n_design = {analysis.n_design}, n_plant = {analysis.n_plant}):',
+             '  C = [' + ', '.join(f'{c:.6g}' for c in analysis.C) + ']',
+             f'  C B = {analysis.CB:.6g} m',
+             'sliding eigenvalues (requested -> obtained) [rad/s]:']
+    for req, got in zip(analysis.requested_poles, analysis.sliding_poles):
+        lines.append(f'  {_fmt(req)}  ->  {_fmt(got)}')
+    lines.append(f'closed loop with the full plant, control period '
+                 f'{analysis.control_period:g} s:')
+    for r in analysis.closed_loop:
+        label = 'free motion' if r.contact_stiffness == 0.0 else \
+            f'contact k_e = {r.contact_stiffness:g} N/m'
+        lines.append(f'  {label}: continuous max Re = {r.continuous_max_real:.6g} 1/s, '
+                     f'sampled spectral radius = {r.sampled_spectral_radius:.6f} '
+                     f'(eigenvalue {_fmt(r.dominant_sampled_eigenvalue)}) -> '
+                     + ('stable' if r.stable else 'UNSTABLE'))
+    lines.append(f'impedance error max over (0, omega_0]: {analysis.impedance_error_max:.3e} '
+                 f'at {analysis.impedance_error_frequency:.4g} rad/s')
+    return '\n'.join(lines)
+
+
+def check_design(beam, settings, plant_model):
+    """Design and validate, as the controller node does before accepting settings.
+
+    Returns
+    -------
+    design : SurfaceDesign
+    analysis : DesignAnalysis
+        Checked against ``settings.contact_stiffness``.
+    warnings : list of str
+        Contact instabilities when ``settings.strict`` is False.
+
+    Raises
+    ------
+    DesignError
+        C B near zero, unplaceable poles, unstable sampled free-motion loop, or (strict)
+        an unstable sampled contact loop; the message names the eigenvalue and condition.
+    """
+    design = design_surface(beam, settings)
+    analysis = analyze_design(design, plant_model, settings.contact_stiffness)
+    free = analysis.free
+    T = settings.control_period
+    if not free.stable:
+        raise DesignError(f'sampled free-motion closed loop unstable at control.period = '
+                          f'{T:g} s: spectral radius {free.sampled_spectral_radius:.6f} >= 1 '
+                          f'(eigenvalue {_fmt(free.dominant_sampled_eigenvalue)}); '
+                          f'continuous max Re = {free.continuous_max_real:.6g} 1/s')
+    warnings = []
+    for r in analysis.closed_loop[1:]:
+        if r.stable:
+            continue
+        message = (f'sampled contact closed loop unstable for k_e = {r.contact_stiffness:g} '
+                   f'N/m at control.period = {T:g} s: spectral radius '
+                   f'{r.sampled_spectral_radius:.6f} >= 1 (eigenvalue '
+                   f'{_fmt(r.dominant_sampled_eigenvalue)})')
+        if settings.strict:
+            raise DesignError(message + '; set validation.strict = false to accept')
+        warnings.append(message)
+    return design, analysis, warnings

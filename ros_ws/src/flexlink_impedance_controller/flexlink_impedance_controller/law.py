@@ -1,0 +1,231 @@
+"""Discrete-time sliding-mode impedance law (MODEL.md section 7, no rclpy).
+
+Run once per control period T_c. At step k, from the measurements and the controller states
+eta_k (impedance integral) and sigma_k (integral of s):
+
+    z_k = [eta_k, e_k, e_k', q_1, q_1', ..., q_n, q_n'],  e = x - x_d,  s_k = C z_k
+    u_k = -(C B)^-1 [C (A z_k + B_f f_k) - C_3 x_d'' + k sat(s_k/phi) + alpha s_k
+                     + beta sigma_k]
+
+u_k is held over the period (zero-order hold, applied by the plant). Then the states advance
+with forward Euler, eta_{k+1} = eta_k + T_c (K e_k + f_k), sigma_{k+1} = sigma_k + T_c s_k:
+the same discretisation as :func:`flexlink_impedance_controller.design.sampled_closed_loop`,
+so the analysed sampled loop is the loop that runs.
+"""
+
+import copy
+import math
+import numbers
+
+import numpy as np
+
+from .design import DesignError, SurfaceDesign
+
+__all__ = ['SlidingModeLaw', 'saturation']
+
+
+def saturation(value):
+    """sat(v) = v for |v| <= 1, sign(v) otherwise (MODEL.md eq. 66)."""
+    return max(-1.0, min(1.0, value))
+
+
+def _finite_float(value, name):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f'{name} must be a real number, found {type(value).__name__} '
+                        f'{value!r}')
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f'{name} must be finite, found {value!r}')
+    return value
+
+
+def _modal_vector(value, name, minimum):
+    array = np.asarray(value, dtype=float)
+    if array.ndim != 1:
+        raise ValueError(f'{name} must be 1-D with at least {minimum} entries, found shape '
+                         f'{array.shape}')
+    if array.size < minimum:
+        raise ValueError(f'{name} must have at least design.modes = {minimum} entries, found '
+                         f'{array.size}')
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f'{name} must be finite, found {array!r}')
+    return array
+
+
+class SlidingModeLaw:
+    """Sliding-mode impedance law for one design.
+
+    Parameters
+    ----------
+    design : SurfaceDesign
+        From :func:`flexlink_impedance_controller.design.design_surface`.
+    """
+
+    def __init__(self, design):
+        self._set_design(design)
+        self.reset()
+
+    def _set_design(self, design):
+        if not isinstance(design, SurfaceDesign):
+            raise TypeError(f'design must be a SurfaceDesign, found {type(design).__name__}')
+        self.design = design
+        st = design.settings
+        self._C = np.asarray(design.C, dtype=float)
+        self._CA = self._C @ design.A
+        self._CBf = float(self._C @ design.B_f)
+        self._C3 = float(self._C[2])
+        self._cb = float(design.CB)
+        self._k = st.reaching_k
+        self._alpha = st.reaching_alpha
+        self._beta = st.reaching_beta
+        self._phi = st.boundary_layer
+        self._period = st.control_period
+        self._n = design.n_design
+        self._M, self._D, self._K = st.mass, st.damping, st.stiffness
+
+    @property
+    def period(self):
+        """Control period T_c [s]."""
+        return self._period
+
+    def reset(self):
+        """Zero the controller states (eta, integral of s) and forget the last step."""
+        self._eta = 0.0
+        self._sigma = 0.0
+        self._last_inputs = None
+        self._last = {'s': 0.0, 'impedance_error': 0.0, 'eta': 0.0, 'u': 0.0, 'e': 0.0,
+                      'x_d': 0.0, 'sigma': 0.0}
+
+    def _z(self, eta, x, x_dot, q, q_dot, x_d, x_d_dot, n):
+        z = np.empty(2 * n + 3)
+        z[0] = eta
+        z[1] = x - x_d
+        z[2] = x_dot - x_d_dot
+        z[3::2] = q[:n]
+        z[4::2] = q_dot[:n]
+        return z
+
+    def _command(self, z, s, sigma, force, x_d_ddot):
+        bracket = (float(self._CA @ z) + self._CBf * force - self._C3 * x_d_ddot
+                   + self._k * saturation(s / self._phi) + self._alpha * s
+                   + self._beta * sigma)
+        return -bracket / self._cb
+
+    def _validate(self, x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot):
+        scalars = {name: _finite_float(value, name) for name, value in (
+            ('x', x), ('x_dot', x_dot), ('force', force), ('x_d', x_d), ('x_d_dot', x_d_dot),
+            ('x_d_ddot', x_d_ddot))}
+        q = _modal_vector(q, 'q', self._n)
+        q_dot = _modal_vector(q_dot, 'q_dot', self._n)
+        if q.shape != q_dot.shape:
+            raise ValueError(f'q and q_dot must have the same shape, found {q.shape} and '
+                             f'{q_dot.shape}')
+        return scalars, q, q_dot
+
+    def compute(self, x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot):
+        """Command of this control step and advance of the controller states.
+
+        Parameters
+        ----------
+        x, x_dot : float
+            Tip position [m] and velocity [m/s].
+        q, q_dot : array_like, shape (>= n_design,)
+            Modal coordinates and rates; only the first n_design entries are used.
+        force : float
+            Measured contact force f >= 0 [N].
+        x_d, x_d_dot, x_d_ddot : float
+            Desired tip position [m], velocity [m/s], acceleration [m/s^2].
+
+        Returns
+        -------
+        float
+            Hub acceleration u [rad/s^2], to be held over the period.
+        """
+        sc, q, q_dot = self._validate(x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot)
+        n = self._n
+        z = self._z(self._eta, sc['x'], sc['x_dot'], q, q_dot, sc['x_d'], sc['x_d_dot'], n)
+        s = float(self._C @ z)
+        f = sc['force']
+        u = self._command(z, s, self._sigma, f, sc['x_d_ddot'])
+        if not math.isfinite(u):
+            raise ValueError(f'command u = {u!r} is not finite')
+        d = self.design
+        e_ddot = float(d.A[2] @ z + d.B[2] * u + d.B_f[2] * f) - sc['x_d_ddot']
+        e, e_dot = float(z[1]), float(z[2])
+        self._last = {'s': s, 'impedance_error': self._M * e_ddot + self._D * e_dot
+                      + self._K * e + f, 'eta': self._eta, 'u': u, 'e': e, 'x_d': sc['x_d'],
+                      'sigma': self._sigma}
+        self._last_inputs = dict(sc, q=q.copy(), q_dot=q_dot.copy())
+        self._eta += self._period * (self._K * e + f)
+        self._sigma += self._period * s
+        return u
+
+    def state(self):
+        """Values of the last step.
+
+        Returns
+        -------
+        dict
+            ``s`` [m/s], ``impedance_error`` M e'' + C e' + K e + f [N] with e'' from the
+            design model and the applied u, ``eta`` (the value used in the step) [N s],
+            ``u`` [rad/s^2], ``e`` [m], ``x_d`` [m], ``sigma`` (integral of s used) [m].
+        """
+        return dict(self._last)
+
+    def redesign(self, new_design):
+        """Switch to a new design between steps, bumplessly.
+
+        With m the measurements of the last step, the old law would compute at the next step
+        s_old = C_old z(m, eta) and u_old(m, eta, sigma). The states are re-set so that the new
+        law gives the same values from the same measurements:
+
+            eta'   = (s_old - C_new[1:] z_rest(m)) / C_new[0]
+            sigma' = -(C_new B_new u_old + C_new (A_new z' + B_f f) - C_3 x_d''
+                       + k sat(s_old/phi) + alpha s_old) / beta        (beta > 0)
+
+        Returns
+        -------
+        dict
+            ``eta``, ``sigma`` (new values) and ``bumpless`` (False when there was no previous
+            step, or when beta = 0 so the command cannot be matched; s is still continuous).
+        """
+        if not isinstance(new_design, SurfaceDesign):
+            raise TypeError(f'new_design must be a SurfaceDesign, found '
+                            f'{type(new_design).__name__}')
+        inputs = self._last_inputs
+        if inputs is None:
+            self._set_design(new_design)
+            return {'eta': self._eta, 'sigma': self._sigma, 'bumpless': False}
+        if inputs['q'].size < new_design.n_design:
+            raise ValueError(f'the last measurements have {inputs["q"].size} modes, the new '
+                             f'design needs {new_design.n_design}')
+        n_old = self._n
+        z_old = self._z(self._eta, inputs['x'], inputs['x_dot'], inputs['q'], inputs['q_dot'],
+                        inputs['x_d'], inputs['x_d_dot'], n_old)
+        s_old = float(self._C @ z_old)
+        u_old = self._command(z_old, s_old, self._sigma, inputs['force'], inputs['x_d_ddot'])
+        old = copy.copy(self.__dict__)
+        try:
+            self._set_design(new_design)
+            z_new = self._z(0.0, inputs['x'], inputs['x_dot'], inputs['q'], inputs['q_dot'],
+                            inputs['x_d'], inputs['x_d_dot'], self._n)
+            c_eta = float(self._C[0])
+            if abs(c_eta) <= 1e-12 * float(np.linalg.norm(self._C)):
+                raise DesignError(f'bumpless transfer impossible: the new surface has no eta '
+                                  f'term (C[0] = {c_eta:.3g})')
+            eta = (s_old - float(self._C[1:] @ z_new[1:])) / c_eta
+            z_new[0] = eta
+            bumpless = self._beta > 0.0
+            if bumpless:
+                rest = (float(self._CA @ z_new) + self._CBf * inputs['force']
+                        - self._C3 * inputs['x_d_ddot'] + self._k * saturation(s_old / self._phi)
+                        + self._alpha * s_old)
+                sigma = -(self._cb * u_old + rest) / self._beta
+            else:
+                sigma = self._sigma
+        except Exception:
+            self.__dict__.update(old)
+            raise
+        self._eta = eta
+        self._sigma = sigma
+        return {'eta': eta, 'sigma': sigma, 'bumpless': bumpless}

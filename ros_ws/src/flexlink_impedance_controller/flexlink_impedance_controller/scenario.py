@@ -1,0 +1,661 @@
+"""Scenario files: schema, loader and the free/contact schedule (no rclpy).
+
+A scenario says how one experiment of the paper is run: the plant parameters that differ from
+the defaults, the controller gains and desired tip trajectory of the free phase, how contact
+is detected, and the gains and desired tip position switched in at contact. The ROS scenario
+node and the ROS-free batch engine both drive a run through :class:`ScenarioSchedule`, so
+both switch at the identical plant step.
+
+Schema
+------
+A scenario file is a YAML mapping (see also ``docs/scenarios.md``)::
+
+    name: case_a                  # str, required, not empty
+    description: ...              # str, optional ('')
+    duration: 5.0                 # simulated time [s], float > 0, optional (5.0)
+    plant:                        # optional plant parameter overrides (flexlink_plant
+      wall.position: 0.16         #   PLANT_SPECS names; dotted or nested keys), each
+      wall.stiffness: 100.0       #   value checked by the parameter's own rule
+      wall.damping: 0.0
+      wall.enabled: true
+      initial.tip_position: 0.08
+    free:                         # required
+      gains:                      # optional: any controller parameter (CONTROLLER_SPECS)
+        impedance.mass: 0.06
+        impedance.damping: 2.1
+        impedance.stiffness: 16.0
+        impedance.bandwidth: 15.0
+        vibration.alpha: 50.0
+        reaching.k: 0.2
+        reaching.alpha: 1000.0
+        reaching.beta: 500.0
+      desired:                    # required
+        kind: ramp                # x_d = start + rate t   (start [m], rate [m/s])
+        start: 0.08
+        rate: 0.05
+        # or: {kind: constant, position: 0.1}   x_d = position [m]
+    contact:                      # optional; without it the run never switches
+      detect:                     # required
+        force_threshold: 0.05     # [N], float > 0
+        debounce_steps: 3         # consecutive plant steps with f > threshold, int >= 1
+      gains:                      # optional: impedance.*, vibration.*, reaching.* only
+        impedance.mass: 0.06
+        impedance.damping: 1.8
+        impedance.stiffness: 12.5
+      desired:                    # required; constant only, zero velocity and acceleration
+        kind: constant
+        offset_from_wall: 0.02    # x_d = wall.position + offset [m], offset > 0
+        # or: position: 0.18      # x_d [m], must lie behind the wall (> wall.position)
+
+Unknown keys, wrong types, missing or empty values and impossible numbers are refused with a
+:class:`ScenarioError` naming the file, the dotted key and the rule.
+
+Controller parameter names and rules come from
+``flexlink_impedance_controller.design.CONTROLLER_SPECS`` when that module can be imported;
+otherwise from :data:`FALLBACK_CONTROLLER_SPECS` (the same names; floats > 0, or >= 0 for
+the damping, stiffness and reaching gains; ``design.modes`` int, ``validation.strict`` bool,
+``vibration.poles`` and ``validation.contact_stiffness`` lists of floats).
+"""
+
+from dataclasses import dataclass, field
+import math
+from pathlib import Path
+
+import yaml
+
+from flexlink_msgs_py.params import ParameterError, ParamSpec, validate_value
+from flexlink_plant.params import PLANT_SPECS
+
+__all__ = ['ScenarioError', 'DesiredTrajectory', 'ContactDetection', 'Scenario',
+           'SwitchAction', 'ScenarioSchedule', 'load_scenario', 'scenario_from_dict',
+           'controller_specs', 'FALLBACK_CONTROLLER_SPECS', 'SWITCHABLE_PREFIXES',
+           'DEFAULT_DURATION_S']
+
+#: Default run length [s].
+DEFAULT_DURATION_S = 5.0
+#: Controller parameter families that ``contact.gains`` may switch.
+SWITCHABLE_PREFIXES = ('impedance.', 'vibration.', 'reaching.')
+
+
+def _positive(name, description, unit='', low_open=True):
+    return ParamSpec(name, float, 1.0, description, unit, 0.0, None, low_open=low_open)
+
+
+#: Rules used when ``design.CONTROLLER_SPECS`` is not importable (defaults are placeholders
+#: and are never applied by this module).
+FALLBACK_CONTROLLER_SPECS = (
+    _positive('impedance.mass', 'Target impedance mass M [kg]', 'kg'),
+    _positive('impedance.damping', 'Target impedance damping C [N s/m]', 'N s/m', low_open=False),
+    _positive('impedance.stiffness', 'Target impedance stiffness K [N/m]', 'N/m', low_open=False),
+    _positive('impedance.bandwidth', 'Band omega_0 where the impedance holds [rad/s]',
+              'rad/s'),
+    _positive('vibration.alpha', 'Vibration-pole placement factor alpha_v'),
+    ParamSpec('vibration.poles', list, [], 'Vibration poles (design-specific)'),
+    _positive('reaching.k', 'Reaching-law switching gain k', low_open=False),
+    _positive('reaching.alpha', 'Reaching-law proportional gain alpha [1/s]', '1/s',
+              low_open=False),
+    _positive('reaching.beta', 'Reaching-law integral gain beta [1/s^2]', '1/s^2', low_open=False),
+    _positive('reaching.boundary_layer', 'Boundary layer phi of sat(s/phi)'),
+    ParamSpec('design.modes', int, 2, 'Modes in the design model', '', 0, 10),
+    ParamSpec('control.period', float, 0.001, 'Controller period T_c [s]', 's', 0.0, 1.0,
+              low_open=True),
+    ParamSpec('validation.contact_stiffness', list, [], 'Wall stiffnesses of the contact check '
+              '[N/m]', 'N/m', 0.0, None),
+    ParamSpec('validation.strict', bool, True, 'Refuse designs failing the contact check'),
+)
+
+
+def controller_specs():
+    """Controller parameter specs: ``design.CONTROLLER_SPECS`` if importable, else fallback.
+
+    Returns
+    -------
+    tuple of ParamSpec
+    """
+    try:
+        from flexlink_impedance_controller.design import CONTROLLER_SPECS
+    except ImportError:
+        return FALLBACK_CONTROLLER_SPECS
+    return tuple(CONTROLLER_SPECS)
+
+
+class ScenarioError(ValueError):
+    """A scenario file or mapping breaks the schema; the message names file, key and rule."""
+
+
+@dataclass(frozen=True)
+class DesiredTrajectory:
+    """Desired tip trajectory of one phase.
+
+    Attributes
+    ----------
+    kind : str
+        ``'ramp'`` (x_d = start + rate t) or ``'constant'`` (x_d = position).
+    start_m : float
+        Ramp value at t = 0 [m] (ramp only).
+    rate_m_per_s : float
+        Ramp slope [m/s] (ramp only; 0 for constant).
+    position_m : float
+        Constant position [m] (constant only; for the contact phase already resolved from
+        ``offset_from_wall``).
+    """
+
+    kind: str
+    start_m: float = 0.0
+    rate_m_per_s: float = 0.0
+    position_m: float = 0.0
+
+    def evaluate(self, t_s):
+        """Return ``(x_d [m], x_d_dot [m/s], x_d_ddot [m/s^2])`` at time ``t_s`` [s]."""
+        if self.kind == 'ramp':
+            return self.start_m + self.rate_m_per_s * t_s, self.rate_m_per_s, 0.0
+        return self.position_m, 0.0, 0.0
+
+
+@dataclass(frozen=True)
+class ContactDetection:
+    """Contact detection rule.
+
+    Attributes
+    ----------
+    force_threshold_n : float
+        Contact force above which a step counts as in contact [N].
+    debounce_steps : int
+        Consecutive plant steps above the threshold needed to switch.
+    """
+
+    force_threshold_n: float
+    debounce_steps: int
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario.
+
+    Attributes
+    ----------
+    name, description : str
+    duration_s : float
+        Simulated run length [s].
+    plant_params : dict
+        Plant parameter overrides (dotted name -> validated value).
+    free_gains : dict
+        Controller parameters applied at start.
+    free_desired : DesiredTrajectory
+    contact_detection : ContactDetection or None
+        None when the scenario has no ``contact`` section (never switches).
+    contact_gains : dict
+        Controller parameters switched at contact.
+    contact_desired : DesiredTrajectory or None
+        Constant desired position after contact (resolved against the wall position).
+    contact_offset_from_wall_m : float or None
+        The ``offset_from_wall`` as written, None when ``position`` was given.
+    source : str
+        File name (or a label for mappings).
+    raw_text : str
+        The YAML text as read (for bag metadata); '' for mappings.
+    document : dict
+        The parsed YAML mapping.
+    """
+
+    name: str
+    description: str
+    duration_s: float
+    plant_params: dict
+    free_gains: dict
+    free_desired: DesiredTrajectory
+    contact_detection: ContactDetection = None
+    contact_gains: dict = field(default_factory=dict)
+    contact_desired: DesiredTrajectory = None
+    contact_offset_from_wall_m: float = None
+    source: str = '<mapping>'
+    raw_text: str = ''
+    document: dict = field(default_factory=dict)
+
+    def plant_value(self, name):
+        """A plant parameter: the scenario's override, else the plant default."""
+        if name in self.plant_params:
+            return self.plant_params[name]
+        for spec in PLANT_SPECS:
+            if spec.name == name:
+                return spec.default
+        raise KeyError(f'unknown plant parameter {name!r}')
+
+    @property
+    def wall_position_m(self):
+        """Wall surface position x_wall [m]."""
+        return self.plant_value('wall.position')
+
+    @property
+    def wall_stiffness_n_per_m(self):
+        """Wall stiffness k_e [N/m]."""
+        return self.plant_value('wall.stiffness')
+
+    def contact_value(self, name, default=None):
+        """A controller parameter in force after the switch (contact, else free gains)."""
+        if name in self.contact_gains:
+            return self.contact_gains[name]
+        return self.free_gains.get(name, default)
+
+    def to_metadata(self):
+        """Flat summary for bag and report metadata (plain types only)."""
+        return {
+            'name': self.name, 'description': self.description, 'source': self.source,
+            'duration_s': self.duration_s, 'plant': dict(self.plant_params),
+            'wall.position': self.wall_position_m,
+            'wall.stiffness': self.wall_stiffness_n_per_m,
+            'free.gains': dict(self.free_gains),
+            'free.desired': vars(self.free_desired).copy(),
+            'contact.gains': dict(self.contact_gains),
+            'contact.desired_position_m': (None if self.contact_desired is None
+                                           else self.contact_desired.position_m),
+            'contact.force_threshold_n': (None if self.contact_detection is None
+                                          else self.contact_detection.force_threshold_n),
+            'contact.debounce_steps': (None if self.contact_detection is None
+                                       else self.contact_detection.debounce_steps),
+            'raw_yaml': self.raw_text,
+        }
+
+
+# --- validation helpers ------------------------------------------------------------------------
+
+class _Checker:
+    """Builds error messages that name the source, the dotted key and the rule."""
+
+    def __init__(self, source):
+        self.source = source
+
+    def fail(self, key, rule):
+        raise ScenarioError(f'{self.source}: {key}: {rule}')
+
+    def mapping(self, value, key, allowed, required=()):
+        if value is None:
+            self.fail(key, 'missing value: expected a mapping')
+        if not isinstance(value, dict):
+            self.fail(key, f'must be a mapping, found {type(value).__name__}')
+        for name in value:
+            if not isinstance(name, str):
+                self.fail(f'{key}.{name}', 'keys must be strings')
+            if name not in allowed:
+                self.fail(self.join(key, name),
+                          f'unknown key; allowed: {", ".join(sorted(allowed))}')
+        for name in required:
+            if name not in value:
+                self.fail(self.join(key, name), 'missing required key')
+            if value[name] is None:
+                self.fail(self.join(key, name), 'missing value')
+        return value
+
+    @staticmethod
+    def join(prefix, name):
+        return f'{prefix}.{name}' if prefix else name
+
+    def number(self, value, key, low=None, low_open=False, positive=False):
+        if value is None:
+            self.fail(key, 'missing value: expected a float')
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            self.fail(key, f'must be a float, found {type(value).__name__} {value!r}')
+        value = float(value)
+        if not math.isfinite(value):
+            self.fail(key, f'must be finite, found {value!r}')
+        if positive and value <= 0.0:
+            self.fail(key, f'must be > 0, found {value!r}')
+        if low is not None and (value < low or (low_open and value == low)):
+            self.fail(key, f'must be {">" if low_open else ">="} {low:g}, found {value!r}')
+        return value
+
+    def integer(self, value, key, low):
+        if value is None:
+            self.fail(key, 'missing value: expected an integer')
+        if isinstance(value, bool) or not isinstance(value, int):
+            self.fail(key, f'must be an integer, found {type(value).__name__} {value!r}')
+        if value < low:
+            self.fail(key, f'must be an integer >= {low}, found {value!r}')
+        return value
+
+    def text(self, value, key, allow_empty=True):
+        if value is None:
+            self.fail(key, 'missing value: expected a string')
+        if not isinstance(value, str):
+            self.fail(key, f'must be a string, found {type(value).__name__} {value!r}')
+        if not allow_empty and not value.strip():
+            self.fail(key, 'must not be empty')
+        return value
+
+    def parameters(self, value, key, specs, allowed_prefixes=None):
+        """Validate a mapping of parameter names (dotted or nested) to values."""
+        if value is None:
+            self.fail(key, 'missing value: expected a mapping of parameters')
+        if not isinstance(value, dict):
+            self.fail(key, f'must be a mapping of parameters, found {type(value).__name__}')
+        flat = {}
+        self._flatten(value, '', key, flat)
+        by_name = {spec.name: spec for spec in specs}
+        checked = {}
+        for name, item in flat.items():
+            dotted = f'{key}.{name}'
+            if name not in by_name:
+                self.fail(dotted, 'unknown parameter; known: ' + ', '.join(sorted(by_name)))
+            if allowed_prefixes is not None and not name.startswith(allowed_prefixes):
+                self.fail(dotted, 'cannot be switched at contact; only '
+                          + ', '.join(p + '*' for p in allowed_prefixes))
+            if item is None:
+                self.fail(dotted, f'missing value ({by_name[name].rule()})')
+            try:
+                checked[name] = validate_value(by_name[name], item)
+            except ParameterError as error:
+                self.fail(dotted, str(error))
+        return checked
+
+    def _flatten(self, mapping, prefix, key, flat):
+        for name, item in mapping.items():
+            if not isinstance(name, str):
+                self.fail(f'{key}.{prefix}{name}', 'keys must be strings')
+            dotted = f'{prefix}{name}'
+            if isinstance(item, dict):
+                self._flatten(item, dotted + '.', key, flat)
+            else:
+                if dotted in flat:
+                    self.fail(f'{key}.{dotted}', 'given twice (dotted and nested)')
+                flat[dotted] = item
+
+
+_TOP_KEYS = ('name', 'description', 'duration', 'plant', 'free', 'contact')
+
+
+def _free_desired(check, value, key):
+    check.mapping(value, key, ('kind', 'start', 'rate', 'position'), ('kind',))
+    kind = check.text(value['kind'], f'{key}.kind')
+    if kind == 'ramp':
+        check.mapping(value, key, ('kind', 'start', 'rate'), ('kind', 'start', 'rate'))
+        return DesiredTrajectory('ramp', start_m=check.number(value['start'], f'{key}.start'),
+                                 rate_m_per_s=check.number(value['rate'], f'{key}.rate'))
+    if kind == 'constant':
+        check.mapping(value, key, ('kind', 'position'), ('kind', 'position'))
+        return DesiredTrajectory('constant',
+                                 position_m=check.number(value['position'],
+                                                         f'{key}.position'))
+    check.fail(f'{key}.kind', f"must be 'ramp' or 'constant', found {kind!r}")
+
+
+def _contact_desired(check, value, key, wall_position):
+    check.mapping(value, key, ('kind', 'offset_from_wall', 'position'), ('kind',))
+    kind = check.text(value['kind'], f'{key}.kind')
+    if kind != 'constant':
+        check.fail(f'{key}.kind', "must be 'constant' (the constrained-phase x_d is fixed), "
+                   f'found {kind!r}')
+    has_offset = 'offset_from_wall' in value
+    has_position = 'position' in value
+    if has_offset == has_position:
+        check.fail(f'{key}', 'give exactly one of offset_from_wall or position')
+    if has_offset:
+        offset = check.number(value['offset_from_wall'], f'{key}.offset_from_wall',
+                              positive=True)
+        return DesiredTrajectory('constant', position_m=wall_position + offset), offset
+    position = check.number(value['position'], f'{key}.position')
+    if position <= wall_position:
+        check.fail(f'{key}.position', f'must lie behind the wall surface (> wall.position = '
+                   f'{wall_position:g} m), found {position!r}')
+    return DesiredTrajectory('constant', position_m=position), None
+
+
+def scenario_from_dict(document, source='<mapping>', raw_text=''):
+    """Validate a parsed scenario mapping.
+
+    Parameters
+    ----------
+    document : dict
+        The scenario as parsed from YAML.
+    source : str
+        Name used in error messages (the file name).
+    raw_text : str
+        The YAML text, kept for bag metadata.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``source``, the dotted key and the rule broken.
+    """
+    check = _Checker(source)
+    if document is None:
+        check.fail('<document>', 'empty file: expected a mapping with name and free')
+    check.mapping(document, '', _TOP_KEYS, ('name', 'free'))
+    name = check.text(document['name'], 'name', allow_empty=False)
+    description = check.text(document.get('description', ''), 'description')
+    duration = DEFAULT_DURATION_S
+    if 'duration' in document:
+        duration = check.number(document['duration'], 'duration', positive=True)
+    plant = {}
+    if 'plant' in document:
+        plant = check.parameters(document['plant'], 'plant', PLANT_SPECS)
+    specs = controller_specs()
+
+    free = check.mapping(document['free'], 'free', ('gains', 'desired'), ('desired',))
+    free_gains = {}
+    if 'gains' in free:
+        free_gains = check.parameters(free['gains'], 'free.gains', specs)
+    free_desired = _free_desired(check, free['desired'], 'free.desired')
+
+    wall_position = plant.get('wall.position',
+                              next(s.default for s in PLANT_SPECS if s.name == 'wall.position'))
+    detection, contact_gains, contact_desired, offset = None, {}, None, None
+    if 'contact' in document:
+        contact = check.mapping(document['contact'], 'contact', ('detect', 'gains', 'desired'),
+                                ('detect', 'desired'))
+        detect = check.mapping(contact['detect'], 'contact.detect',
+                               ('force_threshold', 'debounce_steps'),
+                               ('force_threshold', 'debounce_steps'))
+        detection = ContactDetection(
+            check.number(detect['force_threshold'], 'contact.detect.force_threshold',
+                         positive=True),
+            check.integer(detect['debounce_steps'], 'contact.detect.debounce_steps', 1))
+        if 'gains' in contact:
+            contact_gains = check.parameters(contact['gains'], 'contact.gains', specs,
+                                             SWITCHABLE_PREFIXES)
+        contact_desired, offset = _contact_desired(check, contact['desired'],
+                                                   'contact.desired', wall_position)
+    return Scenario(name=name, description=description, duration_s=duration,
+                    plant_params=plant, free_gains=free_gains, free_desired=free_desired,
+                    contact_detection=detection, contact_gains=contact_gains,
+                    contact_desired=contact_desired, contact_offset_from_wall_m=offset,
+                    source=str(source), raw_text=raw_text, document=document)
+
+
+def load_scenario(path):
+    """Read and validate a scenario YAML file.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The scenario file.
+
+    Returns
+    -------
+    Scenario
+        With ``raw_text`` holding the file's text.
+
+    Raises
+    ------
+    ScenarioError
+        When the file cannot be read, is not valid YAML or breaks the schema.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as error:
+        raise ScenarioError(f'{path}: <file>: cannot read scenario file '
+                            f'({error.strerror})') from None
+    try:
+        document = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise ScenarioError(f'{path}: <document>: not valid YAML ({error})') from None
+    return scenario_from_dict(document, source=str(path), raw_text=text)
+
+
+# --- schedule ----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SwitchAction:
+    """One action the schedule asks for at a step.
+
+    Attributes
+    ----------
+    what : str
+        ``'contact_gains'`` (set ``parameters`` on the controller) or ``'contact_desired'``
+        (switch the desired trajectory to the constant ``desired_position_m``).
+    step_index : int
+        Plant step at which the debounce completed.
+    time_ns : int
+        Simulated time of that step [ns].
+    parameters : dict
+        Controller parameters to set (``contact_gains`` only; empty otherwise).
+    desired_position_m : float or None
+        New constant x_d [m] (``contact_desired`` only).
+    reason : str
+        Human-readable cause, for ``scenario_events``.
+    """
+
+    what: str
+    step_index: int
+    time_ns: int
+    parameters: dict = field(default_factory=dict)
+    desired_position_m: float = None
+    reason: str = ''
+
+    @property
+    def time_s(self):
+        """Simulated time of the step [s]."""
+        return self.time_ns * 1e-9
+
+
+class ScenarioSchedule:
+    """Phase logic of a scenario on the plant step grid.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    step_ns : int
+        Plant step [ns], > 0.
+
+    Notes
+    -----
+    Feed every plant step in order to :meth:`update` with the measured contact force of that
+    step. A step counts when ``force > force_threshold``; the switch happens once, at the
+    step where ``debounce_steps`` consecutive counting steps are complete. A repeated step
+    index (a state sent again) is ignored; a skipped index breaks the consecutive run.
+    """
+
+    def __init__(self, scenario, step_ns):
+        if not isinstance(scenario, Scenario):
+            raise TypeError(f'scenario must be a Scenario, found {type(scenario).__name__}')
+        if isinstance(step_ns, bool) or not isinstance(step_ns, int):
+            raise TypeError(f'step_ns must be an integer number of nanoseconds, found '
+                            f'{type(step_ns).__name__}')
+        if step_ns <= 0:
+            raise ValueError(f'step_ns must be > 0, found {step_ns}')
+        self.scenario = scenario
+        self.step_ns = step_ns
+        self.duration_ns = int(round(scenario.duration_s * 1e9))
+        self._phase = 'free'
+        self._consecutive = 0
+        self._last_index = None
+        self.switch_step_index = None
+
+    @property
+    def phase(self):
+        """``'free'`` before the switch, ``'contact'`` after."""
+        return self._phase
+
+    @property
+    def switch_time_s(self):
+        """Simulated time of the switch [s], None before it."""
+        if self.switch_step_index is None:
+            return None
+        return self.switch_step_index * self.step_ns * 1e-9
+
+    def initial_parameters(self):
+        """Parameters to apply before the first step.
+
+        Returns
+        -------
+        (dict, dict)
+            Plant parameter overrides and controller parameters of the free phase.
+        """
+        return dict(self.scenario.plant_params), dict(self.scenario.free_gains)
+
+    def update(self, step_index, force):
+        """Account for one plant step and return the switch actions due at it.
+
+        Parameters
+        ----------
+        step_index : int
+            Plant step index k (time k * step_ns), non-decreasing between calls.
+        force : float
+            Measured contact force at that step [N].
+
+        Returns
+        -------
+        list of SwitchAction
+            Empty except at the one step where contact detection completes.
+        """
+        if isinstance(step_index, bool) or not isinstance(step_index, int):
+            raise TypeError(f'step_index must be an integer, found {type(step_index).__name__}')
+        if self._last_index is not None and step_index < self._last_index:
+            raise ValueError(f'step_index went back from {self._last_index} to {step_index}')
+        if step_index == self._last_index:
+            return []
+        consecutive = self._last_index is not None and step_index == self._last_index + 1
+        self._last_index = step_index
+        detection = self.scenario.contact_detection
+        if self._phase != 'free' or detection is None:
+            return []
+        force = float(force)
+        if force > detection.force_threshold_n:  # NaN never counts
+            self._consecutive = self._consecutive + 1 if consecutive else 1
+        else:
+            self._consecutive = 0
+        if self._consecutive < detection.debounce_steps:
+            return []
+        self._phase = 'contact'
+        self.switch_step_index = step_index
+        time_ns = step_index * self.step_ns
+        reason = (f'contact force above {detection.force_threshold_n:g} N for '
+                  f'{detection.debounce_steps} consecutive steps (f = {force:.6g} N)')
+        actions = []
+        if self.scenario.contact_gains:
+            actions.append(SwitchAction('contact_gains', step_index, time_ns,
+                                        parameters=dict(self.scenario.contact_gains),
+                                        reason=reason))
+        actions.append(SwitchAction('contact_desired', step_index, time_ns,
+                                    desired_position_m=self.scenario.contact_desired.position_m,
+                                    reason=reason))
+        return actions
+
+    def desired(self, t_s):
+        """Desired tip trajectory of the current phase.
+
+        Parameters
+        ----------
+        t_s : float
+            Simulated time [s].
+
+        Returns
+        -------
+        (float, float, float)
+            x_d [m], x_d' [m/s], x_d'' [m/s^2]; constant with zero derivatives after the
+            switch.
+        """
+        if self._phase == 'contact':
+            return self.scenario.contact_desired.evaluate(t_s)
+        return self.scenario.free_desired.evaluate(t_s)
+
+    def finished(self, step_index):
+        """True when step ``step_index`` is at or past the scenario duration.
+
+        The state of that step is the last one of the run; no command is needed for it.
+        """
+        return step_index * self.step_ns >= self.duration_ns

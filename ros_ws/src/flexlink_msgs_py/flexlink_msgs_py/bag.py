@@ -1,0 +1,786 @@
+"""Crash-safe rosbag2 bags of the flexlink topics, written and read with ``rosbags`` (no rclpy).
+
+Layout
+------
+A bag is an ordinary rosbag2 directory (version 9) holding several storage files
+(``<bag>_0.mcap``, ``<bag>_1.mcap``, ... or ``.db3``), all listed in ``metadata.yaml``, so
+``ros2 bag info`` / ``ros2 bag play`` and ``rosbags`` read it as one bag.
+
+Crash safety
+------------
+Messages go into the *open chunk*, a rosbags writer in the hidden sub directory
+``_open_chunk_<i>/``. When the simulated time of the per-step topics crosses the next multiple
+of the split period (default 1 s of simulated time), the open chunk is closed (a complete,
+indexed storage file), moved to ``<bag>_<i>.<ext>`` and ``metadata.yaml`` is rewritten
+(atomically) to list all complete chunks. ``metadata.yaml`` therefore always describes a
+readable bag; a SIGKILL loses at most the open chunk, one split period. :func:`repair_bag`
+salvages what it can of the open chunk (for mcap: every record before the truncation; rosbags
+buffers up to 1 MiB in memory, which is lost) into a complete chunk, keeps the damaged original
+renamed ``*.damaged`` and rewrites ``metadata.yaml``.
+
+Every chunk also carries the bag's custom data (scenario file and contents) in its embedded
+rosbag2 metadata, so ``metadata.yaml`` can be rebuilt even when it is lost.
+"""
+
+import os
+from pathlib import Path
+import re
+import shutil
+import sqlite3
+import struct
+import tempfile
+
+from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
+                                QosReliability, QosTime)
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2.metadata import dump_qos_v9
+from rosbags.serde import SerdeError
+from rosbags.typesys import get_typestore, Stores
+import yaml
+
+from . import contract
+
+__all__ = ['BagWriter', 'open_writer', 'read_bag', 'bag_custom_data', 'bag_info',
+           'format_bag_info', 'repair_bag', 'deserialize', 'iter_raw', 'typestore',
+           'offered_qos_profiles', 'STORAGES', 'BAG_VERSION']
+
+#: rosbag2 metadata version written.
+BAG_VERSION = 9
+#: Storage name -> (rosbags plugin, file suffix).
+STORAGES = {'mcap': (StoragePlugin.MCAP, '.mcap'), 'sqlite3': (StoragePlugin.SQLITE3, '.db3')}
+_SUFFIX_STORAGE = {suffix: name for name, (_, suffix) in STORAGES.items()}
+_OPEN_PREFIX = '_open_chunk_'
+_OPEN_RE = re.compile(r'^_open_chunk_(\d+)$')
+_CHUNK_RE = re.compile(r'_(\d+)\.(mcap|db3)$')
+_METADATA = 'metadata.yaml'
+_TYPESTORE = None
+
+
+def typestore():
+    """The ROS 2 Jazzy typestore of rosbags (created once)."""
+    global _TYPESTORE
+    if _TYPESTORE is None:
+        _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+    return _TYPESTORE
+
+
+def _qos_time(seconds_nsec):
+    return QosTime(*seconds_nsec)
+
+
+def offered_qos_profiles():
+    """Offered QoS of every contract topic as rosbags ``Qos`` (from ``QOS_DESCRIPTION``).
+
+    Durations are ``0 s 0 ns`` (unspecified, the rmw default: infinite deadline, lifespan
+    and lease), liveliness automatic.
+    """
+    desc = contract.QOS_DESCRIPTION
+    zero = _qos_time((0, 0))
+    return [Qos(history=QosHistory[desc['history'].upper()], depth=int(desc['depth']),
+                reliability=QosReliability[desc['reliability'].upper()],
+                durability=QosDurability[desc['durability'].upper()], deadline=zero,
+                lifespan=zero, liveliness=QosLiveliness.AUTOMATIC,
+                liveliness_lease_duration=zero, avoid_ros_namespace_conventions=False)]
+
+
+def _stamp_ns(data):
+    """Simulated time [ns] of a serialized message whose first field is a Time or Header.
+
+    Parameters
+    ----------
+    data : bytes
+        CDR bytes with the 4-byte encapsulation header.
+
+    Returns
+    -------
+    int or None
+        ``sec * 1e9 + nanosec`` [ns], None when the buffer is too short.
+    """
+    if len(data) < 12:
+        return None
+    fmt = '<iI' if data[1] & 1 else '>iI'
+    sec, nanosec = struct.unpack_from(fmt, data, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
+def _dump_yaml(obj):
+    dumper = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
+    return yaml.dump(obj, Dumper=dumper, default_flow_style=False)
+
+
+def _atomic_write(path, text):
+    tmp = path.with_name(path.name + '.tmp')
+    with open(tmp, 'w', encoding='utf8') as out:
+        out.write(text)
+        out.flush()
+        os.fsync(out.fileno())
+    os.replace(tmp, path)
+
+
+def _write_metadata(path, storage, chunks, topics, custom_data):
+    """Write ``metadata.yaml`` of a bag directory.
+
+    Parameters
+    ----------
+    path : Path
+        Bag directory.
+    storage : str
+        ``'mcap'`` or ``'sqlite3'``.
+    chunks : list of dict
+        Complete chunks in order, each with ``path`` (file name), ``start`` [ns], ``end`` [ns],
+        ``count`` and ``topic_counts`` (dict topic -> count).
+    topics : dict
+        Topic name -> (msgtype, rihs01 hash, list of rosbags Qos).
+    custom_data : dict of str
+        Free key-value metadata.
+    """
+    counted = [c for c in chunks if c['count']]
+    start = min((c['start'] for c in counted), default=0)
+    end = max((c['end'] for c in counted), default=0)
+    totals = {name: 0 for name in topics}
+    for chunk in chunks:
+        for name, count in chunk['topic_counts'].items():
+            totals[name] = totals.get(name, 0) + count
+    info = {
+        'version': BAG_VERSION,
+        'storage_identifier': storage,
+        'duration': {'nanoseconds': max(0, end - start)},
+        'starting_time': {'nanoseconds_since_epoch': start},
+        'message_count': sum(c['count'] for c in chunks),
+        'topics_with_message_count': [
+            {'topic_metadata': {'name': name, 'type': msgtype, 'serialization_format': 'cdr',
+                                'offered_qos_profiles': dump_qos_v9(qos),
+                                'type_description_hash': digest},
+             'message_count': totals.get(name, 0)}
+            for name, (msgtype, digest, qos) in topics.items()],
+        'compression_format': '',
+        'compression_mode': '',
+        'relative_file_paths': [c['path'] for c in chunks],
+        'files': [{'path': c['path'], 'starting_time': {'nanoseconds_since_epoch': c['start']},
+                   'duration': {'nanoseconds': max(0, c['end'] - c['start'])},
+                   'message_count': c['count']} for c in chunks],
+        'custom_data': {str(k): str(v) for k, v in custom_data.items()} or None,
+        'ros_distro': 'jazzy',
+    }
+    _atomic_write(Path(path) / _METADATA, _dump_yaml({'rosbag2_bagfile_information': info}))
+
+
+def _contract_topics():
+    store = typestore()
+    return {t.name: (t.msgtype, store.hash_rihs01(t.msgtype), offered_qos_profiles())
+            for t in contract.RECORDED_TOPICS}
+
+
+class BagWriter:
+    """Chunked, crash-safe rosbag2 writer for the contract's recorded topics.
+
+    Parameters
+    ----------
+    path : str or Path
+        Bag directory to create (must not exist, or be empty).
+    storage : str
+        ``'mcap'`` (default) or ``'sqlite3'``.
+    custom_data : dict, optional
+        Metadata stored in ``metadata.yaml`` ``custom_data`` and in every chunk; values are
+        converted to str. The recorder passes ``scenario_file`` and ``scenario_yaml``.
+    split_period_ns : int
+        Simulated time per chunk [ns]; chunks cover ``[k P, (k + 1) P)`` of the per-step
+        topics' header stamps. 0 disables time splitting.
+    split_max_messages : int
+        Also roll over after this many messages in one chunk (0 = no limit).
+
+    Attributes
+    ----------
+    message_count : int
+        Messages written so far (all chunks).
+    newest_stamp_ns : int or None
+        Newest header stamp [ns] of a per-step topic written.
+    """
+
+    def __init__(self, path, storage='mcap', custom_data=None, split_period_ns=1_000_000_000,
+                 split_max_messages=0):
+        if storage not in STORAGES:
+            raise ValueError(f'storage {storage!r} is not one of {sorted(STORAGES)}')
+        if int(split_period_ns) < 0 or int(split_max_messages) < 0:
+            raise ValueError('split_period_ns and split_max_messages must be >= 0, found '
+                             f'{split_period_ns} and {split_max_messages}')
+        self.path = Path(path)
+        if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
+            raise FileExistsError(f'{self.path} exists and is not an empty directory; '
+                                  'a bag is never overwritten')
+        self.path.mkdir(parents=True, exist_ok=True)
+        self.storage = storage
+        self.custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
+        self.split_period_ns = int(split_period_ns)
+        self.split_max_messages = int(split_max_messages)
+        self._topics = _contract_topics()
+        self._per_step = {t.name for t in contract.RECORDED_TOPICS if t.per_step}
+        self._chunks = []
+        self._msgdefs = {}
+        self._index = 0
+        self._writer = None
+        self._connections = {}
+        self._chunk_counts = {}
+        self._chunk_count = 0
+        self._chunk_start = None
+        self._chunk_end = None
+        self._chunk_lo = None
+        self._chunk_hi = None
+        self.message_count = 0
+        self.newest_stamp_ns = None
+        self._closed = False
+        _write_metadata(self.path, self.storage, self._chunks, self._topics, self.custom_data)
+        self._open_chunk()
+
+    @property
+    def chunk_count(self):
+        """Number of complete chunks on disk."""
+        return len(self._chunks)
+
+    def _chunk_name(self, index):
+        return f'{self.path.name}_{index}{STORAGES[self.storage][1]}'
+
+    def _open_chunk(self):
+        plugin = STORAGES[self.storage][0]
+        self._writer = Writer(self.path / f'{_OPEN_PREFIX}{self._index}', version=BAG_VERSION,
+                              storage_plugin=plugin)
+        for key, value in self.custom_data.items():
+            self._writer.set_custom_data(key, value)
+        self._writer.open()
+        store = typestore()
+        self._connections = {}
+        for name, (msgtype, digest, qos) in self._topics.items():
+            if msgtype not in self._msgdefs:
+                self._msgdefs[msgtype] = store.generate_msgdef(msgtype, ros_version=2)[0]
+            self._connections[name] = self._writer.add_connection(
+                name, msgtype, msgdef=self._msgdefs[msgtype], rihs01=digest,
+                serialization_format='cdr', offered_qos_profiles=qos)
+        self._chunk_counts = {name: 0 for name in self._topics}
+        self._chunk_count = 0
+        self._chunk_start = self._chunk_end = None
+        self._chunk_lo = self._chunk_hi = None
+
+    def _close_chunk(self):
+        writer, self._writer = self._writer, None
+        tmpdir = writer.path
+        if self._chunk_count == 0:
+            writer.abort()
+            shutil.rmtree(tmpdir, ignore_errors=True)
+            return
+        writer.close()
+        src = writer.path / f'{tmpdir.name}{STORAGES[self.storage][1]}'
+        name = self._chunk_name(self._index)
+        os.replace(src, self.path / name)
+        (tmpdir / _METADATA).unlink(missing_ok=True)
+        shutil.rmtree(tmpdir, ignore_errors=True)
+        self._chunks.append({'path': name, 'start': self._chunk_start, 'end': self._chunk_end,
+                             'count': self._chunk_count, 'topic_counts': self._chunk_counts})
+        self._index += 1
+        _write_metadata(self.path, self.storage, self._chunks, self._topics, self.custom_data)
+
+    def roll_over(self):
+        """Close the open chunk (complete file, metadata rewritten) and open the next one."""
+        if self._closed:
+            raise RuntimeError(f'bag {self.path} is closed')
+        self._close_chunk()
+        self._open_chunk()
+
+    def write(self, topic_name, t_ns_receive, raw_cdr_bytes):
+        """Write one serialized message.
+
+        Parameters
+        ----------
+        topic_name : str
+            A name of ``contract.RECORDED_TOPICS``.
+        t_ns_receive : int
+            Log (receive) time [ns].
+        raw_cdr_bytes : bytes
+            Serialized message, written untouched.
+
+        Returns
+        -------
+        bool
+            True when a chunk was completed (rolled over) before this message.
+        """
+        if self._closed:
+            raise RuntimeError(f'bag {self.path} is closed')
+        if topic_name not in self._connections:
+            raise KeyError(f'topic {topic_name!r} is not a recorded topic of the contract')
+        rolled = False
+        if topic_name in self._per_step:
+            stamp = _stamp_ns(raw_cdr_bytes)
+            if stamp is not None:
+                rolled = self._maybe_roll(stamp)
+                if self.newest_stamp_ns is None or stamp > self.newest_stamp_ns:
+                    self.newest_stamp_ns = stamp
+        if (not rolled and self.split_max_messages
+                and self._chunk_count >= self.split_max_messages):
+            self.roll_over()
+            rolled = True
+        t_ns = int(t_ns_receive)
+        self._writer.write(self._connections[topic_name], t_ns, raw_cdr_bytes)
+        self._chunk_counts[topic_name] += 1
+        self._chunk_count += 1
+        self.message_count += 1
+        self._chunk_start = t_ns if self._chunk_start is None else min(self._chunk_start, t_ns)
+        self._chunk_end = t_ns if self._chunk_end is None else max(self._chunk_end, t_ns)
+        return rolled
+
+    def _maybe_roll(self, stamp):
+        period = self.split_period_ns
+        if not period:
+            return False
+        rolled = False
+        if self._chunk_hi is not None and self._chunk_count and (
+                stamp >= self._chunk_hi or stamp < self._chunk_lo - period):
+            self.roll_over()
+            rolled = True
+        if self._chunk_hi is None:
+            self._chunk_lo = (stamp // period) * period
+            self._chunk_hi = self._chunk_lo + period
+        return rolled
+
+    def close(self):
+        """Close the open chunk and write the final ``metadata.yaml`` (idempotent)."""
+        if self._closed:
+            return
+        self._close_chunk()
+        self._closed = True
+
+    @property
+    def closed(self):
+        """True after :meth:`close`."""
+        return self._closed
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        self.close()
+        return False
+
+
+def open_writer(path, storage='mcap', custom_data=None, split_period_ns=1_000_000_000,
+                split_max_messages=0):
+    """Create a bag for ``contract.RECORDED_TOPICS``; see :class:`BagWriter`.
+
+    Parameters
+    ----------
+    path : str or Path
+        Bag directory (created).
+    storage : str
+        ``'mcap'`` or ``'sqlite3'``.
+    custom_data : dict, optional
+        For example ``{'scenario_file': ..., 'scenario_yaml': ...}``.
+    split_period_ns : int
+        Simulated time per chunk [ns].
+    split_max_messages : int
+        Message count per chunk, 0 = unlimited.
+
+    Returns
+    -------
+    BagWriter
+    """
+    return BagWriter(path, storage, custom_data, split_period_ns, split_max_messages)
+
+
+# --- reading ------------------------------------------------------------------------------------
+
+def iter_raw(path):
+    """Yield ``(topic, msgtype, t_ns_log, raw_bytes)`` of a bag directory or storage file."""
+    with Reader(Path(path)) as reader:
+        for connection, t_ns, data in reader.messages():
+            yield connection.topic, connection.msgtype, t_ns, bytes(data)
+
+
+def deserialize(raw, msgtype):
+    """Deserialize CDR bytes with the Jazzy typestore, tolerating Fast CDR tail padding.
+
+    Fast CDR (rclpy ``serialize_message`` and Fast DDS) can leave up to 8 bytes after the
+    last field (measured: a JointState with empty ``velocity`` and ``effort``: 212 bytes, 204
+    used); rosbags 0.11.9 ``deserialize_cdr`` refuses more than 3. This function accepts up
+    to 15 trailing bytes.
+
+    Parameters
+    ----------
+    raw : bytes
+        Serialized message with its 4-byte encapsulation header.
+    msgtype : str
+        ROS type name.
+
+    Returns
+    -------
+    object
+        rosbags message object.
+    """
+    store = typestore()
+    try:
+        return store.deserialize_cdr(raw, msgtype)
+    except SerdeError:
+        if len(raw) < 4 or bytes(raw[:2]) not in (b'\x00\x00', b'\x00\x01'):
+            raise
+    msgdef = store.get_msgdef(msgtype)
+    func = msgdef.deserialize_cdr_le if raw[1] else msgdef.deserialize_cdr_be
+    message, pos = func(memoryview(raw)[4:], 0, msgdef.cls, store)
+    if pos + 4 + 15 < len(raw):
+        raise SerdeError(f'CDR message size mismatch for {msgtype!r}: {len(raw)} bytes, '
+                         f'{pos + 4} used')
+    return message
+
+
+def read_bag(path):
+    """Read a whole bag and deserialize it with the Jazzy typestore.
+
+    Parameters
+    ----------
+    path : str or Path
+        Bag directory (or one storage file).
+
+    Returns
+    -------
+    dict
+        Topic name -> list of ``(t_ns_log [ns], message)`` in log-time order; every topic of
+        the bag appears, possibly with an empty list.
+    """
+    result = {}
+    with Reader(Path(path)) as reader:
+        for connection in reader.connections:
+            result.setdefault(connection.topic, [])
+        for connection, t_ns, data in reader.messages():
+            result[connection.topic].append(
+                (t_ns, deserialize(bytes(data), connection.msgtype)))
+    return result
+
+
+def _load_metadata(path):
+    text = (Path(path) / _METADATA).read_text()
+    return yaml.safe_load(text)['rosbag2_bagfile_information']
+
+
+def bag_custom_data(path):
+    """``custom_data`` of a bag directory (dict of str, empty when there is none)."""
+    return dict(_load_metadata(path).get('custom_data') or {})
+
+
+def bag_info(path):
+    """Summary of a bag directory.
+
+    Returns
+    -------
+    dict
+        ``storage``, ``files`` (list of names), ``message_count``, ``start_ns``,
+        ``duration_s`` [s, log time], ``topics`` (name -> dict ``type``, ``count``,
+        ``offered_qos_profiles``) and ``custom_data`` keys.
+    """
+    meta = _load_metadata(path)
+    topics = {}
+    for entry in meta.get('topics_with_message_count', []):
+        topic = entry['topic_metadata']
+        topics[topic['name']] = {'type': topic['type'], 'count': entry['message_count'],
+                                 'offered_qos_profiles': topic.get('offered_qos_profiles')}
+    return {'storage': meta['storage_identifier'], 'files': list(meta['relative_file_paths']),
+            'message_count': meta['message_count'],
+            'start_ns': meta['starting_time']['nanoseconds_since_epoch'],
+            'duration_s': meta['duration']['nanoseconds'] * 1e-9, 'topics': topics,
+            'custom_data': sorted((meta.get('custom_data') or {}).keys())}
+
+
+def format_bag_info(info):
+    """Human-readable text of a :func:`bag_info` dict."""
+    lines = [f'storage:  {info["storage"]}', f'files:    {len(info["files"])}',
+             f'messages: {info["message_count"]}', f'duration: {info["duration_s"]:.3f} s',
+             f'custom:   {", ".join(info["custom_data"]) or "-"}', 'topics:']
+    width = max((len(n) for n in info['topics']), default=0)
+    for name, topic in info['topics'].items():
+        lines.append(f'  {name:<{width}}  {topic["count"]:>8}  {topic["type"]}')
+    return '\n'.join(lines)
+
+
+# --- repair -------------------------------------------------------------------------------------
+
+def _read_str(buf, pos):
+    (n,) = struct.unpack_from('<I', buf, pos)
+    return bytes(buf[pos + 4:pos + 4 + n]).decode(), pos + 4 + n
+
+
+def _mcap_records(buf, channels, out):
+    """Parse mcap records of ``buf`` until the end or a truncation; fill channels and out."""
+    pos = 0
+    end = len(buf)
+    while pos + 9 <= end:
+        opcode = buf[pos]
+        (length,) = struct.unpack_from('<Q', buf, pos + 1)
+        start, stop = pos + 9, pos + 9 + length
+        if stop > end:
+            break
+        body = buf[start:stop]
+        if opcode == 0x04:
+            (cid, _) = struct.unpack_from('<HH', body, 0)
+            topic, _ = _read_str(body, 4)
+            channels[cid] = topic
+        elif opcode == 0x05:
+            cid, _, log_time, _ = struct.unpack_from('<HIQQ', body, 0)
+            if cid in channels:
+                out.append((channels[cid], log_time, bytes(body[22:])))
+        elif opcode == 0x06:
+            compression, cpos = _read_str(body, 28)
+            (size,) = struct.unpack_from('<Q', body, cpos)
+            records = body[cpos + 8:cpos + 8 + size]
+            if compression == 'zstd':
+                try:
+                    from compression import zstd
+                except ImportError:
+                    from backports import zstd
+                records = zstd.decompress(records)
+            elif compression:
+                break
+            _mcap_records(memoryview(records), channels, out)
+        elif opcode == 0x02:
+            break
+        pos = stop
+
+
+def _salvage_mcap(file):
+    data = memoryview(Path(file).read_bytes())
+    out = []
+    if bytes(data[:8]) == b'\x89MCAP0\r\n':
+        _mcap_records(data[8:], {}, out)
+    return out
+
+
+def _salvage_sqlite(file):
+    out = []
+    with tempfile.TemporaryDirectory() as tmp:
+        copy = Path(tmp) / Path(file).name
+        for extra in ('', '-journal', '-wal', '-shm'):
+            src = Path(str(file) + extra)
+            if src.exists():
+                shutil.copy2(src, Path(str(copy) + extra))
+        try:
+            con = sqlite3.connect(copy)
+            try:
+                topics = dict(con.execute('SELECT id, name FROM topics'))
+                for topic_id, t_ns, data in con.execute(
+                        'SELECT topic_id, timestamp, data FROM messages ORDER BY id'):
+                    if topic_id in topics:
+                        out.append((topics[topic_id], int(t_ns), bytes(data)))
+            finally:
+                con.close()
+        except sqlite3.DatabaseError:
+            pass
+    return out
+
+
+def _scan_chunk(file):
+    """Read a complete storage file fully; return its chunk dict and custom data."""
+    counts = {}
+    start = end = None
+    total = 0
+    with Reader(Path(file)) as reader:
+        topics = {c.topic: (c.msgtype, c.digest, list(getattr(c.ext, 'offered_qos_profiles', [])))
+                  for c in reader.connections}
+        for connection, t_ns, _ in reader.messages():
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+            total += 1
+            start = t_ns if start is None else min(start, t_ns)
+            end = t_ns if end is None else max(end, t_ns)
+        custom = dict(getattr(reader, 'custom_data', None) or {})
+    return ({'path': Path(file).name, 'start': start or 0, 'end': end or 0, 'count': total,
+             'topic_counts': counts}, topics, custom)
+
+
+def _embedded_custom_data(file, storage):
+    """Custom data from the rosbag2 metadata embedded in a complete storage file."""
+    text = None
+    try:
+        if storage == 'sqlite3':
+            con = sqlite3.connect(f'file:{file}?mode=ro', uri=True)
+            try:
+                row = con.execute('SELECT metadata FROM metadata').fetchone()
+            finally:
+                con.close()
+            text = row[0] if row else None
+        else:
+            data = Path(file).read_bytes()
+            key = b'serialized_metadata'
+            pos = data.rfind(key)
+            if pos >= 0:
+                text, _ = _read_str(data, pos + len(key))
+    except (sqlite3.DatabaseError, OSError, struct.error, UnicodeDecodeError):
+        return {}
+    if not text:
+        return {}
+    try:
+        meta = yaml.safe_load(text)
+    except Exception:  # noqa: B902 - any YAML failure means no custom data
+        return {}
+    if isinstance(meta, dict) and 'rosbag2_bagfile_information' in meta:
+        meta = meta['rosbag2_bagfile_information']
+    return dict((meta or {}).get('custom_data') or {}) if isinstance(meta, dict) else {}
+
+
+def _is_complete(file):
+    try:
+        return _scan_chunk(file)
+    except Exception:  # noqa: B902 - rosbags raises various errors on damaged files
+        return None
+
+
+def _free_name(path):
+    candidate = path
+    n = 1
+    while candidate.exists():
+        candidate = path.with_name(f'{path.name}.{n}')
+        n += 1
+    return candidate
+
+
+def _write_salvaged(path, storage, index, messages, custom_data):
+    """Write salvaged ``(topic, t_ns, data)`` into a complete chunk ``<bag>_<index>``."""
+    suffix = STORAGES[storage][1]
+    tmpdir = path / f'_salvage_{index}'
+    shutil.rmtree(tmpdir, ignore_errors=True)
+    topics = _contract_topics()
+    store = typestore()
+    with Writer(tmpdir, version=BAG_VERSION, storage_plugin=STORAGES[storage][0]) as writer:
+        for key, value in custom_data.items():
+            writer.set_custom_data(str(key), str(value))
+        connections = {name: writer.add_connection(name, msgtype, typestore=store,
+                                                   offered_qos_profiles=qos)
+                       for name, (msgtype, _, qos) in topics.items()}
+        for topic, t_ns, data in messages:
+            if topic in connections:
+                writer.write(connections[topic], t_ns, data)
+    name = f'{path.name}_{index}{suffix}'
+    target = path / name
+    if target.exists():
+        target = _free_name(path / f'{path.name}_{index}_salvaged{suffix}')
+    os.replace(tmpdir / f'{tmpdir.name}{suffix}', target)
+    shutil.rmtree(tmpdir, ignore_errors=True)
+    return target
+
+
+def repair_bag(path):
+    """Make the remains of a crashed recording readable; never deletes recorded data.
+
+    Complete chunk files are kept as they are. A damaged chunk (the open chunk left in
+    ``_open_chunk_<i>/`` or a top-level file that does not read) is salvaged: its readable
+    messages (mcap: all records before the truncation; sqlite3: committed rows) are written
+    into a complete chunk ``<bag>_<i>.<ext>``, and the damaged file is kept renamed
+    ``<name>.damaged``. ``metadata.yaml`` is then rewritten from the chunk files; its custom
+    data comes from the old ``metadata.yaml`` or, when that is lost, from the metadata embedded
+    in the chunks.
+
+    Parameters
+    ----------
+    path : str or Path
+        Bag directory.
+
+    Returns
+    -------
+    dict
+        ``complete`` (file names kept), ``salvaged`` (dict new file -> messages recovered),
+        ``damaged`` (renamed files kept), ``message_count`` (in the repaired bag),
+        ``storage``, ``metadata_rewritten`` (bool).
+    """
+    path = Path(path)
+    if not path.is_dir():
+        raise FileNotFoundError(f'no bag directory at {path}')
+    old_custom = None
+    storage = None
+    try:
+        meta = _load_metadata(path)
+        old_custom = dict(meta.get('custom_data') or {})
+        storage = meta.get('storage_identifier')
+    except Exception:  # noqa: B902 - missing or broken metadata.yaml is what we repair
+        pass
+    open_dirs = sorted((p for p in path.iterdir() if p.is_dir() and _OPEN_RE.match(p.name)),
+                       key=lambda p: int(_OPEN_RE.match(p.name).group(1)))
+    top = [p for p in path.iterdir() if p.is_file() and p.suffix in _SUFFIX_STORAGE]
+    if storage not in STORAGES:
+        inner = [q.suffix for d in open_dirs for q in d.iterdir() if q.suffix in _SUFFIX_STORAGE]
+        suffixes = {p.suffix for p in top} | set(inner)
+        storage = _SUFFIX_STORAGE[suffixes.pop()] if len(suffixes) == 1 else 'mcap'
+    suffix = STORAGES[storage][1]
+    report = {'storage': storage, 'complete': [], 'salvaged': {}, 'damaged': [],
+              'message_count': 0, 'metadata_rewritten': False}
+
+    def index_of(file):
+        match = _CHUNK_RE.search(file.name)
+        return int(match.group(1)) if match else -1
+
+    chunks = {}
+    topics = _contract_topics()
+    damaged = []
+    for file in sorted(top, key=index_of):
+        scanned = _is_complete(file)
+        if scanned is None:
+            damaged.append((index_of(file), file))
+        else:
+            chunks[file.name] = (index_of(file), scanned[0])
+            for name, (msgtype, digest, qos) in scanned[1].items():
+                topics.setdefault(name, (msgtype, digest, qos or offered_qos_profiles()))
+            report['complete'].append(file.name)
+    for folder in open_dirs:
+        index = int(_OPEN_RE.match(folder.name).group(1))
+        for file in [q for q in folder.iterdir() if q.suffix == suffix]:
+            scanned = _is_complete(file)
+            if scanned is not None and scanned[0]['count']:
+                target = path / f'{path.name}_{index}{suffix}'
+                target = target if not target.exists() else _free_name(target)
+                os.replace(file, target)
+                chunks[target.name] = (index, _scan_chunk(target)[0])
+                report['complete'].append(target.name)
+            else:
+                damaged.append((index, file))
+    if old_custom is None:
+        old_custom = {}
+        for name in chunks:
+            old_custom = _embedded_custom_data(path / name, storage)
+            if old_custom:
+                break
+    used = {index for index, _ in chunks.values()}
+    next_index = max(used | {i for i, _ in damaged} | {-1}) + 1
+    for index, file in damaged:
+        messages = _salvage_mcap(file) if file.suffix == '.mcap' else _salvage_sqlite(file)
+        if index < 0 or index in used:
+            index, next_index = next_index, next_index + 1
+        kept = _free_name(path / f'{file.name}.damaged')
+        for extra in ('', '-journal', '-wal', '-shm'):
+            src = Path(str(file) + extra)
+            if src.exists():
+                os.replace(src, Path(str(kept) + extra))
+        report['damaged'].append(kept.name)
+        if messages:
+            target = _write_salvaged(path, storage, index, messages, old_custom)
+            chunks[target.name] = (index, _scan_chunk(target)[0])
+            report['salvaged'][target.name] = len(messages)
+            used.add(index)
+    for folder in open_dirs:
+        if folder.exists():
+            leftovers = [q for q in folder.iterdir() if q.name != _METADATA]
+            if not leftovers:
+                shutil.rmtree(folder, ignore_errors=True)
+    ordered = [chunk for _, chunk in sorted(chunks.values(), key=lambda x: x[0])]
+    _write_metadata(path, storage, ordered, topics, old_custom)
+    report['metadata_rewritten'] = True
+    report['message_count'] = sum(c['count'] for c in ordered)
+    return report
+
+
+def main(argv=None):
+    """``python -m flexlink_msgs_py.bag info|repair BAG``: print a summary or repair a bag."""
+    import argparse
+    import json
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument('command', choices=('info', 'repair'))
+    parser.add_argument('bag')
+    args = parser.parse_args(argv)
+    if args.command == 'repair':
+        print(json.dumps(repair_bag(args.bag), indent=2))
+    print(format_bag_info(bag_info(args.bag)))
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,175 @@
+"""``bag_recorder``: records every topic of ``contract.RECORDED_TOPICS`` into a crash-safe bag.
+
+Subscriptions are raw (the serialized CDR bytes go to disk untouched), reliable, volatile,
+keep-last ``contract.QOS_DEPTH``: the recorder never drops as long as it stays within
+``QOS_DEPTH`` messages of the publishers, which the plant's flow control
+(``sync.recorder_window``) guarantees using ``recorder_progress``.
+
+Run: ``bag_recorder --ros-args -p output:=run1 [-p storage:=sqlite3] [-p scenario_file:=s.yaml]
+[-p split.period:=1.0] [-p idle_timeout:=5.0]``. SIGINT / SIGTERM close the bag cleanly.
+"""
+
+from pathlib import Path
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from std_msgs.msg import Header
+
+from . import bag, contract
+
+__all__ = ['RecorderNode', 'main', 'PROGRESS_EVERY']
+
+#: Publish ``recorder_progress`` after this many messages (and on roll-over and when idle).
+PROGRESS_EVERY = 50
+
+
+class RecorderNode(Node):
+    """Node ``bag_recorder``; see the module docstring.
+
+    Parameters
+    ----------
+    **kwargs
+        Passed to :class:`rclpy.node.Node`.
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__('bag_recorder', **kwargs)
+        self.writer = None
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.declare_parameter('output', '', ParameterDescriptor(
+            description='bag directory to create (required; must not exist or be empty)',
+            read_only=True))
+        self.declare_parameter('storage', 'mcap', ParameterDescriptor(
+            description="storage plugin: 'mcap' or 'sqlite3'", read_only=True))
+        self.declare_parameter('scenario_file', '', ParameterDescriptor(
+            description='scenario YAML file; its name and contents go into the bag '
+                        'custom_data (optional)', read_only=True))
+        self.declare_parameter('split.period', 1.0, ParameterDescriptor(
+            description='simulated time per bag chunk [s] (> 0); a crash loses at most the '
+                        'open chunk', read_only=True))
+        self.declare_parameter('idle_timeout', 0.0, ParameterDescriptor(
+            description='stop and close the bag after this many wall seconds without a '
+                        'message, counted from the first message [s] (0 = never)'))
+        output = self.get_parameter('output').value
+        if not output:
+            raise ValueError('parameter output (bag directory) is required')
+        custom = {}
+        scenario = self.get_parameter('scenario_file').value
+        if scenario:
+            custom['scenario_file'] = str(Path(scenario))
+            custom['scenario_yaml'] = Path(scenario).read_text(encoding='utf8')
+        period_ns = contract.seconds_to_ns(self.get_parameter('split.period').value)
+        self.writer = bag.open_writer(output, self.get_parameter('storage').value, custom,
+                                      split_period_ns=period_ns)
+        self._since_progress = 0
+        self._progress_dirty = False
+        self._last_message = None
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        qos = contract.qos_profile()
+        self.progress_pub = self.create_publisher(
+            contract.RECORDER_PROGRESS.python_class, contract.RECORDER_PROGRESS.name, qos)
+        self._subs = [self.create_subscription(topic.python_class, topic.name,
+                                               self._callback(topic.name), qos, raw=True)
+                      for topic in contract.RECORDED_TOPICS]
+        self._timer = self.create_timer(0.2, self._on_timer, clock=self._steady)
+        self.get_logger().info(f'recording {len(self._subs)} topics into {output} '
+                               f'({self.writer.storage})')
+
+    def _on_set_parameters(self, params):
+        result = SetParametersResult(successful=True)
+        for param in params:
+            value = param.value
+            if param.name == 'storage' and value not in bag.STORAGES:
+                result.successful = False
+                result.reason = (f'storage {value!r} refused: must be one of '
+                                 f'{sorted(bag.STORAGES)}')
+            elif param.name == 'split.period' and not (isinstance(value, float) and value > 0):
+                result.successful = False
+                result.reason = f'split.period {value!r} refused: must be a float > 0 [s]'
+            elif param.name == 'idle_timeout' and not (isinstance(value, float) and value >= 0):
+                result.successful = False
+                result.reason = f'idle_timeout {value!r} refused: must be a float >= 0 [s]'
+            elif param.name == 'scenario_file' and value and not Path(value).is_file():
+                result.successful = False
+                result.reason = f'scenario_file {value!r} refused: must be a readable file'
+            elif param.name == 'output' and value and Path(value).exists() and (
+                    not Path(value).is_dir() or any(Path(value).iterdir())):
+                result.successful = False
+                result.reason = (f'output {value!r} refused: exists and is not an empty '
+                                 'directory; a bag is never overwritten')
+        return result
+
+    def _callback(self, topic_name):
+        def on_message(data):
+            if self.writer is None or self.writer.closed:
+                return
+            now = self.get_clock().now().nanoseconds
+            rolled = self.writer.write(topic_name, now, data)
+            self._last_message = self._steady.now()
+            self._since_progress += 1
+            self._progress_dirty = True
+            if rolled or self._since_progress >= PROGRESS_EVERY:
+                self.publish_progress()
+        return on_message
+
+    def publish_progress(self):
+        """Publish ``recorder_progress``: newest per-step stamp and messages written."""
+        msg = Header()
+        contract.ns_to_stamp(self.writer.newest_stamp_ns or 0, msg.stamp)
+        msg.frame_id = str(self.writer.message_count)
+        self.progress_pub.publish(msg)
+        self._since_progress = 0
+        self._progress_dirty = False
+
+    def _on_timer(self):
+        if self.writer is None or self.writer.closed:
+            return
+        if self._progress_dirty:
+            self.publish_progress()
+        timeout = self.get_parameter('idle_timeout').value
+        if timeout > 0 and self._last_message is not None:
+            idle = (self._steady.now() - self._last_message).nanoseconds * 1e-9
+            if idle >= timeout:
+                self.get_logger().info(f'no message for {idle:.1f} s, stopping')
+                self.close_bag()
+                self.context.try_shutdown()
+
+    def close_bag(self):
+        """Close the bag (idempotent): complete last chunk and final ``metadata.yaml``."""
+        if self.writer is not None and not self.writer.closed:
+            self.writer.close()
+            self.get_logger().info(f'closed bag {self.writer.path}: '
+                                   f'{self.writer.message_count} messages, '
+                                   f'{self.writer.chunk_count} files')
+
+
+def main(args=None):
+    """Console script ``bag_recorder``.
+
+    rclpy's default signal handlers (``SignalHandlerOptions.ALL``: SIGINT and SIGTERM) shut
+    the context down, :func:`rclpy.spin` returns or raises, and the bag is closed in
+    ``finally``.
+    """
+    rclpy.init(args=args)
+    try:
+        node = RecorderNode()
+    except Exception as exc:  # noqa: B902 - report any configuration error and exit 2
+        print(f'bag_recorder: {exc}', flush=True)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.close_bag()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,246 @@
+"""Tests of the run analysis on synthetic data with known answers."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from flexlink_impedance_controller.analysis import (
+    RunData, summarize, claims, write_report, write_overlay, write_csv, run_columns,
+    FIGURE_QUANTITIES, VERDICTS)
+
+SCENARIO_DIR = Path(__file__).resolve().parents[1] / 'scenarios'
+STEP_S = 0.001
+WALL = 0.16
+CONTACT_T = 1.6
+
+
+def scenario_document(name='case_a'):
+    return yaml.safe_load((SCENARIO_DIR / f'{name}.yaml').read_text())
+
+
+def synthetic_run(k_e=100.0, stiffness=12.5, decay_rate=3.0, tracking_offset=0.0,
+                  steady_scale=1.0, name='case_a', n_modes=2, duration=5.0):
+    """Ramp to the wall, contact at 1.6 s, exponential settling to the eq. 69-71 state."""
+    t = np.arange(0.0, duration + STEP_S / 2, STEP_S)
+    depth = 0.02
+    penetration = steady_scale * stiffness * depth / (stiffness + k_e)
+    free = t < CONTACT_T
+    after = t - CONTACT_T
+    x_d = np.where(t < CONTACT_T + 0.012, 0.08 + 0.05 * t, WALL + depth)
+    x = np.where(free, 0.08 + 0.05 * t - tracking_offset,
+                 WALL + penetration * (1.0 - np.exp(-30.0 * np.clip(after, 0, None))))
+    x[free & (x > WALL)] = WALL
+    force = np.clip(k_e * (x - WALL), 0.0, None)
+    q = np.zeros((t.size, n_modes))
+    q1_final = 0.001
+    q[:, 0] = np.where(free, 0.0, q1_final + 0.01 * np.exp(-decay_rate * np.clip(after, 0, None))
+                       * np.cos(20.0 * after))
+    if n_modes > 1:
+        q[:, 1] = 1e-4 * np.exp(-t) * np.sin(50 * t)
+    document = scenario_document(name)
+    document['plant']['wall.stiffness'] = k_e
+    document['contact']['gains']['impedance.stiffness'] = stiffness
+    return RunData(t=t, theta=x / 0.9, theta_dot=np.gradient(x, t) / 0.9, q=q,
+                   q_dot=np.gradient(q, t, axis=0), x=x, x_dot=np.gradient(x, t), force=force,
+                   u=np.sin(t), x_d=x_d,
+                   events=[{'time_s': CONTACT_T + 0.012, 'what': 'contact_desired',
+                            'accepted': 'true', 'reason': 'force'}],
+                   metadata={'scenario': document})
+
+
+def by_id(claim_list):
+    return {c['id']: c for c in claim_list}
+
+
+def test_contact_time_and_detected_time():
+    summary = summarize(synthetic_run())
+    assert summary['contact_time_s'] == pytest.approx(CONTACT_T + STEP_S, abs=1.5 * STEP_S)
+    assert summary['contact_detected_time_s'] == pytest.approx(1.612)
+    assert summary['steps'] == 5001
+    assert summary['duration_s'] == pytest.approx(5.0)
+
+
+def test_known_steady_state_gives_predicted_values():
+    for k_e, stiffness in ((100.0, 12.5), (1000.0, 12.5), (100.0, 8.0)):
+        summary = summarize(synthetic_run(k_e=k_e, stiffness=stiffness))
+        expected_penetration = stiffness * 0.02 / (stiffness + k_e)
+        assert summary['predicted_penetration_m'] == pytest.approx(expected_penetration,
+                                                                   rel=1e-12)
+        assert summary['predicted_force_n'] == pytest.approx(k_e * expected_penetration,
+                                                             rel=1e-12)
+        assert summary['final_penetration_m'] == pytest.approx(expected_penetration, rel=1e-9)
+        assert summary['final_force_n'] == pytest.approx(k_e * expected_penetration, rel=1e-9)
+        assert abs(summary['penetration_relative_error']) < 1e-9
+        assert abs(summary['force_relative_error']) < 1e-9
+        assert summary['settled']
+        assert summary['contact_impedance_stiffness_n_per_m'] == stiffness
+
+
+def test_steady_state_claim_holds_and_fails():
+    run = synthetic_run()
+    assert by_id(claims(run, summarize(run)))['steady_state']['verdict'] == 'holds'
+    run = synthetic_run(steady_scale=1.1)
+    summary = summarize(run)
+    assert summary['penetration_relative_error'] == pytest.approx(0.1, rel=1e-6)
+    claim = by_id(claims(run, summary))['steady_state']
+    assert claim['verdict'] == 'does not hold'
+    assert '0.1' in claim['measured']
+
+
+def test_decay_rate_of_exponentially_decaying_q1():
+    for rate in (2.0, 5.0):
+        summary = summarize(synthetic_run(decay_rate=rate))
+        decay = summary['vibration_decay']
+        assert decay['rate_per_s'] == pytest.approx(rate, rel=0.02)
+        assert decay['final_value'] == pytest.approx(0.001, rel=0.01)
+        assert decay['ptp_ratio'] > 10.0
+
+
+def test_growing_vibration_is_unstable():
+    run = synthetic_run(decay_rate=-0.5)
+    summary = summarize(run)
+    assert summary['vibration_decay']['rate_per_s'] == pytest.approx(-0.5, rel=0.05)
+    assert not summary['stable']
+    assert 'q_1' in summary['stability_reason']
+    assert by_id(claims(run, summary))['soft_wall_contact']['verdict'] == 'does not hold'
+
+
+def test_separations_on_force_trace_with_two_losses():
+    run = synthetic_run()
+    force = np.zeros_like(run.t)
+    force[(run.t > 1.0) & (run.t < 1.5)] = 0.2   # first contact
+    force[(run.t > 2.0) & (run.t < 2.5)] = 0.2   # back after loss 1
+    force[run.t > 3.0] = 0.2                      # back after loss 2, held to the end
+    run.force = force
+    summary = summarize(run)
+    assert summary['separations'] == 2
+    assert summary['contact_time_s'] == pytest.approx(1.001)
+    run.force = np.zeros_like(run.t)
+    assert summarize(run)['separations'] == 0
+    assert summarize(run)['contact_time_s'] is None
+
+
+def test_tracking_rms():
+    summary = summarize(synthetic_run(tracking_offset=0.001))
+    assert summary['tracking_rms_m'] == pytest.approx(0.001, rel=1e-3)
+    run = synthetic_run(tracking_offset=0.02)
+    assert by_id(claims(run, summarize(run)))['free_tracking']['verdict'] == 'does not hold'
+    run = synthetic_run()
+    assert by_id(claims(run, summarize(run)))['free_tracking']['verdict'] == 'holds'
+
+
+def test_claims_vocabulary_and_untested_claims():
+    run = synthetic_run()
+    claim_list = claims(run, summarize(run))
+    assert all(c['verdict'] in VERDICTS for c in claim_list)
+    assert all(c['claim'] and c['measured'] for c in claim_list)
+    claim_map = by_id(claim_list)
+    assert claim_map['pole_limit']['verdict'] == 'not tested by this run'
+    assert claim_map['soft_wall_contact']['verdict'] == 'holds'
+    assert claim_map['stiff_wall_contact']['verdict'] == 'not tested by this run'
+    assert claim_map['contact_time']['verdict'] == 'holds'
+
+
+def test_stiff_wall_claims_need_a_reference_run():
+    soft = synthetic_run()
+    stiff = synthetic_run(k_e=1000.0, name='case_b', decay_rate=1.0)
+    stiff.q[:, 0] *= 2.0
+    stiff_summary = summarize(stiff)
+    claim_map = by_id(claims(stiff, stiff_summary))
+    assert claim_map['stiff_wall_contact']['verdict'] == 'holds'
+    assert claim_map['stiff_wall_larger_errors']['verdict'] == 'not tested by this run'
+    assert claim_map['soft_wall_contact']['verdict'] == 'not tested by this run'
+    compared = by_id(claims(stiff, stiff_summary, compare_to={'case_a': summarize(soft)}))
+    assert compared['stiff_wall_larger_errors']['verdict'] == 'holds'
+    reversed_ = by_id(claims(stiff, stiff_summary,
+                             compare_to={'case_a': summarize(synthetic_run(decay_rate=0.1))}))
+    assert reversed_['stiff_wall_larger_errors']['verdict'] in ('holds', 'does not hold')
+
+
+def test_no_contact_run():
+    run = synthetic_run()
+    run.force = np.zeros_like(run.t)
+    summary = summarize(run)
+    assert summary['vibration_decay'] is None
+    claim_map = by_id(claims(run, summary))
+    assert claim_map['soft_wall_contact']['verdict'] == 'not reproduced'
+    assert claim_map['steady_state']['verdict'] == 'not tested by this run'
+
+
+def test_nan_run_is_unstable():
+    run = synthetic_run()
+    run.x[-10:] = np.nan
+    summary = summarize(run)
+    assert not summary['stable']
+    assert not summary['settled']
+
+
+def test_write_report(tmp_path):
+    run = synthetic_run()
+    summary = summarize(run)
+    claim_list = claims(run, summary)
+    paths = write_report(tmp_path / 'run', run, summary, claim_list)
+    for stem in ('theta', 'theta_dot', 'q_1', 'q_2', 'tip_position', 'contact_force',
+                 'overview'):
+        path = tmp_path / 'run' / f'{stem}.png'
+        assert path.exists() and path.stat().st_size > 1000
+        assert path.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    report = (tmp_path / 'run' / 'report.md').read_text()
+    assert '| claim | measured | verdict |' in report
+    for claim in claim_list:
+        assert claim['claim'] in report
+    assert '**holds**' in report and '**not tested by this run**' in report
+    stored = json.loads((tmp_path / 'run' / 'summary.json').read_text())
+    assert stored['summary']['separations'] == summary['separations']
+    assert len(stored['claims']) == len(claim_list)
+    assert paths['report'].name == 'report.md'
+
+
+def test_single_mode_run_skips_q2(tmp_path):
+    run = synthetic_run(n_modes=1)
+    paths = write_report(tmp_path, run, summarize(run), claims(run, summarize(run)))
+    assert 'q_2' not in paths
+    assert (tmp_path / 'overview.png').stat().st_size > 1000
+
+
+def test_write_overlay(tmp_path):
+    runs = {'K = 8': synthetic_run(stiffness=8.0, name='case_c_k8'),
+            'K = 15': synthetic_run(stiffness=15.0, name='case_c_k15')}
+    paths = write_overlay(tmp_path, runs)
+    assert len(paths) == len(FIGURE_QUANTITIES) + 1
+    for path in paths.values():
+        assert path.name.startswith('overlay_') and path.stat().st_size > 1000
+    with pytest.raises(ValueError):
+        write_overlay(tmp_path, {})
+
+
+def test_write_csv(tmp_path):
+    run = synthetic_run()
+    paths = write_csv(tmp_path, {'run': run_columns(run), 'small': {'a': [1, 2], 'b': [3, 4]}})
+    header = paths['run'].read_text().splitlines()[0].split(',')
+    assert header[:2] == ['t', 'theta'] and 'q_1' in header and 'q_dot_2' in header
+    data = np.loadtxt(paths['small'], delimiter=',', skiprows=1)
+    np.testing.assert_array_equal(data, [[1, 3], [2, 4]])
+    with pytest.raises(ValueError, match='different lengths'):
+        write_csv(tmp_path, {'bad': {'a': [1, 2], 'b': [1]}})
+
+
+def test_rundata_checks():
+    run = synthetic_run()
+    with pytest.raises(ValueError, match='strictly increasing'):
+        RunData(t=run.t[::-1], theta=run.theta, theta_dot=run.theta_dot, q=run.q,
+                q_dot=run.q_dot, x=run.x, x_dot=run.x_dot, force=run.force)
+    with pytest.raises(ValueError, match='theta must have shape'):
+        RunData(t=run.t, theta=run.theta[:-1], theta_dot=run.theta_dot, q=run.q,
+                q_dot=run.q_dot, x=run.x, x_dot=run.x_dot, force=run.force)
+    minimal = RunData(t=run.t, theta=run.theta, theta_dot=run.theta_dot, q=run.q,
+                      q_dot=run.q_dot, x=run.x, x_dot=run.x_dot, force=run.force)
+    assert np.all(np.isnan(minimal.u)) and minimal.n_modes == 2
+    summary = summarize(minimal)
+    assert summary['max_abs_command'] is None
+    assert summary['predicted_force_n'] is None
+    with pytest.raises(TypeError):
+        summarize({'t': [0, 1]})

@@ -1,0 +1,226 @@
+"""Tests of the sliding-surface design, its analysis and the design CLI (no rclpy)."""
+
+import argparse
+import json
+import math
+
+import numpy as np
+import pytest
+
+from flexlink_impedance_controller import cli_design
+from flexlink_impedance_controller.design import (
+    analysis_to_dict, analyze_design, check_design, CONTROLLER_SPECS, DesignError,
+    design_surface, format_analysis, place_single_input, realised_impedance,
+    settings_from_values, surface_input_gain)
+from flexlink_plant.model import ModalModel, PAPER_BEAM
+
+CONTACT = {'impedance.damping': 1.8, 'impedance.stiffness': 12.5}
+
+
+@pytest.fixture(scope='module')
+def plant4():
+    return ModalModel(PAPER_BEAM, 4)
+
+
+def _relative_pole_error(requested, obtained):
+    return np.abs(np.asarray(obtained) - np.asarray(requested)) / np.abs(requested)
+
+
+def test_specs_have_the_contract_names_and_defaults():
+    by_name = {spec.name: spec for spec in CONTROLLER_SPECS}
+    expected = {'impedance.mass': 0.06, 'impedance.damping': 2.1, 'impedance.stiffness': 16.0,
+                'impedance.bandwidth': 15.0, 'vibration.alpha': 50.0, 'vibration.poles': [],
+                'reaching.k': 0.2, 'reaching.alpha': 1000.0, 'reaching.beta': 500.0,
+                'reaching.boundary_layer': 0.01, 'design.modes': 2, 'control.period': 0.001,
+                'validation.contact_stiffness': [100.0, 1000.0], 'validation.strict': True}
+    assert {name: by_name[name].default for name in expected} == expected
+    assert all(spec.description for spec in CONTROLLER_SPECS)
+
+
+@pytest.mark.parametrize('name, value, rule', [
+    ('impedance.mass', 0.0, '(0, inf]'),
+    ('impedance.damping', -1.0, '[0, inf]'),
+    ('design.modes', 11, '[0, 10]'),
+    ('control.period', 0.0, '(0, 1]'),
+    ('reaching.boundary_layer', 0.0, '(0, inf]'),
+])
+def test_settings_refuse_values_naming_parameter_and_rule(name, value, rule):
+    with pytest.raises(DesignError) as info:
+        settings_from_values({name: value})
+    assert name in str(info.value)
+    assert rule in str(info.value)
+
+
+def test_settings_refuse_wrong_number_of_vibration_poles():
+    with pytest.raises(DesignError, match='vibration.poles.*expected 4 numbers'):
+        settings_from_values({'vibration.poles': [-1.0, 4.0]})
+
+
+def test_rigid_limit_surface_is_the_target_impedance():
+    settings = settings_from_values({'design.modes': 0})
+    design = design_surface(PAPER_BEAM, settings)
+    M, C = settings.mass, settings.damping
+    expected = np.array([1.0, C, M]) / M  # (eta + C e + M e') / M on [eta, e, e']
+    scale = design.C[2] / expected[2]
+    assert np.allclose(design.C, scale * expected, rtol=1e-12, atol=0.0)
+    assert scale == pytest.approx(1.0, rel=1e-12)
+    assert design.CB == pytest.approx(PAPER_BEAM.length, rel=1e-12)
+    omegas = np.geomspace(1e-3, 1e4, 200)
+    realised, target = realised_impedance(design, ModalModel(PAPER_BEAM, 0), omegas)
+    assert np.max(np.abs(realised - target) / np.abs(target)) < 1e-9
+
+
+@pytest.mark.parametrize('values', [
+    {},
+    CONTACT,
+    {'impedance.damping': 2.0 * math.sqrt(0.06 * 16.0)},  # critically damped: double root
+    {'design.modes': 4},
+    {'vibration.poles': [-3.0, 4.0, -10.0, 50.0]},
+])
+def test_obtained_sliding_eigenvalues_equal_requested(values):
+    settings = settings_from_values(values)
+    design = design_surface(PAPER_BEAM, settings)
+    assert design.sliding_poles.size == 2 * settings.design_modes + 2
+    assert np.max(_relative_pole_error(design.requested_poles, design.sliding_poles)) < 1e-6
+    # Independent check: eigenvalues of the sliding dynamics A11 - A12 F.
+    size = design.C.size
+    A_bar = design.T @ design.A @ design.T.T
+    reduced = A_bar[:size - 1, :size - 1] - np.outer(A_bar[:size - 1, size - 1], design.F)
+    char = np.poly(reduced)
+    assert np.allclose(char, np.real(np.poly(design.requested_poles)), rtol=1e-8,
+                       atol=1e-8 * np.max(np.abs(char)))
+
+
+def test_repeated_impedance_pair_is_requested_twice():
+    settings = settings_from_values({'impedance.damping': 2.0 * math.sqrt(0.06 * 16.0)})
+    design = design_surface(PAPER_BEAM, settings)
+    double = -settings.damping / (2.0 * settings.mass)
+    assert design.requested_poles[0] == design.requested_poles[1] == double
+    assert np.allclose(design.sliding_poles[:2], double, rtol=1e-6, atol=0.0)
+
+
+def test_zero_target_stiffness_keeps_the_uncontrollable_integrator():
+    settings = settings_from_values({'impedance.stiffness': 0.0})
+    design = design_surface(PAPER_BEAM, settings)
+    assert np.min(np.abs(design.sliding_poles)) < 1e-9
+    assert np.max(_relative_pole_error(design.requested_poles[:1], design.sliding_poles[:1])) \
+        < 1e-9
+
+
+def test_unplaceable_sets_are_refused_with_the_reason():
+    A = np.diag([-1.0, -2.0])
+    b = np.array([1.0, 0.0])  # mode -2 uncontrollable
+    with pytest.raises(DesignError, match='uncontrollable'):
+        place_single_input(A, b, [-3.0, -4.0])
+    F, obtained = place_single_input(A, b, [-3.0, -2.0])
+    assert np.allclose(np.sort(obtained.real), [-3.0, -2.0])
+    with pytest.raises(DesignError, match='conjugate'):
+        place_single_input(np.zeros((2, 2)) + np.diag([1.0], 1), [0.0, 1.0], [-1 + 1j, -2 + 1j])
+    with pytest.raises(DesignError, match='expected 2 poles'):
+        place_single_input(np.diag([1.0], 1), [0.0, 1.0], [-1.0, -2.0, -3.0])
+
+
+def test_cb_near_zero_is_refused_naming_the_value():
+    with pytest.raises(DesignError, match=r'C B = 0 is \(near\) zero'):
+        surface_input_gain([1.0, 0.0, 2.0], [0.0, 3.0, 0.0])
+    assert surface_input_gain([1.0, 2.0], [0.5, 0.0]) == 0.5
+
+
+def test_paper_cb_is_the_norm_of_b():
+    design = design_surface(PAPER_BEAM, settings_from_values({}))
+    assert design.CB == pytest.approx(np.linalg.norm(design.B), rel=1e-12)
+    assert design.CB == pytest.approx(float(design.C @ design.B), rel=1e-12)
+
+
+@pytest.mark.parametrize('gains', [{}, CONTACT])
+def test_paper_gains_stable_at_1ms_unstable_at_2ms(plant4, gains):
+    for period, stable in ((0.001, True), (0.002, False)):
+        settings = settings_from_values(dict(gains, **{'control.period': period}))
+        analysis = analyze_design(design_surface(PAPER_BEAM, settings), plant4, (100.0, 1000.0))
+        assert [r.contact_stiffness for r in analysis.closed_loop] == [0.0, 100.0, 1000.0]
+        for result in analysis.closed_loop:
+            assert result.stable is stable
+            assert (result.sampled_spectral_radius < 1.0) is stable
+            # The continuous loop is stable in both cases: only sampling breaks it.
+            assert result.continuous_max_real < 0.0
+
+
+def test_check_design_refuses_unstable_sampled_free_loop(plant4):
+    settings = settings_from_values({'control.period': 0.002})
+    with pytest.raises(DesignError) as info:
+        check_design(PAPER_BEAM, settings, plant4)
+    message = str(info.value)
+    assert 'free-motion' in message and 'spectral radius 1.03' in message
+    assert 'eigenvalue -1.03' in message
+
+
+def test_check_design_contact_instability_strict_and_lenient(plant4):
+    values = dict(CONTACT, **{'validation.contact_stiffness': [100.0, 1e4]})
+    with pytest.raises(DesignError, match='k_e = 10000 N/m.*spectral radius'):
+        check_design(PAPER_BEAM, settings_from_values(values), plant4)
+    values['validation.strict'] = False
+    design, analysis, warnings = check_design(PAPER_BEAM, settings_from_values(values), plant4)
+    assert len(warnings) == 1 and 'k_e = 10000' in warnings[0]
+    assert [r.stable for r in analysis.closed_loop] == [True, True, False]
+
+
+def test_analysis_dict_and_text(plant4):
+    analysis = analyze_design(design_surface(PAPER_BEAM, settings_from_values({})), plant4)
+    data = json.loads(json.dumps(analysis_to_dict(analysis)))
+    for key in ('sliding_surface', 'cb', 'requested_poles', 'sliding_poles', 'closed_loop',
+                'impedance_error_max'):
+        assert key in data
+    assert len(data['sliding_surface']) == 7
+    assert all(len(p) == 2 for p in data['sliding_poles'])
+    assert set(data['closed_loop'][0]) >= {'contact_stiffness', 'continuous_max_real',
+                                           'sampled_spectral_radius', 'stable'}
+    assert data['closed_loop'][0]['contact_stiffness'] == 0.0
+    assert data['impedance_error_max'] > 0.0
+    text = format_analysis(analysis)
+    assert 'C B = 0.795' in text and 'free motion' in text
+
+
+def _run_cli(argv, capsys):
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers()
+    cli_design.register(sub)
+    args = parser.parse_args(argv)
+    code = args.func(args)
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def test_cli_design_json_keys(capsys):
+    code, out, _ = _run_cli(['design', '--json'], capsys)
+    assert code == 0
+    data = json.loads(out)
+    assert {'sliding_surface', 'cb', 'requested_poles', 'sliding_poles', 'closed_loop',
+            'impedance_error_max'} <= set(data)
+    assert [r['contact_stiffness'] for r in data['closed_loop']] == [0.0, 100.0, 1000.0]
+
+
+def test_cli_design_options_and_params_file(capsys, tmp_path):
+    path = tmp_path / 'params.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    beam:\n      tip_mass: 0.66\n'
+                    'impedance_controller:\n  ros__parameters:\n    impedance:\n'
+                    '      damping: 1.8\n      stiffness: 12.5\n')
+    code, out, _ = _run_cli(['design', '--json', '--params-file', str(path), '--set',
+                             'plant.modes=3', '--contact-stiffness', '50'], capsys)
+    assert code == 0
+    data = json.loads(out)
+    assert [r['contact_stiffness'] for r in data['closed_loop']] == [0.0, 50.0]
+    assert data['n_plant'] == 3
+
+
+def test_cli_design_bad_input_exit_2(capsys):
+    code, _, err = _run_cli(['design', '--set', 'impedance.mass=-1'], capsys)
+    assert code == 2
+    assert 'impedance.mass' in err and '(0, inf]' in err
+    code, _, err = _run_cli(['design', '--contact-stiffness', '-5'], capsys)
+    assert code == 2 and 'contact-stiffness' in err
+
+
+def test_cli_design_unstable_exit_1(capsys):
+    code, out, _ = _run_cli(['design', '--set', 'control.period=0.002'], capsys)
+    assert code == 1
+    assert 'UNSTABLE' in out

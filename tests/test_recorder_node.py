@@ -1,0 +1,218 @@
+"""The bag recorder node as a subprocess: clean stop on SIGINT / SIGTERM, repair after SIGKILL."""
+
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from rclpy.serialization import serialize_message  # noqa: E402
+
+from flexlink_msgs_py import bag, contract  # noqa: E402
+
+STEP_NS = 1_000_000
+WAIT_S = 60.0
+
+
+def _env():
+    # distinct from the domain tests/conftest.py picks, so other tests' graphs do not mix in
+    os.environ['ROS_DOMAIN_ID'] = str(1 + (os.getpid() + 50) % 100)
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env = dict(os.environ)
+    env['PYTHONPATH'] = os.pathsep.join(
+        [str(Path(sys.modules['flexlink_msgs_py'].__file__).parents[1])]
+        + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
+    return env
+
+
+@pytest.fixture(scope='module')
+def node():
+    env = _env()
+    assert env['ROS_DOMAIN_ID']
+    context = rclpy.context.Context()
+    rclpy.init(context=context)
+    test_node = rclpy.create_node('recorder_test', context=context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(test_node)
+    test_node.executor_ = executor
+    yield test_node
+    test_node.destroy_node()
+    rclpy.shutdown(context=context)
+
+
+def _messages(k):
+    """Serialized message of every recorded topic for step ``k``."""
+    from visualization_msgs.msg import Marker, MarkerArray
+    t = k * STEP_NS
+    marker = MarkerArray(markers=[Marker(id=k)])
+    events = [{'name': 'switch', 'level': 0, 'message': f'step {k}', 'time_s': str(t * 1e-9)}]
+    built = {
+        contract.JOINT_STATES.name: contract.build_joint_states(t, 0.1 * k, 1.0, 2.0),
+        contract.MODAL_STATES.name: contract.build_modal_states(t, [k, 1.0], [2.0, 3.0]),
+        contract.TIP_STATE.name: contract.build_tip_state(t, 0.01 * k, 0.5),
+        contract.CONTACT_WRENCH.name: contract.build_contact_wrench(t, 1.5),
+        contract.COMMAND.name: contract.build_command(t, -0.5 * k),
+        contract.DESIRED_TIP.name: contract.build_desired_tip(t, 0.2, 0.0, 0.0),
+        contract.CONTROLLER_STATE.name: contract.build_controller_state(
+            t, {f: float(k) for f in contract.CONTROLLER_STATE_FIELDS}),
+        contract.SCENARIO_EVENTS.name: contract.build_events(t, events, 'test'),
+        contract.PLANT_FAULTS.name: contract.build_events(t, events, 'test'),
+        contract.BEAM_MARKER.name: marker,
+        contract.CLOCK.name: contract.build_clock(t),
+    }
+    assert set(built) == {topic.name for topic in contract.RECORDED_TOPICS}
+    return {name: serialize_message(msg) for name, msg in built.items()}
+
+
+def _start(tmp_path, *params):
+    out = tmp_path / 'bag'
+    cmd = [sys.executable, '-m', 'flexlink_msgs_py.recorder_node', '--ros-args',
+           '-p', f'output:={out}']
+    for param in params:
+        cmd += ['-p', param]
+    proc = subprocess.Popen(cmd, env=_env())
+    return proc, out
+
+
+def _spin_until(node, predicate, timeout=WAIT_S):
+    deadline = time.monotonic() + timeout
+    while not predicate() and time.monotonic() < deadline:
+        node.executor_.spin_once(timeout_sec=0.05)
+    return predicate()
+
+
+def _record(node, n_steps, proc):
+    """Publish ``n_steps`` messages on every topic; wait until the recorder reports them."""
+    qos = contract.qos_profile()
+    pubs = {t.name: node.create_publisher(t.python_class, t.name, qos)
+            for t in contract.RECORDED_TOPICS}
+    progress = []
+    sub = node.create_subscription(contract.RECORDER_PROGRESS.python_class,
+                                   contract.RECORDER_PROGRESS.name,
+                                   lambda msg: progress.append(msg), qos)
+    try:
+        assert _spin_until(node, lambda: proc.poll() is None and all(
+            p.get_subscription_count() >= 1 for p in pubs.values())
+            and sub.get_publisher_count() >= 1), 'recorder did not come up'
+        sent = {name: [] for name in pubs}
+        for k in range(n_steps):
+            for name, data in _messages(k).items():
+                pubs[name].publish(data)
+                sent[name].append(data)
+            if k % 20 == 0:
+                node.executor_.spin_once(timeout_sec=0)
+        total = n_steps * len(pubs)
+        _spin_until(node, lambda: progress and int(progress[-1].frame_id) >= total)
+        assert progress and int(progress[-1].frame_id) == total
+        assert contract.stamp_to_ns(progress[-1].stamp) == (n_steps - 1) * STEP_NS
+        return sent
+    finally:
+        node.destroy_subscription(sub)
+        for pub in pubs.values():
+            node.destroy_publisher(pub)
+
+
+def _same(received, sent):
+    """Byte-identical except for the zero padding DDS adds to a multiple of 4 bytes."""
+    pad = received[len(sent):]
+    return received[:len(sent)] == sent and len(pad) < 4 and not any(pad)
+
+
+def _same_lists(received, sent):
+    return len(received) == len(sent) and all(map(_same, received, sent))
+
+
+def _kill(proc):
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait(timeout=30)
+
+
+@pytest.mark.parametrize('sig, storage', [(signal.SIGINT, 'mcap'), (signal.SIGTERM, 'sqlite3')])
+def test_clean_stop_keeps_everything(node, tmp_path, sig, storage):
+    scenario = tmp_path / 'scenario.yaml'
+    scenario.write_text('duration: 1.0\n')
+    proc, out = _start(tmp_path, f'storage:={storage}', f'scenario_file:={scenario}',
+                       'split.period:=0.1')
+    try:
+        n_steps = 300
+        sent = _record(node, n_steps, proc)
+        proc.send_signal(sig)
+        assert proc.wait(timeout=WAIT_S) == 0
+        raw = {}
+        for topic, _, _, data in bag.iter_raw(out):
+            raw.setdefault(topic, []).append(data)
+        assert set(raw) == set(sent)
+        for name in sent:
+            assert _same_lists(raw[name], sent[name]), name
+        info = bag.bag_info(out)
+        assert info['storage'] == storage
+        assert len(info['files']) >= 3
+        assert bag.bag_custom_data(out) == {'scenario_file': str(scenario),
+                                            'scenario_yaml': 'duration: 1.0\n'}
+        assert len(bag.read_bag(out)[contract.JOINT_STATES.name]) == n_steps
+    finally:
+        _kill(proc)
+
+
+def test_sigkill_then_repair(node, tmp_path):
+    period = 0.1
+    proc, out = _start(tmp_path, f'split.period:={period}')
+    try:
+        n_steps = 500
+        sent = _record(node, n_steps, proc)
+        proc.kill()
+        proc.wait(timeout=WAIT_S)
+    finally:
+        _kill(proc)
+    report = bag.repair_bag(out)
+    assert report['complete']
+    raw = {}
+    for topic, _, _, data in bag.iter_raw(out):
+        raw.setdefault(topic, []).append(data)
+    last = (n_steps - 1) * STEP_NS
+    for name, messages in sent.items():
+        got = raw.get(name, [])
+        # what was recovered is an exact prefix of what was sent (byte-identical, in order)
+        assert _same_lists(got, messages[:len(got)]), name
+        # at most the open chunk is lost: every missing step lies in the last period
+        lost_steps = range(len(got), n_steps)
+        assert all(k * STEP_NS >= last - 2 * contract.seconds_to_ns(period)
+                   for k in lost_steps), (name, len(got))
+    assert report['message_count'] == sum(len(v) for v in raw.values())
+
+
+def test_player_republishes_bag(node, tmp_path):
+    path = tmp_path / 'played'
+    n_steps = 100
+    written = {t.name: [] for t in contract.RECORDED_TOPICS}
+    with bag.open_writer(path, 'mcap', {}, split_period_ns=30 * STEP_NS) as writer:
+        for k in range(n_steps):
+            for i, (name, data) in enumerate(_messages(k).items()):
+                writer.write(name, 1_000_000 + k * 100_000 + i, data)
+                written[name].append(data)
+    received = {t.name: [] for t in contract.RECORDED_TOPICS}
+    subs = [node.create_subscription(t.python_class, t.name,
+                                     lambda msg, n=t.name: received[n].append(msg),
+                                     contract.qos_profile(), raw=True)
+            for t in contract.RECORDED_TOPICS]
+    proc = subprocess.Popen([sys.executable, '-m', 'flexlink_msgs_py.player_node', '--ros-args',
+                             '-p', f'bag:={path}', '-p', 'rate:=0.0',
+                             '-p', 'wait_for_subscribers:=30.0'], env=_env())
+    try:
+        # wait until the player's publishers matched every subscription of ours, then for data
+        _spin_until(node, lambda: all(s.get_publisher_count() >= 1 for s in subs)
+                    or proc.poll() is not None)
+        _spin_until(node, lambda: all(len(v) == n_steps for v in received.values()))
+        assert proc.wait(timeout=WAIT_S) == 0
+        for name, data in received.items():
+            assert _same_lists(data, written[name]), name
+    finally:
+        _kill(proc)
+        for sub in subs:
+            node.destroy_subscription(sub)

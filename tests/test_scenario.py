@@ -1,0 +1,266 @@
+"""Tests of the scenario schema, loader and schedule."""
+
+from pathlib import Path
+
+import pytest
+
+from flexlink_impedance_controller.scenario import (
+    load_scenario, scenario_from_dict, ScenarioError, ScenarioSchedule)
+
+SCENARIO_DIR = Path(__file__).resolve().parents[1] / 'scenarios'
+CASES = ('case_a', 'case_b', 'case_c_k8', 'case_c_k15')
+
+VALID = '''\
+name: test
+duration: 2.0
+plant:
+  wall.position: 0.16
+  wall.stiffness: 100.0
+free:
+  gains:
+    impedance.mass: 0.06
+    impedance.stiffness: 16.0
+  desired: {kind: ramp, start: 0.08, rate: 0.05}
+contact:
+  detect: {force_threshold: 0.05, debounce_steps: 3}
+  gains:
+    impedance.stiffness: 12.5
+  desired: {kind: constant, offset_from_wall: 0.02}
+'''
+
+
+def write(tmp_path, text, name='scenario.yaml'):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize('case', CASES)
+def test_every_scenario_file_loads(case):
+    scenario = load_scenario(SCENARIO_DIR / f'{case}.yaml')
+    assert scenario.name == case
+    assert scenario.duration_s == 5.0
+    assert scenario.wall_position_m == 0.16
+    assert scenario.plant_params['initial.tip_position'] == 0.08
+    assert scenario.free_desired.evaluate(1.6)[0] == pytest.approx(0.16)
+    assert scenario.contact_desired.position_m == pytest.approx(0.18)
+    assert scenario.free_gains['impedance.stiffness'] == 16.0
+    assert scenario.contact_gains['impedance.mass'] == 0.06
+    assert scenario.contact_gains['impedance.damping'] == 1.8
+    assert 'name:' in scenario.raw_text
+
+
+def test_case_parameters():
+    stiffness = {name: load_scenario(SCENARIO_DIR / f'{name}.yaml') for name in CASES}
+    assert stiffness['case_a'].wall_stiffness_n_per_m == 100.0
+    assert stiffness['case_b'].wall_stiffness_n_per_m == 1000.0
+    assert stiffness['case_c_k8'].contact_gains['impedance.stiffness'] == 8.0
+    assert stiffness['case_c_k15'].contact_gains['impedance.stiffness'] == 15.0
+    assert stiffness['case_c_k8'].wall_stiffness_n_per_m == 100.0
+    assert 'k_e = 100' in stiffness['case_c_k15'].description
+
+
+def test_valid_text_loads_with_defaults(tmp_path):
+    scenario = load_scenario(write(tmp_path, VALID.replace('duration: 2.0\n', '')))
+    assert scenario.duration_s == 5.0
+    assert scenario.description == ''
+
+
+def test_nested_keys_are_accepted(tmp_path):
+    text = VALID.replace('  wall.position: 0.16\n  wall.stiffness: 100.0\n',
+                         '  wall:\n    position: 0.2\n    stiffness: 100.0\n')
+    scenario = load_scenario(write(tmp_path, text))
+    assert scenario.wall_position_m == 0.2
+    assert scenario.contact_desired.position_m == pytest.approx(0.22)
+
+
+@pytest.mark.parametrize('old, new, key, rule', [
+    # unknown keys
+    ('duration: 2.0', 'durration: 2.0', 'durration', 'unknown key'),
+    ('  wall.stiffness: 100.0', '  wall.stiffnes: 100.0', 'plant.wall.stiffnes',
+     'unknown parameter'),
+    ('    impedance.mass: 0.06', '    impedance.mas: 0.06', 'free.gains.impedance.mas',
+     'unknown parameter'),
+    ('{kind: ramp, start: 0.08, rate: 0.05}', '{kind: ramp, start: 0.08, rate: 0.05, x: 1}',
+     'free.desired.x', 'unknown key'),
+    ('    impedance.stiffness: 12.5', '    control.period: 0.001', 'contact.gains.control.period',
+     'cannot be switched'),
+    # wrong types
+    ('duration: 2.0', 'duration: two', 'duration', 'must be a float'),
+    ('debounce_steps: 3', 'debounce_steps: 2.5', 'contact.detect.debounce_steps',
+     'must be an integer'),
+    ('  wall.stiffness: 100.0', '  wall.stiffness: [1]', 'plant.wall.stiffness',
+     'must be a float'),
+    ('rate: 0.05', 'rate: true', 'free.desired.rate', 'must be a float'),
+    ('kind: ramp', 'kind: sine', 'free.desired.kind', "'ramp' or 'constant'"),
+    # missing values
+    ('name: test', 'name:', 'name', 'missing value'),
+    (', rate: 0.05}', '}', 'free.desired.rate', 'missing required key'),
+    ('force_threshold: 0.05, ', '', 'contact.detect.force_threshold', 'missing required key'),
+    ('    impedance.mass: 0.06', '    impedance.mass:', 'free.gains.impedance.mass',
+     'missing value'),
+    # impossible numbers
+    ('duration: 2.0', 'duration: 0.0', 'duration', 'must be > 0'),
+    ('duration: 2.0', 'duration: .nan', 'duration', 'finite'),
+    ('  wall.stiffness: 100.0', '  wall.stiffness: -100.0', 'plant.wall.stiffness',
+     'in [0, 1e+07]'),
+    ('    impedance.stiffness: 12.5', '    impedance.stiffness: -12.5',
+     'contact.gains.impedance.stiffness', 'refused'),
+    ('force_threshold: 0.05', 'force_threshold: 0.0', 'contact.detect.force_threshold',
+     'must be > 0'),
+    ('debounce_steps: 3', 'debounce_steps: 0', 'contact.detect.debounce_steps', '>= 1'),
+    ('offset_from_wall: 0.02', 'offset_from_wall: -0.02', 'contact.desired.offset_from_wall',
+     'must be > 0'),
+    ('offset_from_wall: 0.02', 'position: 0.1', 'contact.desired.position',
+     'behind the wall'),
+    ('{kind: constant, offset_from_wall: 0.02}', '{kind: ramp, offset_from_wall: 0.02}',
+     'contact.desired.kind', "must be 'constant'"),
+])
+def test_bad_files_are_refused(tmp_path, old, new, key, rule):
+    assert old in VALID
+    path = write(tmp_path, VALID.replace(old, new, 1), 'bad_case.yaml')
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    message = str(info.value)
+    assert 'bad_case.yaml' in message
+    assert f': {key}:' in message
+    assert rule in message
+
+
+def test_missing_required_section(tmp_path):
+    text = VALID[:VALID.index('free:')]
+    with pytest.raises(ScenarioError, match=r'bad\.yaml: free: missing required key'):
+        load_scenario(write(tmp_path, text, 'bad.yaml'))
+
+
+def test_malformed_yaml_is_refused(tmp_path):
+    path = write(tmp_path, 'name: [unclosed\nfree: {', 'broken.yaml')
+    with pytest.raises(ScenarioError, match=r'broken\.yaml: <document>: not valid YAML'):
+        load_scenario(path)
+
+
+def test_not_a_mapping_and_missing_file(tmp_path):
+    with pytest.raises(ScenarioError, match='list.yaml: : must be a mapping'):
+        load_scenario(write(tmp_path, '- 1\n- 2\n', 'list.yaml'))
+    with pytest.raises(ScenarioError, match='cannot read'):
+        load_scenario(tmp_path / 'absent.yaml')
+    with pytest.raises(ScenarioError, match='empty file'):
+        load_scenario(write(tmp_path, '', 'empty.yaml'))
+
+
+def test_scenario_from_dict_names_source():
+    with pytest.raises(ScenarioError, match='^my-source: duration: must be > 0'):
+        scenario_from_dict({'name': 'x', 'duration': -1.0,
+                            'free': {'desired': {'kind': 'constant', 'position': 0.1}}},
+                           source='my-source')
+
+
+def test_scenario_is_an_error_subclass_of_value_error():
+    assert issubclass(ScenarioError, ValueError)
+
+
+# --- schedule ----------------------------------------------------------------------------------
+
+def make_schedule(tmp_path, debounce=3, threshold=0.05):
+    text = VALID.replace('debounce_steps: 3', f'debounce_steps: {debounce}')
+    text = text.replace('force_threshold: 0.05', f'force_threshold: {threshold}')
+    return ScenarioSchedule(load_scenario(write(tmp_path, text)), 1_000_000)
+
+
+def test_switch_at_the_step_where_debounce_completes(tmp_path):
+    schedule = make_schedule(tmp_path)
+    forces = [0.0, 0.0, 0.06, 0.07, 0.01, 0.06, 0.06, 0.04, 0.1, 0.2, 0.3, 0.4, 0.5]
+    due = {}
+    for index, force in enumerate(forces):
+        actions = schedule.update(index, force)
+        if actions:
+            due[index] = actions
+        assert schedule.phase == ('contact' if index >= 10 else 'free')
+    assert list(due) == [10]  # 8, 9, 10 are the first three consecutive above 0.05
+    whats = [a.what for a in due[10]]
+    assert whats == ['contact_gains', 'contact_desired']
+    assert due[10][0].parameters == {'impedance.stiffness': 12.5}
+    assert due[10][1].desired_position_m == pytest.approx(0.18)
+    assert due[10][1].time_ns == 10_000_000
+    assert due[10][1].time_s == pytest.approx(0.01)
+    assert schedule.switch_step_index == 10
+    assert schedule.switch_time_s == pytest.approx(0.01)
+
+
+def test_threshold_is_strict_and_debounce_one(tmp_path):
+    schedule = make_schedule(tmp_path, debounce=1)
+    assert schedule.update(0, 0.05) == []  # equal is not above
+    assert schedule.update(1, float('nan')) == []
+    assert len(schedule.update(2, 0.0500001)) == 2
+
+
+def test_switch_happens_once(tmp_path):
+    schedule = make_schedule(tmp_path, debounce=2)
+    count = sum(len(schedule.update(i, 1.0)) > 0 for i in range(50))
+    assert count == 1
+    assert schedule.switch_step_index == 1
+    # force lost and regained: no second switch
+    assert all(schedule.update(i, f) == [] for i, f in zip(range(50, 60), [0.0, 1, 1, 1] * 3))
+    assert schedule.phase == 'contact'
+
+
+def test_repeated_and_skipped_steps(tmp_path):
+    schedule = make_schedule(tmp_path, debounce=3)
+    assert schedule.update(0, 1.0) == []
+    assert schedule.update(1, 1.0) == []
+    assert schedule.update(1, 1.0) == []  # resent state: ignored, not counted twice
+    assert schedule.update(3, 1.0) == []  # step 2 missing: the run restarts
+    assert schedule.update(4, 1.0) == []
+    assert schedule.update(5, 1.0) != []
+    with pytest.raises(ValueError, match='went back'):
+        schedule.update(4, 1.0)
+
+
+def test_desired_phases(tmp_path):
+    schedule = make_schedule(tmp_path, debounce=1)
+    x_d, x_d_dot, x_d_ddot = schedule.desired(1.0)
+    assert (x_d, x_d_dot, x_d_ddot) == (pytest.approx(0.13), 0.05, 0.0)
+    schedule.update(0, 1.0)
+    assert schedule.desired(1.0) == (pytest.approx(0.18), 0.0, 0.0)
+    assert schedule.desired(4.0) == (pytest.approx(0.18), 0.0, 0.0)
+
+
+def test_finished_and_initial_parameters(tmp_path):
+    schedule = make_schedule(tmp_path)
+    assert not schedule.finished(1999)
+    assert schedule.finished(2000)
+    plant, controller = schedule.initial_parameters()
+    assert plant == {'wall.position': 0.16, 'wall.stiffness': 100.0}
+    assert controller == {'impedance.mass': 0.06, 'impedance.stiffness': 16.0}
+
+
+def test_no_contact_section_never_switches(tmp_path):
+    text = VALID[:VALID.index('contact:')]
+    schedule = ScenarioSchedule(load_scenario(write(tmp_path, text)), 1_000_000)
+    assert all(schedule.update(i, 10.0) == [] for i in range(10))
+    assert schedule.phase == 'free'
+
+
+def test_schedule_input_checks(tmp_path):
+    scenario = load_scenario(write(tmp_path, VALID))
+    with pytest.raises(TypeError):
+        ScenarioSchedule(scenario, 0.001)
+    with pytest.raises(ValueError):
+        ScenarioSchedule(scenario, 0)
+    with pytest.raises(TypeError):
+        ScenarioSchedule({'name': 'x'}, 1000)
+
+
+def test_fallback_specs_when_design_is_missing(tmp_path, monkeypatch):
+    import sys
+    from flexlink_impedance_controller import scenario as module
+    monkeypatch.setitem(sys.modules, 'flexlink_impedance_controller.design', None)
+    assert module.controller_specs() is module.FALLBACK_CONTROLLER_SPECS
+    fallback = {spec.name for spec in module.FALLBACK_CONTROLLER_SPECS}
+    assert {'impedance.mass', 'reaching.boundary_layer', 'validation.strict'} <= fallback
+    for case in CASES:
+        load_scenario(SCENARIO_DIR / f'{case}.yaml')
+    with pytest.raises(ScenarioError, match='free.gains.impedance.mass: .*refused'):
+        load_scenario(write(tmp_path, VALID.replace('mass: 0.06', 'mass: -0.06')))
+    with pytest.raises(ScenarioError, match='free.gains.impedance.bogus: unknown parameter'):
+        load_scenario(write(tmp_path, VALID.replace('impedance.mass', 'impedance.bogus')))
