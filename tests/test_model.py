@@ -91,7 +91,6 @@ def test_truncation_residual_alternates_in_sign_for_the_paper_set():
 def test_hub_coupling_completeness():
     # Completeness of the modes for the rigid rotation x: sum b_i^2 -> int rho x^2 + M_t l^2.
     beam = PAPER_BEAM
-    model = ModalModel(beam, 10)
     exact = beam.mass_per_length * beam.length ** 3 / 3 + beam.tip_mass * beam.length ** 2
     errors = [exact - float(ModalModel(beam, n).b @ ModalModel(beam, n).b)
               for n in (2, 4, 10)]

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from flexlink_msgs_py import contract
+from flexlink_msgs_py.qos import qos_profile
 from flexlink_plant.model import ModalModel
 from flexlink_plant.plant import FlexiblePlant, WallParameters
 
@@ -27,7 +28,7 @@ class Recorder:
         self.graph = graph
         self.command = command
         self.messages = {topic.name: [] for topic in contract.TOPICS}
-        qos = contract.qos_profile()
+        qos = qos_profile()
         for topic in (*contract.STATE_TOPICS, contract.CLOCK, contract.BEAM_MARKER,
                       contract.PLANT_FAULTS):
             graph.node.create_subscription(topic.python_class, topic.name,

@@ -14,6 +14,7 @@ rclpy = pytest.importorskip('rclpy')
 from rclpy.serialization import serialize_message  # noqa: E402
 
 from flexlink_msgs_py import bag, contract  # noqa: E402
+from flexlink_msgs_py.qos import qos_profile  # noqa: E402
 
 STEP_NS = 1_000_000
 WAIT_S = 60.0
@@ -88,7 +89,7 @@ def _spin_until(node, predicate, timeout=WAIT_S):
 
 def _record(node, n_steps, proc):
     """Publish ``n_steps`` messages on every topic; wait until the recorder reports them."""
-    qos = contract.qos_profile()
+    qos = qos_profile()
     pubs = {t.name: node.create_publisher(t.python_class, t.name, qos)
             for t in contract.RECORDED_TOPICS}
     progress = []
@@ -199,7 +200,7 @@ def test_player_republishes_bag(node, tmp_path):
     received = {t.name: [] for t in contract.RECORDED_TOPICS}
     subs = [node.create_subscription(t.python_class, t.name,
                                      lambda msg, n=t.name: received[n].append(msg),
-                                     contract.qos_profile(), raw=True)
+                                     qos_profile(), raw=True)
             for t in contract.RECORDED_TOPICS]
     proc = subprocess.Popen([sys.executable, '-m', 'flexlink_msgs_py.player_node', '--ros-args',
                              '-p', f'bag:={path}', '-p', 'rate:=0.0',

@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='flexlink maintainers',
     maintainer_email='maintainers@flexlink.dev',
-    description='Sliding-mode impedance controller, scenarios, batch engine and analysis for flexlink',
+    description=('Sliding-mode impedance controller, scenarios, batch engine and analysis '
+                 'for flexlink'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -153,25 +153,30 @@ def run_batch(scenario, sets=(), duration=None, params_file=None, progress=None)
     schedule = ScenarioSchedule(scenario, plant.step_ns)
 
     n_steps = int(round(scenario.duration_s * 1e9)) // plant.step_ns + 1
-    n_modes = model.n_modes
-    columns = {name: np.full(n_steps, np.nan) for name in (
-        't', 'theta', 'theta_dot', 'tau', 'x', 'x_dot', 'force', 'u', 'x_d', 's', 'eta',
-        'impedance_error')}
-    q = np.full((n_steps, n_modes), np.nan)
-    q_dot = np.full((n_steps, n_modes), np.nan)
     events = []
     exit_code, reason = 0, f'duration {scenario.duration_s:g} s reached'
-    last = -1
+    # Per-step values go into lists and one state array; the series are assembled after the
+    # loop. The calls and their order are those of the node graph (module docstring).
+    states = np.full((n_steps, plant.n_states), np.nan)
+    times, xs, x_dots, forces, x_ds = [], [], [], [], []
+    commands, surfaces, etas, impedance_errors = [], [], [], []
+    first_command = plant.last_command
+    law = controller.law
+    step_ns = plant.step_ns
+    steps_per_second = int(round(1.0 / plant.step_s))
+    update, desired, finished = schedule.update, schedule.desired, schedule.finished
+    measurements = plant.measurements
     for k in range(n_steps):
-        sample = plant.sample()
-        last = k
-        t_s = sample.t_ns * 1e-9
-        for name in ('theta', 'theta_dot', 'tau', 'x', 'x_dot', 'force'):
-            columns[name][k] = getattr(sample, name)
-        columns['t'][k] = t_s
-        q[k], q_dot[k] = sample.q, sample.q_dot
+        x, x_dot, force, q_k, q_dot_k = measurements()
+        states[k] = plant.state
+        t_s = plant.step_index * step_ns * 1e-9
+        times.append(t_s)
+        xs.append(x)
+        x_dots.append(x_dot)
+        forces.append(force)
         failed = None
-        for action in schedule.update(k, sample.force):
+        actions = update(k, force)
+        for action in actions:
             if action.what == 'contact_gains':
                 accepted, why = controller.try_set(action.parameters)
                 if not accepted:
@@ -181,35 +186,45 @@ def run_batch(scenario, sets=(), duration=None, params_file=None, progress=None)
                                        f'{action.reason}')
             events.append({'time_s': action.time_s, 'what': action.what,
                            'accepted': accepted, 'reason': why or action.reason})
-        x_d, x_d_dot, x_d_ddot = schedule.desired(t_s)
-        columns['x_d'][k] = x_d
+        x_d, x_d_dot, x_d_ddot = desired(t_s)
+        x_ds.append(x_d)
         if failed is not None:
             exit_code, reason = 1, failed
             break
-        if schedule.finished(k):
+        if finished(k):
             break
-        u = controller.compute(sample.x, sample.x_dot, sample.q, sample.q_dot, sample.force,
-                               x_d, x_d_dot, x_d_ddot)
-        state = controller.controller_state()
-        columns['u'][k] = u
-        columns['s'][k] = state['s']
-        columns['eta'][k] = state['eta']
-        columns['impedance_error'][k] = state['impedance_error']
+        u = controller.compute(x, x_dot, q_k, q_dot_k, force, x_d, x_d_dot, x_d_ddot)
+        s_k, impedance_error, eta = law.last_step()[:3]
+        commands.append(u)
+        surfaces.append(s_k)
+        etas.append(eta)
+        impedance_errors.append(impedance_error)
         try:
             plant.step(u)
         except (PlantDiverged, ValueError) as error:
             exit_code, reason = 1, f'plant stopped: {error}'
             break
-        if progress is not None and plant.step_index % int(round(1.0 / plant.step_s)) == 0:
+        if progress is not None and plant.step_index % steps_per_second == 0:
             progress(plant.step_index * plant.step_s)
-    size = last + 1
+    size = len(times)
+    n_modes = model.n_modes
+    z = states[:size]
+    q, q_dot = z[:, 1:n_modes + 1], z[:, n_modes + 2:]
+    force = np.array(forces)
+    # The command held over the step into each state: the initial one, then u_0, u_1, ...
+    held = np.array([first_command] + commands[:size - 1])
+
+    def padded(values):
+        column = np.full(size, np.nan)
+        column[:len(values)] = values
+        return column
+
     run = RunData(
-        t=columns['t'][:size], theta=columns['theta'][:size],
-        theta_dot=columns['theta_dot'][:size], q=q[:size], q_dot=q_dot[:size],
-        x=columns['x'][:size], x_dot=columns['x_dot'][:size], force=columns['force'][:size],
-        tau=columns['tau'][:size], u=columns['u'][:size], x_d=columns['x_d'][:size],
-        s=columns['s'][:size], eta=columns['eta'][:size],
-        impedance_error=columns['impedance_error'][:size], events=events,
+        t=np.array(times), theta=z[:, 0].copy(), theta_dot=z[:, n_modes + 1].copy(),
+        q=q.copy(), q_dot=q_dot.copy(), x=np.array(xs), x_dot=np.array(x_dots), force=force,
+        tau=plant.hub_torques(z, held, force), u=padded(commands), x_d=padded(x_ds),
+        s=padded(surfaces), eta=padded(etas), impedance_error=padded(impedance_errors),
+        events=events,
         metadata={'scenario': scenario, 'engine': 'batch', 'plant': plant_values,
                   'controller': controller_values, 'exit_code': exit_code,
                   'end_reason': reason})

@@ -11,6 +11,11 @@ u_k is held over the period (zero-order hold, applied by the plant). Then the st
 with forward Euler, eta_{k+1} = eta_k + T_c (K e_k + f_k), sigma_{k+1} = sigma_k + T_c s_k:
 the same discretisation as :func:`flexlink_impedance_controller.design.sampled_closed_loop`,
 so the analysed sampled loop is the loop that runs.
+
+Speed: inputs of the expected types (float scalars, 1-D float64 arrays) are checked with one
+finiteness test of a sum that is non-finite whenever an input is; anything else, or a sum that
+overflows, goes through the full per-argument validation. ``C z``, ``C A z`` and the e'' row of
+the design model are one stacked matrix-vector product.
 """
 
 import copy
@@ -21,7 +26,13 @@ import numpy as np
 
 from .design import DesignError, SurfaceDesign
 
-__all__ = ['SlidingModeLaw', 'saturation']
+__all__ = ['SlidingModeLaw', 'saturation', 'STATE_KEYS']
+
+#: Keys of :meth:`SlidingModeLaw.state`, in the order of :meth:`SlidingModeLaw.last_step`.
+STATE_KEYS = ('s', 'impedance_error', 'eta', 'u', 'e', 'x_d', 'sigma')
+
+_FAST_SCALARS = (float, np.float64)
+_FLOAT64 = np.dtype(np.float64)
 
 
 def saturation(value):
@@ -82,6 +93,10 @@ class SlidingModeLaw:
         self._period = st.control_period
         self._n = design.n_design
         self._M, self._D, self._K = st.mass, st.damping, st.stiffness
+        # One product gives s = C z, C A z and the design model's e'' row A[2] z.
+        self._rows = np.vstack([self._C, self._CA, np.asarray(design.A[2], dtype=float)])
+        self._B2 = float(design.B[2])
+        self._Bf2 = float(design.B_f[2])
 
     @property
     def period(self):
@@ -92,9 +107,9 @@ class SlidingModeLaw:
         """Zero the controller states (eta, integral of s) and forget the last step."""
         self._eta = 0.0
         self._sigma = 0.0
+        # (x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot) of the last step, or None.
         self._last_inputs = None
-        self._last = {'s': 0.0, 'impedance_error': 0.0, 'eta': 0.0, 'u': 0.0, 'e': 0.0,
-                      'x_d': 0.0, 'sigma': 0.0}
+        self._last = (0.0,) * len(STATE_KEYS)
 
     def _z(self, eta, x, x_dot, q, q_dot, x_d, x_d_dot, n):
         z = np.empty(2 * n + 3)
@@ -141,23 +156,38 @@ class SlidingModeLaw:
         float
             Hub acceleration u [rad/s^2], to be held over the period.
         """
-        sc, q, q_dot = self._validate(x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot)
         n = self._n
-        z = self._z(self._eta, sc['x'], sc['x_dot'], q, q_dot, sc['x_d'], sc['x_d_dot'], n)
-        s = float(self._C @ z)
-        f = sc['force']
-        u = self._command(z, s, self._sigma, f, sc['x_d_ddot'])
+        if (type(x) in _FAST_SCALARS and type(x_dot) in _FAST_SCALARS
+                and type(force) in _FAST_SCALARS and type(x_d) in _FAST_SCALARS
+                and type(x_d_dot) in _FAST_SCALARS and type(x_d_ddot) in _FAST_SCALARS
+                and type(q) is np.ndarray and type(q_dot) is np.ndarray
+                and q.dtype == _FLOAT64 and q_dot.dtype == _FLOAT64 and q.ndim == 1
+                and q.shape == q_dot.shape and q.shape[0] >= n
+                # Non-finite whenever an input is (inf * 0 and inf - inf are NaN); a finite
+                # sum that overflows only sends the call to the full validation.
+                and math.isfinite(x + x_dot + force + x_d + x_d_dot + x_d_ddot
+                                  + float(np.dot(q, q_dot)))):
+            q, q_dot = q.copy(), q_dot.copy()
+        else:
+            sc, q, q_dot = self._validate(x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot)
+            x, x_dot, force = sc['x'], sc['x_dot'], sc['force']
+            x_d, x_d_dot, x_d_ddot = sc['x_d'], sc['x_d_dot'], sc['x_d_ddot']
+            q, q_dot = q.copy(), q_dot.copy()
+        eta, sigma = self._eta, self._sigma
+        z = self._z(eta, x, x_dot, q, q_dot, x_d, x_d_dot, n)
+        s, c_a_z, a2_z = (self._rows @ z).tolist()
+        u = -(c_a_z + self._CBf * force - self._C3 * x_d_ddot
+              + self._k * saturation(s / self._phi) + self._alpha * s
+              + self._beta * sigma) / self._cb
         if not math.isfinite(u):
             raise ValueError(f'command u = {u!r} is not finite')
-        d = self.design
-        e_ddot = float(d.A[2] @ z + d.B[2] * u + d.B_f[2] * f) - sc['x_d_ddot']
-        e, e_dot = float(z[1]), float(z[2])
-        self._last = {'s': s, 'impedance_error': self._M * e_ddot + self._D * e_dot
-                      + self._K * e + f, 'eta': self._eta, 'u': u, 'e': e, 'x_d': sc['x_d'],
-                      'sigma': self._sigma}
-        self._last_inputs = dict(sc, q=q.copy(), q_dot=q_dot.copy())
-        self._eta += self._period * (self._K * e + f)
-        self._sigma += self._period * s
+        e, e_dot = x - x_d, x_dot - x_d_dot
+        e_ddot = (a2_z + self._B2 * u + self._Bf2 * force) - x_d_ddot
+        self._last = (s, self._M * e_ddot + self._D * e_dot + self._K * e + force, eta, u, e,
+                      x_d, sigma)
+        self._last_inputs = (x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot)
+        self._eta = eta + self._period * (self._K * e + force)
+        self._sigma = sigma + self._period * s
         return u
 
     def state(self):
@@ -170,7 +200,11 @@ class SlidingModeLaw:
             design model and the applied u, ``eta`` (the value used in the step) [N s],
             ``u`` [rad/s^2], ``e`` [m], ``x_d`` [m], ``sigma`` (integral of s used) [m].
         """
-        return dict(self._last)
+        return dict(zip(STATE_KEYS, self._last))
+
+    def last_step(self):
+        """The values of :meth:`state` as a tuple in the order of ``STATE_KEYS`` (no dict)."""
+        return self._last
 
     def redesign(self, new_design):
         """Switch to a new design between steps, bumplessly.
@@ -192,10 +226,11 @@ class SlidingModeLaw:
         if not isinstance(new_design, SurfaceDesign):
             raise TypeError(f'new_design must be a SurfaceDesign, found '
                             f'{type(new_design).__name__}')
-        inputs = self._last_inputs
-        if inputs is None:
+        if self._last_inputs is None:
             self._set_design(new_design)
             return {'eta': self._eta, 'sigma': self._sigma, 'bumpless': False}
+        inputs = dict(zip(('x', 'x_dot', 'q', 'q_dot', 'force', 'x_d', 'x_d_dot', 'x_d_ddot'),
+                          self._last_inputs))
         if inputs['q'].size < new_design.n_design:
             raise ValueError(f'the last measurements have {inputs["q"].size} modes, the new '
                              f'design needs {new_design.n_design}')

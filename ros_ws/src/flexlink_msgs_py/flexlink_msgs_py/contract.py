@@ -11,28 +11,26 @@ Topic names are relative so that a whole graph can be pushed into a namespace, e
 
 Topics
 ------
-========================  ===================================  ======================================
-name                      type                                 content
-========================  ===================================  ======================================
-``joint_states``          sensor_msgs/msg/JointState           name ["hub"]; position theta [rad],
-                                                               velocity [rad/s], effort tau [N m]
-``modal_states``          sensor_msgs/msg/JointState           name ["mode_1".."mode_N"]; position
-                                                               q_i, velocity q_i'
-``tip_state``             sensor_msgs/msg/JointState           name ["tip"]; position x [m],
-                                                               velocity x' [m/s]
-``contact_wrench``        geometry_msgs/msg/WrenchStamped      frame "wall"; force.x = f >= 0 [N]
-``command``               geometry_msgs/msg/AccelStamped       accel.angular.z = u [rad/s^2];
-                                                               stamp = stamp of the state answered
-``desired_tip``           trajectory_msgs/msg/JointTrajectory  joint "tip"; one point: x_d [m],
-                                                               x_d' [m/s], x_d'' [m/s^2]
-``controller_state``      sensor_msgs/msg/JointState           see ``CONTROLLER_STATE_FIELDS``
-``scenario_events``       diagnostic_msgs/msg/DiagnosticArray  one status per switch, see below
-``plant_faults``          diagnostic_msgs/msg/DiagnosticArray  refused commands, stops
-``recorder_progress``     std_msgs/msg/Header                  stamp of the last step on disk,
-                                                               frame_id = messages written
-``beam_marker``           visualization_msgs/msg/MarkerArray   deflected link and wall (RViz)
-``/clock``                rosgraph_msgs/msg/Clock              simulated time
-========================  ===================================  ======================================
+- ``joint_states`` (sensor_msgs/msg/JointState): name ["hub"]; position theta [rad],
+  velocity theta' [rad/s], effort = hub torque tau [N m].
+- ``modal_states`` (sensor_msgs/msg/JointState): name ["mode_1".."mode_N"]; position q_i,
+  velocity q_i'.
+- ``tip_state`` (sensor_msgs/msg/JointState): name ["tip"]; position x [m], velocity x' [m/s].
+- ``contact_wrench`` (geometry_msgs/msg/WrenchStamped): frame "wall" (its +x points out of the
+  wall); force.x = f >= 0 [N].
+- ``command`` (geometry_msgs/msg/AccelStamped): accel.angular.z = u [rad/s^2]; header.stamp =
+  stamp of the state it answers.
+- ``desired_tip`` (trajectory_msgs/msg/JointTrajectory): joint "tip"; one point with x_d [m],
+  x_d' [m/s], x_d'' [m/s^2]; header.stamp = the step it answers.
+- ``controller_state`` (sensor_msgs/msg/JointState): names ``CONTROLLER_STATE_FIELDS``,
+  values in ``position``.
+- ``scenario_events`` (diagnostic_msgs/msg/DiagnosticArray): one status per switch, key-values
+  ``EVENT_KEYS``.
+- ``plant_faults`` (diagnostic_msgs/msg/DiagnosticArray): refused commands, late steps, stops.
+- ``recorder_progress`` (std_msgs/msg/Header): stamp of the newest step recorded, frame_id =
+  messages written.
+- ``beam_marker`` (visualization_msgs/msg/MarkerArray): deflected link and wall, for RViz.
+- ``/clock`` (rosgraph_msgs/msg/Clock): simulated time; the plant is the time source.
 
 All state topics of one plant step carry the same ``header.stamp``: the simulated time of the
 step, an integer number of nanoseconds ``k * step_ns``.
@@ -51,7 +49,6 @@ __all__ = [
     'read_events', 'build_joint_states', 'build_modal_states', 'build_tip_state',
     'build_contact_wrench', 'build_command', 'build_desired_tip', 'build_controller_state',
     'build_events', 'build_clock', 'ContractError', 'QOS_DEPTH', 'QOS_DESCRIPTION',
-    'qos_profile',
 ]
 
 
@@ -353,17 +350,10 @@ def build_clock(t_ns):
 
 #: History depth of every contract topic. Reliable delivery with this depth never drops a
 #: message as long as no subscriber lags by more than this many messages; the plant's
-#: ``sync.recorder_window`` keeps the bag recorder within that bound (flow control).
+#: ``sync.recorder_window`` keeps the bag recorder within that bound (flow control). The rclpy
+#: profile is built by :func:`flexlink_msgs_py.qos.qos_profile`.
 QOS_DEPTH = 2000
 
 #: The same profile written into bag metadata (``offered_qos_profiles``), as rosbag2 expects.
 QOS_DESCRIPTION = {'history': 'keep_last', 'depth': QOS_DEPTH, 'reliability': 'reliable',
                    'durability': 'volatile'}
-
-
-def qos_profile():
-    """Reliable, volatile, keep-last ``QOS_DEPTH`` rclpy QoS profile for contract topics."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QOS_DEPTH,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)

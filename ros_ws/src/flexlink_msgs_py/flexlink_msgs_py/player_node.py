@@ -16,6 +16,7 @@ from rclpy.node import Node
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 
 from . import bag, contract
+from .qos import qos_profile
 
 __all__ = ['PlayerNode', 'main']
 
@@ -41,7 +42,7 @@ class PlayerNode(Node):
         if not self.path:
             raise ValueError('parameter bag (bag directory) is required')
         self.info = bag.bag_info(self.path)
-        qos = contract.qos_profile()
+        qos = qos_profile()
         known = {t.name: t for t in contract.TOPICS}
         self.pubs = {}
         for name, topic in self.info['topics'].items():

@@ -19,6 +19,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from std_msgs.msg import Header
 
 from . import bag, contract
+from .qos import qos_profile
 
 __all__ = ['RecorderNode', 'main', 'PROGRESS_EVERY']
 
@@ -66,9 +67,10 @@ class RecorderNode(Node):
                                       split_period_ns=period_ns)
         self._since_progress = 0
         self._progress_dirty = False
+        self._announced = False
         self._last_message = None
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        qos = contract.qos_profile()
+        qos = qos_profile()
         self.progress_pub = self.create_publisher(
             contract.RECORDER_PROGRESS.python_class, contract.RECORDER_PROGRESS.name, qos)
         self._subs = [self.create_subscription(topic.python_class, topic.name,
@@ -127,6 +129,12 @@ class RecorderNode(Node):
     def _on_timer(self):
         if self.writer is None or self.writer.closed:
             return
+        if not self._announced and all(self.count_publishers(topic.name) > 0
+                                       for topic in contract.STATE_TOPICS):
+            # Ready: the plant's state publishers are known. A plant doing flow control
+            # (sync.recorder_window > 0) waits for this before its first step.
+            self._announced = True
+            self.publish_progress()
         if self._progress_dirty:
             self.publish_progress()
         timeout = self.get_parameter('idle_timeout').value

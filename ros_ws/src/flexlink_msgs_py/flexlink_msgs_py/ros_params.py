@@ -33,8 +33,9 @@ def native_value(value):
 def _descriptor(spec):
     descriptor = ParameterDescriptor(
         name=spec.name, type=_TYPES[spec.kind],
-        description=spec.description + (f' [{spec.unit}]' if spec.unit and
-                                         f'[{spec.unit}]' not in spec.description else ''),
+        description=spec.description + (
+            f' [{spec.unit}]' if spec.unit and f'[{spec.unit}]' not in spec.description
+            else ''),
         additional_constraints=spec.rule(), read_only=spec.read_only)
     if spec.kind is float and spec.low is not None and spec.high is not None:
         descriptor.floating_point_range = [FloatingPointRange(

@@ -93,8 +93,9 @@ class BeamParameters:
     @property
     def total_inertia(self):
         """J_tot = J + rho l^3 / 3 + M_t l^2 [kg m^2], the inertia about the hub."""
-        l = self.length
-        return self.hub_inertia + self.mass_per_length * l ** 3 / 3.0 + self.tip_mass * l ** 2
+        length = self.length
+        return (self.hub_inertia + self.mass_per_length * length ** 3 / 3.0
+                + self.tip_mass * length ** 2)
 
     @property
     def static_tip_stiffness(self):
@@ -222,27 +223,27 @@ class ModalModel:
             raise TypeError(f'beam must be a BeamParameters, found {type(beam).__name__}')
         self.beam = beam
         self.n_modes = _check_mode_count(n_modes)
-        l = beam.length
+        length = beam.length
         self.lam = frequency_roots(self.n_modes, beam.mass_ratio)
-        self.beta = self.lam / l
-        self.omega = self.lam ** 2 * math.sqrt(beam.flexural_rigidity / (beam.mass_per_length
-                                                                          * l ** 4))
+        self.beta = self.lam / length
+        self.omega = self.lam ** 2 * math.sqrt(
+            beam.flexural_rigidity / (beam.mass_per_length * length ** 4))
         self.zeta = beam.damping * self.omega / 2.0
         # Unnormalised shapes are scaled by A_i so the mass inner product is 1.
         nodes, weights = np.polynomial.legendre.leggauss(_QUADRATURE_NODES)
-        self._quad_x = 0.5 * l * (nodes + 1.0)
-        self._quad_w = 0.5 * l * weights
+        self._quad_x = 0.5 * length * (nodes + 1.0)
+        self._quad_w = 0.5 * length * weights
         self.amplitude = np.ones(self.n_modes)
         raw = self.shapes(self._quad_x)
-        raw_tip = self.shapes(np.array([l]))[:, 0]
+        raw_tip = self.shapes(np.array([length]))[:, 0]
         norm = (beam.mass_per_length * (raw ** 2) @ self._quad_w
                 + beam.tip_mass * raw_tip ** 2)
         self.amplitude = 1.0 / np.sqrt(norm)
-        self.phi_tip = self.shapes(np.array([l]))[:, 0]
+        self.phi_tip = self.shapes(np.array([length]))[:, 0]
         shapes = self.shapes(self._quad_x)
         self.b = (beam.mass_per_length * (shapes * self._quad_x) @ self._quad_w
-                  + beam.tip_mass * l * self.phi_tip)
-        self.k_t = l - float(self.phi_tip @ self.b)
+                  + beam.tip_mass * length * self.phi_tip)
+        self.k_t = length - float(self.phi_tip @ self.b)
         self.a = float(self.phi_tip @ self.phi_tip)
 
     def shapes(self, x):

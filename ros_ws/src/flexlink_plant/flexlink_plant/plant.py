@@ -22,6 +22,11 @@ regime changes (contact begins: ``min(delta, f / k_e)`` crosses zero upwards; co
 solution, to ``EVENT_TOLERANCE``, and the step continues in the other regime from there.
 The event functions are sampled on a sub-grid at most a quarter of the fastest period of the
 regime apart, so a contact shorter than a step is not missed.
+
+Speed: the full-step propagator of each regime, the tip-position row after the step and the
+event rows on the sub-grid are stacked into one matrix, so a step without a regime change
+costs one matrix-vector product and a check of the sub-grid values; only when a sub-grid value
+lies outside the regime is the event located (the same algorithm as before, from scratch).
 """
 
 from dataclasses import dataclass, replace
@@ -177,6 +182,14 @@ class FlexiblePlant:
         # Tip position and velocity rows: x = hx z, x' = hv z.
         self._hx = np.concatenate(([model.beam.length], model.phi_tip, np.zeros(n + 1)))
         self._hv = np.concatenate((np.zeros(n + 1), [model.beam.length], model.phi_tip))
+        # Hub torque tau = J_tot u + b . q'' + l f written as a row on w = [z, u, 1] plus a
+        # coefficient of f (q'' from the modal equations, MODEL.md section 4).
+        omega2 = model.omega ** 2
+        damping = 2.0 * model.zeta * model.omega
+        self._tau_row = np.concatenate(([0.0], -model.b * omega2, [0.0], -model.b * damping,
+                                        [model.beam.total_inertia - float(model.b @ model.b),
+                                         0.0]))
+        self._tau_force = model.beam.length - float(model.b @ model.phi_tip)
         self._propagators = {}
         self.diverged = None
         self.set_wall(wall)
@@ -208,14 +221,24 @@ class FlexiblePlant:
         self._propagators = {}
         self._full_step = {regime: self._propagator_grid(regime, self.step_s)
                            for regime in (FREE, CONTACT)}
+        self._wall_active = wall.active
+        # Fast path of step(): rows [propagator; x after the step; event rows on the grid].
+        self._stacked = {}
+        hx_aug = np.concatenate((self._hx, [0.0, 0.0]))
+        for regime, (propagator, grid, times) in self._full_step.items():
+            self._stacked[regime] = (np.vstack([propagator, hx_aug @ propagator,
+                                                grid.reshape(-1, aug)]), times.size)
+        # Measurement rows on w: x, x', the wall force while in contact.
+        self._measure_rows = np.vstack([hx_aug, np.concatenate((self._hv, [0.0, 0.0])),
+                                        self._row_force])
         if hasattr(self, '_w'):
             self._regime = self._regime_of(self._w)
 
     def _propagator_grid(self, regime, horizon):
         """Propagator over ``horizon`` and the event rows on a sub-grid of it."""
         matrix = self._matrices[regime]
-        fastest = float(np.max(np.abs(np.linalg.eigvals(matrix[:self.n_states,
-                                                              :self.n_states])), initial=0.0))
+        block = matrix[:self.n_states, :self.n_states]
+        fastest = float(np.max(np.abs(np.linalg.eigvals(block)), initial=0.0))
         count = max(2, int(math.ceil(horizon * fastest / (math.pi / 4.0))) + 1)
         sub = expm(matrix * (horizon / count))
         powers = [sub]
@@ -312,17 +335,55 @@ class FlexiblePlant:
             return 0.0
         return max(0.0, float(self._row_force @ w))
 
+    def measurements(self):
+        """Tip measurements of the current instant, as the controller reads them.
+
+        Returns
+        -------
+        x, x_dot, force : float
+            Tip position [m], velocity [m/s] and wall force f >= 0 [N].
+        q, q_dot : ndarray, shape (n_modes,)
+            Copies of the modal coordinates and rates.
+        """
+        n = self.model.n_modes
+        w = self._w
+        x, x_dot, force = (self._measure_rows @ w).tolist()
+        force = max(0.0, force) if self._regime == CONTACT else 0.0
+        return x, x_dot, force, w[1:n + 1].copy(), w[n + 2:self.n_states].copy()
+
+    def hub_torques(self, states, commands, forces):
+        """Hub torque tau = J_tot u + sum_i b_i q_i'' + l f for states of this plant [N m].
+
+        Parameters
+        ----------
+        states : array_like, shape (m, 2 n + 2) or (2 n + 2,)
+            State vectors z (layout in the module docstring).
+        commands : array_like, shape (m,) or float
+            Hub acceleration u held over the step into each state [rad/s^2].
+        forces : array_like, shape (m,) or float
+            Wall force f at each state [N].
+
+        Returns
+        -------
+        ndarray, shape (m,), or float
+        """
+        states = np.asarray(states, dtype=float)
+        if states.shape[-1:] != (self.n_states,):
+            raise ValueError(f'states must have {self.n_states} columns, found shape '
+                             f'{states.shape}')
+        size = self.n_states
+        return (states @ self._tau_row[:size] + self._tau_row[size] * np.asarray(commands)
+                + self._tau_force * np.asarray(forces))
+
     def sample(self):
         """The :class:`PlantSample` of the current instant."""
         n = self.model.n_modes
-        z = self._w[:self.n_states]
-        force = self._force_of(self._w, self._regime)
-        q, q_dot = z[1:n + 1].copy(), z[n + 2:].copy()
+        w = self._w
+        x, x_dot, force, q, q_dot = self.measurements()
         return PlantSample(
-            t_ns=self.time_ns, step=self.step_index, theta=float(z[0]),
-            theta_dot=float(z[n + 1]), q=q, q_dot=q_dot, x=float(self._hx @ z),
-            x_dot=float(self._hv @ z), force=force,
-            tau=self.model.hub_torque(q, q_dot, self.last_command, force),
+            t_ns=self.step_index * self.step_ns, step=self.step_index, theta=float(w[0]),
+            theta_dot=float(w[n + 1]), q=q, q_dot=q_dot, x=x, x_dot=x_dot, force=force,
+            tau=float(self._tau_row @ w) + self._tau_force * force,
             in_contact=self._regime == CONTACT)
 
     def energy(self):
@@ -356,9 +417,10 @@ class FlexiblePlant:
             When the new state is non-finite or out of bound (the state is left at the last
             good value and the plant refuses further steps).
         """
-        if isinstance(u, bool) or not isinstance(u, (int, float, np.floating, np.integer)):
-            raise TypeError(f'command must be a real number, found {type(u).__name__}')
-        u = float(u)
+        if type(u) is not float:
+            if isinstance(u, bool) or not isinstance(u, (int, float, np.floating, np.integer)):
+                raise TypeError(f'command must be a real number, found {type(u).__name__}')
+            u = float(u)
         if not math.isfinite(u):
             raise ValueError(f'command must be finite, found {u!r}')
         if self.diverged is not None:
@@ -366,6 +428,36 @@ class FlexiblePlant:
         w = self._w.copy()
         w[self.n_states] = u
         regime = self._regime
+        stacked, count = self._stacked[regime]
+        size = self.n_states + 2
+        out = stacked @ w
+        values = out.tolist()
+        if self._wall_active:
+            grid = values[size + 1:]
+            # Python's max and min skip a NaN unless it comes first, and a NaN never counts
+            # as a crossing, so these tests decide exactly as the array tests would.
+            if regime == FREE:
+                # Contact needs penetration and force both > 0 at one sub-grid point.
+                inside = max(grid[:count]) <= 0.0 or not any(
+                    p > 0.0 and f > 0.0 for p, f in zip(grid[:count], grid[count:]))
+            else:
+                inside = min(grid) >= 0.0
+            if not inside:
+                self._step_with_events(w, regime, u)
+                return
+        z = values[:self.n_states]
+        bound = self.state_bound
+        tip = values[size]
+        if not (max(z) <= bound and min(z) >= -bound and abs(tip) <= bound
+                and math.isfinite(sum(z))):
+            self._finish_step(out[:size], regime, u, [], tip)  # the full check
+            return
+        self._w = out[:size]
+        self.last_command = u
+        self.step_index += 1
+
+    def _step_with_events(self, w, regime, u):
+        """Step from the augmented state ``w``, locating every regime change on the way."""
         remaining = self.step_s
         elapsed = 0.0
         events = []
@@ -390,17 +482,25 @@ class FlexiblePlant:
         else:  # pragma: no cover - would need 64 contact changes inside one step
             raise PlantDiverged('more than 64 contact changes inside one step')
         z = w[:self.n_states]
-        if not np.all(np.isfinite(z)) or np.max(np.abs(z)) > self.state_bound \
-                or abs(self._hx @ z) > self.state_bound:
-            self.diverged = (f'state left the bound {self.state_bound:g} (or became '
+        self._finish_step(w, regime, u, events, float(self._hx @ z))
+
+    def _finish_step(self, w, regime, u, events, tip):
+        """Check the new augmented state ``w`` (tip position ``tip``) and commit the step."""
+        z = w[:self.n_states]
+        bound = self.state_bound
+        largest = np.abs(z).max()
+        # Written so that NaN fails the test: non-finite states stop the plant too.
+        if not (largest <= bound and abs(tip) <= bound):
+            self.diverged = (f'state left the bound {bound:g} (or became '
                              f'non-finite) at t = {(self.step_index + 1) * self.step_s:.6f} s: '
-                             f'max |z| = {np.max(np.abs(z)):.6g}')
+                             f'max |z| = {largest:.6g}')
             raise PlantDiverged(self.diverged)
         self._w = w
         self._regime = regime
         self.last_command = u
         self.step_index += 1
-        self.contact_events.extend(events)
+        if events:
+            self.contact_events.extend(events)
 
     def _first_exit(self, regime, w, grid, times, just_switched):
         """Time of the first regime change inside the horizon, or None."""

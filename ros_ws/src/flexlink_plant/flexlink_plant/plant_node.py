@@ -30,6 +30,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from flexlink_msgs_py import contract
+from flexlink_msgs_py.qos import qos_profile
 from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
 
 from .model import ModalModel
@@ -62,7 +63,7 @@ class PlantNode(Node):
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self._pending_wall = None
 
-        qos = contract.qos_profile()
+        qos = qos_profile()
         self._pub_joint = self.create_publisher(contract.JOINT_STATES.python_class,
                                                 contract.JOINT_STATES.name, qos)
         self._pub_modal = self.create_publisher(contract.MODAL_STATES.python_class,

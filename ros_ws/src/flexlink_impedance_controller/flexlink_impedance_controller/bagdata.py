@@ -1,0 +1,149 @@
+"""From a recorded bag to :class:`~flexlink_impedance_controller.analysis.RunData` (no rclpy).
+
+The bag is read with rosbags (:func:`flexlink_msgs_py.bag.read_bag`), independently of the
+nodes' memory, and decoded with the contract's ``read_*`` functions. States are put on the
+plant step grid by their header stamp; a state the plant sent again (same stamp) is counted
+once, and a command, ``desired_tip`` or ``controller_state`` is attached to the state whose
+stamp it carries.
+"""
+
+import numpy as np
+import yaml
+
+from flexlink_msgs_py import bag, contract
+
+from .analysis import RunData
+
+__all__ = ['run_from_bag', 'topic_tables']
+
+
+def _by_stamp(messages, reader):
+    table = {}
+    for _, msg in messages:
+        decoded = reader(msg)
+        table.setdefault(decoded[0], decoded)
+    return table
+
+
+def run_from_bag(path):
+    """Read a flexlink bag into a :class:`RunData`.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Bag directory.
+
+    Returns
+    -------
+    RunData
+        On the stamps present in all four state topics; ``metadata`` holds the bag's custom
+        data (scenario file and contents) and per-topic message counts.
+
+    Raises
+    ------
+    ValueError
+        When the bag has no complete plant step.
+    """
+    topics = bag.read_bag(path)
+    joint = _by_stamp(topics.get(contract.JOINT_STATES.name, []), contract.read_joint_states)
+    modal = _by_stamp(topics.get(contract.MODAL_STATES.name, []), contract.read_modal_states)
+    tip = _by_stamp(topics.get(contract.TIP_STATE.name, []), contract.read_tip_state)
+    wrench = _by_stamp(topics.get(contract.CONTACT_WRENCH.name, []),
+                       contract.read_contact_wrench)
+    command = _by_stamp(topics.get(contract.COMMAND.name, []), contract.read_command)
+    desired = _by_stamp(topics.get(contract.DESIRED_TIP.name, []), contract.read_desired_tip)
+    state = _by_stamp(topics.get(contract.CONTROLLER_STATE.name, []),
+                      contract.read_controller_state)
+    stamps = sorted(set(joint) & set(modal) & set(tip) & set(wrench))
+    if len(stamps) < 2:
+        raise ValueError(f'{path}: bag holds {len(stamps)} complete plant steps; at least 2 '
+                         'are needed')
+    n_modes = len(modal[stamps[0]][1])
+
+    def column(table, index, default=np.nan):
+        return np.array([table[t][index] if t in table else default for t in stamps],
+                        dtype=float)
+
+    def controller(field):
+        return np.array([state[t][1][field] if t in state else np.nan for t in stamps])
+
+    events = []
+    for _, msg in topics.get(contract.SCENARIO_EVENTS.name, []):
+        _, statuses = contract.read_events(msg)
+        for event in statuses:
+            events.append({'time_s': float(event.get('time_s', 'nan')),
+                           'what': event.get('what', event['name']),
+                           'accepted': event.get('accepted') == 'true',
+                           'reason': event.get('reason', event['message'])})
+    faults = []
+    for _, msg in topics.get(contract.PLANT_FAULTS.name, []):
+        t_ns, statuses = contract.read_events(msg)
+        faults.extend(dict(event, time_s=t_ns * 1e-9) for event in statuses)
+    custom = bag.bag_custom_data(path)
+    metadata = {'engine': 'ros', 'bag': str(path), 'custom_data': custom,
+                'counts': {name: len(messages) for name, messages in topics.items()},
+                'faults': faults}
+    if custom.get('scenario_yaml'):
+        metadata['scenario'] = yaml.safe_load(custom['scenario_yaml'])
+    if custom.get('scenario_duration_s'):
+        metadata['duration_override_s'] = float(custom['scenario_duration_s'])
+    q = np.array([modal[t][1] for t in stamps], dtype=float).reshape(len(stamps), n_modes)
+    q_dot = np.array([modal[t][2] for t in stamps], dtype=float).reshape(len(stamps), n_modes)
+    return RunData(
+        t=np.array(stamps, dtype=float) * 1e-9, theta=column(joint, 1),
+        theta_dot=column(joint, 2), tau=column(joint, 3), q=q, q_dot=q_dot,
+        x=column(tip, 1), x_dot=column(tip, 2), force=column(wrench, 1),
+        u=column(command, 1), x_d=column(desired, 1), s=controller('s'),
+        eta=controller('eta'), impedance_error=controller('impedance_error'), events=events,
+        metadata=metadata)
+
+
+def topic_tables(path):
+    """Every topic of a bag as a column table (for ``flexlink analyze --csv``).
+
+    Returns
+    -------
+    dict
+        table name -> dict column -> 1-D array; ``log_time_s`` is the recording time.
+    """
+    topics = bag.read_bag(path)
+    readers = {
+        contract.JOINT_STATES.name: (contract.read_joint_states,
+                                     ('stamp_s', 'theta', 'theta_dot', 'tau')),
+        contract.TIP_STATE.name: (contract.read_tip_state, ('stamp_s', 'x', 'x_dot')),
+        contract.CONTACT_WRENCH.name: (contract.read_contact_wrench, ('stamp_s', 'force')),
+        contract.COMMAND.name: (contract.read_command, ('stamp_s', 'u')),
+        contract.DESIRED_TIP.name: (contract.read_desired_tip,
+                                    ('stamp_s', 'x_d', 'x_d_dot', 'x_d_ddot')),
+    }
+    tables = {}
+    for name, (reader, columns) in readers.items():
+        rows = [(t_log,) + reader(msg) for t_log, msg in topics.get(name, [])]
+        if not rows:
+            continue
+        array = np.array(rows, dtype=float)
+        table = {'log_time_s': array[:, 0] * 1e-9}
+        for i, column in enumerate(columns):
+            table[column] = array[:, i + 1] * (1e-9 if column == 'stamp_s' else 1.0)
+        tables[name] = table
+    modal = topics.get(contract.MODAL_STATES.name, [])
+    if modal:
+        decoded = [contract.read_modal_states(msg) for _, msg in modal]
+        tables[contract.MODAL_STATES.name] = {
+            'log_time_s': np.array([t for t, _ in modal], dtype=float) * 1e-9,
+            'stamp_s': np.array([d[0] for d in decoded], dtype=float) * 1e-9,
+            'q': np.array([d[1] for d in decoded]), 'q_dot': np.array([d[2] for d in decoded])}
+    state = topics.get(contract.CONTROLLER_STATE.name, [])
+    if state:
+        decoded = [contract.read_controller_state(msg) for _, msg in state]
+        table = {'log_time_s': np.array([t for t, _ in state], dtype=float) * 1e-9,
+                 'stamp_s': np.array([d[0] for d in decoded], dtype=float) * 1e-9}
+        for field in contract.CONTROLLER_STATE_FIELDS:
+            table[field] = np.array([d[1][field] for d in decoded])
+        tables[contract.CONTROLLER_STATE.name] = table
+    clock = topics.get('/clock', [])
+    if clock:
+        tables['clock'] = {'log_time_s': np.array([t for t, _ in clock], dtype=float) * 1e-9,
+                           'clock_s': np.array([contract.stamp_to_ns(m.clock) for _, m in clock],
+                                               dtype=float) * 1e-9}
+    return tables

@@ -1,0 +1,484 @@
+"""``flexlink run``, ``flexlink batch`` and ``flexlink analyze``: the paper's experiments.
+
+``run`` starts the node graph (plant, controller, scenario, bag recorder) for a scenario,
+records a bag under ``runs/<timestamp>_<scenario>/bag``, stops the nodes when the scenario
+ends and analyses the bag into figures, ``summary.json`` and ``report.md``. ``batch`` runs the
+same plant, controller and schedule code without ROS. ``analyze`` reads a bag with rosbags and
+writes the same outputs.
+"""
+
+from datetime import datetime
+import json
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+import yaml
+
+from flexlink_msgs_py.params import ParameterError
+
+from .analysis import claims, run_columns, summarize, write_csv, write_overlay, write_report
+from .batch import controller_values_for, plant_values_for, run_batch
+from .design import DesignError
+from .scenario import load_scenario, ScenarioError
+
+__all__ = ['register', 'run_command', 'batch_command', 'analyze_command', 'analyze_run',
+           'node_parameters']
+
+#: Steps the plant may run ahead of the recorder (flow control; well under the QoS depth).
+RECORDER_WINDOW = 500
+
+
+def register(subparsers):
+    """Add ``run``, ``batch`` and ``analyze``."""
+    run = subparsers.add_parser('run', help='run scenarios through the ROS 2 node graph',
+                                description=run_command.__doc__)
+    run.add_argument('scenarios', nargs='+', metavar='SCENARIO', help='scenario YAML file(s)')
+    _common(run)
+    run.add_argument('--single-process', action='store_true',
+                     help='run the four nodes in one executor in this process')
+    run.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
+                     help='bag storage (default mcap)')
+    run.add_argument('--no-analyze', action='store_true', help='record only')
+    run.add_argument('--timeout', type=float, default=None, metavar='S',
+                     help='wall-clock limit [s] (default: 60 s + 20 x the duration)')
+    run.set_defaults(func=run_command)
+
+    batch = subparsers.add_parser('batch', help='run scenarios without ROS (same code)',
+                                  description=batch_command.__doc__)
+    batch.add_argument('scenarios', nargs='+', metavar='SCENARIO')
+    _common(batch)
+    batch.add_argument('--json', action='store_true', help='print the summary as JSON')
+    batch.add_argument('--figures', action='store_true', help='also write the figures')
+    batch.set_defaults(func=batch_command)
+
+    analyze = subparsers.add_parser('analyze', help='analyse recorded bags',
+                                    description=analyze_command.__doc__)
+    analyze.add_argument('bags', nargs='+', metavar='BAG')
+    analyze.add_argument('--output', metavar='DIR', default=None,
+                         help='where to write (default: the folder that holds the bag)')
+    analyze.add_argument('--csv', action='store_true', help='export every topic as CSV')
+    analyze.add_argument('--json', action='store_true', help='print the summary as JSON')
+    analyze.set_defaults(func=analyze_command)
+
+
+def _common(parser):
+    parser.add_argument('--duration', type=float, default=None, metavar='S',
+                        help="simulated duration [s] replacing the scenario's")
+    parser.add_argument('--set', action='append', default=[], dest='sets',
+                        metavar='NAME=VALUE', help='plant or controller parameter override')
+    parser.add_argument('--params-file', default=None, metavar='FILE',
+                        help='ROS parameter file (sections /**, flexlink_plant, '
+                        'impedance_controller)')
+    parser.add_argument('--output', default=None, metavar='DIR',
+                        help='run folder (default runs/<timestamp>_<scenario>)')
+    parser.add_argument('--csv', action='store_true', help='also export CSV tables')
+
+
+def _fail(message, code=2):
+    print(f'flexlink: {message}', file=sys.stderr)
+    return code
+
+
+def _run_dir(args, scenario, suffix=''):
+    if args.output and len(args.scenarios) == 1:
+        folder = Path(args.output)
+    else:
+        stamp = datetime.now().strftime('%Y%m%d-%H%M%S')
+        base = Path(args.output) if args.output else Path('runs')
+        folder = base / f'{stamp}_{scenario.name}{suffix}'
+    if folder.exists() and any(folder.iterdir()):
+        raise FileExistsError(f'{folder} exists and is not empty; a run is never overwritten')
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def _load(args):
+    """Load and check every scenario and override before anything starts."""
+    loaded = []
+    for path in args.scenarios:
+        scenario = load_scenario(path)
+        if args.duration is not None:
+            from dataclasses import replace
+            if not args.duration > 0:
+                raise ScenarioError(f'--duration {args.duration!r}: must be > 0 [s]')
+            scenario = replace(scenario, duration_s=float(args.duration))
+        plant = plant_values_for(scenario, args.sets, args.params_file)
+        controller = controller_values_for(scenario, args.sets, args.params_file)
+        for name in ('plant.modes',) + tuple(n for n in plant if n.startswith('beam.')):
+            controller[name] = plant[name]
+        loaded.append((path, scenario, plant, controller))
+    return loaded
+
+
+def analyze_run(run, folder, csv=False, tables=None):
+    """Summary, claims, report and figures of one run into ``folder``; return the summary."""
+    summary = summarize(run)
+    claim_list = claims(run, summary)
+    summary['claims'] = claim_list
+    write_report(folder, run, {k: v for k, v in summary.items() if k != 'claims'}, claim_list)
+    if csv:
+        write_csv(folder, tables if tables is not None else {'run': run_columns(run)})
+    return summary
+
+
+def _print_outputs(folder, summary):
+    print(f'  folder:  {folder}')
+    for name in ('bag', 'summary.json', 'report.md', 'overview.png'):
+        if (folder / name).exists():
+            print(f'  {name:<8} {folder / name}')
+    verdicts = {}
+    for claim in summary.get('claims', []):
+        verdicts[claim['verdict']] = verdicts.get(claim['verdict'], 0) + 1
+    print('  claims:  ' + ', '.join(f'{n} {v}' for v, n in sorted(verdicts.items())))
+
+
+# --- batch -----------------------------------------------------------------------------------
+
+def batch_command(args):
+    """Run scenarios with the ROS-free engine and write summary.json (and figures)."""
+    try:
+        loaded = _load(args)
+    except (ScenarioError, ParameterError, DesignError, ValueError) as error:
+        return _fail(str(error))
+    code = 0
+    runs = {}
+    for path, scenario, _, _ in loaded:
+        started = time.perf_counter()
+        try:
+            result = run_batch(scenario, args.sets, None, args.params_file)
+        except DesignError as error:
+            return _fail(str(error), 1)
+        wall = time.perf_counter() - started
+        folder = _run_dir(args, scenario, '_batch')
+        summary = summarize(result.run)
+        summary['claims'] = claims(result.run, summary)
+        summary['exit_code'] = result.exit_code
+        summary['end_reason'] = result.reason
+        summary['wall_time_s'] = wall
+        if args.figures:
+            write_report(folder, result.run, {k: v for k, v in summary.items()
+                                              if k != 'claims'}, summary['claims'])
+        (folder / 'summary.json').write_text(json.dumps(summary, indent=2, default=_plain))
+        if args.csv:
+            write_csv(folder, {'run': run_columns(result.run)})
+        runs[scenario.name] = result.run
+        if args.json:
+            print(json.dumps(summary, indent=2, default=_plain))
+        else:
+            print(f'{scenario.name}: {result.reason}; {result.run.t[-1]:.3f} s simulated in '
+                  f'{wall:.3f} s')
+            _print_outputs(folder, summary)
+        code = max(code, result.exit_code)
+    if len(runs) > 1:
+        folder = Path(args.output or 'runs') / f'{datetime.now():%Y%m%d-%H%M%S}_overlay'
+        folder.mkdir(parents=True, exist_ok=True)
+        write_overlay(folder, runs)
+        print(f'overlay: {folder}')
+    return code
+
+
+def _plain(value):
+    if hasattr(value, 'tolist'):
+        return value.tolist()
+    return str(value)
+
+
+# --- analyze ---------------------------------------------------------------------------------
+
+def analyze_command(args):
+    """Analyse bags: figures, summary.json, report.md (and CSV) next to each bag."""
+    from .bagdata import run_from_bag, topic_tables
+    runs = {}
+    code = 0
+    for path in args.bags:
+        path = Path(path)
+        if not (path / 'metadata.yaml').is_file():
+            return _fail(f'{path}: not a bag (no metadata.yaml); try flexlink bag repair')
+        try:
+            run = run_from_bag(path)
+        except (ValueError, KeyError) as error:
+            return _fail(f'{path}: {error}', 1)
+        folder = Path(args.output) if args.output else path.parent
+        folder.mkdir(parents=True, exist_ok=True)
+        summary = analyze_run(run, folder, args.csv,
+                              topic_tables(path) if args.csv else None)
+        (folder / 'summary.json').write_text(json.dumps(
+            {k: v for k, v in summary.items()}, indent=2, default=_plain))
+        name = (run.metadata.get('scenario') or {}).get('name', path.name)
+        runs[f'{name}'] = run
+        if args.json:
+            print(json.dumps(summary, indent=2, default=_plain))
+        else:
+            print(f'{path}:')
+            _print_outputs(folder, summary)
+        code = max(code, 0 if summary.get('stable', False) else 1)
+    if len(runs) > 1:
+        folder = Path(args.output) if args.output else Path(args.bags[0]).parent
+        write_overlay(folder, runs)
+        print(f'overlay figures: {folder}')
+    return code
+
+
+# --- run -------------------------------------------------------------------------------------
+
+def node_parameters(plant, controller, scenario_path, scenario, bag_dir, storage):
+    """The ROS parameter file of a run: one section per node."""
+    return {
+        'flexlink_plant': {'ros__parameters': dict(plant, **{
+            'sync.recorder_window': RECORDER_WINDOW,
+            # The plant publishes the last state and stops: nothing is sent again after it.
+            'plant.duration': float(scenario.duration_s)})},
+        'impedance_controller': {'ros__parameters': dict(controller)},
+        'scenario': {'ros__parameters': {'scenario_file': str(scenario_path),
+                                         'duration': float(scenario.duration_s)}},
+        'bag_recorder': {'ros__parameters': {'output': str(bag_dir), 'storage': storage,
+                                             'scenario_file': str(scenario_path)}},
+    }
+
+
+def _ros_yaml(sections):
+    """Dump with floats kept as floats (``1.0``, not ``1``) so ROS types match."""
+    def fix(value):
+        if isinstance(value, dict):
+            # An empty list has no ROS type: leave it out (the node's default is empty).
+            return {k: fix(v) for k, v in value.items() if v != []}
+        if isinstance(value, (list, tuple)):
+            return [float(v) for v in value]
+        return value
+    return yaml.safe_dump(fix(sections), sort_keys=False)
+
+
+def run_command(args):
+    """Run scenarios through the ROS 2 node graph, record bags and analyse them."""
+    try:
+        loaded = _load(args)
+    except (ScenarioError, ParameterError, DesignError, ValueError) as error:
+        return _fail(str(error))
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    code = 0
+    runs = {}
+    for path, scenario, plant, controller in loaded:
+        folder = _run_dir(args, scenario)
+        bag_dir = folder / 'bag'
+        params = node_parameters(plant, controller, Path(path).resolve(), scenario, bag_dir,
+                                 args.storage)
+        params_file = folder / 'params.yaml'
+        params_file.write_text(_ros_yaml(params))
+        timeout = args.timeout if args.timeout else 60.0 + 20.0 * scenario.duration_s
+        print(f'{scenario.name}: {scenario.duration_s:g} s simulated, '
+              f'{"one process" if args.single_process else "four processes"}, '
+              f'bag {bag_dir}', flush=True)
+        runner = _run_single if args.single_process else _run_processes
+        result, message, wall = runner(params_file, scenario, timeout)
+        print(f'\r{scenario.name}: {message} ({wall:.1f} s wall)' + ' ' * 20, flush=True)
+        code = max(code, result)
+        if not (bag_dir / 'metadata.yaml').is_file():
+            print(f'  no readable bag in {bag_dir}', file=sys.stderr)
+            return max(code, 1)
+        if args.no_analyze:
+            continue
+        from .bagdata import run_from_bag, topic_tables
+        run = run_from_bag(bag_dir)
+        summary = analyze_run(run, folder, args.csv, topic_tables(bag_dir) if args.csv
+                              else None)
+        summary.update(exit_code=result, end_reason=message, wall_time_s=wall)
+        (folder / 'summary.json').write_text(json.dumps(summary, indent=2, default=_plain))
+        _print_outputs(folder, summary)
+        runs[scenario.name] = run
+    if len(runs) > 1:
+        folder = Path(args.output or 'runs') / f'{datetime.now():%Y%m%d-%H%M%S}_overlay'
+        folder.mkdir(parents=True, exist_ok=True)
+        write_overlay(folder, runs)
+        print(f'overlay figures: {folder}')
+    return code
+
+
+class _Progress:
+    """Prints simulated and wall time while a run goes on (an rclpy node of its own)."""
+
+    def __init__(self, context, duration_s):
+        from rclpy.node import Node
+        from flexlink_msgs_py import contract
+        from flexlink_msgs_py.qos import qos_profile
+        self.node = Node('flexlink_run_monitor', context=context)
+        self.duration_s = duration_s
+        self.sim_ns = 0
+        self.recorded_ns = -1
+        self.recorded_count = 0
+        self.started = time.monotonic()
+        self._printed = 0.0
+        self.node.create_subscription(contract.CLOCK.python_class, contract.CLOCK.name,
+                                      self._on_clock, 10)
+        self.node.create_subscription(contract.RECORDER_PROGRESS.python_class,
+                                      contract.RECORDER_PROGRESS.name, self._on_progress,
+                                      qos_profile())
+
+    def _on_clock(self, msg):
+        from flexlink_msgs_py import contract
+        self.sim_ns = max(self.sim_ns, contract.stamp_to_ns(msg.clock))
+
+    def _on_progress(self, msg):
+        from flexlink_msgs_py import contract
+        self.recorded_ns = max(self.recorded_ns, contract.stamp_to_ns(msg.stamp))
+        self.recorded_count = max(self.recorded_count, int(msg.frame_id or 0))
+
+    def show(self, force=False):
+        now = time.monotonic()
+        if not force and now - self._printed < 0.5:
+            return
+        self._printed = now
+        wall = now - self.started
+        sim = self.sim_ns * 1e-9
+        factor = sim / wall if wall > 0 else 0.0
+        print(f'\r  simulated {sim:7.3f} / {self.duration_s:g} s   wall {wall:6.1f} s   '
+              f'real-time factor {factor:5.2f}', end='', file=sys.stderr, flush=True)
+
+
+def _run_processes(params_file, scenario, timeout):
+    """Four processes, each what ``ros2 run`` would start."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    folder = params_file.parent
+    executables = {'plant': 'plant_node', 'controller': 'controller_node',
+                   'recorder': 'bag_recorder', 'scenario': 'scenario_node'}
+    processes = {}
+    logs = {}
+    context = rclpy.Context()
+    rclpy.init(context=context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    progress = _Progress(context, scenario.duration_s)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(progress.node)
+    started = time.monotonic()
+    interrupted = False
+    try:
+        for role in ('recorder', 'plant', 'controller', 'scenario'):
+            logs[role] = open(folder / f'{role}.log', 'wb')
+            processes[role] = subprocess.Popen(
+                [_executable(executables[role]), '--ros-args', '--params-file',
+                 str(params_file)], stdout=logs[role], stderr=subprocess.STDOUT)
+        scenario_process = processes['scenario']
+        while scenario_process.poll() is None:
+            executor.spin_once(timeout_sec=0.05)
+            progress.show()
+            for role, process in processes.items():
+                if role != 'scenario' and process.poll() is not None:
+                    raise RuntimeError(f'{role} exited with {process.returncode}; see '
+                                       f'{folder / (role + ".log")}')
+            if time.monotonic() - started > timeout:
+                raise TimeoutError(f'run did not finish within {timeout:g} s wall time')
+        progress.show(force=True)
+        code = scenario_process.returncode
+        message = _last_line(folder / 'scenario.log') or f'scenario exited with {code}'
+        _drain(executor, progress, processes['recorder'])
+    except KeyboardInterrupt:
+        interrupted = True
+        code, message = 130, 'interrupted; the bag is closed and kept'
+    except (RuntimeError, TimeoutError) as error:
+        code, message = 1, str(error)
+    finally:
+        for role in ('scenario', 'recorder', 'controller', 'plant'):
+            process = processes.get(role)
+            if process is not None and process.poll() is None:
+                process.send_signal(signal.SIGINT)
+                try:
+                    process.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    process.kill()
+                    process.wait()
+        for log in logs.values():
+            log.close()
+        executor.shutdown()
+        progress.node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    if interrupted:
+        raise KeyboardInterrupt
+    return code, message, time.monotonic() - started
+
+
+def _drain(executor, progress, recorder, settle=0.3, limit=60.0):
+    """Wait until the recorder has written the last step and gone quiet."""
+    deadline = time.monotonic() + limit
+    last_count, quiet_since = -1, time.monotonic()
+    while time.monotonic() < deadline and recorder.poll() is None:
+        executor.spin_once(timeout_sec=0.05)
+        if progress.recorded_count != last_count:
+            last_count, quiet_since = progress.recorded_count, time.monotonic()
+        elif progress.recorded_ns >= progress.sim_ns and \
+                time.monotonic() - quiet_since > settle:
+            return
+
+
+def _last_line(path):
+    try:
+        lines = [line for line in Path(path).read_text(errors='replace').splitlines()
+                 if line.startswith('scenario: ')]
+    except OSError:
+        return ''
+    return lines[-1][len('scenario: '):] if lines else ''
+
+
+def _executable(name):
+    from shutil import which
+    found = which(name)
+    if found is None:
+        candidate = Path(sys.executable).parent / name
+        if candidate.exists():
+            return str(candidate)
+        raise FileNotFoundError(f'{name} is not on PATH; run make venv (or source '
+                                'install/setup.bash of the colcon workspace)')
+    return found
+
+
+def _run_single(params_file, scenario, timeout):
+    """All four nodes in one executor in this process (as ros2/examples composed.py)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from flexlink_msgs_py.recorder_node import RecorderNode
+    from flexlink_plant.plant_node import PlantNode
+    from .controller_node import ControllerNode
+    from .scenario_node import ScenarioNode
+    context = rclpy.Context()
+    rclpy.init(args=['--ros-args', '--params-file', str(params_file)], context=context)
+    executor = SingleThreadedExecutor(context=context)
+    progress = _Progress(context, scenario.duration_s)
+    nodes = [progress.node]
+    started = time.monotonic()
+    try:
+        recorder = RecorderNode(context=context)
+        nodes.append(recorder)
+        plant = PlantNode(context=context)
+        nodes.append(plant)
+        nodes.append(ControllerNode(context=context))
+        scenario_node = ScenarioNode(context=context)
+        nodes.append(scenario_node)
+        for node in nodes:
+            executor.add_node(node)
+        code, message = 1, 'not finished'
+        while scenario_node.exit_code is None:
+            executor.spin_once(timeout_sec=0.05)
+            progress.show()
+            if time.monotonic() - started > timeout:
+                raise TimeoutError(f'run did not finish within {timeout:g} s wall time')
+        progress.show(force=True)
+        code, message = scenario_node.exit_code, scenario_node.end_reason
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and \
+                recorder.writer.newest_stamp_ns < plant.plant.time_ns:
+            executor.spin_once(timeout_sec=0.01)
+        for _ in range(200):
+            executor.spin_once(timeout_sec=0.0)
+    except TimeoutError as error:
+        code, message = 1, str(error)
+    finally:
+        for node in nodes:
+            if hasattr(node, 'close_bag'):
+                node.close_bag()
+        executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return code, message, time.monotonic() - started

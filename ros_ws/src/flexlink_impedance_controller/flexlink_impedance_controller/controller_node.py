@@ -1,0 +1,194 @@
+"""ROS 2 node ``impedance_controller``: the sliding-mode impedance controller on the contract.
+
+The node converts messages and parameters to and from
+:class:`~flexlink_impedance_controller.runtime.ControllerCore`, which owns the design and the
+control law (the batch engine runs the same class).
+
+Lockstep
+--------
+The command for the state stamped k is computed only once the node holds the four state
+messages of step k (``joint_states``, ``modal_states``, ``tip_state``, ``contact_wrench``) and
+the ``desired_tip`` stamped k. It is published on ``command`` with stamp k, together with
+``controller_state``. When the plant sends a state again (it does so when no command came),
+the node sends the same command again rather than computing a second one, so the law's
+states advance exactly once per step.
+
+Parameters
+----------
+Validated in the on-set callback (design, C B, pole placement, sampled closed-loop stability
+at ``control.period`` in free motion and against every ``validation.contact_stiffness``) and
+swapped in bumplessly at the next control step.
+"""
+
+import time
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from flexlink_msgs_py import contract
+from flexlink_msgs_py.qos import qos_profile
+from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
+
+from .design import DesignError
+from .runtime import CONTROLLER_NODE_SPECS, ControllerCore
+
+__all__ = ['ControllerNode', 'main']
+
+_INPUTS = ('joint_states', 'modal_states', 'tip_state', 'contact_wrench', 'desired_tip')
+#: Wall time an incomplete step may wait before the node says what is missing [s].
+_WAIT_REPORT_S = 2.0
+
+
+class ControllerNode(Node):
+    """The controller node (see the module docstring)."""
+
+    def __init__(self, **kwargs):
+        super().__init__('impedance_controller', **kwargs)
+        self.values = declare_specs(self, CONTROLLER_NODE_SPECS)
+        self.core = ControllerCore(self.values)
+        for warning in self.core.warnings:
+            self.get_logger().warning(warning)
+        self._checked = None
+        self._guard = ParameterGuard(CONTROLLER_NODE_SPECS, self.values, check=self._check)
+        self.add_on_set_parameters_callback(self._guard)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
+
+        qos = qos_profile()
+        self._pub_command = self.create_publisher(contract.COMMAND.python_class,
+                                                  contract.COMMAND.name, qos)
+        self._pub_state = self.create_publisher(contract.CONTROLLER_STATE.python_class,
+                                                contract.CONTROLLER_STATE.name, qos)
+        readers = {'joint_states': (contract.JOINT_STATES, contract.read_joint_states),
+                   'modal_states': (contract.MODAL_STATES, contract.read_modal_states),
+                   'tip_state': (contract.TIP_STATE, contract.read_tip_state),
+                   'contact_wrench': (contract.CONTACT_WRENCH, contract.read_contact_wrench),
+                   'desired_tip': (contract.DESIRED_TIP, contract.read_desired_tip)}
+        for key, (topic, reader) in readers.items():
+            self.create_subscription(topic.python_class, topic.name,
+                                     self._receiver(key, reader), qos)
+        self._pending = {}  # stamp -> {input: decoded}
+        self._first_seen = {}  # stamp -> wall time of its first message
+        self._answered_ns = -1
+        self._last_command = None
+        self._reported = set()
+        self._bad_inputs = 0
+        self.create_timer(0.5, self._watchdog)
+        self._waiting_since = time.monotonic()
+        self.get_logger().info(
+            f'design on {self.core.design.n_design} modes, C B = {self.core.design.CB:.6g}, '
+            f'sampled free-motion spectral radius '
+            f'{self.core.analysis.free.sampled_spectral_radius:.6f} at '
+            f'{self.values["control.period"]:g} s')
+
+    # --- parameters ---------------------------------------------------------------------
+
+    def _check(self, values):
+        self._checked = (values, self.core.validate(values))
+
+    def _on_parameters_set(self, parameters):
+        values = self._guard.candidate(parameters)
+        checked = None
+        if self._checked is not None and self._checked[0] == values:
+            checked = self._checked[1]
+        self.values.update(values)
+        self.core.stage(self.values, checked)
+        self._checked = None
+        names = ', '.join(f'{p.name} = {p.value!r}' for p in parameters)
+        self.get_logger().info(f'accepted {names}; new design from the next control step')
+        for warning in (checked[2] if checked else []):
+            self.get_logger().warning(f'accepted with a warning (validation.strict is '
+                                      f'false): {warning}')
+
+    # --- inputs -------------------------------------------------------------------------
+
+    def _receiver(self, key, reader):
+        def receive(msg):
+            try:
+                decoded = reader(msg)
+            except (ValueError, IndexError) as error:
+                self._bad_inputs += 1
+                if self._bad_inputs == 1:
+                    self.get_logger().error(f'{key}: message refused: {error}')
+                return
+            t_ns = decoded[0]
+            if t_ns <= self._answered_ns:
+                if t_ns == self._answered_ns and key == 'contact_wrench' \
+                        and self._last_command is not None:
+                    # The plant sent this state again: it may have lost our command.
+                    self._pub_command.publish(self._last_command)
+                return
+            entry = self._pending.setdefault(t_ns, {})
+            self._first_seen.setdefault(t_ns, time.monotonic())
+            entry[key] = decoded
+            if len(entry) == len(_INPUTS):
+                self._answer(t_ns, entry)
+        return receive
+
+    def _answer(self, t_ns, entry):
+        _, _, _, _ = entry['joint_states']
+        _, q, q_dot = entry['modal_states']
+        _, x, x_dot = entry['tip_state']
+        _, force = entry['contact_wrench']
+        _, x_d, x_d_dot, x_d_ddot = entry['desired_tip']
+        try:
+            u = self.core.compute(x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot)
+        except (ValueError, DesignError) as error:
+            self.get_logger().error(f'no command for t = {t_ns * 1e-9:.6f} s: {error}')
+            return
+        command = contract.build_command(t_ns, u)
+        self._pub_command.publish(command)
+        self._pub_state.publish(contract.build_controller_state(
+            t_ns, self.core.controller_state()))
+        self._last_command = command
+        self._answered_ns = t_ns
+        for stamp in [s for s in self._pending if s <= t_ns]:
+            del self._pending[stamp]
+            self._first_seen.pop(stamp, None)
+        self._waiting_since = time.monotonic()
+
+    def _watchdog(self):
+        now = time.monotonic()
+        if not self._pending:
+            if self._answered_ns < 0 and now - self._waiting_since > _WAIT_REPORT_S \
+                    and 'first' not in self._reported:
+                self._reported.add('first')
+                self.get_logger().info('waiting for the first complete state (no '
+                                       f'{", ".join(_INPUTS)} received yet)')
+            return
+        oldest = min(self._pending)
+        if now - self._first_seen[oldest] < _WAIT_REPORT_S:
+            return
+        missing = [key for key in _INPUTS if key not in self._pending[oldest]]
+        newer = [key for key in missing if any(key in entry for entry in self._pending.values())]
+        report = (tuple(missing), tuple(newer))
+        if report in self._reported:
+            return
+        self._reported.add(report)
+        message = (f'step t = {oldest * 1e-9:.6f} s incomplete for '
+                   f'{now - self._first_seen[oldest]:.1f} s: missing {", ".join(missing)}')
+        if newer:
+            message += f' (newer {", ".join(newer)} arrived: the missing ones are stale)'
+        self.get_logger().warning(message + '; no command is sent on invented input')
+
+
+def main(args=None):
+    """Entry point of ``controller_node`` (``ros2 run flexlink_impedance_controller ...``)."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ControllerNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except DesignError as error:
+        print(f'impedance_controller: initial parameters refused: {error}', flush=True)
+        raise SystemExit(2)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,252 @@
+"""ROS 2 node ``scenario``: sequences x_d and switches the controller's gains at contact.
+
+At start it applies the scenario's plant parameters (wall, initial state) and free-phase gains
+through the plant's and the controller's ``set_parameters`` services (the calls ``ros2 param
+set`` makes). Then it is part of the lockstep loop: for every state the plant publishes (it
+listens to ``contact_wrench``, the last state topic of a step) it runs the scenario schedule of
+:mod:`flexlink_impedance_controller.scenario`, and answers with ``desired_tip`` stamped with
+that step, published only after any switch due at that step is done (its SetParameters call
+answered). Every switch is reported on ``scenario_events``. The node exits 0 when the duration
+is reached, 1 when a switch or the initial parameters are refused or the plant stops, 2 when
+the scenario file is refused.
+"""
+
+import sys
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.srv import GetParameters, SetParameters
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from flexlink_msgs_py import contract
+from flexlink_msgs_py.qos import qos_profile
+
+from .scenario import load_scenario, ScenarioError, ScenarioSchedule
+
+__all__ = ['ScenarioNode', 'main']
+
+
+class ScenarioNode(Node):
+    """The scenario node (see the module docstring).
+
+    Attributes
+    ----------
+    exit_code : int or None
+        Set when the run has ended; ``main`` exits with it.
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__('scenario', **kwargs)
+        self.declare_parameter('scenario_file', '', ParameterDescriptor(
+            description='Scenario YAML file (schema in docs/scenarios.md)', read_only=True))
+        self.declare_parameter('duration', 0.0, ParameterDescriptor(
+            description="Simulated duration [s] replacing the file's; 0 keeps the file's",
+            read_only=True))
+        self.declare_parameter('plant_node', 'flexlink_plant', ParameterDescriptor(
+            description="Name of the plant node (relative to this node's namespace)",
+            read_only=True))
+        self.declare_parameter('controller_node', 'impedance_controller', ParameterDescriptor(
+            description="Name of the controller node (relative to this node's namespace)",
+            read_only=True))
+        path = self.get_parameter('scenario_file').value
+        if not path:
+            raise ScenarioError('scenario: parameter scenario_file is required')
+        self.scenario = load_scenario(path)
+        duration = self.get_parameter('duration').value
+        if duration < 0 or duration != duration:
+            raise ScenarioError(f'scenario: duration = {duration!r} refused: must be >= 0')
+        if duration > 0:
+            from dataclasses import replace
+            self.scenario = replace(self.scenario, duration_s=float(duration))
+        self.exit_code = None
+        self.end_reason = ''
+        self.schedule = None
+        self._ready = False
+        self._answered_ns = -1
+        self._last_desired = None
+        self._held = None  # state received while a switch is in flight
+        self._busy = False
+
+        qos = qos_profile()
+        self._pub_desired = self.create_publisher(contract.DESIRED_TIP.python_class,
+                                                  contract.DESIRED_TIP.name, qos)
+        self._pub_events = self.create_publisher(contract.SCENARIO_EVENTS.python_class,
+                                                 contract.SCENARIO_EVENTS.name, qos)
+        self.create_subscription(contract.CONTACT_WRENCH.python_class,
+                                 contract.CONTACT_WRENCH.name, self._on_state, qos)
+        self.create_subscription(contract.PLANT_FAULTS.python_class, contract.PLANT_FAULTS.name,
+                                 self._on_fault, qos)
+        plant = self.get_parameter('plant_node').value
+        controller = self.get_parameter('controller_node').value
+        self._plant_set = self.create_client(SetParameters, f'{plant}/set_parameters')
+        self._plant_get = self.create_client(GetParameters, f'{plant}/get_parameters')
+        self._controller_set = self.create_client(SetParameters,
+                                                  f'{controller}/set_parameters')
+        self._start_timer = self.create_timer(0.05, self._start)
+        self._stage = 'waiting'
+        self.get_logger().info(f'scenario {self.scenario.name} from {self.scenario.source}, '
+                               f'{self.scenario.duration_s:g} s')
+
+    # --- events -------------------------------------------------------------------------
+
+    def _event(self, t_ns, what, accepted, reason, level=None):
+        level = (0 if accepted else 2) if level is None else level
+        self._pub_events.publish(contract.build_events(t_ns, [{
+            'name': what, 'level': level, 'message': reason, 'time_s': f'{t_ns * 1e-9:.9f}',
+            'what': what, 'accepted': str(bool(accepted)).lower(), 'reason': reason}],
+            self.get_name()))
+        log = self.get_logger().info if accepted else self.get_logger().error
+        log(f't = {t_ns * 1e-9:.3f} s: {what}: {"accepted" if accepted else "REFUSED"}'
+            + (f' ({reason})' if reason else ''))
+
+    def _end(self, code, reason, t_ns):
+        if self.exit_code is not None:
+            return
+        self._event(t_ns, 'end', code == 0, reason, level=0 if code == 0 else 2)
+        self.exit_code = code
+        self.end_reason = reason
+
+    # --- start-up -----------------------------------------------------------------------
+
+    @staticmethod
+    def _request(values):
+        request = SetParameters.Request()
+        request.parameters = [Parameter(name, value=value).to_parameter_msg()
+                              for name, value in values.items()]
+        return request
+
+    def _start(self):
+        if self._stage != 'waiting':
+            return
+        if not (self._plant_set.service_is_ready() and self._plant_get.service_is_ready()
+                and self._controller_set.service_is_ready()):
+            return
+        self._stage = 'starting'
+        future = self._plant_get.call_async(GetParameters.Request(names=['plant.step']))
+        future.add_done_callback(self._on_plant_step)
+
+    def _on_plant_step(self, future):
+        step = future.result().values[0].double_value
+        self.schedule = ScenarioSchedule(self.scenario, int(round(step * 1e9)))
+        plant_values, controller_values = self.schedule.initial_parameters()
+        self._initial = [('plant parameters', self._plant_set, plant_values),
+                         ('free-phase gains', self._controller_set, controller_values)]
+        self._next_initial()
+
+    def _next_initial(self):
+        if not self._initial:
+            self._stage = 'running'
+            self._start_timer.cancel()
+            self._ready = True
+            if self._held is not None:
+                held, self._held = self._held, None
+                self._on_state(held)
+            return
+        what, client, values = self._initial.pop(0)
+        if not values:
+            self._next_initial()
+            return
+        future = client.call_async(self._request(values))
+
+        def done(result_future):
+            results = result_future.result().results
+            refused = [f'{name}: {r.reason}' for name, r in zip(values, results)
+                       if not r.successful]
+            summary = ', '.join(f'{k} = {v!r}' for k, v in values.items())
+            if refused:
+                self._end(1, f'{what} refused: ' + '; '.join(refused), 0)
+                return
+            self._event(0, f'initial {what}', True, summary)
+            self._next_initial()
+        future.add_done_callback(done)
+
+    # --- the loop -----------------------------------------------------------------------
+
+    def _on_fault(self, msg):
+        t_ns, events = contract.read_events(msg)
+        for event in events:
+            if event['name'] == 'diverged':
+                self._end(1, f'plant stopped: {event["message"]}', t_ns)
+
+    def _on_state(self, msg):
+        if self.exit_code is not None:
+            return
+        if not self._ready or self._busy:
+            self._held = msg
+            return
+        t_ns, force = contract.read_contact_wrench(msg)
+        if t_ns <= self._answered_ns:
+            if t_ns == self._answered_ns and self._last_desired is not None:
+                self._pub_desired.publish(self._last_desired)  # the state was sent again
+            return
+        step = t_ns // self.schedule.step_ns
+        actions = self.schedule.update(step, force)
+        gains = [a for a in actions if a.what == 'contact_gains']
+        for action in actions:
+            if action.what == 'contact_desired':
+                self._event(t_ns, 'contact_desired', True,
+                            f'x_d = {action.desired_position_m:g} m; {action.reason}')
+        if gains:
+            self._busy = True
+            action = gains[0]
+            future = self._controller_set.call_async(self._request(action.parameters))
+
+            def done(result_future):
+                self._busy = False
+                results = result_future.result().results
+                refused = [f'{name}: {r.reason}' for name, r in zip(action.parameters, results)
+                           if not r.successful]
+                summary = ', '.join(f'{k} = {v!r}' for k, v in action.parameters.items())
+                if refused:
+                    self._event(t_ns, 'contact_gains', False, '; '.join(refused))
+                    self._end(1, 'switch of contact gains refused: ' + '; '.join(refused),
+                              t_ns)
+                    return
+                self._event(t_ns, 'contact_gains', True, f'{summary}; {action.reason}')
+                self._answer(t_ns, step)
+                if self._held is not None:
+                    held, self._held = self._held, None
+                    self._on_state(held)
+            future.add_done_callback(done)
+            return
+        self._answer(t_ns, step)
+
+    def _answer(self, t_ns, step):
+        if self.schedule.finished(step):
+            self._end(0, f'duration {self.scenario.duration_s:g} s reached', t_ns)
+            return
+        x_d, x_d_dot, x_d_ddot = self.schedule.desired(t_ns * 1e-9)
+        desired = contract.build_desired_tip(t_ns, x_d, x_d_dot, x_d_ddot)
+        self._pub_desired.publish(desired)
+        self._last_desired = desired
+        self._answered_ns = t_ns
+
+
+def main(args=None):
+    """Entry point of ``scenario_node``; exits with the run's code."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = ScenarioNode()
+        while rclpy.ok() and node.exit_code is None:
+            rclpy.spin_once(node, timeout_sec=0.1)
+        code = node.exit_code if node.exit_code is not None else 130
+        if node.exit_code is not None:
+            print(f'scenario: {node.end_reason}', flush=True)
+    except ScenarioError as error:
+        print(f'scenario: {error}', file=sys.stderr, flush=True)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 130
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    sys.exit(code)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,139 @@
+"""Lint: flake8 over the sources, and no rclpy in the ROS-free core modules.
+
+flake8 reads its configuration (99 columns, single quotes through flake8-quotes) from the
+repository's ``setup.cfg``, as ``make lint`` does.
+"""
+
+import ast
+import json
+from pathlib import Path
+import subprocess
+import sys
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SRC = REPO / 'ros_ws' / 'src'
+
+#: Directories flake8 checks (``bench`` only when it exists), relative to the repository.
+LINT_TARGETS = tuple(name for name in ('ros_ws/src', 'tests', 'bench') if (REPO / name).is_dir())
+
+#: Modules shared by nodes, tools, the batch engine and the analysis: they must not import
+#: rclpy, not even inside a function.
+CORE_MODULES = (
+    'flexlink_plant/model.py',
+    'flexlink_plant/plant.py',
+    'flexlink_plant/params.py',
+    'flexlink_plant/cli_modes.py',
+    'flexlink_msgs_py/contract.py',
+    'flexlink_msgs_py/params.py',
+    'flexlink_msgs_py/bag.py',
+    'flexlink_impedance_controller/design.py',
+    'flexlink_impedance_controller/law.py',
+    'flexlink_impedance_controller/runtime.py',
+    'flexlink_impedance_controller/batch.py',
+    'flexlink_impedance_controller/scenario.py',
+    'flexlink_impedance_controller/analysis.py',
+)
+
+FORBIDDEN = 'rclpy'
+
+
+def module_path(relative):
+    """Path of ``<package>/<module>.py`` inside ``ros_ws/src/<package>``."""
+    return SRC / relative.split('/', 1)[0] / relative
+
+
+def forbidden_imports(path, forbidden=FORBIDDEN):
+    """Every import of ``forbidden`` in a Python file, at any depth.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The source file.
+    forbidden : str
+        Top-level package name.
+
+    Returns
+    -------
+    list of str
+        ``'<line>: <statement>'`` for every ``import``, ``from ... import`` and
+        ``importlib.import_module`` / ``__import__`` call with a literal name.
+    """
+    tree = ast.parse(path.read_text(), filename=str(path))
+    found = []
+
+    def is_forbidden(name):
+        return name is not None and name.split('.')[0] == forbidden
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                if is_forbidden(alias.name):
+                    found.append(f'{node.lineno}: import {alias.name}')
+        elif isinstance(node, ast.ImportFrom):
+            if node.level == 0 and is_forbidden(node.module):
+                found.append(f'{node.lineno}: from {node.module} import ...')
+        elif isinstance(node, ast.Call) and node.args:
+            func = node.func
+            name = func.attr if isinstance(func, ast.Attribute) else getattr(func, 'id', None)
+            first = node.args[0]
+            if (name in ('import_module', '__import__') and isinstance(first, ast.Constant)
+                    and isinstance(first.value, str) and is_forbidden(first.value)):
+                found.append(f'{node.lineno}: {name}({first.value!r})')
+    return found
+
+
+def test_flake8_is_configured():
+    result = subprocess.run([sys.executable, '-m', 'flake8', '--version'],
+                            capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert 'flake8-quotes' in result.stdout, 'flake8-quotes is not installed'
+    config = (REPO / 'setup.cfg').read_text()
+    assert '[flake8]' in config and 'max-line-length = 99' in config
+    assert 'inline-quotes = single' in config
+
+
+def test_flake8_finds_nothing():
+    result = subprocess.run([sys.executable, '-m', 'flake8', *LINT_TARGETS],
+                            capture_output=True, text=True, cwd=REPO, timeout=600)
+    findings = result.stdout.strip()
+    if result.returncode != 0 or findings:
+        pytest.fail(f'flake8 {" ".join(LINT_TARGETS)} found {len(findings.splitlines())} '
+                    f'problem(s):\n{findings}\n{result.stderr}', pytrace=False)
+
+
+def test_forbidden_import_detector(tmp_path):
+    path = tmp_path / 'sample.py'
+    path.write_text(
+        'import os\n'
+        'from . import rclpy_free\n'
+        'import rclpyx\n'
+        'def f():\n'
+        '    from rclpy.qos import QoSProfile\n'
+        '    import numpy, rclpy.node\n'
+        '    return importlib.import_module("rclpy")\n')
+    assert forbidden_imports(path) == ['5: from rclpy.qos import ...', '6: import rclpy.node',
+                                       "7: import_module('rclpy')"]
+
+
+@pytest.mark.parametrize('relative', CORE_MODULES)
+def test_core_module_does_not_import_rclpy(relative):
+    path = module_path(relative)
+    assert path.is_file(), f'{relative}: core module missing'
+    found = forbidden_imports(path)
+    assert not found, (f'{path.relative_to(REPO)} imports {FORBIDDEN}:\n  '
+                       + '\n  '.join(found))
+
+
+def test_core_modules_do_not_load_rclpy_transitively():
+    modules = [relative[:-3].replace('/', '.') for relative in CORE_MODULES]
+    code = ('import json, sys\n'
+            f'for name in {modules!r}:\n'
+            '    __import__(name)\n'
+            f'print(json.dumps(sorted(m for m in sys.modules if m.split(".")[0] == '
+            f'{FORBIDDEN!r})))\n')
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            cwd=REPO, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout) == [], 'importing the core modules loads rclpy'
