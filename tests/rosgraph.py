@@ -16,7 +16,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rcl_interfaces.srv import GetParameters, SetParameters
+from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -76,6 +76,23 @@ class RosGraph:
             if not self.spin_until(future.done, timeout):
                 raise TimeoutError(f'{node_name}/set_parameters did not answer')
             return future.result().results
+        finally:
+            self.node.destroy_client(client)
+
+    def set_parameters_atomically(self, node_name, values, timeout=30.0):
+        """Call ``<node>/set_parameters_atomically``; return the one result."""
+        client = self.node.create_client(SetParametersAtomically,
+                                         f'{node_name}/set_parameters_atomically')
+        try:
+            if not self.spin_until(client.service_is_ready, timeout):
+                raise TimeoutError(f'{node_name}/set_parameters_atomically not available')
+            request = SetParametersAtomically.Request()
+            request.parameters = [Parameter(name, value=value).to_parameter_msg()
+                                  for name, value in values.items()]
+            future = client.call_async(request)
+            if not self.spin_until(future.done, timeout):
+                raise TimeoutError(f'{node_name}/set_parameters_atomically did not answer')
+            return future.result().result
         finally:
             self.node.destroy_client(client)
 

@@ -88,6 +88,8 @@ class ControllerCore:
         """
         full = dict(self.values)
         full.update(values)
+        if full == self.values and self._staged is None:
+            return  # nothing changes: keep the running design and its version
         if checked is None:
             checked = self.validate(full)
         self._staged = (full, checked)

@@ -1,8 +1,10 @@
 """ROS 2 node ``scenario``: sequences x_d and switches the controller's gains at contact.
 
 At start it applies the scenario's plant parameters (wall, initial state) and free-phase gains
-through the plant's and the controller's ``set_parameters`` services (the calls ``ros2 param
-set`` makes). Then it is part of the lockstep loop: for every state the plant publishes (it
+through the plant's and the controller's parameter services. Each group of parameters is one
+``set_parameters_atomically`` call, so the controller validates and swaps in one design for the
+whole set and never runs an intermediate combination (``ros2 param set`` makes the same call
+for one parameter). Then it is part of the lockstep loop: for every state the plant publishes (it
 listens to ``contact_wrench``, the last state topic of a step) it runs the scenario schedule of
 :mod:`flexlink_impedance_controller.scenario`, and answers with ``desired_tip`` stamped with
 that step, published only after any switch due at that step is done (its SetParameters call
@@ -15,7 +17,7 @@ import sys
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rcl_interfaces.srv import GetParameters, SetParameters
+from rcl_interfaces.srv import GetParameters, SetParametersAtomically
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -68,6 +70,7 @@ class ScenarioNode(Node):
         self._last_desired = None
         self._held = None  # state received while a switch is in flight
         self._busy = False
+        self._deferred = []
 
         qos = qos_profile()
         self._pub_desired = self.create_publisher(contract.DESIRED_TIP.python_class,
@@ -80,10 +83,11 @@ class ScenarioNode(Node):
                                  self._on_fault, qos)
         plant = self.get_parameter('plant_node').value
         controller = self.get_parameter('controller_node').value
-        self._plant_set = self.create_client(SetParameters, f'{plant}/set_parameters')
+        self._plant_set = self.create_client(SetParametersAtomically,
+                                             f'{plant}/set_parameters_atomically')
         self._plant_get = self.create_client(GetParameters, f'{plant}/get_parameters')
-        self._controller_set = self.create_client(SetParameters,
-                                                  f'{controller}/set_parameters')
+        self._controller_set = self.create_client(SetParametersAtomically,
+                                                  f'{controller}/set_parameters_atomically')
         self._start_timer = self.create_timer(0.05, self._start)
         self._stage = 'waiting'
         self.get_logger().info(f'scenario {self.scenario.name} from {self.scenario.source}, '
@@ -91,15 +95,20 @@ class ScenarioNode(Node):
 
     # --- events -------------------------------------------------------------------------
 
-    def _event(self, t_ns, what, accepted, reason, level=None):
+    def _event(self, t_ns, what, accepted, reason, level=None, defer=False):
         level = (0 if accepted else 2) if level is None else level
+        log = self.get_logger().info if accepted else self.get_logger().error
+        log(f't = {t_ns * 1e-9:.3f} s: {what}: {"accepted" if accepted else "REFUSED"}'
+            + (f' ({reason})' if reason else ''))
+        if defer:
+            # Start-up events wait for the first step, when every subscriber (the bag
+            # recorder among them) is known to be matched.
+            self._deferred.append((t_ns, what, accepted, reason, level))
+            return
         self._pub_events.publish(contract.build_events(t_ns, [{
             'name': what, 'level': level, 'message': reason, 'time_s': f'{t_ns * 1e-9:.9f}',
             'what': what, 'accepted': str(bool(accepted)).lower(), 'reason': reason}],
             self.get_name()))
-        log = self.get_logger().info if accepted else self.get_logger().error
-        log(f't = {t_ns * 1e-9:.3f} s: {what}: {"accepted" if accepted else "REFUSED"}'
-            + (f' ({reason})' if reason else ''))
 
     def _end(self, code, reason, t_ns):
         if self.exit_code is not None:
@@ -112,7 +121,7 @@ class ScenarioNode(Node):
 
     @staticmethod
     def _request(values):
-        request = SetParameters.Request()
+        request = SetParametersAtomically.Request()
         request.parameters = [Parameter(name, value=value).to_parameter_msg()
                               for name, value in values.items()]
         return request
@@ -151,14 +160,13 @@ class ScenarioNode(Node):
         future = client.call_async(self._request(values))
 
         def done(result_future):
-            results = result_future.result().results
-            refused = [f'{name}: {r.reason}' for name, r in zip(values, results)
-                       if not r.successful]
+            result = result_future.result().result
+            refused = [] if result.successful else [result.reason]
             summary = ', '.join(f'{k} = {v!r}' for k, v in values.items())
             if refused:
                 self._end(1, f'{what} refused: ' + '; '.join(refused), 0)
                 return
-            self._event(0, f'initial {what}', True, summary)
+            self._event(0, f'initial {what}', True, summary, defer=True)
             self._next_initial()
         future.add_done_callback(done)
 
@@ -177,6 +185,8 @@ class ScenarioNode(Node):
             self._held = msg
             return
         t_ns, force = contract.read_contact_wrench(msg)
+        while self._deferred:
+            self._event(*self._deferred.pop(0))
         if t_ns <= self._answered_ns:
             if t_ns == self._answered_ns and self._last_desired is not None:
                 self._pub_desired.publish(self._last_desired)  # the state was sent again
@@ -195,9 +205,8 @@ class ScenarioNode(Node):
 
             def done(result_future):
                 self._busy = False
-                results = result_future.result().results
-                refused = [f'{name}: {r.reason}' for name, r in zip(action.parameters, results)
-                           if not r.successful]
+                result = result_future.result().result
+                refused = [] if result.successful else [result.reason]
                 summary = ', '.join(f'{k} = {v!r}' for k, v in action.parameters.items())
                 if refused:
                     self._event(t_ns, 'contact_gains', False, '; '.join(refused))

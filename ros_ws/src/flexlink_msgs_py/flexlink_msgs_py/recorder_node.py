@@ -27,6 +27,10 @@ __all__ = ['RecorderNode', 'main', 'PROGRESS_EVERY']
 PROGRESS_EVERY = 50
 
 
+#: Timer ticks (0.2 s each) between seeing every per-step publisher and announcing ready.
+READY_TICKS = 3
+
+
 class RecorderNode(Node):
     """Node ``bag_recorder``; see the module docstring.
 
@@ -68,6 +72,7 @@ class RecorderNode(Node):
         self._since_progress = 0
         self._progress_dirty = False
         self._announced = False
+        self._all_seen_ticks = 0
         self._last_message = None
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         qos = qos_profile()
@@ -129,12 +134,16 @@ class RecorderNode(Node):
     def _on_timer(self):
         if self.writer is None or self.writer.closed:
             return
-        if not self._announced and all(self.count_publishers(topic.name) > 0
-                                       for topic in contract.STATE_TOPICS):
-            # Ready: the plant's state publishers are known. A plant doing flow control
-            # (sync.recorder_window > 0) waits for this before its first step.
-            self._announced = True
-            self.publish_progress()
+        if not self._announced:
+            # Ready once a publisher of every per-step topic is known and has had time to
+            # match our subscription. A plant doing flow control (sync.recorder_window > 0)
+            # waits for this before its first step, so no step is lost.
+            if all(self.count_publishers(topic.name) > 0 for topic in contract.TOPICS
+                   if topic.per_step):
+                self._all_seen_ticks += 1
+            if self._all_seen_ticks >= READY_TICKS:
+                self._announced = True
+                self.publish_progress()
         if self._progress_dirty:
             self.publish_progress()
         timeout = self.get_parameter('idle_timeout').value

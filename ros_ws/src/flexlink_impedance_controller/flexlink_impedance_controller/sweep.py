@@ -1,0 +1,461 @@
+"""Stability map of the sampled closed loop over target impedance and wall stiffness (no rclpy).
+
+For every point of a grid over the target impedance (M fixed, C and K swept) the sliding
+surface is designed as :func:`.design.design_surface` designs it, and the spectral radius of
+the one-period transition matrix of the linearised sampled loop
+(:func:`.design.sampled_closed_loop`: zero-order hold of u at ``control.period``, exact plant,
+forward-Euler controller states) is taken in free motion and in contact with each wall
+stiffness k_e. A point is stable for k_e when that spectral radius is below 1.
+
+The impedance is given either by its two real poles p1, p2 [rad/s] (``axes='poles'``):
+``C = -M (p1 + p2)``, ``K = M p1 p2``, or directly by K [N/m] and C [N s/m] (``axes='kc'``).
+
+What does not change across the grid is computed once: the design model's matrices apart from
+the ``K`` entry, the transform ``T`` (it depends on ``B`` only), and per wall stiffness the
+plant's zero-order-hold discretisation ``[A_d, B_d] = expm([[A_p + B_fp k_e C_x, B_p], [0, 0]]
+T_c)``. Per point only the pole placement, the assembly of the transition matrix and its
+eigenvalues remain. The points are split into chunks evaluated by a pool of processes.
+"""
+
+from dataclasses import dataclass, replace
+import math
+import multiprocessing
+import os
+
+import numpy as np
+from scipy.linalg import expm
+
+from flexlink_plant.model import ModalModel
+
+from .design import (closed_loop_matrices, ControllerSettings, design_model_matrices,
+                     DesignError, place_single_input, requested_sliding_poles,
+                     surface_input_gain, SurfaceDesign)
+
+__all__ = ['AXES', 'DEFAULT_STIFFNESSES', 'DEFAULT_POINTS', 'DEFAULT_RANGES', 'SweepResult',
+           'grid_axes', 'impedance_of', 'SweepEvaluator', 'run_sweep', 'write_csv',
+           'write_png', 'boundary_summary']
+
+#: Grid parametrisations of the target impedance.
+AXES = ('poles', 'kc')
+#: Wall stiffnesses of the map [N/m] (0 is free motion).
+DEFAULT_STIFFNESSES = (0.0, 100.0, 1000.0, 10000.0)
+#: Grid points in total (impedance points times wall stiffnesses).
+DEFAULT_POINTS = 10000
+#: Default axis ranges: poles p1, p2 [rad/s]; K [N/m] and C [N s/m].
+DEFAULT_RANGES = {'poles': ((-80.0, -1.0), (-80.0, -1.0)),
+                  'kc': ((0.5, 100.0), (0.1, 10.0))}
+#: Names of the two axes, for the CSV header and the plot labels.
+AXIS_NAMES = {'poles': ('p1', 'p2'), 'kc': ('K', 'C')}
+AXIS_LABELS = {'poles': ('pole p1 [rad/s]', 'pole p2 [rad/s]'),
+               'kc': ('stiffness K [N/m]', 'damping C [N s/m]')}
+
+
+def grid_axes(axes, points, n_stiffnesses, ranges=None):
+    """The two axis vectors of the impedance grid.
+
+    Parameters
+    ----------
+    axes : str
+        ``'poles'`` or ``'kc'``.
+    points : int
+        Total grid points; each axis gets ``floor(sqrt(points / n_stiffnesses))`` values.
+    n_stiffnesses : int
+        Number of wall stiffnesses the impedance grid is evaluated at.
+    ranges : ((float, float), (float, float)), optional
+        (low, high) of each axis; default ``DEFAULT_RANGES[axes]``.
+
+    Returns
+    -------
+    (ndarray, ndarray)
+        Values of the first and the second axis (linearly spaced).
+    """
+    if axes not in AXES:
+        raise ValueError(f'axes must be one of {AXES}, found {axes!r}')
+    if isinstance(points, bool) or not isinstance(points, int) or points < 4:
+        raise ValueError(f'points must be an integer >= 4, found {points!r}')
+    if isinstance(n_stiffnesses, bool) or not isinstance(n_stiffnesses, int) \
+            or n_stiffnesses < 1:
+        raise ValueError(f'n_stiffnesses must be an integer >= 1, found {n_stiffnesses!r}')
+    side = math.isqrt(points // n_stiffnesses)
+    if side < 2:
+        raise ValueError(f'points = {points} gives fewer than 2 values per axis for '
+                         f'{n_stiffnesses} wall stiffnesses; expected >= {4 * n_stiffnesses}')
+    ranges = DEFAULT_RANGES[axes] if ranges is None else ranges
+    vectors = []
+    for name, (low, high) in zip(AXIS_NAMES[axes], ranges):
+        low, high = float(low), float(high)
+        if not (math.isfinite(low) and math.isfinite(high) and low < high):
+            raise ValueError(f'range of {name} must be finite with low < high, found '
+                             f'({low!r}, {high!r})')
+        if axes == 'poles' and high >= 0.0:
+            raise ValueError(f'poles must be < 0 (a stable target impedance), found the range '
+                             f'of {name} up to {high!r}')
+        if axes == 'kc' and low <= 0.0 and name == 'K':
+            raise ValueError(f'K must be > 0 (K = 0 leaves eta uncontrollable), found the '
+                             f'range starting at {low!r}')
+        if axes == 'kc' and low < 0.0:
+            raise ValueError(f'C must be >= 0, found the range starting at {low!r}')
+        vectors.append(np.linspace(low, high, side))
+    return vectors[0], vectors[1]
+
+
+def impedance_of(axes, first, second, mass):
+    """Target impedance (M, C, K) of a grid point.
+
+    Parameters
+    ----------
+    axes : str
+        ``'poles'``: ``first, second`` are the poles p1, p2 [rad/s]; ``'kc'``: they are
+        K [N/m] and C [N s/m].
+    mass : float
+        M [kg].
+
+    Returns
+    -------
+    (float, float, float)
+        M [kg], C [N s/m], K [N/m].
+    """
+    if axes == 'poles':
+        return mass, -mass * (first + second), mass * first * second
+    if axes == 'kc':
+        return mass, second, first
+    raise ValueError(f'axes must be one of {AXES}, found {axes!r}')
+
+
+class SweepEvaluator:
+    """Sampled spectral radii for many target impedances of one controller and plant.
+
+    Parameters
+    ----------
+    beam : BeamParameters
+    settings : ControllerSettings
+        Everything but the target impedance (mass, damping, stiffness are replaced per
+        point).
+    n_plant : int
+        Plant modes of the closed loop (>= ``settings.design_modes``).
+    stiffnesses : sequence of float
+        Wall stiffnesses k_e [N/m]; free motion (k_e = 0) is always evaluated too.
+    """
+
+    def __init__(self, beam, settings, n_plant, stiffnesses):
+        if not isinstance(settings, ControllerSettings):
+            raise TypeError(f'settings must be ControllerSettings, found '
+                            f'{type(settings).__name__}')
+        self.settings = settings
+        self.stiffnesses = tuple(float(k) for k in stiffnesses)
+        for k in self.stiffnesses:
+            if not (math.isfinite(k) and k >= 0.0):
+                raise ValueError(f'wall stiffness must be finite and >= 0, found {k!r}')
+        self.design_model = ModalModel(beam, settings.design_modes)
+        self.plant_model = ModalModel(beam, n_plant)
+        A, B, _, _ = design_model_matrices(self.design_model, 1.0)
+        # T depends on B only (as in design_surface): QR with the sign fixed, row along B
+        # moved last.
+        Q, R = np.linalg.qr(B.reshape(-1, 1), mode='complete')
+        if R[0, 0] < 0.0:
+            Q[:, 0] = -Q[:, 0]
+        self._T = np.vstack([Q[:, 1:].T, Q[:, :1].T])
+        period = settings.control_period
+        self._period = period
+        # Plant pieces and the zero-order-hold discretisation per wall stiffness.
+        reference = self._design(settings)
+        self._loops = {}
+        for k_e in {0.0, *self.stiffnesses}:
+            parts = closed_loop_matrices(reference, self.plant_model, k_e)
+            Ap, Bp, Bfp, Cx = parts['Ap'], parts['Bp'], parts['Bfp'], parts['Cx']
+            size = Ap.shape[0]
+            block = np.zeros((size + 1, size + 1))
+            block[:size, :size] = Ap + np.outer(Bfp, k_e * Cx)
+            block[:size, size] = Bp
+            E = expm(block * period)
+            self._loops[k_e] = (E[:size, :size].copy(), E[:size, size].copy(), Cx,
+                                parts['Pz'], parts['ez'])
+
+    def _design(self, settings):
+        """The sliding surface for ``settings``, as :func:`.design.design_surface` gives it."""
+        model = self.design_model
+        A, B, B_f, B_d = design_model_matrices(model, settings.stiffness)
+        T = self._T
+        size = B.size
+        A_bar = T @ A @ T.T
+        requested = requested_sliding_poles(model, settings)
+        F, obtained = place_single_input(A_bar[:size - 1, :size - 1], A_bar[:size - 1, size - 1],
+                                         requested)
+        C = np.concatenate([F, [1.0]]) @ T
+        cb = surface_input_gain(C, B)
+        return SurfaceDesign(C=C, CB=cb, A=A, B=B, B_f=B_f, B_d=B_d,
+                             requested_poles=requested, sliding_poles=obtained, F=F, T=T,
+                             settings=settings, model=model)
+
+    def transition_matrix(self, design, k_e):
+        """One-period transition matrix of the sampled loop (as ``sampled_closed_loop``)."""
+        Ad, Bd, Cx, Pz, ez = self._loops[float(k_e)]
+        st = design.settings
+        T = self._period
+        g = design.linear_gains()
+        Gu_p = g['G'] @ Pz + g['g_f'] * k_e * Cx
+        gu_eta = float(g['G'] @ ez)
+        n_p = Ad.shape[0]
+        Phi = np.zeros((n_p + 2, n_p + 2))
+        Phi[:n_p, :n_p] = Ad + np.outer(Bd, Gu_p)
+        Phi[:n_p, n_p] = Bd * gu_eta
+        Phi[:n_p, n_p + 1] = Bd * g['g_sigma']
+        Phi[n_p, :n_p] = T * (st.stiffness + k_e) * Cx
+        Phi[n_p, n_p] = 1.0
+        Phi[n_p + 1, :n_p] = T * (design.C @ Pz)
+        Phi[n_p + 1, n_p] = T * float(design.C @ ez)
+        Phi[n_p + 1, n_p + 1] = 1.0
+        return Phi
+
+    def design_for(self, mass, damping, stiffness):
+        """The surface for the target impedance (M [kg], C [N s/m], K [N/m])."""
+        return self._design(replace(self.settings, mass=float(mass), damping=float(damping),
+                                    stiffness=float(stiffness)))
+
+    def spectral_radii(self, mass, damping, stiffness):
+        """Sampled spectral radii: free motion, then each wall stiffness.
+
+        Returns
+        -------
+        (float, list of float, str)
+            Free-motion radius, the radii for ``stiffnesses`` (NaN when the design is
+            refused) and the refusal reason ('' when designed).
+        """
+        try:
+            design = self.design_for(mass, damping, stiffness)
+        except (DesignError, ValueError, np.linalg.LinAlgError) as error:
+            return math.nan, [math.nan] * len(self.stiffnesses), str(error)
+        radii = {}
+        for k_e in {0.0, *self.stiffnesses}:
+            eigenvalues = np.linalg.eigvals(self.transition_matrix(design, k_e))
+            radii[k_e] = float(np.max(np.abs(eigenvalues)))
+        return radii[0.0], [radii[k] for k in self.stiffnesses], ''
+
+
+@dataclass
+class SweepResult:
+    """A stability map.
+
+    Attributes
+    ----------
+    axes : str
+        ``'poles'`` or ``'kc'``.
+    first, second : ndarray, shape (n1,), (n2,)
+        Axis values (p1, p2 [rad/s] or K [N/m], C [N s/m]).
+    stiffnesses : tuple of float
+        Wall stiffnesses [N/m].
+    mass : float
+        Target mass M [kg].
+    radius : ndarray, shape (n_stiffnesses, n2, n1)
+        Sampled spectral radius [-] (NaN: design refused).
+    free_radius : ndarray, shape (n2, n1)
+        Free-motion sampled spectral radius [-].
+    refused : dict
+        (i2, i1) -> reason for refused designs.
+    control_period : float
+        T_c [s].
+    """
+
+    axes: str
+    first: np.ndarray
+    second: np.ndarray
+    stiffnesses: tuple
+    mass: float
+    radius: np.ndarray
+    free_radius: np.ndarray
+    refused: dict
+    control_period: float
+
+    @property
+    def stable(self):
+        """``radius < 1`` (False where refused)."""
+        return np.nan_to_num(self.radius, nan=np.inf) < 1.0
+
+    @property
+    def n_points(self):
+        """Grid points (impedance points times wall stiffnesses)."""
+        return int(self.radius.size)
+
+
+_WORKER = {}
+
+
+def _init_worker(beam, settings, n_plant, stiffnesses):
+    os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+    _WORKER['evaluator'] = SweepEvaluator(beam, settings, n_plant, stiffnesses)
+
+
+def _evaluate_chunk(chunk):
+    evaluator = _WORKER['evaluator']
+    return [(index, *evaluator.spectral_radii(*impedance)) for index, impedance in chunk]
+
+
+def run_sweep(beam, settings, n_plant, stiffnesses=DEFAULT_STIFFNESSES, axes='poles',
+              points=DEFAULT_POINTS, ranges=None, processes=None, chunk_size=50,
+              progress=None):
+    """Compute the stability map.
+
+    Parameters
+    ----------
+    beam : BeamParameters
+    settings : ControllerSettings
+        Controller settings; ``mass`` is the fixed M, ``damping`` and ``stiffness`` are
+        swept.
+    n_plant : int
+        Plant modes.
+    stiffnesses : sequence of float
+        Wall stiffnesses k_e [N/m].
+    axes, points, ranges
+        See :func:`grid_axes`.
+    processes : int, optional
+        Worker processes (default: the number of cores, at most 2 chunks' worth); 1 runs in
+        this process.
+    chunk_size : int
+        Impedance points per task.
+    progress : callable, optional
+        ``progress(done, total)`` in grid points, after each chunk.
+
+    Returns
+    -------
+    SweepResult
+    """
+    stiffnesses = tuple(float(k) for k in stiffnesses)
+    if not stiffnesses:
+        raise ValueError('stiffnesses must not be empty')
+    first, second = grid_axes(axes, points, len(stiffnesses), ranges)
+    mass = settings.mass
+    # Cells sharing one impedance (with poles, (p1, p2) and (p2, p1): the sum and the
+    # product are exactly symmetric) are evaluated once.
+    cells = {}
+    for i2, b in enumerate(second):
+        for i1, a in enumerate(first):
+            cells.setdefault(impedance_of(axes, float(a), float(b), mass), []).append((i2, i1))
+    tasks = list(enumerate(cells))
+    impedances = [impedance for _, impedance in tasks]
+    chunks = [tasks[i:i + chunk_size] for i in range(0, len(tasks), chunk_size)]
+    if processes is None:
+        processes = os.cpu_count() or 1
+    processes = max(1, min(int(processes), len(chunks)))
+    shape = (second.size, first.size)
+    radius = np.full((len(stiffnesses),) + shape, np.nan)
+    free_radius = np.full(shape, np.nan)
+    refused = {}
+    total = radius.size
+    done = 0
+    args = (beam, settings, n_plant, stiffnesses)
+
+    def store(results):
+        nonlocal done
+        for index, free, radii, reason in results:
+            for cell in cells[impedances[index]]:
+                free_radius[cell] = free
+                radius[(slice(None),) + cell] = radii
+                if reason:
+                    refused[cell] = reason
+                done += len(stiffnesses)
+        if progress is not None:
+            progress(done, total)
+
+    if processes == 1:
+        _init_worker(*args)
+        for chunk in chunks:
+            store(_evaluate_chunk(chunk))
+    else:
+        with multiprocessing.get_context().Pool(processes, initializer=_init_worker,
+                                                initargs=args) as pool:
+            for results in pool.imap_unordered(_evaluate_chunk, chunks):
+                store(results)
+    return SweepResult(axes=axes, first=first, second=second, stiffnesses=stiffnesses,
+                       mass=mass, radius=radius, free_radius=free_radius, refused=refused,
+                       control_period=settings.control_period)
+
+
+def write_csv(result, path):
+    """One row per grid point: axes, M, C, K, k_e, radius, stable, free radius, reason."""
+    names = AXIS_NAMES[result.axes]
+    lines = [','.join((*names, 'M', 'C', 'K', 'k_e', 'spectral_radius', 'stable',
+                       'free_spectral_radius', 'free_stable', 'refused'))]
+    for s, k_e in enumerate(result.stiffnesses):
+        for i2, b in enumerate(result.second):
+            for i1, a in enumerate(result.first):
+                M, C, K = impedance_of(result.axes, float(a), float(b), result.mass)
+                rho = result.radius[s, i2, i1]
+                free = result.free_radius[i2, i1]
+                reason = result.refused.get((i2, i1), '').replace('"', "'")
+                lines.append(f'{a:.10g},{b:.10g},{M:.10g},{C:.10g},{K:.10g},{k_e:.10g},'
+                             f'{rho:.12g},{int(rho < 1.0)},{free:.12g},{int(free < 1.0)},'
+                             f'"{reason}"')
+    with open(path, 'w') as stream:
+        stream.write('\n'.join(lines) + '\n')
+
+
+def write_png(result, path, marks=()):
+    """Heat map of the spectral radius, one panel per wall stiffness, boundary rho = 1.
+
+    Parameters
+    ----------
+    marks : sequence of (float, float, str)
+        Points (first axis, second axis, label) to mark, e.g. the paper's gains.
+    """
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import TwoSlopeNorm
+
+    count = len(result.stiffnesses)
+    columns = min(count, 2)
+    rows = math.ceil(count / columns)
+    figure, axes_grid = plt.subplots(rows, columns, figsize=(6.0 * columns, 5.0 * rows),
+                                     squeeze=False)
+    finite = result.radius[np.isfinite(result.radius)]
+    low = float(min(finite.min(), 0.99)) if finite.size else 0.9
+    high = float(min(max(finite.max(), 1.01), 1.2)) if finite.size else 1.1
+    norm = TwoSlopeNorm(vmin=low, vcenter=1.0, vmax=high)
+    labels = AXIS_LABELS[result.axes]
+    for s, k_e in enumerate(result.stiffnesses):
+        ax = axes_grid[s // columns][s % columns]
+        mesh = ax.pcolormesh(result.first, result.second, result.radius[s], cmap='RdBu_r',
+                             norm=norm, shading='nearest')
+        if np.nanmin(result.radius[s]) < 1.0 < np.nanmax(result.radius[s]):
+            ax.contour(result.first, result.second, result.radius[s], levels=[1.0],
+                       colors='k', linewidths=1.5)
+        for a, b, label in marks:
+            ax.plot([a], [b], 'k*', markersize=10)
+            ax.annotate(label, (a, b), textcoords='offset points', xytext=(5, 5), fontsize=8)
+        stable = result.stable[s]
+        title = 'free motion' if k_e == 0.0 else f'contact k_e = {k_e:g} N/m'
+        ax.set_title(f'{title}: {100.0 * stable.mean():.0f} % stable (rho < 1)')
+        ax.set_xlabel(labels[0])
+        ax.set_ylabel(labels[1])
+        figure.colorbar(mesh, ax=ax, label='sampled spectral radius (blue stable, red not)')
+    for s in range(count, rows * columns):
+        axes_grid[s // columns][s % columns].set_visible(False)
+    figure.suptitle(f'Sampled closed loop at T_c = {result.control_period:g} s, '
+                    f'M = {result.mass:g} kg; black line: spectral radius 1')
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def boundary_summary(result):
+    """Readable lines on where the stability boundary lies, per wall stiffness."""
+    lines = []
+    names = AXIS_NAMES[result.axes]
+    for s, k_e in enumerate(result.stiffnesses):
+        stable = result.stable[s]
+        label = 'free motion' if k_e == 0.0 else f'k_e = {k_e:g} N/m'
+        text = f'{label}: {int(stable.sum())} of {stable.size} points stable'
+        if result.axes == 'poles' and stable.any() and not stable.all():
+            p1, p2 = np.meshgrid(result.first, result.second)
+            slow, fast = np.maximum(p1, p2), np.minimum(p1, p2)
+            text += (f'; stable only with the slower pole right of {slow[stable].min():.3g} '
+                     f'rad/s (both poles left of it: unstable), stable slower poles span '
+                     f'[{slow[stable].min():.3g}, {slow[stable].max():.3g}], fastest stable '
+                     f'pole {fast[stable].min():.3g} rad/s')
+        elif stable.any() and not stable.all():
+            a_grid, b_grid = np.meshgrid(result.first, result.second)
+            text += (f'; stable points span {names[0]} in [{a_grid[stable].min():.3g}, '
+                     f'{a_grid[stable].max():.3g}] and {names[1]} in '
+                     f'[{b_grid[stable].min():.3g}, {b_grid[stable].max():.3g}]')
+        lines.append(text)
+    return lines

@@ -1,0 +1,161 @@
+"""Case (a) end to end through the ROS node graph, with no launch system.
+
+``flexlink run`` starts the plant, controller, scenario and recorder as processes (what
+``ros2 run`` starts), the bag is read back with rosbags and compared with the ROS-free batch
+engine, which must give the same trajectories (lockstep makes the graph deterministic).
+"""
+
+import json
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from flexlink_impedance_controller.bagdata import run_from_bag
+from flexlink_impedance_controller.batch import run_batch
+from flexlink_impedance_controller.scenario import load_scenario
+from flexlink_msgs_py import bag, contract
+
+from rosgraph import executable
+
+REPO = Path(__file__).resolve().parents[1]
+CASE_A = REPO / 'scenarios' / 'case_a.yaml'
+DURATION = 2.5  # s: past the contact at about 1.7 s
+STEP_NS = 1_000_000
+
+
+def flexlink(*args, timeout=600):
+    return subprocess.run([executable('flexlink'), *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=REPO)
+
+
+@pytest.fixture(scope='module')
+def graph_run(tmp_path_factory):
+    folder = tmp_path_factory.mktemp('case_a') / 'run'
+    result = flexlink('run', str(CASE_A), '--duration', str(DURATION), '--output', str(folder))
+    assert result.returncode == 0, result.stdout + result.stderr
+    return folder, result
+
+
+@pytest.fixture(scope='module')
+def batch_run():
+    return run_batch(load_scenario(CASE_A), duration=DURATION).run
+
+
+def test_bag_has_every_contract_topic_at_the_plant_rate(graph_run):
+    folder, _ = graph_run
+    topics = bag.read_bag(folder / 'bag')
+    steps = int(round(DURATION * 1e9)) // STEP_NS
+    expected_states = [k * STEP_NS for k in range(steps + 1)]
+    for topic in (*contract.STATE_TOPICS, contract.CLOCK):
+        messages = topics[topic.name]
+        stamps = sorted({contract.stamp_to_ns(m.clock if topic is contract.CLOCK
+                                              else m.header.stamp) for _, m in messages})
+        assert stamps == expected_states, topic.name
+    # The state of the last step needs no answer: one command per step before it.
+    for topic in (contract.COMMAND, contract.DESIRED_TIP, contract.CONTROLLER_STATE):
+        stamps = [contract.stamp_to_ns(m.header.stamp) for _, m in topics[topic.name]]
+        assert stamps == expected_states[:-1], topic.name
+    assert topics[contract.BEAM_MARKER.name], 'no beam_marker recorded'
+    assert topics[contract.SCENARIO_EVENTS.name]
+    custom = bag.bag_custom_data(folder / 'bag')
+    assert custom['scenario_yaml'] == CASE_A.read_text()
+    assert custom['scenario_file'].endswith('case_a.yaml')
+
+
+def test_contact_detected_and_gains_switched(graph_run):
+    folder, _ = graph_run
+    run = run_from_bag(folder / 'bag')
+    switches = [e for e in run.events if e['what'] == 'contact_gains']
+    assert len(switches) == 1 and switches[0]['accepted']
+    assert 1.5 < switches[0]['time_s'] < 1.9
+    first_contact = run.t[np.argmax(run.force > 0)]
+    assert 1.5 < first_contact <= switches[0]['time_s']
+    after = run.t > switches[0]['time_s'] + 0.01
+    assert np.all(run.x_d[after][:-1] == pytest.approx(0.18))  # the last state is unanswered
+    ends = [e for e in run.events if e['what'] == 'end']
+    assert ends and ends[-1]['accepted']
+
+
+def test_graph_and_batch_give_the_same_trajectories(graph_run, batch_run):
+    folder, _ = graph_run
+    run = run_from_bag(folder / 'bag')
+    assert run.t.size == batch_run.t.size
+    for name in ('theta', 'theta_dot', 'x', 'x_dot', 'force'):
+        np.testing.assert_allclose(getattr(run, name), getattr(batch_run, name), rtol=0,
+                                   atol=1e-9, err_msg=name)
+    np.testing.assert_allclose(run.q, batch_run.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(run.u[:-1], batch_run.u[:-1], rtol=0, atol=1e-9)
+    assert [e['time_s'] for e in run.events if e['what'] == 'contact_gains'] == \
+        [e['time_s'] for e in batch_run.events if e['what'] == 'contact_gains']
+
+
+def test_run_leaves_analysis_on_disk(graph_run):
+    folder, result = graph_run
+    for name in ('summary.json', 'report.md', 'overview.png', 'theta.png', 'theta_dot.png',
+                 'q_1.png', 'q_2.png', 'tip_position.png', 'contact_force.png'):
+        assert (folder / name).stat().st_size > 0, name
+    summary = json.loads((folder / 'summary.json').read_text())
+    assert summary['stable'] is True
+    assert 1.5 < summary['contact_time_s'] < 1.9
+    assert '| ' in (folder / 'report.md').read_text()
+    assert str(folder) in result.stdout
+
+
+def test_single_process_gives_the_same_bag_data(tmp_path, batch_run):
+    folder = tmp_path / 'single'
+    result = flexlink('run', str(CASE_A), '--duration', '0.5', '--output', str(folder),
+                      '--single-process', '--no-analyze')
+    assert result.returncode == 0, result.stdout + result.stderr
+    run = run_from_bag(folder / 'bag')
+    size = run.t.size
+    assert size == 501
+    np.testing.assert_allclose(run.x, batch_run.x[:size], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(run.u[:-1], batch_run.u[:size - 1], rtol=0, atol=1e-9)
+
+
+def test_bad_scenario_file_is_refused_before_any_node_starts(tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text(CASE_A.read_text().replace('wall.stiffness: 100.0',
+                                              'wall.stiffness: -100.0'))
+    result = flexlink('run', str(bad), '--output', str(tmp_path / 'never'))
+    assert result.returncode == 2
+    assert 'bad.yaml' in result.stderr and 'wall.stiffness' in result.stderr
+    assert not (tmp_path / 'never').exists()
+
+
+def test_sigint_mid_run_leaves_a_readable_bag(tmp_path):
+    folder = tmp_path / 'interrupted'
+    process = subprocess.Popen([executable('flexlink'), 'run', str(CASE_A), '--output',
+                                str(folder), '--no-analyze'], cwd=REPO,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               env=dict(os.environ))
+    try:
+        deadline = time.monotonic() + 120
+        # Wait until the recorder has closed at least one chunk of the running bag.
+        while time.monotonic() < deadline and not list((folder / 'bag').glob('bag_0.*')):
+            time.sleep(0.1)
+        assert list((folder / 'bag').glob('bag_0.*')), 'the run did not start recording'
+        process.send_signal(signal.SIGINT)
+        process.wait(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert process.returncode == 130
+    info = bag.bag_info(folder / 'bag')
+    assert info['message_count'] > 0
+    run = run_from_bag(folder / 'bag')
+    assert run.t[-1] >= 1.0
+    assert np.all(np.diff(run.t) > 0)
+    leftover = subprocess.run(['pgrep', '-f', str(folder)], capture_output=True)
+    assert leftover.returncode == 1, 'node processes of the run are still alive'
+
+
+if __name__ == '__main__':
+    sys.exit(pytest.main([__file__, '-v']))

@@ -1,0 +1,125 @@
+"""Tests of the stability map (``flexlink sweep``)."""
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from flexlink_impedance_controller.cli import main
+from flexlink_impedance_controller.design import (analyze_design, ControllerSettings,
+                                                  design_surface, sampled_closed_loop)
+from flexlink_impedance_controller.sweep import (grid_axes, impedance_of, run_sweep,
+                                                 SweepEvaluator)
+from flexlink_plant.model import ModalModel, PAPER_BEAM
+
+SETTINGS = ControllerSettings(mass=0.06, damping=1.8, stiffness=12.5)
+STIFFNESSES = (0.0, 100.0, 1000.0, 10000.0)
+
+
+@pytest.fixture(scope='module')
+def evaluator():
+    return SweepEvaluator(PAPER_BEAM, SETTINGS, 4, STIFFNESSES)
+
+
+def poles_settings(p1, p2):
+    M, C, K = impedance_of('poles', p1, p2, 0.06)
+    return SETTINGS.replace(mass=M, damping=C, stiffness=K)
+
+
+@pytest.mark.parametrize('p1, p2', [(-10.9, -19.1), (-30.0, -30.0), (-5.0, -60.0)])
+def test_map_points_equal_the_design_analysis(evaluator, p1, p2):
+    settings = poles_settings(p1, p2)
+    analysis = analyze_design(design_surface(PAPER_BEAM, settings), ModalModel(PAPER_BEAM, 4),
+                              STIFFNESSES[1:])
+    free, radii, reason = evaluator.spectral_radii(settings.mass, settings.damping,
+                                                   settings.stiffness)
+    assert reason == ''
+    assert free == pytest.approx(analysis.free.sampled_spectral_radius, abs=1e-12)
+    expected = [r.sampled_spectral_radius for r in analysis.closed_loop[1:]]
+    assert radii[1:] == pytest.approx(expected, abs=1e-12)
+    assert radii[0] == pytest.approx(free, abs=1e-12)
+
+
+def stepped_growth(settings, k_e, radius):
+    """|w_n| / |w_0| of the full linear sampled loop stepped from a generic state.
+
+    n is chosen so that radius^n is 1e3 (unstable) or 1e-3 (stable).
+    """
+    phi = sampled_closed_loop(design_surface(PAPER_BEAM, settings), ModalModel(PAPER_BEAM, 4),
+                              k_e)
+    steps = min(200000, int(math.ceil(math.log(1e3) / abs(math.log(radius)))))
+    w = np.random.default_rng(1).standard_normal(phi.shape[0])
+    start = np.linalg.norm(w)
+    for _ in range(steps):
+        w = phi @ w
+    return np.linalg.norm(w) / start
+
+
+@pytest.mark.parametrize('p1, p2, k_e', [(-10.0, -12.0, 1000.0), (-30.0, -30.0, 1000.0),
+                                         (-10.9, -19.1, 10000.0), (-5.0, -8.0, 100.0),
+                                         (-40.0, -80.0, 0.0)])
+def test_map_verdict_agrees_with_a_time_simulation(evaluator, p1, p2, k_e):
+    settings = poles_settings(p1, p2)
+    _, radii, _ = evaluator.spectral_radii(settings.mass, settings.damping, settings.stiffness)
+    radius = radii[STIFFNESSES.index(k_e)]
+    assert abs(radius - 1.0) > 1e-6  # a clear verdict either way
+    growth = stepped_growth(settings, k_e, radius)
+    if radius < 1.0:
+        assert growth < 0.1
+    else:
+        assert growth > 10.0
+
+
+def test_paper_contact_gains_are_unstable_only_against_the_stiffest_wall(evaluator):
+    free, radii, _ = evaluator.spectral_radii(0.06, 1.8, 12.5)
+    assert free < 1.0 and radii[1] < 1.0 and radii[2] < 1.0
+    assert radii[3] > 1.0
+
+
+def test_grid_axes_validates_its_input():
+    first, second = grid_axes('poles', 100, 4, ((-20.0, -1.0), (-10.0, -2.0)))
+    assert first.size == second.size == 5
+    assert first[0] == -20.0 and second[-1] == -2.0
+    with pytest.raises(ValueError, match='poles must be < 0'):
+        grid_axes('poles', 100, 4, ((-20.0, 1.0), (-10.0, -2.0)))
+    with pytest.raises(ValueError, match='axes'):
+        grid_axes('zeros', 100, 4)
+    with pytest.raises(ValueError, match='fewer than 2'):
+        grid_axes('kc', 10, 4)
+
+
+def test_pool_and_single_process_give_the_same_map():
+    kwargs = dict(stiffnesses=(0.0, 1000.0), axes='kc', points=2 * 36,
+                  ranges=((1.0, 40.0), (0.5, 6.0)), chunk_size=5)
+    single = run_sweep(PAPER_BEAM, SETTINGS, 4, processes=1, **kwargs)
+    pooled = run_sweep(PAPER_BEAM, SETTINGS, 4, processes=2, **kwargs)
+    np.testing.assert_array_equal(single.radius, pooled.radius)
+    assert single.radius.shape == (2, 6, 6)
+    assert single.stable.any() and not single.stable.all()
+
+
+def test_cli_writes_csv_and_png(tmp_path, capsys):
+    code = main(['sweep', '--points', '50', '--contact-stiffness', '0',
+                 '--contact-stiffness', '1000', '--range', '-40', '-2', '--processes', '1',
+                 '--output', str(tmp_path)])
+    assert code == 0
+    captured = capsys.readouterr()
+    assert '100.0 %' in captured.err
+    assert 'k_e = 1000 N/m' in captured.out
+    with open(tmp_path / 'stability_map.csv') as stream:
+        rows = list(csv.DictReader(stream))
+    assert len(rows) == 2 * 5 * 5
+    assert {row['k_e'] for row in rows} == {'0', '1000'}
+    for row in rows:
+        M, C, K = float(row['M']), float(row['C']), float(row['K'])
+        p1, p2 = float(row['p1']), float(row['p2'])
+        assert C == pytest.approx(-M * (p1 + p2)) and K == pytest.approx(M * p1 * p2)
+        assert row['stable'] == str(int(float(row['spectral_radius']) < 1.0))
+    assert (tmp_path / 'stability_map.png').read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+
+
+def test_cli_refuses_bad_input(tmp_path, capsys):
+    assert main(['sweep', '--range', '-40', '5', '--output', str(tmp_path)]) == 2
+    assert 'poles must be < 0' in capsys.readouterr().err
+    assert main(['sweep', '--contact-stiffness', '-1', '--output', str(tmp_path)]) == 2
