@@ -274,7 +274,9 @@ def run_command(args):
               f'bag {bag_dir}', flush=True)
         runner = _run_single if args.single_process else _run_processes
         result, message, wall = runner(params_file, scenario, timeout)
-        print(f'\r{scenario.name}: {message} ({wall:.1f} s wall)' + ' ' * 20, flush=True)
+        if sys.stderr.isatty():
+            print(file=sys.stderr)
+        print(f'{scenario.name}: {message} ({wall:.1f} s wall)', flush=True)
         code = max(code, result)
         if not (bag_dir / 'metadata.yaml').is_file():
             print(f'  no readable bag in {bag_dir}', file=sys.stderr)
@@ -328,14 +330,19 @@ class _Progress:
 
     def show(self, force=False):
         now = time.monotonic()
-        if not force and now - self._printed < 0.5:
+        interactive = sys.stderr.isatty()
+        if not force and now - self._printed < (0.5 if interactive else 5.0):
             return
         self._printed = now
         wall = now - self.started
         sim = self.sim_ns * 1e-9
         factor = sim / wall if wall > 0 else 0.0
-        print(f'\r  simulated {sim:7.3f} / {self.duration_s:g} s   wall {wall:6.1f} s   '
-              f'real-time factor {factor:5.2f}', end='', file=sys.stderr, flush=True)
+        line = (f'  simulated {sim:7.3f} / {self.duration_s:g} s   wall {wall:6.1f} s   '
+                f'real-time factor {factor:5.2f}')
+        if interactive:
+            print('\r' + line, end='', file=sys.stderr, flush=True)
+        else:
+            print(line, file=sys.stderr, flush=True)
 
 
 def _run_processes(params_file, scenario, timeout):
@@ -436,14 +443,14 @@ def _executable(name):
 def _run_single(params_file, scenario, timeout):
     """All four nodes in one executor in this process (as ros2/examples composed.py)."""
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+    from flexlink_msgs_py.executors import make_executor
     from flexlink_msgs_py.recorder_node import RecorderNode
     from flexlink_plant.plant_node import PlantNode
     from .controller_node import ControllerNode
     from .scenario_node import ScenarioNode
     context = rclpy.Context()
     rclpy.init(args=['--ros-args', '--params-file', str(params_file)], context=context)
-    executor = SingleThreadedExecutor(context=context)
+    executor = make_executor(context)
     progress = _Progress(context, scenario.duration_s)
     nodes = [progress.node]
     started = time.monotonic()

@@ -28,6 +28,7 @@ from rclpy.node import Node
 
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.qos import qos_profile
+from flexlink_msgs_py.executors import spin
 from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
 
 from .design import DesignError
@@ -178,7 +179,7 @@ def main(args=None):
     node = None
     try:
         node = ControllerNode()
-        rclpy.spin(node)
+        spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except DesignError as error:

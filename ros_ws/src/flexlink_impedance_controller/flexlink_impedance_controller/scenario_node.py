@@ -23,6 +23,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from flexlink_msgs_py import contract
+from flexlink_msgs_py.executors import make_executor
 from flexlink_msgs_py.qos import qos_profile
 
 from .scenario import load_scenario, ScenarioError, ScenarioSchedule
@@ -105,6 +106,9 @@ class ScenarioNode(Node):
             # recorder among them) is known to be matched.
             self._deferred.append((t_ns, what, accepted, reason, level))
             return
+        self._publish_event(t_ns, what, accepted, reason, level)
+
+    def _publish_event(self, t_ns, what, accepted, reason, level):
         self._pub_events.publish(contract.build_events(t_ns, [{
             'name': what, 'level': level, 'message': reason, 'time_s': f'{t_ns * 1e-9:.9f}',
             'what': what, 'accepted': str(bool(accepted)).lower(), 'reason': reason}],
@@ -186,7 +190,7 @@ class ScenarioNode(Node):
             return
         t_ns, force = contract.read_contact_wrench(msg)
         while self._deferred:
-            self._event(*self._deferred.pop(0))
+            self._publish_event(*self._deferred.pop(0))
         if t_ns <= self._answered_ns:
             if t_ns == self._answered_ns and self._last_desired is not None:
                 self._pub_desired.publish(self._last_desired)  # the state was sent again
@@ -240,8 +244,10 @@ def main(args=None):
     code = 0
     try:
         node = ScenarioNode()
+        executor = make_executor()
+        executor.add_node(node)
         while rclpy.ok() and node.exit_code is None:
-            rclpy.spin_once(node, timeout_sec=0.1)
+            executor.spin_once(timeout_sec=0.1)
         code = node.exit_code if node.exit_code is not None else 130
         if node.exit_code is not None:
             print(f'scenario: {node.end_reason}', flush=True)

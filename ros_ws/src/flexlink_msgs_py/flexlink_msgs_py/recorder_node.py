@@ -20,6 +20,7 @@ from std_msgs.msg import Header
 
 from . import bag, contract
 from .qos import qos_profile
+from .executors import spin
 
 __all__ = ['RecorderNode', 'main', 'PROGRESS_EVERY']
 
@@ -178,7 +179,7 @@ def main(args=None):
         rclpy.try_shutdown()
         return 2
     try:
-        rclpy.spin(node)
+        spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -31,6 +31,7 @@ from std_srvs.srv import Trigger
 
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.qos import qos_profile
+from flexlink_msgs_py.executors import spin
 from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
 
 from .model import ModalModel
@@ -347,7 +348,7 @@ def main(args=None):
     node = None
     try:
         node = PlantNode()
-        rclpy.spin(node)
+        spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

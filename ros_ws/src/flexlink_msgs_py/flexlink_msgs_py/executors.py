@@ -1,0 +1,44 @@
+"""The executor every flexlink node spins in.
+
+rclpy's ``EventsExecutor`` (``rclpy.experimental``) dispatches callbacks from rmw events
+instead of rebuilding a wait set on every spin; measured on the lockstep graph it is about
+four times faster than ``SingleThreadedExecutor`` (bench/README.md). It is the default;
+``FLEXLINK_EXECUTOR=single`` selects the ``SingleThreadedExecutor`` instead (for comparison
+or should the experimental executor misbehave on some installation).
+"""
+
+import os
+
+from rclpy.executors import SingleThreadedExecutor
+
+__all__ = ['make_executor', 'spin', 'EXECUTOR_ENV']
+
+#: Environment variable selecting the executor: ``events`` (default) or ``single``.
+EXECUTOR_ENV = 'FLEXLINK_EXECUTOR'
+
+
+def make_executor(context=None):
+    """A new executor for ``context`` (default: the global context)."""
+    choice = os.environ.get(EXECUTOR_ENV, 'events')
+    if choice not in ('events', 'single'):
+        raise ValueError(f'{EXECUTOR_ENV}={choice!r} refused: must be events or single')
+    if choice == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+def spin(node, executor=None):
+    """Spin ``node`` until its context shuts down (SIGINT, SIGTERM or ``try_shutdown``).
+
+    ``EventsExecutor.spin()`` does not dispatch timers in this rclpy build, so the loop is
+    written with ``spin_once``, which does.
+    """
+    import rclpy
+    executor = make_executor(node.context) if executor is None else executor
+    executor.add_node(node)
+    try:
+        while rclpy.ok(context=node.context):
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        executor.remove_node(node)
