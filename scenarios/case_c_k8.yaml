@@ -20,6 +20,12 @@ free:
     reaching.k: 0.2
     reaching.alpha: 1000.0
     reaching.beta: 500.0
+    # The controller's check finds the contact set below (K = 8) unstable against this wall
+    # at T_c = 1 ms (sampled spectral radius 1.0010, a slowly growing 12 rad/s oscillation).
+    # With strict validation the switch would be refused and the run would end at contact;
+    # here it is accepted with a warning (logged and flagged in controller_state), so the run
+    # shows what the paper's gains do.
+    validation.strict: false
   desired:
     kind: ramp
     start: 0.08

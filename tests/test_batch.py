@@ -68,7 +68,7 @@ def reference_run(scenario):
         x_d, x_d_dot, x_d_ddot = schedule.desired(t_s)
         row = {'t': t_s, 'theta': sample.theta, 'theta_dot': sample.theta_dot,
                'q': sample.q, 'q_dot': sample.q_dot, 'x': sample.x, 'x_dot': sample.x_dot,
-               'force': sample.force, 'tau': sample.tau, 'x_d': x_d, 'u': nan, 's': nan,
+               'force': sample.force, 'tau': sample.tau, 'x_d': nan, 'u': nan, 's': nan,
                'eta': nan, 'impedance_error': nan}
         rows.append(row)
         if schedule.finished(k):
@@ -76,7 +76,7 @@ def reference_run(scenario):
         u = controller.compute(sample.x, sample.x_dot, list(sample.q), list(sample.q_dot),
                                sample.force, x_d, x_d_dot, x_d_ddot)
         state = controller.controller_state()
-        row.update(u=u, s=state['s'], eta=state['eta'],
+        row.update(u=u, x_d=x_d, s=state['s'], eta=state['eta'],
                    impedance_error=state['impedance_error'])
         plant.step(np.float64(u))
     series = {name: np.array([row[name] for row in rows]) for name in SERIES}
@@ -143,7 +143,8 @@ def test_case_a_detects_contact_and_switches_gains(case_a_5s):
     # The switch follows the first contact by the debounce (3 steps above 0.05 N).
     assert first_force < switch < first_force + 0.05
     after = run.t > switch + 1e-9
-    assert np.all(run.x_d[after] == pytest.approx(0.18))
+    assert np.all(run.x_d[after][:-1] == pytest.approx(0.18))
+    assert np.isnan(run.x_d[-1])  # the last state is not answered, as in the graph
     assert np.all(np.isnan(run.u[-1:])) and np.all(np.isfinite(run.u[:-1]))
 
 

@@ -1,8 +1,9 @@
 """Case (a) end to end through the ROS node graph, with no launch system.
 
-``flexlink run`` starts the plant, controller, scenario and recorder as processes (what
-``ros2 run`` starts), the bag is read back with rosbags and compared with the ROS-free batch
-engine, which must give the same trajectories (lockstep makes the graph deterministic).
+``flexlink run --processes`` starts the plant, controller, scenario and recorder as processes
+(what ``ros2 run`` starts; the default runs them in one executor), the bag is read back with
+rosbags and compared with the ROS-free batch engine, which must give the same trajectories
+(lockstep makes the graph deterministic).
 """
 
 import json
@@ -37,7 +38,8 @@ def flexlink(*args, timeout=600):
 @pytest.fixture(scope='module')
 def graph_run(tmp_path_factory):
     folder = tmp_path_factory.mktemp('case_a') / 'run'
-    result = flexlink('run', str(CASE_A), '--duration', str(DURATION), '--output', str(folder))
+    result = flexlink('run', str(CASE_A), '--duration', str(DURATION), '--output', str(folder),
+                      '--processes')
     assert result.returncode == 0, result.stdout + result.stderr
     return folder, result
 
@@ -129,10 +131,13 @@ def test_bad_scenario_file_is_refused_before_any_node_starts(tmp_path):
     assert not (tmp_path / 'never').exists()
 
 
-def test_sigint_mid_run_leaves_a_readable_bag(tmp_path):
+@pytest.mark.parametrize('mode, stop', [('--processes', signal.SIGINT),
+                                        ('--single-process', signal.SIGINT),
+                                        ('--single-process', signal.SIGTERM)])
+def test_interrupt_mid_run_leaves_a_readable_bag(tmp_path, mode, stop):
     folder = tmp_path / 'interrupted'
     process = subprocess.Popen([executable('flexlink'), 'run', str(CASE_A), '--output',
-                                str(folder), '--no-analyze'], cwd=REPO,
+                                str(folder), '--no-analyze', mode], cwd=REPO,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                env=dict(os.environ))
     try:
@@ -141,17 +146,18 @@ def test_sigint_mid_run_leaves_a_readable_bag(tmp_path):
         while time.monotonic() < deadline and not list((folder / 'bag').glob('bag_0.*')):
             time.sleep(0.1)
         assert list((folder / 'bag').glob('bag_0.*')), 'the run did not start recording'
-        process.send_signal(signal.SIGINT)
+        process.send_signal(stop)
         process.wait(timeout=60)
     finally:
         if process.poll() is None:
             process.kill()
             process.wait()
-    assert process.returncode == 130
+    out, err = process.communicate()
+    assert process.returncode == 130, (out + err).decode(errors='replace')[-3000:]
     info = bag.bag_info(folder / 'bag')
     assert info['message_count'] > 0
     run = run_from_bag(folder / 'bag')
-    assert run.t[-1] >= 1.0
+    assert run.t[-1] >= 0.99  # at least the first chunk, [0, 1) s, is complete
     assert np.all(np.diff(run.t) > 0)
     leftover = subprocess.run(['pgrep', '-f', str(folder)], capture_output=True)
     assert leftover.returncode == 1, 'node processes of the run are still alive'

@@ -186,13 +186,13 @@ def run_batch(scenario, sets=(), duration=None, params_file=None, progress=None)
                                        f'{action.reason}')
             events.append({'time_s': action.time_s, 'what': action.what,
                            'accepted': accepted, 'reason': why or action.reason})
-        x_d, x_d_dot, x_d_ddot = desired(t_s)
-        x_ds.append(x_d)
         if failed is not None:
             exit_code, reason = 1, failed
             break
         if finished(k):
-            break
+            break  # the last state is not answered, as in the node graph
+        x_d, x_d_dot, x_d_ddot = desired(t_s)
+        x_ds.append(x_d)
         u = controller.compute(x, x_dot, q_k, q_dot_k, force, x_d, x_d_dot, x_d_ddot)
         s_k, impedance_error, eta = law.last_step()[:3]
         commands.append(u)

@@ -38,8 +38,14 @@ def register(subparsers):
                                 description=run_command.__doc__)
     run.add_argument('scenarios', nargs='+', metavar='SCENARIO', help='scenario YAML file(s)')
     _common(run)
-    run.add_argument('--single-process', action='store_true',
-                     help='run the four nodes in one executor in this process')
+    mode = run.add_mutually_exclusive_group()
+    mode.add_argument('--single-process', dest='processes', action='store_false',
+                      help='run the four nodes in one executor in this process (default: '
+                      'measured faster, see bench/README.md)')
+    mode.add_argument('--processes', dest='processes', action='store_true',
+                      help='run plant, controller, scenario and recorder as four processes, '
+                      'each what ros2 run starts')
+    run.set_defaults(processes=False)
     run.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
                      help='bag storage (default mcap)')
     run.add_argument('--no-analyze', action='store_true', help='record only')
@@ -259,6 +265,20 @@ def run_command(args):
     except (ScenarioError, ParameterError, DesignError, ValueError) as error:
         return _fail(str(error))
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    # SIGINT and SIGTERM only set a flag; the run loops stop at a safe point (never inside a
+    # bag write), stop the nodes and close the bag.
+    _STOP['requested'] = False
+    previous = {sig: signal.signal(sig, _request_stop) for sig in (signal.SIGINT,
+                                                                   signal.SIGTERM)}
+    try:
+        return _run_all(args, loaded)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _run_all(args, loaded):
+    """The body of :func:`run_command`, with the stop handlers installed."""
     code = 0
     runs = {}
     for path, scenario, plant, controller in loaded:
@@ -270,9 +290,9 @@ def run_command(args):
         params_file.write_text(_ros_yaml(params))
         timeout = args.timeout if args.timeout else 60.0 + 20.0 * scenario.duration_s
         print(f'{scenario.name}: {scenario.duration_s:g} s simulated, '
-              f'{"one process" if args.single_process else "four processes"}, '
+              f'{"four processes" if args.processes else "one process"}, '
               f'bag {bag_dir}', flush=True)
-        runner = _run_single if args.single_process else _run_processes
+        runner = _run_processes if args.processes else _run_single
         result, message, wall = runner(params_file, scenario, timeout)
         if sys.stderr.isatty():
             print(file=sys.stderr)
@@ -299,8 +319,24 @@ def run_command(args):
     return code
 
 
+_STOP = {'requested': False}
+
+
+def _request_stop(signum, frame):
+    _STOP['requested'] = True
+
+
+def _check_stop():
+    if _STOP['requested']:
+        raise KeyboardInterrupt
+
+
 class _Progress:
-    """Prints simulated and wall time while a run goes on (an rclpy node of its own)."""
+    """Prints simulated and wall time while a run goes on (an rclpy node of its own).
+
+    ``final_ns`` is the stamp of the last step; the recorder has everything once its progress
+    reaches it.
+    """
 
     def __init__(self, context, duration_s):
         from rclpy.node import Node
@@ -308,24 +344,22 @@ class _Progress:
         from flexlink_msgs_py.qos import qos_profile
         self.node = Node('flexlink_run_monitor', context=context)
         self.duration_s = duration_s
+        self.final_ns = int(round(duration_s * 1e9))
         self.sim_ns = 0
         self.recorded_ns = -1
         self.recorded_count = 0
         self.started = time.monotonic()
         self._printed = 0.0
-        self.node.create_subscription(contract.CLOCK.python_class, contract.CLOCK.name,
-                                      self._on_clock, 10)
         self.node.create_subscription(contract.RECORDER_PROGRESS.python_class,
                                       contract.RECORDER_PROGRESS.name, self._on_progress,
                                       qos_profile())
 
-    def _on_clock(self, msg):
-        from flexlink_msgs_py import contract
-        self.sim_ns = max(self.sim_ns, contract.stamp_to_ns(msg.clock))
-
     def _on_progress(self, msg):
         from flexlink_msgs_py import contract
         self.recorded_ns = max(self.recorded_ns, contract.stamp_to_ns(msg.stamp))
+        # The recorder's progress is the simulated time shown: it trails the plant by at most
+        # sync.recorder_window steps, and watching it costs nothing per step (no /clock).
+        self.sim_ns = self.recorded_ns
         self.recorded_count = max(self.recorded_count, int(msg.frame_id or 0))
 
     def show(self, force=False):
@@ -370,6 +404,7 @@ def _run_processes(params_file, scenario, timeout):
         scenario_process = processes['scenario']
         while scenario_process.poll() is None:
             executor.spin_once(timeout_sec=0.05)
+            _check_stop()
             progress.show()
             for role, process in processes.items():
                 if role != 'scenario' and process.poll() is not None:
@@ -414,7 +449,7 @@ def _drain(executor, progress, recorder, settle=0.3, limit=60.0):
         executor.spin_once(timeout_sec=0.05)
         if progress.recorded_count != last_count:
             last_count, quiet_since = progress.recorded_count, time.monotonic()
-        elif progress.recorded_ns >= progress.sim_ns and \
+        elif progress.recorded_ns >= progress.final_ns and \
                 time.monotonic() - quiet_since > settle:
             return
 
@@ -449,11 +484,15 @@ def _run_single(params_file, scenario, timeout):
     from .controller_node import ControllerNode
     from .scenario_node import ScenarioNode
     context = rclpy.Context()
-    rclpy.init(args=['--ros-args', '--params-file', str(params_file)], context=context)
+    # No rclpy signal handlers: SIGINT raises KeyboardInterrupt here, and the bag is closed
+    # in the finally clause below.
+    rclpy.init(args=['--ros-args', '--params-file', str(params_file)], context=context,
+               signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     executor = make_executor(context)
     progress = _Progress(context, scenario.duration_s)
     nodes = [progress.node]
     started = time.monotonic()
+    interrupted = False
     try:
         recorder = RecorderNode(context=context)
         nodes.append(recorder)
@@ -467,6 +506,7 @@ def _run_single(params_file, scenario, timeout):
         code, message = 1, 'not finished'
         while scenario_node.exit_code is None:
             executor.spin_once(timeout_sec=0.05)
+            _check_stop()
             progress.show()
             if time.monotonic() - started > timeout:
                 raise TimeoutError(f'run did not finish within {timeout:g} s wall time')
@@ -480,6 +520,8 @@ def _run_single(params_file, scenario, timeout):
             executor.spin_once(timeout_sec=0.0)
     except TimeoutError as error:
         code, message = 1, str(error)
+    except KeyboardInterrupt:
+        interrupted = True
     finally:
         for node in nodes:
             if hasattr(node, 'close_bag'):
@@ -488,4 +530,6 @@ def _run_single(params_file, scenario, timeout):
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
+    if interrupted:
+        raise KeyboardInterrupt
     return code, message, time.monotonic() - started

@@ -20,6 +20,7 @@ at ``control.period`` in free motion and against every ``validation.contact_stif
 swapped in bumplessly at the next control step.
 """
 
+import sys
 import time
 
 import rclpy
@@ -29,7 +30,8 @@ from rclpy.node import Node
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.qos import qos_profile
 from flexlink_msgs_py.executors import spin
-from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
+from flexlink_msgs_py.ros_params import (declare_specs, ParameterGuard, STARTUP_ERRORS,
+                                         startup_refusal)
 
 from .design import DesignError
 from .runtime import CONTROLLER_NODE_SPECS, ControllerCore
@@ -174,20 +176,29 @@ class ControllerNode(Node):
 
 
 def main(args=None):
-    """Entry point of ``controller_node`` (``ros2 run flexlink_impedance_controller ...``)."""
-    rclpy.init(args=args)
+    """Entry point of ``controller_node`` (``ros2 run flexlink_impedance_controller ...``).
+
+    Exits 2 with one line naming the parameter (and the parameter file) when the initial
+    parameters or the design they give are refused, 0 on SIGINT / SIGTERM.
+    """
     node = None
     try:
+        rclpy.init(args=args)
         node = ControllerNode()
+    except STARTUP_ERRORS as error:  # DesignError is a ValueError
+        print(startup_refusal('impedance_controller', error, args), file=sys.stderr,
+              flush=True)
+        rclpy.try_shutdown()
+        raise SystemExit(2)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        rclpy.try_shutdown()
+        return
+    try:
         spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except DesignError as error:
-        print(f'impedance_controller: initial parameters refused: {error}', flush=True)
-        raise SystemExit(2)
     finally:
-        if node is not None:
-            node.destroy_node()
+        node.destroy_node()
         rclpy.try_shutdown()
 
 

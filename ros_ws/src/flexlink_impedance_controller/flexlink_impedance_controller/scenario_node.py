@@ -98,9 +98,13 @@ class ScenarioNode(Node):
 
     def _event(self, t_ns, what, accepted, reason, level=None, defer=False):
         level = (0 if accepted else 2) if level is None else level
-        log = self.get_logger().info if accepted else self.get_logger().error
-        log(f't = {t_ns * 1e-9:.3f} s: {what}: {"accepted" if accepted else "REFUSED"}'
-            + (f' ({reason})' if reason else ''))
+        text = (f't = {t_ns * 1e-9:.3f} s: {what}: {"accepted" if accepted else "REFUSED"}'
+                + (f' ({reason})' if reason else ''))
+        # One call site per severity: rclpy refuses a call site whose severity changes.
+        if accepted:
+            self.get_logger().info(text)
+        else:
+            self.get_logger().error(text)
         if defer:
             # Start-up events wait for the first step, when every subscriber (the bag
             # recorder among them) is known to be matched.
@@ -221,7 +225,10 @@ class ScenarioNode(Node):
                 self._answer(t_ns, step)
                 if self._held is not None:
                     held, self._held = self._held, None
-                    self._on_state(held)
+                    # The plant re-sends a state when the switch takes longer than its
+                    # lockstep.resend_period; that state was just answered: no second answer.
+                    if contract.read_contact_wrench(held)[0] != t_ns:
+                        self._on_state(held)
             future.add_done_callback(done)
             return
         self._answer(t_ns, step)

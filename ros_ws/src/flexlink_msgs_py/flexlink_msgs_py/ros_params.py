@@ -16,7 +16,8 @@ from rclpy.parameter import Parameter
 
 from .params import ParameterError, validate_value
 
-__all__ = ['declare_specs', 'ParameterGuard', 'native_value']
+__all__ = ['declare_specs', 'ParameterGuard', 'native_value', 'STARTUP_ERRORS',
+           'startup_refusal']
 
 _TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
           bool: ParameterType.PARAMETER_BOOL, str: ParameterType.PARAMETER_STRING,
@@ -125,3 +126,35 @@ class ParameterGuard:
             result.reason = str(error)
             self.last_refusal = result.reason
         return result
+
+
+def _startup_errors():
+    from rclpy.exceptions import (InvalidParameterTypeException,
+                                  InvalidParameterValueException)
+    from rclpy.impl.implementation_singleton import rclpy_implementation
+    return (ParameterError, InvalidParameterTypeException, InvalidParameterValueException,
+            rclpy_implementation.RCLError, ValueError, TypeError)
+
+
+#: What a node's start-up raises on refused parameters (file, ``-p`` or a broken YAML file).
+STARTUP_ERRORS = _startup_errors()
+
+
+def startup_refusal(node_name, error, args=None):
+    """One-line message for a start-up refusal, naming the parameter files given.
+
+    Parameters
+    ----------
+    node_name : str
+        The node's name, the message's prefix.
+    error : Exception
+        One of :data:`STARTUP_ERRORS`.
+    args : list of str, optional
+        The command line (default ``sys.argv``); ``--params-file`` arguments are named.
+    """
+    import sys
+    args = list(sys.argv if args is None else args)
+    files = [args[i + 1] for i, arg in enumerate(args[:-1]) if arg == '--params-file']
+    text = ' '.join(str(error).split())
+    where = f' (parameter file {", ".join(files)})' if files else ''
+    return f'{node_name}: initial parameters refused{where}: {text}'

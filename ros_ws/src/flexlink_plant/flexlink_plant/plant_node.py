@@ -21,6 +21,7 @@ Either way the plant is the time source and publishes ``/clock``.
 """
 
 import math
+import sys
 import time
 
 import numpy as np
@@ -32,7 +33,8 @@ from std_srvs.srv import Trigger
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.qos import qos_profile
 from flexlink_msgs_py.executors import spin
-from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
+from flexlink_msgs_py.ros_params import (declare_specs, ParameterGuard, STARTUP_ERRORS,
+                                         startup_refusal)
 
 from .model import ModalModel
 from .params import beam_from_values, PLANT_SPECS
@@ -98,7 +100,8 @@ class PlantNode(Node):
         # Newest step on disk according to the recorder; below -1 until it says it is ready.
         self._recorder_ns = -2
         self._published_ns = None
-        self._last_activity = time.monotonic()
+        self._last_activity = time.monotonic()  # newest command or (re)sent state
+        self._waiting_since = time.monotonic()  # newest command or newly stepped state
         self._warned_waiting = False
         self._next_marker_ns = 0
         self._started = False
@@ -160,8 +163,13 @@ class PlantNode(Node):
         count = self.fault_counts.get(kind, 0) + 1
         self.fault_counts[kind] = count
         if count == 1:
-            log = self.get_logger().error if level >= 2 else self.get_logger().warning
-            log(f'{message} (further {kind} faults are counted on {contract.PLANT_FAULTS.name})')
+            text = (f'{message} (further {kind} faults are counted on '
+                    f'{contract.PLANT_FAULTS.name})')
+            # One call site per severity: rclpy refuses a call site whose severity changes.
+            if level >= 2:
+                self.get_logger().error(text)
+            else:
+                self.get_logger().warning(text)
         self._pub_faults.publish(contract.build_events(
             self.plant.time_ns, [{'name': kind, 'level': level, 'message': message,
                                   'count': count}], self.get_name()))
@@ -184,7 +192,7 @@ class PlantNode(Node):
 
     def _on_command(self, msg):
         t_ns, u = contract.read_command(msg)
-        self._last_activity = time.monotonic()
+        self._last_activity = self._waiting_since = time.monotonic()
         self._warned_waiting = False
         if self.values['plant.clock'] == 'realtime':
             if self._latest_command is not None and t_ns <= self._latest_command[0]:
@@ -239,18 +247,21 @@ class PlantNode(Node):
             self._started = True
             self._publish_state()
             return
-        idle = time.monotonic() - self._last_activity
+        now = time.monotonic()
         if self.paused or self._pending_command is not None:
+            self._last_activity = self._waiting_since = now
             return
-        if idle > self.values['lockstep.warn_timeout'] and not self._warned_waiting:
+        # The warning counts from the newest command (or step), not from the newest resend.
+        waited = now - self._waiting_since
+        if waited > self.values['lockstep.warn_timeout'] and not self._warned_waiting:
             self._warned_waiting = True
             self.get_logger().warning(
                 f'no command for the state at t = {self.plant.time_ns * 1e-9:.6f} s for '
-                f'{idle:.1f} s; waiting (no step is taken without a command)')
+                f'{waited:.1f} s; waiting (no step is taken without a command)')
+        idle = now - self._last_activity
         if idle > self.values['lockstep.resend_period']:
-            self._publish_state()
-            self._last_activity = time.monotonic() - (
-                idle - self.values['lockstep.resend_period'])
+            self._publish_state(resend=True)
+            self._last_activity = now - (idle - self.values['lockstep.resend_period'])
 
     # --- realtime -----------------------------------------------------------------------
 
@@ -296,11 +307,13 @@ class PlantNode(Node):
             return False
         return True
 
-    def _publish_state(self):
+    def _publish_state(self, resend=False):
         sample = self.plant.sample()
         t_ns = sample.t_ns
         self._published_ns = t_ns
         self._last_activity = time.monotonic()
+        if not resend:
+            self._waiting_since = self._last_activity
         self._pub_clock.publish(contract.build_clock(t_ns))
         self._pub_joint.publish(contract.build_joint_states(t_ns, sample.theta,
                                                             sample.theta_dot, sample.tau))
@@ -343,17 +356,28 @@ class PlantNode(Node):
 
 
 def main(args=None):
-    """Entry point of ``plant_node`` (``ros2 run flexlink_plant plant_node``)."""
-    rclpy.init(args=args)
+    """Entry point of ``plant_node`` (``ros2 run flexlink_plant plant_node``).
+
+    Exits 2 with one line naming the parameter (and the parameter file) when the initial
+    parameters are refused, 0 on SIGINT / SIGTERM.
+    """
     node = None
     try:
+        rclpy.init(args=args)
         node = PlantNode()
+    except STARTUP_ERRORS as error:
+        print(startup_refusal('flexlink_plant', error, args), file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        raise SystemExit(2)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        rclpy.try_shutdown()
+        return
+    try:
         spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if node is not None:
-            node.destroy_node()
+        node.destroy_node()
         rclpy.try_shutdown()
 
 

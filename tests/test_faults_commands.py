@@ -1,0 +1,194 @@
+"""Faults on the command path of a running plant, and a missing controller.
+
+Lockstep: NaN, infinite and too large commands are refused, counted, the first logged with its
+value, the last valid command held and every refusal reported on ``plant_faults``; stale,
+duplicate and future stamps are refused without a step. The plant never integrates a NaN: its
+states equal a reference core stepped with the held commands. With no controller the lockstep
+plant waits (no new stamp), sends its state again and warns once; a realtime plant steps on
+``realtime.fallback`` and counts the late steps.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from flexlink_msgs_py import contract
+from flexlink_msgs_py.qos import qos_profile
+from flexlink_plant.model import ModalModel
+from flexlink_plant.plant import FlexiblePlant, WallParameters
+
+from rosgraph import RosGraph
+
+STEP_NS = 1_000_000
+STEPS = 30
+NAN_AT, INF_AT, LIMIT_AT, STALE_AT, FUTURE_AT, DUPLICATE_AT, NAN2_AT = 5, 8, 11, 14, 17, 20, 23
+REFUSED_VALUE = {NAN_AT: math.nan, INF_AT: math.inf, LIMIT_AT: 2e4, NAN2_AT: math.nan}
+
+
+def good_command(k):
+    return 3.0 * math.cos(0.3 * k)
+
+
+@pytest.fixture
+def graph():
+    graph = RosGraph()
+    yield graph
+    graph.close()
+
+
+class Driver:
+    """Answers the plant's states with a scripted command sequence; collects everything."""
+
+    def __init__(self, graph, answer=True):
+        self.graph = graph
+        self.answer = answer
+        qos = qos_profile()
+        self.states = {}  # stamp -> list of (joint, modal, tip, wrench) per publication
+        self.messages = {t.name: [] for t in contract.STATE_TOPICS}
+        self.faults = []
+        for topic in contract.STATE_TOPICS:
+            graph.node.create_subscription(topic.python_class, topic.name,
+                                           self._collector(topic), qos)
+        graph.node.create_subscription(contract.PLANT_FAULTS.python_class,
+                                       contract.PLANT_FAULTS.name,
+                                       lambda msg: self.faults.extend(
+                                           contract.read_events(msg)[1]), qos)
+        self.publisher = graph.node.create_publisher(contract.COMMAND.python_class,
+                                                     contract.COMMAND.name, qos)
+        self.answered = set()
+
+    def _collector(self, topic):
+        def collect(msg):
+            self.messages[topic.name].append(msg)
+            if topic is contract.CONTACT_WRENCH and self.answer:
+                t_ns = contract.stamp_to_ns(msg.header.stamp)
+                if t_ns not in self.answered and t_ns < STEPS * STEP_NS:
+                    self.answered.add(t_ns)
+                    self._send(t_ns // STEP_NS, t_ns)
+        return collect
+
+    def _send(self, k, t_ns):
+        def publish(stamp, u):
+            self.publisher.publish(contract.build_command(stamp, u))
+        if k in REFUSED_VALUE:
+            publish(t_ns, REFUSED_VALUE[k])
+            return
+        if k == STALE_AT:
+            publish(t_ns - 3 * STEP_NS, 1.0)  # out of order
+        if k == FUTURE_AT:
+            publish(t_ns + STEP_NS, 1.0)  # no state with that stamp yet
+        publish(t_ns, good_command(k))
+        if k == DUPLICATE_AT:
+            publish(t_ns, -1.0)  # a second command for a step already taken
+
+    def first_by_stamp(self, name):
+        seen = {}
+        for msg in self.messages[name]:
+            seen.setdefault(contract.stamp_to_ns(msg.header.stamp), msg)
+        return seen
+
+
+def fault_counts(faults):
+    counts = {}
+    for event in faults:
+        counts[event['name']] = max(counts.get(event['name'], 0), int(event['count']))
+    return counts
+
+
+def test_bad_commands_refused_counted_held_never_integrated(graph, tmp_path):
+    log = tmp_path / 'plant.log'
+    graph.start('plant_node', '-p', 'lockstep.start_delay:=0.2', log=log)
+    driver = Driver(graph)
+    last = STEPS * STEP_NS
+    assert graph.spin_until(lambda: last in driver.first_by_stamp('contact_wrench')
+                            and fault_counts(driver.faults).get('stale_command', 0) >= 2, 120)
+    graph.close()  # stops the plant: its log is complete
+
+    # Counted and reported on plant_faults, by kind.
+    counts = fault_counts(driver.faults)
+    assert counts.get('non_finite_command') == 3  # NaN, inf, NaN
+    assert counts.get('command_limit') == 1
+    assert counts.get('stale_command') == 2  # out of order, duplicate
+    assert counts.get('future_command') == 1
+    assert all(e['level'] >= 1 and e['message'] for e in driver.faults)
+
+    # The first of each kind is logged with its value; further ones only counted.
+    text = log.read_text(errors='replace')
+    assert text.count('not finite') == 1 and 'command nan' in text
+    assert text.count('command.max_abs') == 1 and '20000.0' in text
+
+    # Exactly one state per stamp 0..STEPS, and the states are the reference's, stepped
+    # with the held command where one was refused: no NaN ever reached the integrator.
+    reference = FlexiblePlant(ModalModel(n_modes=4), WallParameters(), 1e-3)
+    reference.reset(0.08)
+    held = 0.0
+    joint = driver.first_by_stamp('joint_states')
+    modal = driver.first_by_stamp('modal_states')
+    tip = driver.first_by_stamp('tip_state')
+    assert sorted(joint) == [k * STEP_NS for k in range(STEPS + 1)]
+    for k in range(STEPS + 1):
+        sample = reference.sample()
+        t_ns = k * STEP_NS
+        _, theta, theta_dot, _ = contract.read_joint_states(joint[t_ns])
+        _, q, q_dot = contract.read_modal_states(modal[t_ns])
+        _, x, x_dot = contract.read_tip_state(tip[t_ns])
+        assert all(math.isfinite(v) for v in (theta, theta_dot, x, x_dot, *q, *q_dot))
+        assert (theta, theta_dot, x, x_dot) == (sample.theta, sample.theta_dot, sample.x,
+                                                sample.x_dot), k
+        np.testing.assert_array_equal(q, sample.q)
+        np.testing.assert_array_equal(q_dot, sample.q_dot)
+        if k < STEPS:
+            if k not in REFUSED_VALUE:
+                held = good_command(k)
+            reference.step(held)
+
+
+def test_lockstep_without_controller_waits_and_warns_once(graph, tmp_path):
+    log = tmp_path / 'plant.log'
+    graph.start('plant_node', '-p', 'lockstep.start_delay:=0.1', '-p',
+                'lockstep.warn_timeout:=0.5', '-p', 'lockstep.resend_period:=0.2', log=log)
+    driver = Driver(graph, answer=False)  # a command publisher exists, but never speaks
+    # The state is sent again and again (every resend_period), well past the warning.
+    assert graph.spin_until(lambda: len(driver.messages['contact_wrench']) >= 12, 120)
+    graph.close()
+    stamps = {contract.stamp_to_ns(m.header.stamp) for name in driver.messages
+              for m in driver.messages[name]}
+    assert stamps == {0}, 'the plant stepped without a command'
+    text = log.read_text(errors='replace')
+    assert text.count('no command for the state at t = 0.000000 s') == 1, text
+    assert 'waiting (no step is taken without a command)' in text
+
+
+@pytest.mark.parametrize('fallback', ['hold', 'zero'])
+def test_realtime_without_controller_applies_fallback_and_counts(graph, tmp_path, fallback):
+    step = 0.01
+    log = tmp_path / 'plant.log'
+    graph.start('plant_node', '-p', 'plant.clock:=realtime', '-p', f'plant.step:={step}',
+                '-p', f'realtime.fallback:={fallback}', '-p', 'wall.enabled:=false', log=log)
+    driver = Driver(graph, answer=False)
+    u = 4.0
+    sent = []
+
+    def send_once():
+        # One valid command, stamped with a state the plant has already left: it is late,
+        # and becomes the command a 'hold' fallback holds.
+        if not sent and driver.messages['joint_states']:
+            stamp = contract.stamp_to_ns(driver.messages['joint_states'][0].header.stamp)
+            driver.publisher.publish(contract.build_command(stamp, u))
+            sent.append(stamp)
+        return sent and len(driver.messages['joint_states']) >= 250
+    assert graph.spin_until(send_once, 120)
+    assert graph.spin_until(lambda: fault_counts(driver.faults).get('late_command', 0) > 100,
+                            60)
+    graph.close()
+    counts = fault_counts(driver.faults)
+    assert counts['late_command'] > 100
+    assert 'late; applying realtime.fallback = ' + fallback in log.read_text(errors='replace')
+    # The last steps: with 'hold' the hub keeps accelerating at u, with 'zero' it coasts.
+    joint = [contract.read_joint_states(m) for m in driver.messages['joint_states'][-20:]]
+    stamps = [j[0] for j in joint]
+    assert stamps == sorted(set(stamps)) and stamps[-1] > stamps[0]
+    theta_dot = np.array([j[2] for j in joint])
+    expected = u * step if fallback == 'hold' else 0.0
+    np.testing.assert_allclose(np.diff(theta_dot), expected, rtol=1e-9, atol=1e-12)
