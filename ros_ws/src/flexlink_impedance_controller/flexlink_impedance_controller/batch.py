@@ -207,6 +207,8 @@ def run_batch(scenario, sets=(), duration=None, params_file=None, progress=None)
         if progress is not None and plant.step_index % steps_per_second == 0:
             progress(plant.step_index * plant.step_s)
     size = len(times)
+    if size < 2:
+        raise PlantDiverged(f'the run ended after its first state: {reason}')
     n_modes = model.n_modes
     z = states[:size]
     q, q_dot = z[:, 1:n_modes + 1], z[:, n_modes + 2:]

@@ -22,6 +22,8 @@ from flexlink_msgs_py.params import ParameterError
 
 from .analysis import claims, run_columns, summarize, write_csv, write_overlay, write_report
 from .batch import controller_values_for, plant_values_for, run_batch
+from flexlink_plant.plant import PlantDiverged
+
 from .design import DesignError
 from .scenario import load_scenario, ScenarioError
 
@@ -156,8 +158,8 @@ def batch_command(args):
         started = time.perf_counter()
         try:
             result = run_batch(scenario, args.sets, None, args.params_file)
-        except DesignError as error:
-            return _fail(str(error), 1)
+        except (DesignError, PlantDiverged) as error:
+            return _fail(f'{scenario.source}: {error}', 1)
         wall = time.perf_counter() - started
         folder = _run_dir(args, scenario, '_batch')
         summary = summarize(result.run)
@@ -441,7 +443,7 @@ def _run_processes(params_file, scenario, timeout):
     return code, message, time.monotonic() - started
 
 
-def _drain(executor, progress, recorder, settle=0.3, limit=60.0):
+def _drain(executor, progress, recorder, settle=1.0, limit=60.0):
     """Wait until the recorder has written the last step and gone quiet."""
     deadline = time.monotonic() + limit
     last_count, quiet_since = -1, time.monotonic()
@@ -512,6 +514,7 @@ def _run_single(params_file, scenario, timeout):
                 raise TimeoutError(f'run did not finish within {timeout:g} s wall time')
         progress.show(force=True)
         code, message = scenario_node.exit_code, scenario_node.end_reason
+        scenario_node.flush()
         deadline = time.monotonic() + 10.0
         while time.monotonic() < deadline and \
                 recorder.writer.newest_stamp_ns < plant.plant.time_ns:

@@ -233,6 +233,16 @@ class ScenarioNode(Node):
             return
         self._answer(t_ns, step)
 
+    def flush(self, timeout_s=5.0):
+        """Wait until every subscriber acknowledged what this node published.
+
+        A reliable writer that is destroyed loses the samples not yet delivered; the bag
+        recorder may still be working through its queue when the run ends.
+        """
+        from rclpy.duration import Duration
+        for publisher in (self._pub_desired, self._pub_events):
+            publisher.wait_for_all_acked(Duration(seconds=timeout_s))
+
     def _answer(self, t_ns, step):
         if self.schedule.finished(step):
             self._end(0, f'duration {self.scenario.duration_s:g} s reached', t_ns)
@@ -257,6 +267,7 @@ def main(args=None):
             executor.spin_once(timeout_sec=0.1)
         code = node.exit_code if node.exit_code is not None else 130
         if node.exit_code is not None:
+            node.flush()
             print(f'scenario: {node.end_reason}', flush=True)
     except ScenarioError as error:
         print(f'scenario: {error}', file=sys.stderr, flush=True)

@@ -155,6 +155,11 @@ def parse_set_option(text, specs):
         raise ParameterError(f'--set {text!r}: value is not valid YAML ({error})') from None
     if by_name[name].kind is str and not isinstance(value, str):
         value = raw.strip()
+    if by_name[name].kind is float and isinstance(value, str):
+        try:
+            value = float(value)  # YAML 1.1 reads 1e7 (no dot) as a string
+        except ValueError:
+            pass
     return name, validate_value(by_name[name], value)
 
 
