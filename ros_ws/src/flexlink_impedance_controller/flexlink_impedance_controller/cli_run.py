@@ -417,7 +417,7 @@ def _run_processes(params_file, scenario, timeout):
         progress.show(force=True)
         code = scenario_process.returncode
         message = _last_line(folder / 'scenario.log') or f'scenario exited with {code}'
-        _drain(executor, progress, processes['recorder'])
+        _drain(executor, progress, processes['recorder'], finished=code == 0)
     except KeyboardInterrupt:
         interrupted = True
         code, message = 130, 'interrupted; the bag is closed and kept'
@@ -443,15 +443,18 @@ def _run_processes(params_file, scenario, timeout):
     return code, message, time.monotonic() - started
 
 
-def _drain(executor, progress, recorder, settle=1.0, limit=60.0):
-    """Wait until the recorder has written the last step and gone quiet."""
+def _drain(executor, progress, recorder, finished=True, settle=1.0, limit=60.0):
+    """Wait until the recorder has written the last step and gone quiet.
+
+    A run that ended early (``finished`` false) has no last step to wait for: quiet is enough.
+    """
     deadline = time.monotonic() + limit
     last_count, quiet_since = -1, time.monotonic()
     while time.monotonic() < deadline and recorder.poll() is None:
         executor.spin_once(timeout_sec=0.05)
         if progress.recorded_count != last_count:
             last_count, quiet_since = progress.recorded_count, time.monotonic()
-        elif progress.recorded_ns >= progress.final_ns and \
+        elif (progress.recorded_ns >= progress.final_ns or not finished) and \
                 time.monotonic() - quiet_since > settle:
             return
 

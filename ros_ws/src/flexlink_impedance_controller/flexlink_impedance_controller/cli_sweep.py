@@ -60,8 +60,12 @@ def register(subparsers):
 
 
 def _progress(done, total):
-    print(f'\rsweep: {done}/{total} points ({100.0 * done / total:5.1f} %)', end='',
-          file=sys.stderr, flush=True)
+    if sys.stderr.isatty():
+        print(f'\rsweep: {done}/{total} points ({100.0 * done / total:5.1f} %)', end='',
+              file=sys.stderr, flush=True)
+    elif done == total or done * 4 // total != (done - 1) * 4 // total:
+        print(f'sweep: {done}/{total} points ({100.0 * done / total:5.1f} %)',
+              file=sys.stderr, flush=True)
 
 
 def run(args):

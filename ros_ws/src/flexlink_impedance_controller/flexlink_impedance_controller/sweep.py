@@ -407,27 +407,30 @@ def write_png(result, path, marks=()):
     rows = math.ceil(count / columns)
     figure, axes_grid = plt.subplots(rows, columns, figsize=(6.0 * columns, 5.0 * rows),
                                      squeeze=False)
-    finite = result.radius[np.isfinite(result.radius)]
-    low = float(min(finite.min(), 0.99)) if finite.size else 0.9
-    high = float(min(max(finite.max(), 1.01), 1.2)) if finite.size else 1.1
-    norm = TwoSlopeNorm(vmin=low, vcenter=1.0, vmax=high)
+    # Colour: the continuous-time growth rate equivalent to the spectral radius,
+    # ln(rho) / T_c [1/s]: negative (blue) decays, positive (red) grows. The radius itself
+    # sits within 1e-3 of 1 over most of the map, where a linear colour scale shows nothing.
+    rate = np.log(np.where(result.radius > 0, result.radius, np.nan)) / result.control_period
+    limit = 20.0
+    norm = TwoSlopeNorm(vmin=-limit, vcenter=0.0, vmax=limit)
     labels = AXIS_LABELS[result.axes]
     for s, k_e in enumerate(result.stiffnesses):
         ax = axes_grid[s // columns][s % columns]
-        mesh = ax.pcolormesh(result.first, result.second, result.radius[s], cmap='RdBu_r',
-                             norm=norm, shading='nearest')
+        mesh = ax.pcolormesh(result.first, result.second, np.clip(rate[s], -limit, limit),
+                             cmap='RdBu_r', norm=norm, shading='nearest')
         if np.nanmin(result.radius[s]) < 1.0 < np.nanmax(result.radius[s]):
             ax.contour(result.first, result.second, result.radius[s], levels=[1.0],
                        colors='k', linewidths=1.5)
-        for a, b, label in marks:
+        for index, (a, b, label) in enumerate(marks):
             ax.plot([a], [b], 'k*', markersize=10)
-            ax.annotate(label, (a, b), textcoords='offset points', xytext=(5, 5), fontsize=8)
+            ax.annotate(label, (a, b), textcoords='offset points',
+                        xytext=(6, 6 if index % 2 == 0 else -12), fontsize=8)
         stable = result.stable[s]
         title = 'free motion' if k_e == 0.0 else f'contact k_e = {k_e:g} N/m'
         ax.set_title(f'{title}: {100.0 * stable.mean():.0f} % stable (rho < 1)')
         ax.set_xlabel(labels[0])
         ax.set_ylabel(labels[1])
-        figure.colorbar(mesh, ax=ax, label='sampled spectral radius (blue stable, red not)')
+        figure.colorbar(mesh, ax=ax, label='ln(rho) / T_c [1/s] (blue decays, red grows)')
     for s in range(count, rows * columns):
         axes_grid[s // columns][s % columns].set_visible(False)
     figure.suptitle(f'Sampled closed loop at T_c = {result.control_period:g} s, '

@@ -6,21 +6,25 @@ keep-last ``contract.QOS_DEPTH``: the recorder never drops as long as it stays w
 (``sync.recorder_window``) guarantees using ``recorder_progress``.
 
 Run: ``bag_recorder --ros-args -p output:=run1 [-p storage:=sqlite3] [-p scenario_file:=s.yaml]
-[-p split.period:=1.0] [-p idle_timeout:=5.0]``. SIGINT / SIGTERM close the bag cleanly.
+[-p split.period:=1.0] [-p idle_timeout:=5.0]``. SIGINT / SIGTERM close the bag cleanly
+(exit 0).
 """
 
+import math
 from pathlib import Path
+import signal
 
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from std_msgs.msg import Header
 
 from . import bag, contract
 from .qos import qos_profile
-from .executors import spin
+from .executors import make_executor
 
 __all__ = ['RecorderNode', 'main', 'PROGRESS_EVERY']
 
@@ -97,9 +101,11 @@ class RecorderNode(Node):
             elif param.name == 'split.period' and not (isinstance(value, float) and value > 0):
                 result.successful = False
                 result.reason = f'split.period {value!r} refused: must be a float > 0 [s]'
-            elif param.name == 'idle_timeout' and not (isinstance(value, float) and value >= 0):
+            elif param.name == 'idle_timeout' and not (isinstance(value, float)
+                                                       and 0 <= value < math.inf):
                 result.successful = False
-                result.reason = f'idle_timeout {value!r} refused: must be a float >= 0 [s]'
+                result.reason = (f'idle_timeout {value!r} refused: must be a finite float '
+                                 '>= 0 [s] (0 = never)')
             elif param.name == 'scenario_file' and value and not Path(value).is_file():
                 result.successful = False
                 result.reason = f'scenario_file {value!r} refused: must be a readable file'
@@ -167,26 +173,40 @@ class RecorderNode(Node):
 def main(args=None):
     """Console script ``bag_recorder``.
 
-    rclpy's default signal handlers (``SignalHandlerOptions.ALL``: SIGINT and SIGTERM) shut
-    the context down, :func:`rclpy.spin` returns or raises, and the bag is closed in
-    ``finally``.
+    SIGINT and SIGTERM only set a flag (rclpy's own handlers are not installed: they shut the
+    context down at once, and a callback then in the middle of a bag write or a progress
+    publication fails with a KeyboardInterrupt or an invalid-context error). The spin loop
+    stops at the next safe point, between two callbacks, and the bag is closed outside any
+    callback, so a signal at any instant leaves a complete bag and exit code 0.
     """
-    rclpy.init(args=args)
+    stop = []
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    previous = {sig: signal.signal(sig, lambda signum, frame: stop.append(signum))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        node = RecorderNode()
-    except Exception as exc:  # noqa: B902 - report any configuration error and exit 2
-        print(f'bag_recorder: {exc}', flush=True)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        try:
+            node = RecorderNode()
+        except Exception as exc:  # noqa: B902 - report any configuration error and exit 2
+            print(f'bag_recorder: {exc}', flush=True)
+            rclpy.try_shutdown()
+            return 2
+        executor = make_executor(node.context)
+        executor.add_node(node)
+        try:
+            # The same loop as executors.spin, with the stop flag checked between callbacks.
+            while not stop and rclpy.ok(context=node.context):
+                executor.spin_once(timeout_sec=0.1)
+        except ExternalShutdownException:
+            pass
+        finally:
+            node.close_bag()
+            executor.remove_node(node)
+            node.destroy_node()
+            rclpy.try_shutdown()
+        return 0
     finally:
-        node.close_bag()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 if __name__ == '__main__':

@@ -94,6 +94,7 @@ class PlantNode(Node):
         self.stopped = None
         self.fault_counts = {}
         self.late_steps = 0
+        self._tick_times = []  # realtime: wall time of every timer callback [s]
         self._valid_command = 0.0
         self._latest_command = None  # (t_ns, u) of the newest valid command
         self._pending_command = None  # lockstep: command for the current step, awaiting sync
@@ -111,7 +112,7 @@ class PlantNode(Node):
             self._timer = self.create_timer(0.05, self._lockstep_watchdog)
         else:
             self._timer = self.create_timer(self.plant.step_s, self._realtime_tick)
-            self._publish_state()
+            self._created_at = time.monotonic()
         self.get_logger().info(
             f'{self.model.n_modes} modes, step {self.plant.step_s:g} s, clock '
             f'{self.values["plant.clock"]}, wall at {self.plant.wall.position:g} m '
@@ -230,22 +231,27 @@ class PlantNode(Node):
         if self._advance(u):
             self._publish_state()
 
+    def _ready_to_start(self):
+        """True once a command publisher is known and every subscriber had time to match."""
+        if self.count_publishers(contract.COMMAND.name) == 0:
+            self._discovered_at = None
+            return False
+        now = time.monotonic()
+        if self._discovered_at is None:
+            self._discovered_at = now
+        if now - self._discovered_at < self.values['lockstep.start_delay']:
+            return False
+        if self.values['sync.recorder_window'] > 0 and self._recorder_ns < -1:
+            return False  # the recorder has not said it is ready
+        return True
+
     def _lockstep_watchdog(self):
         if self.stopped is not None:
             return
         if not self._started:
-            if self.count_publishers(contract.COMMAND.name) == 0:
-                self._discovered_at = None
-                return
-            now = time.monotonic()
-            if self._discovered_at is None:
-                self._discovered_at = now
-            if now - self._discovered_at < self.values['lockstep.start_delay']:
-                return
-            if self.values['sync.recorder_window'] > 0 and self._recorder_ns < -1:
-                return  # the recorder has not said it is ready
-            self._started = True
-            self._publish_state()
+            if self._ready_to_start():
+                self._started = True
+                self._publish_state()
             return
         now = time.monotonic()
         if self.paused or self._pending_command is not None:
@@ -268,6 +274,19 @@ class PlantNode(Node):
     def _realtime_tick(self):
         if self.paused or self.stopped is not None:
             return
+        if not self._started:
+            # Start with the graph connected; without a controller, after warn_timeout, on
+            # the fallback command.
+            alone = time.monotonic() - self._created_at > self.values['lockstep.warn_timeout']
+            if not (self._ready_to_start() or alone):
+                return
+            if alone and self.count_publishers(contract.COMMAND.name) == 0:
+                self.get_logger().warning('no command publisher: realtime stepping starts '
+                                          'on realtime.fallback')
+            self._started = True
+            self._publish_state()
+            return
+        self._tick_times.append(time.monotonic())
         latest = self._latest_command
         if latest is not None and latest[0] == self.plant.time_ns:
             u = latest[1]
@@ -287,6 +306,33 @@ class PlantNode(Node):
         if self._advance(u):
             self._publish_state()
 
+    def realtime_stats(self):
+        """Step-period statistics of the realtime timer and the late-command count.
+
+        Returns
+        -------
+        dict
+            ``steps``, ``late_steps``, ``period_p50_s``, ``period_p99_s``, ``period_max_s``
+            (wall-clock intervals between timer callbacks [s]).
+        """
+        periods = np.diff(np.array(self._tick_times)) if len(self._tick_times) > 1 else \
+            np.zeros(1)
+        return {'steps': len(self._tick_times), 'late_steps': self.late_steps,
+                'period_p50_s': float(np.percentile(periods, 50)),
+                'period_p99_s': float(np.percentile(periods, 99)),
+                'period_max_s': float(np.max(periods))}
+
+    def _publish_realtime_stats(self):
+        stats = self.realtime_stats()
+        message = (f'{stats["steps"]} realtime steps, {stats["late_steps"]} with a late '
+                   f'command; step period p50 {stats["period_p50_s"] * 1e3:.3f} ms, p99 '
+                   f'{stats["period_p99_s"] * 1e3:.3f} ms, max {stats["period_max_s"] * 1e3:.3f}'
+                   ' ms')
+        self.get_logger().info(message)
+        self._pub_faults.publish(contract.build_events(
+            self.plant.time_ns, [dict({'name': 'realtime_stats', 'level': 0,
+                                       'message': message}, **stats)], self.get_name()))
+
     # --- stepping and publishing --------------------------------------------------------
 
     def _advance(self, u):
@@ -298,12 +344,16 @@ class PlantNode(Node):
         except PlantDiverged as error:
             self.stopped = str(error)
             self._fault('diverged', f'plant stopped: {error}', level=2)
+            if self.values['plant.clock'] == 'realtime':
+                self._publish_realtime_stats()
             return False
         duration = self.values['plant.duration']
         if duration > 0 and self.plant.time_ns >= contract.seconds_to_ns(duration):
             self._publish_state()
             self.stopped = f'duration {duration:g} s reached'
             self.get_logger().info(self.stopped)
+            if self.values['plant.clock'] == 'realtime':
+                self._publish_realtime_stats()
             return False
         return True
 

@@ -1,0 +1,111 @@
+"""Fault: the controller is killed mid-run and restarted; the plant is not.
+
+Plant and controller run as processes; the test is the scenario and answers every state with
+``desired_tip`` (re-sent states too, as the scenario node does). After about 300 steps the
+controller gets SIGKILL: the lockstep plant then takes no step (the stamps stop; it only sends
+the waiting state again). A new ``controller_node`` picks the loop up at the very stamp the
+plant waits at, and the run goes on with new stamps and finite states.
+"""
+
+import math
+import signal
+
+import pytest
+
+from flexlink_msgs_py import contract
+from flexlink_msgs_py.qos import qos_profile
+
+from rosgraph import RosGraph
+
+STEP_NS = 1_000_000
+KILL_AFTER = 300  # steps
+MORE = 300  # steps the restarted controller must take
+START, RATE = 0.08, 0.05  # x_d = START + RATE t [m]
+
+
+def desired(t_ns):
+    return START + RATE * t_ns * 1e-9, RATE, 0.0
+
+
+class Scenario:
+    """Answers every state (also a re-sent one) with desired_tip; records what comes."""
+
+    def __init__(self, graph):
+        qos = qos_profile()
+        self.publisher = graph.node.create_publisher(contract.DESIRED_TIP.python_class,
+                                                     contract.DESIRED_TIP.name, qos)
+        self.states = []  # stamps of contact_wrench, in arrival order (re-sends included)
+        self.tip = {}
+        self.commands = {}  # stamp -> list of commands received for it
+        graph.node.create_subscription(contract.CONTACT_WRENCH.python_class,
+                                       contract.CONTACT_WRENCH.name, self._on_state, qos)
+        graph.node.create_subscription(contract.TIP_STATE.python_class,
+                                       contract.TIP_STATE.name, self._on_tip, qos)
+        graph.node.create_subscription(contract.COMMAND.python_class, contract.COMMAND.name,
+                                       self._on_command, qos)
+
+    def _on_state(self, msg):
+        t_ns, _ = contract.read_contact_wrench(msg)
+        self.states.append(t_ns)
+        self.publisher.publish(contract.build_desired_tip(t_ns, *desired(t_ns)))
+
+    def _on_tip(self, msg):
+        t_ns, x, x_dot = contract.read_tip_state(msg)
+        self.tip[t_ns] = (x, x_dot)
+
+    def _on_command(self, msg):
+        t_ns, u = contract.read_command(msg)
+        self.commands.setdefault(t_ns, []).append(u)
+
+    def newest(self):
+        return max(self.states, default=-1)
+
+
+@pytest.fixture
+def graph():
+    graph = RosGraph()
+    yield graph
+    graph.close()
+
+
+def test_restarted_controller_resumes_the_loop(graph):
+    graph.start('plant_node', '-p', 'wall.enabled:=false', '-p', 'lockstep.start_delay:=0.2',
+                '-p', 'lockstep.resend_period:=0.2')
+    first = graph.start('controller_node')
+    scenario = Scenario(graph)
+    assert graph.spin_until(lambda: scenario.newest() >= KILL_AFTER * STEP_NS, 120), \
+        'the loop did not start'
+    first.send_signal(signal.SIGKILL)
+    first.wait(timeout=30)
+
+    # Controller gone: the plant waits. Commands already on the wire may still take a step
+    # or two; then the stamps stop and the waiting state is only sent again.
+    graph.spin_until(lambda: False, 1.0)
+    waiting = scenario.newest()
+    count = len(scenario.states)
+    graph.spin_until(lambda: False, 2.0)
+    assert scenario.newest() == waiting, 'the plant stepped without a controller'
+    resent = scenario.states[count:]
+    assert resent and set(resent) == {waiting}, 'the waiting state was not sent again'
+    assert waiting not in scenario.commands
+
+    # A new controller process: it declares its parameters afresh (the design is re-read
+    # from them) and starts with eta = 0; it needs no history, only the waiting state, which
+    # the plant sends again, and our desired_tip answering it.
+    graph.start('controller_node')
+    target = waiting + MORE * STEP_NS
+    assert graph.spin_until(lambda: scenario.newest() >= target, 120), \
+        'the loop did not resume'
+
+    # Resumed from the same stamp: the first command of the new controller answers the
+    # waiting state, and the plant went on step by step from there (no gap, no restart).
+    assert len(scenario.commands[waiting]) >= 1
+    stamps = sorted(set(scenario.states))
+    assert stamps == [k * STEP_NS for k in range(len(stamps))]
+    assert stamps[-1] >= target
+    after = [t for t in stamps if t > waiting]
+    assert len(after) >= MORE
+    for t_ns in after:
+        assert all(math.isfinite(v) for v in scenario.tip[t_ns]), t_ns
+    # The states stay physical: no blow-up after the restart (the tip stays on the beam).
+    assert all(abs(scenario.tip[t][0]) < 1.0 for t in after)
