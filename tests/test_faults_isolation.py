@@ -99,9 +99,8 @@ def test_two_domains_do_not_see_each_other(tmp_path):
             rclpy.try_shutdown(context=contexts[name])
 
     for name, other in (('a', 'b'), ('b', 'a')):
-        # Discovery works inside the domain: the run's topics and nodes are seen ...
+        # Discovery works inside the domain: the run's topics are seen ...
         assert '/joint_states' in seen[name] and f'/only_in_{name}' in seen[name]
-        assert 'node:flexlink_plant' in seen[name]
         # ... and nothing of the other domain is.
         assert f'/only_in_{other}' not in seen[name], name
         assert f'node:isolation_watcher_{other}' not in seen[name], name

@@ -18,6 +18,7 @@ the batch engine and the analysis.
 """
 
 from dataclasses import asdict, dataclass, fields
+import functools
 import math
 
 import numpy as np
@@ -182,6 +183,12 @@ def frequency_roots(n_modes, mass_ratio):
     return roots
 
 
+@functools.lru_cache(maxsize=1)
+def _gauss_legendre():
+    """Gauss-Legendre nodes and weights on [-1, 1], computed once (an eigenvalue problem)."""
+    return np.polynomial.legendre.leggauss(_QUADRATURE_NODES)
+
+
 def _check_mode_count(n_modes):
     if isinstance(n_modes, bool) or not isinstance(n_modes, (int, np.integer)):
         raise TypeError(f'number of modes must be an integer, found {n_modes!r}')
@@ -230,7 +237,7 @@ class ModalModel:
             beam.flexural_rigidity / (beam.mass_per_length * length ** 4))
         self.zeta = beam.damping * self.omega / 2.0
         # Unnormalised shapes are scaled by A_i so the mass inner product is 1.
-        nodes, weights = np.polynomial.legendre.leggauss(_QUADRATURE_NODES)
+        nodes, weights = _gauss_legendre()
         self._quad_x = 0.5 * length * (nodes + 1.0)
         self._quad_w = 0.5 * length * weights
         self.amplitude = np.ones(self.n_modes)
