@@ -14,10 +14,12 @@ Because the nodes run exactly these calls on the same inputs, a lockstep ROS run
 run of one scenario give the same trajectories.
 """
 
+import copy
 from dataclasses import dataclass, field
 import math
 
 import numpy as np
+import yaml
 
 from flexlink_msgs_py.params import (parse_set_option, ParameterError, resolve_parameters,
                                      validate_value)
@@ -28,9 +30,9 @@ from flexlink_plant.plant import FlexiblePlant, PlantDiverged, WallParameters
 from .analysis import RunData
 from .design import DesignError
 from .runtime import CONTROLLER_NODE_SPECS, ControllerCore
-from .scenario import ScenarioSchedule
+from .scenario import scenario_from_dict, ScenarioSchedule
 
-__all__ = ['BatchResult', 'run_batch', 'split_overrides', 'plant_values_for',
+__all__ = ['BatchResult', 'run_batch', 'effective_scenario', 'split_overrides', 'plant_values_for',
            'controller_values_for']
 
 
@@ -107,6 +109,42 @@ def controller_values_for(scenario, sets=(), params_file=None):
                     f'{scenario.source}: free.gains', split_overrides(sets)[1], params_file)
 
 
+def effective_scenario(scenario, sets=(), duration=None):
+    """The scenario as a run executes it: ``--set`` plant overrides and ``--duration`` applied.
+
+    A plant override (for example ``wall.position``) goes into the scenario's ``plant``
+    section and the scenario is validated again, so that everything derived from it (the
+    contact x_d ``offset_from_wall``, the predicted steady state) follows the wall actually
+    simulated. Controller overrides only change the free-phase start values and are not part
+    of the scenario.
+
+    Returns
+    -------
+    Scenario
+        With ``raw_text`` the YAML of the effective document (the original text when nothing
+        was overridden).
+    """
+    plant_sets = split_overrides(sets)[0]
+    if not plant_sets and duration is None:
+        return scenario
+    document = copy.deepcopy(scenario.document)
+    plant = dict(scenario.plant_params)
+    for text in plant_sets:
+        name, value = parse_set_option(text, PLANT_SPECS)
+        plant[name] = value
+    document['plant'] = plant
+    if duration is not None:
+        duration = float(duration)
+        if not (math.isfinite(duration) and duration > 0):
+            raise ValueError(f'--duration must be finite and > 0, found {duration!r}')
+        document['duration'] = duration
+    header = (f'# effective scenario of a run: {scenario.source}'
+              + (f' with --set {" --set ".join(plant_sets)}' if plant_sets else '')
+              + (f' --duration {duration:g}' if duration is not None else '') + '\n')
+    text = header + yaml.safe_dump(document, sort_keys=False)
+    return scenario_from_dict(document, source=scenario.source, raw_text=text)
+
+
 def run_batch(scenario, sets=(), duration=None, params_file=None, progress=None):
     """Run ``scenario`` without ROS.
 
@@ -127,12 +165,7 @@ def run_batch(scenario, sets=(), duration=None, params_file=None, progress=None)
     -------
     BatchResult
     """
-    if duration is not None:
-        duration = float(duration)
-        if not (math.isfinite(duration) and duration > 0):
-            raise ValueError(f'--duration must be finite and > 0, found {duration!r}')
-        from dataclasses import replace
-        scenario = replace(scenario, duration_s=duration)
+    scenario = effective_scenario(scenario, sets, duration)
     plant_values = plant_values_for(scenario, sets, params_file)
     controller_values = controller_values_for(scenario, sets, params_file)
     # The controller's design model and the plant describe the same beam.

@@ -21,7 +21,7 @@ import yaml
 from flexlink_msgs_py.params import ParameterError
 
 from .analysis import claims, run_columns, summarize, write_csv, write_overlay, write_report
-from .batch import controller_values_for, plant_values_for, run_batch
+from .batch import controller_values_for, effective_scenario, plant_values_for, run_batch
 from flexlink_plant.plant import PlantDiverged
 
 from .design import DesignError
@@ -108,12 +108,9 @@ def _load(args):
     """Load and check every scenario and override before anything starts."""
     loaded = []
     for path in args.scenarios:
-        scenario = load_scenario(path)
-        if args.duration is not None:
-            from dataclasses import replace
-            if not args.duration > 0:
-                raise ScenarioError(f'--duration {args.duration!r}: must be > 0 [s]')
-            scenario = replace(scenario, duration_s=float(args.duration))
+        if args.duration is not None and not args.duration > 0:
+            raise ScenarioError(f'--duration {args.duration!r}: must be > 0 [s]')
+        scenario = effective_scenario(load_scenario(path), args.sets, args.duration)
         plant = plant_values_for(scenario, args.sets, args.params_file)
         controller = controller_values_for(scenario, args.sets, args.params_file)
         for name in ('plant.modes',) + tuple(n for n in plant if n.startswith('beam.')):
@@ -157,7 +154,7 @@ def batch_command(args):
     for path, scenario, _, _ in loaded:
         started = time.perf_counter()
         try:
-            result = run_batch(scenario, args.sets, None, args.params_file)
+            result = run_batch(scenario, args.sets, None, args.params_file)  # idempotent
         except (DesignError, PlantDiverged) as error:
             return _fail(f'{scenario.source}: {error}', 1)
         wall = time.perf_counter() - started
@@ -286,7 +283,12 @@ def _run_all(args, loaded):
     for path, scenario, plant, controller in loaded:
         folder = _run_dir(args, scenario)
         bag_dir = folder / 'bag'
-        params = node_parameters(plant, controller, Path(path).resolve(), scenario, bag_dir,
+        scenario_file = Path(path).resolve()
+        if scenario.raw_text != Path(path).read_text():
+            # Overrides changed the scenario: the nodes and the bag get the effective one.
+            scenario_file = folder / 'scenario.yaml'
+            scenario_file.write_text(scenario.raw_text)
+        params = node_parameters(plant, controller, scenario_file, scenario, bag_dir,
                                  args.storage)
         params_file = folder / 'params.yaml'
         params_file.write_text(_ros_yaml(params))

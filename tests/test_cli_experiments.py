@@ -1,0 +1,77 @@
+"""The four experiments and the command-line jobs around them (batch, analyze, overlay)."""
+
+import json
+from pathlib import Path
+import subprocess
+
+import pytest
+
+from flexlink_impedance_controller.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+SCENARIOS = sorted((REPO / 'scenarios').glob('*.yaml'))
+
+
+def test_all_four_experiments_exist():
+    assert [path.stem for path in SCENARIOS] == ['case_a', 'case_b', 'case_c_k15',
+                                                 'case_c_k8']
+
+
+@pytest.mark.parametrize('scenario', SCENARIOS, ids=lambda path: path.stem)
+def test_every_experiment_runs_through_contact(scenario, tmp_path, capsys):
+    code = main(['batch', str(scenario), '--duration', '2.5', '--json', '--output',
+                 str(tmp_path / 'out')])
+    assert code == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary['exit_code'] == 0 and summary['stable'] is True
+    assert 1.5 < summary['contact_time_s'] < 1.9
+    assert summary['steps'] == 2501
+    assert (tmp_path / 'out' / 'summary.json').is_file()
+    claims = {claim['claim']: claim['verdict'] for claim in summary['claims']}
+    assert set(claims.values()) <= {'holds', 'does not hold', 'not reproduced',
+                                    'not tested by this run'}
+
+
+def test_case_c_overlay_and_figures(tmp_path, capsys):
+    pair = [str(REPO / 'scenarios' / name) for name in ('case_c_k8.yaml', 'case_c_k15.yaml')]
+    code = main(['batch', *pair, '--duration', '2.5', '--figures', '--output', str(tmp_path)])
+    assert code == 0
+    overlays = sorted(tmp_path.glob('*_overlay/overlay_*.png'))
+    assert {path.stem for path in overlays} >= {'overlay_theta', 'overlay_tip_position',
+                                                'overlay_contact_force', 'overlay_q_1'}
+    assert all(path.stat().st_size > 10_000 for path in overlays)
+    for run in tmp_path.glob('*_batch'):
+        for name in ('theta', 'theta_dot', 'q_1', 'q_2', 'tip_position', 'contact_force',
+                     'overview'):
+            assert (run / f'{name}.png').stat().st_size > 0
+
+
+def test_batch_set_override_changes_the_run(tmp_path, capsys):
+    case_a = str(REPO / 'scenarios' / 'case_a.yaml')
+    main(['batch', case_a, '--duration', '2.5', '--json', '--output', str(tmp_path / 'a')])
+    default = json.loads(capsys.readouterr().out)
+    main(['batch', case_a, '--duration', '2.5', '--json', '--output', str(tmp_path / 'b'),
+          '--set', 'wall.position=0.14'])
+    moved = json.loads(capsys.readouterr().out)
+    assert moved['wall_position_m'] == 0.14
+    assert moved['contact_time_s'] < default['contact_time_s']
+
+
+@pytest.mark.parametrize('arguments, text', [
+    (['--set', 'no.such=1'], 'no.such'),
+    (['--set', 'wall.stiffness=-3.0'], 'wall.stiffness'),
+    (['--duration', '-1'], 'duration'),
+])
+def test_batch_refuses_bad_arguments(arguments, text, tmp_path, capsys):
+    code = main(['batch', str(REPO / 'scenarios' / 'case_a.yaml'), '--output',
+                 str(tmp_path / 'never'), *arguments])
+    assert code == 2
+    assert text in capsys.readouterr().err
+    assert not (tmp_path / 'never').exists()
+
+
+def test_analyze_refuses_a_folder_that_is_not_a_bag(tmp_path):
+    result = subprocess.run([str(REPO / '.venv' / 'bin' / 'flexlink'), 'analyze',
+                             str(tmp_path)], capture_output=True, text=True)
+    assert result.returncode == 2
+    assert 'not a bag' in result.stderr
