@@ -151,7 +151,9 @@ class RecorderNode(Node):
             if self._all_seen_ticks >= READY_TICKS:
                 self._announced = True
                 self.publish_progress()
-        if self._progress_dirty:
+        if self._progress_dirty or self._announced:
+            # Also when nothing changed: a plant that subscribes late (or lost the ready
+            # message) learns where the recorder is within one tick.
             self.publish_progress()
         timeout = self.get_parameter('idle_timeout').value
         if timeout > 0 and self._last_message is not None:

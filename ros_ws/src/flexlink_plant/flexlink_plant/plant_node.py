@@ -224,8 +224,9 @@ class PlantNode(Node):
         if self._pending_command is None or self.paused or self.stopped is not None:
             return
         window = self.values['sync.recorder_window']
-        if window > 0 and self.plant.time_ns - self._recorder_ns > window * self.plant.step_ns:
-            return  # flow control: wait for the recorder
+        ahead = self.plant.time_ns + self.plant.step_ns - self._recorder_ns
+        if window > 0 and ahead > window * self.plant.step_ns:
+            return  # flow control: the next state would be more than window steps ahead
         u = self._pending_command
         self._pending_command = None
         if self._advance(u):
