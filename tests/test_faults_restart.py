@@ -94,8 +94,9 @@ def test_restarted_controller_resumes_the_loop(graph):
     # the plant sends again, and our desired_tip answering it.
     graph.start('controller_node')
     target = waiting + MORE * STEP_NS
-    assert graph.spin_until(lambda: scenario.newest() >= target, 120), \
-        'the loop did not resume'
+    # (tip_state and contact_wrench are separate topics: wait for both of the target step)
+    assert graph.spin_until(lambda: scenario.newest() >= target and target in scenario.tip,
+                            120), 'the loop did not resume'
 
     # Resumed from the same stamp: the first command of the new controller answers the
     # waiting state, and the plant went on step by step from there (no gap, no restart).
@@ -103,8 +104,8 @@ def test_restarted_controller_resumes_the_loop(graph):
     stamps = sorted(set(scenario.states))
     assert stamps == [k * STEP_NS for k in range(len(stamps))]
     assert stamps[-1] >= target
-    after = [t for t in stamps if t > waiting]
-    assert len(after) >= MORE
+    after = [t for t in stamps if waiting < t <= target]
+    assert len(after) == MORE
     for t_ns in after:
         assert all(math.isfinite(v) for v in scenario.tip[t_ns]), t_ns
     # The states stay physical: no blow-up after the restart (the tip stays on the beam).

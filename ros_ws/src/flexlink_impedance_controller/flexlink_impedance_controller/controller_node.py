@@ -20,18 +20,14 @@ at ``control.period`` in free motion and against every ``validation.contact_stif
 swapped in bumplessly at the next control step.
 """
 
-import sys
 import time
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.qos import qos_profile
-from flexlink_msgs_py.executors import spin
-from flexlink_msgs_py.ros_params import (declare_specs, ParameterGuard, STARTUP_ERRORS,
-                                         startup_refusal)
+from flexlink_msgs_py.executors import run_node
+from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
 
 from .design import DesignError
 from .runtime import CONTROLLER_NODE_SPECS, ControllerCore
@@ -181,25 +177,7 @@ def main(args=None):
     Exits 2 with one line naming the parameter (and the parameter file) when the initial
     parameters or the design they give are refused, 0 on SIGINT / SIGTERM.
     """
-    node = None
-    try:
-        rclpy.init(args=args)
-        node = ControllerNode()
-    except STARTUP_ERRORS as error:  # DesignError is a ValueError
-        print(startup_refusal('impedance_controller', error, args), file=sys.stderr,
-              flush=True)
-        rclpy.try_shutdown()
-        raise SystemExit(2)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        rclpy.try_shutdown()
-        return
-    try:
-        spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(ControllerNode, 'impedance_controller', args)
 
 
 if __name__ == '__main__':

@@ -721,28 +721,51 @@ def sampled_closed_loop(design, plant_model, contact_stiffness=0.0, period=None)
     if not (math.isfinite(T) and T > 0.0):
         raise ValueError(f'period must be a finite number > 0, found {period!r}')
     k_e = float(contact_stiffness)
-    st = design.settings
     parts = closed_loop_matrices(design, plant_model, k_e)
     Ap, Bp, Bfp, Cx = parts['Ap'], parts['Bp'], parts['Bfp'], parts['Cx']
-    Pz, ez, g = parts['Pz'], parts['ez'], parts['gains']
+    Pz, ez = parts['Pz'], parts['ez']
     np_ = Ap.shape[0]
     block = np.zeros((np_ + 1, np_ + 1))
     block[:np_, :np_] = Ap + np.outer(Bfp, k_e * Cx)
     block[:np_, np_] = Bp
     E = expm(block * T)
-    Ad, Bd = E[:np_, :np_], E[:np_, np_]
-    Gu_p = g['G'] @ Pz + g['g_f'] * k_e * Cx
-    gu_eta = float(g['G'] @ ez)
-    size = np_ + 2
-    Phi = np.zeros((size, size))
-    Phi[:np_, :np_] = Ad + np.outer(Bd, Gu_p)
-    Phi[:np_, np_] = Bd * gu_eta
-    Phi[:np_, np_ + 1] = Bd * g['g_sigma']
-    Phi[np_, :np_] = T * (st.stiffness + k_e) * Cx
-    Phi[np_, np_] = 1.0
-    Phi[np_ + 1, :np_] = T * (design.C @ Pz)
-    Phi[np_ + 1, np_] = T * float(design.C @ ez)
-    Phi[np_ + 1, np_ + 1] = 1.0
+    return assemble_sampled_loop(design, E[:np_, :np_], E[:np_, np_], Cx, Pz, ez, k_e, T)
+
+
+def assemble_sampled_loop(design, Ad, Bd, Cx, Pz, ez, contact_stiffness, period):
+    """Transition matrix of the sampled loop from the plant's zero-order-hold matrices.
+
+    Parameters
+    ----------
+    design : SurfaceDesign
+    Ad, Bd : ndarray
+        Plant (in contact with ``contact_stiffness``) sampled at ``period`` with a
+        zero-order hold on u.
+    Cx, Pz, ez : ndarray
+        Tip-position row, and the maps from the plant state and from eta to z
+        (:func:`closed_loop_matrices`).
+    contact_stiffness : float
+        k_e [N/m], 0 in free motion.
+    period : float
+        T_c [s].
+
+    Returns
+    -------
+    ndarray
+        Phi on w = [p, eta, sigma] (see :func:`sampled_closed_loop`).
+    """
+    k_e, T = float(contact_stiffness), float(period)
+    g = design.linear_gains()
+    n_p = Ad.shape[0]
+    Phi = np.zeros((n_p + 2, n_p + 2))
+    Phi[:n_p, :n_p] = Ad + np.outer(Bd, g['G'] @ Pz + g['g_f'] * k_e * Cx)
+    Phi[:n_p, n_p] = Bd * float(g['G'] @ ez)
+    Phi[:n_p, n_p + 1] = Bd * g['g_sigma']
+    Phi[n_p, :n_p] = T * (design.settings.stiffness + k_e) * Cx
+    Phi[n_p, n_p] = 1.0
+    Phi[n_p + 1, :n_p] = T * (design.C @ Pz)
+    Phi[n_p + 1, n_p] = T * float(design.C @ ez)
+    Phi[n_p + 1, n_p + 1] = 1.0
     return Phi
 
 

@@ -27,7 +27,8 @@ from scipy.linalg import expm
 
 from flexlink_plant.model import ModalModel
 
-from .design import (closed_loop_matrices, ControllerSettings, design_model_matrices,
+from .design import (assemble_sampled_loop, closed_loop_matrices, ControllerSettings,
+                     design_model_matrices,
                      DesignError, place_single_input, requested_sliding_poles,
                      surface_input_gain, SurfaceDesign)
 
@@ -190,22 +191,7 @@ class SweepEvaluator:
     def transition_matrix(self, design, k_e):
         """One-period transition matrix of the sampled loop (as ``sampled_closed_loop``)."""
         Ad, Bd, Cx, Pz, ez = self._loops[float(k_e)]
-        st = design.settings
-        T = self._period
-        g = design.linear_gains()
-        Gu_p = g['G'] @ Pz + g['g_f'] * k_e * Cx
-        gu_eta = float(g['G'] @ ez)
-        n_p = Ad.shape[0]
-        Phi = np.zeros((n_p + 2, n_p + 2))
-        Phi[:n_p, :n_p] = Ad + np.outer(Bd, Gu_p)
-        Phi[:n_p, n_p] = Bd * gu_eta
-        Phi[:n_p, n_p + 1] = Bd * g['g_sigma']
-        Phi[n_p, :n_p] = T * (st.stiffness + k_e) * Cx
-        Phi[n_p, n_p] = 1.0
-        Phi[n_p + 1, :n_p] = T * (design.C @ Pz)
-        Phi[n_p + 1, n_p] = T * float(design.C @ ez)
-        Phi[n_p + 1, n_p + 1] = 1.0
-        return Phi
+        return assemble_sampled_loop(design, Ad, Bd, Cx, Pz, ez, k_e, self._period)
 
     def design_for(self, mass, damping, stiffness):
         """The surface for the target impedance (M [kg], C [N s/m], K [N/m])."""

@@ -11,7 +11,7 @@ import os
 
 from rclpy.executors import SingleThreadedExecutor
 
-__all__ = ['make_executor', 'spin', 'EXECUTOR_ENV']
+__all__ = ['make_executor', 'spin', 'run_node', 'EXECUTOR_ENV']
 
 #: Environment variable selecting the executor: ``events`` (default) or ``single``.
 EXECUTOR_ENV = 'FLEXLINK_EXECUTOR'
@@ -42,3 +42,36 @@ def spin(node, executor=None):
             executor.spin_once(timeout_sec=0.1)
     finally:
         executor.remove_node(node)
+
+
+def run_node(factory, node_name, args=None):
+    """The Jazzy ``main()`` of a flexlink node.
+
+    ``rclpy.init``, construct with ``factory()``, spin until SIGINT / SIGTERM
+    (``KeyboardInterrupt`` or ``ExternalShutdownException``), then ``destroy_node`` and
+    ``rclpy.try_shutdown``. Initial parameters that the node refuses end the process with
+    exit code 2 and one line naming the node, the parameter (and the parameter file).
+    """
+    import sys
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    from .ros_params import STARTUP_ERRORS, startup_refusal
+    try:
+        rclpy.init(args=args)
+        node = factory()
+    except STARTUP_ERRORS as error:
+        print(startup_refusal(node_name, error, args), file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        raise SystemExit(2)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        rclpy.try_shutdown()
+        return
+    try:
+        spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()

@@ -21,20 +21,16 @@ Either way the plant is the time source and publishes ``/clock``.
 """
 
 import math
-import sys
 import time
 
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.qos import qos_profile
-from flexlink_msgs_py.executors import spin
-from flexlink_msgs_py.ros_params import (declare_specs, ParameterGuard, STARTUP_ERRORS,
-                                         startup_refusal)
+from flexlink_msgs_py.executors import run_node
+from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
 
 from .model import ModalModel
 from .params import beam_from_values, PLANT_SPECS
@@ -412,24 +408,7 @@ def main(args=None):
     Exits 2 with one line naming the parameter (and the parameter file) when the initial
     parameters are refused, 0 on SIGINT / SIGTERM.
     """
-    node = None
-    try:
-        rclpy.init(args=args)
-        node = PlantNode()
-    except STARTUP_ERRORS as error:
-        print(startup_refusal('flexlink_plant', error, args), file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
-        raise SystemExit(2)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        rclpy.try_shutdown()
-        return
-    try:
-        spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(PlantNode, 'flexlink_plant', args)
 
 
 if __name__ == '__main__':
