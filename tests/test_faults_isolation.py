@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 import pytest
+import yaml
 import rclpy
 from rclpy.node import Node
 
@@ -114,9 +115,16 @@ def test_two_domains_do_not_see_each_other(tmp_path):
                   for _, m in topics[contract.JOINT_STATES.name]]
         assert stamps == [k * STEP_NS for k in range(steps + 1)], name
         assert len(topics[contract.COMMAND.name]) == steps, name
+        # The bag names the effective scenario of the run (the file with --duration applied).
         custom = bag.bag_custom_data(path)
-        assert custom['scenario_file'].endswith(scenario), name
-        assert custom['scenario_yaml'] == (REPO / 'scenarios' / scenario).read_text(), name
+        recorded = yaml.safe_load(custom['scenario_yaml'])
+        original = yaml.safe_load((REPO / 'scenarios' / scenario).read_text())
+        assert recorded.pop('duration') == duration, name
+        original.pop('duration', None)
+        recorded['plant'] = dict(recorded['plant'])
+        assert recorded == original, name
+        assert custom['scenario_yaml'].splitlines()[0].endswith(f'{scenario} --duration '
+                                                                f'{duration:g}'), name
 
 
 # --- (b) namespaces ------------------------------------------------------------------------

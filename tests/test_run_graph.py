@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 import pytest
+import yaml
 
 from flexlink_impedance_controller.bagdata import run_from_bag
 from flexlink_impedance_controller.batch import run_batch
@@ -66,8 +67,15 @@ def test_bag_has_every_contract_topic_at_the_plant_rate(graph_run):
     assert topics[contract.BEAM_MARKER.name], 'no beam_marker recorded'
     assert topics[contract.SCENARIO_EVENTS.name]
     custom = bag.bag_custom_data(folder / 'bag')
-    assert custom['scenario_yaml'] == CASE_A.read_text()
-    assert custom['scenario_file'].endswith('case_a.yaml')
+    # The effective scenario of the run: the file with --duration applied, naming the file.
+    recorded = yaml.safe_load(custom['scenario_yaml'])
+    original = yaml.safe_load(CASE_A.read_text())
+    assert recorded.pop('duration') == DURATION
+    original.pop('duration')
+    assert recorded == original
+    assert custom['scenario_yaml'].splitlines()[0] == (
+        f'# effective scenario of a run: {CASE_A} --duration {DURATION:g}')
+    assert custom['scenario_file'].endswith('scenario.yaml')
 
 
 def test_contact_detected_and_gains_switched(graph_run):

@@ -145,8 +145,10 @@ class RecorderNode(Node):
             # Ready once a publisher of every per-step topic is known and has had time to
             # match our subscription. A plant doing flow control (sync.recorder_window > 0)
             # waits for this before its first step, so no step is lost.
-            if all(self.count_publishers(topic.name) > 0 for topic in contract.TOPICS
-                   if topic.per_step):
+            # get_publisher_count() counts publishers matched to our own subscription (the
+            # DDS endpoint match), not just publishers known to the ROS graph.
+            if all(subscription.get_publisher_count() > 0 for topic, subscription
+                   in zip(contract.RECORDED_TOPICS, self._subs) if topic.per_step):
                 self._all_seen_ticks += 1
             if self._all_seen_ticks >= READY_TICKS:
                 self._announced = True

@@ -230,7 +230,7 @@ class PlantNode(Node):
 
     def _ready_to_start(self):
         """True once a command publisher is known and every subscriber had time to match."""
-        if self.count_publishers(contract.COMMAND.name) == 0:
+        if self._sub_command.get_publisher_count() == 0:
             self._discovered_at = None
             return False
         now = time.monotonic()
@@ -277,7 +277,7 @@ class PlantNode(Node):
             alone = time.monotonic() - self._created_at > self.values['lockstep.warn_timeout']
             if not (self._ready_to_start() or alone):
                 return
-            if alone and self.count_publishers(contract.COMMAND.name) == 0:
+            if alone and self._sub_command.get_publisher_count() == 0:
                 self.get_logger().warning('no command publisher: realtime stepping starts '
                                           'on realtime.fallback')
             self._started = True
