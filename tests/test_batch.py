@@ -18,9 +18,7 @@ from flexlink_impedance_controller.batch import (controller_values_for, plant_va
 from flexlink_impedance_controller.runtime import ControllerCore
 from flexlink_impedance_controller.scenario import (load_scenario, scenario_from_dict,
                                                     ScenarioSchedule)
-from flexlink_plant.model import ModalModel
-from flexlink_plant.params import beam_from_values
-from flexlink_plant.plant import FlexiblePlant, WallParameters
+from flexlink_plant.params import plant_from_values
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / 'scenarios'
 SERIES = ('t', 'theta', 'theta_dot', 'q', 'q_dot', 'x', 'x_dot', 'force', 'tau', 'u', 'x_d',
@@ -45,14 +43,7 @@ def reference_run(scenario):
     controller_values = controller_values_for(scenario)
     for name in ('plant.modes',) + tuple(n for n in plant_values if n.startswith('beam.')):
         controller_values[name] = plant_values[name]
-    model = ModalModel(beam_from_values(plant_values), plant_values['plant.modes'])
-    wall = WallParameters(position=plant_values['wall.position'],
-                          stiffness=plant_values['wall.stiffness'],
-                          damping=plant_values['wall.damping'],
-                          enabled=plant_values['wall.enabled'])
-    plant = FlexiblePlant(model, wall, plant_values['plant.step'],
-                          plant_values['state.max_abs'])
-    plant.reset(plant_values['initial.tip_position'])
+    plant = plant_from_values(plant_values)
     controller = ControllerCore(controller_values)
     schedule = ScenarioSchedule(scenario, plant.step_ns)
     rows, events = [], []

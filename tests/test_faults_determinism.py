@@ -10,7 +10,6 @@ counts must be equal too.
 from pathlib import Path
 import subprocess
 
-import numpy as np
 import pytest
 
 from flexlink_msgs_py import bag, contract
@@ -24,18 +23,6 @@ STEP_NS = 1_000_000
 #: Keys of a ``scenario_events`` status that would hold wall-clock values (none today: every
 #: ``time_s`` is simulated time); kept here so a future wall-clock key is excluded knowingly.
 WALL_CLOCK_KEYS = frozenset()
-
-
-def plain(value):
-    """A rosbags message as plain Python data (dicts, lists, floats), comparable with ==."""
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (list, tuple)):
-        return [plain(v) for v in value]
-    fields = getattr(value, '__dataclass_fields__', None)
-    if fields is not None:
-        return {name: plain(getattr(value, name)) for name in fields}
-    return value
 
 
 def stamp_of(topic, msg):
@@ -52,7 +39,7 @@ def simulated(topics):
     for name, messages in topics.items():
         per_stamp = data.setdefault(name, {})
         for _, msg in messages:
-            payload = plain(msg)
+            payload = bag.to_plain(msg)
             if name == contract.SCENARIO_EVENTS.name:
                 for status in payload['status']:
                     status['values'] = [kv for kv in status['values']

@@ -17,7 +17,6 @@ import signal
 import subprocess
 import time
 
-import numpy as np
 import pytest
 
 from rclpy.serialization import serialize_message
@@ -38,18 +37,6 @@ _rng = random.Random(SEED)
 CLEAN = [(sig.name, round(_rng.uniform(0.4, 2.0), 3)) for sig in
          (signal.SIGINT, signal.SIGTERM, signal.SIGINT)]
 KILL = [round(_rng.uniform(0.4, 2.0), 3) for _ in range(2)]
-
-
-def plain(value):
-    """A rosbags message as plain Python data, comparable with ==."""
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (list, tuple)):
-        return [plain(v) for v in value]
-    fields = getattr(value, '__dataclass_fields__', None)
-    if fields is not None:
-        return {name: plain(getattr(value, name)) for name in fields}
-    return value
 
 
 def build(topic, k):
@@ -139,8 +126,8 @@ def assert_prefix(out, sent):
     topics = bag.read_bag(out)
     kept = {}
     for topic in TOPICS:
-        got = [plain(m) for _, m in topics.get(topic.name, [])]
-        expected = [plain(bag.deserialize(data, topic.msgtype)) for data in
+        got = [bag.to_plain(m) for _, m in topics.get(topic.name, [])]
+        expected = [bag.to_plain(bag.deserialize(data, topic.msgtype)) for data in
                     sent[topic.name][:len(got)]]
         assert got == expected, topic.name
         kept[topic.name] = len(got)

@@ -23,9 +23,8 @@ import yaml
 
 from flexlink_msgs_py.params import (parse_set_option, ParameterError, resolve_parameters,
                                      validate_value)
-from flexlink_plant.model import ModalModel
-from flexlink_plant.params import beam_from_values, PLANT_SPECS
-from flexlink_plant.plant import FlexiblePlant, PlantDiverged, WallParameters
+from flexlink_plant.params import plant_from_values, PLANT_SPECS
+from flexlink_plant.plant import PlantDiverged
 
 from .analysis import RunData
 from .design import DesignError
@@ -171,14 +170,8 @@ def run_batch(scenario, sets=(), duration=None, params_file=None, progress=None)
     # The controller's design model and the plant describe the same beam.
     for name in ('plant.modes',) + tuple(n for n in plant_values if n.startswith('beam.')):
         controller_values[name] = plant_values[name]
-    model = ModalModel(beam_from_values(plant_values), plant_values['plant.modes'])
-    wall = WallParameters(position=plant_values['wall.position'],
-                          stiffness=plant_values['wall.stiffness'],
-                          damping=plant_values['wall.damping'],
-                          enabled=plant_values['wall.enabled'])
-    plant = FlexiblePlant(model, wall, plant_values['plant.step'],
-                          plant_values['state.max_abs'])
-    plant.reset(plant_values['initial.tip_position'])
+    plant = plant_from_values(plant_values)
+    model = plant.model
     try:
         controller = ControllerCore(controller_values)
     except DesignError as error:

@@ -30,6 +30,7 @@ import sqlite3
 import struct
 import tempfile
 
+import numpy as np
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
                                 QosReliability, QosTime)
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
@@ -426,6 +427,24 @@ def deserialize(raw, msgtype):
         raise SerdeError(f'CDR message size mismatch for {msgtype!r}: {len(raw)} bytes, '
                          f'{pos + 4} used')
     return message
+
+
+def to_plain(value):
+    """A deserialised message as plain Python data (dicts, lists, numbers), comparable with ==.
+
+    Parameters
+    ----------
+    value : object
+        A rosbags message (a dataclass), a NumPy array, a list or a scalar.
+    """
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [to_plain(v) for v in value]
+    fields = getattr(value, '__dataclass_fields__', None)
+    if fields is not None:
+        return {name: to_plain(getattr(value, name)) for name in fields}
+    return value
 
 
 def read_bag(path):

@@ -7,9 +7,11 @@ files (``config/flexlink.yaml``).
 
 from flexlink_msgs_py.params import ParamSpec
 
-from .model import BeamParameters, MAX_MODES
+from .model import BeamParameters, MAX_MODES, ModalModel
+from .plant import FlexiblePlant, WallParameters
 
-__all__ = ['BEAM_SPECS', 'PLANT_SPECS', 'WALL_SPECS', 'beam_from_values']
+__all__ = ['BEAM_SPECS', 'PLANT_SPECS', 'WALL_SPECS', 'beam_from_values', 'wall_from_values',
+           'plant_from_values']
 
 BEAM_SPECS = (
     ParamSpec('beam.length', float, 0.9, 'Link length l [m]', 'm', 0.0, None, low_open=True,
@@ -86,3 +88,25 @@ def beam_from_values(values):
     """Build :class:`BeamParameters` from a dict holding the ``beam.*`` parameters."""
     return BeamParameters(**{spec.name.split('.', 1)[1]: values[spec.name]
                              for spec in BEAM_SPECS})
+
+
+def wall_from_values(values):
+    """Build :class:`WallParameters` from a dict holding the ``wall.*`` parameters."""
+    return WallParameters(position=values['wall.position'], stiffness=values['wall.stiffness'],
+                          damping=values['wall.damping'], enabled=values['wall.enabled'])
+
+
+def plant_from_values(values):
+    """The plant a node or a batch run simulates for these parameter values.
+
+    Returns
+    -------
+    FlexiblePlant
+        ``plant.modes`` modes of the ``beam.*`` link, the ``wall.*`` wall, stepped at
+        ``plant.step``, bounded by ``state.max_abs``, reset to ``initial.tip_position``.
+    """
+    model = ModalModel(beam_from_values(values), values['plant.modes'])
+    plant = FlexiblePlant(model, wall_from_values(values), values['plant.step'],
+                          values['state.max_abs'])
+    plant.reset(values['initial.tip_position'])
+    return plant

@@ -32,19 +32,12 @@ from flexlink_msgs_py.qos import qos_profile
 from flexlink_msgs_py.executors import run_node
 from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
 
-from .model import ModalModel
-from .params import beam_from_values, PLANT_SPECS
-from .plant import FlexiblePlant, PlantDiverged, WallParameters
+from .params import plant_from_values, PLANT_SPECS, wall_from_values
+from .plant import PlantDiverged
 
 __all__ = ['PlantNode', 'main']
 
 _MARKER_POINTS = 31
-
-
-def wall_from_values(values):
-    """Build :class:`WallParameters` from a dict holding the ``wall.*`` parameters."""
-    return WallParameters(position=values['wall.position'], stiffness=values['wall.stiffness'],
-                          damping=values['wall.damping'], enabled=values['wall.enabled'])
 
 
 class PlantNode(Node):
@@ -53,10 +46,8 @@ class PlantNode(Node):
     def __init__(self, **kwargs):
         super().__init__('flexlink_plant', **kwargs)
         self.values = declare_specs(self, PLANT_SPECS)
-        self.model = ModalModel(beam_from_values(self.values), self.values['plant.modes'])
-        self.plant = FlexiblePlant(self.model, wall_from_values(self.values),
-                                   self.values['plant.step'], self.values['state.max_abs'])
-        self.plant.reset(self.values['initial.tip_position'])
+        self.plant = plant_from_values(self.values)
+        self.model = self.plant.model
         self._guard = ParameterGuard(PLANT_SPECS, self.values, check=self._check_values)
         self.add_on_set_parameters_callback(self._guard)
         self.add_post_set_parameters_callback(self._on_parameters_set)
