@@ -89,8 +89,7 @@ def graph_factor(single, duration, folder):
     from flexlink_msgs_py import contract
     command = [str(Path(sys.executable).parent / 'flexlink'), 'run', str(CASE_A),
                '--duration', str(duration), '--output', str(folder), '--no-analyze']
-    if single:
-        command.append('--single-process')
+    command.append('--single-process' if single else '--processes')
     started = time.perf_counter()
     result = subprocess.run(command, capture_output=True, text=True)
     total = time.perf_counter() - started

@@ -42,8 +42,8 @@ def register(subparsers):
     _common(run)
     mode = run.add_mutually_exclusive_group()
     mode.add_argument('--single-process', dest='processes', action='store_false',
-                      help='run the four nodes in one executor in this process (default: '
-                      'measured faster, see bench/README.md)')
+                      help='run the four nodes in one executor in this process (default: about '
+                      'twice as fast, see bench/README.md)')
     mode.add_argument('--processes', dest='processes', action='store_true',
                       help='run plant, controller, scenario and recorder as four processes, '
                       'each what ros2 run starts')
@@ -522,7 +522,7 @@ def _run_single(params_file, scenario, timeout):
         scenario_node.flush()
         deadline = time.monotonic() + 10.0
         while time.monotonic() < deadline and \
-                recorder.writer.newest_stamp_ns < plant.plant.time_ns:
+                (recorder.writer.newest_stamp_ns or -1) < plant.plant.time_ns:
             executor.spin_once(timeout_sec=0.01)
         for _ in range(200):
             executor.spin_once(timeout_sec=0.0)

@@ -25,10 +25,20 @@ from rclpy.parameter import Parameter
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.executors import make_executor
 from flexlink_msgs_py.qos import qos_profile
+from flexlink_plant.params import PLANT_SPECS
 
 from .scenario import load_scenario, ScenarioError, ScenarioSchedule
 
 __all__ = ['ScenarioNode', 'main']
+
+_READ_ONLY = frozenset(spec.name for spec in PLANT_SPECS if spec.read_only)
+
+
+class _Named:
+    """A (name, ParameterValue) pair shaped like rcl_interfaces/Parameter."""
+
+    def __init__(self, name, value):
+        self.name, self.value = name, value
 
 
 class ScenarioNode(Node):
@@ -148,9 +158,32 @@ class ScenarioNode(Node):
         step = future.result().values[0].double_value
         self.schedule = ScenarioSchedule(self.scenario, int(round(step * 1e9)))
         plant_values, controller_values = self.schedule.initial_parameters()
-        self._initial = [('plant parameters', self._plant_set, plant_values),
+        # Read-only plant parameters (beam, modes, step, clock) cannot be set on a running
+        # plant: they are checked against the plant's values instead.
+        fixed = {name: value for name, value in plant_values.items() if name in _READ_ONLY}
+        live = {name: value for name, value in plant_values.items() if name not in _READ_ONLY}
+        self._initial = [('plant parameters', self._plant_set, live),
                          ('free-phase gains', self._controller_set, controller_values)]
-        self._next_initial()
+        if not fixed:
+            self._next_initial()
+            return
+        names = list(fixed)
+        check = self._plant_get.call_async(GetParameters.Request(names=names))
+
+        def compare(result_future):
+            found = {name: Parameter.from_parameter_msg(
+                _Named(name, value)).value for name, value in
+                zip(names, result_future.result().values)}
+            wrong = [f'{name} is read-only on the plant: it is {found[name]!r}, the scenario '
+                     f'needs {fixed[name]!r} (start the plant with it)'
+                     for name in names if found[name] != fixed[name]]
+            if wrong:
+                self._end(1, 'plant parameters refused: ' + '; '.join(wrong), 0)
+                return
+            self._event(0, 'initial plant parameters (read-only, checked)', True,
+                        ', '.join(f'{k} = {v!r}' for k, v in fixed.items()), defer=True)
+            self._next_initial()
+        check.add_done_callback(compare)
 
     def _next_initial(self):
         if not self._initial:

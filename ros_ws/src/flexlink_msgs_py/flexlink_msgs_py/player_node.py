@@ -36,8 +36,9 @@ class PlayerNode(Node):
         self.declare_parameter('start_offset', 0.0, ParameterDescriptor(
             description='skip this much log time from the bag start [s] (>= 0)'))
         self.declare_parameter('wait_for_subscribers', 0.0, ParameterDescriptor(
-            description='before playing, wait up to this long for a subscriber on any topic '
-                        '[s, wall] (0 = do not wait)', read_only=True))
+            description='before playing, wait up to this long until every topic has a '
+                        'matched subscriber, then play anyway [s, wall] (0 = do not wait)',
+            read_only=True))
         self.path = self.get_parameter('bag').value
         if not self.path:
             raise ValueError('parameter bag (bag directory) is required')
@@ -64,7 +65,7 @@ class PlayerNode(Node):
         timeout = self.get_parameter('wait_for_subscribers').value
         deadline = time.monotonic() + timeout
         while timeout > 0 and time.monotonic() < deadline and rclpy.ok(context=self.context):
-            if any(p.get_subscription_count() for p in self.pubs.values()):
+            if all(p.get_subscription_count() for p in self.pubs.values()):
                 return
             time.sleep(0.05)
 
@@ -76,6 +77,10 @@ class PlayerNode(Node):
             published += self._play_once()
             if not self.get_parameter('loop').value:
                 break
+        # A reliable writer destroyed at exit loses what its readers have not yet taken.
+        from rclpy.duration import Duration
+        for publisher in self.pubs.values():
+            publisher.wait_for_all_acked(Duration(seconds=5.0))
         return published
 
     def _play_once(self):

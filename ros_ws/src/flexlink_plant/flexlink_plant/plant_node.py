@@ -352,12 +352,15 @@ class PlantNode(Node):
         self._last_activity = time.monotonic()
         if not resend:
             self._waiting_since = self._last_activity
-        self._pub_clock.publish(contract.build_clock(t_ns))
+        # contact_wrench first: the scenario answers it, and its desired_tip then travels to
+        # the controller while the other state messages are being published (the step's
+        # critical path is plant -> scenario -> controller -> plant).
+        self._pub_wrench.publish(contract.build_contact_wrench(t_ns, sample.force))
         self._pub_joint.publish(contract.build_joint_states(t_ns, sample.theta,
                                                             sample.theta_dot, sample.tau))
         self._pub_modal.publish(contract.build_modal_states(t_ns, sample.q, sample.q_dot))
         self._pub_tip.publish(contract.build_tip_state(t_ns, sample.x, sample.x_dot))
-        self._pub_wrench.publish(contract.build_contact_wrench(t_ns, sample.force))
+        self._pub_clock.publish(contract.build_clock(t_ns))
         period = self.values['marker.period']
         if period > 0 and t_ns >= self._next_marker_ns:
             self._next_marker_ns = t_ns + contract.seconds_to_ns(period)
