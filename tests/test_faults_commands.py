@@ -101,7 +101,8 @@ def test_bad_commands_refused_counted_held_never_integrated(graph, tmp_path):
     graph.start('plant_node', '-p', 'lockstep.start_delay:=0.2', log=log)
     driver = Driver(graph)
     last = STEPS * STEP_NS
-    assert graph.spin_until(lambda: last in driver.first_by_stamp('contact_wrench')
+    topics = ('joint_states', 'modal_states', 'tip_state', 'contact_wrench')
+    assert graph.spin_until(lambda: all(last in driver.first_by_stamp(name) for name in topics)
                             and fault_counts(driver.faults).get('stale_command', 0) >= 2, 120)
     graph.close()  # stops the plant: its log is complete
 
