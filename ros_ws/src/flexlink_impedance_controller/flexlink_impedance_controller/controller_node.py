@@ -74,6 +74,11 @@ class ControllerNode(Node):
         self._bad_inputs = 0
         self.create_timer(0.5, self._watchdog)
         self._waiting_since = time.monotonic()
+        # The scenario does not answer the last state of a run; once it reports the end,
+        # that state waiting for its desired_tip is no reason for a warning.
+        self._run_ended = False
+        self.create_subscription(contract.SCENARIO_EVENTS.python_class,
+                                 contract.SCENARIO_EVENTS.name, self._on_scenario_event, qos)
         self.get_logger().info(
             f'design on {self.core.design.n_design} modes, C B = {self.core.design.CB:.6g}, '
             f'sampled free-motion spectral radius '
@@ -146,7 +151,13 @@ class ControllerNode(Node):
             self._first_seen.pop(stamp, None)
         self._waiting_since = time.monotonic()
 
+    def _on_scenario_event(self, msg):
+        if any(event.get('what') == 'end' for event in contract.read_events(msg)[1]):
+            self._run_ended = True
+
     def _watchdog(self):
+        if self._run_ended:
+            return
         now = time.monotonic()
         if not self._pending:
             if self._answered_ns < 0 and now - self._waiting_since > _WAIT_REPORT_S \
