@@ -6,9 +6,20 @@ Set before any test imports rclpy, so the test's own nodes and every node proces
 
 import os
 
+import pytest
+
 # A domain id derived from the process id keeps two concurrent runs on one machine apart;
 # 1..100 stays inside the range Fast DDS maps to valid ports.
 os.environ['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 100)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_STATIC_PEERS', None)
 os.environ.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '1')
+
+
+@pytest.fixture
+def graph():
+    """A :class:`rosgraph.RosGraph` for the test; its node processes are stopped afterwards."""
+    from rosgraph import RosGraph
+    graph = RosGraph()
+    yield graph
+    graph.close()

@@ -63,53 +63,42 @@ class RosGraph:
             self.executor.spin_once(timeout_sec=0.01)
         return predicate()
 
-    def set_parameters(self, node_name, values, timeout=30.0):
-        """Call ``<node>/set_parameters`` as ``ros2 param set`` does; return the results."""
-        client = self.node.create_client(SetParameters, f'{node_name}/set_parameters')
+    def _call(self, service_type, service, request, timeout):
+        """Call ``service`` once, spinning the test's executor; return the response."""
+        client = self.node.create_client(service_type, service)
         try:
             if not self.spin_until(client.service_is_ready, timeout):
-                raise TimeoutError(f'{node_name}/set_parameters not available')
-            request = SetParameters.Request()
-            request.parameters = [Parameter(name, value=value).to_parameter_msg()
-                                  for name, value in values.items()]
+                raise TimeoutError(f'{service} not available')
             future = client.call_async(request)
             if not self.spin_until(future.done, timeout):
-                raise TimeoutError(f'{node_name}/set_parameters did not answer')
-            return future.result().results
+                raise TimeoutError(f'{service} did not answer')
+            return future.result()
         finally:
             self.node.destroy_client(client)
+
+    @staticmethod
+    def _parameters(values):
+        return [Parameter(name, value=value).to_parameter_msg() for name, value in values.items()]
+
+    def set_parameters(self, node_name, values, timeout=30.0):
+        """Call ``<node>/set_parameters`` as ``ros2 param set`` does; return the results."""
+        request = SetParameters.Request(parameters=self._parameters(values))
+        return self._call(SetParameters, f'{node_name}/set_parameters', request,
+                          timeout).results
 
     def set_parameters_atomically(self, node_name, values, timeout=30.0):
         """Call ``<node>/set_parameters_atomically``; return the one result."""
-        client = self.node.create_client(SetParametersAtomically,
-                                         f'{node_name}/set_parameters_atomically')
-        try:
-            if not self.spin_until(client.service_is_ready, timeout):
-                raise TimeoutError(f'{node_name}/set_parameters_atomically not available')
-            request = SetParametersAtomically.Request()
-            request.parameters = [Parameter(name, value=value).to_parameter_msg()
-                                  for name, value in values.items()]
-            future = client.call_async(request)
-            if not self.spin_until(future.done, timeout):
-                raise TimeoutError(f'{node_name}/set_parameters_atomically did not answer')
-            return future.result().result
-        finally:
-            self.node.destroy_client(client)
+        request = SetParametersAtomically.Request(parameters=self._parameters(values))
+        return self._call(SetParametersAtomically, f'{node_name}/set_parameters_atomically',
+                          request, timeout).result
 
     def get_parameters(self, node_name, names, timeout=30.0):
         """Call ``<node>/get_parameters``; return a dict of plain values."""
-        client = self.node.create_client(GetParameters, f'{node_name}/get_parameters')
-        try:
-            if not self.spin_until(client.service_is_ready, timeout):
-                raise TimeoutError(f'{node_name}/get_parameters not available')
-            future = client.call_async(GetParameters.Request(names=list(names)))
-            if not self.spin_until(future.done, timeout):
-                raise TimeoutError(f'{node_name}/get_parameters did not answer')
-            return {name: Parameter.from_parameter_msg(
-                type('P', (), {'name': name, 'value': value})()).value
-                for name, value in zip(names, future.result().values)}
-        finally:
-            self.node.destroy_client(client)
+        response = self._call(GetParameters, f'{node_name}/get_parameters',
+                              GetParameters.Request(names=list(names)), timeout)
+        return {name: Parameter.from_parameter_msg(
+            type('P', (), {'name': name, 'value': value})()).value
+            for name, value in zip(names, response.values)}
 
     def close(self):
         """Stop every started process and shut the test's context down."""

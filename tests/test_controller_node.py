@@ -6,7 +6,6 @@ same loop run on the cores without ROS.
 """
 
 import numpy as np
-import pytest
 
 from flexlink_impedance_controller.runtime import ControllerCore, CONTROLLER_NODE_SPECS
 from flexlink_msgs_py import contract
@@ -14,7 +13,6 @@ from flexlink_msgs_py.qos import qos_profile
 from flexlink_plant.model import ModalModel
 from flexlink_plant.plant import FlexiblePlant, WallParameters
 
-from rosgraph import RosGraph
 
 STEPS = 1200
 RETUNE_AT = 800  # the accepted change is made while the state of this step waits
@@ -105,13 +103,6 @@ def reference_loop():
         commands.append(u)
         plant.step(u)
     return np.array(commands), np.array(tips)
-
-
-@pytest.fixture
-def graph():
-    graph = RosGraph()
-    yield graph
-    graph.close()
 
 
 def test_lockstep_tracking_refusal_and_bumpless_retune(graph):

@@ -2,19 +2,9 @@
 
 import signal
 
-import pytest
 
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.qos import qos_profile
-
-from rosgraph import RosGraph
-
-
-@pytest.fixture
-def graph():
-    graph = RosGraph()
-    yield graph
-    graph.close()
 
 
 def test_missing_input_is_logged_once_and_no_command_is_sent(graph, tmp_path):

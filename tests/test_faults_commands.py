@@ -18,7 +18,6 @@ from flexlink_msgs_py.qos import qos_profile
 from flexlink_plant.model import ModalModel
 from flexlink_plant.plant import FlexiblePlant, WallParameters
 
-from rosgraph import RosGraph
 
 STEP_NS = 1_000_000
 STEPS = 30
@@ -28,13 +27,6 @@ REFUSED_VALUE = {NAN_AT: math.nan, INF_AT: math.inf, LIMIT_AT: 2e4, NAN2_AT: mat
 
 def good_command(k):
     return 3.0 * math.cos(0.3 * k)
-
-
-@pytest.fixture
-def graph():
-    graph = RosGraph()
-    yield graph
-    graph.close()
 
 
 class Driver:

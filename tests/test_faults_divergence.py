@@ -9,22 +9,14 @@ from pathlib import Path
 import subprocess
 
 import numpy as np
-import pytest
 
 from flexlink_msgs_py import bag, contract
 from flexlink_msgs_py.qos import qos_profile
 
-from rosgraph import executable, RosGraph
+from rosgraph import executable
 
 REPO = Path(__file__).resolve().parents[1]
 STEP_NS = 1_000_000
-
-
-@pytest.fixture
-def graph():
-    graph = RosGraph()
-    yield graph
-    graph.close()
 
 
 def test_plant_stops_and_publishes_why(graph):

@@ -10,12 +10,10 @@ plant waits at, and the run goes on with new stamps and finite states.
 import math
 import signal
 
-import pytest
 
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.qos import qos_profile
 
-from rosgraph import RosGraph
 
 STEP_NS = 1_000_000
 KILL_AFTER = 300  # steps
@@ -59,13 +57,6 @@ class Scenario:
 
     def newest(self):
         return max(self.states, default=-1)
-
-
-@pytest.fixture
-def graph():
-    graph = RosGraph()
-    yield graph
-    graph.close()
 
 
 def test_restarted_controller_resumes_the_loop(graph):

@@ -5,22 +5,13 @@ The test plays the controller (it answers every state at once) and a deliberatel
 recorder: it reports progress on ``recorder_progress`` only when it chooses to.
 """
 
-import pytest
 
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.qos import qos_profile
 
-from rosgraph import RosGraph
 
 WINDOW = 10  # steps
 STEP_NS = 1_000_000
-
-
-@pytest.fixture
-def graph():
-    graph = RosGraph()
-    yield graph
-    graph.close()
 
 
 def test_plant_waits_for_a_slow_recorder(graph):

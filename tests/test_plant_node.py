@@ -8,17 +8,9 @@ from flexlink_msgs_py.qos import qos_profile
 from flexlink_plant.model import ModalModel
 from flexlink_plant.plant import FlexiblePlant, WallParameters
 
-from rosgraph import RosGraph
 
 STEPS = 60
 COMMAND = 2.0  # rad/s^2, pushes the tip towards the wall
-
-
-@pytest.fixture
-def graph():
-    graph = RosGraph()
-    yield graph
-    graph.close()
 
 
 class Recorder:
