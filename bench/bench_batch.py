@@ -27,9 +27,7 @@ import numpy as np  # noqa: E402  (after the thread setting)
 from flexlink_impedance_controller.batch import run_batch  # noqa: E402
 from flexlink_impedance_controller.runtime import ControllerCore  # noqa: E402
 from flexlink_impedance_controller.scenario import load_scenario  # noqa: E402
-from flexlink_plant.model import ModalModel  # noqa: E402
-from flexlink_plant.params import beam_from_values  # noqa: E402
-from flexlink_plant.plant import FlexiblePlant, WallParameters  # noqa: E402
+from flexlink_plant.plant import plant_from_values  # noqa: E402
 
 SCENARIO = Path(__file__).resolve().parents[1] / 'scenarios' / 'case_a.yaml'
 #: Real-time factor to reach [-] (issue 5, target 3: "at least 200 times faster than real time").
@@ -53,12 +51,7 @@ def best_of(function, repeat):
 def plant_for(result):
     """A fresh plant with the run's parameters, reset to the run's initial state."""
     values = result.plant_values
-    model = ModalModel(beam_from_values(values), values['plant.modes'])
-    wall = WallParameters(position=values['wall.position'], stiffness=values['wall.stiffness'],
-                          damping=values['wall.damping'], enabled=values['wall.enabled'])
-    plant = FlexiblePlant(model, wall, values['plant.step'], values['state.max_abs'])
-    plant.reset(values['initial.tip_position'])
-    return plant, values['initial.tip_position']
+    return plant_from_values(values), values['initial.tip_position']
 
 
 def main(argv=None):

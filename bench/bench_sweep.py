@@ -15,7 +15,7 @@ import time
 
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
-from flexlink_impedance_controller.design import ControllerSettings  # noqa: E402
+from flexlink_impedance_controller.settings import ControllerSettings  # noqa: E402
 from flexlink_impedance_controller.sweep import (boundary_summary, DEFAULT_POINTS,  # noqa: E402
                                                  run_sweep)
 from flexlink_plant.model import PAPER_BEAM  # noqa: E402
@@ -29,7 +29,7 @@ def main(argv=None):
     parser.add_argument('--points', type=int, default=DEFAULT_POINTS)
     parser.add_argument('--processes', type=int, default=None)
     args = parser.parse_args(argv)
-    settings = ControllerSettings(mass=0.06, damping=1.8, stiffness=12.5)
+    settings = ControllerSettings.defaults(impedance_damping=1.8, impedance_stiffness=12.5)
     start = time.perf_counter()
     result = run_sweep(PAPER_BEAM, settings, 4, points=args.points, processes=args.processes)
     elapsed = time.perf_counter() - start

@@ -13,12 +13,13 @@ import numpy as np
 import pytest
 import yaml
 
-from flexlink_impedance_controller.batch import (controller_values_for, plant_values_for,
-                                                 run_batch)
+from flexlink_impedance_controller.batch import run_batch
+from flexlink_impedance_controller.runparams import resolve_run
 from flexlink_impedance_controller.runtime import ControllerCore
 from flexlink_impedance_controller.scenario import (load_scenario, scenario_from_dict,
                                                     ScenarioSchedule)
-from flexlink_plant.params import plant_from_values
+from flexlink_msgs_py.params import ParameterError
+from flexlink_plant.plant import plant_from_values
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / 'scenarios'
 SERIES = ('t', 'theta', 'theta_dot', 'q', 'q_dot', 'x', 'x_dot', 'force', 'tau', 'u', 'x_d',
@@ -32,20 +33,24 @@ def case_a(**changes):
     return scenario_from_dict(document, source='case_a (test)')
 
 
-def reference_run(scenario):
-    """The straightforward loop: sample, schedule, desired, controller, step.
+def reference_run(scenario, sets=()):
+    """The straightforward loop: sample, schedule, desired, controller, gate, step.
 
     Measurements go to the controller as lists and the command to the plant as a NumPy
     scalar, so the law's full input validation and the plant's general type check run here
-    (the batch engine takes the fast paths).
+    (the batch engine takes the fast paths). The command rules are written out here (not the
+    engine's CommandGate): a command is computed at whole multiples of control.period only,
+    a non-finite one or one above command.max_abs is replaced by the last valid one, and the
+    plant holds the applied command between control instants.
     """
-    plant_values = plant_values_for(scenario)
-    controller_values = controller_values_for(scenario)
-    for name in ('plant.modes',) + tuple(n for n in plant_values if n.startswith('beam.')):
-        controller_values[name] = plant_values[name]
-    plant = plant_from_values(plant_values)
-    controller = ControllerCore(controller_values)
+    parameters = resolve_run(scenario, sets)
+    scenario = parameters.scenario
+    plant = plant_from_values(parameters.plant)
+    controller = ControllerCore(parameters.controller)
     schedule = ScenarioSchedule(scenario, plant.step_ns)
+    period_ns = round(parameters.controller['control.period'] * 1e9)
+    limit = parameters.plant['command.max_abs']
+    applied = 0.0
     rows, events = [], []
     nan = math.nan
     for k in range(10 ** 7):
@@ -64,12 +69,15 @@ def reference_run(scenario):
         rows.append(row)
         if schedule.finished(k):
             break
-        u = controller.compute(sample.x, sample.x_dot, list(sample.q), list(sample.q_dot),
-                               sample.force, x_d, x_d_dot, x_d_ddot)
-        state = controller.controller_state()
-        row.update(u=u, x_d=x_d, s=state['s'], eta=state['eta'],
-                   impedance_error=state['impedance_error'])
-        plant.step(np.float64(u))
+        if sample.t_ns % period_ns == 0:
+            u = controller.compute(sample.x, sample.x_dot, list(sample.q), list(sample.q_dot),
+                                   sample.force, x_d, x_d_dot, x_d_ddot)
+            state = controller.controller_state()
+            row.update(u=u, x_d=x_d, s=state['s'], eta=state['eta'],
+                       impedance_error=state['impedance_error'])
+            if math.isfinite(u) and abs(u) <= limit:
+                applied = u
+        plant.step(np.float64(applied))
     series = {name: np.array([row[name] for row in rows]) for name in SERIES}
     return series, events, plant.contact_events
 
@@ -171,3 +179,43 @@ def test_refused_switch_ends_the_run_with_exit_code_1():
 def test_duration_is_validated():
     with pytest.raises(ValueError, match='duration'):
         run_batch(load_scenario(SCENARIO_DIR / 'case_a.yaml'), duration=-1.0)
+
+
+def _assert_equal_to_reference(result, reference):
+    for name in SERIES:
+        np.testing.assert_allclose(getattr(result.run, name), reference[name], rtol=1e-12,
+                                   atol=1e-12, err_msg=name)
+
+
+def test_command_limit_is_applied_by_the_batch_engine():
+    # |u| > command.max_abs = 5 is refused from the first step: the plant holds u = 0 and
+    # the arm never moves (the node graph's plant does the same; it used to be ignored here).
+    scenario = case_a(duration=0.3)
+    result = run_batch(scenario, ['command.max_abs=5'])
+    reference, _, _ = reference_run(scenario, ['command.max_abs=5'])
+    _assert_equal_to_reference(result, reference)
+    assert result.faults == {'command_limit': 300}
+    assert np.all(result.run.theta == result.run.theta[0]) and np.all(result.run.q == 0.0)
+    assert np.nanmax(np.abs(result.run.u)) > 5.0
+
+
+def test_finer_plant_step_holds_the_command_between_control_instants():
+    scenario = case_a(duration=0.05)
+    sets = ['plant.step=0.0001']
+    result = run_batch(scenario, sets)
+    reference, _, _ = reference_run(scenario, sets)
+    _assert_equal_to_reference(result, reference)
+    run = result.run
+    assert run.t.size == 501
+    control = np.isfinite(run.u[:-1])
+    assert control.sum() == 50 and np.all(control[::10])
+    # Exact integration: holding u over ten 0.1 ms steps equals one 1 ms step.
+    coarse = run_batch(scenario).run
+    np.testing.assert_allclose(run.theta[::10], coarse.theta, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(run.q[::10], coarse.q, rtol=0, atol=1e-12)
+
+
+def test_control_period_must_be_a_multiple_of_the_plant_step():
+    with pytest.raises(ParameterError, match=r'control.period = 0.001 s refused: must be a '
+                       r'whole multiple of plant.step = 0.002 s'):
+        run_batch(case_a(duration=0.1), ['plant.step=0.002'])

@@ -197,7 +197,7 @@ def test_bad_set_is_refused(capsys, args, names):
 @pytest.mark.parametrize('text, names', [
     ('flexlink_plant:\n  ros__parameters:\n    beam: {bogus: 1.0}\n', ['beam.bogus']),
     ('flexlink_plant:\n  ros__parameters:\n    plant: {modes: four}\n', ['plant.modes']),
-    ('/**:\n  ros__parameters:\n    beam.length: 0\n', ['beam.length', 'in (0']),
+    ('/**:\n  ros__parameters:\n    beam.length: 0\n', ['beam.length', 'in [0.001']),
     ('flexlink_plant:\n  modes: 3\n', ['flexlink_plant', 'ros__parameters']),
     ('[1, 2]\n', ['mapping']),
     ('flexlink_plant: {ros__parameters: {plant: [}\n', ['not valid YAML']),

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from flexlink_impedance_controller.design import (analyze_design, design_surface,
-                                                  settings_from_values)
+from flexlink_impedance_controller.design import analyze_design, design_surface
+from flexlink_impedance_controller.settings import ControllerSettings
 from flexlink_impedance_controller.law import SlidingModeLaw
 from flexlink_plant.model import ModalModel, PAPER_BEAM
 
@@ -56,7 +56,7 @@ class LinearPlant:
 
 
 def _law(values, beam=PAPER_BEAM):
-    return SlidingModeLaw(design_surface(beam, settings_from_values(values)))
+    return SlidingModeLaw(design_surface(beam, ControllerSettings.from_values(values)))
 
 
 def _run(law, plant, steps, x_d, record_every=0):
@@ -76,7 +76,7 @@ def test_contact_steady_state_on_the_design_model():
     x_wall, depth, k_e = 0.16, 0.02, 100.0
     plant = LinearPlant(design.model, law.period, k_e, x_wall)
     plant.set_tip(x_wall)
-    K = design.settings.stiffness
+    K = design.settings.impedance_stiffness
     _run(law, plant, 120000, x_wall + depth)  # 120 s; slowest contact pole -0.22 1/s
     m = plant.measure()
     penetration = m['x'] - x_wall
@@ -96,7 +96,7 @@ def test_sampled_analysis_agrees_with_simulation(period, stable):
     plant = LinearPlant(plant_model, period, 100.0, 0.0)
     plant.set_tip(1e-18)  # tiny: the law stays in the linear region of sat
     norms = _run(law, plant, 600, 0.0, record_every=100)
-    assert abs(law.state()['s']) < law.design.settings.boundary_layer
+    assert abs(law.state()['s']) < law.design.settings.reaching_boundary_layer
     if stable:
         assert max(norms) < 1e-12
     else:
@@ -131,7 +131,7 @@ def test_unstable_free_design_diverges_and_stable_does_not():
         settled = max(tail[-100:]) < 1e-5
         assert settled is stable
         if not stable:
-            phi = law.design.settings.boundary_layer
+            phi = law.design.settings.reaching_boundary_layer
             assert min(max(tail[-100:]), max(tail[-200:-100])) > 10.0 * phi
 
 
@@ -150,14 +150,14 @@ def test_bumpless_redesign_keeps_the_command():
     for values in (CONTACT, {'design.modes': 1, 'impedance.stiffness': 8.0},
                    dict(CONTACT, **{'reaching.alpha': 500.0, 'reaching.boundary_layer': 0.1})):
         retuned = copy.deepcopy(law)
-        info = retuned.redesign(design_surface(PAPER_BEAM, settings_from_values(values)))
+        info = retuned.redesign(design_surface(PAPER_BEAM, ControllerSettings.from_values(values)))
         assert info['bumpless']
         u_new = retuned.compute(m['x'], m['x_dot'], m['q'], m['q_dot'], 0.3, 0.09, 0.05, 0.1)
         assert u_new == pytest.approx(u_old, rel=1e-9, abs=1e-9)
         assert retuned.state()['s'] == pytest.approx(s_old, rel=1e-9, abs=1e-12)
     # Without the re-set the command would jump: the test can fail.
     jumped = copy.deepcopy(law)
-    jumped._set_design(design_surface(PAPER_BEAM, settings_from_values(CONTACT)))
+    jumped._set_design(design_surface(PAPER_BEAM, ControllerSettings.from_values(CONTACT)))
     u_jump = jumped.compute(m['x'], m['x_dot'], m['q'], m['q_dot'], 0.3, 0.09, 0.05, 0.1)
     assert abs(u_jump - u_old) > 1e-3
 
@@ -168,12 +168,14 @@ def test_impedance_error_is_m_times_the_reaching_law_in_the_rigid_limit():
     u = law.compute(0.1, 0.2, [], [], 0.5, 0.08, 0.05, 0.3)
     state = law.state()
     s = state['s']
-    expected = -st.mass * (st.reaching_k * s / st.boundary_layer + st.reaching_alpha * s)
+    expected = -st.impedance_mass * (st.reaching_k * s / st.reaching_boundary_layer
+                                     + st.reaching_alpha * s)
     assert state['impedance_error'] == pytest.approx(expected, rel=1e-12)
     assert state['u'] == u and state['e'] == pytest.approx(0.02)
     assert state['x_d'] == 0.08 and state['eta'] == 0.0
     law.compute(0.1, 0.2, [], [], 0.5, 0.08, 0.05, 0.3)
-    assert law.state()['eta'] == pytest.approx(st.control_period * (st.stiffness * 0.02 + 0.5))
+    assert law.state()['eta'] == pytest.approx(
+        st.control_period * (st.impedance_stiffness * 0.02 + 0.5))
 
 
 def test_law_uses_only_the_first_design_modes():

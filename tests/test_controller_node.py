@@ -85,7 +85,7 @@ class Scenario:
 def reference_loop():
     """The same run on the cores: refused change ignored, accepted one staged."""
     model = ModalModel(n_modes=4)
-    plant = FlexiblePlant(model, WallParameters(enabled=False), 1e-3)
+    plant = FlexiblePlant(model, WallParameters.defaults(enabled=False), 1e-3)
     plant.reset(START)
     core = ControllerCore({spec.name: spec.default for spec in CONTROLLER_NODE_SPECS})
     commands, tips = [], []

@@ -9,9 +9,10 @@ import pytest
 
 from flexlink_impedance_controller import cli_design
 from flexlink_impedance_controller.design import (
-    analysis_to_dict, analyze_design, check_design, CONTROLLER_SPECS, DesignError,
-    design_surface, format_analysis, place_single_input, realised_impedance,
-    settings_from_values, surface_input_gain)
+    analysis_to_dict, analyze_design, check_design, DesignError, design_surface,
+    format_analysis, place_single_input, realised_impedance, surface_input_gain)
+from flexlink_impedance_controller.settings import CONTROLLER_SPECS, ControllerSettings
+from flexlink_msgs_py.params import ParameterError
 from flexlink_plant.model import ModalModel, PAPER_BEAM
 
 CONTACT = {'impedance.damping': 1.8, 'impedance.stiffness': 12.5}
@@ -38,28 +39,28 @@ def test_specs_have_the_contract_names_and_defaults():
 
 
 @pytest.mark.parametrize('name, value, rule', [
-    ('impedance.mass', 0.0, '(0, inf]'),
-    ('impedance.damping', -1.0, '[0, inf]'),
+    ('impedance.mass', 0.0, '[1e-06, 10000]'),
+    ('impedance.damping', -1.0, '[0, 1e+06]'),
     ('design.modes', 11, '[0, 10]'),
-    ('control.period', 0.0, '(0, 1]'),
-    ('reaching.boundary_layer', 0.0, '(0, inf]'),
+    ('control.period', 0.0, '[1e-06, 1]'),
+    ('reaching.boundary_layer', 0.0, '[1e-09, 1000]'),
 ])
 def test_settings_refuse_values_naming_parameter_and_rule(name, value, rule):
-    with pytest.raises(DesignError) as info:
-        settings_from_values({name: value})
+    with pytest.raises(ParameterError) as info:
+        ControllerSettings.from_values({name: value})
     assert name in str(info.value)
     assert rule in str(info.value)
 
 
 def test_settings_refuse_wrong_number_of_vibration_poles():
-    with pytest.raises(DesignError, match='vibration.poles.*expected 4 numbers'):
-        settings_from_values({'vibration.poles': [-1.0, 4.0]})
+    with pytest.raises(ParameterError, match='vibration.poles.*expected 4 numbers'):
+        ControllerSettings.from_values({'vibration.poles': [-1.0, 4.0]})
 
 
 def test_rigid_limit_surface_is_the_target_impedance():
-    settings = settings_from_values({'design.modes': 0})
+    settings = ControllerSettings.from_values({'design.modes': 0})
     design = design_surface(PAPER_BEAM, settings)
-    M, C = settings.mass, settings.damping
+    M, C = settings.impedance_mass, settings.impedance_damping
     expected = np.array([1.0, C, M]) / M  # (eta + C e + M e') / M on [eta, e, e']
     scale = design.C[2] / expected[2]
     assert np.allclose(design.C, scale * expected, rtol=1e-12, atol=0.0)
@@ -78,7 +79,7 @@ def test_rigid_limit_surface_is_the_target_impedance():
     {'vibration.poles': [-3.0, 4.0, -10.0, 50.0]},
 ])
 def test_obtained_sliding_eigenvalues_equal_requested(values):
-    settings = settings_from_values(values)
+    settings = ControllerSettings.from_values(values)
     design = design_surface(PAPER_BEAM, settings)
     assert design.sliding_poles.size == 2 * settings.design_modes + 2
     assert np.max(_relative_pole_error(design.requested_poles, design.sliding_poles)) < 1e-6
@@ -92,15 +93,15 @@ def test_obtained_sliding_eigenvalues_equal_requested(values):
 
 
 def test_repeated_impedance_pair_is_requested_twice():
-    settings = settings_from_values({'impedance.damping': 2.0 * math.sqrt(0.06 * 16.0)})
+    settings = ControllerSettings.from_values({'impedance.damping': 2.0 * math.sqrt(0.06 * 16.0)})
     design = design_surface(PAPER_BEAM, settings)
-    double = -settings.damping / (2.0 * settings.mass)
+    double = -settings.impedance_damping / (2.0 * settings.impedance_mass)
     assert design.requested_poles[0] == design.requested_poles[1] == double
     assert np.allclose(design.sliding_poles[:2], double, rtol=1e-6, atol=0.0)
 
 
 def test_zero_target_stiffness_keeps_the_uncontrollable_integrator():
-    settings = settings_from_values({'impedance.stiffness': 0.0})
+    settings = ControllerSettings.from_values({'impedance.stiffness': 0.0})
     design = design_surface(PAPER_BEAM, settings)
     assert np.min(np.abs(design.sliding_poles)) < 1e-9
     assert np.max(_relative_pole_error(design.requested_poles[:1], design.sliding_poles[:1])) \
@@ -127,7 +128,7 @@ def test_cb_near_zero_is_refused_naming_the_value():
 
 
 def test_paper_cb_is_the_norm_of_b():
-    design = design_surface(PAPER_BEAM, settings_from_values({}))
+    design = design_surface(PAPER_BEAM, ControllerSettings.from_values({}))
     assert design.CB == pytest.approx(np.linalg.norm(design.B), rel=1e-12)
     assert design.CB == pytest.approx(float(design.C @ design.B), rel=1e-12)
 
@@ -135,7 +136,7 @@ def test_paper_cb_is_the_norm_of_b():
 @pytest.mark.parametrize('gains', [{}, CONTACT])
 def test_paper_gains_stable_at_1ms_unstable_at_2ms(plant4, gains):
     for period, stable in ((0.001, True), (0.002, False)):
-        settings = settings_from_values(dict(gains, **{'control.period': period}))
+        settings = ControllerSettings.from_values(dict(gains, **{'control.period': period}))
         analysis = analyze_design(design_surface(PAPER_BEAM, settings), plant4, (100.0, 1000.0))
         assert [r.contact_stiffness for r in analysis.closed_loop] == [0.0, 100.0, 1000.0]
         for result in analysis.closed_loop:
@@ -146,7 +147,7 @@ def test_paper_gains_stable_at_1ms_unstable_at_2ms(plant4, gains):
 
 
 def test_check_design_refuses_unstable_sampled_free_loop(plant4):
-    settings = settings_from_values({'control.period': 0.002})
+    settings = ControllerSettings.from_values({'control.period': 0.002})
     with pytest.raises(DesignError) as info:
         check_design(PAPER_BEAM, settings, plant4)
     message = str(info.value)
@@ -157,15 +158,16 @@ def test_check_design_refuses_unstable_sampled_free_loop(plant4):
 def test_check_design_contact_instability_strict_and_lenient(plant4):
     values = dict(CONTACT, **{'validation.contact_stiffness': [100.0, 1e4]})
     with pytest.raises(DesignError, match='k_e = 10000 N/m.*spectral radius'):
-        check_design(PAPER_BEAM, settings_from_values(values), plant4)
+        check_design(PAPER_BEAM, ControllerSettings.from_values(values), plant4)
     values['validation.strict'] = False
-    design, analysis, warnings = check_design(PAPER_BEAM, settings_from_values(values), plant4)
+    design, analysis, warnings = check_design(PAPER_BEAM, ControllerSettings.from_values(values),
+                                              plant4)
     assert len(warnings) == 1 and 'k_e = 10000' in warnings[0]
     assert [r.stable for r in analysis.closed_loop] == [True, True, False]
 
 
 def test_analysis_dict_and_text(plant4):
-    analysis = analyze_design(design_surface(PAPER_BEAM, settings_from_values({})), plant4)
+    analysis = analyze_design(design_surface(PAPER_BEAM, ControllerSettings.defaults()), plant4)
     data = json.loads(json.dumps(analysis_to_dict(analysis)))
     for key in ('sliding_surface', 'cb', 'requested_poles', 'sliding_poles', 'closed_loop',
                 'impedance_error_max'):
@@ -215,7 +217,7 @@ def test_cli_design_options_and_params_file(capsys, tmp_path):
 def test_cli_design_bad_input_exit_2(capsys):
     code, _, err = _run_cli(['design', '--set', 'impedance.mass=-1'], capsys)
     assert code == 2
-    assert 'impedance.mass' in err and '(0, inf]' in err
+    assert 'impedance.mass' in err and '[1e-06, 10000]' in err
     code, _, err = _run_cli(['design', '--contact-stiffness', '-5'], capsys)
     assert code == 2 and 'contact-stiffness' in err
 

@@ -113,7 +113,7 @@ def test_bad_commands_refused_counted_held_never_integrated(graph, tmp_path):
 
     # Exactly one state per stamp 0..STEPS, and the states are the reference's, stepped
     # with the held command where one was refused: no NaN ever reached the integrator.
-    reference = FlexiblePlant(ModalModel(n_modes=4), WallParameters(), 1e-3)
+    reference = FlexiblePlant(ModalModel(n_modes=4), WallParameters.defaults(), 1e-3)
     reference.reset(0.08)
     held = 0.0
     joint = driver.first_by_stamp('joint_states')
@@ -158,7 +158,8 @@ def test_realtime_without_controller_applies_fallback_and_counts(graph, tmp_path
     step = 0.01
     log = tmp_path / 'plant.log'
     graph.start('plant_node', '-p', 'plant.clock:=realtime', '-p', f'plant.step:={step}',
-                '-p', f'realtime.fallback:={fallback}', '-p', 'wall.enabled:=false', log=log)
+                '-p', f'control.period:={step}', '-p', f'realtime.fallback:={fallback}',
+                '-p', 'wall.enabled:=false', log=log)
     driver = Driver(graph, answer=False)
     u = 4.0
     sent = []

@@ -7,8 +7,8 @@ neither a topic nor a node of domain B, nor any of B's later stamps.
 (b) Two plant + controller pairs in one domain under the namespaces ``/a`` and ``/b`` (the
 contract's topic names are relative), with different walls, each driven by a test node in
 its namespace: each pair's states are exactly those of its own reference loop (run on the
-cores without ROS), so nothing mixed. ``/clock`` is absolute by ROS convention; remapped with
-``-r /clock:=clock`` the plant of ``/a`` publishes ``/a/clock``.
+cores without ROS), so nothing mixed. The clock topic is relative too: the plant of ``/a``
+publishes ``/a/clock``, the one of ``/b`` ``/b/clock``.
 """
 
 import os
@@ -141,7 +141,7 @@ def desired(t_ns):
 
 def reference_tips(stiffness):
     """Tip positions of the same loop on the cores, without ROS."""
-    plant = FlexiblePlant(ModalModel(n_modes=4), WallParameters(
+    plant = FlexiblePlant(ModalModel(n_modes=4), WallParameters.defaults(
         position=WALL_POSITION, stiffness=stiffness, damping=0.0, enabled=True), 1e-3)
     plant.reset(START)
     core = ControllerCore({spec.name: spec.default for spec in CONTROLLER_NODE_SPECS})
@@ -203,8 +203,7 @@ def test_two_namespaces_in_one_domain_do_not_mix(graph):
                                        contract.stamp_to_ns(msg.clock)), qos_profile())
     drivers = {ns: Driver(graph, ns) for ns in STIFFNESS}
     for ns, stiffness in STIFFNESS.items():
-        remap = ['-r', '/clock:=clock'] if ns == '/a' else []
-        graph.start('plant_node', '-r', f'__ns:={ns}', *remap, '-p',
+        graph.start('plant_node', '-r', f'__ns:={ns}', '-p',
                     f'wall.position:={WALL_POSITION}', '-p', f'wall.stiffness:={stiffness}',
                     '-p', 'lockstep.start_delay:=0.2')
         graph.start('controller_node', '-r', f'__ns:={ns}')
@@ -225,12 +224,11 @@ def test_two_namespaces_in_one_domain_do_not_mix(graph):
     assert np.max(np.abs(reference_tips(STIFFNESS['/a'])[1]
                          - reference_tips(STIFFNESS['/b'])[1])) > 1e-3
 
-    # /clock: the remapped plant of /a publishes /a/clock; the one of /b keeps /clock.
-    # (the drivers subscribe to their relative 'clock': count publishers, not topics)
+    # The clock is relative: each plant publishes the clock of its own namespace and no plant
+    # publishes the absolute /clock (the drivers subscribe to their relative 'clock').
     count = graph.node.count_publishers
-    assert count('/a/clock') == 1 and count('/clock') == 1 and count('/b/clock') == 0
-    assert drivers['/a'].clock and max(drivers['/a'].clock) >= last
-    assert not drivers['/b'].clock
-    assert max(absolute_clock) <= max(drivers['/b'].tip)
-    assert set(absolute_clock) <= set(drivers['/b'].tip)
-    assert set(drivers['/a'].clock) <= set(drivers['/a'].tip)
+    assert count('/a/clock') == 1 and count('/b/clock') == 1 and count('/clock') == 0
+    assert not absolute_clock
+    for ns, driver in drivers.items():
+        assert driver.clock and max(driver.clock) >= last, ns
+        assert set(driver.clock) <= set(driver.tip), ns

@@ -127,7 +127,7 @@ def test_bad_mode_counts(n_modes, error):
                                           ('damping', math.nan), ('area_moment', 0.0)])
 def test_bad_beam_parameters(field, value):
     with pytest.raises(ValueError, match=field):
-        BeamParameters(**{field: value})
+        BeamParameters.defaults(**{field: value})
 
 
 def test_deflection_shape_input_checked():

@@ -75,7 +75,7 @@ def reference_run(model, wall, z0, commands, step):
 
 def test_stepping_matches_independent_integrator_over_several_contacts():
     model = ModalModel(PAPER_BEAM, 4)
-    wall = WallParameters(position=0.16, stiffness=1000.0, damping=0.5)
+    wall = WallParameters.defaults(position=0.16, stiffness=1000.0, damping=0.5)
     step = 1e-3
     plant = FlexiblePlant(model, wall, step)
     q0 = np.zeros(4)
@@ -107,7 +107,7 @@ def test_stepping_matches_independent_integrator_over_several_contacts():
 def test_energy_is_conserved_through_contacts(step):
     beam = dataclasses.replace(PAPER_BEAM, damping=0.0)
     model = ModalModel(beam, 4)
-    plant = FlexiblePlant(model, WallParameters(position=0.16, stiffness=1000.0), step)
+    plant = FlexiblePlant(model, WallParameters.defaults(position=0.16, stiffness=1000.0), step)
     q0 = np.zeros(4)
     q0[0] = -0.01 / model.phi_tip[0]
     q0[1] = 0.002 / model.phi_tip[1]
@@ -124,8 +124,8 @@ def test_energy_is_conserved_through_contacts(step):
 
 def test_force_is_never_negative_with_a_wall_damper():
     model = ModalModel(PAPER_BEAM, 4)
-    plant = FlexiblePlant(model, WallParameters(position=0.08, stiffness=300.0,
-                                                damping=5.0), 1e-3)
+    plant = FlexiblePlant(model, WallParameters.defaults(position=0.08, stiffness=300.0,
+                                                         damping=5.0), 1e-3)
     plant.reset(0.095)
     forces = []
     for k in range(2000):
@@ -138,17 +138,17 @@ def test_force_is_never_negative_with_a_wall_damper():
 
 def test_disabled_wall_exerts_no_force_and_wall_changes_apply():
     model = ModalModel(PAPER_BEAM, 2)
-    plant = FlexiblePlant(model, WallParameters(position=0.0, enabled=False), 1e-3)
+    plant = FlexiblePlant(model, WallParameters.defaults(position=0.0, enabled=False), 1e-3)
     plant.reset(0.1)
     assert plant.sample().force == 0.0 and not plant.in_contact
-    plant.set_wall(WallParameters(position=0.0, stiffness=50.0))
+    plant.set_wall(WallParameters.defaults(position=0.0, stiffness=50.0))
     assert plant.in_contact
     assert plant.sample().force == pytest.approx(50.0 * 0.1)
 
 
 def test_rigid_link_is_a_double_integrator():
     model = ModalModel(PAPER_BEAM, 0)
-    plant = FlexiblePlant(model, WallParameters(enabled=False), 1e-3)
+    plant = FlexiblePlant(model, WallParameters.defaults(enabled=False), 1e-3)
     plant.reset(0.0)
     for _ in range(1000):
         plant.step(2.0)
@@ -159,7 +159,7 @@ def test_rigid_link_is_a_double_integrator():
 
 
 def test_bad_commands_leave_the_state_untouched():
-    plant = FlexiblePlant(ModalModel(PAPER_BEAM, 2), WallParameters(), 1e-3)
+    plant = FlexiblePlant(ModalModel(PAPER_BEAM, 2), WallParameters.defaults(), 1e-3)
     plant.reset(0.08)
     before = plant.state
     for bad in (math.nan, math.inf):
@@ -172,7 +172,7 @@ def test_bad_commands_leave_the_state_untouched():
 
 
 def test_divergence_stops_the_plant():
-    plant = FlexiblePlant(ModalModel(PAPER_BEAM, 2), WallParameters(enabled=False), 1e-3,
+    plant = FlexiblePlant(ModalModel(PAPER_BEAM, 2), WallParameters.defaults(enabled=False), 1e-3,
                           state_bound=1.0)
     plant.reset(0.0)
     with pytest.raises(PlantDiverged, match='bound'):
@@ -187,4 +187,4 @@ def test_divergence_stops_the_plant():
 @pytest.mark.parametrize('step', [0.0, -1e-3, 1.5e-10, math.nan])
 def test_bad_steps_are_refused(step):
     with pytest.raises(ValueError, match='step'):
-        FlexiblePlant(ModalModel(PAPER_BEAM, 1), WallParameters(), step)
+        FlexiblePlant(ModalModel(PAPER_BEAM, 1), WallParameters.defaults(), step)

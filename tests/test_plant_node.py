@@ -56,12 +56,14 @@ def test_lockstep_contract_parameters_and_wall(graph):
     expected = [k * 1_000_000 for k in range(STEPS + 1)]
     for name, values in stamps.items():
         assert values == expected, name
-    clock = [contract.stamp_to_ns(m.clock) for m in recorder.messages['/clock']][:STEPS + 1]
+    clock = [contract.stamp_to_ns(m.clock)
+             for m in recorder.messages[contract.CLOCK.name]][:STEPS + 1]
     assert clock == expected, sorted(set(expected) - set(clock))
 
     # Contents follow the contract and agree with the core stepped by the same commands.
     model = ModalModel(n_modes=4)
-    reference = FlexiblePlant(model, WallParameters(position=0.0799, stiffness=1000.0), 1e-3)
+    reference = FlexiblePlant(
+        model, WallParameters.defaults(position=0.0799, stiffness=1000.0), 1e-3)
     reference.reset(0.08)
     for k in range(STEPS + 1):
         sample = reference.sample()

@@ -251,16 +251,13 @@ def test_schedule_input_checks(tmp_path):
         ScenarioSchedule({'name': 'x'}, 1000)
 
 
-def test_fallback_specs_when_design_is_missing(tmp_path, monkeypatch):
-    import sys
-    from flexlink_impedance_controller import scenario as module
-    monkeypatch.setitem(sys.modules, 'flexlink_impedance_controller.design', None)
-    assert module.controller_specs() is module.FALLBACK_CONTROLLER_SPECS
-    fallback = {spec.name for spec in module.FALLBACK_CONTROLLER_SPECS}
-    assert {'impedance.mass', 'reaching.boundary_layer', 'validation.strict'} <= fallback
-    for case in CASES:
-        load_scenario(SCENARIO_DIR / f'{case}.yaml')
-    with pytest.raises(ScenarioError, match='free.gains.impedance.mass: .*refused'):
+def test_scenario_rules_are_the_parameter_tables(tmp_path):
+    # No second copy of the rules: a value the controller table refuses is refused in a
+    # scenario with the table's rule text.
+    from flexlink_impedance_controller.settings import CONTROLLER_TABLE
+    rule = CONTROLLER_TABLE.by_name['impedance.mass'].rule()
+    with pytest.raises(ScenarioError, match=r'free.gains.impedance.mass: .*refused: must be '
+                       + rule.replace('[', r'\[').replace(']', r'\]')):
         load_scenario(write(tmp_path, VALID.replace('mass: 0.06', 'mass: -0.06')))
     with pytest.raises(ScenarioError, match='free.gains.impedance.bogus: unknown parameter'):
         load_scenario(write(tmp_path, VALID.replace('impedance.mass', 'impedance.bogus')))

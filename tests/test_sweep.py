@@ -7,13 +7,14 @@ import numpy as np
 import pytest
 
 from flexlink_impedance_controller.cli import main
-from flexlink_impedance_controller.design import (analyze_design, ControllerSettings,
-                                                  design_surface, sampled_closed_loop)
+from flexlink_impedance_controller.design import (analyze_design, design_surface,
+                                                  sampled_closed_loop)
+from flexlink_impedance_controller.settings import ControllerSettings
 from flexlink_impedance_controller.sweep import (grid_axes, impedance_of, run_sweep,
                                                  SweepEvaluator)
 from flexlink_plant.model import ModalModel, PAPER_BEAM
 
-SETTINGS = ControllerSettings(mass=0.06, damping=1.8, stiffness=12.5)
+SETTINGS = ControllerSettings.defaults(impedance_damping=1.8, impedance_stiffness=12.5)
 STIFFNESSES = (0.0, 100.0, 1000.0, 10000.0)
 
 
@@ -24,7 +25,7 @@ def evaluator():
 
 def poles_settings(p1, p2):
     M, C, K = impedance_of('poles', p1, p2, 0.06)
-    return SETTINGS.replace(mass=M, damping=C, stiffness=K)
+    return SETTINGS.replace(impedance_mass=M, impedance_damping=C, impedance_stiffness=K)
 
 
 @pytest.mark.parametrize('p1, p2', [(-10.9, -19.1), (-30.0, -30.0), (-5.0, -60.0)])
@@ -32,8 +33,8 @@ def test_map_points_equal_the_design_analysis(evaluator, p1, p2):
     settings = poles_settings(p1, p2)
     analysis = analyze_design(design_surface(PAPER_BEAM, settings), ModalModel(PAPER_BEAM, 4),
                               STIFFNESSES[1:])
-    free, radii, reason = evaluator.spectral_radii(settings.mass, settings.damping,
-                                                   settings.stiffness)
+    free, radii, reason = evaluator.spectral_radii(
+        settings.impedance_mass, settings.impedance_damping, settings.impedance_stiffness)
     assert reason == ''
     assert free == pytest.approx(analysis.free.sampled_spectral_radius, abs=1e-12)
     expected = [r.sampled_spectral_radius for r in analysis.closed_loop[1:]]
@@ -61,7 +62,8 @@ def stepped_growth(settings, k_e, radius):
                                          (-40.0, -80.0, 0.0)])
 def test_map_verdict_agrees_with_a_time_simulation(evaluator, p1, p2, k_e):
     settings = poles_settings(p1, p2)
-    _, radii, _ = evaluator.spectral_radii(settings.mass, settings.damping, settings.stiffness)
+    _, radii, _ = evaluator.spectral_radii(
+        settings.impedance_mass, settings.impedance_damping, settings.impedance_stiffness)
     radius = radii[STIFFNESSES.index(k_e)]
     assert abs(radius - 1.0) > 1e-6  # a clear verdict either way
     growth = stepped_growth(settings, k_e, radius)

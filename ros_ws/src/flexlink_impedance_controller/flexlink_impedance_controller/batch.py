@@ -6,33 +6,31 @@ The loop below is the lockstep node graph written as one function, in the same o
 2. the scenario's schedule sees the contact force of step k and, when contact detection
    completes, switches the controller's gains (validated as the controller's on-set callback
    does) and x_d,
-3. the scenario's x_d(t_k) (what it publishes on ``desired_tip`` stamped k),
-4. the controller swaps in a staged design, then computes the command for step k,
-5. the plant integrates step k -> k + 1 exactly with that command held.
+3. at a control instant (a whole multiple of ``control.period``): the scenario's x_d(t_k)
+   (what it publishes on ``desired_tip`` stamped k), then the controller swaps in a staged
+   design and computes the command for step k, which the plant's command gate judges
+   (:class:`flexlink_msgs_py.lockstep.CommandGate`); between control instants the plant holds
+   the command,
+4. the plant integrates step k -> k + 1 exactly with that command held.
 
-Because the nodes run exactly these calls on the same inputs, a lockstep ROS run and a batch
-run of one scenario give the same trajectories.
+The parameters come from :func:`~flexlink_impedance_controller.runparams.resolve_run`, the
+route ``flexlink run`` takes too. Because the nodes run exactly these calls on the same inputs,
+a lockstep ROS run and a batch run of one scenario give the same trajectories.
 """
 
-import copy
 from dataclasses import dataclass, field
-import math
 
 import numpy as np
-import yaml
 
-from flexlink_msgs_py.params import (parse_set_option, ParameterError, resolve_parameters,
-                                     validate_value)
-from flexlink_plant.params import plant_from_values, PLANT_SPECS
-from flexlink_plant.plant import PlantDiverged
+from flexlink_msgs_py.lockstep import CommandGate, GateMode
+from flexlink_plant.plant import PlantDiverged, plant_from_values
 
 from .analysis import RunData
-from .design import DesignError
-from .runtime import CONTROLLER_NODE_SPECS, ControllerCore
-from .scenario import scenario_from_dict, ScenarioSchedule
+from .runparams import resolve_run, RunParameters
+from .runtime import ControllerCore
+from .scenario import ScenarioSchedule
 
-__all__ = ['BatchResult', 'run_batch', 'effective_scenario', 'split_overrides', 'plant_values_for',
-           'controller_values_for']
+__all__ = ['BatchResult', 'run_batch', 'run_resolved']
 
 
 @dataclass
@@ -49,6 +47,8 @@ class BatchResult:
         Why the run ended.
     plant_values, controller_values : dict
         The parameters the run started with.
+    faults : dict
+        Command-gate fault name -> count (as the plant node counts them on ``plant_faults``).
     """
 
     run: RunData
@@ -56,92 +56,7 @@ class BatchResult:
     reason: str
     plant_values: dict = field(default_factory=dict)
     controller_values: dict = field(default_factory=dict)
-
-
-def split_overrides(sets):
-    """Sort ``--set name=value`` texts into plant and controller overrides.
-
-    A ``beam.*`` or ``plant.modes`` override goes to both (they share the beam).
-
-    Returns
-    -------
-    (list of str, list of str)
-    """
-    plant_names = {spec.name for spec in PLANT_SPECS}
-    controller_names = {spec.name for spec in CONTROLLER_NODE_SPECS}
-    plant, controller = [], []
-    for text in sets:
-        name = text.partition('=')[0].strip()
-        if name not in plant_names and name not in controller_names:
-            raise ParameterError(f'--set {text!r}: unknown parameter {name!r}; known: '
-                                 + ', '.join(sorted(plant_names | controller_names)))
-        if name in plant_names:
-            plant.append(text)
-        if name in controller_names:
-            controller.append(text)
-    return plant, controller
-
-
-def _layered(specs, node_name, scenario_values, where, sets, params_file):
-    """Defaults, then the parameter file, then the scenario's values, then ``--set``."""
-    values = resolve_parameters(specs, params_file=params_file, node_names=(node_name,))
-    by_name = {spec.name: spec for spec in specs}
-    for name, value in scenario_values.items():
-        if name not in by_name:
-            raise ParameterError(f'{where}: unknown parameter {name!r}')
-        values[name] = validate_value(by_name[name], value)
-    for text in sets:
-        name, value = parse_set_option(text, specs)
-        values[name] = value
-    return values
-
-
-def plant_values_for(scenario, sets=(), params_file=None):
-    """Plant parameters of a run: defaults, parameter file, scenario ``plant:``, ``--set``."""
-    return _layered(PLANT_SPECS, 'flexlink_plant', scenario.plant_params,
-                    f'{scenario.source}: plant', split_overrides(sets)[0], params_file)
-
-
-def controller_values_for(scenario, sets=(), params_file=None):
-    """Controller parameters of a run: defaults, file, scenario ``free.gains``, ``--set``."""
-    return _layered(CONTROLLER_NODE_SPECS, 'impedance_controller', scenario.free_gains,
-                    f'{scenario.source}: free.gains', split_overrides(sets)[1], params_file)
-
-
-def effective_scenario(scenario, sets=(), duration=None):
-    """The scenario as a run executes it: ``--set`` plant overrides and ``--duration`` applied.
-
-    A plant override (for example ``wall.position``) goes into the scenario's ``plant``
-    section and the scenario is validated again, so that everything derived from it (the
-    contact x_d ``offset_from_wall``, the predicted steady state) follows the wall actually
-    simulated. Controller overrides only change the free-phase start values and are not part
-    of the scenario.
-
-    Returns
-    -------
-    Scenario
-        With ``raw_text`` the YAML of the effective document (the original text when nothing
-        was overridden).
-    """
-    plant_sets = split_overrides(sets)[0]
-    if not plant_sets and duration is None:
-        return scenario
-    document = copy.deepcopy(scenario.document)
-    plant = dict(scenario.plant_params)
-    for text in plant_sets:
-        name, value = parse_set_option(text, PLANT_SPECS)
-        plant[name] = value
-    document['plant'] = plant
-    if duration is not None:
-        duration = float(duration)
-        if not (math.isfinite(duration) and duration > 0):
-            raise ValueError(f'--duration must be finite and > 0, found {duration!r}')
-        document['duration'] = duration
-    header = (f'# effective scenario of a run: {scenario.source}'
-              + (f' with --set {" --set ".join(plant_sets)}' if plant_sets else '')
-              + (f' --duration {duration:g}' if duration is not None else '') + '\n')
-    text = header + yaml.safe_dump(document, sort_keys=False)
-    return scenario_from_dict(document, source=scenario.source, raw_text=text)
+    faults: dict = field(default_factory=dict)
 
 
 def run_batch(scenario, sets=(), duration=None, params_file=None, progress=None):
@@ -152,7 +67,7 @@ def run_batch(scenario, sets=(), duration=None, params_file=None, progress=None)
     scenario : Scenario
         From :func:`flexlink_impedance_controller.scenario.load_scenario`.
     sets : sequence of str
-        ``name=value`` overrides of plant or controller parameters.
+        ``name=value`` overrides of plant or controller parameters (pinned for the run).
     duration : float, optional
         Simulated duration [s] replacing the scenario's.
     params_file : path, optional
@@ -164,19 +79,34 @@ def run_batch(scenario, sets=(), duration=None, params_file=None, progress=None)
     -------
     BatchResult
     """
-    scenario = effective_scenario(scenario, sets, duration)
-    plant_values = plant_values_for(scenario, sets, params_file)
-    controller_values = controller_values_for(scenario, sets, params_file)
-    # The controller's design model and the plant describe the same beam.
-    for name in ('plant.modes',) + tuple(n for n in plant_values if n.startswith('beam.')):
-        controller_values[name] = plant_values[name]
+    return run_resolved(resolve_run(scenario, sets, params_file, duration), progress)
+
+
+def run_resolved(parameters, progress=None):
+    """Run resolved parameters (:func:`~flexlink_impedance_controller.runparams.resolve_run`).
+
+    Parameters
+    ----------
+    parameters : RunParameters
+    progress : callable, optional
+        ``progress(t_s)`` called every simulated second.
+
+    Returns
+    -------
+    BatchResult
+    """
+    if not isinstance(parameters, RunParameters):
+        raise TypeError(f'parameters must be RunParameters, found '
+                        f'{type(parameters).__name__}')
+    scenario = parameters.scenario
+    plant_values, controller_values = parameters.plant, parameters.controller
     plant = plant_from_values(plant_values)
     model = plant.model
-    try:
-        controller = ControllerCore(controller_values)
-    except DesignError as error:
-        raise DesignError(f'{scenario.source}: free-phase gains refused: {error}') from None
+    controller = ControllerCore(controller_values)
     schedule = ScenarioSchedule(scenario, plant.step_ns)
+    gate = CommandGate(plant_values['command.max_abs'], GateMode.LOCKSTEP, plant.last_command)
+    faults = {}
+    is_control_instant = controller.is_control_instant
 
     n_steps = int(round(scenario.duration_s * 1e9)) // plant.step_ns + 1
     events = []
@@ -186,7 +116,8 @@ def run_batch(scenario, sets=(), duration=None, params_file=None, progress=None)
     states = np.full((n_steps, plant.n_states), np.nan)
     times, xs, x_dots, forces, x_ds = [], [], [], [], []
     commands, surfaces, etas, impedance_errors = [], [], [], []
-    first_command = plant.last_command
+    first_command = applied = plant.last_command
+    applied_commands = []
     law = controller.law
     step_ns = plant.step_ns
     steps_per_second = int(round(1.0 / plant.step_s))
@@ -203,30 +134,42 @@ def run_batch(scenario, sets=(), duration=None, params_file=None, progress=None)
         failed = None
         actions = update(k, force)
         for action in actions:
+            accepted, why = True, action.describe()
             if action.what == 'contact_gains':
-                accepted, why = controller.try_set(action.parameters)
+                accepted, refusal = controller.try_set(action.parameters)
                 if not accepted:
-                    failed = f'switch at t = {action.time_s:.3f} s refused: {why}'
-            else:
-                accepted, why = True, (f'x_d = {action.desired_position_m:g} m; '
-                                       f'{action.reason}')
+                    why = refusal
+                    failed = f'switch at t = {action.time_s:.3f} s refused: {refusal}'
             events.append({'time_s': action.time_s, 'what': action.what,
-                           'accepted': accepted, 'reason': why or action.reason})
+                           'accepted': accepted, 'reason': why})
+            if failed is not None:
+                break  # a refused switch ends the run: nothing after it is reported
         if failed is not None:
             exit_code, reason = 1, failed
             break
         if finished(k):
             break  # the last state is not answered, as in the node graph
-        x_d, x_d_dot, x_d_ddot = desired(t_s)
-        x_ds.append(x_d)
-        u = controller.compute(x, x_dot, q_k, q_dot_k, force, x_d, x_d_dot, x_d_ddot)
-        s_k, impedance_error, eta = law.last_step()[:3]
-        commands.append(u)
-        surfaces.append(s_k)
-        etas.append(eta)
-        impedance_errors.append(impedance_error)
+        t_ns = k * step_ns
+        if is_control_instant(t_ns):
+            x_d, x_d_dot, x_d_ddot = desired(t_s)
+            x_ds.append(x_d)
+            u = controller.compute(x, x_dot, q_k, q_dot_k, force, x_d, x_d_dot, x_d_ddot)
+            s_k, impedance_error, eta = law.last_step()[:3]
+            commands.append(u)
+            surfaces.append(s_k)
+            etas.append(eta)
+            impedance_errors.append(impedance_error)
+            gate.open(t_ns)
+            verdict = gate.offer(t_ns, u)
+            if verdict.fault is not None:
+                faults[verdict.fault.value] = faults.get(verdict.fault.value, 0) + 1
+            applied = verdict.value
+        else:
+            for column in (x_ds, commands, surfaces, etas, impedance_errors):
+                column.append(np.nan)  # no controller output at this step
+        applied_commands.append(applied)
         try:
-            plant.step(u)
+            plant.step(applied)
         except (PlantDiverged, ValueError) as error:
             exit_code, reason = 1, f'plant stopped: {error}'
             break
@@ -239,8 +182,8 @@ def run_batch(scenario, sets=(), duration=None, params_file=None, progress=None)
     z = states[:size]
     q, q_dot = z[:, 1:n_modes + 1], z[:, n_modes + 2:]
     force = np.array(forces)
-    # The command held over the step into each state: the initial one, then u_0, u_1, ...
-    held = np.array([first_command] + commands[:size - 1])
+    # The command held over the step into each state: the initial one, then the applied ones.
+    held = np.array([first_command] + applied_commands[:size - 1])
 
     def padded(values):
         column = np.full(size, np.nan)
@@ -255,5 +198,5 @@ def run_batch(scenario, sets=(), duration=None, params_file=None, progress=None)
         events=events,
         metadata={'scenario': scenario, 'engine': 'batch', 'plant': plant_values,
                   'controller': controller_values, 'exit_code': exit_code,
-                  'end_reason': reason})
-    return BatchResult(run, exit_code, reason, plant_values, controller_values)
+                  'end_reason': reason, 'faults': faults})
+    return BatchResult(run, exit_code, reason, plant_values, controller_values, faults)

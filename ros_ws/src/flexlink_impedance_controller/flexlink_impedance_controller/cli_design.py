@@ -11,20 +11,16 @@ import sys
 
 from flexlink_msgs_py.params import ParameterError, resolve_parameters
 from flexlink_plant.model import ModalModel
-from flexlink_plant.params import BEAM_SPECS, beam_from_values, PLANT_SPECS
+from flexlink_plant.model import BeamParameters
 
-from .design import (analysis_to_dict, analyze_design, CONTROLLER_SPECS, DesignError,
-                     design_surface, format_analysis, settings_from_values)
+from .design import analysis_to_dict, analyze_design, DesignError, design_surface, \
+    format_analysis
+from .settings import ControllerSettings, DESIGN_SPECS
 
-__all__ = ['register', 'run', 'DESIGN_SPECS', 'NODE_NAME']
+__all__ = ['register', 'run', 'NODE_NAME']
 
 #: Node whose parameter-file section is read.
 NODE_NAME = 'impedance_controller'
-
-_PLANT_MODES = next(spec for spec in PLANT_SPECS if spec.name == 'plant.modes')
-
-#: Every parameter the subcommand accepts.
-DESIGN_SPECS = CONTROLLER_SPECS + BEAM_SPECS + (_PLANT_MODES,)
 
 
 def register(subparsers):
@@ -52,11 +48,11 @@ def run(args):
     try:
         values = resolve_parameters(DESIGN_SPECS, params_file=args.params_file,
                                     node_names=(NODE_NAME,), sets=args.sets)
-        settings = settings_from_values(values)
-        beam = beam_from_values(values)
+        settings = ControllerSettings.from_values(values)
+        beam = BeamParameters.from_values(values)
         stiffnesses = args.contact_stiffness
         if stiffnesses is None:
-            stiffnesses = list(settings.contact_stiffness)
+            stiffnesses = list(settings.validation_contact_stiffness)
         for k in stiffnesses:
             if not (math.isfinite(k) and k >= 0.0):
                 raise ParameterError(f'--contact-stiffness {k!r} refused: must be a finite '

@@ -18,20 +18,18 @@ import time
 
 import yaml
 
+from flexlink_msgs_py.domains import DomainError, reserve_domain
 from flexlink_msgs_py.params import ParameterError
-
-from .analysis import claims, run_columns, summarize, write_csv, write_overlay, write_report
-from .batch import controller_values_for, effective_scenario, plant_values_for, run_batch
 from flexlink_plant.plant import PlantDiverged
 
+from .analysis import claims, run_columns, summarize, write_csv, write_overlay, write_report
+from .batch import run_resolved
 from .design import DesignError
+from .runparams import CONTROLLER_NODE, PLANT_NODE, resolve_run
 from .scenario import load_scenario, ScenarioError
 
 __all__ = ['register', 'run_command', 'batch_command', 'analyze_command', 'analyze_run',
            'node_parameters']
-
-#: Steps the plant may run ahead of the recorder (flow control; well under the QoS depth).
-RECORDER_WINDOW = 500
 
 
 def register(subparsers):
@@ -53,6 +51,9 @@ def register(subparsers):
     run.add_argument('--no-analyze', action='store_true', help='record only')
     run.add_argument('--timeout', type=float, default=None, metavar='S',
                      help='wall-clock limit [s] (default: 60 s + 20 x the duration)')
+    run.add_argument('--domain-id', type=int, default=None, metavar='N',
+                     help='ROS domain of the graph (default: ROS_DOMAIN_ID, or 0, unless '
+                     'another flexlink run holds it; then the first free one of 1 to 101)')
     run.set_defaults(func=run_command)
 
     batch = subparsers.add_parser('batch', help='run scenarios without ROS (same code)',
@@ -105,18 +106,9 @@ def _run_dir(args, scenario, suffix=''):
 
 
 def _load(args):
-    """Load and check every scenario and override before anything starts."""
-    loaded = []
-    for path in args.scenarios:
-        if args.duration is not None and not args.duration > 0:
-            raise ScenarioError(f'--duration {args.duration!r}: must be > 0 [s]')
-        scenario = effective_scenario(load_scenario(path), args.sets, args.duration)
-        plant = plant_values_for(scenario, args.sets, args.params_file)
-        controller = controller_values_for(scenario, args.sets, args.params_file)
-        for name in ('plant.modes',) + tuple(n for n in plant if n.startswith('beam.')):
-            controller[name] = plant[name]
-        loaded.append((path, scenario, plant, controller))
-    return loaded
+    """Resolve every scenario's parameters (the one route) before anything starts."""
+    return [(path, resolve_run(load_scenario(path), args.sets, args.params_file,
+                               args.duration)) for path in args.scenarios]
 
 
 def analyze_run(run, folder, csv=False, tables=None):
@@ -151,11 +143,12 @@ def batch_command(args):
         return _fail(str(error))
     code = 0
     runs = {}
-    for path, scenario, _, _ in loaded:
+    for path, parameters in loaded:
+        scenario = parameters.scenario
         started = time.perf_counter()
         try:
-            result = run_batch(scenario, args.sets, None, args.params_file)  # idempotent
-        except (DesignError, PlantDiverged) as error:
+            result = run_resolved(parameters)
+        except PlantDiverged as error:
             return _fail(f'{scenario.source}: {error}', 1)
         wall = time.perf_counter() - started
         folder = _run_dir(args, scenario, '_batch')
@@ -230,18 +223,28 @@ def analyze_command(args):
 
 # --- run -------------------------------------------------------------------------------------
 
-def node_parameters(plant, controller, scenario_path, scenario, bag_dir, storage):
-    """The ROS parameter file of a run: one section per node."""
+def node_parameters(parameters, scenario_path, bag_dir, storage):
+    """The ROS parameter file of a run: one section per node.
+
+    Parameters
+    ----------
+    parameters : RunParameters
+        From :func:`~flexlink_impedance_controller.runparams.resolve_run`.
+    scenario_path : path
+        The effective scenario file the scenario node and the recorder read.
+    bag_dir : path
+    storage : str
+
+    Notes
+    -----
+    The sections are keyed ``/**/<node>`` so that they apply in any namespace.
+    """
     return {
-        'flexlink_plant': {'ros__parameters': dict(plant, **{
-            'sync.recorder_window': RECORDER_WINDOW,
-            # The plant publishes the last state and stops: nothing is sent again after it.
-            'plant.duration': float(scenario.duration_s)})},
-        'impedance_controller': {'ros__parameters': dict(controller)},
-        'scenario': {'ros__parameters': {'scenario_file': str(scenario_path),
-                                         'duration': float(scenario.duration_s)}},
-        'bag_recorder': {'ros__parameters': {'output': str(bag_dir), 'storage': storage,
-                                             'scenario_file': str(scenario_path)}},
+        f'/**/{PLANT_NODE}': {'ros__parameters': parameters.plant_node_values()},
+        f'/**/{CONTROLLER_NODE}': {'ros__parameters': dict(parameters.controller)},
+        '/**/scenario': {'ros__parameters': {'scenario_file': str(scenario_path)}},
+        '/**/bag_recorder': {'ros__parameters': {'output': str(bag_dir), 'storage': storage,
+                                                 'scenario_file': str(scenario_path)}},
     }
 
 
@@ -264,23 +267,51 @@ def run_command(args):
     except (ScenarioError, ParameterError, DesignError, ValueError) as error:
         return _fail(str(error))
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    try:
+        domain = _reserve_domain(args.domain_id)
+    except DomainError as error:
+        return _fail(str(error))
     # SIGINT and SIGTERM only set a flag; the run loops stop at a safe point (never inside a
     # bag write), stop the nodes and close the bag.
     _STOP['requested'] = False
     previous = {sig: signal.signal(sig, _request_stop) for sig in (signal.SIGINT,
                                                                    signal.SIGTERM)}
     try:
-        return _run_all(args, loaded)
+        with domain:
+            return _run_all(args, loaded, domain.domain_id)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
 
 
-def _run_all(args, loaded):
+def _reserve_domain(requested):
+    """The run's ROS domain: requested, else ROS_DOMAIN_ID (or 0) if free, else a free one.
+
+    Every concurrent ``flexlink run`` on this machine gets a domain of its own
+    (:mod:`flexlink_msgs_py.domains`), so runs never exchange a message.
+    """
+    if requested is not None:
+        return reserve_domain(requested)
+    text = os.environ.get('ROS_DOMAIN_ID', '').strip() or '0'
+    try:
+        wanted = int(text)
+    except ValueError:
+        raise DomainError(f'ROS_DOMAIN_ID={text!r} refused: must be an integer') from None
+    try:
+        return reserve_domain(wanted)
+    except DomainError:
+        reservation = reserve_domain()
+        print(f'flexlink: ROS domain {wanted} is used by another flexlink run; this run uses '
+              f'ROS domain {reservation.domain_id}', file=sys.stderr, flush=True)
+        return reservation
+
+
+def _run_all(args, loaded, domain_id):
     """The body of :func:`run_command`, with the stop handlers installed."""
     code = 0
     runs = {}
-    for path, scenario, plant, controller in loaded:
+    for path, parameters in loaded:
+        scenario = parameters.scenario
         folder = _run_dir(args, scenario)
         bag_dir = folder / 'bag'
         scenario_file = Path(path).resolve()
@@ -288,16 +319,15 @@ def _run_all(args, loaded):
             # Overrides changed the scenario: the nodes and the bag get the effective one.
             scenario_file = folder / 'scenario.yaml'
             scenario_file.write_text(scenario.raw_text)
-        params = node_parameters(plant, controller, scenario_file, scenario, bag_dir,
-                                 args.storage)
+        params = node_parameters(parameters, scenario_file, bag_dir, args.storage)
         params_file = folder / 'params.yaml'
         params_file.write_text(_ros_yaml(params))
         timeout = args.timeout if args.timeout else 60.0 + 20.0 * scenario.duration_s
         print(f'{scenario.name}: {scenario.duration_s:g} s simulated, '
-              f'{"four processes" if args.processes else "one process"}, '
-              f'bag {bag_dir}', flush=True)
+              f'{"four processes" if args.processes else "one process"}, ROS domain '
+              f'{domain_id}, bag {bag_dir}', flush=True)
         runner = _run_processes if args.processes else _run_single
-        result, message, wall = runner(params_file, scenario, timeout)
+        result, message, wall = runner(params_file, scenario, timeout, domain_id)
         if sys.stderr.isatty():
             print(file=sys.stderr)
         print(f'{scenario.name}: {message} ({wall:.1f} s wall)', flush=True)
@@ -383,7 +413,7 @@ class _Progress:
             print(line, file=sys.stderr, flush=True)
 
 
-def _run_processes(params_file, scenario, timeout):
+def _run_processes(params_file, scenario, timeout, domain_id):
     """Four processes, each what ``ros2 run`` would start."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -392,8 +422,10 @@ def _run_processes(params_file, scenario, timeout):
                    'recorder': 'bag_recorder', 'scenario': 'scenario_node'}
     processes = {}
     logs = {}
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     context = rclpy.Context()
-    rclpy.init(context=context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    rclpy.init(context=context, domain_id=domain_id,
+               signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     progress = _Progress(context, scenario.duration_s)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(progress.node)
@@ -404,7 +436,7 @@ def _run_processes(params_file, scenario, timeout):
             logs[role] = open(folder / f'{role}.log', 'wb')
             processes[role] = subprocess.Popen(
                 [_executable(executables[role]), '--ros-args', '--params-file',
-                 str(params_file)], stdout=logs[role], stderr=subprocess.STDOUT)
+                 str(params_file)], stdout=logs[role], stderr=subprocess.STDOUT, env=env)
         scenario_process = processes['scenario']
         while scenario_process.poll() is None:
             executor.spin_once(timeout_sec=0.05)
@@ -482,7 +514,7 @@ def _executable(name):
     return found
 
 
-def _run_single(params_file, scenario, timeout):
+def _run_single(params_file, scenario, timeout, domain_id):
     """All four nodes in one executor in this process (as ros2/examples composed.py)."""
     import rclpy
     from flexlink_msgs_py.executors import make_executor
@@ -494,6 +526,7 @@ def _run_single(params_file, scenario, timeout):
     # No rclpy signal handlers: SIGINT raises KeyboardInterrupt here, and the bag is closed
     # in the finally clause below.
     rclpy.init(args=['--ros-args', '--params-file', str(params_file)], context=context,
+               domain_id=domain_id,
                signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     executor = make_executor(context)
     progress = _Progress(context, scenario.duration_s)

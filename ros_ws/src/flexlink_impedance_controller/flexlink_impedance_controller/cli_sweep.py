@@ -16,10 +16,11 @@ import sys
 import time
 
 from flexlink_msgs_py.params import ParameterError, resolve_parameters
-from flexlink_plant.params import beam_from_values
+from flexlink_plant.model import BeamParameters
 
-from .cli_design import DESIGN_SPECS, NODE_NAME
-from .design import DesignError, settings_from_values
+from .cli_design import NODE_NAME
+from .design import DesignError
+from .settings import ControllerSettings, DESIGN_SPECS
 from .sweep import (AXES, boundary_summary, DEFAULT_POINTS, DEFAULT_RANGES,
                     DEFAULT_STIFFNESSES, impedance_of, run_sweep, write_csv, write_png)
 
@@ -76,8 +77,8 @@ def run(args):
             sets.insert(0, 'impedance.mass=0.06')
         values = resolve_parameters(DESIGN_SPECS, params_file=args.params_file,
                                     node_names=(NODE_NAME,), sets=sets)
-        settings = settings_from_values(values)
-        beam = beam_from_values(values)
+        settings = ControllerSettings.from_values(values)
+        beam = BeamParameters.from_values(values)
         n_plant = values['plant.modes']
         if n_plant < settings.design_modes:
             raise ParameterError(f'plant.modes = {n_plant} refused: must be >= design.modes '

@@ -6,9 +6,11 @@ control law (the batch engine runs the same class).
 
 Lockstep
 --------
-The command for the state stamped k is computed only once the node holds the four state
-messages of step k (``joint_states``, ``modal_states``, ``tip_state``, ``contact_wrench``) and
-the ``desired_tip`` stamped k. It is published on ``command`` with stamp k, together with
+The command for the state stamped k (a control instant: a whole multiple of
+``control.period``; states between control instants are ignored, the plant holds the command
+over them) is computed only once the node holds the four state messages of step k
+(``joint_states``, ``modal_states``, ``tip_state``, ``contact_wrench``) and the
+``desired_tip`` stamped k. It is published on ``command`` with stamp k, together with
 ``controller_state``. When the plant sends a state again (it does so when no command came),
 the node sends the same command again rather than computing a second one, so the law's
 states advance exactly once per step.
@@ -116,6 +118,8 @@ class ControllerNode(Node):
                     self.get_logger().error(f'{key}: message refused: {error}')
                 return
             t_ns = decoded[0]
+            if not self.core.is_control_instant(t_ns):
+                return  # the plant holds the command between control instants
             if t_ns <= self._answered_ns:
                 if t_ns == self._answered_ns and key == 'contact_wrench' \
                         and self._last_command is not None:

@@ -25,12 +25,13 @@ import numpy as np
 from scipy.linalg import expm, hessenberg
 from scipy.optimize import linear_sum_assignment
 
-from flexlink_msgs_py.params import ParameterError, ParamSpec, validate_value
-from flexlink_plant.model import BeamParameters, MAX_MODES, ModalModel
+from flexlink_plant.model import BeamParameters, ModalModel
 
-__all__ = ['CONTROLLER_SPECS', 'ControllerSettings', 'DesignError', 'settings_from_values',
-           'SurfaceDesign', 'ClosedLoopResult', 'DesignAnalysis', 'design_model_matrices',
-           'requested_sliding_poles', 'place_single_input', 'surface_input_gain',
+from .settings import ControllerSettings
+
+__all__ = ['DesignError', 'SurfaceDesign', 'ClosedLoopResult', 'DesignAnalysis',
+           'design_model_matrices', 'requested_sliding_poles', 'place_single_input',
+           'surface_input_gain',
            'design_surface', 'closed_loop_matrices', 'sampled_closed_loop',
            'realised_impedance', 'analyze_design', 'analysis_to_dict', 'format_analysis',
            'check_design']
@@ -44,154 +45,9 @@ POLE_RELATIVE_TOLERANCE = 1e-6
 #: Relative size of a Hessenberg subdiagonal under which a direction counts as uncontrollable.
 CONTROLLABILITY_TOLERANCE = 1e-10
 
-CONTROLLER_SPECS = (
-    ParamSpec('impedance.mass', float, 0.06, 'Target impedance mass M [kg]', 'kg', 0.0, None,
-              low_open=True),
-    ParamSpec('impedance.damping', float, 2.1, 'Target impedance damping C [N s/m]', 'N s/m',
-              0.0, None),
-    ParamSpec('impedance.stiffness', float, 16.0, 'Target impedance stiffness K [N/m]', 'N/m',
-              0.0, None),
-    ParamSpec('impedance.bandwidth', float, 15.0,
-              'Band (0, omega_0] where the impedance must hold, omega_0 [rad/s]', 'rad/s', 0.0,
-              None, low_open=True),
-    ParamSpec('vibration.alpha', float, 50.0,
-              'Vibration-pole factor alpha_v: poles -alpha_v zeta_i omega_i +/- j omega_i [-]',
-              '', 0.0, None, low_open=True),
-    ParamSpec('vibration.poles', list, [],
-              'Explicit vibration poles [rad/s]: flat list re_1, im_1, ..., re_n, im_n, one '
-              'pair per design mode, conjugates implied (im = 0 gives a double real pole); '
-              'empty: use vibration.alpha', 'rad/s'),
-    ParamSpec('reaching.k', float, 0.2, 'Reaching-law switching gain k [m/s^2]', 'm/s^2', 0.0,
-              None),
-    ParamSpec('reaching.alpha', float, 1000.0, 'Reaching-law proportional gain alpha [1/s]',
-              '1/s', 0.0, None),
-    ParamSpec('reaching.beta', float, 500.0, 'Reaching-law integral gain beta [1/s^2]',
-              '1/s^2', 0.0, None),
-    ParamSpec('reaching.boundary_layer', float, 0.01,
-              'Boundary layer phi of sat(s/phi) [m/s]; k/phi adds to alpha in the layer',
-              'm/s', 0.0, None, low_open=True),
-    ParamSpec('design.modes', int, 2,
-              f'Flexible modes in the design model, 0 (rigid) to {MAX_MODES}', '', 0, MAX_MODES),
-    ParamSpec('control.period', float, 0.001, 'Control period T_c [s]', 's', 0.0, 1.0,
-              low_open=True),
-    ParamSpec('validation.contact_stiffness', list, [100.0, 1000.0],
-              'Wall stiffnesses k_e the sampled contact loop is checked against [N/m]', 'N/m',
-              0.0, None),
-    ParamSpec('validation.strict', bool, True,
-              'Refuse a design whose contact loop is unstable (else only warn)'),
-)
-
-_SPEC_BY_NAME = {spec.name: spec for spec in CONTROLLER_SPECS}
-
 
 class DesignError(ValueError):
     """A controller setting or a sliding-surface design is refused; the message says why."""
-
-
-@dataclass(frozen=True)
-class ControllerSettings:
-    """Validated controller settings (see ``CONTROLLER_SPECS`` for units and rules).
-
-    Attributes
-    ----------
-    mass, damping, stiffness : float
-        Target impedance M [kg], C [N s/m], K [N/m].
-    bandwidth : float
-        omega_0 [rad/s].
-    vibration_alpha : float
-        alpha_v [-].
-    vibration_poles : tuple of float
-        Flat (re, im) pairs [rad/s], empty to use ``vibration_alpha``.
-    reaching_k, reaching_alpha, reaching_beta : float
-        k [m/s^2], alpha [1/s], beta [1/s^2].
-    boundary_layer : float
-        phi [m/s].
-    design_modes : int
-        n_design.
-    control_period : float
-        T_c [s].
-    contact_stiffness : tuple of float
-        Wall stiffnesses checked [N/m].
-    strict : bool
-        Contact instability refuses the design when True.
-    """
-
-    mass: float = 0.06
-    damping: float = 2.1
-    stiffness: float = 16.0
-    bandwidth: float = 15.0
-    vibration_alpha: float = 50.0
-    vibration_poles: tuple = ()
-    reaching_k: float = 0.2
-    reaching_alpha: float = 1000.0
-    reaching_beta: float = 500.0
-    boundary_layer: float = 0.01
-    design_modes: int = 2
-    control_period: float = 0.001
-    contact_stiffness: tuple = (100.0, 1000.0)
-    strict: bool = True
-
-    def replace(self, **changes):
-        """Return a copy with some fields changed (validated again)."""
-        values = self.as_values()
-        for key, value in changes.items():
-            values[_FIELD_TO_NAME[key]] = value
-        return settings_from_values(values)
-
-    def as_values(self):
-        """Return the settings as a dict keyed by ROS parameter name."""
-        values = {name: getattr(self, key) for key, name in _FIELD_TO_NAME.items()}
-        values['vibration.poles'] = list(self.vibration_poles)
-        values['validation.contact_stiffness'] = list(self.contact_stiffness)
-        return values
-
-
-_FIELD_TO_NAME = {
-    'mass': 'impedance.mass', 'damping': 'impedance.damping',
-    'stiffness': 'impedance.stiffness', 'bandwidth': 'impedance.bandwidth',
-    'vibration_alpha': 'vibration.alpha', 'vibration_poles': 'vibration.poles',
-    'reaching_k': 'reaching.k', 'reaching_alpha': 'reaching.alpha',
-    'reaching_beta': 'reaching.beta', 'boundary_layer': 'reaching.boundary_layer',
-    'design_modes': 'design.modes', 'control_period': 'control.period',
-    'contact_stiffness': 'validation.contact_stiffness', 'strict': 'validation.strict',
-}
-
-
-def settings_from_values(values):
-    """Build :class:`ControllerSettings` from a dict keyed by parameter name.
-
-    Missing controller parameters take their defaults; keys that are not controller
-    parameters (``beam.*`` for example) are ignored.
-
-    Raises
-    ------
-    DesignError
-        Naming the parameter, the value and the rule it breaks.
-    """
-    if not isinstance(values, dict):
-        raise TypeError(f'values must be a dict of parameter name -> value, found '
-                        f'{type(values).__name__}')
-    checked = {}
-    for spec in CONTROLLER_SPECS:
-        value = values.get(spec.name, spec.default)
-        if spec.kind is float and isinstance(value, (np.floating, np.integer)):
-            value = float(value)
-        if spec.kind is int and isinstance(value, np.integer):
-            value = int(value)
-        try:
-            checked[spec.name] = validate_value(spec, value)
-        except ParameterError as error:
-            raise DesignError(str(error)) from None
-    n_design = checked['design.modes']
-    poles = checked['vibration.poles']
-    if poles and len(poles) != 2 * n_design:
-        raise DesignError(f'vibration.poles = {poles!r} refused: expected {2 * n_design} '
-                          f'numbers (one re, im pair per design mode, design.modes = '
-                          f'{n_design}), found {len(poles)}')
-    kwargs = {key: checked[name] for key, name in _FIELD_TO_NAME.items()}
-    kwargs['vibration_poles'] = tuple(poles)
-    kwargs['contact_stiffness'] = tuple(checked['validation.contact_stiffness'])
-    return ControllerSettings(**kwargs)
 
 
 @dataclass(frozen=True)
@@ -245,7 +101,7 @@ class SurfaceDesign:
             [rad/(s m)] with sigma the integral of s.
         """
         st = self.settings
-        alpha_eff = st.reaching_alpha + st.reaching_k / st.boundary_layer
+        alpha_eff = st.reaching_alpha + st.reaching_k / st.reaching_boundary_layer
         return {
             'G': -(self.C @ self.A + alpha_eff * self.C) / self.CB,
             'g_f': -float(self.C @ self.B_f) / self.CB,
@@ -380,13 +236,13 @@ def requested_sliding_poles(model, settings):
     ``-alpha_v zeta_i omega_i +/- j omega_i`` or the explicit ``vibration.poles`` pair.
     """
     st = settings
-    disc = st.damping ** 2 - 4.0 * st.mass * st.stiffness
-    centre = -st.damping / (2.0 * st.mass)
+    disc = st.impedance_damping ** 2 - 4.0 * st.impedance_mass * st.impedance_stiffness
+    centre = -st.impedance_damping / (2.0 * st.impedance_mass)
     if disc >= 0.0:
-        root = math.sqrt(disc) / (2.0 * st.mass)
+        root = math.sqrt(disc) / (2.0 * st.impedance_mass)
         poles = [centre - root, centre + root]
     else:
-        root = math.sqrt(-disc) / (2.0 * st.mass)
+        root = math.sqrt(-disc) / (2.0 * st.impedance_mass)
         poles = [complex(centre, root), complex(centre, -root)]
     n = model.n_modes
     if st.vibration_poles:
@@ -590,7 +446,7 @@ def design_surface(beam, settings):
         raise TypeError(f'settings must be a ControllerSettings, found '
                         f'{type(settings).__name__}')
     model = ModalModel(beam, settings.design_modes)
-    A, B, B_f, B_d = design_model_matrices(model, settings.stiffness)
+    A, B, B_f, B_d = design_model_matrices(model, settings.impedance_stiffness)
     size = B.size
     Q, R = np.linalg.qr(B.reshape(-1, 1), mode='complete')
     if R[0, 0] < 0.0:
@@ -688,7 +544,7 @@ def closed_loop_matrices(design, plant_model, contact_stiffness=0.0):
     A[:np_, np_ + 1] = Bp * g['g_sigma']
     B_ext[:np_] = Bfp + Bp * gu_f
     # eta' = K e + f
-    A[np_, :np_] = (st.stiffness + k_e) * Cx
+    A[np_, :np_] = (st.impedance_stiffness + k_e) * Cx
     B_ext[np_] = 1.0
     # sigma' = s = C z
     A[np_ + 1, :np_] = design.C @ Pz
@@ -761,7 +617,7 @@ def assemble_sampled_loop(design, Ad, Bd, Cx, Pz, ez, contact_stiffness, period)
     Phi[:n_p, :n_p] = Ad + np.outer(Bd, g['G'] @ Pz + g['g_f'] * k_e * Cx)
     Phi[:n_p, n_p] = Bd * float(g['G'] @ ez)
     Phi[:n_p, n_p + 1] = Bd * g['g_sigma']
-    Phi[n_p, :n_p] = T * (design.settings.stiffness + k_e) * Cx
+    Phi[n_p, :n_p] = T * (design.settings.impedance_stiffness + k_e) * Cx
     Phi[n_p, n_p] = 1.0
     Phi[n_p + 1, :n_p] = T * (design.C @ Pz)
     Phi[n_p + 1, n_p] = T * float(design.C @ ez)
@@ -789,7 +645,8 @@ def realised_impedance(design, plant_model, omegas):
     realised = np.array([Ce @ np.linalg.solve(1j * w * eye - A, B) for w in omegas])
     st = design.settings
     s = 1j * omegas
-    target = -1.0 / (st.mass * s ** 2 + st.damping * s + st.stiffness)
+    target = -1.0 / (st.impedance_mass * s ** 2 + st.impedance_damping * s
+                     + st.impedance_stiffness)
     return realised, target
 
 
@@ -825,7 +682,7 @@ def analyze_design(design, plant_model, contact_stiffnesses=(100.0, 1000.0), n_f
             raise ValueError(f'contact stiffness must be finite and >= 0, found {k!r}')
     results = [_closed_loop_result(design, plant_model, 0.0)]
     results += [_closed_loop_result(design, plant_model, k) for k in stiffnesses]
-    omega0 = design.settings.bandwidth
+    omega0 = design.settings.impedance_bandwidth
     omegas = np.geomspace(1e-3 * omega0, omega0, int(n_frequencies))
     realised, target = realised_impedance(design, plant_model, omegas)
     error = np.abs(realised - target) / np.abs(target)
@@ -904,9 +761,9 @@ def check_design(beam, settings, plant_model):
     -------
     design : SurfaceDesign
     analysis : DesignAnalysis
-        Checked against ``settings.contact_stiffness``.
+        Checked against ``settings.validation_contact_stiffness``.
     warnings : list of str
-        Contact instabilities when ``settings.strict`` is False.
+        Contact instabilities when ``settings.validation_strict`` is False.
 
     Raises
     ------
@@ -915,7 +772,7 @@ def check_design(beam, settings, plant_model):
         an unstable sampled contact loop; the message names the eigenvalue and condition.
     """
     design = design_surface(beam, settings)
-    analysis = analyze_design(design, plant_model, settings.contact_stiffness)
+    analysis = analyze_design(design, plant_model, settings.validation_contact_stiffness)
     free = analysis.free
     T = settings.control_period
     if not free.stable:
@@ -931,7 +788,7 @@ def check_design(beam, settings, plant_model):
                    f'N/m at control.period = {T:g} s: spectral radius '
                    f'{r.sampled_spectral_radius:.6f} >= 1 (eigenvalue '
                    f'{_fmt(r.dominant_sampled_eigenvalue)})')
-        if settings.strict:
+        if settings.validation_strict:
             raise DesignError(message + '; set validation.strict = false to accept')
         warnings.append(message)
     return design, analysis, warnings

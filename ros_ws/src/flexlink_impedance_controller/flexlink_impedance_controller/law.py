@@ -89,10 +89,11 @@ class SlidingModeLaw:
         self._k = st.reaching_k
         self._alpha = st.reaching_alpha
         self._beta = st.reaching_beta
-        self._phi = st.boundary_layer
+        self._phi = st.reaching_boundary_layer
         self._period = st.control_period
         self._n = design.n_design
-        self._M, self._D, self._K = st.mass, st.damping, st.stiffness
+        self._M, self._D, self._K = (st.impedance_mass, st.impedance_damping,
+                                     st.impedance_stiffness)
         # One product gives s = C z, C A z and the design model's e'' row A[2] z.
         self._rows = np.vstack([self._C, self._CA, np.asarray(design.A[2], dtype=float)])
         self._B2 = float(design.B[2])

@@ -8,23 +8,60 @@ transfer. Both the ROS node and ``flexlink batch`` drive this class in the same 
 numbers agree.
 """
 
-from flexlink_msgs_py.params import ParameterError, validate_value
-from flexlink_plant.model import ModalModel
-from flexlink_plant.params import BEAM_SPECS, beam_from_values, PLANT_SPECS
+from flexlink_msgs_py.lockstep import SamplingGrid
+from flexlink_msgs_py.params import ParameterError, ParamTable
+from flexlink_plant.model import BeamParameters, ModalModel
 
-from .design import check_design, CONTROLLER_SPECS, DesignError, settings_from_values
+from .design import check_design, DesignError
 from .law import SlidingModeLaw
+from .settings import CONTROLLER_NODE_SPECS, ControllerSettings
 
-__all__ = ['ControllerCore', 'CONTROLLER_NODE_SPECS', 'DESIGN_PARAMETERS']
+__all__ = ['ControllerCore', 'design_for_values']
 
-_PLANT_MODES = next(spec for spec in PLANT_SPECS if spec.name == 'plant.modes')
+_NODE_TABLE = ParamTable(CONTROLLER_NODE_SPECS)
 
-#: Every parameter of the controller node: its own, the beam it is designed for, and the number
-#: of plant modes its closed-loop check uses (the plant's ``plant.modes``).
-CONTROLLER_NODE_SPECS = CONTROLLER_SPECS + BEAM_SPECS + (_PLANT_MODES,)
 
-#: Names whose change needs a new design.
-DESIGN_PARAMETERS = frozenset(spec.name for spec in CONTROLLER_NODE_SPECS)
+def design_for_values(values, plant_model=None):
+    """Validate a controller's parameter values and design for them.
+
+    The one place where the cross-parameter rules of the controller are checked: every
+    value against its spec, the vibration poles against ``design.modes``, ``control.period``
+    a whole multiple of ``plant.step``, ``plant.modes >= design.modes``, then the design and
+    its sampled closed loop (:func:`~flexlink_impedance_controller.design.check_design`).
+
+    Parameters
+    ----------
+    values : dict
+        Parameter name -> value (``CONTROLLER_NODE_SPECS``; missing ones default, others are
+        ignored).
+    plant_model : ModalModel, optional
+        The plant the sampled loop is checked with (default: ``plant.modes`` modes of the
+        ``beam.*`` link).
+
+    Returns
+    -------
+    (SurfaceDesign, DesignAnalysis, list of str)
+        The design, its analysis and the warnings (contact instabilities accepted because
+        ``validation.strict`` is false).
+
+    Raises
+    ------
+    DesignError
+        Naming the parameter, eigenvalue or condition that failed.
+    """
+    try:
+        full = _NODE_TABLE.validate(values)
+        settings = ControllerSettings.from_values(full)
+        beam = BeamParameters.from_values(full)
+        SamplingGrid.from_seconds(full['plant.step'], full['control.period'])
+    except ParameterError as error:
+        raise DesignError(str(error)) from None
+    if full['plant.modes'] < settings.design_modes:
+        raise DesignError(f'plant.modes = {full["plant.modes"]} refused: must be >= '
+                          f'design.modes = {settings.design_modes}')
+    if plant_model is None:
+        plant_model = ModalModel(beam, full['plant.modes'])
+    return check_design(beam, settings, plant_model)
 
 
 class ControllerCore:
@@ -42,17 +79,20 @@ class ControllerCore:
     """
 
     def __init__(self, values):
-        full = {spec.name: spec.default for spec in CONTROLLER_NODE_SPECS}
-        full.update(values)
-        self.values = full
+        try:
+            self.values = _NODE_TABLE.validate(values)
+        except ParameterError as error:
+            raise DesignError(str(error)) from None
         self._plant_models = {}
-        self.design, self.analysis, self.warnings = self.validate(full)
+        self.design, self.analysis, self.warnings = self.validate(self.values)
         self.law = SlidingModeLaw(self.design)
+        self.grid = SamplingGrid.from_seconds(self.values['plant.step'],
+                                              self.values['control.period'])
         self.version = 1
         self._staged = None
 
     def _plant_model(self, values):
-        key = (beam_from_values(values), values['plant.modes'])
+        key = (BeamParameters.from_values(values), values['plant.modes'])
         if key not in self._plant_models:
             self._plant_models[key] = ModalModel(*key)
         return self._plant_models[key]
@@ -60,20 +100,22 @@ class ControllerCore:
     def validate(self, values):
         """Design for ``values`` and check it; return ``(design, analysis, warnings)``.
 
+        See :func:`design_for_values`.
+
         Raises
         ------
         DesignError
             With the parameter, eigenvalue or condition that failed.
         """
-        specs = {spec.name: spec for spec in CONTROLLER_NODE_SPECS}
-        for name, value in values.items():
-            if name in specs:
-                try:
-                    validate_value(specs[name], value)
-                except ParameterError as error:
-                    raise DesignError(str(error)) from None
-        settings = settings_from_values(values)
-        return check_design(beam_from_values(values), settings, self._plant_model(values))
+        try:
+            model = self._plant_model(_NODE_TABLE.validate(values))
+        except ParameterError as error:
+            raise DesignError(str(error)) from None
+        return design_for_values(values, model)
+
+    def is_control_instant(self, t_ns):
+        """True when the state stamped ``t_ns`` [ns] gets a command (a control instant)."""
+        return self.grid.is_control_instant(t_ns)
 
     def stage(self, values, checked=None):
         """Stage new values; they take effect at the start of the next :meth:`compute`.

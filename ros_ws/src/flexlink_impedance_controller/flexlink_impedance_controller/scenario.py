@@ -50,11 +50,16 @@ A scenario file is a YAML mapping (see also ``docs/scenarios.md``)::
 Unknown keys, wrong types, missing or empty values and impossible numbers are refused with a
 :class:`ScenarioError` naming the file, the dotted key and the rule.
 
-Controller parameter names and rules come from
-``flexlink_impedance_controller.design.CONTROLLER_SPECS`` when that module can be imported;
-otherwise from :data:`FALLBACK_CONTROLLER_SPECS` (the same names; floats > 0, or >= 0 for
-the damping, stiffness and reaching gains; ``design.modes`` int, ``validation.strict`` bool,
-``vibration.poles`` and ``validation.contact_stiffness`` lists of floats).
+Parameter names and rules come from the parameter tables
+(:data:`flexlink_plant.params.PLANT_SPECS`,
+:data:`flexlink_impedance_controller.settings.CONTROLLER_TABLE`): a value in a scenario is
+judged by the same rule as on the command line and on a running node.
+
+``pinned`` (optional) is what ``flexlink run`` and ``flexlink batch`` write for ``--set``
+overrides in the effective scenario of a run: a mapping of plant or controller parameters that
+hold for the whole run. A pinned value replaces the file's value in ``plant`` and
+``free.gains``, and a contact switch that names a pinned parameter leaves it as pinned (the
+``contact_gains`` event says so).
 """
 
 from dataclasses import dataclass, field
@@ -63,60 +68,19 @@ from pathlib import Path
 
 import yaml
 
-from flexlink_msgs_py.params import ParameterError, ParamSpec, validate_value
+from flexlink_msgs_py.params import ParameterError, validate_value
 from flexlink_plant.params import PLANT_SPECS
+
+from .settings import CONTROLLER_SPECS, SWITCHABLE_PREFIXES
 
 __all__ = ['ScenarioError', 'DesiredTrajectory', 'ContactDetection', 'Scenario',
            'SwitchAction', 'ScenarioSchedule', 'load_scenario', 'scenario_from_dict',
-           'controller_specs', 'FALLBACK_CONTROLLER_SPECS', 'SWITCHABLE_PREFIXES',
-           'DEFAULT_DURATION_S']
+           'SWITCHABLE_PREFIXES', 'DEFAULT_DURATION_S', 'MAX_DURATION_S']
 
 #: Default run length [s].
 DEFAULT_DURATION_S = 5.0
-#: Controller parameter families that ``contact.gains`` may switch.
-SWITCHABLE_PREFIXES = ('impedance.', 'vibration.', 'reaching.')
-
-
-def _positive(name, description, unit='', low_open=True):
-    return ParamSpec(name, float, 1.0, description, unit, 0.0, None, low_open=low_open)
-
-
-#: Rules used when ``design.CONTROLLER_SPECS`` is not importable (defaults are placeholders
-#: and are never applied by this module).
-FALLBACK_CONTROLLER_SPECS = (
-    _positive('impedance.mass', 'Target impedance mass M [kg]', 'kg'),
-    _positive('impedance.damping', 'Target impedance damping C [N s/m]', 'N s/m', low_open=False),
-    _positive('impedance.stiffness', 'Target impedance stiffness K [N/m]', 'N/m', low_open=False),
-    _positive('impedance.bandwidth', 'Band omega_0 where the impedance holds [rad/s]',
-              'rad/s'),
-    _positive('vibration.alpha', 'Vibration-pole placement factor alpha_v'),
-    ParamSpec('vibration.poles', list, [], 'Vibration poles (design-specific)'),
-    _positive('reaching.k', 'Reaching-law switching gain k', low_open=False),
-    _positive('reaching.alpha', 'Reaching-law proportional gain alpha [1/s]', '1/s',
-              low_open=False),
-    _positive('reaching.beta', 'Reaching-law integral gain beta [1/s^2]', '1/s^2', low_open=False),
-    _positive('reaching.boundary_layer', 'Boundary layer phi of sat(s/phi)'),
-    ParamSpec('design.modes', int, 2, 'Modes in the design model', '', 0, 10),
-    ParamSpec('control.period', float, 0.001, 'Controller period T_c [s]', 's', 0.0, 1.0,
-              low_open=True),
-    ParamSpec('validation.contact_stiffness', list, [], 'Wall stiffnesses of the contact check '
-              '[N/m]', 'N/m', 0.0, None),
-    ParamSpec('validation.strict', bool, True, 'Refuse designs failing the contact check'),
-)
-
-
-def controller_specs():
-    """Controller parameter specs: ``design.CONTROLLER_SPECS`` if importable, else fallback.
-
-    Returns
-    -------
-    tuple of ParamSpec
-    """
-    try:
-        from flexlink_impedance_controller.design import CONTROLLER_SPECS
-    except ImportError:
-        return FALLBACK_CONTROLLER_SPECS
-    return tuple(CONTROLLER_SPECS)
+#: Longest run a scenario may ask for [s] (the plant's ``plant.duration`` range).
+MAX_DURATION_S = next(spec.high for spec in PLANT_SPECS if spec.name == 'plant.duration')
 
 
 class ScenarioError(ValueError):
@@ -190,6 +154,11 @@ class Scenario:
         Constant desired position after contact (resolved against the wall position).
     contact_offset_from_wall_m : float or None
         The ``offset_from_wall`` as written, None when ``position`` was given.
+    pinned : dict
+        Parameters pinned for the whole run (``--set``), already applied to
+        ``plant_params`` and ``free_gains``.
+    contact_pinned : dict
+        Contact gains of the file left out because they are pinned: name -> the file's value.
     source : str
         File name (or a label for mappings).
     raw_text : str
@@ -208,6 +177,8 @@ class Scenario:
     contact_gains: dict = field(default_factory=dict)
     contact_desired: DesiredTrajectory = None
     contact_offset_from_wall_m: float = None
+    pinned: dict = field(default_factory=dict)
+    contact_pinned: dict = field(default_factory=dict)
     source: str = '<mapping>'
     raw_text: str = ''
     document: dict = field(default_factory=dict)
@@ -253,6 +224,7 @@ class Scenario:
                                           else self.contact_detection.force_threshold_n),
             'contact.debounce_steps': (None if self.contact_detection is None
                                        else self.contact_detection.debounce_steps),
+            'pinned': dict(self.pinned),
             'raw_yaml': self.raw_text,
         }
 
@@ -360,7 +332,11 @@ class _Checker:
                 flat[dotted] = item
 
 
-_TOP_KEYS = ('name', 'description', 'duration', 'plant', 'free', 'contact')
+_TOP_KEYS = ('name', 'description', 'duration', 'plant', 'free', 'contact', 'pinned')
+_PLANT_NAMES = frozenset(spec.name for spec in PLANT_SPECS)
+_CONTROLLER_NAMES = frozenset(spec.name for spec in CONTROLLER_SPECS)
+#: Set by the run from ``duration``; refused in a scenario.
+_RUN_OWNED = ('plant.duration',)
 
 
 def _free_desired(check, value, key):
@@ -429,19 +405,33 @@ def scenario_from_dict(document, source='<mapping>', raw_text=''):
     duration = DEFAULT_DURATION_S
     if 'duration' in document:
         duration = check.number(document['duration'], 'duration', positive=True)
+        if duration > MAX_DURATION_S:
+            check.fail('duration', f'must be <= {MAX_DURATION_S:g} s, found {duration!r}')
+    pinned = {}
+    if 'pinned' in document:
+        pinned = check.parameters(document['pinned'], 'pinned',
+                                  PLANT_SPECS + CONTROLLER_SPECS)
     plant = {}
     if 'plant' in document:
         plant = check.parameters(document['plant'], 'plant', PLANT_SPECS)
-    specs = controller_specs()
+    for section, values in (('plant', plant), ('pinned', pinned)):
+        for owned in _RUN_OWNED:
+            if owned in values:
+                check.fail(f'{section}.{owned}', "is set from the scenario's duration by "
+                           'the run; use duration (or --duration)')
+    plant.update({key: value for key, value in pinned.items() if key in _PLANT_NAMES})
 
     free = check.mapping(document['free'], 'free', ('gains', 'desired'), ('desired',))
     free_gains = {}
     if 'gains' in free:
-        free_gains = check.parameters(free['gains'], 'free.gains', specs)
+        free_gains = check.parameters(free['gains'], 'free.gains', CONTROLLER_SPECS)
+    free_gains.update({key: value for key, value in pinned.items()
+                       if key in _CONTROLLER_NAMES})
     free_desired = _free_desired(check, free['desired'], 'free.desired')
 
     wall_position = plant.get('wall.position',
                               next(s.default for s in PLANT_SPECS if s.name == 'wall.position'))
+    contact_pinned = {}
     detection, contact_gains, contact_desired, offset = None, {}, None, None
     if 'contact' in document:
         contact = check.mapping(document['contact'], 'contact', ('detect', 'gains', 'desired'),
@@ -454,15 +444,18 @@ def scenario_from_dict(document, source='<mapping>', raw_text=''):
                          positive=True),
             check.integer(detect['debounce_steps'], 'contact.detect.debounce_steps', 1))
         if 'gains' in contact:
-            contact_gains = check.parameters(contact['gains'], 'contact.gains', specs,
-                                             SWITCHABLE_PREFIXES)
+            contact_gains = check.parameters(contact['gains'], 'contact.gains',
+                                             CONTROLLER_SPECS, SWITCHABLE_PREFIXES)
+            contact_pinned = {key: contact_gains.pop(key) for key in list(contact_gains)
+                              if key in pinned}
         contact_desired, offset = _contact_desired(check, contact['desired'],
                                                    'contact.desired', wall_position)
     return Scenario(name=name, description=description, duration_s=duration,
                     plant_params=plant, free_gains=free_gains, free_desired=free_desired,
                     contact_detection=detection, contact_gains=contact_gains,
                     contact_desired=contact_desired, contact_offset_from_wall_m=offset,
-                    source=str(source), raw_text=raw_text, document=document)
+                    pinned=pinned, contact_pinned=contact_pinned, source=str(source),
+                    raw_text=raw_text, document=document)
 
 
 def load_scenario(path):
@@ -528,8 +521,15 @@ class SwitchAction:
 
     @property
     def time_s(self):
-        """Simulated time of the step [s]."""
-        return self.time_ns * 1e-9
+        """Simulated time of the step [s] (correctly rounded, as parsed from an event)."""
+        return self.time_ns / 1e9
+
+    def describe(self):
+        """The reason an accepted action reports on ``scenario_events`` (both engines)."""
+        if self.what == 'contact_desired':
+            return f'x_d = {self.desired_position_m:g} m; {self.reason}'
+        summary = ', '.join(f'{k} = {v!r}' for k, v in self.parameters.items())
+        return f'{summary}; {self.reason}' if summary else self.reason
 
 
 class ScenarioSchedule:
@@ -626,7 +626,12 @@ class ScenarioSchedule:
         reason = (f'contact force above {detection.force_threshold_n:g} N for '
                   f'{detection.debounce_steps} consecutive steps (f = {force:.6g} N)')
         actions = []
-        if self.scenario.contact_gains:
+        pinned = self.scenario.contact_pinned
+        if pinned:
+            reason += '; pinned by --set, left as set: ' + ', '.join(
+                f'{name} = {self.scenario.pinned[name]!r} (scenario: {value!r})'
+                for name, value in pinned.items())
+        if self.scenario.contact_gains or pinned:
             actions.append(SwitchAction('contact_gains', step_index, time_ns,
                                         parameters=dict(self.scenario.contact_gains),
                                         reason=reason))

@@ -22,16 +22,22 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from collections import deque
+
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.executors import make_executor
+from flexlink_msgs_py.lockstep import SamplingGrid
 from flexlink_msgs_py.qos import qos_profile
 from flexlink_plant.params import PLANT_SPECS
 
 from .scenario import load_scenario, ScenarioError, ScenarioSchedule
+from .settings import CONTROLLER_NODE_SPECS
 
 __all__ = ['ScenarioNode', 'main']
 
-_READ_ONLY = frozenset(spec.name for spec in PLANT_SPECS if spec.read_only)
+#: Parameters a running node refuses to change: the scenario checks them instead.
+_READ_ONLY = frozenset(spec.name for spec in PLANT_SPECS + CONTROLLER_NODE_SPECS
+                       if spec.read_only)
 
 
 class _Named:
@@ -79,7 +85,8 @@ class ScenarioNode(Node):
         self._ready = False
         self._answered_ns = -1
         self._last_desired = None
-        self._held = None  # state received while a switch is in flight
+        self._held = deque()  # states received while a switch is in flight
+        self.grid = None
         self._busy = False
         self._deferred = []
 
@@ -99,6 +106,8 @@ class ScenarioNode(Node):
         self._plant_get = self.create_client(GetParameters, f'{plant}/get_parameters')
         self._controller_set = self.create_client(SetParametersAtomically,
                                                   f'{controller}/set_parameters_atomically')
+        self._controller_get = self.create_client(GetParameters,
+                                                  f'{controller}/get_parameters')
         self._start_timer = self.create_timer(0.05, self._start)
         self._stage = 'waiting'
         self.get_logger().info(f'scenario {self.scenario.name} from {self.scenario.source}, '
@@ -147,40 +156,49 @@ class ScenarioNode(Node):
     def _start(self):
         if self._stage != 'waiting':
             return
-        if not (self._plant_set.service_is_ready() and self._plant_get.service_is_ready()
-                and self._controller_set.service_is_ready()):
+        if not all(client.service_is_ready() for client in (
+                self._plant_set, self._plant_get, self._controller_set, self._controller_get)):
             return
         self._stage = 'starting'
-        future = self._plant_get.call_async(GetParameters.Request(names=['plant.step']))
+        future = self._plant_get.call_async(GetParameters.Request(
+            names=['plant.step', 'control.period']))
         future.add_done_callback(self._on_plant_step)
 
     def _on_plant_step(self, future):
-        step = future.result().values[0].double_value
-        self.schedule = ScenarioSchedule(self.scenario, int(round(step * 1e9)))
+        step, period = (value.double_value for value in future.result().values)
+        self.grid = SamplingGrid.from_seconds(step, period)
+        self.schedule = ScenarioSchedule(self.scenario, self.grid.step_ns)
         plant_values, controller_values = self.schedule.initial_parameters()
-        # Read-only plant parameters (beam, modes, step, clock) cannot be set on a running
-        # plant: they are checked against the plant's values instead.
-        fixed = {name: value for name, value in plant_values.items() if name in _READ_ONLY}
-        live = {name: value for name, value in plant_values.items() if name not in _READ_ONLY}
-        self._initial = [('plant parameters', self._plant_set, live),
-                         ('free-phase gains', self._controller_set, controller_values)]
-        if not fixed:
-            self._next_initial()
-            return
+        # Read-only parameters (beam, modes, steps, clock) cannot be set on a running node:
+        # they are checked against the node's values instead.
+        self._initial = []
+        for what, node, getter, setter, values in (
+                ('plant parameters', 'plant', self._plant_get, self._plant_set,
+                 plant_values),
+                ('free-phase gains', 'controller', self._controller_get,
+                 self._controller_set, controller_values)):
+            fixed = {name: v for name, v in values.items() if name in _READ_ONLY}
+            live = {name: v for name, v in values.items() if name not in _READ_ONLY}
+            if fixed:
+                self._initial.append((what, node, getter, fixed))
+            self._initial.append((what, node, setter, live))
+        self._next_initial()
+
+    def _check_read_only(self, what, node, client, fixed):
         names = list(fixed)
-        check = self._plant_get.call_async(GetParameters.Request(names=names))
+        check = client.call_async(GetParameters.Request(names=names))
 
         def compare(result_future):
             found = {name: Parameter.from_parameter_msg(
                 _Named(name, value)).value for name, value in
                 zip(names, result_future.result().values)}
-            wrong = [f'{name} is read-only on the plant: it is {found[name]!r}, the scenario '
-                     f'needs {fixed[name]!r} (start the plant with it)'
+            wrong = [f'{name} is read-only on the {node}: it is {found[name]!r}, the '
+                     f'scenario needs {fixed[name]!r} (start the {node} with it)'
                      for name in names if found[name] != fixed[name]]
             if wrong:
-                self._end(1, 'plant parameters refused: ' + '; '.join(wrong), 0)
+                self._end(1, f'{what} refused: ' + '; '.join(wrong), 0)
                 return
-            self._event(0, 'initial plant parameters (read-only, checked)', True,
+            self._event(0, f'initial {what} (read-only, checked)', True,
                         ', '.join(f'{k} = {v!r}' for k, v in fixed.items()), defer=True)
             self._next_initial()
         check.add_done_callback(compare)
@@ -190,13 +208,14 @@ class ScenarioNode(Node):
             self._stage = 'running'
             self._start_timer.cancel()
             self._ready = True
-            if self._held is not None:
-                held, self._held = self._held, None
-                self._on_state(held)
+            self._release_held()
             return
-        what, client, values = self._initial.pop(0)
+        what, node, client, values = self._initial.pop(0)
         if not values:
             self._next_initial()
+            return
+        if client in (self._plant_get, self._controller_get):
+            self._check_read_only(what, node, client, values)
             return
         future = client.call_async(self._request(values))
 
@@ -219,26 +238,35 @@ class ScenarioNode(Node):
             if event['name'] == 'diverged':
                 self._end(1, f'plant stopped: {event["message"]}', t_ns)
 
+    def _release_held(self):
+        while self._held and not self._busy and self.exit_code is None:
+            self._on_state(self._held.popleft())
+
     def _on_state(self, msg):
         if self.exit_code is not None:
             return
         if not self._ready or self._busy:
-            self._held = msg
+            self._held.append(msg)
             return
         t_ns, force = contract.read_contact_wrench(msg)
         while self._deferred:
             self._publish_event(*self._deferred.pop(0))
         if t_ns <= self._answered_ns:
-            if t_ns == self._answered_ns and self._last_desired is not None:
+            if self._last_desired is not None and \
+                    contract.stamp_to_ns(self._last_desired.header.stamp) == t_ns:
                 self._pub_desired.publish(self._last_desired)  # the state was sent again
             return
         step = t_ns // self.schedule.step_ns
         actions = self.schedule.update(step, force)
         gains = [a for a in actions if a.what == 'contact_gains']
-        for action in actions:
-            if action.what == 'contact_desired':
-                self._event(t_ns, 'contact_desired', True,
-                            f'x_d = {action.desired_position_m:g} m; {action.reason}')
+        others = [a for a in actions if a.what != 'contact_gains']
+
+        def report_others():
+            # After the gains, in the schedule's order (the batch engine reports the same).
+            for action in others:
+                self._event(t_ns, action.what, True, action.describe())
+        if not gains:
+            report_others()
         if gains:
             self._busy = True
             action = gains[0]
@@ -248,20 +276,18 @@ class ScenarioNode(Node):
                 self._busy = False
                 result = result_future.result().result
                 refused = [] if result.successful else [result.reason]
-                summary = ', '.join(f'{k} = {v!r}' for k, v in action.parameters.items())
                 if refused:
                     self._event(t_ns, 'contact_gains', False, '; '.join(refused))
-                    self._end(1, 'switch of contact gains refused: ' + '; '.join(refused),
-                              t_ns)
+                    self._end(1, f'switch at t = {action.time_s:.3f} s refused: '
+                              + '; '.join(refused), t_ns)
                     return
-                self._event(t_ns, 'contact_gains', True, f'{summary}; {action.reason}')
+                self._event(t_ns, 'contact_gains', True, action.describe())
+                report_others()
                 self._answer(t_ns, step)
-                if self._held is not None:
-                    held, self._held = self._held, None
-                    # The plant re-sends a state when the switch takes longer than its
-                    # lockstep.resend_period; that state was just answered: no second answer.
-                    if contract.read_contact_wrench(held)[0] != t_ns:
-                        self._on_state(held)
+                # States that came meanwhile, in order; a re-sent state of this step (the
+                # plant re-sends when the switch takes longer than lockstep.resend_period)
+                # is answered again with the same desired_tip, as any re-sent state.
+                self._release_held()
             future.add_done_callback(done)
             return
         self._answer(t_ns, step)
@@ -280,11 +306,13 @@ class ScenarioNode(Node):
         if self.schedule.finished(step):
             self._end(0, f'duration {self.scenario.duration_s:g} s reached', t_ns)
             return
+        self._answered_ns = t_ns
+        if not self.grid.is_control_instant(t_ns):
+            return  # no command is computed for this state: the controller needs no x_d
         x_d, x_d_dot, x_d_ddot = self.schedule.desired(t_ns * 1e-9)
         desired = contract.build_desired_tip(t_ns, x_d, x_d_dot, x_d_ddot)
         self._pub_desired.publish(desired)
         self._last_desired = desired
-        self._answered_ns = t_ns
 
 
 def main(args=None):

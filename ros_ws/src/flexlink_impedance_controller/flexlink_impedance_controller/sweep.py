@@ -27,10 +27,10 @@ from scipy.linalg import expm
 
 from flexlink_plant.model import ModalModel
 
-from .design import (assemble_sampled_loop, closed_loop_matrices, ControllerSettings,
-                     design_model_matrices,
+from .design import (assemble_sampled_loop, closed_loop_matrices, design_model_matrices,
                      DesignError, place_single_input, requested_sliding_poles,
                      surface_input_gain, SurfaceDesign)
+from .settings import ControllerSettings
 
 __all__ = ['AXES', 'DEFAULT_STIFFNESSES', 'DEFAULT_POINTS', 'DEFAULT_RANGES', 'SweepResult',
            'grid_axes', 'impedance_of', 'SweepEvaluator', 'run_sweep', 'write_csv',
@@ -175,7 +175,7 @@ class SweepEvaluator:
     def _design(self, settings):
         """The sliding surface for ``settings``, as :func:`.design.design_surface` gives it."""
         model = self.design_model
-        A, B, B_f, B_d = design_model_matrices(model, settings.stiffness)
+        A, B, B_f, B_d = design_model_matrices(model, settings.impedance_stiffness)
         T = self._T
         size = B.size
         A_bar = T @ A @ T.T
@@ -195,8 +195,9 @@ class SweepEvaluator:
 
     def design_for(self, mass, damping, stiffness):
         """The surface for the target impedance (M [kg], C [N s/m], K [N/m])."""
-        return self._design(replace(self.settings, mass=float(mass), damping=float(damping),
-                                    stiffness=float(stiffness)))
+        return self._design(replace(self.settings, impedance_mass=float(mass),
+                                    impedance_damping=float(damping),
+                                    impedance_stiffness=float(stiffness)))
 
     def spectral_radii(self, mass, damping, stiffness):
         """Sampled spectral radii: free motion, then each wall stiffness.
@@ -309,7 +310,7 @@ def run_sweep(beam, settings, n_plant, stiffnesses=DEFAULT_STIFFNESSES, axes='po
     if not stiffnesses:
         raise ValueError('stiffnesses must not be empty')
     first, second = grid_axes(axes, points, len(stiffnesses), ranges)
-    mass = settings.mass
+    mass = settings.impedance_mass
     # Cells sharing one impedance (with poles, (p1, p2) and (p2, p1): the sum and the
     # product are exactly symmetric) are evaluated once.
     cells = {}

@@ -93,7 +93,10 @@ SCENARIO_EVENTS = Topic('scenario_events', 'diagnostic_msgs/msg/DiagnosticArray'
 PLANT_FAULTS = Topic('plant_faults', 'diagnostic_msgs/msg/DiagnosticArray', False)
 RECORDER_PROGRESS = Topic('recorder_progress', 'std_msgs/msg/Header', False)
 BEAM_MARKER = Topic('beam_marker', 'visualization_msgs/msg/MarkerArray', False)
-CLOCK = Topic('/clock', 'rosgraph_msgs/msg/Clock')
+#: Relative like every other topic: ``/clock`` in the root namespace (the ROS convention for
+#: the time source), ``/<ns>/clock`` for a graph pushed into a namespace, so that graphs in
+#: different namespaces of one domain never share a clock.
+CLOCK = Topic('clock', 'rosgraph_msgs/msg/Clock')
 
 #: The four state topics the plant publishes at every step (same stamp).
 STATE_TOPICS = (JOINT_STATES, MODAL_STATES, TIP_STATE, CONTACT_WRENCH)

@@ -7,18 +7,25 @@ change while a node runs. Nodes turn specs into ROS parameter declarations (see
 everywhere.
 """
 
+import dataclasses
 from dataclasses import dataclass
 import math
+import numbers
 from pathlib import Path
 
 import yaml
 
-__all__ = ['ParamSpec', 'ParameterError', 'validate_value', 'parse_set_option',
-           'load_params_file', 'resolve_parameters']
+__all__ = ['ParamSpec', 'ParamTable', 'ParameterError', 'ParameterTypeError', 'typed_settings',
+           'validate_value', 'parse_set_option', 'parse_value', 'load_params_file',
+           'resolve_parameters', 'flatten_parameters', 'markdown_table']
 
 
 class ParameterError(ValueError):
     """A parameter value, file or override breaks its rule."""
+
+
+class ParameterTypeError(ParameterError, TypeError):
+    """A parameter value has the wrong type (also a ``TypeError``)."""
 
 
 @dataclass(frozen=True)
@@ -94,34 +101,37 @@ def validate_value(spec, value):
     """
     label = spec.name
     if spec.kind is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ParameterError(f'{label} = {value!r} refused: must be a float '
-                                 f'({spec.rule()}), found {type(value).__name__}')
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise ParameterTypeError(f'{label} = {value!r} refused: must be a float '
+                                     f'({spec.rule()}), found {type(value).__name__}')
         value = float(value)
         _check_number(spec, value, label)
     elif spec.kind is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ParameterError(f'{label} = {value!r} refused: must be an integer '
-                                 f'({spec.rule()}), found {type(value).__name__}')
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+            raise ParameterTypeError(f'{label} = {value!r} refused: must be an integer '
+                                     f'({spec.rule()}), found {type(value).__name__}')
+        value = int(value)
         _check_number(spec, value, label)
     elif spec.kind is bool:
+        if type(value).__name__ == 'bool_':
+            value = bool(value)  # numpy.bool_
         if not isinstance(value, bool):
-            raise ParameterError(f'{label} = {value!r} refused: must be a bool, found '
-                                 f'{type(value).__name__}')
+            raise ParameterTypeError(f'{label} = {value!r} refused: must be a bool, found '
+                                     f'{type(value).__name__}')
     elif spec.kind is str:
         if not isinstance(value, str):
-            raise ParameterError(f'{label} = {value!r} refused: must be a string, found '
-                                 f'{type(value).__name__}')
+            raise ParameterTypeError(f'{label} = {value!r} refused: must be a string, found '
+                                     f'{type(value).__name__}')
         if spec.choices and value not in spec.choices:
             raise ParameterError(f'{label} = {value!r} refused: must be {spec.rule()}')
     elif spec.kind is list:
         if not isinstance(value, (list, tuple)):
-            raise ParameterError(f'{label} = {value!r} refused: must be a list of floats, '
-                                 f'found {type(value).__name__}')
+            raise ParameterTypeError(f'{label} = {value!r} refused: must be a list of floats, '
+                                     f'found {type(value).__name__}')
         converted = []
         for i, item in enumerate(value):
-            if isinstance(item, bool) or not isinstance(item, (int, float)):
-                raise ParameterError(f'{label}[{i}] = {item!r} refused: must be a float')
+            if isinstance(item, bool) or not isinstance(item, numbers.Real):
+                raise ParameterTypeError(f'{label}[{i}] = {item!r} refused: must be a float')
             _check_number(spec, float(item), f'{label}[{i}]')
             converted.append(float(item))
         value = converted
@@ -130,37 +140,80 @@ def validate_value(spec, value):
     return value
 
 
-def parse_set_option(text, specs):
+def parse_value(spec, raw, label):
+    """Read the text ``raw`` as a value of ``spec`` (YAML: ``1e-3``, ``true``, ``[1, 2]``).
+
+    Parameters
+    ----------
+    spec : ParamSpec
+    raw : str
+        The text after ``name=``.
+    label : str
+        Prefix of error messages (for example ``--set 'a=b'``).
+
+    Returns
+    -------
+    object
+        The validated value.
+    """
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError as error:
+        reason = ' '.join(str(error).split())
+        raise ParameterError(f'{label}: value is not valid YAML ({reason})') from None
+    if spec.kind is str and not isinstance(value, str):
+        value = raw.strip()
+    if spec.kind is float and isinstance(value, str):
+        try:
+            value = float(value)  # YAML 1.1 reads 1e7 (no dot) as a string
+        except ValueError:
+            pass
+    if spec.kind is list and isinstance(value, list):
+        value = [float(item) if isinstance(item, str) and _is_float(item) else item
+                 for item in value]
+    try:
+        return validate_value(spec, value)
+    except ParameterError as error:
+        raise ParameterError(f'{label}: {error}') from None
+
+
+def _is_float(text):
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def parse_set_option(text, specs, option='--set'):
     """Parse one ``--set name=value`` override.
 
     The value is read as YAML (``1e-3``, ``true``, ``[1, 2]``, ``lockstep``) and validated
     against the spec of ``name``.
+
+    Parameters
+    ----------
+    text : str
+        ``name=value``.
+    specs : iterable of ParamSpec or ParamTable
+        The parameters that may be set.
+    option : str
+        The option's name, for messages.
 
     Returns
     -------
     (str, object)
         The name and the validated value.
     """
-    if '=' not in text:
-        raise ParameterError(f'--set {text!r}: expected name=value')
+    if not isinstance(text, str) or '=' not in text:
+        raise ParameterError(f'{option} {text!r}: expected NAME=VALUE')
     name, _, raw = text.partition('=')
     name = name.strip()
     by_name = {s.name: s for s in specs}
     if name not in by_name:
-        raise ParameterError(f'--set {text!r}: unknown parameter {name!r}; known: '
+        raise ParameterError(f'{option} {text!r}: unknown parameter {name!r}; known: '
                              + ', '.join(sorted(by_name)))
-    try:
-        value = yaml.safe_load(raw)
-    except yaml.YAMLError as error:
-        raise ParameterError(f'--set {text!r}: value is not valid YAML ({error})') from None
-    if by_name[name].kind is str and not isinstance(value, str):
-        value = raw.strip()
-    if by_name[name].kind is float and isinstance(value, str):
-        try:
-            value = float(value)  # YAML 1.1 reads 1e7 (no dot) as a string
-        except ValueError:
-            pass
-    return name, validate_value(by_name[name], value)
+    return name, parse_value(by_name[name], raw, f'{option} {text!r}')
 
 
 def load_params_file(path, node_names, specs):
@@ -196,14 +249,15 @@ def load_params_file(path, node_names, specs):
                              f'ros__parameters, found {type(document).__name__}')
     by_name = {s.name: s for s in specs}
     values = {}
-    wanted = ['/**'] + [n for name in node_names for n in (name, '/' + name.lstrip('/'))]
+    wanted = ['/**'] + [n for name in node_names
+                        for n in (name, '/' + name.lstrip('/'), '/**/' + name.lstrip('/'))]
     for section in wanted:
         if section not in document:
             continue
         body = document[section]
         if not isinstance(body, dict) or 'ros__parameters' not in body:
             raise ParameterError(f'{path}: section {section!r} must hold ros__parameters')
-        flat = _flatten(body['ros__parameters'] or {}, '')
+        flat = flatten_parameters(body['ros__parameters'] or {})
         for name, value in flat.items():
             if name not in by_name:
                 if section == '/**':
@@ -216,29 +270,241 @@ def load_params_file(path, node_names, specs):
     return values
 
 
-def _flatten(mapping, prefix):
+def flatten_parameters(mapping, prefix=''):
+    """Nested parameter mapping (``beam: {length: 0.9}``) to dotted names."""
     flat = {}
     for key, value in mapping.items():
         name = f'{prefix}{key}'
         if isinstance(value, dict):
-            flat.update(_flatten(value, name + '.'))
+            flat.update(flatten_parameters(value, name + '.'))
         else:
             flat[name] = value
     return flat
 
 
-def resolve_parameters(specs, params_file=None, node_names=(), sets=()):
-    """Defaults, then a parameter file, then ``--set`` overrides.
+def resolve_parameters(specs, params_file=None, node_names=(), scenario=None, sets=(),
+                       where='scenario'):
+    """The one precedence of parameter values: defaults < file < scenario < ``--set``.
+
+    Parameters
+    ----------
+    specs : iterable of ParamSpec or ParamTable
+    params_file : path, optional
+        ROS parameter file; sections ``/**`` and each of ``node_names``.
+    node_names : sequence of str
+        Node sections of the file to read, in order.
+    scenario : mapping, optional
+        name -> value from a scenario file (names not in ``specs`` are skipped: a scenario
+        holds the parameters of several nodes).
+    sets : sequence of str
+        ``name=value`` texts; every name must be in ``specs``.
+    where : str
+        Label of the scenario layer in messages.
 
     Returns
     -------
     dict
-        name -> value for every spec.
+        name -> validated value for every spec.
     """
+    specs = tuple(specs)
+    by_name = {s.name: s for s in specs}
     values = {s.name: s.default for s in specs}
     if params_file is not None:
         values.update(load_params_file(params_file, node_names, specs))
+    for name, value in (scenario or {}).items():
+        if name in by_name:
+            try:
+                values[name] = validate_value(by_name[name], value)
+            except ParameterError as error:
+                raise ParameterError(f'{where}: {error}') from None
     for text in sets:
         name, value = parse_set_option(text, specs)
         values[name] = value
     return values
+
+
+class ParamTable:
+    """An ordered table of :class:`ParamSpec`: the one declaration of a group of parameters.
+
+    Parameters
+    ----------
+    specs : iterable of ParamSpec
+        Unique names.
+    prefix : str
+        Stripped from every name to give the field of the typed settings built from the
+        table (``beam.length`` -> ``length`` with prefix ``'beam.'``); the remaining dots
+        become underscores (``impedance.mass`` -> ``impedance_mass``).
+
+    Notes
+    -----
+    A table iterates over its specs, so it is accepted wherever a sequence of specs is.
+    """
+
+    def __init__(self, specs, prefix=''):
+        self.specs = tuple(specs)
+        self.prefix = prefix
+        self.by_name = {}
+        for spec in self.specs:
+            if not isinstance(spec, ParamSpec):
+                raise TypeError(f'expected ParamSpec, found {type(spec).__name__}')
+            if spec.name in self.by_name:
+                raise ValueError(f'parameter {spec.name!r} declared twice')
+            if not spec.name.startswith(prefix):
+                raise ValueError(f'parameter {spec.name!r} lacks the prefix {prefix!r}')
+            self.by_name[spec.name] = spec
+
+    def __iter__(self):
+        return iter(self.specs)
+
+    def __len__(self):
+        return len(self.specs)
+
+    def __contains__(self, name):
+        return name in self.by_name
+
+    def __add__(self, other):
+        return tuple(self.specs) + tuple(other)
+
+    def __radd__(self, other):
+        return tuple(other) + tuple(self.specs)
+
+    @property
+    def names(self):
+        """Parameter names, in table order."""
+        return tuple(self.by_name)
+
+    def field(self, name):
+        """Field name of parameter ``name`` in the typed settings."""
+        return name[len(self.prefix):].replace('.', '_')
+
+    def defaults(self):
+        """name -> default value."""
+        return {spec.name: _copy_default(spec.default) for spec in self.specs}
+
+    def validate(self, values, where=''):
+        """Validated copy of ``values`` (names of this table only), defaults filled in.
+
+        Keys that are not parameters of this table are ignored: a value dict often holds
+        the parameters of several tables (a node's, a run's).
+        """
+        checked = self.defaults()
+        for name, spec in self.by_name.items():
+            if name in values:
+                try:
+                    checked[name] = validate_value(spec, values[name])
+                except ParameterError as error:
+                    raise ParameterError(f'{where}{error}') from None
+        return checked
+
+
+def _copy_default(value):
+    return list(value) if isinstance(value, (list, tuple)) else value
+
+
+def typed_settings(table):
+    """Class decorator: a frozen dataclass whose fields are the parameters of ``table``.
+
+    The decorated class declares the fields (with types, no defaults: the defaults live in
+    the table) and may define ``_check(self)`` for rules across fields. The decorator makes
+    it a frozen dataclass that validates every field with its spec on construction (list
+    parameters are stored as tuples), checks that the fields are exactly the table's, and
+    adds:
+
+    ``from_values(values)``
+        Build from a dict keyed by parameter name; missing names take their defaults,
+        other keys are ignored.
+    ``defaults(**fields)``
+        The defaults, with some fields replaced.
+    ``replace(**fields)``
+        A validated copy with fields replaced.
+    ``as_values()``
+        A dict keyed by parameter name (lists as lists).
+    ``TABLE``
+        The table.
+
+    Raises
+    ------
+    ParameterError
+        On construction, naming the parameter, the value and its rule.
+    """
+    def decorate(cls):
+        extra_check = cls.__dict__.get('_check')
+
+        def __post_init__(self):
+            for spec in table.specs:
+                key = table.field(spec.name)
+                value = validate_value(spec, getattr(self, key))
+                if spec.kind is list:
+                    value = tuple(value)
+                object.__setattr__(self, key, value)
+            if extra_check is not None:
+                extra_check(self)
+
+        cls.__post_init__ = __post_init__
+        cls = dataclass(frozen=True)(cls)
+        declared = [f.name for f in dataclasses.fields(cls)]
+        expected = [table.field(name) for name in table.names]
+        if sorted(declared) != sorted(expected):
+            raise TypeError(f'{cls.__name__} fields {declared} differ from its parameter '
+                            f'table {expected}')
+
+        def from_values(klass, values):
+            merged = table.defaults()
+            merged.update({name: values[name] for name in table.names if name in values})
+            return klass(**{table.field(name): value for name, value in merged.items()})
+
+        def defaults(klass, **changes):
+            return klass.from_values({}).replace(**changes)
+
+        def replace(self, **changes):
+            return dataclasses.replace(self, **changes)
+
+        def as_values(self):
+            return {name: _copy_default(getattr(self, table.field(name)))
+                    for name in table.names}
+
+        cls.from_values = classmethod(from_values)
+        cls.defaults = classmethod(defaults)
+        cls.replace = replace
+        cls.as_values = as_values
+        cls.TABLE = table
+        return cls
+    return decorate
+
+
+def markdown_table(specs, live_column=True):
+    """The README's table of ``specs``: parameter, default, unit and rule, live.
+
+    Parameters
+    ----------
+    specs : iterable of ParamSpec
+    live_column : bool
+        Include the column that says whether a running node accepts a change.
+
+    Returns
+    -------
+    str
+        Markdown, one row per parameter, generated from the specs (the README's tables
+        are checked against it by the test suite).
+    """
+    head = '| parameter | default | unit | rule | description |'
+    rule = '|---|---|---|---|---|'
+    if live_column:
+        head += ' live |'
+        rule += '---|'
+    rows = [head, rule]
+    for spec in specs:
+        default = spec.default
+        if isinstance(default, (list, tuple)):
+            default = '[' + ', '.join(f'{v:g}' for v in default) + ']'
+        elif isinstance(default, bool):
+            default = str(default).lower()
+        elif isinstance(default, float):
+            default = f'{default:g}'
+        description = spec.description.replace('|', '\\|')
+        row = (f'| `{spec.name}` | {default} | {spec.unit or "-"} | {spec.rule()} | '
+               f'{description} |')
+        if live_column:
+            row += ' read-only |' if spec.read_only else ' yes |'
+        rows.append(row)
+    return '\n'.join(rows) + '\n'

@@ -18,8 +18,8 @@ import sys
 
 from flexlink_msgs_py.params import ParameterError, resolve_parameters
 
-from .model import ModalModel
-from .params import BEAM_SPECS, beam_from_values, PLANT_SPECS
+from .model import BeamParameters, ModalModel
+from .params import BEAM_SPECS, PLANT_SPECS
 
 __all__ = ['register', 'run', 'modes_report', 'format_report', 'NODE_NAME']
 
@@ -77,7 +77,7 @@ def modes_report(values):
         ``static_compliance_exact`` [m/N]) and ``convergence``, the same checks for every
         n = 1 .. ``n_modes``. Values are JSON-serialisable.
     """
-    beam = beam_from_values(values)
+    beam = BeamParameters.from_values(values)
     n_modes = values['plant.modes']
     model = ModalModel(beam, n_modes)
     checks = model.convergence_checks()

@@ -17,69 +17,58 @@ This module does not import rclpy: it is shared by the plant, the controller's d
 the batch engine and the analysis.
 """
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict
 import functools
 import math
 
 import numpy as np
 from scipy.optimize import brentq
 
+from flexlink_msgs_py.params import typed_settings
+
+from .params import BEAM_TABLE, MAX_MODES
+
 __all__ = ['BeamParameters', 'ModalModel', 'frequency_equation', 'frequency_roots',
            'PAPER_BEAM', 'MAX_MODES']
-
-#: Largest number of modes the model computes.
-MAX_MODES = 10
 
 # Gauss-Legendre nodes used for the modal integrals (exact to round-off for these shapes).
 _QUADRATURE_NODES = 256
 
 
-@dataclass(frozen=True)
+@typed_settings(BEAM_TABLE)
 class BeamParameters:
     """Physical parameters of the flexible link (MODEL.md section 1).
+
+    Generated from :data:`flexlink_plant.params.BEAM_TABLE` (defaults, units and ranges are
+    declared there once); build with ``BeamParameters.from_values(values)`` or
+    ``BeamParameters.defaults(tip_mass=0.5)``.
 
     Parameters
     ----------
     length : float
-        Link length l [m], > 0.
+        Link length l [m].
     youngs_modulus : float
-        Young's modulus E [Pa], > 0.
+        Young's modulus E [Pa].
     area_moment : float
-        Second moment of area I [m^4], > 0.
+        Second moment of area I [m^4].
     mass_per_length : float
-        Mass per unit length rho [kg/m], > 0.
+        Mass per unit length rho [kg/m].
     tip_mass : float
-        Tip point mass M_t [kg], >= 0.
+        Tip point mass M_t [kg].
     hub_inertia : float
-        Hub (rotor) inertia J [kg m^2], >= 0.
+        Hub (rotor) inertia J [kg m^2].
     damping : float
-        Kelvin-Voigt structural damping coefficient delta [s], >= 0; the modal damping
+        Kelvin-Voigt structural damping coefficient delta [s]; the modal damping
         ratio is ``zeta_i = delta omega_i / 2``.
     """
 
-    length: float = 0.9
-    youngs_modulus: float = 2.06e11
-    area_moment: float = 1.41e-11
-    mass_per_length: float = 0.405
-    tip_mass: float = 0.66
-    hub_inertia: float = 0.2
-    damping: float = 1.2e-4
-
-    def __post_init__(self):
-        positive = ('length', 'youngs_modulus', 'area_moment', 'mass_per_length')
-        for field in fields(self):
-            value = getattr(self, field.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating,
-                                                                 np.integer)):
-                raise TypeError(f'beam.{field.name} must be a real number, '
-                                f'found {type(value).__name__} {value!r}')
-            if not math.isfinite(value):
-                raise ValueError(f'beam.{field.name} must be finite, found {value!r}')
-            if field.name in positive and value <= 0.0:
-                raise ValueError(f'beam.{field.name} must be > 0, found {value!r}')
-            if field.name not in positive and value < 0.0:
-                raise ValueError(f'beam.{field.name} must be >= 0, found {value!r}')
-            object.__setattr__(self, field.name, float(value))
+    length: float
+    youngs_modulus: float
+    area_moment: float
+    mass_per_length: float
+    tip_mass: float
+    hub_inertia: float
+    damping: float
 
     @property
     def flexural_rigidity(self):
@@ -109,7 +98,7 @@ class BeamParameters:
 
 
 #: The paper's parameter set.
-PAPER_BEAM = BeamParameters()
+PAPER_BEAM = BeamParameters.defaults()
 
 
 def frequency_equation(lam, mass_ratio):

@@ -36,9 +36,12 @@ import numpy as np
 from scipy.linalg import expm
 from scipy.optimize import brentq
 
-from .model import ModalModel
+from flexlink_msgs_py.params import typed_settings
 
-__all__ = ['WallParameters', 'PlantSample', 'FlexiblePlant', 'PlantDiverged',
+from .model import BeamParameters, ModalModel
+from .params import PlantSettings, WALL_TABLE
+
+__all__ = ['WallParameters', 'PlantSample', 'FlexiblePlant', 'PlantDiverged', 'plant_from_values',
            'EVENT_TOLERANCE', 'FREE', 'CONTACT']
 
 #: Accuracy to which a contact change is located inside a step [s].
@@ -53,41 +56,30 @@ class PlantDiverged(ArithmeticError):
     """The state became non-finite or left the configured bound; the plant stopped."""
 
 
-@dataclass(frozen=True)
+@typed_settings(WALL_TABLE)
 class WallParameters:
     """The wall the tip pushes against.
+
+    Generated from :data:`flexlink_plant.params.WALL_TABLE` (defaults, units and ranges are
+    declared there once); build with ``WallParameters.from_values(values)`` or
+    ``WallParameters.defaults(stiffness=1000.0)``.
 
     Parameters
     ----------
     position : float
         Wall surface x_wall along the tip coordinate [m].
     stiffness : float
-        Spring stiffness k_e >= 0 [N/m].
+        Spring stiffness k_e [N/m].
     damping : float
-        Damper c_e >= 0 [N s/m].
+        Damper c_e [N s/m].
     enabled : bool
         False removes the wall (free motion only).
     """
 
-    position: float = 0.16
-    stiffness: float = 100.0
-    damping: float = 0.0
-    enabled: bool = True
-
-    def __post_init__(self):
-        for name in ('position', 'stiffness', 'damping'):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)):
-                raise TypeError(f'wall.{name} must be a real number, found {value!r}')
-            if not math.isfinite(value):
-                raise ValueError(f'wall.{name} must be finite, found {value!r}')
-            object.__setattr__(self, name, float(value))
-        if self.stiffness < 0.0 or self.damping < 0.0:
-            raise ValueError(f'wall.stiffness and wall.damping must be >= 0, found '
-                             f'{self.stiffness!r} and {self.damping!r}')
-        if not isinstance(self.enabled, (bool, np.bool_)):
-            raise TypeError(f'wall.enabled must be a bool, found {self.enabled!r}')
-        object.__setattr__(self, 'enabled', bool(self.enabled))
+    position: float
+    stiffness: float
+    damping: float
+    enabled: bool
 
     @property
     def active(self):
@@ -139,8 +131,9 @@ class FlexiblePlant:
     ----------
     model : ModalModel
         Modal model of the link (its ``n_modes`` modes are simulated).
-    wall : WallParameters
-        The wall; may be changed between steps with :meth:`set_wall`.
+    wall : WallParameters, optional
+        The wall (default: the parameter table's); may be changed between steps with
+        :meth:`set_wall`.
     step : float
         Step [s]; must be a whole number of nanoseconds.
     state_bound : float
@@ -148,9 +141,11 @@ class FlexiblePlant:
         position, exceeds this in magnitude.
     """
 
-    def __init__(self, model, wall=WallParameters(), step=1e-3, state_bound=1e3):
+    def __init__(self, model, wall=None, step=1e-3, state_bound=1e3):
         if not isinstance(model, ModalModel):
             raise TypeError(f'model must be a ModalModel, found {type(model).__name__}')
+        if wall is None:
+            wall = WallParameters.defaults()
         if not isinstance(wall, WallParameters):
             raise TypeError(f'wall must be WallParameters, found {type(wall).__name__}')
         step = float(step)
@@ -199,6 +194,8 @@ class FlexiblePlant:
 
     def set_wall(self, wall):
         """Change the wall; takes effect from the current instant (next step)."""
+        if wall is None:
+            wall = WallParameters.defaults()
         if not isinstance(wall, WallParameters):
             raise TypeError(f'wall must be WallParameters, found {type(wall).__name__}')
         self.wall = wall
@@ -371,9 +368,21 @@ class FlexiblePlant:
         if states.shape[-1:] != (self.n_states,):
             raise ValueError(f'states must have {self.n_states} columns, found shape '
                              f'{states.shape}')
-        size = self.n_states
-        return (states @ self._tau_row[:size] + self._tau_row[size] * np.asarray(commands)
-                + self._tau_force * np.asarray(forces))
+        single = states.ndim == 1
+        states = np.atleast_2d(states)
+        commands = np.broadcast_to(np.asarray(commands, dtype=float), states.shape[:1])
+        forces = np.broadcast_to(np.asarray(forces, dtype=float), states.shape[:1])
+        # Row by row, the very arithmetic of sample(): the node publishes these values, and
+        # the batch engine's series must equal them to the last bit.
+        w = np.empty(self.n_states + 2)
+        w[-1] = 1.0
+        row, force_gain = self._tau_row, self._tau_force
+        torques = np.empty(states.shape[0])
+        for i in range(states.shape[0]):
+            w[:-2] = states[i]
+            w[-2] = commands[i]
+            torques[i] = float(row @ w) + force_gain * float(forces[i])
+        return float(torques[0]) if single else torques
 
     def sample(self):
         """The :class:`PlantSample` of the current instant."""
@@ -544,3 +553,25 @@ class FlexiblePlant:
     def copy_with_wall(self, **changes):
         """A new :class:`WallParameters` with ``changes`` applied to the current one."""
         return replace(self.wall, **changes)
+
+
+def plant_from_values(values):
+    """The plant a node or a batch run simulates for these parameter values.
+
+    Parameters
+    ----------
+    values : dict
+        Parameter name -> value; missing plant parameters take their defaults.
+
+    Returns
+    -------
+    FlexiblePlant
+        ``plant.modes`` modes of the ``beam.*`` link, the ``wall.*`` wall, stepped at
+        ``plant.step``, bounded by ``state.max_abs``, reset to ``initial.tip_position``.
+    """
+    settings = PlantSettings.from_values(values)
+    model = ModalModel(BeamParameters.from_values(values), settings.plant_modes)
+    plant = FlexiblePlant(model, WallParameters.from_values(values), settings.plant_step,
+                          settings.state_max_abs)
+    plant.reset(settings.initial_tip_position)
+    return plant

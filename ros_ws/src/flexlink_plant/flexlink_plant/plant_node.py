@@ -17,7 +17,15 @@ Clocks
     whose command did not come in time is counted as late and ``realtime.fallback`` (hold the
     last command or apply zero) is applied.
 
-Either way the plant is the time source and publishes ``/clock``.
+Either way the plant is the time source and publishes ``clock`` (``/clock`` in the root
+namespace).
+
+Sampling
+--------
+A command is needed only at control instants, the whole multiples of ``control.period``
+(a whole multiple of ``plant.step``); between them the plant steps on, holding the command,
+and publishes every step's state. Commands are judged by
+:class:`flexlink_msgs_py.lockstep.CommandGate`, the rule the batch engine applies too.
 """
 
 import math
@@ -28,12 +36,13 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from flexlink_msgs_py import contract
-from flexlink_msgs_py.qos import qos_profile
 from flexlink_msgs_py.executors import run_node
+from flexlink_msgs_py.lockstep import CommandGate, GateMode, SamplingGrid
+from flexlink_msgs_py.qos import qos_profile
 from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
 
-from .params import plant_from_values, PLANT_SPECS, wall_from_values
-from .plant import PlantDiverged
+from .params import PLANT_SPECS, PlantSettings
+from .plant import PlantDiverged, plant_from_values, WallParameters
 
 __all__ = ['PlantNode', 'main']
 
@@ -46,8 +55,12 @@ class PlantNode(Node):
     def __init__(self, **kwargs):
         super().__init__('flexlink_plant', **kwargs)
         self.values = declare_specs(self, PLANT_SPECS)
+        settings = PlantSettings.from_values(self.values)
         self.plant = plant_from_values(self.values)
         self.model = self.plant.model
+        self.grid = SamplingGrid.from_seconds(settings.plant_step, settings.control_period)
+        self.gate = CommandGate(settings.command_max_abs, GateMode(settings.plant_clock),
+                                self.plant.last_command)
         self._guard = ParameterGuard(PLANT_SPECS, self.values, check=self._check_values)
         self.add_on_set_parameters_callback(self._guard)
         self.add_post_set_parameters_callback(self._on_parameters_set)
@@ -82,7 +95,7 @@ class PlantNode(Node):
         self.fault_counts = {}
         self.late_steps = 0
         self._tick_times = []  # realtime: wall time of every timer callback [s]
-        self._valid_command = 0.0
+        self._applied = self.plant.last_command  # the command held over the current step
         self._latest_command = None  # (t_ns, u) of the newest valid command
         self._pending_command = None  # lockstep: command for the current step, awaiting sync
         # Newest step on disk according to the recorder; below -1 until it says it is ready.
@@ -109,21 +122,26 @@ class PlantNode(Node):
     # --- parameters ---------------------------------------------------------------------
 
     def _check_values(self, values):
-        wall_from_values(values)
+        WallParameters.from_values(values)
+        PlantSettings.from_values(values)
 
     def _on_parameters_set(self, parameters):
         names = {p.name for p in parameters}
         self.values.update(self._guard.candidate(parameters))
-        if names & {'wall.position', 'wall.stiffness', 'wall.damping', 'wall.enabled'}:
-            self._pending_wall = wall_from_values(self.values)  # applied at the next step
+        if names & set(WallParameters.TABLE.names):
+            self._pending_wall = WallParameters.from_values(self.values)  # at the next step
         if 'state.max_abs' in names:
             self.plant.state_bound = self.values['state.max_abs']
+        if 'command.max_abs' in names:
+            self.gate.max_abs = self.values['command.max_abs']
 
     # --- services -----------------------------------------------------------------------
 
     def _on_reset(self, request, response):
         time_ns = self.plant.time_ns
         self.plant.reset(self.values['initial.tip_position'], time_ns=time_ns)
+        self.gate.reset(time_ns)
+        self._pending_command = None
         self.stopped = None
         response.success = True
         response.message = (f'reset to tip position {self.values["initial.tip_position"]:g} m '
@@ -162,45 +180,21 @@ class PlantNode(Node):
             self.plant.time_ns, [{'name': kind, 'level': level, 'message': message,
                                   'count': count}], self.get_name()))
 
-    def _valid(self, t_ns, u):
-        """Check one command; return the value to apply or None when it is refused."""
-        limit = self.values['command.max_abs']
-        if not math.isfinite(u):
-            self._fault('non_finite_command', f'command {u!r} at stamp {t_ns} ns refused: not '
-                        f'finite; holding {self._valid_command:g} rad/s^2')
-            return self._valid_command
-        if abs(u) > limit:
-            self._fault('command_limit', f'command {u!r} rad/s^2 at stamp {t_ns} ns refused: '
-                        f'|u| > command.max_abs = {limit:g}; holding {self._valid_command:g}')
-            return self._valid_command
-        self._valid_command = u
-        return u
-
     # --- lockstep -----------------------------------------------------------------------
 
     def _on_command(self, msg):
         t_ns, u = contract.read_command(msg)
         self._last_activity = self._waiting_since = time.monotonic()
         self._warned_waiting = False
+        verdict = self.gate.offer(t_ns, u)
+        if verdict.fault is not None:
+            self._fault(verdict.fault.value, verdict.message)
+        if verdict.value is None:
+            return  # no step on this message
         if self.values['plant.clock'] == 'realtime':
-            if self._latest_command is not None and t_ns <= self._latest_command[0]:
-                self._fault('stale_command', f'command stamped {t_ns} ns refused: not newer '
-                            f'than {self._latest_command[0]} ns')
-                return
-            self._latest_command = (t_ns, self._valid(t_ns, u))
+            self._latest_command = (t_ns, verdict.value)
             return
-        if self._published_ns is None or t_ns != self._published_ns \
-                or self._pending_command is not None:
-            if self._published_ns is not None and t_ns < self._published_ns:
-                self._fault('stale_command', f'command stamped {t_ns} ns refused: the plant '
-                            f'is at {self._published_ns} ns (duplicate or out of order)')
-            elif self._pending_command is not None and t_ns == self._published_ns:
-                self._fault('duplicate_command', f'second command for stamp {t_ns} ns refused')
-            elif self._published_ns is not None:
-                self._fault('future_command', f'command stamped {t_ns} ns refused: no state '
-                            f'with that stamp was published (plant at {self._published_ns} ns)')
-            return
-        self._pending_command = self._valid(t_ns, u)
+        self._pending_command = verdict.value
         self._try_step()
 
     def _on_recorder_progress(self, msg):
@@ -208,16 +202,18 @@ class PlantNode(Node):
         self._try_step()
 
     def _try_step(self):
-        if self._pending_command is None or self.paused or self.stopped is not None:
-            return
         window = self.values['sync.recorder_window']
-        ahead = self.plant.time_ns + self.plant.step_ns - self._recorder_ns
-        if window > 0 and ahead > window * self.plant.step_ns:
-            return  # flow control: the next state would be more than window steps ahead
-        u = self._pending_command
-        self._pending_command = None
-        if self._advance(u):
+        while self._pending_command is not None and not self.paused and self.stopped is None:
+            ahead = self.plant.time_ns + self.plant.step_ns - self._recorder_ns
+            if window > 0 and ahead > window * self.plant.step_ns:
+                return  # flow control: the next state would be more than window steps ahead
+            u = self._pending_command
+            self._pending_command = None
+            if not self._advance(u):
+                return
             self._publish_state()
+            if not self.grid.is_control_instant(self.plant.time_ns):
+                self._pending_command = u  # between control instants the command is held
 
     def _ready_to_start(self):
         """True once a command publisher is known and every subscriber had time to match."""
@@ -276,7 +272,9 @@ class PlantNode(Node):
             return
         self._tick_times.append(time.monotonic())
         latest = self._latest_command
-        if latest is not None and latest[0] == self.plant.time_ns:
+        if not self.grid.is_control_instant(self.plant.time_ns):
+            u = self._applied  # between control instants the command is held
+        elif latest is not None and latest[0] == self.plant.time_ns:
             u = latest[1]
         else:
             self.late_steps += 1
@@ -290,7 +288,7 @@ class PlantNode(Node):
                     self.plant.time_ns, [{'name': 'late_command', 'level': 1,
                                           'message': 'command late', 'count': self.late_steps}],
                     self.get_name()))
-            u = self._valid_command if self.values['realtime.fallback'] == 'hold' else 0.0
+            u = self.gate.held if self.values['realtime.fallback'] == 'hold' else 0.0
         if self._advance(u):
             self._publish_state()
 
@@ -324,6 +322,7 @@ class PlantNode(Node):
     # --- stepping and publishing --------------------------------------------------------
 
     def _advance(self, u):
+        self._applied = u
         if self._pending_wall is not None:
             self.plant.set_wall(self._pending_wall)
             self._pending_wall = None
@@ -348,6 +347,9 @@ class PlantNode(Node):
     def _publish_state(self, resend=False):
         sample = self.plant.sample()
         t_ns = sample.t_ns
+        if t_ns != self._published_ns and (self.gate.mode is GateMode.REALTIME
+                                           or self.grid.is_control_instant(t_ns)):
+            self.gate.open(t_ns)
         self._published_ns = t_ns
         self._last_activity = time.monotonic()
         if not resend:

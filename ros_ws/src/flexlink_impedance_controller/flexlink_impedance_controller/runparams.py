@@ -1,0 +1,195 @@
+"""The one parameter route of a run, shared by ``flexlink run`` and ``flexlink batch`` (no rclpy).
+
+:func:`resolve_run` applies the one precedence of parameter values,
+
+    defaults < parameter file < scenario file < ``--set``,
+
+and returns a :class:`RunParameters`: the *effective scenario* (the scenario file with the
+parameter file's values merged under its own and the ``--set`` overrides as its ``pinned``
+section) and the values each node starts with. The node graph is started from exactly these
+values (``params.yaml`` of the run folder, the effective scenario file given to the scenario
+node and the recorder) and the batch engine runs exactly them, so the two engines cannot
+disagree on a parameter.
+
+Rules applied here, once:
+
+* a ``--set`` name must be a plant or controller parameter; its value is checked by the
+  parameter's own rule (:mod:`flexlink_msgs_py.params`);
+* parameters that plant and controller share (``beam.*``, ``plant.modes``, ``plant.step``,
+  ``control.period``) have one value in a run: a parameter file that gives the two nodes
+  different values is refused;
+* ``plant.duration`` is the run's: it comes from the scenario's ``duration`` (or
+  ``--duration``), and a file or ``--set`` that gives it is refused;
+* the design for the free-phase values is checked before anything starts
+  (:func:`~flexlink_impedance_controller.runtime.design_for_values`).
+"""
+
+import copy
+from dataclasses import dataclass
+import math
+
+import yaml
+
+from flexlink_msgs_py.params import flatten_parameters, load_params_file, parse_set_option, \
+    ParameterError
+from flexlink_plant.params import PLANT_SPECS, PlantSettings
+
+from .design import DesignError
+from .runtime import design_for_values
+from .scenario import MAX_DURATION_S, Scenario, scenario_from_dict, ScenarioError
+from .settings import CONTROLLER_NODE_SPECS, CONTROLLER_SPECS
+
+__all__ = ['RunParameters', 'resolve_run', 'PLANT_NODE', 'CONTROLLER_NODE', 'SHARED_NAMES',
+           'RUN_SPECS', 'RECORDER_WINDOW']
+
+#: Node names (parameter-file sections).
+PLANT_NODE = 'flexlink_plant'
+CONTROLLER_NODE = 'impedance_controller'
+#: Every parameter a run may set, plant's and controller's.
+RUN_SPECS = PLANT_SPECS + tuple(s for s in CONTROLLER_NODE_SPECS if s not in PLANT_SPECS)
+#: Parameters of both nodes: one value per run.
+SHARED_NAMES = frozenset(s.name for s in PLANT_SPECS) & frozenset(
+    s.name for s in CONTROLLER_NODE_SPECS)
+#: Steps the plant may run ahead of the recorder in ``flexlink run`` unless a file, the
+#: scenario or ``--set`` gives ``sync.recorder_window`` (well under the QoS depth).
+RECORDER_WINDOW = 500
+
+_PLANT_NAMES = frozenset(s.name for s in PLANT_SPECS)
+_CONTROLLER_OWN = frozenset(s.name for s in CONTROLLER_SPECS)
+
+
+@dataclass(frozen=True)
+class RunParameters:
+    """Everything a run starts from.
+
+    Attributes
+    ----------
+    scenario : Scenario
+        The effective scenario (``raw_text`` is its YAML, ready for a file).
+    plant : dict
+        The plant node's values (every ``PLANT_SPECS`` name), ``plant.duration`` excluded
+        from the run's own choice (see :meth:`plant_node_values`).
+    controller : dict
+        The controller node's values (every ``CONTROLLER_NODE_SPECS`` name).
+    """
+
+    scenario: Scenario
+    plant: dict
+    controller: dict
+
+    def plant_node_values(self):
+        """The plant node's start values in ``flexlink run``.
+
+        ``plant.duration`` is the scenario's (the plant publishes the last state and stops),
+        ``sync.recorder_window`` is :data:`RECORDER_WINDOW` unless the run's layers set it.
+        """
+        values = dict(self.plant)
+        values['plant.duration'] = float(self.scenario.duration_s)
+        if 'sync.recorder_window' not in self.scenario.plant_params:
+            values['sync.recorder_window'] = RECORDER_WINDOW
+        return values
+
+
+def _parse_sets(sets):
+    pinned = {}
+    for text in sets:
+        name, value = parse_set_option(text, RUN_SPECS)
+        pinned[name] = value
+    return pinned
+
+
+def _file_layer(params_file):
+    """The parameter file's values: (plant section, controller section) as one run layer."""
+    plant = load_params_file(params_file, (PLANT_NODE,), PLANT_SPECS)
+    controller = load_params_file(params_file, (CONTROLLER_NODE,), CONTROLLER_NODE_SPECS)
+    for name in sorted(SHARED_NAMES & set(plant) & set(controller)):
+        if plant[name] != controller[name]:
+            raise ParameterError(
+                f'{params_file}: {name} is {plant[name]!r} for {PLANT_NODE} but '
+                f'{controller[name]!r} for {CONTROLLER_NODE}: a run has one value for the '
+                'parameters both nodes share (put it in the /** section)')
+    for name in sorted(SHARED_NAMES & set(controller)):
+        plant.setdefault(name, controller[name])
+    if 'plant.duration' in plant:
+        raise ParameterError(f"{params_file}: plant.duration is set from the scenario's "
+                             'duration by the run; use duration (or --duration)')
+    return plant, {n: v for n, v in controller.items() if n in _CONTROLLER_OWN}
+
+
+def _check_duration(duration):
+    if isinstance(duration, bool) or not isinstance(duration, (int, float)):
+        raise ScenarioError(f'--duration {duration!r}: must be a number of seconds')
+    duration = float(duration)
+    if not (math.isfinite(duration) and 0.0 < duration <= MAX_DURATION_S):
+        raise ScenarioError(f'--duration {duration!r}: must be in (0, {MAX_DURATION_S:g}] s')
+    return duration
+
+
+def resolve_run(scenario, sets=(), params_file=None, duration=None):
+    """Apply the one precedence and check the result; return the run's parameters.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        As loaded from its file.
+    sets : sequence of str
+        ``name=value`` overrides (``--set``): pinned for the whole run.
+    params_file : path, optional
+        ROS parameter file (sections ``/**``, ``flexlink_plant``, ``impedance_controller``).
+    duration : float, optional
+        Simulated duration [s] replacing the scenario's.
+
+    Returns
+    -------
+    RunParameters
+
+    Raises
+    ------
+    ScenarioError, ParameterError
+        A bad override, file or combination, naming it.
+    DesignError
+        When the design for the free-phase values is refused.
+    """
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f'scenario must be a Scenario, found {type(scenario).__name__}')
+    pinned = _parse_sets(sets)
+    if duration is not None:
+        duration = _check_duration(duration)
+    document = copy.deepcopy(scenario.document)
+    header = []
+    if params_file is not None:
+        file_plant, file_controller = _file_layer(params_file)
+        if file_plant:
+            document['plant'] = dict(file_plant, **flatten_parameters(document.get('plant') or {}))
+        if file_controller:
+            free = document['free'] = dict(document['free'])
+            free['gains'] = dict(file_controller, **flatten_parameters(free.get('gains') or {}))
+        header.append(f'--params-file {params_file}')
+    if pinned:
+        document['pinned'] = dict(flatten_parameters(document.get('pinned') or {}), **pinned)
+        header.append(' '.join(f'--set {text}' for text in sets))
+    if duration is not None:
+        document['duration'] = duration
+        header.append(f'--duration {duration:g}')
+    if header:
+        text = (f'# effective scenario of a run: {scenario.source} {" ".join(header)}\n'
+                + yaml.safe_dump(document, sort_keys=False))
+        effective = scenario_from_dict(document, source=scenario.source, raw_text=text)
+    else:
+        effective = scenario
+    plant = {spec.name: spec.default for spec in PLANT_SPECS}
+    plant.update(effective.plant_params)
+    controller = {spec.name: spec.default for spec in CONTROLLER_NODE_SPECS}
+    controller.update({name: plant[name] for name in SHARED_NAMES})
+    controller.update(effective.free_gains)
+    for name in SHARED_NAMES & set(effective.free_gains):
+        plant[name] = controller[name]
+    try:
+        PlantSettings.from_values(plant)
+    except ParameterError as error:
+        raise ParameterError(f'{scenario.source}: {error}') from None
+    try:
+        design_for_values(controller)
+    except DesignError as error:
+        raise DesignError(f'{scenario.source}: free-phase gains refused: {error}') from None
+    return RunParameters(effective, plant, controller)

@@ -1,0 +1,206 @@
+"""``flexlink run`` equals ``flexlink batch`` for any input, and concurrent runs never mix.
+
+Each run starts the node graph as a user does (``flexlink run``, its own process); its bag is
+read back and compared with the ROS-free engine run on the same command line: the same exit
+code and, when both run, bit-identical trajectories and summaries. The cases are those of the
+parameter-route issue (each once broken), a property test over drawn overrides, and two and
+four runs started at once in one ROS domain.
+"""
+
+import json
+import os
+from pathlib import Path
+import subprocess
+
+from hypothesis import given, HealthCheck, settings, strategies as st
+import numpy as np
+import pytest
+
+from flexlink_impedance_controller.bagdata import run_from_bag
+from flexlink_impedance_controller.batch import run_batch
+from flexlink_impedance_controller.runparams import resolve_run
+from flexlink_impedance_controller.scenario import load_scenario
+from rosgraph import executable
+
+REPO = Path(__file__).resolve().parents[1]
+SCENARIOS = REPO / 'scenarios'
+SERIES = ('t', 'theta', 'theta_dot', 'q', 'q_dot', 'x', 'x_dot', 'force', 'tau', 'u', 'x_d',
+          's', 'eta', 'impedance_error')
+#: Summary keys that are about the wall clock or the engine, not the simulation.
+NOT_COMPARED = {'wall_time_s', 'engine', 'claims', 'bag', 'counts', 'realtime'}
+
+
+def start_run(folder, scenario, arguments):
+    return subprocess.Popen(
+        [executable('flexlink'), 'run', str(SCENARIOS / scenario), '--output', str(folder),
+         *arguments], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def finish(process, timeout=300):
+    try:
+        out, _ = process.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        out, _ = process.communicate()
+    return process.returncode, out
+
+
+def batch(tmp_path, scenario, arguments):
+    result = subprocess.run(
+        [executable('flexlink'), 'batch', str(SCENARIOS / scenario), '--json', '--output',
+         str(tmp_path / 'batch'), *arguments], cwd=REPO, capture_output=True, text=True,
+        timeout=300)
+    summary = json.loads(result.stdout) if result.returncode in (0, 1) and result.stdout \
+        else None
+    return result.returncode, summary, result.stderr
+
+
+def assert_same_run(folder, scenario, arguments, batch_summary):
+    """The bag of ``flexlink run`` equals the batch engine, series and summary."""
+    sets = [arguments[i + 1] for i, a in enumerate(arguments) if a == '--set']
+    duration = (float(arguments[arguments.index('--duration') + 1])
+                if '--duration' in arguments else None)
+    reference = run_batch(load_scenario(SCENARIOS / scenario), sets, duration).run
+    run = run_from_bag(folder / 'bag')
+    for name in SERIES:
+        np.testing.assert_array_equal(getattr(run, name), getattr(reference, name),
+                                      err_msg=name)
+    switches = ('contact_gains', 'contact_desired')  # the graph also reports start and end
+    assert [(e['what'], e['time_s'], e['accepted'], e['reason']) for e in run.events
+            if e['what'] in switches] == \
+        [(e['what'], e['time_s'], e['accepted'], e['reason']) for e in reference.events]
+    summary = json.loads((folder / 'summary.json').read_text())
+    for key in sorted(set(summary) | set(batch_summary)):
+        if key not in NOT_COMPARED:
+            assert summary.get(key) == batch_summary.get(key), key
+    return run, summary
+
+
+def compare(tmp_path, scenario, arguments):
+    """Run both engines; return (exit code, run data or None, summary or None)."""
+    code, out = finish(start_run(tmp_path / 'run', scenario, arguments))
+    batch_code, batch_summary, batch_err = batch(tmp_path, scenario, arguments)
+    assert code == batch_code, (out[-3000:], batch_err)
+    if code == 2:
+        assert not (tmp_path / 'run').exists() and not (tmp_path / 'batch').exists()
+        assert out.strip().splitlines()[-1] == batch_err.strip().splitlines()[-1]
+        return code, None, None
+    run, summary = assert_same_run(tmp_path / 'run', scenario, arguments, batch_summary)
+    return code, run, summary
+
+
+def test_set_pins_a_gain_that_the_scenario_switches(tmp_path):
+    # The README's line: the scenario used to re-apply its own free-phase gains at t = 0,
+    # so the run ignored --set while batch honoured it.
+    code, run, summary = compare(tmp_path, 'case_a.yaml',
+                                 ['--duration', '2', '--set', 'impedance.stiffness=20.0'])
+    assert code == 0
+    plain = run_batch(load_scenario(SCENARIOS / 'case_a.yaml'), duration=2).run
+    assert not np.array_equal(run.x, plain.x)
+    switch = next(e for e in run.events if e['what'] == 'contact_gains')
+    assert 'pinned by --set' in switch['reason'] and 'impedance.stiffness = 20.0' in \
+        switch['reason']
+    assert summary['contact_time_s'] == pytest.approx(1.700, abs=1e-9)
+    # params.yaml records what the nodes started with, the effective scenario the pin.
+    params = (tmp_path / 'run' / 'params.yaml').read_text()
+    assert 'impedance.stiffness: 20.0' in params
+    assert 'pinned:' in (tmp_path / 'run' / 'scenario.yaml').read_text()
+
+
+def test_strict_validation_set_on_the_command_line_refuses_the_switch(tmp_path):
+    code, run, _ = compare(tmp_path, 'case_c_k8.yaml',
+                           ['--duration', '2', '--set', 'validation.strict=true'])
+    assert code == 1
+    switch = next(e for e in run.events if e['what'] == 'contact_gains')
+    assert not switch['accepted']
+
+
+def test_command_limit_is_the_same_rule_in_both_engines(tmp_path):
+    code, run, _ = compare(tmp_path, 'case_a.yaml',
+                           ['--duration', '0.2', '--set', 'command.max_abs=5'])
+    assert code == 0
+    assert np.all(run.q == 0.0)  # every command refused: u = 0 held, the link at rest
+
+
+@pytest.mark.parametrize('arguments, text', [
+    (['--set', 'plant.step=0.002'], 'whole multiple of plant.step = 0.002 s'),
+    (['--set', 'plant.duration=1.0'], 'plant.duration'),
+    (['--set', 'control.period=0.002'], 'spectral radius'),
+])
+def test_refused_before_anything_starts_in_both_engines(tmp_path, arguments, text):
+    code, _, _ = compare(tmp_path, 'case_a.yaml', ['--duration', '0.2', *arguments])
+    assert code == 2
+
+
+def test_finer_plant_step_gives_the_same_run_in_both_engines(tmp_path):
+    code, run, _ = compare(tmp_path, 'case_a.yaml',
+                           ['--duration', '0.1', '--set', 'plant.step=0.0002'])
+    assert code == 0
+    assert run.t.size == 501 and np.isfinite(run.u[:-1]).sum() == 100
+
+
+def test_recorder_window_from_the_command_line_is_honoured(tmp_path):
+    code, _, _ = compare(tmp_path, 'case_a.yaml',
+                         ['--duration', '0.2', '--set', 'sync.recorder_window=20'])
+    assert code == 0
+    assert 'sync.recorder_window: 20' in (tmp_path / 'run' / 'params.yaml').read_text()
+
+
+@pytest.mark.parametrize('count', [2, 4])
+def test_concurrent_runs_in_one_domain_each_equal_their_batch(tmp_path, count):
+    # Different walls, so that a mixed-up message would show in the trajectories.
+    jobs = [(f'job{i}', ['--duration', '0.3', '--set', 'wall.position=0.09',
+                         '--set', f'wall.stiffness={1000.0 * (i + 1)}'])
+            for i in range(count)]
+    environment = dict(os.environ)  # one domain for all: the runs must keep apart
+    processes = {name: start_run(tmp_path / name, 'case_a.yaml', arguments)
+                 for name, arguments in jobs}
+    try:
+        results = {name: finish(process) for name, process in processes.items()}
+    finally:
+        for process in processes.values():
+            if process.poll() is None:
+                process.kill()
+    assert environment == dict(os.environ)
+    domains = set()
+    for name, arguments in jobs:
+        code, out = results[name]
+        assert code == 0, out[-3000:]
+        domains.add(next(line for line in out.splitlines() if 'ROS domain' in line))
+        batch_code, summary, err = batch(tmp_path / name, 'case_a.yaml', arguments)
+        assert batch_code == 0, err
+        run, _ = assert_same_run(tmp_path / name, 'case_a.yaml', arguments, summary)
+        assert np.max(run.force) > 0.0
+        clock = run.metadata['counts']
+        assert clock.get('clock', clock.get('/clock')) == run.t.size
+    assert len(domains) == count
+
+
+# Overrides drawn for the property test: valid and invalid values of plant, wall,
+# controller and scenario parameters (each example is a full graph run, so few of them).
+OVERRIDES = st.lists(st.sampled_from([
+    'impedance.stiffness=12.0', 'impedance.damping=2.4', 'impedance.mass=0.05',
+    'reaching.alpha=800.0', 'reaching.k=0.0', 'vibration.alpha=80.0', 'design.modes=1',
+    'wall.position=0.085', 'wall.stiffness=2000.0', 'wall.damping=0.5',
+    'initial.tip_position=0.079', 'command.max_abs=200.0', 'plant.modes=3',
+    'beam.tip_mass=0.7', 'plant.step=0.0005', 'validation.strict=false',
+    'impedance.mass=-1.0', 'wall.stiffness=abc', 'no.such=1', 'design.modes=7',
+    'plant.step=0.0015', 'reaching.alpha=3000.0', 'vibration.poles=[-1.0]',
+]), min_size=1, max_size=3, unique=True)
+
+
+@settings(max_examples=6, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(sets=OVERRIDES)
+def test_property_run_equals_batch_for_drawn_overrides(tmp_path_factory, sets):
+    tmp_path = tmp_path_factory.mktemp('drawn')
+    arguments = ['--duration', '0.25']
+    for text in sets:
+        arguments += ['--set', text]
+    code, _, _ = compare(tmp_path, 'case_a.yaml', arguments)
+    try:
+        resolve_run(load_scenario(SCENARIOS / 'case_a.yaml'), sets, duration=0.25)
+        expected = {0, 1}
+    except ValueError:
+        expected = {2}
+    assert code in expected
