@@ -51,7 +51,12 @@ def _by_topic(messages):
 
 
 def _raw(path):
-    return _by_topic((topic, t_ns, data) for topic, _, t_ns, data in bag.iter_raw(path))
+    """Messages by contract name; every stored name is fully qualified in the root namespace."""
+    stored = list(bag.iter_raw(path))
+    assert all(topic == bag.fully_qualified(bag.contract_topic(topic).name)
+               for topic, _, _, _ in stored)
+    return _by_topic((bag.contract_topic(topic).name, t_ns, data)
+                     for topic, _, t_ns, data in stored)
 
 
 @pytest.mark.parametrize('storage', sorted(bag.STORAGES))
@@ -83,8 +88,9 @@ def test_round_trip_metadata_and_chunks(tmp_path, storage):
         assert qos['depth'] == contract.QOS_DEPTH
         assert entry['topic_metadata']['type_description_hash'].startswith('RIHS01_')
     info = bag.bag_info(path)
-    assert info['topics'][contract.CLOCK.name]['count'] == 230
-    assert contract.CLOCK.name in bag.format_bag_info(info)
+    clock = bag.fully_qualified(contract.CLOCK.name)
+    assert info['topics'][clock]['count'] == 230
+    assert clock in bag.format_bag_info(info)
     # every chunk file is a complete bag file on its own
     for name in meta['relative_file_paths']:
         assert sum(1 for _ in bag.iter_raw(path / name)) > 0

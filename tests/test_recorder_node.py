@@ -87,14 +87,21 @@ def _spin_until(node, predicate, timeout=WAIT_S):
     return predicate()
 
 
-def _record(node, n_steps, proc):
-    """Publish ``n_steps`` messages on every topic; wait until the recorder reports them."""
+def _record(node, n_steps, proc, namespace='/', interrupt_at=None):
+    """Publish ``n_steps`` messages on every topic; wait until the recorder reports them.
+
+    The topics are published in ``namespace`` (where the recorder runs). With
+    ``interrupt_at``, SIGINT goes to the recorder right after step ``interrupt_at`` is
+    published and the function returns what was sent, without waiting.
+    """
     qos = qos_profile()
-    pubs = {t.name: node.create_publisher(t.python_class, t.name, qos)
+    pubs = {t.name: node.create_publisher(t.python_class, bag.fully_qualified(t.name, namespace),
+                                          qos)
             for t in contract.RECORDED_TOPICS}
     progress = []
     sub = node.create_subscription(contract.RECORDER_PROGRESS.python_class,
-                                   contract.RECORDER_PROGRESS.name,
+                                   bag.fully_qualified(contract.RECORDER_PROGRESS.name,
+                                                       namespace),
                                    lambda msg: progress.append(msg), qos)
     try:
         assert _spin_until(node, lambda: proc.poll() is None and all(
@@ -105,6 +112,9 @@ def _record(node, n_steps, proc):
             for name, data in _messages(k).items():
                 pubs[name].publish(data)
                 sent[name].append(data)
+            if k == interrupt_at:
+                proc.send_signal(signal.SIGINT)
+                return sent
             if k % 20 == 0:
                 node.executor_.spin_once(timeout_sec=0)
         total = n_steps * len(pubs)
@@ -128,6 +138,16 @@ def _same_lists(received, sent):
     return len(received) == len(sent) and all(map(_same, received, sent))
 
 
+def _raw(out, namespace='/'):
+    """Serialized messages of a bag by contract name; checks the stored names are qualified."""
+    raw = {}
+    for topic, _, _, data in bag.iter_raw(out):
+        name = bag.contract_topic(topic).name
+        assert topic == bag.fully_qualified(name, namespace), topic
+        raw.setdefault(name, []).append(data)
+    return raw
+
+
 def _kill(proc):
     if proc.poll() is None:
         proc.kill()
@@ -145,9 +165,7 @@ def test_clean_stop_keeps_everything(node, tmp_path, sig, storage):
         sent = _record(node, n_steps, proc)
         proc.send_signal(sig)
         assert proc.wait(timeout=WAIT_S) == 0
-        raw = {}
-        for topic, _, _, data in bag.iter_raw(out):
-            raw.setdefault(topic, []).append(data)
+        raw = _raw(out)
         assert set(raw) == set(sent)
         for name in sent:
             assert _same_lists(raw[name], sent[name]), name
@@ -173,9 +191,7 @@ def test_sigkill_then_repair(node, tmp_path):
         _kill(proc)
     report = bag.repair_bag(out)
     assert report['complete']
-    raw = {}
-    for topic, _, _, data in bag.iter_raw(out):
-        raw.setdefault(topic, []).append(data)
+    raw = _raw(out)
     last = (n_steps - 1) * STEP_NS
     for name, messages in sent.items():
         got = raw.get(name, [])

@@ -141,7 +141,7 @@ def topic_tables(path):
         for field in contract.CONTROLLER_STATE_FIELDS:
             table[field] = np.array([d[1][field] for d in decoded])
         tables[contract.CONTROLLER_STATE.name] = table
-    clock = topics.get('/clock', [])
+    clock = topics.get(contract.CLOCK.name, [])
     if clock:
         tables['clock'] = {'log_time_s': np.array([t for t, _ in clock], dtype=float) * 1e-9,
                            'clock_s': np.array([contract.stamp_to_ns(m.clock) for _, m in clock],

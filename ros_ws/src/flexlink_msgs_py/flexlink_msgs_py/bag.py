@@ -20,8 +20,27 @@ renamed ``*.damaged`` and rewrites ``metadata.yaml``.
 
 Every chunk also carries the bag's custom data (scenario file and contents) in its embedded
 rosbag2 metadata, so ``metadata.yaml`` can be rebuilt even when it is lost.
+
+Conventions of rosbag2 (Jazzy) followed
+---------------------------------------
+- Topic names are stored fully qualified (``/joint_states``, ``/arm1/joint_states``): the
+  recorder passes the resolved names of its subscriptions (``topic_names``). Readers match a
+  stored name to the contract by its last name component, so bags with relative names (written
+  before this convention) read the same way.
+- MCAP channels carry ``offered_qos_profiles`` and ``topic_type_hash`` (the RIHS01 hash of the
+  type description) in their metadata, as ``rosbag2_storage_mcap`` writes them; sqlite3 files
+  hold the hash in ``topics.type_description_hash`` and ``ros_distro`` in ``schema``.
+- The metadata embedded in each storage file (MCAP metadata record ``rosbag2`` /
+  ``serialized_metadata``, sqlite3 table ``metadata``) is the bag's metadata as rosbag2's
+  writer has it when the file is closed: the files so far, this one under its final name, and
+  ``ros_distro: jazzy``.
+- sqlite3 storage commits every ``SQLITE_COMMIT_MESSAGES`` messages, every
+  ``SQLITE_COMMIT_PERIOD_S`` of wall time and on :meth:`BagWriter.flush`, so a SIGKILL loses
+  about as much as with MCAP (whose writer buffers up to 1 MiB, flushed by
+  :meth:`BagWriter.flush` too).
 """
 
+from io import BytesIO
 import os
 from pathlib import Path
 import re
@@ -29,12 +48,15 @@ import shutil
 import sqlite3
 import struct
 import tempfile
+import time
 
 import numpy as np
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
                                 QosReliability, QosTime)
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.rosbag2.metadata import dump_qos_v9
+from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel, write_string
+from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 from rosbags.serde import SerdeError
 from rosbags.typesys import get_typestore, Stores
 import yaml
@@ -43,7 +65,8 @@ from . import contract
 
 __all__ = ['BagWriter', 'open_writer', 'read_bag', 'bag_custom_data', 'bag_info',
            'format_bag_info', 'repair_bag', 'deserialize', 'iter_raw', 'typestore',
-           'offered_qos_profiles', 'STORAGES', 'BAG_VERSION']
+           'offered_qos_profiles', 'contract_topic', 'fully_qualified', 'STORAGES',
+           'BAG_VERSION', 'ROS_DISTRO', 'SQLITE_COMMIT_MESSAGES', 'SQLITE_COMMIT_PERIOD_S']
 
 #: rosbag2 metadata version written.
 BAG_VERSION = 9
@@ -55,6 +78,56 @@ _OPEN_RE = re.compile(r'^_open_chunk_(\d+)$')
 _CHUNK_RE = re.compile(r'_(\d+)\.(mcap|db3)$')
 _METADATA = 'metadata.yaml'
 _TYPESTORE = None
+#: ROS distribution written into the bag metadata and the sqlite3 ``schema`` table.
+ROS_DISTRO = 'jazzy'
+#: sqlite3 storage commits after this many messages ...
+SQLITE_COMMIT_MESSAGES = 1000
+#: ... or when this much wall time [s] passed since the last commit (checked on each write).
+SQLITE_COMMIT_PERIOD_S = 0.5
+
+
+def fully_qualified(name: str, namespace: str = '/') -> str:
+    """The fully qualified name of a contract topic in ``namespace`` (as rcl resolves it).
+
+    Parameters
+    ----------
+    name : str
+        Topic name, relative (``joint_states``) or absolute (``/clock``).
+    namespace : str
+        Absolute node namespace, ``/`` for the root.
+
+    Returns
+    -------
+    str
+        ``/<namespace>/<name>`` for a relative name, ``name`` for an absolute one.
+    """
+    if name.startswith('/'):
+        return name
+    if not namespace.startswith('/'):
+        raise ValueError(f'namespace {namespace!r} refused: must be absolute (start with /)')
+    return f'{namespace.rstrip("/")}/{name}'
+
+
+def contract_topic(name: str):
+    """The contract topic a stored topic name stands for, matched on its last name component.
+
+    Parameters
+    ----------
+    name : str
+        Topic name as stored in a bag: fully qualified (``/arm1/joint_states``) or, in bags
+        written before names were qualified, relative (``joint_states``).
+
+    Returns
+    -------
+    contract.Topic or None
+        The topic of ``contract.TOPICS`` with the same last component, None when there is
+        none.
+    """
+    last = name.rstrip('/').rsplit('/', 1)[-1]
+    for topic in contract.TOPICS:
+        if topic.name.rsplit('/', 1)[-1] == last:
+            return topic
+    return None
 
 
 def typestore():
@@ -119,7 +192,13 @@ def _atomic_write(path, text):
 
 
 def _write_metadata(path, storage, chunks, topics, custom_data):
-    """Write ``metadata.yaml`` of a bag directory.
+    """Write ``metadata.yaml`` of a bag directory (see :func:`_metadata` for the arguments)."""
+    info = _metadata(storage, chunks, topics, custom_data)
+    _atomic_write(Path(path) / _METADATA, _dump_yaml({'rosbag2_bagfile_information': info}))
+
+
+def _metadata(storage, chunks, topics, custom_data):
+    """The rosbag2 bag metadata (version 9) of a bag, as a dict.
 
     Parameters
     ----------
@@ -134,6 +213,12 @@ def _write_metadata(path, storage, chunks, topics, custom_data):
         Topic name -> (msgtype, rihs01 hash, list of rosbags Qos).
     custom_data : dict of str
         Free key-value metadata.
+
+    Returns
+    -------
+    dict
+        The content of ``rosbag2_bagfile_information``; also what rosbag2 embeds in each
+        storage file (without that key).
     """
     counted = [c for c in chunks if c['count']]
     start = min((c['start'] for c in counted), default=0)
@@ -161,15 +246,91 @@ def _write_metadata(path, storage, chunks, topics, custom_data):
                    'duration': {'nanoseconds': max(0, c['end'] - c['start'])},
                    'message_count': c['count']} for c in chunks],
         'custom_data': {str(k): str(v) for k, v in custom_data.items()} or None,
-        'ros_distro': 'jazzy',
+        'ros_distro': ROS_DISTRO,
     }
-    _atomic_write(Path(path) / _METADATA, _dump_yaml({'rosbag2_bagfile_information': info}))
+    return info
 
 
-def _contract_topics():
+def _contract_topics(topic_names=None):
+    """Stored name -> (msgtype, RIHS01 hash, QoS list) of every recorded contract topic.
+
+    ``topic_names`` maps contract names to stored names; missing ones are qualified in the root
+    namespace.
+    """
     store = typestore()
-    return {t.name: (t.msgtype, store.hash_rihs01(t.msgtype), offered_qos_profiles())
+    names = dict(topic_names or {})
+    return {names.get(t.name, fully_qualified(t.name)):
+            (t.msgtype, store.hash_rihs01(t.msgtype), offered_qos_profiles())
             for t in contract.RECORDED_TOPICS}
+
+
+class _McapStorage(McapWriter):
+    """rosbags' MCAP storage with rosbag2's channel metadata and embedded bag metadata."""
+
+    #: Bag metadata (YAML text) to embed at close instead of the one rosbags builds.
+    final_metadata = None
+
+    def add_connection(self, connection, offered_qos_profiles):
+        # rosbag2_storage_mcap: metadata offered_qos_profiles and topic_type_hash
+        metadata = BytesIO()
+        for key, value in (('offered_qos_profiles', offered_qos_profiles),
+                           ('topic_type_hash', connection.digest)):
+            write_string(metadata, key)
+            write_string(metadata, value)
+        self.channels.append(Channel(connection.id, connection.msgtype, connection.topic,
+                                     connection.ext.serialization_format,
+                                     metadata.getvalue()))
+        self.channel_stats[connection.id] = 0
+        write_channel(self.chunk.bio, self.channels[-1], self.schemas)
+
+    def flush(self):
+        """Write the buffered records to the file (a SIGKILL then loses nothing written)."""
+        if self.chunk.bio.tell():
+            self.close_chunk()
+        self.bio.flush()
+
+    def close(self, version, metadata):
+        super().close(version, self.final_metadata or metadata)
+
+
+class _SqliteStorage(Sqlite3Writer):
+    """rosbags' sqlite3 storage committing as it grows, with rosbag2's embedded metadata."""
+
+    final_metadata = None
+
+    def __init__(self, path, compression):
+        super().__init__(path, compression)
+        self.conn.execute('UPDATE schema SET ros_distro = ?', (ROS_DISTRO,))
+        self.conn.commit()
+        self._pending = 0
+        self._committed_at = time.monotonic()
+
+    def write(self, connection, timestamp, data):
+        super().write(connection, timestamp, data)
+        self._pending += 1
+        if (self._pending >= SQLITE_COMMIT_MESSAGES
+                or time.monotonic() - self._committed_at >= SQLITE_COMMIT_PERIOD_S):
+            self.flush()
+
+    def flush(self):
+        """Commit the rows written so far."""
+        self.conn.commit()
+        self._pending = 0
+        self._committed_at = time.monotonic()
+
+    def close(self, version, metadata):
+        super().close(version, self.final_metadata or metadata)
+
+
+class _Writer(Writer):
+    """rosbags ``Writer`` on the storages above."""
+
+    STORAGE_PLUGINS = {StoragePlugin.SQLITE3: _SqliteStorage, StoragePlugin.MCAP: _McapStorage}
+
+
+def _embed(writer, storage, chunks, topics, custom_data):
+    """Set the metadata ``writer`` embeds at close: ``chunks`` (this file last) and jazzy."""
+    writer.storage.final_metadata = _dump_yaml(_metadata(storage, chunks, topics, custom_data))
 
 
 class BagWriter:
@@ -189,6 +350,10 @@ class BagWriter:
         topics' header stamps. 0 disables time splitting.
     split_max_messages : int
         Also roll over after this many messages in one chunk (0 = no limit).
+    topic_names : dict, optional
+        Contract topic name -> name to store (the recorder passes the fully qualified names
+        its subscriptions resolved to); missing topics are stored qualified in the root
+        namespace (``/joint_states``).
 
     Attributes
     ----------
@@ -199,7 +364,7 @@ class BagWriter:
     """
 
     def __init__(self, path, storage='mcap', custom_data=None, split_period_ns=1_000_000_000,
-                 split_max_messages=0):
+                 split_max_messages=0, topic_names=None):
         if storage not in STORAGES:
             raise ValueError(f'storage {storage!r} is not one of {sorted(STORAGES)}')
         if int(split_period_ns) < 0 or int(split_max_messages) < 0:
@@ -214,8 +379,12 @@ class BagWriter:
         self.custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
         self.split_period_ns = int(split_period_ns)
         self.split_max_messages = int(split_max_messages)
-        self._topics = _contract_topics()
-        self._per_step = {t.name for t in contract.RECORDED_TOPICS if t.per_step}
+        self._topics = _contract_topics(topic_names)
+        self._names = {}
+        for stored in self._topics:
+            self._names[stored] = stored
+            self._names[contract_topic(stored).name] = stored
+        self._per_step = {stored for stored in self._topics if contract_topic(stored).per_step}
         self._chunks = []
         self._msgdefs = {}
         self._index = 0
@@ -243,8 +412,8 @@ class BagWriter:
 
     def _open_chunk(self):
         plugin = STORAGES[self.storage][0]
-        self._writer = Writer(self.path / f'{_OPEN_PREFIX}{self._index}', version=BAG_VERSION,
-                              storage_plugin=plugin)
+        self._writer = _Writer(self.path / f'{_OPEN_PREFIX}{self._index}', version=BAG_VERSION,
+                               storage_plugin=plugin)
         for key, value in self.custom_data.items():
             self._writer.set_custom_data(key, value)
         self._writer.open()
@@ -268,14 +437,16 @@ class BagWriter:
             writer.abort()
             shutil.rmtree(tmpdir, ignore_errors=True)
             return
+        name = self._chunk_name(self._index)
+        chunk = {'path': name, 'start': self._chunk_start, 'end': self._chunk_end,
+                 'count': self._chunk_count, 'topic_counts': self._chunk_counts}
+        _embed(writer, self.storage, self._chunks + [chunk], self._topics, self.custom_data)
         writer.close()
         src = writer.path / f'{tmpdir.name}{STORAGES[self.storage][1]}'
-        name = self._chunk_name(self._index)
         os.replace(src, self.path / name)
         (tmpdir / _METADATA).unlink(missing_ok=True)
         shutil.rmtree(tmpdir, ignore_errors=True)
-        self._chunks.append({'path': name, 'start': self._chunk_start, 'end': self._chunk_end,
-                             'count': self._chunk_count, 'topic_counts': self._chunk_counts})
+        self._chunks.append(chunk)
         self._index += 1
         _write_metadata(self.path, self.storage, self._chunks, self._topics, self.custom_data)
 
@@ -292,7 +463,8 @@ class BagWriter:
         Parameters
         ----------
         topic_name : str
-            A name of ``contract.RECORDED_TOPICS``.
+            A name of ``contract.RECORDED_TOPICS`` (contract spelling) or the name it is
+            stored under.
         t_ns_receive : int
             Log (receive) time [ns].
         raw_cdr_bytes : bytes
@@ -305,8 +477,10 @@ class BagWriter:
         """
         if self._closed:
             raise RuntimeError(f'bag {self.path} is closed')
-        if topic_name not in self._connections:
+        stored = self._names.get(topic_name)
+        if stored is None:
             raise KeyError(f'topic {topic_name!r} is not a recorded topic of the contract')
+        topic_name = stored
         rolled = False
         if topic_name in self._per_step:
             stamp = _stamp_ns(raw_cdr_bytes)
@@ -341,6 +515,15 @@ class BagWriter:
             self._chunk_hi = self._chunk_lo + period
         return rolled
 
+    def flush(self):
+        """Make what was written so far survive a SIGKILL of this process.
+
+        sqlite3: commit; MCAP: write the buffered records to the file. The open chunk stays
+        open (a killed recorder's open chunk is salvaged by :func:`repair_bag`).
+        """
+        if not self._closed and self._writer is not None and self._chunk_count:
+            self._writer.storage.flush()
+
     def close(self):
         """Close the open chunk and write the final ``metadata.yaml`` (idempotent)."""
         if self._closed:
@@ -362,7 +545,7 @@ class BagWriter:
 
 
 def open_writer(path, storage='mcap', custom_data=None, split_period_ns=1_000_000_000,
-                split_max_messages=0):
+                split_max_messages=0, topic_names=None):
     """Create a bag for ``contract.RECORDED_TOPICS``; see :class:`BagWriter`.
 
     Parameters
@@ -377,12 +560,15 @@ def open_writer(path, storage='mcap', custom_data=None, split_period_ns=1_000_00
         Simulated time per chunk [ns].
     split_max_messages : int
         Message count per chunk, 0 = unlimited.
+    topic_names : dict, optional
+        Contract name -> stored (fully qualified) name.
 
     Returns
     -------
     BagWriter
     """
-    return BagWriter(path, storage, custom_data, split_period_ns, split_max_messages)
+    return BagWriter(path, storage, custom_data, split_period_ns, split_max_messages,
+                     topic_names)
 
 
 # --- reading ------------------------------------------------------------------------------------
@@ -447,13 +633,19 @@ def to_plain(value):
     return value
 
 
-def read_bag(path):
+def read_bag(path, names: str = 'contract') -> dict:
     """Read a whole bag and deserialize it with the Jazzy typestore.
 
     Parameters
     ----------
     path : str or Path
         Bag directory (or one storage file).
+    names : str
+        ``'contract'`` (default): a topic of the contract is keyed by its name as spelled in
+        ``contract.py`` (``joint_states``), whatever namespace it was recorded in and whether
+        the bag stores it fully qualified (``/arm1/joint_states``) or relative (older bags);
+        it is matched on the last name component. Other topics keep their stored names.
+        ``'stored'``: every topic keyed by the name stored in the bag.
 
     Returns
     -------
@@ -461,12 +653,19 @@ def read_bag(path):
         Topic name -> list of ``(t_ns_log [ns], message)`` in log-time order; every topic of
         the bag appears, possibly with an empty list.
     """
+    if names not in ('contract', 'stored'):
+        raise ValueError(f'names {names!r} refused: must be contract or stored')
+
+    def key(topic):
+        known = contract_topic(topic) if names == 'contract' else None
+        return topic if known is None else known.name
+
     result = {}
     with Reader(Path(path)) as reader:
         for connection in reader.connections:
-            result.setdefault(connection.topic, [])
+            result.setdefault(key(connection.topic), [])
         for connection, t_ns, data in reader.messages():
-            result[connection.topic].append(
+            result[key(connection.topic)].append(
                 (t_ns, deserialize(bytes(data), connection.msgtype)))
     return result
 
@@ -654,26 +853,44 @@ def _free_name(path):
     return candidate
 
 
+def _salvaged_topics(messages):
+    """Stored name -> (msgtype, hash, QoS) of the contract topics among salvaged messages."""
+    store = typestore()
+    topics = {}
+    for topic, _, _ in messages:
+        known = contract_topic(topic)
+        if topic not in topics and known is not None and known in contract.RECORDED_TOPICS:
+            topics[topic] = (known.msgtype, store.hash_rihs01(known.msgtype),
+                             offered_qos_profiles())
+    return topics
+
+
 def _write_salvaged(path, storage, index, messages, custom_data):
     """Write salvaged ``(topic, t_ns, data)`` into a complete chunk ``<bag>_<index>``."""
     suffix = STORAGES[storage][1]
     tmpdir = path / f'_salvage_{index}'
     shutil.rmtree(tmpdir, ignore_errors=True)
-    topics = _contract_topics()
+    topics = _salvaged_topics(messages)
+    target = path / f'{path.name}_{index}{suffix}'
+    if target.exists():
+        target = _free_name(path / f'{path.name}_{index}_salvaged{suffix}')
+    kept = [(topic, t_ns, data) for topic, t_ns, data in messages if topic in topics]
+    counts = {name: 0 for name in topics}
+    for topic, _, _ in kept:
+        counts[topic] += 1
+    times = [t_ns for _, t_ns, _ in kept]
+    chunk = {'path': target.name, 'start': min(times, default=0), 'end': max(times, default=0),
+             'count': len(kept), 'topic_counts': counts}
     store = typestore()
-    with Writer(tmpdir, version=BAG_VERSION, storage_plugin=STORAGES[storage][0]) as writer:
+    with _Writer(tmpdir, version=BAG_VERSION, storage_plugin=STORAGES[storage][0]) as writer:
         for key, value in custom_data.items():
             writer.set_custom_data(str(key), str(value))
         connections = {name: writer.add_connection(name, msgtype, typestore=store,
                                                    offered_qos_profiles=qos)
                        for name, (msgtype, _, qos) in topics.items()}
-        for topic, t_ns, data in messages:
-            if topic in connections:
-                writer.write(connections[topic], t_ns, data)
-    name = f'{path.name}_{index}{suffix}'
-    target = path / name
-    if target.exists():
-        target = _free_name(path / f'{path.name}_{index}_salvaged{suffix}')
+        for topic, t_ns, data in kept:
+            writer.write(connections[topic], t_ns, data)
+        _embed(writer, storage, [chunk], topics, custom_data)
     os.replace(tmpdir / f'{tmpdir.name}{suffix}', target)
     shutil.rmtree(tmpdir, ignore_errors=True)
     return target
@@ -729,7 +946,7 @@ def repair_bag(path):
         return int(match.group(1)) if match else -1
 
     chunks = {}
-    topics = _contract_topics()
+    topics = {}
     damaged = []
     for file in sorted(top, key=index_of):
         scanned = _is_complete(file)
@@ -781,7 +998,11 @@ def repair_bag(path):
             if not leftovers:
                 shutil.rmtree(folder, ignore_errors=True)
     ordered = [chunk for _, chunk in sorted(chunks.values(), key=lambda x: x[0])]
-    _write_metadata(path, storage, ordered, topics, old_custom)
+    for chunk in ordered:
+        for name in chunk['topic_counts']:
+            if name not in topics and contract_topic(name) is not None:
+                topics.update(_salvaged_topics([(name, 0, b'')]))
+    _write_metadata(path, storage, ordered, topics or _contract_topics(), old_custom)
     report['metadata_rewritten'] = True
     report['message_count'] = sum(c['count'] for c in ordered)
     return report

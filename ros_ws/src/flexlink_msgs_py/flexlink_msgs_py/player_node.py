@@ -1,28 +1,57 @@
-"""``bag_player``: republishes a flexlink bag on its topics, ``/clock`` included.
+"""``bag_player``: republishes a flexlink bag on its topics, the clock topic included.
 
 Messages are published as the recorded serialized bytes (rclpy ``Publisher.publish`` accepts
-``bytes``), on the recorded names (relative, so a namespace applies) with the contract QoS,
-paced by their log time divided by ``rate``.
+``bytes``) with the contract QoS, on the names stored in the bag, as ``ros2 bag play`` does:
+fully qualified in bags of the current recorder (``/joint_states``, ``/arm1/joint_states``;
+remap them with ``--ros-args -r /joint_states:=/other``), relative in older bags (then the
+player's namespace applies). Messages are paced by their log time divided by ``rate``.
+
+Playback is driven by a timer on the steady clock (never by the clock topic it publishes):
+each tick publishes what is due, so the executor keeps answering parameter and service
+requests while the bag plays. SIGINT / SIGTERM at any moment end the process with exit code
+0; a tick that finds the context shut down by the signal stops quietly.
 
 Run: ``bag_player --ros-args -p bag:=run1 [-p rate:=1.0] [-p loop:=false]
-[-p start_offset:=0.0]``.
+[-p start_offset:=0.0] [-p wait_for_subscribers:=0.0]``. Exits 0 at the end of the bag
+(unless ``loop``), 2 when the bag or a parameter is refused.
 """
 
 import time
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 
 from . import bag, contract
+from .executors import run_node
 from .qos import qos_profile
 
-__all__ = ['PlayerNode', 'main']
+__all__ = ['PlayerNode', 'main', 'TICK_S', 'BATCH']
+
+#: Playback timer period [s, steady clock]: the pacing resolution at ``rate`` > 0.
+TICK_S = 0.001
+#: Most messages published in one tick (``rate`` = 0 plays in batches of this size).
+BATCH = 500
+#: Wall time [s] the player waits at the end for its readers to acknowledge every message.
+ACK_TIMEOUT_S = 5.0
 
 
 class PlayerNode(Node):
-    """Node ``bag_player``; call :meth:`play` to run one pass (or forever with ``loop``)."""
+    """Node ``bag_player``; see the module docstring.
+
+    Parameters
+    ----------
+    **kwargs
+        Passed to :class:`rclpy.node.Node`.
+
+    Attributes
+    ----------
+    published : int
+        Messages published so far (all passes).
+    finished : bool
+        True once the last pass ended and the readers acknowledged (or the wait timed out).
+    """
 
     def __init__(self, **kwargs):
         super().__init__('bag_player', **kwargs)
@@ -42,14 +71,27 @@ class PlayerNode(Node):
         self.path = self.get_parameter('bag').value
         if not self.path:
             raise ValueError('parameter bag (bag directory) is required')
-        self.info = bag.bag_info(self.path)
+        try:
+            self.info = bag.bag_info(self.path)
+        except (OSError, KeyError, TypeError) as error:
+            raise ValueError(f'bag {self.path!r} refused: no readable metadata.yaml '
+                             f'({error})') from None
         qos = qos_profile()
-        known = {t.name: t for t in contract.TOPICS}
         self.pubs = {}
         for name, topic in self.info['topics'].items():
-            cls = known[name].python_class if name in known else contract.Topic(
-                name, topic['type']).python_class
+            known = bag.contract_topic(name)
+            cls = (known.python_class if known is not None and known.msgtype == topic['type']
+                   else contract.Topic(name, topic['type']).python_class)
             self.pubs[name] = self.create_publisher(cls, name, qos)
+        self.published = 0
+        self.finished = False
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._messages = None
+        self._pending = None
+        self._wall0 = self._first = None
+        self._wait_until = time.monotonic() + self.get_parameter('wait_for_subscribers').value
+        self._ack_until = None
+        self._timer = self.create_timer(TICK_S, self._on_tick, clock=self._steady)
 
     def _on_set_parameters(self, params):
         result = SetParametersResult(successful=True)
@@ -61,68 +103,88 @@ class PlayerNode(Node):
                 result.reason = f'{param.name} {value!r} refused: must be a float >= 0'
         return result
 
-    def _wait_subscribers(self):
-        timeout = self.get_parameter('wait_for_subscribers').value
-        deadline = time.monotonic() + timeout
-        while timeout > 0 and time.monotonic() < deadline and rclpy.ok(context=self.context):
-            if all(p.get_subscription_count() for p in self.pubs.values()):
-                return
-            time.sleep(0.05)
+    def _on_tick(self):
+        try:
+            self._tick()
+        except Exception:  # noqa: B902 - see below
+            if self.context.ok():
+                raise
+            # SIGINT / SIGTERM shut the context down while this tick was publishing: stop.
+            self._timer.cancel()
 
-    def play(self):
-        """Play the bag once, or repeatedly when ``loop`` is true; returns messages published."""
-        self._wait_subscribers()
-        published = 0
-        while rclpy.ok(context=self.context):
-            published += self._play_once()
-            if not self.get_parameter('loop').value:
-                break
-        # A reliable writer destroyed at exit loses what its readers have not yet taken.
-        from rclpy.duration import Duration
-        for publisher in self.pubs.values():
-            publisher.wait_for_all_acked(Duration(seconds=5.0))
-        return published
+    def _start_pass(self):
+        self._close_pass()
+        self._messages = bag.iter_raw(self.path)
+        self._pending = None
+        self._wall0 = self._first = None
 
-    def _play_once(self):
+    def _close_pass(self):
+        if self._messages is not None:
+            self._messages.close()
+            self._messages = None
+
+    def _next(self):
+        """The next message of this pass at or after the start offset, or None at the end."""
         start_ns = self.info['start_ns'] + contract.seconds_to_ns(
             self.get_parameter('start_offset').value)
-        wall0 = None
-        first = None
-        count = 0
-        for topic, _, t_ns, data in bag.iter_raw(self.path):
-            if not rclpy.ok(context=self.context):
-                break
-            if t_ns < start_ns or topic not in self.pubs:
-                continue
-            rate = self.get_parameter('rate').value
-            if wall0 is None:
-                wall0, first = time.monotonic(), t_ns
-            elif rate > 0:
-                delay = wall0 + (t_ns - first) * 1e-9 / rate - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
+        for topic, _, t_ns, data in self._messages:
+            if t_ns >= start_ns and topic in self.pubs:
+                return topic, t_ns, data
+        return None
+
+    def _tick(self):
+        if self.finished:
+            return
+        if self._ack_until is not None:
+            self._finish()
+            return
+        if self._messages is None:
+            if time.monotonic() < self._wait_until and not all(
+                    p.get_subscription_count() for p in self.pubs.values()):
+                return
+            self._start_pass()
+        rate = self.get_parameter('rate').value
+        for _ in range(BATCH):
+            if self._pending is None:
+                self._pending = self._next()
+                if self._pending is None:
+                    self._end_of_pass()
+                    return
+            topic, t_ns, data = self._pending
+            if self._wall0 is None:
+                self._wall0, self._first = time.monotonic(), t_ns
+            elif rate > 0 and time.monotonic() < self._wall0 + (t_ns - self._first) * 1e-9 / rate:
+                return
             self.pubs[topic].publish(data)
-            count += 1
-        return count
+            self.published += 1
+            self._pending = None
+
+    def _end_of_pass(self):
+        if self.get_parameter('loop').value:
+            self._start_pass()
+            return
+        self._close_pass()
+        self._ack_until = time.monotonic() + ACK_TIMEOUT_S
+        self._finish()
+
+    def _finish(self):
+        # A reliable writer destroyed at exit loses what its readers have not yet taken.
+        acked = all(p.wait_for_all_acked(Duration(seconds=0)) for p in self.pubs.values())
+        if acked or time.monotonic() >= self._ack_until:
+            self.finished = True
+            self._timer.cancel()
+            self.get_logger().info(f'published {self.published} messages')
+            self.context.try_shutdown()
+
+    def destroy_node(self):
+        """Close the bag reader, then destroy the node."""
+        self._close_pass()
+        return super().destroy_node()
 
 
 def main(args=None):
     """Console script ``bag_player``: exits 0 at the end of the bag (unless ``loop``)."""
-    rclpy.init(args=args)
-    try:
-        node = PlayerNode()
-    except Exception as exc:  # noqa: B902 - report any configuration error and exit 2
-        print(f'bag_player: {exc}', flush=True)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        count = node.play()
-        node.get_logger().info(f'published {count} messages')
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(PlayerNode, 'bag_player', args)
     return 0
 
 

@@ -72,20 +72,25 @@ class RecorderNode(Node):
             custom['scenario_file'] = str(Path(scenario))
             custom['scenario_yaml'] = Path(scenario).read_text(encoding='utf8')
         period_ns = contract.seconds_to_ns(self.get_parameter('split.period').value)
+        qos = qos_profile()
+        # Subscribe first: the bag stores the names the subscriptions resolved to (fully
+        # qualified, namespace and remapping applied), as rosbag2 does.
+        self._subs = [self.create_subscription(topic.python_class, topic.name,
+                                               self._callback(topic.name), qos, raw=True)
+                      for topic in contract.RECORDED_TOPICS]
+        names = {topic.name: sub.topic_name
+                 for topic, sub in zip(contract.RECORDED_TOPICS, self._subs)}
         self.writer = bag.open_writer(output, self.get_parameter('storage').value, custom,
-                                      split_period_ns=period_ns)
+                                      split_period_ns=period_ns, topic_names=names)
+        self._unflushed = False
         self._since_progress = 0
         self._progress_dirty = False
         self._announced = False
         self._all_seen_ticks = 0
         self._last_message = None
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        qos = qos_profile()
         self.progress_pub = self.create_publisher(
             contract.RECORDER_PROGRESS.python_class, contract.RECORDER_PROGRESS.name, qos)
-        self._subs = [self.create_subscription(topic.python_class, topic.name,
-                                               self._callback(topic.name), qos, raw=True)
-                      for topic in contract.RECORDED_TOPICS]
         self._timer = self.create_timer(0.2, self._on_timer, clock=self._steady)
         self.get_logger().info(f'recording {len(self._subs)} topics into {output} '
                                f'({self.writer.storage})')
@@ -125,6 +130,7 @@ class RecorderNode(Node):
             self._last_message = self._steady.now()
             self._since_progress += 1
             self._progress_dirty = True
+            self._unflushed = True
             if rolled or self._since_progress >= PROGRESS_EVERY:
                 self.publish_progress()
         return on_message
@@ -141,6 +147,10 @@ class RecorderNode(Node):
     def _on_timer(self):
         if self.writer is None or self.writer.closed:
             return
+        if self._unflushed:
+            # sqlite3: commit; mcap: buffered records to the file (a SIGKILL keeps them)
+            self.writer.flush()
+            self._unflushed = False
         if not self._announced:
             # Ready once a publisher of every per-step topic is known and has had time to
             # match our subscription. A plant doing flow control (sync.recorder_window > 0)
@@ -184,10 +194,11 @@ def main(args=None):
     callback, so a signal at any instant leaves a complete bag and exit code 0.
     """
     stop = []
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    # Installed before rclpy.init, so a signal during start-up is no KeyboardInterrupt either.
     previous = {sig: signal.signal(sig, lambda signum, frame: stop.append(signum))
                 for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         try:
             node = RecorderNode()
         except Exception as exc:  # noqa: B902 - report any configuration error and exit 2
