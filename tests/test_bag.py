@@ -170,3 +170,122 @@ def test_repair_complete_bag_without_metadata(tmp_path):
     assert _raw(path) == _by_topic(messages)
     assert bag.bag_custom_data(path) == CUSTOM
     assert Path(tmp_path / 'orig.yaml').exists()
+
+
+def _relative(path, storage, messages, names):
+    writer = bag.open_writer(path, storage, CUSTOM, split_period_ns=PERIOD_NS,
+                             topic_names=names)
+    for topic, t_ns, data in messages:
+        writer.write(topic, t_ns, data)
+    writer.close()
+
+
+@pytest.mark.parametrize('namespace', [None, '/', '/arm1', '/a/b'])
+def test_readers_match_the_last_name_component(tmp_path, namespace):
+    """Old bags (relative names) and new ones (any namespace) read alike."""
+    messages = _steps(60)
+    names = {t.name: (t.name if namespace is None else bag.fully_qualified(t.name, namespace))
+             for t in contract.RECORDED_TOPICS}
+    path = tmp_path / 'run'
+    _relative(path, 'mcap', messages, names)
+    stored = {topic for topic, _, _, _ in bag.iter_raw(path)}
+    assert stored == {names[t] for t, _, _ in messages}
+    read = bag.read_bag(path)
+    assert set(read) == {t.name for t in contract.RECORDED_TOPICS}
+    assert [contract.read_joint_states(m)[0] for _, m in read[contract.JOINT_STATES.name]] \
+        == [k * STEP_NS for k in range(60)]
+    assert set(bag.read_bag(path, names='stored')) == set(names.values())
+    assert set(bag.bag_info(path)['topics']) == set(names.values())
+    # the writer accepts the stored spelling too
+    assert bag.contract_topic('/x/y/joint_states') is contract.JOINT_STATES
+    assert bag.contract_topic('/arm1/clock') is contract.CLOCK
+    assert bag.contract_topic('/arm1/unknown') is None
+
+
+def check_with_mcap_reader(path, namespace='/'):
+    """Read every MCAP file of a bag with the ``mcap`` / ``mcap-ros2-support`` packages.
+
+    Every message decodes, topic names are fully qualified, channels carry
+    ``topic_type_hash`` (the hash of metadata.yaml) and ``offered_qos_profiles``, and the
+    embedded rosbag2 metadata names the file by its final name and ``jazzy``. Returns the
+    number of messages decoded.
+    """
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    meta = yaml.safe_load((Path(path) / 'metadata.yaml').read_text())[
+        'rosbag2_bagfile_information']
+    hashes = {e['topic_metadata']['name']: e['topic_metadata']['type_description_hash']
+              for e in meta['topics_with_message_count']}
+    assert meta['ros_distro'] == 'jazzy'
+    decoded = 0
+    for name in meta['relative_file_paths']:
+        with open(Path(path) / name, 'rb') as stream:
+            reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+            for channel in reader.get_summary().channels.values():
+                assert channel.topic.startswith('/'), channel.topic
+                known = bag.contract_topic(channel.topic)
+                assert channel.topic == bag.fully_qualified(known.name, namespace)
+                assert channel.metadata['topic_type_hash'] == hashes[channel.topic]
+                assert channel.metadata['topic_type_hash'].startswith('RIHS01_')
+                assert 'reliability' in channel.metadata['offered_qos_profiles']
+            for schema, channel, message, msg in reader.iter_decoded_messages():
+                assert schema.name == bag.contract_topic(channel.topic).msgtype
+                assert msg is not None
+                decoded += 1
+            (record,) = [m for m in reader.iter_metadata() if m.name == 'rosbag2']
+            embedded = yaml.safe_load(record.metadata['serialized_metadata'])
+        assert embedded['relative_file_paths'][-1] == name
+        assert embedded['files'][-1]['path'] == name
+        assert embedded['ros_distro'] == 'jazzy'
+        assert embedded['custom_data'] == meta['custom_data']
+    assert decoded == meta['message_count']
+    return decoded
+
+
+def test_independent_mcap_reader(tmp_path):
+    messages = _steps(230)
+    _write(tmp_path / 'run', 'mcap', messages)
+    assert check_with_mcap_reader(tmp_path / 'run') == len(messages)
+
+
+def test_sqlite3_files_as_rosbag2_writes_them(tmp_path):
+    import sqlite3
+    messages = _steps(120)
+    path = tmp_path / 'run'
+    _write(path, 'sqlite3', messages)
+    meta = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    for name in meta['relative_file_paths']:
+        con = sqlite3.connect(f'file:{path / name}?mode=ro', uri=True)
+        try:
+            assert con.execute('SELECT ros_distro FROM schema').fetchall() == [('jazzy',)]
+            (text,) = con.execute('SELECT metadata FROM metadata').fetchone()
+            topics = con.execute('SELECT name, type_description_hash FROM topics').fetchall()
+        finally:
+            con.close()
+        embedded = yaml.safe_load(text)
+        assert embedded['relative_file_paths'][-1] == name
+        assert embedded['ros_distro'] == 'jazzy'
+        assert all(n.startswith('/') and h.startswith('RIHS01_') for n, h in topics)
+
+
+def test_sqlite3_commits_as_it_grows(tmp_path):
+    """Rows of the open chunk are committed every SQLITE_COMMIT_MESSAGES (and on flush)."""
+    import sqlite3
+    messages = _steps(bag.SQLITE_COMMIT_MESSAGES // 2)        # 2 x that many messages
+    path = tmp_path / 'run'
+    writer = bag.open_writer(path, 'sqlite3', CUSTOM, split_period_ns=0)
+    for topic, t_ns, data in messages[:bag.SQLITE_COMMIT_MESSAGES + 10]:
+        writer.write(topic, t_ns, data)
+    file = writer._writer.storage.path
+
+    def committed():
+        con = sqlite3.connect(f'file:{file}?mode=ro', uri=True)
+        try:
+            return con.execute('SELECT COUNT(*) FROM messages').fetchone()[0]
+        finally:
+            con.close()
+
+    assert committed() >= bag.SQLITE_COMMIT_MESSAGES
+    writer.flush()
+    assert committed() == bag.SQLITE_COMMIT_MESSAGES + 10
+    writer.close()

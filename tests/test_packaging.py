@@ -322,3 +322,114 @@ def test_installed_modules_come_from_the_install(install, workspace_env, tmp_pat
     assert result.returncode == 0, result.stderr
     for path in json.loads(result.stdout):
         assert Path(path).resolve().is_relative_to(install.resolve()), path
+
+
+# --- launch files: what can be checked without launch / launch_ros (not on PyPI) ---------------
+
+LAUNCH_PACKAGE = 'flexlink_impedance_controller'
+LAUNCH_FILES = sorted((SRC / LAUNCH_PACKAGE / 'launch').glob('*.launch.py'))
+
+
+def _calls(tree, name):
+    """Every call of ``name(...)`` (a plain name) in an AST."""
+    return [node for node in ast.walk(tree) if isinstance(node, ast.Call)
+            and getattr(node.func, 'id', None) == name]
+
+
+def _keyword(call, name):
+    found = [k.value for k in call.keywords if k.arg == name]
+    return found[0] if found else None
+
+
+def _argument_values(trees):
+    """Launch argument name -> every literal value the launch files give it.
+
+    Defaults of ``DeclareLaunchArgument`` and literal ``('name', 'value')`` pairs (the
+    ``launch_arguments`` of an include).
+    """
+    values = {}
+    for tree in trees:
+        for call in _calls(tree, 'DeclareLaunchArgument'):
+            default = _keyword(call, 'default_value')
+            if isinstance(default, ast.Constant):
+                values.setdefault(call.args[0].value, set()).add(default.value)
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Tuple) and len(node.elts) == 2
+                    and all(isinstance(e, ast.Constant) and isinstance(e.value, str)
+                            for e in node.elts)):
+                values.setdefault(node.elts[0].value, set()).add(node.elts[1].value)
+    return values
+
+
+def _installed_paths(install, call, values):
+    """The install-tree paths a ``PathJoinSubstitution([...])`` call stands for."""
+    paths = ['']
+    for element in call.args[0].elts:
+        if isinstance(element, ast.Constant):
+            parts = [element.value]
+        elif getattr(element.func, 'id', None) == 'FindPackageShare':
+            package = element.args[0].value
+            parts = [str(install / package / 'share' / package)]
+        elif getattr(element.func, 'id', None) == 'LaunchConfiguration':
+            parts = sorted(values[element.args[0].value])
+        else:
+            raise AssertionError(f'unexpected element {ast.dump(element)}')
+        paths = [os.path.join(p, part) for p in paths for part in parts]
+    return paths
+
+
+def test_launch_files_exist():
+    assert {p.name for p in LAUNCH_FILES} >= {'case_a.launch.py', 'scenario.launch.py'}
+
+
+@pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
+def test_launch_file_structure(path):
+    tree = ast.parse(path.read_text(), filename=str(path))
+    functions = [n.name for n in tree.body if isinstance(n, ast.FunctionDef)]
+    assert 'generate_launch_description' in functions, path.name
+    declared = _calls(tree, 'DeclareLaunchArgument')
+    assert declared, f'{path.name}: declares no launch argument'
+    for call in declared:
+        assert _keyword(call, 'default_value') is not None, (
+            f'{path.name}: launch argument {call.args[0].value} has no default')
+    names = {call.args[0].value for call in declared}
+    if path.name == 'scenario.launch.py':
+        assert names >= {'scenario', 'storage', 'namespace', 'use_sim_time'}
+        defaults = {c.args[0].value: _keyword(c, 'default_value').value for c in declared}
+        assert defaults['use_sim_time'] == 'false' and defaults['storage'] == 'mcap'
+    # every launch configuration used is declared here or passed to an include
+    used = {c.args[0].value for c in _calls(tree, 'LaunchConfiguration')}
+    assert used <= names | set(_argument_values([tree])), (path.name, used - names)
+
+
+def test_launch_files_installed(install):
+    share = install / LAUNCH_PACKAGE / 'share' / LAUNCH_PACKAGE
+    for path in LAUNCH_FILES:
+        assert (share / 'launch' / path.name).read_bytes() == path.read_bytes(), path.name
+    scenarios = sorted((REPO / 'scenarios').glob('*.yaml'))
+    assert scenarios
+    for path in scenarios:
+        assert (share / 'scenarios' / path.name).read_bytes() == path.read_bytes(), path.name
+
+
+def test_launch_files_name_only_installed_things(install, resolved):
+    """Every package, executable, parameter file and scenario a launch file names exists."""
+    trees = [ast.parse(p.read_text()) for p in LAUNCH_FILES]
+    values = _argument_values(trees)
+    checked = 0
+    for path, tree in zip(LAUNCH_FILES, trees):
+        for call in _calls(tree, 'Node'):
+            package = _keyword(call, 'package').value
+            executable = _keyword(call, 'executable').value
+            assert resolved[package]['executables'][executable], (path.name, executable)
+            checked += 1
+        for call in _calls(tree, 'PathJoinSubstitution'):
+            for installed in _installed_paths(install, call, values):
+                assert Path(installed).is_file(), (path.name, installed)
+                checked += 1
+        for call in _calls(tree, 'FindPackageShare'):
+            package = call.args[0].value
+            assert (install / package / 'share' / package / 'package.xml').is_file()
+    # the four nodes, their two parameter sources, the included file
+    assert checked >= 7
+    assert 'case_a.yaml' in values['scenario']

@@ -70,13 +70,13 @@ def _messages(k):
     return {name: serialize_message(msg) for name, msg in built.items()}
 
 
-def _start(tmp_path, *params):
+def _start(tmp_path, *params, namespace='/', stderr=None):
     out = tmp_path / 'bag'
     cmd = [sys.executable, '-m', 'flexlink_msgs_py.recorder_node', '--ros-args',
-           '-p', f'output:={out}']
+           '-p', f'output:={out}', '-r', f'__ns:={namespace}']
     for param in params:
         cmd += ['-p', param]
-    proc = subprocess.Popen(cmd, env=_env())
+    proc = subprocess.Popen(cmd, env=_env(), stderr=stderr)
     return proc, out
 
 
@@ -104,9 +104,11 @@ def _record(node, n_steps, proc, namespace='/', interrupt_at=None):
                                                        namespace),
                                    lambda msg: progress.append(msg), qos)
     try:
+        # the recorder announces it is ready (its subscriptions matched our publishers) with
+        # a first recorder_progress, as the plant's flow control expects
         assert _spin_until(node, lambda: proc.poll() is None and all(
             p.get_subscription_count() >= 1 for p in pubs.values())
-            and sub.get_publisher_count() >= 1), 'recorder did not come up'
+            and sub.get_publisher_count() >= 1 and progress), 'recorder did not come up'
         sent = {name: [] for name in pubs}
         for k in range(n_steps):
             for name, data in _messages(k).items():
@@ -179,9 +181,10 @@ def test_clean_stop_keeps_everything(node, tmp_path, sig, storage):
         _kill(proc)
 
 
-def test_sigkill_then_repair(node, tmp_path):
+@pytest.mark.parametrize('storage', sorted(bag.STORAGES))
+def test_sigkill_then_repair(node, tmp_path, storage):
     period = 0.1
-    proc, out = _start(tmp_path, f'split.period:={period}')
+    proc, out = _start(tmp_path, f'split.period:={period}', f'storage:={storage}')
     try:
         n_steps = 500
         sent = _record(node, n_steps, proc)
@@ -202,6 +205,11 @@ def test_sigkill_then_repair(node, tmp_path):
         assert all(k * STEP_NS >= last - 2 * contract.seconds_to_ns(period)
                    for k in lost_steps), (name, len(got))
     assert report['message_count'] == sum(len(v) for v in raw.values())
+    lost = sum(len(v) for v in sent.values()) - report['message_count']
+    if storage == 'sqlite3':
+        # sqlite3 commits as the file grows: the open file keeps all but the uncommitted rows
+        assert lost < bag.SQLITE_COMMIT_MESSAGES, lost
+    assert report['salvaged'] or lost == 0, report
 
 
 def test_player_republishes_bag(node, tmp_path):
@@ -233,3 +241,115 @@ def test_player_republishes_bag(node, tmp_path):
         _kill(proc)
         for sub in subs:
             node.destroy_subscription(sub)
+
+
+@pytest.mark.parametrize('namespace', ['/', '/arm1'])
+def test_recorded_names_hashes_and_independent_reader(node, tmp_path, namespace):
+    """Stored names are the resolved ones; hashes are those the publishers announce."""
+    from test_bag import check_with_mcap_reader
+    proc, out = _start(tmp_path, 'split.period:=0.05', namespace=namespace)
+    try:
+        n_steps = 120
+        sent = _record(node, n_steps, proc, namespace)
+        announced = {}
+        for topic in contract.RECORDED_TOPICS:
+            name = bag.fully_qualified(topic.name, namespace)
+            # the type hash the recorder's own subscription announces (rmw graph)
+            (info,) = [i for i in node.get_subscriptions_info_by_topic(name)
+                       if i.node_name == 'bag_recorder']
+            announced[name] = str(info.topic_type_hash)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=WAIT_S) == 0
+    finally:
+        _kill(proc)
+    raw = _raw(out, namespace)
+    for name in sent:
+        assert _same_lists(raw[name], sent[name]), name
+    hashes = {t: v['type_description_hash'] for t, v in _metadata_topics(out).items()}
+    assert hashes == announced
+    assert check_with_mcap_reader(out, namespace) == n_steps * len(sent)
+    assert len(bag.read_bag(out)[contract.JOINT_STATES.name]) == n_steps
+
+
+def _metadata_topics(out):
+    import yaml
+    meta = yaml.safe_load((out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    return {e['topic_metadata']['name']: e['topic_metadata']
+            for e in meta['topics_with_message_count']}
+
+
+@pytest.mark.parametrize('storage', sorted(bag.STORAGES))
+def test_sigint_while_recording(node, tmp_path, storage):
+    """SIGINT in the middle of a stream: exit 0, a closed bag (no open chunk), no traceback."""
+    log = tmp_path / 'stderr.txt'
+    with open(log, 'wb') as stderr:
+        proc, out = _start(tmp_path, f'storage:={storage}', 'split.period:=0.05',
+                           stderr=stderr)
+        try:
+            sent = _record(node, 400, proc, interrupt_at=200)
+            assert proc.wait(timeout=WAIT_S) == 0
+        finally:
+            _kill(proc)
+    assert 'Traceback' not in log.read_text(), log.read_text()
+    assert not [p for p in out.iterdir() if p.is_dir()], list(out.iterdir())
+    raw = _raw(out)
+    info = bag.bag_info(out)
+    assert info['message_count'] == sum(len(v) for v in raw.values()) > 0
+    for name, data in raw.items():
+        # what the recorder took before the signal is a prefix of what was sent
+        assert _same_lists(data, sent[name][:len(data)]), name
+
+
+def _bag_to_play(path, n_steps, spacing_ns):
+    with bag.open_writer(path, 'mcap', {}, split_period_ns=30 * STEP_NS) as writer:
+        for k in range(n_steps):
+            for i, (name, data) in enumerate(_messages(k).items()):
+                writer.write(name, 1_000_000 + k * spacing_ns + i, data)
+
+
+def _get_parameter(node, name, timeout=WAIT_S):
+    from rcl_interfaces.srv import GetParameters
+    client = node.create_client(GetParameters, '/bag_player/get_parameters')
+    try:
+        assert _spin_until(node, client.service_is_ready, timeout), 'no parameter service'
+        future = client.call_async(GetParameters.Request(names=[name]))
+        assert _spin_until(node, future.done, timeout), 'parameter request not answered'
+        return future.result().values[0]
+    finally:
+        node.destroy_client(client)
+
+
+@pytest.mark.parametrize('when', ['waiting', 'playing'])
+def test_player_answers_while_playing_and_stops_on_sigint(node, tmp_path, when):
+    """Playback does not block the executor; SIGINT at any moment: exit 0, no traceback."""
+    path = tmp_path / 'played'
+    # 200 steps 0.1 s apart: 20 s of playback at rate 1, far longer than the test needs
+    _bag_to_play(path, 200, 100_000_000)
+    received = []
+    sub = node.create_subscription(contract.JOINT_STATES.python_class,
+                                   contract.JOINT_STATES.name, received.append, qos_profile(),
+                                   raw=True)
+    wait = '60.0' if when == 'waiting' else '0.0'
+    log = tmp_path / 'stderr.txt'
+    with open(log, 'wb') as stderr:
+        proc = subprocess.Popen(
+            [sys.executable, '-m', 'flexlink_msgs_py.player_node', '--ros-args',
+             '-p', f'bag:={path}', '-p', 'rate:=1.0', '-p', f'wait_for_subscribers:={wait}'],
+            env=_env(), stderr=stderr)
+        try:
+            if when == 'playing':
+                assert _spin_until(node, lambda: len(received) >= 3), 'nothing played'
+            value = _get_parameter(node, 'rate')
+            assert value.double_value == 1.0
+            if when == 'playing':
+                assert len(received) < 200      # answered while the bag was playing
+            else:
+                assert not received             # answered while waiting for subscribers
+            assert proc.poll() is None
+            proc.send_signal(signal.SIGINT)
+            assert proc.wait(timeout=WAIT_S) == 0
+        finally:
+            _kill(proc)
+            node.destroy_subscription(sub)
+    text = log.read_text()
+    assert 'Traceback' not in text and 'RCLError' not in text, text

@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = 'flexlink_impedance_controller'
@@ -9,6 +11,9 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+        # scenarios/ is a symbolic link to the repository's scenarios/ (followed by the copy)
+        ('share/' + package_name + '/scenarios', glob('scenarios/*.yaml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -194,11 +194,17 @@ def main(args=None):
     callback, so a signal at any instant leaves a complete bag and exit code 0.
     """
     stop = []
-    # Installed before rclpy.init, so a signal during start-up is no KeyboardInterrupt either.
-    previous = {sig: signal.signal(sig, lambda signum, frame: stop.append(signum))
-                for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def on_signal(signum, frame):
+        stop.append(signum)
+
+    # Installed before rclpy.init (a signal during start-up is no KeyboardInterrupt either)
+    # and again after it (rclpy.init puts back the handlers it found at import).
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        for sig in previous:
+            signal.signal(sig, on_signal)
         try:
             node = RecorderNode()
         except Exception as exc:  # noqa: B902 - report any configuration error and exit 2

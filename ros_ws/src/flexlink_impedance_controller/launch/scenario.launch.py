@@ -1,0 +1,80 @@
+"""The flexlink graph of one scenario, as ``flexlink run SCENARIO --processes`` starts it.
+
+Four nodes: plant (``flexlink_plant``, the time source), controller, scenario and recorder,
+each with the parameters ``flexlink run`` gives it (``cli_run.node_parameters``): the paper's
+values from ``share/flexlink_plant/config/flexlink.yaml`` for plant and controller, recorder
+flow control on the plant, the scenario file for scenario and recorder. The scenario
+configures plant and controller over their parameter services and ends the run; its exit shuts
+the launch down (SIGINT to the others: the recorder closes the bag).
+
+Arguments (``ros2 launch flexlink_impedance_controller scenario.launch.py NAME:=VALUE``):
+
+- ``scenario``: a file name in ``share/flexlink_impedance_controller/scenarios/`` (default
+  ``case_a.yaml``) or an absolute path.
+- ``storage``: bag storage, ``mcap`` (default) or ``sqlite3``.
+- ``output``: bag directory to create (default ``runs/<start time>_launch/bag`` under the
+  current directory; a bag is never overwritten).
+- ``namespace``: namespace of the whole graph (default empty: the root namespace).
+- ``use_sim_time``: ``true`` makes controller, scenario and recorder run on the plant's
+  clock topic (default ``false``); the plant publishes that clock and never uses it.
+"""
+
+import time
+
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, EmitEvent, GroupAction, RegisterEventHandler
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
+from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch_ros.actions import Node, PushROSNamespace
+from launch_ros.parameter_descriptions import ParameterValue
+from launch_ros.substitutions import FindPackageShare
+
+#: ``flexlink run``'s ``sync.recorder_window``: steps the plant may run ahead of the recorder.
+RECORDER_WINDOW = 500
+
+
+def generate_launch_description():
+    """The launch description: arguments, then the four nodes in ``namespace``."""
+    scenario = LaunchConfiguration('scenario')
+    storage = LaunchConfiguration('storage')
+    output = LaunchConfiguration('output')
+    namespace = LaunchConfiguration('namespace')
+    sim_time = ParameterValue(LaunchConfiguration('use_sim_time'), value_type=bool)
+    scenario_file = PathJoinSubstitution(
+        [FindPackageShare('flexlink_impedance_controller'), 'scenarios', scenario])
+    flexlink_yaml = PathJoinSubstitution(
+        [FindPackageShare('flexlink_plant'), 'config', 'flexlink.yaml'])
+    started = time.strftime('%Y%m%d-%H%M%S')
+
+    plant = Node(package='flexlink_plant', executable='plant_node', output='screen',
+                 parameters=[flexlink_yaml, {'sync.recorder_window': RECORDER_WINDOW}])
+    controller = Node(package='flexlink_impedance_controller', executable='controller_node',
+                      output='screen', parameters=[flexlink_yaml, {'use_sim_time': sim_time}])
+    recorder = Node(package='flexlink_msgs_py', executable='bag_recorder', output='screen',
+                    parameters=[{'output': output, 'storage': storage,
+                                 'scenario_file': scenario_file, 'use_sim_time': sim_time}])
+    scenario_node = Node(package='flexlink_impedance_controller', executable='scenario_node',
+                         output='screen',
+                         parameters=[{'scenario_file': scenario_file,
+                                      'use_sim_time': sim_time}])
+    return LaunchDescription([
+        DeclareLaunchArgument('scenario', default_value='case_a.yaml',
+                              description='scenario file name in share/'
+                                          'flexlink_impedance_controller/scenarios/, or an '
+                                          'absolute path'),
+        DeclareLaunchArgument('storage', default_value='mcap', choices=['mcap', 'sqlite3'],
+                              description='bag storage plugin'),
+        DeclareLaunchArgument('output', default_value=f'runs/{started}_launch/bag',
+                              description='bag directory to create (never overwritten)'),
+        DeclareLaunchArgument('namespace', default_value='',
+                              description='namespace of the whole graph (empty: root)'),
+        DeclareLaunchArgument('use_sim_time', default_value='false',
+                              choices=['true', 'false'],
+                              description='controller, scenario and recorder on the '
+                                          "plant's clock topic"),
+        GroupAction([PushROSNamespace(namespace), plant, controller, recorder, scenario_node]),
+        RegisterEventHandler(OnProcessExit(target_action=scenario_node,
+                                           on_exit=[EmitEvent(event=Shutdown(
+                                               reason='scenario finished'))])),
+    ])
