@@ -255,9 +255,10 @@ def test_recorded_names_hashes_and_independent_reader(node, tmp_path, namespace)
         for topic in contract.RECORDED_TOPICS:
             name = bag.fully_qualified(topic.name, namespace)
             # the type hash the recorder's own subscription announces (rmw graph)
-            (info,) = [i for i in node.get_subscriptions_info_by_topic(name)
-                       if i.node_name == 'bag_recorder']
-            announced[name] = str(info.topic_type_hash)
+            # (earlier recorders of this module may linger in the graph cache: same type)
+            (announced[name],) = {str(i.topic_type_hash)
+                                  for i in node.get_subscriptions_info_by_topic(name)
+                                  if i.node_name == 'bag_recorder'}
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=WAIT_S) == 0
     finally:
