@@ -395,7 +395,8 @@ def test_launch_file_structure(path):
     names = {call.args[0].value for call in declared}
     if path.name == 'scenario.launch.py':
         assert names >= {'scenario', 'storage', 'namespace', 'use_sim_time'}
-        defaults = {c.args[0].value: _keyword(c, 'default_value').value for c in declared}
+        defaults = {c.args[0].value: getattr(_keyword(c, 'default_value'), 'value', None)
+                    for c in declared}
         assert defaults['use_sim_time'] == 'false' and defaults['storage'] == 'mcap'
     # every launch configuration used is declared here or passed to an include
     used = {c.args[0].value for c in _calls(tree, 'LaunchConfiguration')}

@@ -36,13 +36,13 @@ RECORDER_WINDOW = 500
 
 def generate_launch_description():
     """The launch description: arguments, then the four nodes in ``namespace``."""
-    scenario = LaunchConfiguration('scenario')
     storage = LaunchConfiguration('storage')
     output = LaunchConfiguration('output')
     namespace = LaunchConfiguration('namespace')
     sim_time = ParameterValue(LaunchConfiguration('use_sim_time'), value_type=bool)
     scenario_file = PathJoinSubstitution(
-        [FindPackageShare('flexlink_impedance_controller'), 'scenarios', scenario])
+        [FindPackageShare('flexlink_impedance_controller'), 'scenarios',
+         LaunchConfiguration('scenario')])
     flexlink_yaml = PathJoinSubstitution(
         [FindPackageShare('flexlink_plant'), 'config', 'flexlink.yaml'])
     started = time.strftime('%Y%m%d-%H%M%S')
