@@ -34,10 +34,11 @@ Conventions of rosbag2 (Jazzy) followed
   ``serialized_metadata``, sqlite3 table ``metadata``) is the bag's metadata as rosbag2's
   writer has it when the file is closed: the files so far, this one under its final name, and
   ``ros_distro: jazzy``.
-- sqlite3 storage commits every ``SQLITE_COMMIT_MESSAGES`` messages, every
-  ``SQLITE_COMMIT_PERIOD_S`` of wall time and on :meth:`BagWriter.flush`, so a SIGKILL loses
-  about as much as with MCAP (whose writer buffers up to 1 MiB, flushed by
-  :meth:`BagWriter.flush` too).
+- sqlite3 storage commits every ``SQLITE_COMMIT_MESSAGES`` messages and on every flush; the
+  writer flushes at the first write ``FLUSH_PERIOD_S`` of wall time after the last flush and on
+  :meth:`BagWriter.flush` (MCAP: the records rosbags buffers, up to 1 MiB, go to the file).
+  A SIGKILL therefore loses about the same with both storages: what arrived since the last
+  flush.
 """
 
 from io import BytesIO
@@ -66,7 +67,7 @@ from . import contract
 __all__ = ['BagWriter', 'open_writer', 'read_bag', 'bag_custom_data', 'bag_info',
            'format_bag_info', 'repair_bag', 'deserialize', 'iter_raw', 'typestore',
            'offered_qos_profiles', 'contract_topic', 'fully_qualified', 'STORAGES',
-           'BAG_VERSION', 'ROS_DISTRO', 'SQLITE_COMMIT_MESSAGES', 'SQLITE_COMMIT_PERIOD_S']
+           'BAG_VERSION', 'ROS_DISTRO', 'SQLITE_COMMIT_MESSAGES', 'FLUSH_PERIOD_S']
 
 #: rosbag2 metadata version written.
 BAG_VERSION = 9
@@ -80,10 +81,11 @@ _METADATA = 'metadata.yaml'
 _TYPESTORE = None
 #: ROS distribution written into the bag metadata and the sqlite3 ``schema`` table.
 ROS_DISTRO = 'jazzy'
-#: sqlite3 storage commits after this many messages ...
+#: sqlite3 storage commits after this many messages (and on every flush).
 SQLITE_COMMIT_MESSAGES = 1000
-#: ... or when this much wall time [s] passed since the last commit (checked on each write).
-SQLITE_COMMIT_PERIOD_S = 0.5
+#: A writer flushes (sqlite3: commit; MCAP: buffered records to the file) on the first write
+#: after this much wall time [s] since its last flush.
+FLUSH_PERIOD_S = 0.2
 
 
 def fully_qualified(name: str, namespace: str = '/') -> str:
@@ -303,20 +305,17 @@ class _SqliteStorage(Sqlite3Writer):
         self.conn.execute('UPDATE schema SET ros_distro = ?', (ROS_DISTRO,))
         self.conn.commit()
         self._pending = 0
-        self._committed_at = time.monotonic()
 
     def write(self, connection, timestamp, data):
         super().write(connection, timestamp, data)
         self._pending += 1
-        if (self._pending >= SQLITE_COMMIT_MESSAGES
-                or time.monotonic() - self._committed_at >= SQLITE_COMMIT_PERIOD_S):
+        if self._pending >= SQLITE_COMMIT_MESSAGES:
             self.flush()
 
     def flush(self):
         """Commit the rows written so far."""
         self.conn.commit()
         self._pending = 0
-        self._committed_at = time.monotonic()
 
     def close(self, version, metadata):
         super().close(version, self.final_metadata or metadata)
@@ -399,6 +398,7 @@ class BagWriter:
         self.message_count = 0
         self.newest_stamp_ns = None
         self._closed = False
+        self._flushed_at = time.monotonic()
         _write_metadata(self.path, self.storage, self._chunks, self._topics, self.custom_data)
         self._open_chunk()
 
@@ -494,6 +494,8 @@ class BagWriter:
             rolled = True
         t_ns = int(t_ns_receive)
         self._writer.write(self._connections[topic_name], t_ns, raw_cdr_bytes)
+        if time.monotonic() - self._flushed_at >= FLUSH_PERIOD_S:
+            self.flush()
         self._chunk_counts[topic_name] += 1
         self._chunk_count += 1
         self.message_count += 1
@@ -521,7 +523,8 @@ class BagWriter:
         sqlite3: commit; MCAP: write the buffered records to the file. The open chunk stays
         open (a killed recorder's open chunk is salvaged by :func:`repair_bag`).
         """
-        if not self._closed and self._writer is not None and self._chunk_count:
+        self._flushed_at = time.monotonic()
+        if not self._closed and self._writer is not None:
             self._writer.storage.flush()
 
     def close(self):
@@ -960,7 +963,9 @@ def repair_bag(path):
     for folder in open_dirs:
         index = int(_OPEN_RE.match(folder.name).group(1))
         for file in [q for q in folder.iterdir() if q.suffix == suffix]:
-            scanned = _is_complete(file)
+            # an open sqlite3 file may have a hot journal next to it: always salvaged (its
+            # committed rows, read from a rolled-back copy), never moved as it is
+            scanned = _is_complete(file) if suffix == '.mcap' else None
             if scanned is not None and scanned[0]['count']:
                 target = path / f'{path.name}_{index}{suffix}'
                 target = target if not target.exists() else _free_name(target)
