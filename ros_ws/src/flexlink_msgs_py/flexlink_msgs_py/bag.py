@@ -34,7 +34,9 @@ Conventions of rosbag2 (Jazzy) followed
   ``serialized_metadata``, sqlite3 table ``metadata``) is the bag's metadata as rosbag2's
   writer has it when the file is closed: the files so far, this one under its final name, and
   ``ros_distro: jazzy``.
-- sqlite3 storage commits every ``SQLITE_COMMIT_MESSAGES`` messages and on every flush; the
+- sqlite3 storage writes with rosbag2's ``resilient`` preset (``journal_mode=WAL``,
+  ``synchronous=NORMAL``; a complete file is switched back to a rollback journal) and
+  commits every ``SQLITE_COMMIT_MESSAGES`` messages and on every flush; the
   writer flushes at the first write ``FLUSH_PERIOD_S`` of wall time after the last flush and on
   :meth:`BagWriter.flush` (MCAP: the records rosbags buffers, up to 1 MiB, go to the file).
   A SIGKILL therefore loses about the same with both storages: what arrived since the last
@@ -302,6 +304,10 @@ class _SqliteStorage(Sqlite3Writer):
 
     def __init__(self, path, compression):
         super().__init__(path, compression)
+        # rosbag2's 'resilient' storage preset: a commit is cheap (no fsync) and survives a
+        # killed process; the write-ahead log is folded into the file at close
+        self.conn.execute('PRAGMA journal_mode=WAL')
+        self.conn.execute('PRAGMA synchronous=NORMAL')
         self.conn.execute('UPDATE schema SET ros_distro = ?', (ROS_DISTRO,))
         self.conn.commit()
         self._pending = 0
@@ -318,7 +324,12 @@ class _SqliteStorage(Sqlite3Writer):
         self._pending = 0
 
     def close(self, version, metadata):
-        super().close(version, self.final_metadata or metadata)
+        self.cursor.execute('INSERT INTO metadata(metadata_version, metadata) VALUES(?, ?)',
+                            (version, self.final_metadata or metadata))
+        self.conn.commit()
+        # the complete file is an ordinary rollback-journal database, readable read-only
+        self.conn.execute('PRAGMA journal_mode=DELETE')
+        self.conn.close()
 
 
 class _Writer(Writer):
