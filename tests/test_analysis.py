@@ -10,6 +10,7 @@ import yaml
 from flexlink_impedance_controller.analysis import (
     RunData, summarize, claims, write_report, write_overlay, write_csv, run_columns,
     FIGURE_QUANTITIES, VERDICTS)
+from flexlink_impedance_controller.runfolder import write_summary
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / 'scenarios'
 STEP_S = 0.001
@@ -193,9 +194,13 @@ def test_write_report(tmp_path):
     for claim in claim_list:
         assert claim['claim'] in report
     assert '**holds**' in report and '**not tested by this run**' in report
+    assert not (tmp_path / 'run' / 'summary.json').exists()  # one writer: write_summary
+    document = write_summary(tmp_path / 'run', dict(summary, nothing=float('nan')),
+                             claim_list, 0, 'done', 'batch', 1.5)
     stored = json.loads((tmp_path / 'run' / 'summary.json').read_text())
-    assert stored['summary']['separations'] == summary['separations']
-    assert len(stored['claims']) == len(claim_list)
+    assert stored == document
+    assert stored['separations'] == summary['separations'] and stored['nothing'] is None
+    assert len(stored['claims']) == len(claim_list) and stored['exit_code'] == 0
     assert paths['report'].name == 'report.md'
 
 

@@ -30,7 +30,7 @@ def _relative_pole_error(requested, obtained):
 def test_specs_have_the_contract_names_and_defaults():
     by_name = {spec.name: spec for spec in CONTROLLER_SPECS}
     expected = {'impedance.mass': 0.06, 'impedance.damping': 2.1, 'impedance.stiffness': 16.0,
-                'impedance.bandwidth': 15.0, 'vibration.alpha': 50.0, 'vibration.poles': [],
+                'impedance.bandwidth': 15.0, 'vibration.alpha': 50.0, 'vibration.poles': [0.0],
                 'reaching.k': 0.2, 'reaching.alpha': 1000.0, 'reaching.beta': 500.0,
                 'reaching.boundary_layer': 0.01, 'design.modes': 2, 'control.period': 0.001,
                 'validation.contact_stiffness': [100.0, 1000.0], 'validation.strict': True}

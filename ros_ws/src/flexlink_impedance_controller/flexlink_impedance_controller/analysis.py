@@ -10,7 +10,6 @@ change), so this module is safe to import from nodes and tests.
 """
 
 from dataclasses import dataclass, field
-import json
 import math
 from pathlib import Path
 
@@ -432,6 +431,9 @@ def summarize(run, final_fraction=FINAL_FRACTION, settle_tolerance=SETTLE_TOLERA
         'max_abs_command': _finite_or_none(np.max(np.abs(command))) if command.size else None,
         'stable': stable,
         'stability_reason': stability_reason,
+        # Time ranges [s] whose plant steps are missing (a damaged or repaired bag): the
+        # numbers above are then on incomplete data.
+        'data_gaps_s': [list(gap) for gap in run.metadata.get('gaps', [])],
     }
 
 
@@ -629,22 +631,6 @@ def _position_error(summary):
 
 # --- output ------------------------------------------------------------------------------------
 
-def _json_ready(value):
-    if isinstance(value, dict):
-        return {str(k): _json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_ready(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _json_ready(value.tolist())
-    if isinstance(value, (np.bool_, bool)):
-        return bool(value)
-    if isinstance(value, (np.integer, int)):
-        return int(value)
-    if isinstance(value, (np.floating, float)):
-        return float(value) if math.isfinite(value) else None
-    return value
-
-
 def _new_figure(rows=1, columns=1, size=(7.0, 3.5)):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -720,8 +706,13 @@ def _write_figures(run_dir, runs, prefix, title_suffix):
 
 
 def _report_text(summary, claim_list, figures):
-    lines = [f'# Run report: {summary.get("scenario") or "unnamed run"}', '',
-             '## Claims of the paper', '', '| claim | measured | verdict |', '|---|---|---|']
+    lines = [f'# Run report: {summary.get("scenario") or "unnamed run"}', '']
+    gaps = summary.get('data_gaps_s') or []
+    if gaps:
+        ranges = ', '.join(f'{start:.3f} to {end:.3f} s' for start, end in gaps)
+        lines += [f'**Incomplete data: the verdicts below are on a bag with plant steps '
+                  f'missing ({ranges}).**', '']
+    lines += ['## Claims of the paper', '', '| claim | measured | verdict |', '|---|---|---|']
     for claim in claim_list:
         measured = claim['measured'].replace('|', '/')
         lines.append(f'| {claim["claim"]} | {measured} | **{claim["verdict"]}** |')
@@ -746,7 +737,8 @@ def _report_text(summary, claim_list, figures):
 
 
 def write_report(run_dir, run, summary, claim_list):
-    """Write ``summary.json``, ``report.md`` and the figures of one run.
+    """Write ``report.md`` and the figures of one run (``summary.json`` has its own writer,
+    :func:`flexlink_impedance_controller.runfolder.write_summary`).
 
     Parameters
     ----------
@@ -766,10 +758,7 @@ def write_report(run_dir, run, summary, claim_list):
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     figures = _write_figures(run_dir, {'': run}, '', '')
-    paths = {'summary': run_dir / 'summary.json', 'report': run_dir / 'report.md'}
-    paths['summary'].write_text(json.dumps(_json_ready({'summary': summary,
-                                                        'claims': claim_list}),
-                                           indent=2, allow_nan=False) + '\n')
+    paths = {'report': run_dir / 'report.md'}
     paths['report'].write_text(_report_text(summary, claim_list, figures))
     paths.update(figures)
     return paths

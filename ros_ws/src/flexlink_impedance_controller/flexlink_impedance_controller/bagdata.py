@@ -14,7 +14,7 @@ from flexlink_msgs_py import bag, contract
 
 from .analysis import RunData
 
-__all__ = ['run_from_bag', 'topic_tables']
+__all__ = ['run_from_bag', 'topic_tables', 'step_gaps']
 
 
 def _by_stamp(messages, reader):
@@ -23,6 +23,26 @@ def _by_stamp(messages, reader):
         decoded = reader(msg)
         table.setdefault(decoded[0], decoded)
     return table
+
+
+def step_gaps(stamps):
+    """Time ranges whose plant steps are missing from ``stamps`` (sorted, ns).
+
+    The step is the median spacing; a gap is an open interval between two stamps more than
+    one step apart, or from 0 to a first stamp after 0.
+
+    Returns
+    -------
+    list of (float, float)
+        ``(after_s, before_s)``: the last stamp before and the first after the gap [s].
+    """
+    if len(stamps) < 2:
+        return []
+    spacing = np.diff(np.asarray(stamps, dtype=np.int64))
+    step = int(np.median(spacing))
+    gaps = [(0, stamps[0])] if stamps[0] > 0 else []
+    gaps += [(stamps[i], stamps[i + 1]) for i in np.flatnonzero(spacing > step)]
+    return [(start / 1e9, end / 1e9) for start, end in gaps]
 
 
 def run_from_bag(path):
@@ -56,8 +76,8 @@ def run_from_bag(path):
                       contract.read_controller_state)
     stamps = sorted(set(joint) & set(modal) & set(tip) & set(wrench))
     if len(stamps) < 2:
-        raise ValueError(f'{path}: bag holds {len(stamps)} complete plant steps; at least 2 '
-                         'are needed')
+        raise bag.BagError(f'{path}: bag holds {len(stamps)} complete plant steps; at least 2 '
+                           'are needed')
     n_modes = len(modal[stamps[0]][1])
 
     def column(table, index, default=np.nan):
@@ -82,7 +102,7 @@ def run_from_bag(path):
     custom = bag.bag_custom_data(path)
     metadata = {'engine': 'ros', 'bag': str(path), 'custom_data': custom,
                 'counts': {name: len(messages) for name, messages in topics.items()},
-                'faults': faults}
+                'faults': faults, 'gaps': step_gaps(stamps)}
     if custom.get('scenario_yaml'):
         metadata['scenario'] = yaml.safe_load(custom['scenario_yaml'])
     if custom.get('scenario_duration_s'):

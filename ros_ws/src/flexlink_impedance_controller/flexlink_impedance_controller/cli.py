@@ -40,15 +40,56 @@ def build_parser():
     return parser
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def main(argv=None):
-    """Entry point of ``flexlink``."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Entry point of ``flexlink``: one error path for every subcommand.
+
+    An expected failure (:class:`flexlink_msgs_py.errors.FlexlinkError`) prints one line and
+    exits with its code; an ``OSError`` (a file that cannot be written, a full disk) one line
+    and 1; SIGINT and SIGTERM exit 130; a closed standard output (``| head``) ends quietly.
+    Anything else is a bug: the first line says so, then the traceback.
+    """
+    import signal
+
+    from flexlink_msgs_py.errors import EXIT_FAILED, EXIT_INTERRUPTED, FlexlinkError, one_line
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _interrupt)
     try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
         return args.func(args)
     except KeyboardInterrupt:
         print('flexlink: interrupted', file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        _silence_stdout()
+        return 0
+    except FlexlinkError as error:
+        print(f'flexlink: {one_line(error)}', file=sys.stderr)
+        return error.exit_code
+    except OSError as error:
+        where = f'{error.filename}: ' if error.filename else ''
+        print(f'flexlink: {where}{error.strerror or one_line(error)}', file=sys.stderr)
+        return EXIT_FAILED
+    except Exception:
+        import traceback
+        print('flexlink: internal error (a bug in flexlink, not in your input; please report '
+              'it with the command line):', file=sys.stderr)
+        traceback.print_exc()
+        return EXIT_FAILED
+
+
+def _silence_stdout():
+    """After EPIPE: point stdout at /dev/null so that the interpreter's flush cannot fail."""
+    import os
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == '__main__':

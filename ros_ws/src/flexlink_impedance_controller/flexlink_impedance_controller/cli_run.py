@@ -7,7 +7,7 @@ same plant, controller and schedule code without ROS. ``analyze`` reads a bag wi
 writes the same outputs.
 """
 
-from datetime import datetime
+from contextlib import contextmanager
 import json
 import os
 from pathlib import Path
@@ -18,6 +18,7 @@ import time
 
 import yaml
 
+from flexlink_msgs_py.bag import BagError
 from flexlink_msgs_py.domains import DomainError, reserve_domain
 from flexlink_msgs_py.params import ParameterError
 from flexlink_plant.plant import PlantDiverged
@@ -25,6 +26,7 @@ from flexlink_plant.plant import PlantDiverged
 from .analysis import claims, run_columns, summarize, write_csv, write_overlay, write_report
 from .batch import run_resolved
 from .design import DesignError
+from .runfolder import check_output, create_run_folder, read_status, RunStatus, write_summary
 from .runparams import CONTROLLER_NODE, PLANT_NODE, resolve_run
 from .scenario import load_scenario, ScenarioError
 
@@ -93,33 +95,34 @@ def _fail(message, code=2):
 
 
 def _run_dir(args, scenario, suffix=''):
-    if args.output and len(args.scenarios) == 1:
-        folder = Path(args.output)
-    else:
-        stamp = datetime.now().strftime('%Y%m%d-%H%M%S')
-        base = Path(args.output) if args.output else Path('runs')
-        folder = base / f'{stamp}_{scenario.name}{suffix}'
-    if folder.exists() and any(folder.iterdir()):
-        raise FileExistsError(f'{folder} exists and is not empty; a run is never overwritten')
-    folder.mkdir(parents=True, exist_ok=True)
-    return folder
+    """A new run folder for ``scenario`` (see :func:`runfolder.create_run_folder`)."""
+    return create_run_folder(args.output, scenario.name,
+                             bool(args.output) and len(args.scenarios) == 1, suffix)
 
 
 def _load(args):
-    """Resolve every scenario's parameters (the one route) before anything starts."""
-    return [(path, resolve_run(load_scenario(path), args.sets, args.params_file,
-                               args.duration)) for path in args.scenarios]
+    """Resolve every scenario's parameters (the one route) and check the output location,
+    before anything starts."""
+    loaded = [(path, resolve_run(load_scenario(path), args.sets, args.params_file,
+                                 args.duration)) for path in args.scenarios]
+    check_output(args.output, bool(args.output) and len(args.scenarios) == 1)
+    return loaded
 
 
-def analyze_run(run, folder, csv=False, tables=None):
-    """Summary, claims, report and figures of one run into ``folder``; return the summary."""
+def analyze_run(run, folder, exit_code, end_reason, engine, wall_time_s=None, csv=False,
+                tables=None, figures=True):
+    """Summary, claims, report and figures of one run into ``folder``; return the summary.
+
+    ``summary.json`` is written by :func:`runfolder.write_summary`, the one writer.
+    """
     summary = summarize(run)
     claim_list = claims(run, summary)
-    summary['claims'] = claim_list
-    write_report(folder, run, {k: v for k, v in summary.items() if k != 'claims'}, claim_list)
+    if figures:
+        write_report(folder, run, summary, claim_list)
     if csv:
         write_csv(folder, tables if tables is not None else {'run': run_columns(run)})
-    return summary
+    return write_summary(folder, summary, claim_list, exit_code, end_reason, engine,
+                         wall_time_s)
 
 
 def _print_outputs(folder, summary):
@@ -145,44 +148,50 @@ def batch_command(args):
     runs = {}
     for path, parameters in loaded:
         scenario = parameters.scenario
+        folder = _run_dir(args, scenario, '_batch')
+        status = RunStatus(folder, scenario.name, 'batch', scenario.duration_s)
+        _write_inputs(folder, path, parameters)
         started = time.perf_counter()
         try:
             result = run_resolved(parameters)
+        except KeyboardInterrupt:
+            status.finish('interrupted', 130, 'interrupted')
+            raise
         except PlantDiverged as error:
+            status.finish('failed', 1, str(error))
             return _fail(f'{scenario.source}: {error}', 1)
         wall = time.perf_counter() - started
-        folder = _run_dir(args, scenario, '_batch')
-        summary = summarize(result.run)
-        summary['claims'] = claims(result.run, summary)
-        summary['exit_code'] = result.exit_code
-        summary['end_reason'] = result.reason
-        summary['wall_time_s'] = wall
-        if args.figures:
-            write_report(folder, result.run, {k: v for k, v in summary.items()
-                                              if k != 'claims'}, summary['claims'])
-        (folder / 'summary.json').write_text(json.dumps(summary, indent=2, default=_plain))
-        if args.csv:
-            write_csv(folder, {'run': run_columns(result.run)})
+        try:
+            summary = analyze_run(result.run, folder, result.exit_code, result.reason, 'batch',
+                                  wall, args.csv, figures=args.figures)
+        except KeyboardInterrupt:
+            status.finish('interrupted', 130, 'interrupted during the analysis',
+                          result.run.t[-1])
+            raise
+        status.finish('complete' if result.exit_code == 0 else 'failed', result.exit_code,
+                      result.reason, result.run.t[-1])
         runs[scenario.name] = result.run
         if args.json:
-            print(json.dumps(summary, indent=2, default=_plain))
+            print(json.dumps(summary, indent=2))
         else:
             print(f'{scenario.name}: {result.reason}; {result.run.t[-1]:.3f} s simulated in '
                   f'{wall:.3f} s')
             _print_outputs(folder, summary)
         code = max(code, result.exit_code)
     if len(runs) > 1:
-        folder = Path(args.output or 'runs') / f'{datetime.now():%Y%m%d-%H%M%S}_overlay'
-        folder.mkdir(parents=True, exist_ok=True)
+        folder = create_run_folder(args.output, 'overlay', False)
         write_overlay(folder, runs)
         print(f'overlay: {folder}')
     return code
 
 
-def _plain(value):
-    if hasattr(value, 'tolist'):
-        return value.tolist()
-    return str(value)
+def _write_inputs(folder, path, parameters):
+    """The effective scenario of the run, when it is not the file itself; return its path."""
+    if parameters.scenario.raw_text == Path(path).read_text():
+        return Path(path).resolve()
+    scenario_file = folder / 'scenario.yaml'
+    scenario_file.write_text(parameters.scenario.raw_text)
+    return scenario_file
 
 
 # --- analyze ---------------------------------------------------------------------------------
@@ -198,18 +207,22 @@ def analyze_command(args):
             return _fail(f'{path}: not a bag (no metadata.yaml); try flexlink bag repair')
         try:
             run = run_from_bag(path)
-        except (ValueError, KeyError) as error:
-            return _fail(f'{path}: {error}', 1)
+        except BagError as error:
+            return _fail(str(error))
         folder = Path(args.output) if args.output else path.parent
-        folder.mkdir(parents=True, exist_ok=True)
-        summary = analyze_run(run, folder, args.csv,
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            return _fail(f'--output {folder}: cannot create the folder ({error.strerror})')
+        # The run's own outcome (status.json of its folder) is kept in the summary.
+        status = read_status(path.parent)
+        summary = analyze_run(run, folder, status.get('exit_code'), status.get('end_reason', ''),
+                              'ros', status.get('wall_time_s'), args.csv,
                               topic_tables(path) if args.csv else None)
-        (folder / 'summary.json').write_text(json.dumps(
-            {k: v for k, v in summary.items()}, indent=2, default=_plain))
         name = (run.metadata.get('scenario') or {}).get('name', path.name)
         runs[f'{name}'] = run
         if args.json:
-            print(json.dumps(summary, indent=2, default=_plain))
+            print(json.dumps(summary, indent=2))
         else:
             print(f'{path}:')
             _print_outputs(folder, summary)
@@ -271,17 +284,27 @@ def run_command(args):
         domain = _reserve_domain(args.domain_id)
     except DomainError as error:
         return _fail(str(error))
-    # SIGINT and SIGTERM only set a flag; the run loops stop at a safe point (never inside a
-    # bag write), stop the nodes and close the bag.
+    with domain:
+        return _run_all(args, loaded, domain.domain_id)
+
+
+@contextmanager
+def _safe_stop():
+    """While the graph runs, SIGINT and SIGTERM only set a flag.
+
+    The run loops stop at a safe point (never inside a bag write), stop the nodes and close
+    the bag, then raise ``KeyboardInterrupt``. Outside (the analysis), both interrupt at once.
+    """
     _STOP['requested'] = False
     previous = {sig: signal.signal(sig, _request_stop) for sig in (signal.SIGINT,
                                                                    signal.SIGTERM)}
     try:
-        with domain:
-            return _run_all(args, loaded, domain.domain_id)
+        yield
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+    if _STOP['requested']:
+        raise KeyboardInterrupt
 
 
 def _reserve_domain(requested):
@@ -307,18 +330,15 @@ def _reserve_domain(requested):
 
 
 def _run_all(args, loaded, domain_id):
-    """The body of :func:`run_command`, with the stop handlers installed."""
+    """The body of :func:`run_command`: each scenario's graph, bag and analysis."""
     code = 0
     runs = {}
     for path, parameters in loaded:
         scenario = parameters.scenario
         folder = _run_dir(args, scenario)
+        status = RunStatus(folder, scenario.name, 'ros', scenario.duration_s)
         bag_dir = folder / 'bag'
-        scenario_file = Path(path).resolve()
-        if scenario.raw_text != Path(path).read_text():
-            # Overrides changed the scenario: the nodes and the bag get the effective one.
-            scenario_file = folder / 'scenario.yaml'
-            scenario_file.write_text(scenario.raw_text)
+        scenario_file = _write_inputs(folder, path, parameters)
         params = node_parameters(parameters, scenario_file, bag_dir, args.storage)
         params_file = folder / 'params.yaml'
         params_file.write_text(_ros_yaml(params))
@@ -327,27 +347,39 @@ def _run_all(args, loaded, domain_id):
               f'{"four processes" if args.processes else "one process"}, ROS domain '
               f'{domain_id}, bag {bag_dir}', flush=True)
         runner = _run_processes if args.processes else _run_single
-        result, message, wall = runner(params_file, scenario, timeout, domain_id)
+        try:
+            with _safe_stop():
+                result, message, wall = runner(params_file, scenario, timeout, domain_id,
+                                               status)
+        except KeyboardInterrupt:
+            status.finish('interrupted', 130, 'interrupted; the bag is closed and kept')
+            raise
         if sys.stderr.isatty():
             print(file=sys.stderr)
         print(f'{scenario.name}: {message} ({wall:.1f} s wall)', flush=True)
         code = max(code, result)
         if not (bag_dir / 'metadata.yaml').is_file():
+            status.finish('failed', 1, f'{message}; no readable bag')
             print(f'  no readable bag in {bag_dir}', file=sys.stderr)
             return max(code, 1)
+        state = 'complete' if result == 0 else 'failed'
         if args.no_analyze:
+            status.finish(state, result, message)
             continue
         from .bagdata import run_from_bag, topic_tables
-        run = run_from_bag(bag_dir)
-        summary = analyze_run(run, folder, args.csv, topic_tables(bag_dir) if args.csv
-                              else None)
-        summary.update(exit_code=result, end_reason=message, wall_time_s=wall)
-        (folder / 'summary.json').write_text(json.dumps(summary, indent=2, default=_plain))
+        try:
+            run = run_from_bag(bag_dir)
+            summary = analyze_run(run, folder, result, message, 'ros', wall, args.csv,
+                                  topic_tables(bag_dir) if args.csv else None)
+        except KeyboardInterrupt:
+            status.finish('interrupted', 130, f'{message}; interrupted during the analysis '
+                          '(the bag is complete: flexlink analyze it)')
+            raise
+        status.finish(state, result, message, run.t[-1])
         _print_outputs(folder, summary)
         runs[scenario.name] = run
     if len(runs) > 1:
-        folder = Path(args.output or 'runs') / f'{datetime.now():%Y%m%d-%H%M%S}_overlay'
-        folder.mkdir(parents=True, exist_ok=True)
+        folder = create_run_folder(args.output, 'overlay', False)
         write_overlay(folder, runs)
         print(f'overlay figures: {folder}')
     return code
@@ -372,7 +404,7 @@ class _Progress:
     reaches it.
     """
 
-    def __init__(self, context, duration_s):
+    def __init__(self, context, duration_s, status=None):
         from rclpy.node import Node
         from flexlink_msgs_py import contract
         from flexlink_msgs_py.qos import qos_profile
@@ -384,6 +416,7 @@ class _Progress:
         self.recorded_count = 0
         self.started = time.monotonic()
         self._printed = 0.0
+        self.status = status
         self.node.create_subscription(contract.RECORDER_PROGRESS.python_class,
                                       contract.RECORDER_PROGRESS.name, self._on_progress,
                                       qos_profile())
@@ -404,6 +437,8 @@ class _Progress:
         self._printed = now
         wall = now - self.started
         sim = self.sim_ns * 1e-9
+        if self.status is not None:
+            self.status.document['simulated_s'] = sim
         factor = sim / wall if wall > 0 else 0.0
         line = (f'  simulated {sim:7.3f} / {self.duration_s:g} s   wall {wall:6.1f} s   '
                 f'real-time factor {factor:5.2f}')
@@ -413,7 +448,7 @@ class _Progress:
             print(line, file=sys.stderr, flush=True)
 
 
-def _run_processes(params_file, scenario, timeout, domain_id):
+def _run_processes(params_file, scenario, timeout, domain_id, status):
     """Four processes, each what ``ros2 run`` would start."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -426,7 +461,7 @@ def _run_processes(params_file, scenario, timeout, domain_id):
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id,
                signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    progress = _Progress(context, scenario.duration_s)
+    progress = _Progress(context, scenario.duration_s, status)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(progress.node)
     started = time.monotonic()
@@ -514,7 +549,7 @@ def _executable(name):
     return found
 
 
-def _run_single(params_file, scenario, timeout, domain_id):
+def _run_single(params_file, scenario, timeout, domain_id, status):
     """All four nodes in one executor in this process (as ros2/examples composed.py)."""
     import rclpy
     from flexlink_msgs_py.executors import make_executor
@@ -529,7 +564,7 @@ def _run_single(params_file, scenario, timeout, domain_id):
                domain_id=domain_id,
                signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     executor = make_executor(context)
-    progress = _Progress(context, scenario.duration_s)
+    progress = _Progress(context, scenario.duration_s, status)
     nodes = [progress.node]
     started = time.monotonic()
     interrupted = False

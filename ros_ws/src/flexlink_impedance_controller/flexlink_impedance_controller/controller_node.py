@@ -28,7 +28,7 @@ from rclpy.node import Node
 
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.qos import qos_profile
-from flexlink_msgs_py.executors import run_node
+from flexlink_msgs_py.executors import run_node, wall_timer
 from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
 
 from .design import DesignError
@@ -74,7 +74,7 @@ class ControllerNode(Node):
         self._last_command = None
         self._reported = set()
         self._bad_inputs = 0
-        self.create_timer(0.5, self._watchdog)
+        wall_timer(self, 0.5, self._watchdog)
         self._waiting_since = time.monotonic()
         # The scenario does not answer the last state of a run; once it reports the end,
         # that state waiting for its desired_tip is no reason for a warning.

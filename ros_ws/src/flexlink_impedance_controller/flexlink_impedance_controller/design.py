@@ -25,6 +25,7 @@ import numpy as np
 from scipy.linalg import expm, hessenberg
 from scipy.optimize import linear_sum_assignment
 
+from flexlink_msgs_py.errors import InputError
 from flexlink_plant.model import BeamParameters, ModalModel
 
 from .settings import ControllerSettings
@@ -46,7 +47,7 @@ POLE_RELATIVE_TOLERANCE = 1e-6
 CONTROLLABILITY_TOLERANCE = 1e-10
 
 
-class DesignError(ValueError):
+class DesignError(InputError):
     """A controller setting or a sliding-surface design is refused; the message says why."""
 
 
@@ -245,12 +246,13 @@ def requested_sliding_poles(model, settings):
         root = math.sqrt(-disc) / (2.0 * st.impedance_mass)
         poles = [complex(centre, root), complex(centre, -root)]
     n = model.n_modes
-    if st.vibration_poles:
-        if len(st.vibration_poles) != 2 * n:
+    explicit = st.explicit_vibration_poles
+    if explicit:
+        if len(explicit) != 2 * n:
             raise DesignError(f'vibration.poles: expected {2 * n} numbers for {n} design '
-                              f'modes, found {len(st.vibration_poles)}')
+                              f'modes, found {len(explicit)}')
         for i in range(n):
-            re, im = st.vibration_poles[2 * i], st.vibration_poles[2 * i + 1]
+            re, im = explicit[2 * i], explicit[2 * i + 1]
             poles += [complex(re, abs(im)), complex(re, -abs(im))]
     else:
         for i in range(n):

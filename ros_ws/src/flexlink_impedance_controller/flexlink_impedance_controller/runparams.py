@@ -40,7 +40,7 @@ from .scenario import MAX_DURATION_S, Scenario, scenario_from_dict, ScenarioErro
 from .settings import CONTROLLER_NODE_SPECS, CONTROLLER_SPECS
 
 __all__ = ['RunParameters', 'resolve_run', 'PLANT_NODE', 'CONTROLLER_NODE', 'SHARED_NAMES',
-           'RUN_SPECS', 'RECORDER_WINDOW']
+           'RUN_SPECS', 'RECORDER_WINDOW', 'MAX_RUN_STEPS']
 
 #: Node names (parameter-file sections).
 PLANT_NODE = 'flexlink_plant'
@@ -50,6 +50,10 @@ RUN_SPECS = PLANT_SPECS + tuple(s for s in CONTROLLER_NODE_SPECS if s not in PLA
 #: Parameters of both nodes: one value per run.
 SHARED_NAMES = frozenset(s.name for s in PLANT_SPECS) & frozenset(
     s.name for s in CONTROLLER_NODE_SPECS)
+#: Most plant steps a run may have: both engines keep every step in memory for the analysis
+#: (the batch engine's series, the bag read back), about 0.4 kB a step in batch and 5 kB from a
+#: bag, so 1e6 steps (1000 s at 1 kHz) stay within a few GiB.
+MAX_RUN_STEPS = 1_000_000
 #: Steps the plant may run ahead of the recorder in ``flexlink run`` unless a file, the
 #: scenario or ``--set`` gives ``sync.recorder_window`` (well under the QoS depth).
 RECORDER_WINDOW = 500
@@ -188,6 +192,16 @@ def resolve_run(scenario, sets=(), params_file=None, duration=None):
         PlantSettings.from_values(plant)
     except ParameterError as error:
         raise ParameterError(f'{scenario.source}: {error}') from None
+    steps = int(round(effective.duration_s * 1e9)) // int(round(plant['plant.step'] * 1e9))
+    if steps < 2:
+        raise ScenarioError(f'{scenario.source}: duration {effective.duration_s:g} s refused: '
+                            f'a run needs at least 2 plant steps (plant.step = '
+                            f'{plant["plant.step"]:g} s)')
+    if steps > MAX_RUN_STEPS:
+        raise ScenarioError(f'{scenario.source}: duration {effective.duration_s:g} s refused: '
+                            f'{steps} plant steps of {plant["plant.step"]:g} s, more than the '
+                            f'{MAX_RUN_STEPS} a run keeps in memory for its analysis; '
+                            'shorten the duration or lengthen plant.step')
     try:
         design_for_values(controller)
     except DesignError as error:

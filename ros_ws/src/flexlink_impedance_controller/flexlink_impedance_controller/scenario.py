@@ -64,11 +64,11 @@ hold for the whole run. A pinned value replaces the file's value in ``plant`` an
 
 from dataclasses import dataclass, field
 import math
-from pathlib import Path
+import re
 
-import yaml
-
+from flexlink_msgs_py.errors import InputError
 from flexlink_msgs_py.params import ParameterError, validate_value
+from flexlink_msgs_py.yamlfile import read_yaml
 from flexlink_plant.params import PLANT_SPECS
 
 from .settings import CONTROLLER_SPECS, SWITCHABLE_PREFIXES
@@ -83,7 +83,7 @@ DEFAULT_DURATION_S = 5.0
 MAX_DURATION_S = next(spec.high for spec in PLANT_SPECS if spec.name == 'plant.duration')
 
 
-class ScenarioError(ValueError):
+class ScenarioError(InputError):
     """A scenario file or mapping breaks the schema; the message names file, key and rule."""
 
 
@@ -332,6 +332,8 @@ class _Checker:
                 flat[dotted] = item
 
 
+#: A scenario name: it becomes part of a run folder's name, so nothing that leaves it.
+_NAME = re.compile(r'[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}')
 _TOP_KEYS = ('name', 'description', 'duration', 'plant', 'free', 'contact', 'pinned')
 _PLANT_NAMES = frozenset(spec.name for spec in PLANT_SPECS)
 _CONTROLLER_NAMES = frozenset(spec.name for spec in CONTROLLER_SPECS)
@@ -401,6 +403,9 @@ def scenario_from_dict(document, source='<mapping>', raw_text=''):
         check.fail('<document>', 'empty file: expected a mapping with name and free')
     check.mapping(document, '', _TOP_KEYS, ('name', 'free'))
     name = check.text(document['name'], 'name', allow_empty=False)
+    if not _NAME.fullmatch(name):
+        check.fail('name', f'must be letters, digits, _ . - (at most 64, not starting with . '
+                   f'or -): it names the run folder; found {name!r}')
     description = check.text(document.get('description', ''), 'description')
     duration = DEFAULT_DURATION_S
     if 'duration' in document:
@@ -476,16 +481,7 @@ def load_scenario(path):
     ScenarioError
         When the file cannot be read, is not valid YAML or breaks the schema.
     """
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as error:
-        raise ScenarioError(f'{path}: <file>: cannot read scenario file '
-                            f'({error.strerror})') from None
-    try:
-        document = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        raise ScenarioError(f'{path}: <document>: not valid YAML ({error})') from None
+    document, text = read_yaml(path, 'scenario file', ScenarioError)
     return scenario_from_dict(document, source=str(path), raw_text=text)
 
 

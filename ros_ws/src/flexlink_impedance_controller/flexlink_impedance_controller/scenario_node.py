@@ -25,7 +25,7 @@ from rclpy.parameter import Parameter
 from collections import deque
 
 from flexlink_msgs_py import contract
-from flexlink_msgs_py.executors import make_executor
+from flexlink_msgs_py.executors import make_executor, wall_timer
 from flexlink_msgs_py.lockstep import SamplingGrid
 from flexlink_msgs_py.qos import qos_profile
 from flexlink_plant.params import PLANT_SPECS
@@ -108,7 +108,7 @@ class ScenarioNode(Node):
                                                   f'{controller}/set_parameters_atomically')
         self._controller_get = self.create_client(GetParameters,
                                                   f'{controller}/get_parameters')
-        self._start_timer = self.create_timer(0.05, self._start)
+        self._start_timer = wall_timer(self, 0.05, self._start)
         self._stage = 'waiting'
         self.get_logger().info(f'scenario {self.scenario.name} from {self.scenario.source}, '
                                f'{self.scenario.duration_s:g} s')

@@ -13,7 +13,7 @@ from flexlink_plant.params import BEAM_SPECS, CONTROL_PERIOD, MAX_MODES, PLANT_M
     PLANT_STEP
 
 __all__ = ['CONTROLLER_TABLE', 'CONTROLLER_SPECS', 'CONTROLLER_NODE_SPECS', 'DESIGN_SPECS',
-           'ControllerSettings', 'SWITCHABLE_PREFIXES']
+           'ControllerSettings', 'SWITCHABLE_PREFIXES', 'NO_EXPLICIT_POLES']
 
 CONTROLLER_TABLE = ParamTable((
     ParamSpec('impedance.mass', float, 0.06, 'Target impedance mass M [kg]', 'kg', 1e-6, 1e4),
@@ -27,10 +27,10 @@ CONTROLLER_TABLE = ParamTable((
     ParamSpec('vibration.alpha', float, 50.0,
               'Vibration-pole factor alpha_v: poles -alpha_v zeta_i omega_i +/- j omega_i [-]',
               '', 1e-6, 1e6),
-    ParamSpec('vibration.poles', list, [],
+    ParamSpec('vibration.poles', list, [0.0],
               'Explicit vibration poles [rad/s]: flat list re_1, im_1, ..., re_n, im_n, one '
               'pair per design mode, conjugates implied (im = 0 gives a double real pole); '
-              'empty: use vibration.alpha', 'rad/s', -1e6, 1e6),
+              '[0.0] (or empty): use vibration.alpha', 'rad/s', -1e6, 1e6),
     ParamSpec('reaching.k', float, 0.2, 'Reaching-law switching gain k [m/s^2]', 'm/s^2', 0.0,
               1e6),
     ParamSpec('reaching.alpha', float, 1000.0, 'Reaching-law proportional gain alpha [1/s]',
@@ -58,6 +58,8 @@ DESIGN_SPECS = CONTROLLER_SPECS + BEAM_SPECS + (PLANT_MODES,)
 #: Every parameter of the controller node: its own, the beam it is designed for, the plant
 #: modes its closed-loop check uses and the plant step its control period is a multiple of.
 CONTROLLER_NODE_SPECS = DESIGN_SPECS + (PLANT_STEP,)
+#: ``vibration.poles`` value meaning "use vibration.alpha" (an array ROS can store).
+NO_EXPLICIT_POLES = (0.0,)
 #: Controller parameter families that a scenario's ``contact.gains`` may switch.
 SWITCHABLE_PREFIXES = ('impedance.', 'vibration.', 'reaching.')
 
@@ -78,7 +80,8 @@ class ControllerSettings:
     vibration_alpha : float
         alpha_v [-].
     vibration_poles : tuple of float
-        Flat (re, im) pairs [rad/s], empty to use ``vibration_alpha``.
+        Flat (re, im) pairs [rad/s]; ``(0.0,)`` or empty to use ``vibration_alpha`` (see
+        :attr:`explicit_vibration_poles`).
     reaching_k, reaching_alpha, reaching_beta : float
         k [m/s^2], alpha [1/s], beta [1/s^2].
     reaching_boundary_layer : float
@@ -108,8 +111,18 @@ class ControllerSettings:
     validation_contact_stiffness: tuple
     validation_strict: bool
 
+    @property
+    def explicit_vibration_poles(self):
+        """The explicit (re, im) list, or () when the alpha rule applies.
+
+        ``[0.0]`` is the "no explicit poles" value: ROS cannot store an empty array whose
+        type it knows (``ros2 param get``, ``dump`` and ``load`` all need a value), and a
+        single number is never a list of pairs.
+        """
+        return () if self.vibration_poles in ((), NO_EXPLICIT_POLES) else self.vibration_poles
+
     def _check(self):
-        poles, n_design = self.vibration_poles, self.design_modes
+        poles, n_design = self.explicit_vibration_poles, self.design_modes
         if poles and len(poles) != 2 * n_design:
             raise ParameterError(
                 f'vibration.poles = {list(poles)!r} refused: expected {2 * n_design} numbers '

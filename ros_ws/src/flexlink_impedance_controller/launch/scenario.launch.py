@@ -2,8 +2,9 @@
 
 Four nodes: plant (``flexlink_plant``, the time source), controller, scenario and recorder,
 each with the parameters ``flexlink run`` gives it (``cli_run.node_parameters``): the paper's
-values from ``share/flexlink_plant/config/flexlink.yaml`` for plant and controller, recorder
-flow control on the plant, the scenario file for scenario and recorder. The scenario
+values from ``share/flexlink_plant/config/flexlink.yaml`` for plant and controller (it holds
+the recorder flow control of the plant, ``sync.recorder_window``), the scenario file for
+scenario and recorder. The scenario
 configures plant and controller over their parameter services and ends the run; its exit shuts
 the launch down (SIGINT to the others: the recorder closes the bag).
 
@@ -30,9 +31,6 @@ from launch_ros.actions import Node, PushROSNamespace
 from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
 
-#: ``flexlink run``'s ``sync.recorder_window``: steps the plant may run ahead of the recorder.
-RECORDER_WINDOW = 500
-
 
 def generate_launch_description():
     """The launch description: arguments, then the four nodes in ``namespace``."""
@@ -48,7 +46,7 @@ def generate_launch_description():
     started = time.strftime('%Y%m%d-%H%M%S')
 
     plant = Node(package='flexlink_plant', executable='plant_node', output='screen',
-                 parameters=[flexlink_yaml, {'sync.recorder_window': RECORDER_WINDOW}])
+                 parameters=[flexlink_yaml])
     controller = Node(package='flexlink_impedance_controller', executable='controller_node',
                       output='screen', parameters=[flexlink_yaml, {'use_sim_time': sim_time}])
     recorder = Node(package='flexlink_msgs_py', executable='bag_recorder', output='screen',

@@ -43,6 +43,7 @@ Conventions of rosbag2 (Jazzy) followed
   flush.
 """
 
+from binascii import crc32
 from io import BytesIO
 import os
 from pathlib import Path
@@ -57,6 +58,7 @@ import numpy as np
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
                                 QosReliability, QosTime)
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2.errors import ReaderError
 from rosbags.rosbag2.metadata import dump_qos_v9
 from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel, write_string
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
@@ -65,14 +67,22 @@ from rosbags.typesys import get_typestore, Stores
 import yaml
 
 from . import contract
+from .errors import InputError
 
 __all__ = ['BagWriter', 'open_writer', 'read_bag', 'bag_custom_data', 'bag_info',
            'format_bag_info', 'repair_bag', 'deserialize', 'iter_raw', 'typestore',
            'offered_qos_profiles', 'contract_topic', 'fully_qualified', 'STORAGES',
-           'BAG_VERSION', 'ROS_DISTRO', 'SQLITE_COMMIT_MESSAGES', 'FLUSH_PERIOD_S']
+           'BAG_VERSION', 'ROS_DISTRO', 'SQLITE_COMMIT_MESSAGES', 'FLUSH_PERIOD_S', 'BagError',
+           'check_bag']
 
 #: rosbag2 metadata version written.
 BAG_VERSION = 9
+
+
+class BagError(InputError):
+    """A bag that cannot be read as it is (damaged, incomplete, not a bag)."""
+
+
 #: Storage name -> (rosbags plugin, file suffix).
 STORAGES = {'mcap': (StoragePlugin.MCAP, '.mcap'), 'sqlite3': (StoragePlugin.SQLITE3, '.db3')}
 _SUFFIX_STORAGE = {suffix: name for name, (_, suffix) in STORAGES.items()}
@@ -268,6 +278,10 @@ def _contract_topics(topic_names=None):
             for t in contract.RECORDED_TOPICS}
 
 
+#: Byte offset of ``uncompressed_crc`` in an MCAP chunk record.
+_CHUNK_CRC_OFFSET = 1 + 8 + 3 * 8
+
+
 class _McapStorage(McapWriter):
     """rosbags' MCAP storage with rosbag2's channel metadata and embedded bag metadata."""
 
@@ -286,6 +300,23 @@ class _McapStorage(McapWriter):
                                      metadata.getvalue()))
         self.channel_stats[connection.id] = 0
         write_channel(self.chunk.bio, self.channels[-1], self.schemas)
+
+    def close_chunk(self):
+        """Close the chunk as rosbags does, then fill in its ``uncompressed_crc``.
+
+        rosbags writes 0 ("not computed"); with the CRC-32 of the chunk's records, a reader
+        (rosbags itself, the ``mcap`` library, ``mcap doctor``) detects corrupted bytes instead
+        of decoding wrong numbers.
+        """
+        records = self.chunk.bio.getvalue()
+        start = self.bio.tell()
+        super().close_chunk()
+        end = self.bio.tell()
+        # Chunk record: opcode (1), length (8), message_start_time, message_end_time,
+        # uncompressed_size (8 each), then uncompressed_crc (uint32).
+        self.bio.seek(start + _CHUNK_CRC_OFFSET)
+        self.bio.write(struct.pack('<I', crc32(records)))
+        self.bio.seek(end)
 
     def flush(self):
         """Write the buffered records to the file (a SIGKILL then loses nothing written)."""
@@ -675,12 +706,17 @@ def read_bag(path, names: str = 'contract') -> dict:
         return topic if known is None else known.name
 
     result = {}
-    with Reader(Path(path)) as reader:
-        for connection in reader.connections:
-            result.setdefault(key(connection.topic), [])
-        for connection, t_ns, data in reader.messages():
-            result[key(connection.topic)].append(
-                (t_ns, deserialize(bytes(data), connection.msgtype)))
+    try:
+        with Reader(Path(path)) as reader:
+            for connection in reader.connections:
+                result.setdefault(key(connection.topic), [])
+            for connection, t_ns, data in reader.messages():
+                result[key(connection.topic)].append(
+                    (t_ns, deserialize(bytes(data), connection.msgtype)))
+    except (ReaderError, SerdeError, struct.error, ValueError, KeyError, IndexError,
+            OSError, sqlite3.DatabaseError, EOFError) as error:
+        raise BagError(f'{path}: bag cannot be read ({" ".join(str(error).split())}); '
+                       f'flexlink bag repair {path} keeps what is readable') from None
     return result
 
 
@@ -766,6 +802,10 @@ def _mcap_records(buf, channels, out):
                 records = zstd.decompress(records)
             elif compression:
                 break
+            (crc,) = struct.unpack_from('<I', body, 24)
+            if crc and crc32(records) != crc:
+                pos = stop
+                continue  # corrupted bytes: salvage no message of this chunk
             _mcap_records(memoryview(records), channels, out)
         elif opcode == 0x02:
             break
@@ -819,6 +859,36 @@ def _scan_chunk(file):
         custom = dict(getattr(reader, 'custom_data', None) or {})
     return ({'path': Path(file).name, 'start': start or 0, 'end': end or 0, 'count': total,
              'topic_counts': counts}, topics, custom)
+
+
+def check_bag(path):
+    """Problems of a bag directory: files missing, incomplete, damaged or miscounted.
+
+    Every file that ``metadata.yaml`` lists is read through (chunk CRCs checked where the
+    file has them).
+
+    Returns
+    -------
+    list of str
+        One line per problem; empty for a sound bag.
+    """
+    path = Path(path)
+    meta = _load_metadata(path)
+    expected = {entry['path']: entry.get('message_count')
+                for entry in meta.get('files') or []}
+    problems = []
+    for name in meta.get('relative_file_paths') or []:
+        file = path / name
+        if not file.is_file():
+            problems.append(f'{name}: missing')
+            continue
+        scanned = _is_complete(file)
+        if scanned is None:
+            problems.append(f'{name}: damaged or incomplete (cannot be read through)')
+        elif expected.get(name) is not None and scanned[0]['count'] != expected[name]:
+            problems.append(f'{name}: {scanned[0]["count"]} messages, metadata.yaml says '
+                            f'{expected[name]}')
+    return problems
 
 
 def _embedded_custom_data(file, storage):

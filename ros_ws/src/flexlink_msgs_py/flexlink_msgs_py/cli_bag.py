@@ -6,8 +6,8 @@ damaged or still open one (a recorder killed with SIGKILL leaves its open chunk 
 keeps the damaged file renamed ``*.damaged`` and rewrites ``metadata.yaml``; recorded data is
 never deleted (see :func:`flexlink_msgs_py.bag.repair_bag`).
 
-Exit codes: 0 success, 1 nothing recoverable (no readable message), 2 bad input (no such
-directory, not a bag).
+Exit codes: 0 success, 1 a damaged bag (``info``: a file missing, incomplete or corrupted; each
+is named) or nothing recoverable (``repair``), 2 bad input (no such directory, not a bag).
 """
 
 from pathlib import Path
@@ -76,4 +76,11 @@ def bag_command(args):
         return _fail(f'{path}: unreadable metadata.yaml ({error}); try flexlink bag repair '
                      f'{path}', 2)
     print(bag.format_bag_info(info))
+    if args.bag_action == 'info':
+        problems = bag.check_bag(path)
+        if problems:
+            for problem in problems:
+                print(f'  damaged: {problem}')
+            return _fail(f'{path}: damaged bag ({len(problems)} file(s)); flexlink bag repair '
+                         f'{path} keeps what is readable', 1)
     return 0

@@ -16,13 +16,15 @@ import os
 from pathlib import Path
 import tempfile
 
+from .errors import InputError
+
 __all__ = ['DomainReservation', 'reserve_domain', 'DOMAIN_POOL', 'DomainError']
 
 #: Domain ids a reservation may take.
 DOMAIN_POOL = range(1, 102)
 
 
-class DomainError(RuntimeError):
+class DomainError(InputError):
     """No domain could be reserved."""
 
 

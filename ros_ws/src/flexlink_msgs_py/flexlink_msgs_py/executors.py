@@ -11,7 +11,7 @@ import os
 
 from rclpy.executors import SingleThreadedExecutor
 
-__all__ = ['make_executor', 'spin', 'run_node', 'EXECUTOR_ENV']
+__all__ = ['make_executor', 'spin', 'run_node', 'wall_timer', 'EXECUTOR_ENV']
 
 #: Environment variable selecting the executor: ``events`` (default) or ``single``.
 EXECUTOR_ENV = 'FLEXLINK_EXECUTOR'
@@ -26,6 +26,17 @@ def make_executor(context=None):
         from rclpy.experimental import EventsExecutor
         return EventsExecutor(context=context)
     return SingleThreadedExecutor(context=context)
+
+
+def wall_timer(node, period_s, callback):
+    """A timer of ``period_s`` seconds of wall time on ``node``, whatever ``use_sim_time`` is.
+
+    Watchdogs, re-sends and start-up polls measure wall time. On the node's own clock they
+    would stop with ``use_sim_time`` true, since the simulated clock only advances when the
+    loop they serve runs; on the steady clock they never do.
+    """
+    from rclpy.clock import Clock, ClockType
+    return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 def spin(node, executor=None):

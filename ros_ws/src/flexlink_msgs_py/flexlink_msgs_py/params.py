@@ -15,12 +15,15 @@ from pathlib import Path
 
 import yaml
 
+from .errors import InputError
+from .yamlfile import read_yaml
+
 __all__ = ['ParamSpec', 'ParamTable', 'ParameterError', 'ParameterTypeError', 'typed_settings',
            'validate_value', 'parse_set_option', 'parse_value', 'load_params_file',
            'resolve_parameters', 'flatten_parameters', 'markdown_table']
 
 
-class ParameterError(ValueError):
+class ParameterError(InputError):
     """A parameter value, file or override breaks its rule."""
 
 
@@ -236,14 +239,7 @@ def load_params_file(path, node_names, specs):
         Naming the file, the key and the rule.
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as error:
-        raise ParameterError(f'{path}: cannot read parameter file ({error.strerror})') from None
-    try:
-        document = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        raise ParameterError(f'{path}: not valid YAML ({error})') from None
+    document, _ = read_yaml(path, 'parameter file', ParameterError)
     if not isinstance(document, dict):
         raise ParameterError(f'{path}: expected a mapping of node names to '
                              f'ros__parameters, found {type(document).__name__}')

@@ -12,7 +12,6 @@ import array
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
-from rclpy.parameter import Parameter
 
 from .params import ParameterError, validate_value
 
@@ -61,16 +60,11 @@ def declare_specs(node, specs):
     """
     values = {}
     for spec in specs:
-        descriptor = _descriptor(spec)
         if spec.kind is list and not spec.default:
-            parameter = node.declare_parameter(spec.name, Parameter.Type.DOUBLE_ARRAY,
-                                               descriptor)
-            value = parameter.value
-            value = [] if value is None else native_value(value)
-        else:
-            parameter = node.declare_parameter(spec.name, spec.default, descriptor)
-            value = native_value(parameter.value)
-        values[spec.name] = validate_value(spec, value)
+            # ROS infers no type for an empty list, and get, dump and load need a value.
+            raise TypeError(f'{spec.name}: a list parameter needs a non-empty default')
+        parameter = node.declare_parameter(spec.name, spec.default, _descriptor(spec))
+        values[spec.name] = validate_value(spec, native_value(parameter.value))
     return values
 
 
@@ -110,8 +104,6 @@ class ParameterGuard:
             if value is None:
                 raise ParameterError(f'{parameter.name} refused: a value is required '
                                      f'({spec.rule()})')
-            if spec.kind is list and parameter.type_ == Parameter.Type.NOT_SET:
-                value = []
             values[parameter.name] = validate_value(spec, value)
         return values
 

@@ -1,9 +1,15 @@
 # flexlink parameters: the paper's values. Use with
 #   plant_node --ros-args --params-file config/flexlink.yaml
 # The /** section is read by every node: the plant simulates this beam and the controller
-# builds its design model from the same numbers.
+# builds its design model from the same numbers; both nodes need the plant's modes and step and
+# the control period (the plant holds the command between control instants).
 /**:
   ros__parameters:
+    plant:
+      modes: 4
+      step: 0.001              # [s]
+    control:
+      period: 0.001            # T_c [s], a whole multiple of plant.step
     beam:
       length: 0.9              # l [m]
       youngs_modulus: 2.06e+11 # E [Pa]
@@ -16,9 +22,11 @@
 flexlink_plant:
   ros__parameters:
     plant:
-      modes: 4
-      step: 0.001              # [s]
       clock: lockstep
+    sync:
+      # Flow control to the bag recorder (as in flexlink run): every message reaches the
+      # bag. The plant waits for a recorder; 0 runs without one.
+      recorder_window: 500
     wall:
       position: 0.16           # [m]
       stiffness: 100.0         # [N/m]
@@ -42,5 +50,3 @@ impedance_controller:
       beta: 500.0
     design:
       modes: 2
-    control:
-      period: 0.001            # [s]

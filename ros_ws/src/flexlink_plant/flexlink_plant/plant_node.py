@@ -32,12 +32,14 @@ import math
 import time
 
 import numpy as np
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from flexlink_msgs_py import contract
-from flexlink_msgs_py.executors import run_node
+from flexlink_msgs_py.executors import run_node, wall_timer
 from flexlink_msgs_py.lockstep import CommandGate, GateMode, SamplingGrid
+from flexlink_msgs_py.params import ParameterError
 from flexlink_msgs_py.qos import qos_profile
 from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
 
@@ -45,6 +47,19 @@ from .params import PLANT_SPECS, PlantSettings
 from .plant import PlantDiverged, plant_from_values, WallParameters
 
 __all__ = ['PlantNode', 'main']
+
+_SIM_TIME_REFUSAL = ('use_sim_time = true refused: the plant is the time source (it publishes '
+                     'the clock other nodes run on with use_sim_time); it runs on wall time')
+
+
+def _refuse_sim_time(parameters):
+    result = SetParametersResult(successful=True)
+    for parameter in parameters:
+        if parameter.name == 'use_sim_time' and parameter.value:
+            result.successful = False
+            result.reason = _SIM_TIME_REFUSAL
+    return result
+
 
 _MARKER_POINTS = 31
 
@@ -54,6 +69,9 @@ class PlantNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('flexlink_plant', **kwargs)
+        if self.get_parameter('use_sim_time').value:
+            raise ParameterError(_SIM_TIME_REFUSAL)
+        self.add_on_set_parameters_callback(_refuse_sim_time)
         self.values = declare_specs(self, PLANT_SPECS)
         settings = PlantSettings.from_values(self.values)
         self.plant = plant_from_values(self.values)
@@ -107,11 +125,12 @@ class PlantNode(Node):
         self._next_marker_ns = 0
         self._started = False
         self._discovered_at = None
+        self._warned_recorder = False
 
         if self.values['plant.clock'] == 'lockstep':
-            self._timer = self.create_timer(0.05, self._lockstep_watchdog)
+            self._timer = wall_timer(self, 0.05, self._lockstep_watchdog)
         else:
-            self._timer = self.create_timer(self.plant.step_s, self._realtime_tick)
+            self._timer = wall_timer(self, self.plant.step_s, self._realtime_tick)
             self._created_at = time.monotonic()
         self.get_logger().info(
             f'{self.model.n_modes} modes, step {self.plant.step_s:g} s, clock '
@@ -138,9 +157,13 @@ class PlantNode(Node):
     # --- services -----------------------------------------------------------------------
 
     def _on_reset(self, request, response):
-        time_ns = self.plant.time_ns
+        # A clean lockstep exchange: the reset state gets the next control instant's stamp,
+        # so no command computed for the old state (same stamp) can be taken for it, and the
+        # stamps stay increasing (a bag never holds two different states with one stamp).
+        period = self.grid.period_ns
+        time_ns = (self.plant.time_ns // period + 1) * period
         self.plant.reset(self.values['initial.tip_position'], time_ns=time_ns)
-        self.gate.reset(time_ns)
+        self.gate.reset()
         self._pending_command = None
         self.stopped = None
         response.success = True
@@ -226,6 +249,13 @@ class PlantNode(Node):
         if now - self._discovered_at < self.values['lockstep.start_delay']:
             return False
         if self.values['sync.recorder_window'] > 0 and self._recorder_ns < -1:
+            if now - self._discovered_at > self.values['lockstep.warn_timeout'] and \
+                    not self._warned_recorder:
+                self._warned_recorder = True
+                self.get_logger().warning(
+                    f'waiting for a bag recorder on {contract.RECORDER_PROGRESS.name} '
+                    f'(sync.recorder_window = {self.values["sync.recorder_window"]}); start '
+                    'one, or start the plant with sync.recorder_window:=0 to run without')
             return False  # the recorder has not said it is ready
         return True
 

@@ -1,0 +1,52 @@
+"""The expected failures of flexlink, each with its exit code (no rclpy).
+
+Every error a user can cause (a bad file, value, argument, output folder or bag) is a
+:class:`FlexlinkError`; the command line prints it as one line, ``flexlink: <message>``, and
+exits with its :attr:`~FlexlinkError.exit_code`. Anything else that escapes is a bug: the
+command line says so in its first line and prints the traceback.
+
+Exit codes (documented in the README): 0 done, 1 the run failed (a refused switch, a stopped
+plant, a failed write), 2 bad input, 130 interrupted (SIGINT or SIGTERM).
+"""
+
+__all__ = ['FlexlinkError', 'InputError', 'OutputError', 'RunFailed', 'one_line',
+           'EXIT_OK', 'EXIT_FAILED', 'EXIT_BAD_INPUT', 'EXIT_INTERRUPTED']
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
+
+
+class FlexlinkError(Exception):
+    """An expected failure; ``exit_code`` says which."""
+
+    exit_code = EXIT_BAD_INPUT
+
+
+class InputError(FlexlinkError, ValueError):
+    """Bad input: a file, a value, an argument (exit 2)."""
+
+
+class OutputError(InputError):
+    """An output folder or file that cannot be written as asked (exit 2, nothing lost)."""
+
+
+class RunFailed(FlexlinkError):
+    """The job started and failed (exit 1)."""
+
+    exit_code = EXIT_FAILED
+
+
+def one_line(error, limit=600):
+    """The message of ``error`` as one line (whitespace collapsed, long numbers shortened)."""
+    import re
+    text = ' '.join(str(error).split()) or type(error).__name__
+
+    def shorten(match):
+        try:
+            return f'{float(match.group(0)):.6g}'
+        except ValueError:
+            return match.group(0)
+    text = re.sub(r'-?\d+\.\d{12,}(?:[eE][-+]?\d+)?', shorten, text)
+    return text if len(text) <= limit else text[:limit - 3] + '...'

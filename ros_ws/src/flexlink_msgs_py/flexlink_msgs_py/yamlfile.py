@@ -1,0 +1,85 @@
+"""Reading a user's YAML file as hostile input: one reader for scenarios and parameter files.
+
+:func:`read_yaml` refuses, with one line naming the file, a file that cannot be read, is a
+folder, is larger than a limit, is not UTF-8, is not valid YAML (with the line and column), or
+repeats a key in one mapping (PyYAML would silently keep the last one).
+"""
+
+from pathlib import Path
+
+import yaml
+
+from .errors import InputError
+
+__all__ = ['read_yaml', 'MAX_BYTES']
+
+#: Largest YAML file read [bytes]; scenarios and parameter files are a few kB.
+MAX_BYTES = 1 << 20
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """SafeLoader that refuses a key given twice in one mapping."""
+
+
+def _construct_mapping(loader, node, deep=False):
+    seen = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        try:
+            duplicate = key in seen
+        except TypeError:
+            raise yaml.constructor.ConstructorError(
+                None, None, f'unhashable key {key!r}', key_node.start_mark) from None
+        if duplicate:
+            raise yaml.constructor.ConstructorError(
+                None, None, f'key {key!r} given twice', key_node.start_mark)
+        seen.add(key)
+    return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
+                                 _construct_mapping)
+
+
+def _yaml_reason(error):
+    mark = getattr(error, 'problem_mark', None)
+    problem = getattr(error, 'problem', None) or str(error)
+    where = f'line {mark.line + 1}, column {mark.column + 1}: ' if mark is not None else ''
+    return ' '.join(f'{where}{problem}'.split())
+
+
+def read_yaml(path, what, error=InputError):
+    """Read and parse a YAML file; return ``(document, text)``.
+
+    Parameters
+    ----------
+    path : str or path-like
+    what : str
+        What the file is, for messages (``scenario file``, ``parameter file``).
+    error : type
+        The :class:`~flexlink_msgs_py.errors.InputError` subclass to raise.
+
+    Raises
+    ------
+    InputError
+        (of type ``error``) naming the file and the reason, in one line.
+    """
+    path = Path(path)
+    try:
+        if path.is_dir():
+            raise error(f'{path}: cannot read {what}: it is a folder')
+        size = path.stat().st_size
+        if size > MAX_BYTES:
+            raise error(f'{path}: {what} of {size} bytes refused: at most {MAX_BYTES} bytes')
+        data = path.read_bytes()
+    except OSError as failure:
+        raise error(f'{path}: cannot read {what} ({failure.strerror})') from None
+    try:
+        text = data.decode('utf-8')
+    except UnicodeDecodeError as failure:
+        raise error(f'{path}: {what} is not UTF-8 text (byte {failure.start})') from None
+    try:
+        document = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader)
+    except yaml.YAMLError as failure:
+        raise error(f'{path}: {what} is not valid YAML ({_yaml_reason(failure)})') from None
+    return document, text

@@ -1,0 +1,123 @@
+"""What a ROS user's tools see of the nodes: parameter values, use_sim_time, the by-hand file.
+
+``ros2 param get/dump/load`` read and write what the GetParameters / ListParameters services
+give; these tests call the same services (ros2cli is not on PyPI here).
+"""
+
+from pathlib import Path
+import subprocess
+
+import pytest
+import yaml
+
+from flexlink_impedance_controller.settings import CONTROLLER_NODE_SPECS
+from flexlink_msgs_py.params import load_params_file
+from flexlink_plant.params import PLANT_SPECS
+from rosgraph import executable
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIG = REPO / 'ros_ws' / 'src' / 'flexlink_plant' / 'config' / 'flexlink.yaml'
+
+
+def test_every_parameter_has_a_value_ros_can_store(graph, tmp_path):
+    # An empty array has no ROS type: get, dump and load would carry nothing. Every list
+    # default is non-empty; vibration.poles = [0.0] means "use vibration.alpha".
+    for spec in PLANT_SPECS + CONTROLLER_NODE_SPECS:
+        assert spec.default is not None and spec.default != [], spec.name
+    graph.start('controller_node')
+    values = graph.get_parameters('impedance_controller',
+                                  [spec.name for spec in CONTROLLER_NODE_SPECS], timeout=60)
+    for spec in CONTROLLER_NODE_SPECS:
+        assert values[spec.name] == spec.default, spec.name
+    # A dump written from those values loads back unchanged (the round trip of
+    # ros2 param dump / ros2 param load).
+    dump = tmp_path / 'dump.yaml'
+    dump.write_text(yaml.safe_dump({'impedance_controller': {'ros__parameters': values}}))
+    assert load_params_file(dump, ['impedance_controller'], CONTROLLER_NODE_SPECS) == values
+
+
+def test_plant_refuses_use_sim_time_with_a_reason(graph):
+    result = subprocess.run([executable('plant_node'), '--ros-args', '-p', 'use_sim_time:=true'],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and 'use_sim_time = true refused' in lines[0] and \
+        'time source' in lines[0]
+    graph.start('plant_node')
+    results = graph.set_parameters('flexlink_plant', {'use_sim_time': True}, timeout=60)
+    assert not results[0].successful and 'time source' in results[0].reason
+
+
+def test_graph_runs_with_sim_time_on_every_node_but_the_plant(graph, tmp_path):
+    # Controller, scenario and recorder on the plant's clock: their wall-time timers
+    # (watchdogs, start-up polls) run on the steady clock, so nothing waits on a clock that
+    # only the running loop advances.
+    sim = ['-p', 'use_sim_time:=true']
+    bag = tmp_path / 'bag'
+    graph.start('plant_node', '--params-file', str(CONFIG))
+    graph.start('controller_node', '--params-file', str(CONFIG), *sim)
+    graph.start('bag_recorder', '-p', f'output:={bag}', '-p',
+                f'scenario_file:={REPO / "scenarios" / "case_a.yaml"}', *sim)
+    scenario = graph.start('scenario_node', '-p',
+                           f'scenario_file:={REPO / "scenarios" / "case_a.yaml"}', '-p',
+                           'duration:=0.3', *sim)
+    assert graph.spin_until(lambda: scenario.poll() is not None, 180)
+    assert scenario.returncode == 0
+
+
+def test_by_hand_parameter_file_matches_the_tables():
+    # Every value of config/flexlink.yaml is a declared parameter with a valid value, the
+    # shared ones in /**, and the plant waits for the recorder as flexlink run does.
+    plant = load_params_file(CONFIG, ['flexlink_plant'], PLANT_SPECS)
+    controller = load_params_file(CONFIG, ['impedance_controller'], CONTROLLER_NODE_SPECS)
+    for name in ('plant.step', 'plant.modes', 'control.period', 'beam.tip_mass'):
+        assert plant[name] == controller[name]
+    assert plant['sync.recorder_window'] > 0
+
+
+@pytest.mark.parametrize('node', ['plant_node', 'controller_node'])
+def test_parameters_are_described_with_units_and_ranges(graph, node):
+    from rcl_interfaces.srv import DescribeParameters
+    graph.start(node)
+    name = 'flexlink_plant' if node == 'plant_node' else 'impedance_controller'
+    specs = PLANT_SPECS if node == 'plant_node' else CONTROLLER_NODE_SPECS
+    response = graph._call(DescribeParameters, f'{name}/describe_parameters',
+                           DescribeParameters.Request(names=[s.name for s in specs]), 60)
+    for spec, descriptor in zip(specs, response.descriptors):
+        assert descriptor.description and descriptor.read_only == spec.read_only
+        assert descriptor.additional_constraints == spec.rule()
+
+
+def test_reset_starts_a_clean_lockstep_exchange(graph):
+    from std_srvs.srv import Trigger
+    from flexlink_msgs_py import contract
+    from flexlink_msgs_py.qos import qos_profile
+    qos = qos_profile()
+    stop_at = 10 * 1_000_000
+    tips, faults, answered = {}, [], set()
+    publisher = graph.node.create_publisher(contract.COMMAND.python_class,
+                                            contract.COMMAND.name, qos)
+
+    def on_tip(msg):
+        t_ns, x, _ = contract.read_tip_state(msg)
+        tips.setdefault(t_ns, []).append(x)
+        if t_ns not in answered and (t_ns < stop_at or t_ns > stop_at):
+            answered.add(t_ns)
+            publisher.publish(contract.build_command(t_ns, 2.0))  # a hub acceleration
+    graph.node.create_subscription(contract.TIP_STATE.python_class, contract.TIP_STATE.name,
+                                   on_tip, qos)
+    graph.node.create_subscription(contract.PLANT_FAULTS.python_class,
+                                   contract.PLANT_FAULTS.name,
+                                   lambda msg: faults.extend(contract.read_events(msg)[1]), qos)
+    graph.start('plant_node', '-p', 'lockstep.start_delay:=0.2', '-p', 'wall.enabled:=false')
+    assert graph.spin_until(lambda: stop_at in tips, 60)
+    moved = tips[stop_at][0]
+    response = graph._call(Trigger, 'flexlink_plant/reset', Trigger.Request(), 30)
+    assert response.success
+    after = stop_at + 1_000_000
+    assert graph.spin_until(lambda: after + 2_000_000 in tips, 60)
+    assert moved > 0.08 + 1e-6  # the link had moved before the reset
+    assert tips[after][0] == pytest.approx(0.08, abs=1e-12)  # the reset state, a new stamp
+    stamps = sorted(tips)
+    assert stamps == sorted(set(stamps)) and all(len(set(tips[t])) == 1 for t in stamps)
+    assert not [f for f in faults if f['name'].endswith('_command')], faults
