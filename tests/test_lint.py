@@ -34,6 +34,8 @@ CORE_MODULES = (
     'flexlink_impedance_controller/batch.py',
     'flexlink_impedance_controller/scenario.py',
     'flexlink_impedance_controller/analysis.py',
+    'flexlink_impedance_controller/fast.py',
+    'flexlink_impedance_controller/simsweep.py',
 )
 
 FORBIDDEN = 'rclpy'

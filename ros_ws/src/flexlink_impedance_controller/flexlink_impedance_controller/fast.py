@@ -1,0 +1,457 @@
+"""Compiled batch engine: the same steps as :func:`.batch.run_batch`, bit for bit (no rclpy).
+
+The loop of :func:`.batch.run_batch` spends about 15 us per 1 ms step in Python calls around
+a few hundred flops. This engine runs the ordinary steps in one numba-compiled function and
+hands every other step back to the reference objects:
+
+- **compiled** (``_advance``): the plant's measurement rows, the contact-force counting of the
+  scenario's free phase, x_d(t), the sliding-mode law, the command gate and the plant step
+  without a regime change. Each is the reference's own arithmetic in the reference's order:
+  the matrix-vector products are ``np.dot`` on the plant's and the law's own stacked
+  matrices, which numba sends to the same BLAS ``dgemv`` that NumPy's ``@`` uses; the scalar
+  expressions are written term for term as in ``law.py`` and ``plant.py`` (numba keeps IEEE
+  semantics: no fast-math, no contraction into fused multiply-adds).
+- **reference** (``FlexiblePlant.step``, ``ControllerCore.compute``, ``ScenarioSchedule``):
+  a step whose sub-grid shows a contact change (the event is located by the plant's own
+  Brent search, unchanged), a step leaving ``state.max_abs`` or turning non-finite, the step
+  where contact detection completes (gains validated and staged, design swapped with bumpless
+  transfer, x_d switched), a non-finite command, and a control step with a staged design.
+
+The results are therefore bit-identical to the reference engine (``tests/test_fast.py``
+checks every array of case (a), of case (c) K = 8 over its divergence with command-gate hits,
+and of runs with many contact events). Fusing plant and controller into one matrix per step
+would change the summation order and is not done: see ``bench/README.md`` for its measured
+floor.
+
+Semantics this engine follows (the reference engine is getting them too):
+
+- **command gate**: a non-finite command, or ``|u| > command.max_abs``, is refused and the last
+  valid command (initially the plant's 0.0) is held for that step; refusals are counted in
+  ``run.metadata['refused_commands']``. ``run.u`` is the command the controller computed (as
+  the ``command`` topic carries it), the hub torque ``run.tau`` uses the command applied.
+- **sampling**: the controller computes only at plant steps whose time is a whole multiple of
+  ``control.period`` (a whole multiple of ``plant.step``); in between the plant holds the last
+  applied command and ``u``, ``s``, ``eta``, ``impedance_error`` are NaN at those steps.
+
+Private attributes read or written here (the reference objects own the state between
+compiled stretches): ``FlexiblePlant._w``, ``._regime``, ``._stacked``, ``._measure_rows``,
+``._wall_active``; ``SlidingModeLaw._rows``, ``._CBf``, ``._C3``, ``._k``, ``._phi``,
+``._alpha``, ``._beta``, ``._cb``, ``._B2``, ``._Bf2``, ``._M``, ``._D``, ``._K``,
+``._period``, ``._n``, ``._eta``, ``._sigma``, ``._last``, ``._last_inputs``.
+"""
+
+from dataclasses import dataclass
+import math
+
+from flexlink_plant.params import plant_from_values
+from flexlink_plant.plant import PlantDiverged
+import numpy as np
+from numba import njit
+
+from .analysis import RunData
+from .batch import BatchResult, controller_values_for, effective_scenario, plant_values_for
+from .design import DesignError
+from .runtime import ControllerCore
+from .scenario import Scenario, ScenarioSchedule
+
+__all__ = ['RunSetup', 'build_run', 'run_fast', 'ENGINES']
+
+#: Engines a caller can select: the reference loop and this one.
+ENGINES = ('batch', 'fast')
+
+# Why _advance returned.
+_END, _FULL, _PLANT = 0, 1, 2
+# Slots of the scalar state vector shared with _advance.
+_ETA, _SIGMA, _VALID, _COUNT, _REGIME, _REFUSED = range(6)
+# Slots of the law's scalar parameters.
+(_CBF, _C3, _KGAIN, _PHI, _ALPHA, _BETA, _CB, _B2, _BF2, _M, _D, _KIMP,
+ _PERIOD) = range(13)
+
+
+@njit(cache=True)
+def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_states, bound,
+             stacked_free, count_free, stacked_contact, count_contact, wall_active,
+             measure_rows, rows, n_design, law, detect, threshold, debounce, ramp, desired,
+             max_abs, scalars, last_in, states, times, xs, x_dots, forces, x_ds, x_d_dots,
+             x_d_ddots, us, applied, surfaces, etas, imps):
+    """Run steps k, k + 1, ... until one needs the reference objects; return (k, why)."""
+    size = n_states + 2
+    n = (n_states - 2) // 2
+    z = np.empty(2 * n_design + 3)
+    while k < n_steps:
+        regime = int(scalars[_REGIME])
+        # 1. The plant's state of step k (FlexiblePlant.measurements).
+        measured = np.dot(measure_rows, w)
+        x, x_dot, f = measured[0], measured[1], measured[2]
+        if regime == 1:
+            force = f if f > 0.0 else 0.0
+        else:
+            force = 0.0
+        for i in range(n_states):
+            states[k, i] = w[i]
+        t_s = (k * step_ns) * 1e-9
+        times[k] = t_s
+        xs[k] = x
+        x_dots[k] = x_dot
+        forces[k] = force
+        # 2. The schedule's contact detection (free phase): the completing step is the
+        # reference's (gains validated and switched).
+        if detect:
+            if force > threshold:
+                scalars[_COUNT] += 1.0
+            else:
+                scalars[_COUNT] = 0.0
+            if scalars[_COUNT] >= debounce:
+                return k, _FULL
+        if k * step_ns >= duration_ns:
+            return k, _END
+        # 3. x_d(t_k) (DesiredTrajectory.evaluate).
+        if ramp:
+            x_d, x_d_dot, x_d_ddot = desired[0] + desired[1] * t_s, desired[1], 0.0
+        else:
+            x_d, x_d_dot, x_d_ddot = desired[2], 0.0, 0.0
+        x_ds[k] = x_d
+        x_d_dots[k] = x_d_dot
+        x_d_ddots[k] = x_d_ddot
+        # 4. The law (SlidingModeLaw.compute) at control steps, then the command gate.
+        if k % control_every == 0:
+            if pending:
+                return k, _FULL
+            eta, sigma = scalars[_ETA], scalars[_SIGMA]
+            z[0] = eta
+            z[1] = x - x_d
+            z[2] = x_dot - x_d_dot
+            for i in range(n_design):
+                z[3 + 2 * i] = w[1 + i]
+                z[4 + 2 * i] = w[n + 2 + i]
+            product = np.dot(rows, z)
+            s, c_a_z, a2_z = product[0], product[1], product[2]
+            v = s / law[_PHI]
+            low = v if v < 1.0 else 1.0
+            sat = low if low > -1.0 else -1.0
+            u = -(c_a_z + law[_CBF] * force - law[_C3] * x_d_ddot + law[_KGAIN] * sat
+                  + law[_ALPHA] * s + law[_BETA] * sigma) / law[_CB]
+            if not math.isfinite(u):
+                return k, _FULL
+            e, e_dot = x - x_d, x_dot - x_d_dot
+            e_ddot = (a2_z + law[_B2] * u + law[_BF2] * force) - x_d_ddot
+            us[k] = u
+            surfaces[k] = s
+            etas[k] = eta
+            imps[k] = law[_M] * e_ddot + law[_D] * e_dot + law[_KIMP] * e + force
+            scalars[_ETA] = eta + law[_PERIOD] * (law[_KIMP] * e + force)
+            scalars[_SIGMA] = sigma + law[_PERIOD] * s
+            last_in[0] = k
+            last_in[1] = sigma
+            if abs(u) <= max_abs:
+                scalars[_VALID] = u
+            else:
+                scalars[_REFUSED] += 1.0
+        command = scalars[_VALID]
+        applied[k] = command
+        # 5. The plant step without a regime change (FlexiblePlant.step).
+        w[n_states] = command
+        if regime == 1:
+            out = np.dot(stacked_contact, w)
+            count = count_contact
+        else:
+            out = np.dot(stacked_free, w)
+            count = count_free
+        for i in range(out.size):
+            if math.isnan(out[i]):
+                return k, _PLANT
+        if wall_active:
+            grid = out[size + 1:]
+            if regime == 1:
+                inside = True
+                for i in range(grid.size):
+                    if grid[i] < 0.0:
+                        inside = False
+            else:
+                inside = True
+                for i in range(count):
+                    if grid[i] > 0.0 and grid[count + i] > 0.0:
+                        inside = False
+            if not inside:
+                return k, _PLANT
+        total = 0.0
+        for i in range(n_states):
+            value = out[i]
+            if value > bound or value < -bound:
+                return k, _PLANT
+            total += value
+        if abs(out[size]) > bound or not math.isfinite(total):
+            return k, _PLANT
+        for i in range(size):
+            w[i] = out[i]
+        k += 1
+    return k, _END
+
+
+@dataclass
+class RunSetup:
+    """Everything one run needs, built as :func:`.batch.run_batch` builds it.
+
+    Attributes
+    ----------
+    scenario : Scenario
+        The effective scenario (``--set`` plant overrides and ``--duration`` applied).
+    plant_values, controller_values : dict
+        Resolved parameters.
+    plant : FlexiblePlant
+    controller : ControllerCore
+    schedule : ScenarioSchedule
+    """
+
+    scenario: Scenario
+    plant_values: dict
+    controller_values: dict
+    plant: object
+    controller: ControllerCore
+    schedule: ScenarioSchedule
+
+
+def build_run(scenario, sets=(), duration=None, params_file=None):
+    """Resolve the parameters and build plant, controller and schedule of one run.
+
+    The same resolution as :func:`.batch.run_batch` (defaults, parameter file, scenario,
+    ``--set``; beam and ``plant.modes`` shared by plant and controller), kept in this one
+    function so that both engines can later share it.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    sets : sequence of str
+        ``name=value`` overrides.
+    duration : float, optional
+        Simulated duration [s] replacing the scenario's.
+    params_file : path, optional
+        ROS parameter file.
+
+    Returns
+    -------
+    RunSetup
+
+    Raises
+    ------
+    DesignError
+        When the free-phase gains are refused.
+    ParameterError, ValueError, TypeError
+        For a bad override, duration or parameter file.
+    """
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f'scenario must be a Scenario, found {type(scenario).__name__}')
+    scenario = effective_scenario(scenario, sets, duration)
+    plant_values = plant_values_for(scenario, sets, params_file)
+    controller_values = controller_values_for(scenario, sets, params_file)
+    for name in ('plant.modes',) + tuple(n for n in plant_values if n.startswith('beam.')):
+        controller_values[name] = plant_values[name]
+    plant = plant_from_values(plant_values)
+    try:
+        controller = ControllerCore(controller_values)
+    except DesignError as error:
+        raise DesignError(f'{scenario.source}: free-phase gains refused: {error}') from None
+    schedule = ScenarioSchedule(scenario, plant.step_ns)
+    return RunSetup(scenario, plant_values, controller_values, plant, controller, schedule)
+
+
+def _control_every(controller, step_ns):
+    """Plant steps per control period; the period must be a whole multiple of the step."""
+    period = float(controller.values['control.period'])
+    period_ns = int(round(period * 1e9))
+    if period_ns <= 0 or abs(period_ns - period * 1e9) > 1e-3 or period_ns % step_ns:
+        raise ValueError(f'control.period must be a whole multiple of plant.step = '
+                         f'{step_ns * 1e-9:g} s, found {period!r} s')
+    return period_ns // step_ns
+
+
+def _law_scalars(law):
+    return np.array([law._CBf, law._C3, law._k, law._phi, law._alpha, law._beta, law._cb,
+                     law._B2, law._Bf2, law._M, law._D, law._K, law._period])
+
+
+def _run_length(forces, k, threshold, limit):
+    """Consecutive steps up to k (at most ``limit``) whose force counts for detection."""
+    count = 0
+    while count < limit and k - count >= 0 and forces[k - count] > threshold:
+        count += 1
+    return count
+
+
+def run_fast(scenario, sets=(), duration=None, params_file=None):
+    """Run ``scenario`` with the compiled engine; same result as :func:`.batch.run_batch`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        From :func:`flexlink_impedance_controller.scenario.load_scenario`.
+    sets : sequence of str
+        ``name=value`` overrides of plant or controller parameters.
+    duration : float, optional
+        Simulated duration [s] replacing the scenario's.
+    params_file : path, optional
+        ROS parameter file (sections ``/**``, ``flexlink_plant``, ``impedance_controller``).
+
+    Returns
+    -------
+    BatchResult
+        ``run.metadata['engine']`` is ``'fast'``; ``run.metadata['refused_commands']`` counts
+        the commands the gate refused.
+    """
+    setup = build_run(scenario, sets, duration, params_file)
+    scenario, plant, controller, schedule = (setup.scenario, setup.plant, setup.controller,
+                                             setup.schedule)
+    plant_values, controller_values = setup.plant_values, setup.controller_values
+    max_abs = float(plant_values['command.max_abs'])
+    step_ns = plant.step_ns
+    n_states = plant.n_states
+    n_modes = plant.model.n_modes
+    duration_ns = int(round(scenario.duration_s * 1e9))
+    n_steps = duration_ns // step_ns + 1
+    states = np.full((n_steps, n_states), np.nan)
+    times, xs, x_dots, forces = (np.full(n_steps, np.nan) for _ in range(4))
+    x_ds, x_d_dots, x_d_ddots, us, applied, surfaces, etas, imps = (
+        np.full(n_steps, np.nan) for _ in range(8))
+    first_command = plant.last_command
+    stacked_free, count_free = plant._stacked[0]
+    stacked_contact, count_contact = plant._stacked[1]
+    stacked_free = np.ascontiguousarray(stacked_free)
+    stacked_contact = np.ascontiguousarray(stacked_contact)
+    measure_rows = np.ascontiguousarray(plant._measure_rows)
+    detection = scenario.contact_detection
+    threshold = detection.force_threshold_n if detection is not None else math.inf
+    debounce = detection.debounce_steps if detection is not None else 1
+    scalars = np.array([controller.law._eta, controller.law._sigma, first_command, 0.0,
+                        float(plant._regime), 0.0])
+    last_in = np.array([-1.0, 0.0])
+    w = plant._w.copy()
+    events = []
+    exit_code, reason = 0, f'duration {scenario.duration_s:g} s reached'
+    fed = -1  # last step index the schedule has seen
+    size = 0  # states recorded
+    k = 0
+
+    def sync_law():
+        """Give the law the state the compiled steps left (as its own compute would)."""
+        law = controller.law
+        law._eta, law._sigma = float(scalars[_ETA]), float(scalars[_SIGMA])
+        j = int(last_in[0])
+        if j >= 0:
+            q = states[j, 1:n_modes + 1].copy()
+            q_dot = states[j, n_modes + 2:].copy()
+            x, x_dot, force = float(xs[j]), float(x_dots[j]), float(forces[j])
+            x_d, x_d_dot, x_d_ddot = float(x_ds[j]), float(x_d_dots[j]), float(x_d_ddots[j])
+            law._last_inputs = (x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot)
+            law._last = (float(surfaces[j]), float(imps[j]), float(etas[j]), float(us[j]),
+                         x - x_d, x_d, float(last_in[1]))
+            last_in[0] = -1.0
+
+    def plant_step(command):
+        """One reference plant step from the compiled state; return False when it stopped."""
+        nonlocal w, exit_code, reason
+        plant._w = w.copy()
+        plant._regime = int(scalars[_REGIME])
+        plant.step_index = k
+        plant.last_command = float(scalars[_VALID])
+        try:
+            plant.step(command)
+        except (PlantDiverged, ValueError) as error:
+            exit_code, reason = 1, f'plant stopped: {error}'
+            return False
+        w = np.ascontiguousarray(plant._w, dtype=float).copy()
+        scalars[_REGIME] = float(plant._regime)
+        return True
+
+    while True:
+        control_every = _control_every(controller, step_ns)
+        law = controller.law
+        if law._n > n_modes:  # pragma: no cover - the design check refuses this
+            raise DesignError(f'design.modes = {law._n} exceeds plant.modes = {n_modes}')
+        contact = schedule.phase == 'contact'
+        trajectory = scenario.contact_desired if contact else scenario.free_desired
+        desired = np.array([trajectory.start_m, trajectory.rate_m_per_s,
+                            trajectory.position_m])
+        detect = detection is not None and not contact
+        k, why = _advance(
+            k, n_steps, step_ns, duration_ns, control_every, bool(controller.pending), w, n_states,
+            plant.state_bound, stacked_free, count_free, stacked_contact, count_contact,
+            plant._wall_active, measure_rows, np.ascontiguousarray(law._rows), law._n,
+            _law_scalars(law), detect, threshold, float(debounce),
+            trajectory.kind == 'ramp', desired, max_abs, scalars, last_in, states, times, xs,
+            x_dots, forces, x_ds, x_d_dots, x_d_ddots, us, applied, surfaces, etas, imps)
+        if why == _END:
+            size = min(k + 1, n_steps)
+            break
+        size = k + 1
+        if why == _PLANT:
+            if not plant_step(float(applied[k])):
+                break
+            k += 1
+            continue
+        # _FULL: the rest of step k through the reference objects, as run_batch does it.
+        sync_law()
+        force = float(forces[k])
+        t_s = float(times[k])
+        if detection is not None and schedule.phase == 'free':
+            for j in range(max(fed + 1, k - debounce + 1), k):
+                schedule.update(j, float(forces[j]))
+        actions = schedule.update(k, force)
+        fed = k
+        failed = None
+        for action in actions:
+            if action.what == 'contact_gains':
+                accepted, why_text = controller.try_set(action.parameters)
+                if not accepted:
+                    failed = f'switch at t = {action.time_s:.3f} s refused: {why_text}'
+            else:
+                accepted, why_text = True, (f'x_d = {action.desired_position_m:g} m; '
+                                            f'{action.reason}')
+            events.append({'time_s': action.time_s, 'what': action.what,
+                           'accepted': accepted, 'reason': why_text or action.reason})
+        if failed is not None:
+            exit_code, reason = 1, failed
+            break
+        if schedule.finished(k):
+            break
+        x_d, x_d_dot, x_d_ddot = schedule.desired(t_s)
+        x_ds[k], x_d_dots[k], x_d_ddots[k] = x_d, x_d_dot, x_d_ddot
+        if k % _control_every(controller, step_ns) == 0:
+            q = states[k, 1:n_modes + 1].copy()
+            q_dot = states[k, n_modes + 2:].copy()
+            try:
+                u = controller.compute(float(xs[k]), float(x_dots[k]), q, q_dot, force, x_d,
+                                       x_d_dot, x_d_ddot)
+            except ValueError:  # a non-finite command: refused, the law's state unchanged
+                us[k] = math.nan
+                scalars[_REFUSED] += 1.0
+            else:
+                us[k] = u
+                surfaces[k], imps[k], etas[k] = controller.law.last_step()[:3]
+                if math.isfinite(u) and abs(u) <= max_abs:
+                    scalars[_VALID] = u
+                else:
+                    scalars[_REFUSED] += 1.0
+            scalars[_ETA], scalars[_SIGMA] = controller.law._eta, controller.law._sigma
+        applied[k] = scalars[_VALID]
+        if not plant_step(float(applied[k])):
+            break
+        if detection is not None and schedule.phase == 'free':
+            scalars[_COUNT] = float(_run_length(forces, k, threshold, debounce))
+        k += 1
+
+    if size < 2:
+        raise PlantDiverged(f'the run ended after its first state: {reason}')
+    z = states[:size]
+    force = forces[:size].copy()
+    held = np.concatenate(([first_command], applied[:size - 1]))
+    run = RunData(
+        t=times[:size].copy(), theta=z[:, 0].copy(), theta_dot=z[:, n_modes + 1].copy(),
+        q=z[:, 1:n_modes + 1].copy(), q_dot=z[:, n_modes + 2:].copy(), x=xs[:size].copy(),
+        x_dot=x_dots[:size].copy(), force=force, tau=plant.hub_torques(z, held, force),
+        u=us[:size].copy(), x_d=x_ds[:size].copy(), s=surfaces[:size].copy(),
+        eta=etas[:size].copy(),
+        impedance_error=imps[:size].copy(), events=events,
+        metadata={'scenario': scenario, 'engine': 'fast', 'plant': plant_values,
+                  'controller': controller_values, 'exit_code': exit_code,
+                  'end_reason': reason, 'refused_commands': int(scalars[_REFUSED])})
+    return BatchResult(run, exit_code, reason, plant_values, controller_values)

@@ -1,0 +1,201 @@
+"""Tests of the compiled engine (``fast.run_fast``) against the reference engines.
+
+Two references: :func:`batch.run_batch` (bit for bit wherever its semantics and the fast
+engine's agree) and :func:`gated_reference` below, the plain loop over the reference objects
+with the command gate and the control sampling of the issue (what ``run_batch`` is getting),
+bit for bit everywhere.
+"""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from flexlink_impedance_controller.batch import (controller_values_for, effective_scenario,
+                                                 plant_values_for, run_batch)
+from flexlink_impedance_controller.fast import build_run, run_fast
+from flexlink_impedance_controller.runtime import ControllerCore
+from flexlink_impedance_controller.scenario import (load_scenario, scenario_from_dict,
+                                                    ScenarioSchedule)
+from flexlink_plant.params import plant_from_values
+from flexlink_plant.plant import PlantDiverged
+
+SCENARIO_DIR = Path(__file__).resolve().parents[1] / 'scenarios'
+SERIES = ('t', 'theta', 'theta_dot', 'q', 'q_dot', 'x', 'x_dot', 'force', 'tau', 'u', 'x_d',
+          's', 'eta', 'impedance_error')
+
+
+def gated_reference(scenario, sets=(), duration=None):
+    """run_batch's loop with the command gate and control sampling, one call per step.
+
+    Returns
+    -------
+    dict
+        Series name -> array, plus ``events``, ``exit_code``, ``refused`` and
+        ``contact_events`` (the plant's located contact changes).
+    """
+    scenario = effective_scenario(scenario, sets, duration)
+    plant_values = plant_values_for(scenario, sets)
+    controller_values = controller_values_for(scenario, sets)
+    for name in ('plant.modes',) + tuple(n for n in plant_values if n.startswith('beam.')):
+        controller_values[name] = plant_values[name]
+    plant = plant_from_values(plant_values)
+    controller = ControllerCore(controller_values)
+    schedule = ScenarioSchedule(scenario, plant.step_ns)
+    limit = plant_values['command.max_abs']
+    n = plant.model.n_modes
+    valid, refused, events, exit_code = 0.0, 0, [], 0
+    rows = []
+    nan = math.nan
+    for k in range(10 ** 7):
+        x, x_dot, force, q, q_dot = plant.measurements()
+        z = plant.state
+        t_s = plant.time_ns * 1e-9
+        row = {'t': t_s, 'theta': z[0], 'theta_dot': z[n + 1], 'q': q, 'q_dot': q_dot, 'x': x,
+               'x_dot': x_dot, 'force': force, 'held': valid, 'u': nan, 'x_d': nan, 's': nan,
+               'eta': nan, 'impedance_error': nan}
+        rows.append(row)
+        stop = False
+        for action in schedule.update(k, force):
+            accepted = True
+            if action.what == 'contact_gains':
+                accepted, _ = controller.try_set(action.parameters)
+                stop = stop or not accepted
+            events.append((action.what, action.time_s, accepted))
+        if stop:
+            exit_code = 1
+            break
+        if schedule.finished(k):
+            break
+        row['x_d'], x_d_dot, x_d_ddot = schedule.desired(t_s)
+        period_ns = int(round(controller.values['control.period'] * 1e9))
+        if plant.time_ns % period_ns == 0:
+            u = controller.compute(x, x_dot, q, q_dot, force, row['x_d'], x_d_dot, x_d_ddot)
+            row['u'] = u
+            row['s'], row['impedance_error'], row['eta'] = controller.law.last_step()[:3]
+            if math.isfinite(u) and abs(u) <= limit:
+                valid = u
+            else:
+                refused += 1
+        try:
+            plant.step(valid)
+        except PlantDiverged:
+            exit_code = 1
+            break
+    out = {name: np.array([row[name] for row in rows]) for name in rows[0]}
+    # 'held' of row k is the command applied over step k - 1 (0.0 into the first state).
+    held = out.pop('held')
+    states = np.column_stack([out['theta'], out['q'], out['theta_dot'], out['q_dot']])
+    out['tau'] = plant.hub_torques(states, held, out['force'])
+    out.update(events=events, exit_code=exit_code, refused=refused,
+               contact_events=list(plant.contact_events))
+    return out
+
+
+def assert_same(run, reference, names=SERIES, stop=None):
+    """Every series of ``run`` equals ``reference`` bit for bit (NaN where NaN)."""
+    for name in names:
+        mine = getattr(run, name)[:stop]
+        theirs = (reference[name] if isinstance(reference, dict)
+                  else getattr(reference, name))[:stop]
+        assert mine.shape == theirs.shape, f'{name}: shape {mine.shape} != {theirs.shape}'
+        if not np.array_equal(mine, theirs, equal_nan=True):
+            bad = np.nonzero(~((mine == theirs) | (np.isnan(mine) & np.isnan(theirs))))[0]
+            raise AssertionError(f'{name} differs first at index {bad[0]}: {mine[bad[0]]!r} '
+                                 f'!= {theirs[bad[0]]!r}')
+
+
+@pytest.fixture(scope='module')
+def case_a():
+    return load_scenario(SCENARIO_DIR / 'case_a.yaml')
+
+
+def test_case_a_bit_identical_to_run_batch(case_a):
+    reference = run_batch(case_a, duration=4.0)
+    fast = run_fast(case_a, duration=4.0)
+    assert fast.exit_code == reference.exit_code == 0
+    assert fast.reason == reference.reason
+    assert_same(fast.run, reference.run)
+    assert fast.run.events == reference.run.events
+    assert fast.run.metadata['engine'] == 'fast'
+    assert fast.run.metadata['refused_commands'] == 0
+
+
+def test_case_a_many_contact_events(case_a):
+    """Separations and re-contacts (each located by the plant's own search) and a damped wall."""
+    sets = ['wall.damping=0.3', 'initial.tip_position=0.1']
+    reference = run_batch(case_a, sets, 3.0)
+    fast = run_fast(case_a, sets, 3.0)
+    gated = gated_reference(case_a, sets, 3.0)
+    assert len(gated['contact_events']) >= 3  # the run does exercise the event path
+    assert_same(fast.run, reference.run)
+    assert_same(fast.run, gated)
+    assert fast.run.events == reference.run.events
+
+
+def test_case_c_k8_divergence_with_gate_hits():
+    """Case (c), K = 8: the contact loop grows until commands exceed command.max_abs."""
+    scenario = load_scenario(SCENARIO_DIR / 'case_c_k8.yaml')
+    fast = run_fast(scenario, duration=40.0)
+    gated = gated_reference(scenario, duration=40.0)
+    refused = fast.run.metadata['refused_commands']
+    assert refused == gated['refused'] > 0
+    assert fast.exit_code == gated['exit_code'] == 1
+    assert 'plant stopped' in fast.reason
+    assert_same(fast.run, gated)
+    # Until the first refused command the gate changes nothing: equal to run_batch too.
+    first = int(np.argmax(np.abs(np.nan_to_num(fast.run.u)) > 1e4))
+    assert first > 0
+    reference = run_batch(scenario, duration=40.0)
+    assert_same(fast.run, reference.run, stop=first + 1)
+
+
+def test_small_command_limit_gate(case_a):
+    """Many refusals from a tight limit: the last valid command is held each time."""
+    sets = ['command.max_abs=40.0']
+    fast = run_fast(case_a, sets, 1.5)
+    gated = gated_reference(case_a, sets, 1.5)
+    assert fast.run.metadata['refused_commands'] == gated['refused'] > 10
+    assert_same(fast.run, gated)
+
+
+def test_control_sampling_every_second_step(case_a):
+    """plant.step 0.5 ms, control.period 1 ms: commands at even steps, held in between."""
+    sets = ['plant.step=0.0005']
+    fast = run_fast(case_a, sets, 2.5)
+    gated = gated_reference(case_a, sets, 2.5)
+    assert_same(fast.run, gated)
+    computed = np.isfinite(fast.run.u[:-1])
+    assert computed[::2].all() and not computed[1::2].any()
+    assert fast.run.events == [] or fast.run.events[0]['accepted']
+
+
+def test_free_motion_without_contact_section():
+    document = yaml.safe_load((SCENARIO_DIR / 'case_a.yaml').read_text())
+    del document['contact']
+    document['plant']['wall.enabled'] = False
+    scenario = scenario_from_dict(document, source='free (test)')
+    reference = run_batch(scenario, duration=1.0)
+    fast = run_fast(scenario, duration=1.0)
+    assert_same(fast.run, reference.run)
+
+
+def test_duration_not_a_whole_number_of_steps(case_a):
+    reference = run_batch(case_a, duration=0.0105)
+    fast = run_fast(case_a, duration=0.0105)
+    assert_same(fast.run, reference.run)
+
+
+def test_build_run_checks_its_input(case_a):
+    with pytest.raises(TypeError, match='scenario must be a Scenario'):
+        build_run('case_a.yaml')
+    setup = build_run(case_a, ['impedance.stiffness=12.0'], 1.0)
+    assert setup.controller.values['impedance.stiffness'] == 12.0
+    assert setup.plant.step_ns == 1_000_000
+
+
+def test_control_period_not_a_multiple_of_the_step(case_a):
+    with pytest.raises(ValueError, match='whole multiple of plant.step'):
+        run_fast(case_a, ['plant.step=0.0007'], 0.1)
