@@ -7,8 +7,18 @@ C) the sliding surface is designed and the sampled closed loop's spectral radius
 stiffness) into ``--output`` (default ``runs/sweep_<timestamp>``); progress on stderr.
 Parameters are resolved as for ``design``: defaults, ``--params-file``, ``--set``. Exit codes:
 0 written, 2 bad input.
+
+With ``--simulate SCENARIO`` it runs the whole scenario instead, once per point of a grid over
+any plant or controller parameters (``--axis NAME=LOW:HIGH[:log]``, repeatable; ``--points``
+split evenly over the axes), each point what ``flexlink batch SCENARIO --duration D --set
+NAME=VALUE ...`` gives, on ``--workers`` local processes or on the Dask cluster at
+``--scheduler``. Writes into ``--output`` (default ``runs/simsweep_<timestamp>``; a folder
+holding the same sweep is resumed, also with ``--resume FOLDER``) ``sweep.json``,
+``points.jsonl`` (as points finish), ``points.csv`` and ``maps.png``; ``--json`` prints the
+points. Exit codes: 0 written, 2 bad input, 130 interrupted (finished points kept).
 """
 
+import json
 import math
 import os
 from pathlib import Path
@@ -20,10 +30,13 @@ from flexlink_plant.params import beam_from_values
 
 from .cli_design import DESIGN_SPECS, NODE_NAME
 from .design import DesignError, settings_from_values
+from .scenario import load_scenario, ScenarioError
+from .simsweep import (DEFAULT_AXES, linear_boundary, parse_axis, read_results, run_simsweep,
+                       SimSweep, SPEC_FILE, write_maps, write_points_csv)
 from .sweep import (AXES, boundary_summary, DEFAULT_POINTS, DEFAULT_RANGES,
                     DEFAULT_STIFFNESSES, impedance_of, run_sweep, write_csv, write_png)
 
-__all__ = ['register', 'run']
+__all__ = ['register', 'run', 'run_simulate']
 
 
 def register(subparsers):
@@ -45,8 +58,9 @@ def register(subparsers):
     parser.add_argument('--axes', choices=AXES, default='poles',
                         help="'poles': the two real impedance poles p1, p2 [rad/s]; 'kc': "
                         'K [N/m] and C [N s/m] (default poles)')
-    parser.add_argument('--points', type=int, default=DEFAULT_POINTS,
-                        help=f'grid points in total over all panels (default {DEFAULT_POINTS})')
+    parser.add_argument('--points', type=int, default=None,
+                        help=f'grid points in total over all panels (default {DEFAULT_POINTS}; '
+                        'with --simulate 400)')
     parser.add_argument('--range', type=float, nargs='+', metavar='VALUE', default=None,
                         dest='ranges', help='LOW HIGH (both axes) or LOW1 HIGH1 LOW2 HIGH2; '
                         f'default poles {DEFAULT_RANGES["poles"][0]}, kc K '
@@ -54,7 +68,25 @@ def register(subparsers):
     parser.add_argument('--processes', type=int, default=None,
                         help='worker processes (default: one per core)')
     parser.add_argument('--output', metavar='DIR', default=None,
-                        help='output directory (default runs/sweep_<timestamp>)')
+                        help='output directory (default runs/sweep_<timestamp>, with '
+                        '--simulate runs/simsweep_<timestamp>)')
+    simulate = parser.add_argument_group('full-scenario sweep (--simulate)')
+    simulate.add_argument('--simulate', metavar='SCENARIO', default=None,
+                          help='run this scenario at every grid point instead of the linear map')
+    simulate.add_argument('--axis', metavar='NAME=LOW:HIGH[:log]', action='append',
+                          default=[], dest='axes_list',
+                          help='a swept plant or controller parameter (repeatable; default '
+                          + ' '.join(DEFAULT_AXES) + ')')
+    simulate.add_argument('--duration', type=float, default=None,
+                          help='simulated seconds per point (default: the scenario duration)')
+    simulate.add_argument('--workers', type=int, default=None,
+                          help='local worker processes (default: one per core)')
+    simulate.add_argument('--scheduler', metavar='ADDRESS', default=None,
+                          help='Dask scheduler address (tcp://host:port): run the points there')
+    simulate.add_argument('--resume', metavar='FOLDER', default=None,
+                          help='complete the sweep in FOLDER (same as --output FOLDER)')
+    simulate.add_argument('--json', action='store_true',
+                          help='print the points as JSON ({"points": [...]})')
     parser.set_defaults(func=run)
     return parser
 
@@ -70,6 +102,8 @@ def _progress(done, total):
 
 def run(args):
     """Run the subcommand; return the exit code."""
+    if getattr(args, 'simulate', None) is not None or getattr(args, 'resume', None):
+        return run_simulate(args)
     try:
         sets = list(args.sets)
         if not any(text.partition('=')[0].strip() == 'impedance.mass' for text in sets):
@@ -104,7 +138,8 @@ def run(args):
             Path('runs') / time.strftime('sweep_%Y%m%d_%H%M%S')
         start = time.perf_counter()
         result = run_sweep(beam, settings, n_plant, stiffnesses, axes=args.axes,
-                           points=args.points, ranges=ranges, processes=args.processes,
+                           points=DEFAULT_POINTS if args.points is None else args.points,
+                           ranges=ranges, processes=args.processes,
                            progress=_progress)
     except (ParameterError, DesignError, TypeError, ValueError) as error:
         print(f'sweep: {error}', file=sys.stderr)
@@ -133,4 +168,97 @@ def run(args):
     for line in boundary_summary(result):
         print(line)
     print(f'wrote {output / "stability_map.csv"} and {output / "stability_map.png"}')
+    return 0
+
+
+def _format_duration(seconds):
+    seconds = int(round(seconds))
+    return f'{seconds // 60}m{seconds % 60:02d}s' if seconds >= 60 else f'{seconds}s'
+
+
+class _Progress:
+    """Points done, rate and estimated time left, on stderr."""
+
+    def __init__(self, already, total):
+        self.already, self.total = already, total
+        self._shown = -1
+
+    def __call__(self, done, missing, elapsed):
+        left = elapsed / done * (missing - done) if done else 0.0
+        count = self.already + done
+        fraction = count / self.total if self.total else 1.0
+        bar = '#' * int(30 * fraction)
+        text = (f'sweep: [{bar:<30}] {count}/{self.total} points, '
+                f'{done / max(elapsed, 1e-9):.1f} points/s, {_format_duration(left)} left')
+        if sys.stderr.isatty():
+            print('\r' + text, end='', file=sys.stderr, flush=True)
+        elif int(10 * fraction) != self._shown or done == missing:
+            self._shown = int(10 * fraction)
+            print(text, file=sys.stderr, flush=True)
+
+
+def run_simulate(args):
+    """``sweep --simulate``: full scenario runs over a parameter grid; return the exit code."""
+    try:
+        output = args.resume or args.output
+        scenario_path = args.simulate
+        if args.resume and scenario_path is None:
+            spec_path = Path(args.resume) / SPEC_FILE
+            if not spec_path.exists():
+                raise ParameterError(f'--resume {args.resume}: no {SPEC_FILE} there')
+            spec = json.loads(spec_path.read_text())
+            scenario_path = spec['scenario']
+            axes_texts = args.axes_list or spec['axes']
+            points = args.points if args.points is not None else spec['points']
+            duration = args.duration if args.duration is not None else spec['duration_s']
+            params_file = args.params_file or spec['params_file']
+        else:
+            axes_texts = args.axes_list or list(DEFAULT_AXES)
+            points = args.points if args.points is not None else 400
+            duration, params_file = args.duration, args.params_file
+        if args.resume and args.output and Path(args.output) != Path(args.resume):
+            raise ParameterError(f'--resume {args.resume} and --output {args.output} differ')
+        if args.sets:
+            raise ParameterError('--set is not used with --simulate: sweep it with --axis '
+                                 'or put it in the scenario')
+        if args.workers is not None and args.workers < 1:
+            raise ParameterError(f'--workers must be >= 1, found {args.workers}')
+        scenario = load_scenario(scenario_path)
+        sweep = SimSweep(scenario, [parse_axis(text) for text in axes_texts], points,
+                         duration, params_file)
+        if output is None:
+            output = Path('runs') / time.strftime('simsweep_%Y%m%d_%H%M%S')
+        output = Path(output)
+        already = len(read_results(output))
+        total = sweep.to_dict()['grid_points']
+        start = time.perf_counter()
+        computed, total = run_simsweep(sweep, output, workers=args.workers,
+                                       scheduler=args.scheduler,
+                                       progress=_Progress(already, total))
+    except (ParameterError, DesignError, ScenarioError, TypeError, ValueError, OSError) as error:
+        print(f'sweep: {" ".join(str(error).split())}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f'\nsweep: interrupted; finished points kept in {output}; run the same command '
+              f'again (or --resume {output}) to complete it', file=sys.stderr)
+        return 130
+    elapsed = time.perf_counter() - start
+    if sys.stderr.isatty():
+        print('', file=sys.stderr)
+    records = read_results(output)
+    write_points_csv(sweep, records, output / 'points.csv')
+    write_maps(sweep, records, output / 'maps.png', linear_boundary(sweep))
+    refused = sum(1 for r in records.values() if r.get('status') != 'ok')
+    stable = sum(1 for r in records.values() if r.get('stable'))
+    if args.json:
+        stream = sys.stdout
+        stream.write('{"sweep": ' + json.dumps(sweep.to_dict()) + ', "points": [')
+        for n, index in enumerate(sorted(records)):
+            stream.write((',\n' if n else '\n') + json.dumps(records[index]))
+        stream.write('\n]}\n')
+    else:
+        print(f'{computed} of {total} points computed in {elapsed:.1f} s '
+              f'({total - computed} already there); {stable} stable, {refused} refused')
+        print(f'wrote {output / "points.jsonl"}, {output / "points.csv"} and '
+              f'{output / "maps.png"}')
     return 0

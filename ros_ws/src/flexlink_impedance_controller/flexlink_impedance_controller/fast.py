@@ -188,6 +188,34 @@ def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_stat
     return k, _END
 
 
+class _ReusingCore(ControllerCore):
+    """A :class:`ControllerCore` whose validations are remembered in this process.
+
+    ``validate`` is a pure function of the parameter values; a sweep validates the same
+    values (the contact gains, a free-phase set shared along an axis) many times. The cache
+    holds at most ``LIMIT`` results (design, analysis, warnings or the refusal).
+    """
+
+    LIMIT = 512
+    _cache = {}
+
+    def validate(self, values):
+        key = repr(sorted(values.items()))
+        found = self._cache.get(key)
+        if found is None:
+            try:
+                found = super().validate(values)
+            except DesignError as error:
+                found = error
+            if len(self._cache) >= self.LIMIT:
+                self._cache.clear()
+            self._cache[key] = found
+        if isinstance(found, DesignError):
+            raise DesignError(str(found))
+        design, analysis, warnings = found
+        return design, analysis, list(warnings)
+
+
 @dataclass
 class RunSetup:
     """Everything one run needs, built as :func:`.batch.run_batch` builds it.
@@ -211,7 +239,7 @@ class RunSetup:
     schedule: ScenarioSchedule
 
 
-def build_run(scenario, sets=(), duration=None, params_file=None):
+def build_run(scenario, sets=(), duration=None, params_file=None, reuse_designs=False):
     """Resolve the parameters and build plant, controller and schedule of one run.
 
     The same resolution as :func:`.batch.run_batch` (defaults, parameter file, scenario,
@@ -227,6 +255,9 @@ def build_run(scenario, sets=(), duration=None, params_file=None):
         Simulated duration [s] replacing the scenario's.
     params_file : path, optional
         ROS parameter file.
+    reuse_designs : bool
+        Remember validated designs in this process (sweeps): the same results, without
+        designing the same values twice.
 
     Returns
     -------
@@ -248,7 +279,7 @@ def build_run(scenario, sets=(), duration=None, params_file=None):
         controller_values[name] = plant_values[name]
     plant = plant_from_values(plant_values)
     try:
-        controller = ControllerCore(controller_values)
+        controller = (_ReusingCore if reuse_designs else ControllerCore)(controller_values)
     except DesignError as error:
         raise DesignError(f'{scenario.source}: free-phase gains refused: {error}') from None
     schedule = ScenarioSchedule(scenario, plant.step_ns)
@@ -278,7 +309,7 @@ def _run_length(forces, k, threshold, limit):
     return count
 
 
-def run_fast(scenario, sets=(), duration=None, params_file=None):
+def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_designs=False):
     """Run ``scenario`` with the compiled engine; same result as :func:`.batch.run_batch`.
 
     Parameters
@@ -291,6 +322,8 @@ def run_fast(scenario, sets=(), duration=None, params_file=None):
         Simulated duration [s] replacing the scenario's.
     params_file : path, optional
         ROS parameter file (sections ``/**``, ``flexlink_plant``, ``impedance_controller``).
+    reuse_designs : bool
+        See :func:`build_run`.
 
     Returns
     -------
@@ -298,7 +331,7 @@ def run_fast(scenario, sets=(), duration=None, params_file=None):
         ``run.metadata['engine']`` is ``'fast'``; ``run.metadata['refused_commands']`` counts
         the commands the gate refused.
     """
-    setup = build_run(scenario, sets, duration, params_file)
+    setup = build_run(scenario, sets, duration, params_file, reuse_designs)
     scenario, plant, controller, schedule = (setup.scenario, setup.plant, setup.controller,
                                              setup.schedule)
     plant_values, controller_values = setup.plant_values, setup.controller_values

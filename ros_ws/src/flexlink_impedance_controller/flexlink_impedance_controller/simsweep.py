@@ -1,0 +1,678 @@
+"""Full-scenario sweeps: one complete run per grid point of any parameters (no rclpy).
+
+Each point is the run ``flexlink batch SCENARIO --duration D --set NAME=VALUE ...`` would make
+for its parameters (the compiled engine :func:`.fast.run_fast`, bit-identical to the batch
+engine), reduced with :func:`.analysis.summarize` plus ``peak_force_n`` and
+``settling_time_s``. A point whose parameters are refused (a value out of range, a design the
+controller refuses) is recorded with its reason.
+
+Points run in chunks on local worker processes or as tasks on a Dask cluster. Results are
+appended to ``points.jsonl`` in the output folder as they arrive, so an interrupted sweep keeps
+what it finished; running the same sweep into the same folder again computes only the missing
+points (``sweep.json`` holds the sweep's definition, checked on resume).
+"""
+
+from dataclasses import dataclass, replace
+import hashlib
+import json
+import math
+import multiprocessing
+import os
+from pathlib import Path
+import time
+
+from flexlink_msgs_py.params import ParameterError
+from flexlink_plant.params import beam_from_values, PLANT_SPECS
+from flexlink_plant.plant import PlantDiverged
+import numpy as np
+
+from .analysis import summarize
+from .batch import controller_values_for, effective_scenario, plant_values_for
+from .design import DesignError, settings_from_values
+from .fast import run_fast
+from .runtime import CONTROLLER_NODE_SPECS
+from .scenario import Scenario, ScenarioError
+
+__all__ = ['Axis', 'parse_axis', 'grid_values', 'grid_points', 'SimSweep', 'evaluate_point',
+           'evaluate_chunk', 'run_simsweep', 'read_results', 'write_points_csv',
+           'linear_boundary', 'write_maps', 'settling_time', 'RESULTS_FILE', 'SPEC_FILE',
+           'DEFAULT_AXES']
+
+#: Results, one JSON object per line, appended as points finish.
+RESULTS_FILE = 'points.jsonl'
+#: The sweep's definition, written first and checked on resume.
+SPEC_FILE = 'sweep.json'
+#: Axes when none is given: the wall's stiffness and the free-phase target stiffness.
+DEFAULT_AXES = ('wall.stiffness=30:3000:log', 'impedance.stiffness=4:40')
+#: Axes the linear evaluator (sweep.py) follows: controller parameters and the wall's spring.
+LINEAR_AXES = frozenset(spec.name for spec in CONTROLLER_NODE_SPECS) | {'wall.stiffness'}
+#: Band around the final force inside which the force has settled (relative).
+SETTLE_BAND = 0.05
+#: Summary values shown in the maps: (key, title).
+MAP_QUANTITIES = (('separations', 'separations after the first contact'),
+                  ('peak_force_n', 'peak contact force [N]'),
+                  ('settling_time_s', 'force settling time (5 %) [s]'),
+                  ('stable', 'stable (1) / unstable (0)'))
+
+_SPECS = {spec.name: spec for spec in PLANT_SPECS + CONTROLLER_NODE_SPECS}
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One swept parameter.
+
+    Attributes
+    ----------
+    name : str
+        Plant or controller parameter (as ``--set`` takes it).
+    low, high : float
+        Range, both ends included (in the parameter's unit).
+    log : bool
+        Logarithmic spacing (``low > 0``).
+    """
+
+    name: str
+    low: float
+    high: float
+    log: bool = False
+
+    def __post_init__(self):
+        if self.name not in _SPECS:
+            raise ParameterError(f'--axis {self.name}: unknown parameter; known: '
+                                 + ', '.join(sorted(_SPECS)))
+        kind = _SPECS[self.name].kind
+        if kind not in (float, int):
+            raise ParameterError(f'--axis {self.name}: expected a float or int parameter, '
+                                 f'found a {kind.__name__} parameter')
+        for label in ('low', 'high'):
+            value = getattr(self, label)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value):
+                raise ParameterError(f'--axis {self.name}: {label} must be a finite number, '
+                                     f'found {value!r}')
+        if not self.low < self.high:
+            raise ParameterError(f'--axis {self.name}: expected LOW < HIGH, found '
+                                 f'{self.low!r}:{self.high!r}')
+        if self.log and self.low <= 0.0:
+            raise ParameterError(f'--axis {self.name}: log spacing needs LOW > 0, found '
+                                 f'{self.low!r}')
+
+    @property
+    def is_int(self):
+        """True for an integer parameter (values are rounded)."""
+        return _SPECS[self.name].kind is int
+
+    def to_text(self):
+        """The ``NAME=LOW:HIGH[:log]`` form."""
+        return f'{self.name}={self.low!r}:{self.high!r}' + (':log' if self.log else '')
+
+
+def parse_axis(text):
+    """Parse ``NAME=LOW:HIGH[:log]``.
+
+    Returns
+    -------
+    Axis
+
+    Raises
+    ------
+    ParameterError
+        With the text and what was expected.
+    """
+    if not isinstance(text, str):
+        raise TypeError(f'axis must be a str NAME=LOW:HIGH[:log], found {type(text).__name__}')
+    name, sep, rest = text.partition('=')
+    parts = rest.split(':')
+    if not sep or len(parts) not in (2, 3) or (len(parts) == 3 and parts[2] != 'log'):
+        raise ParameterError(f'--axis {text!r}: expected NAME=LOW:HIGH or NAME=LOW:HIGH:log')
+    try:
+        low, high = float(parts[0]), float(parts[1])
+    except ValueError:
+        raise ParameterError(f'--axis {text!r}: LOW and HIGH must be numbers, found '
+                             f'{parts[0]!r} and {parts[1]!r}') from None
+    return Axis(name.strip(), low, high, len(parts) == 3)
+
+
+def _per_axis(points, n_axes):
+    """The largest m with m ** n_axes <= points."""
+    m = max(1, int(round(points ** (1.0 / n_axes))))
+    while m ** n_axes > points:
+        m -= 1
+    while (m + 1) ** n_axes <= points:
+        m += 1
+    return m
+
+
+def grid_values(axes, points):
+    """Values of each axis: ``points`` split evenly, ``floor(points ** (1 / n))`` each.
+
+    Parameters
+    ----------
+    axes : sequence of Axis
+    points : int
+        Total points wanted (>= 1); the grid holds ``m ** len(axes)`` <= points.
+
+    Returns
+    -------
+    list of list
+        Per axis its values (floats, or ints for integer parameters).
+    """
+    if not axes:
+        raise ValueError('at least one axis expected, found none')
+    if isinstance(points, bool) or not isinstance(points, int) or points < 1:
+        raise ValueError(f'points must be an integer >= 1, found {points!r}')
+    m = _per_axis(points, len(axes))
+    values = []
+    for axis in axes:
+        if m == 1:
+            row = np.array([axis.low])
+        elif axis.log:
+            row = np.geomspace(axis.low, axis.high, m)
+        else:
+            row = np.linspace(axis.low, axis.high, m)
+        values.append([int(round(v)) for v in row] if axis.is_int else [float(v) for v in row])
+    return values
+
+
+def grid_points(axes, points):
+    """Parameter dicts of every grid point; the first axis varies fastest.
+
+    Returns
+    -------
+    list of dict
+        ``{name: value}`` per point, index = position in the list.
+    """
+    values = grid_values(axes, points)
+    out = []
+    for flat in range(len(values[0]) ** len(axes)):
+        parameters, rest = {}, flat
+        for axis, row in zip(axes, values):
+            parameters[axis.name] = row[rest % len(row)]
+            rest //= len(row)
+        out.append(parameters)
+    return out
+
+
+def _set_text(name, value):
+    """``name=value`` that ``--set`` parses back to exactly ``value``."""
+    if isinstance(value, float):
+        return f'{name}={value!r}'
+    return f'{name}={value}'
+
+
+def settling_time(t, force, band=SETTLE_BAND, final_fraction=0.1):
+    """First time after which the contact force stays within ``band`` of its final value.
+
+    Parameters
+    ----------
+    t, force : ndarray
+        Time [s] and contact force [N].
+    band : float
+        Relative half-width of the band around the mean of the final ``final_fraction``.
+
+    Returns
+    -------
+    float or None
+        [s]; None when the final force is zero (no contact at the end) or never settles.
+    """
+    n = t.size
+    final = force[n - max(1, int(n * final_fraction)):]
+    level = float(np.mean(final))
+    if not (math.isfinite(level) and level > 0.0):
+        return None
+    outside = np.nonzero(~(np.abs(force - level) <= band * level))[0]
+    if outside.size == 0:
+        return float(t[0])
+    if outside[-1] == n - 1:
+        return None
+    return float(t[outside[-1] + 1])
+
+
+def _plain(value):
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if value is None or isinstance(value, str):
+        return value
+    return str(value)
+
+
+def evaluate_point(scenario, parameters, duration=None, params_file=None):
+    """Run one grid point and reduce it to its record.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    parameters : dict
+        ``{name: value}`` overrides, applied as ``--set name=value``.
+    duration : float, optional
+        Simulated duration [s].
+    params_file : path, optional
+
+    Returns
+    -------
+    dict
+        ``parameters``, ``status`` (``'ok'`` or ``'refused'``), ``reason``, and for ``'ok'``
+        ``exit_code`` plus the keys of :func:`.analysis.summarize`, ``peak_force_n`` [N],
+        ``settling_time_s`` [s] (JSON-ready: non-finite values are None).
+    """
+    sets = [_set_text(name, value) for name, value in parameters.items()]
+    record = {'parameters': dict(parameters)}
+    try:
+        result = run_fast(scenario, sets, duration, params_file, reuse_designs=True)
+    except (ParameterError, DesignError, ScenarioError, PlantDiverged, ValueError,
+            TypeError) as error:
+        record.update(status='refused', reason=' '.join(str(error).split()))
+        return record
+    run = result.run
+    summary = summarize(run)
+    record.update(status='ok', reason=result.reason, exit_code=result.exit_code)
+    record.update(_plain(summary))
+    record['peak_force_n'] = _plain(float(np.max(run.force)))
+    record['settling_time_s'] = settling_time(run.t, run.force)
+    record['refused_commands'] = run.metadata['refused_commands']
+    return record
+
+
+def evaluate_chunk(scenario, chunk, duration=None, params_file=None):
+    """Records of ``chunk`` = [(index, parameters), ...], each with its ``index``."""
+    os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+    out = []
+    for index, parameters in chunk:
+        record = {'index': int(index)}
+        record.update(evaluate_point(scenario, parameters, duration, params_file))
+        out.append(record)
+    return out
+
+
+@dataclass
+class SimSweep:
+    """Definition of a sweep (what ``sweep.json`` stores).
+
+    Attributes
+    ----------
+    scenario : Scenario
+    axes : tuple of Axis
+    points : int
+        Requested total; the grid holds ``len(grid_points(axes, points))``.
+    duration : float or None
+        Simulated duration per point [s] (None: the scenario's).
+    params_file : str or None
+    """
+
+    scenario: Scenario
+    axes: tuple
+    points: int
+    duration: float = None
+    params_file: str = None
+
+    def __post_init__(self):
+        if not isinstance(self.scenario, Scenario):
+            raise TypeError(f'scenario must be a Scenario, found '
+                            f'{type(self.scenario).__name__}')
+        self.axes = tuple(self.axes)
+        if not self.axes or not all(isinstance(a, Axis) for a in self.axes):
+            raise TypeError('axes must be a non-empty sequence of Axis')
+        names = [a.name for a in self.axes]
+        if len(set(names)) != len(names):
+            raise ParameterError(f'--axis names must differ, found {names}')
+        if self.duration is not None:
+            self.duration = float(self.duration)
+            if not (math.isfinite(self.duration) and self.duration > 0.0):
+                raise ParameterError(f'--duration must be finite and > 0 [s], found '
+                                     f'{self.duration!r}')
+        # Refuse a bad grid (points, axes) before anything runs.
+        grid_values(self.axes, self.points)
+        # The duration applied once: a point then only re-validates the scenario when it
+        # overrides a plant parameter (the same effective scenario as batch's either way).
+        self.run_scenario = effective_scenario(self.scenario, (), self.duration)
+
+    def to_dict(self):
+        """JSON-ready definition; equal dicts mean the same sweep."""
+        text = self.scenario.raw_text or json.dumps(_plain(self.scenario.document),
+                                                    sort_keys=True)
+        return {'scenario': self.scenario.source, 'scenario_name': self.scenario.name,
+                'scenario_sha256': hashlib.sha256(text.encode()).hexdigest(),
+                'axes': [a.to_text() for a in self.axes], 'points': self.points,
+                'grid_points': _per_axis(self.points, len(self.axes)) ** len(self.axes),
+                'duration_s': self.duration,
+                'params_file': None if self.params_file is None else str(self.params_file)}
+
+
+def read_results(folder):
+    """Records in ``folder/points.jsonl`` by index (a torn last line is ignored).
+
+    Returns
+    -------
+    dict
+        index -> record.
+    """
+    path = Path(folder) / RESULTS_FILE
+    records = {}
+    if not path.exists():
+        return records
+    with open(path) as stream:
+        for line in stream:
+            try:
+                record = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if isinstance(record, dict) and isinstance(record.get('index'), int):
+                records[record['index']] = record
+    return records
+
+
+def _done_indices(path):
+    """Indices already in the results file; cut a torn last line off first."""
+    done = set()
+    if not path.exists():
+        return done
+    good = 0
+    with open(path, 'rb') as stream:
+        data = stream.read()
+    for line in data.splitlines(keepends=True):
+        if not line.endswith(b'\n'):
+            break
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError:
+            break
+        done.add(int(record['index']))
+        good += len(line)
+    if good != len(data):
+        with open(path, 'r+b') as stream:
+            stream.truncate(good)
+    return done
+
+
+def _prepare(sweep, output):
+    """Create or check the output folder; return the indices still to compute."""
+    output = Path(output)
+    output.mkdir(parents=True, exist_ok=True)
+    spec_path = output / SPEC_FILE
+    definition = sweep.to_dict()
+    if spec_path.exists():
+        existing = json.loads(spec_path.read_text())
+        if existing != definition:
+            changed = sorted(k for k in definition if existing.get(k) != definition[k])
+            raise ParameterError(f'{output}: holds a different sweep (differs in '
+                                 f'{", ".join(changed)}); use another --output')
+    else:
+        spec_path.write_text(json.dumps(definition, indent=2) + '\n')
+    return _done_indices(output / RESULTS_FILE)
+
+
+_WORKER = {}
+
+
+def _init_worker(scenario, duration, params_file):
+    os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+    _WORKER['args'] = (scenario, duration, params_file)
+
+
+def _pool_chunk(chunk):
+    scenario, duration, params_file = _WORKER['args']
+    return evaluate_chunk(scenario, chunk, duration, params_file)
+
+
+def _local_results(sweep, chunks, workers):
+    """Chunks' records in order, from ``workers`` local processes (1: this process)."""
+    if workers == 1:
+        for chunk in chunks:
+            yield evaluate_chunk(sweep.run_scenario, chunk, None, sweep.params_file)
+        return
+    context = multiprocessing.get_context('fork')
+    with context.Pool(workers, initializer=_init_worker,
+                      initargs=(sweep.run_scenario, None, sweep.params_file)) as pool:
+        yield from pool.imap(_pool_chunk, chunks)
+
+
+def _dask_results(sweep, chunks, scheduler, window):
+    """Chunks' records in order, as tasks on the Dask cluster at ``scheduler``."""
+    from distributed import Client
+
+    with Client(scheduler, timeout='20s') as client:
+        scenario = client.scatter(sweep.run_scenario, broadcast=True)
+        pending = []
+        chunks = iter(chunks)
+
+        def submit():
+            chunk = next(chunks, None)
+            if chunk is not None:
+                # pure=False: every chunk is its own task; retries: an exception (for
+                # example from a worker that went away mid-transfer) is tried again; a
+                # worker that dies is handled by the scheduler, which reruns its tasks.
+                pending.append(client.submit(evaluate_chunk, scenario, chunk, None,
+                                             sweep.params_file, pure=False, retries=3))
+
+        for _ in range(window):
+            submit()
+        while pending:
+            future = pending.pop(0)
+            records = future.result()
+            future.release()
+            submit()
+            yield records
+
+
+def run_simsweep(sweep, output, workers=None, scheduler=None, chunk_size=None, progress=None):
+    """Compute the sweep's missing points into ``output``.
+
+    Parameters
+    ----------
+    sweep : SimSweep
+    output : path
+        Output folder; holds ``sweep.json`` and ``points.jsonl`` (appended as chunks finish).
+    workers : int, optional
+        Local worker processes (default ``os.cpu_count()``; 1 runs in this process). Ignored
+        with ``scheduler``.
+    scheduler : str, optional
+        Address of a Dask scheduler (``tcp://host:port``); the chunks run as its tasks.
+    chunk_size : int, optional
+        Points per task (default: about 8 tasks per worker, at most 50 points).
+    progress : callable, optional
+        ``progress(done, total, elapsed_s)`` after each chunk (points of this call).
+
+    Returns
+    -------
+    (int, int)
+        Points computed now, points in the grid.
+    """
+    if not isinstance(sweep, SimSweep):
+        raise TypeError(f'sweep must be a SimSweep, found {type(sweep).__name__}')
+    if workers is None:
+        workers = os.cpu_count() or 1
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ParameterError(f'--workers must be an integer >= 1, found {workers!r}')
+    points = grid_points(sweep.axes, sweep.points)
+    done = _prepare(sweep, output)
+    missing = [(i, p) for i, p in enumerate(points) if i not in done]
+    if chunk_size is None:
+        chunk_size = max(1, min(50, len(missing) // (8 * workers) or 1))
+    chunks = [missing[i:i + chunk_size] for i in range(0, len(missing), chunk_size)]
+    if scheduler is not None:
+        results = _dask_results(sweep, chunks, scheduler, window=max(4, 2 * workers))
+    else:
+        results = _local_results(sweep, chunks, min(workers, max(1, len(chunks))))
+    started = time.perf_counter()
+    count = 0
+    with open(Path(output) / RESULTS_FILE, 'a') as stream:
+        for records in results:
+            for record in records:
+                stream.write(json.dumps(record, allow_nan=False) + '\n')
+            stream.flush()
+            count += len(records)
+            if progress is not None:
+                progress(count, len(missing), time.perf_counter() - started)
+    return count, len(points)
+
+
+# --- outputs ---------------------------------------------------------------------------------
+
+CSV_KEYS = ('status', 'exit_code', 'separations', 'contact_time_s', 'final_force_n',
+            'peak_force_n', 'settling_time_s', 'max_abs_command', 'refused_commands', 'stable',
+            'reason')
+
+
+def write_points_csv(sweep, records, path):
+    """One row per grid point: index, the axes' values, then ``CSV_KEYS``."""
+    names = [a.name for a in sweep.axes]
+    with open(path, 'w') as stream:
+        stream.write(','.join(['index'] + names + list(CSV_KEYS)) + '\n')
+        for index in sorted(records):
+            record = records[index]
+            cells = [str(index)] + [repr(record['parameters'][n]) for n in names]
+            for key in CSV_KEYS:
+                value = record.get(key)
+                if key == 'reason':
+                    cells.append('"' + str(value or '').replace('"', "'") + '"')
+                elif value is None:
+                    cells.append('')
+                elif isinstance(value, bool):
+                    cells.append(str(int(value)))
+                else:
+                    cells.append(str(value))
+            stream.write(','.join(cells) + '\n')
+
+
+def _plane(sweep, records, key):
+    """``key`` over the first two axes (the others at their first value), NaN if absent."""
+    values = grid_values(sweep.axes, sweep.points)
+    m = len(values[0])
+    plane = np.full((m, m), np.nan)
+    for j in range(m):
+        for i in range(m):
+            record = records.get(i + m * j)
+            if record is None or record.get('status') != 'ok':
+                continue
+            value = record.get(key)
+            if value is not None:
+                plane[j, i] = float(value)
+    return np.array(values[0], dtype=float), np.array(values[1], dtype=float), plane
+
+
+def linear_boundary(sweep, max_evaluators=200):
+    """Spectral radius of the linear sampled loop over the first two axes (sweep.py).
+
+    Per grid cell the free-phase gains (with the cell's parameters) are evaluated in free
+    motion and the contact gains (the scenario's, over the same values) against the cell's
+    wall stiffness, with :class:`.sweep.SweepEvaluator`; the larger radius is returned.
+
+    Returns
+    -------
+    ndarray, shape (m, m), or None
+        None when the grid has fewer than two axes, when one of the first two is not in
+        ``LINEAR_AXES`` (the evaluator models the wall as its spring alone), or when it would
+        need more than ``max_evaluators`` evaluators.
+    """
+    from .sweep import SweepEvaluator
+
+    if len(sweep.axes) < 2 or not all(a.name in LINEAR_AXES for a in sweep.axes[:2]):
+        return None
+    values = grid_values(sweep.axes, sweep.points)
+    m = len(values[0])
+    scenario = sweep.scenario
+    impedance = ('impedance.mass', 'impedance.damping', 'impedance.stiffness')
+    evaluators = {}
+    rho = np.full((m, m), np.nan)
+    others = {a.name: values[n][0] for n, a in enumerate(sweep.axes[2:], start=2)}
+    for j, second in enumerate(values[1]):
+        for i, first in enumerate(values[0]):
+            parameters = {sweep.axes[0].name: first, sweep.axes[1].name: second, **others}
+            sets = [_set_text(n, v) for n, v in parameters.items()]
+            try:
+                effective = effective_scenario(scenario, sets, sweep.duration)
+                plant = plant_values_for(effective, sets, sweep.params_file)
+                free = controller_values_for(effective, sets, sweep.params_file)
+                for name in ('plant.modes',) + tuple(n for n in plant
+                                                     if n.startswith('beam.')):
+                    free[name] = plant[name]
+                contact = dict(free)
+                contact.update(effective.contact_gains)
+                if plant['wall.damping'] != 0.0:
+                    return None
+                k_e = float(plant['wall.stiffness']) if plant['wall.enabled'] else 0.0
+                radii = []
+                phases = [(free, 0.0)]
+                if effective.contact_detection is not None:
+                    phases.append((contact, k_e))
+                for values_, wall in phases:
+                    settings = settings_from_values(values_)
+                    beam = beam_from_values(values_)
+                    key = repr((beam, values_['plant.modes'], wall,
+                                replace(settings, mass=1.0, damping=1.0, stiffness=1.0)))
+                    if key not in evaluators:
+                        if len(evaluators) >= max_evaluators:
+                            return None
+                        evaluators[key] = SweepEvaluator(beam, settings, values_['plant.modes'],
+                                                         [wall])
+                    free_rho, walls, reason = evaluators[key].spectral_radii(
+                        *(values_[n] for n in impedance))
+                    radii.append(walls[0] if wall > 0.0 else free_rho)
+                rho[j, i] = max(radii)
+            except (ParameterError, DesignError, ScenarioError, ValueError, TypeError):
+                continue
+    return rho
+
+
+def write_maps(sweep, records, path, boundary=None):
+    """PNG maps of ``MAP_QUANTITIES`` over the first two axes (a line plot for one axis).
+
+    Parameters
+    ----------
+    boundary : ndarray, optional
+        Linear spectral radius over the first two axes (:func:`linear_boundary`); its level 1
+        is drawn on every panel.
+    """
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    figure, grid = plt.subplots(2, 2, figsize=(12.0, 9.0), squeeze=False)
+    names = [a.name for a in sweep.axes]
+    for n, (key, title) in enumerate(MAP_QUANTITIES):
+        ax = grid[n // 2][n % 2]
+        if len(sweep.axes) == 1:
+            xs = grid_values(sweep.axes, sweep.points)[0]
+            ys = [np.nan if records.get(i, {}).get(key) is None else float(records[i][key])
+                  for i in range(len(xs))]
+            ax.plot(xs, ys, 'o-')
+            ax.set_xlabel(names[0])
+            if sweep.axes[0].log:
+                ax.set_xscale('log')
+        else:
+            first, second, plane = _plane(sweep, records, key)
+            cmap = matplotlib.colormaps['RdYlGn' if key == 'stable' else 'viridis'].copy()
+            cmap.set_bad('0.8')
+            limits = {'vmin': 0.0, 'vmax': 1.0} if key == 'stable' else {}
+            mesh = ax.pcolormesh(first, second, np.ma.masked_invalid(plane), cmap=cmap,
+                                 shading='nearest', **limits)
+            figure.colorbar(mesh, ax=ax)
+            if boundary is not None and np.nanmin(boundary) < 1.0 < np.nanmax(boundary):
+                ax.contour(first, second, boundary, levels=[1.0], colors='k', linewidths=1.5)
+            ax.set_xlabel(names[0])
+            ax.set_ylabel(names[1])
+            if sweep.axes[0].log:
+                ax.set_xscale('log')
+            if sweep.axes[1].log:
+                ax.set_yscale('log')
+        ax.set_title(title)
+    note = ''
+    if len(sweep.axes) > 2:
+        note = '; other axes at their first value'
+    line = ('; black line: linear sampled loop, spectral radius 1' if boundary is not None
+            else '')
+    figure.suptitle(f'{sweep.scenario.name}: {len(records)} points, grey = refused'
+                    f'{line}{note}')
+    figure.tight_layout()
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
