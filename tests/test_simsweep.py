@@ -1,0 +1,170 @@
+"""Tests of full-scenario sweeps (``simsweep``, ``flexlink sweep --simulate``).
+
+Small grids and short runs: each point is checked against the batch engine run the way
+``flexlink batch --duration D --set NAME=VALUE`` runs it; the Dask test starts a real local
+cluster on 127.0.0.1 (two worker processes) and always closes it.
+"""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexlink_impedance_controller.analysis import summarize
+from flexlink_impedance_controller.batch import run_batch
+from flexlink_impedance_controller.cli import main
+from flexlink_impedance_controller.scenario import load_scenario
+from flexlink_impedance_controller.simsweep import (Axis, grid_points, grid_values,
+                                                    linear_boundary, parse_axis, read_results,
+                                                    RESULTS_FILE, run_simsweep, settling_time,
+                                                    SimSweep)
+from flexlink_msgs_py.params import ParameterError
+
+SCENARIO = Path(__file__).resolve().parents[1] / 'scenarios' / 'case_a.yaml'
+DURATION = 2.0
+
+
+@pytest.fixture(scope='module')
+def scenario():
+    return load_scenario(SCENARIO)
+
+
+@pytest.fixture(scope='module')
+def sweep(scenario):
+    """2 x 2 points: a free-phase stiffness (one refused) and the wall stiffness."""
+    axes = [parse_axis('impedance.stiffness=4:16'), parse_axis('wall.stiffness=100:400:log')]
+    return SimSweep(scenario, axes, 4, DURATION)
+
+
+@pytest.fixture(scope='module')
+def serial(sweep, tmp_path_factory):
+    """The sweep computed in this process: index -> record."""
+    folder = tmp_path_factory.mktemp('serial')
+    computed, total = run_simsweep(sweep, folder, workers=1)
+    assert computed == total == 4
+    return read_results(folder)
+
+
+def test_axis_parsing_and_grid():
+    axis = parse_axis('wall.stiffness=10:1000:log')
+    assert axis == Axis('wall.stiffness', 10.0, 1000.0, True)
+    assert grid_values([axis], 3) == [[10.0, 100.0, 1000.0]]
+    points = grid_points([Axis('impedance.stiffness', 1.0, 2.0), Axis('plant.modes', 2, 4)],
+                         10)
+    assert len(points) == 9  # 3 per axis: 10 points split over two axes
+    assert points[1] == {'impedance.stiffness': 1.5, 'plant.modes': 2}
+    assert points[3] == {'impedance.stiffness': 1.0, 'plant.modes': 3}
+    assert isinstance(points[3]['plant.modes'], int)
+    for text, match in (('wall.stiffness=10', 'expected NAME=LOW:HIGH'),
+                        ('nope.x=1:2', 'unknown parameter'),
+                        ('wall.stiffness=2:1', 'LOW < HIGH'),
+                        ('wall.position=0:1:log', 'LOW > 0'),
+                        ('wall.enabled=0:1', 'float or int parameter'),
+                        ('wall.stiffness=a:1', 'must be numbers')):
+        with pytest.raises(ParameterError, match=match):
+            parse_axis(text)
+    with pytest.raises(TypeError, match='axis must be a str'):
+        parse_axis(3)
+
+
+def test_settling_time():
+    t = np.linspace(0.0, 10.0, 101)
+    force = np.where(t < 4.0, 2.0, 1.0)
+    assert settling_time(t, force) == pytest.approx(4.0)
+    assert settling_time(t, np.zeros_like(t)) is None
+
+
+def test_points_equal_batch_runs(scenario, serial):
+    """Each point is ``flexlink batch --duration D --set NAME=VALUE ...`` of its parameters."""
+    assert serial[0]['status'] == 'refused'  # K = 4: the contact check refuses the design
+    assert 'free-phase gains refused' in serial[0]['reason']
+    for index in (1, 3):
+        record = serial[index]
+        assert record['status'] == 'ok'
+        sets = [f'{name}={value!r}' for name, value in record['parameters'].items()]
+        result = run_batch(scenario, sets, DURATION)
+        expected = json.loads(json.dumps(summarize(result.run), default=float))
+        for key, value in expected.items():
+            assert record[key] == value, key
+        assert record['exit_code'] == result.exit_code
+        assert record['peak_force_n'] == float(np.max(result.run.force))
+    assert serial[3]['parameters'] == {'impedance.stiffness': 16.0, 'wall.stiffness': 400.0}
+
+
+def test_local_processes_equal_serial(sweep, serial, tmp_path):
+    run_simsweep(sweep, tmp_path, workers=2, chunk_size=1)
+    assert read_results(tmp_path) == serial
+
+
+def test_resume_computes_only_missing_points(sweep, serial, tmp_path):
+    """A results file cut mid-line (an interrupted sweep) is completed, not redone."""
+    run_simsweep(sweep, tmp_path, workers=1)
+    path = tmp_path / RESULTS_FILE
+    lines = path.read_text().splitlines(keepends=True)
+    kept = [lines[2], lines[0]]
+    path.write_text(''.join(kept) + lines[1][:25])  # two finished points, one torn line
+    computed, total = run_simsweep(sweep, tmp_path, workers=1)
+    assert (computed, total) == (2, 4)
+    assert read_results(tmp_path) == serial
+    assert len(path.read_text().splitlines()) == 4
+    # Nothing is missing any more: nothing is computed.
+    assert run_simsweep(sweep, tmp_path, workers=1) == (0, 4)
+
+
+def test_resume_refuses_a_different_sweep(scenario, sweep, tmp_path):
+    run_simsweep(SimSweep(scenario, sweep.axes, 1, 0.5), tmp_path, workers=1)
+    with pytest.raises(ParameterError, match='holds a different sweep'):
+        run_simsweep(sweep, tmp_path, workers=1)
+
+
+def test_dask_cluster_equals_local(sweep, serial, tmp_path):
+    distributed = pytest.importorskip('distributed')
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                       host='127.0.0.1', dashboard_address=None,
+                                       silence_logs=40)
+    try:
+        computed, total = run_simsweep(sweep, tmp_path, scheduler=cluster.scheduler_address,
+                                       chunk_size=1)
+    finally:
+        cluster.close()
+    assert (computed, total) == (4, 4)
+    assert read_results(tmp_path) == serial
+
+
+def test_linear_boundary_follows_the_evaluator(sweep):
+    rho = linear_boundary(sweep)
+    assert rho.shape == (2, 2)
+    assert np.all(np.isfinite(rho[:, 1]))
+    damped = SimSweep(sweep.scenario, [parse_axis('wall.damping=0.1:1'),
+                                       parse_axis('wall.stiffness=100:400')], 4, DURATION)
+    assert linear_boundary(damped) is None  # the evaluator has no wall damper
+
+
+def test_cli_simulate_json_csv_maps_and_resume(tmp_path, capsys):
+    output = tmp_path / 'out'
+    argv = ['sweep', '--simulate', str(SCENARIO), '--axis', 'wall.stiffness=100:400',
+            '--points', '2', '--duration', '0.5', '--workers', '1', '--output', str(output),
+            '--json']
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    document = json.loads(captured.out)
+    assert [p['parameters'] for p in document['points']] == [{'wall.stiffness': 100.0},
+                                                              {'wall.stiffness': 400.0}]
+    for key in ('separations', 'contact_time_s', 'final_force_n', 'max_abs_command', 'stable'):
+        assert key in document['points'][1]
+    assert 'points' in captured.err and 'left' in captured.err
+    for name in ('sweep.json', 'points.jsonl', 'points.csv', 'maps.png'):
+        assert (output / name).is_file(), name
+    csv = (output / 'points.csv').read_text().splitlines()
+    assert csv[0].startswith('index,wall.stiffness,status')
+    assert len(csv) == 3
+    assert main(['sweep', '--resume', str(output)]) == 0
+    assert '0 of 2 points computed' in capsys.readouterr().out
+
+
+def test_cli_bad_input_exit_2(tmp_path, capsys):
+    assert main(['sweep', '--simulate', str(SCENARIO), '--axis', 'wall.stiffness=1',
+                 '--output', str(tmp_path)]) == 2
+    assert 'expected NAME=LOW:HIGH' in capsys.readouterr().err
+    assert main(['sweep', '--resume', str(tmp_path / 'missing')]) == 2
