@@ -149,8 +149,8 @@ def test_cli_simulate_json_csv_maps_and_resume(tmp_path, capsys):
     assert main(argv) == 0
     captured = capsys.readouterr()
     document = json.loads(captured.out)
-    assert [p['parameters'] for p in document['points']] == [{'wall.stiffness': 100.0},
-                                                              {'wall.stiffness': 400.0}]
+    expected = [{'wall.stiffness': 100.0}, {'wall.stiffness': 400.0}]
+    assert [p['parameters'] for p in document['points']] == expected
     for key in ('separations', 'contact_time_s', 'final_force_n', 'max_abs_command', 'stable'):
         assert key in document['points'][1]
     assert 'points' in captured.err and 'left' in captured.err
