@@ -6,6 +6,7 @@ with the command gate and the control sampling of the issue (what ``run_batch`` 
 bit for bit everywhere.
 """
 
+from dataclasses import replace
 import math
 from pathlib import Path
 
@@ -15,7 +16,8 @@ import yaml
 
 from flexlink_impedance_controller.batch import (controller_values_for, effective_scenario,
                                                  plant_values_for, run_batch)
-from flexlink_impedance_controller.fast import build_run, run_fast
+from flexlink_impedance_controller.fast import _effective_scenario, build_run, run_fast
+from flexlink_impedance_controller.design import DesignError
 from flexlink_impedance_controller.runtime import ControllerCore
 from flexlink_impedance_controller.scenario import (load_scenario, scenario_from_dict,
                                                     ScenarioSchedule)
@@ -199,3 +201,21 @@ def test_build_run_checks_its_input(case_a):
 def test_control_period_not_a_multiple_of_the_step(case_a):
     with pytest.raises(ValueError, match='whole multiple of plant.step'):
         run_fast(case_a, ['plant.step=0.0007'], 0.1)
+
+
+def test_sweep_set_up_gives_the_same_run(case_a):
+    """reuse_designs (sweeps): cached validations and no YAML text, the same numbers."""
+    sets = ['wall.stiffness=300.0', 'impedance.stiffness=14.0']
+    plain = run_fast(case_a, sets, 2.0)
+    for _ in range(2):  # the second time from the cache
+        reused = run_fast(case_a, sets, 2.0, reuse_designs=True)
+        assert_same(reused.run, plain.run)
+        assert reused.run.events == plain.run.events
+    with_text = _effective_scenario(case_a, sets, 2.0, True)
+    without = _effective_scenario(case_a, sets, 2.0, False)
+    assert without.raw_text == '' and with_text.raw_text
+    assert replace(without, raw_text='') == replace(with_text, raw_text='')
+    refused = ['impedance.stiffness=4.0']
+    for reuse in (False, True, True):
+        with pytest.raises(DesignError, match='free-phase gains refused'):
+            run_fast(case_a, refused, 1.0, reuse_designs=reuse)

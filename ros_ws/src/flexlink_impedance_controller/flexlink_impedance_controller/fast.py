@@ -40,6 +40,7 @@ compiled stretches): ``FlexiblePlant._w``, ``._regime``, ``._stacked``, ``._meas
 ``._period``, ``._n``, ``._eta``, ``._sigma``, ``._last``, ``._last_inputs``.
 """
 
+import copy
 from dataclasses import dataclass
 import math
 
@@ -49,10 +50,14 @@ import numpy as np
 from numba import njit
 
 from .analysis import RunData
-from .batch import BatchResult, controller_values_for, effective_scenario, plant_values_for
+from flexlink_msgs_py.params import parse_set_option
+from flexlink_plant.params import PLANT_SPECS
+
+from .batch import (BatchResult, controller_values_for, effective_scenario, plant_values_for,
+                    split_overrides)
 from .design import DesignError
 from .runtime import ControllerCore
-from .scenario import Scenario, ScenarioSchedule
+from .scenario import Scenario, scenario_from_dict, ScenarioSchedule
 
 __all__ = ['RunSetup', 'build_run', 'run_fast', 'ENGINES']
 
@@ -239,6 +244,30 @@ class RunSetup:
     schedule: ScenarioSchedule
 
 
+def _effective_scenario(scenario, sets, duration, with_text):
+    """:func:`.batch.effective_scenario`; without ``with_text`` the YAML text is not written.
+
+    The effective document is the same (plant overrides in ``plant``, the duration), so the
+    validated scenario is the same apart from ``raw_text`` (left ''), which only bags and
+    reports use; writing it is a third of a short sweep point's set-up.
+    """
+    plant_sets = split_overrides(sets)[0]
+    if with_text or (not plant_sets and duration is None):
+        return effective_scenario(scenario, sets, duration)
+    document = copy.deepcopy(scenario.document)
+    plant = dict(scenario.plant_params)
+    for text in plant_sets:
+        name, value = parse_set_option(text, PLANT_SPECS)
+        plant[name] = value
+    document['plant'] = plant
+    if duration is not None:
+        duration = float(duration)
+        if not (math.isfinite(duration) and duration > 0):
+            raise ValueError(f'--duration must be finite and > 0, found {duration!r}')
+        document['duration'] = duration
+    return scenario_from_dict(document, source=scenario.source)
+
+
 def build_run(scenario, sets=(), duration=None, params_file=None, reuse_designs=False):
     """Resolve the parameters and build plant, controller and schedule of one run.
 
@@ -256,7 +285,8 @@ def build_run(scenario, sets=(), duration=None, params_file=None, reuse_designs=
     params_file : path, optional
         ROS parameter file.
     reuse_designs : bool
-        Remember validated designs in this process (sweeps): the same results, without
+        For sweeps: remember validated designs in this process, and do not write the
+        effective scenario's YAML text (``scenario.raw_text`` is ''); the same run, without
         designing the same values twice.
 
     Returns
@@ -272,7 +302,7 @@ def build_run(scenario, sets=(), duration=None, params_file=None, reuse_designs=
     """
     if not isinstance(scenario, Scenario):
         raise TypeError(f'scenario must be a Scenario, found {type(scenario).__name__}')
-    scenario = effective_scenario(scenario, sets, duration)
+    scenario = _effective_scenario(scenario, sets, duration, not reuse_designs)
     plant_values = plant_values_for(scenario, sets, params_file)
     controller_values = controller_values_for(scenario, sets, params_file)
     for name in ('plant.modes',) + tuple(n for n in plant_values if n.startswith('beam.')):

@@ -580,7 +580,6 @@ def linear_boundary(sweep, max_evaluators=200):
         return None
     values = grid_values(sweep.axes, sweep.points)
     m = len(values[0])
-    scenario = sweep.scenario
     impedance = ('impedance.mass', 'impedance.damping', 'impedance.stiffness')
     evaluators = {}
     rho = np.full((m, m), np.nan)
@@ -590,7 +589,8 @@ def linear_boundary(sweep, max_evaluators=200):
             parameters = {sweep.axes[0].name: first, sweep.axes[1].name: second, **others}
             sets = [_set_text(n, v) for n, v in parameters.items()]
             try:
-                effective = effective_scenario(scenario, sets, sweep.duration)
+                # The plant overrides reach the values through ``sets`` here as in a run.
+                effective = sweep.run_scenario
                 plant = plant_values_for(effective, sets, sweep.params_file)
                 free = controller_values_for(effective, sets, sweep.params_file)
                 for name in ('plant.modes',) + tuple(n for n in plant
