@@ -43,7 +43,7 @@ RESULTS_FILE = 'points.jsonl'
 #: The sweep's definition, written first and checked on resume.
 SPEC_FILE = 'sweep.json'
 #: Axes when none is given: the wall's stiffness and the free-phase target stiffness.
-DEFAULT_AXES = ('wall.stiffness=30:3000:log', 'impedance.stiffness=4:40')
+DEFAULT_AXES = ('wall.stiffness=30:3000:log', 'impedance.stiffness=10:25')
 #: Axes the linear evaluator (sweep.py) follows: controller parameters and the wall's spring.
 LINEAR_AXES = frozenset(spec.name for spec in CONTROLLER_NODE_SPECS) | {'wall.stiffness'}
 #: Band around the final force inside which the force has settled (relative).
@@ -581,7 +581,7 @@ def linear_boundary(sweep, max_evaluators=200):
     values = grid_values(sweep.axes, sweep.points)
     m = len(values[0])
     impedance = ('impedance.mass', 'impedance.damping', 'impedance.stiffness')
-    evaluators = {}
+    evaluators, radius_of = {}, {}
     rho = np.full((m, m), np.nan)
     others = {a.name: values[n][0] for n, a in enumerate(sweep.axes[2:], start=2)}
     for j, second in enumerate(values[1]):
@@ -615,9 +615,11 @@ def linear_boundary(sweep, max_evaluators=200):
                             return None
                         evaluators[key] = SweepEvaluator(beam, settings, values_['plant.modes'],
                                                          [wall])
-                    free_rho, walls, reason = evaluators[key].spectral_radii(
-                        *(values_[n] for n in impedance))
-                    radii.append(walls[0] if wall > 0.0 else free_rho)
+                    target = tuple(values_[n] for n in impedance)
+                    if (key, target) not in radius_of:
+                        free_rho, walls, _ = evaluators[key].spectral_radii(*target)
+                        radius_of[key, target] = walls[0] if wall > 0.0 else free_rho
+                    radii.append(radius_of[key, target])
                 rho[j, i] = max(radii)
             except (ParameterError, DesignError, ScenarioError, ValueError, TypeError):
                 continue
