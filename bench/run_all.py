@@ -4,7 +4,8 @@ from pathlib import Path
 import subprocess
 import sys
 
-SCRIPTS = ('bench_batch.py', 'bench_sweep.py', 'bench_graph.py', 'bench_realtime.py')
+SCRIPTS = ('bench_batch.py', 'bench_fast.py', 'bench_sweep.py', 'bench_graph.py',
+           'bench_realtime.py')
 
 
 def main():
