@@ -44,8 +44,9 @@ import copy
 from dataclasses import dataclass
 import math
 
-from flexlink_plant.params import plant_from_values
-from flexlink_plant.plant import PlantDiverged
+from flexlink_plant.model import ModalModel
+from flexlink_plant.params import beam_from_values, plant_from_values, wall_from_values
+from flexlink_plant.plant import FlexiblePlant, PlantDiverged
 import numpy as np
 from numba import njit
 
@@ -83,10 +84,15 @@ def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_stat
     size = n_states + 2
     n = (n_states - 2) // 2
     z = np.empty(2 * n_design + 3)
+    # Outputs of the products (np.dot with out: the same BLAS call, no allocation).
+    measured = np.empty(3)
+    product = np.empty(3)
+    out_free = np.empty(stacked_free.shape[0])
+    out_contact = np.empty(stacked_contact.shape[0])
     while k < n_steps:
         regime = int(scalars[_REGIME])
         # 1. The plant's state of step k (FlexiblePlant.measurements).
-        measured = np.dot(measure_rows, w)
+        np.dot(measure_rows, w, measured)
         x, x_dot, f = measured[0], measured[1], measured[2]
         if regime == 1:
             force = f if f > 0.0 else 0.0
@@ -129,7 +135,7 @@ def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_stat
             for i in range(n_design):
                 z[3 + 2 * i] = w[1 + i]
                 z[4 + 2 * i] = w[n + 2 + i]
-            product = np.dot(rows, z)
+            np.dot(rows, z, product)
             s, c_a_z, a2_z = product[0], product[1], product[2]
             v = s / law[_PHI]
             low = v if v < 1.0 else 1.0
@@ -157,10 +163,12 @@ def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_stat
         # 5. The plant step without a regime change (FlexiblePlant.step).
         w[n_states] = command
         if regime == 1:
-            out = np.dot(stacked_contact, w)
+            out = out_contact
+            np.dot(stacked_contact, w, out)
             count = count_contact
         else:
-            out = np.dot(stacked_free, w)
+            out = out_free
+            np.dot(stacked_free, w, out)
             count = count_free
         for i in range(out.size):
             if math.isnan(out[i]):
@@ -285,9 +293,9 @@ def build_run(scenario, sets=(), duration=None, params_file=None, reuse_designs=
     params_file : path, optional
         ROS parameter file.
     reuse_designs : bool
-        For sweeps: remember validated designs in this process, and do not write the
-        effective scenario's YAML text (``scenario.raw_text`` is ''); the same run, without
-        designing the same values twice.
+        For sweeps: remember validated designs and modal models in this process, and do not
+        write the effective scenario's YAML text (``scenario.raw_text`` is ''); the same
+        run, without designing the same values twice.
 
     Returns
     -------
@@ -307,13 +315,30 @@ def build_run(scenario, sets=(), duration=None, params_file=None, reuse_designs=
     controller_values = controller_values_for(scenario, sets, params_file)
     for name in ('plant.modes',) + tuple(n for n in plant_values if n.startswith('beam.')):
         controller_values[name] = plant_values[name]
-    plant = plant_from_values(plant_values)
+    plant = _plant(plant_values) if reuse_designs else plant_from_values(plant_values)
     try:
         controller = (_ReusingCore if reuse_designs else ControllerCore)(controller_values)
     except DesignError as error:
         raise DesignError(f'{scenario.source}: free-phase gains refused: {error}') from None
     schedule = ScenarioSchedule(scenario, plant.step_ns)
     return RunSetup(scenario, plant_values, controller_values, plant, controller, schedule)
+
+
+_MODELS = {}
+
+
+def _plant(values):
+    """:func:`flexlink_plant.params.plant_from_values` with the modal model kept per process."""
+    key = (beam_from_values(values), values['plant.modes'])
+    model = _MODELS.get(key)
+    if model is None:
+        if len(_MODELS) >= 64:
+            _MODELS.clear()
+        model = _MODELS[key] = ModalModel(*key)
+    plant = FlexiblePlant(model, wall_from_values(values), values['plant.step'],
+                          values['state.max_abs'])
+    plant.reset(values['initial.tip_position'])
+    return plant
 
 
 def _control_every(controller, step_ns):
