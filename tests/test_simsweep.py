@@ -168,3 +168,44 @@ def test_cli_bad_input_exit_2(tmp_path, capsys):
                  '--output', str(tmp_path)]) == 2
     assert 'expected NAME=LOW:HIGH' in capsys.readouterr().err
     assert main(['sweep', '--resume', str(tmp_path / 'missing')]) == 2
+
+
+def test_dask_lost_worker_chunk_is_rerun(scenario, tmp_path):
+    """A worker killed mid-sweep: its chunk runs again elsewhere; nothing lost or doubled."""
+    distributed = pytest.importorskip('distributed')
+    import os
+    import signal
+    import threading
+
+    sweep = SimSweep(scenario, [parse_axis('wall.stiffness=100:400')], 6, 1.0)
+    run_simsweep(sweep, tmp_path / 'serial', workers=1)
+    expected = read_results(tmp_path / 'serial')
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                       host='127.0.0.1', dashboard_address=None,
+                                       silence_logs=50)
+    killed = []
+
+    def kill_one_worker():
+        results = tmp_path / 'dask' / RESULTS_FILE
+        for _ in range(600):
+            if results.exists() and results.stat().st_size > 0:
+                break
+            threading.Event().wait(0.05)
+        nanny = next(iter(cluster.workers.values()))
+        process = nanny.process.process if nanny.process is not None else None
+        if process is not None and process.pid:
+            os.kill(process.pid, signal.SIGKILL)
+            killed.append(process.pid)
+
+    killer = threading.Thread(target=kill_one_worker)
+    try:
+        killer.start()
+        computed, total = run_simsweep(sweep, tmp_path / 'dask',
+                                       scheduler=cluster.scheduler_address, chunk_size=1)
+        killer.join()
+    finally:
+        killer.join()
+        cluster.close()
+    assert killed
+    assert (computed, total) == (6, 6)
+    assert read_results(tmp_path / 'dask') == expected

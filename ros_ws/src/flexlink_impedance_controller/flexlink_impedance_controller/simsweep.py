@@ -436,8 +436,14 @@ def _local_results(sweep, chunks, workers):
         yield from pool.imap(_pool_chunk, chunks)
 
 
-def _dask_results(sweep, chunks, scheduler, window):
-    """Chunks' records in order, as tasks on the Dask cluster at ``scheduler``."""
+def _dask_results(sweep, chunks, scheduler, window, attempts=4):
+    """Chunks' records in order, as tasks on the Dask cluster at ``scheduler``.
+
+    At most ``window`` chunks are in flight. A chunk whose task failed for a reason outside
+    the computation (its worker died: the scheduler reruns such tasks itself, up to its
+    ``allowed-failures``; after that, or on a lost connection, the chunk is submitted again
+    here) is retried up to ``attempts`` times.
+    """
     from distributed import Client
 
     with Client(scheduler, timeout='20s') as client:
@@ -445,22 +451,35 @@ def _dask_results(sweep, chunks, scheduler, window):
         pending = []
         chunks = iter(chunks)
 
-        def submit():
-            chunk = next(chunks, None)
-            if chunk is not None:
-                # pure=False: every chunk is its own task; retries: an exception (for
-                # example from a worker that went away mid-transfer) is tried again; a
-                # worker that dies is handled by the scheduler, which reruns its tasks.
-                pending.append(client.submit(evaluate_chunk, scenario, chunk, None,
-                                             sweep.params_file, pure=False, retries=3))
+        def submit(chunk):
+            # pure=False: every chunk is its own task, never merged with an equal one.
+            return client.submit(evaluate_chunk, scenario, chunk, None, sweep.params_file,
+                                 pure=False)
 
-        for _ in range(window):
-            submit()
+        def fill():
+            while len(pending) < window:
+                chunk = next(chunks, None)
+                if chunk is None:
+                    return
+                pending.append([chunk, submit(chunk), 1])
+
+        fill()
         while pending:
-            future = pending.pop(0)
-            records = future.result()
+            entry = pending[0]
+            chunk, future, tried = entry
+            try:
+                records = future.result()
+            except (ParameterError, DesignError, ScenarioError, PlantDiverged):
+                raise  # a failure of the computation itself: the same everywhere
+            except Exception as error:  # a lost worker or connection
+                if tried >= attempts:
+                    raise RuntimeError(f'chunk of points {chunk[0][0]}..{chunk[-1][0]} failed '
+                                       f'{tried} times on the cluster: {error}') from error
+                entry[1], entry[2] = submit(chunk), tried + 1
+                continue
             future.release()
-            submit()
+            pending.pop(0)
+            fill()
             yield records
 
 
