@@ -690,10 +690,13 @@ def write_maps(sweep, records, path, boundary=None):
     note = ''
     if len(sweep.axes) > 2:
         note = '; other axes at their first value'
-    line = ('; black line: linear sampled loop, spectral radius 1' if boundary is not None
-            else '')
-    figure.suptitle(f'{sweep.scenario.name}: {len(records)} points, grey = refused'
-                    f'{line}{note}')
+    line = ''
+    if boundary is not None and np.any(np.isfinite(boundary)):
+        low, high = np.nanmin(boundary), np.nanmax(boundary)
+        line = ('; black line: linear sampled loop, spectral radius 1' if low < 1.0 < high
+                else f'; linear sampled loop: spectral radius {low:.6f} to {high:.6f}')
+    figure.suptitle(f'{sweep.scenario.name}: {len(records)} points, grey = refused or no '
+                    f'value{line}{note}')
     figure.tight_layout()
     figure.savefig(path, dpi=100)
     plt.close(figure)
