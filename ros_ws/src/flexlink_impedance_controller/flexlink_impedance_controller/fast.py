@@ -17,7 +17,11 @@ hands every other step back to the reference objects:
   where contact detection completes (gains validated and staged, design swapped with bumpless
   transfer, x_d switched), a non-finite command, and a control step with a staged design.
 
-The results are therefore bit-identical to the reference engine (``tests/test_fast.py``
+NumPy and SciPy ship their own OpenBLAS builds (here 0.3.31 and 0.3.30); that they agree bit
+for bit on these products is checked once per process and matrix shape
+(:func:`blas_agrees`; a warning when they do not, and the results then differ from the
+reference in the last bits of a product). The results are therefore bit-identical to the
+reference engine (``tests/test_fast.py``
 checks every array of case (a), of case (c) K = 8 over its divergence with command-gate hits,
 and of runs with many contact events). Fusing plant and controller into one matrix per step
 would change the summation order and is not done: see ``bench/README.md`` for its measured
@@ -43,6 +47,7 @@ compiled stretches): ``FlexiblePlant._w``, ``._regime``, ``._stacked``, ``._meas
 import copy
 from dataclasses import dataclass
 import math
+import warnings
 
 from flexlink_plant.model import ModalModel
 from flexlink_plant.params import beam_from_values, plant_from_values, wall_from_values
@@ -60,7 +65,7 @@ from .design import DesignError
 from .runtime import ControllerCore
 from .scenario import Scenario, scenario_from_dict, ScenarioSchedule
 
-__all__ = ['RunSetup', 'build_run', 'run_fast', 'ENGINES']
+__all__ = ['RunSetup', 'build_run', 'run_fast', 'blas_agrees', 'ENGINES']
 
 #: Engines a caller can select: the reference loop and this one.
 ENGINES = ('batch', 'fast')
@@ -227,6 +232,40 @@ class _ReusingCore(ControllerCore):
             raise DesignError(str(found))
         design, analysis, warnings = found
         return design, analysis, list(warnings)
+
+
+@njit(cache=True)
+def _compiled_products(matrix, vectors):
+    out = np.empty((vectors.shape[0], matrix.shape[0]))
+    for i in range(vectors.shape[0]):
+        np.dot(matrix, vectors[i], out[i])
+    return out
+
+
+_BLAS_CHECKED = {}
+
+
+def blas_agrees(*matrices, trials=8):
+    """True when numba's ``np.dot`` gives NumPy's ``@`` bit for bit on these matrices.
+
+    NumPy and SciPy (whose BLAS numba calls) ship their own OpenBLAS builds; on this project's
+    machines they pick the same ``dgemv`` kernel, which is what makes the engine
+    bit-identical. This check, run once per matrix shape and process on random vectors, warns
+    when a machine's two builds differ (results then differ from the reference in the last
+    bits of each product).
+    """
+    rng = np.random.default_rng(20261213)
+    for matrix in matrices:
+        key = matrix.shape
+        if key not in _BLAS_CHECKED:
+            vectors = rng.standard_normal((trials, matrix.shape[1]))
+            vectors *= 10.0 ** rng.integers(-6, 6, size=vectors.shape)
+            expected = np.array([matrix @ v for v in vectors])
+            _BLAS_CHECKED[key] = bool(np.array_equal(_compiled_products(matrix, vectors),
+                                                     expected))
+        if not _BLAS_CHECKED[key]:
+            return False
+    return True
 
 
 @dataclass
@@ -406,6 +445,11 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
     stacked_free = np.ascontiguousarray(stacked_free)
     stacked_contact = np.ascontiguousarray(stacked_contact)
     measure_rows = np.ascontiguousarray(plant._measure_rows)
+    if not blas_agrees(stacked_free, stacked_contact, measure_rows,
+                       np.ascontiguousarray(controller.law._rows)):
+        warnings.warn('the BLAS numba calls differs from the one of NumPy on this machine: '
+                      'the fast engine is not bit-identical to the batch engine here',
+                      RuntimeWarning)
     detection = scenario.contact_detection
     threshold = detection.force_threshold_n if detection is not None else math.inf
     debounce = detection.debounce_steps if detection is not None else 1
