@@ -209,3 +209,12 @@ def test_dask_lost_worker_chunk_is_rerun(scenario, tmp_path):
     assert killed
     assert (computed, total) == (6, 6)
     assert read_results(tmp_path / 'dask') == expected
+
+
+def test_refused_value_is_recorded_not_raised(scenario, tmp_path):
+    sweep = SimSweep(scenario, [parse_axis('wall.stiffness=-100:100')], 2, 0.5)
+    assert run_simsweep(sweep, tmp_path, workers=1) == (2, 2)
+    records = read_results(tmp_path)
+    assert records[0]['status'] == 'refused'
+    assert 'wall.stiffness' in records[0]['reason'] and '-100' in records[0]['reason']
+    assert records[1]['status'] == 'ok' and records[1]['exit_code'] == 0
