@@ -124,12 +124,19 @@ def test_dask_cluster_equals_local(sweep, serial, tmp_path):
                                        host='127.0.0.1', dashboard_address=None,
                                        silence_logs=40)
     try:
-        computed, total = run_simsweep(sweep, tmp_path, scheduler=cluster.scheduler_address,
-                                       chunk_size=1)
+        computed, total = run_simsweep(sweep, tmp_path / 'api',
+                                       scheduler=cluster.scheduler_address, chunk_size=1)
+        # The same through the command line.
+        code = main(['sweep', '--simulate', str(SCENARIO), '--axis',
+                     'impedance.stiffness=4:16', '--axis', 'wall.stiffness=100:400:log',
+                     '--points', '4', '--duration', str(DURATION), '--scheduler',
+                     cluster.scheduler_address, '--output', str(tmp_path / 'cli')])
     finally:
         cluster.close()
     assert (computed, total) == (4, 4)
-    assert read_results(tmp_path) == serial
+    assert read_results(tmp_path / 'api') == serial
+    assert code == 0
+    assert read_results(tmp_path / 'cli') == serial
 
 
 def test_linear_boundary_follows_the_evaluator(sweep):

@@ -672,8 +672,8 @@ def write_maps(sweep, records, path, boundary=None):
                 ax.set_xscale('log')
         else:
             first, second, plane = _plane(sweep, records, key)
-            cmap = matplotlib.colormaps['RdYlGn' if key == 'stable' else 'viridis'].copy()
-            cmap.set_bad('0.8')
+            cmap = matplotlib.colormaps['RdYlGn' if key == 'stable' else 'viridis']
+            cmap = cmap.with_extremes(bad='0.8')
             limits = {'vmin': 0.0, 'vmax': 1.0} if key == 'stable' else {}
             mesh = ax.pcolormesh(first, second, np.ma.masked_invalid(plane), cmap=cmap,
                                  shading='nearest', **limits)
