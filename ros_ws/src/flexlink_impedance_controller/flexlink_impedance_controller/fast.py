@@ -21,9 +21,10 @@ NumPy and SciPy ship their own OpenBLAS builds (here 0.3.31 and 0.3.30); that th
 for bit on these products is checked once per process and matrix shape
 (:func:`blas_agrees`; a warning when they do not, and the results then differ from the
 reference in the last bits of a product). The results are therefore bit-identical to the
-reference engine (``tests/test_fast.py``
-checks every array of case (a), of case (c) K = 8 over its divergence with command-gate hits,
-and of runs with many contact events). Fusing plant and controller into one matrix per step
+reference engine: ``tests/test_fast.py`` checks every array of case (a), of runs with many
+contact events, and of case (c) K = 8 over its divergence with command-gate hits (against
+``run_batch`` up to the first refused command, against a plain gated loop over the reference
+objects throughout). Fusing plant and controller into one matrix per step
 would change the summation order and is not done: see ``bench/README.md`` for its measured
 floor.
 
@@ -36,6 +37,8 @@ Semantics this engine follows (the reference engine is getting them too):
 - **sampling**: the controller computes only at plant steps whose time is a whole multiple of
   ``control.period`` (a whole multiple of ``plant.step``); in between the plant holds the last
   applied command and ``u``, ``s``, ``eta``, ``impedance_error`` are NaN at those steps.
+- a command the law cannot compute (``SlidingModeLaw.compute`` raises on a non-finite u) is
+  refused like a non-finite one; the law's states are then left as they were.
 
 Private attributes read or written here (the reference objects own the state between
 compiled stretches): ``FlexiblePlant._w``, ``._regime``, ``._stacked``, ``._measure_rows``,
