@@ -15,7 +15,8 @@ NAME=VALUE ...`` gives, on ``--workers`` local processes or on the Dask cluster 
 ``--scheduler``. Writes into ``--output`` (default ``runs/simsweep_<timestamp>``; a folder
 holding the same sweep is resumed, also with ``--resume FOLDER``) ``sweep.json``,
 ``points.jsonl`` (as points finish), ``points.csv`` and ``maps.png``; ``--json`` prints the
-points. Exit codes: 0 written, 2 bad input, 130 interrupted (finished points kept).
+points. Exit codes: 0 written, 1 a chunk failed on the cluster repeatedly, 2 bad input, 130
+interrupted (finished points kept in both cases).
 """
 
 import json
@@ -238,6 +239,10 @@ def run_simulate(args):
     except (ParameterError, DesignError, ScenarioError, TypeError, ValueError, OSError) as error:
         print(f'sweep: {" ".join(str(error).split())}', file=sys.stderr)
         return 2
+    except RuntimeError as error:  # a chunk failed on the cluster more often than allowed
+        print(f'sweep: {" ".join(str(error).split())}; finished points kept in {output}',
+              file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f'\nsweep: interrupted; finished points kept in {output}; run the same command '
               f'again (or --resume {output}) to complete it', file=sys.stderr)
