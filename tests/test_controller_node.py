@@ -7,7 +7,8 @@ same loop run on the cores without ROS.
 
 import numpy as np
 
-from flexlink_impedance_controller.runtime import ControllerCore, CONTROLLER_NODE_SPECS
+from flexlink_impedance_controller.runtime import ControllerCore
+from flexlink_impedance_controller.settings import CONTROLLER_NODE_SPECS
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.qos import qos_profile
 from flexlink_plant.model import ModalModel

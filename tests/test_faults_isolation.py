@@ -22,7 +22,8 @@ import yaml
 import rclpy
 from rclpy.node import Node
 
-from flexlink_impedance_controller.runtime import ControllerCore, CONTROLLER_NODE_SPECS
+from flexlink_impedance_controller.runtime import ControllerCore
+from flexlink_impedance_controller.settings import CONTROLLER_NODE_SPECS
 from flexlink_msgs_py import bag, contract
 from flexlink_msgs_py.qos import qos_profile
 from flexlink_plant.model import ModalModel

@@ -32,7 +32,8 @@ from flexlink_msgs_py.executors import run_node, wall_timer
 from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
 
 from .design import DesignError
-from .runtime import CONTROLLER_NODE_SPECS, ControllerCore
+from .runtime import ControllerCore
+from .settings import CONTROLLER_NODE_SPECS
 
 __all__ = ['ControllerNode', 'main']
 

@@ -129,7 +129,8 @@ def _check_duration(duration):
     return duration
 
 
-def resolve_run(scenario, sets=(), params_file=None, duration=None):
+def resolve_run(scenario, sets=(), params_file=None, duration=None, *, check_design=True,
+                with_text=True):
     """Apply the one precedence and check the result; return the run's parameters.
 
     Parameters
@@ -142,6 +143,13 @@ def resolve_run(scenario, sets=(), params_file=None, duration=None):
         ROS parameter file (sections ``/**``, ``flexlink_plant``, ``impedance_controller``).
     duration : float, optional
         Simulated duration [s] replacing the scenario's.
+    check_design : bool
+        Design for the free-phase values and refuse them here (default). A caller that builds
+        the controller right after (sweeps) may leave it to the controller, which raises the
+        same ``DesignError``.
+    with_text : bool
+        Write the effective scenario's YAML text (``raw_text``, for files and bags); sweeps
+        that keep no file skip it (``raw_text`` is then '').
 
     Returns
     -------
@@ -177,7 +185,7 @@ def resolve_run(scenario, sets=(), params_file=None, duration=None):
         header.append(f'--duration {duration:g}')
     if header:
         text = (f'# effective scenario of a run: {scenario.source} {" ".join(header)}\n'
-                + yaml.safe_dump(document, sort_keys=False))
+                + yaml.safe_dump(document, sort_keys=False)) if with_text else ''
         effective = scenario_from_dict(document, source=scenario.source, raw_text=text)
     else:
         effective = scenario
@@ -202,8 +210,9 @@ def resolve_run(scenario, sets=(), params_file=None, duration=None):
                             f'{steps} plant steps of {plant["plant.step"]:g} s, more than the '
                             f'{MAX_RUN_STEPS} a run keeps in memory for its analysis; '
                             'shorten the duration or lengthen plant.step')
-    try:
-        design_for_values(controller)
-    except DesignError as error:
-        raise DesignError(f'{scenario.source}: free-phase gains refused: {error}') from None
+    if check_design:
+        try:
+            design_for_values(controller)
+        except DesignError as error:
+            raise DesignError(f'{scenario.source}: free-phase gains refused: {error}') from None
     return RunParameters(effective, plant, controller)
