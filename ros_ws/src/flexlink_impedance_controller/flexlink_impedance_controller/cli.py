@@ -1,9 +1,9 @@
 """The ``flexlink`` command line: one entry, one subcommand per job.
 
 Subcommands are modules with ``register(subparsers)`` that add a parser whose ``func(args)``
-returns the exit code: ``modes``, ``design``, ``run``, ``batch``, ``analyze``, ``sweep`` and
-``bag``. Exit codes: 0 success, 1 the job ran and failed (a refused switch, an unstable loop, a
-missed target), 2 bad input (file, parameter or argument), 130 interrupted.
+returns the exit code: ``modes``, ``design``, ``run``, ``batch``, ``analyze``, ``sweep``,
+``tune`` and ``bag``. Exit codes: 0 success, 1 the job ran and failed (a refused switch, an
+unstable loop, a missed target), 2 bad input (file, parameter or argument), 130 interrupted.
 """
 
 import argparse
@@ -18,6 +18,7 @@ SUBCOMMAND_MODULES = (
     'flexlink_impedance_controller.cli_design',
     'flexlink_impedance_controller.cli_run',
     'flexlink_impedance_controller.cli_sweep',
+    'flexlink_impedance_controller.cli_tune',
     'flexlink_msgs_py.cli_bag',
 )
 

@@ -32,7 +32,8 @@ __all__ = ['CONTROLLER_SPECS', 'ControllerSettings', 'DesignError', 'settings_fr
            'SurfaceDesign', 'ClosedLoopResult', 'DesignAnalysis', 'design_model_matrices',
            'requested_sliding_poles', 'place_single_input', 'surface_input_gain',
            'design_surface', 'closed_loop_matrices', 'sampled_closed_loop',
-           'realised_impedance', 'analyze_design', 'analysis_to_dict', 'format_analysis',
+           'realised_impedance', 'ImpedanceErrorPeak', 'impedance_error_peak', 'analyze_design',
+           'analysis_to_dict', 'format_analysis',
            'check_design']
 
 #: Relative size of C B, against |C| |B|, under which the surface is refused.
@@ -774,6 +775,9 @@ def realised_impedance(design, plant_model, omegas):
 
     Parameters
     ----------
+    design : SurfaceDesign
+    plant_model : ModalModel
+        The plant the loop is closed with.
     omegas : array_like, shape (m,)
         Frequencies [rad/s].
 
@@ -785,12 +789,118 @@ def realised_impedance(design, plant_model, omegas):
     omegas = np.asarray(omegas, dtype=float).reshape(-1)
     parts = closed_loop_matrices(design, plant_model, 0.0)
     A, B, Ce = parts['A'], parts['B_ext'], parts['C_e']
-    eye = np.eye(A.shape[0])
-    realised = np.array([Ce @ np.linalg.solve(1j * w * eye - A, B) for w in omegas])
+    # Modal form G = (Ce V) diag(1/(jw - lambda)) (V^-1 B) when V is well conditioned (one
+    # eigendecomposition for all frequencies), else one linear solve per frequency.
+    values, vectors = np.linalg.eig(A)
+    if np.linalg.cond(vectors) < 1e8:
+        left = Ce @ vectors
+        right = np.linalg.solve(vectors, B.astype(complex))
+        realised = (1.0 / (1j * omegas[:, None] - values[None, :])) @ (left * right)
+    else:
+        eye = np.eye(A.shape[0])
+        realised = np.array([Ce @ np.linalg.solve(1j * w * eye - A, B) for w in omegas],
+                            dtype=complex)
     st = design.settings
     s = 1j * omegas
     target = -1.0 / (st.mass * s ** 2 + st.damping * s + st.stiffness)
     return realised, target
+
+
+@dataclass(frozen=True)
+class ImpedanceErrorPeak:
+    """Relative impedance error |G - G_t| / |G_t| over (0, omega_0] with its located peak.
+
+    Attributes
+    ----------
+    maximum : float
+        Largest relative error [-], located on a grid refined around the lightly damped
+        closed-loop poles and polished by a bounded scalar search.
+    frequency : float
+        Where it occurs [rad/s].
+    median : float
+        Median of the error over the uniform log grid [-] (the refined points excluded, so
+        that the refinement does not weight the median).
+    omegas, errors : ndarray
+        Every frequency evaluated [rad/s] (sorted) and the error there [-].
+    """
+
+    maximum: float
+    frequency: float
+    median: float
+    omegas: np.ndarray = field(repr=False)
+    errors: np.ndarray = field(repr=False)
+
+
+def _relative_impedance_error(design, plant_model, omegas):
+    realised, target = realised_impedance(design, plant_model, omegas)
+    return np.abs(realised - target) / np.abs(target)
+
+
+def impedance_error_peak(design, plant_model, n_frequencies=400, low_fraction=1e-3,
+                         polish=True):
+    """Locate the largest relative impedance error over (0, omega_0].
+
+    The error of a lightly damped closed loop peaks within a few |Re p| of Im p for each
+    pole p; a uniform log grid steps over such a peak (the paper's design: 43.5 on 400 points
+    against 47.4 at the peak). The grid is refined with points spaced by fractions of |Re p|
+    around every closed-loop pole with 0 < Im p <= omega_0 (and not heavily damped), and the
+    best grid maxima are polished with a bounded scalar search.
+
+    Parameters
+    ----------
+    design : SurfaceDesign
+    plant_model : ModalModel
+    n_frequencies : int
+        Points of the uniform log grid on [low_fraction omega_0, omega_0], >= 2.
+    low_fraction : float
+        Lower end of the grid relative to omega_0, in (0, 1).
+    polish : bool
+        Refine the three largest grid maxima with a bounded scalar search (else the
+        refined grid's maximum, within about 1 % of the peak).
+
+    Returns
+    -------
+    ImpedanceErrorPeak
+    """
+    from scipy.optimize import minimize_scalar
+
+    if not isinstance(design, SurfaceDesign):
+        raise TypeError(f'design must be a SurfaceDesign, found {type(design).__name__}')
+    n_frequencies = int(n_frequencies)
+    if n_frequencies < 2:
+        raise ValueError(f'n_frequencies must be >= 2, found {n_frequencies}')
+    if not 0.0 < low_fraction < 1.0:
+        raise ValueError(f'low_fraction must be in (0, 1), found {low_fraction!r}')
+    omega0 = design.settings.bandwidth
+    low = low_fraction * omega0
+    grid = np.geomspace(low, omega0, n_frequencies)
+    poles = np.linalg.eigvals(closed_loop_matrices(design, plant_model, 0.0)['A'])
+    offsets = np.sinh(np.linspace(-4.0, 4.0, 81))  # dense near 0, out to +/- 27 widths
+    extra = []
+    for p in poles:
+        w = abs(p.imag)
+        width = abs(p.real)
+        if not (0.0 < w and w - 3.0 * width <= omega0 and width < w):
+            continue
+        extra.append(w + max(width, 1e-9 * w) * offsets)
+    omegas = np.concatenate([grid] + extra)
+    omegas = np.unique(omegas[(omegas >= low) & (omegas <= omega0)])
+    errors = _relative_impedance_error(design, plant_model, omegas)
+    median = float(np.median(errors[np.isin(omegas, grid)]))
+    # Polish the three largest local maxima of the sampled error.
+    interior = np.arange(1, omegas.size - 1)
+    local = interior[(errors[1:-1] >= errors[:-2]) & (errors[1:-1] >= errors[2:])]
+    candidates = list(local[np.argsort(errors[local])[::-1][:3]]) if polish else []
+    best_w, best_e = float(omegas[int(np.argmax(errors))]), float(np.max(errors))
+    for i in candidates:
+        a, b = omegas[i - 1], omegas[i + 1]
+        found = minimize_scalar(
+            lambda w: -float(_relative_impedance_error(design, plant_model, [w])[0]),
+            bounds=(a, b), method='bounded', options={'xatol': 1e-9 * omegas[i]})
+        if -found.fun > best_e:
+            best_w, best_e = float(found.x), float(-found.fun)
+    return ImpedanceErrorPeak(maximum=best_e, frequency=best_w, median=median,
+                              omegas=omegas, errors=errors)
 
 
 def _closed_loop_result(design, plant_model, k_e):
@@ -811,7 +921,8 @@ def analyze_design(design, plant_model, contact_stiffnesses=(100.0, 1000.0), n_f
     The controller uses only the first n_design modal measurements; the plant keeps all of
     ``plant_model``'s modes. The sampled loop follows :func:`sampled_closed_loop` (ZOH of u,
     forward-Euler controller states). ``impedance_error_max`` is taken on the continuous
-    free-motion loop at ``n_frequencies`` log-spaced frequencies in [1e-3 omega_0, omega_0].
+    free-motion loop by :func:`impedance_error_peak` (``n_frequencies`` log-spaced frequencies in
+    [1e-3 omega_0, omega_0], refined around the lightly damped poles).
 
     Returns
     -------
@@ -825,15 +936,11 @@ def analyze_design(design, plant_model, contact_stiffnesses=(100.0, 1000.0), n_f
             raise ValueError(f'contact stiffness must be finite and >= 0, found {k!r}')
     results = [_closed_loop_result(design, plant_model, 0.0)]
     results += [_closed_loop_result(design, plant_model, k) for k in stiffnesses]
-    omega0 = design.settings.bandwidth
-    omegas = np.geomspace(1e-3 * omega0, omega0, int(n_frequencies))
-    realised, target = realised_impedance(design, plant_model, omegas)
-    error = np.abs(realised - target) / np.abs(target)
-    k = int(np.argmax(error))
+    peak = impedance_error_peak(design, plant_model, n_frequencies)
     return DesignAnalysis(C=design.C, CB=design.CB, requested_poles=design.requested_poles,
                           sliding_poles=design.sliding_poles, closed_loop=tuple(results),
-                          impedance_error_max=float(error[k]),
-                          impedance_error_frequency=float(omegas[k]),
+                          impedance_error_max=peak.maximum,
+                          impedance_error_frequency=peak.frequency,
                           control_period=design.settings.control_period,
                           n_plant=plant_model.n_modes, n_design=design.n_design,
                           settings=design.settings)
@@ -935,3 +1042,124 @@ def check_design(beam, settings, plant_model):
             raise DesignError(message + '; set validation.strict = false to accept')
         warnings.append(message)
     return design, analysis, warnings
+
+
+# --------------------------------------------------------------------------------------------
+# Limits of the achievable impedance: zeros of u -> tip and the contact mode
+
+
+def tip_zeros(model):
+    """Transmission zeros from the hub acceleration u to the tip position x [rad/s].
+
+    Finite generalised eigenvalues of the Rosenbrock pencil of ``x = l theta + sum phi_i q_i``
+    with ``theta'' = u`` and the modes of MODEL.md section 4 (tip force zero). Zeros with
+    positive real part (non-minimum phase) bound how closely any controller acting through u
+    can realise a target tip impedance (``docs/controller.md``, section 7).
+
+    Parameters
+    ----------
+    model : ModalModel
+        The design model (or any modal model).
+
+    Returns
+    -------
+    ndarray of complex
+        Sorted by real part.
+    """
+    from scipy.linalg import eigvals
+
+    if not isinstance(model, ModalModel):
+        raise TypeError(f'model must be a ModalModel, found {type(model).__name__}')
+    Ap, Bp, _, Cx, _ = _plant_matrices(model)
+    n = Ap.shape[0]
+    system = np.zeros((n + 1, n + 1))
+    system[:n, :n] = Ap
+    system[:n, n] = Bp
+    system[n, :n] = Cx
+    mass = np.zeros((n + 1, n + 1))
+    mass[:n, :n] = np.eye(n)
+    values = eigvals(system, mass)
+    values = values[np.isfinite(values)]
+    return values[np.argsort(values.real)]
+
+
+def contact_mode(model, contact_stiffness):
+    """The contact mode of the link against a wall, hub acceleration held (u = 0).
+
+    The modal stiffness becomes ``diag(omega_i^2) + k_e phi phi^T`` (mass matrix the
+    identity); its eigenvectors v_j are the constrained modes. The contact mode is the one
+    storing the largest share ``k_e (phi^T v_j)^2 / omega_j^2`` of its strain energy in the
+    wall; its effective tip mass is ``1 / (phi^T v_j)^2``.
+
+    Parameters
+    ----------
+    model : ModalModel
+    contact_stiffness : float
+        k_e [N/m], > 0.
+
+    Returns
+    -------
+    dict
+        ``frequency`` [rad/s], ``effective_mass`` [kg], ``wall_energy_fraction`` [-],
+        ``tip_mass_free`` = 1 / sum phi_i^2 [kg] (effective tip mass of the modal model for a
+        force at the tip, u held), ``contact_stiffness`` [N/m].
+    """
+    if not isinstance(model, ModalModel):
+        raise TypeError(f'model must be a ModalModel, found {type(model).__name__}')
+    k_e = float(contact_stiffness)
+    if not (math.isfinite(k_e) and k_e > 0.0):
+        raise ValueError(f'contact_stiffness must be finite and > 0, found {contact_stiffness!r}')
+    if model.n_modes == 0:
+        raise ValueError('the model has no flexible modes: no contact mode (found n_modes = 0)')
+    phi = np.asarray(model.phi_tip, dtype=float)
+    stiffness = np.diag(np.asarray(model.omega, dtype=float) ** 2) + k_e * np.outer(phi, phi)
+    squares, vectors = np.linalg.eigh(stiffness)
+    participation = (phi @ vectors) ** 2
+    share = k_e * participation / squares
+    j = int(np.argmax(share))
+    return {'contact_stiffness': k_e, 'frequency': float(math.sqrt(squares[j])),
+            'effective_mass': float(1.0 / participation[j]),
+            'wall_energy_fraction': float(share[j]),
+            'tip_mass_free': float(1.0 / np.sum(phi ** 2))}
+
+
+def impedance_limit(settings, plant_model):
+    """Error of the target impedance that no controller acting through u can avoid.
+
+    At a zero z of u -> x with Re z > 0 the realised f -> e transfer of any internally stable
+    loop equals the one with u = 0, ``G_0(z) = -sum phi_i^2 / (z^2 + 2 zeta_i omega_i z +
+    omega_i^2)``, so the relative error E = G/G_t - 1 is pinned to
+    ``E(z) = -(M z^2 + C z + K) G_0(z) - 1`` (derivation in ``docs/controller.md``).
+
+    Parameters
+    ----------
+    settings : ControllerSettings
+        Target M, C, K and omega_0.
+    plant_model : ModalModel
+
+    Returns
+    -------
+    list of dict
+        One per non-minimum-phase zero: ``zero`` [rad/s] (complex), ``pinned_error`` |E(z)|
+        [-], ``band_weight`` = (2/pi) arctan(omega_0/|z|) (the Poisson weight of (0, omega_0]
+        for a real zero) [-].
+    """
+    if not isinstance(settings, ControllerSettings):
+        raise TypeError(f'settings must be a ControllerSettings, found '
+                        f'{type(settings).__name__}')
+    values = settings.as_values()
+    mass, damping, stiffness = (values['impedance.mass'], values['impedance.damping'],
+                                values['impedance.stiffness'])
+    omega0 = values['impedance.bandwidth']
+    phi = np.asarray(plant_model.phi_tip, dtype=float)
+    omega = np.asarray(plant_model.omega, dtype=float)
+    zeta = np.asarray(plant_model.zeta, dtype=float)
+    result = []
+    for z in tip_zeros(plant_model):
+        if z.real <= 1e-9 * max(abs(z), 1.0) or z.imag < 0.0:
+            continue
+        g0 = -np.sum(phi ** 2 / (z ** 2 + 2.0 * zeta * omega * z + omega ** 2))
+        pinned = -(mass * z ** 2 + damping * z + stiffness) * g0 - 1.0
+        result.append({'zero': complex(z), 'pinned_error': float(abs(pinned)),
+                       'band_weight': float(2.0 / math.pi * math.atan(omega0 / abs(z)))})
+    return result

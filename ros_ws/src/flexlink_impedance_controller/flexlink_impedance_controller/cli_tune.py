@@ -1,0 +1,226 @@
+"""``tune`` subcommand: vibration poles that stop the bouncing, robust to the plant.
+
+Searches ``vibration.poles`` (one pair per design mode, the same list for the free and the
+contact gains) for the largest worst-case decay margin sigma = -ln(rho)/T_c of the sampled
+closed loop over every gain set of the scenarios, free motion and the walls of
+``validation.contact_stiffness`` plus ``--wall`` (10,000 N/m by default), and every corner
+of the plant uncertainty (``--vary``, tip mass and EI +/- 10 % by default), subject to
+``--max-impedance-error`` on the realised impedance over (0, omega_0]. Then confirms the
+trade-off front (impedance error against margin) with batch runs of each scenario, nominal and
+with the plant alone perturbed to its softest corner. Progress on stderr. Exit codes: 0 a
+design within the bound is stable in every checked loop, 1 none found, 2 bad input.
+"""
+
+import json
+import math
+import os
+import sys
+import time
+
+from flexlink_msgs_py.params import ParameterError
+
+from .design import DesignError
+from .scenario import load_scenario, ScenarioError
+from .tune import (confirm_all, DEFAULT_MAX_IMPEDANCE_ERROR, DEFAULT_VARY, evaluation_to_dict,
+                   EXTRA_WALLS, problem_for_scenarios, softest_corner, tune,
+                   write_params_file)
+
+__all__ = ['register', 'run', 'parse_vary']
+
+#: Short names accepted by ``--vary``.
+VARY_ALIASES = {'EI': 'beam.youngs_modulus', 'ei': 'beam.youngs_modulus',
+                'tip_mass': 'beam.tip_mass'}
+
+
+def register(subparsers):
+    """Add the ``tune`` subcommand to an argparse subparsers object."""
+    parser = subparsers.add_parser(
+        'tune', help='choose vibration poles for a robust worst-case margin',
+        description=__doc__)
+    parser.add_argument('scenarios', nargs='+', metavar='SCENARIO',
+                        help='scenario YAML file(s), tuned together')
+    parser.add_argument('--set', metavar='NAME=VALUE', action='append', default=[],
+                        dest='sets', help='override a plant or controller parameter, as for '
+                        'batch (repeatable)')
+    parser.add_argument('--vary', metavar='NAME=FRACTION', action='append', default=None,
+                        help='plant parameter varied by +/- FRACTION in the corners (beam.*, '
+                        'EI = beam.youngs_modulus; repeatable; default beam.tip_mass=0.1, '
+                        'beam.youngs_modulus=0.1)')
+    parser.add_argument('--wall', metavar='K', action='append', type=float, default=None,
+                        help='wall stiffness [N/m] checked besides validation.contact_stiffness '
+                        '(repeatable; default ' + ', '.join(f'{k:g}' for k in EXTRA_WALLS) + ')')
+    parser.add_argument('--max-impedance-error', type=float,
+                        default=DEFAULT_MAX_IMPEDANCE_ERROR, metavar='E',
+                        help='bound on the largest relative impedance error over (0, omega_0] '
+                        f'(default {DEFAULT_MAX_IMPEDANCE_ERROR:g})')
+    parser.add_argument('--starts', type=int, default=4,
+                        help='start points per searched bound (default 4)')
+    parser.add_argument('--budget', type=int, default=250,
+                        help='evaluations per search (default 250)')
+    parser.add_argument('--seed', type=int, default=0, help='seed of the start points')
+    parser.add_argument('--workers', type=int, default=None,
+                        help='worker processes (default: one per core)')
+    parser.add_argument('--duration', type=float, default=40.0, metavar='S',
+                        help='simulated duration of the confirming batch runs (default 40)')
+    parser.add_argument('--no-confirm', action='store_true', help='skip the batch runs')
+    parser.add_argument('--max-command', type=float, default=250.0, metavar='U',
+                        help='|u| [rad/s^2] a confirmed run should stay below (default 250)')
+    parser.add_argument('--json', action='store_true', help='print the result as JSON')
+    parser.add_argument('--output', metavar='FILE', default=None,
+                        help='write the best design as a ROS parameter file')
+    parser.set_defaults(func=run)
+    return parser
+
+
+def parse_vary(texts):
+    """``NAME=FRACTION`` texts -> ((name, fraction), ...) with aliases resolved."""
+    result = []
+    for text in texts:
+        name, sep, value = text.partition('=')
+        name = name.strip()
+        if not sep:
+            raise ParameterError(f'--vary {text!r}: expected NAME=FRACTION')
+        name = VARY_ALIASES.get(name, name)
+        if not name.startswith('beam.'):
+            name = 'beam.' + name
+        try:
+            fraction = float(value)
+        except ValueError:
+            raise ParameterError(f'--vary {text!r}: expected a number in (0, 1) after =, '
+                                 f'found {value!r}') from None
+        result.append((name, fraction))
+    return tuple(result)
+
+
+def _progress(done, total, best):
+    text = f'tune: search {done}/{total}, best margin {best:.4g} 1/s'
+    end = '\r' if sys.stderr.isatty() and done < total else '\n'
+    print(text, end=end, file=sys.stderr, flush=True)
+
+
+def _poles_text(poles):
+    pairs = [(poles[i], abs(poles[i + 1])) for i in range(0, len(poles), 2)]
+    return ', '.join(f'{re:.4g}{"" if im == 0 else f"+/-{im:.4g}j"}' for re, im in pairs)
+
+
+def _row(label, evaluation):
+    return (f'{label:<22} {_poles_text(evaluation.poles):<36} '
+            f'{evaluation.margin_per_s:>9.4g} {evaluation.spectral_radius:>11.8f} '
+            f'{evaluation.impedance_error_max:>9.4g} {evaluation.impedance_error_frequency:>8.4g}'
+            f' {evaluation.impedance_error_median:>8.3g}')
+
+
+def _number(value, spec):
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return 'n/a'
+    return format(value, spec)
+
+
+def _run_text(runs, max_command):
+    nominal = runs.get('nominal', {})
+    other = runs.get('plant_only', {})
+    if 'separations' not in nominal:
+        return f'failed: {nominal.get("reason", "?")}'
+    command_ok = (nominal['max_abs_command'] or math.inf) <= max_command
+    return (f'{nominal["separations"]:>3}/{_number(other.get("separations"), ">3")}'
+            f'  {_number(nominal["q1_decay_rate_per_s"], ">6.3f")}'
+            f'/{_number(other.get("q1_decay_rate_per_s"), "<6.3f")}'
+            f' {_number(nominal["peak_force_n"], ">7.4f")}'
+            f' {_number(nominal["max_abs_command"], ">7.1f")}{" " if command_ok else "!"}'
+            f' {_number(nominal["final_force_n"], ">9.6f")}'
+            f' {_number(nominal["predicted_force_n"], ">9.6f")}'
+            f' {_number(nominal["force_relative_error"], ">9.2e")}')
+
+
+def _text(result, confirmations, labels, plant_only_label, args, wall_s):
+    problem = result.problem
+    lines = [f'tune: {problem.name}: gain sets ' + ', '.join(g for g, _ in problem.gain_sets)
+             + '; walls free, ' + ', '.join(f'{k:g}' for k in problem.walls) + ' N/m; '
+             f'{len(problem.corners)} plant variants ({", ".join(c for c, _ in problem.corners)})'
+             f'; {len(result.best.checked)} loops per candidate',
+             f'searched {result.evaluations} candidates ({len(result.bounds)} bounds x '
+             f'{args.starts} starts x <= {args.budget}) in {wall_s:.1f} s, seed {args.seed}',
+             '',
+             f'{"design":<22} {"vibration poles [rad/s]":<36} {"margin":>9} {"rho":>11} '
+             f'{"imp.err":>9} {"at rad/s":>8} {"median":>8}',
+             _row('paper rule', result.paper),
+             _row(f'best (err <= {problem.max_impedance_error:g})', result.best),
+             'trade-off front (impedance error against margin):']
+    for i, evaluation in enumerate(result.front):
+        lines.append(_row(f'  front {i + 1}', evaluation))
+    worst = sorted(result.best.checked, key=lambda c: -c['spectral_radius'])[:3]
+    lines.append('best: tightest loops: ' + '; '.join(
+        f'{c["gains"]}, k_e {c["contact_stiffness"]:g}, {c["corner"]}: rho '
+        f'{c["spectral_radius"]:.8f}' for c in worst))
+    if confirmations:
+        lines += ['', f'confirmation: batch runs of {args.duration:g} s, nominal / plant only '
+                  f'perturbed ({plant_only_label}); ! marks max |u| > {args.max_command:g}',
+                  f'{"design":<14} {"scenario":<12} {"sep":>7}  {"q1 decay 1/s":<13} '
+                  f'{"peak f":>7} {"max|u|":>7}  {"final f":>9} {"eq.69-71":>9} {"rel.err":>9}']
+        for label, confirmation in zip(labels, confirmations):
+            for scenario, runs in confirmation.items():
+                lines.append(f'{label:<14} {scenario:<12} {_run_text(runs, args.max_command)}')
+    return '\n'.join(lines)
+
+
+def run(args):
+    """Run the subcommand; return the exit code."""
+    try:
+        scenarios = [load_scenario(path) for path in args.scenarios]
+        vary = DEFAULT_VARY if args.vary is None else parse_vary(args.vary)
+        walls = EXTRA_WALLS if args.wall is None else tuple(args.wall)
+        problem = problem_for_scenarios(scenarios, vary=vary, extra_walls=walls,
+                                        max_impedance_error=args.max_impedance_error,
+                                        sets=args.sets)
+        if not (math.isfinite(args.duration) and args.duration > 0):
+            raise ValueError(f'--duration must be finite and > 0, found {args.duration!r}')
+        workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    except (ScenarioError, ParameterError, DesignError, TypeError, ValueError) as error:
+        print(f'tune: {error}', file=sys.stderr)
+        return 2
+    start = time.monotonic()
+    try:
+        result = tune(problem, n_starts=args.starts, budget=args.budget, seed=args.seed,
+                      workers=workers, progress=_progress)
+    except (TypeError, ValueError) as error:
+        print(f'tune: {error}', file=sys.stderr)
+        return 2
+    candidates, labels = [], []
+    plant_label, plant_changes = softest_corner(problem)
+    confirmations = []
+    if not args.no_confirm:
+        candidates = [None, result.best.poles] + [e.poles for e in result.front]
+        labels = ['paper rule', 'best'] + [f'front {i + 1}' for i in range(len(result.front))]
+        print(f'tune: confirming {len(candidates)} designs on {len(scenarios)} scenario(s) '
+              f'({args.duration:g} s batch runs)', file=sys.stderr, flush=True)
+        confirmations = confirm_all(scenarios, candidates, duration=args.duration,
+                                    plant_only=plant_changes or None, workers=workers)
+    wall_s = time.monotonic() - start
+    if args.output:
+        write_params_file(args.output, problem, result.best)
+    if args.json:
+        data = evaluation_to_dict(result.best)
+        data.update({
+            'scenarios': [sc.name for sc in scenarios],
+            'gain_sets': [label for label, _ in problem.gain_sets],
+            'walls': list(problem.walls),
+            'corners': [{'label': label, 'changes': changes}
+                        for label, changes in problem.corners],
+            'max_impedance_error': problem.max_impedance_error,
+            'bounds': list(result.bounds), 'evaluations': result.evaluations,
+            'seed': args.seed, 'wall_time_s': wall_s,
+            'paper': evaluation_to_dict(result.paper),
+            'front': [evaluation_to_dict(e, with_checked=False) for e in result.front],
+            'plant_only': {'label': plant_label, 'changes': plant_changes},
+            'confirmation': [{'design': label, 'vibration_poles': None if poles is None
+                              else list(poles), 'runs': runs}
+                             for label, poles, runs in zip(labels, candidates, confirmations)],
+        })
+        print(json.dumps(data, indent=2, allow_nan=False,
+                         default=lambda v: None))
+    else:
+        print(_text(result, confirmations, labels, plant_label, args, wall_s))
+        if args.output:
+            print(f'parameter file: {args.output}')
+    ok = result.best.feasible and result.best.impedance_error_max <= problem.max_impedance_error
+    return 0 if ok else 1
