@@ -2,19 +2,24 @@
 
 Parameters are resolved as the controller node resolves them: defaults, then a ROS parameter
 file (sections ``/**`` and ``impedance_controller``), then ``--set name=value`` overrides.
-Exit codes: 0 all analysed loops stable, 1 a design refused or a loop unstable, 2 bad input.
+``--plant-set beam.NAME=VALUE`` (or ``plant.modes``) changes only the plant the sampled loop is
+closed with: the surface stays designed on the nominal ``beam.*``. The output adds the zeros
+from u to the tip (non-minimum-phase ones limit the achievable impedance) and the contact mode
+of each wall. Exit codes: 0 all analysed loops stable, 1 a design refused or a loop unstable,
+2 bad input.
 """
 
 import json
 import math
 import sys
 
-from flexlink_msgs_py.params import ParameterError, resolve_parameters
+from flexlink_msgs_py.params import parse_set_option, ParameterError, resolve_parameters
 from flexlink_plant.model import ModalModel
 from flexlink_plant.params import BEAM_SPECS, beam_from_values, PLANT_SPECS
 
 from .design import (analysis_to_dict, analyze_design, CONTROLLER_SPECS, DesignError,
-                     design_surface, format_analysis, settings_from_values)
+                     design_surface, format_analysis, format_limits, limits_to_dict,
+                     settings_from_values)
 
 __all__ = ['register', 'run', 'DESIGN_SPECS', 'NODE_NAME']
 
@@ -38,6 +43,10 @@ def register(subparsers):
                         dest='sets',
                         help='override a controller, beam.* or plant.modes parameter '
                              '(repeatable)')
+    parser.add_argument('--plant-set', metavar='NAME=VALUE', action='append', default=[],
+                        dest='plant_sets',
+                        help='change a beam.* or plant.modes parameter of the plant only; the '
+                             'design keeps the nominal beam (repeatable)')
     parser.add_argument('--contact-stiffness', metavar='K', action='append', type=float,
                         default=None, dest='contact_stiffness',
                         help='wall stiffness k_e [N/m] to check (repeatable; default '
@@ -61,7 +70,16 @@ def run(args):
             if not (math.isfinite(k) and k >= 0.0):
                 raise ParameterError(f'--contact-stiffness {k!r} refused: must be a finite '
                                      f'float >= 0 [N/m]')
-        n_plant = values['plant.modes']
+        plant_values = dict(values)
+        plant_specs = BEAM_SPECS + (_PLANT_MODES,)
+        for text in args.plant_sets:
+            try:
+                name, value = parse_set_option(text, plant_specs)
+            except ParameterError as error:
+                raise ParameterError(str(error).replace('--set', '--plant-set', 1)) from None
+            plant_values[name] = value
+        plant_beam = beam_from_values(plant_values)
+        n_plant = plant_values['plant.modes']
         if n_plant < settings.design_modes:
             raise ParameterError(f'plant.modes = {n_plant} refused: must be >= design.modes '
                                  f'= {settings.design_modes}')
@@ -73,9 +91,20 @@ def run(args):
     except DesignError as error:
         print(f'design refused: {error}', file=sys.stderr)
         return 1
-    analysis = analyze_design(design, ModalModel(beam, n_plant), stiffnesses)
+    plant_model = ModalModel(plant_beam, n_plant)
+    analysis = analyze_design(design, plant_model, stiffnesses)
+    limits = limits_to_dict(design, plant_model, stiffnesses)
+    changed = {name: plant_values[name] for name in plant_values
+               if plant_values[name] != values[name]}
     if args.json:
-        print(json.dumps(analysis_to_dict(analysis), indent=2))
+        data = analysis_to_dict(analysis)
+        data.update(limits)
+        data['plant_changes'] = changed
+        print(json.dumps(data, indent=2))
     else:
+        if changed:
+            print('plant only (design on the nominal beam): '
+                  + ', '.join(f'{name} = {value:g}' for name, value in changed.items()))
         print(format_analysis(analysis))
+        print(format_limits(limits))
     return 0 if all(r.stable for r in analysis.closed_loop) else 1

@@ -33,8 +33,8 @@ __all__ = ['CONTROLLER_SPECS', 'ControllerSettings', 'DesignError', 'settings_fr
            'requested_sliding_poles', 'place_single_input', 'surface_input_gain',
            'design_surface', 'closed_loop_matrices', 'sampled_closed_loop',
            'realised_impedance', 'ImpedanceErrorPeak', 'impedance_error_peak', 'analyze_design',
-           'analysis_to_dict', 'format_analysis',
-           'check_design']
+           'analysis_to_dict', 'format_analysis', 'check_design', 'tip_zeros', 'contact_mode',
+           'impedance_limit', 'limits_to_dict', 'format_limits']
 
 #: Relative size of C B, against |C| |B|, under which the surface is refused.
 CB_RELATIVE_TOLERANCE = 1e-9
@@ -1163,3 +1163,55 @@ def impedance_limit(settings, plant_model):
         result.append({'zero': complex(z), 'pinned_error': float(abs(pinned)),
                        'band_weight': float(2.0 / math.pi * math.atan(omega0 / abs(z)))})
     return result
+
+
+def limits_to_dict(design, plant_model, contact_stiffnesses=()):
+    """JSON-ready limits of a design: zeros u -> tip, contact modes, pinned impedance error.
+
+    Parameters
+    ----------
+    design : SurfaceDesign
+    plant_model : ModalModel
+        The plant the loop is closed with.
+    contact_stiffnesses : sequence of float
+        Walls [N/m] (values <= 0 skipped).
+
+    Returns
+    -------
+    dict
+        ``tip_zeros`` of the design model and ``plant_tip_zeros`` ([re, im] [rad/s]),
+        ``non_minimum_phase_zeros`` of the design model, ``contact_modes`` (one dict per wall
+        of :func:`contact_mode` on the plant), ``impedance_limit`` (:func:`impedance_limit`
+        on the plant, zeros as [re, im]).
+    """
+    design_zeros = tip_zeros(design.model)
+    limits = impedance_limit(design.settings, plant_model)
+    return {
+        'tip_zeros': [_pair(z) for z in design_zeros],
+        'non_minimum_phase_zeros': [_pair(z) for z in design_zeros if z.real > 0.0],
+        'plant_tip_zeros': [_pair(z) for z in tip_zeros(plant_model)],
+        'contact_modes': [contact_mode(plant_model, k) for k in contact_stiffnesses
+                          if k > 0.0 and plant_model.n_modes > 0],
+        'impedance_limit': [dict(entry, zero=_pair(entry['zero'])) for entry in limits],
+    }
+
+
+def format_limits(limits):
+    """Readable text of :func:`limits_to_dict`."""
+    def zeros(pairs):
+        return ', '.join(_fmt(complex(*p)) for p in pairs) or 'none'
+
+    lines = ['zeros u -> tip x of the design model [rad/s]: ' + zeros(limits['tip_zeros']),
+             '  non-minimum-phase: ' + zeros(limits['non_minimum_phase_zeros']),
+             'zeros u -> tip x of the plant [rad/s]: ' + zeros(limits['plant_tip_zeros'])]
+    for entry in limits['impedance_limit']:
+        lines.append(f'  at z = {_fmt(complex(*entry["zero"]))} any stabilising controller '
+                     f'realises |G/G_t - 1| = {entry["pinned_error"]:.4g} (Poisson weight of '
+                     f'(0, omega_0]: {entry["band_weight"]:.3f})')
+    for mode in limits['contact_modes']:
+        lines.append(f'contact mode, k_e = {mode["contact_stiffness"]:g} N/m (u held): '
+                     f'{mode["frequency"]:.4g} rad/s, effective tip mass '
+                     f'{mode["effective_mass"]:.4g} kg ({mode["wall_energy_fraction"]:.0%} of '
+                     f'its strain energy in the wall; 1/sum phi_i^2 = '
+                     f'{mode["tip_mass_free"]:.4g} kg)')
+    return '\n'.join(lines)
