@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ['RunData', 'ContactSetup', 'contact_setup', 'summarize', 'claims', 'write_report',
+           'tuned_comparison',
            'write_overlay', 'write_csv', 'run_columns', 'FIGURE_QUANTITIES', 'VERDICTS',
            'FINAL_FRACTION', 'SETTLE_TOLERANCE', 'STEADY_STATE_TOLERANCE',
            'TRACKING_SKIP_S', 'VIBRATION_WINDOW_S']
@@ -745,7 +746,110 @@ def _report_text(summary, claim_list, figures):
     return '\n'.join(lines) + '\n'
 
 
-def write_report(run_dir, run, summary, claim_list):
+def _run_scenario(run):
+    """The run's scenario as a ``Scenario`` (None when the metadata has none)."""
+    from .scenario import Scenario, scenario_from_dict
+    import yaml
+
+    scenario = run.metadata.get('scenario')
+    if isinstance(scenario, str):
+        scenario = yaml.safe_load(scenario)
+    if isinstance(scenario, dict):
+        scenario = scenario_from_dict(scenario, source='metadata.scenario')
+    return scenario if isinstance(scenario, Scenario) else None
+
+
+def _comparison_numbers(run, summary):
+    decay = summary.get('vibration_decay') or {}
+    force = run.force[np.isfinite(run.force)]
+    return {'separations': summary['separations'],
+            'q1_decay_rate_per_s': decay.get('rate_per_s'),
+            'max_abs_command': summary['max_abs_command'],
+            'peak_force_n': float(np.max(force)) if force.size else None,
+            'final_force_n': summary['final_force_n'],
+            'predicted_force_n': summary['predicted_force_n'],
+            'force_relative_error': summary['force_relative_error'],
+            'stable': summary['stable']}
+
+
+def tuned_comparison(run, summary):
+    """Paper rule against the tuned design of a run on a tuned scenario.
+
+    A scenario is tuned when its free gains set ``vibration.poles``. The same scenario with
+    ``vibration.poles`` removed from both gain sets (the paper's rule -alpha_v zeta_i omega_i
+    +/- j omega_i) and ``validation.contact_stiffness`` back at its default (the paper's
+    design fails a 10,000 N/m check) is run by the batch engine for the run's duration, and
+    both are reduced to separations, q_1 decay rate, max |u|, peak and final force. Plant
+    ``--set`` overrides of the run are not repeated (the scenario's plant section is).
+
+    Parameters
+    ----------
+    run : RunData
+        The run of the tuned scenario.
+    summary : dict
+        Its :func:`summarize` result.
+
+    Returns
+    -------
+    dict or None
+        ``vibration_poles``, ``tuned`` and ``paper_rule`` numbers (``paper_rule`` holds
+        ``error`` when its run failed); None when the run's scenario is not tuned.
+    """
+    from .scenario import scenario_from_dict
+
+    scenario = _run_scenario(run)
+    if scenario is None or not scenario.free_gains.get('vibration.poles'):
+        return None
+    document = dict(scenario.document)
+    for phase in ('free', 'contact'):
+        if isinstance(document.get(phase), dict) and document[phase].get('gains'):
+            section = dict(document[phase])
+            section['gains'] = {k: v for k, v in section['gains'].items()
+                                if k not in ('vibration.poles', 'validation.contact_stiffness')}
+            document[phase] = section
+    document['duration'] = max(float(run.t[-1] - run.t[0]), 1e-3)
+    paper = scenario_from_dict(document, source=f'{scenario.source} (paper rule)')
+    result = {'vibration_poles': list(scenario.free_gains['vibration.poles']),
+              'tuned': _comparison_numbers(run, summary)}
+    try:
+        from .batch import run_batch
+
+        other = run_batch(paper).run
+        result['paper_rule'] = _comparison_numbers(other, summarize(other))
+    except (ValueError, RuntimeError, ArithmeticError) as error:
+        result['paper_rule'] = {'error': str(error)}
+    return result
+
+
+def _comparison_text(comparison):
+    rows = (('separations after first contact', 'separations', '{}'),
+            ('q_1 decay rate in contact [1/s]', 'q1_decay_rate_per_s', '{:.4g}'),
+            ('max abs(u) [rad/s^2]', 'max_abs_command', '{:.4g}'),
+            ('peak force [N]', 'peak_force_n', '{:.4g}'),
+            ('final force [N]', 'final_force_n', '{:.6g}'),
+            ('eqs. 69-71 force [N]', 'predicted_force_n', '{:.6g}'),
+            ('force relative error', 'force_relative_error', '{:.2e}'),
+            ('stable', 'stable', '{}'))
+    tuned, paper = comparison['tuned'], comparison['paper_rule']
+    poles = comparison['vibration_poles']
+    lines = ['', '## Paper rule against the tuned design', '',
+             'Tuned vibration poles: ' + ', '.join(
+                 f'{poles[i]:g} +/- {abs(poles[i + 1]):g}j' for i in range(0, len(poles), 2))
+             + '; paper rule: -alpha_v zeta_i omega_i +/- j omega_i (same scenario without '
+             'vibration.poles and with the default validation walls, batch engine, same '
+             'duration).', '',
+             '| quantity | paper rule | tuned |', '|---|---|---|']
+    for label, key, spec in rows:
+        def cell(numbers):
+            value = numbers.get(key)
+            if value is None:
+                return numbers.get('error', 'n/a') if key == 'separations' else 'n/a'
+            return spec.format(value)
+        lines.append(f'| {label} | {cell(paper)} | {cell(tuned)} |')
+    return lines
+
+
+def write_report(run_dir, run, summary, claim_list, comparison='auto'):
     """Write ``summary.json``, ``report.md`` and the figures of one run.
 
     Parameters
@@ -757,6 +861,9 @@ def write_report(run_dir, run, summary, claim_list):
         From :func:`summarize`.
     claim_list : list of dict
         From :func:`claims`.
+    comparison : 'auto', dict or None
+        Paper rule against tuned design (:func:`tuned_comparison`): ``'auto'`` computes it
+        when the run's scenario is tuned, None leaves it out.
 
     Returns
     -------
@@ -765,12 +872,21 @@ def write_report(run_dir, run, summary, claim_list):
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    if isinstance(comparison, str):
+        if comparison != 'auto':
+            raise ValueError(f"comparison must be 'auto', a dict or None, found {comparison!r}")
+        comparison = tuned_comparison(run, summary)
     figures = _write_figures(run_dir, {'': run}, '', '')
     paths = {'summary': run_dir / 'summary.json', 'report': run_dir / 'report.md'}
-    paths['summary'].write_text(json.dumps(_json_ready({'summary': summary,
-                                                        'claims': claim_list}),
-                                           indent=2, allow_nan=False) + '\n')
-    paths['report'].write_text(_report_text(summary, claim_list, figures))
+    document = {'summary': summary, 'claims': claim_list}
+    if comparison is not None:
+        document['paper_rule_comparison'] = comparison
+    paths['summary'].write_text(json.dumps(_json_ready(document), indent=2,
+                                           allow_nan=False) + '\n')
+    text = _report_text(summary, claim_list, figures)
+    if comparison is not None:
+        text += '\n'.join(_comparison_text(comparison)) + '\n'
+    paths['report'].write_text(text)
     paths.update(figures)
     return paths
 
