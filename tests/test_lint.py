@@ -34,6 +34,7 @@ CORE_MODULES = (
     'flexlink_impedance_controller/batch.py',
     'flexlink_impedance_controller/scenario.py',
     'flexlink_impedance_controller/analysis.py',
+    'flexlink_impedance_controller/tune.py',
 )
 
 FORBIDDEN = 'rclpy'

@@ -177,6 +177,21 @@ def test_zeros_contact_mode_and_pinned_error():
     assert 0.8 < limits[0]['pinned_error'] < 0.85
 
 
+def test_closed_loop_error_at_the_zero_is_pinned_whatever_the_poles():
+    from flexlink_impedance_controller.design import closed_loop_matrices
+    plant = ModalModel(PAPER_BEAM, 4)
+    pinned = impedance_limit(settings_from_values({}), plant)[0]
+    z = pinned['zero'].real
+    for poles in ([], [-2.4233, 6.9636, -10.067, 3.3763], [-1.0, 1.0, -20.0, 30.0]):
+        values = {'vibration.poles': poles} if poles else {}
+        parts = closed_loop_matrices(design_surface(PAPER_BEAM, settings_from_values(values)),
+                                     plant, 0.0)
+        A, B, Ce = parts['A'], parts['B_ext'], parts['C_e']
+        g = Ce @ np.linalg.solve(z * np.eye(A.shape[0]) - A, B)
+        assert abs(-(0.06 * z * z + 2.1 * z + 16.0) * g - 1.0) == pytest.approx(
+            pinned['pinned_error'], rel=1e-9)
+
+
 def test_ideal_target_undamped_separates_when_the_analysis_says():
     # C = 0: x = p (1 - cos w t) + (v/w) sin w t returns to 0 at w t = 2 (pi - atan(v/(w p)))
     mass, stiffness, k_e, v, depth = 0.06, 12.5, 1000.0, 0.05, 0.02
