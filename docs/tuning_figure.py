@@ -66,8 +66,13 @@ def main(argv):
                       (error, margin), textcoords='offset points', xytext=(4, -12))
     axis.plot([data['impedance_error_max']], [data['margin_per_s']], 's', color='k',
               label='chosen (bound 1.3)')
+    chosen = next(iter(data['confirmation'][1]['runs'].values()))
+    axis.annotate(f'{chosen["nominal"].get("separations")}/'
+                  f'{chosen.get("plant_only", {}).get("separations")}',
+                  (data['impedance_error_max'], data['margin_per_s']),
+                  textcoords='offset points', xytext=(-26, 4))
     axis.axhline(0.1, color='grey', lw=0.6, ls='--')
-    axis.set(title='Margin against impedance error (labels: separations nominal/plant only)',
+    axis.set(title='Trade-off (labels: separations, nominal / plant only)',
              xlabel='max relative impedance error over (0, 15] rad/s',
              ylabel='worst-case margin [1/s]')
     for axis in axes.flat:

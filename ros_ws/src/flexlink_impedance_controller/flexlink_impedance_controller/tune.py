@@ -457,7 +457,7 @@ class TuneResult:
         Largest margin within ``problem.max_impedance_error``.
     front : tuple of Evaluation
         Non-dominated feasible evaluations (impedance error against margin) over the
-        searches for every bound, impedance error ascending.
+        searches for every bound, at most 6 spread in error plus ``best``, error ascending.
     paper : Evaluation
         The paper's rule, for comparison.
     evaluations : int
@@ -585,7 +585,11 @@ def tune(problem, n_starts=4, budget=250, seed=0, workers=None, bounds=None, pro
         best = min(everything, key=lambda e: _score(e, main))
     # the search used unpolished peaks: report the polished ones
     best = evaluator.evaluate(best.poles)
-    front = tuple(evaluator.evaluate(e.poles) for e in pareto_front(everything))
+    front = [evaluator.evaluate(e.poles) for e in pareto_front(everything)
+             if e.poles != best.poles]
+    if best.feasible:  # the chosen design is on the front by construction: keep it there
+        front.append(best)
+    front = tuple(sorted(front, key=lambda e: e.impedance_error_max))
     return TuneResult(problem=problem, best=best, front=front, paper=paper,
                       evaluations=len(everything), bounds=bounds)
 
