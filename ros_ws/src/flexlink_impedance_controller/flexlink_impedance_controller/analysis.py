@@ -772,7 +772,7 @@ def _comparison_numbers(run, summary):
             'stable': summary['stable']}
 
 
-def tuned_comparison(run, summary):
+def tuned_comparison(run: 'RunData', summary: dict):
     """Paper rule against the tuned design of a run on a tuned scenario.
 
     A scenario is tuned when its free gains set ``vibration.poles``. The same scenario with

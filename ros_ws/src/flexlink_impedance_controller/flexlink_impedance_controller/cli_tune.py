@@ -11,11 +11,13 @@ with the plant alone perturbed to its softest corner. Progress on stderr. Exit c
 design within the bound is stable in every checked loop, 1 none found, 2 bad input.
 """
 
+import argparse
 import json
 import math
 import os
 import sys
 import time
+from typing import Sequence
 
 from flexlink_msgs_py.params import ParameterError
 
@@ -32,7 +34,7 @@ VARY_ALIASES = {'EI': 'beam.youngs_modulus', 'ei': 'beam.youngs_modulus',
                 'tip_mass': 'beam.tip_mass'}
 
 
-def register(subparsers):
+def register(subparsers) -> argparse.ArgumentParser:
     """Add the ``tune`` subcommand to an argparse subparsers object."""
     parser = subparsers.add_parser(
         'tune', help='choose vibration poles for a robust worst-case margin',
@@ -72,7 +74,7 @@ def register(subparsers):
     return parser
 
 
-def parse_vary(texts):
+def parse_vary(texts: Sequence) -> tuple:
     """``NAME=FRACTION`` texts -> ((name, fraction), ...) with aliases resolved."""
     result = []
     for text in texts:
@@ -163,7 +165,7 @@ def _text(result, confirmations, labels, plant_only_label, args, wall_s):
     return '\n'.join(lines)
 
 
-def run(args):
+def run(args: argparse.Namespace) -> int:
     """Run the subcommand; return the exit code."""
     try:
         scenarios = [load_scenario(path) for path in args.scenarios]

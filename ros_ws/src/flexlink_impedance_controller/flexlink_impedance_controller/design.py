@@ -770,7 +770,7 @@ def assemble_sampled_loop(design, Ad, Bd, Cx, Pz, ez, contact_stiffness, period)
     return Phi
 
 
-def realised_impedance(design, plant_model, omegas):
+def realised_impedance(design: 'SurfaceDesign', plant_model: ModalModel, omegas) -> tuple:
     """Realised continuous free-motion transfer function from tip force f to e.
 
     Parameters
@@ -836,8 +836,9 @@ def _relative_impedance_error(design, plant_model, omegas):
     return np.abs(realised - target) / np.abs(target)
 
 
-def impedance_error_peak(design, plant_model, n_frequencies=400, low_fraction=1e-3,
-                         polish=True):
+def impedance_error_peak(design: 'SurfaceDesign', plant_model: ModalModel,
+                         n_frequencies: int = 400, low_fraction: float = 1e-3,
+                         polish: bool = True) -> 'ImpedanceErrorPeak':
     """Locate the largest relative impedance error over (0, omega_0].
 
     The error of a lightly damped closed loop peaks within a few |Re p| of Im p for each
@@ -1048,7 +1049,7 @@ def check_design(beam, settings, plant_model):
 # Limits of the achievable impedance: zeros of u -> tip and the contact mode
 
 
-def tip_zeros(model):
+def tip_zeros(model: ModalModel) -> np.ndarray:
     """Transmission zeros from the hub acceleration u to the tip position x [rad/s].
 
     Finite generalised eigenvalues of the Rosenbrock pencil of ``x = l theta + sum phi_i q_i``
@@ -1083,7 +1084,7 @@ def tip_zeros(model):
     return values[np.argsort(values.real)]
 
 
-def contact_mode(model, contact_stiffness):
+def contact_mode(model: ModalModel, contact_stiffness: float) -> dict:
     """The contact mode of the link against a wall, hub acceleration held (u = 0).
 
     The modal stiffness becomes ``diag(omega_i^2) + k_e phi phi^T`` (mass matrix the
@@ -1123,7 +1124,7 @@ def contact_mode(model, contact_stiffness):
             'tip_mass_free': float(1.0 / np.sum(phi ** 2))}
 
 
-def impedance_limit(settings, plant_model):
+def impedance_limit(settings: ControllerSettings, plant_model: ModalModel) -> list:
     """Error of the target impedance that no controller acting through u can avoid.
 
     At a zero z of u -> x with Re z > 0 the realised f -> e transfer of any internally stable
@@ -1165,7 +1166,8 @@ def impedance_limit(settings, plant_model):
     return result
 
 
-def limits_to_dict(design, plant_model, contact_stiffnesses=()):
+def limits_to_dict(design: SurfaceDesign, plant_model: ModalModel,
+                   contact_stiffnesses=()) -> dict:
     """JSON-ready limits of a design: zeros u -> tip, contact modes, pinned impedance error.
 
     Parameters
@@ -1196,7 +1198,7 @@ def limits_to_dict(design, plant_model, contact_stiffnesses=()):
     }
 
 
-def format_limits(limits):
+def format_limits(limits: dict) -> str:
     """Readable text of :func:`limits_to_dict`."""
     def zeros(pairs):
         return ', '.join(_fmt(complex(*p)) for p in pairs) or 'none'

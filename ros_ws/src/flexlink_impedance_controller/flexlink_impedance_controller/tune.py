@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import itertools
 import math
 import os
+from typing import Callable, Iterable, Optional, Sequence
 
 import numpy as np
 from scipy.linalg import expm
@@ -102,12 +103,12 @@ class TuneProblem:
         """Control period T_c [s]."""
         return float(self.base_values['control.period'])
 
-    def with_bound(self, bound):
+    def with_bound(self, bound: float) -> 'TuneProblem':
         """The same problem with another impedance-error bound."""
         return TuneProblem(self.gain_sets, self.walls, self.corners, float(bound), self.name)
 
 
-def plant_corners(values, vary=DEFAULT_VARY):
+def plant_corners(values: dict, vary: Sequence = DEFAULT_VARY) -> tuple:
     """The nominal plant and every corner of a box of relative plant variations.
 
     Parameters
@@ -141,8 +142,10 @@ def plant_corners(values, vary=DEFAULT_VARY):
     return tuple(corners)
 
 
-def problem_for_scenarios(scenarios, vary=DEFAULT_VARY, extra_walls=EXTRA_WALLS,
-                          max_impedance_error=DEFAULT_MAX_IMPEDANCE_ERROR, sets=()):
+def problem_for_scenarios(scenarios: Sequence, vary: Sequence = DEFAULT_VARY,
+                          extra_walls: Sequence = EXTRA_WALLS,
+                          max_impedance_error: float = DEFAULT_MAX_IMPEDANCE_ERROR,
+                          sets: Sequence = ()) -> 'TuneProblem':
     """The tuning problem of scenarios: their gain sets, walls and plant corners together.
 
     Parameters
@@ -205,7 +208,7 @@ def problem_for_scenarios(scenarios, vary=DEFAULT_VARY, extra_walls=EXTRA_WALLS,
                        name=', '.join(sc.name for sc in scenarios))
 
 
-def paper_poles(problem):
+def paper_poles(problem: TuneProblem) -> list:
     """The paper's rule -alpha_v zeta_i omega_i +/- j omega_i as a flat (re, im) list."""
     values = problem.base_values
     model = ModalModel(beam_from_values(values), problem.n_design)
@@ -267,7 +270,7 @@ class MarginEvaluator:
     problem : TuneProblem
     """
 
-    def __init__(self, problem):
+    def __init__(self, problem: TuneProblem):
         if not isinstance(problem, TuneProblem):
             raise TypeError(f'problem must be a TuneProblem, found {type(problem).__name__}')
         self.problem = problem
@@ -312,7 +315,7 @@ class MarginEvaluator:
                              requested_poles=requested, sliding_poles=obtained, F=F, T=T,
                              settings=settings, model=model)
 
-    def designs(self, poles):
+    def designs(self, poles: Sequence) -> tuple:
         """Surfaces of every gain set for ``poles`` (flat re, im list) [rad/s]."""
         result = []
         for _, values in self.problem.gain_sets:
@@ -321,7 +324,7 @@ class MarginEvaluator:
             result.append(self._design(values))
         return tuple(result)
 
-    def radii(self, designs):
+    def radii(self, designs: Sequence) -> list:
         """Checked loops of ``designs`` (one per gain set) with their spectral radii."""
         checked = []
         period = self.problem.period
@@ -333,7 +336,8 @@ class MarginEvaluator:
                                 'spectral_radius': rho})
         return checked
 
-    def evaluate(self, poles, with_impedance=True, polish=True):
+    def evaluate(self, poles: Sequence, with_impedance: bool = True,
+                 polish: bool = True) -> 'Evaluation':
         """Margin, spectral radii and impedance error of one candidate.
 
         Parameters
@@ -426,7 +430,7 @@ def _local_search(job):
     return history
 
 
-def start_points(problem, n_starts, seed):
+def start_points(problem: TuneProblem, n_starts: int, seed: int) -> list:
     """Deterministic start points: the paper's rule first, then log-uniform random pairs.
 
     Returns
@@ -474,7 +478,7 @@ class TuneResult:
     bounds: tuple = ()
 
 
-def pareto_front(evaluations, bound=math.inf, size=6):
+def pareto_front(evaluations: Iterable, bound: float = math.inf, size: int = 6) -> tuple:
     """Non-dominated feasible evaluations (smaller impedance error, larger margin).
 
     Parameters
@@ -505,12 +509,14 @@ def pareto_front(evaluations, bound=math.inf, size=6):
     return tuple(front)
 
 
-def default_bounds(bound):
+def default_bounds(bound: float) -> tuple:
     """Impedance-error bounds searched for the trade-off front around ``bound``."""
     return tuple(sorted({round(bound * f, 6) for f in (0.85, 1.0, 1.25, 2.0)}))
 
 
-def tune(problem, n_starts=4, budget=250, seed=0, workers=None, bounds=None, progress=None):
+def tune(problem: TuneProblem, n_starts: int = 4, budget: int = 250, seed: int = 0,
+         workers: Optional[int] = None, bounds: Optional[Sequence] = None,
+         progress: Optional[Callable] = None) -> TuneResult:
     """Multi-start search for the vibration poles of largest worst-case margin.
 
     For each impedance-error bound (``bounds``, which always contains
@@ -598,7 +604,8 @@ def tune(problem, n_starts=4, budget=250, seed=0, workers=None, bounds=None, pro
 # Confirmation by time simulation
 
 
-def run_plant_perturbed(scenario, plant_changes, sets=(), duration=None):
+def run_plant_perturbed(scenario, plant_changes: dict, sets: Sequence = (),
+                        duration: Optional[float] = None) -> tuple:
     """Batch run of ``scenario`` with some plant parameters changed in the plant only.
 
     :func:`.batch.run_batch` gives the controller the plant's ``beam.*`` values (they
@@ -688,7 +695,7 @@ def run_plant_perturbed(scenario, plant_changes, sets=(), duration=None):
     return run, exit_code, reason
 
 
-def poles_set_option(poles):
+def poles_set_option(poles: Sequence) -> str:
     """The ``--set`` text that gives both gain sets of a run these vibration poles."""
     return 'vibration.poles=[' + ', '.join(f'{p:.12g}' for p in poles) + ']'
 
@@ -724,7 +731,8 @@ def _run_numbers(run, exit_code, reason):
             'settled': summary['settled'], 'stable': summary['stable']}
 
 
-def confirm_candidate(scenario, poles, duration=None, plant_only=None):
+def confirm_candidate(scenario, poles: Optional[Sequence], duration: Optional[float] = None,
+                      plant_only: Optional[dict] = None) -> dict:
     """Batch runs of ``scenario`` with ``poles`` in both gain sets.
 
     Parameters
@@ -764,7 +772,7 @@ def confirm_candidate(scenario, poles, duration=None, plant_only=None):
     return runs
 
 
-def softest_corner(problem):
+def softest_corner(problem: TuneProblem) -> tuple:
     """The plant corner with the lowest first-mode frequency (tip mass up, EI down).
 
     Returns
@@ -789,7 +797,8 @@ def _confirm_job(job):
     return confirm_candidate(scenario, poles, duration, plant_only)
 
 
-def confirm_all(scenarios, candidates, duration=None, plant_only=None, workers=None):
+def confirm_all(scenarios: Sequence, candidates: Sequence, duration: Optional[float] = None,
+                plant_only: Optional[dict] = None, workers: Optional[int] = None) -> list:
     """:func:`confirm_candidate` for every scenario and candidate, in parallel processes.
 
     Parameters
@@ -822,8 +831,9 @@ def confirm_all(scenarios, candidates, duration=None, plant_only=None, workers=N
     return result
 
 
-def ideal_target_contact(mass, damping, stiffness, wall_stiffness, velocity, depth,
-                         duration=5.0, step=1e-4):
+def ideal_target_contact(mass: float, damping: float, stiffness: float, wall_stiffness: float,
+                         velocity: float, depth: float, duration: float = 5.0,
+                         step: float = 1e-4) -> dict:
     """The target impedance itself against a unilateral wall: does even it bounce?
 
     Integrates ``M e'' + C e' + K e = -f`` exactly piecewise (semi-analytic: matrix
@@ -900,7 +910,7 @@ def _nested(values):
     return nested
 
 
-def params_document(problem, poles):
+def params_document(problem: TuneProblem, poles: Sequence) -> dict:
     """ROS parameter document (``impedance_controller: ros__parameters:``) of a tuned design.
 
     The controller parameters of the first gain set (the free phase) with
@@ -917,7 +927,7 @@ def params_document(problem, poles):
     return {'impedance_controller': {'ros__parameters': _nested(values)}}
 
 
-def write_params_file(path, problem, evaluation):
+def write_params_file(path, problem: TuneProblem, evaluation: 'Evaluation') -> None:
     """Write :func:`params_document` for ``evaluation`` to ``path``, with a header comment."""
     from pathlib import Path
 
@@ -931,7 +941,7 @@ def write_params_file(path, problem, evaluation):
     Path(path).write_text(text)
 
 
-def evaluation_to_dict(evaluation, with_checked=True):
+def evaluation_to_dict(evaluation: 'Evaluation', with_checked: bool = True) -> dict:
     """JSON-ready dict of an :class:`Evaluation`."""
     def number(value):
         value = float(value)
