@@ -13,8 +13,9 @@ SCENARIOS = sorted((REPO / 'scenarios').glob('*.yaml'))
 
 
 def test_all_four_experiments_exist():
-    assert [path.stem for path in SCENARIOS] == ['case_a', 'case_b', 'case_c_k15',
-                                                 'case_c_k8']
+    # the paper's four, and cases (a) and (b) with tuned vibration poles
+    assert [path.stem for path in SCENARIOS] == ['case_a', 'case_a_tuned', 'case_b',
+                                                 'case_b_tuned', 'case_c_k15', 'case_c_k8']
 
 
 @pytest.mark.parametrize('scenario', SCENARIOS, ids=lambda path: path.stem)

@@ -806,104 +806,6 @@ def realised_impedance(design: 'SurfaceDesign', plant_model: ModalModel, omegas)
     return realised, target
 
 
-@dataclass(frozen=True)
-class ImpedanceErrorPeak:
-    """Relative impedance error |G - G_t| / |G_t| over (0, omega_0] with its located peak.
-
-    Attributes
-    ----------
-    maximum : float
-        Largest relative error [-], located on a grid refined around the lightly damped
-        closed-loop poles and polished by a bounded scalar search.
-    frequency : float
-        Where it occurs [rad/s].
-    median : float
-        Median of the error over the uniform log grid [-] (the refined points excluded, so
-        that the refinement does not weight the median).
-    omegas, errors : ndarray
-        Every frequency evaluated [rad/s] (sorted) and the error there [-].
-    """
-
-    maximum: float
-    frequency: float
-    median: float
-    omegas: np.ndarray = field(repr=False)
-    errors: np.ndarray = field(repr=False)
-
-
-def _relative_impedance_error(design, plant_model, omegas):
-    realised, target = realised_impedance(design, plant_model, omegas)
-    return np.abs(realised - target) / np.abs(target)
-
-
-def impedance_error_peak(design: 'SurfaceDesign', plant_model: ModalModel,
-                         n_frequencies: int = 400, low_fraction: float = 1e-3,
-                         polish: bool = True) -> 'ImpedanceErrorPeak':
-    """Locate the largest relative impedance error over (0, omega_0].
-
-    The error of a lightly damped closed loop peaks within a few |Re p| of Im p for each
-    pole p; a uniform log grid steps over such a peak (the paper's design: 43.5 on 400 points
-    against 47.4 at the peak). The grid is refined with points spaced by fractions of |Re p|
-    around every closed-loop pole with 0 < Im p <= omega_0 (and not heavily damped), and the
-    best grid maxima are polished with a bounded scalar search.
-
-    Parameters
-    ----------
-    design : SurfaceDesign
-    plant_model : ModalModel
-    n_frequencies : int
-        Points of the uniform log grid on [low_fraction omega_0, omega_0], >= 2.
-    low_fraction : float
-        Lower end of the grid relative to omega_0, in (0, 1).
-    polish : bool
-        Refine the three largest grid maxima with a bounded scalar search (else the
-        refined grid's maximum, within about 1 % of the peak).
-
-    Returns
-    -------
-    ImpedanceErrorPeak
-    """
-    from scipy.optimize import minimize_scalar
-
-    if not isinstance(design, SurfaceDesign):
-        raise TypeError(f'design must be a SurfaceDesign, found {type(design).__name__}')
-    n_frequencies = int(n_frequencies)
-    if n_frequencies < 2:
-        raise ValueError(f'n_frequencies must be >= 2, found {n_frequencies}')
-    if not 0.0 < low_fraction < 1.0:
-        raise ValueError(f'low_fraction must be in (0, 1), found {low_fraction!r}')
-    omega0 = design.settings.bandwidth
-    low = low_fraction * omega0
-    grid = np.geomspace(low, omega0, n_frequencies)
-    poles = np.linalg.eigvals(closed_loop_matrices(design, plant_model, 0.0)['A'])
-    offsets = np.sinh(np.linspace(-4.0, 4.0, 81))  # dense near 0, out to +/- 27 widths
-    extra = []
-    for p in poles:
-        w = abs(p.imag)
-        width = abs(p.real)
-        if not (0.0 < w and w - 3.0 * width <= omega0 and width < w):
-            continue
-        extra.append(w + max(width, 1e-9 * w) * offsets)
-    omegas = np.concatenate([grid] + extra)
-    omegas = np.unique(omegas[(omegas >= low) & (omegas <= omega0)])
-    errors = _relative_impedance_error(design, plant_model, omegas)
-    median = float(np.median(errors[np.isin(omegas, grid)]))
-    # Polish the three largest local maxima of the sampled error.
-    interior = np.arange(1, omegas.size - 1)
-    local = interior[(errors[1:-1] >= errors[:-2]) & (errors[1:-1] >= errors[2:])]
-    candidates = list(local[np.argsort(errors[local])[::-1][:3]]) if polish else []
-    best_w, best_e = float(omegas[int(np.argmax(errors))]), float(np.max(errors))
-    for i in candidates:
-        a, b = omegas[i - 1], omegas[i + 1]
-        found = minimize_scalar(
-            lambda w: -float(_relative_impedance_error(design, plant_model, [w])[0]),
-            bounds=(a, b), method='bounded', options={'xatol': 1e-9 * omegas[i]})
-        if -found.fun > best_e:
-            best_w, best_e = float(found.x), float(-found.fun)
-    return ImpedanceErrorPeak(maximum=best_e, frequency=best_w, median=median,
-                              omegas=omegas, errors=errors)
-
-
 def _closed_loop_result(design, plant_model, k_e):
     parts = closed_loop_matrices(design, plant_model, k_e)
     cont = np.linalg.eigvals(parts['A'])
@@ -1217,3 +1119,105 @@ def format_limits(limits: dict) -> str:
                      f'its strain energy in the wall; 1/sum phi_i^2 = '
                      f'{mode["tip_mass_free"]:.4g} kg)')
     return '\n'.join(lines)
+
+
+# --------------------------------------------------------------------------------------------
+# Peaks of the realised impedance error
+
+
+@dataclass(frozen=True)
+class ImpedanceErrorPeak:
+    """Relative impedance error |G - G_t| / |G_t| over (0, omega_0] with its located peak.
+
+    Attributes
+    ----------
+    maximum : float
+        Largest relative error [-], located on a grid refined around the lightly damped
+        closed-loop poles and polished by a bounded scalar search.
+    frequency : float
+        Where it occurs [rad/s].
+    median : float
+        Median of the error over the uniform log grid [-] (the refined points excluded, so
+        that the refinement does not weight the median).
+    omegas, errors : ndarray
+        Every frequency evaluated [rad/s] (sorted) and the error there [-].
+    """
+
+    maximum: float
+    frequency: float
+    median: float
+    omegas: np.ndarray = field(repr=False)
+    errors: np.ndarray = field(repr=False)
+
+
+def _relative_impedance_error(design, plant_model, omegas):
+    realised, target = realised_impedance(design, plant_model, omegas)
+    return np.abs(realised - target) / np.abs(target)
+
+
+def impedance_error_peak(design: 'SurfaceDesign', plant_model: ModalModel,
+                         n_frequencies: int = 400, low_fraction: float = 1e-3,
+                         polish: bool = True) -> 'ImpedanceErrorPeak':
+    """Locate the largest relative impedance error over (0, omega_0].
+
+    The error of a lightly damped closed loop peaks within a few |Re p| of Im p for each
+    pole p; a uniform log grid steps over such a peak (the paper's design: 43.5 on 400 points
+    against 47.4 at the peak). The grid is refined with points spaced by fractions of |Re p|
+    around every closed-loop pole with 0 < Im p <= omega_0 (and not heavily damped), and the
+    best grid maxima are polished with a bounded scalar search.
+
+    Parameters
+    ----------
+    design : SurfaceDesign
+    plant_model : ModalModel
+    n_frequencies : int
+        Points of the uniform log grid on [low_fraction omega_0, omega_0], >= 2.
+    low_fraction : float
+        Lower end of the grid relative to omega_0, in (0, 1).
+    polish : bool
+        Refine the three largest grid maxima with a bounded scalar search (else the
+        refined grid's maximum, within about 1 % of the peak).
+
+    Returns
+    -------
+    ImpedanceErrorPeak
+    """
+    from scipy.optimize import minimize_scalar
+
+    if not isinstance(design, SurfaceDesign):
+        raise TypeError(f'design must be a SurfaceDesign, found {type(design).__name__}')
+    n_frequencies = int(n_frequencies)
+    if n_frequencies < 2:
+        raise ValueError(f'n_frequencies must be >= 2, found {n_frequencies}')
+    if not 0.0 < low_fraction < 1.0:
+        raise ValueError(f'low_fraction must be in (0, 1), found {low_fraction!r}')
+    omega0 = design.settings.as_values()['impedance.bandwidth']
+    low = low_fraction * omega0
+    grid = np.geomspace(low, omega0, n_frequencies)
+    poles = np.linalg.eigvals(closed_loop_matrices(design, plant_model, 0.0)['A'])
+    offsets = np.sinh(np.linspace(-4.0, 4.0, 81))  # dense near 0, out to +/- 27 widths
+    extra = []
+    for p in poles:
+        w = abs(p.imag)
+        width = abs(p.real)
+        if not (0.0 < w and w - 3.0 * width <= omega0 and width < w):
+            continue
+        extra.append(w + max(width, 1e-9 * w) * offsets)
+    omegas = np.concatenate([grid] + extra)
+    omegas = np.unique(omegas[(omegas >= low) & (omegas <= omega0)])
+    errors = _relative_impedance_error(design, plant_model, omegas)
+    median = float(np.median(errors[np.isin(omegas, grid)]))
+    # Polish the three largest local maxima of the sampled error.
+    interior = np.arange(1, omegas.size - 1)
+    local = interior[(errors[1:-1] >= errors[:-2]) & (errors[1:-1] >= errors[2:])]
+    candidates = list(local[np.argsort(errors[local])[::-1][:3]]) if polish else []
+    best_w, best_e = float(omegas[int(np.argmax(errors))]), float(np.max(errors))
+    for i in candidates:
+        a, b = omegas[i - 1], omegas[i + 1]
+        found = minimize_scalar(
+            lambda w: -float(_relative_impedance_error(design, plant_model, [w])[0]),
+            bounds=(a, b), method='bounded', options={'xatol': 1e-9 * omegas[i]})
+        if -found.fun > best_e:
+            best_w, best_e = float(found.x), float(-found.fun)
+    return ImpedanceErrorPeak(maximum=best_e, frequency=best_w, median=median,
+                              omegas=omegas, errors=errors)
