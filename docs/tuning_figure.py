@@ -54,8 +54,9 @@ def main(argv):
                    ylabel='q_1 [modal]')
     axes[1, 0].set(title='Plant only: tip mass +10 %, EI -10 % (controller nominal)',
                    xlabel='t [s]', ylabel='f [N]', yscale='symlog')
-    front = [(e['impedance_error_max'], e['margin_per_s'], c)
-             for e, c in zip(data['front'], data['confirmation'][2:])]
+    by_poles = {tuple(c['vibration_poles'] or ()): c for c in data['confirmation']}
+    front = [(e['impedance_error_max'], e['margin_per_s'], by_poles[tuple(e['vibration_poles'])])
+             for e in data['front'] if tuple(e['vibration_poles']) in by_poles]
     axis = axes[1, 1]
     axis.plot([f[0] for f in front], [f[1] for f in front], 'o-', color='tab:blue',
               label='trade-off front')
@@ -66,7 +67,7 @@ def main(argv):
                       (error, margin), textcoords='offset points', xytext=(4, -12))
     axis.plot([data['impedance_error_max']], [data['margin_per_s']], 's', color='k',
               label='chosen (bound 1.3)')
-    chosen = next(iter(data['confirmation'][1]['runs'].values()))
+    chosen = next(iter(by_poles[tuple(data['vibration_poles'])]['runs'].values()))
     axis.annotate(f'{chosen["nominal"].get("separations")}/'
                   f'{chosen.get("plant_only", {}).get("separations")}',
                   (data['impedance_error_max'], data['margin_per_s']),

@@ -235,7 +235,10 @@ def test_cli_tune_json_keys_and_output(capsys, tmp_path):
     assert len(data['checked']) == 2 * 3 * 4  # gain sets x (nominal + 2 corners) x loops
     assert {'gains', 'corner', 'contact_stiffness', 'spectral_radius'} <= set(data['checked'][0])
     assert data['confirmation'][0]['design'] == 'paper rule'
-    assert 'separations' in data['confirmation'][1]['runs']['case_a']['nominal']
+    best = [c for c in data['confirmation'] if c['vibration_poles'] == data['vibration_poles']]
+    assert len(best) == 1 and best[0]['design'].endswith('best')
+    assert 'separations' in best[0]['runs']['case_a']['nominal']
+    assert data['search_time_s'] + data['confirmation_time_s'] <= data['wall_time_s'] + 1e-6
     assert code == (0 if data['margin_per_s'] > 0 else 1)
     assert 'tune: search 1/' in err
     values = load_params_file(output, ['impedance_controller'], CONTROLLER_NODE_SPECS)

@@ -134,14 +134,15 @@ def _run_text(runs, max_command):
             f' {_number(nominal["force_relative_error"], ">9.2e")}')
 
 
-def _text(result, confirmations, labels, plant_only_label, args, wall_s):
+def _text(result, confirmations, labels, plant_only_label, args, timing):
     problem = result.problem
     lines = [f'tune: {problem.name}: gain sets ' + ', '.join(g for g, _ in problem.gain_sets)
              + '; walls free, ' + ', '.join(f'{k:g}' for k in problem.walls) + ' N/m; '
              f'{len(problem.corners)} plant variants ({", ".join(c for c, _ in problem.corners)})'
              f'; {len(result.best.checked)} loops per candidate',
              f'searched {result.evaluations} candidates ({len(result.bounds)} bounds x '
-             f'{args.starts} starts x <= {args.budget}) in {wall_s:.1f} s, seed {args.seed}',
+             f'{args.starts} starts x <= {args.budget}) in {timing[0]:.1f} s, seed '
+             f'{args.seed}; confirmation runs {timing[1]:.1f} s',
              '',
              f'{"design":<22} {"vibration poles [rad/s]":<36} {"margin":>9} {"rho":>11} '
              f'{"imp.err":>9} {"at rad/s":>8} {"median":>8}',
@@ -190,14 +191,22 @@ def run(args: argparse.Namespace) -> int:
     candidates, labels = [], []
     plant_label, plant_changes = softest_corner(problem)
     confirmations = []
+    search_s = time.monotonic() - start
     if not args.no_confirm:
-        candidates = [None, result.best.poles] + [e.poles for e in result.front]
-        labels = ['paper rule', 'best'] + [f'front {i + 1}' for i in range(len(result.front))]
+        candidates = [None] + [e.poles for e in result.front]
+        labels = ['paper rule']
+        for i, evaluation in enumerate(result.front):
+            mark = ' best' if evaluation.poles == result.best.poles else ''
+            labels.append(f'front {i + 1}{mark}')
+        if result.best.poles not in candidates:
+            candidates.append(result.best.poles)
+            labels.append('best')
         print(f'tune: confirming {len(candidates)} designs on {len(scenarios)} scenario(s) '
               f'({args.duration:g} s batch runs)', file=sys.stderr, flush=True)
         confirmations = confirm_all(scenarios, candidates, duration=args.duration,
                                     plant_only=plant_changes or None, workers=workers)
     wall_s = time.monotonic() - start
+    timing = (search_s, wall_s - search_s)
     if args.output:
         write_params_file(args.output, problem, result.best)
     if args.json:
@@ -210,7 +219,8 @@ def run(args: argparse.Namespace) -> int:
                         for label, changes in problem.corners],
             'max_impedance_error': problem.max_impedance_error,
             'bounds': list(result.bounds), 'evaluations': result.evaluations,
-            'seed': args.seed, 'wall_time_s': wall_s,
+            'seed': args.seed, 'wall_time_s': wall_s, 'search_time_s': timing[0],
+            'confirmation_time_s': timing[1],
             'paper': evaluation_to_dict(result.paper),
             'front': [evaluation_to_dict(e, with_checked=False) for e in result.front],
             'plant_only': {'label': plant_label, 'changes': plant_changes},
@@ -221,7 +231,7 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(data, indent=2, allow_nan=False,
                          default=lambda v: None))
     else:
-        print(_text(result, confirmations, labels, plant_label, args, wall_s))
+        print(_text(result, confirmations, labels, plant_label, args, timing))
         if args.output:
             print(f'parameter file: {args.output}')
     ok = result.best.feasible and result.best.impedance_error_max <= problem.max_impedance_error

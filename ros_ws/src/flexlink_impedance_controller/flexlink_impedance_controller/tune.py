@@ -174,7 +174,8 @@ def problem_for_scenarios(scenarios: Sequence, vary: Sequence = DEFAULT_VARY,
     if not scenarios or not all(isinstance(sc, Scenario) for sc in scenarios):
         raise TypeError('scenarios must be a non-empty sequence of Scenario, found '
                         + ', '.join(type(sc).__name__ for sc in scenarios))
-    if not (isinstance(max_impedance_error, (int, float)) and max_impedance_error > 0):
+    if isinstance(max_impedance_error, bool) or not (
+            isinstance(max_impedance_error, (int, float)) and max_impedance_error > 0):
         raise ValueError(f'max_impedance_error must be a number > 0, found '
                          f'{max_impedance_error!r}')
     gain_sets, walls, plant_reference = [], {float(k) for k in extra_walls}, None
