@@ -36,6 +36,7 @@ CORE_MODULES = (
     'flexlink_impedance_controller/analysis.py',
     'flexlink_impedance_controller/fast.py',
     'flexlink_impedance_controller/simsweep.py',
+    'flexlink_impedance_controller/tune.py',
 )
 
 FORBIDDEN = 'rclpy'

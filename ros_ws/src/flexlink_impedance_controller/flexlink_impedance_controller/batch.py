@@ -59,7 +59,8 @@ class BatchResult:
     faults: dict = field(default_factory=dict)
 
 
-def run_batch(scenario, sets=(), duration=None, params_file=None, progress=None):
+def run_batch(scenario, sets=(), duration=None, params_file=None, progress=None,
+              plant_sets=()):
     """Run ``scenario`` without ROS.
 
     Parameters
@@ -74,12 +75,15 @@ def run_batch(scenario, sets=(), duration=None, params_file=None, progress=None)
         ROS parameter file (sections ``/**``, ``flexlink_plant``, ``impedance_controller``).
     progress : callable, optional
         ``progress(t_s)`` called every simulated second.
+    plant_sets : sequence of str
+        ``name=value`` for the simulated plant only (``--plant-set``).
 
     Returns
     -------
     BatchResult
     """
-    return run_resolved(resolve_run(scenario, sets, params_file, duration), progress)
+    return run_resolved(resolve_run(scenario, sets, params_file, duration, plant_sets),
+                        progress)
 
 
 def run_resolved(parameters, progress=None):

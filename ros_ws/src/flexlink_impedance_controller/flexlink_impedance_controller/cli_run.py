@@ -23,7 +23,8 @@ from flexlink_msgs_py.domains import DomainError, reserve_domain
 from flexlink_msgs_py.params import ParameterError
 from flexlink_plant.plant import PlantDiverged
 
-from .analysis import claims, run_columns, summarize, write_csv, write_overlay, write_report
+from .analysis import claims, run_columns, summarize, tuned_comparison, write_csv, \
+    write_overlay, write_report
 from .batch import run_resolved
 from .design import DesignError
 from .runfolder import check_output, create_run_folder, read_status, RunStatus, write_summary
@@ -80,7 +81,12 @@ def _common(parser):
     parser.add_argument('--duration', type=float, default=None, metavar='S',
                         help="simulated duration [s] replacing the scenario's")
     parser.add_argument('--set', action='append', default=[], dest='sets',
-                        metavar='NAME=VALUE', help='plant or controller parameter override')
+                        metavar='NAME=VALUE', help='plant or controller parameter, pinned for '
+                        'the whole run (repeatable)')
+    parser.add_argument('--plant-set', action='append', default=[], dest='plant_sets',
+                        metavar='NAME=VALUE', help='beam.* or plant.modes of the simulated '
+                        'plant only: the controller keeps designing on the nominal values '
+                        '(repeatable)')
     parser.add_argument('--params-file', default=None, metavar='FILE',
                         help='ROS parameter file (sections /**, flexlink_plant, '
                         'impedance_controller)')
@@ -104,7 +110,7 @@ def _load(args):
     """Resolve every scenario's parameters (the one route) and check the output location,
     before anything starts."""
     loaded = [(path, resolve_run(load_scenario(path), args.sets, args.params_file,
-                                 args.duration)) for path in args.scenarios]
+                                 args.duration, args.plant_sets)) for path in args.scenarios]
     check_output(args.output, bool(args.output) and len(args.scenarios) == 1)
     return loaded
 
@@ -118,7 +124,10 @@ def analyze_run(run, folder, exit_code, end_reason, engine, wall_time_s=None, cs
     summary = summarize(run)
     claim_list = claims(run, summary)
     if figures:
-        write_report(folder, run, summary, claim_list)
+        comparison = tuned_comparison(run, summary)
+        write_report(folder, run, summary, claim_list, comparison)
+        if comparison is not None:
+            summary['paper_rule_comparison'] = comparison
     if csv:
         write_csv(folder, tables if tables is not None else {'run': run_columns(run)})
     return write_summary(folder, summary, claim_list, exit_code, end_reason, engine,

@@ -17,7 +17,8 @@ Rules applied here, once:
   parameter's own rule (:mod:`flexlink_msgs_py.params`);
 * parameters that plant and controller share (``beam.*``, ``plant.modes``, ``plant.step``,
   ``control.period``) have one value in a run: a parameter file that gives the two nodes
-  different values is refused;
+  different values is refused; a simulated plant that differs from the design model is said
+  explicitly (``--plant-set``, the scenario's ``simulated_plant``), for the plant only;
 * ``plant.duration`` is the run's: it comes from the scenario's ``duration`` (or
   ``--duration``), and a file or ``--set`` that gives it is refused;
 * the design for the free-phase values is checked before anything starts
@@ -36,7 +37,8 @@ from flexlink_plant.params import PLANT_SPECS, PlantSettings
 
 from .design import DesignError
 from .runtime import design_for_values
-from .scenario import MAX_DURATION_S, Scenario, scenario_from_dict, ScenarioError
+from .scenario import MAX_DURATION_S, Scenario, scenario_from_dict, ScenarioError, \
+    SIMULATED_PLANT_SPECS
 from .settings import CONTROLLER_NODE_SPECS, CONTROLLER_SPECS
 
 __all__ = ['RunParameters', 'resolve_run', 'PLANT_NODE', 'CONTROLLER_NODE', 'SHARED_NAMES',
@@ -129,8 +131,8 @@ def _check_duration(duration):
     return duration
 
 
-def resolve_run(scenario, sets=(), params_file=None, duration=None, *, check_design=True,
-                with_text=True):
+def resolve_run(scenario, sets=(), params_file=None, duration=None, plant_sets=(), *,
+                check_design=True, with_text=True):
     """Apply the one precedence and check the result; return the run's parameters.
 
     Parameters
@@ -143,6 +145,9 @@ def resolve_run(scenario, sets=(), params_file=None, duration=None, *, check_des
         ROS parameter file (sections ``/**``, ``flexlink_plant``, ``impedance_controller``).
     duration : float, optional
         Simulated duration [s] replacing the scenario's.
+    plant_sets : sequence of str
+        ``name=value`` (``--plant-set``) for the simulated plant only (``beam.*``,
+        ``plant.modes``): the controller keeps designing on the nominal values.
     check_design : bool
         Design for the free-phase values and refuse them here (default). A caller that builds
         the controller right after (sweeps) may leave it to the controller, which raises the
@@ -180,6 +185,12 @@ def resolve_run(scenario, sets=(), params_file=None, duration=None, *, check_des
     if pinned:
         document['pinned'] = dict(flatten_parameters(document.get('pinned') or {}), **pinned)
         header.append(' '.join(f'--set {text}' for text in sets))
+    if plant_sets:
+        simulated = dict(parse_set_option(text, SIMULATED_PLANT_SPECS, '--plant-set')
+                         for text in plant_sets)
+        document['simulated_plant'] = dict(
+            flatten_parameters(document.get('simulated_plant') or {}), **simulated)
+        header.append(' '.join(f'--plant-set {text}' for text in plant_sets))
     if duration is not None:
         document['duration'] = duration
         header.append(f'--duration {duration:g}')
@@ -196,6 +207,7 @@ def resolve_run(scenario, sets=(), params_file=None, duration=None, *, check_des
     controller.update(effective.free_gains)
     for name in SHARED_NAMES & set(effective.free_gains):
         plant[name] = controller[name]
+    plant.update(effective.simulated_plant)  # the simulated plant only
     try:
         PlantSettings.from_values(plant)
     except ParameterError as error:

@@ -55,6 +55,10 @@ Parameter names and rules come from the parameter tables
 :data:`flexlink_impedance_controller.settings.CONTROLLER_TABLE`): a value in a scenario is
 judged by the same rule as on the command line and on a running node.
 
+``simulated_plant`` (optional): ``beam.*`` and ``plant.modes`` of the simulated plant where it
+differs from the model the controller designs on (its ``plant`` values); ``--plant-set`` writes
+here.
+
 ``pinned`` (optional) is what ``flexlink run`` and ``flexlink batch`` write for ``--set``
 overrides in the effective scenario of a run: a mapping of plant or controller parameters that
 hold for the whole run. A pinned value replaces the file's value in ``plant`` and
@@ -75,7 +79,8 @@ from .settings import CONTROLLER_SPECS, SWITCHABLE_PREFIXES
 
 __all__ = ['ScenarioError', 'DesiredTrajectory', 'ContactDetection', 'Scenario',
            'SwitchAction', 'ScenarioSchedule', 'load_scenario', 'scenario_from_dict',
-           'SWITCHABLE_PREFIXES', 'DEFAULT_DURATION_S', 'MAX_DURATION_S']
+           'SWITCHABLE_PREFIXES', 'DEFAULT_DURATION_S', 'MAX_DURATION_S',
+           'SIMULATED_PLANT_SPECS']
 
 #: Default run length [s].
 DEFAULT_DURATION_S = 5.0
@@ -159,6 +164,9 @@ class Scenario:
         ``plant_params`` and ``free_gains``.
     contact_pinned : dict
         Contact gains of the file left out because they are pinned: name -> the file's value.
+    simulated_plant : dict
+        ``beam.*`` and ``plant.modes`` of the simulated plant where it differs from the model
+        the controller designs on (``plant_params``; ``--plant-set`` writes here).
     source : str
         File name (or a label for mappings).
     raw_text : str
@@ -179,6 +187,7 @@ class Scenario:
     contact_offset_from_wall_m: float = None
     pinned: dict = field(default_factory=dict)
     contact_pinned: dict = field(default_factory=dict)
+    simulated_plant: dict = field(default_factory=dict)
     source: str = '<mapping>'
     raw_text: str = ''
     document: dict = field(default_factory=dict)
@@ -225,6 +234,7 @@ class Scenario:
             'contact.debounce_steps': (None if self.contact_detection is None
                                        else self.contact_detection.debounce_steps),
             'pinned': dict(self.pinned),
+            'simulated_plant': dict(self.simulated_plant),
             'raw_yaml': self.raw_text,
         }
 
@@ -334,7 +344,12 @@ class _Checker:
 
 #: A scenario name: it becomes part of a run folder's name, so nothing that leaves it.
 _NAME = re.compile(r'[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}')
-_TOP_KEYS = ('name', 'description', 'duration', 'plant', 'free', 'contact', 'pinned')
+_TOP_KEYS = ('name', 'description', 'duration', 'plant', 'free', 'contact', 'pinned',
+             'simulated_plant')
+#: What ``simulated_plant`` (and ``--plant-set``) may change: the simulated link only; the
+#: controller keeps designing on the nominal values.
+SIMULATED_PLANT_SPECS = tuple(spec for spec in PLANT_SPECS
+                              if spec.name.startswith('beam.') or spec.name == 'plant.modes')
 _PLANT_NAMES = frozenset(spec.name for spec in PLANT_SPECS)
 _CONTROLLER_NAMES = frozenset(spec.name for spec in CONTROLLER_SPECS)
 #: Set by the run from ``duration``; refused in a scenario.
@@ -425,6 +440,10 @@ def scenario_from_dict(document, source='<mapping>', raw_text=''):
                 check.fail(f'{section}.{owned}', "is set from the scenario's duration by "
                            'the run; use duration (or --duration)')
     plant.update({key: value for key, value in pinned.items() if key in _PLANT_NAMES})
+    simulated = {}
+    if 'simulated_plant' in document:
+        simulated = check.parameters(document['simulated_plant'], 'simulated_plant',
+                                     SIMULATED_PLANT_SPECS)
 
     free = check.mapping(document['free'], 'free', ('gains', 'desired'), ('desired',))
     free_gains = {}
@@ -459,7 +478,8 @@ def scenario_from_dict(document, source='<mapping>', raw_text=''):
                     plant_params=plant, free_gains=free_gains, free_desired=free_desired,
                     contact_detection=detection, contact_gains=contact_gains,
                     contact_desired=contact_desired, contact_offset_from_wall_m=offset,
-                    pinned=pinned, contact_pinned=contact_pinned, source=str(source),
+                    pinned=pinned, contact_pinned=contact_pinned, simulated_plant=simulated,
+                    source=str(source),
                     raw_text=raw_text, document=document)
 
 
@@ -579,9 +599,11 @@ class ScenarioSchedule:
         Returns
         -------
         (dict, dict)
-            Plant parameter overrides and controller parameters of the free phase.
+            Plant parameter overrides (with ``simulated_plant``) and controller parameters
+            of the free phase.
         """
-        return dict(self.scenario.plant_params), dict(self.scenario.free_gains)
+        return (dict(self.scenario.plant_params, **self.scenario.simulated_plant),
+                dict(self.scenario.free_gains))
 
     def update(self, step_index, force):
         """Account for one plant step and return the switch actions due at it.
