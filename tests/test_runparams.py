@@ -159,4 +159,4 @@ def test_readme_parameter_tables_are_generated_from_the_specs(marker, specs):
     assert begin in readme
     body = readme.split(begin, 1)[1].split('<!-- end of table -->', 1)[0]
     assert body == markdown_table(specs), (
-        'README table out of date; regenerate with flexlink_msgs_py.params.markdown_table')
+        'README table out of date; regenerate with docs/update_readme_tables.py')

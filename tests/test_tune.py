@@ -13,15 +13,14 @@ from flexlink_impedance_controller.analysis import summarize, tuned_comparison
 from flexlink_impedance_controller.batch import run_batch
 from flexlink_impedance_controller.design import (
     contact_mode, design_surface, impedance_error_peak, impedance_limit, realised_impedance,
-    sampled_closed_loop, settings_from_values, tip_zeros)
-from flexlink_impedance_controller.runtime import CONTROLLER_NODE_SPECS
+    sampled_closed_loop, tip_zeros)
+from flexlink_impedance_controller.settings import CONTROLLER_NODE_SPECS, ControllerSettings
 from flexlink_impedance_controller.scenario import load_scenario
 from flexlink_impedance_controller.tune import (
     ideal_target_contact, MarginEvaluator, paper_poles, plant_corners, problem_for_scenarios,
     run_plant_perturbed, tune, write_params_file)
 from flexlink_msgs_py.params import load_params_file
-from flexlink_plant.model import ModalModel, PAPER_BEAM
-from flexlink_plant.params import beam_from_values
+from flexlink_plant.model import BeamParameters, ModalModel, PAPER_BEAM
 
 SCENARIOS = Path(__file__).resolve().parent.parent / 'scenarios'
 #: Tip mass +10 %, EI -10 %: the softest corner, in the plant only.
@@ -67,9 +66,9 @@ def test_objective_equals_an_independent_spectral_radius(problem_a, evaluator_a)
     radii = []
     for label, values in problem_a.gain_sets:
         values = dict(values, **{'vibration.poles': poles})
-        design = design_surface(PAPER_BEAM, settings_from_values(values))
+        design = design_surface(PAPER_BEAM, ControllerSettings.from_values(values))
         for corner, changes in problem_a.corners:
-            plant = ModalModel(beam_from_values(dict(values, **changes)), 4)
+            plant = ModalModel(BeamParameters.from_values(dict(values, **changes)), 4)
             for k_e in (0.0, 100.0, 1000.0, 10000.0):
                 Phi = sampled_closed_loop(design, plant, k_e)
                 radii.append(float(np.max(np.abs(np.linalg.eigvals(Phi)))))
@@ -135,7 +134,7 @@ def test_plant_only_perturbation_paper_rule_grows_tuned_settles(case_a):
 
 def test_impedance_peak_is_found_with_its_frequency():
     plant = ModalModel(PAPER_BEAM, 4)
-    design = design_surface(PAPER_BEAM, settings_from_values({}))
+    design = design_surface(PAPER_BEAM, ControllerSettings.from_values({}))
     peak = impedance_error_peak(design, plant)
     assert peak.maximum >= 47.4
     assert 4.0 < peak.frequency < 4.01
@@ -172,7 +171,7 @@ def test_zeros_contact_mode_and_pinned_error():
     assert 0.66 < mode['effective_mass'] < 0.8
     assert mode['frequency'] == pytest.approx(math.sqrt(1e4 / mode['effective_mass']),
                                               rel=0.05)
-    limits = impedance_limit(settings_from_values({}), ModalModel(PAPER_BEAM, 4))
+    limits = impedance_limit(ControllerSettings.from_values({}), ModalModel(PAPER_BEAM, 4))
     assert limits[0]['zero'].real == pytest.approx(37.07, abs=0.01)
     assert 0.8 < limits[0]['pinned_error'] < 0.85
 
@@ -180,12 +179,12 @@ def test_zeros_contact_mode_and_pinned_error():
 def test_closed_loop_error_at_the_zero_is_pinned_whatever_the_poles():
     from flexlink_impedance_controller.design import closed_loop_matrices
     plant = ModalModel(PAPER_BEAM, 4)
-    pinned = impedance_limit(settings_from_values({}), plant)[0]
+    pinned = impedance_limit(ControllerSettings.from_values({}), plant)[0]
     z = pinned['zero'].real
     for poles in ([], [-2.4233, 6.9636, -10.067, 3.3763], [-1.0, 1.0, -20.0, 30.0]):
         values = {'vibration.poles': poles} if poles else {}
-        parts = closed_loop_matrices(design_surface(PAPER_BEAM, settings_from_values(values)),
-                                     plant, 0.0)
+        design = design_surface(PAPER_BEAM, ControllerSettings.from_values(values))
+        parts = closed_loop_matrices(design, plant, 0.0)
         A, B, Ce = parts['A'], parts['B_ext'], parts['C_e']
         g = Ce @ np.linalg.solve(z * np.eye(A.shape[0]) - A, B)
         assert abs(-(0.06 * z * z + 2.1 * z + 16.0) * g - 1.0) == pytest.approx(
@@ -210,7 +209,7 @@ def test_output_file_is_a_controller_parameter_file(problem_a, evaluator_a, tmp_
     values = load_params_file(path, ['impedance_controller'], CONTROLLER_NODE_SPECS)
     assert values['vibration.poles'] == pytest.approx([-2.4233, 6.9636, -10.067, 3.3763])
     assert values['impedance.stiffness'] == 16.0 and values['control.period'] == 0.001
-    settings_from_values(values)
+    ControllerSettings.from_values(values)
 
 
 def _cli(module, argv, capsys):

@@ -857,7 +857,7 @@ def params_document(problem: TuneProblem, poles: Sequence) -> dict:
     ``vibration.poles`` = ``poles``; accepted by ``flexlink run --params-file``, the
     controller node and :func:`flexlink_msgs_py.params.load_params_file`.
     """
-    from .design import CONTROLLER_SPECS
+    from .settings import CONTROLLER_SPECS
 
     values = {}
     for spec in CONTROLLER_SPECS:

@@ -1,0 +1,27 @@
+"""Rewrite the README's parameter tables from the spec tables (the test suite checks them).
+
+Run from the repository root: ``.venv/bin/python docs/update_readme_tables.py``.
+"""
+
+from pathlib import Path
+
+from flexlink_impedance_controller.settings import CONTROLLER_NODE_SPECS
+from flexlink_msgs_py.params import markdown_table
+from flexlink_plant.params import PLANT_SPECS
+
+README = Path(__file__).resolve().parents[1] / 'README.md'
+TABLES = {'plant': PLANT_SPECS, 'controller': CONTROLLER_NODE_SPECS}
+END = '<!-- end of table -->'
+
+
+def main():
+    text = README.read_text()
+    for marker, specs in TABLES.items():
+        begin = f'<!-- parameter table: {marker} (generated: tests check it) -->\n'
+        head, rest = text.split(begin, 1)
+        text = head + begin + markdown_table(specs) + END + rest.split(END, 1)[1]
+    README.write_text(text)
+
+
+if __name__ == '__main__':
+    main()
