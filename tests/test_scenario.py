@@ -135,7 +135,8 @@ def test_missing_required_section(tmp_path):
 
 def test_malformed_yaml_is_refused(tmp_path):
     path = write(tmp_path, 'name: [unclosed\nfree: {', 'broken.yaml')
-    with pytest.raises(ScenarioError, match=r'broken\.yaml: scenario file is not valid YAML \(line 2, column'):
+    with pytest.raises(ScenarioError,
+                       match=r'broken\.yaml: scenario file is not valid YAML \(line 2, column'):
         load_scenario(path)
 
 
