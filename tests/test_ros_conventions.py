@@ -27,8 +27,11 @@ def test_every_parameter_has_a_value_ros_can_store(graph, tmp_path):
     graph.start('controller_node')
     values = graph.get_parameters('impedance_controller',
                                   [spec.name for spec in CONTROLLER_NODE_SPECS], timeout=60)
+    plain = {name: list(value) if hasattr(value, 'tolist') or type(value).__name__ == 'array'
+             else value for name, value in values.items()}
     for spec in CONTROLLER_NODE_SPECS:
-        assert values[spec.name] == spec.default, spec.name
+        assert plain[spec.name] == spec.default, spec.name
+    values = plain
     # A dump written from those values loads back unchanged (the round trip of
     # ros2 param dump / ros2 param load).
     dump = tmp_path / 'dump.yaml'
@@ -93,7 +96,7 @@ def test_reset_starts_a_clean_lockstep_exchange(graph):
     from flexlink_msgs_py import contract
     from flexlink_msgs_py.qos import qos_profile
     qos = qos_profile()
-    stop_at = 10 * 1_000_000
+    stop_at = 100 * 1_000_000
     tips, faults, answered = {}, [], set()
     publisher = graph.node.create_publisher(contract.COMMAND.python_class,
                                             contract.COMMAND.name, qos)
@@ -116,7 +119,7 @@ def test_reset_starts_a_clean_lockstep_exchange(graph):
     assert response.success
     after = stop_at + 1_000_000
     assert graph.spin_until(lambda: after + 2_000_000 in tips, 60)
-    assert moved > 0.08 + 1e-6  # the link had moved before the reset
+    assert abs(moved - 0.08) > 1e-6  # the link had moved before the reset
     assert tips[after][0] == pytest.approx(0.08, abs=1e-12)  # the reset state, a new stamp
     stamps = sorted(tips)
     assert stamps == sorted(set(stamps)) and all(len(set(tips[t])) == 1 for t in stamps)

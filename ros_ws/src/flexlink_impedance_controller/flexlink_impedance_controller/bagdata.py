@@ -100,11 +100,20 @@ def run_from_bag(path):
         t_ns, statuses = contract.read_events(msg)
         faults.extend(dict(event, time_s=t_ns * 1e-9) for event in statuses)
     custom = bag.bag_custom_data(path)
+    gaps = step_gaps(stamps)
     metadata = {'engine': 'ros', 'bag': str(path), 'custom_data': custom,
                 'counts': {name: len(messages) for name, messages in topics.items()},
-                'faults': faults, 'gaps': step_gaps(stamps)}
+                'faults': faults, 'gaps': gaps}
     if custom.get('scenario_yaml'):
         metadata['scenario'] = yaml.safe_load(custom['scenario_yaml'])
+    # The tail: the run reached its end event (or else its duration); a bag that stops before
+    # it has lost its last steps.
+    end = next((e['time_s'] for e in events if e['what'] == 'end'), None)
+    if end is None and isinstance(metadata.get('scenario'), dict):
+        end = metadata['scenario'].get('duration')
+    if isinstance(end, (int, float)) and stamps[-1] < round(end * 1e9) and \
+            round(end * 1e9) - stamps[-1] > (stamps[-1] - stamps[-2]):
+        gaps.append((stamps[-1] / 1e9, float(end)))
     if custom.get('scenario_duration_s'):
         metadata['duration_override_s'] = float(custom['scenario_duration_s'])
     q = np.array([modal[t][1] for t in stamps], dtype=float).reshape(len(stamps), n_modes)

@@ -23,9 +23,16 @@ SUBCOMMAND_MODULES = (
 )
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse with its usage errors as one line (the usage is behind ``--help``)."""
+
+    def error(self, message):
+        self.exit(2, f'{self.prog}: {message} (see {self.prog} --help)\n')
+
+
 def build_parser():
     """The argparse parser with every available subcommand."""
-    parser = argparse.ArgumentParser(
+    parser = _OneLineParser(
         prog='flexlink', description='Flexible-link impedance control: modes, design, runs '
         'through the ROS 2 node graph, ROS-free batch runs, analysis of bags, sweeps.')
     subparsers = parser.add_subparsers(dest='command', metavar='COMMAND')

@@ -561,6 +561,7 @@ def _executable(name):
 def _run_single(params_file, scenario, timeout, domain_id, status):
     """All four nodes in one executor in this process (as ros2/examples composed.py)."""
     import rclpy
+    from rclpy.executors import ExternalShutdownException
     from flexlink_msgs_py.executors import make_executor
     from flexlink_msgs_py.recorder_node import RecorderNode
     from flexlink_plant.plant_node import PlantNode
@@ -589,9 +590,16 @@ def _run_single(params_file, scenario, timeout, domain_id, status):
             executor.add_node(node)
         code, message = 1, 'not finished'
         while scenario_node.exit_code is None:
-            executor.spin_once(timeout_sec=0.05)
+            try:
+                executor.spin_once(timeout_sec=0.05)
+            except ExternalShutdownException:
+                if not recorder.write_error:
+                    raise KeyboardInterrupt from None
             _check_stop()
             progress.show()
+            if recorder.write_error:
+                raise RuntimeError(f'the bag cannot be written ({recorder.write_error}); '
+                                   f'the closed files are kept: flexlink bag repair')
             if time.monotonic() - started > timeout:
                 raise TimeoutError(f'run did not finish within {timeout:g} s wall time')
         progress.show(force=True)
@@ -603,7 +611,7 @@ def _run_single(params_file, scenario, timeout, domain_id, status):
             executor.spin_once(timeout_sec=0.01)
         for _ in range(200):
             executor.spin_once(timeout_sec=0.0)
-    except TimeoutError as error:
+    except (TimeoutError, RuntimeError) as error:
         code, message = 1, str(error)
     except KeyboardInterrupt:
         interrupted = True

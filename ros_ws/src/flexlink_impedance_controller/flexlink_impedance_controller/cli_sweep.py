@@ -38,7 +38,22 @@ from .simsweep import (DEFAULT_AXES, linear_boundary, parse_axis, read_results, 
 from .sweep import (AXES, boundary_summary, DEFAULT_POINTS, DEFAULT_RANGES,
                     DEFAULT_STIFFNESSES, impedance_of, run_sweep, write_csv, write_png)
 
-__all__ = ['register', 'run', 'run_simulate']
+__all__ = ['register', 'run', 'run_simulate', 'MAX_POINTS']
+
+#: Most grid points of one sweep (a million linear points take about a minute here; a
+#: simulated sweep that large is a cluster job of days).
+MAX_POINTS = 1_000_000
+
+
+def _points(text):
+    import argparse
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected an integer, found {text!r}') from None
+    if not 1 <= value <= MAX_POINTS:
+        raise argparse.ArgumentTypeError(f'must be in [1, {MAX_POINTS}], found {value}')
+    return value
 
 
 def register(subparsers):
@@ -60,9 +75,9 @@ def register(subparsers):
     parser.add_argument('--axes', choices=AXES, default='poles',
                         help="'poles': the two real impedance poles p1, p2 [rad/s]; 'kc': "
                         'K [N/m] and C [N s/m] (default poles)')
-    parser.add_argument('--points', type=int, default=None,
-                        help=f'grid points in total over all panels (default {DEFAULT_POINTS}; '
-                        'with --simulate 400)')
+    parser.add_argument('--points', type=_points, default=None,
+                        help=f'grid points in total over all panels, 1 to {MAX_POINTS} '
+                        f'(default {DEFAULT_POINTS}; with --simulate 400)')
     parser.add_argument('--range', type=float, nargs='+', metavar='VALUE', default=None,
                         dest='ranges', help='LOW HIGH (both axes) or LOW1 HIGH1 LOW2 HIGH2; '
                         f'default poles {DEFAULT_RANGES["poles"][0]}, kc K '

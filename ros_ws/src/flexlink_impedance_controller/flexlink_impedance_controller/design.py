@@ -766,6 +766,11 @@ def format_analysis(analysis):
     return '\n'.join(lines)
 
 
+def _radius(value):
+    """A spectral radius for a message: 6 decimals near 1, 6 significant digits when huge."""
+    return f'{value:.6f}' if abs(value) < 1e6 else f'{value:.6g}'
+
+
 def check_design(beam, settings, plant_model):
     """Design and validate, as the controller node does before accepting settings.
 
@@ -789,7 +794,7 @@ def check_design(beam, settings, plant_model):
     T = settings.control_period
     if not free.stable:
         raise DesignError(f'sampled free-motion closed loop unstable at control.period = '
-                          f'{T:g} s: spectral radius {free.sampled_spectral_radius:.6f} >= 1 '
+                          f'{T:g} s: spectral radius {_radius(free.sampled_spectral_radius)} >= 1 '
                           f'(eigenvalue {_fmt(free.dominant_sampled_eigenvalue)}); '
                           f'continuous max Re = {free.continuous_max_real:.6g} 1/s')
     warnings = []
@@ -798,7 +803,7 @@ def check_design(beam, settings, plant_model):
             continue
         message = (f'sampled contact closed loop unstable for k_e = {r.contact_stiffness:g} '
                    f'N/m at control.period = {T:g} s: spectral radius '
-                   f'{r.sampled_spectral_radius:.6f} >= 1 (eigenvalue '
+                   f'{_radius(r.sampled_spectral_radius)} >= 1 (eigenvalue '
                    f'{_fmt(r.dominant_sampled_eigenvalue)})')
         if settings.validation_strict:
             raise DesignError(message + '; set validation.strict = false to accept')

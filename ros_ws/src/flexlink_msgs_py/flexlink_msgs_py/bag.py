@@ -714,7 +714,7 @@ def read_bag(path, names: str = 'contract') -> dict:
                 result[key(connection.topic)].append(
                     (t_ns, deserialize(bytes(data), connection.msgtype)))
     except (ReaderError, SerdeError, struct.error, ValueError, KeyError, IndexError,
-            OSError, sqlite3.DatabaseError, EOFError) as error:
+            OSError, sqlite3.DatabaseError, EOFError, MemoryError, OverflowError) as error:
         raise BagError(f'{path}: bag cannot be read ({" ".join(str(error).split())}); '
                        f'flexlink bag repair {path} keeps what is readable') from None
     return result

@@ -48,6 +48,7 @@ class RecorderNode(Node):
     def __init__(self, **kwargs):
         super().__init__('bag_recorder', **kwargs)
         self.writer = None
+        self.write_error = None  # why the bag could not be written, when it could not
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.declare_parameter('output', '', ParameterDescriptor(
             description='bag directory to create (required; must not exist or be empty)',
@@ -126,7 +127,11 @@ class RecorderNode(Node):
             if self.writer is None or self.writer.closed:
                 return
             now = self.get_clock().now().nanoseconds
-            rolled = self.writer.write(topic_name, now, data)
+            try:
+                rolled = self.writer.write(topic_name, now, data)
+            except OSError as error:
+                self._write_failed(error)
+                return
             self._last_message = self._steady.now()
             self._since_progress += 1
             self._progress_dirty = True
@@ -149,7 +154,11 @@ class RecorderNode(Node):
             return
         if self._unflushed:
             # sqlite3: commit; mcap: buffered records to the file (a SIGKILL keeps them)
-            self.writer.flush()
+            try:
+                self.writer.flush()
+            except OSError as error:
+                self._write_failed(error)
+                return
             self._unflushed = False
         if not self._announced:
             # Ready once a publisher of every per-step topic is known and has had time to
@@ -175,10 +184,28 @@ class RecorderNode(Node):
                 self.close_bag()
                 self.context.try_shutdown()
 
+    def _write_failed(self, error):
+        """A write failed (a full disk, a removed folder): stop recording, say so once.
+
+        The files closed so far stay as they are; the open one is left for
+        ``flexlink bag repair``. The node exits with code 1.
+        """
+        self.write_error = f'{error.strerror or error}'
+        self.get_logger().error(
+            f'cannot write the bag {self.writer.path} ({self.write_error}): recording stopped '
+            f'after {self.writer.message_count} messages; the closed files are kept, '
+            f'flexlink bag repair {self.writer.path} makes the rest readable')
+        self.writer = None
+        self.context.try_shutdown()
+
     def close_bag(self):
         """Close the bag (idempotent): complete last chunk and final ``metadata.yaml``."""
         if self.writer is not None and not self.writer.closed:
-            self.writer.close()
+            try:
+                self.writer.close()
+            except OSError as error:
+                self._write_failed(error)
+                return
             self.get_logger().info(f'closed bag {self.writer.path}: '
                                    f'{self.writer.message_count} messages, '
                                    f'{self.writer.chunk_count} files')
@@ -224,7 +251,7 @@ def main(args=None):
             executor.remove_node(node)
             node.destroy_node()
             rclpy.try_shutdown()
-        return 0
+        return 1 if node.write_error else 0
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

@@ -13,6 +13,7 @@ import array
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 
+from .errors import one_line
 from .params import ParameterError, validate_value
 
 __all__ = ['declare_specs', 'ParameterGuard', 'native_value', 'STARTUP_ERRORS',
@@ -115,7 +116,7 @@ class ParameterGuard:
                 self.check(values)
         except (ValueError, TypeError) as error:
             result.successful = False
-            result.reason = str(error)
+            result.reason = one_line(error)
             self.last_refusal = result.reason
         return result
 

@@ -1,0 +1,232 @@
+"""Every bad input and every fault: one clear line, the documented exit code, nothing lost.
+
+Exit codes: 0 done, 1 the run failed, 2 bad input (one line, nothing created), 130
+interrupted. Commands run as a user runs them (the ``flexlink`` executable) where start-up or
+signals matter, in-process (``cli.main``) elsewhere.
+"""
+
+import json
+from pathlib import Path
+import shutil
+import signal
+import subprocess
+import time
+
+import pytest
+
+from flexlink_impedance_controller.cli import main
+from flexlink_impedance_controller.runfolder import create_run_folder
+from flexlink_msgs_py.lockstep import CommandFault, CommandGate, GateMode, SamplingGrid
+from flexlink_msgs_py.params import ParameterError
+from rosgraph import executable
+
+REPO = Path(__file__).resolve().parents[1]
+CASE_A = str(REPO / 'scenarios' / 'case_a.yaml')
+
+
+def flexlink(*arguments, timeout=120, **kwargs):
+    return subprocess.run([executable('flexlink'), *arguments], capture_output=True, text=True,
+                          timeout=timeout, cwd=kwargs.pop('cwd', REPO), **kwargs)
+
+
+def assert_one_line(text, *needles):
+    lines = text.strip().splitlines()
+    assert len(lines) == 1, text
+    assert 'Traceback' not in text
+    for needle in needles:
+        assert needle in lines[0], (needle, lines[0])
+
+
+@pytest.mark.parametrize('arguments, needle', [
+    (['--set', 'control.period=0.002'], 'spectral radius'),
+    (['--set', 'vibration.poles=[-1.0, 2.0, 3.0]'], 'vibration.poles'),
+    (['--set', 'plant.modes=0'], 'plant.modes = 0 refused: must be >= design.modes'),
+    (['--duration', '1e300'], '--duration'),
+    (['--duration', '2000'], 'more than the 1000000'),
+    (['--duration', '0.0015'], 'at least 2 plant steps'),
+])
+def test_refusals_at_run_start_are_one_line_and_leave_no_folder(tmp_path, arguments, needle):
+    result = flexlink('run', CASE_A, '--output', str(tmp_path / 'run'), *arguments)
+    assert result.returncode == 2
+    assert_one_line(result.stderr, needle)
+    assert not (tmp_path / 'run').exists()
+
+
+def test_unstable_parameter_file_is_refused_before_the_run(tmp_path):
+    params = tmp_path / 'params.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    control.period: 0.002\n')
+    result = flexlink('run', CASE_A, '--params-file', str(params), '--output',
+                      str(tmp_path / 'run'))
+    assert result.returncode == 2
+    assert_one_line(result.stderr, 'spectral radius')
+    assert not (tmp_path / 'run').exists()
+
+
+def test_output_that_is_a_file_or_not_empty_is_refused(tmp_path, capsys):
+    file = tmp_path / 'file'
+    file.write_text('x')
+    assert main(['batch', CASE_A, '--duration', '0.05', '--output', str(file)]) == 2
+    assert_one_line(capsys.readouterr().err, 'exists and is not a folder')
+    full = tmp_path / 'full'
+    full.mkdir()
+    (full / 'keep.txt').write_text('results of an earlier run')
+    assert main(['batch', CASE_A, '--duration', '0.05', '--output', str(full)]) == 2
+    assert_one_line(capsys.readouterr().err, 'not empty')
+    assert (full / 'keep.txt').read_text() == 'results of an earlier run'
+    assert main(['batch', CASE_A, '--duration', '0.05', '--output',
+                 str(file / 'below')]) == 2
+    assert_one_line(capsys.readouterr().err)
+
+
+def test_two_jobs_with_the_same_name_get_their_own_folders(tmp_path):
+    first = create_run_folder(str(tmp_path), 'case_a', False, '_batch')
+    second = create_run_folder(str(tmp_path), 'case_a', False, '_batch')
+    assert first != second and first.is_dir() and second.is_dir()
+    assert second.name.startswith(first.name)
+
+
+def test_batch_writes_status_and_one_summary(tmp_path, capsys):
+    assert main(['batch', CASE_A, '--duration', '0.3', '--output', str(tmp_path / 'b')]) == 0
+    folder = tmp_path / 'b'
+    status = json.loads((folder / 'status.json').read_text())
+    assert status['state'] == 'complete' and status['exit_code'] == 0
+    assert status['simulated_s'] == pytest.approx(0.3)
+    text = (folder / 'summary.json').read_text()
+    summary = json.loads(text, parse_constant=lambda name: pytest.fail(f'{name} in JSON'))
+    assert summary['exit_code'] == 0 and summary['end_reason'] == 'duration 0.3 s reached'
+    assert summary['engine'] == 'batch' and summary['data_gaps_s'] == []
+
+
+@pytest.mark.parametrize('content, needle', [
+    (b'name: caf\xe9\n', 'not UTF-8'),
+    (b'name: [unclosed\nfree: {\n', 'line 2'),
+    (b'name: a\nname: b\nfree: {desired: {kind: constant, position: 0.1}}\n', 'given twice'),
+    (b'name: ../../escape\nfree: {desired: {kind: constant, position: 0.1}}\n', 'run folder'),
+    (b'x' * (2 << 20), 'at most'),
+])
+def test_hostile_scenario_files_are_refused_naming_the_file(tmp_path, capsys, content,
+                                                            needle):
+    path = tmp_path / 'hostile.yaml'
+    path.write_bytes(content)
+    assert main(['batch', str(path), '--output', str(tmp_path / 'out')]) == 2
+    err = capsys.readouterr().err
+    assert_one_line(err, str(path), needle)
+    assert not (tmp_path / 'out').exists()
+
+
+def test_usage_errors_are_one_line(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(['sweep', '--points', '100000000'])
+    assert info.value.code == 2
+    assert_one_line(capsys.readouterr().err, 'must be in [1, 1000000]')
+
+
+def test_closed_standard_output_ends_quietly(tmp_path):
+    process = subprocess.Popen([executable('flexlink'), 'design', '--json'],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=REPO)
+    process.stdout.read(10)
+    process.stdout.close()  # as `| head -c 10` does
+    _, err = process.communicate(timeout=120)
+    assert b'Traceback' not in err and b'BrokenPipe' not in err
+    assert process.returncode in (0, 1)
+
+
+@pytest.mark.parametrize('signum, delay', [(signal.SIGINT, 0.15), (signal.SIGINT, 0.6),
+                                           (signal.SIGTERM, 0.15), (signal.SIGTERM, 2.5)])
+def test_early_signals_exit_130_without_a_traceback(tmp_path, signum, delay):
+    process = subprocess.Popen([executable('flexlink'), 'run', CASE_A, '--duration', '5',
+                                '--output', str(tmp_path / 'run')], cwd=REPO,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(delay)  # the instant of the signal is what the test varies
+    process.send_signal(signum)
+    try:
+        out, err = process.communicate(timeout=120)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 130, (out, err)
+    assert 'Traceback' not in err, err
+    status = tmp_path / 'run' / 'status.json'
+    if status.exists():  # the folder, once created, never looks complete
+        assert json.loads(status.read_text())['state'] == 'interrupted'
+        assert not (tmp_path / 'run' / 'summary.json').exists()
+
+
+def test_realtime_gate_counts_a_far_future_stamp_and_keeps_taking_commands():
+    gate = CommandGate(1e4, GateMode.REALTIME)
+    gate.open(5_000_000)
+    verdict = gate.offer(5_000_000 + 10 ** 18, 1.0)
+    assert verdict.value is None and verdict.fault is CommandFault.FUTURE
+    assert gate.offer(5_000_000, 2.0).value == 2.0  # the genuine command is taken
+    gate.open(6_000_000)
+    assert gate.offer(5_000_000, 3.0).fault is CommandFault.STALE
+    assert gate.offer(6_000_000, 4.0).value == 4.0
+
+
+def test_lockstep_gate_rules():
+    gate = CommandGate(5.0, GateMode.LOCKSTEP, initial=0.0)
+    assert gate.offer(0, 1.0).fault is CommandFault.FUTURE  # no state yet
+    gate.open(1000)
+    assert gate.offer(999, 1.0).fault is CommandFault.STALE
+    assert gate.offer(1001, 1.0).fault is CommandFault.FUTURE
+    too_large = gate.offer(1000, 6.0)
+    assert too_large.fault is CommandFault.LIMIT and too_large.value == 0.0
+    assert gate.offer(1000, 1.0).fault is CommandFault.DUPLICATE
+    gate.open(2000)
+    assert gate.offer(2000, 2.5).value == 2.5
+    gate.open(3000)
+    assert gate.offer(3000, float('nan')).value == 2.5  # the last valid one, held
+    with pytest.raises(ValueError, match='command.max_abs'):
+        gate.max_abs = float('inf')
+
+
+def test_sampling_grid():
+    grid = SamplingGrid.from_seconds(0.0001, 0.001)
+    assert grid.ratio == 10 and grid.is_control_instant(2_000_000)
+    assert not grid.is_control_instant(2_100_000)
+    with pytest.raises(ParameterError, match='whole multiple of plant.step = 0.0004 s'):
+        SamplingGrid.from_seconds(0.0004, 0.001)
+    with pytest.raises(ParameterError, match='whole number of nanoseconds'):
+        SamplingGrid.from_seconds(1.5e-10, 0.001)
+
+
+def test_extreme_values_in_range_give_a_design_or_a_refusal(capsys):
+    # Every bound of every float parameter of the design: an answer, in bounded time.
+    from flexlink_impedance_controller.runparams import resolve_run
+    from flexlink_impedance_controller.scenario import load_scenario
+    from flexlink_impedance_controller.settings import DESIGN_SPECS
+    scenario = load_scenario(CASE_A)
+    for spec in DESIGN_SPECS:
+        if spec.kind is not float or spec.name == 'control.period':
+            continue
+        for value in (spec.low, spec.high):
+            started = time.monotonic()
+            try:
+                resolve_run(scenario, [f'{spec.name}={value!r}'], duration=0.01)
+            except ValueError as error:
+                assert spec.name.split('.')[0] in str(error) or 'refused' in str(error)
+            assert time.monotonic() - started < 30, spec.name
+
+
+@pytest.fixture(scope='module')
+def small_disk(tmp_path_factory):
+    folder = tmp_path_factory.mktemp('tmpfs')
+    mounted = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=2m', 'tmpfs', str(folder)],
+                             capture_output=True)
+    if mounted.returncode != 0:
+        pytest.skip('cannot mount a small tmpfs here')
+    yield folder
+    subprocess.run(['umount', '-l', str(folder)], capture_output=True)
+
+
+def test_disk_full_is_one_line_and_keeps_the_closed_files(small_disk, tmp_path):
+    result = flexlink('run', CASE_A, '--duration', '3', '--output', str(small_disk / 'run'),
+                      '--no-analyze', timeout=300)
+    assert result.returncode == 1, result.stderr[-2000:]
+    assert 'Traceback' not in result.stdout + result.stderr
+    assert 'No space left on device' in result.stdout + result.stderr
+    bag = small_disk / 'run' / 'bag'
+    assert any(bag.glob('*.mcap'))  # the closed files are kept
+    copy = Path(shutil.copytree(bag, tmp_path / 'bag'))  # room to repair it
+    repaired = flexlink('bag', 'repair', str(copy))
+    assert repaired.returncode == 0, repaired.stderr
