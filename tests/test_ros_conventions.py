@@ -124,3 +124,28 @@ def test_reset_starts_a_clean_lockstep_exchange(graph):
     stamps = sorted(tips)
     assert stamps == sorted(set(stamps)) and all(len(set(tips[t])) == 1 for t in stamps)
     assert not [f for f in faults if f['name'].endswith('_command')], faults
+
+
+def test_by_hand_graph_records_every_message_and_ends_by_itself(graph, tmp_path):
+    # The README's four commands: every node ends by itself after the scenario's end, the
+    # bag holds every step, and it equals the batch run.
+    import numpy as np
+    from flexlink_impedance_controller.bagdata import run_from_bag
+    from flexlink_impedance_controller.batch import run_batch
+    from flexlink_impedance_controller.scenario import load_scenario
+    case_a = REPO / 'scenarios' / 'case_a.yaml'
+    bag = tmp_path / 'by_hand'
+    processes = [
+        graph.start('plant_node', '--params-file', str(CONFIG)),
+        graph.start('controller_node', '--params-file', str(CONFIG)),
+        graph.start('bag_recorder', '-p', f'output:={bag}', '-p', f'scenario_file:={case_a}'),
+        graph.start('scenario_node', '-p', f'scenario_file:={case_a}', '-p', 'duration:=0.5'),
+    ]
+    assert graph.spin_until(lambda: all(p.poll() is not None for p in processes), 180), \
+        [p.poll() for p in processes]
+    assert [p.returncode for p in processes] == [0, 0, 0, 0]
+    run = run_from_bag(bag)
+    reference = run_batch(load_scenario(case_a), duration=0.5).run
+    assert run.t.size == 501 and run.metadata['gaps'] == []
+    for name in ('theta', 'q', 'x', 'force', 'u', 'x_d'):
+        np.testing.assert_array_equal(getattr(run, name), getattr(reference, name), name)

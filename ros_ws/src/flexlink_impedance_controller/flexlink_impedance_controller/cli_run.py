@@ -261,12 +261,16 @@ def node_parameters(parameters, scenario_path, bag_dir, storage):
     -----
     The sections are keyed ``/**/<node>`` so that they apply in any namespace.
     """
+    supervised = {'run.exit_on_end': False}  # flexlink run stops its nodes itself
     return {
-        f'/**/{PLANT_NODE}': {'ros__parameters': parameters.plant_node_values()},
-        f'/**/{CONTROLLER_NODE}': {'ros__parameters': dict(parameters.controller)},
+        f'/**/{PLANT_NODE}': {'ros__parameters': dict(parameters.plant_node_values(),
+                                                      **supervised)},
+        f'/**/{CONTROLLER_NODE}': {'ros__parameters': dict(parameters.controller,
+                                                           **supervised)},
         '/**/scenario': {'ros__parameters': {'scenario_file': str(scenario_path)}},
         '/**/bag_recorder': {'ros__parameters': {'output': str(bag_dir), 'storage': storage,
-                                                 'scenario_file': str(scenario_path)}},
+                                                 'scenario_file': str(scenario_path),
+                                                 **supervised}},
     }
 
 

@@ -29,6 +29,7 @@ from rclpy.node import Node
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.qos import qos_profile
 from flexlink_msgs_py.executors import run_node, wall_timer
+from flexlink_msgs_py.params import LIFECYCLE_SPECS
 from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
 
 from .design import DesignError
@@ -47,12 +48,13 @@ class ControllerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('impedance_controller', **kwargs)
-        self.values = declare_specs(self, CONTROLLER_NODE_SPECS)
+        self.values = declare_specs(self, CONTROLLER_NODE_SPECS + LIFECYCLE_SPECS)
         self.core = ControllerCore(self.values)
         for warning in self.core.warnings:
             self.get_logger().warning(warning)
         self._checked = None
-        self._guard = ParameterGuard(CONTROLLER_NODE_SPECS, self.values, check=self._check)
+        self._guard = ParameterGuard(CONTROLLER_NODE_SPECS + LIFECYCLE_SPECS, self.values,
+                                     check=self._check)
         self.add_on_set_parameters_callback(self._guard)
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
@@ -160,6 +162,15 @@ class ControllerNode(Node):
         if any(event.get('what') == 'end' for event in contract.read_events(msg)[1]):
             self._run_ended = True
 
+    def end_code(self):
+        """0 once the scenario reported the end (with ``run.exit_on_end``), else None."""
+        if not (self._run_ended and self.values['run.exit_on_end']):
+            return None
+        from rclpy.duration import Duration
+        for publisher in (self._pub_command, self._pub_state):
+            publisher.wait_for_all_acked(Duration(seconds=2.0))
+        return 0
+
     def _watchdog(self):
         if self._run_ended:
             return
@@ -193,7 +204,7 @@ def main(args=None):
     Exits 2 with one line naming the parameter (and the parameter file) when the initial
     parameters or the design they give are refused, 0 on SIGINT / SIGTERM.
     """
-    run_node(ControllerNode, 'impedance_controller', args)
+    run_node(ControllerNode, 'impedance_controller', args, outcome=ControllerNode.end_code)
 
 
 if __name__ == '__main__':

@@ -13,19 +13,15 @@ is reached, 1 when a switch or the initial parameters are refused or the plant s
 the scenario file is refused.
 """
 
-import sys
+from collections import deque
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.srv import GetParameters, SetParametersAtomically
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from collections import deque
-
 from flexlink_msgs_py import contract
-from flexlink_msgs_py.executors import make_executor, wall_timer
+from flexlink_msgs_py.executors import run_node, wall_timer
 from flexlink_msgs_py.lockstep import SamplingGrid
 from flexlink_msgs_py.qos import qos_profile
 from flexlink_plant.params import PLANT_SPECS
@@ -315,31 +311,16 @@ class ScenarioNode(Node):
         self._last_desired = desired
 
 
+def _finish(node):
+    """At the end of a run: every subscriber has what was published; say how it ended."""
+    node.flush()
+    print(f'scenario: {node.end_reason}', flush=True)
+
+
 def main(args=None):
-    """Entry point of ``scenario_node``; exits with the run's code."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = ScenarioNode()
-        executor = make_executor()
-        executor.add_node(node)
-        while rclpy.ok() and node.exit_code is None:
-            executor.spin_once(timeout_sec=0.1)
-        code = node.exit_code if node.exit_code is not None else 130
-        if node.exit_code is not None:
-            node.flush()
-            print(f'scenario: {node.end_reason}', flush=True)
-    except ScenarioError as error:
-        print(f'scenario: {error}', file=sys.stderr, flush=True)
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = 130
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    sys.exit(code)
+    """Entry point of ``scenario_node``: exits with the run's code (130 when interrupted)."""
+    run_node(ScenarioNode, 'scenario', args, outcome=lambda node: node.exit_code,
+             on_end=_finish, interrupted_code=130)
 
 
 if __name__ == '__main__':

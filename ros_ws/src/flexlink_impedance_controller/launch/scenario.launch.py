@@ -5,8 +5,9 @@ each with the parameters ``flexlink run`` gives it (``cli_run.node_parameters``)
 values from ``share/flexlink_plant/config/flexlink.yaml`` for plant and controller (it holds
 the recorder flow control of the plant, ``sync.recorder_window``), the scenario file for
 scenario and recorder. The scenario
-configures plant and controller over their parameter services and ends the run; its exit shuts
-the launch down (SIGINT to the others: the recorder closes the bag).
+configures plant and controller over their parameter services and ends the run; plant,
+controller and recorder then end by themselves (``run.exit_on_end``), the recorder once the
+bag holds the last step, and its exit shuts the launch down.
 
 Arguments (``ros2 launch flexlink_impedance_controller scenario.launch.py NAME:=VALUE``):
 
@@ -72,7 +73,9 @@ def generate_launch_description():
                               description='controller, scenario and recorder on the '
                                           "plant's clock topic"),
         GroupAction([PushROSNamespace(namespace), plant, controller, recorder, scenario_node]),
-        RegisterEventHandler(OnProcessExit(target_action=scenario_node,
+        # Plant, controller and recorder end by themselves after the scenario's end event
+        # (run.exit_on_end); the recorder last, once the bag holds the last step.
+        RegisterEventHandler(OnProcessExit(target_action=recorder,
                                            on_exit=[EmitEvent(event=Shutdown(
-                                               reason='scenario finished'))])),
+                                               reason='bag complete'))])),
     ])

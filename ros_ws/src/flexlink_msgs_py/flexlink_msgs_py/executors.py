@@ -55,34 +55,76 @@ def spin(node, executor=None):
         executor.remove_node(node)
 
 
-def run_node(factory, node_name, args=None):
-    """The Jazzy ``main()`` of a flexlink node.
+def run_node(factory, node_name, args=None, outcome=None, on_end=None, interrupted_code=0):
+    """The Jazzy ``main()`` of every flexlink node.
 
-    ``rclpy.init``, construct with ``factory()``, spin until SIGINT / SIGTERM
-    (``KeyboardInterrupt`` or ``ExternalShutdownException``), then ``destroy_node`` and
-    ``rclpy.try_shutdown``. Initial parameters that the node refuses end the process with
-    exit code 2 and one line naming the node, the parameter (and the parameter file).
+    ``rclpy.init``, construct with ``factory()``, spin, and at the end ``destroy_node`` and
+    ``rclpy.try_shutdown``, with ``KeyboardInterrupt`` and ``ExternalShutdownException``
+    caught. SIGINT and SIGTERM set a flag instead of rclpy's handlers shutting the context
+    down under a running callback (a publish then fails with "publisher's context is
+    invalid"): the loop stops between two callbacks, so a signal at any moment ends cleanly.
+    Initial parameters that the node refuses end the process with exit code 2 and one line
+    naming the node, the parameter (and the parameter file).
+
+    Parameters
+    ----------
+    factory : callable
+        ``factory()`` -> the node.
+    node_name : str
+        For messages.
+    args : list of str, optional
+        Command line (default ``sys.argv``).
+    outcome : callable, optional
+        ``outcome(node)`` -> None while the node runs, else its exit code: the loop ends.
+    on_end : callable, optional
+        ``on_end(node)`` before the node is destroyed, when ``outcome`` gave a code.
+    interrupted_code : int
+        Exit code after SIGINT / SIGTERM.
     """
+    import signal
     import sys
 
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
 
     from .ros_params import STARTUP_ERRORS, startup_refusal
+    stop = []
+
+    def on_signal(signum, frame):
+        stop.append(signum)
+
+    handled = (signal.SIGINT, signal.SIGTERM)
+    previous = {sig: signal.signal(sig, on_signal) for sig in handled}
+    node = None
+    code = interrupted_code
     try:
-        rclpy.init(args=args)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        for sig in handled:  # rclpy.init puts back the handlers it found at import
+            signal.signal(sig, on_signal)
         node = factory()
+        executor = make_executor(node.context)
+        executor.add_node(node)
+        while not stop and rclpy.ok(context=node.context):
+            executor.spin_once(timeout_sec=0.1)
+            result = None if outcome is None else outcome(node)
+            if result is not None:
+                code = result
+                if on_end is not None:
+                    on_end(node)
+                break
+        else:
+            code = interrupted_code if stop else 0
     except STARTUP_ERRORS as error:
         print(startup_refusal(node_name, error, args), file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
-        raise SystemExit(2)
+        code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
-        rclpy.try_shutdown()
-        return
-    try:
-        spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        code = interrupted_code
     finally:
-        node.destroy_node()
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if code:
+        raise SystemExit(code)

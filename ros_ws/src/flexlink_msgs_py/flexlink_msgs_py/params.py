@@ -20,7 +20,7 @@ from .yamlfile import read_yaml
 
 __all__ = ['ParamSpec', 'ParamTable', 'ParameterError', 'ParameterTypeError', 'typed_settings',
            'validate_value', 'parse_set_option', 'parse_value', 'load_params_file',
-           'resolve_parameters', 'flatten_parameters', 'markdown_table']
+           'resolve_parameters', 'flatten_parameters', 'markdown_table', 'LIFECYCLE_SPECS']
 
 
 class ParameterError(InputError):
@@ -504,3 +504,13 @@ def markdown_table(specs, live_column=True):
             row += ' read-only |' if spec.read_only else ' yes |'
         rows.append(row)
     return '\n'.join(rows) + '\n'
+
+
+#: Declared by the plant, the controller and the recorder: what a node does when the
+#: scenario reports the end of the run. ``flexlink run`` supervises its nodes and sets it
+#: false; a graph started by hand ends by itself.
+LIFECYCLE_SPECS = (
+    ParamSpec('run.exit_on_end', bool, True,
+              'Exit once the scenario reports the end of the run (scenario_events end) and '
+              'the last messages are through; false keeps the node running'),
+)

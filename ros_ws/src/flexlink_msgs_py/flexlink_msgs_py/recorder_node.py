@@ -25,6 +25,7 @@ from std_msgs.msg import Header
 from . import bag, contract
 from .qos import qos_profile
 from .executors import make_executor
+from .params import LIFECYCLE_SPECS
 
 __all__ = ['RecorderNode', 'main', 'PROGRESS_EVERY']
 
@@ -64,6 +65,10 @@ class RecorderNode(Node):
         self.declare_parameter('idle_timeout', 0.0, ParameterDescriptor(
             description='stop and close the bag after this many wall seconds without a '
                         'message, counted from the first message [s] (0 = never)'))
+        for spec in LIFECYCLE_SPECS:
+            self.declare_parameter(spec.name, spec.default, ParameterDescriptor(
+                description=spec.description))
+        self._end_ns = None  # stamp of the scenario's end event
         output = self.get_parameter('output').value
         if not output:
             raise ValueError('parameter output (bag directory) is required')
@@ -93,6 +98,8 @@ class RecorderNode(Node):
         self.progress_pub = self.create_publisher(
             contract.RECORDER_PROGRESS.python_class, contract.RECORDER_PROGRESS.name, qos)
         self._timer = self.create_timer(0.2, self._on_timer, clock=self._steady)
+        self.create_subscription(contract.SCENARIO_EVENTS.python_class,
+                                 contract.SCENARIO_EVENTS.name, self._on_scenario_event, qos)
         self.get_logger().info(f'recording {len(self._subs)} topics into {output} '
                                f'({self.writer.storage})')
 
@@ -139,6 +146,22 @@ class RecorderNode(Node):
             if rolled or self._since_progress >= PROGRESS_EVERY:
                 self.publish_progress()
         return on_message
+
+    def _on_scenario_event(self, msg):
+        t_ns, events = contract.read_events(msg)
+        if self._end_ns is None and any(event.get('what') == 'end' for event in events):
+            self._end_ns = t_ns
+
+    def run_over(self):
+        """True once the scenario ended the run (``run.exit_on_end``) and the bag holds its
+        last step, with no message for half a second."""
+        if self._end_ns is None or not self.get_parameter('run.exit_on_end').value:
+            return False
+        if self.writer is None or self._last_message is None:
+            return True
+        quiet = (self._steady.now() - self._last_message).nanoseconds * 1e-9
+        return (self.writer.newest_stamp_ns or -1) >= self._end_ns and quiet > 0.5 or \
+            quiet > 10.0
 
     def publish_progress(self):
         """Publish ``recorder_progress``: newest per-step stamp and messages written."""
@@ -242,7 +265,7 @@ def main(args=None):
         executor.add_node(node)
         try:
             # The same loop as executors.spin, with the stop flag checked between callbacks.
-            while not stop and rclpy.ok(context=node.context):
+            while not stop and rclpy.ok(context=node.context) and not node.run_over():
                 executor.spin_once(timeout_sec=0.1)
         except ExternalShutdownException:
             pass

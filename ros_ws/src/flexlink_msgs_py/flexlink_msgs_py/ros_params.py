@@ -13,7 +13,7 @@ import array
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 
-from .errors import one_line
+from .errors import InputError, one_line
 from .params import ParameterError, validate_value
 
 __all__ = ['declare_specs', 'ParameterGuard', 'native_value', 'STARTUP_ERRORS',
@@ -148,6 +148,8 @@ def startup_refusal(node_name, error, args=None):
     import sys
     args = list(sys.argv if args is None else args)
     files = [args[i + 1] for i, arg in enumerate(args[:-1]) if arg == '--params-file']
-    text = ' '.join(str(error).split())
+    text = one_line(error)
+    if isinstance(error, InputError) and not isinstance(error, ParameterError):
+        return f'{node_name}: {text}'  # a file of its own (a scenario): it names itself
     where = f' (parameter file {", ".join(files)})' if files else ''
     return f'{node_name}: initial parameters refused{where}: {text}'

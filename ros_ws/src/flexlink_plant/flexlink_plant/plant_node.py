@@ -39,7 +39,7 @@ from std_srvs.srv import Trigger
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.executors import run_node, wall_timer
 from flexlink_msgs_py.lockstep import CommandGate, GateMode, SamplingGrid
-from flexlink_msgs_py.params import ParameterError
+from flexlink_msgs_py.params import LIFECYCLE_SPECS, ParameterError
 from flexlink_msgs_py.qos import qos_profile
 from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
 
@@ -72,14 +72,15 @@ class PlantNode(Node):
         if self.get_parameter('use_sim_time').value:
             raise ParameterError(_SIM_TIME_REFUSAL)
         self.add_on_set_parameters_callback(_refuse_sim_time)
-        self.values = declare_specs(self, PLANT_SPECS)
+        self.values = declare_specs(self, PLANT_SPECS + LIFECYCLE_SPECS)
         settings = PlantSettings.from_values(self.values)
         self.plant = plant_from_values(self.values)
         self.model = self.plant.model
         self.grid = SamplingGrid.from_seconds(settings.plant_step, settings.control_period)
         self.gate = CommandGate(settings.command_max_abs, GateMode(settings.plant_clock),
                                 self.plant.last_command)
-        self._guard = ParameterGuard(PLANT_SPECS, self.values, check=self._check_values)
+        self._guard = ParameterGuard(PLANT_SPECS + LIFECYCLE_SPECS, self.values,
+                                     check=self._check_values)
         self.add_on_set_parameters_callback(self._guard)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self._pending_wall = None
@@ -104,6 +105,9 @@ class PlantNode(Node):
         self._sub_progress = self.create_subscription(
             contract.RECORDER_PROGRESS.python_class, contract.RECORDER_PROGRESS.name,
             self._on_recorder_progress, qos)
+        self.create_subscription(contract.SCENARIO_EVENTS.python_class,
+                                 contract.SCENARIO_EVENTS.name, self._on_scenario_event, qos)
+        self._run_ended_at = None
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(Trigger, '~/pause', self._on_pause)
         self.create_service(Trigger, '~/resume', self._on_resume)
@@ -153,6 +157,35 @@ class PlantNode(Node):
             self.plant.state_bound = self.values['state.max_abs']
         if 'command.max_abs' in names:
             self.gate.max_abs = self.values['command.max_abs']
+
+    # --- end of a run -------------------------------------------------------------------
+
+    def _on_scenario_event(self, msg):
+        if self._run_ended_at is None and any(
+                event.get('what') == 'end' for event in contract.read_events(msg)[1]):
+            self._run_ended_at = time.monotonic()
+            if self.stopped is None:
+                self.stopped = 'the scenario ended the run'
+
+    def end_code(self):
+        """Exit code once the run is over and its messages are through, else None.
+
+        With ``run.exit_on_end`` the plant exits after the scenario's end event, once the
+        recorder (``sync.recorder_window`` > 0) has recorded the last state published and
+        every subscriber has acknowledged what the plant sent (at most 10 s of waiting).
+        """
+        if not self.values['run.exit_on_end'] or self._run_ended_at is None:
+            return None
+        waited = time.monotonic() - self._run_ended_at
+        recorded = self.values['sync.recorder_window'] == 0 or \
+            self._recorder_ns >= (self._published_ns or 0)
+        if not recorded and waited < 10.0:
+            return None
+        from rclpy.duration import Duration
+        for publisher in self.publishers:
+            publisher.wait_for_all_acked(Duration(seconds=2.0))
+        self.get_logger().info('the scenario ended the run: exiting')
+        return 0
 
     # --- services -----------------------------------------------------------------------
 
@@ -434,7 +467,7 @@ def main(args=None):
     Exits 2 with one line naming the parameter (and the parameter file) when the initial
     parameters are refused, 0 on SIGINT / SIGTERM.
     """
-    run_node(PlantNode, 'flexlink_plant', args)
+    run_node(PlantNode, 'flexlink_plant', args, outcome=PlantNode.end_code)
 
 
 if __name__ == '__main__':
