@@ -3,8 +3,8 @@
 Three runs of case (a) for 2 s: the default (one process, one executor), ``--processes``
 (four processes) and a second default run. Every recorded message payload is compared,
 deserialised, per topic and per stamp; the only things allowed to differ are wall-clock
-values (the bag's log times, which are receive times and are not compared). The per-topic
-counts must be equal too.
+values (the bag's log times, which are receive times and are not compared) and how often a
+state was sent again while the graph was starting (a copy, same payload).
 """
 
 from pathlib import Path
@@ -69,7 +69,11 @@ def test_every_run_has_every_step(runs):
     for label, topics in runs.items():
         for topic in (*contract.STATE_TOPICS, contract.CLOCK):
             stamps = [stamp_of(topic.name, m) for _, m in topics[topic.name]]
-            assert stamps == [k * STEP_NS for k in range(steps + 1)], (label, topic.name)
+            # In order; a state the plant sent again (its lockstep.resend_period passed while
+            # the graph was still starting) repeats its stamp, with the same payload (below).
+            assert sorted(set(stamps)) == [k * STEP_NS for k in range(steps + 1)], \
+                (label, topic.name)
+            assert stamps == sorted(stamps), (label, topic.name)
         for topic in (contract.COMMAND, contract.DESIRED_TIP, contract.CONTROLLER_STATE):
             assert len(topics[topic.name]) == steps, (label, topic.name)
         assert topics[contract.BEAM_MARKER.name] and topics[contract.SCENARIO_EVENTS.name]
@@ -78,15 +82,17 @@ def test_every_run_has_every_step(runs):
 @pytest.mark.parametrize('other', ['processes', 'single_again'])
 def test_runs_record_identical_simulated_data(runs, other):
     reference, compared = runs['single'], runs[other]
-    assert {name: len(messages) for name, messages in reference.items()} == \
-        {name: len(messages) for name, messages in compared.items()}
     expected, got = simulated(reference), simulated(compared)
     names = [t.name for t in contract.RECORDED_TOPICS]
     assert set(expected) == set(got) == set(names)
     for name in names:
         assert sorted(got[name]) == sorted(expected[name]), name
         for stamp, payloads in expected[name].items():
-            # exact equality: lockstep makes every float bit-identical
-            assert got[name][stamp] == payloads, (name, stamp)
+            # exact equality: lockstep makes every float bit-identical; a re-sent state (the
+            # graph still starting) is a copy, so each stamp holds one payload, repeated
+            distinct = [p for i, p in enumerate(payloads) if p not in payloads[:i]]
+            again = [p for i, p in enumerate(got[name][stamp])
+                     if p not in got[name][stamp][:i]]
+            assert again == distinct, (name, stamp)
     points = [len(m.markers[0].points) for _, m in reference[contract.BEAM_MARKER.name]]
     assert points and min(points) > 0

@@ -149,3 +149,35 @@ def test_by_hand_graph_records_every_message_and_ends_by_itself(graph, tmp_path)
     assert run.t.size == 501 and run.metadata['gaps'] == []
     for name in ('theta', 'q', 'x', 'force', 'u', 'x_d'):
         np.testing.assert_array_equal(getattr(run, name), getattr(reference, name), name)
+
+
+@pytest.mark.parametrize('steps', [50, 400])
+def test_sigint_while_nodes_publish_exits_cleanly(graph, tmp_path, steps):
+    # SIGINT at a moment when every node is publishing: no "publisher's context is invalid".
+    import signal
+    import time
+    from flexlink_msgs_py import contract
+    from flexlink_msgs_py.qos import qos_profile
+    seen = []
+    graph.node.create_subscription(contract.COMMAND.python_class, contract.COMMAND.name,
+                                   lambda msg: seen.append(1), qos_profile())
+    case_a = REPO / 'scenarios' / 'case_a.yaml'
+    logs = {name: tmp_path / f'{name}.log' for name in ('plant', 'controller', 'scenario')}
+    processes = {
+        'plant': graph.start('plant_node', log=logs['plant']),  # no recorder: no flow control
+        'controller': graph.start('controller_node', '--params-file', str(CONFIG),
+                                  log=logs['controller']),
+        'scenario': graph.start('scenario_node', '-p', f'scenario_file:={case_a}', '-p',
+                                'duration:=30.0', log=logs['scenario']),
+    }
+    assert graph.spin_until(lambda: len(seen) >= steps, 120)
+    for process in processes.values():
+        process.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and any(p.poll() is None for p in processes.values()):
+        graph.spin_until(lambda: False, 0.1)
+    assert processes['scenario'].returncode == 130
+    assert processes['plant'].returncode == 0 and processes['controller'].returncode == 0
+    for name, log in logs.items():
+        text = log.read_text(errors='replace')
+        assert 'Traceback' not in text and 'RCLError' not in text, (name, text[-2000:])

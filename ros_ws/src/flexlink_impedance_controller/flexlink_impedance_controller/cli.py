@@ -8,7 +8,23 @@ unstable loop, a missed target), 2 bad input (file, parameter or argument), 130 
 
 import argparse
 import importlib
+import os
+import signal
 import sys
+
+
+def _interrupted_at_start(signum, frame):
+    """SIGINT or SIGTERM before ``main`` runs: exit 130, no traceback."""
+    raise SystemExit(130)
+
+
+if os.path.basename(sys.argv[0]) == 'flexlink':
+    # The console script imports this module first: from here on an early Ctrl-C or SIGTERM
+    # (while the subcommands' modules are still being imported) is an interruption, not a
+    # traceback. Only for the flexlink command itself, not for a program importing us.
+    for _signal in (signal.SIGINT, signal.SIGTERM):
+        if signal.getsignal(_signal) is not signal.SIG_IGN:  # nohup and friends: left alone
+            signal.signal(_signal, _interrupted_at_start)
 
 __all__ = ['main', 'build_parser', 'SUBCOMMAND_MODULES']
 
@@ -60,11 +76,11 @@ def main(argv=None):
     and 1; SIGINT and SIGTERM exit 130; a closed standard output (``| head``) ends quietly.
     Anything else is a bug: the first line says so, then the traceback.
     """
-    import signal
-
     from flexlink_msgs_py.errors import EXIT_FAILED, EXIT_INTERRUPTED, FlexlinkError, one_line
-    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+    if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, _interrupted_at_start):
         signal.signal(signal.SIGTERM, _interrupt)
+    if signal.getsignal(signal.SIGINT) is _interrupted_at_start:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         parser = build_parser()
         args = parser.parse_args(argv)

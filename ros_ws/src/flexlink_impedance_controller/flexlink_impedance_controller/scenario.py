@@ -91,6 +91,9 @@ MAX_DURATION_S = next(spec.high for spec in PLANT_SPECS if spec.name == 'plant.d
 class ScenarioError(InputError):
     """A scenario file or mapping breaks the schema; the message names file, key and rule."""
 
+    #: The message starts with the file: a node reports it as it is.
+    names_its_file = True
+
 
 @dataclass(frozen=True)
 class DesiredTrajectory:

@@ -13,7 +13,7 @@ import array
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 
-from .errors import InputError, one_line
+from .errors import one_line
 from .params import ParameterError, validate_value
 
 __all__ = ['declare_specs', 'ParameterGuard', 'native_value', 'STARTUP_ERRORS',
@@ -149,7 +149,7 @@ def startup_refusal(node_name, error, args=None):
     args = list(sys.argv if args is None else args)
     files = [args[i + 1] for i, arg in enumerate(args[:-1]) if arg == '--params-file']
     text = one_line(error)
-    if isinstance(error, InputError) and not isinstance(error, ParameterError):
+    if getattr(error, 'names_its_file', False):
         return f'{node_name}: {text}'  # a file of its own (a scenario): it names itself
     where = f' (parameter file {", ".join(files)})' if files else ''
     return f'{node_name}: initial parameters refused{where}: {text}'
