@@ -15,6 +15,7 @@ import subprocess
 from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
+import yaml
 
 from flexlink_impedance_controller.bagdata import run_from_bag
 from flexlink_impedance_controller.batch import run_batch
@@ -58,9 +59,11 @@ def batch(tmp_path, scenario, arguments):
 def assert_same_run(folder, scenario, arguments, batch_summary):
     """The bag of ``flexlink run`` equals the batch engine, series and summary."""
     sets = [arguments[i + 1] for i, a in enumerate(arguments) if a == '--set']
+    plant_sets = [arguments[i + 1] for i, a in enumerate(arguments) if a == '--plant-set']
     duration = (float(arguments[arguments.index('--duration') + 1])
                 if '--duration' in arguments else None)
-    reference = run_batch(load_scenario(SCENARIOS / scenario), sets, duration).run
+    reference = run_batch(load_scenario(SCENARIOS / scenario), sets, duration,
+                          plant_sets=plant_sets).run
     run = run_from_bag(folder / 'bag')
     for name in SERIES:
         np.testing.assert_array_equal(getattr(run, name), getattr(reference, name),
@@ -204,3 +207,15 @@ def test_property_run_equals_batch_for_drawn_overrides(tmp_path_factory, sets):
     except ValueError:
         expected = {2}
     assert code in expected
+
+
+def test_plant_set_changes_the_simulated_plant_only(tmp_path):
+    code, run, _ = compare(tmp_path, 'case_a.yaml',
+                           ['--duration', '0.3', '--plant-set', 'beam.tip_mass=0.726'])
+    assert code == 0
+    params = yaml.safe_load((tmp_path / 'run' / 'params.yaml').read_text())
+    plant = params['/**/flexlink_plant']['ros__parameters']
+    controller = params['/**/impedance_controller']['ros__parameters']
+    assert plant['beam.tip_mass'] == 0.726 and controller['beam.tip_mass'] == 0.66
+    nominal = run_batch(load_scenario(SCENARIOS / 'case_a.yaml'), duration=0.3).run
+    assert not np.array_equal(run.x, nominal.x)
