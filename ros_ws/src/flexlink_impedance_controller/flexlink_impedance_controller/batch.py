@@ -30,7 +30,7 @@ from .runparams import resolve_run, RunParameters
 from .runtime import ControllerCore
 from .scenario import ScenarioSchedule
 
-__all__ = ['BatchResult', 'run_batch', 'run_resolved']
+__all__ = ['BatchResult', 'run_batch', 'run_resolved', 'apply_actions']
 
 
 @dataclass
@@ -57,6 +57,37 @@ class BatchResult:
     plant_values: dict = field(default_factory=dict)
     controller_values: dict = field(default_factory=dict)
     faults: dict = field(default_factory=dict)
+
+
+def apply_actions(actions, controller, events):
+    """Carry out the schedule's switch actions of one step, as the scenario node does.
+
+    Parameters
+    ----------
+    actions : list of SwitchAction
+        From :meth:`ScenarioSchedule.update`.
+    controller : ControllerCore
+        Gains are validated and staged (:meth:`ControllerCore.try_set`).
+    events : list
+        The run's events; one dict per action carried out is appended (``time_s``,
+        ``what``, ``accepted``, ``reason``, the node's ``scenario_events`` entries).
+
+    Returns
+    -------
+    str or None
+        Why the run ends (a refused switch), else None. Nothing after a refusal is done.
+    """
+    for action in actions:
+        accepted, why = True, action.describe()
+        if action.what == 'contact_gains':
+            accepted, refusal = controller.try_set(action.parameters)
+            if not accepted:
+                why = refusal
+        events.append({'time_s': action.time_s, 'what': action.what, 'accepted': accepted,
+                       'reason': why})
+        if not accepted:
+            return f'switch at t = {action.time_s:.3f} s refused: {why}'
+    return None
 
 
 def run_batch(scenario, sets=(), duration=None, params_file=None, progress=None,
@@ -135,19 +166,7 @@ def run_resolved(parameters, progress=None):
         xs.append(x)
         x_dots.append(x_dot)
         forces.append(force)
-        failed = None
-        actions = update(k, force)
-        for action in actions:
-            accepted, why = True, action.describe()
-            if action.what == 'contact_gains':
-                accepted, refusal = controller.try_set(action.parameters)
-                if not accepted:
-                    why = refusal
-                    failed = f'switch at t = {action.time_s:.3f} s refused: {refusal}'
-            events.append({'time_s': action.time_s, 'what': action.what,
-                           'accepted': accepted, 'reason': why})
-            if failed is not None:
-                break  # a refused switch ends the run: nothing after it is reported
+        failed = apply_actions(update(k, force), controller, events)
         if failed is not None:
             exit_code, reason = 1, failed
             break

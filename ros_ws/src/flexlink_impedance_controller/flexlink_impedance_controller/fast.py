@@ -58,7 +58,7 @@ import numpy as np
 from numba import njit
 
 from .analysis import RunData
-from .batch import BatchResult
+from .batch import apply_actions, BatchResult
 from .design import DesignError
 from .runparams import resolve_run
 from .runtime import ControllerCore
@@ -500,20 +500,8 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
         if detection is not None and schedule.phase == 'free':
             for j in range(max(fed + 1, k - debounce + 1), k):
                 schedule.update(j, float(forces[j]))
-        actions = schedule.update(k, force)
+        failed = apply_actions(schedule.update(k, force), controller, events)
         fed = k
-        failed = None
-        for action in actions:
-            accepted, why_text = True, action.describe()
-            if action.what == 'contact_gains':
-                accepted, refusal = controller.try_set(action.parameters)
-                if not accepted:
-                    why_text = refusal
-                    failed = f'switch at t = {action.time_s:.3f} s refused: {refusal}'
-            events.append({'time_s': action.time_s, 'what': action.what,
-                           'accepted': accepted, 'reason': why_text})
-            if failed is not None:
-                break
         if failed is not None:
             exit_code, reason = 1, failed
             break
