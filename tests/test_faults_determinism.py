@@ -75,7 +75,8 @@ def test_every_run_has_every_step(runs):
                 (label, topic.name)
             assert stamps == sorted(stamps), (label, topic.name)
         for topic in (contract.COMMAND, contract.DESIRED_TIP, contract.CONTROLLER_STATE):
-            assert len(topics[topic.name]) == steps, (label, topic.name)
+            answered = {stamp_of(topic.name, m) for _, m in topics[topic.name]}
+            assert answered == {k * STEP_NS for k in range(steps)}, (label, topic.name)
         assert topics[contract.BEAM_MARKER.name] and topics[contract.SCENARIO_EVENTS.name]
 
 

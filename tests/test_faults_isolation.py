@@ -114,8 +114,12 @@ def test_two_domains_do_not_see_each_other(tmp_path):
         topics = bag.read_bag(path)
         stamps = [contract.stamp_to_ns(m.header.stamp)
                   for _, m in topics[contract.JOINT_STATES.name]]
-        assert stamps == [k * STEP_NS for k in range(steps + 1)], name
-        assert len(topics[contract.COMMAND.name]) == steps, name
+        # every step, in order (a state sent again while the graph started is a copy)
+        assert sorted(set(stamps)) == [k * STEP_NS for k in range(steps + 1)], name
+        assert stamps == sorted(stamps), name
+        commands = {contract.stamp_to_ns(m.header.stamp)
+                    for _, m in topics[contract.COMMAND.name]}
+        assert len(commands) == steps, name
         # The bag names the effective scenario of the run (the file with --duration applied).
         custom = bag.bag_custom_data(path)
         recorded = yaml.safe_load(custom['scenario_yaml'])

@@ -60,10 +60,12 @@ def test_bag_has_every_contract_topic_at_the_plant_rate(graph_run):
         stamps = sorted({contract.stamp_to_ns(m.clock if topic is contract.CLOCK
                                               else m.header.stamp) for _, m in messages})
         assert stamps == expected_states, topic.name
-    # The state of the last step needs no answer: one command per step before it.
+    # The state of the last step needs no answer: one command per step before it (a state
+    # the plant sent again while the graph was starting is answered again, with a copy).
     for topic in (contract.COMMAND, contract.DESIRED_TIP, contract.CONTROLLER_STATE):
         stamps = [contract.stamp_to_ns(m.header.stamp) for _, m in topics[topic.name]]
-        assert stamps == expected_states[:-1], topic.name
+        assert sorted(set(stamps)) == expected_states[:-1], topic.name
+        assert stamps == sorted(stamps), topic.name
     assert topics[contract.BEAM_MARKER.name], 'no beam_marker recorded'
     assert topics[contract.SCENARIO_EVENTS.name]
     custom = bag.bag_custom_data(folder / 'bag')

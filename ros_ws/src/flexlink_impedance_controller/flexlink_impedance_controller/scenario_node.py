@@ -152,8 +152,12 @@ class ScenarioNode(Node):
     def _start(self):
         if self._stage != 'waiting':
             return
-        if not all(client.service_is_ready() for client in (
-                self._plant_set, self._plant_get, self._controller_set, self._controller_get)):
+        # The controller's get_parameters only when read-only gains must be checked: every
+        # service more to discover delays the start of the loop.
+        needed = [self._plant_set, self._plant_get, self._controller_set]
+        if any(name in _READ_ONLY for name in self.scenario.free_gains):
+            needed.append(self._controller_get)
+        if not all(client.service_is_ready() for client in needed):
             return
         self._stage = 'starting'
         future = self._plant_get.call_async(GetParameters.Request(
