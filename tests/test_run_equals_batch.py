@@ -189,20 +189,26 @@ OVERRIDES = st.lists(st.sampled_from([
     'beam.tip_mass=0.7', 'plant.step=0.0005', 'validation.strict=false',
     'impedance.mass=-1.0', 'wall.stiffness=abc', 'no.such=1', 'design.modes=7',
     'plant.step=0.0015', 'reaching.alpha=3000.0', 'vibration.poles=[-1.0]',
+    'plant-set beam.tip_mass=0.7', 'plant-set plant.modes=3', 'plant-set wall.stiffness=5',
 ]), min_size=1, max_size=3, unique=True)
 
 
-@settings(max_examples=6, deadline=None, derandomize=True,
+@settings(max_examples=7, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(sets=OVERRIDES)
 def test_property_run_equals_batch_for_drawn_overrides(tmp_path_factory, sets):
     tmp_path = tmp_path_factory.mktemp('drawn')
     arguments = ['--duration', '0.25']
+    plant_sets = [text.split(' ', 1)[1] for text in sets if text.startswith('plant-set ')]
+    sets = [text for text in sets if not text.startswith('plant-set ')]
     for text in sets:
         arguments += ['--set', text]
+    for text in plant_sets:
+        arguments += ['--plant-set', text]
     code, _, _ = compare(tmp_path, 'case_a.yaml', arguments)
     try:
-        resolve_run(load_scenario(SCENARIOS / 'case_a.yaml'), sets, duration=0.25)
+        resolve_run(load_scenario(SCENARIOS / 'case_a.yaml'), sets, duration=0.25,
+                    plant_sets=plant_sets)
         expected = {0, 1}
     except ValueError:
         expected = {2}

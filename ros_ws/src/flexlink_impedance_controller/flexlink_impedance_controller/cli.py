@@ -18,6 +18,9 @@ def _interrupted_at_start(signum, frame):
     raise SystemExit(130)
 
 
+_MAIN_PID = os.getpid()
+
+
 if os.path.basename(sys.argv[0]) == 'flexlink':
     # The console script imports this module first: from here on an early Ctrl-C or SIGTERM
     # (while the subcommands' modules are still being imported) is an interruption, not a
@@ -65,6 +68,8 @@ def build_parser():
 
 
 def _interrupt(signum, frame):
+    if os.getpid() != _MAIN_PID:
+        os._exit(128 + signum)  # a forked worker (sweeps, tune) that its pool terminates
     raise KeyboardInterrupt
 
 

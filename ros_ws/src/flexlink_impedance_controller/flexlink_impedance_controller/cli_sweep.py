@@ -40,8 +40,7 @@ from .sweep import (AXES, boundary_summary, DEFAULT_POINTS, DEFAULT_RANGES,
 
 __all__ = ['register', 'run', 'run_simulate', 'MAX_POINTS']
 
-#: Most grid points of one sweep (a million linear points take about a minute here; a
-#: simulated sweep that large is a cluster job of days).
+#: Most grid points of one sweep: a bound on memory and time before anything runs.
 MAX_POINTS = 1_000_000
 
 

@@ -53,8 +53,8 @@ RUN_SPECS = PLANT_SPECS + tuple(s for s in CONTROLLER_NODE_SPECS if s not in PLA
 SHARED_NAMES = frozenset(s.name for s in PLANT_SPECS) & frozenset(
     s.name for s in CONTROLLER_NODE_SPECS)
 #: Most plant steps a run may have: both engines keep every step in memory for the analysis
-#: (the batch engine's series, the bag read back), about 0.4 kB a step in batch and 5 kB from a
-#: bag, so 1e6 steps (1000 s at 1 kHz) stay within a few GiB.
+#: (the batch engine's series, the whole bag read back), so the run length is bounded before
+#: anything starts (1e6 steps: 1000 s at 1 kHz).
 MAX_RUN_STEPS = 1_000_000
 #: Steps the plant may run ahead of the recorder in ``flexlink run`` unless a file, the
 #: scenario or ``--set`` gives ``sync.recorder_window`` (well under the QoS depth).
