@@ -329,7 +329,8 @@ def build_run(scenario, sets=(), duration=None, params_file=None, reuse_designs=
     plant_values, controller_values = parameters.plant, parameters.controller
     plant = _plant(plant_values) if reuse_designs else plant_from_values(plant_values)
     try:
-        controller = (_ReusingCore if reuse_designs else ControllerCore)(controller_values)
+        controller = _ReusingCore(controller_values) if reuse_designs else \
+            ControllerCore(controller_values, parameters.checked)
     except DesignError as error:
         raise DesignError(f'{scenario.source}: free-phase gains refused: {error}') from None
     schedule = ScenarioSchedule(scenario, plant.step_ns)

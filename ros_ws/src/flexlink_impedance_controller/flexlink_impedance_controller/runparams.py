@@ -26,7 +26,7 @@ Rules applied here, once:
 """
 
 import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 
 import yaml
@@ -77,11 +77,15 @@ class RunParameters:
         from the run's own choice (see :meth:`plant_node_values`).
     controller : dict
         The controller node's values (every ``CONTROLLER_NODE_SPECS`` name).
+    checked : tuple or None
+        ``(design, analysis, warnings)`` of the free-phase values, when resolved with the
+        design check (the engine starts from it instead of designing again).
     """
 
     scenario: Scenario
     plant: dict
     controller: dict
+    checked: tuple = field(default=None, compare=False, repr=False)
 
     def plant_node_values(self):
         """The plant node's start values in ``flexlink run``.
@@ -222,9 +226,10 @@ def resolve_run(scenario, sets=(), params_file=None, duration=None, plant_sets=(
                             f'{steps} plant steps of {plant["plant.step"]:g} s, more than the '
                             f'{MAX_RUN_STEPS} a run keeps in memory for its analysis; '
                             'shorten the duration or lengthen plant.step')
+    checked = None
     if check_design:
         try:
-            design_for_values(controller)
+            checked = design_for_values(controller)
         except DesignError as error:
             raise DesignError(f'{scenario.source}: free-phase gains refused: {error}') from None
-    return RunParameters(effective, plant, controller)
+    return RunParameters(effective, plant, controller, checked)

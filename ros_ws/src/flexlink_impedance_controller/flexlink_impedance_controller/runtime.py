@@ -71,6 +71,9 @@ class ControllerCore:
     ----------
     values : dict
         Parameter name -> value for ``CONTROLLER_NODE_SPECS`` (missing ones default).
+    checked : tuple, optional
+        ``(design, analysis, warnings)`` of :func:`design_for_values` for exactly these
+        values, when the caller already has it (it is not designed twice).
 
     Raises
     ------
@@ -78,13 +81,15 @@ class ControllerCore:
         When the initial values do not give an acceptable design.
     """
 
-    def __init__(self, values):
+    def __init__(self, values, checked=None):
         try:
             self.values = _NODE_TABLE.validate(values)
         except ParameterError as error:
             raise DesignError(str(error)) from None
         self._plant_models = {}
-        self.design, self.analysis, self.warnings = self.validate(self.values)
+        if checked is None:
+            checked = self.validate(self.values)
+        self.design, self.analysis, self.warnings = checked
         self.law = SlidingModeLaw(self.design)
         self.grid = SamplingGrid.from_seconds(self.values['plant.step'],
                                               self.values['control.period'])
