@@ -13,11 +13,22 @@ tip (pointing towards -x), each mode obeys
 
 and the tip coordinate is ``x = l theta + sum_i phi_i(l) q_i``.
 
+The state space of these equations is built once, by :meth:`ModalModel.state_space`, in the
+*model order* ``z = [theta, q_1, ..., q_n, theta', q_1', ..., q_n']`` (positions, then
+velocities). Every other layout is a permutation or an embedding of it:
+
+* the plant steps the model order itself (:mod:`flexlink_plant.plant`);
+* the closed-loop analysis uses the *interleaved order*
+  ``p = [theta, theta', q_1, q_1', ..., q_n, q_n'] = z[ModalModel.interleaved_order()]``;
+* the controller's design model ``[eta, e, e', q_1, q_1', ...]`` embeds the interleaved order
+  (``e = x - x_d`` is the tip row ``hx``, ``e'`` the row ``hv``), see
+  ``flexlink_impedance_controller.surface.design_model_matrices``.
+
 This module does not import rclpy: it is shared by the plant, the controller's design model,
 the batch engine and the analysis.
 """
 
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 import functools
 import math
 
@@ -28,8 +39,8 @@ from flexlink_msgs_py.params import typed_settings
 
 from .params import BEAM_TABLE, MAX_MODES
 
-__all__ = ['BeamParameters', 'ModalModel', 'frequency_equation', 'frequency_roots',
-           'PAPER_BEAM', 'MAX_MODES']
+__all__ = ['BeamParameters', 'ModalModel', 'ModalStateSpace', 'frequency_equation',
+           'frequency_roots', 'PAPER_BEAM', 'MAX_MODES']
 
 # Gauss-Legendre nodes used for the modal integrals (exact to round-off for these shapes).
 _QUADRATURE_NODES = 256
@@ -172,6 +183,48 @@ def frequency_roots(n_modes, mass_ratio):
     return roots
 
 
+@dataclass(frozen=True)
+class ModalStateSpace:
+    """The linear equations of the link, ``z' = A z + B u + G f``, ``x = hx z``, ``x' = hv z``.
+
+    Built by :meth:`ModalModel.state_space` in the model order
+    ``z = [theta, q_1, ..., q_n, theta', q_1', ..., q_n']``; :meth:`permuted` gives any other
+    order of the same states.
+
+    Attributes
+    ----------
+    A : ndarray, shape (2n+2, 2n+2)
+        Free dynamics [1/s, 1/s^2].
+    B : ndarray, shape (2n+2,)
+        Input column of the hub acceleration u [rad/s^2].
+    G : ndarray, shape (2n+2,)
+        Column of the wall force f on the tip [N] (it acts towards -x).
+    hx, hv : ndarray, shape (2n+2,)
+        Rows of the tip position x [m] and velocity x' [m/s].
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    G: np.ndarray
+    hx: np.ndarray
+    hv: np.ndarray
+
+    def permuted(self, order) -> 'ModalStateSpace':
+        """The same system on the states ``z[order]`` (an exact reordering).
+
+        Parameters
+        ----------
+        order : array_like of int, shape (2n+2,)
+            A permutation of ``range(2n+2)``: new state i is old state ``order[i]``.
+        """
+        order = np.asarray(order, dtype=int)
+        if sorted(order.tolist()) != list(range(self.B.size)):
+            raise ValueError(f'order must be a permutation of range({self.B.size}), found '
+                             f'{order.tolist()}')
+        return ModalStateSpace(A=self.A[np.ix_(order, order)], B=self.B[order],
+                               G=self.G[order], hx=self.hx[order], hv=self.hv[order])
+
+
 @functools.lru_cache(maxsize=1)
 def _gauss_legendre():
     """Gauss-Legendre nodes and weights on [-1, 1], computed once (an eigenvalue problem)."""
@@ -241,6 +294,7 @@ class ModalModel:
                   + beam.tip_mass * length * self.phi_tip)
         self.k_t = length - float(self.phi_tip @ self.b)
         self.a = float(self.phi_tip @ self.phi_tip)
+        self._state_space = None
 
     def shapes(self, x):
         """Mode shapes phi_i(x) at sample points.
@@ -316,11 +370,69 @@ class ModalModel:
         return (-self.b * u - self.phi_tip * force - self.omega ** 2 * q
                 - 2.0 * self.zeta * self.omega * q_dot)
 
+    def state_space(self) -> ModalStateSpace:
+        """The state space of the link in the model order (module docstring).
+
+        ``theta'' = u`` and ``q'' = -b u - phi(l) f - diag(omega^2) q - diag(2 zeta omega) q'``.
+        Built on the first call and kept (the model is not changed after construction);
+        the arrays returned are copies.
+        """
+        if self._state_space is None:
+            n = self.n_modes
+            size = 2 * n + 2
+            a = np.zeros((size, size))
+            a[:n + 1, n + 1:] = np.eye(n + 1)
+            a[n + 2:, 1:n + 1] = -np.diag(self.omega ** 2)
+            a[n + 2:, n + 2:] = -np.diag(2.0 * self.zeta * self.omega)
+            b = np.zeros(size)
+            b[n + 1] = 1.0
+            b[n + 2:] = -self.b
+            g = np.zeros(size)
+            g[n + 2:] = -self.phi_tip
+            hx = np.concatenate(([self.beam.length], self.phi_tip, np.zeros(n + 1)))
+            hv = np.concatenate((np.zeros(n + 1), [self.beam.length], self.phi_tip))
+            self._state_space = ModalStateSpace(A=a, B=b, G=g, hx=hx, hv=hv)
+        ss = self._state_space
+        return ModalStateSpace(A=ss.A.copy(), B=ss.B.copy(), G=ss.G.copy(), hx=ss.hx.copy(),
+                               hv=ss.hv.copy())
+
+    def interleaved_order(self) -> np.ndarray:
+        """Indices of ``p = [theta, theta', q_1, q_1', ...]`` in the model order: p = z[order]."""
+        n = self.n_modes
+        order = [0, n + 1]
+        for i in range(n):
+            order += [1 + i, n + 2 + i]
+        return np.array(order, dtype=int)
+
+    def hub_torque_row(self) -> tuple:
+        """The hub torque as a row on ``[z, u, 1]`` (model order) and a coefficient of f.
+
+        ``tau = J_tot u + sum_i b_i q_i'' + l f`` (MODEL.md section 4) with q'' from the modal
+        equations: ``tau = row @ [z, u, 1] + force_gain f``.
+
+        Returns
+        -------
+        row : ndarray, shape (2n+4,)
+            [N m per unit of each entry].
+        force_gain : float
+            ``l - b . phi(l)`` [m].
+        """
+        omega2 = self.omega ** 2
+        damping = 2.0 * self.zeta * self.omega
+        row = np.concatenate(([0.0], -self.b * omega2, [0.0], -self.b * damping,
+                              [self.beam.total_inertia - float(self.b @ self.b), 0.0]))
+        return row, self.beam.length - float(self.b @ self.phi_tip)
+
     def hub_torque(self, q, q_dot, u, force):
-        """Hub torque tau = J_tot u + sum_i b_i q_i'' + l f [N m] (MODEL.md section 4)."""
-        q_ddot = self.modal_accelerations(q, q_dot, u, force)
-        return (self.beam.total_inertia * u + float(self.b @ q_ddot)
-                + self.beam.length * force)
+        """Hub torque tau = J_tot u + sum_i b_i q_i'' + l f [N m] (MODEL.md section 4).
+
+        The arithmetic of :meth:`hub_torque_row`, which the plant publishes.
+        """
+        q = _as_vector(q, self.n_modes, 'q')
+        q_dot = _as_vector(q_dot, self.n_modes, 'q_dot')
+        row, force_gain = self.hub_torque_row()
+        w = np.concatenate(([0.0], q, [0.0], q_dot, [float(u), 1.0]))
+        return float(row @ w) + force_gain * float(force)
 
     def convergence_checks(self):
         """Truncation checks of MODEL.md section 3 for this number of modes.

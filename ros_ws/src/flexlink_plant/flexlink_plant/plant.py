@@ -4,21 +4,18 @@ State vector (positions first, then velocities)::
 
     z = [theta, q_1, ..., q_n, theta', q_1', ..., q_n']      (size 2 n + 2)
 
-with the hub angular acceleration ``u`` as input (MODEL.md section 4). The wall is a
-unilateral Kelvin-Voigt element at ``x_wall``: with penetration ``delta = x - x_wall``,
-
-    f = k_e delta + c_e delta'   while in contact,  f = 0 otherwise,
-
-and contact holds exactly while ``delta > 0`` and ``k_e delta + c_e delta' > 0``, so the force
-is never negative and never jumps (with ``c_e = 0`` it is the plain spring). In each regime
-the dynamics are affine and time-invariant for a command held over the step,
+(the model order of :meth:`flexlink_plant.model.ModalModel.state_space`, whose matrices the
+plant steps) with the hub angular acceleration ``u`` as input (MODEL.md section 4). The wall
+and its force law are in :mod:`flexlink_plant.contact`: contact holds while the penetration
+and the force law are both positive (:func:`~flexlink_plant.contact.in_contact`). In each
+regime the dynamics are affine and time-invariant for a command held over the step,
 
     z' = A_r z + B u + c_r,
 
 so the step is integrated exactly with the matrix exponential of the augmented matrix
 ``[[A_r, B, c_r], [0, 0, 0], [0, 0, 0]]`` acting on ``[z, u, 1]``. The instants where the
-regime changes (contact begins: ``min(delta, f / k_e)`` crosses zero upwards; contact ends:
-``f`` crosses zero downwards) are located inside the step by Brent's method on the exact
+regime changes (contact begins: :func:`~flexlink_plant.contact.contact_margin`
+``min(delta, f / k_e)`` crosses zero upwards; contact ends: ``f`` crosses zero downwards) are located inside the step by Brent's method on the exact
 solution, to ``EVENT_TOLERANCE``, and the step continues in the other regime from there.
 The event functions are sampled on a sub-grid at most a quarter of the fastest period of the
 regime apart, so a contact shorter than a step is not missed.
@@ -36,55 +33,22 @@ import numpy as np
 from scipy.linalg import expm
 from scipy.optimize import brentq
 
-from flexlink_msgs_py.params import typed_settings
-
+from .contact import CONTACT, contact_force, contact_margin, FREE, in_contact, Regime, \
+    wall_rows, WallParameters
 from .model import BeamParameters, ModalModel
-from .params import PlantSettings, WALL_TABLE
+from .params import PlantSettings
 
 __all__ = ['WallParameters', 'PlantSample', 'FlexiblePlant', 'PlantDiverged', 'plant_from_values',
-           'EVENT_TOLERANCE', 'FREE', 'CONTACT']
+           'EVENT_TOLERANCE', 'FREE', 'CONTACT', 'Regime']
 
 #: Accuracy to which a contact change is located inside a step [s].
 EVENT_TOLERANCE = 1e-13
 #: A regime change closer than this to the previous one is a grazing touch and ignored [s].
 _MIN_DWELL = 1e-12
-#: Regimes.
-FREE, CONTACT = 0, 1
 
 
 class PlantDiverged(ArithmeticError):
     """The state became non-finite or left the configured bound; the plant stopped."""
-
-
-@typed_settings(WALL_TABLE)
-class WallParameters:
-    """The wall the tip pushes against.
-
-    Generated from :data:`flexlink_plant.params.WALL_TABLE` (defaults, units and ranges are
-    declared there once); build with ``WallParameters.from_values(values)`` or
-    ``WallParameters.defaults(stiffness=1000.0)``.
-
-    Parameters
-    ----------
-    position : float
-        Wall surface x_wall along the tip coordinate [m].
-    stiffness : float
-        Spring stiffness k_e [N/m].
-    damping : float
-        Damper c_e [N s/m].
-    enabled : bool
-        False removes the wall (free motion only).
-    """
-
-    position: float
-    stiffness: float
-    damping: float
-    enabled: bool
-
-    @property
-    def active(self):
-        """True when the wall can exert a force."""
-        return self.enabled and (self.stiffness > 0.0 or self.damping > 0.0)
 
 
 @dataclass(frozen=True)
@@ -163,28 +127,12 @@ class FlexiblePlant:
         n = model.n_modes
         self.n_states = 2 * n + 2
         size = self.n_states
-        # Free dynamics z' = A z + B u + G f.
-        a = np.zeros((size, size))
-        a[:n + 1, n + 1:] = np.eye(n + 1)
-        a[n + 2:, 1:n + 1] = -np.diag(model.omega ** 2)
-        a[n + 2:, n + 2:] = -np.diag(2.0 * model.zeta * model.omega)
-        b = np.zeros(size)
-        b[n + 1] = 1.0
-        b[n + 2:] = -model.b
-        g = np.zeros(size)
-        g[n + 2:] = -model.phi_tip
-        self._a_free, self._b, self._g = a, b, g
-        # Tip position and velocity rows: x = hx z, x' = hv z.
-        self._hx = np.concatenate(([model.beam.length], model.phi_tip, np.zeros(n + 1)))
-        self._hv = np.concatenate((np.zeros(n + 1), [model.beam.length], model.phi_tip))
-        # Hub torque tau = J_tot u + b . q'' + l f written as a row on w = [z, u, 1] plus a
-        # coefficient of f (q'' from the modal equations, MODEL.md section 4).
-        omega2 = model.omega ** 2
-        damping = 2.0 * model.zeta * model.omega
-        self._tau_row = np.concatenate(([0.0], -model.b * omega2, [0.0], -model.b * damping,
-                                        [model.beam.total_inertia - float(model.b @ model.b),
-                                         0.0]))
-        self._tau_force = model.beam.length - float(model.b @ model.phi_tip)
+        # Free dynamics z' = A z + B u + G f and the tip rows x = hx z, x' = hv z.
+        ss = model.state_space()
+        self._a_free, self._b, self._g = ss.A, ss.B, ss.G
+        self._hx, self._hv = ss.hx, ss.hv
+        # Hub torque tau = row @ [z, u, 1] + force_gain f.
+        self._tau_row, self._tau_force = model.hub_torque_row()
         self._propagators = {}
         self.diverged = None
         self.set_wall(wall)
@@ -201,23 +149,22 @@ class FlexiblePlant:
         self.wall = wall
         size = self.n_states
         aug = self.n_states + 2
-        k_e, c_e, x_w = wall.stiffness, wall.damping, wall.position
+        # Event rows on the augmented state w = [z, u, 1]: penetration and force law.
+        self._row_penetration, self._row_force = wall_rows(self._hx, self._hv, wall)
         self._matrices = {}
-        for regime in (FREE, CONTACT):
+        for regime in Regime:
             matrix = np.zeros((aug, aug))
             matrix[:size, :size] = self._a_free
             matrix[:size, size] = self._b
             if regime == CONTACT:
-                matrix[:size, :size] += np.outer(self._g, k_e * self._hx + c_e * self._hv)
-                matrix[:size, size + 1] = self._g * (-k_e * x_w)
+                # the force law acts on the tip through G
+                matrix[:size] += np.outer(self._g, self._row_force)
             self._matrices[regime] = matrix
-        # Event rows on the augmented state w = [z, u, 1].
-        self._row_penetration = np.concatenate((self._hx, [0.0, -x_w]))
-        self._row_force = np.concatenate((k_e * self._hx + c_e * self._hv, [0.0, -k_e * x_w]))
+        k_e = wall.stiffness
         self._force_scale = k_e if k_e > 0 else 1.0
         self._propagators = {}
         self._full_step = {regime: self._propagator_grid(regime, self.step_s)
-                           for regime in (FREE, CONTACT)}
+                           for regime in Regime}
         self._wall_active = wall.active
         # Fast path of step(): rows [propagator; x after the step; event rows on the grid].
         self._stacked = {}
@@ -299,11 +246,9 @@ class FlexiblePlant:
         self.contact_events = []
 
     def _regime_of(self, w):
-        if not self.wall.active:
-            return FREE
-        penetration = self._row_penetration @ w
-        force = self._row_force @ w
-        return CONTACT if (penetration > 0.0 and force > 0.0) else FREE
+        if self.wall.active and in_contact(self._row_penetration @ w, self._row_force @ w):
+            return CONTACT
+        return FREE
 
     @property
     def state(self):
@@ -328,9 +273,7 @@ class FlexiblePlant:
         return self._force_of(w, self._regime_of(w))
 
     def _force_of(self, w, regime):
-        if regime != CONTACT:
-            return 0.0
-        return max(0.0, float(self._row_force @ w))
+        return contact_force(self._row_force @ w, regime)
 
     def measurements(self):
         """Tip measurements of the current instant, as the controller reads them.
@@ -345,7 +288,7 @@ class FlexiblePlant:
         n = self.model.n_modes
         w = self._w
         x, x_dot, force = (self._measure_rows @ w).tolist()
-        force = max(0.0, force) if self._regime == CONTACT else 0.0
+        force = contact_force(force, self._regime)
         return x, x_dot, force, w[1:n + 1].copy(), w[n + 2:self.n_states].copy()
 
     def hub_torques(self, states, commands, forces):
@@ -448,7 +391,7 @@ class FlexiblePlant:
             if regime == FREE:
                 # Contact needs penetration and force both > 0 at one sub-grid point.
                 inside = max(grid[:count]) <= 0.0 or not any(
-                    p > 0.0 and f > 0.0 for p, f in zip(grid[:count], grid[count:]))
+                    in_contact(p, f) for p, f in zip(grid[:count], grid[count:]))
             else:
                 inside = min(grid) >= 0.0
             if not inside:
@@ -517,8 +460,9 @@ class FlexiblePlant:
             return None
         values = grid @ w  # (n_rows, n_times)
         if regime == FREE:
-            exit_values = np.minimum(values[0], values[1])  # contact when both > 0
-            start = min(self._row_penetration @ w, self._row_force @ w / self._force_scale)
+            exit_values = contact_margin(values[0], values[1])  # contact when > 0
+            start = contact_margin(self._row_penetration @ w,
+                                   self._row_force @ w / self._force_scale)
             outside = exit_values > 0.0
         else:
             exit_values = values[0]
@@ -537,8 +481,8 @@ class FlexiblePlant:
         def exit_function(tau):
             moved = expm(matrix * tau) @ w
             if regime == FREE:
-                return min(self._row_penetration @ moved,
-                           self._row_force @ moved / self._force_scale)
+                return contact_margin(self._row_penetration @ moved,
+                                      self._row_force @ moved / self._force_scale)
             return self._row_force @ moved / self._force_scale
 
         low_value = exit_function(low) if low > 0.0 else start

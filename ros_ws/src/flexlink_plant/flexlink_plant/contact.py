@@ -1,0 +1,124 @@
+"""The wall: its parameters, its force law and the one contact predicate (no rclpy).
+
+The wall is a unilateral Kelvin-Voigt element at ``x_wall``. With the penetration
+``delta = x - x_wall`` of the tip,
+
+    f = k_e delta + c_e delta'   while in contact,  f = 0 otherwise,
+
+and contact holds exactly while ``delta > 0`` and ``k_e delta + c_e delta' > 0``
+(:func:`in_contact`), so the force is never negative and never jumps (with ``c_e = 0`` it is
+the plain spring). The plant evaluates ``delta`` and the law ``k_e delta + c_e delta'`` as rows
+on its augmented state ``[z, u, 1]`` (:func:`wall_rows`), and locates a regime change where
+:func:`contact_margin` crosses zero. Derivation and event location: ``docs/plant.md``.
+"""
+
+from enum import IntEnum
+
+import numpy as np
+
+from flexlink_msgs_py.params import typed_settings
+
+from .params import WALL_TABLE
+
+__all__ = ['Regime', 'FREE', 'CONTACT', 'WallParameters', 'wall_rows', 'in_contact',
+           'contact_margin', 'contact_force']
+
+
+class Regime(IntEnum):
+    """Contact regime of the tip (an int, 0 or 1, where arrays store it)."""
+
+    FREE = 0
+    CONTACT = 1
+
+
+FREE, CONTACT = Regime.FREE, Regime.CONTACT
+
+
+@typed_settings(WALL_TABLE)
+class WallParameters:
+    """The wall the tip pushes against.
+
+    Generated from :data:`flexlink_plant.params.WALL_TABLE` (defaults, units and ranges are
+    declared there once); build with ``WallParameters.from_values(values)`` or
+    ``WallParameters.defaults(stiffness=1000.0)``.
+
+    Parameters
+    ----------
+    position : float
+        Wall surface x_wall along the tip coordinate [m].
+    stiffness : float
+        Spring stiffness k_e [N/m].
+    damping : float
+        Damper c_e [N s/m].
+    enabled : bool
+        False removes the wall (free motion only).
+    """
+
+    position: float
+    stiffness: float
+    damping: float
+    enabled: bool
+
+    @property
+    def active(self) -> bool:
+        """True when the wall can exert a force."""
+        return self.enabled and (self.stiffness > 0.0 or self.damping > 0.0)
+
+
+def wall_rows(hx: np.ndarray, hv: np.ndarray, wall: WallParameters) -> tuple:
+    """Penetration and force-law rows on the augmented state ``w = [z, u, 1]``.
+
+    Parameters
+    ----------
+    hx, hv : ndarray, shape (m,)
+        Rows of the tip position x [m] and velocity x' [m/s] on the state z.
+    wall : WallParameters
+
+    Returns
+    -------
+    penetration, force : ndarray, shape (m + 2,)
+        ``delta = penetration @ w`` [m] and ``k_e delta + c_e delta' = force @ w`` [N] (the
+        force while in contact).
+    """
+    if not isinstance(wall, WallParameters):
+        raise TypeError(f'wall must be WallParameters, found {type(wall).__name__}')
+    k_e, c_e, x_w = wall.stiffness, wall.damping, wall.position
+    penetration = np.concatenate((hx, [0.0, -x_w]))
+    force = np.concatenate((k_e * hx + c_e * hv, [0.0, -k_e * x_w]))
+    return penetration, force
+
+
+def in_contact(penetration: float, force: float) -> bool:
+    """True when the tip is in contact: penetration and the force law both > 0.
+
+    Parameters
+    ----------
+    penetration : float
+        delta = x - x_wall [m].
+    force : float
+        k_e delta + c_e delta' [N] (any positive multiple of it decides the same).
+    """
+    return penetration > 0.0 and force > 0.0
+
+
+def contact_margin(penetration, scaled_force):
+    """``min(delta, f / k_e)``: > 0 exactly where :func:`in_contact` holds (element-wise).
+
+    The event function whose zero crossing is a regime change: contact begins where it
+    crosses zero upwards; in contact, ``f / k_e`` alone ends it.
+
+    Parameters
+    ----------
+    penetration : float or ndarray
+        delta [m].
+    scaled_force : float or ndarray
+        Force law divided by a positive scale (k_e, or 1 for a pure damper) [m].
+    """
+    return np.minimum(penetration, scaled_force)
+
+
+def contact_force(force: float, regime: Regime) -> float:
+    """The wall force f >= 0 [N] for the force law's value ``force`` in ``regime``."""
+    if regime != CONTACT:
+        return 0.0
+    return max(0.0, float(force))
