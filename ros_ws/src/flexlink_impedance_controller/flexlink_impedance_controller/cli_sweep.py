@@ -30,7 +30,7 @@ from flexlink_msgs_py.params import ParameterError, resolve_parameters
 from flexlink_plant.model import BeamParameters
 
 from .cli_design import NODE_NAME
-from .design import DesignError
+from .design import DesignError, impedance_roots
 from .scenario import load_scenario, ScenarioError
 from .settings import ControllerSettings, DESIGN_SPECS
 from .simsweep import (DEFAULT_AXES, linear_boundary, parse_axis, read_results, run_simsweep,
@@ -168,11 +168,9 @@ def run(args):
     if args.axes == 'poles':
         # The paper's contact and free impedance sets, as pole pairs.
         for label, (C, K) in (('paper contact', (1.8, 12.5)), ('paper free', (2.1, 16.0))):
-            M = result.mass
-            disc = C * C - 4.0 * M * K
-            if disc >= 0.0:
-                root = math.sqrt(disc)
-                marks.append(((-C - root) / (2 * M), (-C + root) / (2 * M), label))
+            first, second = impedance_roots(result.mass, C, K)
+            if not isinstance(first, complex):
+                marks.append((first, second, label))
     else:
         marks = [(12.5, 1.8, 'paper contact'), (16.0, 2.1, 'paper free')]
     write_png(result, output / 'stability_map.png', marks)

@@ -1,20 +1,21 @@
 """Stability map of the sampled closed loop over target impedance and wall stiffness (no rclpy).
 
 For every point of a grid over the target impedance (M fixed, C and K swept) the sliding
-surface is designed as :func:`.design.design_surface` designs it, and the spectral radius of
-the one-period transition matrix of the linearised sampled loop
-(:func:`.design.sampled_closed_loop`: zero-order hold of u at ``control.period``, exact plant,
-forward-Euler controller states) is taken in free motion and in contact with each wall
-stiffness k_e. A point is stable for k_e when that spectral radius is below 1.
+surface is designed by :func:`.surface.surface_on` (what :func:`.surface.design_surface` calls),
+and the spectral radius of the one-period transition matrix of the linearised sampled loop
+(:class:`.closed_loop.HeldLoop`, what :func:`.closed_loop.sampled_closed_loop` uses: zero-order
+hold of u at ``control.period``, exact plant, forward-Euler controller states) is taken in
+free motion and in contact with each wall stiffness k_e. A point is stable for k_e when that
+spectral radius is below 1.
 
 The impedance is given either by its two real poles p1, p2 [rad/s] (``axes='poles'``):
 ``C = -M (p1 + p2)``, ``K = M p1 p2``, or directly by K [N/m] and C [N s/m] (``axes='kc'``).
 
-What does not change across the grid is computed once: the design model's matrices apart from
-the ``K`` entry, the transform ``T`` (it depends on ``B`` only), and per wall stiffness the
-plant's zero-order-hold discretisation ``[A_d, B_d] = expm([[A_p + B_fp k_e C_x, B_p], [0, 0]]
-T_c)``. Per point only the pole placement, the assembly of the transition matrix and its
-eigenvalues remain. The points are split into chunks evaluated by a pool of processes.
+What does not change across the grid is computed once: the design model, the transform ``T``
+(:func:`.surface.surface_transform`, it depends on ``B`` only), and per wall stiffness the
+plant's zero-order-hold discretisation (one :class:`.closed_loop.HeldLoop` each). Per point
+only the design model's matrices, the pole placement, the assembly of the transition matrix and
+its eigenvalues remain. The points are split into chunks evaluated by a pool of processes.
 """
 
 from dataclasses import dataclass, replace
@@ -23,14 +24,13 @@ import multiprocessing
 import os
 
 import numpy as np
-from scipy.linalg import expm
 
 from flexlink_plant.model import ModalModel
 
-from .design import (assemble_sampled_loop, closed_loop_matrices, design_model_matrices,
-                     DesignError, place_single_input, requested_sliding_poles,
-                     surface_input_gain, SurfaceDesign)
+from .closed_loop import HeldLoop
+from .placement import DesignError
 from .settings import ControllerSettings
+from .surface import design_model_matrices, surface_on, surface_transform, SurfaceDesign
 
 __all__ = ['AXES', 'DEFAULT_STIFFNESSES', 'DEFAULT_POINTS', 'DEFAULT_RANGES', 'SweepResult',
            'grid_axes', 'impedance_of', 'SweepEvaluator', 'run_sweep', 'write_csv',
@@ -149,55 +149,22 @@ class SweepEvaluator:
                 raise ValueError(f'wall stiffness must be finite and >= 0, found {k!r}')
         self.design_model = ModalModel(beam, settings.design_modes)
         self.plant_model = ModalModel(beam, n_plant)
-        A, B, _, _ = design_model_matrices(self.design_model, 1.0)
-        # T depends on B only (as in design_surface): QR with the sign fixed, row along B
-        # moved last.
-        Q, R = np.linalg.qr(B.reshape(-1, 1), mode='complete')
-        if R[0, 0] < 0.0:
-            Q[:, 0] = -Q[:, 0]
-        self._T = np.vstack([Q[:, 1:].T, Q[:, :1].T])
-        period = settings.control_period
-        self._period = period
-        # Plant pieces and the zero-order-hold discretisation per wall stiffness.
-        reference = self._design(settings)
-        self._loops = {}
-        for k_e in {0.0, *self.stiffnesses}:
-            parts = closed_loop_matrices(reference, self.plant_model, k_e)
-            Ap, Bp, Bfp, Cx = parts['Ap'], parts['Bp'], parts['Bfp'], parts['Cx']
-            size = Ap.shape[0]
-            block = np.zeros((size + 1, size + 1))
-            block[:size, :size] = Ap + np.outer(Bfp, k_e * Cx)
-            block[:size, size] = Bp
-            E = expm(block * period)
-            self._loops[k_e] = (E[:size, :size].copy(), E[:size, size].copy(), Cx,
-                                parts['Pz'], parts['ez'])
+        self._T = surface_transform(design_model_matrices(self.design_model, 1.0)[1])
+        # The plant's zero-order-hold discretisation per wall stiffness.
+        self._loops = {k_e: HeldLoop(self.plant_model, settings.design_modes, k_e,
+                                     settings.control_period)
+                       for k_e in {0.0, *self.stiffnesses}}
 
-    def _design(self, settings):
-        """The sliding surface for ``settings``, as :func:`.design.design_surface` gives it."""
-        model = self.design_model
-        A, B, B_f, B_d = design_model_matrices(model, settings.impedance_stiffness)
-        T = self._T
-        size = B.size
-        A_bar = T @ A @ T.T
-        requested = requested_sliding_poles(model, settings)
-        F, obtained = place_single_input(A_bar[:size - 1, :size - 1], A_bar[:size - 1, size - 1],
-                                         requested)
-        C = np.concatenate([F, [1.0]]) @ T
-        cb = surface_input_gain(C, B)
-        return SurfaceDesign(C=C, CB=cb, A=A, B=B, B_f=B_f, B_d=B_d,
-                             requested_poles=requested, sliding_poles=obtained, F=F, T=T,
-                             settings=settings, model=model)
-
-    def transition_matrix(self, design, k_e):
+    def transition_matrix(self, design: SurfaceDesign, k_e: float) -> np.ndarray:
         """One-period transition matrix of the sampled loop (as ``sampled_closed_loop``)."""
-        Ad, Bd, Cx, Pz, ez = self._loops[float(k_e)]
-        return assemble_sampled_loop(design, Ad, Bd, Cx, Pz, ez, k_e, self._period)
+        return self._loops[float(k_e)].transition_matrix(design)
 
-    def design_for(self, mass, damping, stiffness):
+    def design_for(self, mass: float, damping: float, stiffness: float) -> SurfaceDesign:
         """The surface for the target impedance (M [kg], C [N s/m], K [N/m])."""
-        return self._design(replace(self.settings, impedance_mass=float(mass),
-                                    impedance_damping=float(damping),
-                                    impedance_stiffness=float(stiffness)))
+        return surface_on(self.design_model,
+                          replace(self.settings, impedance_mass=float(mass),
+                                  impedance_damping=float(damping),
+                                  impedance_stiffness=float(stiffness)), self._T)
 
     def spectral_radii(self, mass, damping, stiffness):
         """Sampled spectral radii: free motion, then each wall stiffness.
@@ -212,10 +179,7 @@ class SweepEvaluator:
             design = self.design_for(mass, damping, stiffness)
         except (DesignError, ValueError, np.linalg.LinAlgError) as error:
             return math.nan, [math.nan] * len(self.stiffnesses), str(error)
-        radii = {}
-        for k_e in {0.0, *self.stiffnesses}:
-            eigenvalues = np.linalg.eigvals(self.transition_matrix(design, k_e))
-            radii[k_e] = float(np.max(np.abs(eigenvalues)))
+        radii = {k_e: loop.spectral_radius(design) for k_e, loop in self._loops.items()}
         return radii[0.0], [radii[k] for k in self.stiffnesses], ''
 
 

@@ -38,9 +38,9 @@ from flexlink_plant.params import BEAM_SPECS
 from flexlink_plant.plant import PlantDiverged
 
 from .analysis import summarize
-from .design import (assemble_sampled_loop, closed_loop_matrices, design_model_matrices,
-                     DesignError, design_surface, impedance_error_peak, place_single_input,
-                     requested_sliding_poles, SurfaceDesign, surface_input_gain)
+from .closed_loop import HeldLoop, impedance_error_peak
+from .placement import DesignError
+from .surface import design_surface, surface_on
 from .settings import ControllerSettings
 
 __all__ = ['DEFAULT_VARY', 'EXTRA_WALLS', 'DEFAULT_MAX_IMPEDANCE_ERROR', 'TuneProblem',
@@ -278,7 +278,6 @@ class MarginEvaluator:
         reference = design_surface(self.beam, ControllerSettings.from_values(problem.base_values))
         self._design_model = reference.model
         self._T = reference.T
-        period = problem.period
         self._loops = []
         for label, changes in problem.corners:
             values = dict(problem.base_values)
@@ -286,32 +285,13 @@ class MarginEvaluator:
             model = ModalModel(BeamParameters.from_values(values), n_plant) if changes \
                 else self.nominal_plant
             for k_e in (0.0,) + tuple(problem.walls):
-                parts = closed_loop_matrices(reference, model, k_e)
-                Ap, Bp, Bfp, Cx = parts['Ap'], parts['Bp'], parts['Bfp'], parts['Cx']
-                size = Ap.shape[0]
-                block = np.zeros((size + 1, size + 1))
-                block[:size, :size] = Ap + np.outer(Bfp, k_e * Cx)
-                block[:size, size] = Bp
-                E = expm(block * period)
-                self._loops.append((label, k_e, E[:size, :size].copy(), E[:size, size].copy(),
-                                    Cx, parts['Pz'], parts['ez']))
+                self._loops.append((label, k_e, HeldLoop(model, reference.n_design, k_e,
+                                                         problem.period)))
 
     def _design(self, values):
-        """The surface of :func:`.design.design_surface` for ``values``, reusing the design
+        """The surface of :func:`.surface.design_surface` for ``values``, reusing the design
         model and the transform T (both depend on the beam and design.modes only)."""
-        settings = ControllerSettings.from_values(values)
-        model = self._design_model
-        A, B, B_f, B_d = design_model_matrices(model, settings.as_values()['impedance.stiffness'])
-        T = self._T
-        size = B.size
-        A_bar = T @ A @ T.T
-        requested = requested_sliding_poles(model, settings)
-        F, obtained = place_single_input(A_bar[:size - 1, :size - 1], A_bar[:size - 1, size - 1],
-                                         requested)
-        C = np.concatenate([F, [1.0]]) @ T
-        return SurfaceDesign(C=C, CB=surface_input_gain(C, B), A=A, B=B, B_f=B_f, B_d=B_d,
-                             requested_poles=requested, sliding_poles=obtained, F=F, T=T,
-                             settings=settings, model=model)
+        return surface_on(self._design_model, ControllerSettings.from_values(values), self._T)
 
     def designs(self, poles: Sequence) -> tuple:
         """Surfaces of every gain set for ``poles`` (flat re, im list) [rad/s]."""
@@ -325,11 +305,9 @@ class MarginEvaluator:
     def radii(self, designs: Sequence) -> list:
         """Checked loops of ``designs`` (one per gain set) with their spectral radii."""
         checked = []
-        period = self.problem.period
         for (gains, _), design in zip(self.problem.gain_sets, designs):
-            for label, k_e, Ad, Bd, Cx, Pz, ez in self._loops:
-                Phi = assemble_sampled_loop(design, Ad, Bd, Cx, Pz, ez, k_e, period)
-                rho = float(np.max(np.abs(np.linalg.eigvals(Phi))))
+            for label, k_e, loop in self._loops:
+                rho = loop.spectral_radius(design)
                 checked.append({'gains': gains, 'corner': label, 'contact_stiffness': k_e,
                                 'spectral_radius': rho})
         return checked

@@ -15,8 +15,9 @@ regime the dynamics are affine and time-invariant for a command held over the st
 so the step is integrated exactly with the matrix exponential of the augmented matrix
 ``[[A_r, B, c_r], [0, 0, 0], [0, 0, 0]]`` acting on ``[z, u, 1]``. The instants where the
 regime changes (contact begins: :func:`~flexlink_plant.contact.contact_margin`
-``min(delta, f / k_e)`` crosses zero upwards; contact ends: ``f`` crosses zero downwards) are located inside the step by Brent's method on the exact
-solution, to ``EVENT_TOLERANCE``, and the step continues in the other regime from there.
+``min(delta, f / k_e)`` crosses zero upwards; contact ends: ``f`` crosses zero downwards) are
+located inside the step by Brent's method on the exact solution, to ``EVENT_TOLERANCE``, and
+the step continues in the other regime from there.
 The event functions are sampled on a sub-grid at most a quarter of the fastest period of the
 regime apart, so a contact shorter than a step is not missed.
 
@@ -126,7 +127,6 @@ class FlexiblePlant:
         self.state_bound = float(state_bound)
         n = model.n_modes
         self.n_states = 2 * n + 2
-        size = self.n_states
         # Free dynamics z' = A z + B u + G f and the tip rows x = hx z, x' = hv z.
         ss = model.state_space()
         self._a_free, self._b, self._g = ss.A, ss.B, ss.G
