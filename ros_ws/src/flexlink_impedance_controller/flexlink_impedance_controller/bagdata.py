@@ -1,4 +1,4 @@
-"""From a recorded bag to :class:`~flexlink_impedance_controller.analysis.RunData` (no rclpy).
+"""From a recorded bag to :class:`~flexlink_impedance_controller.rundata.RunData` (no rclpy).
 
 The bag is read with rosbags (:func:`flexlink_msgs_py.bag.read_bag`), independently of the
 nodes' memory, and decoded with the contract's ``read_*`` functions. States are put on the
@@ -12,7 +12,7 @@ import yaml
 
 from flexlink_msgs_py import bag, contract
 
-from .analysis import RunData
+from .rundata import RunData
 
 __all__ = ['run_from_bag', 'topic_tables', 'step_gaps']
 

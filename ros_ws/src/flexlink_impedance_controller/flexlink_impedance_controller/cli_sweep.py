@@ -29,6 +29,7 @@ import time
 from flexlink_msgs_py.params import ParameterError, resolve_parameters
 from flexlink_plant.model import BeamParameters
 
+from .claims import PAPER_CONTACT_IMPEDANCE, PAPER_FREE_IMPEDANCE
 from .cli_design import NODE_NAME
 from .design import DesignError, impedance_roots
 from .scenario import load_scenario, ScenarioError
@@ -167,12 +168,14 @@ def run(args):
     marks = []
     if args.axes == 'poles':
         # The paper's contact and free impedance sets, as pole pairs.
-        for label, (C, K) in (('paper contact', (1.8, 12.5)), ('paper free', (2.1, 16.0))):
+        for label, (C, K) in (('paper contact', PAPER_CONTACT_IMPEDANCE),
+                              ('paper free', PAPER_FREE_IMPEDANCE)):
             first, second = impedance_roots(result.mass, C, K)
             if not isinstance(first, complex):
                 marks.append((first, second, label))
     else:
-        marks = [(12.5, 1.8, 'paper contact'), (16.0, 2.1, 'paper free')]
+        marks = [(K, C, label) for label, (C, K) in (('paper contact', PAPER_CONTACT_IMPEDANCE),
+                                                     ('paper free', PAPER_FREE_IMPEDANCE))]
     write_png(result, output / 'stability_map.png', marks)
     M, C, K = impedance_of(args.axes, float(result.first[0]), float(result.second[0]),
                            result.mass)

@@ -2,7 +2,7 @@
 
 Each point is the run ``flexlink batch SCENARIO --duration D --set NAME=VALUE ...`` would make
 for its parameters (the compiled engine :func:`.fast.run_fast`, bit-identical to the batch
-engine), reduced with :func:`.analysis.summarize` plus ``peak_force_n`` and
+engine), reduced with :func:`.metrics.summarize` plus ``peak_force_n`` and
 ``settling_time_s``. A point whose parameters are refused (a value out of range, a design the
 controller refuses) is recorded with its reason.
 
@@ -27,7 +27,7 @@ from flexlink_plant.params import PLANT_SPECS
 from flexlink_plant.plant import PlantDiverged
 import numpy as np
 
-from .analysis import summarize
+from .metrics import summarize
 from .design import DesignError
 from .fast import run_fast
 from .runparams import resolve_run
@@ -263,7 +263,7 @@ def evaluate_point(scenario, parameters, duration=None, params_file=None):
     -------
     dict
         ``parameters``, ``status`` (``'ok'`` or ``'refused'``), ``reason``, and for ``'ok'``
-        ``exit_code`` plus the keys of :func:`.analysis.summarize`, ``peak_force_n`` [N],
+        ``exit_code`` plus the keys of :func:`.metrics.summarize`, ``peak_force_n`` [N],
         ``settling_time_s`` [s] (JSON-ready: non-finite values are None).
     """
     sets = [_set_text(name, value) for name, value in parameters.items()]

@@ -37,7 +37,7 @@ from flexlink_plant.model import BeamParameters, ModalModel
 from flexlink_plant.params import BEAM_SPECS
 from flexlink_plant.plant import PlantDiverged
 
-from .analysis import summarize
+from .metrics import summarize
 from .closed_loop import HeldLoop, impedance_error_peak
 from .placement import DesignError
 from .surface import design_surface, surface_on

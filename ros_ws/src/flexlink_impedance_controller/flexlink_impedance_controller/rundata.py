@@ -1,0 +1,199 @@
+"""The time series of one run and the scenario context recorded with it (no rclpy).
+
+A :class:`RunData` holds a run on the plant step grid, from a bag (:mod:`.bagdata`) or from the
+batch engines; :func:`run_scenario` and :func:`contact_setup` read its metadata.
+"""
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+
+__all__ = ['RunData', 'ContactSetup', 'contact_setup', 'run_scenario', 'SERIES']
+
+#: Time series of a :class:`RunData`, in CSV column order (``q``, ``q_dot`` follow).
+SERIES = ('t', 'theta', 'theta_dot', 'tau', 'x', 'x_dot', 'force', 'u', 'x_d', 's', 'eta',
+          'impedance_error')
+_OPTIONAL = ('tau', 'u', 'x_d', 's', 'eta', 'impedance_error')
+
+
+@dataclass
+class RunData:
+    """Time series of one run on the plant step grid.
+
+    Attributes
+    ----------
+    t : ndarray, shape (N,)
+        Simulated time [s], strictly increasing.
+    theta, theta_dot, tau : ndarray, shape (N,)
+        Hub angle [rad], velocity [rad/s], torque [N m] (NaN if not recorded).
+    q, q_dot : ndarray, shape (N, n_modes)
+        Modal coordinates and velocities of the plant (mass-normalised modal units).
+    x, x_dot : ndarray, shape (N,)
+        Tip position [m] and velocity [m/s].
+    force : ndarray, shape (N,)
+        Contact force f >= 0 [N].
+    u : ndarray, shape (N,)
+        Command answering each state [rad/s^2]; NaN where none.
+    x_d : ndarray, shape (N,)
+        Desired tip position [m]; NaN where unknown.
+    s, eta, impedance_error : ndarray, shape (N,)
+        From ``controller_state``: sliding variable, impedance integral [N s], impedance
+        error [N]; NaN if missing.
+    events : list of dict
+        Scenario events, each with ``time_s``, ``what``, ``accepted``, ``reason``.
+    metadata : dict
+        Run metadata; ``metadata['scenario']`` is the scenario mapping (as parsed from its
+        YAML file) or a :class:`~flexlink_impedance_controller.scenario.Scenario`.
+    """
+
+    t: np.ndarray
+    theta: np.ndarray
+    theta_dot: np.ndarray
+    q: np.ndarray
+    q_dot: np.ndarray
+    x: np.ndarray
+    x_dot: np.ndarray
+    force: np.ndarray
+    tau: np.ndarray = None
+    u: np.ndarray = None
+    x_d: np.ndarray = None
+    s: np.ndarray = None
+    eta: np.ndarray = None
+    impedance_error: np.ndarray = None
+    events: list = field(default_factory=list)
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        t = np.asarray(self.t, dtype=float)
+        if t.ndim != 1 or t.size < 2:
+            raise ValueError(f'RunData.t must be 1-D with at least 2 samples, found shape '
+                             f'{t.shape}')
+        if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+            raise ValueError('RunData.t must be finite and strictly increasing')
+        n = t.size
+        self.t = t
+        for name in SERIES[1:]:
+            value = getattr(self, name)
+            if value is None and name in _OPTIONAL:
+                value = np.full(n, np.nan)
+            value = np.asarray(value, dtype=float)
+            if value.shape != (n,):
+                raise ValueError(f'RunData.{name} must have shape ({n},), found {value.shape}')
+            setattr(self, name, value)
+        for name in ('q', 'q_dot'):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.ndim == 1 and value.size == n:
+                value = value.reshape(n, 1)
+            if value.ndim != 2 or value.shape[0] != n:
+                raise ValueError(f'RunData.{name} must have shape ({n}, n_modes), found '
+                                 f'{value.shape}')
+            setattr(self, name, value)
+        if self.q.shape != self.q_dot.shape:
+            raise ValueError(f'RunData.q and q_dot shapes differ: {self.q.shape} and '
+                             f'{self.q_dot.shape}')
+        if not isinstance(self.events, list):
+            raise TypeError(f'RunData.events must be a list, found {type(self.events).__name__}')
+        if not isinstance(self.metadata, dict):
+            raise TypeError(f'RunData.metadata must be a dict, found '
+                            f'{type(self.metadata).__name__}')
+
+    @property
+    def n_modes(self) -> int:
+        """Number of plant modes recorded."""
+        return self.q.shape[1]
+
+    def series(self, name: str) -> np.ndarray:
+        """A quantity by name: a field, or ``q_i`` / ``q_dot_i`` (1-based mode index)."""
+        for prefix, array in (('q_dot_', self.q_dot), ('q_', self.q)):
+            if name.startswith(prefix) and name[len(prefix):].isdigit():
+                index = int(name[len(prefix):]) - 1
+                if not 0 <= index < array.shape[1]:
+                    raise KeyError(f'{name}: run has {array.shape[1]} modes')
+                return array[:, index]
+        if name in SERIES:
+            return getattr(self, name)
+        raise KeyError(f'unknown quantity {name!r}')
+
+
+@dataclass(frozen=True)
+class ContactSetup:
+    """What the steady-state prediction needs.
+
+    Attributes
+    ----------
+    wall_position_m, wall_stiffness_n_per_m : float
+        x_wall [m], k_e [N/m] (NaN when unknown).
+    contact_stiffness_n_per_m : float
+        Contact-phase impedance.stiffness K [N/m] (NaN when unknown).
+    contact_mass_kg, contact_damping_n_s_per_m : float
+        Contact-phase M [kg] and C [N s/m] (NaN when unknown).
+    desired_position_m : float
+        Contact-phase x_d [m] (NaN when unknown).
+    name : str
+        Scenario name ('' when unknown).
+    """
+
+    wall_position_m: float = math.nan
+    wall_stiffness_n_per_m: float = math.nan
+    contact_stiffness_n_per_m: float = math.nan
+    contact_mass_kg: float = math.nan
+    contact_damping_n_s_per_m: float = math.nan
+    desired_position_m: float = math.nan
+    name: str = ''
+
+
+def run_scenario(run: RunData):
+    """The run's scenario as a ``Scenario`` (None when the metadata has none).
+
+    ``metadata['scenario']`` may be a ``Scenario``, a scenario mapping (validated with the
+    scenario schema) or YAML text.
+    """
+    from .scenario import Scenario, scenario_from_dict
+    import yaml
+
+    scenario = run.metadata.get('scenario')
+    if isinstance(scenario, str):
+        scenario = yaml.safe_load(scenario)
+    if isinstance(scenario, dict):
+        scenario = scenario_from_dict(scenario, source='metadata.scenario')
+    return scenario if isinstance(scenario, Scenario) else None
+
+
+def contact_setup(run: RunData) -> ContactSetup:
+    """Read the contact setup from ``run.metadata``.
+
+    The scenario comes from :func:`run_scenario`; keys ``wall.position``, ``wall.stiffness``,
+    ``contact.impedance.stiffness``, ``contact.impedance.mass``, ``contact.impedance.damping``
+    and ``contact.desired_position_m`` directly in ``metadata`` override it.
+    """
+    values = {}
+    scenario = run_scenario(run)
+    if scenario is not None:
+        values['name'] = scenario.name
+        values['wall_position_m'] = scenario.wall_position_m
+        values['wall_stiffness_n_per_m'] = scenario.wall_stiffness_n_per_m
+        values['contact_stiffness_n_per_m'] = scenario.contact_value('impedance.stiffness',
+                                                                     math.nan)
+        values['contact_mass_kg'] = scenario.contact_value('impedance.mass', math.nan)
+        values['contact_damping_n_s_per_m'] = scenario.contact_value('impedance.damping',
+                                                                     math.nan)
+        if scenario.contact_desired is not None:
+            values['desired_position_m'] = scenario.contact_desired.position_m
+    overrides = {'wall.position': 'wall_position_m', 'wall.stiffness': 'wall_stiffness_n_per_m',
+                 'contact.impedance.stiffness': 'contact_stiffness_n_per_m',
+                 'contact.impedance.mass': 'contact_mass_kg',
+                 'contact.impedance.damping': 'contact_damping_n_s_per_m',
+                 'contact.desired_position_m': 'desired_position_m'}
+    for key, name in overrides.items():
+        if run.metadata.get(key) is not None:
+            values[name] = float(run.metadata[key])
+    return ContactSetup(**values)
+
+
+def run_columns(run: RunData) -> dict:
+    """The run's time series as a column dict for :func:`.report.write_csv`."""
+    columns = {name: getattr(run, name) for name in SERIES}
+    columns['q'] = run.q
+    columns['q_dot'] = run.q_dot
+    return columns
