@@ -50,7 +50,11 @@ CORE_MODULES = (
     'flexlink_impedance_controller/report.py',
     'flexlink_impedance_controller/fast.py',
     'flexlink_impedance_controller/simsweep.py',
+    'flexlink_impedance_controller/simsweep_maps.py',
+    'flexlink_impedance_controller/sweep.py',
     'flexlink_impedance_controller/tune.py',
+    'flexlink_impedance_controller/margins.py',
+    'flexlink_impedance_controller/tune_confirm.py',
 )
 
 FORBIDDEN = 'rclpy'

@@ -15,10 +15,10 @@ from flexlink_impedance_controller.analysis import summarize
 from flexlink_impedance_controller.batch import run_batch
 from flexlink_impedance_controller.cli import main
 from flexlink_impedance_controller.scenario import load_scenario
-from flexlink_impedance_controller.simsweep import (Axis, grid_points, grid_values,
-                                                    linear_boundary, parse_axis, read_results,
-                                                    RESULTS_FILE, run_simsweep, settling_time,
-                                                    SimSweep)
+from flexlink_impedance_controller.simsweep import (Axis, grid_points, grid_values, parse_axis,
+                                                    read_results, RESULTS_FILE, run_simsweep,
+                                                    settling_time, SimSweep)
+from flexlink_impedance_controller.simsweep_maps import linear_boundary
 from flexlink_msgs_py.params import ParameterError
 
 SCENARIO = Path(__file__).resolve().parents[1] / 'scenarios' / 'case_a.yaml'

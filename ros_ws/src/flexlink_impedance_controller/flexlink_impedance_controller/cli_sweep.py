@@ -34,8 +34,9 @@ from .cli_design import NODE_NAME
 from .design import DesignError, impedance_roots
 from .scenario import load_scenario, ScenarioError
 from .settings import ControllerSettings, DESIGN_SPECS
-from .simsweep import (DEFAULT_AXES, linear_boundary, parse_axis, read_results, run_simsweep,
-                       SimSweep, SPEC_FILE, write_maps, write_points_csv)
+from .simsweep import DEFAULT_AXES, parse_axis, read_results, run_simsweep, SimSweep, \
+    SPEC_FILE
+from .simsweep_maps import linear_boundary, write_maps, write_points_csv
 from .sweep import (AXES, boundary_summary, DEFAULT_POINTS, DEFAULT_RANGES,
                     DEFAULT_STIFFNESSES, impedance_of, run_sweep, write_csv, write_png)
 

@@ -9,10 +9,12 @@ controller refuses) is recorded with its reason.
 Points run in chunks on local worker processes or as tasks on a Dask cluster. Results are
 appended to ``points.jsonl`` in the output folder as they arrive, so an interrupted sweep keeps
 what it finished; running the same sweep into the same folder again computes only the missing
-points (``sweep.json`` holds the sweep's definition, checked on resume).
+points (``sweep.json`` holds the sweep's definition, checked on resume). The CSV table and the
+maps of a sweep, with the linear sampled loop's boundary drawn on them, are in
+:mod:`.simsweep_maps`.
 """
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 import hashlib
 import json
 import math
@@ -21,23 +23,22 @@ import os
 from pathlib import Path
 import time
 
-from flexlink_msgs_py.params import ParameterError
-from flexlink_plant.model import BeamParameters
-from flexlink_plant.params import PLANT_SPECS
-from flexlink_plant.plant import PlantDiverged
 import numpy as np
 
-from .metrics import summarize
-from .design import DesignError
+from flexlink_msgs_py.params import ParameterError
+from flexlink_plant.params import PLANT_SPECS
+from flexlink_plant.plant import PlantDiverged
+
 from .fast import run_fast
+from .metrics import summarize
+from .placement import DesignError
 from .runparams import resolve_run
 from .scenario import Scenario, ScenarioError
-from .settings import CONTROLLER_NODE_SPECS, ControllerSettings
+from .settings import CONTROLLER_NODE_SPECS
 
-__all__ = ['Axis', 'parse_axis', 'grid_values', 'grid_points', 'SimSweep', 'evaluate_point',
-           'evaluate_chunk', 'run_simsweep', 'read_results', 'write_points_csv',
-           'linear_boundary', 'write_maps', 'settling_time', 'RESULTS_FILE', 'SPEC_FILE',
-           'DEFAULT_AXES']
+__all__ = ['Axis', 'parse_axis', 'grid_values', 'grid_points', 'set_text', 'SimSweep',
+           'evaluate_point', 'evaluate_chunk', 'run_simsweep', 'read_results', 'settling_time',
+           'RESULTS_FILE', 'SPEC_FILE', 'DEFAULT_AXES']
 
 #: Results, one JSON object per line, appended as points finish.
 RESULTS_FILE = 'points.jsonl'
@@ -45,15 +46,8 @@ RESULTS_FILE = 'points.jsonl'
 SPEC_FILE = 'sweep.json'
 #: Axes when none is given: the wall's stiffness and the free-phase target stiffness.
 DEFAULT_AXES = ('wall.stiffness=30:3000:log', 'impedance.stiffness=10:25')
-#: Axes the linear evaluator (sweep.py) follows: controller parameters and the wall's spring.
-LINEAR_AXES = frozenset(spec.name for spec in CONTROLLER_NODE_SPECS) | {'wall.stiffness'}
 #: Band around the final force inside which the force has settled (relative).
 SETTLE_BAND = 0.05
-#: Summary values shown in the maps: (key, title).
-MAP_QUANTITIES = (('separations', 'separations after the first contact'),
-                  ('peak_force_n', 'peak contact force [N]'),
-                  ('settling_time_s', 'force settling time (5 %) [s]'),
-                  ('stable', 'stable (1) / unstable (0)'))
 
 _SPECS = {spec.name: spec for spec in PLANT_SPECS + CONTROLLER_NODE_SPECS}
 
@@ -194,7 +188,7 @@ def grid_points(axes, points):
     return out
 
 
-def _set_text(name, value):
+def set_text(name: str, value) -> str:
     """``name=value`` that ``--set`` parses back to exactly ``value``."""
     if isinstance(value, float):
         return f'{name}={value!r}'
@@ -266,7 +260,7 @@ def evaluate_point(scenario, parameters, duration=None, params_file=None):
         ``exit_code`` plus the keys of :func:`.metrics.summarize`, ``peak_force_n`` [N],
         ``settling_time_s`` [s] (JSON-ready: non-finite values are None).
     """
-    sets = [_set_text(name, value) for name, value in parameters.items()]
+    sets = [set_text(name, value) for name, value in parameters.items()]
     record = {'parameters': dict(parameters)}
     try:
         result = run_fast(scenario, sets, duration, params_file, reuse_designs=True)
@@ -535,168 +529,3 @@ def run_simsweep(sweep, output, workers=None, scheduler=None, chunk_size=None, p
             if progress is not None:
                 progress(count, len(missing), time.perf_counter() - started)
     return count, len(points)
-
-
-# --- outputs ---------------------------------------------------------------------------------
-
-CSV_KEYS = ('status', 'exit_code', 'separations', 'contact_time_s', 'final_force_n',
-            'peak_force_n', 'settling_time_s', 'max_abs_command', 'refused_commands', 'stable',
-            'reason')
-
-
-def write_points_csv(sweep, records, path):
-    """One row per grid point: index, the axes' values, then ``CSV_KEYS``."""
-    names = [a.name for a in sweep.axes]
-    with open(path, 'w') as stream:
-        stream.write(','.join(['index'] + names + list(CSV_KEYS)) + '\n')
-        for index in sorted(records):
-            record = records[index]
-            cells = [str(index)] + [repr(record['parameters'][n]) for n in names]
-            for key in CSV_KEYS:
-                value = record.get(key)
-                if key == 'reason':
-                    cells.append('"' + str(value or '').replace('"', "'") + '"')
-                elif value is None:
-                    cells.append('')
-                elif isinstance(value, bool):
-                    cells.append(str(int(value)))
-                else:
-                    cells.append(str(value))
-            stream.write(','.join(cells) + '\n')
-
-
-def _plane(sweep, records, key):
-    """``key`` over the first two axes (the others at their first value), NaN if absent."""
-    values = grid_values(sweep.axes, sweep.points)
-    m = len(values[0])
-    plane = np.full((m, m), np.nan)
-    for j in range(m):
-        for i in range(m):
-            record = records.get(i + m * j)
-            if record is None or record.get('status') != 'ok':
-                continue
-            value = record.get(key)
-            if value is not None:
-                plane[j, i] = float(value)
-    return np.array(values[0], dtype=float), np.array(values[1], dtype=float), plane
-
-
-def linear_boundary(sweep, max_evaluators=200):
-    """Spectral radius of the linear sampled loop over the first two axes (sweep.py).
-
-    Per grid cell the free-phase gains (with the cell's parameters) are evaluated in free
-    motion and the contact gains (the scenario's, over the same values) against the cell's
-    wall stiffness, with :class:`.sweep.SweepEvaluator`; the larger radius is returned.
-
-    Returns
-    -------
-    ndarray, shape (m, m), or None
-        None when the grid has fewer than two axes, when one of the first two is not in
-        ``LINEAR_AXES`` (the evaluator models the wall as its spring alone), or when it would
-        need more than ``max_evaluators`` evaluators.
-    """
-    from .sweep import SweepEvaluator
-
-    if len(sweep.axes) < 2 or not all(a.name in LINEAR_AXES for a in sweep.axes[:2]):
-        return None
-    values = grid_values(sweep.axes, sweep.points)
-    m = len(values[0])
-    impedance = ('impedance.mass', 'impedance.damping', 'impedance.stiffness')
-    evaluators, radius_of = {}, {}
-    rho = np.full((m, m), np.nan)
-    others = {a.name: values[n][0] for n, a in enumerate(sweep.axes[2:], start=2)}
-    for j, second in enumerate(values[1]):
-        for i, first in enumerate(values[0]):
-            parameters = {sweep.axes[0].name: first, sweep.axes[1].name: second, **others}
-            sets = [_set_text(n, v) for n, v in parameters.items()]
-            try:
-                # The plant overrides reach the values through ``sets`` here as in a run.
-                resolved = resolve_run(sweep.run_scenario, sets, sweep.params_file,
-                                       check_design=False, with_text=False)
-                effective, plant, free = resolved.scenario, resolved.plant, resolved.controller
-                contact = dict(free)
-                contact.update(effective.contact_gains)
-                if plant['wall.damping'] != 0.0:
-                    return None
-                k_e = float(plant['wall.stiffness']) if plant['wall.enabled'] else 0.0
-                radii = []
-                phases = [(free, 0.0)]
-                if effective.contact_detection is not None:
-                    phases.append((contact, k_e))
-                for values_, wall in phases:
-                    settings = ControllerSettings.from_values(values_)
-                    beam = BeamParameters.from_values(values_)
-                    key = repr((beam, values_['plant.modes'], wall,
-                                replace(settings, impedance_mass=1.0, impedance_damping=1.0,
-                                        impedance_stiffness=1.0)))
-                    if key not in evaluators:
-                        if len(evaluators) >= max_evaluators:
-                            return None
-                        evaluators[key] = SweepEvaluator(beam, settings, values_['plant.modes'],
-                                                         [wall])
-                    target = tuple(values_[n] for n in impedance)
-                    if (key, target) not in radius_of:
-                        free_rho, walls, _ = evaluators[key].spectral_radii(*target)
-                        radius_of[key, target] = walls[0] if wall > 0.0 else free_rho
-                    radii.append(radius_of[key, target])
-                rho[j, i] = max(radii)
-            except (ParameterError, DesignError, ScenarioError, ValueError, TypeError):
-                continue
-    return rho
-
-
-def write_maps(sweep, records, path, boundary=None):
-    """PNG maps of ``MAP_QUANTITIES`` over the first two axes (a line plot for one axis).
-
-    Parameters
-    ----------
-    boundary : ndarray, optional
-        Linear spectral radius over the first two axes (:func:`linear_boundary`); its level 1
-        is drawn on every panel.
-    """
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
-    figure, grid = plt.subplots(2, 2, figsize=(12.0, 9.0), squeeze=False)
-    names = [a.name for a in sweep.axes]
-    for n, (key, title) in enumerate(MAP_QUANTITIES):
-        ax = grid[n // 2][n % 2]
-        if len(sweep.axes) == 1:
-            xs = grid_values(sweep.axes, sweep.points)[0]
-            ys = [np.nan if records.get(i, {}).get(key) is None else float(records[i][key])
-                  for i in range(len(xs))]
-            ax.plot(xs, ys, 'o-')
-            ax.set_xlabel(names[0])
-            if sweep.axes[0].log:
-                ax.set_xscale('log')
-        else:
-            first, second, plane = _plane(sweep, records, key)
-            cmap = matplotlib.colormaps['RdYlGn' if key == 'stable' else 'viridis']
-            cmap = cmap.with_extremes(bad='0.8')
-            limits = {'vmin': 0.0, 'vmax': 1.0} if key == 'stable' else {}
-            mesh = ax.pcolormesh(first, second, np.ma.masked_invalid(plane), cmap=cmap,
-                                 shading='nearest', **limits)
-            figure.colorbar(mesh, ax=ax)
-            if boundary is not None and np.nanmin(boundary) < 1.0 < np.nanmax(boundary):
-                ax.contour(first, second, boundary, levels=[1.0], colors='k', linewidths=1.5)
-            ax.set_xlabel(names[0])
-            ax.set_ylabel(names[1])
-            if sweep.axes[0].log:
-                ax.set_xscale('log')
-            if sweep.axes[1].log:
-                ax.set_yscale('log')
-        ax.set_title(title)
-    note = ''
-    if len(sweep.axes) > 2:
-        note = '; other axes at their first value'
-    line = ''
-    if boundary is not None and np.any(np.isfinite(boundary)):
-        low, high = np.nanmin(boundary), np.nanmax(boundary)
-        line = ('; black line: linear sampled loop, spectral radius 1' if low < 1.0 < high
-                else f'; linear sampled loop: spectral radius {low:.6f} to {high:.6f}')
-    figure.suptitle(f'{sweep.scenario.name}: {len(records)} points, grey = refused or no '
-                    f'value{line}{note}')
-    figure.tight_layout()
-    figure.savefig(path, dpi=100)
-    plt.close(figure)
