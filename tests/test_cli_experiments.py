@@ -5,6 +5,7 @@ from pathlib import Path
 import subprocess
 
 import pytest
+from rosgraph import executable
 
 from flexlink_impedance_controller.cli import main
 
@@ -72,7 +73,7 @@ def test_batch_refuses_bad_arguments(arguments, text, tmp_path, capsys):
 
 
 def test_analyze_refuses_a_folder_that_is_not_a_bag(tmp_path):
-    result = subprocess.run([str(REPO / '.venv' / 'bin' / 'flexlink'), 'analyze',
-                             str(tmp_path)], capture_output=True, text=True)
+    result = subprocess.run([executable('flexlink'), 'analyze', str(tmp_path)],
+                            capture_output=True, text=True)
     assert result.returncode == 2
     assert 'not a bag' in result.stderr

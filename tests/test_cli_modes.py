@@ -8,10 +8,10 @@ import json
 import math
 from pathlib import Path
 import subprocess
-import sys
 
 from flexlink_impedance_controller.cli import main
 import pytest
+from rosgraph import executable
 
 #: The paper's values (MODEL.md section 3), with the number of decimals they are given to.
 PAPER_LAMBDA = (1.10025, 3.98797, 7.10606, 10.23643)
@@ -222,16 +222,14 @@ def test_missing_params_file_is_refused(capsys, tmp_path):
 
 
 def test_installed_executable(tmp_path):
-    exe = Path(sys.executable).parent / 'flexlink'
-    assert exe.exists(), f'{exe} missing: run make venv'
-    result = subprocess.run([str(exe), 'modes', '--json', '--set', 'plant.modes=4'],
+    result = subprocess.run([executable('flexlink'), 'modes', '--json', '--set', 'plant.modes=4'],
                             capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout)
     assert TOP_KEYS <= set(report)
     for mode, expected in zip(report['modes'], PAPER_LAMBDA):
         assert_decimals(mode['lambda'], expected, 5)
-    result = subprocess.run([str(exe), 'modes', '--set', 'beam.bogus=1'],
+    result = subprocess.run([executable('flexlink'), 'modes', '--set', 'beam.bogus=1'],
                             capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert result.returncode == 2
     assert result.stdout == '' and 'beam.bogus' in result.stderr

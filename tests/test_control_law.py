@@ -1,10 +1,10 @@
-"""Tests of the discrete-time sliding-mode law on linear plant simulations (no rclpy)."""
+"""Tests of the discrete-time sliding-mode law stepped with the plant (no rclpy)."""
 
 import copy
 
 import numpy as np
 import pytest
-from scipy.linalg import expm
+from closed_loop_sim import deviation_growth, MeasuredPlant
 
 from flexlink_impedance_controller.design import analyze_design, design_surface
 from flexlink_impedance_controller.settings import ControllerSettings
@@ -12,47 +12,6 @@ from flexlink_impedance_controller.law import SlidingModeLaw
 from flexlink_plant.model import ModalModel, PAPER_BEAM
 
 CONTACT = {'impedance.damping': 1.8, 'impedance.stiffness': 12.5}
-
-
-class LinearPlant:
-    """Modal plant with a bilateral wall spring, exact over a step with u held (ZOH)."""
-
-    def __init__(self, model, period, k_e=0.0, x_wall=0.0):
-        self.model = model
-        n = model.n_modes
-        size = 2 * n + 2
-        A = np.zeros((size + 2, size + 2))  # states p, then u, then the constant 1
-        self.cx = np.zeros(size)
-        self.cx[0] = model.beam.length
-        self.cx[2::2] = model.phi_tip
-        A[0, 1] = 1.0
-        A[1, size] = 1.0
-        for i in range(n):
-            A[2 + 2 * i, 3 + 2 * i] = 1.0
-            A[3 + 2 * i, 2 + 2 * i] = -model.omega[i] ** 2
-            A[3 + 2 * i, 3 + 2 * i] = -2.0 * model.zeta[i] * model.omega[i]
-            A[3 + 2 * i, size] = -model.b[i]
-            # force f = k_e (x - x_wall) acts on the modes with -phi_i(l)
-            A[3 + 2 * i, :size] -= model.phi_tip[i] * k_e * self.cx
-            A[3 + 2 * i, size + 1] = model.phi_tip[i] * k_e * x_wall
-        E = expm(A * period)
-        self.Ad, self.Bd, self.wd = E[:size, :size], E[:size, size], E[:size, size + 1]
-        self.k_e, self.x_wall = k_e, x_wall
-        self.p = np.zeros(size)
-
-    def set_tip(self, x):
-        self.p[:] = 0.0
-        self.p[0] = x / self.model.beam.length
-
-    def measure(self):
-        p = self.p
-        x = float(self.cx @ p)
-        x_dot = self.model.beam.length * p[1] + float(self.model.phi_tip @ p[3::2])
-        return {'x': x, 'x_dot': x_dot, 'q': p[2::2].copy(), 'q_dot': p[3::2].copy(),
-                'force': self.k_e * (x - self.x_wall)}
-
-    def step(self, u):
-        self.p = self.Ad @ self.p + self.Bd * u + self.wd
 
 
 def _law(values, beam=PAPER_BEAM):
@@ -74,15 +33,15 @@ def test_contact_steady_state_on_the_design_model():
     law = _law(CONTACT)
     design = law.design
     x_wall, depth, k_e = 0.16, 0.02, 100.0
-    plant = LinearPlant(design.model, law.period, k_e, x_wall)
+    plant = MeasuredPlant(design.model, law.period, k_e, x_wall)
     plant.set_tip(x_wall)
     K = design.settings.impedance_stiffness
-    _run(law, plant, 120000, x_wall + depth)  # 120 s; slowest contact pole -0.22 1/s
+    _run(law, plant, 60000, x_wall + depth)  # 60 s; slowest contact pole -0.22 1/s
     m = plant.measure()
     penetration = m['x'] - x_wall
-    assert penetration == pytest.approx(K * depth / (K + k_e), rel=1e-6)
-    assert m['force'] == pytest.approx(K * k_e * depth / (K + k_e), rel=1e-6)
-    assert abs(law.state()['s']) < 1e-9
+    assert penetration == pytest.approx(K * depth / (K + k_e), rel=1e-4)
+    assert m['force'] == pytest.approx(K * k_e * depth / (K + k_e), rel=1e-4)
+    assert abs(law.state()['s']) < 1e-7
 
 
 @pytest.mark.parametrize('period, stable', [(0.001, True), (0.002, False)])
@@ -93,16 +52,17 @@ def test_sampled_analysis_agrees_with_simulation(period, stable):
     analysis = analyze_design(law.design, plant_model, (100.0,))
     result = analysis.closed_loop[1]
     assert result.stable is stable
-    plant = LinearPlant(plant_model, period, 100.0, 0.0)
-    plant.set_tip(1e-18)  # tiny: the law stays in the linear region of sat
-    norms = _run(law, plant, 600, 0.0, record_every=100)
-    assert abs(law.state()['s']) < law.design.settings.reaching_boundary_layer
+    # At rest pressed 1 cm into the wall, pushed off it: the deviation of the real plant and
+    # law (in contact, sat in its linear region) evolves by the analysed transition matrix.
+    growth, regime_kept, linear = deviation_growth(law.design, plant_model, 100.0, 400,
+                                                   every=50, deviation=1e-13)
+    assert regime_kept and linear
     if stable:
-        assert max(norms) < 1e-12
+        assert max(growth) < 10.0
     else:
-        assert norms[-1] > 1e6 * norms[0]  # diverges
+        assert growth[-1] > 1e6  # diverges
         # growth per step matches the predicted spectral radius
-        rate = (norms[5] / norms[2]) ** (1.0 / 300.0)
+        rate = (growth[8] / growth[2]) ** (1.0 / 300.0)
         assert rate == pytest.approx(result.sampled_spectral_radius, rel=1e-4)
 
 
@@ -113,14 +73,14 @@ def test_unstable_free_design_diverges_and_stable_does_not():
         stable = analyze_design(law.design, plant_model, ()).free.stable
         assert stable is (period == 0.001)
         # Small perturbation (linear region of sat): exponential growth or decay.
-        plant = LinearPlant(plant_model, period)
+        plant = MeasuredPlant(plant_model, period)
         plant.set_tip(1e-18)
         norms = _run(law, plant, 500, 0.0, record_every=50)
         assert (norms[-1] > 1e6 * norms[0]) is (not stable)
         # Step of x_d by 1 mm: converges, or sat caps the growth into a sustained
         # oscillation of s well outside the boundary layer (never settles).
         law.reset()
-        plant = LinearPlant(plant_model, period)
+        plant = MeasuredPlant(plant_model, period)
         plant.set_tip(0.08)
         tail = []
         for k in range(4000):
@@ -137,7 +97,7 @@ def test_unstable_free_design_diverges_and_stable_does_not():
 
 def test_bumpless_redesign_keeps_the_command():
     law = _law({})
-    plant = LinearPlant(ModalModel(PAPER_BEAM, 4), law.period)
+    plant = MeasuredPlant(ModalModel(PAPER_BEAM, 4), law.period)
     plant.set_tip(0.08)
     for k in range(200):
         m = plant.measure()

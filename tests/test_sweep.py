@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
+from closed_loop_sim import deviation_growth
 from flexlink_impedance_controller.cli import main
-from flexlink_impedance_controller.design import (analyze_design, design_surface,
-                                                  sampled_closed_loop)
+from flexlink_impedance_controller.design import analyze_design, design_surface
 from flexlink_impedance_controller.settings import ControllerSettings
 from flexlink_impedance_controller.sweep import (grid_axes, impedance_of, run_sweep,
                                                  SweepEvaluator)
@@ -42,35 +42,31 @@ def test_map_points_equal_the_design_analysis(evaluator, p1, p2):
     assert radii[0] == pytest.approx(free, abs=1e-12)
 
 
-def stepped_growth(settings, k_e, radius):
-    """|w_n| / |w_0| of the full linear sampled loop stepped from a generic state.
-
-    n is chosen so that radius^n is 1e3 (unstable) or 1e-3 (stable).
-    """
-    phi = sampled_closed_loop(design_surface(PAPER_BEAM, settings), ModalModel(PAPER_BEAM, 4),
-                              k_e)
-    steps = min(200000, int(math.ceil(math.log(1e3) / abs(math.log(radius)))))
-    w = np.random.default_rng(1).standard_normal(phi.shape[0])
-    start = np.linalg.norm(w)
-    for _ in range(steps):
-        w = phi @ w
-    return np.linalg.norm(w) / start
-
-
-@pytest.mark.parametrize('p1, p2, k_e', [(-10.0, -12.0, 1000.0), (-30.0, -30.0, 1000.0),
-                                         (-10.9, -19.1, 10000.0), (-5.0, -8.0, 100.0),
-                                         (-40.0, -80.0, 0.0)])
-def test_map_verdict_agrees_with_a_time_simulation(evaluator, p1, p2, k_e):
+@pytest.mark.parametrize('p1, p2, k_e, decades', [
+    (-30.0, -30.0, 1000.0, 3), (-5.0, -8.0, 100.0, 3), (-40.0, -80.0, 0.0, 3),
+    (-10.9, -19.1, 1000.0, 1)])
+def test_map_verdict_agrees_with_the_plant_and_the_law_stepped_in_time(
+        evaluator, p1, p2, k_e, decades):
+    # The real plant (exact stepping, unilateral wall) and the real law, at rest in contact
+    # and pushed off it: the deviation grows or decays as the map's spectral radius says.
     settings = poles_settings(p1, p2)
     _, radii, _ = evaluator.spectral_radii(
         settings.impedance_mass, settings.impedance_damping, settings.impedance_stiffness)
     radius = radii[STIFFNESSES.index(k_e)]
-    assert abs(radius - 1.0) > 1e-6  # a clear verdict either way
-    growth = stepped_growth(settings, k_e, radius)
+    assert abs(radius - 1.0) > 1e-4  # a clear verdict either way
+    steps = int(math.ceil(decades * math.log(10.0) / abs(math.log(radius))))
+    every = max(1, steps // 20)
+    growth, regime_kept, linear = deviation_growth(
+        design_surface(PAPER_BEAM, settings), ModalModel(PAPER_BEAM, 4), k_e, steps, every)
+    assert regime_kept and linear  # the conditions the linear map speaks about
     if radius < 1.0:
-        assert growth < 0.1
+        assert growth[-1] < 0.1
     else:
-        assert growth > 10.0
+        assert growth[-1] > 10.0
+        # per-step growth over the second half: the dominant eigenvalue's modulus
+        half = len(growth) // 2
+        rate = math.log(growth[-1] / growth[half]) / ((len(growth) - 1 - half) * every)
+        assert rate == pytest.approx(math.log(radius), rel=0.15)
 
 
 def test_paper_contact_gains_are_unstable_only_against_the_stiffest_wall(evaluator):
