@@ -1,0 +1,92 @@
+"""flexlink_impedance_controller.bagdata: a recorded bag read back as RunData and tables."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+
+from rclpy.serialization import serialize_message  # noqa: E402
+
+from flexlink_impedance_controller.bagdata import run_from_bag, step_gaps, \
+    topic_tables  # noqa: E402
+from flexlink_msgs_py import bag, contract  # noqa: E402
+
+STEP_NS = 1_000_000
+SCENARIO = 'name: tiny\nduration: 0.01\n'
+
+
+def _record(path, steps, skip=(), resend=()):
+    """A bag of ``steps`` plant steps (those in ``skip`` left out, ``resend`` twice)."""
+    writer = bag.open_writer(path, 'mcap', {'scenario_yaml': SCENARIO})
+    log = 0
+    for k in range(steps):
+        if k in skip:
+            continue
+        t = k * STEP_NS
+        messages = [
+            (contract.JOINT_STATES, contract.build_joint_states(t, 0.1 * k, 1.0, 2.0 * k)),
+            (contract.MODAL_STATES, contract.build_modal_states(t, [0.01 * k, 0.0],
+                                                                [0.0, -0.01 * k])),
+            (contract.TIP_STATE, contract.build_tip_state(t, 0.5 * k, 0.25)),
+            (contract.CONTACT_WRENCH, contract.build_contact_wrench(t, 3.0 if k > 5 else 0.0)),
+            (contract.COMMAND, contract.build_command(t, -1.0 * k)),
+            (contract.DESIRED_TIP, contract.build_desired_tip(t, 0.2, 0.0, 0.0)),
+            (contract.CONTROLLER_STATE, contract.build_controller_state(
+                t, {f: float(k) for f in contract.CONTROLLER_STATE_FIELDS}))]
+        if k in resend:
+            messages += messages[:4]
+        for topic, msg in messages:
+            log += 10
+            writer.write(topic.name, log, serialize_message(msg))
+    events = [{'name': 'switch', 'message': '', 'time_s': '0.006', 'what': 'contact',
+               'accepted': 'true', 'reason': 'force'}]
+    writer.write(contract.SCENARIO_EVENTS.name, log + 10,
+                 serialize_message(contract.build_events(6 * STEP_NS, events, 'scenario')))
+    writer.close()
+    return path
+
+
+def test_a_bag_reads_back_on_the_step_grid(tmp_path):
+    run = run_from_bag(_record(tmp_path / 'run', 10, resend=(3,)))
+    np.testing.assert_array_equal(run.t, np.arange(10) * 1e-3)  # the re-sent state once
+    np.testing.assert_array_equal(run.theta, 0.1 * np.arange(10))
+    np.testing.assert_array_equal(run.tau, 2.0 * np.arange(10))
+    np.testing.assert_array_equal(run.q[:, 0], 0.01 * np.arange(10))
+    np.testing.assert_array_equal(run.q_dot[:, 1], -0.01 * np.arange(10))
+    np.testing.assert_array_equal(run.x, 0.5 * np.arange(10))
+    np.testing.assert_array_equal(run.u, -1.0 * np.arange(10))
+    np.testing.assert_array_equal(run.eta, np.arange(10.0))
+    assert run.n_modes == 2 and run.force[6] == 3.0 and run.force[5] == 0.0
+    assert run.events == [{'time_s': 0.006, 'what': 'contact', 'accepted': True,
+                           'reason': 'force'}]
+    assert run.metadata['scenario'] == {'name': 'tiny', 'duration': 0.01}
+    assert run.metadata['gaps'] == []
+    assert run.metadata['counts'][contract.JOINT_STATES.name] == 11
+
+
+def test_missing_steps_are_named_as_gaps(tmp_path):
+    run = run_from_bag(_record(tmp_path / 'run', 10, skip=(4, 5)))
+    assert run.t.size == 8
+    assert run.metadata['gaps'] == [(0.003, 0.006)]
+
+
+def test_step_gaps():
+    assert step_gaps([]) == []
+    assert step_gaps([0, 10, 20, 40, 50]) == [(20e-9, 40e-9)]
+    assert step_gaps([10, 20, 30]) == [(0.0, 10e-9)]
+
+
+def test_a_bag_without_two_complete_steps_is_refused(tmp_path):
+    with pytest.raises(bag.BagError, match='1 complete plant steps'):
+        run_from_bag(_record(tmp_path / 'run', 1))
+
+
+def test_topic_tables_hold_every_topic_by_column(tmp_path):
+    tables = topic_tables(_record(tmp_path / 'run', 4))
+    assert set(tables) >= {contract.JOINT_STATES.name, contract.MODAL_STATES.name,
+                           contract.CONTROLLER_STATE.name, contract.DESIRED_TIP.name}
+    joint = tables[contract.JOINT_STATES.name]
+    np.testing.assert_array_equal(joint['stamp_s'], np.arange(4) * 1e-3)
+    np.testing.assert_array_equal(joint['theta'], 0.1 * np.arange(4))
+    assert tables[contract.MODAL_STATES.name]['q'].shape == (4, 2)
+    np.testing.assert_array_equal(tables[contract.CONTROLLER_STATE.name]['u'], np.arange(4.0))
