@@ -25,7 +25,7 @@ def _by_stamp(messages, reader):
     return table
 
 
-def step_gaps(stamps):
+def step_gaps(stamps) -> list:
     """Time ranges whose plant steps are missing from ``stamps`` (sorted, ns).
 
     The step is the median spacing; a gap is an open interval between two stamps more than
@@ -45,7 +45,7 @@ def step_gaps(stamps):
     return [(start / 1e9, end / 1e9) for start, end in gaps]
 
 
-def run_from_bag(path):
+def run_from_bag(path) -> RunData:
     """Read a flexlink bag into a :class:`RunData`.
 
     Parameters
@@ -127,7 +127,7 @@ def run_from_bag(path):
         metadata=metadata)
 
 
-def topic_tables(path):
+def topic_tables(path) -> dict:
     """Every topic of a bag as a column table (for ``flexlink analyze --csv``).
 
     Returns

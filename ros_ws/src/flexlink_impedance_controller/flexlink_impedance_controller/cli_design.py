@@ -51,7 +51,7 @@ def register(subparsers):
     return parser
 
 
-def run(args):
+def run(args) -> int:
     """Run the subcommand; return the exit code."""
     try:
         values = resolve_parameters(DESIGN_SPECS, params_file=args.params_file,

@@ -118,7 +118,7 @@ def _progress(done, total):
               file=sys.stderr, flush=True)
 
 
-def run(args):
+def run(args) -> int:
     """Run the subcommand; return the exit code."""
     if getattr(args, 'simulate', None) is not None or getattr(args, 'resume', None):
         return run_simulate(args)
@@ -215,7 +215,7 @@ class _Progress:
             print(text, file=sys.stderr, flush=True)
 
 
-def run_simulate(args):
+def run_simulate(args) -> int:
     """``sweep --simulate``: full scenario runs over a parameter grid; return the exit code."""
     try:
         output = args.resume or args.output

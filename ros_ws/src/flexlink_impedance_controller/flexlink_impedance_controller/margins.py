@@ -66,17 +66,17 @@ class TuneProblem:
     name: str = ''
 
     @property
-    def base_values(self):
+    def base_values(self) -> dict:
         """The first gain set (the free phase of the first scenario)."""
         return self.gain_sets[0][1]
 
     @property
-    def n_design(self):
+    def n_design(self) -> int:
         """Design modes (vibration pole pairs)."""
         return int(self.base_values['design.modes'])
 
     @property
-    def period(self):
+    def period(self) -> float:
         """Control period T_c [s]."""
         return float(self.base_values['control.period'])
 
@@ -230,7 +230,7 @@ class Evaluation:
     refused: str = ''
 
     @property
-    def feasible(self):
+    def feasible(self) -> bool:
         """Designed, and every checked loop stable."""
         return not self.refused and self.spectral_radius < 1.0
 

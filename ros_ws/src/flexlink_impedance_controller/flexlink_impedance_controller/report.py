@@ -60,7 +60,7 @@ def _comparison_numbers(run, summary):
             'stable': summary['stable']}
 
 
-def tuned_comparison(run: RunData, summary: dict):
+def tuned_comparison(run: RunData, summary: dict) -> dict:
     """Paper rule against the tuned design of a run on a tuned scenario.
 
     A scenario is tuned when its free gains set ``vibration.poles``. The same scenario with

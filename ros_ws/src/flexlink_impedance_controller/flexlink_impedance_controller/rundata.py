@@ -143,7 +143,7 @@ class ContactSetup:
     name: str = ''
 
 
-def run_scenario(run: RunData):
+def run_scenario(run: RunData) -> object:
     """The run's scenario as a ``Scenario`` (None when the metadata has none).
 
     ``metadata['scenario']`` may be a ``Scenario``, a scenario mapping (validated with the

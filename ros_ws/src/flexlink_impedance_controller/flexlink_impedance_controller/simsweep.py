@@ -93,16 +93,16 @@ class Axis:
                                  f'{self.low!r}')
 
     @property
-    def is_int(self):
+    def is_int(self) -> bool:
         """True for an integer parameter (values are rounded)."""
         return _SPECS[self.name].kind is int
 
-    def to_text(self):
+    def to_text(self) -> str:
         """The ``NAME=LOW:HIGH[:log]`` form."""
         return f'{self.name}={self.low!r}:{self.high!r}' + (':log' if self.log else '')
 
 
-def parse_axis(text):
+def parse_axis(text) -> 'Axis':
     """Parse ``NAME=LOW:HIGH[:log]``.
 
     Returns
@@ -138,7 +138,7 @@ def _per_axis(points, n_axes):
     return m
 
 
-def grid_values(axes, points):
+def grid_values(axes, points) -> list:
     """Values of each axis: ``points`` split evenly, ``floor(points ** (1 / n))`` each.
 
     Parameters
@@ -169,7 +169,7 @@ def grid_values(axes, points):
     return values
 
 
-def grid_points(axes, points):
+def grid_points(axes, points) -> list:
     """Parameter dicts of every grid point; the first axis varies fastest.
 
     Returns
@@ -195,7 +195,7 @@ def set_text(name: str, value) -> str:
     return f'{name}={value}'
 
 
-def settling_time(t, force, band=SETTLE_BAND, final_fraction=0.1):
+def settling_time(t, force, band=SETTLE_BAND, final_fraction=0.1) -> float:
     """First time after which the contact force stays within ``band`` of its final value.
 
     Parameters
@@ -241,7 +241,7 @@ def _plain(value):
     return str(value)
 
 
-def evaluate_point(scenario, parameters, duration=None, params_file=None):
+def evaluate_point(scenario, parameters, duration=None, params_file=None) -> dict:
     """Run one grid point and reduce it to its record.
 
     Parameters
@@ -278,7 +278,7 @@ def evaluate_point(scenario, parameters, duration=None, params_file=None):
     return record
 
 
-def evaluate_chunk(scenario, chunk, duration=None, params_file=None):
+def evaluate_chunk(scenario, chunk, duration=None, params_file=None) -> list:
     """Records of ``chunk`` = [(index, parameters), ...], each with its ``index``."""
     os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
     out = []
@@ -332,7 +332,7 @@ class SimSweep:
         self.run_scenario = resolve_run(self.scenario, (), None, self.duration,
                                         check_design=False).scenario
 
-    def to_dict(self):
+    def to_dict(self) -> dict:
         """JSON-ready definition; equal dicts mean the same sweep."""
         text = self.scenario.raw_text or json.dumps(_plain(self.scenario.document),
                                                     sort_keys=True)
@@ -344,7 +344,7 @@ class SimSweep:
                 'params_file': None if self.params_file is None else str(self.params_file)}
 
 
-def read_results(folder):
+def read_results(folder) -> dict:
     """Records in ``folder/points.jsonl`` by index (a torn last line is ignored).
 
     Returns
@@ -479,7 +479,8 @@ def _dask_results(sweep, chunks, scheduler, window, attempts=4):
             yield records
 
 
-def run_simsweep(sweep, output, workers=None, scheduler=None, chunk_size=None, progress=None):
+def run_simsweep(sweep: SimSweep, output, workers: int = None, scheduler: str = None,
+                 chunk_size: int = None, progress=None) -> tuple:
     """Compute the sweep's missing points into ``output``.
 
     Parameters

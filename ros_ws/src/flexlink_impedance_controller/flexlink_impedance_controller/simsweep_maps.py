@@ -34,7 +34,7 @@ CSV_KEYS = ('status', 'exit_code', 'separations', 'contact_time_s', 'final_force
             'reason')
 
 
-def write_points_csv(sweep, records, path):
+def write_points_csv(sweep, records, path) -> None:
     """One row per grid point: index, the axes' values, then ``CSV_KEYS``."""
     names = [a.name for a in sweep.axes]
     with open(path, 'w') as stream:
@@ -71,7 +71,7 @@ def _plane(sweep, records, key):
     return np.array(values[0], dtype=float), np.array(values[1], dtype=float), plane
 
 
-def linear_boundary(sweep, max_evaluators=200):
+def linear_boundary(sweep, max_evaluators=200) -> np.ndarray:
     """Spectral radius of the linear sampled loop over the first two axes (sweep.py).
 
     Per grid cell the free-phase gains (with the cell's parameters) are evaluated in free
@@ -135,7 +135,7 @@ def linear_boundary(sweep, max_evaluators=200):
     return rho
 
 
-def write_maps(sweep, records, path, boundary=None):
+def write_maps(sweep, records, path, boundary=None) -> None:
     """PNG maps of ``MAP_QUANTITIES`` over the first two axes (a line plot for one axis).
 
     Parameters

@@ -51,7 +51,7 @@ AXIS_LABELS = {'poles': ('pole p1 [rad/s]', 'pole p2 [rad/s]'),
                'kc': ('stiffness K [N/m]', 'damping C [N s/m]')}
 
 
-def grid_axes(axes, points, n_stiffnesses, ranges=None):
+def grid_axes(axes, points, n_stiffnesses, ranges=None) -> tuple:
     """The two axis vectors of the impedance grid.
 
     Parameters
@@ -100,7 +100,7 @@ def grid_axes(axes, points, n_stiffnesses, ranges=None):
     return vectors[0], vectors[1]
 
 
-def impedance_of(axes, first, second, mass):
+def impedance_of(axes, first, second, mass) -> tuple:
     """Target impedance (M, C, K) of a grid point.
 
     Parameters
@@ -166,7 +166,7 @@ class SweepEvaluator:
                                   impedance_damping=float(damping),
                                   impedance_stiffness=float(stiffness)), self._T)
 
-    def spectral_radii(self, mass, damping, stiffness):
+    def spectral_radii(self, mass, damping, stiffness) -> tuple:
         """Sampled spectral radii: free motion, then each wall stiffness.
 
         Returns
@@ -218,12 +218,12 @@ class SweepResult:
     control_period: float
 
     @property
-    def stable(self):
+    def stable(self) -> np.ndarray:
         """``radius < 1`` (False where refused)."""
         return np.nan_to_num(self.radius, nan=np.inf) < 1.0
 
     @property
-    def n_points(self):
+    def n_points(self) -> int:
         """Grid points (impedance points times wall stiffnesses)."""
         return int(self.radius.size)
 
@@ -243,7 +243,7 @@ def _evaluate_chunk(chunk):
 
 def run_sweep(beam, settings, n_plant, stiffnesses=DEFAULT_STIFFNESSES, axes='poles',
               points=DEFAULT_POINTS, ranges=None, processes=None, chunk_size=50,
-              progress=None):
+              progress=None) -> 'SweepResult':
     """Compute the stability map.
 
     Parameters
@@ -321,7 +321,7 @@ def run_sweep(beam, settings, n_plant, stiffnesses=DEFAULT_STIFFNESSES, axes='po
                        control_period=settings.control_period)
 
 
-def write_csv(result, path):
+def write_csv(result, path) -> None:
     """One row per grid point: axes, M, C, K, k_e, radius, stable, free radius, reason."""
     names = AXIS_NAMES[result.axes]
     lines = [','.join((*names, 'M', 'C', 'K', 'k_e', 'spectral_radius', 'stable',
@@ -340,7 +340,7 @@ def write_csv(result, path):
         stream.write('\n'.join(lines) + '\n')
 
 
-def write_png(result, path, marks=()):
+def write_png(result, path, marks=()) -> None:
     """Heat map of the spectral radius, one panel per wall stiffness, boundary rho = 1.
 
     Parameters
@@ -391,7 +391,7 @@ def write_png(result, path, marks=()):
     plt.close(figure)
 
 
-def boundary_summary(result):
+def boundary_summary(result) -> list:
     """Readable lines on where the stability boundary lies, per wall stiffness."""
     lines = []
     names = AXIS_NAMES[result.axes]

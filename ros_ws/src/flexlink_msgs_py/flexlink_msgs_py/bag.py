@@ -149,7 +149,7 @@ class BagWriter:
         self._open_chunk()
 
     @property
-    def chunk_count(self):
+    def chunk_count(self) -> int:
         """Number of complete chunks on disk."""
         return len(self._chunks)
 
@@ -197,14 +197,14 @@ class BagWriter:
         self._index += 1
         write_metadata(self.path, self.storage, self._chunks, self._topics, self.custom_data)
 
-    def roll_over(self):
+    def roll_over(self) -> None:
         """Close the open chunk (complete file, metadata rewritten) and open the next one."""
         if self._closed:
             raise RuntimeError(f'bag {self.path} is closed')
         self._close_chunk()
         self._open_chunk()
 
-    def write(self, topic_name, t_ns_receive, raw_cdr_bytes):
+    def write(self, topic_name, t_ns_receive, raw_cdr_bytes) -> bool:
         """Write one serialized message.
 
         Parameters
@@ -264,7 +264,7 @@ class BagWriter:
             self._chunk_hi = self._chunk_lo + period
         return rolled
 
-    def flush(self):
+    def flush(self) -> None:
         """Make what was written so far survive a SIGKILL of this process.
 
         sqlite3: commit; MCAP: write the buffered records to the file. The open chunk stays
@@ -274,7 +274,7 @@ class BagWriter:
         if not self._closed and self._writer is not None:
             self._writer.storage.flush()
 
-    def close(self):
+    def close(self) -> None:
         """Close the open chunk and write the final ``metadata.yaml`` (idempotent)."""
         if self._closed:
             return
@@ -282,7 +282,7 @@ class BagWriter:
         self._closed = True
 
     @property
-    def closed(self):
+    def closed(self) -> bool:
         """True after :meth:`close`."""
         return self._closed
 
@@ -295,7 +295,7 @@ class BagWriter:
 
 
 def open_writer(path, storage='mcap', custom_data=None, split_period_ns=1_000_000_000,
-                split_max_messages=0, topic_names=None):
+                split_max_messages=0, topic_names=None) -> BagWriter:
     """Create a bag for ``contract.RECORDED_TOPICS``; see :class:`BagWriter`.
 
     Parameters
@@ -328,7 +328,7 @@ def iter_raw(path):
             yield connection.topic, connection.msgtype, t_ns, bytes(data)
 
 
-def deserialize(raw, msgtype):
+def deserialize(raw, msgtype) -> object:
     """Deserialize CDR bytes with the Jazzy typestore, tolerating Fast CDR tail padding.
 
     Fast CDR (rclpy ``serialize_message`` and Fast DDS) can leave up to 8 bytes after the
@@ -363,7 +363,7 @@ def deserialize(raw, msgtype):
     return message
 
 
-def to_plain(value):
+def to_plain(value) -> object:
     """A deserialised message as plain Python data (dicts, lists, numbers), comparable with ==.
 
     Parameters

@@ -113,7 +113,7 @@ def contract_topic(name: str):
     return None
 
 
-def typestore():
+def typestore() -> object:
     """The ROS 2 Jazzy typestore of rosbags (created once)."""
     global _TYPESTORE
     if _TYPESTORE is None:

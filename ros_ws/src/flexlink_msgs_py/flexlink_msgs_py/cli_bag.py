@@ -16,7 +16,7 @@ import sys
 __all__ = ['register', 'bag_command']
 
 
-def register(subparsers):
+def register(subparsers) -> None:
     """Add ``bag`` with its ``info`` and ``repair`` actions."""
     parser = subparsers.add_parser('bag', help='inspect or repair a recorded bag',
                                    description=__doc__.split('\n\n')[0])
@@ -44,7 +44,7 @@ def _looks_like_bag(path):
     return False
 
 
-def bag_command(args):
+def bag_command(args) -> int:
     """Run ``flexlink bag info|repair BAG``; return the exit code."""
     from . import bag
     path = Path(args.bag)

@@ -101,7 +101,7 @@ def in_contact(penetration: float, force: float) -> bool:
     return penetration > 0.0 and force > 0.0
 
 
-def contact_margin(penetration, scaled_force):
+def contact_margin(penetration, scaled_force) -> np.ndarray:
     """``min(delta, f / k_e)``: > 0 exactly where :func:`in_contact` holds (element-wise).
 
     The event function whose zero crossing is a regime change: contact begins where it

@@ -82,28 +82,28 @@ class BeamParameters:
     damping: float
 
     @property
-    def flexural_rigidity(self):
+    def flexural_rigidity(self) -> float:
         """EI [N m^2]."""
         return self.youngs_modulus * self.area_moment
 
     @property
-    def mass_ratio(self):
+    def mass_ratio(self) -> float:
         """Tip mass over beam mass, mu = M_t / (rho l) [-]."""
         return self.tip_mass / (self.mass_per_length * self.length)
 
     @property
-    def total_inertia(self):
+    def total_inertia(self) -> float:
         """J_tot = J + rho l^3 / 3 + M_t l^2 [kg m^2], the inertia about the hub."""
         length = self.length
         return (self.hub_inertia + self.mass_per_length * length ** 3 / 3.0
                 + self.tip_mass * length ** 2)
 
     @property
-    def static_tip_stiffness(self):
+    def static_tip_stiffness(self) -> float:
         """Static stiffness of the clamped beam at its tip, 3 EI / l^3 [N/m]."""
         return 3.0 * self.flexural_rigidity / self.length ** 3
 
-    def as_dict(self):
+    def as_dict(self) -> dict:
         """Return the parameters as a plain dict keyed by field name."""
         return asdict(self)
 
@@ -112,7 +112,7 @@ class BeamParameters:
 PAPER_BEAM = BeamParameters.defaults()
 
 
-def frequency_equation(lam, mass_ratio):
+def frequency_equation(lam, mass_ratio) -> np.ndarray:
     """Clamped-mass frequency equation, scaled by 1/cosh(lambda) so it stays bounded.
 
     ``1 + cos(l) cosh(l) + mu l (cos(l) sinh(l) - sin(l) cosh(l)) = 0`` divided by
@@ -135,7 +135,7 @@ def frequency_equation(lam, mass_ratio):
             + mass_ratio * lam * (np.cos(lam) * np.tanh(lam) - np.sin(lam)))
 
 
-def frequency_roots(n_modes, mass_ratio):
+def frequency_roots(n_modes, mass_ratio) -> np.ndarray:
     """Return the first ``n_modes`` positive roots of the frequency equation.
 
     The roots are bracketed by a sign scan of the scaled equation and refined with Brent's
@@ -296,7 +296,7 @@ class ModalModel:
         self.a = float(self.phi_tip @ self.phi_tip)
         self._state_space = None
 
-    def shapes(self, x):
+    def shapes(self, x) -> np.ndarray:
         """Mode shapes phi_i(x) at sample points.
 
         Uses ``cosh(y) - sigma sinh(y) = (sinh(lambda - y) + cosh(y) sin(lambda)
@@ -325,13 +325,13 @@ class ModalModel:
         shapes = hyperbolic - np.cos(y) + sigma * np.sin(y)
         return self.amplitude[:, None] * shapes
 
-    def mass_inner_products(self):
+    def mass_inner_products(self) -> np.ndarray:
         """Matrix of mass inner products <phi_i, phi_j> (identity for a correct model) [-]."""
         shapes = self.shapes(self._quad_x)
         return (self.beam.mass_per_length * (shapes * self._quad_w) @ shapes.T
                 + self.beam.tip_mass * np.outer(self.phi_tip, self.phi_tip))
 
-    def stiffness_inner_products(self):
+    def stiffness_inner_products(self) -> np.ndarray:
         """Matrix of int EI phi_i'' phi_j'' dx, equal to diag(omega_i^2) [1/s^2].
 
         Computed from the analytic second derivative of the shapes.
@@ -346,7 +346,7 @@ class ModalModel:
                   * (hyperbolic + np.cos(y) - sigma * np.sin(y)))
         return self.beam.flexural_rigidity * (second * self._quad_w) @ second.T
 
-    def deflection(self, q, x):
+    def deflection(self, q, x) -> np.ndarray:
         """Deflection w(x) = sum_i phi_i(x) q_i in the rotating frame [m].
 
         Parameters
@@ -359,11 +359,11 @@ class ModalModel:
         q = _as_vector(q, self.n_modes, 'q')
         return q @ self.shapes(x)
 
-    def tip_position(self, theta, q):
+    def tip_position(self, theta, q) -> float:
         """Tip coordinate x = l theta + sum_i phi_i(l) q_i [m]."""
         return self.beam.length * theta + float(self.phi_tip @ _as_vector(q, self.n_modes, 'q'))
 
-    def modal_accelerations(self, q, q_dot, u, force):
+    def modal_accelerations(self, q, q_dot, u, force) -> np.ndarray:
         """q_i'' from the modal equations [sqrt(kg) m / s^2]."""
         q = _as_vector(q, self.n_modes, 'q')
         q_dot = _as_vector(q_dot, self.n_modes, 'q_dot')
@@ -423,7 +423,7 @@ class ModalModel:
                               [self.beam.total_inertia - float(self.b @ self.b), 0.0]))
         return row, self.beam.length - float(self.b @ self.phi_tip)
 
-    def hub_torque(self, q, q_dot, u, force):
+    def hub_torque(self, q, q_dot, u, force) -> float:
         """Hub torque tau = J_tot u + sum_i b_i q_i'' + l f [N m] (MODEL.md section 4).
 
         The arithmetic of :meth:`hub_torque_row`, which the plant publishes.
@@ -434,7 +434,7 @@ class ModalModel:
         w = np.concatenate(([0.0], q, [0.0], q_dot, [float(u), 1.0]))
         return float(row @ w) + force_gain * float(force)
 
-    def convergence_checks(self):
+    def convergence_checks(self) -> dict:
         """Truncation checks of MODEL.md section 3 for this number of modes.
 
         Returns
@@ -453,7 +453,7 @@ class ModalModel:
             'static_compliance_exact': beam.length ** 3 / (3.0 * beam.flexural_rigidity),
         }
 
-    def modal_table(self):
+    def modal_table(self) -> list:
         """Return the modes as a list of dicts (index, lambda, omega, zeta, phi_tip, b)."""
         return [{'index': i + 1, 'lambda': float(self.lam[i]),
                  'omega_rad_s': float(self.omega[i]),

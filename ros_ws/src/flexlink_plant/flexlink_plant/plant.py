@@ -140,7 +140,7 @@ class FlexiblePlant:
 
     # --- configuration ------------------------------------------------------------------
 
-    def set_wall(self, wall):
+    def set_wall(self, wall) -> None:
         """Change the wall; takes effect from the current instant (next step)."""
         if wall is None:
             wall = WallParameters.defaults()
@@ -200,7 +200,7 @@ class FlexiblePlant:
 
     # --- state --------------------------------------------------------------------------
 
-    def reset(self, tip_position, theta_dot=0.0, q=None, q_dot=None, time_ns=0):
+    def reset(self, tip_position, theta_dot=0.0, q=None, q_dot=None, time_ns=0) -> None:
         """Reset to a state at rest with the link undeformed and the tip at ``tip_position``.
 
         Parameters
@@ -228,7 +228,7 @@ class FlexiblePlant:
         z = np.concatenate(([theta], q, [theta_dot], q_dot))
         self.set_state(z, time_ns=time_ns)
 
-    def set_state(self, z, u=0.0, time_ns=0):
+    def set_state(self, z, u=0.0, time_ns=0) -> None:
         """Set the full state vector ``z`` (layout in the module docstring)."""
         z = np.asarray(z, dtype=float)
         if z.shape != (self.n_states,):
@@ -251,21 +251,21 @@ class FlexiblePlant:
         return FREE
 
     @property
-    def state(self):
+    def state(self) -> np.ndarray:
         """Copy of the state vector z."""
         return self._w[:self.n_states].copy()
 
     @property
-    def time_ns(self):
+    def time_ns(self) -> int:
         """Simulated time of the current state [ns]."""
         return self.step_index * self.step_ns
 
     @property
-    def in_contact(self):
+    def in_contact(self) -> bool:
         """True when the tip is in contact with the wall."""
         return self._regime == CONTACT
 
-    def contact_force(self, z=None):
+    def contact_force(self, z=None) -> float:
         """Wall force f >= 0 at state ``z`` (default: the current state) [N]."""
         if z is None:
             return self._force_of(self._w, self._regime)
@@ -275,7 +275,7 @@ class FlexiblePlant:
     def _force_of(self, w, regime):
         return contact_force(self._row_force @ w, regime)
 
-    def measurements(self):
+    def measurements(self) -> tuple:
         """Tip measurements of the current instant, as the controller reads them.
 
         Returns
@@ -291,7 +291,7 @@ class FlexiblePlant:
         force = contact_force(force, self._regime)
         return x, x_dot, force, w[1:n + 1].copy(), w[n + 2:self.n_states].copy()
 
-    def hub_torques(self, states, commands, forces):
+    def hub_torques(self, states, commands, forces) -> np.ndarray:
         """Hub torque tau = J_tot u + sum_i b_i q_i'' + l f for states of this plant [N m].
 
         Parameters
@@ -327,7 +327,7 @@ class FlexiblePlant:
             torques[i] = float(row @ w) + force_gain * float(forces[i])
         return float(torques[0]) if single else torques
 
-    def sample(self):
+    def sample(self) -> 'PlantSample':
         """The :class:`PlantSample` of the current instant."""
         n = self.model.n_modes
         w = self._w
@@ -338,7 +338,7 @@ class FlexiblePlant:
             tau=float(self._tau_row @ w) + self._tau_force * force,
             in_contact=self._regime == CONTACT)
 
-    def energy(self):
+    def energy(self) -> float:
         """Mechanical energy with the hub held still: modes plus wall spring [J].
 
         ``sum_i (q_i'^2 + omega_i^2 q_i^2) / 2 + k_e delta^2 / 2`` (in contact) plus the
@@ -358,7 +358,7 @@ class FlexiblePlant:
 
     # --- stepping -----------------------------------------------------------------------
 
-    def step(self, u):
+    def step(self, u) -> None:
         """Advance one step with the hub acceleration ``u`` held [rad/s^2].
 
         Raises
@@ -494,12 +494,12 @@ class FlexiblePlant:
             return None if just_switched else max(low, _MIN_DWELL)
         return brentq(exit_function, low, high, xtol=EVENT_TOLERANCE, maxiter=200)
 
-    def copy_with_wall(self, **changes):
+    def copy_with_wall(self, **changes) -> WallParameters:
         """A new :class:`WallParameters` with ``changes`` applied to the current one."""
         return replace(self.wall, **changes)
 
 
-def plant_from_values(values):
+def plant_from_values(values) -> 'FlexiblePlant':
     """The plant a node or a batch run simulates for these parameter values.
 
     Parameters
