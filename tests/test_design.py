@@ -226,3 +226,39 @@ def test_cli_design_unstable_exit_1(capsys):
     code, out, _ = _run_cli(['design', '--set', 'control.period=0.002'], capsys)
     assert code == 1
     assert 'UNSTABLE' in out
+
+
+def test_design_model_is_the_entry_table_of_the_controller_page():
+    # docs/controller.md section 1, entry by entry: the embedding of the model's state space
+    # must give exactly these numbers.
+    from flexlink_impedance_controller.surface import design_model_matrices, design_state_map
+
+    model = ModalModel(PAPER_BEAM, 2)
+    K = 12.5
+    A, B, B_f, B_d = design_model_matrices(model, K)
+    expected_A = np.zeros((7, 7))
+    expected_B, expected_Bf, expected_Bd = np.zeros(7), np.zeros(7), np.zeros(7)
+    expected_A[0, 1], expected_Bf[0] = K, 1.0
+    expected_A[1, 2] = 1.0
+    expected_B[2], expected_Bf[2], expected_Bd[2] = model.k_t, -model.a, -1.0
+    for i in range(2):
+        w2, c, phi = model.omega[i] ** 2, 2.0 * model.zeta[i] * model.omega[i], model.phi_tip[i]
+        expected_A[2, 3 + 2 * i], expected_A[2, 4 + 2 * i] = -phi * w2, -phi * c
+        expected_A[3 + 2 * i, 4 + 2 * i] = 1.0
+        expected_A[4 + 2 * i, 3 + 2 * i], expected_A[4 + 2 * i, 4 + 2 * i] = -w2, -c
+        expected_B[4 + 2 * i], expected_Bf[4 + 2 * i] = -model.b[i], -phi
+    np.testing.assert_array_equal(A, expected_A)
+    np.testing.assert_array_equal(B, expected_B)
+    np.testing.assert_array_equal(B_f, expected_Bf)
+    np.testing.assert_array_equal(B_d, expected_Bd)
+    # the design state of a 4-mode plant state: tip, its rate and the first two modes
+    plant = ModalModel(PAPER_BEAM, 4)
+    Pz, ez = design_state_map(2, plant)
+    p = np.arange(1.0, 11.0)  # [theta, theta', q_1, q_1', ...]
+    z = Pz @ p + ez * 0.5
+    assert z[0] == 0.5
+    assert z[1] == pytest.approx(PAPER_BEAM.length * p[0] + plant.phi_tip @ p[2::2])
+    assert z[2] == pytest.approx(PAPER_BEAM.length * p[1] + plant.phi_tip @ p[3::2])
+    np.testing.assert_array_equal(z[3:], p[2:6])
+    with pytest.raises(ValueError, match='at least design.modes = 5'):
+        design_state_map(5, plant)

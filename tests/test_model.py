@@ -134,3 +134,41 @@ def test_deflection_shape_input_checked():
     model = ModalModel(PAPER_BEAM, 2)
     with pytest.raises(ValueError, match=r'shape \(2,\)'):
         model.deflection([1.0, 2.0, 3.0], [0.1])
+
+
+def test_one_state_space_gives_the_modal_equations():
+    model = ModalModel(PAPER_BEAM, 3)
+    ss = model.state_space()
+    rng = np.random.default_rng(3)
+    q, q_dot = rng.standard_normal(3), rng.standard_normal(3)
+    theta, theta_dot, u, force = 0.2, -0.4, 1.5, 0.7
+    z = np.concatenate(([theta], q, [theta_dot], q_dot))
+    rate = ss.A @ z + ss.B * u + ss.G * force
+    np.testing.assert_allclose(rate[:4], z[4:])
+    assert rate[4] == u
+    np.testing.assert_allclose(rate[5:], model.modal_accelerations(q, q_dot, u, force),
+                               rtol=1e-13)
+    assert ss.hx @ z == pytest.approx(model.tip_position(theta, q), rel=1e-15)
+    # the interleaved order is an exact permutation of the same system
+    order = model.interleaved_order()
+    assert list(order) == [0, 4, 1, 5, 2, 6, 3, 7]
+    inter = ss.permuted(order)
+    np.testing.assert_array_equal(inter.A @ z[order], (ss.A @ z)[order])
+    np.testing.assert_array_equal(inter.hv, ss.hv[order])
+    with pytest.raises(ValueError, match='permutation'):
+        ss.permuted([0, 0, 1, 2, 3, 4, 5, 6])
+    # a copy: changing it leaves the model's state space alone
+    ss.A[0, 0] = 99.0
+    assert model.state_space().A[0, 0] == 0.0
+
+
+def test_hub_torque_row_is_the_modal_formula():
+    model = ModalModel(PAPER_BEAM, 4)
+    row, force_gain = model.hub_torque_row()
+    q, q_dot, u, force = np.full(4, 0.01), np.full(4, -0.02), 2.0, 0.3
+    z = np.concatenate(([0.1], q, [0.5], q_dot))
+    q_ddot = model.modal_accelerations(q, q_dot, u, force)
+    expected = PAPER_BEAM.total_inertia * u + model.b @ q_ddot + PAPER_BEAM.length * force
+    assert row @ np.concatenate((z, [u, 1.0])) + force_gain * force == pytest.approx(
+        expected, rel=1e-12)
+    assert model.hub_torque(q, q_dot, u, force) == pytest.approx(expected, rel=1e-12)
