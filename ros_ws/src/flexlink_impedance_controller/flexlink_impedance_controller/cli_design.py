@@ -21,23 +21,62 @@ from .design import analysis_to_dict, analyze_design, DesignError, design_surfac
 from .scenario import SIMULATED_PLANT_SPECS
 from .settings import ControllerSettings, DESIGN_SPECS
 
-__all__ = ['register', 'run', 'NODE_NAME']
+__all__ = ['register', 'run', 'NODE_NAME', 'add_parameter_options', 'resolve_design',
+           'check_plant_modes']
 
 #: Node whose parameter-file section is read.
 NODE_NAME = 'impedance_controller'
 
 
-def register(subparsers):
-    """Add the ``design`` subcommand to an argparse subparsers object."""
-    parser = subparsers.add_parser(
-        'design', help='design the sliding surface and check the sampled closed loop',
-        description=__doc__)
+def add_parameter_options(parser, set_help: str = '') -> None:
+    """``--params-file`` and ``--set``, resolved by :func:`resolve_design`."""
     parser.add_argument('--params-file', metavar='FILE', default=None,
                         help='ROS 2 parameter YAML (sections /** and impedance_controller)')
     parser.add_argument('--set', metavar='NAME=VALUE', action='append', default=[],
                         dest='sets',
                         help='override a controller, beam.* or plant.modes parameter '
-                             '(repeatable)')
+                             '(repeatable)' + set_help)
+
+
+def resolve_design(params_file, sets) -> tuple:
+    """The design parameters as the controller node resolves them.
+
+    Defaults, then the parameter file (sections ``/**`` and :data:`NODE_NAME`), then ``sets``.
+
+    Parameters
+    ----------
+    params_file : path or None
+    sets : sequence of str
+        ``name=value`` overrides.
+
+    Returns
+    -------
+    values : dict
+    settings : ControllerSettings
+    beam : BeamParameters
+
+    Raises
+    ------
+    ParameterError
+    """
+    values = resolve_parameters(DESIGN_SPECS, params_file=params_file, node_names=(NODE_NAME,),
+                                sets=sets)
+    return values, ControllerSettings.from_values(values), BeamParameters.from_values(values)
+
+
+def check_plant_modes(n_plant: int, settings: ControllerSettings) -> None:
+    """Refuse a plant with fewer modes than the design measures (``ParameterError``)."""
+    if n_plant < settings.design_modes:
+        raise ParameterError(f'plant.modes = {n_plant} refused: must be >= design.modes '
+                             f'= {settings.design_modes}')
+
+
+def register(subparsers) -> None:
+    """Add the ``design`` subcommand to an argparse subparsers object."""
+    parser = subparsers.add_parser(
+        'design', help='design the sliding surface and check the sampled closed loop',
+        description=__doc__)
+    add_parameter_options(parser)
     parser.add_argument('--plant-set', metavar='NAME=VALUE', action='append', default=[],
                         dest='plant_sets',
                         help='change a beam.* or plant.modes parameter of the plant only; the '
@@ -54,10 +93,7 @@ def register(subparsers):
 def run(args) -> int:
     """Run the subcommand; return the exit code."""
     try:
-        values = resolve_parameters(DESIGN_SPECS, params_file=args.params_file,
-                                    node_names=(NODE_NAME,), sets=args.sets)
-        settings = ControllerSettings.from_values(values)
-        beam = BeamParameters.from_values(values)
+        values, settings, beam = resolve_design(args.params_file, args.sets)
         stiffnesses = args.contact_stiffness
         if stiffnesses is None:
             stiffnesses = list(settings.validation_contact_stiffness)
@@ -71,9 +107,7 @@ def run(args) -> int:
             plant_values[name] = value
         plant_beam = BeamParameters.from_values(plant_values)
         n_plant = plant_values['plant.modes']
-        if n_plant < settings.design_modes:
-            raise ParameterError(f'plant.modes = {n_plant} refused: must be >= design.modes '
-                                 f'= {settings.design_modes}')
+        check_plant_modes(n_plant, settings)
     except (ParameterError, DesignError, TypeError, ValueError) as error:
         print(f'design: {error}', file=sys.stderr)
         return 2

@@ -26,14 +26,12 @@ from pathlib import Path
 import sys
 import time
 
-from flexlink_msgs_py.params import ParameterError, resolve_parameters
-from flexlink_plant.model import BeamParameters
+from flexlink_msgs_py.params import ParameterError
 
 from .claims import PAPER_CONTACT_IMPEDANCE, PAPER_FREE_IMPEDANCE
-from .cli_design import NODE_NAME
+from .cli_design import add_parameter_options, check_plant_modes, resolve_design
 from .design import DesignError, impedance_roots
 from .scenario import load_scenario, ScenarioError
-from .settings import ControllerSettings, DESIGN_SPECS
 from .simsweep import DEFAULT_AXES, parse_axis, read_results, run_simsweep, SimSweep, \
     SPEC_FILE
 from .simsweep_maps import linear_boundary, write_maps, write_points_csv
@@ -62,12 +60,8 @@ def register(subparsers):
     parser = subparsers.add_parser(
         'sweep', help='stability map over target impedance and wall stiffness',
         description=__doc__)
-    parser.add_argument('--params-file', metavar='FILE', default=None,
-                        help='ROS 2 parameter YAML (sections /** and impedance_controller)')
-    parser.add_argument('--set', metavar='NAME=VALUE', action='append', default=[],
-                        dest='sets', help='override a controller, beam.* or plant.modes '
-                        'parameter (repeatable); impedance.mass is the fixed M (default '
-                        'the contact set, 0.06 kg)')
+    add_parameter_options(parser, '; impedance.mass is the fixed M (default the contact set, '
+                          '0.06 kg)')
     parser.add_argument('--contact-stiffness', metavar='K', action='append', type=float,
                         default=None, dest='contact_stiffness',
                         help='wall stiffness k_e [N/m] of one panel (repeatable; default '
@@ -126,14 +120,9 @@ def run(args) -> int:
         sets = list(args.sets)
         if not any(text.partition('=')[0].strip() == 'impedance.mass' for text in sets):
             sets.insert(0, 'impedance.mass=0.06')
-        values = resolve_parameters(DESIGN_SPECS, params_file=args.params_file,
-                                    node_names=(NODE_NAME,), sets=sets)
-        settings = ControllerSettings.from_values(values)
-        beam = BeamParameters.from_values(values)
+        values, settings, beam = resolve_design(args.params_file, sets)
         n_plant = values['plant.modes']
-        if n_plant < settings.design_modes:
-            raise ParameterError(f'plant.modes = {n_plant} refused: must be >= design.modes '
-                                 f'= {settings.design_modes}')
+        check_plant_modes(n_plant, settings)
         stiffnesses = args.contact_stiffness
         if stiffnesses is None:
             stiffnesses = list(DEFAULT_STIFFNESSES)
