@@ -15,6 +15,7 @@ maps of a sweep, with the linear sampled loop's boundary drawn on them, are in
 """
 
 from dataclasses import dataclass
+from enum import Enum
 import hashlib
 import json
 import math
@@ -36,9 +37,17 @@ from .runparams import resolve_run
 from .scenario import Scenario, ScenarioError
 from .settings import CONTROLLER_NODE_SPECS
 
-__all__ = ['Axis', 'parse_axis', 'grid_values', 'grid_points', 'set_text', 'SimSweep',
-           'evaluate_point', 'evaluate_chunk', 'run_simsweep', 'read_results', 'settling_time',
-           'RESULTS_FILE', 'SPEC_FILE', 'DEFAULT_AXES']
+__all__ = ['PointStatus', 'Axis', 'parse_axis', 'grid_values', 'grid_points', 'set_text',
+           'SimSweep', 'evaluate_point', 'evaluate_chunk', 'run_simsweep', 'read_results',
+           'settling_time', 'RESULTS_FILE', 'SPEC_FILE', 'DEFAULT_AXES']
+
+
+class PointStatus(str, Enum):
+    """Outcome of one grid point (the ``status`` of its record)."""
+
+    OK = 'ok'
+    REFUSED = 'refused'
+
 
 #: Results, one JSON object per line, appended as points finish.
 RESULTS_FILE = 'points.jsonl'
@@ -266,11 +275,11 @@ def evaluate_point(scenario, parameters, duration=None, params_file=None) -> dic
         result = run_fast(scenario, sets, duration, params_file, reuse_designs=True)
     except (ParameterError, DesignError, ScenarioError, PlantDiverged, ValueError,
             TypeError) as error:
-        record.update(status='refused', reason=' '.join(str(error).split()))
+        record.update(status=PointStatus.REFUSED.value, reason=' '.join(str(error).split()))
         return record
     run = result.run
     summary = summarize(run)
-    record.update(status='ok', reason=result.reason, exit_code=result.exit_code)
+    record.update(status=PointStatus.OK.value, reason=result.reason, exit_code=result.exit_code)
     record.update(_plain(summary))
     record['peak_force_n'] = _plain(float(np.max(run.force)))
     record['settling_time_s'] = settling_time(run.t, run.force)

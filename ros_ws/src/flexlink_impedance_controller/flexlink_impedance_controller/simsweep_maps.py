@@ -16,7 +16,7 @@ from .placement import DesignError
 from .runparams import resolve_run
 from .scenario import ScenarioError
 from .settings import CONTROLLER_NODE_SPECS, ControllerSettings
-from .simsweep import grid_values, set_text
+from .simsweep import grid_values, PointStatus, set_text
 
 __all__ = ['CSV_KEYS', 'MAP_QUANTITIES', 'LINEAR_AXES', 'write_points_csv', 'linear_boundary',
            'write_maps']
@@ -63,7 +63,7 @@ def _plane(sweep, records, key):
     for j in range(m):
         for i in range(m):
             record = records.get(i + m * j)
-            if record is None or record.get('status') != 'ok':
+            if record is None or record.get('status') != PointStatus.OK:
                 continue
             value = record.get(key)
             if value is not None:
