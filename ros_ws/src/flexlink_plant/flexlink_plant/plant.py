@@ -32,7 +32,6 @@ import math
 
 import numpy as np
 from scipy.linalg import expm
-from scipy.optimize import brentq
 
 from .contact import CONTACT, contact_force, contact_margin, FREE, in_contact, Regime, \
     wall_rows, WallParameters
@@ -40,7 +39,7 @@ from .model import BeamParameters, ModalModel
 from .params import PlantSettings
 
 __all__ = ['WallParameters', 'PlantSample', 'FlexiblePlant', 'PlantDiverged', 'plant_from_values',
-           'EVENT_TOLERANCE', 'FREE', 'CONTACT', 'Regime']
+           'EVENT_TOLERANCE', 'FREE', 'CONTACT', 'Regime', 'locate_crossing']
 
 #: Accuracy to which a contact change is located inside a step [s].
 EVENT_TOLERANCE = 1e-13
@@ -419,11 +418,12 @@ class FlexiblePlant:
                 propagator, grid, times = self._full_step[regime]
             else:
                 propagator, grid, times = self._propagator_grid(regime, remaining)
-            crossing = self._first_exit(regime, w, grid, times, just_switched)
-            if crossing is None:
+            found = self._first_exit(regime, w, grid, times, just_switched)
+            if found is None:
                 w = propagator @ w
                 break
-            w = expm(self._matrices[regime] * crossing) @ w
+            crossing, moved = found
+            w = expm(self._matrices[regime] * crossing) @ w if moved is None else moved
             elapsed += crossing
             remaining = self.step_s - elapsed
             regime = CONTACT if regime == FREE else FREE
@@ -455,7 +455,14 @@ class FlexiblePlant:
             self.contact_events.extend(events)
 
     def _first_exit(self, regime, w, grid, times, just_switched):
-        """Time of the first regime change inside the horizon, or None."""
+        """The first regime change inside the horizon, or None.
+
+        Returns
+        -------
+        (float, ndarray or None) or None
+            Its time from the start of the horizon [s] and, when it was computed on the way,
+            the augmented state there (``expm(M t) @ w``).
+        """
         if not self.wall.active:
             return None
         values = grid @ w  # (n_rows, n_times)
@@ -477,26 +484,84 @@ class FlexiblePlant:
         if just_switched and index == 0:
             low = _MIN_DWELL
         matrix = self._matrices[regime]
+        rows = self._event_rows(regime)
+        slopes = tuple(row @ matrix for row in rows)  # d/dt (row @ w(t)) = row @ M @ w(t)
 
         def exit_function(tau):
+            """(event function, its time derivative, state) at ``tau`` [s]."""
             moved = expm(matrix * tau) @ w
             if regime == FREE:
-                return contact_margin(self._row_penetration @ moved,
-                                      self._row_force @ moved / self._force_scale)
-            return self._row_force @ moved / self._force_scale
+                penetration, force = rows[0] @ moved, rows[1] @ moved
+                active = 0 if penetration <= force else 1  # the smaller one decides
+                return (float(contact_margin(penetration, force)),
+                        float(slopes[active] @ moved), moved)
+            return float(rows[0] @ moved), float(slopes[0] @ moved), moved
 
-        low_value = exit_function(low) if low > 0.0 else start
+        low_value = exit_function(low)[0] if low > 0.0 else start
         if (regime == FREE and low_value > 0.0) or (regime == CONTACT and low_value < 0.0):
             # Already outside at the start of the bracket: a grazing touch right after a
             # switch. Stay in this regime for the rest of the step.
             return None
         if low_value == 0.0:
-            return None if just_switched else max(low, _MIN_DWELL)
-        return brentq(exit_function, low, high, xtol=EVENT_TOLERANCE, maxiter=200)
+            return (None if just_switched else (max(low, _MIN_DWELL), None))
+        return locate_crossing(exit_function, low, high, float(low_value),
+                               float(exit_values[index]), EVENT_TOLERANCE)
 
     def copy_with_wall(self, **changes) -> WallParameters:
         """A new :class:`WallParameters` with ``changes`` applied to the current one."""
         return replace(self.wall, **changes)
+
+
+def locate_crossing(evaluate, low, high, low_value, high_value, tolerance):
+    """Time in ``[low, high]`` where a smooth event function crosses zero.
+
+    Safeguarded Newton iteration: it starts from the chord through the bracket's end values,
+    takes Newton steps with the exact time derivative while they stay inside the bracket
+    (which shrinks around the sign change at every evaluation) and bisects otherwise, and it
+    returns only once the bracket is narrower than ``tolerance``: a converged Newton estimate
+    is confirmed by one evaluation just beyond it. Converging quadratically, a crossing costs
+    about five matrix exponentials where the derivative-free Brent method took about seven
+    and the state at the crossing one more.
+
+    Parameters
+    ----------
+    evaluate : callable
+        ``evaluate(t)`` -> (value, time derivative, state) at ``t`` [s].
+    low, high : float
+        Bracket [s]; the function has opposite signs at its ends.
+    low_value, high_value : float
+        The function at ``low`` (exact) and an estimate of it at ``high`` (for the start).
+    tolerance : float
+        Accuracy of the returned time [s].
+
+    Returns
+    -------
+    (float, ndarray)
+        A time within ``tolerance`` of the crossing and the state ``evaluate`` gave there.
+    """
+    width = high - low
+    ratio = low_value / (low_value - high_value) if low_value != high_value else 0.5
+    t = low + width * min(max(ratio, 0.05), 0.95)
+    low_sign = low_value > 0.0
+    for _ in range(200):
+        value, slope, state = evaluate(t)
+        if value == 0.0:
+            return t, state
+        if (value > 0.0) == low_sign:
+            low = t
+        else:
+            high = t
+        if high - low <= tolerance:
+            return t, state  # t is an end of a bracket narrower than the tolerance
+        step = -value / slope if slope != 0.0 else math.inf
+        if abs(step) <= 0.5 * tolerance:
+            # Newton has converged: confirm with a point just beyond its estimate, which
+            # closes the bracket (above) when the crossing lies in between.
+            step += math.copysign(0.5 * tolerance, step)
+        t = t + step
+        if not (low < t < high):
+            t = 0.5 * (low + high)
+    raise PlantDiverged(f'no contact change located in [{low!r}, {high!r}] s')  # pragma: no cover
 
 
 def plant_from_values(values) -> 'FlexiblePlant':
