@@ -18,6 +18,8 @@ from flexlink_impedance_controller.scenario import load_scenario
 from flexlink_impedance_controller.simsweep import (Axis, grid_points, grid_values, parse_axis,
                                                     read_results, RESULTS_FILE, run_simsweep,
                                                     settling_time, SimSweep)
+from flexlink_impedance_controller.runparams import resolve_run
+from flexlink_impedance_controller.simsweep_linear import linear_spectral_radius
 from flexlink_impedance_controller.simsweep_maps import linear_boundary
 from flexlink_msgs_py.params import ParameterError
 
@@ -139,13 +141,26 @@ def test_dask_cluster_equals_local(sweep, serial, tmp_path):
     assert read_results(tmp_path / 'cli') == serial
 
 
-def test_linear_boundary_follows_the_evaluator(sweep):
-    rho = linear_boundary(sweep)
-    assert rho.shape == (2, 2)
-    assert np.all(np.isfinite(rho[:, 1]))
-    damped = SimSweep(sweep.scenario, [parse_axis('wall.damping=0.1:1'),
-                                       parse_axis('wall.stiffness=100:400')], 4, DURATION)
-    assert linear_boundary(damped) is None  # the evaluator has no wall damper
+def test_every_point_carries_the_linear_verdict(sweep, serial):
+    """The linear radius agrees with the design check the run made, and the map shows it."""
+    for record in serial.values():
+        rho = record['linear_spectral_radius']
+        if record['status'] == 'refused':
+            # K = 4: refused because the sampled contact loop is unstable, so rho > 1
+            assert 'closed loop unstable' in record['reason'] and rho > 1.0
+        else:
+            assert rho < 1.0
+    plane = linear_boundary(sweep, serial)
+    m = 2
+    assert plane.tolist() == [[serial[i + m * j]['linear_spectral_radius'] for i in range(m)]
+                              for j in range(m)]
+    # a wall with a damper has no linear verdict; an axis the radius does not follow, no map
+    damped = resolve_run(sweep.run_scenario, ['wall.damping=0.5'], None, check_design=False,
+                         with_text=False)
+    assert linear_spectral_radius(damped) is None
+    other = SimSweep(sweep.scenario, [parse_axis('wall.damping=0.1:1'),
+                                      parse_axis('wall.stiffness=100:400')], 4, DURATION)
+    assert linear_boundary(other, serial) is None
 
 
 def test_cli_simulate_json_csv_maps_and_resume(tmp_path, capsys):

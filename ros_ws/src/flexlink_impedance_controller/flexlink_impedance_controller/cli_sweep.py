@@ -258,7 +258,7 @@ def run_simulate(args) -> int:
         print('', file=sys.stderr)
     records = read_results(output)
     write_points_csv(sweep, records, output / 'points.csv')
-    write_maps(sweep, records, output / 'maps.png', linear_boundary(sweep))
+    write_maps(sweep, records, output / 'maps.png', linear_boundary(sweep, records))
     refused = sum(1 for r in records.values() if r.get('status') != 'ok')
     stable = sum(1 for r in records.values() if r.get('stable'))
     if args.json:

@@ -1,28 +1,18 @@
 """Outputs of a full-scenario sweep: the CSV table, the maps and the linear boundary (no rclpy).
 
-The records are those of :func:`.simsweep.read_results`; :func:`linear_boundary` evaluates the
-linear sampled loop over the same grid (:class:`.sweep.SweepEvaluator`) so that the maps show
-where the linear analysis puts the stability boundary.
+The records are those of :func:`.simsweep.read_results`. Each carries the linear sampled
+loop's spectral radius at its point (:mod:`.simsweep_linear`), so that the maps show where
+the linear analysis puts the stability boundary (:func:`linear_boundary`).
 """
-
-from dataclasses import replace
 
 import numpy as np
 
-from flexlink_msgs_py.params import ParameterError
-from flexlink_plant.model import BeamParameters
+from .simsweep import grid_values, PointStatus
+from .simsweep_linear import LINEAR_AXES
 
-from .placement import DesignError
-from .runparams import resolve_run
-from .scenario import ScenarioError
-from .settings import CONTROLLER_NODE_SPECS, ControllerSettings
-from .simsweep import grid_values, PointStatus, set_text
-
-__all__ = ['CSV_KEYS', 'MAP_QUANTITIES', 'LINEAR_AXES', 'write_points_csv', 'linear_boundary',
+__all__ = ['CSV_KEYS', 'MAP_QUANTITIES', 'write_points_csv', 'linear_boundary',
            'write_maps']
 
-#: Axes the linear evaluator (sweep.py) follows: controller parameters and the wall's spring.
-LINEAR_AXES = frozenset(spec.name for spec in CONTROLLER_NODE_SPECS) | {'wall.stiffness'}
 #: Summary values shown in the maps: (key, title).
 MAP_QUANTITIES = (('separations', 'separations after the first contact'),
                   ('peak_force_n', 'peak contact force [N]'),
@@ -31,7 +21,7 @@ MAP_QUANTITIES = (('separations', 'separations after the first contact'),
 #: Columns of the CSV table after the index and the axes.
 CSV_KEYS = ('status', 'exit_code', 'separations', 'contact_time_s', 'final_force_n',
             'peak_force_n', 'settling_time_s', 'max_abs_command', 'refused_commands', 'stable',
-            'reason')
+            'linear_spectral_radius', 'reason')
 
 
 def write_points_csv(sweep, records, path) -> None:
@@ -55,15 +45,19 @@ def write_points_csv(sweep, records, path) -> None:
             stream.write(','.join(cells) + '\n')
 
 
-def _plane(sweep, records, key):
-    """``key`` over the first two axes (the others at their first value), NaN if absent."""
+def _plane(sweep, records, key, statuses=(PointStatus.OK,)):
+    """``key`` over the first two axes (the others at their first value), NaN if absent.
+
+    Only records whose status is in ``statuses`` count (None: every record).
+    """
     values = grid_values(sweep.axes, sweep.points)
     m = len(values[0])
     plane = np.full((m, m), np.nan)
     for j in range(m):
         for i in range(m):
             record = records.get(i + m * j)
-            if record is None or record.get('status') != PointStatus.OK:
+            if record is None or (statuses is not None
+                                  and record.get('status') not in statuses):
                 continue
             value = record.get(key)
             if value is not None:
@@ -71,68 +65,23 @@ def _plane(sweep, records, key):
     return np.array(values[0], dtype=float), np.array(values[1], dtype=float), plane
 
 
-def linear_boundary(sweep, max_evaluators=200) -> np.ndarray:
-    """Spectral radius of the linear sampled loop over the first two axes (sweep.py).
+def linear_boundary(sweep, records) -> np.ndarray:
+    """The points' linear spectral radius over the first two axes (others at their first).
 
-    Per grid cell the free-phase gains (with the cell's parameters) are evaluated in free
-    motion and the contact gains (the scenario's, over the same values) against the cell's
-    wall stiffness, with :class:`.sweep.SweepEvaluator`; the larger radius is returned.
+    Each record carries its ``linear_spectral_radius``
+    (:func:`.simsweep_linear.linear_spectral_radius`), computed with the point's run.
 
     Returns
     -------
     ndarray, shape (m, m), or None
-        None when the grid has fewer than two axes, when one of the first two is not in
-        ``LINEAR_AXES`` (the evaluator models the wall as its spring alone), or when it would
-        need more than ``max_evaluators`` evaluators.
+        NaN where a point has no radius; None when the grid has fewer than two axes, when
+        one of the first two is not in ``LINEAR_AXES`` (the radius does not follow it), or
+        when no point has a radius (a wall with a damper).
     """
-    from .sweep import SweepEvaluator
-
     if len(sweep.axes) < 2 or not all(a.name in LINEAR_AXES for a in sweep.axes[:2]):
         return None
-    values = grid_values(sweep.axes, sweep.points)
-    m = len(values[0])
-    impedance = ('impedance.mass', 'impedance.damping', 'impedance.stiffness')
-    evaluators, radius_of = {}, {}
-    rho = np.full((m, m), np.nan)
-    others = {a.name: values[n][0] for n, a in enumerate(sweep.axes[2:], start=2)}
-    for j, second in enumerate(values[1]):
-        for i, first in enumerate(values[0]):
-            parameters = {sweep.axes[0].name: first, sweep.axes[1].name: second, **others}
-            sets = [set_text(n, v) for n, v in parameters.items()]
-            try:
-                # The plant overrides reach the values through ``sets`` here as in a run.
-                resolved = resolve_run(sweep.run_scenario, sets, sweep.params_file,
-                                       check_design=False, with_text=False)
-                effective, plant, free = resolved.scenario, resolved.plant, resolved.controller
-                contact = dict(free)
-                contact.update(effective.contact_gains)
-                if plant['wall.damping'] != 0.0:
-                    return None
-                k_e = float(plant['wall.stiffness']) if plant['wall.enabled'] else 0.0
-                radii = []
-                phases = [(free, 0.0)]
-                if effective.contact_detection is not None:
-                    phases.append((contact, k_e))
-                for values_, wall in phases:
-                    settings = ControllerSettings.from_values(values_)
-                    beam = BeamParameters.from_values(values_)
-                    key = repr((beam, values_['plant.modes'], wall,
-                                replace(settings, impedance_mass=1.0, impedance_damping=1.0,
-                                        impedance_stiffness=1.0)))
-                    if key not in evaluators:
-                        if len(evaluators) >= max_evaluators:
-                            return None
-                        evaluators[key] = SweepEvaluator(beam, settings, values_['plant.modes'],
-                                                         [wall])
-                    target = tuple(values_[n] for n in impedance)
-                    if (key, target) not in radius_of:
-                        free_rho, walls, _ = evaluators[key].spectral_radii(*target)
-                        radius_of[key, target] = walls[0] if wall > 0.0 else free_rho
-                    radii.append(radius_of[key, target])
-                rho[j, i] = max(radii)
-            except (ParameterError, DesignError, ScenarioError, ValueError, TypeError):
-                continue
-    return rho
+    rho = _plane(sweep, records, 'linear_spectral_radius', statuses=None)[2]
+    return rho if np.any(np.isfinite(rho)) else None
 
 
 def write_maps(sweep, records, path, boundary=None) -> None:

@@ -1,0 +1,83 @@
+"""The linear sampled loop's verdict at a point of a full-scenario sweep (no rclpy).
+
+Every point of ``flexlink sweep --simulate`` also gets the spectral radius of the linear
+sampled loop that ``flexlink sweep`` maps (:class:`.sweep.SweepEvaluator`), for the point's
+own parameters: the free-phase gains in free motion and the contact gains against the wall's
+spring, the larger of the two. Computed in the worker next to the nonlinear run, it is
+streamed, resumed and spread over the workers with it, and the maps draw its level 1 as the
+linear stability boundary.
+"""
+
+from collections import OrderedDict
+from dataclasses import replace
+
+from flexlink_plant.model import BeamParameters
+
+from .settings import CONTROLLER_NODE_SPECS, ControllerSettings
+
+__all__ = ['LINEAR_AXES', 'linear_spectral_radius']
+
+#: Axes the linear evaluator follows: controller parameters and the wall's spring.
+LINEAR_AXES = frozenset(spec.name for spec in CONTROLLER_NODE_SPECS) | {'wall.stiffness'}
+#: Evaluators kept per process (one per beam, mode count, wall and gains but the impedance).
+MAX_EVALUATORS = 200
+_IMPEDANCE = ('impedance.mass', 'impedance.damping', 'impedance.stiffness')
+_EVALUATORS = OrderedDict()
+
+
+def _evaluator(beam, settings, modes, wall):
+    from .sweep import SweepEvaluator
+
+    unit_impedance = replace(settings, impedance_mass=1.0, impedance_damping=1.0,
+                             impedance_stiffness=1.0)
+    key = repr((beam, modes, wall, unit_impedance))
+    evaluator = _EVALUATORS.get(key)
+    if evaluator is None:
+        evaluator = SweepEvaluator(beam, settings, modes, [wall])
+        _EVALUATORS[key] = evaluator
+        if len(_EVALUATORS) > MAX_EVALUATORS:
+            _EVALUATORS.popitem(last=False)
+    else:
+        _EVALUATORS.move_to_end(key)
+    return evaluator
+
+
+def linear_spectral_radius(resolved) -> float:
+    """Spectral radius of the linear sampled loop of a resolved run [-] (< 1: stable).
+
+    Parameters
+    ----------
+    resolved : RunParameters
+        What :func:`.runparams.resolve_run` gives for the point: the effective scenario, the
+        plant's and the controller's values.
+
+    Returns
+    -------
+    float or None
+        The larger of the free phase's radius (the controller's starting values, no wall)
+        and, when the scenario switches at contact, the contact phase's (its contact gains
+        against the wall's stiffness); None when the wall has a damper, which the linear
+        evaluator does not model.
+
+    Raises
+    ------
+    DesignError, ValueError
+        When a phase has no design.
+    """
+    effective, plant, free = resolved.scenario, resolved.plant, resolved.controller
+    if plant['wall.damping'] != 0.0:
+        return None
+    phases = [(free, 0.0)]
+    if effective.contact_detection is not None:
+        contact = dict(free)
+        contact.update(effective.contact_gains)
+        phases.append((contact, float(plant['wall.stiffness']) if plant['wall.enabled']
+                       else 0.0))
+    radii = []
+    for values, wall in phases:
+        evaluator = _evaluator(BeamParameters.from_values(values),
+                               ControllerSettings.from_values(values), values['plant.modes'],
+                               wall)
+        free_rho, walls, _ = evaluator.spectral_radii(*(values[n] for n in _IMPEDANCE))
+        radii.append(float(walls[0] if wall > 0.0 else free_rho))
+    return max(radii)
