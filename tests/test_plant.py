@@ -158,6 +158,36 @@ def test_rigid_link_is_a_double_integrator():
     assert sample.tau == pytest.approx(PAPER_BEAM.total_inertia * 2.0)
 
 
+def test_run_torques_equal_the_sampled_torques_bit_for_bit():
+    """hub_torques over a run gives the very bits sample() published at each step."""
+    plant = FlexiblePlant(ModalModel(PAPER_BEAM, 4),
+                          WallParameters.defaults(position=0.1, stiffness=500.0), 1e-3)
+    plant.reset(0.09, theta_dot=0.5)
+    rng = np.random.default_rng(3)
+    states, commands, forces, published = [], [], [], []
+    for _ in range(300):
+        command = float(rng.normal(0.0, 20.0))
+        plant.step(command)
+        sample = plant.sample()
+        states.append(plant.state)
+        commands.append(command)
+        forces.append(sample.force)
+        published.append(sample.tau)
+    assert any(forces) and not all(forces)  # both regimes on the way
+    torques = plant.hub_torques(np.array(states), commands, forces)
+    assert torques.tolist() == published
+    # and the value is the torque of the modal equations (MODEL.md section 4)
+    model = plant.model
+    n = model.n_modes
+    z = np.array(states)
+    q, q_dot = z[:, 1:n + 1], z[:, n + 2:]
+    q_ddot = (-(model.omega ** 2) * q - 2.0 * model.zeta * model.omega * q_dot
+              - np.outer(commands, model.b) - np.outer(forces, model.phi_tip))
+    expected = (model.beam.total_inertia * np.array(commands) + q_ddot @ model.b
+                + model.beam.length * np.array(forces))
+    assert np.allclose(torques, expected, rtol=1e-9, atol=1e-9)
+
+
 def test_bad_commands_leave_the_state_untouched():
     plant = FlexiblePlant(ModalModel(PAPER_BEAM, 2), WallParameters.defaults(), 1e-3)
     plant.reset(0.08)

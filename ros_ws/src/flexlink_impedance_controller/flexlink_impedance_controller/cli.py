@@ -82,6 +82,8 @@ def main(argv=None):
     Anything else is a bug: the first line says so, then the traceback.
     """
     from flexlink_msgs_py.errors import EXIT_FAILED, EXIT_INTERRUPTED, FlexlinkError, one_line
+
+    from .blas import one_blas_thread
     if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, _interrupted_at_start):
         signal.signal(signal.SIGTERM, _interrupt)
     if signal.getsignal(signal.SIGINT) is _interrupted_at_start:
@@ -89,6 +91,7 @@ def main(argv=None):
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
+        one_blas_thread()  # small matrices: extra BLAS threads only cost cores (see .blas)
         return args.func(args)
     except KeyboardInterrupt:
         print('flexlink: interrupted', file=sys.stderr)

@@ -28,6 +28,7 @@ from flexlink_plant.plant import PlantDiverged
 import numpy as np
 
 from .analysis import summarize
+from .blas import one_blas_thread
 from .design import DesignError
 from .fast import run_fast
 from .runparams import resolve_run
@@ -286,7 +287,7 @@ def evaluate_point(scenario, parameters, duration=None, params_file=None):
 
 def evaluate_chunk(scenario, chunk, duration=None, params_file=None):
     """Records of ``chunk`` = [(index, parameters), ...], each with its ``index``."""
-    os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+    one_blas_thread()  # a Dask worker may not have done it
     out = []
     for index, parameters in chunk:
         record = {'index': int(index)}
@@ -417,7 +418,7 @@ _WORKER = {}
 
 
 def _init_worker(scenario, duration, params_file):
-    os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+    one_blas_thread()
     _WORKER['args'] = (scenario, duration, params_file)
 
 

@@ -27,6 +27,7 @@ from scipy.linalg import expm
 
 from flexlink_plant.model import ModalModel
 
+from .blas import one_blas_thread
 from .design import (assemble_sampled_loop, closed_loop_matrices, design_model_matrices,
                      DesignError, place_single_input, requested_sliding_poles,
                      surface_input_gain, SurfaceDesign)
@@ -268,7 +269,7 @@ _WORKER = {}
 
 
 def _init_worker(beam, settings, n_plant, stiffnesses):
-    os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+    one_blas_thread()
     _WORKER['evaluator'] = SweepEvaluator(beam, settings, n_plant, stiffnesses)
 
 

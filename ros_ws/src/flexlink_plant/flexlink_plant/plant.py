@@ -185,7 +185,11 @@ class FlexiblePlant:
                                         [model.beam.total_inertia - float(model.b @ model.b),
                                          0.0]))
         self._tau_force = model.beam.length - float(model.b @ model.phi_tip)
-        self._propagators = {}
+        # The torque is summed term by term in this fixed order, once per sample in sample()
+        # and once per column over a whole run in hub_torques(): the same rounded products
+        # and sums, so both give the same bits (a BLAS dot product fixes no order).
+        self._tau_terms = tuple((int(i), float(self._tau_row[i]))
+                                for i in np.flatnonzero(self._tau_row))
         self.diverged = None
         self.set_wall(wall)
         self.reset(0.0)
@@ -215,7 +219,9 @@ class FlexiblePlant:
         self._row_penetration = np.concatenate((self._hx, [0.0, -x_w]))
         self._row_force = np.concatenate((k_e * self._hx + c_e * self._hv, [0.0, -k_e * x_w]))
         self._force_scale = k_e if k_e > 0 else 1.0
-        self._propagators = {}
+        # Fastest rate of each regime [1/s]: sets the sub-grid of the event search.
+        self._fastest = {regime: float(np.max(np.abs(np.linalg.eigvals(
+            matrix[:size, :size])), initial=0.0)) for regime, matrix in self._matrices.items()}
         self._full_step = {regime: self._propagator_grid(regime, self.step_s)
                            for regime in (FREE, CONTACT)}
         self._wall_active = wall.active
@@ -234,15 +240,13 @@ class FlexiblePlant:
     def _propagator_grid(self, regime, horizon):
         """Propagator over ``horizon`` and the event rows on a sub-grid of it."""
         matrix = self._matrices[regime]
-        block = matrix[:self.n_states, :self.n_states]
-        fastest = float(np.max(np.abs(np.linalg.eigvals(block)), initial=0.0))
-        count = max(2, int(math.ceil(horizon * fastest / (math.pi / 4.0))) + 1)
+        count = max(2, int(math.ceil(horizon * self._fastest[regime] / (math.pi / 4.0))) + 1)
         sub = expm(matrix * (horizon / count))
         powers = [sub]
         for _ in range(count - 1):
             powers.append(sub @ powers[-1])
-        rows = self._event_rows(regime)
-        grid = np.array([[row @ power for power in powers] for row in rows])
+        # grid[r, i] = rows[r] @ powers[i]: event row r after i + 1 sub-steps.
+        grid = (np.stack(self._event_rows(regime)) @ np.stack(powers)).transpose(1, 0, 2)
         times = horizon * np.arange(1, count + 1) / count
         return powers[-1], grid, times
 
@@ -372,17 +376,19 @@ class FlexiblePlant:
         states = np.atleast_2d(states)
         commands = np.broadcast_to(np.asarray(commands, dtype=float), states.shape[:1])
         forces = np.broadcast_to(np.asarray(forces, dtype=float), states.shape[:1])
-        # Row by row, the very arithmetic of sample(): the node publishes these values, and
-        # the batch engine's series must equal them to the last bit.
-        w = np.empty(self.n_states + 2)
-        w[-1] = 1.0
-        row, force_gain = self._tau_row, self._tau_force
-        torques = np.empty(states.shape[0])
-        for i in range(states.shape[0]):
-            w[:-2] = states[i]
-            w[-2] = commands[i]
-            torques[i] = float(row @ w) + force_gain * float(forces[i])
+        torques = np.zeros(states.shape[0])
+        for index, coefficient in self._tau_terms:
+            column = commands if index == self.n_states else states[:, index]
+            torques += coefficient * column
+        torques += self._tau_force * forces
         return float(torques[0]) if single else torques
+
+    def _torque_of(self, w, force):
+        """Hub torque at the augmented state ``w`` with wall force ``force`` [N m]."""
+        torque = 0.0
+        for index, coefficient in self._tau_terms:
+            torque += coefficient * float(w[index])
+        return torque + self._tau_force * force
 
     def sample(self):
         """The :class:`PlantSample` of the current instant."""
@@ -392,7 +398,7 @@ class FlexiblePlant:
         return PlantSample(
             t_ns=self.step_index * self.step_ns, step=self.step_index, theta=float(w[0]),
             theta_dot=float(w[n + 1]), q=q, q_dot=q_dot, x=x, x_dot=x_dot, force=force,
-            tau=float(self._tau_row @ w) + self._tau_force * force,
+            tau=self._torque_of(w, force),
             in_contact=self._regime == CONTACT)
 
     def energy(self):

@@ -1,0 +1,19 @@
+"""One BLAS thread per process for flexlink's small matrices.
+
+The plant and the controller work on vectors of about a dozen entries and matrices of about
+14 x 14. A multi-threaded BLAS gains nothing at that size, and its idle worker threads cost
+the whole machine's cores: measured on 2 cores, ``flexlink sweep --simulate`` with 400 points
+took 35.9 s wall (57 s of CPU) with OpenBLAS's default threads and 8.5 s (12 s of CPU) with
+one thread per worker process. Setting ``OPENBLAS_NUM_THREADS`` only works before NumPy is
+first imported; :func:`one_blas_thread` works at any time, in this process and in the workers
+it forks later.
+"""
+
+from threadpoolctl import threadpool_limits
+
+__all__ = ['one_blas_thread']
+
+
+def one_blas_thread() -> None:
+    """Limit every BLAS library loaded in this process to one thread (for good)."""
+    threadpool_limits(limits=1, user_api='blas')
