@@ -14,6 +14,8 @@ os.environ['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 100)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_STATIC_PEERS', None)
 os.environ.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '1')
+# One BLAS thread, here and in every process a test starts (flexlink_msgs_py.blas says why).
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
 
 @pytest.fixture

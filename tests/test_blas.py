@@ -7,7 +7,7 @@ import pytest
 from threadpoolctl import threadpool_info, threadpool_limits
 
 from flexlink_impedance_controller import simsweep, sweep
-from flexlink_impedance_controller.blas import one_blas_thread
+from flexlink_msgs_py.blas import one_blas_thread
 from flexlink_impedance_controller.settings import ControllerSettings
 from flexlink_plant.model import PAPER_BEAM
 

@@ -83,7 +83,7 @@ def main(argv=None):
     """
     from flexlink_msgs_py.errors import EXIT_FAILED, EXIT_INTERRUPTED, FlexlinkError, one_line
 
-    from .blas import one_blas_thread
+    from flexlink_msgs_py.blas import one_blas_thread
     if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, _interrupted_at_start):
         signal.signal(signal.SIGTERM, _interrupt)
     if signal.getsignal(signal.SIGINT) is _interrupted_at_start:

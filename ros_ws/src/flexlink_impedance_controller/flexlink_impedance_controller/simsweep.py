@@ -28,7 +28,7 @@ from flexlink_plant.plant import PlantDiverged
 import numpy as np
 
 from .analysis import summarize
-from .blas import one_blas_thread
+from flexlink_msgs_py.blas import one_blas_thread
 from .design import DesignError
 from .fast import run_fast
 from .runparams import resolve_run

@@ -27,7 +27,7 @@ from scipy.linalg import expm
 
 from flexlink_plant.model import ModalModel
 
-from .blas import one_blas_thread
+from flexlink_msgs_py.blas import one_blas_thread
 from .design import (assemble_sampled_loop, closed_loop_matrices, design_model_matrices,
                      DesignError, place_single_input, requested_sliding_poles,
                      surface_input_gain, SurfaceDesign)

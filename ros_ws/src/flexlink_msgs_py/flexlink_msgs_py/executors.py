@@ -88,7 +88,9 @@ def run_node(factory, node_name, args=None, outcome=None, on_end=None, interrupt
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
+    from .blas import one_blas_thread
     from .ros_params import STARTUP_ERRORS, startup_refusal
+    one_blas_thread()
     stop = []
 
     def on_signal(signum, frame):

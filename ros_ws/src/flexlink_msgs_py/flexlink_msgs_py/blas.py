@@ -4,9 +4,11 @@ The plant and the controller work on vectors of about a dozen entries and matric
 14 x 14. A multi-threaded BLAS gains nothing at that size, and its idle worker threads cost
 the whole machine's cores: measured on 2 cores, ``flexlink sweep --simulate`` with 400 points
 took 35.9 s wall (57 s of CPU) with OpenBLAS's default threads and 8.5 s (12 s of CPU) with
-one thread per worker process. Setting ``OPENBLAS_NUM_THREADS`` only works before NumPy is
-first imported; :func:`one_blas_thread` works at any time, in this process and in the workers
-it forks later.
+one thread per worker process, and one 14 x 14 ``scipy.linalg.expm`` (as the plant calls it
+to locate a contact) took 2.1 ms instead of 46 us while other jobs kept the cores busy.
+Setting ``OPENBLAS_NUM_THREADS`` only works before NumPy is first imported;
+:func:`one_blas_thread` works at any time, in this process and in the workers it forks later.
+``flexlink`` and the computing nodes (through ``executors.run_node``) call it first.
 """
 
 from threadpoolctl import threadpool_limits
