@@ -160,3 +160,39 @@ def test_readme_parameter_tables_are_generated_from_the_specs(marker, specs):
     body = readme.split(begin, 1)[1].split('<!-- end of table -->', 1)[0]
     assert body == markdown_table(specs), (
         'README table out of date; regenerate with docs/update_readme_tables.py')
+
+
+def _yaml_route(spec, text):
+    """parse_value's result without the number shortcut: (value repr) or the refusal."""
+    from flexlink_msgs_py import params
+    shortcut = params._plain_number
+    params._plain_number = lambda spec, raw: None
+    try:
+        return _outcome(spec, text)
+    finally:
+        params._plain_number = shortcut
+
+
+def _outcome(spec, text):
+    from flexlink_msgs_py.params import parse_value
+    try:
+        return repr(parse_value(spec, text, 'x'))
+    except ParameterError as error:
+        return f'refused: {error}'
+
+
+@pytest.mark.parametrize('kind', [float, int])
+def test_number_shortcut_reads_every_text_as_yaml_does(kind):
+    import random
+    spec = ParamSpec('x', kind, kind(0), 'a number')
+    rng = random.Random(5)
+    texts = ['0', '-0', '+0', '00', '010', '-010', '1_000', '7', '+7', '-7', ' 12 ', '1e3',
+             '1E+3', '1e-3', '2.5e-3', '.5', '+.5', '-.5e2', '5.', '-0.0', '0.0', '00.5',
+             '1e999', '-1.0e999', 'nan', '.nan', '.inf', '-.inf', '0x10', '0o7', '1:30', '1.2.3',
+             '', 'e5', '1e', '1.5e+', 'true', '[1]', '12abc']
+    for _ in range(300):
+        value = rng.choice([rng.uniform(-1e3, 1e3), 10.0 ** rng.uniform(-12, 12),
+                            -10.0 ** rng.uniform(-300, 300), float(rng.randint(-99, 99))])
+        texts += [repr(value), f'{value:g}', f'{value:.3e}', str(int(value))]
+    for text in texts:
+        assert _outcome(spec, text) == _yaml_route(spec, text), text

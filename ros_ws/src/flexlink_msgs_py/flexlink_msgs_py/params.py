@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import math
 import numbers
 from pathlib import Path
+import re
 
 import yaml
 
@@ -159,11 +160,13 @@ def parse_value(spec, raw, label):
     object
         The validated value.
     """
-    try:
-        value = yaml.safe_load(raw)
-    except yaml.YAMLError as error:
-        reason = ' '.join(str(error).split())
-        raise ParameterError(f'{label}: value is not valid YAML ({reason})') from None
+    value = _plain_number(spec, raw)
+    if value is None:
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError as error:
+            reason = ' '.join(str(error).split())
+            raise ParameterError(f'{label}: value is not valid YAML ({reason})') from None
     if spec.kind is str and not isinstance(value, str):
         value = raw.strip()
     if spec.kind is float and isinstance(value, str):
@@ -178,6 +181,29 @@ def parse_value(spec, raw, label):
         return validate_value(spec, value)
     except ParameterError as error:
         raise ParameterError(f'{label}: {error}') from None
+
+
+#: Texts that YAML reads as a decimal integer: no leading zero (YAML 1.1 reads 010 as 8).
+_DECIMAL_INTEGER = re.compile(r'[-+]?(?:0|[1-9][0-9]*)')
+#: Texts that YAML reads as a float, or as a string that float() then reads, to the same value.
+_DECIMAL_FLOAT = re.compile(r'[-+]?(?:[0-9]+\.[0-9]*|\.[0-9]+|[0-9]+(?=[eE]))'
+                            r'(?:[eE][-+]?[0-9]+)?')
+
+
+def _plain_number(spec, raw):
+    """The number ``raw`` reads as for a numeric ``spec``, without the YAML parser; else None.
+
+    A shortcut of :func:`parse_value` for the values sweeps write (``--set k=17.3``): about
+    1 ms of YAML parsing each. It answers only where the YAML route gives the same value.
+    """
+    if spec.kind not in (int, float):
+        return None
+    text = raw.strip()
+    if _DECIMAL_INTEGER.fullmatch(text):
+        return int(text)
+    if spec.kind is float and _DECIMAL_FLOAT.fullmatch(text):
+        return float(text)
+    return None
 
 
 def _is_float(text):
