@@ -26,6 +26,7 @@ import time
 
 import numpy as np
 
+from flexlink_msgs_py.blas import one_blas_thread
 from flexlink_msgs_py.params import ParameterError
 from flexlink_plant.params import PLANT_SPECS
 from flexlink_plant.plant import PlantDiverged
@@ -304,7 +305,7 @@ def _linear_radius(scenario, sets, params_file):
 
 def evaluate_chunk(scenario, chunk, duration=None, params_file=None) -> list:
     """Records of ``chunk`` = [(index, parameters), ...], each with its ``index``."""
-    os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+    one_blas_thread()  # a Dask worker may not have done it
     out = []
     for index, parameters in chunk:
         record = {'index': int(index)}
@@ -435,7 +436,7 @@ _WORKER = {}
 
 
 def _init_worker(scenario, duration, params_file):
-    os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+    one_blas_thread()
     _WORKER['args'] = (scenario, duration, params_file)
 
 

@@ -25,6 +25,7 @@ import os
 
 import numpy as np
 
+from flexlink_msgs_py.blas import one_blas_thread
 from flexlink_plant.model import ModalModel
 
 from .closed_loop import HeldLoop
@@ -232,7 +233,7 @@ _WORKER = {}
 
 
 def _init_worker(beam, settings, n_plant, stiffnesses):
-    os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+    one_blas_thread()
     _WORKER['evaluator'] = SweepEvaluator(beam, settings, n_plant, stiffnesses)
 
 

@@ -40,7 +40,7 @@ from flexlink_msgs_py.params import typed_settings
 from .params import BEAM_TABLE, MAX_MODES
 
 __all__ = ['BeamParameters', 'ModalModel', 'ModalStateSpace', 'frequency_equation',
-           'frequency_roots', 'PAPER_BEAM', 'MAX_MODES']
+           'frequency_roots', 'PAPER_BEAM', 'MAX_MODES', 'torque_terms', 'summed_torque']
 
 # Gauss-Legendre nodes used for the modal integrals (exact to round-off for these shapes).
 _QUADRATURE_NODES = 256
@@ -426,13 +426,13 @@ class ModalModel:
     def hub_torque(self, q, q_dot, u, force) -> float:
         """Hub torque tau = J_tot u + sum_i b_i q_i'' + l f [N m] (MODEL.md section 4).
 
-        The arithmetic of :meth:`hub_torque_row`, which the plant publishes.
+        The row of :meth:`hub_torque_row` summed as the plant sums it (:func:`summed_torque`).
         """
         q = _as_vector(q, self.n_modes, 'q')
         q_dot = _as_vector(q_dot, self.n_modes, 'q_dot')
         row, force_gain = self.hub_torque_row()
         w = np.concatenate(([0.0], q, [0.0], q_dot, [float(u), 1.0]))
-        return float(row @ w) + force_gain * float(force)
+        return summed_torque(torque_terms(row), w, force_gain, float(force))
 
     def convergence_checks(self) -> dict:
         """Truncation checks of MODEL.md section 3 for this number of modes.
@@ -467,3 +467,21 @@ def _as_vector(value, size, name):
     if array.shape != (size,):
         raise ValueError(f'{name} must have shape ({size},), found {array.shape}')
     return array
+
+
+def torque_terms(row) -> tuple:
+    """The nonzero entries of a hub-torque row as ``((index, coefficient), ...)``, in order."""
+    return tuple((int(i), float(row[i])) for i in np.flatnonzero(row))
+
+
+def summed_torque(terms, w, force_gain, force) -> float:
+    """``sum(coefficient * w[index]) + force_gain * force`` term by term, in ``terms`` order [N m].
+
+    One fixed order of rounded products and sums: the plant's per-sample torque and its
+    column-by-column torque over a whole run (``FlexiblePlant.hub_torques``) give the same
+    bits, which a BLAS dot product, free to reorder its sum, would not promise.
+    """
+    torque = 0.0
+    for index, coefficient in terms:
+        torque += coefficient * float(w[index])
+    return torque + force_gain * force
