@@ -51,9 +51,7 @@ from dataclasses import dataclass
 import math
 import warnings
 
-from flexlink_plant.model import BeamParameters, ModalModel
-from flexlink_plant.plant import FlexiblePlant, PlantDiverged, plant_from_values, \
-    WallParameters
+from flexlink_plant.plant import PlantDiverged, plant_from_values
 import numpy as np
 from numba import njit
 
@@ -306,7 +304,7 @@ def build_run(scenario, sets=(), duration=None, params_file=None, reuse_designs=
     params_file : path, optional
         ROS parameter file.
     reuse_designs : bool
-        For sweeps: remember validated designs and modal models in this process, and do not
+        For sweeps: remember validated designs in this process, and do not
         write the effective scenario's YAML text (``scenario.raw_text`` is ''); the same
         run, without designing the same values twice.
 
@@ -327,7 +325,7 @@ def build_run(scenario, sets=(), duration=None, params_file=None, reuse_designs=
                              check_design=not reuse_designs, with_text=not reuse_designs)
     scenario = parameters.scenario
     plant_values, controller_values = parameters.plant, parameters.controller
-    plant = _plant(plant_values) if reuse_designs else plant_from_values(plant_values)
+    plant = plant_from_values(plant_values)
     try:
         controller = _ReusingCore(controller_values) if reuse_designs else \
             ControllerCore(controller_values, parameters.checked)
@@ -335,23 +333,6 @@ def build_run(scenario, sets=(), duration=None, params_file=None, reuse_designs=
         raise DesignError(f'{scenario.source}: free-phase gains refused: {error}') from None
     schedule = ScenarioSchedule(scenario, plant.step_ns)
     return RunSetup(scenario, plant_values, controller_values, plant, controller, schedule)
-
-
-_MODELS = {}
-
-
-def _plant(values):
-    """:func:`flexlink_plant.plant.plant_from_values` with the modal model kept per process."""
-    key = (BeamParameters.from_values(values), values['plant.modes'])
-    model = _MODELS.get(key)
-    if model is None:
-        if len(_MODELS) >= 64:
-            _MODELS.clear()
-        model = _MODELS[key] = ModalModel(*key)
-    plant = FlexiblePlant(model, WallParameters.from_values(values), values['plant.step'],
-                          values['state.max_abs'])
-    plant.reset(values['initial.tip_position'])
-    return plant
 
 
 def _control_every(controller, step_ns):

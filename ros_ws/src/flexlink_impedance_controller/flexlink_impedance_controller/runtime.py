@@ -10,7 +10,7 @@ numbers agree.
 
 from flexlink_msgs_py.lockstep import SamplingGrid
 from flexlink_msgs_py.params import ParameterError, ParamTable
-from flexlink_plant.model import BeamParameters, ModalModel
+from flexlink_plant.model import BeamParameters, modal_model
 
 from .design import check_design, DesignError
 from .law import SlidingModeLaw
@@ -60,7 +60,7 @@ def design_for_values(values, plant_model=None):
         raise DesignError(f'plant.modes = {full["plant.modes"]} refused: must be >= '
                           f'design.modes = {settings.design_modes}')
     if plant_model is None:
-        plant_model = ModalModel(beam, full['plant.modes'])
+        plant_model = modal_model(beam, full['plant.modes'])
     return check_design(beam, settings, plant_model)
 
 
@@ -86,7 +86,6 @@ class ControllerCore:
             self.values = _NODE_TABLE.validate(values)
         except ParameterError as error:
             raise DesignError(str(error)) from None
-        self._plant_models = {}
         if checked is None:
             checked = self.validate(self.values)
         self.design, self.analysis, self.warnings = checked
@@ -97,10 +96,7 @@ class ControllerCore:
         self._staged = None
 
     def _plant_model(self, values):
-        key = (BeamParameters.from_values(values), values['plant.modes'])
-        if key not in self._plant_models:
-            self._plant_models[key] = ModalModel(*key)
-        return self._plant_models[key]
+        return modal_model(BeamParameters.from_values(values), values['plant.modes'])
 
     def validate(self, values):
         """Design for ``values`` and check it; return ``(design, analysis, warnings)``.

@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from flexlink_plant.model import BeamParameters, ModalModel
+from flexlink_plant.model import BeamParameters, modal_model, ModalModel
 
 from .placement import DesignError, place_single_input
 from .settings import ControllerSettings
@@ -331,4 +331,4 @@ def design_surface(beam: BeamParameters, settings: ControllerSettings) -> 'Surfa
     if not isinstance(settings, ControllerSettings):
         raise TypeError(f'settings must be a ControllerSettings, found '
                         f'{type(settings).__name__}')
-    return surface_on(ModalModel(beam, settings.design_modes), settings)
+    return surface_on(modal_model(beam, settings.design_modes), settings)

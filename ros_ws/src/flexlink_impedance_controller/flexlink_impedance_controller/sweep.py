@@ -26,7 +26,7 @@ import os
 import numpy as np
 
 from flexlink_msgs_py.blas import one_blas_thread
-from flexlink_plant.model import ModalModel
+from flexlink_plant.model import modal_model
 
 from .closed_loop import HeldLoop
 from .placement import DesignError
@@ -148,8 +148,8 @@ class SweepEvaluator:
         for k in self.stiffnesses:
             if not (math.isfinite(k) and k >= 0.0):
                 raise ValueError(f'wall stiffness must be finite and >= 0, found {k!r}')
-        self.design_model = ModalModel(beam, settings.design_modes)
-        self.plant_model = ModalModel(beam, n_plant)
+        self.design_model = modal_model(beam, settings.design_modes)
+        self.plant_model = modal_model(beam, n_plant)
         self._T = surface_transform(design_model_matrices(self.design_model, 1.0)[1])
         # The plant's zero-order-hold discretisation per wall stiffness.
         self._loops = {k_e: HeldLoop(self.plant_model, settings.design_modes, k_e,

@@ -40,7 +40,8 @@ from flexlink_msgs_py.params import typed_settings
 from .params import BEAM_TABLE, MAX_MODES
 
 __all__ = ['BeamParameters', 'ModalModel', 'ModalStateSpace', 'frequency_equation',
-           'frequency_roots', 'PAPER_BEAM', 'MAX_MODES', 'torque_terms', 'summed_torque']
+           'frequency_roots', 'PAPER_BEAM', 'MAX_MODES', 'torque_terms', 'summed_torque',
+           'modal_model']
 
 # Gauss-Legendre nodes used for the modal integrals (exact to round-off for these shapes).
 _QUADRATURE_NODES = 256
@@ -485,3 +486,14 @@ def summed_torque(terms, w, force_gain, force) -> float:
     for index, coefficient in terms:
         torque += coefficient * float(w[index])
     return torque + force_gain * force
+
+
+@functools.lru_cache(maxsize=64)
+def modal_model(beam: BeamParameters, n_modes: int) -> ModalModel:
+    """The :class:`ModalModel` of ``beam`` with ``n_modes`` modes, built once per process.
+
+    Building one solves the frequency equation and integrates the mode shapes (about 3 ms).
+    A sweep or a run's design checks need the same few models again and again: they share
+    this one (a model is not changed after it is built).
+    """
+    return ModalModel(beam, n_modes)

@@ -35,7 +35,7 @@ from scipy.linalg import expm
 
 from .contact import CONTACT, contact_force, contact_margin, FREE, in_contact, Regime, \
     wall_rows, WallParameters
-from .model import BeamParameters, ModalModel, summed_torque, torque_terms
+from .model import BeamParameters, modal_model, ModalModel, summed_torque, torque_terms
 from .params import PlantSettings
 
 __all__ = ['WallParameters', 'PlantSample', 'FlexiblePlant', 'PlantDiverged', 'plant_from_values',
@@ -579,7 +579,7 @@ def plant_from_values(values) -> 'FlexiblePlant':
         ``plant.step``, bounded by ``state.max_abs``, reset to ``initial.tip_position``.
     """
     settings = PlantSettings.from_values(values)
-    model = ModalModel(BeamParameters.from_values(values), settings.plant_modes)
+    model = modal_model(BeamParameters.from_values(values), settings.plant_modes)
     plant = FlexiblePlant(model, WallParameters.from_values(values), settings.plant_step,
                           settings.state_max_abs)
     plant.reset(settings.initial_tip_position)
