@@ -172,3 +172,13 @@ def test_hub_torque_row_is_the_modal_formula():
     assert row @ np.concatenate((z, [u, 1.0])) + force_gain * force == pytest.approx(
         expected, rel=1e-12)
     assert model.hub_torque(q, q_dot, u, force) == pytest.approx(expected, rel=1e-12)
+
+
+def test_modal_model_is_built_once_per_beam_and_mode_count():
+    from flexlink_plant.model import modal_model
+    shared = modal_model(PAPER_BEAM, 4)
+    assert modal_model(dataclasses.replace(PAPER_BEAM), 4) is shared  # equal beams share
+    assert modal_model(PAPER_BEAM, 3) is not shared
+    fresh = ModalModel(PAPER_BEAM, 4)
+    for name in ('omega', 'zeta', 'phi_tip', 'b'):
+        assert getattr(shared, name).tolist() == getattr(fresh, name).tolist()
