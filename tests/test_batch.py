@@ -56,11 +56,7 @@ def reference_run(scenario, sets=()):
     for k in range(10 ** 7):
         sample = plant.sample()
         t_s = sample.t_ns * 1e-9
-        for action in schedule.update(k, sample.force):
-            accepted = True
-            if action.what == 'contact_gains':
-                accepted, _ = controller.try_set(action.parameters)
-            events.append((action.what, action.time_s, accepted))
+        # Pipelined scenario: x_d of the phase decided from the states up to k - 1.
         x_d, x_d_dot, x_d_ddot = schedule.desired(t_s)
         row = {'t': t_s, 'theta': sample.theta, 'theta_dot': sample.theta_dot,
                'q': sample.q, 'q_dot': sample.q_dot, 'x': sample.x, 'x_dot': sample.x_dot,
@@ -77,6 +73,11 @@ def reference_run(scenario, sets=()):
                        impedance_error=state['impedance_error'])
             if math.isfinite(u) and abs(u) <= limit:
                 applied = u
+        for action in schedule.update(k, sample.force):  # applies from step k + 1
+            accepted = True
+            if action.what == 'contact_gains':
+                accepted, _ = controller.try_set(action.parameters)
+            events.append((action.what, action.time_s, accepted))
         plant.step(np.float64(applied))
     series = {name: np.array([row[name] for row in rows]) for name in SERIES}
     return series, events, plant.contact_events
@@ -171,9 +172,10 @@ def test_refused_switch_ends_the_run_with_exit_code_1():
     assert 'refused' in result.reason and 'unstable' in result.reason
     assert result.run.events[0]['what'] == 'contact_gains'
     assert not result.run.events[0]['accepted']
-    # The run stops at the switch step: its state is recorded, no command answers it.
+    # The run stops at the switch step: its state is recorded, and its command (computed
+    # before the scenario saw that step, pipelined) too; the plant steps no further.
     assert result.run.t[-1] == pytest.approx(result.run.events[0]['time_s'])
-    assert np.isnan(result.run.u[-1])
+    assert np.isfinite(result.run.u[-1])
 
 
 def test_duration_is_validated():

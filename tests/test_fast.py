@@ -56,18 +56,9 @@ def gated_reference(scenario, sets=(), duration=None):
                'x_dot': x_dot, 'force': force, 'held': valid, 'u': nan, 'x_d': nan, 's': nan,
                'eta': nan, 'impedance_error': nan}
         rows.append(row)
-        stop = False
-        for action in schedule.update(k, force):
-            accepted = True
-            if action.what == 'contact_gains':
-                accepted, _ = controller.try_set(action.parameters)
-                stop = stop or not accepted
-            events.append((action.what, action.time_s, accepted))
-        if stop:
-            exit_code = 1
-            break
         if schedule.finished(k):
             break
+        # Pipelined scenario: x_d of the phase decided up to k - 1, switches after step k.
         x_d, x_d_dot, x_d_ddot = schedule.desired(t_s)
         period_ns = int(round(controller.values['control.period'] * 1e9))
         if plant.time_ns % period_ns == 0:
@@ -79,6 +70,16 @@ def gated_reference(scenario, sets=(), duration=None):
                 valid = u
             else:
                 refused += 1
+        stop = False
+        for action in schedule.update(k, force):
+            accepted = True
+            if action.what == 'contact_gains':
+                accepted, _ = controller.try_set(action.parameters)
+                stop = stop or not accepted
+            events.append((action.what, action.time_s, accepted))
+        if stop:
+            exit_code = 1
+            break
         try:
             plant.step(valid)
         except PlantDiverged:

@@ -3,14 +3,16 @@
 The loop below is the lockstep node graph written as one function, in the same order:
 
 1. the plant's state of step k (what the plant publishes),
-2. the scenario's schedule sees the contact force of step k and, when contact detection
-   completes, switches the controller's gains (validated as the controller's on-set callback
-   does) and x_d,
-3. at a control instant (a whole multiple of ``control.period``): the scenario's x_d(t_k)
-   (what it publishes on ``desired_tip`` stamped k), then the controller swaps in a staged
-   design and computes the command for step k, which the plant's command gate judges
+2. at a control instant (a whole multiple of ``control.period``): x_d(t_k) as the scenario
+   decided it from the states up to k - 1 (what it published on ``desired_tip`` stamped k
+   after the state of k - 1), then the controller swaps in a staged design and computes the
+   command for step k, which the plant's command gate judges
    (:class:`flexlink_msgs_py.lockstep.CommandGate`); between control instants the plant holds
    the command,
+3. the scenario's schedule sees the contact force of step k and, when contact detection
+   completes, switches the controller's gains (validated as the controller's on-set callback
+   does) and x_d: pipelined, what it decides from the state of step k applies from step
+   k + 1, so the controller's step k never waits for the scenario,
 4. the plant integrates step k -> k + 1 exactly with that command held.
 
 The parameters come from :func:`~flexlink_impedance_controller.runparams.resolve_run`, the
@@ -166,14 +168,11 @@ def run_resolved(parameters, progress=None):
         xs.append(x)
         x_dots.append(x_dot)
         forces.append(force)
-        failed = apply_actions(update(k, force), controller, events)
-        if failed is not None:
-            exit_code, reason = 1, failed
-            break
         if finished(k):
             break  # the last state is not answered, as in the node graph
         t_ns = k * step_ns
         if is_control_instant(t_ns):
+            # x_d of the phase decided from the states up to k - 1 (pipelined scenario).
             x_d, x_d_dot, x_d_ddot = desired(t_s)
             x_ds.append(x_d)
             u = controller.compute(x, x_dot, q_k, q_dot_k, force, x_d, x_d_dot, x_d_ddot)
@@ -190,6 +189,12 @@ def run_resolved(parameters, progress=None):
         else:
             for column in (x_ds, commands, surfaces, etas, impedance_errors):
                 column.append(np.nan)  # no controller output at this step
+        # The schedule sees step k after the controller answered it: a switch applies from
+        # step k + 1.
+        failed = apply_actions(update(k, force), controller, events)
+        if failed is not None:
+            exit_code, reason = 1, failed
+            break
         applied_commands.append(applied)
         try:
             plant.step(applied)

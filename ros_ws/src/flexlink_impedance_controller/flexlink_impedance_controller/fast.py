@@ -110,7 +110,7 @@ def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_stat
         x_dots[k] = x_dot
         forces[k] = force
         # 2. The schedule's contact detection (free phase): the completing step is the
-        # reference's (gains validated and switched).
+        # reference's (after the command of step k, gains validated and switched for k + 1).
         if detect:
             if force > threshold:
                 scalars[_COUNT] += 1.0
@@ -498,16 +498,9 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
         sync_law()
         force = float(forces[k])
         t_s = float(times[k])
-        if detection is not None and schedule.phase == 'free':
-            for j in range(max(fed + 1, k - debounce + 1), k):
-                schedule.update(j, float(forces[j]))
-        failed = apply_actions(schedule.update(k, force), controller, events)
-        fed = k
-        if failed is not None:
-            exit_code, reason = 1, failed
-            break
         if schedule.finished(k):
             break
+        # x_d of the phase decided from the states up to k - 1 (pipelined scenario).
         x_d, x_d_dot, x_d_ddot = schedule.desired(t_s)
         x_ds[k], x_d_dots[k], x_d_ddots[k] = x_d, x_d_dot, x_d_ddot
         if k % _control_every(controller, step_ns) == 0:
@@ -527,6 +520,16 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
                 else:
                     scalars[_REFUSED] += 1.0
             scalars[_ETA], scalars[_SIGMA] = controller.law._eta, controller.law._sigma
+        # The schedule sees step k after the controller answered it (a switch applies from
+        # step k + 1).
+        if detection is not None and schedule.phase == 'free':
+            for j in range(max(fed + 1, k - debounce + 1), k):
+                schedule.update(j, float(forces[j]))
+        failed = apply_actions(schedule.update(k, force), controller, events)
+        fed = k
+        if failed is not None:
+            exit_code, reason = 1, failed
+            break
         applied[k] = scalars[_VALID]
         if not plant_step(float(applied[k])):
             break

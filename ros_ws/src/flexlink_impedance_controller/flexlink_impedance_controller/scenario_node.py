@@ -22,7 +22,7 @@ from rclpy.parameter import Parameter
 
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.executors import run_node, wall_timer
-from flexlink_msgs_py.lockstep import SamplingGrid
+from flexlink_msgs_py.lockstep import Reply, Responder, SamplingGrid
 from flexlink_msgs_py.qos import qos_profile
 from flexlink_plant.params import PLANT_SPECS
 
@@ -79,8 +79,11 @@ class ScenarioNode(Node):
         self.end_reason = ''
         self.schedule = None
         self._ready = False
-        self._answered_ns = -1
-        self._last_desired = None
+        self._responder = Responder()
+        self._desired_ns = None  # stamp of the newest desired_tip published
+        self._desired_msgs = {}  # stamp -> desired_tip, the newest two (for re-sent states)
+        self._command_ns = None  # stamp of the newest command the controller published
+        self._awaiting_command = None  # (stamp, callable): a switch waiting for that command
         self._held = deque()  # states received while a switch is in flight
         self.grid = None
         self._busy = False
@@ -95,6 +98,8 @@ class ScenarioNode(Node):
                                  contract.CONTACT_WRENCH.name, self._on_state, qos)
         self.create_subscription(contract.PLANT_FAULTS.python_class, contract.PLANT_FAULTS.name,
                                  self._on_fault, qos)
+        self.create_subscription(contract.COMMAND.python_class, contract.COMMAND.name,
+                                 self._on_command, qos)
         plant = self.get_parameter('plant_node').value
         controller = self.get_parameter('controller_node').value
         self._plant_set = self.create_client(SetParametersAtomically,
@@ -238,9 +243,29 @@ class ScenarioNode(Node):
             if event['name'] == 'diverged':
                 self._end(1, f'plant stopped: {event["message"]}', t_ns)
 
+    def _on_command(self, msg):
+        t_ns = contract.stamp_to_ns(msg.header.stamp)
+        if self._command_ns is None or t_ns > self._command_ns:
+            self._command_ns = t_ns
+        waiting = self._awaiting_command
+        if waiting is not None and t_ns >= waiting[0]:
+            self._awaiting_command = None
+            waiting[1]()
+
     def _release_held(self):
         while self._held and not self._busy and self.exit_code is None:
             self._on_state(self._held.popleft())
+
+    def _publish_desired(self, t_ns):
+        """Publish ``desired_tip`` stamped ``t_ns`` from the schedule's current phase."""
+        x_d, x_d_dot, x_d_ddot = self.schedule.desired(t_ns * 1e-9)
+        desired = contract.build_desired_tip(t_ns, x_d, x_d_dot, x_d_ddot)
+        self._pub_desired.publish(desired)
+        self._desired_ns = t_ns
+        self._desired_msgs[t_ns] = desired
+        while len(self._desired_msgs) > 2:
+            del self._desired_msgs[min(self._desired_msgs)]
+        return desired
 
     def _on_state(self, msg):
         if self.exit_code is not None:
@@ -251,12 +276,24 @@ class ScenarioNode(Node):
         t_ns, force = contract.read_contact_wrench(msg)
         while self._deferred:
             self._publish_event(*self._deferred.pop(0))
-        if t_ns <= self._answered_ns:
-            if self._last_desired is not None and \
-                    contract.stamp_to_ns(self._last_desired.header.stamp) == t_ns:
-                self._pub_desired.publish(self._last_desired)  # the state was sent again
+        reply = self._responder.classify(t_ns)
+        if reply is not Reply.NEW:
+            if reply is Reply.RESEND:
+                # The state was sent again: the controller may have lost (or, restarted,
+                # never had) the desired_tip of this step; send it and the answer again.
+                for message in (self._desired_msgs.get(t_ns), self._responder.resend(t_ns)):
+                    if message is not None:
+                        self._pub_desired.publish(message)
             return
         step = t_ns // self.schedule.step_ns
+        if self.schedule.finished(step):
+            self._end(0, f'duration {self.scenario.duration_s:g} s reached', t_ns)
+            return
+        if self.grid.is_control_instant(t_ns) and \
+                (self._desired_ns is None or self._desired_ns < t_ns):
+            # The first state (or the first after a reset): its own x_d, of the phase
+            # decided so far.
+            self._publish_desired(t_ns)
         actions = self.schedule.update(step, force)
         gains = [a for a in actions if a.what == 'contact_gains']
         others = [a for a in actions if a.what != 'contact_gains']
@@ -267,30 +304,37 @@ class ScenarioNode(Node):
                 self._event(t_ns, action.what, True, action.describe())
         if not gains:
             report_others()
-        if gains:
-            self._busy = True
-            action = gains[0]
-            future = self._controller_set.call_async(self._request(action.parameters))
-
-            def done(result_future):
-                self._busy = False
-                result = result_future.result().result
-                refused = [] if result.successful else [result.reason]
-                if refused:
-                    self._event(t_ns, 'contact_gains', False, '; '.join(refused))
-                    self._end(1, f'switch at t = {action.time_s:.3f} s refused: '
-                              + '; '.join(refused), t_ns)
-                    return
-                self._event(t_ns, 'contact_gains', True, action.describe())
-                report_others()
-                self._answer(t_ns, step)
-                # States that came meanwhile, in order; a re-sent state of this step (the
-                # plant re-sends when the switch takes longer than lockstep.resend_period)
-                # is answered again with the same desired_tip, as any re-sent state.
-                self._release_held()
-            future.add_done_callback(done)
+            self._answer(t_ns, step)
             return
-        self._answer(t_ns, step)
+        self._busy = True
+        action = gains[0]
+
+        def switch():
+            future = self._controller_set.call_async(self._request(action.parameters))
+            future.add_done_callback(done)
+
+        def done(result_future):
+            self._busy = False
+            result = result_future.result().result
+            refused = [] if result.successful else [result.reason]
+            if refused:
+                self._event(t_ns, 'contact_gains', False, '; '.join(refused))
+                self._end(1, f'switch at t = {action.time_s:.3f} s refused: '
+                          + '; '.join(refused), t_ns)
+                return
+            self._event(t_ns, 'contact_gains', True, action.describe())
+            report_others()
+            self._answer(t_ns, step)
+            # States that came meanwhile, in order; a re-sent state of this step is
+            # answered again with the same desired_tip, as any re-sent state.
+            self._release_held()
+        # Pipelined: the switch applies from step k + 1. At a control instant the controller
+        # computes step k on the old gains: the new ones are set once its command is out.
+        if self.grid.is_control_instant(t_ns) and \
+                (self._command_ns is None or self._command_ns < t_ns):
+            self._awaiting_command = (t_ns, switch)
+        else:
+            switch()
 
     def flush(self, timeout_s=5.0):
         """Wait until every subscriber acknowledged what this node published.
@@ -303,16 +347,12 @@ class ScenarioNode(Node):
             publisher.wait_for_all_acked(Duration(seconds=timeout_s))
 
     def _answer(self, t_ns, step):
-        if self.schedule.finished(step):
-            self._end(0, f'duration {self.scenario.duration_s:g} s reached', t_ns)
-            return
-        self._answered_ns = t_ns
-        if not self.grid.is_control_instant(t_ns):
-            return  # no command is computed for this state: the controller needs no x_d
-        x_d, x_d_dot, x_d_ddot = self.schedule.desired(t_ns * 1e-9)
-        desired = contract.build_desired_tip(t_ns, x_d, x_d_dot, x_d_ddot)
-        self._pub_desired.publish(desired)
-        self._last_desired = desired
+        """Answer the state of ``step``: the ``desired_tip`` of the next step, if it needs one."""
+        next_ns = t_ns + self.schedule.step_ns
+        answer = None
+        if self.grid.is_control_instant(next_ns) and not self.schedule.finished(step + 1):
+            answer = self._publish_desired(next_ns)
+        self._responder.record(t_ns, answer)
 
 
 def _finish(node):

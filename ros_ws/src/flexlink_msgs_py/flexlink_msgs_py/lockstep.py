@@ -1,7 +1,7 @@
-"""The lockstep protocol's ROS-free rules: sampling grid and command gate (no rclpy).
+"""The lockstep protocol's ROS-free rules (no rclpy).
 
-The plant node and the batch engine both run these classes, so a command is judged by one
-rule whichever engine runs it:
+The plant, controller and scenario nodes and the batch engine run these classes, so the
+protocol is written once and is tested without a graph (``tests/test_lockstep.py``):
 
 * :class:`SamplingGrid` says which plant steps are control instants: the controller
   computes at every whole multiple of ``control.period`` and the plant holds the command in
@@ -9,6 +9,12 @@ rule whichever engine runs it:
 * :class:`CommandGate` decides what the plant does with a command: apply it, hold the last
   valid one (non-finite or ``|u| > command.max_abs``), or take no step on it (stale,
   duplicate or future stamp).
+* :class:`StepAssembler` collects the input messages of one stamp (the controller: four
+  state messages and ``desired_tip``) and says which are missing.
+* :class:`Responder` answers once per stamp and gives the same answer again when the state
+  of that stamp is sent again (:class:`Reply`).
+* :class:`FlowWindow` is the plant's flow control against the bag recorder
+  (``sync.recorder_window``).
 """
 
 from dataclasses import dataclass
@@ -17,7 +23,8 @@ import math
 
 from .params import ParameterError
 
-__all__ = ['SamplingGrid', 'CommandGate', 'CommandFault', 'GateMode', 'Verdict']
+__all__ = ['SamplingGrid', 'CommandGate', 'CommandFault', 'GateMode', 'Verdict',
+           'StepAssembler', 'Responder', 'Reply', 'FlowWindow']
 
 
 def _to_ns(seconds, name):
@@ -209,3 +216,196 @@ class CommandGate:
                            f'command.max_abs = {self._max_abs:g}; holding {self.held:g}')
         self.held = u
         return Verdict(u)
+
+
+class StepAssembler:
+    """The input messages of one stamp, collected until all are there.
+
+    Parameters
+    ----------
+    inputs : sequence of str
+        The names of the inputs a step needs, each once per stamp.
+
+    Notes
+    -----
+    :meth:`add` returns the complete inputs of a stamp once its last input arrived and
+    forgets that stamp and every older one (an older incomplete stamp can no longer be
+    answered: the plant moved on). An input of a stamp at or below :attr:`done_ns` is
+    refused (returns None) without being kept.
+    """
+
+    def __init__(self, inputs):
+        self.inputs = tuple(inputs)
+        if not self.inputs or len(set(self.inputs)) != len(self.inputs):
+            raise ValueError(f'inputs must be distinct names, at least one; found '
+                             f'{self.inputs!r}')
+        self._count = len(self.inputs)
+        self._pending = {}  # stamp -> {name: value}
+        self._first_seen = {}  # stamp -> time its first input arrived [s]
+        self.done_ns = None  # newest stamp completed
+
+    def add(self, t_ns, name, value, now=0.0):
+        """Keep input ``name`` of stamp ``t_ns`` [ns] (arrival time ``now`` [s]).
+
+        Returns
+        -------
+        dict or None
+            Input name -> value when the stamp is complete with this input, else None.
+
+        Raises
+        ------
+        KeyError
+            When ``name`` is not one of :attr:`inputs`.
+        """
+        if name not in self.inputs:
+            raise KeyError(f'input {name!r} refused: not one of {", ".join(self.inputs)}')
+        if self.done_ns is not None and t_ns <= self.done_ns:
+            return None
+        entry = self._pending.get(t_ns)
+        if entry is None:
+            entry = self._pending[t_ns] = {}
+            self._first_seen[t_ns] = now
+        entry[name] = value
+        if len(entry) < self._count:
+            return None
+        self.discard_through(t_ns)
+        self.done_ns = t_ns
+        return entry
+
+    def discard_through(self, t_ns):
+        """Forget every stamp at or below ``t_ns`` [ns]."""
+        for stamp in [s for s in self._pending if s <= t_ns]:
+            del self._pending[stamp]
+            del self._first_seen[stamp]
+
+    def reset(self):
+        """Forget everything (the plant was reset: stamps may be taken again)."""
+        self._pending.clear()
+        self._first_seen.clear()
+        self.done_ns = None
+
+    @property
+    def waiting(self):
+        """True when some stamp has inputs but is not complete."""
+        return bool(self._pending)
+
+    def oldest(self):
+        """The oldest incomplete stamp [ns] and the time its first input arrived [s].
+
+        Returns
+        -------
+        (int, float) or None
+        """
+        if not self._pending:
+            return None
+        stamp = min(self._pending)
+        return stamp, self._first_seen[stamp]
+
+    def missing(self, t_ns):
+        """Names of the inputs of stamp ``t_ns`` that have not arrived, in input order."""
+        entry = self._pending.get(t_ns, {})
+        return tuple(name for name in self.inputs if name not in entry)
+
+    def overtaken(self, t_ns):
+        """The missing inputs of ``t_ns`` of which a newer stamp arrived (they are stale)."""
+        return tuple(name for name in self.missing(t_ns)
+                     if any(name in entry for stamp, entry in self._pending.items()
+                            if stamp > t_ns))
+
+
+class Reply(str, Enum):
+    """What a node does with the state of one stamp (:meth:`Responder.classify`)."""
+
+    NEW = 'new'  # not answered yet: compute the answer
+    RESEND = 'resend'  # the newest answered stamp again: send the same answer again
+    STALE = 'stale'  # older than the newest answered stamp: ignore
+
+
+class Responder:
+    """Answer the state of a stamp once; resend the same answer when it is sent again.
+
+    A node computes its answer (a command, a desired trajectory) once per stamp, so the
+    states of a law or a schedule advance exactly once per step whatever the transport
+    repeats. The plant sends a state again when no command came: the answer may have been
+    lost, so it is sent again, unchanged.
+    """
+
+    def __init__(self):
+        self.answered_ns = None
+        self.answer = None
+
+    def classify(self, t_ns):
+        """:class:`Reply` for the state stamped ``t_ns`` [ns]."""
+        if self.answered_ns is None or t_ns > self.answered_ns:
+            return Reply.NEW
+        return Reply.RESEND if t_ns == self.answered_ns else Reply.STALE
+
+    def record(self, t_ns, answer):
+        """The state stamped ``t_ns`` [ns] was answered with ``answer`` (None: no message)."""
+        self.answered_ns = t_ns
+        self.answer = answer
+
+    def resend(self, t_ns):
+        """The answer to send again for a re-sent state stamped ``t_ns``, else None."""
+        return self.answer if t_ns == self.answered_ns else None
+
+    def reset(self):
+        """Forget the answers (the plant was reset)."""
+        self.answered_ns = None
+        self.answer = None
+
+
+class FlowWindow:
+    """The plant's flow control against the bag recorder (``sync.recorder_window``).
+
+    Parameters
+    ----------
+    window_steps : int
+        At most this many plant steps published ahead of the newest step the recorder
+        reported on disk; 0 disables flow control.
+    step_ns : int
+        Plant step [ns], > 0.
+
+    Notes
+    -----
+    The recorder reports the newest stamp on disk (``recorder_progress``); before its first
+    report it is not known to be ready.
+    """
+
+    def __init__(self, window_steps, step_ns):
+        if isinstance(window_steps, bool) or not isinstance(window_steps, int) or \
+                window_steps < 0:
+            raise ValueError(f'sync.recorder_window = {window_steps!r} refused: must be an '
+                             'integer >= 0')
+        if isinstance(step_ns, bool) or not isinstance(step_ns, int) or step_ns <= 0:
+            raise ValueError(f'step_ns = {step_ns!r} refused: must be an integer > 0')
+        self.window_steps = window_steps
+        self.step_ns = step_ns
+        self.recorded_ns = None  # newest stamp on disk; None before the recorder spoke
+
+    @property
+    def enabled(self):
+        """True when the plant waits for the recorder."""
+        return self.window_steps > 0
+
+    @property
+    def ready(self):
+        """True when stepping may start: flow control off, or the recorder reported."""
+        return not self.enabled or self.recorded_ns is not None
+
+    def progress(self, t_ns):
+        """The recorder reported stamp ``t_ns`` [ns] on disk (reports may come out of order)."""
+        if self.recorded_ns is None or t_ns > self.recorded_ns:
+            self.recorded_ns = t_ns
+
+    def allows(self, next_ns):
+        """True when the state stamped ``next_ns`` [ns] may be published now."""
+        if not self.enabled:
+            return True
+        if self.recorded_ns is None:
+            return False
+        return next_ns - self.recorded_ns <= self.window_steps * self.step_ns
+
+    def recorded(self, t_ns):
+        """True when the recorder has the state stamped ``t_ns`` (or flow control is off)."""
+        return not self.enabled or (self.recorded_ns is not None and self.recorded_ns >= t_ns)
