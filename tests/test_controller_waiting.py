@@ -24,8 +24,11 @@ def test_missing_input_is_logged_once_and_no_command_is_sent(graph, tmp_path):
         publishers['tip_state'].publish(contract.build_tip_state(t_ns, 0.08, 0.0))
         publishers['contact_wrench'].publish(contract.build_contact_wrench(t_ns, 0.0))
 
-    assert graph.spin_until(lambda: all(p.get_subscription_count() > 0
-                                        for p in publishers.values()), 30)
+    # The controller reads three of the four state topics (not joint_states).
+    assert graph.spin_until(lambda: all(publishers[name].get_subscription_count() > 0
+                                        for name in ('modal_states', 'tip_state',
+                                                     'contact_wrench')), 30)
+    assert publishers['joint_states'].get_subscription_count() == 0
     # The four state messages of step 0, again and again, but never a desired_tip.
     for _ in range(12):
         send_state(0)

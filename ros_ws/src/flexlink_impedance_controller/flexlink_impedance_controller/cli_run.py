@@ -7,12 +7,9 @@ same plant, controller and schedule code without ROS. ``analyze`` reads a bag wi
 writes the same outputs.
 """
 
-from contextlib import contextmanager
 import json
 import os
 from pathlib import Path
-import signal
-import subprocess
 import sys
 import time
 
@@ -27,6 +24,7 @@ from .analysis import claims, run_columns, summarize, tuned_comparison, write_cs
     write_overlay, write_report
 from .batch import run_resolved
 from .design import DesignError
+from .graphrun import run_processes, run_single, safe_stop
 from .runfolder import check_output, create_run_folder, read_status, RunStatus, write_summary
 from .runparams import CONTROLLER_NODE, PLANT_NODE, resolve_run
 from .scenario import load_scenario, ScenarioError
@@ -301,25 +299,6 @@ def run_command(args):
         return _run_all(args, loaded, domain.domain_id)
 
 
-@contextmanager
-def _safe_stop():
-    """While the graph runs, SIGINT and SIGTERM only set a flag.
-
-    The run loops stop at a safe point (never inside a bag write), stop the nodes and close
-    the bag, then raise ``KeyboardInterrupt``. Outside (the analysis), both interrupt at once.
-    """
-    _STOP['requested'] = False
-    previous = {sig: signal.signal(sig, _request_stop) for sig in (signal.SIGINT,
-                                                                   signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    if _STOP['requested']:
-        raise KeyboardInterrupt
-
-
 def _reserve_domain(requested):
     """The run's ROS domain: requested, else ROS_DOMAIN_ID (or 0) if free, else a free one.
 
@@ -359,9 +338,9 @@ def _run_all(args, loaded, domain_id):
         print(f'{scenario.name}: {scenario.duration_s:g} s simulated, '
               f'{"four processes" if args.processes else "one process"}, ROS domain '
               f'{domain_id}, bag {bag_dir}', flush=True)
-        runner = _run_processes if args.processes else _run_single
+        runner = run_processes if args.processes else run_single
         try:
-            with _safe_stop():
+            with safe_stop():
                 result, message, wall = runner(params_file, scenario, timeout, domain_id,
                                                status)
         except KeyboardInterrupt:
@@ -396,237 +375,3 @@ def _run_all(args, loaded, domain_id):
         write_overlay(folder, runs)
         print(f'overlay figures: {folder}')
     return code
-
-
-_STOP = {'requested': False}
-
-
-def _request_stop(signum, frame):
-    _STOP['requested'] = True
-
-
-def _check_stop():
-    if _STOP['requested']:
-        raise KeyboardInterrupt
-
-
-class _Progress:
-    """Prints simulated and wall time while a run goes on (an rclpy node of its own).
-
-    ``final_ns`` is the stamp of the last step; the recorder has everything once its progress
-    reaches it.
-    """
-
-    def __init__(self, context, duration_s, status=None):
-        from rclpy.node import Node
-        from flexlink_msgs_py import contract
-        from flexlink_msgs_py.qos import qos_profile
-        self.node = Node('flexlink_run_monitor', context=context)
-        self.duration_s = duration_s
-        self.final_ns = int(round(duration_s * 1e9))
-        self.sim_ns = 0
-        self.recorded_ns = -1
-        self.recorded_count = 0
-        self.started = time.monotonic()
-        self._printed = 0.0
-        self.status = status
-        self.node.create_subscription(contract.RECORDER_PROGRESS.python_class,
-                                      contract.RECORDER_PROGRESS.name, self._on_progress,
-                                      qos_profile())
-
-    def _on_progress(self, msg):
-        from flexlink_msgs_py import contract
-        self.recorded_ns = max(self.recorded_ns, contract.stamp_to_ns(msg.stamp))
-        # The recorder's progress is the simulated time shown: it trails the plant by at most
-        # sync.recorder_window steps, and watching it costs nothing per step (no /clock).
-        self.sim_ns = self.recorded_ns
-        self.recorded_count = max(self.recorded_count, int(msg.frame_id or 0))
-
-    def show(self, force=False):
-        now = time.monotonic()
-        interactive = sys.stderr.isatty()
-        if not force and now - self._printed < (0.5 if interactive else 5.0):
-            return
-        self._printed = now
-        wall = now - self.started
-        sim = self.sim_ns * 1e-9
-        if self.status is not None:
-            self.status.document['simulated_s'] = sim
-        factor = sim / wall if wall > 0 else 0.0
-        line = (f'  simulated {sim:7.3f} / {self.duration_s:g} s   wall {wall:6.1f} s   '
-                f'real-time factor {factor:5.2f}')
-        if interactive:
-            print('\r' + line, end='', file=sys.stderr, flush=True)
-        else:
-            print(line, file=sys.stderr, flush=True)
-
-
-def _run_processes(params_file, scenario, timeout, domain_id, status):
-    """Four processes, each what ``ros2 run`` would start."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    folder = params_file.parent
-    executables = {'plant': 'plant_node', 'controller': 'controller_node',
-                   'recorder': 'bag_recorder', 'scenario': 'scenario_node'}
-    processes = {}
-    logs = {}
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain_id,
-               signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    progress = _Progress(context, scenario.duration_s, status)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(progress.node)
-    started = time.monotonic()
-    interrupted = False
-    try:
-        for role in ('recorder', 'plant', 'controller', 'scenario'):
-            logs[role] = open(folder / f'{role}.log', 'wb')
-            processes[role] = subprocess.Popen(
-                [_executable(executables[role]), '--ros-args', '--params-file',
-                 str(params_file)], stdout=logs[role], stderr=subprocess.STDOUT, env=env)
-        scenario_process = processes['scenario']
-        while scenario_process.poll() is None:
-            executor.spin_once(timeout_sec=0.05)
-            _check_stop()
-            progress.show()
-            for role, process in processes.items():
-                if role != 'scenario' and process.poll() is not None:
-                    raise RuntimeError(f'{role} exited with {process.returncode}; see '
-                                       f'{folder / (role + ".log")}')
-            if time.monotonic() - started > timeout:
-                raise TimeoutError(f'run did not finish within {timeout:g} s wall time')
-        progress.show(force=True)
-        code = scenario_process.returncode
-        message = _last_line(folder / 'scenario.log') or f'scenario exited with {code}'
-        _drain(executor, progress, processes['recorder'], finished=code == 0)
-    except KeyboardInterrupt:
-        interrupted = True
-        code, message = 130, 'interrupted; the bag is closed and kept'
-    except (RuntimeError, TimeoutError) as error:
-        code, message = 1, str(error)
-    finally:
-        for role in ('scenario', 'recorder', 'controller', 'plant'):
-            process = processes.get(role)
-            if process is not None and process.poll() is None:
-                process.send_signal(signal.SIGINT)
-                try:
-                    process.wait(timeout=30)
-                except subprocess.TimeoutExpired:
-                    process.kill()
-                    process.wait()
-        for log in logs.values():
-            log.close()
-        executor.shutdown()
-        progress.node.destroy_node()
-        rclpy.try_shutdown(context=context)
-    if interrupted:
-        raise KeyboardInterrupt
-    return code, message, time.monotonic() - started
-
-
-def _drain(executor, progress, recorder, finished=True, settle=1.0, limit=60.0):
-    """Wait until the recorder has written the last step and gone quiet.
-
-    A run that ended early (``finished`` false) has no last step to wait for: quiet is enough.
-    """
-    deadline = time.monotonic() + limit
-    last_count, quiet_since = -1, time.monotonic()
-    while time.monotonic() < deadline and recorder.poll() is None:
-        executor.spin_once(timeout_sec=0.05)
-        if progress.recorded_count != last_count:
-            last_count, quiet_since = progress.recorded_count, time.monotonic()
-        elif (progress.recorded_ns >= progress.final_ns or not finished) and \
-                time.monotonic() - quiet_since > settle:
-            return
-
-
-def _last_line(path):
-    try:
-        lines = [line for line in Path(path).read_text(errors='replace').splitlines()
-                 if line.startswith('scenario: ')]
-    except OSError:
-        return ''
-    return lines[-1][len('scenario: '):] if lines else ''
-
-
-def _executable(name):
-    from shutil import which
-    found = which(name)
-    if found is None:
-        candidate = Path(sys.executable).parent / name
-        if candidate.exists():
-            return str(candidate)
-        raise FileNotFoundError(f'{name} is not on PATH; run make venv (or source '
-                                'install/setup.bash of the colcon workspace)')
-    return found
-
-
-def _run_single(params_file, scenario, timeout, domain_id, status):
-    """All four nodes in one executor in this process (as ros2/examples composed.py)."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from flexlink_msgs_py.executors import make_executor
-    from flexlink_msgs_py.recorder_node import RecorderNode
-    from flexlink_plant.plant_node import PlantNode
-    from .controller_node import ControllerNode
-    from .scenario_node import ScenarioNode
-    context = rclpy.Context()
-    # No rclpy signal handlers: SIGINT raises KeyboardInterrupt here, and the bag is closed
-    # in the finally clause below.
-    rclpy.init(args=['--ros-args', '--params-file', str(params_file)], context=context,
-               domain_id=domain_id,
-               signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    executor = make_executor(context)
-    progress = _Progress(context, scenario.duration_s, status)
-    nodes = [progress.node]
-    started = time.monotonic()
-    interrupted = False
-    try:
-        recorder = RecorderNode(context=context)
-        nodes.append(recorder)
-        plant = PlantNode(context=context)
-        nodes.append(plant)
-        nodes.append(ControllerNode(context=context))
-        scenario_node = ScenarioNode(context=context)
-        nodes.append(scenario_node)
-        for node in nodes:
-            executor.add_node(node)
-        code, message = 1, 'not finished'
-        while scenario_node.exit_code is None:
-            try:
-                executor.spin_once(timeout_sec=0.05)
-            except ExternalShutdownException:
-                if not recorder.write_error:
-                    raise KeyboardInterrupt from None
-            _check_stop()
-            progress.show()
-            if recorder.write_error:
-                raise RuntimeError(f'the bag cannot be written ({recorder.write_error}); '
-                                   f'the closed files are kept: flexlink bag repair')
-            if time.monotonic() - started > timeout:
-                raise TimeoutError(f'run did not finish within {timeout:g} s wall time')
-        progress.show(force=True)
-        code, message = scenario_node.exit_code, scenario_node.end_reason
-        scenario_node.flush()
-        deadline = time.monotonic() + 10.0
-        while time.monotonic() < deadline and \
-                (recorder.writer.newest_stamp_ns or -1) < plant.plant.time_ns:
-            executor.spin_once(timeout_sec=0.01)
-        for _ in range(200):
-            executor.spin_once(timeout_sec=0.0)
-    except (TimeoutError, RuntimeError) as error:
-        code, message = 1, str(error)
-    except KeyboardInterrupt:
-        interrupted = True
-    finally:
-        for node in nodes:
-            if hasattr(node, 'close_bag'):
-                node.close_bag()
-        executor.shutdown()
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
-    if interrupted:
-        raise KeyboardInterrupt
-    return code, message, time.monotonic() - started

@@ -8,12 +8,16 @@ Lockstep
 --------
 The command for the state stamped k (a control instant: a whole multiple of
 ``control.period``; states between control instants are ignored, the plant holds the command
-over them) is computed only once the node holds the four state messages of step k
-(``joint_states``, ``modal_states``, ``tip_state``, ``contact_wrench``) and the
-``desired_tip`` stamped k. It is published on ``command`` with stamp k, together with
-``controller_state``. When the plant sends a state again (it does so when no command came),
-the node sends the same command again rather than computing a second one, so the law's
-states advance exactly once per step.
+over them) is computed only once the node holds the three state messages of step k that the
+law reads (``modal_states``, ``tip_state``, ``contact_wrench``; ``joint_states`` carries
+nothing the law uses, so the controller does not subscribe to it) and the ``desired_tip``
+stamped k (the scenario publishes it after the state of step k - 1, pipelined). It is
+published on ``command`` with stamp k, together with ``controller_state``. When the plant
+sends a state again (it does so when no command came), the node sends the same command again
+rather than computing a second one, so the law's states advance exactly once per step. The
+protocol is :mod:`flexlink_msgs_py.lockstep`'s
+(:class:`~flexlink_msgs_py.lockstep.StepAssembler`,
+:class:`~flexlink_msgs_py.lockstep.Responder`).
 
 Parameters
 ----------
@@ -29,6 +33,7 @@ from rclpy.node import Node
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.qos import qos_profile
 from flexlink_msgs_py.executors import run_node, wall_timer
+from flexlink_msgs_py.lockstep import Reply, Responder, StepAssembler
 from flexlink_msgs_py.params import LIFECYCLE_SPECS
 from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
 
@@ -38,7 +43,7 @@ from .settings import CONTROLLER_NODE_SPECS
 
 __all__ = ['ControllerNode', 'main']
 
-_INPUTS = ('joint_states', 'modal_states', 'tip_state', 'contact_wrench', 'desired_tip')
+_INPUTS = ('modal_states', 'tip_state', 'contact_wrench', 'desired_tip')
 #: Wall time an incomplete step may wait before the node says what is missing [s].
 _WAIT_REPORT_S = 2.0
 
@@ -58,23 +63,21 @@ class ControllerNode(Node):
         self.add_on_set_parameters_callback(self._guard)
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
+        self._steps = StepAssembler(_INPUTS)
+        self._responder = Responder()
+        self._messages = contract.AnswerMessages()
         qos = qos_profile()
         self._pub_command = self.create_publisher(contract.COMMAND.python_class,
                                                   contract.COMMAND.name, qos)
         self._pub_state = self.create_publisher(contract.CONTROLLER_STATE.python_class,
                                                 contract.CONTROLLER_STATE.name, qos)
-        readers = {'joint_states': (contract.JOINT_STATES, contract.read_joint_states),
-                   'modal_states': (contract.MODAL_STATES, contract.read_modal_states),
+        readers = {'modal_states': (contract.MODAL_STATES, contract.read_modal_states),
                    'tip_state': (contract.TIP_STATE, contract.read_tip_state),
                    'contact_wrench': (contract.CONTACT_WRENCH, contract.read_contact_wrench),
                    'desired_tip': (contract.DESIRED_TIP, contract.read_desired_tip)}
         for key, (topic, reader) in readers.items():
             self.create_subscription(topic.python_class, topic.name,
                                      self._receiver(key, reader), qos)
-        self._pending = {}  # stamp -> {input: decoded}
-        self._first_seen = {}  # stamp -> wall time of its first message
-        self._answered_ns = -1
-        self._last_command = None
         self._reported = set()
         self._bad_inputs = 0
         wall_timer(self, 0.5, self._watchdog)
@@ -112,6 +115,11 @@ class ControllerNode(Node):
     # --- inputs -------------------------------------------------------------------------
 
     def _receiver(self, key, reader):
+        is_control_instant = self.core.is_control_instant
+        steps, responder = self._steps, self._responder
+        monotonic = time.monotonic
+        resend_on = key == 'contact_wrench'
+
         def receive(msg):
             try:
                 decoded = reader(msg)
@@ -121,23 +129,21 @@ class ControllerNode(Node):
                     self.get_logger().error(f'{key}: message refused: {error}')
                 return
             t_ns = decoded[0]
-            if not self.core.is_control_instant(t_ns):
+            if not is_control_instant(t_ns):
                 return  # the plant holds the command between control instants
-            if t_ns <= self._answered_ns:
-                if t_ns == self._answered_ns and key == 'contact_wrench' \
-                        and self._last_command is not None:
+            reply = responder.classify(t_ns)
+            if reply is not Reply.NEW:
+                answer = responder.resend(t_ns)
+                if resend_on and answer is not None:
                     # The plant sent this state again: it may have lost our command.
-                    self._pub_command.publish(self._last_command)
+                    self._pub_command.publish(answer)
                 return
-            entry = self._pending.setdefault(t_ns, {})
-            self._first_seen.setdefault(t_ns, time.monotonic())
-            entry[key] = decoded
-            if len(entry) == len(_INPUTS):
+            entry = steps.add(t_ns, key, decoded, monotonic())
+            if entry is not None:
                 self._answer(t_ns, entry)
         return receive
 
     def _answer(self, t_ns, entry):
-        _, _, _, _ = entry['joint_states']
         _, q, q_dot = entry['modal_states']
         _, x, x_dot = entry['tip_state']
         _, force = entry['contact_wrench']
@@ -147,15 +153,11 @@ class ControllerNode(Node):
         except (ValueError, DesignError) as error:
             self.get_logger().error(f'no command for t = {t_ns * 1e-9:.6f} s: {error}')
             return
-        command = contract.build_command(t_ns, u)
-        self._pub_command.publish(command)
-        self._pub_state.publish(contract.build_controller_state(
-            t_ns, self.core.controller_state()))
-        self._last_command = command
-        self._answered_ns = t_ns
-        for stamp in [s for s in self._pending if s <= t_ns]:
-            del self._pending[stamp]
-            self._first_seen.pop(stamp, None)
+        messages = self._messages
+        messages.fill(t_ns, u, self.core.controller_state())
+        self._pub_command.publish(messages.command)
+        self._pub_state.publish(messages.controller_state)
+        self._responder.record(t_ns, messages.command)
         self._waiting_since = time.monotonic()
 
     def _on_scenario_event(self, msg):
@@ -175,24 +177,25 @@ class ControllerNode(Node):
         if self._run_ended:
             return
         now = time.monotonic()
-        if not self._pending:
-            if self._answered_ns < 0 and now - self._waiting_since > _WAIT_REPORT_S \
-                    and 'first' not in self._reported:
+        oldest = self._steps.oldest()
+        if oldest is None:
+            if self._responder.answered_ns is None and now - self._waiting_since > \
+                    _WAIT_REPORT_S and 'first' not in self._reported:
                 self._reported.add('first')
                 self.get_logger().info('waiting for the first complete state (no '
                                        f'{", ".join(_INPUTS)} received yet)')
             return
-        oldest = min(self._pending)
-        if now - self._first_seen[oldest] < _WAIT_REPORT_S:
+        stamp, first_seen = oldest
+        if now - first_seen < _WAIT_REPORT_S:
             return
-        missing = [key for key in _INPUTS if key not in self._pending[oldest]]
-        newer = [key for key in missing if any(key in entry for entry in self._pending.values())]
-        report = (tuple(missing), tuple(newer))
+        missing = self._steps.missing(stamp)
+        newer = self._steps.overtaken(stamp)
+        report = (missing, newer)
         if report in self._reported:
             return
         self._reported.add(report)
-        message = (f'step t = {oldest * 1e-9:.6f} s incomplete for '
-                   f'{now - self._first_seen[oldest]:.1f} s: missing {", ".join(missing)}')
+        message = (f'step t = {stamp * 1e-9:.6f} s incomplete for '
+                   f'{now - first_seen:.1f} s: missing {", ".join(missing)}')
         if newer:
             message += f' (newer {", ".join(newer)} arrived: the missing ones are stale)'
         self.get_logger().warning(message + '; no command is sent on invented input')

@@ -11,7 +11,7 @@ import os
 
 from rclpy.executors import SingleThreadedExecutor
 
-__all__ = ['make_executor', 'spin', 'run_node', 'wall_timer', 'EXECUTOR_ENV']
+__all__ = ['make_executor', 'spin', 'run_node', 'wall_timer', 'EXECUTOR_ENV', 'CHECK_PERIOD_S']
 
 #: Environment variable selecting the executor: ``events`` (default) or ``single``.
 EXECUTOR_ENV = 'FLEXLINK_EXECUTOR'
@@ -39,23 +39,46 @@ def wall_timer(node, period_s, callback):
     return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
-def spin(node, executor=None):
-    """Spin ``node`` until its context shuts down (SIGINT, SIGTERM or ``try_shutdown``).
+#: Wall time between two checks of the stop flag and of a node's outcome [s].
+CHECK_PERIOD_S = 0.1
 
-    ``EventsExecutor.spin()`` does not dispatch timers in this rclpy build, so the loop is
-    written with ``spin_once``, which does.
+
+def _spin_until(executor, node, done):
+    """Dispatch callbacks until ``done()`` is true or the context shuts down.
+
+    The dispatch loop stays inside the executor (``spin_until_future_complete``, the
+    EventsExecutor's C++ loop): Python runs only the callbacks, never a ``spin_once`` per
+    message. A steady timer checks ``done`` every :data:`CHECK_PERIOD_S` and completes the
+    future the executor waits on.
     """
     import rclpy
+    from rclpy.task import Future
+    future = Future()
+
+    def check():
+        if not future.done() and done():
+            future.set_result(True)
+    timer = wall_timer(node, CHECK_PERIOD_S, check)
+    try:
+        while not future.done() and rclpy.ok(context=node.context):
+            executor.spin_until_future_complete(future, timeout_sec=1.0)
+    finally:
+        timer.cancel()
+        node.destroy_timer(timer)
+
+
+def spin(node, executor=None):
+    """Spin ``node`` until its context shuts down (SIGINT, SIGTERM or ``try_shutdown``)."""
     executor = make_executor(node.context) if executor is None else executor
     executor.add_node(node)
     try:
-        while rclpy.ok(context=node.context):
-            executor.spin_once(timeout_sec=0.1)
+        _spin_until(executor, node, lambda: False)
     finally:
         executor.remove_node(node)
 
 
-def run_node(factory, node_name, args=None, outcome=None, on_end=None, interrupted_code=0):
+def run_node(factory, node_name, args=None, outcome=None, on_end=None, interrupted_code=0,
+             cleanup=None, final=None, startup_errors=None):
     """The Jazzy ``main()`` of every flexlink node.
 
     ``rclpy.init``, construct with ``factory()``, spin, and at the end ``destroy_node`` and
@@ -80,6 +103,14 @@ def run_node(factory, node_name, args=None, outcome=None, on_end=None, interrupt
         ``on_end(node)`` before the node is destroyed, when ``outcome`` gave a code.
     interrupted_code : int
         Exit code after SIGINT / SIGTERM.
+    cleanup : callable, optional
+        ``cleanup(node)`` however the loop ended, outside any callback, before the node is
+        destroyed (the recorder closes its bag there).
+    final : callable, optional
+        ``final(node, code)`` -> the exit code, after ``cleanup``.
+    startup_errors : tuple of exception types, optional
+        What ``factory()`` may raise on a refused configuration (default
+        :data:`~flexlink_msgs_py.ros_params.STARTUP_ERRORS`).
     """
     import signal
     import sys
@@ -89,6 +120,7 @@ def run_node(factory, node_name, args=None, outcome=None, on_end=None, interrupt
     from rclpy.signals import SignalHandlerOptions
 
     from .ros_params import STARTUP_ERRORS, startup_refusal
+    refused = STARTUP_ERRORS if startup_errors is None else startup_errors
     stop = []
 
     def on_signal(signum, frame):
@@ -102,26 +134,38 @@ def run_node(factory, node_name, args=None, outcome=None, on_end=None, interrupt
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         for sig in handled:  # rclpy.init puts back the handlers it found at import
             signal.signal(sig, on_signal)
-        node = factory()
-        executor = make_executor(node.context)
-        executor.add_node(node)
-        while not stop and rclpy.ok(context=node.context):
-            executor.spin_once(timeout_sec=0.1)
-            result = None if outcome is None else outcome(node)
-            if result is not None:
-                code = result
+        try:
+            node = factory()
+        except refused as error:
+            print(startup_refusal(node_name, error, args), file=sys.stderr, flush=True)
+            code = 2
+        else:
+            result = []
+
+            def done():
+                if stop:
+                    return True
+                value = None if outcome is None else outcome(node)
+                if value is not None:
+                    result.append(value)
+                return value is not None
+            executor = make_executor(node.context)
+            executor.add_node(node)
+            _spin_until(executor, node, done)
+            if result:
+                code = result[0]
                 if on_end is not None:
                     on_end(node)
-                break
-        else:
-            code = interrupted_code if stop else 0
-    except STARTUP_ERRORS as error:
-        print(startup_refusal(node_name, error, args), file=sys.stderr, flush=True)
-        code = 2
+            else:
+                code = interrupted_code if stop else 0
     except (KeyboardInterrupt, ExternalShutdownException):
         code = interrupted_code
     finally:
         if node is not None:
+            if cleanup is not None:
+                cleanup(node)
+            if final is not None:
+                code = final(node, code)
             node.destroy_node()
         rclpy.try_shutdown()
         for sig, handler in previous.items():

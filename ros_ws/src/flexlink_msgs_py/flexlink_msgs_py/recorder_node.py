@@ -12,19 +12,15 @@ Run: ``bag_recorder --ros-args -p output:=run1 [-p storage:=sqlite3] [-p scenari
 
 import math
 from pathlib import Path
-import signal
+import time
 
-import rclpy
-from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from std_msgs.msg import Header
 
 from . import bag, contract
 from .qos import qos_profile
-from .executors import make_executor
+from .executors import run_node, wall_timer
 from .params import LIFECYCLE_SPECS
 
 __all__ = ['RecorderNode', 'main', 'PROGRESS_EVERY']
@@ -94,10 +90,12 @@ class RecorderNode(Node):
         self._announced = False
         self._all_seen_ticks = 0
         self._last_message = None
-        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        # Log times: the node's clock (ROS time) when use_sim_time is set, else the system
+        # clock read directly (what ROS time is then, without a Time object per message).
+        self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self.progress_pub = self.create_publisher(
             contract.RECORDER_PROGRESS.python_class, contract.RECORDER_PROGRESS.name, qos)
-        self._timer = self.create_timer(0.2, self._on_timer, clock=self._steady)
+        self._timer = wall_timer(self, 0.2, self._on_timer)
         self.create_subscription(contract.SCENARIO_EVENTS.python_class,
                                  contract.SCENARIO_EVENTS.name, self._on_scenario_event, qos)
         self.get_logger().info(f'recording {len(self._subs)} topics into {output} '
@@ -130,16 +128,19 @@ class RecorderNode(Node):
         return result
 
     def _callback(self, topic_name):
+        time_ns, monotonic = time.time_ns, time.monotonic
+
         def on_message(data):
-            if self.writer is None or self.writer.closed:
+            writer = self.writer
+            if writer is None or writer.closed:
                 return
-            now = self.get_clock().now().nanoseconds
+            now = self.get_clock().now().nanoseconds if self._sim_time else time_ns()
             try:
-                rolled = self.writer.write(topic_name, now, data)
+                rolled = writer.write(topic_name, now, data)
             except OSError as error:
                 self._write_failed(error)
                 return
-            self._last_message = self._steady.now()
+            self._last_message = monotonic()
             self._since_progress += 1
             self._progress_dirty = True
             self._unflushed = True
@@ -159,7 +160,7 @@ class RecorderNode(Node):
             return False
         if self.writer is None or self._last_message is None:
             return True
-        quiet = (self._steady.now() - self._last_message).nanoseconds * 1e-9
+        quiet = time.monotonic() - self._last_message
         return (self.writer.newest_stamp_ns or -1) >= self._end_ns and quiet > 0.5 or \
             quiet > 10.0
 
@@ -201,7 +202,7 @@ class RecorderNode(Node):
             self.publish_progress()
         timeout = self.get_parameter('idle_timeout').value
         if timeout > 0 and self._last_message is not None:
-            idle = (self._steady.now() - self._last_message).nanoseconds * 1e-9
+            idle = time.monotonic() - self._last_message
             if idle >= timeout:
                 self.get_logger().info(f'no message for {idle:.1f} s, stopping')
                 self.close_bag()
@@ -235,49 +236,21 @@ class RecorderNode(Node):
 
 
 def main(args=None):
-    """Console script ``bag_recorder``.
+    """Console script ``bag_recorder`` (:func:`~flexlink_msgs_py.executors.run_node`).
 
     SIGINT and SIGTERM only set a flag (rclpy's own handlers are not installed: they shut the
     context down at once, and a callback then in the middle of a bag write or a progress
     publication fails with a KeyboardInterrupt or an invalid-context error). The spin loop
     stops at the next safe point, between two callbacks, and the bag is closed outside any
-    callback, so a signal at any instant leaves a complete bag and exit code 0.
+    callback, so a signal at any instant leaves a complete bag and exit code 0. A refused
+    configuration exits 2, a failed write 1.
     """
-    stop = []
-
-    def on_signal(signum, frame):
-        stop.append(signum)
-
-    # Installed before rclpy.init (a signal during start-up is no KeyboardInterrupt either)
-    # and again after it (rclpy.init puts back the handlers it found at import).
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-        for sig in previous:
-            signal.signal(sig, on_signal)
-        try:
-            node = RecorderNode()
-        except Exception as exc:  # noqa: B902 - report any configuration error and exit 2
-            print(f'bag_recorder: {exc}', flush=True)
-            rclpy.try_shutdown()
-            return 2
-        executor = make_executor(node.context)
-        executor.add_node(node)
-        try:
-            # The same loop as executors.spin, with the stop flag checked between callbacks.
-            while not stop and rclpy.ok(context=node.context) and not node.run_over():
-                executor.spin_once(timeout_sec=0.1)
-        except ExternalShutdownException:
-            pass
-        finally:
-            node.close_bag()
-            executor.remove_node(node)
-            node.destroy_node()
-            rclpy.try_shutdown()
-        return 1 if node.write_error else 0
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+    run_node(RecorderNode, 'bag_recorder', args,
+             outcome=lambda node: 0 if node.run_over() else None,
+             cleanup=RecorderNode.close_bag,
+             final=lambda node, code: 1 if node.write_error else code,
+             startup_errors=(Exception,))
+    return 0
 
 
 if __name__ == '__main__':

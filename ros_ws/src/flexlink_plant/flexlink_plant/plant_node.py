@@ -38,7 +38,7 @@ from std_srvs.srv import Trigger
 
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.executors import run_node, wall_timer
-from flexlink_msgs_py.lockstep import CommandGate, GateMode, SamplingGrid
+from flexlink_msgs_py.lockstep import CommandGate, FlowWindow, GateMode, SamplingGrid
 from flexlink_msgs_py.params import LIFECYCLE_SPECS, ParameterError
 from flexlink_msgs_py.qos import qos_profile
 from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
@@ -84,6 +84,8 @@ class PlantNode(Node):
         self.add_on_set_parameters_callback(self._guard)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self._pending_wall = None
+        self.window = FlowWindow(self.values['sync.recorder_window'], self.plant.step_ns)
+        self._messages = contract.StateMessages(self.model.n_modes)
 
         qos = qos_profile()
         self._pub_joint = self.create_publisher(contract.JOINT_STATES.python_class,
@@ -120,8 +122,6 @@ class PlantNode(Node):
         self._applied = self.plant.last_command  # the command held over the current step
         self._latest_command = None  # (t_ns, u) of the newest valid command
         self._pending_command = None  # lockstep: command for the current step, awaiting sync
-        # Newest step on disk according to the recorder; below -1 until it says it is ready.
-        self._recorder_ns = -2
         self._published_ns = None
         self._last_activity = time.monotonic()  # newest command or (re)sent state
         self._waiting_since = time.monotonic()  # newest command or newly stepped state
@@ -157,6 +157,11 @@ class PlantNode(Node):
             self.plant.state_bound = self.values['state.max_abs']
         if 'command.max_abs' in names:
             self.gate.max_abs = self.values['command.max_abs']
+        if 'sync.recorder_window' in names:
+            recorded = self.window.recorded_ns
+            self.window = FlowWindow(self.values['sync.recorder_window'], self.plant.step_ns)
+            if recorded is not None:
+                self.window.progress(recorded)
 
     # --- end of a run -------------------------------------------------------------------
 
@@ -177,9 +182,7 @@ class PlantNode(Node):
         if not self.values['run.exit_on_end'] or self._run_ended_at is None:
             return None
         waited = time.monotonic() - self._run_ended_at
-        recorded = self.values['sync.recorder_window'] == 0 or \
-            self._recorder_ns >= (self._published_ns or 0)
-        if not recorded and waited < 10.0:
+        if not self.window.recorded(self._published_ns or 0) and waited < 10.0:
             return None
         from rclpy.duration import Duration
         for publisher in self.publishers:
@@ -254,14 +257,13 @@ class PlantNode(Node):
         self._try_step()
 
     def _on_recorder_progress(self, msg):
-        self._recorder_ns = max(self._recorder_ns, contract.stamp_to_ns(msg.stamp))
+        self.window.progress(contract.stamp_to_ns(msg.stamp))
         self._try_step()
 
     def _try_step(self):
-        window = self.values['sync.recorder_window']
+        window = self.window
         while self._pending_command is not None and not self.paused and self.stopped is None:
-            ahead = self.plant.time_ns + self.plant.step_ns - self._recorder_ns
-            if window > 0 and ahead > window * self.plant.step_ns:
+            if not window.allows(self.plant.time_ns + self.plant.step_ns):
                 return  # flow control: the next state would be more than window steps ahead
             u = self._pending_command
             self._pending_command = None
@@ -281,7 +283,7 @@ class PlantNode(Node):
             self._discovered_at = now
         if now - self._discovered_at < self.values['lockstep.start_delay']:
             return False
-        if self.values['sync.recorder_window'] > 0 and self._recorder_ns < -1:
+        if not self.window.ready:
             if now - self._discovered_at > self.values['lockstep.warn_timeout'] and \
                     not self._warned_recorder:
                 self._warned_recorder = True
@@ -408,8 +410,8 @@ class PlantNode(Node):
         return True
 
     def _publish_state(self, resend=False):
-        sample = self.plant.sample()
-        t_ns = sample.t_ns
+        plant = self.plant
+        t_ns = plant.step_index * plant.step_ns
         if t_ns != self._published_ns and (self.gate.mode is GateMode.REALTIME
                                            or self.grid.is_control_instant(t_ns)):
             self.gate.open(t_ns)
@@ -417,15 +419,17 @@ class PlantNode(Node):
         self._last_activity = time.monotonic()
         if not resend:
             self._waiting_since = self._last_activity
-        # contact_wrench first: the scenario answers it, and its desired_tip then travels to
-        # the controller while the other state messages are being published (the step's
-        # critical path is plant -> scenario -> controller -> plant).
-        self._pub_wrench.publish(contract.build_contact_wrench(t_ns, sample.force))
-        self._pub_joint.publish(contract.build_joint_states(t_ns, sample.theta,
-                                                            sample.theta_dot, sample.tau))
-        self._pub_modal.publish(contract.build_modal_states(t_ns, sample.q, sample.q_dot))
-        self._pub_tip.publish(contract.build_tip_state(t_ns, sample.x, sample.x_dot))
-        self._pub_clock.publish(contract.build_clock(t_ns))
+        sample = plant.sample()
+        messages = self._messages
+        messages.fill(t_ns, sample.theta, sample.theta_dot, sample.tau, sample.q.tolist(),
+                      sample.q_dot.tolist(), sample.x, sample.x_dot, sample.force)
+        # The controller's inputs first (it answers once it has the three it reads), then
+        # what only the scenario and the recorder read.
+        self._pub_modal.publish(messages.modal_states)
+        self._pub_tip.publish(messages.tip_state)
+        self._pub_wrench.publish(messages.contact_wrench)
+        self._pub_joint.publish(messages.joint_states)
+        self._pub_clock.publish(messages.clock)
         period = self.values['marker.period']
         if period > 0 and t_ns >= self._next_marker_ns:
             self._next_marker_ns = t_ns + contract.seconds_to_ns(period)

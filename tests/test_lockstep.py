@@ -1,0 +1,116 @@
+"""The lockstep protocol's ROS-free core, without a graph: assembler, responder, flow window.
+
+The nodes run these classes on their messages; here they get the orders a transport may
+produce (interleaved stamps, repeats, a lost message, a re-sent state).
+"""
+
+import pytest
+
+from flexlink_msgs_py.lockstep import FlowWindow, Reply, Responder, StepAssembler
+
+INPUTS = ('modal_states', 'tip_state', 'contact_wrench', 'desired_tip')
+
+
+def test_a_step_is_complete_with_its_last_input_in_any_order():
+    steps = StepAssembler(INPUTS)
+    for name in ('desired_tip', 'contact_wrench', 'modal_states'):
+        assert steps.add(0, name, name.upper()) is None
+    assert steps.missing(0) == ('tip_state',)
+    entry = steps.add(0, 'tip_state', 'T')
+    assert entry == {'desired_tip': 'DESIRED_TIP', 'contact_wrench': 'CONTACT_WRENCH',
+                     'modal_states': 'MODAL_STATES', 'tip_state': 'T'}
+    assert steps.done_ns == 0 and not steps.waiting
+
+
+def test_interleaved_stamps_are_kept_apart():
+    # The pipelined scenario sends desired_tip of step k + 1 before the state of k + 1.
+    steps = StepAssembler(INPUTS)
+    steps.add(1000, 'desired_tip', 'd1')
+    for name in INPUTS[:3]:
+        steps.add(0, name, f'{name}0')
+    entry = steps.add(0, 'desired_tip', 'd0')
+    assert entry['desired_tip'] == 'd0'
+    assert steps.oldest()[0] == 1000 and steps.missing(1000) == INPUTS[:3]
+
+
+def test_inputs_of_a_completed_or_older_stamp_are_refused():
+    steps = StepAssembler(INPUTS)
+    for name in INPUTS:
+        steps.add(1000, name, 1)
+    assert steps.add(1000, 'tip_state', 2) is None  # a repeat: answered already
+    assert steps.add(0, 'tip_state', 2) is None  # older
+    assert not steps.waiting
+
+
+def test_completing_a_stamp_drops_older_incomplete_ones():
+    steps = StepAssembler(INPUTS)
+    steps.add(0, 'tip_state', 'lost step')
+    for name in INPUTS:
+        entry = steps.add(1000, name, name)
+    assert entry is not None and steps.oldest() is None
+
+
+def test_missing_and_overtaken_name_the_stale_inputs():
+    steps = StepAssembler(INPUTS)
+    steps.add(0, 'modal_states', 0, now=5.0)
+    steps.add(0, 'tip_state', 0)
+    steps.add(1000, 'desired_tip', 1)
+    assert steps.oldest() == (0, 5.0)
+    assert steps.missing(0) == ('contact_wrench', 'desired_tip')
+    assert steps.overtaken(0) == ('desired_tip',)
+
+
+def test_assembler_rejects_unknown_or_repeated_names():
+    with pytest.raises(ValueError):
+        StepAssembler(('a', 'a'))
+    with pytest.raises(KeyError, match='not one of'):
+        StepAssembler(INPUTS).add(0, 'joint_states', 0)
+
+
+def test_reset_lets_stamps_be_taken_again():
+    steps = StepAssembler(('a',))
+    assert steps.add(5, 'a', 1) == {'a': 1}
+    steps.reset()
+    assert steps.add(5, 'a', 2) == {'a': 2}
+
+
+def test_responder_answers_once_and_resends_the_same_answer():
+    responder = Responder()
+    assert responder.classify(0) is Reply.NEW
+    responder.record(0, 'u0')
+    assert responder.classify(0) is Reply.RESEND and responder.resend(0) == 'u0'
+    assert responder.classify(1000) is Reply.NEW
+    responder.record(1000, 'u1')
+    assert responder.classify(0) is Reply.STALE and responder.resend(0) is None
+    assert responder.resend(1000) == 'u1'
+
+
+def test_responder_with_no_message_for_a_stamp_resends_nothing():
+    responder = Responder()
+    responder.record(0, None)  # answered, but nothing to publish (no control instant)
+    assert responder.classify(0) is Reply.RESEND and responder.resend(0) is None
+    responder.reset()
+    assert responder.classify(0) is Reply.NEW
+
+
+def test_flow_window_holds_the_plant_within_the_window():
+    window = FlowWindow(3, 1000)
+    assert window.enabled and not window.ready and not window.allows(1000)
+    window.progress(0)
+    assert window.ready
+    assert window.allows(3000) and not window.allows(4000)
+    window.progress(2000)
+    window.progress(1000)  # reports may come out of order: the newest counts
+    assert window.recorded_ns == 2000 and window.allows(5000) and not window.allows(6000)
+    assert window.recorded(2000) and not window.recorded(2001)
+
+
+def test_flow_window_zero_never_waits():
+    window = FlowWindow(0, 1000)
+    assert window.ready and window.allows(10 ** 12) and window.recorded(10 ** 12)
+
+
+@pytest.mark.parametrize('steps, step_ns', [(-1, 1000), (1.5, 1000), (True, 1000), (2, 0)])
+def test_flow_window_refuses_bad_values(steps, step_ns):
+    with pytest.raises(ValueError, match='refused'):
+        FlowWindow(steps, step_ns)
