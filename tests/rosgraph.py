@@ -1,15 +1,14 @@
 """Launch-free helpers for tests that start flexlink nodes as processes.
 
-The test process itself is an rclpy participant (:class:`RosGraph`) that can publish,
-subscribe and call parameter services; node processes are started with :func:`start_node`
-and always stopped by :meth:`RosGraph.close` (SIGINT, then SIGKILL after a grace period).
+The one test driver: the test process itself is an rclpy participant (:class:`RosGraph`)
+that can publish, subscribe and call parameter services; node processes are started with
+:meth:`RosGraph.start` and always stopped by :meth:`RosGraph.close` (SIGINT, then SIGKILL
+after a grace period), by the supervision ``flexlink run`` uses
+(:class:`flexlink_impedance_controller.graphrun.NodeProcesses`). The ROS domain is the
+session's (``tests/conftest.py``); no test changes it.
 """
 
 import os
-import shutil
-import signal
-import subprocess
-import sys
 import time
 
 import rclpy
@@ -18,18 +17,11 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically
 
+from flexlink_impedance_controller.graphrun import executable, NodeProcesses
+
+__all__ = ['REPO', 'RosGraph', 'executable']
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-
-def executable(name):
-    """Path of a flexlink executable: on PATH, else next to the test interpreter."""
-    found = shutil.which(name)
-    if found:
-        return found
-    candidate = os.path.join(os.path.dirname(sys.executable), name)
-    if os.path.exists(candidate):
-        return candidate
-    raise FileNotFoundError(f'executable {name!r} not found; run make venv first')
 
 
 class RosGraph:
@@ -41,18 +33,16 @@ class RosGraph:
         self.node = Node(name, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self.processes = []
+        self.nodes = NodeProcesses(grace_s=10.0)
+
+    @property
+    def processes(self):
+        """The processes started, in order."""
+        return list(self.nodes.processes.values())
 
     def start(self, exe, *ros_args, log=None):
         """Start an executable with ``--ros-args`` arguments; return the Popen."""
-        command = [executable(exe)]
-        if ros_args:
-            command += ['--ros-args', *ros_args]
-        out = open(log, 'wb') if log else subprocess.DEVNULL
-        process = subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT,
-                                   env=dict(os.environ))
-        self.processes.append(process)
-        return process
+        return self.nodes.start(exe, *ros_args, log=log)
 
     def spin_until(self, predicate, timeout=60.0):
         """Spin until ``predicate()`` is true; return whether it became true."""
@@ -102,15 +92,7 @@ class RosGraph:
 
     def close(self):
         """Stop every started process and shut the test's context down."""
-        for process in self.processes:
-            if process.poll() is None:
-                process.send_signal(signal.SIGINT)
-        for process in self.processes:
-            try:
-                process.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
+        self.nodes.stop()
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)

@@ -21,9 +21,7 @@ WAIT_S = 60.0
 
 
 def _env():
-    # distinct from the domain tests/conftest.py picks, so other tests' graphs do not mix in
-    os.environ['ROS_DOMAIN_ID'] = str(1 + (os.getpid() + 50) % 100)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    """The session's environment (its ROS domain, tests/conftest.py) with this package."""
     env = dict(os.environ)
     env['PYTHONPATH'] = os.pathsep.join(
         [str(Path(sys.modules['flexlink_msgs_py'].__file__).parents[1])]
@@ -33,17 +31,11 @@ def _env():
 
 @pytest.fixture(scope='module')
 def node():
-    env = _env()
-    assert env['ROS_DOMAIN_ID']
-    context = rclpy.context.Context()
-    rclpy.init(context=context)
-    test_node = rclpy.create_node('recorder_test', context=context)
-    executor = rclpy.executors.SingleThreadedExecutor(context=context)
-    executor.add_node(test_node)
-    test_node.executor_ = executor
-    yield test_node
-    test_node.destroy_node()
-    rclpy.shutdown(context=context)
+    from rosgraph import RosGraph
+    graph = RosGraph('recorder_test')
+    graph.node.executor_ = graph.executor
+    yield graph.node
+    graph.close()
 
 
 def _messages(k):

@@ -121,11 +121,15 @@ class SlidingModeLaw:
         z[4::2] = q_dot[:n]
         return z
 
-    def _command(self, z, s, sigma, force, x_d_ddot):
-        bracket = (float(self._CA @ z) + self._CBf * force - self._C3 * x_d_ddot
-                   + self._k * saturation(s / self._phi) + self._alpha * s
-                   + self._beta * sigma)
-        return -bracket / self._cb
+    def _reaching(self, c_a_z, s, force, x_d_ddot):
+        """The bracket of u without its beta sigma term (the one place it is written).
+
+        ``C (A z + B_f f) - C_3 x_d'' + k sat(s / phi) + alpha s``, with ``c_a_z`` = C A z;
+        u = -(this + beta sigma) / (C B). The terms are summed left to right in this order,
+        the order ``fast.py`` repeats term for term.
+        """
+        return (c_a_z + self._CBf * force - self._C3 * x_d_ddot
+                + self._k * saturation(s / self._phi) + self._alpha * s)
 
     def _validate(self, x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot):
         scalars = {name: _finite_float(value, name) for name, value in (
@@ -177,9 +181,7 @@ class SlidingModeLaw:
         eta, sigma = self._eta, self._sigma
         z = self._z(eta, x, x_dot, q, q_dot, x_d, x_d_dot, n)
         s, c_a_z, a2_z = (self._rows @ z).tolist()
-        u = -(c_a_z + self._CBf * force - self._C3 * x_d_ddot
-              + self._k * saturation(s / self._phi) + self._alpha * s
-              + self._beta * sigma) / self._cb
+        u = -(self._reaching(c_a_z, s, force, x_d_ddot) + self._beta * sigma) / self._cb
         if not math.isfinite(u):
             raise ValueError(f'command u = {u!r} is not finite')
         e, e_dot = x - x_d, x_dot - x_d_dot
@@ -239,7 +241,8 @@ class SlidingModeLaw:
         z_old = self._z(self._eta, inputs['x'], inputs['x_dot'], inputs['q'], inputs['q_dot'],
                         inputs['x_d'], inputs['x_d_dot'], n_old)
         s_old = float(self._C @ z_old)
-        u_old = self._command(z_old, s_old, self._sigma, inputs['force'], inputs['x_d_ddot'])
+        u_old = -(self._reaching(float(self._CA @ z_old), s_old, inputs['force'],
+                                 inputs['x_d_ddot']) + self._beta * self._sigma) / self._cb
         old = copy.copy(self.__dict__)
         try:
             self._set_design(new_design)
@@ -253,9 +256,8 @@ class SlidingModeLaw:
             z_new[0] = eta
             bumpless = self._beta > 0.0
             if bumpless:
-                rest = (float(self._CA @ z_new) + self._CBf * inputs['force']
-                        - self._C3 * inputs['x_d_ddot'] + self._k * saturation(s_old / self._phi)
-                        + self._alpha * s_old)
+                rest = self._reaching(float(self._CA @ z_new), s_old, inputs['force'],
+                                      inputs['x_d_ddot'])
                 sigma = -(self._cb * u_old + rest) / self._beta
             else:
                 sigma = self._sigma
