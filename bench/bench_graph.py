@@ -1,14 +1,17 @@
-"""Target 1 of issue 5: real-time factor of the lockstep node graph, against its floor.
+"""The lockstep node graph's real-time factor, against its floor (issues 5 and 11).
 
 Runs case (a) through ``flexlink run`` (1 ms plant step, 1 kHz control, plant, controller,
 scenario and recorder) as four processes and with ``--single-process``, and measures the
 real-time factor of the stepping phase from the bag itself: simulated time covered divided by
 the wall time between the first and the last recorded ``/clock`` message (start-up and
 analysis excluded). The floor is a bare two-process ping-pong of one small message each way
-with the same rclpy and executor: a lockstep loop across processes cannot step faster than
-one round trip per step.
+with the same rclpy and executor, measured in the same run: a lockstep loop across processes
+cannot step faster than one round trip per step.
 
-Prints the figures last; exits 1 when a real-time factor is below 1.0.
+Targets (issue 11): four processes >= 1.0 real time and >= 0.4 of the floor; one process
+>= 2.0 real time. With ``--repeat N`` every figure is measured N times, interleaved, and the
+median is judged (the machine is shared: single runs are noisy). Prints the figures last;
+exits 1 when a target is missed.
 """
 
 import argparse
@@ -18,6 +21,8 @@ import subprocess
 import sys
 import tempfile
 import time
+
+import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 CASE_A = REPO / 'scenarios' / 'case_a.yaml'
@@ -34,8 +39,10 @@ pub = node.create_publisher(AccelStamped, 'pong', qos_profile())
 node.create_subscription(AccelStamped, 'ping', pub.publish, qos_profile())
 executor = make_executor()
 executor.add_node(node)
+from rclpy.task import Future
+never = Future()
 while rclpy.ok():
-    executor.spin_once(timeout_sec=0.1)
+    executor.spin_until_future_complete(never, timeout_sec=0.1)
 '''
 
 
@@ -50,13 +57,18 @@ def ping_pong(round_trips):
     echo = subprocess.Popen([sys.executable, '-c', PONG])
     rclpy.init()
     node = Node('ping')
+    from rclpy.task import Future
     state = {'count': 0}
     publisher = node.create_publisher(AccelStamped, 'ping', qos_profile())
+    done = Future()
+    message = AccelStamped()
 
     def on_pong(msg):
         state['count'] += 1
         if state['count'] < round_trips:
-            publisher.publish(AccelStamped())
+            publisher.publish(message)
+        else:
+            done.set_result(True)
 
     node.create_subscription(AccelStamped, 'pong', on_pong, qos_profile())
     executor = make_executor()
@@ -71,9 +83,10 @@ def ping_pong(round_trips):
         for _ in range(20):
             executor.spin_once(timeout_sec=0.01)
         start = time.perf_counter()
-        publisher.publish(AccelStamped())
-        while state['count'] < round_trips:
-            executor.spin_once(timeout_sec=1.0)
+        publisher.publish(message)
+        # The nodes' own dispatch: the executor's loop (flexlink_msgs_py.executors).
+        while not done.done():
+            executor.spin_until_future_complete(done, timeout_sec=1.0)
         elapsed = time.perf_counter() - start
     finally:
         echo.terminate()
@@ -103,35 +116,48 @@ def graph_factor(single, duration, folder):
     return simulated / wall, total
 
 
+TARGETS = {'four processes': 1.0, 'one process': 2.0, 'four processes / floor': 0.4}
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument('--duration', type=float, default=5.0, help='simulated seconds')
     parser.add_argument('--round-trips', type=int, default=5000)
+    parser.add_argument('--repeat', type=int, default=1, help='measurements of each figure')
     args = parser.parse_args(argv)
     os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    multi, single, floors, ratios = [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
-        multi, multi_total = graph_factor(False, args.duration, Path(tmp) / 'multi')
-        single, single_total = graph_factor(True, args.duration, Path(tmp) / 'single')
-    floor = ping_pong(args.round_trips)
+        for i in range(args.repeat):
+            m, m_total = graph_factor(False, args.duration, Path(tmp) / f'multi{i}')
+            s_, s_total = graph_factor(True, args.duration, Path(tmp) / f'single{i}')
+            floor = ping_pong(args.round_trips) / 1000.0
+            multi.append(m)
+            single.append(s_)
+            floors.append(floor)
+            ratios.append(m / floor)
+            print(f'run {i + 1}: four processes {m:.2f} ({m_total:.1f} s wall in all), one '
+                  f'process {s_:.2f} ({s_total:.1f} s), floor {floor:.2f}, four / floor '
+                  f'{m / floor:.2f}', flush=True)
     # One lockstep step needs at least one cross-process round trip (state out, command
     # back), so the floor's real-time factor at a 1 ms step is round trips per second / 1000.
-    floor_factor = floor / 1000.0
-    print(f'four processes:  real-time factor {multi:.2f} ({multi_total:.1f} s wall in all, '
-          f'start-up included)')
-    print(f'single process:  real-time factor {single:.2f} ({single_total:.1f} s wall in '
-          'all)')
-    print(f'ping-pong floor: {floor:.0f} round trips/s = real-time factor {floor_factor:.2f} '
-          'for a loop of one round trip per 1 ms step')
-    print(f'graph / floor:   four processes {multi / floor_factor:.2f}, single process '
-          f'{single / floor_factor:.2f}')
-    print(f'faster mode:     {"single process" if single > multi else "four processes"}')
-    missed = [name for name, value in (('four processes', multi), ('single process', single))
-              if value < 1.0]
+    figures = {'four processes': float(np.median(multi)), 'one process': float(np.median(single)),
+               'four processes / floor': float(np.median(ratios))}
+    print(f'ping-pong floor: real-time factor {np.median(floors):.2f} (median of '
+          f'{args.repeat}) for a loop of one round trip per 1 ms step')
+    missed = []
+    for name, value in figures.items():
+        target = TARGETS[name]
+        verdict = 'met' if value >= target else 'MISSED'
+        if value < target:
+            missed.append(name)
+        print(f'{name + ":":<24} {value:.2f} (target >= {target:g}, median of {args.repeat}): '
+              f'{verdict}')
     if missed:
-        print('TARGET MISSED (real-time factor >= 1.0): ' + ', '.join(missed))
+        print('TARGET MISSED: ' + ', '.join(missed))
         return 1
-    print('target met: real-time factor >= 1.0 in both modes')
+    print('targets met')
     return 0
 
 
