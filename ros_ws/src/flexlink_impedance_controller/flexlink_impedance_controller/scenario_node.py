@@ -4,11 +4,18 @@ At start it applies the scenario's plant parameters (wall, initial state) and fr
 through the plant's and the controller's parameter services. Each group of parameters is one
 ``set_parameters_atomically`` call, so the controller validates and swaps in one design for the
 whole set and never runs an intermediate combination (``ros2 param set`` makes the same call
-for one parameter). Then it is part of the lockstep loop: for every state the plant publishes (it
-listens to ``contact_wrench``, the last state topic of a step) it runs the scenario schedule of
-:mod:`flexlink_impedance_controller.scenario`, and answers with ``desired_tip`` stamped with
-that step, published only after any switch due at that step is done (its SetParameters call
-answered). Every switch is reported on ``scenario_events``. The node exits 0 when the duration
+for one parameter). Then it runs beside the lockstep loop, pipelined: for every state the
+plant publishes (it listens to ``contact_wrench``) it runs the scenario schedule of
+:mod:`flexlink_impedance_controller.scenario` and answers with the ``desired_tip`` of the next
+step (stamped k + 1 for the state of step k), so what it decides from the state of step k
+applies from step k + 1 and the controller's step k never waits for it (the critical path is
+plant -> controller -> plant). A gain switch decided at step k is set once the controller has
+computed step k, so it cannot reach step k: at once when k is no control instant (the
+controller computed the last one, or the plant would not have stepped to k), else when the
+state of step k + 1 arrives (the plant steps on only with the command of step k). The
+``desired_tip`` of step k + 1 is published only after the SetParameters call is answered, so
+the new gains reach step k + 1. The first step's ``desired_tip`` is published on the first
+state. Every switch is reported on ``scenario_events``. The node exits 0 when the duration
 is reached, 1 when a switch or the initial parameters are refused or the plant stops, 2 when
 the scenario file is refused.
 """
@@ -82,8 +89,7 @@ class ScenarioNode(Node):
         self._responder = Responder()
         self._desired_ns = None  # stamp of the newest desired_tip published
         self._desired_msgs = {}  # stamp -> desired_tip, the newest two (for re-sent states)
-        self._command_ns = None  # stamp of the newest command the controller published
-        self._awaiting_command = None  # (stamp, callable): a switch waiting for that command
+        self._awaiting_step = None  # (stamp, callable): a switch waiting for a newer state
         self._held = deque()  # states received while a switch is in flight
         self.grid = None
         self._busy = False
@@ -98,8 +104,6 @@ class ScenarioNode(Node):
                                  contract.CONTACT_WRENCH.name, self._on_state, qos)
         self.create_subscription(contract.PLANT_FAULTS.python_class, contract.PLANT_FAULTS.name,
                                  self._on_fault, qos)
-        self.create_subscription(contract.COMMAND.python_class, contract.COMMAND.name,
-                                 self._on_command, qos)
         plant = self.get_parameter('plant_node').value
         controller = self.get_parameter('controller_node').value
         self._plant_set = self.create_client(SetParametersAtomically,
@@ -243,15 +247,6 @@ class ScenarioNode(Node):
             if event['name'] == 'diverged':
                 self._end(1, f'plant stopped: {event["message"]}', t_ns)
 
-    def _on_command(self, msg):
-        t_ns = contract.stamp_to_ns(msg.header.stamp)
-        if self._command_ns is None or t_ns > self._command_ns:
-            self._command_ns = t_ns
-        waiting = self._awaiting_command
-        if waiting is not None and t_ns >= waiting[0]:
-            self._awaiting_command = None
-            waiting[1]()
-
     def _release_held(self):
         while self._held and not self._busy and self.exit_code is None:
             self._on_state(self._held.popleft())
@@ -271,6 +266,12 @@ class ScenarioNode(Node):
         if self.exit_code is not None:
             return
         if not self._ready or self._busy:
+            t_ns = contract.stamp_to_ns(msg.header.stamp)
+            waiting = self._awaiting_step
+            if waiting is not None and t_ns > waiting[0]:
+                # The plant stepped past the switch step: the controller has computed it.
+                self._awaiting_step = None
+                waiting[1]()
             self._held.append(msg)
             return
         t_ns, force = contract.read_contact_wrench(msg)
@@ -329,10 +330,10 @@ class ScenarioNode(Node):
             # answered again with the same desired_tip, as any re-sent state.
             self._release_held()
         # Pipelined: the switch applies from step k + 1. At a control instant the controller
-        # computes step k on the old gains: the new ones are set once its command is out.
-        if self.grid.is_control_instant(t_ns) and \
-                (self._command_ns is None or self._command_ns < t_ns):
-            self._awaiting_command = (t_ns, switch)
+        # computes step k on the old gains: the new ones are set once the plant has stepped
+        # past k (it does so only on the command of step k).
+        if self.grid.is_control_instant(t_ns):
+            self._awaiting_step = (t_ns, switch)
         else:
             switch()
 
