@@ -172,10 +172,11 @@ def test_refused_switch_ends_the_run_with_exit_code_1():
     assert 'refused' in result.reason and 'unstable' in result.reason
     assert result.run.events[0]['what'] == 'contact_gains'
     assert not result.run.events[0]['accepted']
-    # The run stops at the switch step: its state is recorded, and its command (computed
-    # before the scenario saw that step, pipelined) too; the plant steps no further.
-    assert result.run.t[-1] == pytest.approx(result.run.events[0]['time_s'])
-    assert np.isfinite(result.run.u[-1])
+    # The switch step's command was computed before the scenario saw that step (pipelined);
+    # as in the graph, the plant takes that step and the state of the next control instant
+    # (here the next step) is the last one, unanswered.
+    assert result.run.t[-1] == pytest.approx(result.run.events[0]['time_s'] + 1e-3)
+    assert np.isfinite(result.run.u[-2]) and np.isnan(result.run.u[-1])
 
 
 def test_duration_is_validated():

@@ -229,3 +229,16 @@ def test_compiled_products_agree_with_numpy(case_a):
                                                   setup.plant._measure_rows,
                                                   setup.controller.law._rows)]
     assert blas_agrees(*matrices)
+
+
+def test_refused_switch_ends_both_engines_alike():
+    # A switch refused at step k: the command of step k was computed before (pipelined), the
+    # plant takes that step and the next control instant's state is the last one.
+    scenario = load_scenario(SCENARIO_DIR / 'case_c_k8.yaml')
+    sets = ['validation.strict=true']
+    fast = run_fast(scenario, sets, duration=2.0)
+    batch = run_batch(scenario, sets, duration=2.0)
+    assert fast.exit_code == batch.exit_code == 1
+    assert fast.reason == batch.reason and 'refused' in fast.reason
+    assert_same(fast.run, batch.run)
+    assert np.isnan(fast.run.u[-1]) and np.isfinite(fast.run.u[-2])

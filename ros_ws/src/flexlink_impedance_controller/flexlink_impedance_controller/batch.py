@@ -15,6 +15,9 @@ The loop below is the lockstep node graph written as one function, in the same o
    k + 1, so the controller's step k never waits for the scenario,
 4. the plant integrates step k -> k + 1 exactly with that command held.
 
+A refused switch ends the run with exit code 1 as in the graph: the plant steps on with the
+command held and the state of the next control instant is the last one (unanswered).
+
 The parameters come from :func:`~flexlink_impedance_controller.runparams.resolve_run`, the
 route ``flexlink run`` takes too. Because the nodes run exactly these calls on the same inputs,
 a lockstep ROS run and a batch run of one scenario give the same trajectories.
@@ -160,6 +163,7 @@ def run_resolved(parameters, progress=None):
     steps_per_second = int(round(1.0 / plant.step_s))
     update, desired, finished = schedule.update, schedule.desired, schedule.finished
     measurements = plant.measurements
+    ending = False  # a switch was refused: stepping on to the next control instant
     for k in range(n_steps):
         x, x_dot, force, q_k, q_dot_k = measurements()
         states[k] = plant.state
@@ -171,7 +175,12 @@ def run_resolved(parameters, progress=None):
         if finished(k):
             break  # the last state is not answered, as in the node graph
         t_ns = k * step_ns
-        if is_control_instant(t_ns):
+        if ending:
+            if is_control_instant(t_ns):
+                break  # the graph's plant waits here for a command that never comes
+            for column in (x_ds, commands, surfaces, etas, impedance_errors):
+                column.append(np.nan)
+        elif is_control_instant(t_ns):
             # x_d of the phase decided from the states up to k - 1 (pipelined scenario).
             x_d, x_d_dot, x_d_ddot = desired(t_s)
             x_ds.append(x_d)
@@ -190,11 +199,12 @@ def run_resolved(parameters, progress=None):
             for column in (x_ds, commands, surfaces, etas, impedance_errors):
                 column.append(np.nan)  # no controller output at this step
         # The schedule sees step k after the controller answered it: a switch applies from
-        # step k + 1.
-        failed = apply_actions(update(k, force), controller, events)
-        if failed is not None:
-            exit_code, reason = 1, failed
-            break
+        # step k + 1. A refused switch ends the run as in the graph: the plant steps on with
+        # the command held and publishes the state of the next control instant unanswered.
+        if not ending:
+            failed = apply_actions(update(k, force), controller, events)
+            if failed is not None:
+                exit_code, reason, ending = 1, failed, True
         applied_commands.append(applied)
         try:
             plant.step(applied)

@@ -468,6 +468,25 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
         scalars[_REGIME] = float(plant._regime)
         return True
 
+    def _step_to_control_instant(j):
+        """After a switch refused at step j, as run_batch: the plant steps on with the
+        command held to the next control instant and records its state; return the size."""
+        nonlocal k
+        every = _control_every(controller, step_ns)
+        command = float(scalars[_VALID])
+        while True:
+            applied[j] = command
+            k = j
+            if not plant_step(command):
+                return j + 1
+            j += 1
+            x, x_dot, force, _, _ = plant.measurements()
+            states[j] = plant.state
+            times[j] = (j * step_ns) * 1e-9
+            xs[j], x_dots[j], forces[j] = x, x_dot, force
+            if j % every == 0 or schedule.finished(j):
+                return j + 1
+
     while True:
         control_every = _control_every(controller, step_ns)
         law = controller.law
@@ -529,6 +548,7 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
         fed = k
         if failed is not None:
             exit_code, reason = 1, failed
+            size = _step_to_control_instant(k)
             break
         applied[k] = scalars[_VALID]
         if not plant_step(float(applied[k])):
