@@ -28,7 +28,7 @@ REPO = Path(__file__).resolve().parents[1]
 CASE_A = REPO / 'scenarios' / 'case_a.yaml'
 
 PONG = r'''
-import sys, rclpy
+import sys, rclpy, rclpy.executors
 from rclpy.node import Node
 from geometry_msgs.msg import AccelStamped
 from flexlink_msgs_py.executors import make_executor
@@ -41,8 +41,11 @@ executor = make_executor()
 executor.add_node(node)
 from rclpy.task import Future
 never = Future()
-while rclpy.ok():
-    executor.spin_until_future_complete(never, timeout_sec=0.1)
+try:
+    while rclpy.ok():
+        executor.spin_until_future_complete(never, timeout_sec=0.1)
+except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+    pass  # terminated by the measuring process
 '''
 
 

@@ -21,7 +21,8 @@ Topics
 - ``command`` (geometry_msgs/msg/AccelStamped): accel.angular.z = u [rad/s^2]; header.stamp =
   stamp of the state it answers.
 - ``desired_tip`` (trajectory_msgs/msg/JointTrajectory): joint "tip"; one point with x_d [m],
-  x_d' [m/s], x_d'' [m/s^2]; header.stamp = the step it answers.
+  x_d' [m/s], x_d'' [m/s^2]; header.stamp = the step whose command uses it (the scenario
+  publishes it on the state of the step before: pipelined).
 - ``controller_state`` (sensor_msgs/msg/JointState): names ``CONTROLLER_STATE_FIELDS``,
   values in ``position``.
 - ``scenario_events`` (diagnostic_msgs/msg/DiagnosticArray): one status per switch, key-values
