@@ -28,6 +28,7 @@ swapped in bumplessly at the next control step.
 
 import time
 
+import numpy as np
 from rclpy.node import Node
 
 from flexlink_msgs_py import contract
@@ -46,6 +47,12 @@ __all__ = ['ControllerNode', 'main']
 _INPUTS = ('modal_states', 'tip_state', 'contact_wrench', 'desired_tip')
 #: Wall time an incomplete step may wait before the node says what is missing [s].
 _WAIT_REPORT_S = 2.0
+
+
+def _read_modal_states(msg):
+    """``modal_states`` as float64 arrays: the law's fast path takes arrays, not lists."""
+    t_ns, q, q_dot = contract.read_modal_states(msg)
+    return t_ns, np.asarray(q, dtype=float), np.asarray(q_dot, dtype=float)
 
 
 class ControllerNode(Node):
@@ -71,7 +78,7 @@ class ControllerNode(Node):
                                                   contract.COMMAND.name, qos)
         self._pub_state = self.create_publisher(contract.CONTROLLER_STATE.python_class,
                                                 contract.CONTROLLER_STATE.name, qos)
-        readers = {'modal_states': (contract.MODAL_STATES, contract.read_modal_states),
+        readers = {'modal_states': (contract.MODAL_STATES, _read_modal_states),
                    'tip_state': (contract.TIP_STATE, contract.read_tip_state),
                    'contact_wrench': (contract.CONTACT_WRENCH, contract.read_contact_wrench),
                    'desired_tip': (contract.DESIRED_TIP, contract.read_desired_tip)}

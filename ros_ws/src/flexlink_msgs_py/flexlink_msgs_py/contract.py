@@ -173,10 +173,16 @@ def read_joint_states(msg):
             effort)
 
 
+_MODE_NAMES = {}  # n -> mode_names(n), built once per size
+
+
 def read_modal_states(msg):
     """Return ``(t_ns, q list, q_dot list)``."""
     names = list(msg.name)
-    if names != mode_names(len(names)):
+    expected = _MODE_NAMES.get(len(names))
+    if expected is None:
+        expected = _MODE_NAMES[len(names)] = mode_names(len(names))
+    if names != expected:
         raise ContractError(f'{MODAL_STATES.name}: expected names mode_1..mode_N, found {names}')
     if len(msg.position) != len(names) or len(msg.velocity) != len(names):
         raise ContractError(f'{MODAL_STATES.name}: expected {len(names)} positions and '
