@@ -37,6 +37,7 @@ CORE_MODULES = (
     'flexlink_impedance_controller/schedule.py',
     'flexlink_impedance_controller/analysis.py',
     'flexlink_impedance_controller/fast.py',
+    'flexlink_impedance_controller/blascheck.py',
     'flexlink_impedance_controller/simsweep.py',
     'flexlink_impedance_controller/tune.py',
 )

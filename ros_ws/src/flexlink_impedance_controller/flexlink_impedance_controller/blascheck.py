@@ -1,0 +1,45 @@
+"""Whether numba's BLAS gives NumPy's products bit for bit (no rclpy).
+
+The compiled engine (:mod:`.fast`) is bit-identical to the reference engine only where
+numba's ``np.dot`` and NumPy's ``@`` call the same ``dgemv`` kernel; :func:`blas_agrees`
+checks it once per process and matrix shape.
+"""
+
+from numba import njit
+import numpy as np
+
+__all__ = ['blas_agrees']
+
+
+@njit(cache=True)
+def _compiled_products(matrix, vectors):
+    out = np.empty((vectors.shape[0], matrix.shape[0]))
+    for i in range(vectors.shape[0]):
+        np.dot(matrix, vectors[i], out[i])
+    return out
+
+
+_BLAS_CHECKED = {}
+
+
+def blas_agrees(*matrices, trials=8):
+    """True when numba's ``np.dot`` gives NumPy's ``@`` bit for bit on these matrices.
+
+    NumPy and SciPy (whose BLAS numba calls) ship their own OpenBLAS builds; on this project's
+    machines they pick the same ``dgemv`` kernel, which is what makes the engine
+    bit-identical. This check, run once per matrix shape and process on random vectors, warns
+    when a machine's two builds differ (results then differ from the reference in the last
+    bits of each product).
+    """
+    rng = np.random.default_rng(20261213)
+    for matrix in matrices:
+        key = matrix.shape
+        if key not in _BLAS_CHECKED:
+            vectors = rng.standard_normal((trials, matrix.shape[1]))
+            vectors *= 10.0 ** rng.integers(-6, 6, size=vectors.shape)
+            expected = np.array([matrix @ v for v in vectors])
+            _BLAS_CHECKED[key] = bool(np.array_equal(_compiled_products(matrix, vectors),
+                                                     expected))
+        if not _BLAS_CHECKED[key]:
+            return False
+    return True
