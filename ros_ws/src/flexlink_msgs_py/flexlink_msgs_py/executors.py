@@ -131,10 +131,11 @@ def run_node(factory, node_name, args=None, outcome=None, on_end=None, interrupt
     node = None
     code = interrupted_code
     try:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-        for sig in handled:  # rclpy.init puts back the handlers it found at import
-            signal.signal(sig, on_signal)
         try:
+            # A broken parameter file fails in rclpy.init already.
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+            for sig in handled:  # rclpy.init puts back the handlers it found at import
+                signal.signal(sig, on_signal)
             node = factory()
         except refused as error:
             print(startup_refusal(node_name, error, args), file=sys.stderr, flush=True)
