@@ -70,8 +70,10 @@ def test_restarted_controller_resumes_the_loop(graph):
     first.wait(timeout=30)
 
     # Controller gone: the plant waits. Commands already on the wire may still take a step
-    # or two; then the stamps stop and the waiting state is only sent again.
-    graph.spin_until(lambda: False, 1.0)
+    # or two; then the stamps stop and the waiting state is only sent again (a state sent
+    # twice is one the plant waits at).
+    assert graph.spin_until(lambda: scenario.states.count(scenario.newest()) >= 2, 60), \
+        'the plant did not send its waiting state again'
     waiting = scenario.newest()
     count = len(scenario.states)
     graph.spin_until(lambda: False, 2.0)
