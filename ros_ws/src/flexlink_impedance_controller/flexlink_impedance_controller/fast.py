@@ -57,6 +57,7 @@ from numba import njit
 
 from .analysis import RunData
 from .batch import apply_actions, BatchResult
+from .blascheck import blas_agrees
 from .design import DesignError
 from .runparams import resolve_run
 from .runtime import ControllerCore
@@ -108,7 +109,7 @@ def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_stat
         x_dots[k] = x_dot
         forces[k] = force
         # 2. The schedule's contact detection (free phase): the completing step is the
-        # reference's (gains validated and switched).
+        # reference's (after the command of step k, gains validated and switched for k + 1).
         if detect:
             if force > threshold:
                 scalars[_COUNT] += 1.0
@@ -229,40 +230,6 @@ class _ReusingCore(ControllerCore):
             raise DesignError(str(found))
         design, analysis, warnings = found
         return design, analysis, list(warnings)
-
-
-@njit(cache=True)
-def _compiled_products(matrix, vectors):
-    out = np.empty((vectors.shape[0], matrix.shape[0]))
-    for i in range(vectors.shape[0]):
-        np.dot(matrix, vectors[i], out[i])
-    return out
-
-
-_BLAS_CHECKED = {}
-
-
-def blas_agrees(*matrices, trials=8):
-    """True when numba's ``np.dot`` gives NumPy's ``@`` bit for bit on these matrices.
-
-    NumPy and SciPy (whose BLAS numba calls) ship their own OpenBLAS builds; on this project's
-    machines they pick the same ``dgemv`` kernel, which is what makes the engine
-    bit-identical. This check, run once per matrix shape and process on random vectors, warns
-    when a machine's two builds differ (results then differ from the reference in the last
-    bits of each product).
-    """
-    rng = np.random.default_rng(20261213)
-    for matrix in matrices:
-        key = matrix.shape
-        if key not in _BLAS_CHECKED:
-            vectors = rng.standard_normal((trials, matrix.shape[1]))
-            vectors *= 10.0 ** rng.integers(-6, 6, size=vectors.shape)
-            expected = np.array([matrix @ v for v in vectors])
-            _BLAS_CHECKED[key] = bool(np.array_equal(_compiled_products(matrix, vectors),
-                                                     expected))
-        if not _BLAS_CHECKED[key]:
-            return False
-    return True
 
 
 @dataclass
@@ -449,6 +416,25 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
         scalars[_REGIME] = float(plant._regime)
         return True
 
+    def _step_to_control_instant(j):
+        """After a switch refused at step j, as run_batch: the plant steps on with the
+        command held to the next control instant and records its state; return the size."""
+        nonlocal k
+        every = _control_every(controller, step_ns)
+        command = float(scalars[_VALID])
+        while True:
+            applied[j] = command
+            k = j
+            if not plant_step(command):
+                return j + 1
+            j += 1
+            x, x_dot, force, _, _ = plant.measurements()
+            states[j] = plant.state
+            times[j] = (j * step_ns) * 1e-9
+            xs[j], x_dots[j], forces[j] = x, x_dot, force
+            if j % every == 0 or schedule.finished(j):
+                return j + 1
+
     while True:
         control_every = _control_every(controller, step_ns)
         law = controller.law
@@ -479,16 +465,9 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
         sync_law()
         force = float(forces[k])
         t_s = float(times[k])
-        if detection is not None and schedule.phase == 'free':
-            for j in range(max(fed + 1, k - debounce + 1), k):
-                schedule.update(j, float(forces[j]))
-        failed = apply_actions(schedule.update(k, force), controller, events)
-        fed = k
-        if failed is not None:
-            exit_code, reason = 1, failed
-            break
         if schedule.finished(k):
             break
+        # x_d of the phase decided from the states up to k - 1 (pipelined scenario).
         x_d, x_d_dot, x_d_ddot = schedule.desired(t_s)
         x_ds[k], x_d_dots[k], x_d_ddots[k] = x_d, x_d_dot, x_d_ddot
         if k % _control_every(controller, step_ns) == 0:
@@ -508,6 +487,17 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
                 else:
                     scalars[_REFUSED] += 1.0
             scalars[_ETA], scalars[_SIGMA] = controller.law._eta, controller.law._sigma
+        # The schedule sees step k after the controller answered it (a switch applies from
+        # step k + 1).
+        if detection is not None and schedule.phase == 'free':
+            for j in range(max(fed + 1, k - debounce + 1), k):
+                schedule.update(j, float(forces[j]))
+        failed = apply_actions(schedule.update(k, force), controller, events)
+        fed = k
+        if failed is not None:
+            exit_code, reason = 1, failed
+            size = _step_to_control_instant(k)
+            break
         applied[k] = scalars[_VALID]
         if not plant_step(float(applied[k])):
             break
