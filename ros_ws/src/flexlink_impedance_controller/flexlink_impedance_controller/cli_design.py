@@ -16,10 +16,12 @@ import sys
 from flexlink_msgs_py.params import parse_set_option, ParameterError, resolve_parameters
 from flexlink_plant.model import BeamParameters, ModalModel
 
-from .design import analysis_to_dict, analyze_design, DesignError, design_surface, \
-    format_analysis, format_limits, limits_to_dict
+from .closed_loop import analyze_design
+from .design_report import analysis_to_dict, format_analysis, format_limits, limits_to_dict
+from .placement import DesignError
 from .scenario import SIMULATED_PLANT_SPECS
 from .settings import ControllerSettings, DESIGN_SPECS
+from .surface import design_surface
 
 __all__ = ['register', 'run', 'NODE_NAME', 'add_parameter_options', 'resolve_design',
            'check_plant_modes']

@@ -30,11 +30,12 @@ from flexlink_msgs_py.params import ParameterError
 
 from .claims import PAPER_CONTACT_IMPEDANCE, PAPER_FREE_IMPEDANCE
 from .cli_design import add_parameter_options, check_plant_modes, resolve_design
-from .design import DesignError, impedance_roots
+from .placement import DesignError
 from .scenario import load_scenario, ScenarioError
 from .simsweep import DEFAULT_AXES, parse_axis, read_results, run_simsweep, SimSweep, \
     SPEC_FILE
 from .simsweep_maps import linear_boundary, write_maps, write_points_csv
+from .surface import impedance_roots
 from .sweep import (AXES, boundary_summary, DEFAULT_POINTS, DEFAULT_RANGES,
                     DEFAULT_STIFFNESSES, impedance_of, run_sweep, write_csv, write_png)
 

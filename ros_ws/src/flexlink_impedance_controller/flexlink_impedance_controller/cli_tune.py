@@ -21,7 +21,7 @@ from typing import Sequence
 
 from flexlink_msgs_py.params import ParameterError
 
-from .design import DesignError
+from .placement import DesignError
 from .scenario import load_scenario, ScenarioError
 from .tune import (confirm_all, DEFAULT_MAX_IMPEDANCE_ERROR, DEFAULT_VARY, evaluation_to_dict,
                    EXTRA_WALLS, problem_for_scenarios, softest_corner, tune,

@@ -301,7 +301,7 @@ class MarginEvaluator:
         with_impedance : bool
             Also locate the impedance error peaks (nominal plant).
         polish : bool
-            Polish the peaks (:func:`.design.impedance_error_peak`); the search does not.
+            Polish the peaks (:func:`.closed_loop.impedance_error_peak`); the search does not.
 
         Returns
         -------
