@@ -19,6 +19,7 @@ its eigenvalues remain. The points are split into chunks evaluated by a pool of 
 """
 
 from dataclasses import dataclass, replace
+from enum import Enum
 import math
 import multiprocessing
 import os
@@ -32,23 +33,41 @@ from .placement import DesignError
 from .settings import ControllerSettings
 from .surface import design_model_matrices, surface_on, surface_transform, SurfaceDesign
 
-__all__ = ['AXES', 'DEFAULT_STIFFNESSES', 'DEFAULT_POINTS', 'DEFAULT_RANGES', 'SweepResult',
-           'grid_axes', 'impedance_of', 'SweepEvaluator', 'run_sweep', 'write_csv',
+__all__ = ['ImpedanceAxes', 'AXES', 'DEFAULT_STIFFNESSES', 'DEFAULT_POINTS', 'DEFAULT_RANGES',
+           'SweepResult', 'grid_axes', 'impedance_of', 'SweepEvaluator', 'run_sweep', 'write_csv',
            'write_png', 'boundary_summary']
 
-#: Grid parametrisations of the target impedance.
-AXES = ('poles', 'kc')
+
+class ImpedanceAxes(str, Enum):
+    """Grid parametrisations of the target impedance."""
+
+    #: Its two real poles p1, p2 [rad/s].
+    POLES = 'poles'
+    #: Its stiffness K [N/m] and damping C [N s/m].
+    KC = 'kc'
+
+
+#: The parametrisations by name.
+AXES = tuple(axes.value for axes in ImpedanceAxes)
 #: Wall stiffnesses of the map [N/m] (0 is free motion).
 DEFAULT_STIFFNESSES = (0.0, 100.0, 1000.0, 10000.0)
 #: Grid points in total (impedance points times wall stiffnesses).
 DEFAULT_POINTS = 10000
 #: Default axis ranges: poles p1, p2 [rad/s]; K [N/m] and C [N s/m].
-DEFAULT_RANGES = {'poles': ((-80.0, -1.0), (-80.0, -1.0)),
-                  'kc': ((0.5, 100.0), (0.1, 10.0))}
+DEFAULT_RANGES = {ImpedanceAxes.POLES.value: ((-80.0, -1.0), (-80.0, -1.0)),
+                  ImpedanceAxes.KC.value: ((0.5, 100.0), (0.1, 10.0))}
 #: Names of the two axes, for the CSV header and the plot labels.
-AXIS_NAMES = {'poles': ('p1', 'p2'), 'kc': ('K', 'C')}
-AXIS_LABELS = {'poles': ('pole p1 [rad/s]', 'pole p2 [rad/s]'),
-               'kc': ('stiffness K [N/m]', 'damping C [N s/m]')}
+AXIS_NAMES = {ImpedanceAxes.POLES.value: ('p1', 'p2'), ImpedanceAxes.KC.value: ('K', 'C')}
+AXIS_LABELS = {ImpedanceAxes.POLES.value: ('pole p1 [rad/s]', 'pole p2 [rad/s]'),
+               ImpedanceAxes.KC.value: ('stiffness K [N/m]', 'damping C [N s/m]')}
+
+
+def _axes(axes) -> str:
+    """The name of a parametrisation (an :class:`ImpedanceAxes` or its value)."""
+    try:
+        return ImpedanceAxes(axes).value
+    except ValueError:
+        raise ValueError(f'axes must be one of {AXES}, found {axes!r}') from None
 
 
 def grid_axes(axes, points, n_stiffnesses, ranges=None) -> tuple:
@@ -56,7 +75,7 @@ def grid_axes(axes, points, n_stiffnesses, ranges=None) -> tuple:
 
     Parameters
     ----------
-    axes : str
+    axes : ImpedanceAxes or str
         ``'poles'`` or ``'kc'``.
     points : int
         Total grid points; each axis gets ``floor(sqrt(points / n_stiffnesses))`` values.
@@ -70,8 +89,7 @@ def grid_axes(axes, points, n_stiffnesses, ranges=None) -> tuple:
     (ndarray, ndarray)
         Values of the first and the second axis (linearly spaced).
     """
-    if axes not in AXES:
-        raise ValueError(f'axes must be one of {AXES}, found {axes!r}')
+    axes = _axes(axes)
     if isinstance(points, bool) or not isinstance(points, int) or points < 4:
         raise ValueError(f'points must be an integer >= 4, found {points!r}')
     if isinstance(n_stiffnesses, bool) or not isinstance(n_stiffnesses, int) \
@@ -88,13 +106,13 @@ def grid_axes(axes, points, n_stiffnesses, ranges=None) -> tuple:
         if not (math.isfinite(low) and math.isfinite(high) and low < high):
             raise ValueError(f'range of {name} must be finite with low < high, found '
                              f'({low!r}, {high!r})')
-        if axes == 'poles' and high >= 0.0:
+        if axes == ImpedanceAxes.POLES and high >= 0.0:
             raise ValueError(f'poles must be < 0 (a stable target impedance), found the range '
                              f'of {name} up to {high!r}')
-        if axes == 'kc' and low <= 0.0 and name == 'K':
+        if axes == ImpedanceAxes.KC and low <= 0.0 and name == 'K':
             raise ValueError(f'K must be > 0 (K = 0 leaves eta uncontrollable), found the '
                              f'range starting at {low!r}')
-        if axes == 'kc' and low < 0.0:
+        if axes == ImpedanceAxes.KC and low < 0.0:
             raise ValueError(f'C must be >= 0, found the range starting at {low!r}')
         vectors.append(np.linspace(low, high, side))
     return vectors[0], vectors[1]
@@ -105,7 +123,7 @@ def impedance_of(axes, first, second, mass) -> tuple:
 
     Parameters
     ----------
-    axes : str
+    axes : ImpedanceAxes or str
         ``'poles'``: ``first, second`` are the poles p1, p2 [rad/s]; ``'kc'``: they are
         K [N/m] and C [N s/m].
     mass : float
@@ -116,11 +134,9 @@ def impedance_of(axes, first, second, mass) -> tuple:
     (float, float, float)
         M [kg], C [N s/m], K [N/m].
     """
-    if axes == 'poles':
+    if _axes(axes) == ImpedanceAxes.POLES:
         return mass, -mass * (first + second), mass * first * second
-    if axes == 'kc':
-        return mass, second, first
-    raise ValueError(f'axes must be one of {AXES}, found {axes!r}')
+    return mass, second, first
 
 
 class SweepEvaluator:
@@ -189,7 +205,7 @@ class SweepResult:
 
     Attributes
     ----------
-    axes : str
+    axes : ImpedanceAxes or str
         ``'poles'`` or ``'kc'``.
     first, second : ndarray, shape (n1,), (n2,)
         Axis values (p1, p2 [rad/s] or K [N/m], C [N s/m]).
@@ -273,6 +289,7 @@ def run_sweep(beam, settings, n_plant, stiffnesses=DEFAULT_STIFFNESSES, axes='po
     stiffnesses = tuple(float(k) for k in stiffnesses)
     if not stiffnesses:
         raise ValueError('stiffnesses must not be empty')
+    axes = _axes(axes)
     first, second = grid_axes(axes, points, len(stiffnesses), ranges)
     mass = settings.impedance_mass
     # Cells sharing one impedance (with poles, (p1, p2) and (p2, p1): the sum and the
@@ -399,7 +416,7 @@ def boundary_summary(result) -> list:
         stable = result.stable[s]
         label = 'free motion' if k_e == 0.0 else f'k_e = {k_e:g} N/m'
         text = f'{label}: {int(stable.sum())} of {stable.size} points stable'
-        if result.axes == 'poles' and stable.any() and not stable.all():
+        if result.axes == ImpedanceAxes.POLES and stable.any() and not stable.all():
             p1, p2 = np.meshgrid(result.first, result.second)
             slow, fast = np.maximum(p1, p2), np.minimum(p1, p2)
             text += (f'; stable only with the slower pole right of {slow[stable].min():.3g} '
