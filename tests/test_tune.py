@@ -17,7 +17,7 @@ from flexlink_impedance_controller.design import (
 from flexlink_impedance_controller.settings import CONTROLLER_NODE_SPECS, ControllerSettings
 from flexlink_impedance_controller.scenario import load_scenario
 from flexlink_impedance_controller.tune import (
-    MarginEvaluator, paper_poles, plant_corners, problem_for_scenarios,
+    ideal_target_contact, MarginEvaluator, paper_poles, plant_corners, problem_for_scenarios,
     run_plant_perturbed, tune, write_params_file)
 from flexlink_msgs_py.params import load_params_file
 from flexlink_plant.model import BeamParameters, ModalModel, PAPER_BEAM
@@ -189,6 +189,17 @@ def test_closed_loop_error_at_the_zero_is_pinned_whatever_the_poles():
         g = Ce @ np.linalg.solve(z * np.eye(A.shape[0]) - A, B)
         assert abs(-(0.06 * z * z + 2.1 * z + 16.0) * g - 1.0) == pytest.approx(
             pinned['pinned_error'], rel=1e-9)
+
+
+def test_ideal_target_undamped_separates_when_the_analysis_says():
+    # C = 0: x = p (1 - cos w t) + (v/w) sin w t returns to 0 at w t = 2 (pi - atan(v/(w p)))
+    mass, stiffness, k_e, v, depth = 0.06, 12.5, 1000.0, 0.05, 0.02
+    result = ideal_target_contact(mass, 0.0, stiffness, k_e, v, depth, duration=0.1)
+    w = math.sqrt((stiffness + k_e) / mass)
+    p = stiffness * depth / (stiffness + k_e)
+    expected = 2.0 * (math.pi - math.atan(v / (w * p))) / w
+    assert result['first_separation_s'] == pytest.approx(expected, abs=2e-4)
+    assert ideal_target_contact(mass, 1.8, stiffness, k_e, v, depth)['separations'] == 0
 
 
 def test_output_file_is_a_controller_parameter_file(problem_a, evaluator_a, tmp_path):

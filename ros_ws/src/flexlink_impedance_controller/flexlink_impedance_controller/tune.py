@@ -37,13 +37,15 @@ from flexlink_plant.model import BeamParameters, ModalModel
 
 from .margins import DEFAULT_MAX_IMPEDANCE_ERROR, DEFAULT_VARY, Evaluation, EXTRA_WALLS, \
     MarginEvaluator, paper_poles, plant_corners, problem_for_scenarios, TuneProblem
-from .tune_confirm import confirm_all, confirm_candidate, run_plant_perturbed, softest_corner
+from .tune_confirm import confirm_all, confirm_candidate, ideal_target_contact, \
+    run_plant_perturbed, softest_corner
 
 __all__ = ['DEFAULT_VARY', 'EXTRA_WALLS', 'DEFAULT_MAX_IMPEDANCE_ERROR', 'TuneProblem',
            'problem_for_scenarios', 'plant_corners', 'MarginEvaluator', 'Evaluation',
            'TuneResult', 'tune', 'pareto_front', 'default_bounds', 'paper_poles',
            'start_points', 'softest_corner', 'confirm_candidate', 'confirm_all',
-           'run_plant_perturbed', 'params_document', 'write_params_file', 'evaluation_to_dict']
+           'run_plant_perturbed', 'ideal_target_contact', 'params_document', 'write_params_file',
+           'evaluation_to_dict']
 
 #: Bounds of |Re p| and |Im p| of the searched vibration poles [rad/s].
 POLE_REAL_RANGE = (0.05, 300.0)

@@ -2,14 +2,18 @@
 
 The candidates of :func:`.tune.tune` are confirmed by ROS-free batch runs of the scenarios
 (:func:`confirm_candidate`, :func:`confirm_all`), also with the plant alone perturbed to a
-corner of the uncertainty (:func:`run_plant_perturbed`, :func:`softest_corner`).
+corner of the uncertainty (:func:`run_plant_perturbed`, :func:`softest_corner`);
+:func:`ideal_target_contact` shows what a perfect realisation of the contact target would do
+(``docs/controller.md``, section 8).
 """
 
 from concurrent.futures import ProcessPoolExecutor
+import math
 import os
 from typing import Optional, Sequence
 
 import numpy as np
+from scipy.linalg import expm
 import yaml
 
 from flexlink_plant.model import BeamParameters, ModalModel
@@ -19,7 +23,8 @@ from .metrics import summarize
 from .placement import DesignError
 from .margins import TuneProblem
 
-__all__ = ['run_plant_perturbed', 'confirm_candidate', 'softest_corner', 'confirm_all']
+__all__ = ['run_plant_perturbed', 'confirm_candidate', 'softest_corner', 'confirm_all',
+           'ideal_target_contact']
 
 
 def run_plant_perturbed(scenario, plant_changes: dict, sets: Sequence = (),
@@ -184,3 +189,67 @@ def confirm_all(scenarios: Sequence, candidates: Sequence, duration: Optional[fl
         chunk = outcomes[i * len(scenarios):(i + 1) * len(scenarios)]
         result.append({scenario.name: runs for scenario, runs in zip(scenarios, chunk)})
     return result
+
+
+def ideal_target_contact(mass: float, damping: float, stiffness: float, wall_stiffness: float,
+                         velocity: float, depth: float, duration: float = 5.0,
+                         step: float = 1e-4) -> dict:
+    """The target impedance itself against a unilateral wall: does even it bounce?
+
+    Integrates ``M e'' + C e' + K e = -f`` exactly piecewise (semi-analytic: matrix
+    exponential per step of ``step`` s) with ``e = x - x_d``, x_d a depth ``depth`` behind
+    the wall at 0 and ``f = k_e x`` for x > 0, starting at the wall surface with
+    ``x' = velocity``. This is what a perfect realisation of the contact target would do.
+
+    Parameters
+    ----------
+    mass, damping, stiffness : float
+        Target M [kg], C [N s/m], K [N/m].
+    wall_stiffness : float
+        k_e [N/m].
+    velocity : float
+        Approach velocity [m/s], > 0.
+    depth : float
+        x_d - x_wall [m], > 0.
+    duration, step : float
+        [s].
+
+    Returns
+    -------
+    dict
+        ``separations`` (contact losses after the first contact), ``contact_frequency``
+        sqrt((K + k_e)/M) [rad/s], ``contact_damping_ratio`` C / (2 sqrt(M (K + k_e))) [-],
+        ``first_separation_s`` [s] or None.
+    """
+    for name, value in (('mass', mass), ('wall_stiffness', wall_stiffness),
+                        ('velocity', velocity), ('depth', depth), ('duration', duration),
+                        ('step', step)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ValueError(f'{name} must be a finite number > 0, found {value!r}')
+    for name, value in (('damping', damping), ('stiffness', stiffness)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            raise ValueError(f'{name} must be a finite number >= 0, found {value!r}')
+
+    def transition(k_wall):
+        a = np.array([[0.0, 1.0], [-(stiffness + k_wall) / mass, -damping / mass]])
+        b = np.array([0.0, stiffness * depth / mass])
+        block = np.zeros((3, 3))
+        block[:2, :2], block[:2, 2] = a, b
+        E = expm(block * step)
+        return E[:2, :2], E[:2, 2]
+
+    contact, free = transition(wall_stiffness), transition(0.0)
+    state = np.array([0.0, float(velocity)])
+    inside, separations, first = True, 0, None
+    for k in range(int(round(duration / step))):
+        Ad, bd = contact if state[0] > 0.0 or (state[0] == 0.0 and state[1] > 0) else free
+        state = Ad @ state + bd
+        now = state[0] > 0.0
+        if inside and not now:
+            separations += 1
+            first = first if first is not None else (k + 1) * step
+        inside = now
+    total = stiffness + wall_stiffness
+    return {'separations': separations, 'contact_frequency': math.sqrt(total / mass),
+            'contact_damping_ratio': damping / (2.0 * math.sqrt(mass * total)),
+            'first_separation_s': first}
