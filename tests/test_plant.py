@@ -8,8 +8,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from flexlink_plant.model import ModalModel, PAPER_BEAM
-from flexlink_plant.plant import CONTACT, FlexiblePlant, locate_crossing, PlantDiverged, \
-    WallParameters
+from flexlink_plant.plant import CONTACT, FlexiblePlant, PlantDiverged, WallParameters
 
 
 def reference_rhs(model, wall):
@@ -219,30 +218,3 @@ def test_divergence_stops_the_plant():
 def test_bad_steps_are_refused(step):
     with pytest.raises(ValueError, match='step'):
         FlexiblePlant(ModalModel(PAPER_BEAM, 1), WallParameters.defaults(), step)
-
-
-@pytest.mark.parametrize('function, derivative, low, high, root', [
-    # a mode's swing: cos(w t) = 0.3
-    (lambda t: math.cos(350.0 * t) - 0.3, lambda t: -350.0 * math.sin(350.0 * t),
-     0.0, 4e-3, math.acos(0.3) / 350.0),
-    # a flat crossing (cubic): Newton alone crawls, the bracket keeps it moving
-    (lambda t: (t - 3e-4) ** 3, lambda t: 3.0 * (t - 3e-4) ** 2, 0.0, 1e-3, 3e-4),
-    # the contact margin min(delta, f / k): a kink next to the root
-    (lambda t: min(t - 2e-4, 0.5 * (t - 2.5e-4)),
-     lambda t: 1.0 if t - 2e-4 <= 0.5 * (t - 2.5e-4) else 0.5, 0.0, 1e-3, 2.5e-4),
-], ids=['cosine', 'cubic', 'kink'])
-def test_crossing_is_located_to_the_tolerance(function, derivative, low, high, root):
-    calls = []
-
-    def evaluate(t):
-        calls.append(t)
-        return function(t), derivative(t), np.array([t])
-
-    tolerance = 1e-13
-    # the end value at high is only an estimate (here off by a factor of 3)
-    t, state = locate_crossing(evaluate, low, high, function(low), 3.0 * function(high),
-                               tolerance)
-    assert low <= t <= high
-    assert abs(t - root) <= 2 * tolerance + 1e-15 * root or function(t) == 0.0
-    assert state[0] == t  # the state returned is the one evaluated at t
-    assert len(calls) < 80

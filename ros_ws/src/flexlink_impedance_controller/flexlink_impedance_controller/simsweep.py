@@ -37,7 +37,7 @@ from .placement import DesignError
 from .runparams import resolve_run
 from .scenario import Scenario, ScenarioError
 from .settings import CONTROLLER_NODE_SPECS
-from .simsweep_linear import linear_spectral_radius
+from .simsweep_linear import point_linear_radius
 
 __all__ = ['PointStatus', 'Axis', 'parse_axis', 'grid_values', 'grid_points', 'set_text',
            'SimSweep', 'evaluate_point', 'evaluate_chunk', 'run_simsweep', 'read_results',
@@ -280,7 +280,7 @@ def evaluate_point(scenario, parameters, duration=None, params_file=None) -> dic
     except (ParameterError, DesignError, ScenarioError, PlantDiverged, ValueError,
             TypeError) as error:
         record.update(status=PointStatus.REFUSED.value, reason=' '.join(str(error).split()))
-        record['linear_spectral_radius'] = _linear_radius(scenario, sets, params_file)
+        record['linear_spectral_radius'] = point_linear_radius(scenario, sets, params_file)
         return record
     run = result.run
     summary = summarize(run)
@@ -289,18 +289,8 @@ def evaluate_point(scenario, parameters, duration=None, params_file=None) -> dic
     record['peak_force_n'] = _plain(float(np.max(run.force)))
     record['settling_time_s'] = settling_time(run.t, run.force)
     record['refused_commands'] = run.metadata['refused_commands']
-    record['linear_spectral_radius'] = _linear_radius(scenario, sets, params_file)
+    record['linear_spectral_radius'] = point_linear_radius(scenario, sets, params_file)
     return record
-
-
-def _linear_radius(scenario, sets, params_file):
-    """The point's linear spectral radius (:mod:`.simsweep_linear`), None if it has none."""
-    try:
-        resolved = resolve_run(scenario, sets, params_file, check_design=False,
-                               with_text=False)
-        return _plain(linear_spectral_radius(resolved))
-    except (ParameterError, DesignError, ScenarioError, ValueError, TypeError):
-        return None
 
 
 def evaluate_chunk(scenario, chunk, duration=None, params_file=None) -> list:

@@ -10,12 +10,17 @@ linear stability boundary.
 
 from collections import OrderedDict
 from dataclasses import replace
+import math
 
+from flexlink_msgs_py.params import ParameterError
 from flexlink_plant.model import BeamParameters
 
+from .placement import DesignError
+from .runparams import resolve_run
+from .scenario import ScenarioError
 from .settings import CONTROLLER_NODE_SPECS, ControllerSettings
 
-__all__ = ['LINEAR_AXES', 'linear_spectral_radius']
+__all__ = ['LINEAR_AXES', 'linear_spectral_radius', 'point_linear_radius']
 
 #: Axes the linear evaluator follows: controller parameters and the wall's spring.
 LINEAR_AXES = frozenset(spec.name for spec in CONTROLLER_NODE_SPECS) | {'wall.stiffness'}
@@ -81,3 +86,21 @@ def linear_spectral_radius(resolved) -> float:
         free_rho, walls, _ = evaluator.spectral_radii(*(values[n] for n in _IMPEDANCE))
         radii.append(float(walls[0] if wall > 0.0 else free_rho))
     return max(radii)
+
+
+def point_linear_radius(scenario, sets, params_file=None) -> float:
+    """:func:`linear_spectral_radius` of the run ``scenario`` with ``--set`` ``sets``.
+
+    Returns
+    -------
+    float or None
+        None where the point has no linear verdict: a wall damper, or values or a design
+        refused.
+    """
+    try:
+        resolved = resolve_run(scenario, sets, params_file, check_design=False,
+                               with_text=False)
+        radius = linear_spectral_radius(resolved)
+    except (ParameterError, DesignError, ScenarioError, ValueError, TypeError):
+        return None
+    return radius if radius is None or math.isfinite(radius) else None

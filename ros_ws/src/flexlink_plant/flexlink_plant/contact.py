@@ -13,6 +13,7 @@ on its augmented state ``[z, u, 1]`` (:func:`wall_rows`), and locates a regime c
 """
 
 from enum import IntEnum
+import math
 
 import numpy as np
 
@@ -21,7 +22,7 @@ from flexlink_msgs_py.params import typed_settings
 from .params import WALL_TABLE
 
 __all__ = ['Regime', 'FREE', 'CONTACT', 'WallParameters', 'wall_rows', 'in_contact',
-           'contact_margin', 'contact_force']
+           'contact_margin', 'contact_force', 'locate_crossing']
 
 
 class Regime(IntEnum):
@@ -122,3 +123,56 @@ def contact_force(force: float, regime: Regime) -> float:
     if regime != CONTACT:
         return 0.0
     return max(0.0, float(force))
+
+
+def locate_crossing(evaluate, low, high, low_value, high_value, tolerance):
+    """Time in ``[low, high]`` where a smooth event function crosses zero.
+
+    Safeguarded Newton iteration: it starts from the chord through the bracket's end values,
+    takes Newton steps with the exact time derivative while they stay inside the bracket
+    (which shrinks around the sign change at every evaluation) and bisects otherwise, and it
+    returns only once the bracket is narrower than ``tolerance``: a converged Newton estimate
+    is confirmed by one evaluation just beyond it. Converging quadratically, a crossing costs
+    about five matrix exponentials where the derivative-free Brent method took about seven
+    and the state at the crossing one more.
+
+    Parameters
+    ----------
+    evaluate : callable
+        ``evaluate(t)`` -> (value, time derivative, state) at ``t`` [s].
+    low, high : float
+        Bracket [s]; the function has opposite signs at its ends.
+    low_value, high_value : float
+        The function at ``low`` (exact) and an estimate of it at ``high`` (for the start).
+    tolerance : float
+        Accuracy of the returned time [s].
+
+    Returns
+    -------
+    (float, ndarray)
+        A time within ``tolerance`` of the crossing and the state ``evaluate`` gave there.
+    """
+    width = high - low
+    ratio = low_value / (low_value - high_value) if low_value != high_value else 0.5
+    t = low + width * min(max(ratio, 0.05), 0.95)
+    low_sign = low_value > 0.0
+    for _ in range(200):
+        value, slope, state = evaluate(t)
+        if value == 0.0:
+            return t, state
+        if (value > 0.0) == low_sign:
+            low = t
+        else:
+            high = t
+        if high - low <= tolerance:
+            return t, state  # t is an end of a bracket narrower than the tolerance
+        step = -value / slope if slope != 0.0 else math.inf
+        if abs(step) <= 0.5 * tolerance:
+            # Newton has converged: confirm with a point just beyond its estimate, which
+            # closes the bracket (above) when the crossing lies in between.
+            step += math.copysign(0.5 * tolerance, step)
+        t = t + step
+        if not (low < t < high):
+            t = 0.5 * (low + high)
+    # pragma: no cover - a crossing takes a handful of the 200 evaluations allowed
+    raise ArithmeticError(f'no contact change located in [{low!r}, {high!r}] s')
