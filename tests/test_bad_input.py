@@ -131,12 +131,31 @@ def test_closed_standard_output_ends_quietly(tmp_path):
     assert process.returncode in (0, 1)
 
 
-@pytest.mark.parametrize('signum, delay', [(signal.SIGINT, 0.15), (signal.SIGINT, 0.6),
-                                           (signal.SIGTERM, 0.15), (signal.SIGTERM, 2.5)])
+def _wait_for_numpy(process, timeout=60.0):
+    """Wait until ``process`` has loaded NumPy: flexlink's subcommand modules are importing.
+
+    Before that instant the interpreter and the console-script wrapper run, where Python's
+    own handler turns SIGINT into a traceback; flexlink's handlers are installed by then.
+    """
+    maps = Path(f'/proc/{process.pid}/maps')
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and process.poll() is None:
+        try:
+            if '_multiarray_umath' in maps.read_text():
+                return
+        except OSError:
+            pass
+        time.sleep(0.005)
+    raise AssertionError('flexlink never loaded NumPy')
+
+
+@pytest.mark.parametrize('signum, delay', [(signal.SIGINT, 0.0), (signal.SIGINT, 0.5),
+                                           (signal.SIGTERM, 0.0), (signal.SIGTERM, 2.5)])
 def test_early_signals_exit_130_without_a_traceback(tmp_path, signum, delay):
     process = subprocess.Popen([executable('flexlink'), 'run', CASE_A, '--duration', '5',
                                 '--output', str(tmp_path / 'run')], cwd=REPO,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for_numpy(process)
     time.sleep(delay)  # the instant of the signal is what the test varies
     process.send_signal(signum)
     try:

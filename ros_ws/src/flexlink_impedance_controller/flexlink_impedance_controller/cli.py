@@ -14,8 +14,13 @@ import sys
 
 
 def _interrupted_at_start(signum, frame):
-    """SIGINT or SIGTERM before ``main`` runs: exit 130, no traceback."""
-    raise SystemExit(130)
+    """SIGINT or SIGTERM before ``main`` runs: exit 130 at once, no traceback.
+
+    Nothing is written yet, so there is nothing to close. ``os._exit``, not ``SystemExit``:
+    while modules are imported the handler may run inside a finalizer, where an exception is
+    reported and dropped, and the run would then go on as if no signal had come.
+    """
+    os._exit(130)
 
 
 _MAIN_PID = os.getpid()
