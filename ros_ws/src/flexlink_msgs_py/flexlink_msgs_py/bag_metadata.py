@@ -38,23 +38,6 @@ class BagError(InputError):
 
 #: Storage name -> (rosbags plugin, file suffix).
 STORAGES = {'mcap': (StoragePlugin.MCAP, '.mcap'), 'sqlite3': (StoragePlugin.SQLITE3, '.db3')}
-SUFFIX_STORAGE = {suffix: name for name, (_, suffix) in STORAGES.items()}
-OPEN_PREFIX = '_open_chunk_'
-OPEN_RE = re.compile(r'^_open_chunk_(\d+)$')
-CHUNK_RE = re.compile(r'_(\d+)\.(mcap|db3)$')
-METADATA_FILE = 'metadata.yaml'
-_TYPESTORE = None
-#: ROS distribution written into the bag metadata and the sqlite3 ``schema`` table.
-ROS_DISTRO = 'jazzy'
-#: sqlite3 storage commits after this many messages (and on every flush).
-SQLITE_COMMIT_MESSAGES = 1000
-#: A writer flushes (sqlite3: commit; MCAP: buffered records to the file) on the first write
-#: after this much wall time [s] since its last flush.
-FLUSH_PERIOD_S = 0.2
-
-
-#: Storage name -> (rosbags plugin, file suffix).
-STORAGES = {'mcap': (StoragePlugin.MCAP, '.mcap'), 'sqlite3': (StoragePlugin.SQLITE3, '.db3')}
 #: File suffix -> storage name.
 SUFFIX_STORAGE = {suffix: name for name, (_, suffix) in STORAGES.items()}
 #: Sub directory of the open chunk ``<i>``: ``_open_chunk_<i>``.
