@@ -162,6 +162,10 @@ class FlexiblePlant:
             self._matrices[regime] = matrix
         k_e = wall.stiffness
         self._force_scale = k_e if k_e > 0 else 1.0
+        # Time derivatives of the event rows, d/dt (row @ w(t)) = (row @ M) @ w(t).
+        self._event_slopes = {regime: tuple(row @ self._matrices[regime]
+                                            for row in self._event_rows(regime))
+                              for regime in Regime}
         # Fastest rate of each regime [1/s]: sets the sub-grid of the event search.
         self._fastest = {regime: float(np.max(np.abs(np.linalg.eigvals(
             matrix[:size, :size])), initial=0.0)) for regime, matrix in self._matrices.items()}
@@ -485,7 +489,7 @@ class FlexiblePlant:
             low = _MIN_DWELL
         matrix = self._matrices[regime]
         rows = self._event_rows(regime)
-        slopes = tuple(row @ matrix for row in rows)  # d/dt (row @ w(t)) = row @ M @ w(t)
+        slopes = self._event_slopes[regime]
 
         def exit_function(tau):
             """(event function, its time derivative, state) at ``tau`` [s]."""
