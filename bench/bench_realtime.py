@@ -24,14 +24,15 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 
 
-def measure(duration, single_process):
+def measure(duration, single_process, delay_steps=0):
     """One realtime run; return a dict of figures (``failed`` says why the run ended early)."""
     from flexlink_msgs_py import bag, contract
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp) / 'realtime'
         command = [str(Path(sys.executable).parent / 'flexlink'), 'run',
                    str(REPO / 'scenarios' / 'case_a.yaml'), '--duration', str(duration),
-                   '--set', 'plant.clock=realtime', '--output', str(folder), '--no-analyze',
+                   '--set', 'plant.clock=realtime', '--set', f'control.delay_steps={delay_steps}',
+                   '--output', str(folder), '--no-analyze',
                    '--single-process' if single_process else '--processes']
         result = subprocess.run(command, capture_output=True, text=True)
         if not (folder / 'bag' / 'metadata.yaml').is_file():

@@ -225,3 +225,15 @@ def test_plant_set_changes_the_simulated_plant_only(tmp_path):
     assert plant['beam.tip_mass'] == 0.726 and controller['beam.tip_mass'] == 0.66
     nominal = run_batch(load_scenario(SCENARIOS / 'case_a.yaml'), duration=0.3).run
     assert not np.array_equal(run.x, nominal.x)
+
+
+def test_delayed_command_gives_the_same_run_in_both_engines(tmp_path):
+    # control.delay_steps = 1: the command of instant k applies at k + 1, the graph pipelines
+    # plant and controller, and the gain switch at contact still lands on the same step.
+    code, run, summary = compare(tmp_path, 'case_a.yaml',
+                                 ['--duration', '1.8', '--set', 'control.delay_steps=1'])
+    assert code == 0
+    assert np.isnan(run.u[0]) and np.all(np.isfinite(run.u[1:-1]))  # the first: held 0
+    assert run.tau[1] == run.tau[1]  # a finite torque on the held command
+    switch = next(e for e in run.events if e['what'] == 'contact_gains')
+    assert switch['accepted'] and switch['time_s'] == pytest.approx(1.732)

@@ -144,7 +144,7 @@ def test_every_parameter_is_declared_once():
     assert len(names) == len(set(names))
     shared = {spec.name for spec in PLANT_SPECS} & {spec.name for spec in CONTROLLER_NODE_SPECS}
     assert shared == {spec.name for spec in BeamParameters.TABLE} | {
-        'plant.modes', 'plant.step', 'control.period'}
+        'plant.modes', 'plant.step', 'control.period', 'control.delay_steps'}
     by_name = {spec.name: spec for spec in PLANT_SPECS}
     for spec in CONTROLLER_NODE_SPECS:
         if spec.name in by_name:

@@ -18,6 +18,12 @@ The loop below is the lockstep node graph written as one function, in the same o
 A refused switch ends the run with exit code 1 as in the graph: the plant steps on with the
 command held and the state of the next control instant is the last one (unanswered).
 
+With ``control.delay_steps = 1`` the command computed at instant k is the plant's command of
+instant k + 1 (judged by the gate then); the first instant applies the held command (0), and
+``u``, ``s``, ``eta`` and ``impedance_error`` are stored at the instant the command applies,
+as the graph stamps them. After a refused switch the command computed last still applies, so
+the run ends one control instant later than without the delay, as in the graph.
+
 The parameters come from :func:`~flexlink_impedance_controller.runparams.resolve_run`, the
 route ``flexlink run`` takes too. Because the nodes run exactly these calls on the same inputs,
 a lockstep ROS run and a batch run of one scenario give the same trajectories.
@@ -62,6 +68,21 @@ class BatchResult:
     plant_values: dict = field(default_factory=dict)
     controller_values: dict = field(default_factory=dict)
     faults: dict = field(default_factory=dict)
+
+
+#: ``queued`` before the first control instant with a delay: apply the held command.
+_HELD = object()
+
+
+def _apply(gate, t_ns, u, applied, faults):
+    """The command the plant applies at control instant ``t_ns`` (its gate's verdict)."""
+    if u is _HELD:
+        return gate.held  # delay 1, the first instant: no command can exist yet
+    gate.open(t_ns)
+    verdict = gate.offer(t_ns, u)
+    if verdict.fault is not None:
+        faults[verdict.fault.value] = faults.get(verdict.fault.value, 0) + 1
+    return verdict.value
 
 
 def apply_actions(actions, controller, events):
@@ -144,9 +165,16 @@ def run_resolved(parameters, progress=None):
     model = plant.model
     controller = ControllerCore(controller_values, parameters.checked)
     schedule = ScenarioSchedule(scenario, plant.step_ns)
-    gate = CommandGate(plant_values['command.max_abs'], GateMode.LOCKSTEP, plant.last_command)
+    period_ns = controller.grid.period_ns
+    delay = plant_values['control.delay_steps']
+    gate = CommandGate(plant_values['command.max_abs'], GateMode.LOCKSTEP, plant.last_command,
+                       lead_ns=delay * period_ns)
     faults = {}
     is_control_instant = controller.is_control_instant
+    lead_steps = delay * controller.grid.ratio  # the controller's outputs are stamped ahead
+    # delay 1: the command computed at the previous control instant (the first applies the
+    # held command, no gate: as the plant node)
+    queued = _HELD
 
     n_steps = int(round(scenario.duration_s * 1e9)) // plant.step_ns + 1
     events = []
@@ -177,7 +205,10 @@ def run_resolved(parameters, progress=None):
         t_ns = k * step_ns
         if ending:
             if is_control_instant(t_ns):
-                break  # the graph's plant waits here for a command that never comes
+                if queued is None:
+                    break  # the graph's plant waits here for a command that never comes
+                # delay 1: the command computed at the last answered instant still applies
+                applied, queued = _apply(gate, t_ns, queued, applied, faults), None
             for column in (x_ds, commands, surfaces, etas, impedance_errors):
                 column.append(np.nan)
         elif is_control_instant(t_ns):
@@ -190,11 +221,9 @@ def run_resolved(parameters, progress=None):
             surfaces.append(s_k)
             etas.append(eta)
             impedance_errors.append(impedance_error)
-            gate.open(t_ns)
-            verdict = gate.offer(t_ns, u)
-            if verdict.fault is not None:
-                faults[verdict.fault.value] = faults.get(verdict.fault.value, 0) + 1
-            applied = verdict.value
+            if delay:
+                u, queued = queued, u
+            applied = _apply(gate, t_ns, u, applied, faults)
         else:
             for column in (x_ds, commands, surfaces, etas, impedance_errors):
                 column.append(np.nan)  # no controller output at this step
@@ -205,6 +234,8 @@ def run_resolved(parameters, progress=None):
             failed = apply_actions(update(k, force), controller, events)
             if failed is not None:
                 exit_code, reason, ending = 1, failed, True
+                if not delay:
+                    queued = None
         applied_commands.append(applied)
         try:
             plant.step(applied)
@@ -223,15 +254,17 @@ def run_resolved(parameters, progress=None):
     # The command held over the step into each state: the initial one, then the applied ones.
     held = np.array([first_command] + applied_commands[:size - 1])
 
-    def padded(values):
+    def padded(values, lead=lead_steps):
+        # the controller's outputs at the instant they apply (lead_steps later with a delay)
         column = np.full(size, np.nan)
-        column[:len(values)] = values
+        values = values[:max(size - lead, 0)]
+        column[lead:lead + len(values)] = values
         return column
 
     run = RunData(
         t=np.array(times), theta=z[:, 0].copy(), theta_dot=z[:, n_modes + 1].copy(),
         q=q.copy(), q_dot=q_dot.copy(), x=np.array(xs), x_dot=np.array(x_dots), force=force,
-        tau=plant.hub_torques(z, held, force), u=padded(commands), x_d=padded(x_ds),
+        tau=plant.hub_torques(z, held, force), u=padded(commands), x_d=padded(x_ds, 0),
         s=padded(surfaces), eta=padded(etas), impedance_error=padded(impedance_errors),
         events=events,
         metadata={'scenario': scenario, 'engine': 'batch', 'plant': plant_values,

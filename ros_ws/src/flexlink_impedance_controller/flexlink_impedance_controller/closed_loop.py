@@ -5,7 +5,10 @@ sampling instant ``t_k = k T_c`` the controller reads the measurements, computes
 them and from its states ``eta_k`` and ``sigma_k`` (the integral of ``s``), and holds ``u_k``
 over ``[t_k, t_k + T_c)`` (zero-order hold). The controller states are then advanced with
 forward Euler, ``eta_{k+1} = eta_k + T_c (K e_k + f_k)`` and
-``sigma_{k+1} = sigma_k + T_c s_k``.
+``sigma_{k+1} = sigma_k + T_c s_k``. With ``control.delay_steps = 1`` the command of instant k
+is held over the next period instead, the law runs on the state its one-step predictor
+(:mod:`.predictor`) gives, and the loop's state carries the command being held
+(:func:`assemble_sampled_loop`).
 
 The plant is the link's one state space (:meth:`flexlink_plant.model.ModalModel.state_space`)
 in its interleaved order ``p = [theta, theta', q_1, q_1', ..., q_N, q_N']``; its zero-order-hold
@@ -22,6 +25,7 @@ from scipy.linalg import expm
 
 from flexlink_plant.model import ModalModel
 
+from .predictor import one_step_predictor
 from .settings import ControllerSettings
 from .surface import design_state_map, SurfaceDesign
 
@@ -174,7 +178,7 @@ class HeldLoop:
         self.Ad, self.Bd = plant_hold(plant_model, self.contact_stiffness, period)
 
     def transition_matrix(self, design: SurfaceDesign) -> np.ndarray:
-        """Transition matrix Phi over one period on w = [p, eta, sigma]."""
+        """Transition matrix Phi over one period (:func:`assemble_sampled_loop`)."""
         return assemble_sampled_loop(design, self.Ad, self.Bd, self.Cx, self.Pz, self.ez,
                                      self.contact_stiffness, self.period)
 
@@ -245,8 +249,8 @@ def sampled_closed_loop(design: SurfaceDesign, plant_model: ModalModel,
 
     Returns
     -------
-    ndarray, shape (2N+4, 2N+4)
-        Phi on w = [p, eta, sigma].
+    ndarray, shape (2N+4, 2N+4), or (2N+5, 2N+5) with ``control.delay_steps = 1``
+        Phi on w = [p, eta, sigma] (and the held command; :func:`assemble_sampled_loop`).
     """
     T = design.settings.control_period if period is None else period
     if not isinstance(design, SurfaceDesign):
@@ -258,6 +262,23 @@ def assemble_sampled_loop(design: SurfaceDesign, Ad: np.ndarray, Bd: np.ndarray,
                           Pz: np.ndarray, ez: np.ndarray, contact_stiffness: float,
                           period: float) -> np.ndarray:
     """Transition matrix of the sampled loop from the plant's zero-order-hold matrices.
+
+    With ``design.settings.control_delay_steps = 0``: ``u_k = G z_k + g_f f_k + g_s sigma_k``
+    is held over ``[t_k, t_{k+1})``; on w = [p, eta, sigma],
+
+        p_{k+1} = Ad p_k + Bd u_k,  eta_{k+1} = eta_k + T (K e_k + f_k),
+        sigma_{k+1} = sigma_k + T C z_k.
+
+    With ``control_delay_steps = 1``: u_{k-1} is held over ``[t_k, t_{k+1})`` and the law runs
+    on the predicted measured state ``m^_{k+1} = Phi m_k + g_u u_{k-1} + g_f f_k``
+    (:func:`.predictor.one_step_predictor`, x_d = 0); on w = [p, eta, sigma, u_{k-1}],
+
+        z^ = [eta_k, m^_{k+1}],  u_k = G z^ + g_f f_k + g_s sigma_k,
+        p_{k+1} = Ad p_k + Bd u_{k-1},  eta_{k+1} = eta_k + T (K e^ + f_k),
+        sigma_{k+1} = sigma_k + T C z^,  u_{k-1} <- u_k,
+
+    with f_k = k_e x_k and e^ the first entry of m^ (the law's own arithmetic, in
+    :class:`flexlink_impedance_controller.law.SlidingModeLaw`).
 
     Parameters
     ----------
@@ -276,20 +297,47 @@ def assemble_sampled_loop(design: SurfaceDesign, Ad: np.ndarray, Bd: np.ndarray,
     Returns
     -------
     ndarray
-        Phi on w = [p, eta, sigma] (see :func:`sampled_closed_loop`).
+        Phi on w = [p, eta, sigma] (delay 0) or [p, eta, sigma, u_{k-1}] (delay 1).
     """
     k_e, T = float(contact_stiffness), float(period)
+    st = design.settings
     g = design.linear_gains()
     n_p = Ad.shape[0]
-    Phi = np.zeros((n_p + 2, n_p + 2))
-    Phi[:n_p, :n_p] = Ad + np.outer(Bd, g['G'] @ Pz + g['g_f'] * k_e * Cx)
-    Phi[:n_p, n_p] = Bd * float(g['G'] @ ez)
-    Phi[:n_p, n_p + 1] = Bd * g['g_sigma']
-    Phi[n_p, :n_p] = T * (design.settings.impedance_stiffness + k_e) * Cx
-    Phi[n_p, n_p] = 1.0
-    Phi[n_p + 1, :n_p] = T * (design.C @ Pz)
-    Phi[n_p + 1, n_p] = T * float(design.C @ ez)
-    Phi[n_p + 1, n_p + 1] = 1.0
+    force_row = k_e * Cx  # f = k_e x
+    if not st.control_delay_steps:
+        Phi = np.zeros((n_p + 2, n_p + 2))
+        Phi[:n_p, :n_p] = Ad + np.outer(Bd, g['G'] @ Pz + g['g_f'] * force_row)
+        Phi[:n_p, n_p] = Bd * float(g['G'] @ ez)
+        Phi[:n_p, n_p + 1] = Bd * g['g_sigma']
+        Phi[n_p, :n_p] = T * (st.impedance_stiffness + k_e) * Cx
+        Phi[n_p, n_p] = 1.0
+        Phi[n_p + 1, :n_p] = T * (design.C @ Pz)
+        Phi[n_p + 1, n_p] = T * float(design.C @ ez)
+        Phi[n_p + 1, n_p + 1] = 1.0
+        return Phi
+    predictor = one_step_predictor(design, T)
+    # m^ = M_p p + g_u u_prev (the measured design state m = Pz[1:] p; eta does not enter m)
+    M_p = predictor.transition @ Pz[1:] + np.outer(predictor.force_gain, force_row)
+    g_u = predictor.command_gain
+    G, C = g['G'], design.C
+    # z^ = ez eta + [0; m^]
+    u_p = G[1:] @ M_p + g['g_f'] * force_row
+    u_prev = float(G[1:] @ g_u)
+    eta, sigma, held = n_p, n_p + 1, n_p + 2
+    Phi = np.zeros((n_p + 3, n_p + 3))
+    Phi[:n_p, :n_p] = Ad
+    Phi[:n_p, held] = Bd
+    Phi[eta, :n_p] = T * (st.impedance_stiffness * M_p[0] + force_row)
+    Phi[eta, eta] = 1.0
+    Phi[eta, held] = T * st.impedance_stiffness * g_u[0]
+    Phi[sigma, :n_p] = T * (C[1:] @ M_p)
+    Phi[sigma, eta] = T * float(C @ ez)
+    Phi[sigma, sigma] = 1.0
+    Phi[sigma, held] = T * float(C[1:] @ g_u)
+    Phi[held, :n_p] = u_p
+    Phi[held, eta] = float(G @ ez)
+    Phi[held, sigma] = g['g_sigma']
+    Phi[held, held] = u_prev
     return Phi
 
 

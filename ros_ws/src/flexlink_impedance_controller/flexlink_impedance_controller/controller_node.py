@@ -19,6 +19,12 @@ protocol is :mod:`flexlink_msgs_py.lockstep`'s
 (:class:`~flexlink_msgs_py.lockstep.StepAssembler`,
 :class:`~flexlink_msgs_py.lockstep.Responder`).
 
+With ``control.delay_steps = 1`` the answer to the state of instant k is the command of
+instant k + 1 (stamped k + ``control.period``, with the law's one-step prediction, see
+:mod:`.law`), and ``controller_state`` carries the same stamp. The plant then waits on the
+answer to the state before its newest one, so the node keeps its last two answers for
+resending.
+
 Parameters
 ----------
 Validated in the on-set callback (design, C B, pole placement, sampled closed-loop stability
@@ -71,7 +77,10 @@ class ControllerNode(Node):
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
         self._steps = StepAssembler(_INPUTS)
-        self._responder = Responder()
+        delay = self.values['control.delay_steps']
+        #: The stamp of a command is that of the state it answers plus this lead [ns].
+        self._lead_ns = delay * contract.seconds_to_ns(self.values['control.period'])
+        self._responder = Responder(depth=1 + delay)
         self._messages = contract.AnswerMessages()
         qos = qos_profile()
         self._pub_command = self.create_publisher(contract.COMMAND.python_class,
@@ -143,7 +152,7 @@ class ControllerNode(Node):
                 answer = responder.resend(t_ns)
                 if resend_on and answer is not None:
                     # The plant sent this state again: it may have lost our command.
-                    self._pub_command.publish(answer)
+                    self._pub_command.publish(contract.build_command(*answer))
                 return
             entry = steps.add(t_ns, key, decoded, monotonic())
             if entry is not None:
@@ -161,10 +170,11 @@ class ControllerNode(Node):
             self.get_logger().error(f'no command for t = {t_ns * 1e-9:.6f} s: {error}')
             return
         messages = self._messages
-        messages.fill(t_ns, u, self.core.controller_state())
+        stamp = t_ns + self._lead_ns
+        messages.fill(stamp, u, self.core.controller_state())
         self._pub_command.publish(messages.command)
         self._pub_state.publish(messages.controller_state)
-        self._responder.record(t_ns, messages.command)
+        self._responder.record(t_ns, (stamp, u))
         self._waiting_since = time.monotonic()
 
     def _on_scenario_event(self, msg):

@@ -64,9 +64,11 @@ def check_design(beam: BeamParameters, settings: ControllerSettings,
     analysis = analyze_design(design, plant_model, settings.validation_contact_stiffness)
     free = analysis.free
     T = settings.control_period
+    at = f'control.period = {T:g} s'
+    if settings.control_delay_steps:
+        at += f' with control.delay_steps = {settings.control_delay_steps}'
     if not free.stable:
-        raise DesignError(f'sampled free-motion closed loop unstable at control.period = '
-                          f'{T:g} s: spectral radius '
+        raise DesignError(f'sampled free-motion closed loop unstable at {at}: spectral radius '
                           f'{format_radius(free.sampled_spectral_radius)} >= 1 '
                           f'(eigenvalue {format_complex(free.dominant_sampled_eigenvalue)}); '
                           f'continuous max Re = {free.continuous_max_real:.6g} 1/s')
@@ -75,7 +77,7 @@ def check_design(beam: BeamParameters, settings: ControllerSettings,
         if r.stable:
             continue
         message = (f'sampled contact closed loop unstable for k_e = {r.contact_stiffness:g} '
-                   f'N/m at control.period = {T:g} s: spectral radius '
+                   f'N/m at {at}: spectral radius '
                    f'{format_radius(r.sampled_spectral_radius)} >= 1 (eigenvalue '
                    f'{format_complex(r.dominant_sampled_eigenvalue)})')
         if settings.validation_strict:

@@ -52,9 +52,14 @@ def analysis_to_dict(analysis: DesignAnalysis) -> dict:
         'impedance_error_max': analysis.impedance_error_max,
         'impedance_error_frequency': analysis.impedance_error_frequency,
         'control_period': analysis.control_period,
+        'control_delay_steps': _delay(analysis),
         'n_plant': analysis.n_plant,
         'n_design': analysis.n_design,
     }
+
+
+def _delay(analysis):
+    return analysis.settings.control_delay_steps if analysis.settings is not None else 0
 
 
 def format_analysis(analysis: DesignAnalysis) -> str:
@@ -66,8 +71,10 @@ def format_analysis(analysis: DesignAnalysis) -> str:
              'sliding eigenvalues (requested -> obtained) [rad/s]:']
     for req, got in zip(analysis.requested_poles, analysis.sliding_poles):
         lines.append(f'  {format_complex(req)}  ->  {format_complex(got)}')
+    delayed = (', command applied one period late (one-step predictor)'
+               if _delay(analysis) else '')
     lines.append(f'closed loop with the full plant, control period '
-                 f'{analysis.control_period:g} s:')
+                 f'{analysis.control_period:g} s{delayed}:')
     for r in analysis.closed_loop:
         label = 'free motion' if r.contact_stiffness == 0.0 else \
             f'contact k_e = {r.contact_stiffness:g} N/m'

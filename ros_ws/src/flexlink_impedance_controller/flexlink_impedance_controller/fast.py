@@ -51,6 +51,7 @@ from dataclasses import dataclass
 import math
 import warnings
 
+from flexlink_msgs_py.params import ParameterError
 from flexlink_plant.plant import PlantDiverged, plant_from_values
 import numpy as np
 from numba import njit
@@ -292,6 +293,11 @@ def build_run(scenario, sets=(), duration=None, params_file=None, reuse_designs=
                              check_design=not reuse_designs, with_text=not reuse_designs)
     scenario = parameters.scenario
     plant_values, controller_values = parameters.plant, parameters.controller
+    if plant_values['control.delay_steps']:
+        raise ParameterError(
+            f'control.delay_steps = {plant_values["control.delay_steps"]} refused by the '
+            'compiled engine (flexlink sweep --simulate): it compiles the loop without a '
+            'command delay; run the scenario with flexlink batch or flexlink run')
     plant = plant_from_values(plant_values)
     try:
         controller = _ReusingCore(controller_values) if reuse_designs else \

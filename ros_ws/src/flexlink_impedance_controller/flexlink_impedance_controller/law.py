@@ -12,6 +12,15 @@ with forward Euler, eta_{k+1} = eta_k + T_c (K e_k + f_k), sigma_{k+1} = sigma_k
 the same discretisation as :func:`flexlink_impedance_controller.design.sampled_closed_loop`,
 so the analysed sampled loop is the loop that runs.
 
+With ``control.delay_steps = 1`` the command of step k is applied one period later, over
+``[t_{k+1}, t_{k+2})``, and the plant holds u_{k-1} over ``[t_k, t_{k+1})``. The law then runs
+on the state it predicts for ``t_{k+1}`` (:mod:`.predictor`: the design model advanced over
+the period with u_{k-1}, f_k and x_d''_k held) and on the reference extrapolated to
+``t_{k+1}`` (``x_d + T x_d' + T^2 x_d'' / 2``, ``x_d' + T x_d''``); its states advance with the
+predicted e and s, as :func:`flexlink_impedance_controller.closed_loop.assemble_sampled_loop`
+analyses it. ``u_{k-1}`` is the law's own previous command (0 before the first, as the plant
+holds 0 before any command).
+
 Speed: inputs of the expected types (float scalars, 1-D float64 arrays) are checked with one
 finiteness test of a sum that is non-finite whenever an input is; anything else, or a sum that
 overflows, goes through the full per-argument validation. ``C z``, ``C A z`` and the e'' row of
@@ -25,6 +34,7 @@ import numbers
 import numpy as np
 
 from .design import DesignError, SurfaceDesign
+from .predictor import one_step_predictor
 
 __all__ = ['SlidingModeLaw', 'saturation', 'STATE_KEYS']
 
@@ -98,6 +108,14 @@ class SlidingModeLaw:
         self._rows = np.vstack([self._C, self._CA, np.asarray(design.A[2], dtype=float)])
         self._B2 = float(design.B[2])
         self._Bf2 = float(design.B_f[2])
+        self._delay = st.control_delay_steps
+        # [Phi, g_u, g_f, g_d] of the one-step predictor (delay 1 only).
+        self._predict = one_step_predictor(design).matrix if self._delay else None
+
+    @property
+    def delay_steps(self):
+        """``control.delay_steps``: periods between the measurements and the command's use."""
+        return self._delay
 
     @property
     def period(self):
@@ -111,6 +129,7 @@ class SlidingModeLaw:
         # (x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot) of the last step, or None.
         self._last_inputs = None
         self._last = (0.0,) * len(STATE_KEYS)
+        self._previous_u = 0.0  # the command held now (delay 1): the plant starts on 0
 
     def _z(self, eta, x, x_dot, q, q_dot, x_d, x_d_dot, n):
         z = np.empty(2 * n + 3)
@@ -159,7 +178,8 @@ class SlidingModeLaw:
         Returns
         -------
         float
-            Hub acceleration u [rad/s^2], to be held over the period.
+            Hub acceleration u [rad/s^2], to be held over the period (with
+            ``control.delay_steps = 1``, over the period after this one).
         """
         n = self._n
         if (type(x) in _FAST_SCALARS and type(x_dot) in _FAST_SCALARS
@@ -180,6 +200,9 @@ class SlidingModeLaw:
             q, q_dot = q.copy(), q_dot.copy()
         eta, sigma = self._eta, self._sigma
         z = self._z(eta, x, x_dot, q, q_dot, x_d, x_d_dot, n)
+        if self._delay:
+            x, x_dot, q, q_dot, x_d, x_d_dot = self._predicted(z, q, q_dot, force, x_d,
+                                                               x_d_dot, x_d_ddot)
         s, c_a_z, a2_z = (self._rows @ z).tolist()
         u = -(self._reaching(c_a_z, s, force, x_d_ddot) + self._beta * sigma) / self._cb
         if not math.isfinite(u):
@@ -191,7 +214,29 @@ class SlidingModeLaw:
         self._last_inputs = (x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot)
         self._eta = eta + self._period * (self._K * e + force)
         self._sigma = sigma + self._period * s
+        self._previous_u = u
         return u
+
+    def _predicted(self, z, q, q_dot, force, x_d, x_d_dot, x_d_ddot):
+        """Replace z's measured part by its prediction one period ahead (delay 1), in place.
+
+        Returns the inputs the law then runs on: the predicted tip (on the extrapolated
+        reference), the modal arrays with their first n_design entries predicted (the others,
+        which the law does not read, as measured), and the extrapolated reference.
+        """
+        n = self._n
+        v = np.empty(2 * n + 5)
+        v[:2 * n + 2] = z[1:]
+        v[2 * n + 2] = self._previous_u
+        v[2 * n + 3] = force
+        v[2 * n + 4] = x_d_ddot
+        z[1:] = self._predict @ v
+        T = self._period
+        x_d = x_d + T * x_d_dot + 0.5 * T * T * x_d_ddot
+        x_d_dot = x_d_dot + T * x_d_ddot
+        q[:n] = z[3::2]
+        q_dot[:n] = z[4::2]
+        return x_d + z[1], x_d_dot + z[2], q, q_dot, x_d, x_d_dot
 
     def state(self):
         """Values of the last step.

@@ -12,7 +12,9 @@ applies from step k + 1 and the controller's step k never waits for it (the crit
 plant -> controller -> plant). A gain switch decided at step k is set once the controller has
 computed step k, so it cannot reach step k: at once when k is no control instant (the
 controller computed the last one, or the plant would not have stepped to k), else when the
-state of step k + 1 arrives (the plant steps on only with the command of step k). The
+state of step k + 1 arrives (the plant steps on only with the command of step k; with
+``control.delay_steps = 1`` the command of step k is the answer to the state before it, so
+the proof is the state after step k + ``control.period``). The
 ``desired_tip`` of step k + 1 is published only after the SetParameters call is answered, so
 the new gains reach step k + 1. The first step's ``desired_tip`` is published on the first
 state. Every switch is reported on ``scenario_events``. The node exits 0 when the duration
@@ -92,6 +94,7 @@ class ScenarioNode(Node):
         self._awaiting_step = None  # (stamp, callable): a switch waiting for a newer state
         self._held = deque()  # states received while a switch is in flight
         self.grid = None
+        self._answered_after_ns = 0
         self._busy = False
         self._deferred = []
 
@@ -170,12 +173,17 @@ class ScenarioNode(Node):
             return
         self._stage = 'starting'
         future = self._plant_get.call_async(GetParameters.Request(
-            names=['plant.step', 'control.period']))
+            names=['plant.step', 'control.period', 'control.delay_steps']))
         future.add_done_callback(self._on_plant_step)
 
     def _on_plant_step(self, future):
-        step, period = (value.double_value for value in future.result().values)
-        self.grid = SamplingGrid.from_seconds(step, period)
+        step, period, delay = future.result().values
+        self.grid = SamplingGrid.from_seconds(step.double_value, period.double_value)
+        # The plant steps past t + this only on the controller's answer to the state of t.
+        self._answered_after_ns = delay.integer_value * self.grid.period_ns
+        # With a delay the plant re-sends its previous control instant's state too: keep
+        # the answers to it.
+        self._responder = Responder(depth=1 + delay.integer_value)
         self.schedule = ScenarioSchedule(self.scenario, self.grid.step_ns)
         plant_values, controller_values = self.schedule.initial_parameters()
         # Read-only parameters (beam, modes, steps, clock) cannot be set on a running node:
@@ -258,7 +266,7 @@ class ScenarioNode(Node):
         self._pub_desired.publish(desired)
         self._desired_ns = t_ns
         self._desired_msgs[t_ns] = desired
-        while len(self._desired_msgs) > 2:
+        while len(self._desired_msgs) > 1 + self._responder.depth:
             del self._desired_msgs[min(self._desired_msgs)]
         return desired
 
@@ -268,7 +276,7 @@ class ScenarioNode(Node):
         if not self._ready or self._busy:
             t_ns = contract.stamp_to_ns(msg.header.stamp)
             waiting = self._awaiting_step
-            if waiting is not None and t_ns > waiting[0]:
+            if waiting is not None and t_ns > waiting[0] + self._answered_after_ns:
                 # The plant stepped past the switch step: the controller has computed it.
                 self._awaiting_step = None
                 waiting[1]()
@@ -331,7 +339,8 @@ class ScenarioNode(Node):
             self._release_held()
         # Pipelined: the switch applies from step k + 1. At a control instant the controller
         # computes step k on the old gains: the new ones are set once the plant has stepped
-        # past k (it does so only on the command of step k).
+        # past k (it does so only on the command of step k), or past k + control.period with
+        # a delay (only on the answer to the state of k).
         if self.grid.is_control_instant(t_ns):
             self._awaiting_step = (t_ns, switch)
         else:

@@ -9,8 +9,8 @@ declares the plant parameters its design and sampling depend on
 """
 
 from flexlink_msgs_py.params import ParameterError, ParamSpec, ParamTable, typed_settings
-from flexlink_plant.params import BEAM_SPECS, CONTROL_PERIOD, MAX_MODES, PLANT_MODES, \
-    PLANT_STEP
+from flexlink_plant.params import BEAM_SPECS, CONTROL_DELAY, CONTROL_PERIOD, MAX_MODES, \
+    PLANT_MODES, PLANT_STEP
 
 __all__ = ['CONTROLLER_TABLE', 'CONTROLLER_SPECS', 'CONTROLLER_NODE_SPECS', 'DESIGN_SPECS',
            'ControllerSettings', 'SWITCHABLE_PREFIXES', 'NO_EXPLICIT_POLES']
@@ -43,6 +43,7 @@ CONTROLLER_TABLE = ParamTable((
     ParamSpec('design.modes', int, 2,
               f'Flexible modes in the design model, 0 (rigid) to {MAX_MODES}', '', 0, MAX_MODES),
     CONTROL_PERIOD,
+    CONTROL_DELAY,
     ParamSpec('validation.contact_stiffness', list, [100.0, 1000.0],
               'Wall stiffnesses k_e the sampled contact loop is checked against [N/m]', 'N/m',
               0.0, 1e7),
@@ -90,6 +91,9 @@ class ControllerSettings:
         n_design.
     control_period : float
         T_c [s].
+    control_delay_steps : int
+        Control periods between the state a command is computed from and its application,
+        0 or 1 (with 1 the law predicts the state one period ahead).
     validation_contact_stiffness : tuple of float
         Wall stiffnesses checked [N/m].
     validation_strict : bool
@@ -108,6 +112,7 @@ class ControllerSettings:
     reaching_boundary_layer: float
     design_modes: int
     control_period: float
+    control_delay_steps: int
     validation_contact_stiffness: tuple
     validation_strict: bool
 

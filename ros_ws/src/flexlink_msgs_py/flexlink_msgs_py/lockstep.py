@@ -128,17 +128,26 @@ class CommandGate:
         the plant's current state.
     initial : float
         The command held before any valid one [rad/s^2].
+    lead_ns : int
+        How far ahead of that stamp (lockstep) or of the plant's time (realtime) a command may
+        be stamped [ns]: ``control.delay_steps`` control periods. With a delay the controller
+        answers the state of instant k with the command of instant k + 1, which may arrive
+        before the plant has published the state of k + 1; the plant keeps it until then.
 
     Notes
     -----
     The plant calls :meth:`open` when it publishes a state that needs a command (lockstep) or
-    a new state (realtime), then :meth:`offer` for every command message.
+    a new state (realtime), then :meth:`offer` for every command message. Commands are judged
+    in the order they arrive, which is the order of their stamps.
     """
 
-    def __init__(self, max_abs, mode=GateMode.LOCKSTEP, initial=0.0):
+    def __init__(self, max_abs, mode=GateMode.LOCKSTEP, initial=0.0, lead_ns=0):
         self.mode = GateMode(mode)
         self.max_abs = max_abs
         self.held = float(initial)
+        if isinstance(lead_ns, bool) or not isinstance(lead_ns, int) or lead_ns < 0:
+            raise ValueError(f'lead_ns must be an integer >= 0, found {lead_ns!r}')
+        self.lead_ns = lead_ns
         self._expected_ns = None  # lockstep: stamp awaiting a command; realtime: plant time
         self._taken_ns = None  # stamp of the newest command taken
 
@@ -180,14 +189,14 @@ class CommandGate:
             if expected is None:
                 return Verdict(None, CommandFault.FUTURE,
                                f'command stamped {t_ns} ns refused: no state was published')
-            if t_ns < expected:
+            if t_ns < expected or (self._taken_ns is not None and t_ns < self._taken_ns):
                 return Verdict(None, CommandFault.STALE,
                                f'command stamped {t_ns} ns refused: the plant is at '
                                f'{expected} ns (duplicate or out of order)')
-            if t_ns > expected:
+            if t_ns > expected + self.lead_ns:
                 return Verdict(None, CommandFault.FUTURE,
                                f'command stamped {t_ns} ns refused: no state with that stamp '
-                               f'was published (plant at {expected} ns)')
+                               f'was published (plant at {expected} ns)' + self._lead_text())
             if self._taken_ns == t_ns:
                 return Verdict(None, CommandFault.DUPLICATE,
                                f'second command for stamp {t_ns} ns refused')
@@ -196,12 +205,15 @@ class CommandGate:
                 return Verdict(None, CommandFault.STALE,
                                f'command stamped {t_ns} ns refused: not newer than '
                                f'{self._taken_ns} ns')
-            if expected is not None and t_ns > expected:
+            if expected is not None and t_ns > expected + self.lead_ns:
                 return Verdict(None, CommandFault.FUTURE,
                                f"command stamped {t_ns} ns refused: newer than the plant's "
-                               f'state at {expected} ns')
+                               f'state at {expected} ns' + self._lead_text())
         self._taken_ns = t_ns
         return self._judge_value(t_ns, u)
+
+    def _lead_text(self):
+        return f' plus a lead of {self.lead_ns} ns' if self.lead_ns else ''
 
     def _judge_value(self, t_ns, u):
         if not isinstance(u, float):
@@ -328,31 +340,48 @@ class Responder:
     states of a law or a schedule advance exactly once per step whatever the transport
     repeats. The plant sends a state again when no command came: the answer may have been
     lost, so it is sent again, unchanged.
+
+    Parameters
+    ----------
+    depth : int
+        How many of the newest answers are kept for resending, >= 1. With
+        ``control.delay_steps = 1`` the plant waits on the answer to the state before its
+        newest one, so the controller keeps two.
     """
 
-    def __init__(self):
+    def __init__(self, depth=1):
+        if isinstance(depth, bool) or not isinstance(depth, int) or depth < 1:
+            raise ValueError(f'depth must be an integer >= 1, found {depth!r}')
+        self.depth = depth
+        self._answers = {}  # stamp -> answer, the newest ``depth`` stamps
         self.answered_ns = None
-        self.answer = None
+
+    @property
+    def answer(self):
+        """The newest answer (None before the first)."""
+        return self._answers.get(self.answered_ns)
 
     def classify(self, t_ns):
         """:class:`Reply` for the state stamped ``t_ns`` [ns]."""
         if self.answered_ns is None or t_ns > self.answered_ns:
             return Reply.NEW
-        return Reply.RESEND if t_ns == self.answered_ns else Reply.STALE
+        return Reply.RESEND if t_ns in self._answers else Reply.STALE
 
     def record(self, t_ns, answer):
         """The state stamped ``t_ns`` [ns] was answered with ``answer`` (None: no message)."""
         self.answered_ns = t_ns
-        self.answer = answer
+        self._answers[t_ns] = answer
+        while len(self._answers) > self.depth:
+            del self._answers[min(self._answers)]
 
     def resend(self, t_ns):
         """The answer to send again for a re-sent state stamped ``t_ns``, else None."""
-        return self.answer if t_ns == self.answered_ns else None
+        return self._answers.get(t_ns)
 
     def reset(self):
         """Forget the answers (the plant was reset)."""
         self.answered_ns = None
-        self.answer = None
+        self._answers.clear()
 
 
 class FlowWindow:

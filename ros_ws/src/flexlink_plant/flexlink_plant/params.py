@@ -15,7 +15,8 @@ from enum import Enum
 from flexlink_msgs_py.params import ParamSpec, ParamTable, typed_settings
 
 __all__ = ['MAX_MODES', 'BEAM_TABLE', 'WALL_TABLE', 'PLANT_OWN_TABLE', 'BEAM_SPECS',
-           'WALL_SPECS', 'PLANT_SPECS', 'SHARED_SPECS', 'CONTROL_PERIOD', 'PlantSettings',
+           'WALL_SPECS', 'PLANT_SPECS', 'SHARED_SPECS', 'CONTROL_PERIOD', 'CONTROL_DELAY',
+           'PlantSettings',
            'Clock', 'RealtimeFallback']
 
 #: Largest number of flexible modes a model may keep.
@@ -72,6 +73,16 @@ CONTROL_PERIOD = ParamSpec(
     'it and the plant holds the command in between; a whole multiple of plant.step', 's',
     1e-6, 1.0, read_only=True)
 
+#: The command's transport delay in control periods, a plant parameter too: with 1 the plant
+#: applies at control instant k the command computed from the state of instant k - 1.
+CONTROL_DELAY = ParamSpec(
+    'control.delay_steps', int, 0,
+    'Control periods between the state a command is computed from and the instant it is '
+    'applied: 0, the command of state k is applied at k (the plant waits for it in '
+    'lockstep); 1, at k + 1, and the controller predicts the state of k + 1 with its '
+    'design model (for realtime clocks whose round trip does not fit in a period)',
+    'periods', 0, 1, read_only=True)
+
 PLANT_MODES = ParamSpec('plant.modes', int, 4,
                         f'Flexible modes simulated, 0 (rigid) to {MAX_MODES}', '', 0,
                         MAX_MODES, read_only=True)
@@ -89,6 +100,7 @@ PLANT_OWN_TABLE = ParamTable((
               'Stop stepping after this simulated time [s]; 0 runs until stopped', 's', 0.0,
               1e6),
     CONTROL_PERIOD,
+    CONTROL_DELAY,
     ParamSpec('initial.tip_position', float, 0.08,
               'Tip position at start and after reset, link undeformed and at rest [m]', 'm',
               -10.0, 10.0),
@@ -123,7 +135,7 @@ WALL_SPECS = WALL_TABLE.specs
 #: Every parameter of the plant node, in the order of its declaration.
 PLANT_SPECS = BEAM_SPECS + PLANT_OWN_TABLE.specs[:4] + WALL_SPECS + PLANT_OWN_TABLE.specs[4:]
 #: Plant parameters the controller declares too (its design model and its sampling).
-SHARED_SPECS = BEAM_SPECS + (PLANT_MODES, PLANT_STEP, CONTROL_PERIOD)
+SHARED_SPECS = BEAM_SPECS + (PLANT_MODES, PLANT_STEP, CONTROL_PERIOD, CONTROL_DELAY)
 
 
 @typed_settings(PLANT_OWN_TABLE)
@@ -141,6 +153,8 @@ class PlantSettings:
         [s], 0 = run until stopped.
     control_period : float
         [s], a whole multiple of ``plant_step``.
+    control_delay_steps : int
+        [control periods], 0 or 1.
     initial_tip_position : float
         [m]
     command_max_abs : float
@@ -161,6 +175,7 @@ class PlantSettings:
     plant_clock: str
     plant_duration: float
     control_period: float
+    control_delay_steps: int
     initial_tip_position: float
     command_max_abs: float
     state_max_abs: float

@@ -26,6 +26,15 @@ A command is needed only at control instants, the whole multiples of ``control.p
 (a whole multiple of ``plant.step``); between them the plant steps on, holding the command,
 and publishes every step's state. Commands are judged by
 :class:`flexlink_msgs_py.lockstep.CommandGate`, the rule the batch engine applies too.
+
+Delay
+-----
+With ``control.delay_steps = 1`` the command applied at control instant k is the one the
+controller computed from the state of instant k - 1 (stamped k); it may arrive before the
+plant has published the state of k and is kept until then. At the first control instant
+of a run (or after a reset) no command can exist yet: the plant applies the held command
+(0 at the start). In lockstep the plant waits on the answer to its previous control
+instant's state, so when none comes it sends that state again before the current one.
 """
 
 import math
@@ -77,8 +86,10 @@ class PlantNode(Node):
         self.plant = plant_from_values(self.values)
         self.model = self.plant.model
         self.grid = SamplingGrid.from_seconds(settings.plant_step, settings.control_period)
+        self._delay = settings.control_delay_steps
         self.gate = CommandGate(settings.command_max_abs, GateMode(settings.plant_clock),
-                                self.plant.last_command)
+                                self.plant.last_command,
+                                lead_ns=self._delay * self.grid.period_ns)
         self._guard = ParameterGuard(PLANT_SPECS + LIFECYCLE_SPECS, self.values,
                                      check=self._check_values)
         self.add_on_set_parameters_callback(self._guard)
@@ -120,9 +131,13 @@ class PlantNode(Node):
         self.late_steps = 0
         self._tick_times = []  # realtime: wall time of every timer callback [s]
         self._applied = self.plant.last_command  # the command held over the current step
-        self._latest_command = None  # (t_ns, u) of the newest valid command
+        self._commands = {}  # realtime: stamp -> valid command not applied yet
+        self._early = None  # lockstep, delay 1: (t_ns, u) of a command ahead of the state
         self._pending_command = None  # lockstep: command for the current step, awaiting sync
         self._published_ns = None
+        self._first_ns = self.plant.time_ns  # the first control instant (delay 1: no command)
+        self._previous_sample = None  # delay 1: the state of the previous control instant
+        self._instant_sample = None  # the state of the newest control instant
         self._last_activity = time.monotonic()  # newest command or (re)sent state
         self._waiting_since = time.monotonic()  # newest command or newly stepped state
         self._warned_waiting = False
@@ -201,12 +216,17 @@ class PlantNode(Node):
         self.plant.reset(self.values['initial.tip_position'], time_ns=time_ns)
         self.gate.reset()
         self._pending_command = None
+        self._early = None
+        self._commands.clear()
+        self._first_ns = time_ns
+        self._previous_sample = self._instant_sample = None
         self.stopped = None
         response.success = True
         response.message = (f'reset to tip position {self.values["initial.tip_position"]:g} m '
                             f'at t = {time_ns * 1e-9:.6f} s')
         self.get_logger().info(response.message)
         self._publish_state()
+        self._try_step()
         return response
 
     def _on_pause(self, request, response):
@@ -251,7 +271,10 @@ class PlantNode(Node):
         if verdict.value is None:
             return  # no step on this message
         if self.values['plant.clock'] == 'realtime':
-            self._latest_command = (t_ns, verdict.value)
+            self._commands[t_ns] = verdict.value
+            return
+        if t_ns > self.gate.expected_ns:
+            self._early = (t_ns, verdict.value)  # delay 1: for the next control instant
             return
         self._pending_command = verdict.value
         self._try_step()
@@ -301,6 +324,7 @@ class PlantNode(Node):
             if self._ready_to_start():
                 self._started = True
                 self._publish_state()
+                self._try_step()
             return
         now = time.monotonic()
         if self.paused or self._pending_command is not None:
@@ -315,6 +339,9 @@ class PlantNode(Node):
                 f'{waited:.1f} s; waiting (no step is taken without a command)')
         idle = now - self._last_activity
         if idle > self.values['lockstep.resend_period']:
+            if self._delay and self._previous_sample is not None:
+                # The command awaited answers the previous control instant's state.
+                self._publish_sample(self._previous_sample)
             self._publish_state(resend=True)
             self._last_activity = now - (idle - self.values['lockstep.resend_period'])
 
@@ -324,23 +351,20 @@ class PlantNode(Node):
         if self.paused or self.stopped is not None:
             return
         if not self._started:
-            # Start with the graph connected; without a controller, after warn_timeout, on
-            # the fallback command.
-            alone = time.monotonic() - self._created_at > self.values['lockstep.warn_timeout']
-            if not (self._ready_to_start() or alone):
+            self._realtime_start()
+            if not self._started:
                 return
-            if alone and self._sub_command.get_publisher_count() == 0:
-                self.get_logger().warning('no command publisher: realtime stepping starts '
-                                          'on realtime.fallback')
-            self._started = True
-            self._publish_state()
-            return
         self._tick_times.append(time.monotonic())
-        latest = self._latest_command
-        if not self.grid.is_control_instant(self.plant.time_ns):
+        now_ns = self.plant.time_ns
+        commands = self._commands
+        for stamp in [s for s in commands if s < now_ns]:
+            del commands[stamp]  # arrived after its tick: never applied
+        if not self.grid.is_control_instant(now_ns):
             u = self._applied  # between control instants the command is held
-        elif latest is not None and latest[0] == self.plant.time_ns:
-            u = latest[1]
+        elif now_ns in commands:
+            u = commands.pop(now_ns)
+        elif self._delay and now_ns == self._first_ns:
+            u = self.gate.held  # delay 1: no command can exist for the first instant
         else:
             self.late_steps += 1
             if self.late_steps == 1:
@@ -356,6 +380,38 @@ class PlantNode(Node):
             u = self.gate.held if self.values['realtime.fallback'] == 'hold' else 0.0
         if self._advance(u):
             self._publish_state()
+
+    def _realtime_start(self):
+        """Start the realtime clock once the loop is closed.
+
+        The initial state is published once the graph is connected (as in lockstep); the
+        clock starts when the first valid command has come back for it, so that no step of
+        the run is taken on a fallback while the other nodes are still starting. The state is
+        sent again every ``lockstep.resend_period`` until then. Without any command publisher
+        after ``lockstep.warn_timeout`` the clock starts on ``realtime.fallback``.
+        """
+        now = time.monotonic()
+        if self._published_ns is None:
+            alone = now - self._created_at > self.values['lockstep.warn_timeout']
+            if not (self._ready_to_start() or alone):
+                return
+            self._publish_state()
+            if alone and self._sub_command.get_publisher_count() == 0:
+                self.get_logger().warning('no command publisher: realtime stepping starts '
+                                          'on realtime.fallback')
+                self._started = True
+            return
+        if self._commands:
+            self._started = True  # the loop is closed: the clock runs from the next tick
+            return
+        if now - self._last_activity > self.values['lockstep.resend_period']:
+            self._publish_state(resend=True)
+            if now - self._waiting_since > self.values['lockstep.warn_timeout'] and \
+                    not self._warned_waiting:
+                self._warned_waiting = True
+                self.get_logger().warning(
+                    'no command for the initial state yet; the realtime clock starts when '
+                    'the first one arrives')
 
     def realtime_stats(self):
         """Step-period statistics of the realtime timer and the late-command count.
@@ -412,14 +468,33 @@ class PlantNode(Node):
     def _publish_state(self, resend=False):
         plant = self.plant
         t_ns = plant.step_index * plant.step_ns
-        if t_ns != self._published_ns and (self.gate.mode is GateMode.REALTIME
-                                           or self.grid.is_control_instant(t_ns)):
-            self.gate.open(t_ns)
+        sample = plant.sample()
+        if t_ns != self._published_ns:
+            instant = self.grid.is_control_instant(t_ns)
+            if instant:
+                self._previous_sample, self._instant_sample = self._instant_sample, sample
+            if self.gate.mode is GateMode.REALTIME or instant:
+                self.gate.open(t_ns)
+            if instant and self.gate.mode is GateMode.LOCKSTEP:
+                self._take_early(t_ns)
         self._published_ns = t_ns
         self._last_activity = time.monotonic()
         if not resend:
             self._waiting_since = self._last_activity
-        sample = plant.sample()
+        self._publish_sample(sample)
+
+    def _take_early(self, t_ns):
+        """Lockstep, delay 1: the command of the instant ``t_ns`` if it is already here."""
+        if not self._delay:
+            return
+        if t_ns == self._first_ns:
+            self._pending_command = self.gate.held  # no command can exist for it
+        elif self._early is not None and self._early[0] == t_ns:
+            self._pending_command = self._early[1]
+            self._early = None
+
+    def _publish_sample(self, sample):
+        t_ns = sample.t_ns
         messages = self._messages
         messages.fill(t_ns, sample.theta, sample.theta_dot, sample.tau, sample.q.tolist(),
                       sample.q_dot.tolist(), sample.x, sample.x_dot, sample.force)
