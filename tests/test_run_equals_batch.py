@@ -190,6 +190,7 @@ OVERRIDES = st.lists(st.sampled_from([
     'impedance.mass=-1.0', 'wall.stiffness=abc', 'no.such=1', 'design.modes=7',
     'plant.step=0.0015', 'reaching.alpha=3000.0', 'vibration.poles=[-1.0]',
     'plant-set beam.tip_mass=0.7', 'plant-set plant.modes=3', 'plant-set wall.stiffness=5',
+    'control.delay_steps=1', 'control.delay_steps=2',
 ]), min_size=1, max_size=3, unique=True)
 
 
