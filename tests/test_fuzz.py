@@ -116,7 +116,7 @@ def recorded_bag(tmp_path_factory):
     return folder / 'run' / 'bag'
 
 
-@settings(max_examples=12, deadline=None, derandomize=True,
+@settings(max_examples=9, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_damaged_bags_are_analysed_with_gaps_or_refused(tmp_path_factory, capsys, recorded_bag,

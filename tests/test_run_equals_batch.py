@@ -80,8 +80,12 @@ def assert_same_run(folder, scenario, arguments, batch_summary):
 
 
 def compare(tmp_path, scenario, arguments):
-    """Run both engines; return (exit code, run data or None, summary or None)."""
+    """Run both engines; return (exit code, run data or None, summary or None).
+
+    ``--processes`` (the graph as four processes) is an option of ``flexlink run`` only.
+    """
     code, out = finish(start_run(tmp_path / 'run', scenario, arguments))
+    arguments = [a for a in arguments if a != '--processes']
     batch_code, batch_summary, batch_err = batch(tmp_path, scenario, arguments)
     assert code == batch_code, (out[-3000:], batch_err)
     if code == 2:
@@ -238,3 +242,17 @@ def test_delayed_command_gives_the_same_run_in_both_engines(tmp_path):
     assert run.tau[1] == run.tau[1]  # a finite torque on the held command
     switch = next(e for e in run.events if e['what'] == 'contact_gains')
     assert switch['accepted'] and switch['time_s'] == pytest.approx(1.732)
+
+
+def test_delayed_command_with_a_finer_plant_step_and_a_refused_switch_in_four_processes(
+        tmp_path):
+    # The plant steps twice per control period, commands arrive a period ahead of their
+    # state and the refused switch lets the last computed command still apply: the four
+    # processes end on the same state as the batch engine.
+    code, run, _ = compare(tmp_path, 'case_c_k8.yaml',
+                           ['--duration', '1', '--processes', '--set', 'validation.strict=true',
+                            '--set', 'wall.position=0.1',
+                            '--set', 'plant.step=0.0005', '--set', 'control.delay_steps=1'])
+    assert code == 1
+    switch = next(e for e in run.events if e['what'] == 'contact_gains')
+    assert not switch['accepted']
