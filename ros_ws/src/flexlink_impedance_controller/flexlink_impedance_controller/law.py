@@ -1,4 +1,4 @@
-"""Discrete-time sliding-mode impedance law (MODEL.md section 7, no rclpy).
+"""Discrete-time sliding-mode impedance law (docs/controller.md, section 4; no rclpy).
 
 Run once per control period T_c. At step k, from the measurements and the controller states
 eta_k (impedance integral) and sigma_k (integral of s):
@@ -46,7 +46,7 @@ _FLOAT64 = np.dtype(np.float64)
 
 
 def saturation(value):
-    """sat(v) = v for |v| <= 1, sign(v) otherwise (MODEL.md eq. 66)."""
+    """sat(v) = v for |v| <= 1, sign(v) otherwise (the paper's eq. 66)."""
     return max(-1.0, min(1.0, value))
 
 
