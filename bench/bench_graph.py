@@ -99,12 +99,14 @@ def ping_pong(round_trips):
     return round_trips / elapsed
 
 
-def graph_factor(single, duration, folder):
+def graph_factor(single, duration, folder, sets=()):
     """Real-time factor of one ``flexlink run`` of case (a), from the bag's log times."""
     from flexlink_msgs_py import bag
     from flexlink_msgs_py import contract
     command = [str(Path(sys.executable).parent / 'flexlink'), 'run', str(CASE_A),
                '--duration', str(duration), '--output', str(folder), '--no-analyze']
+    for text in sets:
+        command += ['--set', text]
     command.append('--single-process' if single else '--processes')
     started = time.perf_counter()
     result = subprocess.run(command, capture_output=True, text=True)
@@ -130,25 +132,31 @@ def main(argv=None):
     args = parser.parse_args(argv)
     os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    multi, single, floors, ratios = [], [], [], []
+    multi, single, floors, ratios, delayed = [], [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(args.repeat):
             m, m_total = graph_factor(False, args.duration, Path(tmp) / f'multi{i}')
+            # Reported, not judged: the same with the command one period late (pipelined).
+            d, _ = graph_factor(False, args.duration, Path(tmp) / f'delayed{i}',
+                                ['control.delay_steps=1'])
+            delayed.append(d)
             s_, s_total = graph_factor(True, args.duration, Path(tmp) / f'single{i}')
             floor = ping_pong(args.round_trips) / 1000.0
             multi.append(m)
             single.append(s_)
             floors.append(floor)
             ratios.append(m / floor)
-            print(f'run {i + 1}: four processes {m:.2f} ({m_total:.1f} s wall in all), one '
-                  f'process {s_:.2f} ({s_total:.1f} s), floor {floor:.2f}, four / floor '
-                  f'{m / floor:.2f}', flush=True)
+            print(f'run {i + 1}: four processes {m:.2f} ({m_total:.1f} s wall in all; '
+                  f'{d:.2f} with control.delay_steps = 1), one process {s_:.2f} '
+                  f'({s_total:.1f} s), floor {floor:.2f}, four / floor {m / floor:.2f}',
+                  flush=True)
     # One lockstep step needs at least one cross-process round trip (state out, command
     # back), so the floor's real-time factor at a 1 ms step is round trips per second / 1000.
     figures = {'four processes': float(np.median(multi)), 'one process': float(np.median(single)),
                'four processes / floor': float(np.median(ratios))}
     print(f'ping-pong floor: real-time factor {np.median(floors):.2f} (median of '
           f'{args.repeat}) for a loop of one round trip per 1 ms step')
+    print(f'four processes with control.delay_steps = 1 (reported): {np.median(delayed):.2f}')
     missed = []
     for name, value in figures.items():
         target = TARGETS[name]
