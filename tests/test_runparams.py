@@ -7,7 +7,8 @@ import pytest
 
 from flexlink_impedance_controller.batch import run_batch
 from flexlink_impedance_controller.design import DesignError
-from flexlink_impedance_controller.runparams import RECORDER_WINDOW, resolve_run
+from flexlink_impedance_controller.runparams import parse_plant_sets, RECORDER_WINDOW, \
+    resolve_run, simulated_plant_values
 from flexlink_impedance_controller.scenario import load_scenario, ScenarioError
 from flexlink_impedance_controller.settings import CONTROLLER_NODE_SPECS, ControllerSettings
 from flexlink_msgs_py.params import markdown_table, ParameterError, ParamSpec, ParamTable, \
@@ -100,6 +101,33 @@ def test_shared_parameters_have_one_value(tmp_path):
 def test_refusals_name_the_value_and_the_rule(sets, error, text):
     with pytest.raises(error, match=text):
         resolve_run(case_a(), sets)
+
+
+def test_simulated_plant_is_the_one_rule_of_run_and_design():
+    # --plant-set of flexlink run/batch and flexlink design: one parser, one rule.
+    changes = parse_plant_sets(['beam.tip_mass=0.7', 'plant.modes=3', 'beam.tip_mass=0.72'])
+    assert changes == {'beam.tip_mass': 0.72, 'plant.modes': 3}
+    nominal = resolve_run(case_a())
+    simulated = simulated_plant_values(nominal.plant, changes, 2)
+    assert simulated == dict(nominal.plant, **changes)
+    assert nominal.plant['beam.tip_mass'] == 0.66  # a new dict; the nominal one is kept
+    parameters = resolve_run(case_a(), plant_sets=['beam.tip_mass=0.72', 'plant.modes=3'])
+    assert parameters.plant == simulated
+    assert parameters.controller['beam.tip_mass'] == 0.66
+    assert parameters.controller['plant.modes'] == 4
+    with pytest.raises(ParameterError, match="--plant-set 'impedance.mass=1': unknown "
+                       "parameter 'impedance.mass'; known: beam.area_moment"):
+        parse_plant_sets(['impedance.mass=1'])
+    with pytest.raises(ValueError, match='expected beam.. or plant.modes, found wall.stiffness'):
+        simulated_plant_values(nominal.plant, {'wall.stiffness': 5.0})
+    with pytest.raises(ParameterError, match='^plant.modes = 1 refused: must be >= '
+                       'design.modes = 2$'):
+        simulated_plant_values(nominal.plant, {'plant.modes': 1}, 2)
+    # A simulated plant with fewer modes than the controller measures is refused before the
+    # run (it was an internal error of the law at the first step).
+    with pytest.raises(ParameterError, match='case_a.yaml: simulated plant: plant.modes = 1 '
+                       'refused: must be >= design.modes = 2'):
+        resolve_run(case_a(), plant_sets=['plant.modes=1'])
 
 
 def test_plant_duration_in_a_scenario_or_file_is_refused(tmp_path):

@@ -13,18 +13,17 @@ import json
 import math
 import sys
 
-from flexlink_msgs_py.params import parse_set_option, ParameterError, resolve_parameters
+from flexlink_msgs_py.params import ParameterError, resolve_parameters
 from flexlink_plant.model import BeamParameters, ModalModel
 
 from .closed_loop import analyze_design
 from .design_report import analysis_to_dict, format_analysis, format_limits, limits_to_dict
 from .placement import DesignError
-from .scenario import SIMULATED_PLANT_SPECS
+from .runparams import parse_plant_sets, simulated_plant_values
 from .settings import ControllerSettings, DESIGN_SPECS
 from .surface import design_surface
 
-__all__ = ['register', 'run', 'NODE_NAME', 'add_parameter_options', 'resolve_design',
-           'check_plant_modes']
+__all__ = ['register', 'run', 'NODE_NAME', 'add_parameter_options', 'resolve_design']
 
 #: Node whose parameter-file section is read.
 NODE_NAME = 'impedance_controller'
@@ -66,13 +65,6 @@ def resolve_design(params_file, sets) -> tuple:
     return values, ControllerSettings.from_values(values), BeamParameters.from_values(values)
 
 
-def check_plant_modes(n_plant: int, settings: ControllerSettings) -> None:
-    """Refuse a plant with fewer modes than the design measures (``ParameterError``)."""
-    if n_plant < settings.design_modes:
-        raise ParameterError(f'plant.modes = {n_plant} refused: must be >= design.modes '
-                             f'= {settings.design_modes}')
-
-
 def register(subparsers) -> None:
     """Add the ``design`` subcommand to an argparse subparsers object."""
     parser = subparsers.add_parser(
@@ -103,13 +95,10 @@ def run(args) -> int:
             if not (math.isfinite(k) and k >= 0.0):
                 raise ParameterError(f'--contact-stiffness {k!r} refused: must be a finite '
                                      f'float >= 0 [N/m]')
-        plant_values = dict(values)
-        for text in args.plant_sets:
-            name, value = parse_set_option(text, SIMULATED_PLANT_SPECS, '--plant-set')
-            plant_values[name] = value
+        plant_values = simulated_plant_values(values, parse_plant_sets(args.plant_sets),
+                                              settings.design_modes)
         plant_beam = BeamParameters.from_values(plant_values)
         n_plant = plant_values['plant.modes']
-        check_plant_modes(n_plant, settings)
     except (ParameterError, DesignError, TypeError, ValueError) as error:
         print(f'design: {error}', file=sys.stderr)
         return 2

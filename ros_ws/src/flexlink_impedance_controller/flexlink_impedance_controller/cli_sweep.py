@@ -29,8 +29,9 @@ import time
 from flexlink_msgs_py.params import ParameterError
 
 from .claims import PAPER_CONTACT_IMPEDANCE, PAPER_FREE_IMPEDANCE
-from .cli_design import add_parameter_options, check_plant_modes, resolve_design
+from .cli_design import add_parameter_options, resolve_design
 from .placement import DesignError
+from .runparams import check_plant_modes
 from .scenario import load_scenario, ScenarioError
 from .simsweep import DEFAULT_AXES, parse_axis, read_results, run_simsweep, SimSweep, \
     SPEC_FILE
@@ -123,7 +124,7 @@ def run(args) -> int:
             sets.insert(0, 'impedance.mass=0.06')
         values, settings, beam = resolve_design(args.params_file, sets)
         n_plant = values['plant.modes']
-        check_plant_modes(n_plant, settings)
+        check_plant_modes(n_plant, settings.design_modes)
         stiffnesses = args.contact_stiffness
         if stiffnesses is None:
             stiffnesses = list(DEFAULT_STIFFNESSES)

@@ -19,6 +19,9 @@ Rules applied here, once:
   ``control.period``) have one value in a run: a parameter file that gives the two nodes
   different values is refused; a simulated plant that differs from the design model is said
   explicitly (``--plant-set``, the scenario's ``simulated_plant``), for the plant only;
+* the simulated plant is the nominal one with the changes of ``--plant-set`` and the
+  scenario's ``simulated_plant`` (:func:`parse_plant_sets`, :func:`simulated_plant_values`,
+  shared with ``flexlink design --plant-set``), and keeps at least ``design.modes`` modes;
 * ``plant.duration`` is the run's: it comes from the scenario's ``duration`` (or
   ``--duration``), and a file or ``--set`` that gives it is refused;
 * the design for the free-phase values is checked before anything starts
@@ -28,6 +31,7 @@ Rules applied here, once:
 import copy
 from dataclasses import dataclass, field
 import math
+from typing import Mapping, Optional, Sequence
 
 import yaml
 
@@ -41,7 +45,8 @@ from .scenario import MAX_DURATION_S, Scenario, scenario_from_dict, ScenarioErro
     SIMULATED_PLANT_SPECS
 from .settings import CONTROLLER_NODE_SPECS, CONTROLLER_SPECS
 
-__all__ = ['RunParameters', 'resolve_run', 'PLANT_NODE', 'CONTROLLER_NODE', 'SHARED_NAMES',
+__all__ = ['RunParameters', 'resolve_run', 'parse_plant_sets', 'simulated_plant_values',
+           'check_plant_modes', 'PLANT_NODE', 'CONTROLLER_NODE', 'SHARED_NAMES',
            'RUN_SPECS', 'RECORDER_WINDOW', 'MAX_RUN_STEPS']
 
 #: Node names (parameter-file sections).
@@ -61,6 +66,7 @@ MAX_RUN_STEPS = 1_000_000
 RECORDER_WINDOW = 500
 
 _PLANT_NAMES = frozenset(s.name for s in PLANT_SPECS)
+_SIMULATED_NAMES = frozenset(s.name for s in SIMULATED_PLANT_SPECS)
 _CONTROLLER_OWN = frozenset(s.name for s in CONTROLLER_SPECS)
 
 
@@ -106,6 +112,96 @@ def _parse_sets(sets):
         name, value = parse_set_option(text, RUN_SPECS)
         pinned[name] = value
     return pinned
+
+
+def parse_plant_sets(texts: Sequence[str]) -> dict:
+    """The changes of the simulated plant given as ``--plant-set NAME=VALUE`` texts.
+
+    Parameters
+    ----------
+    texts : sequence of str
+        ``name=value``, ``name`` a ``beam.*`` parameter or ``plant.modes``
+        (:data:`~flexlink_impedance_controller.scenario.SIMULATED_PLANT_SPECS`); a later text
+        replaces an earlier one of the same name.
+
+    Returns
+    -------
+    dict
+        Name -> value, each checked by its parameter's rule.
+
+    Raises
+    ------
+    ParameterError
+        Naming the text: not ``NAME=VALUE``, a name the simulated plant cannot change (with
+        the names it can), or a value its rule refuses.
+    """
+    changes = {}
+    for text in texts:
+        name, value = parse_set_option(text, SIMULATED_PLANT_SPECS, '--plant-set')
+        changes[name] = value
+    return changes
+
+
+def check_plant_modes(n_plant: int, design_modes: int) -> None:
+    """Refuse a plant with fewer modes than the design measures.
+
+    Parameters
+    ----------
+    n_plant : int
+        ``plant.modes`` of the plant the loop is closed with.
+    design_modes : int
+        ``design.modes`` of the controller.
+
+    Raises
+    ------
+    ParameterError
+        When ``n_plant < design_modes``.
+    """
+    if n_plant < design_modes:
+        raise ParameterError(f'plant.modes = {n_plant} refused: must be >= design.modes '
+                             f'= {design_modes}')
+
+
+def simulated_plant_values(values: Mapping, changes: Mapping,
+                           design_modes: Optional[int] = None) -> dict:
+    """The simulated plant's values: the nominal ones with the simulated plant's changes.
+
+    The one rule of ``flexlink run``, ``batch``, ``sweep`` (:func:`resolve_run`) and
+    ``flexlink design --plant-set``: only ``beam.*`` and ``plant.modes`` may differ from the
+    model the controller designs on, and the simulated plant keeps at least ``design.modes``
+    modes (the controller measures them).
+
+    Parameters
+    ----------
+    values : mapping
+        The nominal values (holding ``plant.modes``).
+    changes : mapping
+        ``beam.*`` or ``plant.modes`` name -> value, already checked by its rule
+        (:func:`parse_plant_sets`, a scenario's ``simulated_plant``).
+    design_modes : int, optional
+        ``design.modes`` the simulated plant must have at least (not checked when None).
+
+    Returns
+    -------
+    dict
+        A new dict: ``values`` with ``changes`` applied.
+
+    Raises
+    ------
+    ValueError
+        A name in ``changes`` that is not a simulated-plant parameter.
+    ParameterError
+        The simulated plant has fewer modes than ``design_modes``.
+    """
+    unknown = sorted(set(changes) - _SIMULATED_NAMES)
+    if unknown:
+        raise ValueError(f'simulated plant changes: expected beam.* or plant.modes, found '
+                         f'{", ".join(unknown)}')
+    simulated = dict(values)
+    simulated.update(changes)
+    if design_modes is not None:
+        check_plant_modes(simulated['plant.modes'], design_modes)
+    return simulated
 
 
 def _file_layer(params_file):
@@ -190,10 +286,9 @@ def resolve_run(scenario, sets=(), params_file=None, duration=None, plant_sets=(
         document['pinned'] = dict(flatten_parameters(document.get('pinned') or {}), **pinned)
         header.append(' '.join(f'--set {text}' for text in sets))
     if plant_sets:
-        simulated = dict(parse_set_option(text, SIMULATED_PLANT_SPECS, '--plant-set')
-                         for text in plant_sets)
         document['simulated_plant'] = dict(
-            flatten_parameters(document.get('simulated_plant') or {}), **simulated)
+            flatten_parameters(document.get('simulated_plant') or {}),
+            **parse_plant_sets(plant_sets))
         header.append(' '.join(f'--plant-set {text}' for text in plant_sets))
     if duration is not None:
         document['duration'] = duration
@@ -211,7 +306,14 @@ def resolve_run(scenario, sets=(), params_file=None, duration=None, plant_sets=(
     controller.update(effective.free_gains)
     for name in SHARED_NAMES & set(effective.free_gains):
         plant[name] = controller[name]
-    plant.update(effective.simulated_plant)  # the simulated plant only
+    # The simulated plant only; a mode count of its own is checked here, the nominal one by
+    # the design check.
+    changes = effective.simulated_plant
+    try:
+        plant = simulated_plant_values(
+            plant, changes, controller['design.modes'] if 'plant.modes' in changes else None)
+    except ParameterError as error:
+        raise ParameterError(f'{scenario.source}: simulated plant: {error}') from None
     try:
         PlantSettings.from_values(plant)
     except ParameterError as error:
