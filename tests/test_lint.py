@@ -163,3 +163,34 @@ def test_core_modules_do_not_load_rclpy_transitively():
                             cwd=REPO, timeout=120)
     assert result.returncode == 0, result.stderr
     assert json.loads(result.stdout) == [], 'importing the core modules loads rclpy'
+
+
+def test_subcommands_follow_one_naming_scheme():
+    # Every subcommand module has register(subparsers); every subcommand NAME runs
+    # NAME_command(args: argparse.Namespace) -> int of its module (bag: for each action).
+    import argparse
+    import inspect
+
+    from flexlink_impedance_controller.cli import build_parser, SUBCOMMAND_MODULES
+
+    def parsers(action_parser):
+        for action in action_parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                yield from action.choices.items()
+
+    found = {}
+    for name, parser in parsers(build_parser()):
+        leaves = [sub for _, sub in parsers(parser)] or [parser]
+        for leaf in leaves:
+            func = leaf.get_default('func')
+            assert func.__name__ == f'{name}_command', (name, func.__name__)
+            assert func.__module__ in SUBCOMMAND_MODULES, (name, func.__module__)
+            signature = inspect.signature(func)
+            assert [p.annotation for p in signature.parameters.values()] == \
+                [argparse.Namespace] and signature.return_annotation is int, name
+            found[name] = func.__module__
+    assert sorted(found) == ['analyze', 'bag', 'batch', 'design', 'modes', 'run', 'sweep',
+                             'tune']
+    for module in SUBCOMMAND_MODULES:
+        register = sys.modules[module].register
+        assert inspect.signature(register).return_annotation is None, module

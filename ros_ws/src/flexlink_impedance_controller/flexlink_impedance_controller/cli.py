@@ -1,9 +1,12 @@
 """The ``flexlink`` command line: one entry, one subcommand per job.
 
-Subcommands are modules with ``register(subparsers)`` that add a parser whose ``func(args)``
-returns the exit code: ``modes``, ``design``, ``run``, ``batch``, ``analyze``, ``sweep``,
-``tune`` and ``bag``. Exit codes: 0 success, 1 the job ran and failed (a refused switch, an
-unstable loop, a missed target), 2 bad input (file, parameter or argument), 130 interrupted.
+Subcommands come from modules with ``register(subparsers)``, which adds the module's
+subcommands, each with its function ``<name>_command(args) -> int`` (``args.func``) that returns
+the exit code: ``modes`` (``flexlink_plant.cli_modes``), ``design`` (``cli_design``), ``run``,
+``batch`` and ``analyze`` (``cli_run``), ``sweep`` (``cli_sweep``), ``tune`` (``cli_tune``) and
+``bag`` (``flexlink_msgs_py.cli_bag``). Exit codes: 0 success, 1 the job ran and failed (a
+refused switch, an unstable loop, a missed target), 2 bad input (file, parameter or argument),
+130 interrupted.
 """
 
 import argparse
@@ -11,6 +14,7 @@ import importlib
 import os
 import signal
 import sys
+from typing import Optional, Sequence
 
 
 def _interrupted_at_start(signum, frame):
@@ -54,7 +58,7 @@ class _OneLineParser(argparse.ArgumentParser):
         self.exit(2, f'{self.prog}: {message} (see {self.prog} --help)\n')
 
 
-def build_parser():
+def build_parser() -> argparse.ArgumentParser:
     """The argparse parser with every available subcommand."""
     parser = _OneLineParser(
         prog='flexlink', description='Flexible-link impedance control: modes, design, runs '
@@ -78,7 +82,7 @@ def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
-def main(argv=None):
+def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``flexlink``: one error path for every subcommand.
 
     An expected failure (:class:`flexlink_msgs_py.errors.FlexlinkError`) prints one line and

@@ -9,6 +9,7 @@ of each wall. Exit codes: 0 all analysed loops stable, 1 a design refused or a l
 2 bad input.
 """
 
+import argparse
 import json
 import math
 import sys
@@ -23,7 +24,7 @@ from .runparams import parse_plant_sets, simulated_plant_values
 from .settings import ControllerSettings, DESIGN_SPECS
 from .surface import design_surface
 
-__all__ = ['register', 'run', 'NODE_NAME', 'add_parameter_options', 'resolve_design']
+__all__ = ['register', 'design_command', 'NODE_NAME', 'add_parameter_options', 'resolve_design']
 
 #: Node whose parameter-file section is read.
 NODE_NAME = 'impedance_controller'
@@ -65,7 +66,7 @@ def resolve_design(params_file, sets) -> tuple:
     return values, ControllerSettings.from_values(values), BeamParameters.from_values(values)
 
 
-def register(subparsers) -> None:
+def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``design`` subcommand to an argparse subparsers object."""
     parser = subparsers.add_parser(
         'design', help='design the sliding surface and check the sampled closed loop',
@@ -80,12 +81,11 @@ def register(subparsers) -> None:
                         help='wall stiffness k_e [N/m] to check (repeatable; default '
                              'validation.contact_stiffness)')
     parser.add_argument('--json', action='store_true', help='print the analysis as JSON')
-    parser.set_defaults(func=run)
-    return parser
+    parser.set_defaults(func=design_command)
 
 
-def run(args) -> int:
-    """Run the subcommand; return the exit code."""
+def design_command(args: argparse.Namespace) -> int:
+    """``flexlink design``; return the exit code."""
     try:
         values, settings, beam = resolve_design(args.params_file, args.sets)
         stiffnesses = args.contact_stiffness

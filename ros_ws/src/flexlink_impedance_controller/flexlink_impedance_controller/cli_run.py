@@ -7,6 +7,7 @@ same plant, controller and schedule code without ROS. ``analyze`` reads a bag wi
 writes the same outputs.
 """
 
+import argparse
 import json
 import os
 from pathlib import Path
@@ -33,8 +34,8 @@ __all__ = ['register', 'run_command', 'batch_command', 'analyze_command', 'analy
            'node_parameters']
 
 
-def register(subparsers):
-    """Add ``run``, ``batch`` and ``analyze``."""
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``run``, ``batch`` and ``analyze`` to an argparse subparsers object."""
     run = subparsers.add_parser('run', help='run scenarios through the ROS 2 node graph',
                                 description=run_command.__doc__)
     run.add_argument('scenarios', nargs='+', metavar='SCENARIO', help='scenario YAML file(s)')
@@ -145,7 +146,7 @@ def _print_outputs(folder, summary):
 
 # --- batch -----------------------------------------------------------------------------------
 
-def batch_command(args):
+def batch_command(args: argparse.Namespace) -> int:
     """Run scenarios with the ROS-free engine and write summary.json (and figures)."""
     try:
         loaded = _load(args)
@@ -203,7 +204,7 @@ def _write_inputs(folder, path, parameters):
 
 # --- analyze ---------------------------------------------------------------------------------
 
-def analyze_command(args):
+def analyze_command(args: argparse.Namespace) -> int:
     """Analyse bags: figures, summary.json, report.md (and CSV) next to each bag."""
     from .bagdata import run_from_bag, topic_tables
     runs = {}
@@ -284,7 +285,7 @@ def _ros_yaml(sections):
     return yaml.safe_dump(fix(sections), sort_keys=False)
 
 
-def run_command(args):
+def run_command(args: argparse.Namespace) -> int:
     """Run scenarios through the ROS 2 node graph, record bags and analyse them."""
     try:
         loaded = _load(args)

@@ -19,6 +19,7 @@ points. Exit codes: 0 written, 1 a chunk failed on the cluster repeatedly, 2 bad
 interrupted (finished points kept in both cases).
 """
 
+import argparse
 import json
 import math
 import os
@@ -40,14 +41,13 @@ from .surface import impedance_roots
 from .sweep import (AXES, boundary_summary, DEFAULT_POINTS, DEFAULT_RANGES,
                     DEFAULT_STIFFNESSES, impedance_of, run_sweep, write_csv, write_png)
 
-__all__ = ['register', 'run', 'run_simulate', 'MAX_POINTS']
+__all__ = ['register', 'sweep_command', 'MAX_POINTS']
 
 #: Most grid points of one sweep: a bound on memory and time before anything runs.
 MAX_POINTS = 1_000_000
 
 
 def _points(text):
-    import argparse
     try:
         value = int(text)
     except ValueError:
@@ -57,7 +57,7 @@ def _points(text):
     return value
 
 
-def register(subparsers):
+def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``sweep`` subcommand to an argparse subparsers object."""
     parser = subparsers.add_parser(
         'sweep', help='stability map over target impedance and wall stiffness',
@@ -101,8 +101,7 @@ def register(subparsers):
                           help='complete the sweep in FOLDER (same as --output FOLDER)')
     simulate.add_argument('--json', action='store_true',
                           help='print the points as JSON ({"points": [...]})')
-    parser.set_defaults(func=run)
-    return parser
+    parser.set_defaults(func=sweep_command)
 
 
 def _progress(done, total):
@@ -114,10 +113,10 @@ def _progress(done, total):
               file=sys.stderr, flush=True)
 
 
-def run(args) -> int:
-    """Run the subcommand; return the exit code."""
+def sweep_command(args: argparse.Namespace) -> int:
+    """``flexlink sweep`` (the linear map, or ``--simulate``); return the exit code."""
     if getattr(args, 'simulate', None) is not None or getattr(args, 'resume', None):
-        return run_simulate(args)
+        return _simulate(args)
     try:
         sets = list(args.sets)
         if not any(text.partition('=')[0].strip() == 'impedance.mass' for text in sets):
@@ -206,7 +205,7 @@ class _Progress:
             print(text, file=sys.stderr, flush=True)
 
 
-def run_simulate(args) -> int:
+def _simulate(args):
     """``sweep --simulate``: full scenario runs over a parameter grid; return the exit code."""
     try:
         output = args.resume or args.output

@@ -27,14 +27,14 @@ from .tune import (confirm_all, DEFAULT_MAX_IMPEDANCE_ERROR, DEFAULT_VARY, evalu
                    EXTRA_WALLS, problem_for_scenarios, softest_corner, tune,
                    write_params_file)
 
-__all__ = ['register', 'run', 'parse_vary']
+__all__ = ['register', 'tune_command', 'parse_vary']
 
 #: Short names accepted by ``--vary``.
 VARY_ALIASES = {'EI': 'beam.youngs_modulus', 'ei': 'beam.youngs_modulus',
                 'tip_mass': 'beam.tip_mass'}
 
 
-def register(subparsers) -> argparse.ArgumentParser:
+def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``tune`` subcommand to an argparse subparsers object."""
     parser = subparsers.add_parser(
         'tune', help='choose vibration poles for a robust worst-case margin',
@@ -70,8 +70,7 @@ def register(subparsers) -> argparse.ArgumentParser:
     parser.add_argument('--json', action='store_true', help='print the result as JSON')
     parser.add_argument('--output', metavar='FILE', default=None,
                         help='write the best design as a ROS parameter file')
-    parser.set_defaults(func=run)
-    return parser
+    parser.set_defaults(func=tune_command)
 
 
 def parse_vary(texts: Sequence) -> tuple:
@@ -166,8 +165,8 @@ def _text(result, confirmations, labels, plant_only_label, args, timing):
     return '\n'.join(lines)
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run the subcommand; return the exit code."""
+def tune_command(args: argparse.Namespace) -> int:
+    """``flexlink tune``; return the exit code."""
     try:
         scenarios = [load_scenario(path) for path in args.scenarios]
         vary = DEFAULT_VARY if args.vary is None else parse_vary(args.vary)

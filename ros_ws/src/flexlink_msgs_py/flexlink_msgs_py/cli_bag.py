@@ -10,14 +10,15 @@ Exit codes: 0 success, 1 a damaged bag (``info``: a file missing, incomplete or 
 is named) or nothing recoverable (``repair``), 2 bad input (no such directory, not a bag).
 """
 
+import argparse
 from pathlib import Path
 import sys
 
 __all__ = ['register', 'bag_command']
 
 
-def register(subparsers) -> None:
-    """Add ``bag`` with its ``info`` and ``repair`` actions."""
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``bag`` with its ``info`` and ``repair`` actions to an argparse subparsers object."""
     parser = subparsers.add_parser('bag', help='inspect or repair a recorded bag',
                                    description=__doc__.split('\n\n')[0])
     actions = parser.add_subparsers(dest='bag_action', metavar='ACTION')
@@ -44,7 +45,7 @@ def _looks_like_bag(path):
     return False
 
 
-def bag_command(args) -> int:
+def bag_command(args: argparse.Namespace) -> int:
     """Run ``flexlink bag info|repair BAG``; return the exit code."""
     from . import bag
     path = Path(args.bag)

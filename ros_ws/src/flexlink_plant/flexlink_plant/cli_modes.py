@@ -12,6 +12,7 @@ sum phi_i(l)^2 / omega_i^2 (tends to l^3 / (3 EI)).
 Exit codes: 0 success, 2 bad input (file, parameter or argument).
 """
 
+import argparse
 import json
 import math
 import sys
@@ -21,24 +22,19 @@ from flexlink_msgs_py.params import ParameterError, resolve_parameters
 from .model import BeamParameters, ModalModel
 from .params import BEAM_SPECS, PLANT_SPECS
 
-__all__ = ['register', 'run', 'modes_report', 'format_report', 'NODE_NAME']
+__all__ = ['register', 'modes_command', 'modes_report', 'format_report', 'NODE_NAME']
 
 #: Node whose parameter-file section is read.
 NODE_NAME = 'flexlink_plant'
 
 
-def register(subparsers):
+def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``modes`` subcommand to an argparse subparsers object.
 
     Parameters
     ----------
     subparsers : argparse._SubParsersAction
         The ``flexlink`` command's subparsers.
-
-    Returns
-    -------
-    argparse.ArgumentParser
-        The subcommand's parser.
     """
     parser = subparsers.add_parser(
         'modes', help='print the modal table and the truncation checks of the link',
@@ -50,8 +46,7 @@ def register(subparsers):
                         help='override a plant parameter, e.g. beam.tip_mass=0 or '
                              'plant.modes=6 (repeatable)')
     parser.add_argument('--json', action='store_true', help='print the result as JSON')
-    parser.set_defaults(func=run)
-    return parser
+    parser.set_defaults(func=modes_command)
 
 
 def _finite_or_none(value):
@@ -148,8 +143,8 @@ def format_report(report):
     return '\n'.join(lines)
 
 
-def run(args):
-    """Run the subcommand.
+def modes_command(args: argparse.Namespace) -> int:
+    """``flexlink modes``.
 
     Parameters
     ----------
