@@ -9,7 +9,7 @@ import yaml
 
 from flexlink_impedance_controller.analysis import (
     RunData, summarize, claims, write_report, write_overlay, write_csv, run_columns,
-    FIGURE_QUANTITIES, VERDICTS)
+    FIGURE_QUANTITIES, Verdict, VERDICTS)
 from flexlink_impedance_controller.runfolder import write_summary
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / 'scenarios'
@@ -82,12 +82,12 @@ def test_known_steady_state_gives_predicted_values():
 
 def test_steady_state_claim_holds_and_fails():
     run = synthetic_run()
-    assert by_id(claims(run, summarize(run)))['steady_state']['verdict'] == 'holds'
+    assert by_id(claims(run, summarize(run)))['steady_state']['verdict'] == Verdict.HOLDS
     run = synthetic_run(steady_scale=1.1)
     summary = summarize(run)
     assert summary['penetration_relative_error'] == pytest.approx(0.1, rel=1e-6)
     claim = by_id(claims(run, summary))['steady_state']
-    assert claim['verdict'] == 'does not hold'
+    assert claim['verdict'] == Verdict.DOES_NOT_HOLD
     assert '0.1' in claim['measured']
 
 
@@ -106,7 +106,7 @@ def test_growing_vibration_is_unstable():
     assert summary['vibration_decay']['rate_per_s'] == pytest.approx(-0.5, rel=0.05)
     assert not summary['stable']
     assert 'q_1' in summary['stability_reason']
-    assert by_id(claims(run, summary))['soft_wall_contact']['verdict'] == 'does not hold'
+    assert by_id(claims(run, summary))['soft_wall_contact']['verdict'] == Verdict.DOES_NOT_HOLD
 
 
 def test_separations_on_force_trace_with_two_losses():
@@ -128,21 +128,23 @@ def test_tracking_rms():
     summary = summarize(synthetic_run(tracking_offset=0.001))
     assert summary['tracking_rms_m'] == pytest.approx(0.001, rel=1e-3)
     run = synthetic_run(tracking_offset=0.02)
-    assert by_id(claims(run, summarize(run)))['free_tracking']['verdict'] == 'does not hold'
+    assert by_id(claims(run, summarize(run)))['free_tracking']['verdict'] == Verdict.DOES_NOT_HOLD
     run = synthetic_run()
-    assert by_id(claims(run, summarize(run)))['free_tracking']['verdict'] == 'holds'
+    assert by_id(claims(run, summarize(run)))['free_tracking']['verdict'] == Verdict.HOLDS
 
 
 def test_claims_vocabulary_and_untested_claims():
     run = synthetic_run()
     claim_list = claims(run, summarize(run))
     assert all(c['verdict'] in VERDICTS for c in claim_list)
+    # Written as the plain text of the verdict (summary.json, report.md, YAML-safe).
+    assert {type(c['verdict']) for c in claim_list} == {str}
     assert all(c['claim'] and c['measured'] for c in claim_list)
     claim_map = by_id(claim_list)
-    assert claim_map['pole_limit']['verdict'] == 'not tested by this run'
-    assert claim_map['soft_wall_contact']['verdict'] == 'holds'
-    assert claim_map['stiff_wall_contact']['verdict'] == 'not tested by this run'
-    assert claim_map['contact_time']['verdict'] == 'holds'
+    assert claim_map['pole_limit']['verdict'] == Verdict.NOT_TESTED
+    assert claim_map['soft_wall_contact']['verdict'] == Verdict.HOLDS
+    assert claim_map['stiff_wall_contact']['verdict'] == Verdict.NOT_TESTED
+    assert claim_map['contact_time']['verdict'] == Verdict.HOLDS
 
 
 def test_stiff_wall_claims_need_a_reference_run():
@@ -151,14 +153,15 @@ def test_stiff_wall_claims_need_a_reference_run():
     stiff.q[:, 0] *= 2.0
     stiff_summary = summarize(stiff)
     claim_map = by_id(claims(stiff, stiff_summary))
-    assert claim_map['stiff_wall_contact']['verdict'] == 'holds'
-    assert claim_map['stiff_wall_larger_errors']['verdict'] == 'not tested by this run'
-    assert claim_map['soft_wall_contact']['verdict'] == 'not tested by this run'
+    assert claim_map['stiff_wall_contact']['verdict'] == Verdict.HOLDS
+    assert claim_map['stiff_wall_larger_errors']['verdict'] == Verdict.NOT_TESTED
+    assert claim_map['soft_wall_contact']['verdict'] == Verdict.NOT_TESTED
     compared = by_id(claims(stiff, stiff_summary, compare_to={'case_a': summarize(soft)}))
-    assert compared['stiff_wall_larger_errors']['verdict'] == 'holds'
+    assert compared['stiff_wall_larger_errors']['verdict'] == Verdict.HOLDS
     reversed_ = by_id(claims(stiff, stiff_summary,
                              compare_to={'case_a': summarize(synthetic_run(decay_rate=0.1))}))
-    assert reversed_['stiff_wall_larger_errors']['verdict'] in ('holds', 'does not hold')
+    assert reversed_['stiff_wall_larger_errors']['verdict'] in (Verdict.HOLDS,
+                                                                Verdict.DOES_NOT_HOLD)
 
 
 def test_no_contact_run():
@@ -167,8 +170,8 @@ def test_no_contact_run():
     summary = summarize(run)
     assert summary['vibration_decay'] is None
     claim_map = by_id(claims(run, summary))
-    assert claim_map['soft_wall_contact']['verdict'] == 'not reproduced'
-    assert claim_map['steady_state']['verdict'] == 'not tested by this run'
+    assert claim_map['soft_wall_contact']['verdict'] == Verdict.NOT_REPRODUCED
+    assert claim_map['steady_state']['verdict'] == Verdict.NOT_TESTED
 
 
 def test_nan_run_is_unstable():

@@ -15,7 +15,7 @@ import time
 import pytest
 
 from flexlink_impedance_controller.cli import main
-from flexlink_impedance_controller.runfolder import create_run_folder
+from flexlink_impedance_controller.runfolder import create_run_folder, RunState, RunStatus
 from flexlink_msgs_py.lockstep import CommandFault, CommandGate, GateMode, SamplingGrid
 from flexlink_msgs_py.params import ParameterError
 from rosgraph import executable
@@ -83,6 +83,17 @@ def test_two_jobs_with_the_same_name_get_their_own_folders(tmp_path):
     second = create_run_folder(str(tmp_path), 'case_a', False, '_batch')
     assert first != second and first.is_dir() and second.is_dir()
     assert second.name.startswith(first.name)
+
+
+def test_run_status_states_are_the_enum(tmp_path):
+    status = RunStatus(tmp_path, 'case_a', 'batch', 1.0)
+    assert json.loads((tmp_path / 'status.json').read_text())['state'] == 'running'
+    with pytest.raises(ValueError, match='state must be RunState.COMPLETE, FAILED or '
+                       "INTERRUPTED, found <RunState.RUNNING: 'running'>"):
+        status.finish(RunState.RUNNING, 0, '')
+    status.finish(RunState.INTERRUPTED, 130, 'interrupted', 0.5)
+    written = json.loads((tmp_path / 'status.json').read_text())
+    assert written['state'] == 'interrupted' and written['simulated_s'] == 0.5
 
 
 def test_batch_writes_status_and_one_summary(tmp_path, capsys):

@@ -4,8 +4,11 @@ from pathlib import Path
 
 import pytest
 
+from flexlink_impedance_controller.schedule import Phase
 from flexlink_impedance_controller.scenario import (
-    load_scenario, scenario_from_dict, ScenarioError, ScenarioSchedule)
+    DesiredTrajectory, load_scenario, scenario_from_dict, ScenarioError, ScenarioSchedule,
+    TrajectoryKind)
+from flexlink_msgs_py.contract import ScenarioEvent
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / 'scenarios'
 CASES = ('case_a', 'case_b', 'case_c_k8', 'case_c_k15')
@@ -176,9 +179,12 @@ def test_switch_at_the_step_where_debounce_completes(tmp_path):
         actions = schedule.update(index, force)
         if actions:
             due[index] = actions
-        assert schedule.phase == ('contact' if index >= 10 else 'free')
+        assert schedule.phase is (Phase.CONTACT if index >= 10 else Phase.FREE)
     assert list(due) == [10]  # 8, 9, 10 are the first three consecutive above 0.05
     whats = [a.what for a in due[10]]
+    assert whats == [ScenarioEvent.CONTACT_GAINS, ScenarioEvent.CONTACT_DESIRED]
+    # The event's text itself: the engines and the scenario node write it as it is.
+    assert [type(what) for what in whats] == [str, str]
     assert whats == ['contact_gains', 'contact_desired']
     assert due[10][0].parameters == {'impedance.stiffness': 12.5}
     assert due[10][1].desired_position_m == pytest.approx(0.18)
@@ -202,7 +208,7 @@ def test_switch_happens_once(tmp_path):
     assert schedule.switch_step_index == 1
     # force lost and regained: no second switch
     assert all(schedule.update(i, f) == [] for i, f in zip(range(50, 60), [0.0, 1, 1, 1] * 3))
-    assert schedule.phase == 'contact'
+    assert schedule.phase is Phase.CONTACT
 
 
 def test_repeated_and_skipped_steps(tmp_path):
@@ -215,6 +221,15 @@ def test_repeated_and_skipped_steps(tmp_path):
     assert schedule.update(5, 1.0) != []
     with pytest.raises(ValueError, match='went back'):
         schedule.update(4, 1.0)
+
+
+def test_desired_trajectory_kind_is_the_enum(tmp_path):
+    scenario = load_scenario(write(tmp_path, VALID))
+    assert scenario.free_desired.kind is TrajectoryKind.RAMP
+    assert scenario.contact_desired.kind is TrajectoryKind.CONSTANT
+    assert DesiredTrajectory('constant', position_m=0.1).kind is TrajectoryKind.CONSTANT
+    with pytest.raises(ValueError, match="kind must be one of ramp, constant, found 'sine'"):
+        DesiredTrajectory('sine')
 
 
 def test_desired_phases(tmp_path):
@@ -239,7 +254,7 @@ def test_no_contact_section_never_switches(tmp_path):
     text = VALID[:VALID.index('contact:')]
     schedule = ScenarioSchedule(load_scenario(write(tmp_path, text)), 1_000_000)
     assert all(schedule.update(i, 10.0) == [] for i in range(10))
-    assert schedule.phase == 'free'
+    assert schedule.phase is Phase.FREE
 
 
 def test_schedule_input_checks(tmp_path):

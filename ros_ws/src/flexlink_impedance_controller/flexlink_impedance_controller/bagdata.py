@@ -108,7 +108,8 @@ def run_from_bag(path) -> RunData:
         metadata['scenario'] = yaml.safe_load(custom['scenario_yaml'])
     # The tail: the run reached its end event (or else its duration); a bag that stops before
     # it has lost its last steps.
-    end = next((e['time_s'] for e in events if e['what'] == 'end'), None)
+    end = next((e['time_s'] for e in events if e['what'] == contract.ScenarioEvent.END),
+               None)
     if end is None and isinstance(metadata.get('scenario'), dict):
         end = metadata['scenario'].get('duration')
     if isinstance(end, (int, float)) and stamps[-1] < round(end * 1e9) and \

@@ -58,8 +58,16 @@ def format_number(value, unit: str = '', digits: int = 4) -> str:
 
 
 def _claim(identifier, text, measured, verdict):
-    return {'id': identifier, 'claim': text, 'measured': measured,
-            'verdict': Verdict(verdict).value}
+    """One claim as written to ``summary.json`` and the report: the verdict as its text."""
+    if not isinstance(verdict, Verdict):
+        raise TypeError(f'verdict must be a Verdict, found {type(verdict).__name__} '
+                        f'{verdict!r}')
+    return {'id': identifier, 'claim': text, 'measured': measured, 'verdict': verdict.value}
+
+
+def _held(ok) -> Verdict:
+    """:attr:`Verdict.HOLDS` when ``ok``, else :attr:`Verdict.DOES_NOT_HOLD`."""
+    return Verdict.HOLDS if ok else Verdict.DOES_NOT_HOLD
 
 
 def _impedance_poles(setup):
@@ -109,7 +117,7 @@ def claims(run: RunData, summary: dict, compare_to: dict = None) -> list:
     text = 'Stable free motion tracking x_d (before contact)'
     if rms is None or not travel:
         result.append(_claim('free_tracking', text, 'no free-phase samples with x_d after '
-                             f'{TRACKING_SKIP_S:g} s', 'not tested by this run'))
+                             f'{TRACKING_SKIP_S:g} s', Verdict.NOT_TESTED))
     else:
         free = run.t < (contact_time if contact_time is not None else math.inf)
         free_finite = bool(np.all(np.isfinite(run.x[free])))
@@ -119,13 +127,14 @@ def claims(run: RunData, summary: dict, compare_to: dict = None) -> list:
             f'RMS(x - x_d) = {number(rms * 1e3, "mm")} from {TRACKING_SKIP_S:g} s to contact, '
             f'x_d travel {number(travel * 1e3, "mm")} (tolerance '
             f'{TRACKING_TOLERANCE:.0%} of travel); state finite: {free_finite}',
-            'holds' if ok else 'does not hold'))
+            _held(ok)))
 
     # 2. contact time
     text = (f'Contact is reached at about t = {PAPER_CONTACT_TIME_S:g} s (detected from the '
             f'force)')
     if contact_time is None:
-        result.append(_claim('contact_time', text, 'no contact in this run', 'not reproduced'))
+        result.append(_claim('contact_time', text, 'no contact in this run',
+                             Verdict.NOT_REPRODUCED))
     else:
         ok = abs(contact_time - PAPER_CONTACT_TIME_S) <= CONTACT_TIME_TOLERANCE_S
         result.append(_claim(
@@ -133,7 +142,7 @@ def claims(run: RunData, summary: dict, compare_to: dict = None) -> list:
             f'first f > 0 at {number(contact_time, "s")}, switch event at '
             f'{number(summary["contact_detected_time_s"], "s")} (tolerance '
             f'{CONTACT_TIME_TOLERANCE_S:g} s)',
-            'holds' if ok else 'does not hold'))
+            _held(ok)))
 
     decay = summary['vibration_decay']
     contact_text = (f'stable: {stable} ({summary["stability_reason"]}); separations after '
@@ -146,31 +155,31 @@ def claims(run: RunData, summary: dict, compare_to: dict = None) -> list:
             f'vibration dies out')
     if k_e is None or not soft:
         result.append(_claim('soft_wall_contact', text,
-                             f'this run has k_e = {number(k_e, "N/m")}', 'not tested by this run'))
+                             f'this run has k_e = {number(k_e, "N/m")}', Verdict.NOT_TESTED))
     elif contact_time is None:
         result.append(_claim('soft_wall_contact', text, 'no contact in this run',
-                             'not reproduced'))
+                             Verdict.NOT_REPRODUCED))
     else:
         dies = (decay is not None and decay['rate_per_s'] is not None
                 and decay['rate_per_s'] > 0 and (decay['ptp_ratio'] is None
                                                  or decay['ptp_ratio'] > 1.0))
         ok = stable and summary['in_contact_at_end'] and summary['separations'] == 0 and dies
         result.append(_claim('soft_wall_contact', text, contact_text,
-                             'holds' if ok else 'does not hold'))
+                             _held(ok)))
 
     # 4. case (b)
     text = f'Stiff wall (case b, k_e = {PAPER_STIFF_WALL:g} N/m): contact stays stable'
     stiff = k_e is not None and not soft
     if not stiff:
         result.append(_claim('stiff_wall_contact', text,
-                             f'this run has k_e = {number(k_e, "N/m")}', 'not tested by this run'))
+                             f'this run has k_e = {number(k_e, "N/m")}', Verdict.NOT_TESTED))
     elif contact_time is None:
         result.append(_claim('stiff_wall_contact', text, 'no contact in this run',
-                             'not reproduced'))
+                             Verdict.NOT_REPRODUCED))
     else:
         ok = stable and summary['in_contact_at_end']
         result.append(_claim('stiff_wall_contact', text, contact_text,
-                             'holds' if ok else 'does not hold'))
+                             _held(ok)))
     text = ('Stiff wall (case b): larger vibration and larger steady-state errors than the '
             'soft wall (case a)')
     references = {label: other for label, other in (compare_to or {}).items()
@@ -180,12 +189,12 @@ def claims(run: RunData, summary: dict, compare_to: dict = None) -> list:
         result.append(_claim('stiff_wall_larger_errors', text,
                              f'this run has k_e = {number(k_e, "N/m")}'
                              + ('' if contact_time is not None else ', no contact'),
-                             'not tested by this run'))
+                             Verdict.NOT_TESTED))
     elif not references:
         result.append(_claim('stiff_wall_larger_errors', text,
                              'needs a case (a) run for comparison (pass compare_to); this run: '
                              f'{vibration_text(decay)}; steady position error x - x_d = '
-                             f'{number(_position_error(summary), "m")}', 'not tested by this run'))
+                             f'{number(_position_error(summary), "m")}', Verdict.NOT_TESTED))
     else:
         label, other = next(iter(references.items()))
         vib_b, vib_a = _contact_vibration(summary), _contact_vibration(other)
@@ -197,7 +206,7 @@ def claims(run: RunData, summary: dict, compare_to: dict = None) -> list:
             f'q_1 peak-to-peak, first {VIBRATION_WINDOW_S:g} s of contact: {number(vib_b)} here '
             f'vs {number(vib_a)} in {label}; steady |x - x_d|: {number(err_b and abs(err_b), "m")}'
             f' here vs {number(err_a and abs(err_a), "m")} in {label}',
-            ('holds' if ok else 'does not hold') if comparable else 'not reproduced'))
+            _held(ok) if comparable else Verdict.NOT_REPRODUCED))
 
     # 5. steady state
     text = ('Steady state of eqs. 69-71: penetration K d/(K + k_e), force K k_e d/(K + k_e), '
@@ -211,15 +220,15 @@ def claims(run: RunData, summary: dict, compare_to: dict = None) -> list:
                 f'k_e = {number(k_e, "N/m")}, settled: {summary["settled"]}')
     if contact_time is None or pen_err is None or force_err is None:
         result.append(_claim('steady_state', text, measured + '; no contact or no prediction',
-                             'not tested by this run' if contact_time is None
-                             else 'not reproduced'))
+                             Verdict.NOT_TESTED if contact_time is None
+                             else Verdict.NOT_REPRODUCED))
     elif not (summary['settled'] and summary['in_contact_at_end'] and stable):
         result.append(_claim('steady_state', text, measured + '; run not at a steady state',
-                             'not reproduced'))
+                             Verdict.NOT_REPRODUCED))
     else:
         ok = abs(pen_err) <= STEADY_STATE_TOLERANCE and abs(force_err) <= STEADY_STATE_TOLERANCE
         result.append(_claim('steady_state', text, measured,
-                             'holds' if ok else 'does not hold'))
+                             _held(ok)))
 
     # 6. pole sweep
     poles = _impedance_poles(contact_setup(run))
@@ -229,7 +238,7 @@ def claims(run: RunData, summary: dict, compare_to: dict = None) -> list:
     result.append(_claim(
         'pole_limit', f'Moving the target impedance poles left of about {PAPER_POLE_LIMIT:g} '
         'makes contact unstable for stiff walls',
-        pole_text + '; needs a sweep over pole locations', 'not tested by this run'))
+        pole_text + '; needs a sweep over pole locations', Verdict.NOT_TESTED))
     return result
 
 

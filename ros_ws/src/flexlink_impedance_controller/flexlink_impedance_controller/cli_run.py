@@ -26,7 +26,8 @@ from .analysis import claims, run_columns, summarize, tuned_comparison, write_cs
 from .batch import run_resolved
 from .design import DesignError
 from .graphrun import run_processes, run_single, safe_stop
-from .runfolder import check_output, create_run_folder, read_status, RunStatus, write_summary
+from .runfolder import check_output, create_run_folder, read_status, RunState, RunStatus, \
+    write_summary
 from .runparams import CONTROLLER_NODE, PLANT_NODE, resolve_run
 from .scenario import load_scenario, ScenarioError
 
@@ -163,21 +164,21 @@ def batch_command(args: argparse.Namespace) -> int:
         try:
             result = run_resolved(parameters)
         except KeyboardInterrupt:
-            status.finish('interrupted', 130, 'interrupted')
+            status.finish(RunState.INTERRUPTED, 130, 'interrupted')
             raise
         except PlantDiverged as error:
-            status.finish('failed', 1, str(error))
+            status.finish(RunState.FAILED, 1, str(error))
             return _fail(f'{scenario.source}: {error}', 1)
         wall = time.perf_counter() - started
         try:
             summary = analyze_run(result.run, folder, result.exit_code, result.reason, 'batch',
                                   wall, args.csv, figures=args.figures)
         except KeyboardInterrupt:
-            status.finish('interrupted', 130, 'interrupted during the analysis',
+            status.finish(RunState.INTERRUPTED, 130, 'interrupted during the analysis',
                           result.run.t[-1])
             raise
-        status.finish('complete' if result.exit_code == 0 else 'failed', result.exit_code,
-                      result.reason, result.run.t[-1])
+        status.finish(RunState.COMPLETE if result.exit_code == 0 else RunState.FAILED,
+                      result.exit_code, result.reason, result.run.t[-1])
         runs[scenario.name] = result.run
         if args.json:
             print(json.dumps(summary, indent=2))
@@ -345,17 +346,17 @@ def _run_all(args, loaded, domain_id):
                 result, message, wall = runner(params_file, scenario, timeout, domain_id,
                                                status)
         except KeyboardInterrupt:
-            status.finish('interrupted', 130, 'interrupted; the bag is closed and kept')
+            status.finish(RunState.INTERRUPTED, 130, 'interrupted; the bag is closed and kept')
             raise
         if sys.stderr.isatty():
             print(file=sys.stderr)
         print(f'{scenario.name}: {message} ({wall:.1f} s wall)', flush=True)
         code = max(code, result)
         if not (bag_dir / 'metadata.yaml').is_file():
-            status.finish('failed', 1, f'{message}; no readable bag')
+            status.finish(RunState.FAILED, 1, f'{message}; no readable bag')
             print(f'  no readable bag in {bag_dir}', file=sys.stderr)
             return max(code, 1)
-        state = 'complete' if result == 0 else 'failed'
+        state = RunState.COMPLETE if result == 0 else RunState.FAILED
         if args.no_analyze:
             status.finish(state, result, message)
             continue
@@ -365,8 +366,8 @@ def _run_all(args, loaded, domain_id):
             summary = analyze_run(run, folder, result, message, 'ros', wall, args.csv,
                                   topic_tables(bag_dir) if args.csv else None)
         except KeyboardInterrupt:
-            status.finish('interrupted', 130, f'{message}; interrupted during the analysis '
-                          '(the bag is complete: flexlink analyze it)')
+            status.finish(RunState.INTERRUPTED, 130, f'{message}; interrupted during the '
+                          'analysis (the bag is complete: flexlink analyze it)')
             raise
         status.finish(state, result, message, run.t[-1])
         _print_outputs(folder, summary)

@@ -34,12 +34,13 @@ from .cli_design import add_parameter_options, resolve_design
 from .placement import DesignError
 from .runparams import check_plant_modes
 from .scenario import load_scenario, ScenarioError
-from .simsweep import DEFAULT_AXES, parse_axis, read_results, run_simsweep, SimSweep, \
-    SPEC_FILE
+from .simsweep import DEFAULT_AXES, parse_axis, PointStatus, read_results, run_simsweep, \
+    SimSweep, SPEC_FILE
 from .simsweep_maps import linear_boundary, write_maps, write_points_csv
 from .surface import impedance_roots
 from .sweep import (AXES, boundary_summary, DEFAULT_POINTS, DEFAULT_RANGES,
-                    DEFAULT_STIFFNESSES, impedance_of, run_sweep, write_csv, write_png)
+                    DEFAULT_STIFFNESSES, impedance_of, ImpedanceAxes, run_sweep, write_csv,
+                    write_png)
 
 __all__ = ['register', 'sweep_command', 'MAX_POINTS']
 
@@ -157,7 +158,7 @@ def sweep_command(args: argparse.Namespace) -> int:
     os.makedirs(output, exist_ok=True)
     write_csv(result, output / 'stability_map.csv')
     marks = []
-    if args.axes == 'poles':
+    if args.axes == ImpedanceAxes.POLES:
         # The paper's contact and free impedance sets, as pole pairs.
         for label, (C, K) in (('paper contact', PAPER_CONTACT_IMPEDANCE),
                               ('paper free', PAPER_FREE_IMPEDANCE)):
@@ -260,7 +261,7 @@ def _simulate(args):
     records = read_results(output)
     write_points_csv(sweep, records, output / 'points.csv')
     write_maps(sweep, records, output / 'maps.png', linear_boundary(sweep, records))
-    refused = sum(1 for r in records.values() if r.get('status') != 'ok')
+    refused = sum(1 for r in records.values() if r.get('status') != PointStatus.OK)
     stable = sum(1 for r in records.values() if r.get('stable'))
     if args.json:
         stream = sys.stdout

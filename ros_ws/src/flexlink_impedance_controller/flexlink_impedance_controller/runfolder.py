@@ -11,6 +11,7 @@ non-finite numbers are written as ``null`` (valid JSON).
 """
 
 from datetime import datetime
+from enum import Enum
 import json
 import math
 import os
@@ -18,8 +19,8 @@ from pathlib import Path
 
 from flexlink_msgs_py.errors import OutputError
 
-__all__ = ['check_output', 'create_run_folder', 'RunStatus', 'write_summary', 'read_status',
-           'json_ready', 'STATUS_FILE', 'SUMMARY_FILE']
+__all__ = ['check_output', 'create_run_folder', 'RunState', 'RunStatus', 'write_summary',
+           'read_status', 'json_ready', 'STATUS_FILE', 'SUMMARY_FILE']
 
 STATUS_FILE = 'status.json'
 SUMMARY_FILE = 'summary.json'
@@ -121,6 +122,15 @@ def create_run_folder(output, name, explicit_single, suffix=''):
                           f'({error.strerror})') from None
 
 
+class RunState(str, Enum):
+    """The ``state`` of ``status.json`` (its value is the text written)."""
+
+    RUNNING = 'running'
+    COMPLETE = 'complete'
+    FAILED = 'failed'
+    INTERRUPTED = 'interrupted'
+
+
 class RunStatus:
     """``status.json`` of a run folder, written at every change of state.
 
@@ -137,7 +147,7 @@ class RunStatus:
 
     def __init__(self, folder, scenario, engine, duration_s):
         self.path = Path(folder) / STATUS_FILE
-        self.document = {'state': 'running', 'scenario': scenario, 'engine': engine,
+        self.document = {'state': RunState.RUNNING.value, 'scenario': scenario, 'engine': engine,
                          'duration_s': duration_s, 'simulated_s': 0.0, 'exit_code': None,
                          'end_reason': '', 'started': datetime.now().isoformat(
                              timespec='seconds')}
@@ -149,9 +159,25 @@ class RunStatus:
         except OSError:
             pass  # a full disk must not hide the run's own outcome; the caller reports it
 
-    def finish(self, state, exit_code, end_reason, simulated_s=None):
-        """Record how the run ended: ``complete``, ``failed`` or ``interrupted``."""
-        self.document.update(state=state, exit_code=exit_code, end_reason=end_reason,
+    def finish(self, state: RunState, exit_code: int, end_reason: str,
+               simulated_s: float = None) -> None:
+        """Record how the run ended.
+
+        Parameters
+        ----------
+        state : RunState
+            :attr:`~RunState.COMPLETE`, :attr:`~RunState.FAILED` or
+            :attr:`~RunState.INTERRUPTED`.
+        exit_code : int
+        end_reason : str
+        simulated_s : float, optional
+            Simulated time reached [s].
+        """
+        if state not in (RunState.COMPLETE, RunState.FAILED, RunState.INTERRUPTED):
+            raise ValueError('state must be RunState.COMPLETE, FAILED or INTERRUPTED, '
+                             f'found {state!r}')
+        self.document.update(state=RunState(state).value, exit_code=exit_code,
+                             end_reason=end_reason,
                              ended=datetime.now().isoformat(timespec='seconds'))
         if simulated_s is not None:
             self.document['simulated_s'] = float(simulated_s)

@@ -67,6 +67,7 @@ hold for the whole run. A pinned value replaces the file's value in ``plant`` an
 """
 
 from dataclasses import dataclass, field
+from enum import Enum
 import math
 import re
 
@@ -77,7 +78,7 @@ from flexlink_plant.params import PLANT_SPECS
 
 from .settings import CONTROLLER_SPECS, SWITCHABLE_PREFIXES
 
-__all__ = ['ScenarioError', 'DesiredTrajectory', 'ContactDetection', 'Scenario',
+__all__ = ['ScenarioError', 'TrajectoryKind', 'DesiredTrajectory', 'ContactDetection', 'Scenario',
            'SwitchAction', 'ScenarioSchedule', 'load_scenario', 'scenario_from_dict',
            'SWITCHABLE_PREFIXES', 'DEFAULT_DURATION_S', 'MAX_DURATION_S',
            'SIMULATED_PLANT_SPECS']
@@ -95,14 +96,24 @@ class ScenarioError(InputError):
     names_its_file = True
 
 
+class TrajectoryKind(str, Enum):
+    """Values of a phase's ``desired.kind``."""
+
+    #: x_d = start + rate t.
+    RAMP = 'ramp'
+    #: x_d = position.
+    CONSTANT = 'constant'
+
+
 @dataclass(frozen=True)
 class DesiredTrajectory:
     """Desired tip trajectory of one phase.
 
     Attributes
     ----------
-    kind : str
-        ``'ramp'`` (x_d = start + rate t) or ``'constant'`` (x_d = position).
+    kind : TrajectoryKind
+        :attr:`~TrajectoryKind.RAMP` (x_d = start + rate t) or
+        :attr:`~TrajectoryKind.CONSTANT` (x_d = position); given as the member or its text.
     start_m : float
         Ramp value at t = 0 [m] (ramp only).
     rate_m_per_s : float
@@ -117,9 +128,16 @@ class DesiredTrajectory:
     rate_m_per_s: float = 0.0
     position_m: float = 0.0
 
+    def __post_init__(self):
+        try:
+            object.__setattr__(self, 'kind', TrajectoryKind(self.kind))
+        except ValueError:
+            raise ValueError(f'kind must be one of {", ".join(k.value for k in TrajectoryKind)}'
+                             f', found {self.kind!r}') from None
+
     def evaluate(self, t_s):
         """Return ``(x_d [m], x_d_dot [m/s], x_d_ddot [m/s^2])`` at time ``t_s`` [s]."""
-        if self.kind == 'ramp':
+        if self.kind == TrajectoryKind.RAMP:
             return self.start_m + self.rate_m_per_s * t_s, self.rate_m_per_s, 0.0
         return self.position_m, 0.0, 0.0
 
@@ -362,13 +380,14 @@ _RUN_OWNED = ('plant.duration',)
 def _free_desired(check, value, key):
     check.mapping(value, key, ('kind', 'start', 'rate', 'position'), ('kind',))
     kind = check.text(value['kind'], f'{key}.kind')
-    if kind == 'ramp':
+    if kind == TrajectoryKind.RAMP:
         check.mapping(value, key, ('kind', 'start', 'rate'), ('kind', 'start', 'rate'))
-        return DesiredTrajectory('ramp', start_m=check.number(value['start'], f'{key}.start'),
+        return DesiredTrajectory(TrajectoryKind.RAMP,
+                                 start_m=check.number(value['start'], f'{key}.start'),
                                  rate_m_per_s=check.number(value['rate'], f'{key}.rate'))
-    if kind == 'constant':
+    if kind == TrajectoryKind.CONSTANT:
         check.mapping(value, key, ('kind', 'position'), ('kind', 'position'))
-        return DesiredTrajectory('constant',
+        return DesiredTrajectory(TrajectoryKind.CONSTANT,
                                  position_m=check.number(value['position'],
                                                          f'{key}.position'))
     check.fail(f'{key}.kind', f"must be 'ramp' or 'constant', found {kind!r}")
@@ -377,7 +396,7 @@ def _free_desired(check, value, key):
 def _contact_desired(check, value, key, wall_position):
     check.mapping(value, key, ('kind', 'offset_from_wall', 'position'), ('kind',))
     kind = check.text(value['kind'], f'{key}.kind')
-    if kind != 'constant':
+    if kind != TrajectoryKind.CONSTANT:
         check.fail(f'{key}.kind', "must be 'constant' (the constrained-phase x_d is fixed), "
                    f'found {kind!r}')
     has_offset = 'offset_from_wall' in value
@@ -387,12 +406,13 @@ def _contact_desired(check, value, key, wall_position):
     if has_offset:
         offset = check.number(value['offset_from_wall'], f'{key}.offset_from_wall',
                               positive=True)
-        return DesiredTrajectory('constant', position_m=wall_position + offset), offset
+        return DesiredTrajectory(TrajectoryKind.CONSTANT,
+                                 position_m=wall_position + offset), offset
     position = check.number(value['position'], f'{key}.position')
     if position <= wall_position:
         check.fail(f'{key}.position', f'must lie behind the wall surface (> wall.position = '
                    f'{wall_position:g} m), found {position!r}')
-    return DesiredTrajectory('constant', position_m=position), None
+    return DesiredTrajectory(TrajectoryKind.CONSTANT, position_m=position), None
 
 
 def scenario_from_dict(document, source='<mapping>', raw_text=''):

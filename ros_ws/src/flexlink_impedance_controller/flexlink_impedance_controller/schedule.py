@@ -8,8 +8,20 @@ the states up to k - 1.
 """
 
 from dataclasses import dataclass, field
+from enum import Enum
 
-__all__ = ['SwitchAction', 'ScenarioSchedule']
+from flexlink_msgs_py.contract import ScenarioEvent
+
+__all__ = ['SwitchAction', 'ScenarioSchedule', 'Phase']
+
+
+class Phase(str, Enum):
+    """The phase of a scenario (:attr:`ScenarioSchedule.phase`)."""
+
+    #: Before the switch: the free gains and the free desired trajectory.
+    FREE = 'free'
+    #: From the switch on: the contact gains and the constant contact x_d.
+    CONTACT = 'contact'
 
 
 @dataclass(frozen=True)
@@ -19,8 +31,11 @@ class SwitchAction:
     Attributes
     ----------
     what : str
-        ``'contact_gains'`` (set ``parameters`` on the controller) or ``'contact_desired'``
-        (switch the desired trajectory to the constant ``desired_position_m``).
+        The text of a :class:`~flexlink_msgs_py.contract.ScenarioEvent`, the ``what`` of the
+        action's event: ``CONTACT_GAINS`` (set ``parameters`` on the controller) or
+        ``CONTACT_DESIRED`` (switch the desired trajectory to the constant
+        ``desired_position_m``). The text, not the member: the engines and the scenario node
+        write it into events and messages as it is.
     step_index : int
         Plant step at which the debounce completed.
     time_ns : int
@@ -47,7 +62,7 @@ class SwitchAction:
 
     def describe(self):
         """The reason an accepted action reports on ``scenario_events`` (both engines)."""
-        if self.what == 'contact_desired':
+        if self.what == ScenarioEvent.CONTACT_DESIRED:
             return f'x_d = {self.desired_position_m:g} m; {self.reason}'
         summary = ', '.join(f'{k} = {v!r}' for k, v in self.parameters.items())
         return f'{summary}; {self.reason}' if summary else self.reason
@@ -82,14 +97,14 @@ class ScenarioSchedule:
         self.scenario = scenario
         self.step_ns = step_ns
         self.duration_ns = int(round(scenario.duration_s * 1e9))
-        self._phase = 'free'
+        self._phase = Phase.FREE
         self._consecutive = 0
         self._last_index = None
         self.switch_step_index = None
 
     @property
     def phase(self):
-        """``'free'`` before the switch, ``'contact'`` after."""
+        """:attr:`Phase.FREE` before the switch, :attr:`Phase.CONTACT` after."""
         return self._phase
 
     @property
@@ -135,7 +150,7 @@ class ScenarioSchedule:
         consecutive = self._last_index is not None and step_index == self._last_index + 1
         self._last_index = step_index
         detection = self.scenario.contact_detection
-        if self._phase != 'free' or detection is None:
+        if self._phase != Phase.FREE or detection is None:
             return []
         force = float(force)
         if force > detection.force_threshold_n:  # NaN never counts
@@ -144,7 +159,7 @@ class ScenarioSchedule:
             self._consecutive = 0
         if self._consecutive < detection.debounce_steps:
             return []
-        self._phase = 'contact'
+        self._phase = Phase.CONTACT
         self.switch_step_index = step_index
         time_ns = step_index * self.step_ns
         reason = (f'contact force above {detection.force_threshold_n:g} N for '
@@ -156,10 +171,10 @@ class ScenarioSchedule:
                 f'{name} = {self.scenario.pinned[name]!r} (scenario: {value!r})'
                 for name, value in pinned.items())
         if self.scenario.contact_gains or pinned:
-            actions.append(SwitchAction('contact_gains', step_index, time_ns,
+            actions.append(SwitchAction(ScenarioEvent.CONTACT_GAINS.value, step_index, time_ns,
                                         parameters=dict(self.scenario.contact_gains),
                                         reason=reason))
-        actions.append(SwitchAction('contact_desired', step_index, time_ns,
+        actions.append(SwitchAction(ScenarioEvent.CONTACT_DESIRED.value, step_index, time_ns,
                                     desired_position_m=self.scenario.contact_desired.position_m,
                                     reason=reason))
         return actions
@@ -178,7 +193,7 @@ class ScenarioSchedule:
             x_d [m], x_d' [m/s], x_d'' [m/s^2]; constant with zero derivatives after the
             switch.
         """
-        if self._phase == 'contact':
+        if self._phase == Phase.CONTACT:
             return self.scenario.contact_desired.evaluate(t_s)
         return self.scenario.free_desired.evaluate(t_s)
 

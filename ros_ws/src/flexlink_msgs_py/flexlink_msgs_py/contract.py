@@ -38,13 +38,14 @@ step, an integer number of nanoseconds ``k * step_ns``.
 """
 
 from dataclasses import dataclass
+from enum import Enum
 
 __all__ = [
     'Topic', 'TOPICS', 'STATE_TOPICS', 'RECORDED_TOPICS',
     'JOINT_STATES', 'MODAL_STATES', 'TIP_STATE', 'CONTACT_WRENCH', 'COMMAND', 'DESIRED_TIP',
     'CONTROLLER_STATE', 'SCENARIO_EVENTS', 'PLANT_FAULTS', 'RECORDER_PROGRESS', 'BEAM_MARKER',
     'CLOCK', 'HUB_JOINT', 'TIP_JOINT', 'WALL_FRAME', 'CONTROLLER_STATE_FIELDS',
-    'EVENT_KEYS', 'mode_names', 'stamp_to_ns', 'ns_to_stamp', 'ns_to_seconds',
+    'EVENT_KEYS', 'ScenarioEvent', 'mode_names', 'stamp_to_ns', 'ns_to_stamp', 'ns_to_seconds',
     'seconds_to_ns', 'read_joint_states', 'read_modal_states', 'read_tip_state',
     'read_contact_wrench', 'read_command', 'read_desired_tip', 'read_controller_state',
     'read_events', 'build_joint_states', 'build_modal_states', 'build_tip_state',
@@ -122,6 +123,21 @@ CONTROLLER_STATE_FIELDS = ('s', 'impedance_error', 'eta', 'u', 'gains_version',
 
 #: Keys of the key-value list of a ``scenario_events`` status.
 EVENT_KEYS = ('time_s', 'what', 'accepted', 'reason')
+
+
+class ScenarioEvent(str, Enum):
+    """The ``what`` of the ``scenario_events`` that nodes, engines and the analysis act on.
+
+    The value is the text on the topic. Other events (the scenario's reports of the initial
+    parameters) carry a free text ``what``.
+    """
+
+    #: The run is over: the plant, the controller and the recorder stop.
+    END = 'end'
+    #: The contact gains are set on the controller (accepted or refused).
+    CONTACT_GAINS = 'contact_gains'
+    #: The desired trajectory becomes the contact phase's constant x_d.
+    CONTACT_DESIRED = 'contact_desired'
 
 
 def mode_names(n_modes):

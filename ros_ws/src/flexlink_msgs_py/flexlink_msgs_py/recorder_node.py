@@ -150,7 +150,8 @@ class RecorderNode(Node):
 
     def _on_scenario_event(self, msg):
         t_ns, events = contract.read_events(msg)
-        if self._end_ns is None and any(event.get('what') == 'end' for event in events):
+        if self._end_ns is None and any(event.get('what') == contract.ScenarioEvent.END
+                                        for event in events):
             self._end_ns = t_ns
 
     def run_over(self):
