@@ -1,5 +1,6 @@
 """Tests of the run analysis on synthetic data with known answers."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -8,8 +9,8 @@ import pytest
 import yaml
 
 from flexlink_impedance_controller.analysis import (
-    RunData, summarize, claims, write_report, write_overlay, write_csv, run_columns,
-    FIGURE_QUANTITIES, Verdict, VERDICTS)
+    RunData, summarize, comparison_numbers, claims, write_report, write_overlay, write_csv,
+    run_columns, FIGURE_QUANTITIES, Verdict, VERDICTS)
 from flexlink_impedance_controller.runfolder import write_summary
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / 'scenarios'
@@ -50,6 +51,24 @@ def synthetic_run(k_e=100.0, stiffness=12.5, decay_rate=3.0, tracking_offset=0.0
                    events=[{'time_s': CONTACT_T + 0.012, 'what': 'contact_desired',
                             'accepted': 'true', 'reason': 'force'}],
                    metadata={'scenario': document})
+
+
+def test_comparison_numbers_of_the_report_and_the_tuner():
+    # One reduction for the report's paper-rule comparison and the tuner's confirming runs.
+    run = synthetic_run()
+    summary = summarize(run)
+    numbers = comparison_numbers(run, summary)
+    assert list(numbers) == ['separations', 'q1_decay_rate_per_s', 'peak_force_n',
+                             'max_abs_command', 'final_force_n', 'predicted_force_n',
+                             'force_relative_error', 'settled', 'stable']
+    assert numbers['peak_force_n'] == float(np.max(run.force))
+    assert numbers['settled'] is summary['settled'] is True
+    # A run with a force sample that is not finite has no peak force: None, as the tuner
+    # always wrote it (the report used to give the largest finite sample).
+    force = run.force.copy()
+    force[100] = np.nan
+    broken = dataclasses.replace(run, force=force)
+    assert comparison_numbers(broken, summarize(broken))['peak_force_n'] is None
 
 
 def by_id(claim_list):

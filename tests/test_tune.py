@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from flexlink_impedance_controller import cli_design, cli_tune
-from flexlink_impedance_controller.analysis import summarize, tuned_comparison
+from flexlink_impedance_controller.analysis import comparison_numbers, summarize, \
+    tuned_comparison
 from flexlink_impedance_controller.batch import run_batch
 from flexlink_impedance_controller.design import (
     contact_mode, design_surface, impedance_error_peak, impedance_limit, realised_impedance,
@@ -273,7 +274,12 @@ def test_cli_design_plant_set_and_limits(capsys):
 def test_report_compares_paper_rule_and_tuned():
     scenario, _ = _tuned_poles('case_a_tuned.yaml')
     run = run_batch(scenario, duration=3.0).run
-    comparison = tuned_comparison(run, summarize(run))
+    summary = summarize(run)
+    comparison = tuned_comparison(run, summary)
+    # The numbers of the tuner's confirming runs (summary.json gained 'settled' with them).
+    assert comparison['tuned'] == comparison_numbers(run, summary)
+    assert set(comparison['paper_rule']) == set(comparison['tuned'])
+    assert comparison['tuned']['settled'] is summary['settled']
     assert comparison['tuned']['separations'] == 0
     assert comparison['paper_rule']['max_abs_command'] > 1000.0
     assert comparison['tuned']['max_abs_command'] < 250.0

@@ -4,7 +4,8 @@ The input is a :class:`~.rundata.RunData` on the plant step grid (from a bag or 
 engine). The work is done in one module per job, re-exported here:
 
 * :mod:`.rundata`: the run data type and the scenario context in its metadata;
-* :mod:`.metrics`: :func:`summarize` reduces a run to the numbers the paper talks about;
+* :mod:`.metrics`: :func:`summarize` reduces a run to the numbers the paper talks about,
+  :func:`comparison_numbers` to the few that runs are compared by;
 * :mod:`.claims`: :func:`claims` confronts them with the claims of the paper (``MODEL.md``
   section 8), the paper's numbers as named constants;
 * :mod:`.figures`: one PNG per quantity like the paper's figures 3-20, overlays;
@@ -14,12 +15,13 @@ engine). The work is done in one module per job, re-exported here:
 from .claims import claims, STEADY_STATE_TOLERANCE, STIFF_WALL_BOUNDARY, TRACKING_TOLERANCE, \
     Verdict, VERDICTS
 from .figures import FIGURE_QUANTITIES, write_overlay
-from .metrics import FINAL_FRACTION, GROWTH_RATE_PER_S, SETTLE_TOLERANCE, summarize, \
-    TRACKING_SKIP_S, VIBRATION_WINDOW_S
+from .metrics import comparison_numbers, FINAL_FRACTION, GROWTH_RATE_PER_S, SETTLE_TOLERANCE, \
+    summarize, TRACKING_SKIP_S, VIBRATION_WINDOW_S
 from .report import tuned_comparison, write_csv, write_report
 from .rundata import contact_setup, ContactSetup, run_columns, RunData
 
-__all__ = ['RunData', 'ContactSetup', 'contact_setup', 'summarize', 'claims', 'write_report',
+__all__ = ['RunData', 'ContactSetup', 'contact_setup', 'summarize', 'comparison_numbers',
+           'claims', 'write_report',
            'tuned_comparison', 'write_overlay', 'write_csv', 'run_columns', 'FIGURE_QUANTITIES',
            'Verdict', 'VERDICTS', 'FINAL_FRACTION', 'SETTLE_TOLERANCE', 'STEADY_STATE_TOLERANCE',
            'TRACKING_SKIP_S', 'TRACKING_TOLERANCE', 'VIBRATION_WINDOW_S', 'GROWTH_RATE_PER_S',

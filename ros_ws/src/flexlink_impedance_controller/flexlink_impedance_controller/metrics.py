@@ -3,6 +3,7 @@
 :func:`summarize` reduces a :class:`~.rundata.RunData` to contact time, separations,
 steady-state penetration and force against the prediction of eqs. 69-71, tracking error,
 vibration decay and a stability verdict; the keys are documented in ``docs/scenarios.md``.
+:func:`comparison_numbers` picks the few of them that runs are compared by, side by side.
 """
 
 import math
@@ -11,8 +12,8 @@ import numpy as np
 
 from .rundata import contact_setup, RunData
 
-__all__ = ['summarize', 'FINAL_FRACTION', 'SETTLE_TOLERANCE', 'TRACKING_SKIP_S',
-           'VIBRATION_WINDOW_S', 'GROWTH_RATE_PER_S']
+__all__ = ['summarize', 'comparison_numbers', 'FINAL_FRACTION', 'SETTLE_TOLERANCE',
+           'TRACKING_SKIP_S', 'VIBRATION_WINDOW_S', 'GROWTH_RATE_PER_S']
 
 #: Fraction of the run (at its end) over which final values are averaged.
 FINAL_FRACTION = 0.1
@@ -237,3 +238,36 @@ def summarize(run: RunData, final_fraction: float = FINAL_FRACTION,
         # numbers above are then on incomplete data.
         'data_gaps_s': [list(gap) for gap in run.metadata.get('gaps', [])],
     }
+
+
+def comparison_numbers(run: RunData, summary: dict) -> dict:
+    """The numbers runs are compared by: the tuned design against the paper's rule in a run's
+    report (:func:`~.report.tuned_comparison`) and the confirming runs of ``flexlink tune``
+    (:func:`~.tune_confirm.confirm_candidate`).
+
+    Parameters
+    ----------
+    run : RunData
+    summary : dict
+        Its :func:`summarize` result.
+
+    Returns
+    -------
+    dict
+        ``separations``, ``q1_decay_rate_per_s`` [1/s] (None without contact vibration data),
+        ``peak_force_n`` [N], ``max_abs_command`` [rad/s^2], ``final_force_n`` and
+        ``predicted_force_n`` [N], ``force_relative_error``, ``settled`` and ``stable``.
+        ``peak_force_n`` is None when a force sample is not finite (a run that left the
+        finite numbers has no peak force) or there is none.
+    """
+    decay = summary['vibration_decay'] or {}
+    force = np.asarray(run.force, dtype=float)
+    peak = float(np.max(force)) if force.size and np.all(np.isfinite(force)) else None
+    return {'separations': summary['separations'],
+            'q1_decay_rate_per_s': decay.get('rate_per_s'),
+            'peak_force_n': peak,
+            'max_abs_command': summary['max_abs_command'],
+            'final_force_n': summary['final_force_n'],
+            'predicted_force_n': summary['predicted_force_n'],
+            'force_relative_error': summary['force_relative_error'],
+            'settled': summary['settled'], 'stable': summary['stable']}

@@ -10,7 +10,7 @@ import numpy as np
 
 from .claims import format_number, vibration_text
 from .figures import write_figures
-from .metrics import summarize
+from .metrics import comparison_numbers, summarize
 from .rundata import RunData, run_scenario
 
 __all__ = ['write_report', 'tuned_comparison', 'write_csv']
@@ -47,19 +47,6 @@ def _report_text(summary, claim_list, figures):
     return '\n'.join(lines) + '\n'
 
 
-def _comparison_numbers(run, summary):
-    decay = summary.get('vibration_decay') or {}
-    force = run.force[np.isfinite(run.force)]
-    return {'separations': summary['separations'],
-            'q1_decay_rate_per_s': decay.get('rate_per_s'),
-            'max_abs_command': summary['max_abs_command'],
-            'peak_force_n': float(np.max(force)) if force.size else None,
-            'final_force_n': summary['final_force_n'],
-            'predicted_force_n': summary['predicted_force_n'],
-            'force_relative_error': summary['force_relative_error'],
-            'stable': summary['stable']}
-
-
 def tuned_comparison(run: RunData, summary: dict) -> dict:
     """Paper rule against the tuned design of a run on a tuned scenario.
 
@@ -67,7 +54,8 @@ def tuned_comparison(run: RunData, summary: dict) -> dict:
     ``vibration.poles`` removed from both gain sets (the paper's rule -alpha_v zeta_i omega_i
     +/- j omega_i) and ``validation.contact_stiffness`` back at its default (the paper's
     design fails a 10,000 N/m check) is run by the batch engine for the run's duration, and
-    both are reduced to separations, q_1 decay rate, max |u|, peak and final force. Plant
+    both are reduced to the same numbers (:func:`.metrics.comparison_numbers`: separations,
+    q_1 decay rate, max |u|, peak and final force, whether settled and stable). Plant
     ``--set`` overrides of the run are not repeated (the scenario's plant section is).
 
     Parameters
@@ -99,12 +87,12 @@ def tuned_comparison(run: RunData, summary: dict) -> dict:
     document['duration'] = max(float(run.t[-1] - run.t[0]), 1e-3)
     paper = scenario_from_dict(document, source=f'{scenario.source} (paper rule)')
     result = {'vibration_poles': list(scenario.free_gains['vibration.poles']),
-              'tuned': _comparison_numbers(run, summary)}
+              'tuned': comparison_numbers(run, summary)}
     try:
         from .batch import run_batch
 
         other = run_batch(paper).run
-        result['paper_rule'] = _comparison_numbers(other, summarize(other))
+        result['paper_rule'] = comparison_numbers(other, summarize(other))
     except (ValueError, RuntimeError, ArithmeticError) as error:
         result['paper_rule'] = {'error': str(error)}
     return result

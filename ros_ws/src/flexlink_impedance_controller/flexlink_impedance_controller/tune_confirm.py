@@ -19,7 +19,7 @@ import yaml
 from flexlink_plant.model import BeamParameters, ModalModel
 from flexlink_plant.plant import PlantDiverged
 
-from .metrics import summarize
+from .metrics import comparison_numbers, summarize
 from .placement import DesignError
 from .margins import TuneProblem
 
@@ -78,17 +78,9 @@ def _scenario_with_poles(scenario, poles):
 
 
 def _run_numbers(run, exit_code, reason):
-    summary = summarize(run)
-    decay = summary['vibration_decay'] or {}
-    return {'exit_code': exit_code, 'reason': reason, 'separations': summary['separations'],
-            'q1_decay_rate_per_s': decay.get('rate_per_s'),
-            'peak_force_n': float(np.max(run.force)) if np.all(np.isfinite(run.force))
-            else None,
-            'max_abs_command': summary['max_abs_command'],
-            'final_force_n': summary['final_force_n'],
-            'predicted_force_n': summary['predicted_force_n'],
-            'force_relative_error': summary['force_relative_error'],
-            'settled': summary['settled'], 'stable': summary['stable']}
+    """A confirming run's exit code and reason, then its :func:`.metrics.comparison_numbers`."""
+    return {'exit_code': exit_code, 'reason': reason,
+            **comparison_numbers(run, summarize(run))}
 
 
 def confirm_candidate(scenario, poles: Optional[Sequence], duration: Optional[float] = None,
