@@ -1,4 +1,4 @@
-"""``flexlink modes``: the modal table and the truncation checks of MODEL.md section 3.
+"""``flexlink modes``: the modal table and the truncation checks (``docs/plant.md``).
 
 Runs the subcommand in-process through :func:`flexlink_impedance_controller.cli.main` and once
 as the installed ``flexlink`` executable of the environment running the tests.
@@ -13,7 +13,8 @@ from flexlink_impedance_controller.cli import main
 import pytest
 from rosgraph import executable
 
-#: The paper's values (MODEL.md section 3), with the number of decimals they are given to.
+#: The paper's modal values (its table of the first four modes), with the number of decimals
+#: they are given to.
 PAPER_LAMBDA = (1.10025, 3.98797, 7.10606, 10.23643)
 PAPER_OMEGA = ((4.0023, 4), (52.582, 3), (166.95, 2), (346.44, 2))
 #: Textbook clamped-free cantilever roots (M_t = 0).

@@ -1,4 +1,4 @@
-"""Modal model of the clamped link with a tip mass (MODEL.md section 3)."""
+"""Modal model of the clamped link with a tip mass (``docs/plant.md``, "The link", "Modes")."""
 
 import dataclasses
 import math

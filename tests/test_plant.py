@@ -12,7 +12,8 @@ from flexlink_plant.plant import CONTACT, FlexiblePlant, PlantDiverged, WallPara
 
 
 def reference_rhs(model, wall):
-    """Right-hand side written from MODEL.md section 4, independently of the plant code."""
+    """Right-hand side written from the equations of ``docs/plant.md`` ("The link"), not from
+    the plant code."""
     n = model.n_modes
     length = model.beam.length
 
@@ -176,7 +177,7 @@ def test_run_torques_equal_the_sampled_torques_bit_for_bit():
     assert any(forces) and not all(forces)  # both regimes on the way
     torques = plant.hub_torques(np.array(states), commands, forces)
     assert torques.tolist() == published
-    # and the value is the torque of the modal equations (MODEL.md section 4)
+    # and the value is the torque of the modal equations (docs/plant.md, 'Hub torque')
     model = plant.model
     n = model.n_modes
     z = np.array(states)

@@ -6,8 +6,8 @@ engine). The work is done in one module per job, re-exported here:
 * :mod:`.rundata`: the run data type and the scenario context in its metadata;
 * :mod:`.metrics`: :func:`summarize` reduces a run to the numbers the paper talks about,
   :func:`comparison_numbers` to the few that runs are compared by;
-* :mod:`.claims`: :func:`claims` confronts them with the claims of the paper (``MODEL.md``
-  section 8), the paper's numbers as named constants;
+* :mod:`.claims`: :func:`claims` confronts them with the claims of the paper
+  (``docs/scenarios.md``, "Analysis"), the paper's numbers as named constants;
 * :mod:`.figures`: one PNG per quantity like the paper's figures 3-20, overlays;
 * :mod:`.report`: ``report.md`` (:func:`write_report`) and CSV tables (:func:`write_csv`).
 """

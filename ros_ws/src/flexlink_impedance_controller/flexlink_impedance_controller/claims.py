@@ -1,7 +1,8 @@
-"""The paper's claims (MODEL.md section 8), confronted with the numbers of a run (no rclpy).
+"""The paper's claims, confronted with the numbers of a run (no rclpy).
 
 The paper's numbers the verdicts use are the named constants below; :func:`claims` gives one
-verdict per claim from a run's :func:`~.metrics.summarize` result.
+verdict per claim from a run's :func:`~.metrics.summarize` result. The claims and their tests
+are listed in ``docs/scenarios.md`` ("Analysis"), the paper's cases in "The four cases".
 """
 
 from enum import Enum
@@ -89,7 +90,7 @@ def vibration_text(decay) -> str:
 
 
 def claims(run: RunData, summary: dict, compare_to: dict = None) -> list:
-    """Confront a run with the paper's claims (``MODEL.md`` section 8).
+    """Confront a run with the paper's claims (``docs/scenarios.md``, "Analysis").
 
     Parameters
     ----------

@@ -22,9 +22,9 @@ def tip_zeros(model: ModalModel) -> np.ndarray:
     """Transmission zeros from the hub acceleration u to the tip position x [rad/s].
 
     Finite generalised eigenvalues of the Rosenbrock pencil of ``x = l theta + sum phi_i q_i``
-    with ``theta'' = u`` and the modes of MODEL.md section 4 (tip force zero). Zeros with
-    positive real part (non-minimum phase) bound how closely any controller acting through u
-    can realise a target tip impedance (``docs/controller.md``, section 7).
+    with ``theta'' = u`` and the modal equations (``docs/plant.md``, "The link"; tip force
+    zero). Zeros with positive real part (non-minimum phase) bound how closely any controller
+    acting through u can realise a target tip impedance (``docs/controller.md``, section 7).
 
     Parameters
     ----------

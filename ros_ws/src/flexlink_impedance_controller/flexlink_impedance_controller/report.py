@@ -41,7 +41,8 @@ def _report_text(summary, claim_list, figures):
         lines.append(f'| vibration_decay | {vibration_text(decay)} |')
     lines += ['', 'Final values are means over the last '
               f'{format_number(summary.get("final_window_s"), "s")} of the run. Predictions use '
-              'K d/(K + k_e) and K k_e d/(K + k_e) with d = x_d - x_wall (MODEL.md section 5).',
+              'K d/(K + k_e) and K k_e d/(K + k_e) with d = x_d - x_wall (docs/controller.md, '
+              'section 9).',
               '', '## Figures', '']
     lines += [f'- [{stem}]({path.name})' for stem, path in figures.items()]
     return '\n'.join(lines) + '\n'

@@ -1,4 +1,4 @@
-"""Sliding-surface design on the design model (MODEL.md section 6; no rclpy).
+"""Sliding-surface design on the design model (``docs/controller.md``, sections 1-3; no rclpy).
 
 The design model has ``n = design.modes`` modes and the augmented state
 ``z = [eta, e, e', q_1, q_1', ..., q_n, q_n']`` (order ``2n + 3``), ``eta' = K e + f``,
@@ -96,10 +96,10 @@ def design_model_matrices(model: ModalModel, stiffness: float) -> tuple:
     """Matrices of the design model in z = [eta, e, e', q_1, q_1', ..., q_n, q_n'].
 
     ``z' = A z + B u + B_f f + B_d x_d''`` with ``eta' = K e + f``, ``e'' = x'' - x_d''`` and
-    x'', q'' from the model's state space (MODEL.md section 4): the modal rows are those of
-    :meth:`~flexlink_plant.model.ModalModel.state_space` in the interleaved order, the ``e'``
-    row is the tip-velocity row applied to it, with the input gain ``k_t`` and the force gain
-    ``-a`` of the model.
+    x'', q'' from the model's state space (``docs/plant.md``, "State space"): the modal rows are
+    those of :meth:`~flexlink_plant.model.ModalModel.state_space` in the interleaved order, the
+    ``e'`` row is the tip-velocity row applied to it, with the input gain ``k_t`` and the force
+    gain ``-a`` of the model.
 
     Parameters
     ----------
@@ -198,7 +198,7 @@ def impedance_roots(mass: float, damping: float, stiffness: float) -> list:
 
 
 def requested_sliding_poles(model: ModalModel, settings: ControllerSettings) -> np.ndarray:
-    """The 2n+2 eigenvalues to assign (MODEL.md section 6) [rad/s].
+    """The 2n+2 eigenvalues to assign (``docs/controller.md``, section 2) [rad/s].
 
     :func:`impedance_roots` of M s^2 + C s + K, then per design mode either
     ``-alpha_v zeta_i omega_i +/- j omega_i`` or the explicit ``vibration.poles`` pair.
@@ -310,7 +310,9 @@ def surface_on(model: ModalModel, settings: ControllerSettings,
 
 
 def design_surface(beam: BeamParameters, settings: ControllerSettings) -> 'SurfaceDesign':
-    """Design the sliding surface on the n_design-mode model (MODEL.md section 6).
+    """Design the sliding surface on the n_design-mode model.
+
+    The derivation is in ``docs/controller.md``, sections 1 to 3.
 
     Parameters
     ----------

@@ -6,9 +6,10 @@ Parameters are resolved as the plant node resolves them: defaults, then a ROS pa
 accepted (and validated) so that the plant's own parameter file can be given as it is.
 
 The table lists, for every mode i, lambda_i, omega_i [rad/s and Hz], zeta_i, phi_i(l) and b_i
-(MODEL.md section 3). The convergence checks list, for n = 1 .. plant.modes, the truncation
-residual k_t(n) (tends to 0), sum phi_i(l)^2 (tends to 1/M_t) and the static tip compliance
-sum phi_i(l)^2 / omega_i^2 (tends to l^3 / (3 EI)).
+(``docs/plant.md``, "The link" and "Modes"). The convergence checks list, for n = 1 ..
+plant.modes, the truncation residual k_t(n) (tends to 0), sum phi_i(l)^2 (tends to 1/M_t) and
+the static tip compliance sum phi_i(l)^2 / omega_i^2 (tends to l^3 / (3 EI));
+``docs/plant.md``, "Truncation checks".
 Exit codes: 0 success, 2 bad input (file, parameter or argument).
 """
 
@@ -129,7 +130,7 @@ def format_report(report):
         lines.append('  (rigid link: no flexible modes)')
     lines += [
         '',
-        'convergence checks (MODEL.md section 3):',
+        "convergence checks (docs/plant.md, 'Truncation checks'):",
         f'{"n":>3} {"k_t(n) [m]":>14} {"sum phi_i(l)^2 [1/kg]":>22} '
         f'{"sum phi_i(l)^2/omega_i^2 [m/N]":>31}',
     ]

@@ -1,4 +1,4 @@
-"""Modal model of the one-link flexible arm (MODEL.md sections 1 to 4).
+"""Modal model of the one-link flexible arm (``docs/plant.md``: "The link" to "Hub torque").
 
 The link is an Euler-Bernoulli beam clamped on a rotating hub, with a point mass at the tip.
 Its deflection in the rotating frame is expanded on the clamped-mass modes ``phi_i(x)``, which
@@ -49,7 +49,7 @@ _QUADRATURE_NODES = 256
 
 @typed_settings(BEAM_TABLE)
 class BeamParameters:
-    """Physical parameters of the flexible link (MODEL.md section 1).
+    """Physical parameters of the flexible link (``docs/plant.md``, "The link").
 
     Generated from :data:`flexlink_plant.params.BEAM_TABLE` (defaults, units and ranges are
     declared there once); build with ``BeamParameters.from_values(values)`` or
@@ -408,8 +408,8 @@ class ModalModel:
     def hub_torque_row(self) -> tuple:
         """The hub torque as a row on ``[z, u, 1]`` (model order) and a coefficient of f.
 
-        ``tau = J_tot u + sum_i b_i q_i'' + l f`` (MODEL.md section 4) with q'' from the modal
-        equations: ``tau = row @ [z, u, 1] + force_gain f``.
+        ``tau = J_tot u + sum_i b_i q_i'' + l f`` with q'' from the modal equations:
+        ``tau = row @ [z, u, 1] + force_gain f`` (``docs/plant.md``, "Hub torque").
 
         Returns
         -------
@@ -425,7 +425,7 @@ class ModalModel:
         return row, self.beam.length - float(self.b @ self.phi_tip)
 
     def hub_torque(self, q, q_dot, u, force) -> float:
-        """Hub torque tau = J_tot u + sum_i b_i q_i'' + l f [N m] (MODEL.md section 4).
+        """Hub torque tau = J_tot u + b^T q'' + l f [N m] (``docs/plant.md``, "Hub torque").
 
         The row of :meth:`hub_torque_row` summed as the plant sums it (:func:`summed_torque`).
         """
@@ -436,7 +436,7 @@ class ModalModel:
         return summed_torque(torque_terms(row), w, force_gain, float(force))
 
     def convergence_checks(self) -> dict:
-        """Truncation checks of MODEL.md section 3 for this number of modes.
+        """Truncation checks for this number of modes (``docs/plant.md``, "Truncation checks").
 
         Returns
         -------

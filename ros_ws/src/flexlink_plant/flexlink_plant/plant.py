@@ -5,7 +5,8 @@ State vector (positions first, then velocities)::
     z = [theta, q_1, ..., q_n, theta', q_1', ..., q_n']      (size 2 n + 2)
 
 (the model order of :meth:`flexlink_plant.model.ModalModel.state_space`, whose matrices the
-plant steps) with the hub angular acceleration ``u`` as input (MODEL.md section 4). The wall
+plant steps) with the hub angular acceleration ``u`` as input (``docs/plant.md``, "The link"
+and "State space"). The wall
 and its force law are in :mod:`flexlink_plant.contact`: contact holds while the penetration
 and the force law are both positive (:func:`~flexlink_plant.contact.in_contact`). In each
 regime the dynamics are affine and time-invariant for a command held over the step,
