@@ -7,7 +7,7 @@ pytest.importorskip('rclpy')
 
 from rclpy.serialization import serialize_message  # noqa: E402
 
-from flexlink_impedance_controller.bagdata import run_from_bag, step_gaps, \
+from flexlink_impedance_controller.bagdata import run_from_bag, _step_gaps, \
     topic_tables  # noqa: E402
 from flexlink_msgs_py import bag, contract  # noqa: E402
 
@@ -71,9 +71,9 @@ def test_missing_steps_are_named_as_gaps(tmp_path):
 
 
 def test_step_gaps():
-    assert step_gaps([]) == []
-    assert step_gaps([0, 10, 20, 40, 50]) == [(20e-9, 40e-9)]
-    assert step_gaps([10, 20, 30]) == [(0.0, 10e-9)]
+    assert _step_gaps([]) == []
+    assert _step_gaps([0, 10, 20, 40, 50]) == [(20e-9, 40e-9)]
+    assert _step_gaps([10, 20, 30]) == [(0.0, 10e-9)]
 
 
 def test_a_bag_without_two_complete_steps_is_refused(tmp_path):

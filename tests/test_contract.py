@@ -51,7 +51,7 @@ def test_clock_and_time_conversions():
     msg = contract.build_clock(T_NS)
     assert contract.stamp_to_ns(msg.clock) == T_NS
     assert (msg.clock.sec, msg.clock.nanosec) == (3, 123)
-    assert contract.seconds_to_ns(contract.ns_to_seconds(T_NS)) == T_NS
+    assert contract.seconds_to_ns(T_NS * 1e-9) == T_NS
     assert contract.seconds_to_ns(1e-3) == 1_000_000
     with pytest.raises(contract.ContractError, match='>= 0'):
         contract.ns_to_stamp(-1, msg.clock)

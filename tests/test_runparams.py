@@ -191,7 +191,7 @@ def test_readme_parameter_tables_are_generated_from_the_specs(marker, specs):
 
 
 def _yaml_route(spec, text):
-    """parse_value's result without the number shortcut: (value repr) or the refusal."""
+    """_parse_value's result without the number shortcut: (value repr) or the refusal."""
     from flexlink_msgs_py import params
     shortcut = params._plain_number
     params._plain_number = lambda spec, raw: None
@@ -202,9 +202,9 @@ def _yaml_route(spec, text):
 
 
 def _outcome(spec, text):
-    from flexlink_msgs_py.params import parse_value
+    from flexlink_msgs_py.params import _parse_value
     try:
-        return repr(parse_value(spec, text, 'x'))
+        return repr(_parse_value(spec, text, 'x'))
     except ParameterError as error:
         return f'refused: {error}'
 

@@ -17,7 +17,7 @@ from flexlink_impedance_controller.cli import main
 from flexlink_impedance_controller.scenario import load_scenario
 from flexlink_impedance_controller.simsweep import (Axis, grid_points, grid_values, parse_axis,
                                                     read_results, RESULTS_FILE, run_simsweep,
-                                                    settling_time, SimSweep)
+                                                    _settling_time, SimSweep)
 from flexlink_impedance_controller.runparams import resolve_run
 from flexlink_impedance_controller.simsweep_linear import linear_spectral_radius
 from flexlink_impedance_controller.simsweep_maps import linear_boundary
@@ -73,8 +73,8 @@ def test_axis_parsing_and_grid():
 def test_settling_time():
     t = np.linspace(0.0, 10.0, 101)
     force = np.where(t < 4.0, 2.0, 1.0)
-    assert settling_time(t, force) == pytest.approx(4.0)
-    assert settling_time(t, np.zeros_like(t)) is None
+    assert _settling_time(t, force) == pytest.approx(4.0)
+    assert _settling_time(t, np.zeros_like(t)) is None
 
 
 def test_points_equal_batch_runs(scenario, serial):

@@ -10,7 +10,7 @@ from closed_loop_sim import deviation_growth
 from flexlink_impedance_controller.cli import main
 from flexlink_impedance_controller.design import analyze_design, design_surface
 from flexlink_impedance_controller.settings import ControllerSettings
-from flexlink_impedance_controller.sweep import (grid_axes, impedance_of, run_sweep,
+from flexlink_impedance_controller.sweep import (_grid_axes, impedance_of, run_sweep,
                                                  SweepEvaluator)
 from flexlink_plant.model import ModalModel, PAPER_BEAM
 
@@ -76,15 +76,15 @@ def test_paper_contact_gains_are_unstable_only_against_the_stiffest_wall(evaluat
 
 
 def test_grid_axes_validates_its_input():
-    first, second = grid_axes('poles', 100, 4, ((-20.0, -1.0), (-10.0, -2.0)))
+    first, second = _grid_axes('poles', 100, 4, ((-20.0, -1.0), (-10.0, -2.0)))
     assert first.size == second.size == 5
     assert first[0] == -20.0 and second[-1] == -2.0
     with pytest.raises(ValueError, match='poles must be < 0'):
-        grid_axes('poles', 100, 4, ((-20.0, 1.0), (-10.0, -2.0)))
+        _grid_axes('poles', 100, 4, ((-20.0, 1.0), (-10.0, -2.0)))
     with pytest.raises(ValueError, match='axes'):
-        grid_axes('zeros', 100, 4)
+        _grid_axes('zeros', 100, 4)
     with pytest.raises(ValueError, match='fewer than 2'):
-        grid_axes('kc', 10, 4)
+        _grid_axes('kc', 10, 4)
 
 
 def test_pool_and_single_process_give_the_same_map():

@@ -1,6 +1,7 @@
 """Tests of ``flexlink tune``, its core and the design limits it reports (no rclpy)."""
 
 import argparse
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -86,7 +87,7 @@ def test_paper_rule_fails_the_robust_check(problem_a, evaluator_a):
 
 
 def test_search_is_deterministic_with_a_seed(problem_a):
-    small = problem_a.with_bound(1.5)
+    small = dataclasses.replace(problem_a, max_impedance_error=1.5)
     first = tune(small, n_starts=2, budget=12, seed=3, workers=1, bounds=())
     second = tune(small, n_starts=2, budget=12, seed=3, workers=2, bounds=())
     assert first.best.poles == second.best.poles

@@ -14,7 +14,7 @@ from flexlink_msgs_py import bag, contract
 
 from .rundata import RunData
 
-__all__ = ['run_from_bag', 'topic_tables', 'step_gaps']
+__all__ = ['run_from_bag', 'topic_tables']
 
 
 def _by_stamp(messages, reader):
@@ -25,7 +25,7 @@ def _by_stamp(messages, reader):
     return table
 
 
-def step_gaps(stamps) -> list:
+def _step_gaps(stamps) -> list:
     """Time ranges whose plant steps are missing from ``stamps`` (sorted, ns).
 
     The step is the median spacing; a gap is an open interval between two stamps more than
@@ -100,7 +100,7 @@ def run_from_bag(path) -> RunData:
         t_ns, statuses = contract.read_events(msg)
         faults.extend(dict(event, time_s=t_ns * 1e-9) for event in statuses)
     custom = bag.bag_custom_data(path)
-    gaps = step_gaps(stamps)
+    gaps = _step_gaps(stamps)
     metadata = {'engine': 'ros', 'bag': str(path), 'custom_data': custom,
                 'counts': {name: len(messages) for name, messages in topics.items()},
                 'faults': faults, 'gaps': gaps}

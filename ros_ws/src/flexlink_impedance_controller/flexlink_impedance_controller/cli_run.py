@@ -31,7 +31,7 @@ from .runfolder import check_output, create_run_folder, read_status, RunState, R
 from .runparams import CONTROLLER_NODE, PLANT_NODE, resolve_run
 from .scenario import load_scenario, ScenarioError
 
-__all__ = ['register', 'run_command', 'batch_command', 'analyze_command', 'analyze_run',
+__all__ = ['register', 'run_command', 'batch_command', 'analyze_command',
            'node_parameters']
 
 
@@ -115,8 +115,8 @@ def _load(args):
     return loaded
 
 
-def analyze_run(run, folder, exit_code, end_reason, engine, wall_time_s=None, csv=False,
-                tables=None, figures=True):
+def _analyze_run(run, folder, exit_code, end_reason, engine, wall_time_s=None, csv=False,
+                 tables=None, figures=True):
     """Summary, claims, report and figures of one run into ``folder``; return the summary.
 
     ``summary.json`` is written by :func:`runfolder.write_summary`, the one writer.
@@ -171,8 +171,8 @@ def batch_command(args: argparse.Namespace) -> int:
             return _fail(f'{scenario.source}: {error}', 1)
         wall = time.perf_counter() - started
         try:
-            summary = analyze_run(result.run, folder, result.exit_code, result.reason, 'batch',
-                                  wall, args.csv, figures=args.figures)
+            summary = _analyze_run(result.run, folder, result.exit_code, result.reason, 'batch',
+                                   wall, args.csv, figures=args.figures)
         except KeyboardInterrupt:
             status.finish(RunState.INTERRUPTED, 130, 'interrupted during the analysis',
                           result.run.t[-1])
@@ -225,9 +225,9 @@ def analyze_command(args: argparse.Namespace) -> int:
             return _fail(f'--output {folder}: cannot create the folder ({error.strerror})')
         # The run's own outcome (status.json of its folder) is kept in the summary.
         status = read_status(path.parent)
-        summary = analyze_run(run, folder, status.get('exit_code'), status.get('end_reason', ''),
-                              'ros', status.get('wall_time_s'), args.csv,
-                              topic_tables(path) if args.csv else None)
+        summary = _analyze_run(run, folder, status.get('exit_code'), status.get('end_reason', ''),
+                               'ros', status.get('wall_time_s'), args.csv,
+                               topic_tables(path) if args.csv else None)
         name = (run.metadata.get('scenario') or {}).get('name', path.name)
         runs[f'{name}'] = run
         if args.json:
@@ -363,8 +363,8 @@ def _run_all(args, loaded, domain_id):
         from .bagdata import run_from_bag, topic_tables
         try:
             run = run_from_bag(bag_dir)
-            summary = analyze_run(run, folder, result, message, 'ros', wall, args.csv,
-                                  topic_tables(bag_dir) if args.csv else None)
+            summary = _analyze_run(run, folder, result, message, 'ros', wall, args.csv,
+                                   topic_tables(bag_dir) if args.csv else None)
         except KeyboardInterrupt:
             status.finish(RunState.INTERRUPTED, 130, f'{message}; interrupted during the '
                           'analysis (the bag is complete: flexlink analyze it)')

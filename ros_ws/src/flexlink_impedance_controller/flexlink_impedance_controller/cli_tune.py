@@ -27,7 +27,7 @@ from .tune import (confirm_all, DEFAULT_MAX_IMPEDANCE_ERROR, DEFAULT_VARY, evalu
                    EXTRA_WALLS, problem_for_scenarios, softest_corner, tune,
                    write_params_file)
 
-__all__ = ['register', 'tune_command', 'parse_vary']
+__all__ = ['register', 'tune_command']
 
 #: Short names accepted by ``--vary``.
 VARY_ALIASES = {'EI': 'beam.youngs_modulus', 'ei': 'beam.youngs_modulus',
@@ -73,7 +73,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=tune_command)
 
 
-def parse_vary(texts: Sequence) -> tuple:
+def _parse_vary(texts: Sequence) -> tuple:
     """``NAME=FRACTION`` texts -> ((name, fraction), ...) with aliases resolved."""
     result = []
     for text in texts:
@@ -169,7 +169,7 @@ def tune_command(args: argparse.Namespace) -> int:
     """``flexlink tune``; return the exit code."""
     try:
         scenarios = [load_scenario(path) for path in args.scenarios]
-        vary = DEFAULT_VARY if args.vary is None else parse_vary(args.vary)
+        vary = DEFAULT_VARY if args.vary is None else _parse_vary(args.vary)
         walls = EXTRA_WALLS if args.wall is None else tuple(args.wall)
         problem = problem_for_scenarios(scenarios, vary=vary, extra_walls=walls,
                                         max_impedance_error=args.max_impedance_error,

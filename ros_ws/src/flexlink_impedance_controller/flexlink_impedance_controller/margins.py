@@ -80,10 +80,6 @@ class TuneProblem:
         """Control period T_c [s]."""
         return float(self.base_values['control.period'])
 
-    def with_bound(self, bound: float) -> 'TuneProblem':
-        """The same problem with another impedance-error bound."""
-        return TuneProblem(self.gain_sets, self.walls, self.corners, float(bound), self.name)
-
 
 def plant_corners(values: dict, vary: Sequence = DEFAULT_VARY) -> tuple:
     """The nominal plant and every corner of a box of relative plant variations.

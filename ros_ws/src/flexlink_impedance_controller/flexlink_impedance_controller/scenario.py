@@ -238,27 +238,6 @@ class Scenario:
             return self.contact_gains[name]
         return self.free_gains.get(name, default)
 
-    def to_metadata(self):
-        """Flat summary for bag and report metadata (plain types only)."""
-        return {
-            'name': self.name, 'description': self.description, 'source': self.source,
-            'duration_s': self.duration_s, 'plant': dict(self.plant_params),
-            'wall.position': self.wall_position_m,
-            'wall.stiffness': self.wall_stiffness_n_per_m,
-            'free.gains': dict(self.free_gains),
-            'free.desired': vars(self.free_desired).copy(),
-            'contact.gains': dict(self.contact_gains),
-            'contact.desired_position_m': (None if self.contact_desired is None
-                                           else self.contact_desired.position_m),
-            'contact.force_threshold_n': (None if self.contact_detection is None
-                                          else self.contact_detection.force_threshold_n),
-            'contact.debounce_steps': (None if self.contact_detection is None
-                                       else self.contact_detection.debounce_steps),
-            'pinned': dict(self.pinned),
-            'simulated_plant': dict(self.simulated_plant),
-            'raw_yaml': self.raw_text,
-        }
-
 
 # --- validation helpers ------------------------------------------------------------------------
 

@@ -34,14 +34,14 @@ from flexlink_plant.plant import PlantDiverged
 from .fast import run_fast
 from .metrics import summarize
 from .placement import DesignError
+from .runfolder import json_ready
 from .runparams import resolve_run
 from .scenario import Scenario, ScenarioError
 from .settings import CONTROLLER_NODE_SPECS
 from .simsweep_linear import point_linear_radius
 
-__all__ = ['PointStatus', 'Axis', 'parse_axis', 'grid_values', 'grid_points', 'set_text',
-           'SimSweep', 'evaluate_point', 'evaluate_chunk', 'run_simsweep', 'read_results',
-           'settling_time', 'RESULTS_FILE', 'SPEC_FILE', 'DEFAULT_AXES']
+__all__ = ['PointStatus', 'Axis', 'parse_axis', 'grid_values', 'grid_points',
+           'SimSweep', 'run_simsweep', 'read_results', 'RESULTS_FILE', 'SPEC_FILE', 'DEFAULT_AXES']
 
 
 class PointStatus(str, Enum):
@@ -199,14 +199,14 @@ def grid_points(axes, points) -> list:
     return out
 
 
-def set_text(name: str, value) -> str:
+def _set_text(name: str, value) -> str:
     """``name=value`` that ``--set`` parses back to exactly ``value``."""
     if isinstance(value, float):
         return f'{name}={value!r}'
     return f'{name}={value}'
 
 
-def settling_time(t, force, band=SETTLE_BAND, final_fraction=0.1) -> float:
+def _settling_time(t, force, band=SETTLE_BAND, final_fraction=0.1) -> float:
     """First time after which the contact force stays within ``band`` of its final value.
 
     Parameters
@@ -234,25 +234,7 @@ def settling_time(t, force, band=SETTLE_BAND, final_fraction=0.1) -> float:
     return float(t[outside[-1] + 1])
 
 
-def _plain(value):
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    if value is None or isinstance(value, str):
-        return value
-    return str(value)
-
-
-def evaluate_point(scenario, parameters, duration=None, params_file=None) -> dict:
+def _evaluate_point(scenario, parameters, duration=None, params_file=None) -> dict:
     """Run one grid point and reduce it to its record.
 
     Parameters
@@ -273,7 +255,7 @@ def evaluate_point(scenario, parameters, duration=None, params_file=None) -> dic
         sampled loop's verdict (:func:`.simsweep_linear.linear_spectral_radius`; None where
         it has none). JSON-ready: non-finite values are None.
     """
-    sets = [set_text(name, value) for name, value in parameters.items()]
+    sets = [_set_text(name, value) for name, value in parameters.items()]
     record = {'parameters': dict(parameters)}
     try:
         result = run_fast(scenario, sets, duration, params_file, reuse_designs=True)
@@ -285,21 +267,21 @@ def evaluate_point(scenario, parameters, duration=None, params_file=None) -> dic
     run = result.run
     summary = summarize(run)
     record.update(status=PointStatus.OK.value, reason=result.reason, exit_code=result.exit_code)
-    record.update(_plain(summary))
-    record['peak_force_n'] = _plain(float(np.max(run.force)))
-    record['settling_time_s'] = settling_time(run.t, run.force)
+    record.update(json_ready(summary))
+    record['peak_force_n'] = json_ready(float(np.max(run.force)))
+    record['settling_time_s'] = _settling_time(run.t, run.force)
     record['refused_commands'] = run.metadata['refused_commands']
     record['linear_spectral_radius'] = point_linear_radius(scenario, sets, params_file)
     return record
 
 
-def evaluate_chunk(scenario, chunk, duration=None, params_file=None) -> list:
+def _evaluate_chunk(scenario, chunk, duration=None, params_file=None) -> list:
     """Records of ``chunk`` = [(index, parameters), ...], each with its ``index``."""
     one_blas_thread()  # a Dask worker may not have done it
     out = []
     for index, parameters in chunk:
         record = {'index': int(index)}
-        record.update(evaluate_point(scenario, parameters, duration, params_file))
+        record.update(_evaluate_point(scenario, parameters, duration, params_file))
         out.append(record)
     return out
 
@@ -349,7 +331,7 @@ class SimSweep:
 
     def to_dict(self) -> dict:
         """JSON-ready definition; equal dicts mean the same sweep."""
-        text = self.scenario.raw_text or json.dumps(_plain(self.scenario.document),
+        text = self.scenario.raw_text or json.dumps(json_ready(self.scenario.document),
                                                     sort_keys=True)
         return {'scenario': self.scenario.source, 'scenario_name': self.scenario.name,
                 'scenario_sha256': hashlib.sha256(text.encode()).hexdigest(),
@@ -432,14 +414,14 @@ def _init_worker(scenario, duration, params_file):
 
 def _pool_chunk(chunk):
     scenario, duration, params_file = _WORKER['args']
-    return evaluate_chunk(scenario, chunk, duration, params_file)
+    return _evaluate_chunk(scenario, chunk, duration, params_file)
 
 
 def _local_results(sweep, chunks, workers):
     """Chunks' records in order, from ``workers`` local processes (1: this process)."""
     if workers == 1:
         for chunk in chunks:
-            yield evaluate_chunk(sweep.run_scenario, chunk, None, sweep.params_file)
+            yield _evaluate_chunk(sweep.run_scenario, chunk, None, sweep.params_file)
         return
     context = multiprocessing.get_context('fork')
     with context.Pool(workers, initializer=_init_worker,
@@ -464,7 +446,7 @@ def _dask_results(sweep, chunks, scheduler, window, attempts=4):
 
         def submit(chunk):
             # pure=False: every chunk is its own task, never merged with an equal one.
-            return client.submit(evaluate_chunk, scenario, chunk, None, sweep.params_file,
+            return client.submit(_evaluate_chunk, scenario, chunk, None, sweep.params_file,
                                  pure=False)
 
         def fill():

@@ -35,7 +35,7 @@ from .settings import ControllerSettings
 from .surface import design_model_matrices, surface_on, surface_transform, SurfaceDesign
 
 __all__ = ['ImpedanceAxes', 'AXES', 'DEFAULT_STIFFNESSES', 'DEFAULT_POINTS', 'DEFAULT_RANGES',
-           'SweepResult', 'grid_axes', 'impedance_of', 'SweepEvaluator', 'run_sweep', 'write_csv',
+           'SweepResult', 'impedance_of', 'SweepEvaluator', 'run_sweep', 'write_csv',
            'write_png', 'boundary_summary']
 
 
@@ -71,7 +71,7 @@ def _axes(axes) -> str:
         raise ValueError(f'axes must be one of {AXES}, found {axes!r}') from None
 
 
-def grid_axes(axes, points, n_stiffnesses, ranges=None) -> tuple:
+def _grid_axes(axes, points, n_stiffnesses, ranges=None) -> tuple:
     """The two axis vectors of the impedance grid.
 
     Parameters
@@ -274,7 +274,7 @@ def run_sweep(beam, settings, n_plant, stiffnesses=DEFAULT_STIFFNESSES, axes='po
     stiffnesses : sequence of float
         Wall stiffnesses k_e [N/m].
     axes, points, ranges
-        See :func:`grid_axes`.
+        See :func:`_grid_axes`.
     processes : int, optional
         Worker processes (default: the number of cores, at most 2 chunks' worth); 1 runs in
         this process.
@@ -291,7 +291,7 @@ def run_sweep(beam, settings, n_plant, stiffnesses=DEFAULT_STIFFNESSES, axes='po
     if not stiffnesses:
         raise ValueError('stiffnesses must not be empty')
     axes = _axes(axes)
-    first, second = grid_axes(axes, points, len(stiffnesses), ranges)
+    first, second = _grid_axes(axes, points, len(stiffnesses), ranges)
     mass = settings.impedance_mass
     # Cells sharing one impedance (with poles, (p1, p2) and (p2, p1): the sum and the
     # product are exactly symmetric) are evaluated once.

@@ -42,9 +42,8 @@ from .tune_confirm import confirm_all, confirm_candidate, ideal_target_contact, 
 
 __all__ = ['DEFAULT_VARY', 'EXTRA_WALLS', 'DEFAULT_MAX_IMPEDANCE_ERROR', 'TuneProblem',
            'problem_for_scenarios', 'plant_corners', 'MarginEvaluator', 'Evaluation',
-           'TuneResult', 'tune', 'pareto_front', 'default_bounds', 'paper_poles',
-           'start_points', 'softest_corner', 'confirm_candidate', 'confirm_all',
-           'run_plant_perturbed', 'ideal_target_contact', 'params_document', 'write_params_file',
+           'TuneResult', 'tune', 'paper_poles', 'softest_corner', 'confirm_candidate',
+           'confirm_all', 'run_plant_perturbed', 'ideal_target_contact', 'write_params_file',
            'evaluation_to_dict']
 
 #: Bounds of |Re p| and |Im p| of the searched vibration poles [rad/s].
@@ -102,7 +101,7 @@ def _local_search(job):
     return history
 
 
-def start_points(problem: TuneProblem, n_starts: int, seed: int) -> list:
+def _start_points(problem: TuneProblem, n_starts: int, seed: int) -> list:
     """Deterministic start points: the paper's rule first, then log-uniform random pairs.
 
     Returns
@@ -150,7 +149,7 @@ class TuneResult:
     bounds: tuple = ()
 
 
-def pareto_front(evaluations: Iterable, bound: float = math.inf, size: int = 6) -> tuple:
+def _pareto_front(evaluations: Iterable, bound: float = math.inf, size: int = 6) -> tuple:
     """Non-dominated feasible evaluations (smaller impedance error, larger margin).
 
     Parameters
@@ -181,7 +180,7 @@ def pareto_front(evaluations: Iterable, bound: float = math.inf, size: int = 6) 
     return tuple(front)
 
 
-def default_bounds(bound: float) -> tuple:
+def _default_bounds(bound: float) -> tuple:
     """Impedance-error bounds searched for the trade-off front around ``bound``."""
     return tuple(sorted({round(bound * f, 6) for f in (0.85, 1.0, 1.25, 2.0)}))
 
@@ -207,7 +206,7 @@ def tune(problem: TuneProblem, n_starts: int = 4, budget: int = 250, seed: int =
     workers : int, optional
         Processes (default ``os.cpu_count()``); 1 runs in this process.
     bounds : sequence of float, optional
-        Bounds for the front (default :func:`default_bounds`).
+        Bounds for the front (default :func:`_default_bounds`).
     progress : callable, optional
         ``progress(done, total, best_margin)`` after each search.
 
@@ -225,11 +224,11 @@ def tune(problem: TuneProblem, n_starts: int = 4, budget: int = 250, seed: int =
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f'workers must be an integer >= 1, found {workers!r}')
     main = problem.max_impedance_error
-    bounds = default_bounds(main) if bounds is None else tuple(float(b) for b in bounds)
+    bounds = _default_bounds(main) if bounds is None else tuple(float(b) for b in bounds)
     if not all(math.isfinite(b) and b > 0 for b in bounds):
         raise ValueError(f'bounds must be finite numbers > 0, found {bounds!r}')
     bounds = tuple(sorted(set(bounds) | {main}))
-    starts = start_points(problem, n_starts, seed)
+    starts = _start_points(problem, n_starts, seed)
     jobs = [(start, budget, bound) for bound in bounds for start in starts]
     histories = []
     best_margin = -math.inf
@@ -263,7 +262,7 @@ def tune(problem: TuneProblem, n_starts: int = 4, budget: int = 250, seed: int =
         best = min(everything, key=lambda e: _score(e, main))
     # the search used unpolished peaks: report the polished ones
     best = evaluator.evaluate(best.poles)
-    front = [evaluator.evaluate(e.poles) for e in pareto_front(everything)
+    front = [evaluator.evaluate(e.poles) for e in _pareto_front(everything)
              if e.poles != best.poles]
     if best.feasible:  # the chosen design is on the front by construction: keep it there
         front.append(best)
@@ -283,7 +282,7 @@ def _nested(values):
     return nested
 
 
-def params_document(problem: TuneProblem, poles: Sequence) -> dict:
+def _params_document(problem: TuneProblem, poles: Sequence) -> dict:
     """ROS parameter document (``impedance_controller: ros__parameters:``) of a tuned design.
 
     The controller parameters of the first gain set (the free phase) with
@@ -301,7 +300,7 @@ def params_document(problem: TuneProblem, poles: Sequence) -> dict:
 
 
 def write_params_file(path, problem: TuneProblem, evaluation: 'Evaluation') -> None:
-    """Write :func:`params_document` for ``evaluation`` to ``path``, with a header comment."""
+    """Write :func:`_params_document` for ``evaluation`` to ``path``, with a header comment."""
     from pathlib import Path
 
     header = (f'# flexlink tune: vibration poles for {problem.name}\n'
@@ -309,7 +308,7 @@ def write_params_file(path, problem: TuneProblem, evaluation: 'Evaluation') -> N
               f'{evaluation.spectral_radius:.8f}) over {len(evaluation.checked)} loops; '
               f'impedance error max {evaluation.impedance_error_max:.4g} at '
               f'{evaluation.impedance_error_frequency:.4g} rad/s\n')
-    text = header + yaml.safe_dump(params_document(problem, evaluation.poles),
+    text = header + yaml.safe_dump(_params_document(problem, evaluation.poles),
                                    sort_keys=False)
     Path(path).write_text(text)
 

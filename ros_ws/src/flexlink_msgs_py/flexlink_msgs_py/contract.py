@@ -45,7 +45,7 @@ __all__ = [
     'JOINT_STATES', 'MODAL_STATES', 'TIP_STATE', 'CONTACT_WRENCH', 'COMMAND', 'DESIRED_TIP',
     'CONTROLLER_STATE', 'SCENARIO_EVENTS', 'PLANT_FAULTS', 'RECORDER_PROGRESS', 'BEAM_MARKER',
     'CLOCK', 'HUB_JOINT', 'TIP_JOINT', 'WALL_FRAME', 'CONTROLLER_STATE_FIELDS',
-    'EVENT_KEYS', 'ScenarioEvent', 'mode_names', 'stamp_to_ns', 'ns_to_stamp', 'ns_to_seconds',
+    'EVENT_KEYS', 'ScenarioEvent', 'mode_names', 'stamp_to_ns', 'ns_to_stamp',
     'seconds_to_ns', 'read_joint_states', 'read_modal_states', 'read_tip_state',
     'read_contact_wrench', 'read_command', 'read_desired_tip', 'read_controller_state',
     'read_events', 'build_joint_states', 'build_modal_states', 'build_tip_state',
@@ -158,11 +158,6 @@ def ns_to_stamp(t_ns, stamp):
         raise ContractError(f'simulated time must be >= 0, found {t_ns} ns')
     stamp.sec, stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
     return stamp
-
-
-def ns_to_seconds(t_ns):
-    """Integer nanoseconds to float seconds."""
-    return t_ns * 1e-9
 
 
 def seconds_to_ns(seconds):

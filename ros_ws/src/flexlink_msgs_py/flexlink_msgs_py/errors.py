@@ -9,7 +9,7 @@ Exit codes (documented in the README): 0 done, 1 the run failed (a refused switc
 plant, a failed write), 2 bad input, 130 interrupted (SIGINT or SIGTERM).
 """
 
-__all__ = ['FlexlinkError', 'InputError', 'OutputError', 'RunFailed', 'one_line',
+__all__ = ['FlexlinkError', 'InputError', 'OutputError', 'one_line',
            'EXIT_OK', 'EXIT_FAILED', 'EXIT_BAD_INPUT', 'EXIT_INTERRUPTED']
 
 EXIT_OK = 0
@@ -30,12 +30,6 @@ class InputError(FlexlinkError, ValueError):
 
 class OutputError(InputError):
     """An output folder or file that cannot be written as asked (exit 2, nothing lost)."""
-
-
-class RunFailed(FlexlinkError):
-    """The job started and failed (exit 1)."""
-
-    exit_code = EXIT_FAILED
 
 
 def one_line(error, limit=600):

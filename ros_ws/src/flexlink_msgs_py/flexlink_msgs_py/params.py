@@ -20,7 +20,7 @@ from .errors import InputError
 from .yamlfile import read_yaml
 
 __all__ = ['ParamSpec', 'ParamTable', 'ParameterError', 'ParameterTypeError', 'typed_settings',
-           'validate_value', 'parse_set_option', 'parse_value', 'load_params_file',
+           'validate_value', 'parse_set_option', 'load_params_file',
            'resolve_parameters', 'flatten_parameters', 'markdown_table', 'LIFECYCLE_SPECS']
 
 
@@ -144,7 +144,7 @@ def validate_value(spec, value):
     return value
 
 
-def parse_value(spec, raw, label):
+def _parse_value(spec, raw, label):
     """Read the text ``raw`` as a value of ``spec`` (YAML: ``1e-3``, ``true``, ``[1, 2]``).
 
     Parameters
@@ -193,7 +193,7 @@ _DECIMAL_FLOAT = re.compile(r'[-+]?(?:[0-9]+\.[0-9]*|\.[0-9]+|[0-9]+(?=[eE]))'
 def _plain_number(spec, raw):
     """The number ``raw`` reads as for a numeric ``spec``, without the YAML parser; else None.
 
-    A shortcut of :func:`parse_value` for the values sweeps write (``--set k=17.3``): about
+    A shortcut of :func:`_parse_value` for the values sweeps write (``--set k=17.3``): about
     1 ms of YAML parsing each. It answers only where the YAML route gives the same value.
     """
     if spec.kind not in (int, float):
@@ -242,7 +242,7 @@ def parse_set_option(text, specs, option='--set'):
     if name not in by_name:
         raise ParameterError(f'{option} {text!r}: unknown parameter {name!r}; known: '
                              + ', '.join(sorted(by_name)))
-    return name, parse_value(by_name[name], raw, f'{option} {text!r}')
+    return name, _parse_value(by_name[name], raw, f'{option} {text!r}')
 
 
 def load_params_file(path, node_names, specs):

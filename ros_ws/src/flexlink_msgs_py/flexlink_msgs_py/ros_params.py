@@ -16,7 +16,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from .errors import one_line
 from .params import ParameterError, validate_value
 
-__all__ = ['declare_specs', 'ParameterGuard', 'native_value', 'STARTUP_ERRORS',
+__all__ = ['declare_specs', 'ParameterGuard', 'STARTUP_ERRORS',
            'startup_refusal']
 
 _TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
@@ -24,7 +24,7 @@ _TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_IN
           list: ParameterType.PARAMETER_DOUBLE_ARRAY}
 
 
-def native_value(value):
+def _native_value(value):
     """Convert an rclpy parameter value to plain Python (arrays to lists of floats)."""
     if isinstance(value, (array.array, tuple)) or type(value).__name__ == 'ndarray':
         return [float(v) for v in value]
@@ -65,7 +65,7 @@ def declare_specs(node, specs):
             # ROS infers no type for an empty list, and get, dump and load need a value.
             raise TypeError(f'{spec.name}: a list parameter needs a non-empty default')
         parameter = node.declare_parameter(spec.name, spec.default, _descriptor(spec))
-        values[spec.name] = validate_value(spec, native_value(parameter.value))
+        values[spec.name] = validate_value(spec, _native_value(parameter.value))
     return values
 
 
@@ -101,7 +101,7 @@ class ParameterGuard:
             spec = self.specs.get(parameter.name)
             if spec is None:
                 continue  # not ours (for example use_sim_time)
-            value = native_value(parameter.value)
+            value = _native_value(parameter.value)
             if value is None:
                 raise ParameterError(f'{parameter.name} refused: a value is required '
                                      f'({spec.rule()})')

@@ -23,7 +23,7 @@ from flexlink_msgs_py.params import ParameterError, resolve_parameters
 from .model import BeamParameters, ModalModel
 from .params import BEAM_SPECS, PLANT_SPECS
 
-__all__ = ['register', 'modes_command', 'modes_report', 'format_report', 'NODE_NAME']
+__all__ = ['register', 'modes_command', 'NODE_NAME']
 
 #: Node whose parameter-file section is read.
 NODE_NAME = 'flexlink_plant'
@@ -55,7 +55,7 @@ def _finite_or_none(value):
     return float(value) if math.isfinite(value) else None
 
 
-def modes_report(values):
+def _modes_report(values):
     """Compute the modal table and the convergence checks.
 
     Parameters
@@ -99,13 +99,13 @@ def modes_report(values):
     }
 
 
-def format_report(report):
-    """Format a :func:`modes_report` result as text tables.
+def _format_report(report):
+    """Format a :func:`_modes_report` result as text tables.
 
     Parameters
     ----------
     report : dict
-        As returned by :func:`modes_report`.
+        As returned by :func:`_modes_report`.
 
     Returns
     -------
@@ -160,7 +160,7 @@ def modes_command(args: argparse.Namespace) -> int:
     try:
         values = resolve_parameters(PLANT_SPECS, params_file=args.params_file,
                                     node_names=(NODE_NAME,), sets=args.sets)
-        report = modes_report(values)
+        report = _modes_report(values)
     except (ParameterError, TypeError, ValueError) as error:
         message = ' '.join(str(error).split())
         print(f'modes: {message}', file=sys.stderr)
@@ -168,5 +168,5 @@ def modes_command(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(report, indent=2, allow_nan=False))
     else:
-        print(format_report(report))
+        print(_format_report(report))
     return 0

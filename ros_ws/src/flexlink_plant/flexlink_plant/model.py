@@ -28,7 +28,7 @@ This module does not import rclpy: it is shared by the plant, the controller's d
 the batch engine and the analysis.
 """
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 import functools
 import math
 
@@ -98,15 +98,6 @@ class BeamParameters:
         length = self.length
         return (self.hub_inertia + self.mass_per_length * length ** 3 / 3.0
                 + self.tip_mass * length ** 2)
-
-    @property
-    def static_tip_stiffness(self) -> float:
-        """Static stiffness of the clamped beam at its tip, 3 EI / l^3 [N/m]."""
-        return 3.0 * self.flexural_rigidity / self.length ** 3
-
-    def as_dict(self) -> dict:
-        """Return the parameters as a plain dict keyed by field name."""
-        return asdict(self)
 
 
 #: The paper's parameter set.

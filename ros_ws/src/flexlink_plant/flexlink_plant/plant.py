@@ -28,7 +28,7 @@ costs one matrix-vector product and a check of the sub-grid values; only when a 
 lies outside the regime is the event located (the same algorithm as before, from scratch).
 """
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 import math
 
 import numpy as np
@@ -511,10 +511,6 @@ class FlexiblePlant:
             return (None if just_switched else (max(low, _MIN_DWELL), None))
         return locate_crossing(exit_function, low, high, float(low_value),
                                float(exit_values[index]), EVENT_TOLERANCE)
-
-    def copy_with_wall(self, **changes) -> WallParameters:
-        """A new :class:`WallParameters` with ``changes`` applied to the current one."""
-        return replace(self.wall, **changes)
 
 
 def plant_from_values(values) -> 'FlexiblePlant':
