@@ -19,9 +19,34 @@ from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomic
 
 from flexlink_impedance_controller.graphrun import executable, NodeProcesses
 
-__all__ = ['REPO', 'RosGraph', 'executable']
+__all__ = ['REPO', 'RosGraph', 'executable', 'wait_for']
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def wait_for(condition, what, timeout=60.0, process=None, poll_s=0.005):
+    """Return as soon as ``condition()`` holds; fail when ``process`` ends first or at ``timeout``.
+
+    Parameters
+    ----------
+    condition : callable
+        No arguments; true once the awaited state is reached.
+    what : str
+        The awaited state, for the failure message.
+    timeout : float
+        [s] of wall time.
+    process : subprocess.Popen, optional
+        The process that brings the state about: its end fails the wait at once.
+    poll_s : float
+        [s] between two checks.
+    """
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if process is not None and process.poll() is not None:
+            raise AssertionError(f'{what}: the process ended (exit {process.returncode}) first')
+        if time.monotonic() >= deadline:
+            raise AssertionError(f'{what}: not within {timeout:g} s')
+        time.sleep(poll_s)
 
 
 class RosGraph:

@@ -18,7 +18,7 @@ from flexlink_impedance_controller.cli import main
 from flexlink_impedance_controller.runfolder import create_run_folder, RunState, RunStatus
 from flexlink_msgs_py.lockstep import CommandFault, CommandGate, GateMode, SamplingGrid
 from flexlink_msgs_py.params import ParameterError
-from rosgraph import executable
+from rosgraph import executable, wait_for
 
 REPO = Path(__file__).resolve().parents[1]
 CASE_A = str(REPO / 'scenarios' / 'case_a.yaml')
@@ -149,15 +149,13 @@ def _wait_for_numpy(process, timeout=60.0):
     own handler turns SIGINT into a traceback; flexlink's handlers are installed by then.
     """
     maps = Path(f'/proc/{process.pid}/maps')
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and process.poll() is None:
+
+    def loaded():
         try:
-            if '_multiarray_umath' in maps.read_text():
-                return
+            return '_multiarray_umath' in maps.read_text()
         except OSError:
-            pass
-        time.sleep(0.005)
-    raise AssertionError('flexlink never loaded NumPy')
+            return False
+    wait_for(loaded, 'flexlink loads NumPy', timeout, process)
 
 
 @pytest.mark.parametrize('signum, delay', [(signal.SIGINT, 0.0), (signal.SIGINT, 0.5),

@@ -38,7 +38,8 @@ STEP_NS = 1_000_000
 def domain_ids():
     """Two ids in 1..100 from the process id, apart from conftest's ``1 + pid % 100``.
 
-    Offsets 25 and 75 also keep clear of the ``+ 50`` of tests/test_recorder_node.py.
+    Used only for the two runs' own environments (``env=``) and contexts: the session's domain
+    is left as conftest set it.
     """
     pid = os.getpid()
     return 1 + (pid + 25) % 100, 1 + (pid + 75) % 100

@@ -12,7 +12,6 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -23,7 +22,7 @@ from flexlink_impedance_controller.batch import run_batch
 from flexlink_impedance_controller.scenario import load_scenario
 from flexlink_msgs_py import bag, contract
 
-from rosgraph import executable
+from rosgraph import executable, wait_for
 
 REPO = Path(__file__).resolve().parents[1]
 CASE_A = REPO / 'scenarios' / 'case_a.yaml'
@@ -151,11 +150,9 @@ def test_interrupt_mid_run_leaves_a_readable_bag(tmp_path, mode, stop):
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                env=dict(os.environ))
     try:
-        deadline = time.monotonic() + 120
-        # Wait until the recorder has closed at least one chunk of the running bag.
-        while time.monotonic() < deadline and not list((folder / 'bag').glob('bag_0.*')):
-            time.sleep(0.1)
-        assert list((folder / 'bag').glob('bag_0.*')), 'the run did not start recording'
+        # Signal once the recorder has closed the first chunk of the running bag.
+        wait_for(lambda: any((folder / 'bag').glob('bag_0.*')),
+                 'the recorder closes the first chunk of the bag', timeout=120, process=process)
         process.send_signal(stop)
         process.wait(timeout=60)
     finally:
