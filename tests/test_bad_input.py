@@ -15,10 +15,10 @@ import time
 import pytest
 
 from flexlink_impedance_controller.cli import main
-from flexlink_impedance_controller.runfolder import create_run_folder
+from flexlink_impedance_controller.runfolder import create_run_folder, RunState, RunStatus
 from flexlink_msgs_py.lockstep import CommandFault, CommandGate, GateMode, SamplingGrid
 from flexlink_msgs_py.params import ParameterError
-from rosgraph import executable
+from rosgraph import executable, wait_for
 
 REPO = Path(__file__).resolve().parents[1]
 CASE_A = str(REPO / 'scenarios' / 'case_a.yaml')
@@ -85,6 +85,17 @@ def test_two_jobs_with_the_same_name_get_their_own_folders(tmp_path):
     assert second.name.startswith(first.name)
 
 
+def test_run_status_states_are_the_enum(tmp_path):
+    status = RunStatus(tmp_path, 'case_a', 'batch', 1.0)
+    assert json.loads((tmp_path / 'status.json').read_text())['state'] == 'running'
+    with pytest.raises(ValueError, match='state must be RunState.COMPLETE, FAILED or '
+                       "INTERRUPTED, found <RunState.RUNNING: 'running'>"):
+        status.finish(RunState.RUNNING, 0, '')
+    status.finish(RunState.INTERRUPTED, 130, 'interrupted', 0.5)
+    written = json.loads((tmp_path / 'status.json').read_text())
+    assert written['state'] == 'interrupted' and written['simulated_s'] == 0.5
+
+
 def test_batch_writes_status_and_one_summary(tmp_path, capsys):
     assert main(['batch', CASE_A, '--duration', '0.3', '--output', str(tmp_path / 'b')]) == 0
     folder = tmp_path / 'b'
@@ -138,15 +149,13 @@ def _wait_for_numpy(process, timeout=60.0):
     own handler turns SIGINT into a traceback; flexlink's handlers are installed by then.
     """
     maps = Path(f'/proc/{process.pid}/maps')
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and process.poll() is None:
+
+    def loaded():
         try:
-            if '_multiarray_umath' in maps.read_text():
-                return
+            return '_multiarray_umath' in maps.read_text()
         except OSError:
-            pass
-        time.sleep(0.005)
-    raise AssertionError('flexlink never loaded NumPy')
+            return False
+    wait_for(loaded, 'flexlink loads NumPy', timeout, process)
 
 
 @pytest.mark.parametrize('signum, delay', [(signal.SIGINT, 0.0), (signal.SIGINT, 0.5),

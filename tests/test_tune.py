@@ -1,6 +1,7 @@
 """Tests of ``flexlink tune``, its core and the design limits it reports (no rclpy)."""
 
 import argparse
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -9,7 +10,8 @@ import numpy as np
 import pytest
 
 from flexlink_impedance_controller import cli_design, cli_tune
-from flexlink_impedance_controller.analysis import summarize, tuned_comparison
+from flexlink_impedance_controller.analysis import comparison_numbers, summarize, \
+    tuned_comparison
 from flexlink_impedance_controller.batch import run_batch
 from flexlink_impedance_controller.design import (
     contact_mode, design_surface, impedance_error_peak, impedance_limit, realised_impedance,
@@ -85,7 +87,7 @@ def test_paper_rule_fails_the_robust_check(problem_a, evaluator_a):
 
 
 def test_search_is_deterministic_with_a_seed(problem_a):
-    small = problem_a.with_bound(1.5)
+    small = dataclasses.replace(problem_a, max_impedance_error=1.5)
     first = tune(small, n_starts=2, budget=12, seed=3, workers=1, bounds=())
     second = tune(small, n_starts=2, budget=12, seed=3, workers=2, bounds=())
     assert first.best.poles == second.best.poles
@@ -273,7 +275,12 @@ def test_cli_design_plant_set_and_limits(capsys):
 def test_report_compares_paper_rule_and_tuned():
     scenario, _ = _tuned_poles('case_a_tuned.yaml')
     run = run_batch(scenario, duration=3.0).run
-    comparison = tuned_comparison(run, summarize(run))
+    summary = summarize(run)
+    comparison = tuned_comparison(run, summary)
+    # The numbers of the tuner's confirming runs (summary.json gained 'settled' with them).
+    assert comparison['tuned'] == comparison_numbers(run, summary)
+    assert set(comparison['paper_rule']) == set(comparison['tuned'])
+    assert comparison['tuned']['settled'] is summary['settled']
     assert comparison['tuned']['separations'] == 0
     assert comparison['paper_rule']['max_abs_command'] > 1000.0
     assert comparison['tuned']['max_abs_command'] < 250.0

@@ -9,22 +9,22 @@ of each wall. Exit codes: 0 all analysed loops stable, 1 a design refused or a l
 2 bad input.
 """
 
+import argparse
 import json
 import math
 import sys
 
-from flexlink_msgs_py.params import parse_set_option, ParameterError, resolve_parameters
+from flexlink_msgs_py.params import ParameterError, resolve_parameters
 from flexlink_plant.model import BeamParameters, ModalModel
 
 from .closed_loop import analyze_design
 from .design_report import analysis_to_dict, format_analysis, format_limits, limits_to_dict
 from .placement import DesignError
-from .scenario import SIMULATED_PLANT_SPECS
+from .runparams import parse_plant_sets, simulated_plant_values
 from .settings import ControllerSettings, DESIGN_SPECS
 from .surface import design_surface
 
-__all__ = ['register', 'run', 'NODE_NAME', 'add_parameter_options', 'resolve_design',
-           'check_plant_modes']
+__all__ = ['register', 'design_command', 'NODE_NAME', 'add_parameter_options', 'resolve_design']
 
 #: Node whose parameter-file section is read.
 NODE_NAME = 'impedance_controller'
@@ -66,14 +66,7 @@ def resolve_design(params_file, sets) -> tuple:
     return values, ControllerSettings.from_values(values), BeamParameters.from_values(values)
 
 
-def check_plant_modes(n_plant: int, settings: ControllerSettings) -> None:
-    """Refuse a plant with fewer modes than the design measures (``ParameterError``)."""
-    if n_plant < settings.design_modes:
-        raise ParameterError(f'plant.modes = {n_plant} refused: must be >= design.modes '
-                             f'= {settings.design_modes}')
-
-
-def register(subparsers) -> None:
+def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``design`` subcommand to an argparse subparsers object."""
     parser = subparsers.add_parser(
         'design', help='design the sliding surface and check the sampled closed loop',
@@ -88,12 +81,11 @@ def register(subparsers) -> None:
                         help='wall stiffness k_e [N/m] to check (repeatable; default '
                              'validation.contact_stiffness)')
     parser.add_argument('--json', action='store_true', help='print the analysis as JSON')
-    parser.set_defaults(func=run)
-    return parser
+    parser.set_defaults(func=design_command)
 
 
-def run(args) -> int:
-    """Run the subcommand; return the exit code."""
+def design_command(args: argparse.Namespace) -> int:
+    """``flexlink design``; return the exit code."""
     try:
         values, settings, beam = resolve_design(args.params_file, args.sets)
         stiffnesses = args.contact_stiffness
@@ -103,13 +95,10 @@ def run(args) -> int:
             if not (math.isfinite(k) and k >= 0.0):
                 raise ParameterError(f'--contact-stiffness {k!r} refused: must be a finite '
                                      f'float >= 0 [N/m]')
-        plant_values = dict(values)
-        for text in args.plant_sets:
-            name, value = parse_set_option(text, SIMULATED_PLANT_SPECS, '--plant-set')
-            plant_values[name] = value
+        plant_values = simulated_plant_values(values, parse_plant_sets(args.plant_sets),
+                                              settings.design_modes)
         plant_beam = BeamParameters.from_values(plant_values)
         n_plant = plant_values['plant.modes']
-        check_plant_modes(n_plant, settings)
     except (ParameterError, DesignError, TypeError, ValueError) as error:
         print(f'design: {error}', file=sys.stderr)
         return 2

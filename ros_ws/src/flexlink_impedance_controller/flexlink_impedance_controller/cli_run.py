@@ -7,6 +7,7 @@ same plant, controller and schedule code without ROS. ``analyze`` reads a bag wi
 writes the same outputs.
 """
 
+import argparse
 import json
 import os
 from pathlib import Path
@@ -25,16 +26,17 @@ from .analysis import claims, run_columns, summarize, tuned_comparison, write_cs
 from .batch import run_resolved
 from .design import DesignError
 from .graphrun import run_processes, run_single, safe_stop
-from .runfolder import check_output, create_run_folder, read_status, RunStatus, write_summary
+from .runfolder import check_output, create_run_folder, read_status, RunState, RunStatus, \
+    write_summary
 from .runparams import CONTROLLER_NODE, PLANT_NODE, resolve_run
 from .scenario import load_scenario, ScenarioError
 
-__all__ = ['register', 'run_command', 'batch_command', 'analyze_command', 'analyze_run',
+__all__ = ['register', 'run_command', 'batch_command', 'analyze_command',
            'node_parameters']
 
 
-def register(subparsers):
-    """Add ``run``, ``batch`` and ``analyze``."""
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``run``, ``batch`` and ``analyze`` to an argparse subparsers object."""
     run = subparsers.add_parser('run', help='run scenarios through the ROS 2 node graph',
                                 description=run_command.__doc__)
     run.add_argument('scenarios', nargs='+', metavar='SCENARIO', help='scenario YAML file(s)')
@@ -113,8 +115,8 @@ def _load(args):
     return loaded
 
 
-def analyze_run(run, folder, exit_code, end_reason, engine, wall_time_s=None, csv=False,
-                tables=None, figures=True):
+def _analyze_run(run, folder, exit_code, end_reason, engine, wall_time_s=None, csv=False,
+                 tables=None, figures=True):
     """Summary, claims, report and figures of one run into ``folder``; return the summary.
 
     ``summary.json`` is written by :func:`runfolder.write_summary`, the one writer.
@@ -145,7 +147,7 @@ def _print_outputs(folder, summary):
 
 # --- batch -----------------------------------------------------------------------------------
 
-def batch_command(args):
+def batch_command(args: argparse.Namespace) -> int:
     """Run scenarios with the ROS-free engine and write summary.json (and figures)."""
     try:
         loaded = _load(args)
@@ -162,21 +164,21 @@ def batch_command(args):
         try:
             result = run_resolved(parameters)
         except KeyboardInterrupt:
-            status.finish('interrupted', 130, 'interrupted')
+            status.finish(RunState.INTERRUPTED, 130, 'interrupted')
             raise
         except PlantDiverged as error:
-            status.finish('failed', 1, str(error))
+            status.finish(RunState.FAILED, 1, str(error))
             return _fail(f'{scenario.source}: {error}', 1)
         wall = time.perf_counter() - started
         try:
-            summary = analyze_run(result.run, folder, result.exit_code, result.reason, 'batch',
-                                  wall, args.csv, figures=args.figures)
+            summary = _analyze_run(result.run, folder, result.exit_code, result.reason, 'batch',
+                                   wall, args.csv, figures=args.figures)
         except KeyboardInterrupt:
-            status.finish('interrupted', 130, 'interrupted during the analysis',
+            status.finish(RunState.INTERRUPTED, 130, 'interrupted during the analysis',
                           result.run.t[-1])
             raise
-        status.finish('complete' if result.exit_code == 0 else 'failed', result.exit_code,
-                      result.reason, result.run.t[-1])
+        status.finish(RunState.COMPLETE if result.exit_code == 0 else RunState.FAILED,
+                      result.exit_code, result.reason, result.run.t[-1])
         runs[scenario.name] = result.run
         if args.json:
             print(json.dumps(summary, indent=2))
@@ -203,7 +205,7 @@ def _write_inputs(folder, path, parameters):
 
 # --- analyze ---------------------------------------------------------------------------------
 
-def analyze_command(args):
+def analyze_command(args: argparse.Namespace) -> int:
     """Analyse bags: figures, summary.json, report.md (and CSV) next to each bag."""
     from .bagdata import run_from_bag, topic_tables
     runs = {}
@@ -223,9 +225,9 @@ def analyze_command(args):
             return _fail(f'--output {folder}: cannot create the folder ({error.strerror})')
         # The run's own outcome (status.json of its folder) is kept in the summary.
         status = read_status(path.parent)
-        summary = analyze_run(run, folder, status.get('exit_code'), status.get('end_reason', ''),
-                              'ros', status.get('wall_time_s'), args.csv,
-                              topic_tables(path) if args.csv else None)
+        summary = _analyze_run(run, folder, status.get('exit_code'), status.get('end_reason', ''),
+                               'ros', status.get('wall_time_s'), args.csv,
+                               topic_tables(path) if args.csv else None)
         name = (run.metadata.get('scenario') or {}).get('name', path.name)
         runs[f'{name}'] = run
         if args.json:
@@ -284,7 +286,7 @@ def _ros_yaml(sections):
     return yaml.safe_dump(fix(sections), sort_keys=False)
 
 
-def run_command(args):
+def run_command(args: argparse.Namespace) -> int:
     """Run scenarios through the ROS 2 node graph, record bags and analyse them."""
     try:
         loaded = _load(args)
@@ -344,28 +346,28 @@ def _run_all(args, loaded, domain_id):
                 result, message, wall = runner(params_file, scenario, timeout, domain_id,
                                                status)
         except KeyboardInterrupt:
-            status.finish('interrupted', 130, 'interrupted; the bag is closed and kept')
+            status.finish(RunState.INTERRUPTED, 130, 'interrupted; the bag is closed and kept')
             raise
         if sys.stderr.isatty():
             print(file=sys.stderr)
         print(f'{scenario.name}: {message} ({wall:.1f} s wall)', flush=True)
         code = max(code, result)
         if not (bag_dir / 'metadata.yaml').is_file():
-            status.finish('failed', 1, f'{message}; no readable bag')
+            status.finish(RunState.FAILED, 1, f'{message}; no readable bag')
             print(f'  no readable bag in {bag_dir}', file=sys.stderr)
             return max(code, 1)
-        state = 'complete' if result == 0 else 'failed'
+        state = RunState.COMPLETE if result == 0 else RunState.FAILED
         if args.no_analyze:
             status.finish(state, result, message)
             continue
         from .bagdata import run_from_bag, topic_tables
         try:
             run = run_from_bag(bag_dir)
-            summary = analyze_run(run, folder, result, message, 'ros', wall, args.csv,
-                                  topic_tables(bag_dir) if args.csv else None)
+            summary = _analyze_run(run, folder, result, message, 'ros', wall, args.csv,
+                                   topic_tables(bag_dir) if args.csv else None)
         except KeyboardInterrupt:
-            status.finish('interrupted', 130, f'{message}; interrupted during the analysis '
-                          '(the bag is complete: flexlink analyze it)')
+            status.finish(RunState.INTERRUPTED, 130, f'{message}; interrupted during the '
+                          'analysis (the bag is complete: flexlink analyze it)')
             raise
         status.finish(state, result, message, run.t[-1])
         _print_outputs(folder, summary)

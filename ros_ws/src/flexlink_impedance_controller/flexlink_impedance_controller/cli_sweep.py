@@ -19,6 +19,7 @@ points. Exit codes: 0 written, 1 a chunk failed on the cluster repeatedly, 2 bad
 interrupted (finished points kept in both cases).
 """
 
+import argparse
 import json
 import math
 import os
@@ -29,24 +30,25 @@ import time
 from flexlink_msgs_py.params import ParameterError
 
 from .claims import PAPER_CONTACT_IMPEDANCE, PAPER_FREE_IMPEDANCE
-from .cli_design import add_parameter_options, check_plant_modes, resolve_design
+from .cli_design import add_parameter_options, resolve_design
 from .placement import DesignError
+from .runparams import check_plant_modes
 from .scenario import load_scenario, ScenarioError
-from .simsweep import DEFAULT_AXES, parse_axis, read_results, run_simsweep, SimSweep, \
-    SPEC_FILE
+from .simsweep import DEFAULT_AXES, parse_axis, PointStatus, read_results, run_simsweep, \
+    SimSweep, SPEC_FILE
 from .simsweep_maps import linear_boundary, write_maps, write_points_csv
 from .surface import impedance_roots
 from .sweep import (AXES, boundary_summary, DEFAULT_POINTS, DEFAULT_RANGES,
-                    DEFAULT_STIFFNESSES, impedance_of, run_sweep, write_csv, write_png)
+                    DEFAULT_STIFFNESSES, impedance_of, ImpedanceAxes, run_sweep, write_csv,
+                    write_png)
 
-__all__ = ['register', 'run', 'run_simulate', 'MAX_POINTS']
+__all__ = ['register', 'sweep_command', 'MAX_POINTS']
 
 #: Most grid points of one sweep: a bound on memory and time before anything runs.
 MAX_POINTS = 1_000_000
 
 
 def _points(text):
-    import argparse
     try:
         value = int(text)
     except ValueError:
@@ -56,7 +58,7 @@ def _points(text):
     return value
 
 
-def register(subparsers):
+def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``sweep`` subcommand to an argparse subparsers object."""
     parser = subparsers.add_parser(
         'sweep', help='stability map over target impedance and wall stiffness',
@@ -100,8 +102,7 @@ def register(subparsers):
                           help='complete the sweep in FOLDER (same as --output FOLDER)')
     simulate.add_argument('--json', action='store_true',
                           help='print the points as JSON ({"points": [...]})')
-    parser.set_defaults(func=run)
-    return parser
+    parser.set_defaults(func=sweep_command)
 
 
 def _progress(done, total):
@@ -113,17 +114,17 @@ def _progress(done, total):
               file=sys.stderr, flush=True)
 
 
-def run(args) -> int:
-    """Run the subcommand; return the exit code."""
+def sweep_command(args: argparse.Namespace) -> int:
+    """``flexlink sweep`` (the linear map, or ``--simulate``); return the exit code."""
     if getattr(args, 'simulate', None) is not None or getattr(args, 'resume', None):
-        return run_simulate(args)
+        return _simulate(args)
     try:
         sets = list(args.sets)
         if not any(text.partition('=')[0].strip() == 'impedance.mass' for text in sets):
             sets.insert(0, 'impedance.mass=0.06')
         values, settings, beam = resolve_design(args.params_file, sets)
         n_plant = values['plant.modes']
-        check_plant_modes(n_plant, settings)
+        check_plant_modes(n_plant, settings.design_modes)
         stiffnesses = args.contact_stiffness
         if stiffnesses is None:
             stiffnesses = list(DEFAULT_STIFFNESSES)
@@ -157,7 +158,7 @@ def run(args) -> int:
     os.makedirs(output, exist_ok=True)
     write_csv(result, output / 'stability_map.csv')
     marks = []
-    if args.axes == 'poles':
+    if args.axes == ImpedanceAxes.POLES:
         # The paper's contact and free impedance sets, as pole pairs.
         for label, (C, K) in (('paper contact', PAPER_CONTACT_IMPEDANCE),
                               ('paper free', PAPER_FREE_IMPEDANCE)):
@@ -205,7 +206,7 @@ class _Progress:
             print(text, file=sys.stderr, flush=True)
 
 
-def run_simulate(args) -> int:
+def _simulate(args):
     """``sweep --simulate``: full scenario runs over a parameter grid; return the exit code."""
     try:
         output = args.resume or args.output
@@ -260,7 +261,7 @@ def run_simulate(args) -> int:
     records = read_results(output)
     write_points_csv(sweep, records, output / 'points.csv')
     write_maps(sweep, records, output / 'maps.png', linear_boundary(sweep, records))
-    refused = sum(1 for r in records.values() if r.get('status') != 'ok')
+    refused = sum(1 for r in records.values() if r.get('status') != PointStatus.OK)
     stable = sum(1 for r in records.values() if r.get('stable'))
     if args.json:
         stream = sys.stdout

@@ -6,12 +6,14 @@ Parameters are resolved as the plant node resolves them: defaults, then a ROS pa
 accepted (and validated) so that the plant's own parameter file can be given as it is.
 
 The table lists, for every mode i, lambda_i, omega_i [rad/s and Hz], zeta_i, phi_i(l) and b_i
-(MODEL.md section 3). The convergence checks list, for n = 1 .. plant.modes, the truncation
-residual k_t(n) (tends to 0), sum phi_i(l)^2 (tends to 1/M_t) and the static tip compliance
-sum phi_i(l)^2 / omega_i^2 (tends to l^3 / (3 EI)).
+(``docs/plant.md``, "The link" and "Modes"). The convergence checks list, for n = 1 ..
+plant.modes, the truncation residual k_t(n) (tends to 0), sum phi_i(l)^2 (tends to 1/M_t) and
+the static tip compliance sum phi_i(l)^2 / omega_i^2 (tends to l^3 / (3 EI));
+``docs/plant.md``, "Truncation checks".
 Exit codes: 0 success, 2 bad input (file, parameter or argument).
 """
 
+import argparse
 import json
 import math
 import sys
@@ -21,24 +23,19 @@ from flexlink_msgs_py.params import ParameterError, resolve_parameters
 from .model import BeamParameters, ModalModel
 from .params import BEAM_SPECS, PLANT_SPECS
 
-__all__ = ['register', 'run', 'modes_report', 'format_report', 'NODE_NAME']
+__all__ = ['register', 'modes_command', 'NODE_NAME']
 
 #: Node whose parameter-file section is read.
 NODE_NAME = 'flexlink_plant'
 
 
-def register(subparsers):
+def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``modes`` subcommand to an argparse subparsers object.
 
     Parameters
     ----------
     subparsers : argparse._SubParsersAction
         The ``flexlink`` command's subparsers.
-
-    Returns
-    -------
-    argparse.ArgumentParser
-        The subcommand's parser.
     """
     parser = subparsers.add_parser(
         'modes', help='print the modal table and the truncation checks of the link',
@@ -50,8 +47,7 @@ def register(subparsers):
                         help='override a plant parameter, e.g. beam.tip_mass=0 or '
                              'plant.modes=6 (repeatable)')
     parser.add_argument('--json', action='store_true', help='print the result as JSON')
-    parser.set_defaults(func=run)
-    return parser
+    parser.set_defaults(func=modes_command)
 
 
 def _finite_or_none(value):
@@ -59,7 +55,7 @@ def _finite_or_none(value):
     return float(value) if math.isfinite(value) else None
 
 
-def modes_report(values):
+def _modes_report(values):
     """Compute the modal table and the convergence checks.
 
     Parameters
@@ -103,13 +99,13 @@ def modes_report(values):
     }
 
 
-def format_report(report):
-    """Format a :func:`modes_report` result as text tables.
+def _format_report(report):
+    """Format a :func:`_modes_report` result as text tables.
 
     Parameters
     ----------
     report : dict
-        As returned by :func:`modes_report`.
+        As returned by :func:`_modes_report`.
 
     Returns
     -------
@@ -134,7 +130,7 @@ def format_report(report):
         lines.append('  (rigid link: no flexible modes)')
     lines += [
         '',
-        'convergence checks (MODEL.md section 3):',
+        "convergence checks (docs/plant.md, 'Truncation checks'):",
         f'{"n":>3} {"k_t(n) [m]":>14} {"sum phi_i(l)^2 [1/kg]":>22} '
         f'{"sum phi_i(l)^2/omega_i^2 [m/N]":>31}',
     ]
@@ -148,8 +144,8 @@ def format_report(report):
     return '\n'.join(lines)
 
 
-def run(args):
-    """Run the subcommand.
+def modes_command(args: argparse.Namespace) -> int:
+    """``flexlink modes``.
 
     Parameters
     ----------
@@ -164,7 +160,7 @@ def run(args):
     try:
         values = resolve_parameters(PLANT_SPECS, params_file=args.params_file,
                                     node_names=(NODE_NAME,), sets=args.sets)
-        report = modes_report(values)
+        report = _modes_report(values)
     except (ParameterError, TypeError, ValueError) as error:
         message = ' '.join(str(error).split())
         print(f'modes: {message}', file=sys.stderr)
@@ -172,5 +168,5 @@ def run(args):
     if args.json:
         print(json.dumps(report, indent=2, allow_nan=False))
     else:
-        print(format_report(report))
+        print(_format_report(report))
     return 0

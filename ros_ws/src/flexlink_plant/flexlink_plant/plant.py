@@ -5,7 +5,8 @@ State vector (positions first, then velocities)::
     z = [theta, q_1, ..., q_n, theta', q_1', ..., q_n']      (size 2 n + 2)
 
 (the model order of :meth:`flexlink_plant.model.ModalModel.state_space`, whose matrices the
-plant steps) with the hub angular acceleration ``u`` as input (MODEL.md section 4). The wall
+plant steps) with the hub angular acceleration ``u`` as input (``docs/plant.md``, "The link"
+and "State space"). The wall
 and its force law are in :mod:`flexlink_plant.contact`: contact holds while the penetration
 and the force law are both positive (:func:`~flexlink_plant.contact.in_contact`). In each
 regime the dynamics are affine and time-invariant for a command held over the step,
@@ -27,7 +28,7 @@ costs one matrix-vector product and a check of the sub-grid values; only when a 
 lies outside the regime is the event located (the same algorithm as before, from scratch).
 """
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 import math
 
 import numpy as np
@@ -510,10 +511,6 @@ class FlexiblePlant:
             return (None if just_switched else (max(low, _MIN_DWELL), None))
         return locate_crossing(exit_function, low, high, float(low_value),
                                float(exit_values[index]), EVENT_TOLERANCE)
-
-    def copy_with_wall(self, **changes) -> WallParameters:
-        """A new :class:`WallParameters` with ``changes`` applied to the current one."""
-        return replace(self.wall, **changes)
 
 
 def plant_from_values(values) -> 'FlexiblePlant':
