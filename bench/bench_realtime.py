@@ -66,7 +66,7 @@ def measure(duration, single_process, delay_steps=0):
     stats = None
     for _, msg in topics.get(contract.PLANT_FAULTS.name, []):
         for event in contract.read_events(msg)[1]:
-            if event['name'] == 'realtime_stats':
+            if event['name'] == contract.PlantEvent.REALTIME_STATS:
                 stats = event
     if stats is None:
         stats = _report_from_log(logs)

@@ -41,6 +41,7 @@ CORE_MODULES = (
     'flexlink_impedance_controller/limits.py',
     'flexlink_impedance_controller/design_report.py',
     'flexlink_impedance_controller/law.py',
+    'flexlink_impedance_controller/predictor.py',
     'flexlink_impedance_controller/runtime.py',
     'flexlink_impedance_controller/batch.py',
     'flexlink_impedance_controller/scenario.py',

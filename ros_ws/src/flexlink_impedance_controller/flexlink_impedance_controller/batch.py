@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flexlink_msgs_py.contract import ScenarioEvent
 from flexlink_msgs_py.lockstep import CommandGate, GateMode
 from flexlink_plant.plant import PlantDiverged, plant_from_values
 
@@ -105,7 +106,7 @@ def apply_actions(actions, controller, events):
     """
     for action in actions:
         accepted, why = True, action.describe()
-        if action.what == 'contact_gains':
+        if action.what == ScenarioEvent.CONTACT_GAINS:
             accepted, refusal = controller.try_set(action.parameters)
             if not accepted:
                 why = refusal

@@ -134,7 +134,7 @@ class ControllerNode(Node):
         is_control_instant = self.core.is_control_instant
         steps, responder = self._steps, self._responder
         monotonic = time.monotonic
-        resend_on = key == 'contact_wrench'
+        resend_on = key == contract.CONTACT_WRENCH.name
 
         def receive(msg):
             try:
@@ -178,7 +178,8 @@ class ControllerNode(Node):
         self._waiting_since = time.monotonic()
 
     def _on_scenario_event(self, msg):
-        if any(event.get('what') == 'end' for event in contract.read_events(msg)[1]):
+        if any(event.get('what') == contract.ScenarioEvent.END
+               for event in contract.read_events(msg)[1]):
             self._run_ended = True
 
     def end_code(self):

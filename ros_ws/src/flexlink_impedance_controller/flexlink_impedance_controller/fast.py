@@ -62,12 +62,10 @@ from .blascheck import blas_agrees
 from .design import DesignError
 from .runparams import resolve_run
 from .runtime import ControllerCore
-from .scenario import Scenario, ScenarioSchedule
+from .scenario import Scenario, ScenarioSchedule, TrajectoryKind
+from .schedule import Phase
 
-__all__ = ['RunSetup', 'build_run', 'run_fast', 'blas_agrees', 'ENGINES']
-
-#: Engines a caller can select: the reference loop and this one.
-ENGINES = ('batch', 'fast')
+__all__ = ['RunSetup', 'build_run', 'run_fast', 'blas_agrees']
 
 # Why _advance returned.
 _END, _FULL, _PLANT = 0, 1, 2
@@ -446,7 +444,7 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
         law = controller.law
         if law._n > n_modes:  # pragma: no cover - the design check refuses this
             raise DesignError(f'design.modes = {law._n} exceeds plant.modes = {n_modes}')
-        contact = schedule.phase == 'contact'
+        contact = schedule.phase is Phase.CONTACT
         trajectory = scenario.contact_desired if contact else scenario.free_desired
         desired = np.array([trajectory.start_m, trajectory.rate_m_per_s,
                             trajectory.position_m])
@@ -456,8 +454,9 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
             plant.state_bound, stacked_free, count_free, stacked_contact, count_contact,
             plant._wall_active, measure_rows, np.ascontiguousarray(law._rows), law._n,
             _law_scalars(law), detect, threshold, float(debounce),
-            trajectory.kind == 'ramp', desired, max_abs, scalars, last_in, states, times, xs,
-            x_dots, forces, x_ds, x_d_dots, x_d_ddots, us, applied, surfaces, etas, imps)
+            trajectory.kind == TrajectoryKind.RAMP, desired, max_abs, scalars, last_in, states,
+            times, xs, x_dots, forces, x_ds, x_d_dots, x_d_ddots, us, applied, surfaces, etas,
+            imps)
         if why == _END:
             size = min(k + 1, n_steps)
             break
@@ -495,7 +494,7 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
             scalars[_ETA], scalars[_SIGMA] = controller.law._eta, controller.law._sigma
         # The schedule sees step k after the controller answered it (a switch applies from
         # step k + 1).
-        if detection is not None and schedule.phase == 'free':
+        if detection is not None and schedule.phase is Phase.FREE:
             for j in range(max(fed + 1, k - debounce + 1), k):
                 schedule.update(j, float(forces[j]))
         failed = apply_actions(schedule.update(k, force), controller, events)
@@ -507,7 +506,7 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
         applied[k] = scalars[_VALID]
         if not plant_step(float(applied[k])):
             break
-        if detection is not None and schedule.phase == 'free':
+        if detection is not None and schedule.phase is Phase.FREE:
             scalars[_COUNT] = float(_run_length(forces, k, threshold, debounce))
         k += 1
 

@@ -37,12 +37,11 @@ import yaml
 
 from flexlink_msgs_py.params import flatten_parameters, load_params_file, parse_set_option, \
     ParameterError
-from flexlink_plant.params import PLANT_SPECS, PlantSettings
+from flexlink_plant.params import PLANT_SPECS, PlantSettings, SIMULATED_PLANT_SPECS
 
 from .design import DesignError
 from .runtime import design_for_values
-from .scenario import MAX_DURATION_S, Scenario, scenario_from_dict, ScenarioError, \
-    SIMULATED_PLANT_SPECS
+from .scenario import MAX_DURATION_S, Scenario, scenario_from_dict, ScenarioError
 from .settings import CONTROLLER_NODE_SPECS, CONTROLLER_SPECS
 
 __all__ = ['RunParameters', 'resolve_run', 'parse_plant_sets', 'simulated_plant_values',
@@ -121,7 +120,7 @@ def parse_plant_sets(texts: Sequence[str]) -> dict:
     ----------
     texts : sequence of str
         ``name=value``, ``name`` a ``beam.*`` parameter or ``plant.modes``
-        (:data:`~flexlink_impedance_controller.scenario.SIMULATED_PLANT_SPECS`); a later text
+        (:data:`flexlink_plant.params.SIMULATED_PLANT_SPECS`); a later text
         replaces an earlier one of the same name.
 
     Returns

@@ -74,14 +74,13 @@ import re
 from flexlink_msgs_py.errors import InputError
 from flexlink_msgs_py.params import ParameterError, validate_value
 from flexlink_msgs_py.yamlfile import read_yaml
-from flexlink_plant.params import PLANT_SPECS
+from flexlink_plant.params import PLANT_SPECS, SIMULATED_PLANT_SPECS
 
 from .settings import CONTROLLER_SPECS, SWITCHABLE_PREFIXES
 
 __all__ = ['ScenarioError', 'TrajectoryKind', 'DesiredTrajectory', 'ContactDetection', 'Scenario',
            'SwitchAction', 'ScenarioSchedule', 'load_scenario', 'scenario_from_dict',
-           'SWITCHABLE_PREFIXES', 'DEFAULT_DURATION_S', 'MAX_DURATION_S',
-           'SIMULATED_PLANT_SPECS']
+           'SWITCHABLE_PREFIXES', 'DEFAULT_DURATION_S', 'MAX_DURATION_S']
 
 #: Default run length [s].
 DEFAULT_DURATION_S = 5.0
@@ -346,10 +345,6 @@ class _Checker:
 _NAME = re.compile(r'[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}')
 _TOP_KEYS = ('name', 'description', 'duration', 'plant', 'free', 'contact', 'pinned',
              'simulated_plant')
-#: What ``simulated_plant`` (and ``--plant-set``) may change: the simulated link only; the
-#: controller keeps designing on the nominal values.
-SIMULATED_PLANT_SPECS = tuple(spec for spec in PLANT_SPECS
-                              if spec.name.startswith('beam.') or spec.name == 'plant.modes')
 _PLANT_NAMES = frozenset(spec.name for spec in PLANT_SPECS)
 _CONTROLLER_NAMES = frozenset(spec.name for spec in CONTROLLER_SPECS)
 #: Set by the run from ``duration``; refused in a scenario.

@@ -23,6 +23,7 @@ the scenario file is refused.
 """
 
 from collections import deque
+from enum import Enum
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.srv import GetParameters, SetParametersAtomically
@@ -43,6 +44,14 @@ __all__ = ['ScenarioNode', 'main']
 #: Parameters a running node refuses to change: the scenario checks them instead.
 _READ_ONLY = frozenset(spec.name for spec in PLANT_SPECS + CONTROLLER_NODE_SPECS
                        if spec.read_only)
+
+
+class _Stage(Enum):
+    """Where the node is in its start: waiting for services, starting, running the loop."""
+
+    WAITING = 'waiting'
+    STARTING = 'starting'
+    RUNNING = 'running'
 
 
 class _Named:
@@ -117,7 +126,7 @@ class ScenarioNode(Node):
         self._controller_get = self.create_client(GetParameters,
                                                   f'{controller}/get_parameters')
         self._start_timer = wall_timer(self, 0.05, self._start)
-        self._stage = 'waiting'
+        self._stage = _Stage.WAITING
         self.get_logger().info(f'scenario {self.scenario.name} from {self.scenario.source}, '
                                f'{self.scenario.duration_s:g} s')
 
@@ -148,7 +157,8 @@ class ScenarioNode(Node):
     def _end(self, code, reason, t_ns):
         if self.exit_code is not None:
             return
-        self._event(t_ns, 'end', code == 0, reason, level=0 if code == 0 else 2)
+        self._event(t_ns, contract.ScenarioEvent.END.value, code == 0, reason,
+                    level=0 if code == 0 else 2)
         self.exit_code = code
         self.end_reason = reason
 
@@ -162,7 +172,7 @@ class ScenarioNode(Node):
         return request
 
     def _start(self):
-        if self._stage != 'waiting':
+        if self._stage is not _Stage.WAITING:
             return
         # The controller's get_parameters only when read-only gains must be checked: every
         # service more to discover delays the start of the loop.
@@ -171,7 +181,7 @@ class ScenarioNode(Node):
             needed.append(self._controller_get)
         if not all(client.service_is_ready() for client in needed):
             return
-        self._stage = 'starting'
+        self._stage = _Stage.STARTING
         future = self._plant_get.call_async(GetParameters.Request(
             names=['plant.step', 'control.period', 'control.delay_steps']))
         future.add_done_callback(self._on_plant_step)
@@ -222,7 +232,7 @@ class ScenarioNode(Node):
 
     def _next_initial(self):
         if not self._initial:
-            self._stage = 'running'
+            self._stage = _Stage.RUNNING
             self._start_timer.cancel()
             self._ready = True
             self._release_held()
@@ -252,7 +262,7 @@ class ScenarioNode(Node):
     def _on_fault(self, msg):
         t_ns, events = contract.read_events(msg)
         for event in events:
-            if event['name'] == 'diverged':
+            if event['name'] == contract.PlantEvent.DIVERGED:
                 self._end(1, f'plant stopped: {event["message"]}', t_ns)
 
     def _release_held(self):
@@ -304,8 +314,8 @@ class ScenarioNode(Node):
             # decided so far.
             self._publish_desired(t_ns)
         actions = self.schedule.update(step, force)
-        gains = [a for a in actions if a.what == 'contact_gains']
-        others = [a for a in actions if a.what != 'contact_gains']
+        gains = [a for a in actions if a.what == contract.ScenarioEvent.CONTACT_GAINS]
+        others = [a for a in actions if a.what != contract.ScenarioEvent.CONTACT_GAINS]
 
         def report_others():
             # After the gains, in the schedule's order (the batch engine reports the same).
@@ -327,11 +337,13 @@ class ScenarioNode(Node):
             result = result_future.result().result
             refused = [] if result.successful else [result.reason]
             if refused:
-                self._event(t_ns, 'contact_gains', False, '; '.join(refused))
+                self._event(t_ns, contract.ScenarioEvent.CONTACT_GAINS.value, False,
+                            '; '.join(refused))
                 self._end(1, f'switch at t = {action.time_s:.3f} s refused: '
                           + '; '.join(refused), t_ns)
                 return
-            self._event(t_ns, 'contact_gains', True, action.describe())
+            self._event(t_ns, contract.ScenarioEvent.CONTACT_GAINS.value, True,
+                        action.describe())
             report_others()
             self._answer(t_ns, step)
             # States that came meanwhile, in order; a re-sent state of this step is

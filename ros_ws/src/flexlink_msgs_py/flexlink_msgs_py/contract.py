@@ -45,7 +45,7 @@ __all__ = [
     'JOINT_STATES', 'MODAL_STATES', 'TIP_STATE', 'CONTACT_WRENCH', 'COMMAND', 'DESIRED_TIP',
     'CONTROLLER_STATE', 'SCENARIO_EVENTS', 'PLANT_FAULTS', 'RECORDER_PROGRESS', 'BEAM_MARKER',
     'CLOCK', 'HUB_JOINT', 'TIP_JOINT', 'WALL_FRAME', 'CONTROLLER_STATE_FIELDS',
-    'EVENT_KEYS', 'ScenarioEvent', 'mode_names', 'stamp_to_ns', 'ns_to_stamp',
+    'EVENT_KEYS', 'ScenarioEvent', 'PlantEvent', 'mode_names', 'stamp_to_ns', 'ns_to_stamp',
     'seconds_to_ns', 'read_joint_states', 'read_modal_states', 'read_tip_state',
     'read_contact_wrench', 'read_command', 'read_desired_tip', 'read_controller_state',
     'read_events', 'build_joint_states', 'build_modal_states', 'build_tip_state',
@@ -123,6 +123,20 @@ CONTROLLER_STATE_FIELDS = ('s', 'impedance_error', 'eta', 'u', 'gains_version',
 
 #: Keys of the key-value list of a ``scenario_events`` status.
 EVENT_KEYS = ('time_s', 'what', 'accepted', 'reason')
+
+
+class PlantEvent(str, Enum):
+    """The names of the plant's ``plant_faults`` statuses other than the command faults.
+
+    The command faults are :class:`flexlink_msgs_py.lockstep.CommandFault`.
+    """
+
+    #: The plant stopped: the state left ``state.max_abs`` or became non-finite.
+    DIVERGED = 'diverged'
+    #: Realtime: a control instant's command had not come by its tick (counted).
+    LATE_COMMAND = 'late_command'
+    #: Realtime: the timer's period statistics and the late-command count, at the end.
+    REALTIME_STATS = 'realtime_stats'
 
 
 class ScenarioEvent(str, Enum):

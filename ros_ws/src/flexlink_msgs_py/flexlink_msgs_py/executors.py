@@ -7,22 +7,33 @@ four times faster than ``SingleThreadedExecutor`` (bench/README.md). It is the d
 or should the experimental executor misbehave on some installation).
 """
 
+from enum import Enum
 import os
 
 from rclpy.executors import SingleThreadedExecutor
 
-__all__ = ['make_executor', 'spin', 'run_node', 'wall_timer', 'EXECUTOR_ENV', 'CHECK_PERIOD_S']
+__all__ = ['make_executor', 'run_node', 'wall_timer', 'ExecutorKind', 'EXECUTOR_ENV',
+           'CHECK_PERIOD_S']
 
 #: Environment variable selecting the executor: ``events`` (default) or ``single``.
 EXECUTOR_ENV = 'FLEXLINK_EXECUTOR'
 
 
+class ExecutorKind(str, Enum):
+    """Values of :data:`EXECUTOR_ENV`."""
+
+    EVENTS = 'events'
+    SINGLE = 'single'
+
+
 def make_executor(context=None):
     """A new executor for ``context`` (default: the global context)."""
-    choice = os.environ.get(EXECUTOR_ENV, 'events')
-    if choice not in ('events', 'single'):
-        raise ValueError(f'{EXECUTOR_ENV}={choice!r} refused: must be events or single')
-    if choice == 'events':
+    choice = os.environ.get(EXECUTOR_ENV, ExecutorKind.EVENTS.value)
+    try:
+        kind = ExecutorKind(choice)
+    except ValueError:
+        raise ValueError(f'{EXECUTOR_ENV}={choice!r} refused: must be events or single') from None
+    if kind is ExecutorKind.EVENTS:
         from rclpy.experimental import EventsExecutor
         return EventsExecutor(context=context)
     return SingleThreadedExecutor(context=context)
@@ -65,16 +76,6 @@ def _spin_until(executor, node, done):
     finally:
         timer.cancel()
         node.destroy_timer(timer)
-
-
-def spin(node, executor=None):
-    """Spin ``node`` until its context shuts down (SIGINT, SIGTERM or ``try_shutdown``)."""
-    executor = make_executor(node.context) if executor is None else executor
-    executor.add_node(node)
-    try:
-        _spin_until(executor, node, lambda: False)
-    finally:
-        executor.remove_node(node)
 
 
 def run_node(factory, node_name, args=None, outcome=None, on_end=None, interrupted_code=0,

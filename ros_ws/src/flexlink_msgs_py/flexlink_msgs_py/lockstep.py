@@ -23,7 +23,7 @@ import math
 
 from .params import ParameterError
 
-__all__ = ['SamplingGrid', 'CommandGate', 'CommandFault', 'GateMode', 'Verdict',
+__all__ = ['SamplingGrid', 'CommandGate', 'CommandFault', 'GateMode', 'GateDecision',
            'StepAssembler', 'Responder', 'Reply', 'FlowWindow']
 
 
@@ -97,7 +97,7 @@ class CommandFault(str, Enum):
 
 
 @dataclass(frozen=True)
-class Verdict:
+class GateDecision:
     """What the gate made of one command.
 
     Attributes
@@ -182,33 +182,33 @@ class CommandGate:
 
         Returns
         -------
-        Verdict
+        GateDecision
         """
         expected = self._expected_ns
         if self.mode is GateMode.LOCKSTEP:
             if expected is None:
-                return Verdict(None, CommandFault.FUTURE,
-                               f'command stamped {t_ns} ns refused: no state was published')
+                return GateDecision(None, CommandFault.FUTURE,
+                                    f'command stamped {t_ns} ns refused: no state was published')
             if t_ns < expected or (self._taken_ns is not None and t_ns < self._taken_ns):
-                return Verdict(None, CommandFault.STALE,
-                               f'command stamped {t_ns} ns refused: the plant is at '
-                               f'{expected} ns (duplicate or out of order)')
+                return GateDecision(None, CommandFault.STALE,
+                                    f'command stamped {t_ns} ns refused: the plant is at '
+                                    f'{expected} ns (duplicate or out of order)')
             if t_ns > expected + self.lead_ns:
-                return Verdict(None, CommandFault.FUTURE,
-                               f'command stamped {t_ns} ns refused: no state with that stamp '
-                               f'was published (plant at {expected} ns)' + self._lead_text())
+                return GateDecision(None, CommandFault.FUTURE,
+                                    f'command stamped {t_ns} ns refused: no state with that stamp '
+                                    f'was published (plant at {expected} ns)' + self._lead_text())
             if self._taken_ns == t_ns:
-                return Verdict(None, CommandFault.DUPLICATE,
-                               f'second command for stamp {t_ns} ns refused')
+                return GateDecision(None, CommandFault.DUPLICATE,
+                                    f'second command for stamp {t_ns} ns refused')
         else:
             if self._taken_ns is not None and t_ns <= self._taken_ns:
-                return Verdict(None, CommandFault.STALE,
-                               f'command stamped {t_ns} ns refused: not newer than '
-                               f'{self._taken_ns} ns')
+                return GateDecision(None, CommandFault.STALE,
+                                    f'command stamped {t_ns} ns refused: not newer than '
+                                    f'{self._taken_ns} ns')
             if expected is not None and t_ns > expected + self.lead_ns:
-                return Verdict(None, CommandFault.FUTURE,
-                               f"command stamped {t_ns} ns refused: newer than the plant's "
-                               f'state at {expected} ns' + self._lead_text())
+                return GateDecision(None, CommandFault.FUTURE,
+                                    f"command stamped {t_ns} ns refused: newer than the plant's "
+                                    f'state at {expected} ns' + self._lead_text())
         self._taken_ns = t_ns
         return self._judge_value(t_ns, u)
 
@@ -219,15 +219,15 @@ class CommandGate:
         if not isinstance(u, float):
             u = float(u)
         if not math.isfinite(u):
-            return Verdict(self.held, CommandFault.NON_FINITE,
-                           f'command {u!r} at stamp {t_ns} ns refused: not finite; holding '
-                           f'{self.held:g} rad/s^2')
+            return GateDecision(self.held, CommandFault.NON_FINITE,
+                                f'command {u!r} at stamp {t_ns} ns refused: not finite; holding '
+                                f'{self.held:g} rad/s^2')
         if abs(u) > self._max_abs:
-            return Verdict(self.held, CommandFault.LIMIT,
-                           f'command {u!r} rad/s^2 at stamp {t_ns} ns refused: |u| > '
-                           f'command.max_abs = {self._max_abs:g}; holding {self.held:g}')
+            return GateDecision(self.held, CommandFault.LIMIT,
+                                f'command {u!r} rad/s^2 at stamp {t_ns} ns refused: |u| > '
+                                f'command.max_abs = {self._max_abs:g}; holding {self.held:g}')
         self.held = u
-        return Verdict(u)
+        return GateDecision(u)
 
 
 class StepAssembler:

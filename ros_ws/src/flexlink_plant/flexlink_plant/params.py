@@ -15,7 +15,8 @@ from enum import Enum
 from flexlink_msgs_py.params import ParamSpec, ParamTable, typed_settings
 
 __all__ = ['MAX_MODES', 'BEAM_TABLE', 'WALL_TABLE', 'PLANT_OWN_TABLE', 'BEAM_SPECS',
-           'WALL_SPECS', 'PLANT_SPECS', 'SHARED_SPECS', 'CONTROL_PERIOD', 'CONTROL_DELAY',
+           'WALL_SPECS', 'PLANT_SPECS', 'SHARED_SPECS', 'SIMULATED_PLANT_SPECS', 'CONTROL_PERIOD',
+           'CONTROL_DELAY',
            'PlantSettings',
            'Clock', 'RealtimeFallback']
 
@@ -136,6 +137,9 @@ WALL_SPECS = WALL_TABLE.specs
 PLANT_SPECS = BEAM_SPECS + PLANT_OWN_TABLE.specs[:4] + WALL_SPECS + PLANT_OWN_TABLE.specs[4:]
 #: Plant parameters the controller declares too (its design model and its sampling).
 SHARED_SPECS = BEAM_SPECS + (PLANT_MODES, PLANT_STEP, CONTROL_PERIOD, CONTROL_DELAY)
+#: What a scenario's ``simulated_plant`` (and ``--plant-set``) may change: the simulated link
+#: only; the controller keeps designing on the nominal values.
+SIMULATED_PLANT_SPECS = BEAM_SPECS + (PLANT_MODES,)
 
 
 @typed_settings(PLANT_OWN_TABLE)

@@ -52,7 +52,7 @@ from flexlink_msgs_py.params import LIFECYCLE_SPECS, ParameterError
 from flexlink_msgs_py.qos import qos_profile
 from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
 
-from .params import PLANT_SPECS, PlantSettings
+from .params import Clock, PLANT_SPECS, PlantSettings, RealtimeFallback
 from .plant import PlantDiverged, plant_from_values, WallParameters
 
 __all__ = ['PlantNode', 'main']
@@ -87,6 +87,7 @@ class PlantNode(Node):
         self.model = self.plant.model
         self.grid = SamplingGrid.from_seconds(settings.plant_step, settings.control_period)
         self._delay = settings.control_delay_steps
+        self._clock_mode = Clock(settings.plant_clock)
         self.gate = CommandGate(settings.command_max_abs, GateMode(settings.plant_clock),
                                 self.plant.last_command,
                                 lead_ns=self._delay * self.grid.period_ns)
@@ -146,7 +147,7 @@ class PlantNode(Node):
         self._discovered_at = None
         self._warned_recorder = False
 
-        if self.values['plant.clock'] == 'lockstep':
+        if self._clock_mode is Clock.LOCKSTEP:
             self._timer = wall_timer(self, 0.05, self._lockstep_watchdog)
         else:
             self._timer = wall_timer(self, self.plant.step_s, self._realtime_tick)
@@ -182,7 +183,8 @@ class PlantNode(Node):
 
     def _on_scenario_event(self, msg):
         if self._run_ended_at is None and any(
-                event.get('what') == 'end' for event in contract.read_events(msg)[1]):
+                event.get('what') == contract.ScenarioEvent.END
+                for event in contract.read_events(msg)[1]):
             self._run_ended_at = time.monotonic()
             if self.stopped is None:
                 self.stopped = 'the scenario ended the run'
@@ -270,7 +272,7 @@ class PlantNode(Node):
             self._fault(verdict.fault.value, verdict.message)
         if verdict.value is None:
             return  # no step on this message
-        if self.values['plant.clock'] == 'realtime':
+        if self._clock_mode is Clock.REALTIME:
             self._commands[t_ns] = verdict.value
             return
         if t_ns > self.gate.expected_ns:
@@ -374,10 +376,12 @@ class PlantNode(Node):
                     f'counted on {contract.PLANT_FAULTS.name})')
             if self.late_steps % 100 == 1:
                 self._pub_faults.publish(contract.build_events(
-                    self.plant.time_ns, [{'name': 'late_command', 'level': 1,
-                                          'message': 'command late', 'count': self.late_steps}],
+                    self.plant.time_ns, [{'name': contract.PlantEvent.LATE_COMMAND.value,
+                                          'level': 1, 'message': 'command late',
+                                          'count': self.late_steps}],
                     self.get_name()))
-            u = self.gate.held if self.values['realtime.fallback'] == 'hold' else 0.0
+            u = self.gate.held if RealtimeFallback(self.values['realtime.fallback']) is \
+                RealtimeFallback.HOLD else 0.0
         if self._advance(u):
             self._publish_state()
 
@@ -437,8 +441,9 @@ class PlantNode(Node):
                    ' ms')
         self.get_logger().info(message)
         self._pub_faults.publish(contract.build_events(
-            self.plant.time_ns, [dict({'name': 'realtime_stats', 'level': 0,
-                                       'message': message}, **stats)], self.get_name()))
+            self.plant.time_ns, [dict({'name': contract.PlantEvent.REALTIME_STATS.value,
+                                       'level': 0, 'message': message}, **stats)],
+            self.get_name()))
 
     # --- stepping and publishing --------------------------------------------------------
 
@@ -451,8 +456,8 @@ class PlantNode(Node):
             self.plant.step(u)
         except PlantDiverged as error:
             self.stopped = str(error)
-            self._fault('diverged', f'plant stopped: {error}', level=2)
-            if self.values['plant.clock'] == 'realtime':
+            self._fault(contract.PlantEvent.DIVERGED.value, f'plant stopped: {error}', level=2)
+            if self._clock_mode is Clock.REALTIME:
                 self._publish_realtime_stats()
             return False
         duration = self.values['plant.duration']
@@ -460,7 +465,7 @@ class PlantNode(Node):
             self._publish_state()
             self.stopped = f'duration {duration:g} s reached'
             self.get_logger().info(self.stopped)
-            if self.values['plant.clock'] == 'realtime':
+            if self._clock_mode is Clock.REALTIME:
                 self._publish_realtime_stats()
             return False
         return True
