@@ -3,8 +3,8 @@
 Each run starts the node graph as a user does (``flexlink run``, its own process); its bag is
 read back and compared with the ROS-free engine run on the same command line: the same exit
 code and, when both run, bit-identical trajectories and summaries. The cases are those of the
-parameter-route issue (each once broken), a property test over drawn overrides, and two and
-four runs started at once in one ROS domain.
+parameter-route issue (each once broken), a property test over drawn overrides, the command
+delay (one and four processes), and four runs started at once in one ROS domain.
 """
 
 import json
@@ -115,8 +115,10 @@ def test_set_pins_a_gain_that_the_scenario_switches(tmp_path):
 
 
 def test_strict_validation_set_on_the_command_line_refuses_the_switch(tmp_path):
+    # The wall nearer the start point: contact, and the refused switch, at 0.44 s.
     code, run, _ = compare(tmp_path, 'case_c_k8.yaml',
-                           ['--duration', '2', '--set', 'validation.strict=true'])
+                           ['--duration', '1', '--set', 'validation.strict=true',
+                            '--set', 'wall.position=0.1'])
     assert code == 1
     switch = next(e for e in run.events if e['what'] == 'contact_gains')
     assert not switch['accepted']
@@ -153,7 +155,7 @@ def test_recorder_window_from_the_command_line_is_honoured(tmp_path):
     assert 'sync.recorder_window: 20' in (tmp_path / 'run' / 'params.yaml').read_text()
 
 
-@pytest.mark.parametrize('count', [2, 4])
+@pytest.mark.parametrize('count', [4])  # four at once: every pair of them meets too
 def test_concurrent_runs_in_one_domain_each_equal_their_batch(tmp_path, count):
     # Different walls, so that a mixed-up message would show in the trajectories.
     jobs = [(f'job{i}', ['--duration', '0.3', '--set', 'wall.position=0.09',
@@ -235,13 +237,15 @@ def test_plant_set_changes_the_simulated_plant_only(tmp_path):
 def test_delayed_command_gives_the_same_run_in_both_engines(tmp_path):
     # control.delay_steps = 1: the command of instant k applies at k + 1, the graph pipelines
     # plant and controller, and the gain switch at contact still lands on the same step.
+    # The wall nearer the start point: contact at 0.428 s, the switch at 0.437 s.
     code, run, summary = compare(tmp_path, 'case_a.yaml',
-                                 ['--duration', '1.8', '--set', 'control.delay_steps=1'])
+                                 ['--duration', '0.8', '--set', 'control.delay_steps=1',
+                                  '--set', 'wall.position=0.1'])
     assert code == 0
     assert np.isnan(run.u[0]) and np.all(np.isfinite(run.u[1:-1]))  # the first: held 0
-    assert run.tau[1] == run.tau[1]  # a finite torque on the held command
+    assert summary['contact_time_s'] == pytest.approx(0.428)
     switch = next(e for e in run.events if e['what'] == 'contact_gains')
-    assert switch['accepted'] and switch['time_s'] == pytest.approx(1.732)
+    assert switch['accepted'] and switch['time_s'] == pytest.approx(0.437)
 
 
 def test_delayed_command_with_a_finer_plant_step_and_a_refused_switch_in_four_processes(

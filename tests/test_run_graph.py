@@ -140,9 +140,10 @@ def test_bad_scenario_file_is_refused_before_any_node_starts(tmp_path):
     assert not (tmp_path / 'never').exists()
 
 
+# SIGTERM to flexlink run is the same handler (tests/test_bad_input.py sends it early, and
+# tests/test_faults_signals.py at random instants to the nodes).
 @pytest.mark.parametrize('mode, stop', [('--processes', signal.SIGINT),
-                                        ('--single-process', signal.SIGINT),
-                                        ('--single-process', signal.SIGTERM)])
+                                        ('--single-process', signal.SIGINT)])
 def test_interrupt_mid_run_leaves_a_readable_bag(tmp_path, mode, stop):
     folder = tmp_path / 'interrupted'
     process = subprocess.Popen([executable('flexlink'), 'run', str(CASE_A), '--output',
