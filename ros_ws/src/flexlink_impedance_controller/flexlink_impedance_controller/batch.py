@@ -75,7 +75,7 @@ class BatchResult:
 _HELD = object()
 
 
-def _apply(gate, t_ns, u, applied, faults):
+def _apply(gate, t_ns, u, faults):
     """The command the plant applies at control instant ``t_ns`` (its gate's verdict)."""
     if u is _HELD:
         return gate.held  # delay 1, the first instant: no command can exist yet
@@ -209,7 +209,7 @@ def run_resolved(parameters, progress=None):
                 if queued is None:
                     break  # the graph's plant waits here for a command that never comes
                 # delay 1: the command computed at the last answered instant still applies
-                applied, queued = _apply(gate, t_ns, queued, applied, faults), None
+                applied, queued = _apply(gate, t_ns, queued, faults), None
             for column in (x_ds, commands, surfaces, etas, impedance_errors):
                 column.append(np.nan)
         elif is_control_instant(t_ns):
@@ -224,7 +224,7 @@ def run_resolved(parameters, progress=None):
             impedance_errors.append(impedance_error)
             if delay:
                 u, queued = queued, u
-            applied = _apply(gate, t_ns, u, applied, faults)
+            applied = _apply(gate, t_ns, u, faults)
         else:
             for column in (x_ds, commands, surfaces, etas, impedance_errors):
                 column.append(np.nan)  # no controller output at this step

@@ -213,7 +213,11 @@ class CommandGate:
         return self._judge_value(t_ns, u)
 
     def _lead_text(self):
-        return f' plus a lead of {self.lead_ns} ns' if self.lead_ns else ''
+        if self.lead_ns:
+            return f' plus a lead of {self.lead_ns} ns'
+        # A controller with control.delay_steps = 1 stamps its answers one period ahead.
+        return ('; a command stamped ahead comes from a controller with control.delay_steps = '
+                '1: give both nodes the same value')
 
     def _judge_value(self, t_ns, u):
         if not isinstance(u, float):
