@@ -39,7 +39,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/run_all.py
 
 lint: $(STAMP)
-	$(BIN)/python -m flake8 ros_ws/src tests bench
+	$(BIN)/python -m flake8 ros_ws/src tests bench docs
 
 clean:
 	rm -rf $(VENV) ros_ws/build ros_ws/install ros_ws/log

@@ -15,8 +15,9 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 SRC = REPO / 'ros_ws' / 'src'
 
-#: Directories flake8 checks (``bench`` only when it exists), relative to the repository.
-LINT_TARGETS = tuple(name for name in ('ros_ws/src', 'tests', 'bench') if (REPO / name).is_dir())
+#: Directories flake8 checks (each only when it exists), relative to the repository.
+LINT_TARGETS = tuple(name for name in ('ros_ws/src', 'tests', 'bench', 'docs')
+                     if (REPO / name).is_dir())
 
 #: Modules shared by nodes, tools, the batch engine and the analysis: they must not import
 #: rclpy, not even inside a function.
