@@ -58,6 +58,22 @@ def test_a_truncated_file_gives_every_message_before_the_cut(tmp_path):
     assert bag_repair._salvage_mcap(tmp_path / 'run' / 'metadata.yaml') == []
 
 
+def test_a_file_cut_anywhere_gives_a_prefix_of_its_messages(tmp_path):
+    # A full disk can cut a record anywhere, inside a fixed-size field of a message index
+    # too: the salvage never raises and returns the messages of the complete chunks before
+    # the cut, in order.
+    file, messages = _bag_with_chunks(tmp_path / 'run', 3, 2)
+    content = file.read_bytes()
+    stored = bag.fully_qualified(contract.CLOCK.name)
+    expected = [(stored, t_ns, data) for _, t_ns, data in messages]
+    cut_file = tmp_path / 'cut.mcap'
+    for cut in list(range(8, len(content), 11)) + [len(content)]:  # 11: inside every field
+        cut_file.write_bytes(content[:cut])
+        salvaged = bag_repair._salvage_mcap(cut_file)
+        assert salvaged == expected[:len(salvaged)], cut
+    assert salvaged == expected
+
+
 def test_custom_data_is_read_back_from_the_metadata_embedded_in_a_chunk(tmp_path):
     file, _ = _bag_with_chunks(tmp_path / 'run', 1, 2)
     assert bag_repair._embedded_custom_data(file, 'mcap') == CUSTOM

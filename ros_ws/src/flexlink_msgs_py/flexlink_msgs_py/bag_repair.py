@@ -13,6 +13,7 @@ import os
 from pathlib import Path
 import shutil
 import sqlite3
+import struct
 import tempfile
 
 from mcap.exceptions import McapError
@@ -29,9 +30,10 @@ from .bag_storage import embed_metadata, StorageWriter
 
 __all__ = ['check_bag', 'repair_bag']
 
-#: What a damaged MCAP file can raise while it is read record by record.
+#: What a damaged MCAP file can raise while it is read record by record (``struct.error``:
+#: a record cut inside a fixed-size field, as a full disk leaves it).
 _READ_ERRORS = (McapError, EOFError, ValueError, OSError, MemoryError, OverflowError,
-                UnicodeDecodeError)
+                UnicodeDecodeError, struct.error, IndexError)
 
 
 def _mcap_records(data):
