@@ -120,6 +120,12 @@ def test_gate_takes_a_command_one_period_ahead_and_no_further():
     assert realtime.offer(3 * MS, 1.0).fault is CommandFault.FUTURE
     with pytest.raises(ValueError, match='lead_ns must be an integer >= 0'):
         CommandGate(100.0, lead_ns=-1)
+    # A plant without the delay names the mismatch when a delayed controller answers.
+    undelayed = CommandGate(100.0, GateMode.LOCKSTEP, 0.0)
+    undelayed.open(0)
+    refusal = undelayed.offer(MS, 1.0)
+    assert refusal.fault is CommandFault.FUTURE
+    assert 'control.delay_steps = 1: give both nodes the same value' in refusal.message
 
 
 def test_responder_with_depth_two_resends_the_answer_before_the_newest():
