@@ -18,8 +18,9 @@ from rclpy.parameter import Parameter
 from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically
 
 from flexlink_impedance_controller.graphrun import executable, NodeProcesses
+from flexlink_msgs_py.services import RETRY_AFTER_S, RetriedCall
 
-__all__ = ['REPO', 'RosGraph', 'executable', 'wait_for']
+__all__ = ['REPO', 'RosGraph', 'call_service', 'executable', 'wait_for']
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -47,6 +48,34 @@ def wait_for(condition, what, timeout=60.0, process=None, poll_s=0.005):
         if time.monotonic() >= deadline:
             raise AssertionError(f'{what}: not within {timeout:g} s')
         time.sleep(poll_s)
+
+
+def call_service(node, spin_until, service_type, service, request, timeout):
+    """Call ``service`` from ``node`` as the nodes do (:class:`RetriedCall`); return the response.
+
+    The request is sent again when its response does not come within a second: a server
+    that has not yet discovered the client's response reader drops the response
+    (flexlink_msgs_py/services.py).
+
+    Parameters
+    ----------
+    spin_until : callable
+        ``spin_until(predicate, timeout) -> bool``, spinning the executor ``node`` is in.
+    timeout : float
+        [s] of wall time for the service to appear, and again for the response.
+    """
+    client = node.create_client(service_type, service)
+    try:
+        if not spin_until(client.service_is_ready, timeout):
+            raise TimeoutError(f'{service} not available')
+        responses = []
+        call = RetriedCall(client, request, responses.append,
+                           attempts=max(1, int(timeout / RETRY_AFTER_S)))
+        if not spin_until(call.poll, timeout + RETRY_AFTER_S) or not responses:
+            raise TimeoutError(call.failure or f'{service} did not answer')
+        return responses[0]
+    finally:
+        node.destroy_client(client)
 
 
 class RosGraph:
@@ -79,17 +108,9 @@ class RosGraph:
         return predicate()
 
     def _call(self, service_type, service, request, timeout):
-        """Call ``service`` once, spinning the test's executor; return the response."""
-        client = self.node.create_client(service_type, service)
-        try:
-            if not self.spin_until(client.service_is_ready, timeout):
-                raise TimeoutError(f'{service} not available')
-            future = client.call_async(request)
-            if not self.spin_until(future.done, timeout):
-                raise TimeoutError(f'{service} did not answer')
-            return future.result()
-        finally:
-            self.node.destroy_client(client)
+        """Call ``service``, spinning the test's executor; return the response."""
+        return call_service(self.node, self.spin_until, service_type, service, request,
+                            timeout)
 
     @staticmethod
     def _parameters(values):

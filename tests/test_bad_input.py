@@ -104,6 +104,7 @@ def test_batch_writes_status_and_one_summary(tmp_path, capsys):
     assert status['simulated_s'] == pytest.approx(0.3)
     text = (folder / 'summary.json').read_text()
     summary = json.loads(text, parse_constant=lambda name: pytest.fail(f'{name} in JSON'))
+    assert status['wall_time_s'] == summary['wall_time_s'] > 0
     assert summary['exit_code'] == 0 and summary['end_reason'] == 'duration 0.3 s reached'
     assert summary['engine'] == 'batch' and summary['data_gaps_s'] == []
 

@@ -135,7 +135,8 @@ def test_damaged_bags_are_analysed_with_gaps_or_refused(tmp_path_factory, capsys
         content[offset:end] = bytes(b ^ 0x5A for b in content[offset:end])
     victim.write_bytes(bytes(content))
     output = folder / 'analysis'
-    code = main(['analyze', str(bag), '--output', str(output)])
+    # The reading is what the damage tests; the figures are drawn after the repair only.
+    code = main(['analyze', str(bag), '--output', str(output), '--no-figures'])
     err = capsys.readouterr().err
     assert_contract(code, err, output)
     if code != 2:

@@ -29,6 +29,7 @@ CORE_MODULES = (
     'flexlink_plant/cli_modes.py',
     'flexlink_msgs_py/contract.py',
     'flexlink_msgs_py/lockstep.py',
+    'flexlink_msgs_py/services.py',
     'flexlink_msgs_py/blas.py',
     'flexlink_msgs_py/params.py',
     'flexlink_msgs_py/bag.py',

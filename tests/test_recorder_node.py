@@ -302,14 +302,11 @@ def _bag_to_play(path, n_steps, spacing_ns):
 
 def _get_parameter(node, name, timeout=WAIT_S):
     from rcl_interfaces.srv import GetParameters
-    client = node.create_client(GetParameters, '/bag_player/get_parameters')
-    try:
-        assert _spin_until(node, client.service_is_ready, timeout), 'no parameter service'
-        future = client.call_async(GetParameters.Request(names=[name]))
-        assert _spin_until(node, future.done, timeout), 'parameter request not answered'
-        return future.result().values[0]
-    finally:
-        node.destroy_client(client)
+    from rosgraph import call_service
+    response = call_service(node, lambda done, wait: _spin_until(node, done, wait),
+                            GetParameters, '/bag_player/get_parameters',
+                            GetParameters.Request(names=[name]), timeout)
+    return response.values[0]
 
 
 @pytest.mark.parametrize('when', ['waiting', 'playing'])

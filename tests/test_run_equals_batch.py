@@ -32,9 +32,11 @@ NOT_COMPARED = {'wall_time_s', 'engine', 'claims', 'bag', 'counts', 'realtime'}
 
 
 def start_run(folder, scenario, arguments):
+    # summary.json as batch writes it without --figures: the figures are not compared.
     return subprocess.Popen(
         [executable('flexlink'), 'run', str(SCENARIOS / scenario), '--output', str(folder),
-         *arguments], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+         '--no-figures', *arguments], cwd=REPO, stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True)
 
 
 def finish(process, timeout=300):

@@ -118,6 +118,18 @@ def test_run_leaves_analysis_on_disk(graph_run):
     assert str(folder) in result.stdout
 
 
+def test_analyze_without_figures_writes_the_same_summary_only(graph_run, tmp_path):
+    folder, _ = graph_run
+    result = flexlink('analyze', str(folder / 'bag'), '--output', str(tmp_path), '--no-figures')
+    assert result.returncode == 0, result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['summary.json']
+    again = json.loads((tmp_path / 'summary.json').read_text())
+    first = json.loads((folder / 'summary.json').read_text())
+    for summary in (again, first):
+        summary.pop('paper_rule_comparison', None)  # with the report, on tuned scenarios
+    assert again == first
+
+
 def test_single_process_gives_the_same_bag_data(tmp_path, batch_run):
     folder = tmp_path / 'single'
     result = flexlink('run', str(CASE_A), '--duration', '0.5', '--output', str(folder),

@@ -52,6 +52,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     run.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
                      help='bag storage (default mcap)')
     run.add_argument('--no-analyze', action='store_true', help='record only')
+    _no_figures(run)
     run.add_argument('--timeout', type=float, default=None, metavar='S',
                      help='wall-clock limit [s] (default: 60 s + 20 x the duration)')
     run.add_argument('--domain-id', type=int, default=None, metavar='N',
@@ -74,7 +75,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                          help='where to write (default: the folder that holds the bag)')
     analyze.add_argument('--csv', action='store_true', help='export every topic as CSV')
     analyze.add_argument('--json', action='store_true', help='print the summary as JSON')
+    _no_figures(analyze)
     analyze.set_defaults(func=analyze_command)
+
+
+def _no_figures(parser):
+    parser.add_argument('--no-figures', dest='figures', action='store_false',
+                        help='analyse into summary.json only, without report.md and the '
+                        'figures (as batch without --figures); the figures take most of an '
+                        'analysis')
 
 
 def _common(parser):
@@ -178,7 +187,7 @@ def batch_command(args: argparse.Namespace) -> int:
                           result.run.t[-1])
             raise
         status.finish(RunState.COMPLETE if result.exit_code == 0 else RunState.FAILED,
-                      result.exit_code, result.reason, result.run.t[-1])
+                      result.exit_code, result.reason, result.run.t[-1], wall)
         runs[scenario.name] = result.run
         if args.json:
             print(json.dumps(summary, indent=2))
@@ -187,7 +196,7 @@ def batch_command(args: argparse.Namespace) -> int:
                   f'{wall:.3f} s')
             _print_outputs(folder, summary)
         code = max(code, result.exit_code)
-    if len(runs) > 1:
+    if len(runs) > 1 and args.figures:
         folder = create_run_folder(args.output, 'overlay', False)
         write_overlay(folder, runs)
         print(f'overlay: {folder}')
@@ -227,7 +236,7 @@ def analyze_command(args: argparse.Namespace) -> int:
         status = read_status(path.parent)
         summary = _analyze_run(run, folder, status.get('exit_code'), status.get('end_reason', ''),
                                'ros', status.get('wall_time_s'), args.csv,
-                               topic_tables(path) if args.csv else None)
+                               topic_tables(path) if args.csv else None, args.figures)
         name = (run.metadata.get('scenario') or {}).get('name', path.name)
         runs[f'{name}'] = run
         if args.json:
@@ -236,7 +245,7 @@ def analyze_command(args: argparse.Namespace) -> int:
             print(f'{path}:')
             _print_outputs(folder, summary)
         code = max(code, 0 if summary.get('stable', False) else 1)
-    if len(runs) > 1:
+    if len(runs) > 1 and args.figures:
         folder = Path(args.output) if args.output else Path(args.bags[0]).parent
         write_overlay(folder, runs)
         print(f'overlay figures: {folder}')
@@ -353,26 +362,26 @@ def _run_all(args, loaded, domain_id):
         print(f'{scenario.name}: {message} ({wall:.1f} s wall)', flush=True)
         code = max(code, result)
         if not (bag_dir / 'metadata.yaml').is_file():
-            status.finish(RunState.FAILED, 1, f'{message}; no readable bag')
+            status.finish(RunState.FAILED, 1, f'{message}; no readable bag', wall_time_s=wall)
             print(f'  no readable bag in {bag_dir}', file=sys.stderr)
             return max(code, 1)
         state = RunState.COMPLETE if result == 0 else RunState.FAILED
         if args.no_analyze:
-            status.finish(state, result, message)
+            status.finish(state, result, message, wall_time_s=wall)
             continue
         from .bagdata import run_from_bag, topic_tables
         try:
             run = run_from_bag(bag_dir)
             summary = _analyze_run(run, folder, result, message, 'ros', wall, args.csv,
-                                   topic_tables(bag_dir) if args.csv else None)
+                                   topic_tables(bag_dir) if args.csv else None, args.figures)
         except KeyboardInterrupt:
             status.finish(RunState.INTERRUPTED, 130, f'{message}; interrupted during the '
                           'analysis (the bag is complete: flexlink analyze it)')
             raise
-        status.finish(state, result, message, run.t[-1])
+        status.finish(state, result, message, run.t[-1], wall)
         _print_outputs(folder, summary)
         runs[scenario.name] = run
-    if len(runs) > 1:
+    if len(runs) > 1 and args.figures:
         folder = create_run_folder(args.output, 'overlay', False)
         write_overlay(folder, runs)
         print(f'overlay figures: {folder}')

@@ -160,7 +160,7 @@ class RunStatus:
             pass  # a full disk must not hide the run's own outcome; the caller reports it
 
     def finish(self, state: RunState, exit_code: int, end_reason: str,
-               simulated_s: float = None) -> None:
+               simulated_s: float = None, wall_time_s: float = None) -> None:
         """Record how the run ended.
 
         Parameters
@@ -172,6 +172,8 @@ class RunStatus:
         end_reason : str
         simulated_s : float, optional
             Simulated time reached [s].
+        wall_time_s : float, optional
+            Wall time of the simulation [s] (``flexlink analyze`` of the bag keeps it).
         """
         if state not in (RunState.COMPLETE, RunState.FAILED, RunState.INTERRUPTED):
             raise ValueError('state must be RunState.COMPLETE, FAILED or INTERRUPTED, '
@@ -181,6 +183,8 @@ class RunStatus:
                              ended=datetime.now().isoformat(timespec='seconds'))
         if simulated_s is not None:
             self.document['simulated_s'] = float(simulated_s)
+        if wall_time_s is not None:
+            self.document['wall_time_s'] = float(wall_time_s)
         self._write()
 
 

@@ -17,9 +17,11 @@ state of step k + 1 arrives (the plant steps on only with the command of step k;
 the proof is the state after step k + ``control.period``). The
 ``desired_tip`` of step k + 1 is published only after the SetParameters call is answered, so
 the new gains reach step k + 1. The first step's ``desired_tip`` is published on the first
-state. Every switch is reported on ``scenario_events``. The node exits 0 when the duration
-is reached, 1 when a switch or the initial parameters are refused or the plant stops, 2 when
-the scenario file is refused.
+state. Every switch is reported on ``scenario_events``. Every parameter request is sent
+again when its response does not come within a second (a server that has not yet discovered
+the client drops the response: :mod:`flexlink_msgs_py.services`). The node exits 0 when the
+duration is reached, 1 when a switch or the initial parameters are refused, a parameter
+service does not answer 30 requests, or the plant stops, 2 when the scenario file is refused.
 """
 
 from collections import deque
@@ -34,6 +36,7 @@ from flexlink_msgs_py import contract
 from flexlink_msgs_py.executors import run_node, wall_timer
 from flexlink_msgs_py.lockstep import Reply, Responder, SamplingGrid
 from flexlink_msgs_py.qos import qos_profile
+from flexlink_msgs_py.services import RetriedCall
 from flexlink_plant.params import PLANT_SPECS
 
 from .scenario import load_scenario, ScenarioError, ScenarioSchedule
@@ -126,9 +129,23 @@ class ScenarioNode(Node):
         self._controller_get = self.create_client(GetParameters,
                                                   f'{controller}/get_parameters')
         self._start_timer = wall_timer(self, 0.05, self._start)
+        #: Service calls waiting for their response (:class:`RetriedCall`).
+        self._calls = []
+        wall_timer(self, 0.25, self._poll_calls)
         self._stage = _Stage.WAITING
         self.get_logger().info(f'scenario {self.scenario.name} from {self.scenario.source}, '
                                f'{self.scenario.duration_s:g} s')
+
+    # --- service calls ------------------------------------------------------------------
+
+    def _call(self, client, request, on_response, t_ns):
+        """Send ``request`` (idempotent) until a response comes; end the run if none does."""
+        def failed(reason):
+            self._end(1, f'no answer from a parameter service: {reason}', t_ns)
+        self._calls.append(RetriedCall(client, request, on_response, failed))
+
+    def _poll_calls(self):
+        self._calls = [call for call in self._calls if not call.poll()]
 
     # --- events -------------------------------------------------------------------------
 
@@ -182,12 +199,12 @@ class ScenarioNode(Node):
         if not all(client.service_is_ready() for client in needed):
             return
         self._stage = _Stage.STARTING
-        future = self._plant_get.call_async(GetParameters.Request(
-            names=['plant.step', 'control.period', 'control.delay_steps']))
-        future.add_done_callback(self._on_plant_step)
+        self._call(self._plant_get, GetParameters.Request(
+            names=['plant.step', 'control.period', 'control.delay_steps']),
+            self._on_plant_step, 0)
 
-    def _on_plant_step(self, future):
-        step, period, delay = future.result().values
+    def _on_plant_step(self, response):
+        step, period, delay = response.values
         self.grid = SamplingGrid.from_seconds(step.double_value, period.double_value)
         # The plant steps past t + this only on the controller's answer to the state of t.
         self._answered_after_ns = delay.integer_value * self.grid.period_ns
@@ -213,12 +230,11 @@ class ScenarioNode(Node):
 
     def _check_read_only(self, what, node, client, fixed):
         names = list(fixed)
-        check = client.call_async(GetParameters.Request(names=names))
 
-        def compare(result_future):
+        def compare(response):
             found = {name: Parameter.from_parameter_msg(
                 _Named(name, value)).value for name, value in
-                zip(names, result_future.result().values)}
+                zip(names, response.values)}
             wrong = [f'{name} is read-only on the {node}: it is {found[name]!r}, the '
                      f'scenario needs {fixed[name]!r} (start the {node} with it)'
                      for name in names if found[name] != fixed[name]]
@@ -228,7 +244,7 @@ class ScenarioNode(Node):
             self._event(0, f'initial {what} (read-only, checked)', True,
                         ', '.join(f'{k} = {v!r}' for k, v in fixed.items()), defer=True)
             self._next_initial()
-        check.add_done_callback(compare)
+        self._call(client, GetParameters.Request(names=names), compare, 0)
 
     def _next_initial(self):
         if not self._initial:
@@ -244,10 +260,9 @@ class ScenarioNode(Node):
         if client in (self._plant_get, self._controller_get):
             self._check_read_only(what, node, client, values)
             return
-        future = client.call_async(self._request(values))
 
-        def done(result_future):
-            result = result_future.result().result
+        def done(response):
+            result = response.result
             refused = [] if result.successful else [result.reason]
             summary = ', '.join(f'{k} = {v!r}' for k, v in values.items())
             if refused:
@@ -255,7 +270,7 @@ class ScenarioNode(Node):
                 return
             self._event(0, f'initial {what}', True, summary, defer=True)
             self._next_initial()
-        future.add_done_callback(done)
+        self._call(client, self._request(values), done, 0)
 
     # --- the loop -----------------------------------------------------------------------
 
@@ -329,12 +344,11 @@ class ScenarioNode(Node):
         action = gains[0]
 
         def switch():
-            future = self._controller_set.call_async(self._request(action.parameters))
-            future.add_done_callback(done)
+            self._call(self._controller_set, self._request(action.parameters), done, t_ns)
 
-        def done(result_future):
+        def done(response):
             self._busy = False
-            result = result_future.result().result
+            result = response.result
             refused = [] if result.successful else [result.reason]
             if refused:
                 self._event(t_ns, contract.ScenarioEvent.CONTACT_GAINS.value, False,
