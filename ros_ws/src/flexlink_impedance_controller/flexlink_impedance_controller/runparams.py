@@ -42,10 +42,10 @@ from flexlink_plant.params import PLANT_SPECS, PlantSettings, SIMULATED_PLANT_SP
 from .design import DesignError
 from .runtime import design_for_values
 from .scenario import MAX_DURATION_S, Scenario, scenario_from_dict, ScenarioError
-from .settings import CONTROLLER_NODE_SPECS, CONTROLLER_SPECS
+from .settings import check_plant_modes, CONTROLLER_NODE_SPECS, CONTROLLER_SPECS
 
 __all__ = ['RunParameters', 'resolve_run', 'parse_plant_sets', 'simulated_plant_values',
-           'check_plant_modes', 'PLANT_NODE', 'CONTROLLER_NODE', 'SHARED_NAMES',
+           'PLANT_NODE', 'CONTROLLER_NODE', 'SHARED_NAMES',
            'RUN_SPECS', 'RECORDER_WINDOW', 'MAX_RUN_STEPS']
 
 #: Node names (parameter-file sections).
@@ -139,26 +139,6 @@ def parse_plant_sets(texts: Sequence[str]) -> dict:
         name, value = parse_set_option(text, SIMULATED_PLANT_SPECS, '--plant-set')
         changes[name] = value
     return changes
-
-
-def check_plant_modes(n_plant: int, design_modes: int) -> None:
-    """Refuse a plant with fewer modes than the design measures.
-
-    Parameters
-    ----------
-    n_plant : int
-        ``plant.modes`` of the plant the loop is closed with.
-    design_modes : int
-        ``design.modes`` of the controller.
-
-    Raises
-    ------
-    ParameterError
-        When ``n_plant < design_modes``.
-    """
-    if n_plant < design_modes:
-        raise ParameterError(f'plant.modes = {n_plant} refused: must be >= design.modes '
-                             f'= {design_modes}')
 
 
 def simulated_plant_values(values: Mapping, changes: Mapping,

@@ -14,7 +14,7 @@ from flexlink_plant.model import BeamParameters, modal_model
 
 from .design import check_design, DesignError
 from .law import SlidingModeLaw
-from .settings import CONTROLLER_NODE_SPECS, ControllerSettings
+from .settings import check_plant_modes, CONTROLLER_NODE_SPECS, ControllerSettings
 
 __all__ = ['ControllerCore', 'design_for_values']
 
@@ -54,11 +54,9 @@ def design_for_values(values, plant_model=None):
         settings = ControllerSettings.from_values(full)
         beam = BeamParameters.from_values(full)
         SamplingGrid.from_seconds(full['plant.step'], full['control.period'])
+        check_plant_modes(full['plant.modes'], settings.design_modes)
     except ParameterError as error:
         raise DesignError(str(error)) from None
-    if full['plant.modes'] < settings.design_modes:
-        raise DesignError(f'plant.modes = {full["plant.modes"]} refused: must be >= '
-                          f'design.modes = {settings.design_modes}')
     if plant_model is None:
         plant_model = modal_model(beam, full['plant.modes'])
     return check_design(beam, settings, plant_model)

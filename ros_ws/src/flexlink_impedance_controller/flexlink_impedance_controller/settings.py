@@ -13,7 +13,8 @@ from flexlink_plant.params import BEAM_SPECS, CONTROL_DELAY, CONTROL_PERIOD, MAX
     PLANT_MODES, PLANT_STEP
 
 __all__ = ['CONTROLLER_TABLE', 'CONTROLLER_SPECS', 'CONTROLLER_NODE_SPECS', 'DESIGN_SPECS',
-           'ControllerSettings', 'SWITCHABLE_PREFIXES', 'NO_EXPLICIT_POLES']
+           'ControllerSettings', 'SWITCHABLE_PREFIXES', 'NO_EXPLICIT_POLES',
+           'check_plant_modes']
 
 CONTROLLER_TABLE = ParamTable((
     ParamSpec('impedance.mass', float, 0.06, 'Target impedance mass M [kg]', 'kg', 1e-6, 1e4),
@@ -133,3 +134,23 @@ class ControllerSettings:
                 f'vibration.poles = {list(poles)!r} refused: expected {2 * n_design} numbers '
                 f'(one re, im pair per design mode, design.modes = {n_design}), found '
                 f'{len(poles)}')
+
+
+def check_plant_modes(n_plant: int, design_modes: int) -> None:
+    """Refuse a plant with fewer modes than the design measures.
+
+    Parameters
+    ----------
+    n_plant : int
+        ``plant.modes`` of the plant the loop is closed with.
+    design_modes : int
+        ``design.modes`` of the controller.
+
+    Raises
+    ------
+    ParameterError
+        When ``n_plant < design_modes``.
+    """
+    if n_plant < design_modes:
+        raise ParameterError(f'plant.modes = {n_plant} refused: must be >= design.modes '
+                             f'= {design_modes}')
