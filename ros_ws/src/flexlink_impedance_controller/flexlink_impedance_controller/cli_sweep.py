@@ -33,9 +33,9 @@ from .claims import PAPER_CONTACT_IMPEDANCE, PAPER_FREE_IMPEDANCE
 from .cli_design import add_parameter_options, resolve_design
 from .placement import DesignError
 from .scenario import load_scenario, ScenarioError
+from .settings import check_plant_modes
 from .simsweep import DEFAULT_AXES, parse_axis, PointStatus, read_results, run_simsweep, \
     SimSweep, SPEC_FILE
-from .settings import check_plant_modes
 from .simsweep_maps import linear_boundary, write_maps, write_points_csv
 from .surface import impedance_roots
 from .sweep import (AXES, boundary_summary, DEFAULT_POINTS, DEFAULT_RANGES,
