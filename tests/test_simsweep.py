@@ -240,3 +240,20 @@ def test_refused_value_is_recorded_not_raised(scenario, tmp_path):
     assert records[0]['status'] == 'refused'
     assert 'wall.stiffness' in records[0]['reason'] and '-100' in records[0]['reason']
     assert records[1]['status'] == 'ok' and records[1]['exit_code'] == 0
+
+
+def test_a_delayed_point_runs_on_the_batch_engine(scenario, tmp_path):
+    # The compiled loop has no command delay: such a point is the batch engine's run.
+    sweep = SimSweep(scenario, [parse_axis('control.delay_steps=0:1')], 2, 0.5)
+    assert run_simsweep(sweep, tmp_path, workers=1) == (2, 2)
+    records = read_results(tmp_path)
+    assert [records[i]['engine'] for i in (0, 1)] == ['fast', 'batch']
+    for record in records.values():
+        assert record['status'] == 'ok'
+        delay = record['parameters']['control.delay_steps']
+        result = run_batch(scenario, [f'control.delay_steps={delay}'], 0.5)
+        expected = json.loads(json.dumps(summarize(result.run), default=float))
+        assert {key: record[key] for key in expected} == expected
+        assert record['refused_commands'] == 0
+    assert records[0]['final_force_n'] != records[1]['final_force_n'] or \
+        records[0]['tracking_rms_m'] != records[1]['tracking_rms_m']

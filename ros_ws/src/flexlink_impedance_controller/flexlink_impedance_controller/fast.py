@@ -65,7 +65,12 @@ from .runtime import ControllerCore
 from .scenario import Scenario, ScenarioSchedule, TrajectoryKind
 from .schedule import Phase
 
-__all__ = ['RunSetup', 'build_run', 'run_fast', 'blas_agrees']
+__all__ = ['RunSetup', 'build_run', 'run_fast', 'blas_agrees', 'NotCompiled']
+
+
+class NotCompiled(ParameterError):
+    """Parameters the compiled loop does not implement (the reference engine does)."""
+
 
 # Why _advance returned.
 _END, _FULL, _PLANT = 0, 1, 2
@@ -292,10 +297,10 @@ def build_run(scenario, sets=(), duration=None, params_file=None, reuse_designs=
     scenario = parameters.scenario
     plant_values, controller_values = parameters.plant, parameters.controller
     if plant_values['control.delay_steps']:
-        raise ParameterError(
+        raise NotCompiled(
             f'control.delay_steps = {plant_values["control.delay_steps"]} refused by the '
-            'compiled engine (flexlink sweep --simulate): it compiles the loop without a '
-            'command delay; run the scenario with flexlink batch or flexlink run')
+            'compiled engine: it compiles the loop without a command delay; run the '
+            'scenario with flexlink batch or flexlink run (flexlink sweep --simulate does)')
     plant = plant_from_values(plant_values)
     try:
         controller = _ReusingCore(controller_values) if reuse_designs else \
