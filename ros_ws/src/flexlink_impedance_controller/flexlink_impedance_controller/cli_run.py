@@ -196,7 +196,7 @@ def batch_command(args: argparse.Namespace) -> int:
                   f'{wall:.3f} s')
             _print_outputs(folder, summary)
         code = max(code, result.exit_code)
-    if len(runs) > 1 and args.figures:
+    if len(runs) > 1:
         folder = create_run_folder(args.output, 'overlay', False)
         write_overlay(folder, runs)
         print(f'overlay: {folder}')
