@@ -175,13 +175,6 @@ def test_refused_switch_with_a_delay_ends_one_control_instant_later():
     assert np.isnan(runs[1].run.u[-1]) and np.isfinite(runs[1].run.u[-2])
 
 
-def test_fast_engine_refuses_a_delay_in_one_line():
-    from flexlink_impedance_controller.fast import run_fast
-    with pytest.raises(ParameterError, match=r'^control.delay_steps = 1 refused by the '
-                                             r'compiled engine'):
-        run_fast(load_scenario(CASE_A), ['control.delay_steps=1'], duration=0.01)
-
-
 def test_delay_steps_outside_zero_and_one_is_refused():
     with pytest.raises(ParameterError, match=r'control.delay_steps = 2 refused'):
         run_batch(load_scenario(CASE_A), ['control.delay_steps=2'], duration=0.01)

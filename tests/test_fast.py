@@ -242,3 +242,35 @@ def test_refused_switch_ends_both_engines_alike():
     assert fast.reason == batch.reason and 'refused' in fast.reason
     assert_same(fast.run, batch.run)
     assert np.isnan(fast.run.u[-1]) and np.isfinite(fast.run.u[-2])
+
+
+DELAYED = {
+    # contact, the accepted switch and its bumpless redesign on the predicted state
+    'case_a': ('case_a.yaml', [], 3.0),
+    'contact events': ('case_a.yaml', ['wall.damping=0.3', 'initial.tip_position=0.1'], 3.0),
+    'gate hits': ('case_a.yaml', ['command.max_abs=40.0'], 1.5),
+    # a switch refused at a step between control instants: the run ends one instant later
+    'refused switch': ('case_c_k8.yaml', ['validation.strict=true', 'plant.step=0.0005',
+                                          'wall.position=0.1'], 1.0),
+    # the contact loop grows into gate refusals until the plant stops
+    'divergence': ('case_c_k8.yaml', [], 30.0),
+}
+
+
+@pytest.mark.parametrize('name', list(DELAYED))
+def test_command_delay_bit_identical_to_run_batch(name):
+    """control.delay_steps = 1: the prediction, the queued command and the shifted outputs."""
+    file, sets, duration = DELAYED[name]
+    scenario = load_scenario(SCENARIO_DIR / file)
+    sets = ['control.delay_steps=1', *sets]
+    reference = run_batch(scenario, sets, duration)
+    fast = run_fast(scenario, sets, duration)
+    assert (fast.exit_code, fast.reason) == (reference.exit_code, reference.reason)
+    assert_same(fast.run, reference.run)
+    assert fast.run.events == reference.run.events
+    assert fast.run.metadata['refused_commands'] == sum(reference.faults.values())
+    assert np.isnan(fast.run.u[0])  # no command applies at the first instant but the held one
+    if name in ('gate hits', 'divergence'):
+        assert fast.run.metadata['refused_commands'] > 0
+    if name == 'refused switch':
+        assert fast.exit_code == 1 and 'refused' in fast.reason

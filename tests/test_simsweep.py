@@ -242,12 +242,11 @@ def test_refused_value_is_recorded_not_raised(scenario, tmp_path):
     assert records[1]['status'] == 'ok' and records[1]['exit_code'] == 0
 
 
-def test_a_delayed_point_runs_on_the_batch_engine(scenario, tmp_path):
-    # The compiled loop has no command delay: such a point is the batch engine's run.
+def test_a_sweep_over_the_command_delay_equals_batch_runs(scenario, tmp_path):
     sweep = SimSweep(scenario, [parse_axis('control.delay_steps=0:1')], 2, 0.5)
     assert run_simsweep(sweep, tmp_path, workers=1) == (2, 2)
     records = read_results(tmp_path)
-    assert [records[i]['engine'] for i in (0, 1)] == ['fast', 'batch']
+    assert [records[i]['parameters']['control.delay_steps'] for i in (0, 1)] == [0, 1]
     for record in records.values():
         assert record['status'] == 'ok'
         delay = record['parameters']['control.delay_steps']

@@ -39,19 +39,25 @@ Semantics this engine follows (the reference engine is getting them too):
   applied command and ``u``, ``s``, ``eta``, ``impedance_error`` are NaN at those steps.
 - a command the law cannot compute (``SlidingModeLaw.compute`` raises on a non-finite u) is
   refused like a non-finite one; the law's states are then left as they were.
+- **command delay** (``control.delay_steps = 1``, as :func:`.batch.run_batch`): the law runs
+  on its one-step prediction (``SlidingModeLaw._predicted``, written term for term, the
+  product on the law's own predictor matrix), the command computed at one control instant is
+  gated and applied at the next (the first instant applies the held command), the
+  controller's outputs ``u``, ``s``, ``eta``, ``impedance_error`` are shown at the step their
+  command applies, and a refused switch ends the run one control instant later.
 
 Private attributes read or written here (the reference objects own the state between
 compiled stretches): ``FlexiblePlant._w``, ``._regime``, ``._stacked``, ``._measure_rows``,
 ``._wall_active``; ``SlidingModeLaw._rows``, ``._CBf``, ``._C3``, ``._k``, ``._phi``,
 ``._alpha``, ``._beta``, ``._cb``, ``._B2``, ``._Bf2``, ``._M``, ``._D``, ``._K``,
-``._period``, ``._n``, ``._eta``, ``._sigma``, ``._last``, ``._last_inputs``.
+``._period``, ``._n``, ``._eta``, ``._sigma``, ``._last``, ``._last_inputs``,
+``._predict``, ``._previous_u``, ``._z``, ``._predicted``.
 """
 
 from dataclasses import dataclass
 import math
 import warnings
 
-from flexlink_msgs_py.params import ParameterError
 from flexlink_plant.plant import PlantDiverged, plant_from_values
 import numpy as np
 from numba import njit
@@ -65,17 +71,16 @@ from .runtime import ControllerCore
 from .scenario import Scenario, ScenarioSchedule, TrajectoryKind
 from .schedule import Phase
 
-__all__ = ['RunSetup', 'build_run', 'run_fast', 'blas_agrees', 'NotCompiled']
-
-
-class NotCompiled(ParameterError):
-    """Parameters the compiled loop does not implement (the reference engine does)."""
+__all__ = ['RunSetup', 'build_run', 'run_fast', 'blas_agrees']
 
 
 # Why _advance returned.
 _END, _FULL, _PLANT = 0, 1, 2
-# Slots of the scalar state vector shared with _advance.
-_ETA, _SIGMA, _VALID, _COUNT, _REGIME, _REFUSED = range(6)
+# Slots of the scalar state vector shared with _advance. With control.delay_steps = 1:
+# _PREVIOUS is the law's previous command (what its predictor holds), _QUEUED the command
+# computed at the last control instant, to be gated and applied at the next, and _HAS_QUEUED
+# 0 until the first one is computed (the first instant applies the held command).
+_ETA, _SIGMA, _VALID, _COUNT, _REGIME, _REFUSED, _PREVIOUS, _QUEUED, _HAS_QUEUED = range(9)
 # Slots of the law's scalar parameters.
 (_CBF, _C3, _KGAIN, _PHI, _ALPHA, _BETA, _CB, _B2, _BF2, _M, _D, _KIMP,
  _PERIOD) = range(13)
@@ -84,13 +89,17 @@ _ETA, _SIGMA, _VALID, _COUNT, _REGIME, _REFUSED = range(6)
 @njit(cache=True)
 def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_states, bound,
              stacked_free, count_free, stacked_contact, count_contact, wall_active,
-             measure_rows, rows, n_design, law, detect, threshold, debounce, ramp, desired,
-             max_abs, scalars, last_in, states, times, xs, x_dots, forces, x_ds, x_d_dots,
-             x_d_ddots, us, applied, surfaces, etas, imps):
+             measure_rows, rows, n_design, law, delay, predict, detect, threshold, debounce,
+             ramp, desired, max_abs, scalars, last_in, states, times, xs, x_dots, forces, x_ds,
+             x_d_dots, x_d_ddots, us, applied, surfaces, etas, imps):
     """Run steps k, k + 1, ... until one needs the reference objects; return (k, why)."""
     size = n_states + 2
     n = (n_states - 2) // 2
     z = np.empty(2 * n_design + 3)
+    # The predictor's input [m, u_{k-1}, f, x_d''] and output m (delay 1).
+    m_size = 2 * n_design + 2
+    predictor_in = np.empty(m_size + 3)
+    predicted = np.empty(m_size)
     # Outputs of the products (np.dot with out: the same BLAS call, no allocation).
     measured = np.empty(3)
     product = np.empty(3)
@@ -142,6 +151,21 @@ def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_stat
             for i in range(n_design):
                 z[3 + 2 * i] = w[1 + i]
                 z[4 + 2 * i] = w[n + 2 + i]
+            x_law, x_dot_law = x, x_dot
+            if delay:
+                # SlidingModeLaw._predicted: m one period ahead, the reference extrapolated.
+                for i in range(m_size):
+                    predictor_in[i] = z[1 + i]
+                predictor_in[m_size] = scalars[_PREVIOUS]
+                predictor_in[m_size + 1] = force
+                predictor_in[m_size + 2] = x_d_ddot
+                np.dot(predict, predictor_in, predicted)
+                for i in range(m_size):
+                    z[1 + i] = predicted[i]
+                period = law[_PERIOD]
+                x_d = x_d + period * x_d_dot + 0.5 * period * period * x_d_ddot
+                x_d_dot = x_d_dot + period * x_d_ddot
+                x_law, x_dot_law = x_d + z[1], x_d_dot + z[2]
             np.dot(rows, z, product)
             s, c_a_z, a2_z = product[0], product[1], product[2]
             v = s / law[_PHI]
@@ -151,7 +175,7 @@ def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_stat
                   + law[_ALPHA] * s + law[_BETA] * sigma) / law[_CB]
             if not math.isfinite(u):
                 return k, _FULL
-            e, e_dot = x - x_d, x_dot - x_d_dot
+            e, e_dot = x_law - x_d, x_dot_law - x_d_dot
             e_ddot = (a2_z + law[_B2] * u + law[_BF2] * force) - x_d_ddot
             us[k] = u
             surfaces[k] = s
@@ -161,10 +185,22 @@ def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_stat
             scalars[_SIGMA] = sigma + law[_PERIOD] * s
             last_in[0] = k
             last_in[1] = sigma
-            if abs(u) <= max_abs:
-                scalars[_VALID] = u
+            last_in[2] = scalars[_PREVIOUS]
+            scalars[_PREVIOUS] = u
+            if delay:
+                # The gate takes the command queued at the last instant; u waits a period.
+                gated = scalars[_HAS_QUEUED] != 0.0
+                candidate = scalars[_QUEUED]
+                scalars[_QUEUED] = u
+                scalars[_HAS_QUEUED] = 1.0
             else:
-                scalars[_REFUSED] += 1.0
+                gated = True
+                candidate = u
+            if gated:
+                if abs(candidate) <= max_abs:
+                    scalars[_VALID] = candidate
+                else:
+                    scalars[_REFUSED] += 1.0
         command = scalars[_VALID]
         applied[k] = command
         # 5. The plant step without a regime change (FlexiblePlant.step).
@@ -296,11 +332,6 @@ def build_run(scenario, sets=(), duration=None, params_file=None, reuse_designs=
                              check_design=not reuse_designs, with_text=not reuse_designs)
     scenario = parameters.scenario
     plant_values, controller_values = parameters.plant, parameters.controller
-    if plant_values['control.delay_steps']:
-        raise NotCompiled(
-            f'control.delay_steps = {plant_values["control.delay_steps"]} refused by the '
-            'compiled engine: it compiles the loop without a command delay; run the '
-            'scenario with flexlink batch or flexlink run (flexlink sweep --simulate does)')
     plant = plant_from_values(plant_values)
     try:
         controller = _ReusingCore(controller_values) if reuse_designs else \
@@ -376,8 +407,14 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
     stacked_free = np.ascontiguousarray(stacked_free)
     stacked_contact = np.ascontiguousarray(stacked_contact)
     measure_rows = np.ascontiguousarray(plant._measure_rows)
-    if not blas_agrees(stacked_free, stacked_contact, measure_rows,
-                       np.ascontiguousarray(controller.law._rows)):
+    delay = int(plant_values['control.delay_steps'])
+    lead = delay * _control_every(controller, step_ns)  # outputs apply this many steps later
+    no_predictor = np.zeros((1, 1))
+    checked = [stacked_free, stacked_contact, measure_rows,
+               np.ascontiguousarray(controller.law._rows)]
+    if delay:
+        checked.append(controller.law._predict)
+    if not blas_agrees(*checked):
         warnings.warn('the BLAS numba calls differs from the one of NumPy on this machine: '
                       'the fast engine is not bit-identical to the batch engine here',
                       RuntimeWarning)
@@ -385,8 +422,9 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
     threshold = detection.force_threshold_n if detection is not None else math.inf
     debounce = detection.debounce_steps if detection is not None else 1
     scalars = np.array([controller.law._eta, controller.law._sigma, first_command, 0.0,
-                        float(plant._regime), 0.0])
-    last_in = np.array([-1.0, 0.0])
+                        float(plant._regime), 0.0, controller.law._previous_u, 0.0, 0.0])
+    # The last compiled law step: its index, the sigma and the previous command it used.
+    last_in = np.array([-1.0, 0.0, 0.0])
     w = plant._w.copy()
     events = []
     exit_code, reason = 0, f'duration {scenario.duration_s:g} s reached'
@@ -404,10 +442,33 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
             q_dot = states[j, n_modes + 2:].copy()
             x, x_dot, force = float(xs[j]), float(x_dots[j]), float(forces[j])
             x_d, x_d_dot, x_d_ddot = float(x_ds[j]), float(x_d_dots[j]), float(x_d_ddots[j])
+            if delay:
+                # What the law ran on: its own prediction, with the command it then held.
+                law._previous_u = float(last_in[2])
+                z = law._z(float(etas[j]), x, x_dot, q, q_dot, x_d, x_d_dot, law._n)
+                x, x_dot, q, q_dot, x_d, x_d_dot = law._predicted(z, q, q_dot, force, x_d,
+                                                                  x_d_dot, x_d_ddot)
             law._last_inputs = (x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot)
             law._last = (float(surfaces[j]), float(imps[j]), float(etas[j]), float(us[j]),
                          x - x_d, x_d, float(last_in[1]))
             last_in[0] = -1.0
+        law._previous_u = float(scalars[_PREVIOUS])
+
+    def gate(candidate):
+        """The plant's command gate: a finite command within the limit, else the held one."""
+        if math.isfinite(candidate) and abs(candidate) <= max_abs:
+            scalars[_VALID] = candidate
+        else:
+            scalars[_REFUSED] += 1.0
+
+    def control(u):
+        """Gate the command of this control instant (with the delay: the queued one)."""
+        if not delay:
+            gate(u)
+            return
+        if scalars[_HAS_QUEUED]:
+            gate(float(scalars[_QUEUED]))
+        scalars[_QUEUED], scalars[_HAS_QUEUED] = u, 1.0
 
     def plant_step(command):
         """One reference plant step from the compiled state; return False when it stopped."""
@@ -430,19 +491,26 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
         command held to the next control instant and records its state; return the size."""
         nonlocal k
         every = _control_every(controller, step_ns)
-        command = float(scalars[_VALID])
+        # With the delay the command computed at the last answered instant is still queued:
+        # it applies at the next control instant, and the run ends at the one after.
+        queued = bool(delay and scalars[_HAS_QUEUED])
         while True:
-            applied[j] = command
+            applied[j] = scalars[_VALID]
             k = j
-            if not plant_step(command):
+            if not plant_step(float(applied[j])):
                 return j + 1
             j += 1
             x, x_dot, force, _, _ = plant.measurements()
             states[j] = plant.state
             times[j] = (j * step_ns) * 1e-9
             xs[j], x_dots[j], forces[j] = x, x_dot, force
-            if j % every == 0 or schedule.finished(j):
+            if schedule.finished(j):
                 return j + 1
+            if j % every == 0:
+                if not queued:
+                    return j + 1
+                gate(float(scalars[_QUEUED]))
+                queued = False
 
     while True:
         control_every = _control_every(controller, step_ns)
@@ -458,7 +526,8 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
             k, n_steps, step_ns, duration_ns, control_every, bool(controller.pending), w, n_states,
             plant.state_bound, stacked_free, count_free, stacked_contact, count_contact,
             plant._wall_active, measure_rows, np.ascontiguousarray(law._rows), law._n,
-            _law_scalars(law), detect, threshold, float(debounce),
+            _law_scalars(law), delay, law._predict if delay else no_predictor, detect,
+            threshold, float(debounce),
             trajectory.kind == TrajectoryKind.RAMP, desired, max_abs, scalars, last_in, states,
             times, xs, x_dots, forces, x_ds, x_d_dots, x_d_ddots, us, applied, surfaces, etas,
             imps)
@@ -488,15 +557,13 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
                                        x_d_dot, x_d_ddot)
             except ValueError:  # a non-finite command: refused, the law's state unchanged
                 us[k] = math.nan
-                scalars[_REFUSED] += 1.0
+                control(math.nan)
             else:
                 us[k] = u
                 surfaces[k], imps[k], etas[k] = controller.law.last_step()[:3]
-                if math.isfinite(u) and abs(u) <= max_abs:
-                    scalars[_VALID] = u
-                else:
-                    scalars[_REFUSED] += 1.0
+                control(u)
             scalars[_ETA], scalars[_SIGMA] = controller.law._eta, controller.law._sigma
+            scalars[_PREVIOUS] = controller.law._previous_u
         # The schedule sees step k after the controller answered it (a switch applies from
         # step k + 1).
         if detection is not None and schedule.phase is Phase.FREE:
@@ -523,13 +590,20 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
     z = states[:size]
     force = forces[:size].copy()
     held = np.concatenate(([first_command], applied[:size - 1]))
+
+    def at_application(values):
+        """The controller's outputs at the step their command applies (lead steps later)."""
+        if not lead:
+            return values[:size].copy()
+        column = np.full(size, math.nan)
+        column[lead:] = values[:max(size - lead, 0)]
+        return column
     run = RunData(
         t=times[:size].copy(), theta=z[:, 0].copy(), theta_dot=z[:, n_modes + 1].copy(),
         q=z[:, 1:n_modes + 1].copy(), q_dot=z[:, n_modes + 2:].copy(), x=xs[:size].copy(),
         x_dot=x_dots[:size].copy(), force=force, tau=plant.hub_torques(z, held, force),
-        u=us[:size].copy(), x_d=x_ds[:size].copy(), s=surfaces[:size].copy(),
-        eta=etas[:size].copy(),
-        impedance_error=imps[:size].copy(), events=events,
+        u=at_application(us), x_d=x_ds[:size].copy(), s=at_application(surfaces),
+        eta=at_application(etas), impedance_error=at_application(imps), events=events,
         metadata={'scenario': scenario, 'engine': 'fast', 'plant': plant_values,
                   'controller': controller_values, 'exit_code': exit_code,
                   'end_reason': reason, 'refused_commands': int(scalars[_REFUSED])})

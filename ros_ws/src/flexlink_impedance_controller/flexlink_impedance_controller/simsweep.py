@@ -2,9 +2,7 @@
 
 Each point is the run ``flexlink batch SCENARIO --duration D --set NAME=VALUE ...`` would make
 for its parameters (the compiled engine :func:`.fast.run_fast`, bit-identical to the batch
-engine; a point with ``control.delay_steps = 1``, which the compiled loop does not implement,
-runs on the batch engine itself, about 20 times slower; the record's ``engine`` says which),
-reduced with :func:`.metrics.summarize` plus ``peak_force_n`` and
+engine), reduced with :func:`.metrics.summarize` plus ``peak_force_n`` and
 ``settling_time_s``. A point whose parameters are refused (a value out of range, a design the
 controller refuses) is recorded with its reason.
 
@@ -33,8 +31,7 @@ from flexlink_msgs_py.params import ParameterError
 from flexlink_plant.params import PLANT_SPECS
 from flexlink_plant.plant import PlantDiverged
 
-from .batch import run_batch
-from .fast import NotCompiled, run_fast
+from .fast import run_fast
 from .metrics import summarize
 from .placement import DesignError
 from .runfolder import json_ready
@@ -253,21 +250,15 @@ def _evaluate_point(scenario, parameters, duration=None, params_file=None) -> di
     -------
     dict
         ``parameters``, ``status`` (``'ok'`` or ``'refused'``), ``reason``, and for ``'ok'``
-        ``exit_code``, ``engine`` (``'fast'``, or ``'batch'`` with the command delay) plus
-        the keys of :func:`.metrics.summarize`, ``peak_force_n`` [N], ``settling_time_s``
-        [s], and for every point ``linear_spectral_radius``, the linear sampled loop's
-        verdict (:func:`.simsweep_linear.linear_spectral_radius`; None where it has none).
-        JSON-ready: non-finite values are None.
+        ``exit_code`` plus the keys of :func:`.metrics.summarize`, ``peak_force_n`` [N],
+        ``settling_time_s`` [s], and for every point ``linear_spectral_radius``, the linear
+        sampled loop's verdict (:func:`.simsweep_linear.linear_spectral_radius`; None where
+        it has none). JSON-ready: non-finite values are None.
     """
     sets = [_set_text(name, value) for name, value in parameters.items()]
     record = {'parameters': dict(parameters)}
     try:
-        try:
-            result = run_fast(scenario, sets, duration, params_file, reuse_designs=True)
-            refused_commands = result.run.metadata['refused_commands']
-        except NotCompiled:
-            result = run_batch(scenario, sets, duration, params_file)
-            refused_commands = sum(result.faults.values())  # the gate's refusals
+        result = run_fast(scenario, sets, duration, params_file, reuse_designs=True)
     except (ParameterError, DesignError, ScenarioError, PlantDiverged, ValueError,
             TypeError) as error:
         record.update(status=PointStatus.REFUSED.value, reason=' '.join(str(error).split()))
@@ -275,12 +266,11 @@ def _evaluate_point(scenario, parameters, duration=None, params_file=None) -> di
         return record
     run = result.run
     summary = summarize(run)
-    record.update(status=PointStatus.OK.value, reason=result.reason, exit_code=result.exit_code,
-                  engine=run.metadata['engine'])
+    record.update(status=PointStatus.OK.value, reason=result.reason, exit_code=result.exit_code)
     record.update(json_ready(summary))
     record['peak_force_n'] = json_ready(float(np.max(run.force)))
     record['settling_time_s'] = _settling_time(run.t, run.force)
-    record['refused_commands'] = refused_commands
+    record['refused_commands'] = run.metadata['refused_commands']
     record['linear_spectral_radius'] = point_linear_radius(scenario, sets, params_file)
     return record
 

@@ -21,7 +21,7 @@ MAP_QUANTITIES = (('separations', 'separations after the first contact'),
 #: Columns of the CSV table after the index and the axes.
 CSV_KEYS = ('status', 'exit_code', 'separations', 'contact_time_s', 'final_force_n',
             'peak_force_n', 'settling_time_s', 'max_abs_command', 'refused_commands', 'stable',
-            'linear_spectral_radius', 'engine', 'reason')
+            'linear_spectral_radius', 'reason')
 
 
 def write_points_csv(sweep, records, path) -> None:
