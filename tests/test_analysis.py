@@ -216,6 +216,7 @@ def test_write_report(tmp_path):
     for claim in claim_list:
         assert claim['claim'] in report
     assert '**holds**' in report and '**not tested by this run**' in report
+    assert 'Incomplete data' not in report
     assert not (tmp_path / 'run' / 'summary.json').exists()  # one writer: write_summary
     document = write_summary(tmp_path / 'run', dict(summary, nothing=float('nan')),
                              claim_list, 0, 'done', 'batch', 1.5)
@@ -224,6 +225,18 @@ def test_write_report(tmp_path):
     assert stored['separations'] == summary['separations'] and stored['nothing'] is None
     assert len(stored['claims']) == len(claim_list) and stored['exit_code'] == 0
     assert paths['report'].name == 'report.md'
+
+
+def test_report_names_the_missing_data(tmp_path):
+    # A bag salvaged by flexlink bag repair: its missing time ranges head the report.
+    run = synthetic_run()
+    run.metadata['gaps'] = [(1.25, 1.5)]
+    summary = summarize(run)
+    assert summary['data_gaps_s'] == [[1.25, 1.5]]
+    write_report(tmp_path, run, summary, claims(run, summary))
+    report = (tmp_path / 'report.md').read_text()
+    assert report.splitlines()[2] == ('**Incomplete data: the verdicts below are on a bag with '
+                                      'plant steps missing (1.250 to 1.500 s).**')
 
 
 def test_single_mode_run_skips_q2(tmp_path):
