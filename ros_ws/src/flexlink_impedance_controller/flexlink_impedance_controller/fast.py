@@ -51,7 +51,7 @@ compiled stretches): ``FlexiblePlant._w``, ``._regime``, ``._stacked``, ``._meas
 ``._wall_active``; ``SlidingModeLaw._rows``, ``._CBf``, ``._C3``, ``._k``, ``._phi``,
 ``._alpha``, ``._beta``, ``._cb``, ``._B2``, ``._Bf2``, ``._M``, ``._D``, ``._K``,
 ``._period``, ``._n``, ``._eta``, ``._sigma``, ``._last``, ``._last_inputs``,
-``._predict``, ``._previous_u``, ``._z``, ``._predicted``.
+``._predictor``, ``._previous_u``, ``._z``, ``._predicted``.
 """
 
 from dataclasses import dataclass
@@ -413,7 +413,7 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
     checked = [stacked_free, stacked_contact, measure_rows,
                np.ascontiguousarray(controller.law._rows)]
     if delay:
-        checked.append(controller.law._predict)
+        checked.append(controller.law._predictor.matrix)
     if not blas_agrees(*checked):
         warnings.warn('the BLAS numba calls differs from the one of NumPy on this machine: '
                       'the fast engine is not bit-identical to the batch engine here',
@@ -526,7 +526,7 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
             k, n_steps, step_ns, duration_ns, control_every, bool(controller.pending), w, n_states,
             plant.state_bound, stacked_free, count_free, stacked_contact, count_contact,
             plant._wall_active, measure_rows, np.ascontiguousarray(law._rows), law._n,
-            _law_scalars(law), delay, law._predict if delay else no_predictor, detect,
+            _law_scalars(law), delay, law._predictor.matrix if delay else no_predictor, detect,
             threshold, float(debounce),
             trajectory.kind == TrajectoryKind.RAMP, desired, max_abs, scalars, last_in, states,
             times, xs, x_dots, forces, x_ds, x_d_dots, x_d_ddots, us, applied, surfaces, etas,

@@ -109,8 +109,8 @@ class SlidingModeLaw:
         self._B2 = float(design.B[2])
         self._Bf2 = float(design.B_f[2])
         self._delay = st.control_delay_steps
-        # [Phi, g_u, g_f, g_d] of the one-step predictor (delay 1 only).
-        self._predict = one_step_predictor(design).matrix if self._delay else None
+        # The one-step predictor of the design model (delay 1 only).
+        self._predictor = one_step_predictor(design) if self._delay else None
 
     @property
     def delay_steps(self):
@@ -225,12 +225,7 @@ class SlidingModeLaw:
         which the law does not read, as measured), and the extrapolated reference.
         """
         n = self._n
-        v = np.empty(2 * n + 5)
-        v[:2 * n + 2] = z[1:]
-        v[2 * n + 2] = self._previous_u
-        v[2 * n + 3] = force
-        v[2 * n + 4] = x_d_ddot
-        z[1:] = self._predict @ v
+        z[1:] = self._predictor.predict(z[1:], self._previous_u, force, x_d_ddot)
         T = self._period
         x_d = x_d + T * x_d_dot + 0.5 * T * T * x_d_ddot
         x_d_dot = x_d_dot + T * x_d_ddot
