@@ -12,7 +12,7 @@ import os
 from pathlib import Path
 import subprocess
 
-from hypothesis import given, HealthCheck, settings, strategies as st
+from hypothesis import example, given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
 import yaml
@@ -205,6 +205,9 @@ OVERRIDES = st.lists(st.sampled_from([
 @settings(max_examples=7, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(sets=OVERRIDES)
+# The derandomized draws do not pick the delay: it is drawn here, with a contact switch in
+# the 0.25 s (at 0.217 s).
+@example(sets=['control.delay_steps=1', 'wall.position=0.085'])
 def test_property_run_equals_batch_for_drawn_overrides(tmp_path_factory, sets):
     tmp_path = tmp_path_factory.mktemp('drawn')
     arguments = ['--duration', '0.25']
