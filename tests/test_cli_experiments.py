@@ -25,7 +25,13 @@ def test_every_experiment_runs_through_contact(scenario, tmp_path, capsys):
                  str(tmp_path / 'out')])
     assert code == 0
     summary = json.loads(capsys.readouterr().out)
-    assert summary['exit_code'] == 0 and summary['stable'] is True
+    # 0.6 to 0.9 s of contact: too short to judge the envelope; case (b) (both designs) is
+    # still bouncing off the wall at 2.5 s.
+    bouncing = scenario.stem.startswith('case_b')
+    assert summary['exit_code'] == 0
+    assert summary['stability'] == ('limit cycle' if bouncing else 'not resolved')
+    assert summary['stable'] is (False if bouncing else None)
+    assert summary['setup']['scenario'] == scenario.stem
     assert 1.5 < summary['contact_time_s'] < 1.9
     assert summary['steps'] == 2501
     assert (tmp_path / 'out' / 'summary.json').is_file()

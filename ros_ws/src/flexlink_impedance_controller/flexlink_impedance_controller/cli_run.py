@@ -21,8 +21,8 @@ from flexlink_msgs_py.domains import DomainError, reserve_domain
 from flexlink_msgs_py.params import ParameterError
 from flexlink_plant.plant import PlantDiverged
 
-from .analysis import claims, run_columns, summarize, tuned_comparison, write_csv, \
-    write_overlay, write_report
+from .analysis import claims, run_columns, run_setup, summarize, tuned_comparison, \
+    write_csv, write_overlay, write_report
 from .batch import run_resolved
 from .design import DesignError
 from .graphrun import run_processes, run_single, safe_stop
@@ -132,6 +132,8 @@ def _analyze_run(run, folder, exit_code, end_reason, engine, wall_time_s=None, c
     """
     summary = summarize(run)
     claim_list = claims(run, summary)
+    setup = run_setup(run)
+    summary['setup'] = None if setup is None else setup.as_dict()
     if figures:
         comparison = tuned_comparison(run, summary)
         write_report(folder, run, summary, claim_list, comparison)
@@ -244,7 +246,9 @@ def analyze_command(args: argparse.Namespace) -> int:
         else:
             print(f'{path}:')
             _print_outputs(folder, summary)
-        code = max(code, 0 if summary.get('stable', False) else 1)
+        # 1 for a run judged not stable (diverged, growing, limit cycle); a run too short to
+        # judge ('stable' null) is not a failure.
+        code = max(code, 1 if summary.get('stable') is False else 0)
     if len(runs) > 1 and args.figures:
         folder = Path(args.output) if args.output else Path(args.bags[0]).parent
         write_overlay(folder, runs)

@@ -1,7 +1,8 @@
 """The time series of one run and the scenario context recorded with it (no rclpy).
 
 A :class:`RunData` holds a run on the plant step grid, from a bag (:mod:`.bagdata`) or from the
-batch engines; :func:`run_scenario` and :func:`contact_setup` read its metadata.
+batch engines; :func:`run_scenario`, :func:`contact_setup` and :func:`run_setup` read its
+metadata (the run's effective scenario).
 """
 
 from dataclasses import dataclass, field
@@ -9,11 +10,17 @@ import math
 
 import numpy as np
 
-__all__ = ['RunData', 'ContactSetup', 'contact_setup', 'run_scenario', 'SERIES']
+__all__ = ['RunData', 'ContactSetup', 'contact_setup', 'run_scenario', 'RunSetup', 'run_setup',
+           'SERIES', 'UNITS', 'run_columns']
 
 #: Time series of a :class:`RunData`, in CSV column order (``q``, ``q_dot`` follow).
 SERIES = ('t', 'theta', 'theta_dot', 'tau', 'x', 'x_dot', 'force', 'u', 'x_d', 's', 'eta',
           'impedance_error')
+#: Unit of each series and topic field, as written in CSV headers (``x [m]``).
+UNITS = {'t': 's', 'theta': 'rad', 'theta_dot': 'rad/s', 'tau': 'N m', 'x': 'm', 'x_dot': 'm/s',
+         'force': 'N', 'u': 'rad/s^2', 'x_d': 'm', 'x_d_dot': 'm/s', 'x_d_ddot': 'm/s^2',
+         's': 'm/s', 'eta': 'N s', 'impedance_error': 'N', 'e': 'm', 'q': 'modal',
+         'q_dot': 'modal/s', 'gains_version': '-', 'contact_unstable': '-'}
 _OPTIONAL = ('tau', 'u', 'x_d', 's', 'eta', 'impedance_error')
 
 
@@ -192,8 +199,129 @@ def contact_setup(run: RunData) -> ContactSetup:
 
 
 def run_columns(run: RunData) -> dict:
-    """The run's time series as a column dict for :func:`.report.write_csv`."""
-    columns = {name: getattr(run, name) for name in SERIES}
-    columns['q'] = run.q
-    columns['q_dot'] = run.q_dot
+    """The run's time series as a column dict for :func:`.report.write_csv`: headers with
+    their unit (``t [s]``, ``x [m]``; ``q [modal]`` becomes ``q_1 [modal]``, ...)."""
+    columns = {f'{name} [{UNITS[name]}]': getattr(run, name) for name in SERIES}
+    columns['q [modal]'] = run.q
+    columns['q_dot [modal/s]'] = run.q_dot
     return columns
+
+
+@dataclass(frozen=True)
+class RunSetup:
+    """What a run was: its effective scenario's parameters, phase by phase.
+
+    Attributes
+    ----------
+    scenario : str
+        The scenario's name.
+    duration_s : float
+        Simulated duration asked for [s].
+    plant : dict
+        The plant's values (every plant parameter; the simulated plant's, ``--plant-set``
+        included).
+    free, contact : dict
+        The controller's values in free motion and after the switch (None without a contact
+        section).
+    free_poles, contact_poles : list of complex
+        The sliding poles each gain set asks for: the 2 impedance roots, then one pair per
+        design mode (the rule -alpha_v zeta_i omega_i +/- j omega_i or ``vibration.poles``)
+        [rad/s].
+    free_desired, contact_desired : str
+        x_d of each phase in words.
+    detection : str
+        How contact is detected, in words ('' without a contact section).
+    pinned : dict
+        ``--set`` values (the effective scenario's ``pinned``).
+    simulated_plant : dict
+        ``--plant-set`` values (the effective scenario's ``simulated_plant``).
+    """
+
+    scenario: str
+    duration_s: float
+    plant: dict
+    free: dict
+    contact: dict
+    free_poles: list
+    contact_poles: list
+    free_desired: str
+    contact_desired: str
+    detection: str
+    pinned: dict
+    simulated_plant: dict
+
+    def explicit_poles(self, phase: str) -> bool:
+        """Whether the gain set of ``phase`` gives ``vibration.poles`` (not the alpha rule)."""
+        from .settings import NO_EXPLICIT_POLES
+        values = self.free if phase == 'free' else self.contact
+        poles = tuple(values.get('vibration.poles') or ())
+        return poles not in ((), NO_EXPLICIT_POLES)
+
+    def as_dict(self) -> dict:
+        """JSON-ready (``summary.json``'s ``setup``): poles as ``[re, im]`` pairs."""
+        def poles(values):
+            return None if values is None else [[p.real, p.imag] for p in values]
+        return {'scenario': self.scenario, 'duration_s': self.duration_s,
+                'plant': dict(self.plant), 'free': dict(self.free),
+                'contact': None if self.contact is None else dict(self.contact),
+                'free_poles': poles(self.free_poles), 'contact_poles': poles(self.contact_poles),
+                'free_desired': self.free_desired, 'contact_desired': self.contact_desired,
+                'detection': self.detection, 'pinned': dict(self.pinned),
+                'simulated_plant': dict(self.simulated_plant)}
+
+
+def _sliding_poles(values):
+    """The sliding poles a controller's values ask for [rad/s]."""
+    from flexlink_plant.model import BeamParameters, modal_model
+    from .settings import ControllerSettings
+    from .surface import requested_sliding_poles
+
+    settings = ControllerSettings.from_values(values)
+    model = modal_model(BeamParameters.from_values(values), settings.design_modes)
+    return [complex(p) for p in requested_sliding_poles(model, settings)]
+
+
+def _trajectory_text(trajectory):
+    if trajectory is None:
+        return ''
+    if trajectory.kind == 'ramp':
+        return f'ramp x_d = {trajectory.start_m:g} + {trajectory.rate_m_per_s:g} t [m]'
+    return f'constant x_d = {trajectory.position_m:g} m'
+
+
+def run_setup(run: RunData):
+    """The run's set-up from its effective scenario (:class:`RunSetup`), or None.
+
+    The values are those both engines start from: the effective scenario through the one
+    parameter route (:func:`~.runparams.resolve_run`, without the design check), so a bag and
+    its batch run give the same set-up. None when the metadata holds no scenario or one that
+    does not resolve.
+    """
+    from .runparams import resolve_run
+
+    try:
+        scenario = run_scenario(run)
+        if scenario is None:
+            return None
+        parameters = resolve_run(scenario, check_design=False, with_text=False)
+        free = dict(parameters.controller)
+        contact = None
+        if scenario.contact_detection is not None:
+            contact = dict(free, **scenario.contact_gains)
+        free_poles = _sliding_poles(free)
+        contact_poles = _sliding_poles(contact) if contact is not None else None
+    except (ValueError, TypeError, KeyError, ArithmeticError):
+        return None
+    detection = scenario.contact_detection
+    contact_desired = _trajectory_text(scenario.contact_desired)
+    if scenario.contact_offset_from_wall_m is not None:
+        contact_desired += (f' (wall + {scenario.contact_offset_from_wall_m:g} m)')
+    return RunSetup(
+        scenario=scenario.name, duration_s=float(scenario.duration_s),
+        plant=dict(parameters.plant), free=free, contact=contact, free_poles=free_poles,
+        contact_poles=contact_poles, free_desired=_trajectory_text(scenario.free_desired),
+        contact_desired=contact_desired,
+        detection='' if detection is None else (
+            f'f > {detection.force_threshold_n:g} N for {detection.debounce_steps} '
+            'consecutive plant steps'),
+        pinned=dict(scenario.pinned), simulated_plant=dict(scenario.simulated_plant))

@@ -5,8 +5,9 @@ run starts, never reused, and holds ``status.json`` from its first moment: what 
 doing or how it ended (``running``, ``complete``, ``failed``, ``interrupted``), the exit
 code, the reason and the simulated time reached. A folder whose status is not ``complete``
 never looks complete. ``summary.json`` has one writer, :func:`write_summary`, and one
-schema: the metrics of :func:`~flexlink_impedance_controller.analysis.summarize`, the
-claims, and the run's ``exit_code``, ``end_reason``, ``engine`` and ``wall_time_s``;
+schema: the metrics and verdicts of
+:func:`~flexlink_impedance_controller.analysis.summarize`, the run's set-up, the claims, and
+the run's ``exit_code``, ``end_reason``, ``engine`` and ``wall_time_s``;
 non-finite numbers are written as ``null`` (valid JSON).
 """
 
@@ -204,7 +205,8 @@ def write_summary(folder, summary, claims, exit_code, end_reason, engine, wall_t
     ----------
     folder : Path
     summary : dict
-        From :func:`~flexlink_impedance_controller.analysis.summarize`.
+        From :func:`~flexlink_impedance_controller.analysis.summarize` (with the run's
+        ``setup``, :func:`~flexlink_impedance_controller.analysis.run_setup`).
     claims : list of dict
         From :func:`~flexlink_impedance_controller.analysis.claims`.
     exit_code : int or None
