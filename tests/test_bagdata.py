@@ -12,12 +12,12 @@ from flexlink_impedance_controller.bagdata import run_from_bag, _step_gaps, \
 from flexlink_msgs_py import bag, contract  # noqa: E402
 
 STEP_NS = 1_000_000
-SCENARIO = 'name: tiny\nduration: 0.01\n'
+SCENARIO = 'name: tiny\nduration: 0.009\n'  # the state of 9 ms is the last
 
 
-def _record(path, steps, skip=(), resend=()):
+def _record(path, steps, skip=(), resend=(), scenario=SCENARIO):
     """A bag of ``steps`` plant steps (those in ``skip`` left out, ``resend`` twice)."""
-    writer = bag.open_writer(path, 'mcap', {'scenario_yaml': SCENARIO})
+    writer = bag.open_writer(path, 'mcap', {'scenario_yaml': scenario})
     log = 0
     for k in range(steps):
         if k in skip:
@@ -59,7 +59,7 @@ def test_a_bag_reads_back_on_the_step_grid(tmp_path):
     assert run.n_modes == 2 and run.force[6] == 3.0 and run.force[5] == 0.0
     assert run.events == [{'time_s': 0.006, 'what': 'contact', 'accepted': True,
                            'reason': 'force'}]
-    assert run.metadata['scenario'] == {'name': 'tiny', 'duration': 0.01}
+    assert run.metadata['scenario'] == {'name': 'tiny', 'duration': 0.009}
     assert run.metadata['gaps'] == []
     assert run.metadata['counts'][contract.JOINT_STATES.name] == 11
 
@@ -68,6 +68,15 @@ def test_missing_steps_are_named_as_gaps(tmp_path):
     run = run_from_bag(_record(tmp_path / 'run', 10, skip=(4, 5)))
     assert run.t.size == 8
     assert run.metadata['gaps'] == [(0.003, 0.006)]
+
+
+def test_a_bag_missing_only_its_last_step_names_the_gap(tmp_path):
+    # The run lasted 10 ms (its last state is stamped 10 ms); the bag ends at 9 ms.
+    run = run_from_bag(_record(tmp_path / 'run', 10, scenario='name: tiny\nduration: 0.01\n'))
+    assert run.metadata['gaps'] == [(0.009, 0.01)]
+    complete = run_from_bag(_record(tmp_path / 'full', 11,
+                                    scenario='name: tiny\nduration: 0.01\n'))
+    assert complete.metadata['gaps'] == []
 
 
 def test_step_gaps():
@@ -86,7 +95,15 @@ def test_topic_tables_hold_every_topic_by_column(tmp_path):
     assert set(tables) >= {contract.JOINT_STATES.name, contract.MODAL_STATES.name,
                            contract.CONTROLLER_STATE.name, contract.DESIRED_TIP.name}
     joint = tables[contract.JOINT_STATES.name]
-    np.testing.assert_array_equal(joint['stamp_s'], np.arange(4) * 1e-3)
-    np.testing.assert_array_equal(joint['theta'], 0.1 * np.arange(4))
-    assert tables[contract.MODAL_STATES.name]['q'].shape == (4, 2)
-    np.testing.assert_array_equal(tables[contract.CONTROLLER_STATE.name]['u'], np.arange(4.0))
+    assert list(joint) == ['log_time [ns]', 'stamp [ns]', 'theta [rad]', 'theta_dot [rad/s]',
+                           'tau [N m]']
+    # Times as integer nanoseconds: the stamps and the log times exactly.
+    assert joint['stamp [ns]'].dtype == np.int64
+    np.testing.assert_array_equal(joint['stamp [ns]'], np.arange(4) * STEP_NS)
+    np.testing.assert_array_equal(joint['log_time [ns]'], 10 + 70 * np.arange(4))
+    np.testing.assert_array_equal(joint['theta [rad]'], 0.1 * np.arange(4))
+    assert tables[contract.MODAL_STATES.name]['q [modal]'].shape == (4, 2)
+    np.testing.assert_array_equal(tables[contract.CONTROLLER_STATE.name]['u [rad/s^2]'],
+                                  np.arange(4.0))
+    assert list(tables[contract.DESIRED_TIP.name])[2:] == ['x_d [m]', 'x_d_dot [m/s]',
+                                                           'x_d_ddot [m/s^2]']

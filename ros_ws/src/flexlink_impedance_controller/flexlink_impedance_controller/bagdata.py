@@ -7,12 +7,14 @@ once, and a command, ``desired_tip`` or ``controller_state`` is attached to the 
 stamp it carries.
 """
 
+import math
+
 import numpy as np
 import yaml
 
 from flexlink_msgs_py import bag, contract
 
-from .rundata import RunData
+from .rundata import RunData, UNITS
 
 __all__ = ['run_from_bag', 'topic_tables']
 
@@ -106,14 +108,18 @@ def run_from_bag(path) -> RunData:
                 'faults': faults, 'gaps': gaps}
     if custom.get('scenario_yaml'):
         metadata['scenario'] = yaml.safe_load(custom['scenario_yaml'])
-    # The tail: the run reached its end event (or else its duration); a bag that stops before
-    # it has lost its last steps.
+    # The tail: the run reached its end event (or else the plant's stop, or else its
+    # duration); a bag whose last state is before it has lost its last steps, one or more
+    # (the plant publishes the state of the end instant, stamped with it).
     end = next((e['time_s'] for e in events if e['what'] == contract.ScenarioEvent.END),
                None)
+    if end is None:
+        end = next((f['time_s'] for f in faults
+                    if f.get('name') == contract.PlantEvent.DIVERGED.value), None)
     if end is None and isinstance(metadata.get('scenario'), dict):
         end = metadata['scenario'].get('duration')
-    if isinstance(end, (int, float)) and stamps[-1] < round(end * 1e9) and \
-            round(end * 1e9) - stamps[-1] > (stamps[-1] - stamps[-2]):
+    if isinstance(end, (int, float)) and not isinstance(end, bool) and math.isfinite(end) \
+            and stamps[-1] < round(end * 1e9):
         gaps.append((stamps[-1] / 1e9, float(end)))
     if custom.get('scenario_duration_s'):
         metadata['duration_override_s'] = float(custom['scenario_duration_s'])
@@ -128,52 +134,63 @@ def run_from_bag(path) -> RunData:
         metadata=metadata)
 
 
+def _header(name):
+    """``name [unit]`` for a CSV header (``q_1 [modal]`` for the 2-D ``q``)."""
+    unit = UNITS.get(name)
+    return f'{name} [{unit}]' if unit else name
+
+
 def topic_tables(path) -> dict:
     """Every topic of a bag as a column table (for ``flexlink analyze --csv``).
 
     Returns
     -------
     dict
-        table name -> dict column -> 1-D array; ``log_time_s`` is the recording time.
+        table name -> dict column header -> 1-D array (2-D for ``q``, ``q_dot``).
+        ``log_time [ns]`` is the recording time and ``stamp [ns]`` the header stamp, both
+        integer nanoseconds; every other header carries its unit (``x [m]``).
     """
     topics = bag.read_bag(path)
     readers = {
-        contract.JOINT_STATES.name: (contract.read_joint_states,
-                                     ('stamp_s', 'theta', 'theta_dot', 'tau')),
-        contract.TIP_STATE.name: (contract.read_tip_state, ('stamp_s', 'x', 'x_dot')),
-        contract.CONTACT_WRENCH.name: (contract.read_contact_wrench, ('stamp_s', 'force')),
-        contract.COMMAND.name: (contract.read_command, ('stamp_s', 'u')),
-        contract.DESIRED_TIP.name: (contract.read_desired_tip,
-                                    ('stamp_s', 'x_d', 'x_d_dot', 'x_d_ddot')),
+        contract.JOINT_STATES.name: (contract.read_joint_states, ('theta', 'theta_dot', 'tau')),
+        contract.TIP_STATE.name: (contract.read_tip_state, ('x', 'x_dot')),
+        contract.CONTACT_WRENCH.name: (contract.read_contact_wrench, ('force',)),
+        contract.COMMAND.name: (contract.read_command, ('u',)),
+        contract.DESIRED_TIP.name: (contract.read_desired_tip, ('x_d', 'x_d_dot', 'x_d_ddot')),
     }
     tables = {}
+
+    def stamped(messages, decoded):
+        return {'log_time [ns]': np.array([t for t, _ in messages], dtype=np.int64),
+                'stamp [ns]': np.array([d[0] for d in decoded], dtype=np.int64)}
+
     for name, (reader, columns) in readers.items():
-        rows = [(t_log,) + reader(msg) for t_log, msg in topics.get(name, [])]
-        if not rows:
+        messages = topics.get(name, [])
+        if not messages:
             continue
-        array = np.array(rows, dtype=float)
-        table = {'log_time_s': array[:, 0] * 1e-9}
+        decoded = [reader(msg) for _, msg in messages]
+        table = stamped(messages, decoded)
         for i, column in enumerate(columns):
-            table[column] = array[:, i + 1] * (1e-9 if column == 'stamp_s' else 1.0)
+            table[_header(column)] = np.array([d[i + 1] for d in decoded], dtype=float)
         tables[name] = table
     modal = topics.get(contract.MODAL_STATES.name, [])
     if modal:
         decoded = [contract.read_modal_states(msg) for _, msg in modal]
-        tables[contract.MODAL_STATES.name] = {
-            'log_time_s': np.array([t for t, _ in modal], dtype=float) * 1e-9,
-            'stamp_s': np.array([d[0] for d in decoded], dtype=float) * 1e-9,
-            'q': np.array([d[1] for d in decoded]), 'q_dot': np.array([d[2] for d in decoded])}
+        table = stamped(modal, decoded)
+        table[_header('q')] = np.array([d[1] for d in decoded], dtype=float)
+        table[_header('q_dot')] = np.array([d[2] for d in decoded], dtype=float)
+        tables[contract.MODAL_STATES.name] = table
     state = topics.get(contract.CONTROLLER_STATE.name, [])
     if state:
         decoded = [contract.read_controller_state(msg) for _, msg in state]
-        table = {'log_time_s': np.array([t for t, _ in state], dtype=float) * 1e-9,
-                 'stamp_s': np.array([d[0] for d in decoded], dtype=float) * 1e-9}
+        table = stamped(state, decoded)
         for field in contract.CONTROLLER_STATE_FIELDS:
-            table[field] = np.array([d[1][field] for d in decoded])
+            table[_header(field)] = np.array([d[1][field] for d in decoded], dtype=float)
         tables[contract.CONTROLLER_STATE.name] = table
     clock = topics.get(contract.CLOCK.name, [])
     if clock:
-        tables['clock'] = {'log_time_s': np.array([t for t, _ in clock], dtype=float) * 1e-9,
-                           'clock_s': np.array([contract.stamp_to_ns(m.clock) for _, m in clock],
-                                               dtype=float) * 1e-9}
+        tables['clock'] = {
+            'log_time [ns]': np.array([t for t, _ in clock], dtype=np.int64),
+            'clock [ns]': np.array([contract.stamp_to_ns(m.clock) for _, m in clock],
+                                   dtype=np.int64)}
     return tables
