@@ -9,19 +9,30 @@ import numpy as np
 
 from .simsweep import grid_values, PointStatus
 from .simsweep_linear import LINEAR_AXES
+from .verdicts import SEVERITY
 
-__all__ = ['CSV_KEYS', 'MAP_QUANTITIES', 'write_points_csv', 'linear_boundary',
-           'write_maps']
+__all__ = ['CSV_KEYS', 'MAP_QUANTITIES', 'STABILITY_LEVELS', 'write_points_csv',
+           'linear_boundary', 'write_maps']
 
 #: Summary values shown in the maps: (key, title).
 MAP_QUANTITIES = (('separations', 'separations after the first contact'),
                   ('peak_force_n', 'peak contact force [N]'),
                   ('settling_time_s', 'force settling time (5 %) [s]'),
-                  ('stable', 'stable (1) / unstable (0)'))
+                  ('stability', 'verdict (docs/analysis.md)'))
 #: Columns of the CSV table after the index and the axes.
 CSV_KEYS = ('status', 'exit_code', 'separations', 'contact_time_s', 'final_force_n',
             'peak_force_n', 'settling_time_s', 'max_abs_command', 'refused_commands', 'stable',
-            'linear_spectral_radius', 'reason')
+            'stability', 'settled', 'q1_decay_rate_per_s', 'linear_spectral_radius', 'reason')
+#: The verdicts of the ``stability`` map in colour order, and their colours.
+STABILITY_LEVELS = tuple(v.value for v in SEVERITY)
+STABILITY_COLOURS = ('#1a9850', '#abd9e9', '#fdae61', '#d73027', '#67001f')
+
+
+def _map_value(key, value):
+    """A record's value as a number on a map (a verdict by its level)."""
+    if key == 'stability':
+        return float(STABILITY_LEVELS.index(value)) if value in STABILITY_LEVELS else np.nan
+    return float(value)
 
 
 def write_points_csv(sweep, records, path) -> None:
@@ -61,7 +72,7 @@ def _plane(sweep, records, key, statuses=(PointStatus.OK,)):
                 continue
             value = record.get(key)
             if value is not None:
-                plane[j, i] = float(value)
+                plane[j, i] = _map_value(key, value)
     return np.array(values[0], dtype=float), np.array(values[1], dtype=float), plane
 
 
@@ -95,6 +106,7 @@ def write_maps(sweep, records, path, boundary=None) -> None:
     """
     import matplotlib
     matplotlib.use('Agg')
+    from matplotlib.colors import ListedColormap
     import matplotlib.pyplot as plt
 
     figure, grid = plt.subplots(2, 2, figsize=(12.0, 9.0), squeeze=False)
@@ -103,20 +115,28 @@ def write_maps(sweep, records, path, boundary=None) -> None:
         ax = grid[n // 2][n % 2]
         if len(sweep.axes) == 1:
             xs = grid_values(sweep.axes, sweep.points)[0]
-            ys = [np.nan if records.get(i, {}).get(key) is None else float(records[i][key])
-                  for i in range(len(xs))]
+            ys = [np.nan if records.get(i, {}).get(key) is None
+                  else _map_value(key, records[i][key]) for i in range(len(xs))]
             ax.plot(xs, ys, 'o-')
             ax.set_xlabel(names[0])
+            if key == 'stability':
+                ax.set_yticks(range(len(STABILITY_LEVELS)), STABILITY_LEVELS)
+                ax.set_ylim(-0.5, len(STABILITY_LEVELS) - 0.5)
             if sweep.axes[0].log:
                 ax.set_xscale('log')
         else:
             first, second, plane = _plane(sweep, records, key)
-            cmap = matplotlib.colormaps['RdYlGn' if key == 'stable' else 'viridis']
+            if key == 'stability':
+                cmap = ListedColormap(STABILITY_COLOURS)
+                limits = {'vmin': -0.5, 'vmax': len(STABILITY_LEVELS) - 0.5}
+            else:
+                cmap, limits = matplotlib.colormaps['viridis'], {}
             cmap = cmap.with_extremes(bad='0.8')
-            limits = {'vmin': 0.0, 'vmax': 1.0} if key == 'stable' else {}
             mesh = ax.pcolormesh(first, second, np.ma.masked_invalid(plane), cmap=cmap,
                                  shading='nearest', **limits)
-            figure.colorbar(mesh, ax=ax)
+            bar = figure.colorbar(mesh, ax=ax)
+            if key == 'stability':
+                bar.set_ticks(range(len(STABILITY_LEVELS)), labels=STABILITY_LEVELS)
             if boundary is not None and np.nanmin(boundary) < 1.0 < np.nanmax(boundary):
                 ax.contour(first, second, boundary, levels=[1.0], colors='k', linewidths=1.5)
             ax.set_xlabel(names[0])
