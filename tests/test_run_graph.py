@@ -112,7 +112,9 @@ def test_run_leaves_analysis_on_disk(graph_run):
                  'q_1.png', 'q_2.png', 'tip_position.png', 'contact_force.png'):
         assert (folder / name).stat().st_size > 0, name
     summary = json.loads((folder / 'summary.json').read_text())
-    assert summary['stable'] is True
+    # 0.8 s of contact: too short to judge its envelope (docs/analysis.md), not 'stable'.
+    assert summary['stability'] == 'not resolved' and summary['stable'] is None
+    assert summary['setup']['plant']['wall.stiffness'] == 100.0
     assert 1.5 < summary['contact_time_s'] < 1.9
     assert '| ' in (folder / 'report.md').read_text()
     assert str(folder) in result.stdout
