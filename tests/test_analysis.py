@@ -64,7 +64,7 @@ def test_comparison_numbers_of_the_report_and_the_tuner():
     numbers = comparison_numbers(run, summary)
     assert list(numbers) == ['separations', 'q1_decay_rate_per_s', 'peak_force_n',
                              'max_abs_command', 'final_force_n', 'predicted_force_n',
-                             'force_relative_error', 'settled', 'stable']
+                             'force_relative_error', 'settled', 'stable', 'stability']
     assert numbers['peak_force_n'] == float(np.max(run.force))
     assert numbers['settled'] is summary['settled'] is True
     # A run with a force sample that is not finite has no peak force: None, as the tuner

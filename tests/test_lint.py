@@ -50,6 +50,7 @@ CORE_MODULES = (
     'flexlink_impedance_controller/schedule.py',
     'flexlink_impedance_controller/analysis.py',
     'flexlink_impedance_controller/rundata.py',
+    'flexlink_impedance_controller/verdicts.py',
     'flexlink_impedance_controller/metrics.py',
     'flexlink_impedance_controller/claims.py',
     'flexlink_impedance_controller/figures.py',

@@ -215,7 +215,8 @@ def comparison_numbers(run: RunData, summary: dict) -> dict:
         ``separations``, ``q1_decay_rate_per_s`` [1/s] (positive = decaying; None when not
         resolved),
         ``peak_force_n`` [N], ``max_abs_command`` [rad/s^2], ``final_force_n`` and
-        ``predicted_force_n`` [N], ``force_relative_error``, ``settled`` and ``stable``.
+        ``predicted_force_n`` [N], ``force_relative_error``, ``settled``, ``stable`` and
+        ``stability`` (:mod:`.verdicts`).
         ``peak_force_n`` is None when a force sample is not finite (a run that left the
         finite numbers has no peak force) or there is none.
     """
@@ -228,4 +229,5 @@ def comparison_numbers(run: RunData, summary: dict) -> dict:
             'final_force_n': summary['final_force_n'],
             'predicted_force_n': summary['predicted_force_n'],
             'force_relative_error': summary['force_relative_error'],
-            'settled': summary['settled'], 'stable': summary['stable']}
+            'settled': summary['settled'], 'stable': summary['stable'],
+            'stability': summary['stability']}

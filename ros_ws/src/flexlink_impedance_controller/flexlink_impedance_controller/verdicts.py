@@ -733,6 +733,11 @@ def predicted_equilibrium(stiffness: float, wall_stiffness: float, depth: float)
     return penetration, stiffness * wall_stiffness * depth / (stiffness + wall_stiffness)
 
 
+def _percent(fraction):
+    """``fraction`` in percent, 3 significant digits (``'97.4 %'``, ``'0.00089 %'``)."""
+    return f'{100.0 * fraction:.3g} %'
+
+
 def _round_up_duration(seconds):
     """A duration to suggest: ``seconds`` rounded up to 1 s below 10 s, else to 5 s."""
     step = 1.0 if seconds < 10.0 else 5.0
@@ -811,7 +816,8 @@ def settle_check(run, final: FinalWindow, penetration_predicted: float,
     span = final.end_s - final.start_s
     if settled:
         result['reason'] = (f'in contact over the final {span:.3g} s, force and penetration '
-                            f'within {deviation:.2g} of eqs. 69-71 (tolerance {tolerance:.2g})')
+                            f'within {_percent(deviation)} of eqs. 69-71 (tolerance '
+                            f'{_percent(tolerance)})')
         return result
     if not finite:
         result['reason'] = 'state not finite in the final window'
@@ -819,8 +825,8 @@ def settle_check(run, final: FinalWindow, penetration_predicted: float,
     lost = int(np.count_nonzero(force <= 0.0))
     head = (f'not in contact at {lost} of {force.size} samples of the final {span:.3g} s'
             if not in_contact else f'in contact over the final {span:.3g} s')
-    reason = (f'{head}; force and penetration deviate up to {deviation:.3g} of eqs. 69-71 '
-              f'(tolerance {tolerance:.2g}), spread {spread:.3g} of it')
+    reason = (f'{head}; force and penetration deviate up to {_percent(deviation)} from eqs. '
+              f'69-71 (tolerance {_percent(tolerance)}), spread {_percent(spread)} of it')
     if result['steady']:
         reason += ': steady, but not at the predicted equilibrium'
     elif decay_rate_per_s is not None and decay_rate_per_s > 0.0:
