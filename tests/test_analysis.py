@@ -125,7 +125,8 @@ def test_decay_rate_of_exponentially_decaying_q1():
         assert contact['envelopes']['q_1']['trend'] == 'decaying'
         assert contact['envelopes']['q_1']['frequency_hz'] == pytest.approx(20 / (2 * np.pi),
                                                                             rel=0.02)
-        assert contact['envelopes']['tip']['trend'] == 'at rest'
+        # The tip settles without ringing at 30 1/s: judged on that approach.
+        assert contact['envelopes']['tip']['decay_rate_per_s'] == pytest.approx(30.0, rel=1e-3)
         free = summary['phases']['free']
         assert free['envelopes']['q_1']['decay_rate_per_s'] == pytest.approx(2.0, rel=0.02)
         assert summary['stability'] == 'stable' and summary['stable'] is True

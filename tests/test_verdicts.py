@@ -112,8 +112,14 @@ def test_rest_monotone_and_too_short():
     t = times(10.0)
     assert envelope_fit(t, np.full(t.size, 0.3)).trend is Trend.AT_REST
     assert envelope_fit(t, np.zeros(t.size)).trend is Trend.AT_REST
-    # Decayed to rest in the first half: at rest over the judged half.
-    assert envelope_fit(t, np.exp(-8.0 * t) * np.sin(2 * np.pi * 3 * t)).trend is Trend.AT_REST
+    # Decayed to rest in the first half: judged on the last half of its motion.
+    fit = envelope_fit(t, np.exp(-4.0 * t) * np.sin(2 * np.pi * 3 * t))
+    assert fit.trend is Trend.DECAYING and fit.decay_rate_per_s == pytest.approx(4.0, rel=1e-3)
+    assert fit.fit_span_s[1] < 6.0  # 2 e^(-4 t) is below 1e-10 after 5.9 s
+    # Settled without an oscillation: judged (by |y'|) on its motion before it came to rest.
+    fit = envelope_fit(t, 1.0 - np.exp(-30.0 * t))
+    assert fit.trend is Trend.DECAYING and fit.decay_rate_per_s == pytest.approx(30.0, rel=1e-4)
+    assert fit.fit_span_s[1] < 0.8  # 1 - y is below 1e-10 from 0.77 s
     # No oscillation: the trend of |y'|, the same rate for y_inf + A e^(g t).
     settling = 0.5 - 0.2 * np.exp(-0.4 * t)
     fit = envelope_fit(t, settling)

@@ -364,9 +364,14 @@ def envelope_fit(t, y, growth_tolerance: float = GROWTH_TOLERANCE_PER_S,
         raise ValueError('envelope_fit needs finite t and y')
     scale = float(np.max(np.abs(y)))
     level = floor * scale
-    late = t >= t[-1] - fit_fraction * (t[-1] - t[0])
-    if not scale > 0.0 or not np.ptp(y[late]) > level:
+    if not scale > 0.0 or not np.ptp(y) > level:
         return EnvelopeFit(Trend.AT_REST)
+    # A signal that came to rest (within the floor of its last value) is judged on its
+    # motion before that.
+    moving = np.flatnonzero(np.abs(y - y[-1]) > level)
+    if moving[-1] + 1 < t.size and moving[-1] + 1 >= 16:
+        t, y = t[:moving[-1] + 1], y[:moving[-1] + 1]
+    late = t >= t[-1] - fit_fraction * (t[-1] - t[0])
     # The period: from the fitted part, else the whole span, else the whole span's first
     # difference (whose spectrum a slow drift of the mean does not dominate).
     period = None
@@ -379,6 +384,8 @@ def envelope_fit(t, y, growth_tolerance: float = GROWTH_TOLERANCE_PER_S,
         period = _dominant_period(t[1:], difference, floor * float(np.max(np.abs(difference))),
                                   MIN_PERIODS)
     if period is None:
+        if not np.ptp(y[late]) > level:
+            return EnvelopeFit(Trend.AT_REST)  # settled without an oscillation
         return _monotone_fit(t[late], y[late], growth_tolerance, confidence, min_points)
     times, ptp = peak_to_peak_points(t, y, period, min_points)
     frequency = 1.0 / period
