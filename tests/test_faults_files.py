@@ -116,3 +116,26 @@ def test_scenario_node_refuses_a_bad_scenario_file(tmp_path):
     assert result.returncode == 2, result.stdout + result.stderr
     assert 'bad.yaml' in result.stderr and 'duration' in result.stderr
     assert 'Traceback' not in result.stderr
+
+
+@pytest.mark.parametrize('exe, arguments, needle', [
+    ('plant_node', ['--params-file', 'flexlink_plant:\n  ros__parameters:\n    wall: '
+                                     '{stiffnes: 5.0}\n'], 'did you mean wall.stiffness?'),
+    ('plant_node', ['--params-file', 'flexlink_plant:\n  ros__parameters:\n    wall.stiffness: '
+                                     '5.0\n    wall.stiffness: 6.0\n'], 'given twice'),
+    ('controller_node', ['-p', 'impedance.stifness:=3.0'], 'did you mean impedance.stiffness?'),
+])
+def test_nodes_read_their_arguments_with_the_rules_of_the_command_line(
+        tmp_path, exe, arguments, needle):
+    # A node started by hand accepted what the command line refuses, and ran.
+    path = tmp_path / 'by_hand.yaml'
+    if arguments[0] == '--params-file':
+        path.write_text(arguments[1])
+        arguments = ['--params-file', str(path)]
+    result = subprocess.run([executable(exe), '--ros-args', *arguments], capture_output=True,
+                            text=True, timeout=120)
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert len(lines) == 1 and needle in lines[0] and 'Traceback' not in result.stderr, lines
+    if arguments[0] == '--params-file':
+        assert str(path) in lines[0]

@@ -78,25 +78,26 @@ def test_set_option_reads_yaml_and_names_unknown_parameters():
 
 def test_precedence_defaults_file_scenario_set(tmp_path):
     path = tmp_path / 'params.yaml'
-    path.write_text('/**:\n  ros__parameters:\n    gain: {k: 4.0, count: 4}\n    other.x: 1\n'
-                    'node:\n  ros__parameters:\n    gain.count: 2\n')
-    values = resolve_parameters(TABLE, params_file=path, node_names=('node',),
-                                scenario={'gain.mode': 'b', 'not.mine': 1},
-                                sets=['gain.k=5.0'])
-    assert values == {'gain.k': 5.0, 'gain.count': 2, 'gain.mode': 'b', 'gain.poles': [],
-                      'gain.on': True}
-    with pytest.raises(ParameterError, match='scenario: gain.count = 9'):
-        resolve_parameters(TABLE, scenario={'gain.count': 9})
+    path.write_text('/**:\n  ros__parameters:\n    wall: {stiffness: 40.0, damping: 4.0}\n'
+                    '    impedance.mass: 1.0\n'
+                    'flexlink_plant:\n  ros__parameters:\n    wall.damping: 2.0\n')
+    values = resolve_parameters(WALL_SPECS, params_file=path, node_names=('flexlink_plant',),
+                                scenario={'wall.position': 0.2, 'not.mine': 1},
+                                sets=['wall.stiffness=50.0'])
+    assert values == {'wall.position': 0.2, 'wall.stiffness': 50.0, 'wall.damping': 2.0,
+                      'wall.enabled': True}
+    with pytest.raises(ParameterError, match='scenario: wall.damping = -9'):
+        resolve_parameters(WALL_SPECS, scenario={'wall.damping': -9})
 
 
 def test_parameter_file_refuses_unknown_keys_of_a_node_section(tmp_path):
     path = tmp_path / 'params.yaml'
-    path.write_text('/node:\n  ros__parameters:\n    gain.bogus: 1\n')
-    with pytest.raises(ParameterError, match="/node: unknown parameter 'gain.bogus'"):
-        load_params_file(path, ('node',), TABLE)
-    path.write_text('node: 3\n')
-    with pytest.raises(ParameterError, match='must hold ros__parameters'):
-        load_params_file(path, ('node',), TABLE)
+    path.write_text('/flexlink_plant:\n  ros__parameters:\n    wall.bogus: 1\n')
+    with pytest.raises(ParameterError, match="'/flexlink_plant': unknown parameter 'wall.bogus'"):
+        load_params_file(path, ('flexlink_plant',), WALL_SPECS)
+    path.write_text('flexlink_plant: 3\n')
+    with pytest.raises(ParameterError, match='must be a mapping holding ros__parameters'):
+        load_params_file(path, ('flexlink_plant',), WALL_SPECS)
 
 
 def test_flatten_nested_mapping():

@@ -181,3 +181,93 @@ def test_sigint_while_nodes_publish_exits_cleanly(graph, tmp_path, steps):
     for name, log in logs.items():
         text = log.read_text(errors='replace')
         assert 'Traceback' not in text and 'RCLError' not in text, (name, text[-2000:])
+
+
+MATCHED = ('/**:\n  ros__parameters:\n    a: 1\n    b: 1\n    c: 1\n    d: 1\n'
+           '/**/flexlink_plant:\n  ros__parameters:\n    b: 2\n    c: 2\n'
+           '/*/flexlink_plant:\n  ros__parameters:\n    c: 3\n'
+           'arm1:\n  flexlink_plant:\n    ros__parameters:\n      d: 4\n'
+           '/arm1/*:\n  ros__parameters:\n    e: 5\n'
+           'flexlink_plant:\n  ros__parameters:\n    a: 6\n'
+           '/**/impedance_controller:\n  ros__parameters:\n    b: 7\n')
+
+
+@pytest.mark.parametrize('fqn', ['/flexlink_plant', '/arm1/flexlink_plant',
+                                 '/arm1/sub/flexlink_plant', '/arm2/flexlink_plant',
+                                 '/arm1/impedance_controller', '/impedance_controller'])
+def test_parameter_files_match_nodes_as_rclpy_does(tmp_path, fqn):
+    # flexlink's reader (the command line, the nodes' checks) against rclpy's own matching,
+    # in this process: wildcards, nested namespaces, the file's order.
+    import rclpy
+    from rclpy.node import Node
+    from flexlink_msgs_py.paramfile import read_parameter_file
+    path = tmp_path / 'matched.yaml'
+    path.write_text(MATCHED)
+    context = rclpy.Context()
+    rclpy.init(context=context, args=['--ros-args', '--params-file', str(path), '-p', 'f:=9'])
+    try:
+        namespace, _, name = fqn.rpartition('/')
+        node = Node(name, namespace=namespace or '/', context=context,
+                    automatically_declare_parameters_from_overrides=True)
+        by_rclpy = {k: p.value for k, p in node._parameters.items()
+                    if k not in ('use_sim_time', 'start_type_description_service')}
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+    ours = {k: v for k, (v, _) in read_parameter_file(path).overrides_for(fqn).items()}
+    assert dict(ours, f=9) == by_rclpy
+
+
+def _launched_nodes():
+    """What scenario.launch.py gives each node: (parameter file?, use_sim_time?, remappings)."""
+    import ast
+    source = (REPO / 'ros_ws' / 'src' / 'flexlink_impedance_controller' / 'launch' /
+              'scenario.launch.py').read_text()
+    tree = ast.parse(source)
+    assigned = {node.targets[0].id: node.value for node in ast.walk(tree)
+                if isinstance(node, ast.Assign) and isinstance(node.targets[0], ast.Name)}
+    nodes = {}
+    for call in ast.walk(tree):
+        if not (isinstance(call, ast.Call) and getattr(call.func, 'id', None) == 'Node'):
+            continue
+        keywords = {k.arg: k.value for k in call.keywords}
+        parameters = ast.unparse(keywords['parameters'])
+        remappings = keywords.get('remappings')
+        if isinstance(remappings, ast.Name):
+            remappings = assigned[remappings.id]
+        nodes[keywords['executable'].value] = (
+            'flexlink_yaml' in parameters, "'use_sim_time'" in parameters,
+            ast.literal_eval(remappings) if remappings is not None else [])
+    return nodes
+
+
+def test_a_namespaced_launch_gets_the_root_parameters_and_its_own_clock(graph):
+    # As scenario.launch.py namespace:=arm1 use_sim_time:=true starts them: -r __ns:=/arm1,
+    # flexlink.yaml, the launch file's remappings.
+    launched = _launched_nodes()
+    assert launched['plant_node'][0] and not launched['plant_node'][1]
+    for exe in ('controller_node', 'scenario_node', 'bag_recorder'):
+        assert launched[exe][1] and ('/clock', 'clock') in launched[exe][2], exe
+
+    def arguments(exe):
+        uses_file, sim_time, remappings = launched[exe]
+        args = ['-r', '__ns:=/arm1']
+        args += ['--params-file', str(CONFIG)] if uses_file else []
+        args += ['-p', 'use_sim_time:=true'] if sim_time else []
+        return args + [a for old, new in remappings for a in ('-r', f'{old}:={new}')]
+    graph.start('plant_node', *arguments('plant_node'))
+    graph.start('controller_node', *arguments('controller_node'))
+    for node, specs in (('flexlink_plant', PLANT_SPECS),
+                        ('impedance_controller', CONTROLLER_NODE_SPECS)):
+        expected = load_params_file(CONFIG, [node], specs)
+        found = graph.get_parameters(f'/arm1/{node}', list(expected), timeout=60)
+        assert found == expected, node
+    assert expected['impedance.stiffness'] == 16.0
+    assert graph.get_parameters('/arm1/flexlink_plant',
+                                ['sync.recorder_window'])['sync.recorder_window'] == 500
+
+    def clock_topics():
+        return {name for name, _ in graph.node.get_subscriber_names_and_types_by_node(
+            'impedance_controller', '/arm1') if name.endswith('clock')}
+    assert graph.spin_until(lambda: clock_topics(), 30)
+    assert clock_topics() == {'/arm1/clock'}  # the plant's, not the root graph's /clock

@@ -42,7 +42,8 @@ from flexlink_msgs_py.qos import qos_profile
 from flexlink_msgs_py.executors import run_node, wall_timer
 from flexlink_msgs_py.lockstep import Reply, Responder, StepAssembler
 from flexlink_msgs_py.params import LIFECYCLE_SPECS
-from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
+from flexlink_msgs_py.ros_params import check_startup_arguments, declare_specs, \
+    ParameterGuard
 
 from .design import DesignError
 from .runtime import ControllerCore
@@ -67,6 +68,7 @@ class ControllerNode(Node):
     def __init__(self, **kwargs):
         super().__init__('impedance_controller', **kwargs)
         self.values = declare_specs(self, CONTROLLER_NODE_SPECS + LIFECYCLE_SPECS)
+        check_startup_arguments(self)
         self.core = ControllerCore(self.values)
         for warning in self.core.warnings:
             self.get_logger().warning(warning)

@@ -36,6 +36,7 @@ from flexlink_msgs_py import contract
 from flexlink_msgs_py.executors import run_node, wall_timer
 from flexlink_msgs_py.lockstep import Reply, Responder, SamplingGrid
 from flexlink_msgs_py.qos import qos_profile
+from flexlink_msgs_py.ros_params import check_startup_arguments
 from flexlink_msgs_py.services import RetriedCall
 from flexlink_plant.params import PLANT_SPECS
 
@@ -86,6 +87,7 @@ class ScenarioNode(Node):
         self.declare_parameter('controller_node', 'impedance_controller', ParameterDescriptor(
             description="Name of the controller node (relative to this node's namespace)",
             read_only=True))
+        check_startup_arguments(self)
         path = self.get_parameter('scenario_file').value
         if not path:
             raise ScenarioError('scenario: parameter scenario_file is required')

@@ -18,7 +18,11 @@ Arguments (``ros2 launch flexlink_impedance_controller scenario.launch.py NAME:=
   current directory; a bag is never overwritten).
 - ``namespace``: namespace of the whole graph (default empty: the root namespace).
 - ``use_sim_time``: ``true`` makes controller, scenario and recorder run on the plant's
-  clock topic (default ``false``); the plant publishes that clock and never uses it.
+  clock topic (default ``false``), in a namespace too (``/clock`` is remapped to the
+  graph's own ``clock``); the plant publishes that clock and never uses it.
+
+The node sections of ``flexlink.yaml`` are keyed ``/**/<node>``: they apply in any
+``namespace`` as in the root one.
 """
 
 import time
@@ -46,17 +50,24 @@ def generate_launch_description():
         [FindPackageShare('flexlink_plant'), 'config', 'flexlink.yaml'])
     started = time.strftime('%Y%m%d-%H%M%S')
 
+    # rclpy's time source reads /clock; the plant publishes its clock relative (/clock in the
+    # root namespace, /<ns>/clock in a namespace): the remapping points every node on sim
+    # time at the clock of its own graph (a no-op in the root namespace).
+    own_clock = [('/clock', 'clock')]
     plant = Node(package='flexlink_plant', executable='plant_node', output='screen',
                  parameters=[flexlink_yaml])
     controller = Node(package='flexlink_impedance_controller', executable='controller_node',
-                      output='screen', parameters=[flexlink_yaml, {'use_sim_time': sim_time}])
+                      output='screen', parameters=[flexlink_yaml, {'use_sim_time': sim_time}],
+                      remappings=own_clock)
     recorder = Node(package='flexlink_msgs_py', executable='bag_recorder', output='screen',
                     parameters=[{'output': output, 'storage': storage,
-                                 'scenario_file': scenario_file, 'use_sim_time': sim_time}])
+                                 'scenario_file': scenario_file, 'use_sim_time': sim_time}],
+                    remappings=own_clock)
     scenario_node = Node(package='flexlink_impedance_controller', executable='scenario_node',
                          output='screen',
                          parameters=[{'scenario_file': scenario_file,
-                                      'use_sim_time': sim_time}])
+                                      'use_sim_time': sim_time}],
+                         remappings=own_clock)
     return LaunchDescription([
         DeclareLaunchArgument('scenario', default_value='case_a.yaml',
                               description='scenario file name in share/'

@@ -11,13 +11,11 @@ import dataclasses
 from dataclasses import dataclass
 import math
 import numbers
-from pathlib import Path
 import re
 
 import yaml
 
 from .errors import InputError
-from .yamlfile import read_yaml
 
 __all__ = ['ParamSpec', 'ParamTable', 'ParameterError', 'ParameterTypeError', 'typed_settings',
            'validate_value', 'parse_set_option', 'load_params_file',
@@ -246,13 +244,23 @@ def parse_set_option(text, specs, option='--set'):
 
 
 def load_params_file(path, node_names, specs):
-    """Read a ROS 2 parameter YAML file (``--ros-args --params-file`` format).
+    """Read a ROS 2 parameter file (``--ros-args --params-file`` format) for a command.
 
-    The sections ``/**`` and ``<node_name>`` (with or without a leading ``/``) for each of
-    ``node_names`` are merged in that order; every ``ros__parameters`` mapping may nest
-    (``beam: {length: 0.9}``) or use dotted keys. Only parameters in ``specs`` are taken;
-    other parameters of the named sections are ignored when they are not in ``specs``
-    only if ``specs`` is given as the full list of a node, so unknown keys are refused.
+    The file is read and matched as ROS does (:mod:`flexlink_msgs_py.paramfile`): each of
+    ``node_names`` gets the values of every section that applies to it, in ROS's order, in
+    the namespace the file names for the graph (the root when it names none). The file is
+    checked for the one graph a command runs: a section for a node not in the graph, a
+    parameter no node declares, nodes in two namespaces or a section that applies to no node
+    of the graph are refused. Sections may nest (``beam: {length: 0.9}``) or use dotted
+    keys.
+
+    Parameters
+    ----------
+    path : path
+    node_names : sequence of str
+        The nodes whose values are wanted (graph node names), merged in order.
+    specs : iterable of ParamSpec
+        The parameters taken; other parameters those nodes declare are left out.
 
     Returns
     -------
@@ -262,33 +270,23 @@ def load_params_file(path, node_names, specs):
     Raises
     ------
     ParameterError
-        Naming the file, the key and the rule.
+        Naming the file, the section, the key and the rule.
     """
-    path = Path(path)
-    document, _ = read_yaml(path, 'parameter file', ParameterError)
-    if not isinstance(document, dict):
-        raise ParameterError(f'{path}: expected a mapping of node names to '
-                             f'ros__parameters, found {type(document).__name__}')
+    from .paramfile import check_graph_file, read_parameter_file
+
+    parameter_file = read_parameter_file(path)
+    namespace = check_graph_file(parameter_file)
     by_name = {s.name: s for s in specs}
     values = {}
-    wanted = ['/**'] + [n for name in node_names
-                        for n in (name, '/' + name.lstrip('/'), '/**/' + name.lstrip('/'))]
-    for section in wanted:
-        if section not in document:
-            continue
-        body = document[section]
-        if not isinstance(body, dict) or 'ros__parameters' not in body:
-            raise ParameterError(f'{path}: section {section!r} must hold ros__parameters')
-        flat = flatten_parameters(body['ros__parameters'] or {})
-        for name, value in flat.items():
+    for node in node_names:
+        found = parameter_file.overrides_for(f'{namespace}/{node.lstrip("/")}')
+        for name, (value, section) in found.items():
             if name not in by_name:
-                if section == '/**':
-                    continue  # shared section: parameters of other nodes live here too
-                raise ParameterError(f'{path}: {section}: unknown parameter {name!r}')
+                continue  # a parameter of the node that the command does not use
             try:
                 values[name] = validate_value(by_name[name], value)
             except ParameterError as error:
-                raise ParameterError(f'{path}: {section}: {error}') from None
+                raise ParameterError(f'{path}: section {section!r}: {error}') from None
     return values
 
 

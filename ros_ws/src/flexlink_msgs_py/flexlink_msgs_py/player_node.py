@@ -26,6 +26,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from . import bag, contract
 from .executors import run_node
 from .qos import qos_profile
+from .ros_params import check_startup_arguments
 
 __all__ = ['PlayerNode', 'main', 'TICK_S', 'BATCH']
 
@@ -68,6 +69,7 @@ class PlayerNode(Node):
             description='before playing, wait up to this long until every topic has a '
                         'matched subscriber, then play anyway [s, wall] (0 = do not wait)',
             read_only=True))
+        check_startup_arguments(self)
         self.path = self.get_parameter('bag').value
         if not self.path:
             raise ValueError('parameter bag (bag directory) is required')

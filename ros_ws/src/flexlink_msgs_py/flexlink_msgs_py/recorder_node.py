@@ -22,6 +22,7 @@ from . import bag, contract
 from .qos import qos_profile
 from .executors import run_node, wall_timer
 from .params import LIFECYCLE_SPECS
+from .ros_params import check_startup_arguments
 
 __all__ = ['RecorderNode', 'main', 'PROGRESS_EVERY']
 
@@ -64,6 +65,7 @@ class RecorderNode(Node):
         for spec in LIFECYCLE_SPECS:
             self.declare_parameter(spec.name, spec.default, ParameterDescriptor(
                 description=spec.description))
+        check_startup_arguments(self)
         self._end_ns = None  # stamp of the scenario's end event
         output = self.get_parameter('output').value
         if not output:

@@ -17,7 +17,7 @@ from .errors import one_line
 from .params import ParameterError, validate_value
 
 __all__ = ['declare_specs', 'ParameterGuard', 'STARTUP_ERRORS',
-           'startup_refusal']
+           'startup_refusal', 'check_startup_arguments']
 
 _TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
           bool: ParameterType.PARAMETER_BOOL, str: ParameterType.PARAMETER_STRING,
@@ -119,6 +119,31 @@ class ParameterGuard:
             result.reason = one_line(error)
             self.last_refusal = result.reason
         return result
+
+
+def check_startup_arguments(node, args=None):
+    """Refuse the node's start-up arguments where the command line would refuse them.
+
+    Call once the node has declared its parameters, before it starts working: every
+    ``--params-file`` is read with the command line's rules and every parameter that applies
+    to the node (file sections, ``-p``) must be one it declares
+    (:func:`flexlink_msgs_py.paramfile.check_node_arguments`).
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    args : list of str, optional
+        The command line the node was started with (default ``sys.argv``).
+
+    Raises
+    ------
+    flexlink_msgs_py.paramfile.ParameterFileError
+        Naming the file, the section, the parameter and the nearest known name.
+    """
+    import sys
+    from .paramfile import check_node_arguments
+    check_node_arguments(sys.argv if args is None else args, node.get_fully_qualified_name(),
+                         node.get_parameters_by_prefix(''))
 
 
 def _startup_errors():

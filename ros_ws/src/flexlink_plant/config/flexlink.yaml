@@ -3,6 +3,9 @@
 # The /** section is read by every node: the plant simulates this beam and the controller
 # builds its design model from the same numbers; both nodes need the plant's modes and step and
 # the control period (the plant holds the command between control instants).
+# The node sections are keyed /**/<node> so that they apply in any namespace
+# (-r __ns:=/arm1, launch's namespace:=arm1) as in the root one; a plain <node> key would
+# match /<node> only.
 /**:
   ros__parameters:
     plant:
@@ -19,7 +22,7 @@
       hub_inertia: 0.2         # J [kg m^2]
       damping: 1.2e-4          # delta [s]
 
-flexlink_plant:
+/**/flexlink_plant:
   ros__parameters:
     plant:
       clock: lockstep
@@ -35,7 +38,7 @@ flexlink_plant:
     initial:
       tip_position: 0.08       # [m]
 
-impedance_controller:
+/**/impedance_controller:
   ros__parameters:
     impedance:
       mass: 0.06               # M [kg]

@@ -50,7 +50,8 @@ from flexlink_msgs_py.executors import run_node, wall_timer
 from flexlink_msgs_py.lockstep import CommandGate, FlowWindow, GateMode, SamplingGrid
 from flexlink_msgs_py.params import LIFECYCLE_SPECS, ParameterError
 from flexlink_msgs_py.qos import qos_profile
-from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
+from flexlink_msgs_py.ros_params import check_startup_arguments, declare_specs, \
+    ParameterGuard
 
 from .params import Clock, PLANT_SPECS, PlantSettings, RealtimeFallback
 from .plant import PlantDiverged, plant_from_values, WallParameters
@@ -82,6 +83,7 @@ class PlantNode(Node):
             raise ParameterError(_SIM_TIME_REFUSAL)
         self.add_on_set_parameters_callback(_refuse_sim_time)
         self.values = declare_specs(self, PLANT_SPECS + LIFECYCLE_SPECS)
+        check_startup_arguments(self)
         settings = PlantSettings.from_values(self.values)
         self.plant = plant_from_values(self.values)
         self.model = self.plant.model
