@@ -188,7 +188,8 @@ def test_realtime_gate_counts_a_far_future_stamp_and_keeps_taking_commands():
     assert verdict.value is None and verdict.fault is CommandFault.FUTURE
     assert gate.offer(5_000_000, 2.0).value == 2.0  # the genuine command is taken
     gate.open(6_000_000)
-    assert gate.offer(5_000_000, 3.0).fault is CommandFault.STALE
+    assert gate.offer(5_000_000, 3.0).fault is CommandFault.DUPLICATE  # a stamp taken
+    assert gate.offer(4_000_000, 3.0).fault is CommandFault.STALE
     assert gate.offer(6_000_000, 4.0).value == 4.0
 
 

@@ -95,14 +95,17 @@ def test_bad_commands_refused_counted_held_never_integrated(graph, tmp_path):
     last = STEPS * STEP_NS
     topics = ('joint_states', 'modal_states', 'tip_state', 'contact_wrench')
     assert graph.spin_until(lambda: all(last in driver.first_by_stamp(name) for name in topics)
-                            and fault_counts(driver.faults).get('stale_command', 0) >= 2, 120)
+                            and fault_counts(driver.faults).get('stale_command', 0) >= 1
+                            and fault_counts(driver.faults).get('duplicate_command', 0) >= 1,
+                            120)
     graph.close()  # stops the plant: its log is complete
 
     # Counted and reported on plant_faults, by kind.
     counts = fault_counts(driver.faults)
     assert counts.get('non_finite_command') == 3  # NaN, inf, NaN
     assert counts.get('command_limit') == 1
-    assert counts.get('stale_command') == 2  # out of order, duplicate
+    assert counts.get('stale_command') == 1  # out of order
+    assert counts.get('duplicate_command') == 1  # a second command for a stamp taken
     assert counts.get('future_command') == 1
     assert all(e['level'] >= 1 and e['message'] for e in driver.faults)
 

@@ -1,4 +1,4 @@
-"""The lockstep protocol's ROS-free core, without a graph: assembler, responder, flow window.
+"""The lockstep protocol's ROS-free core, without a graph: gate, assembler, responder, window.
 
 The nodes run these classes on their messages; here they get the orders a transport may
 produce (interleaved stamps, repeats, a lost message, a re-sent state).
@@ -6,7 +6,8 @@ produce (interleaved stamps, repeats, a lost message, a re-sent state).
 
 import pytest
 
-from flexlink_msgs_py.lockstep import FlowWindow, Reply, Responder, StepAssembler
+from flexlink_msgs_py.lockstep import CommandFault, CommandGate, FlowWindow, GateMode, Reply, \
+    Responder, StepAssembler, STOP_LEVEL
 
 INPUTS = ('modal_states', 'tip_state', 'contact_wrench', 'desired_tip')
 
@@ -114,3 +115,54 @@ def test_flow_window_zero_never_waits():
 def test_flow_window_refuses_bad_values(steps, step_ns):
     with pytest.raises(ValueError, match='refused'):
         FlowWindow(steps, step_ns)
+
+
+MS = 1_000_000
+
+
+@pytest.mark.parametrize('mode', list(GateMode))
+def test_a_controller_with_another_delay_is_refused_by_its_first_command(mode):
+    # Plant 0, controller 1: the first answer is stamped one period ahead of its state.
+    plant = CommandGate(100.0, mode, 0.0, lead_ns=0, period_ns=MS)
+    plant.open(0)
+    verdict = plant.offer(MS, 1.0)
+    assert verdict.fault is CommandFault.DELAY_MISMATCH and verdict.fault.stops
+    assert verdict.value is None  # no step on it
+    assert 'control.delay_steps = 1' in verdict.message and 'the plant stops' in verdict.message
+    # Plant 1, controller 0: the first answer carries the stamp of the plant's first state.
+    delayed = CommandGate(100.0, mode, 0.0, lead_ns=MS, period_ns=MS)
+    delayed.open(0)
+    delayed.open(MS)  # the first instant is stepped on the held command
+    verdict = delayed.offer(0, 1.0)
+    assert verdict.fault is CommandFault.DELAY_MISMATCH and verdict.value is None
+    assert 'control.delay_steps = 0' in verdict.message
+    assert STOP_LEVEL == 2 and not CommandFault.FUTURE.stops
+
+
+def test_matching_delays_and_later_stray_stamps_are_no_mismatch():
+    delayed = CommandGate(100.0, GateMode.LOCKSTEP, 0.0, lead_ns=MS, period_ns=MS)
+    delayed.open(0)
+    assert delayed.offer(MS, 1.0).value == 1.0  # the delayed controller's first answer
+    plain = CommandGate(100.0, GateMode.LOCKSTEP, 0.0, period_ns=MS)
+    plain.open(0)
+    assert plain.offer(0, 1.0).value == 1.0
+    plain.open(MS)
+    assert plain.offer(2 * MS, 1.0).fault is CommandFault.FUTURE  # one stray command
+    # After a reset an answer to the old state may carry the new first stamp: not a mismatch.
+    delayed.reset()
+    delayed.open(5 * MS)
+    assert delayed.offer(5 * MS, 2.0).fault is not CommandFault.DELAY_MISMATCH
+
+
+def test_each_refused_command_is_counted_once_by_its_first_reason():
+    # 10,000 NaN commands at one stamp: the first is refused for its value (the held
+    # command applies), every other one as a second command for a stamp already taken.
+    gate = CommandGate(100.0, GateMode.LOCKSTEP, 0.0, period_ns=MS)
+    gate.open(0)
+    counts = {}
+    for _ in range(10_000):
+        fault = gate.offer(0, float('nan')).fault
+        counts[fault] = counts.get(fault, 0) + 1
+        gate.open(MS)  # the plant stepped on the held command after the first
+    assert counts == {CommandFault.NON_FINITE: 1, CommandFault.DUPLICATE: 9_999}
+    assert gate.offer(MS - 1, 1.0).fault is CommandFault.STALE

@@ -77,9 +77,9 @@ _HELD = object()
 
 def _apply(gate, t_ns, u, faults):
     """The command the plant applies at control instant ``t_ns`` (its gate's verdict)."""
+    gate.open(t_ns)  # the plant published the state of this instant
     if u is _HELD:
         return gate.held  # delay 1, the first instant: no command can exist yet
-    gate.open(t_ns)
     verdict = gate.offer(t_ns, u)
     if verdict.fault is not None:
         faults[verdict.fault.value] = faults.get(verdict.fault.value, 0) + 1

@@ -34,7 +34,7 @@ from rclpy.parameter import Parameter
 
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.executors import run_node, wall_timer
-from flexlink_msgs_py.lockstep import Reply, Responder, SamplingGrid
+from flexlink_msgs_py.lockstep import Reply, Responder, SamplingGrid, STOP_LEVEL
 from flexlink_msgs_py.qos import qos_profile
 from flexlink_msgs_py.ros_params import check_startup_arguments
 from flexlink_msgs_py.services import RetriedCall
@@ -279,8 +279,10 @@ class ScenarioNode(Node):
     def _on_fault(self, msg):
         t_ns, events = contract.read_events(msg)
         for event in events:
-            if event['name'] == contract.PlantEvent.DIVERGED:
-                self._end(1, f'plant stopped: {event["message"]}', t_ns)
+            if event['level'] >= STOP_LEVEL:  # the plant takes no further step
+                message = event['message']
+                self._end(1, message if message.startswith('plant stopped') else
+                          f'plant stopped: {message}', t_ns)
 
     def _release_held(self):
         while self._held and not self._busy and self.exit_code is None:

@@ -7,8 +7,11 @@ protocol is written once and is tested without a graph (``tests/test_lockstep.py
   computes at every whole multiple of ``control.period`` and the plant holds the command in
   between (``control.period`` must be a whole multiple of ``plant.step``).
 * :class:`CommandGate` decides what the plant does with a command: apply it, hold the last
-  valid one (non-finite or ``|u| > command.max_abs``), or take no step on it (stale,
-  duplicate or future stamp).
+  valid one (non-finite or ``|u| > command.max_abs``), take no step on it (stale,
+  duplicate or future stamp), or stop: a controller whose ``control.delay_steps`` differs
+  from the plant's (:attr:`CommandFault.DELAY_MISMATCH`) can never close the loop. A fault
+  that stops the plant is published at :data:`STOP_LEVEL`, and the scenario ends the run on
+  it (exit 1) as on a diverged state.
 * :class:`StepAssembler` collects the input messages of one stamp (the controller: four
   state messages and ``desired_tip``) and says which are missing.
 * :class:`Responder` answers once per stamp and gives the same answer again when the state
@@ -24,7 +27,11 @@ import math
 from .params import ParameterError
 
 __all__ = ['SamplingGrid', 'CommandGate', 'CommandFault', 'GateMode', 'GateDecision',
-           'StepAssembler', 'Responder', 'Reply', 'FlowWindow']
+           'StepAssembler', 'Responder', 'Reply', 'FlowWindow', 'STOP_LEVEL']
+
+#: ``plant_faults`` level of a fault after which the plant takes no further step (a diverged
+#: state, a delay mismatch): the scenario ends the run on it with exit 1.
+STOP_LEVEL = 2
 
 
 def _to_ns(seconds, name):
@@ -94,6 +101,13 @@ class CommandFault(str, Enum):
     STALE = 'stale_command'
     DUPLICATE = 'duplicate_command'
     FUTURE = 'future_command'
+    #: The controller's ``control.delay_steps`` is not the plant's: the plant stops.
+    DELAY_MISMATCH = 'delay_mismatch'
+
+    @property
+    def stops(self):
+        """True when the plant takes no further step after this fault."""
+        return self is CommandFault.DELAY_MISMATCH
 
 
 @dataclass(frozen=True)
@@ -133,23 +147,42 @@ class CommandGate:
         be stamped [ns]: ``control.delay_steps`` control periods. With a delay the controller
         answers the state of instant k with the command of instant k + 1, which may arrive
         before the plant has published the state of k + 1; the plant keeps it until then.
+    period_ns : int, optional
+        The control period [ns], to recognise a controller with another delay (see Notes);
+        None leaves that check out.
 
     Notes
     -----
     The plant calls :meth:`open` when it publishes a state that needs a command (lockstep) or
     a new state (realtime), then :meth:`offer` for every command message. Commands are judged
-    in the order they arrive, which is the order of their stamps.
+    in the order they arrive, which is the order of their stamps, each once, by the first
+    rule it breaks: a second command for a stamp already taken is a duplicate (whatever its
+    value), an older one stale, one ahead of the lead a future one.
+
+    A controller with another ``control.delay_steps`` shows in its first answer: with
+    ``lead_ns = 0`` it is stamped one period ahead of the state it answers (a delayed
+    controller's); with a lead, it carries the stamp of the plant's first state, for which a
+    delayed controller never sends a command. Either is :attr:`CommandFault.DELAY_MISMATCH`.
+    After :meth:`reset` only the first of the two is looked for (an answer to the state
+    before the reset may carry the new first stamp).
     """
 
-    def __init__(self, max_abs, mode=GateMode.LOCKSTEP, initial=0.0, lead_ns=0):
+    def __init__(self, max_abs, mode=GateMode.LOCKSTEP, initial=0.0, lead_ns=0,
+                 period_ns=None):
         self.mode = GateMode(mode)
         self.max_abs = max_abs
         self.held = float(initial)
         if isinstance(lead_ns, bool) or not isinstance(lead_ns, int) or lead_ns < 0:
             raise ValueError(f'lead_ns must be an integer >= 0, found {lead_ns!r}')
         self.lead_ns = lead_ns
+        if period_ns is not None and (isinstance(period_ns, bool) or
+                                      not isinstance(period_ns, int) or period_ns <= 0):
+            raise ValueError(f'period_ns must be an integer > 0 or None, found {period_ns!r}')
+        self.period_ns = period_ns
         self._expected_ns = None  # lockstep: stamp awaiting a command; realtime: plant time
         self._taken_ns = None  # stamp of the newest command taken
+        self._first_ns = None  # the first state published since the gate was made
+        self._opened = False
 
     @property
     def max_abs(self):
@@ -170,12 +203,17 @@ class CommandGate:
 
     def open(self, t_ns):
         """The plant published the state stamped ``t_ns`` [ns] (a new one, not a resend)."""
+        if not self._opened:
+            self._opened = True
+            self._first_ns = t_ns
         self._expected_ns = t_ns
 
     def reset(self, t_ns=None):
         """Forget the stamps taken (plant reset); the next state opens a clean exchange."""
         self._expected_ns = t_ns
         self._taken_ns = None
+        self._first_ns = None
+        self._opened = True
 
     def offer(self, t_ns, u):
         """Judge the command ``u`` [rad/s^2] stamped ``t_ns`` [ns].
@@ -185,6 +223,13 @@ class CommandGate:
         GateDecision
         """
         expected = self._expected_ns
+        if expected is not None and self._taken_ns is None:
+            mismatch = self._mismatch(t_ns, expected)
+            if mismatch is not None:
+                return mismatch
+        if self._taken_ns is not None and t_ns == self._taken_ns:
+            return GateDecision(None, CommandFault.DUPLICATE,
+                                f'second command for stamp {t_ns} ns refused')
         if self.mode is GateMode.LOCKSTEP:
             if expected is None:
                 return GateDecision(None, CommandFault.FUTURE,
@@ -192,16 +237,13 @@ class CommandGate:
             if t_ns < expected or (self._taken_ns is not None and t_ns < self._taken_ns):
                 return GateDecision(None, CommandFault.STALE,
                                     f'command stamped {t_ns} ns refused: the plant is at '
-                                    f'{expected} ns (duplicate or out of order)')
+                                    f'{expected} ns (out of order)')
             if t_ns > expected + self.lead_ns:
                 return GateDecision(None, CommandFault.FUTURE,
                                     f'command stamped {t_ns} ns refused: no state with that stamp '
                                     f'was published (plant at {expected} ns)' + self._lead_text())
-            if self._taken_ns == t_ns:
-                return GateDecision(None, CommandFault.DUPLICATE,
-                                    f'second command for stamp {t_ns} ns refused')
         else:
-            if self._taken_ns is not None and t_ns <= self._taken_ns:
+            if self._taken_ns is not None and t_ns < self._taken_ns:
                 return GateDecision(None, CommandFault.STALE,
                                     f'command stamped {t_ns} ns refused: not newer than '
                                     f'{self._taken_ns} ns')
@@ -211,6 +253,25 @@ class CommandGate:
                                     f'state at {expected} ns' + self._lead_text())
         self._taken_ns = t_ns
         return self._judge_value(t_ns, u)
+
+    def _mismatch(self, t_ns, expected):
+        """The delay-mismatch decision for the first command of a run, else None."""
+        if self.lead_ns == 0 and self.period_ns is not None and \
+                t_ns == expected + self.period_ns:
+            return GateDecision(None, CommandFault.DELAY_MISMATCH,
+                                f'command stamped {t_ns} ns refused: one control period ahead of '
+                                f'the state at {expected} ns, as a controller with '
+                                'control.delay_steps = 1 stamps it, but the plant has '
+                                'control.delay_steps = 0: give both nodes the same value; the '
+                                'plant stops')
+        if self.lead_ns > 0 and self._first_ns is not None and t_ns == self._first_ns:
+            return GateDecision(None, CommandFault.DELAY_MISMATCH,
+                                f"command stamped {t_ns} ns refused: it answers the plant's first "
+                                'state with its own stamp, as a controller with '
+                                'control.delay_steps = 0 does, but the plant has '
+                                'control.delay_steps = 1: give both nodes the same value; the '
+                                'plant stops')
+        return None
 
     def _lead_text(self):
         if self.lead_ns:

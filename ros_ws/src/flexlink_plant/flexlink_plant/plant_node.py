@@ -35,6 +35,9 @@ plant has published the state of k and is kept until then. At the first control 
 of a run (or after a reset) no command can exist yet: the plant applies the held command
 (0 at the start). In lockstep the plant waits on the answer to its previous control
 instant's state, so when none comes it sends that state again before the current one.
+A controller with another ``control.delay_steps`` than the plant's is recognised by its first
+command (:class:`~flexlink_msgs_py.lockstep.CommandGate`): the plant logs one line naming the
+mismatch, takes no step on it and stops; the scenario then ends the run with exit 1.
 """
 
 import math
@@ -47,7 +50,8 @@ from std_srvs.srv import Trigger
 
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.executors import run_node, wall_timer
-from flexlink_msgs_py.lockstep import CommandGate, FlowWindow, GateMode, SamplingGrid
+from flexlink_msgs_py.lockstep import CommandGate, FlowWindow, GateMode, SamplingGrid, \
+    STOP_LEVEL
 from flexlink_msgs_py.params import LIFECYCLE_SPECS, ParameterError
 from flexlink_msgs_py.qos import qos_profile
 from flexlink_msgs_py.ros_params import check_startup_arguments, declare_specs, \
@@ -92,7 +96,8 @@ class PlantNode(Node):
         self._clock_mode = Clock(settings.plant_clock)
         self.gate = CommandGate(settings.command_max_abs, GateMode(settings.plant_clock),
                                 self.plant.last_command,
-                                lead_ns=self._delay * self.grid.period_ns)
+                                lead_ns=self._delay * self.grid.period_ns,
+                                period_ns=self.grid.period_ns)
         self._guard = ParameterGuard(PLANT_SPECS + LIFECYCLE_SPECS, self.values,
                                      check=self._check_values)
         self.add_on_set_parameters_callback(self._guard)
@@ -130,6 +135,7 @@ class PlantNode(Node):
 
         self.paused = False
         self.stopped = None
+        self._failed = False  # stopped on a fault: a diverged state, a delay mismatch
         self.fault_counts = {}
         self.late_steps = 0
         self._tick_times = []  # realtime: wall time of every timer callback [s]
@@ -196,7 +202,8 @@ class PlantNode(Node):
 
         With ``run.exit_on_end`` the plant exits after the scenario's end event, once the
         recorder (``sync.recorder_window`` > 0) has recorded the last state published and
-        every subscriber has acknowledged what the plant sent (at most 10 s of waiting).
+        every subscriber has acknowledged what the plant sent (at most 10 s of waiting):
+        with 1 when it stopped on a fault (a diverged state, a delay mismatch), else 0.
         """
         if not self.values['run.exit_on_end'] or self._run_ended_at is None:
             return None
@@ -207,7 +214,7 @@ class PlantNode(Node):
         for publisher in self.publishers:
             publisher.wait_for_all_acked(Duration(seconds=2.0))
         self.get_logger().info('the scenario ended the run: exiting')
-        return 0
+        return 1 if self._failed else 0
 
     # --- services -----------------------------------------------------------------------
 
@@ -225,6 +232,7 @@ class PlantNode(Node):
         self._first_ns = time_ns
         self._previous_sample = self._instant_sample = None
         self.stopped = None
+        self._failed = False
         response.success = True
         response.message = (f'reset to tip position {self.values["initial.tip_position"]:g} m '
                             f'at t = {time_ns * 1e-9:.6f} s')
@@ -271,6 +279,12 @@ class PlantNode(Node):
         self._warned_waiting = False
         verdict = self.gate.offer(t_ns, u)
         if verdict.fault is not None:
+            if verdict.fault.stops:
+                if self.stopped is None:  # a controller this plant cannot run with
+                    self.stopped = verdict.message
+                    self._failed = True
+                    self._fault(verdict.fault.value, verdict.message, level=STOP_LEVEL)
+                return
             self._fault(verdict.fault.value, verdict.message)
         if verdict.value is None:
             return  # no step on this message
@@ -458,7 +472,9 @@ class PlantNode(Node):
             self.plant.step(u)
         except PlantDiverged as error:
             self.stopped = str(error)
-            self._fault(contract.PlantEvent.DIVERGED.value, f'plant stopped: {error}', level=2)
+            self._failed = True
+            self._fault(contract.PlantEvent.DIVERGED.value, f'plant stopped: {error}',
+                        level=STOP_LEVEL)
             if self._clock_mode is Clock.REALTIME:
                 self._publish_realtime_stats()
             return False
