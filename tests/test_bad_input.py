@@ -250,13 +250,52 @@ def small_disk(tmp_path_factory):
 
 
 def test_disk_full_is_one_line_and_keeps_the_closed_files(small_disk, tmp_path):
+    # One process: the recorder shut the shared context down under the other nodes
+    # ("publisher's context is invalid"), status.json stayed at running and the analysis
+    # left a partial figure on the full disk.
     result = flexlink('run', CASE_A, '--duration', '3', '--output', str(small_disk / 'run'),
-                      '--no-analyze', timeout=300)
+                      timeout=300)
+    output = result.stdout + result.stderr
     assert result.returncode == 1, result.stderr[-2000:]
-    assert 'Traceback' not in result.stdout + result.stderr
-    assert 'No space left on device' in result.stdout + result.stderr
+    assert 'Traceback' not in output and 'FATAL' not in output and 'context' not in output
+    assert 'No space left on device' in output and 'flexlink bag repair' in output
+    status = json.loads((small_disk / 'run' / 'status.json').read_text())
+    assert status['state'] == 'failed' and status['exit_code'] == 1
+    assert not list((small_disk / 'run').glob('*.png'))  # nothing half-written
+    assert not (small_disk / 'run' / 'summary.json').exists()
     bag = small_disk / 'run' / 'bag'
     assert any(bag.glob('*.mcap'))  # the closed files are kept
     copy = Path(shutil.copytree(bag, tmp_path / 'bag'))  # room to repair it
     repaired = flexlink('bag', 'repair', str(copy))
     assert repaired.returncode == 0, repaired.stderr
+
+
+@pytest.mark.parametrize('value', ['-1', '0', 'nan', 'inf', 'soon'])
+def test_a_timeout_that_is_not_a_positive_time_is_refused_before_the_run(tmp_path, capsys,
+                                                                         value):
+    with pytest.raises(SystemExit) as stop:
+        main(['run', CASE_A, '--timeout', value, '--output', str(tmp_path / 'run')])
+    assert stop.value.code == 2
+    assert_one_line(capsys.readouterr().err, '--timeout')
+    assert not (tmp_path / 'run').exists()
+
+
+def test_a_run_stopped_by_its_timeout_failed(tmp_path, capfd):
+    # It exited 2 (bad input) with status.json left at running when the bag held nothing to
+    # analyse, or ran on past its timeout.
+    folder = tmp_path / 'run'
+    code = main(['run', CASE_A, '--duration', '30', '--timeout', '0.05', '--output',
+                 str(folder), '--no-figures'])
+    assert code == 1, capfd.readouterr().err
+    status = json.loads((folder / 'status.json').read_text())
+    assert status['state'] == 'failed' and status['exit_code'] == 1
+    assert 'did not finish within 0.05 s' in status['end_reason']
+    assert status['wall_time_s'] < 30  # a 30 s run that stopped at its timeout, not its end
+
+
+def test_a_ros_domain_id_out_of_range_is_refused(tmp_path, capsys, monkeypatch):
+    # It said domain 300 was used by another flexlink run, and ran in another one.
+    monkeypatch.setenv('ROS_DOMAIN_ID', '300')
+    assert main(['run', CASE_A, '--output', str(tmp_path / 'run')]) == 2
+    assert_one_line(capsys.readouterr().err, "ROS_DOMAIN_ID='300' refused", '[0, 232]')
+    assert not (tmp_path / 'run').exists()

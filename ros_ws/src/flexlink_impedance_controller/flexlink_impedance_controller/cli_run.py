@@ -8,7 +8,9 @@ writes the same outputs.
 """
 
 import argparse
+from contextlib import contextmanager
 import json
+import math
 import os
 from pathlib import Path
 import sys
@@ -18,6 +20,7 @@ import yaml
 
 from flexlink_msgs_py.bag import BagError
 from flexlink_msgs_py.domains import DomainError, reserve_domain
+from flexlink_msgs_py.errors import one_line
 from flexlink_msgs_py.params import ParameterError
 from flexlink_plant.plant import PlantDiverged
 
@@ -53,8 +56,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      help='bag storage (default mcap)')
     run.add_argument('--no-analyze', action='store_true', help='record only')
     _no_figures(run)
-    run.add_argument('--timeout', type=float, default=None, metavar='S',
-                     help='wall-clock limit [s] (default: 60 s + 20 x the duration)')
+    run.add_argument('--timeout', type=_positive_seconds, default=None, metavar='S',
+                     help='wall-clock limit [s], > 0 (default: 60 s + 20 x the duration); a '
+                     'run that reaches it fails (exit 1)')
     run.add_argument('--domain-id', type=int, default=None, metavar='N',
                      help='ROS domain of the graph (default: ROS_DOMAIN_ID, or 0, unless '
                      'another flexlink run holds it; then the first free one of 1 to 101)')
@@ -77,6 +81,36 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     analyze.add_argument('--json', action='store_true', help='print the summary as JSON')
     _no_figures(analyze)
     analyze.set_defaults(func=analyze_command)
+
+
+def _positive_seconds(text):
+    """argparse type of ``--timeout``: a finite number of seconds > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a number of seconds, found {text!r}') \
+            from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f'must be a finite number of seconds > 0, found '
+                                         f'{text!r}')
+    return value
+
+
+@contextmanager
+def _no_partial_outputs(folder):
+    """Remove what the block wrote into ``folder`` when it fails (a full disk mid-figure)."""
+    folder = Path(folder)
+    before = set(folder.iterdir()) if folder.is_dir() else set()
+    try:
+        yield
+    except BaseException:
+        for path in set(folder.iterdir()) - before if folder.is_dir() else ():
+            if path.is_file() and path.name != 'status.json':
+                try:
+                    path.unlink()
+                except OSError:
+                    pass
+        raise
 
 
 def _no_figures(parser):
@@ -180,12 +214,17 @@ def batch_command(args: argparse.Namespace) -> int:
             return _fail(f'{scenario.source}: {error}', 1)
         wall = time.perf_counter() - started
         try:
-            summary = _analyze_run(result.run, folder, result.exit_code, result.reason, 'batch',
-                                   wall, args.csv, figures=args.figures)
+            with _no_partial_outputs(folder):
+                summary = _analyze_run(result.run, folder, result.exit_code, result.reason,
+                                       'batch', wall, args.csv, figures=args.figures)
         except KeyboardInterrupt:
             status.finish(RunState.INTERRUPTED, 130, 'interrupted during the analysis',
                           result.run.t[-1])
             raise
+        except OSError as error:
+            reason = f'{result.reason}; the analysis could not be written ({_os_reason(error)})'
+            status.finish(RunState.FAILED, 1, reason, result.run.t[-1], wall)
+            return _fail(f'{scenario.name}: {reason}', 1)
         status.finish(RunState.COMPLETE if result.exit_code == 0 else RunState.FAILED,
                       result.exit_code, result.reason, result.run.t[-1], wall)
         runs[scenario.name] = result.run
@@ -201,6 +240,11 @@ def batch_command(args: argparse.Namespace) -> int:
         write_overlay(folder, runs)
         print(f'overlay: {folder}')
     return code
+
+
+def _os_reason(error):
+    where = f'{error.filename}: ' if getattr(error, 'filename', None) else ''
+    return f'{where}{error.strerror or one_line(error)}'
 
 
 def _write_inputs(folder, path, parameters):
@@ -221,8 +265,12 @@ def analyze_command(args: argparse.Namespace) -> int:
     code = 0
     for path in args.bags:
         path = Path(path)
+        if not (path / 'metadata.yaml').is_file() and (path / 'bag' / 'metadata.yaml').is_file():
+            path = path / 'bag'  # a run folder: its bag
         if not (path / 'metadata.yaml').is_file():
-            return _fail(f'{path}: not a bag (no metadata.yaml); try flexlink bag repair')
+            return _fail(f'{path}: not a bag or a run folder (no metadata.yaml, no bag/); '
+                         'if it is a bag of a recording that crashed: flexlink bag repair '
+                         f'{path}')
         try:
             run = run_from_bag(path)
         except BagError as error:
@@ -234,9 +282,14 @@ def analyze_command(args: argparse.Namespace) -> int:
             return _fail(f'--output {folder}: cannot create the folder ({error.strerror})')
         # The run's own outcome (status.json of its folder) is kept in the summary.
         status = read_status(path.parent)
-        summary = _analyze_run(run, folder, status.get('exit_code'), status.get('end_reason', ''),
-                               'ros', status.get('wall_time_s'), args.csv,
-                               topic_tables(path) if args.csv else None, args.figures)
+        try:
+            with _no_partial_outputs(folder):
+                summary = _analyze_run(run, folder, status.get('exit_code'),
+                                       status.get('end_reason', ''), 'ros',
+                                       status.get('wall_time_s'), args.csv,
+                                       topic_tables(path) if args.csv else None, args.figures)
+        except OSError as error:
+            return _fail(f'{path}: the analysis could not be written ({_os_reason(error)})', 1)
         name = (run.metadata.get('scenario') or {}).get('name', path.name)
         runs[f'{name}'] = run
         if args.json:
@@ -322,7 +375,10 @@ def _reserve_domain(requested):
     try:
         wanted = int(text)
     except ValueError:
-        raise DomainError(f'ROS_DOMAIN_ID={text!r} refused: must be an integer') from None
+        wanted = None
+    if wanted is None or not 0 <= wanted <= 232:
+        raise DomainError(f'ROS_DOMAIN_ID={text!r} refused: must be an integer in [0, 232] '
+                          '(the ids ROS 2 maps to ports); unset it or give --domain-id')
     try:
         return reserve_domain(wanted)
     except DomainError:
@@ -345,15 +401,15 @@ def _run_all(args, loaded, domain_id):
         params = node_parameters(parameters, scenario_file, bag_dir, args.storage)
         params_file = folder / 'params.yaml'
         params_file.write_text(_ros_yaml(params))
-        timeout = args.timeout if args.timeout else 60.0 + 20.0 * scenario.duration_s
+        timeout = args.timeout if args.timeout is not None else 60.0 + 20.0 * scenario.duration_s
         print(f'{scenario.name}: {scenario.duration_s:g} s simulated, '
               f'{"four processes" if args.processes else "one process"}, ROS domain '
               f'{domain_id}, bag {bag_dir}', flush=True)
         runner = run_processes if args.processes else run_single
         try:
             with safe_stop():
-                result, message, wall = runner(params_file, scenario, timeout, domain_id,
-                                               status)
+                result, message, wall, recorded = runner(params_file, scenario, timeout,
+                                                         domain_id, status)
         except KeyboardInterrupt:
             status.finish(RunState.INTERRUPTED, 130, 'interrupted; the bag is closed and kept')
             raise
@@ -365,19 +421,36 @@ def _run_all(args, loaded, domain_id):
             status.finish(RunState.FAILED, 1, f'{message}; no readable bag', wall_time_s=wall)
             print(f'  no readable bag in {bag_dir}', file=sys.stderr)
             return max(code, 1)
+        if not recorded:  # the bag stops where the recorder failed: not analysed as it is
+            status.finish(RunState.FAILED, 1, f'{message}; the bag is incomplete',
+                          wall_time_s=wall)
+            print(f'  the bag is incomplete: flexlink bag repair {bag_dir}, then flexlink '
+                  f'analyze {bag_dir}', file=sys.stderr)
+            return max(code, 1)
         state = RunState.COMPLETE if result == 0 else RunState.FAILED
         if args.no_analyze:
             status.finish(state, result, message, wall_time_s=wall)
             continue
         from .bagdata import run_from_bag, topic_tables
         try:
-            run = run_from_bag(bag_dir)
-            summary = _analyze_run(run, folder, result, message, 'ros', wall, args.csv,
-                                   topic_tables(bag_dir) if args.csv else None, args.figures)
+            with _no_partial_outputs(folder):
+                run = run_from_bag(bag_dir)
+                summary = _analyze_run(run, folder, result, message, 'ros', wall, args.csv,
+                                       topic_tables(bag_dir) if args.csv else None,
+                                       args.figures)
         except KeyboardInterrupt:
             status.finish(RunState.INTERRUPTED, 130, f'{message}; interrupted during the '
                           'analysis (the bag is complete: flexlink analyze it)')
             raise
+        except (BagError, OSError) as error:
+            # The run ended (here, a failed run's bag may hold nothing to analyse): the job
+            # failed, its input was fine.
+            why = one_line(error) if isinstance(error, BagError) else _os_reason(error)
+            status.finish(RunState.FAILED, 1, f'{message}; not analysed: {why}',
+                          wall_time_s=wall)
+            print(f'  not analysed: {why}', file=sys.stderr)
+            code = max(code, 1)
+            continue
         status.finish(state, result, message, run.t[-1], wall)
         _print_outputs(folder, summary)
         runs[scenario.name] = run

@@ -16,7 +16,11 @@ import sys
 import time
 
 __all__ = ['executable', 'NodeProcesses', 'safe_stop', 'check_stop', 'run_processes',
-           'run_single']
+           'run_single', 'RecordingFailed']
+
+
+class RecordingFailed(RuntimeError):
+    """The recorder could not write the bag (a full disk): the bag is incomplete."""
 
 
 def executable(name):
@@ -183,7 +187,14 @@ class _Progress:
 
 
 def run_processes(params_file, scenario, timeout, domain_id, status):
-    """Four processes, each what ``ros2 run`` would start."""
+    """Four processes, each what ``ros2 run`` would start.
+
+    Returns
+    -------
+    (int, str, float, bool)
+        Exit code, how the run ended, wall time [s], and whether the bag was recorded to the
+        end (false when the recorder could not write it: flexlink bag repair).
+    """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     folder = params_file.parent
@@ -198,6 +209,7 @@ def run_processes(params_file, scenario, timeout, domain_id, status):
     executor.add_node(progress.node)
     started = time.monotonic()
     interrupted = False
+    recorded = True
     try:
         for role in ('recorder', 'plant', 'controller', 'scenario'):
             nodes.start(executables[role], '--params-file', str(params_file),
@@ -210,8 +222,9 @@ def run_processes(params_file, scenario, timeout, domain_id, status):
             progress.show()
             for role, process in processes.items():
                 if role != 'scenario' and process.poll() is not None:
-                    raise RuntimeError(f'{role} exited with {process.returncode}; see '
-                                       f'{folder / (role + ".log")}')
+                    failed = RecordingFailed if role == 'recorder' else RuntimeError
+                    raise failed(f'{role} exited with {process.returncode}; see '
+                                 f'{folder / (role + ".log")}')
             if time.monotonic() - started > timeout:
                 raise TimeoutError(f'run did not finish within {timeout:g} s wall time')
         progress.show(force=True)
@@ -223,6 +236,7 @@ def run_processes(params_file, scenario, timeout, domain_id, status):
         code, message = 130, 'interrupted; the bag is closed and kept'
     except (RuntimeError, TimeoutError) as error:
         code, message = 1, str(error)
+        recorded = not isinstance(error, RecordingFailed)
     finally:
         nodes.stop(order=('scenario', 'recorder', 'controller', 'plant'))
         executor.shutdown()
@@ -230,7 +244,7 @@ def run_processes(params_file, scenario, timeout, domain_id, status):
         rclpy.try_shutdown(context=context)
     if interrupted:
         raise KeyboardInterrupt
-    return code, message, time.monotonic() - started
+    return code, message, time.monotonic() - started, recorded
 
 
 def _drain(executor, progress, recorder, finished=True, settle=1.0, limit=60.0):
@@ -259,11 +273,14 @@ def _last_line(path):
 
 
 def run_single(params_file, scenario, timeout, domain_id, status):
-    """All four nodes in one executor in this process (as ros2/examples composed.py)."""
+    """All four nodes in one executor in this process (as ros2/examples composed.py).
+
+    Returns what :func:`run_processes` returns.
+    """
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.task import Future
-    from flexlink_msgs_py.executors import make_executor
+    from flexlink_msgs_py.executors import make_executor, wall_timer
     from flexlink_msgs_py.recorder_node import RecorderNode
     from flexlink_plant.plant_node import PlantNode
     from .controller_node import ControllerNode
@@ -279,6 +296,7 @@ def run_single(params_file, scenario, timeout, domain_id, status):
     nodes = [progress.node]
     started = time.monotonic()
     interrupted = False
+    recorded = True
     try:
         recorder = RecorderNode(context=context)
         nodes.append(recorder)
@@ -290,18 +308,26 @@ def run_single(params_file, scenario, timeout, domain_id, status):
         for node in nodes:
             executor.add_node(node)
         code, message = 1, 'not finished'
-        never = Future()  # the executor dispatches in its own loop for 50 ms at a time
+        # The executor dispatches in its own loop until a steady timer ticks (50 ms): with
+        # messages always queued, spin_until_future_complete's own timeout never ends the
+        # spin, and the timeout, a signal or the end would not be seen.
+        tick = [Future()]
+
+        def on_tick():
+            tick[0].set_result(True)
+        wall_timer(progress.node, 0.05, on_tick)
         while scenario_node.exit_code is None:
             try:
-                executor.spin_until_future_complete(never, timeout_sec=0.05)
+                tick[0] = Future()
+                executor.spin_until_future_complete(tick[0], timeout_sec=0.1)
             except ExternalShutdownException:
                 if not recorder.write_error:
                     raise KeyboardInterrupt from None
             check_stop()
             progress.show()
             if recorder.write_error:
-                raise RuntimeError(f'the bag cannot be written ({recorder.write_error}); '
-                                   f'the closed files are kept: flexlink bag repair')
+                raise RecordingFailed(f'the bag cannot be written ({recorder.write_error}); '
+                                      'the closed files are kept: flexlink bag repair')
             if time.monotonic() - started > timeout:
                 raise TimeoutError(f'run did not finish within {timeout:g} s wall time')
         progress.show(force=True)
@@ -315,6 +341,7 @@ def run_single(params_file, scenario, timeout, domain_id, status):
             executor.spin_once(timeout_sec=0.0)
     except (TimeoutError, RuntimeError) as error:
         code, message = 1, str(error)
+        recorded = not isinstance(error, RecordingFailed)
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -327,4 +354,4 @@ def run_single(params_file, scenario, timeout, domain_id, status):
         rclpy.try_shutdown(context=context)
     if interrupted:
         raise KeyboardInterrupt
-    return code, message, time.monotonic() - started
+    return code, message, time.monotonic() - started, recorded

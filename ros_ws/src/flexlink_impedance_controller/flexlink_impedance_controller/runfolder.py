@@ -42,11 +42,28 @@ def json_ready(value):
 
 
 def _write_json(path, document):
-    """Write ``document`` to ``path`` atomically (a temporary file, then a rename)."""
+    """Write ``document`` to ``path`` atomically (a temporary file, then a rename).
+
+    On a full disk the temporary file cannot be written; an existing file is then rewritten
+    in place, in the space it holds (a status of a few hundred bytes fits in the block it has):
+    a run that filled the disk still records how it ended.
+    """
     path = Path(path)
+    text = json.dumps(json_ready(document), indent=2, allow_nan=False) + '\n'
     tmp = path.with_name(f'.{path.name}.tmp')
-    tmp.write_text(json.dumps(json_ready(document), indent=2, allow_nan=False) + '\n')
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except OSError:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        if not path.is_file():
+            raise
+        with open(path, 'r+') as stream:
+            stream.write(text)
+            stream.truncate()
 
 
 def _nearest_existing(path):

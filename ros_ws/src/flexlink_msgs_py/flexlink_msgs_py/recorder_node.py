@@ -215,7 +215,10 @@ class RecorderNode(Node):
         """A write failed (a full disk, a removed folder): stop recording, say so once.
 
         The files closed so far stay as they are; the open one is left for
-        ``flexlink bag repair``. The node exits with code 1.
+        ``flexlink bag repair``. The node exits with code 1 (its main loop ends on
+        :attr:`write_error`); the context is left to its owner: in ``flexlink run``'s one
+        process the other nodes share it, and shutting it down under them would fail their
+        publishers.
         """
         self.write_error = f'{error.strerror or error}'
         self.get_logger().error(
@@ -223,7 +226,6 @@ class RecorderNode(Node):
             f'after {self.writer.message_count} messages; the closed files are kept, '
             f'flexlink bag repair {self.writer.path} makes the rest readable')
         self.writer = None
-        self.context.try_shutdown()
 
     def close_bag(self):
         """Close the bag (idempotent): complete last chunk and final ``metadata.yaml``."""
@@ -249,7 +251,7 @@ def main(args=None):
     configuration exits 2, a failed write 1.
     """
     run_node(RecorderNode, 'bag_recorder', args,
-             outcome=lambda node: 0 if node.run_over() else None,
+             outcome=lambda node: 1 if node.write_error else 0 if node.run_over() else None,
              cleanup=RecorderNode.close_bag,
              final=lambda node, code: 1 if node.write_error else code,
              startup_errors=(Exception,))
