@@ -111,7 +111,23 @@ def test_nested_keys_are_accepted(tmp_path):
      'contact.gains.impedance.stiffness', 'refused'),
     ('force_threshold: 0.05', 'force_threshold: 0.0', 'contact.detect.force_threshold',
      'must be > 0'),
-    ('debounce_steps: 3', 'debounce_steps: 0', 'contact.detect.debounce_steps', '>= 1'),
+    ('debounce_steps: 3', 'debounce_steps: 0', 'contact.detect.debounce_steps',
+     'in [1, 1000000]'),
+    # ranges of every key (a debounce longer than any run never detects the contact; a ramp
+    # of 1e300 m/s overflowed)
+    ('debounce_steps: 3', 'debounce_steps: 100000000000000000000000',
+     'contact.detect.debounce_steps', 'must be an integer in [1, 1000000], found an integer of '
+     '24 digits'),
+    ('rate: 0.05', 'rate: 1.0e+300', 'free.desired.rate', 'in [-10, 10]'),
+    ('start: 0.08', 'start: -11.0', 'free.desired.start', 'in [-10, 10]'),
+    ('force_threshold: 0.05', 'force_threshold: 1.0e+9', 'contact.detect.force_threshold',
+     'in (0, 1e+06]'),
+    ('offset_from_wall: 0.02', 'offset_from_wall: 25.0', 'contact.desired.offset_from_wall',
+     'in (0, 20]'),
+    ('offset_from_wall: 0.02', 'position: 11.0', 'contact.desired.position', 'in [-10, 10]'),
+    ('duration: 2.0', 'duration: ' + '1' * 400, 'duration', 'found an integer of 400 digits'),
+    ('  wall.stiffness: 100.0', '  wall.stiffness: ' + '9' * 400, 'plant.wall.stiffness',
+     'an integer of 400 digits refused'),
     ('offset_from_wall: 0.02', 'offset_from_wall: -0.02', 'contact.desired.offset_from_wall',
      'must be > 0'),
     ('offset_from_wall: 0.02', 'position: 0.1', 'contact.desired.position',
@@ -144,8 +160,13 @@ def test_malformed_yaml_is_refused(tmp_path):
 
 
 def test_not_a_mapping_and_missing_file(tmp_path):
-    with pytest.raises(ScenarioError, match='list.yaml: : must be a mapping'):
+    # It said "list.yaml: : must be a mapping", an empty field name.
+    with pytest.raises(ScenarioError, match=r'^\S*list.yaml: a scenario is a mapping of its '
+                       r'keys \(name, free, ...\), found list$'):
         load_scenario(write(tmp_path, '- 1\n- 2\n', 'list.yaml'))
+    with pytest.raises(ScenarioError, match=r'^\S*int.yaml: key 1: keys must be text, found '
+                       'int$'):
+        load_scenario(write(tmp_path, '1: 2\nname: x\n', 'int.yaml'))
     with pytest.raises(ScenarioError, match='cannot read'):
         load_scenario(tmp_path / 'absent.yaml')
     with pytest.raises(ScenarioError, match='empty file'):

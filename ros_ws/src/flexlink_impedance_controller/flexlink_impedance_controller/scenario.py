@@ -80,12 +80,24 @@ from .settings import CONTROLLER_SPECS, SWITCHABLE_PREFIXES
 
 __all__ = ['ScenarioError', 'TrajectoryKind', 'DesiredTrajectory', 'ContactDetection', 'Scenario',
            'SwitchAction', 'ScenarioSchedule', 'load_scenario', 'scenario_from_dict',
-           'SWITCHABLE_PREFIXES', 'DEFAULT_DURATION_S', 'MAX_DURATION_S']
+           'SWITCHABLE_PREFIXES', 'DEFAULT_DURATION_S', 'MAX_DURATION_S', 'POSITION_RANGE_M',
+           'RATE_RANGE_M_PER_S', 'MAX_FORCE_THRESHOLD_N', 'MAX_DEBOUNCE_STEPS']
 
 #: Default run length [s].
 DEFAULT_DURATION_S = 5.0
 #: Longest run a scenario may ask for [s] (the plant's ``plant.duration`` range).
 MAX_DURATION_S = next(spec.high for spec in PLANT_SPECS if spec.name == 'plant.duration')
+_WALL = next(spec for spec in PLANT_SPECS if spec.name == 'wall.position')
+#: Range of every position of a scenario [m] (x_d's start and position, the contact
+#: position): the wall's and the initial tip position's.
+POSITION_RANGE_M = (_WALL.low, _WALL.high)
+#: Range of a ramp's rate [m/s]: over the longest run x_d stays a finite, representable
+#: position.
+RATE_RANGE_M_PER_S = (-10.0, 10.0)
+#: Largest contact force threshold [N].
+MAX_FORCE_THRESHOLD_N = 1e6
+#: Most debounce steps: a run holds at most this many plant steps (runparams.MAX_RUN_STEPS).
+MAX_DEBOUNCE_STEPS = 1_000_000
 
 
 class ScenarioError(InputError):
@@ -247,16 +259,20 @@ class _Checker:
         self.source = source
 
     def fail(self, key, rule):
-        raise ScenarioError(f'{self.source}: {key}: {rule}')
+        raise ScenarioError(f'{self.source}: {key}: {rule}' if key else
+                            f'{self.source}: {rule}')
 
     def mapping(self, value, key, allowed, required=()):
         if value is None:
             self.fail(key, 'missing value: expected a mapping')
         if not isinstance(value, dict):
-            self.fail(key, f'must be a mapping, found {type(value).__name__}')
+            self.fail(key, f'must be a mapping, found {type(value).__name__}' if key else
+                      'a scenario is a mapping of its keys (name, free, ...), found '
+                      f'{type(value).__name__}')
         for name in value:
             if not isinstance(name, str):
-                self.fail(f'{key}.{name}', 'keys must be strings')
+                self.fail(key, f'key {name!r}: keys must be text, found '
+                          f'{type(name).__name__}')
             if name not in allowed:
                 self.fail(self.join(key, name),
                           f'unknown key; allowed: {", ".join(sorted(allowed))}')
@@ -271,27 +287,45 @@ class _Checker:
     def join(prefix, name):
         return f'{prefix}.{name}' if prefix else name
 
-    def number(self, value, key, low=None, low_open=False, positive=False):
+    def number(self, value, key, low=None, high=None, low_open=False, positive=False):
+        """A finite float in [low, high] (``low_open``: (low, high]; ``positive``: > 0)."""
         if value is None:
             self.fail(key, 'missing value: expected a float')
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             self.fail(key, f'must be a float, found {type(value).__name__} {value!r}')
-        value = float(value)
-        if not math.isfinite(value):
-            self.fail(key, f'must be finite, found {value!r}')
-        if positive and value <= 0.0:
-            self.fail(key, f'must be > 0, found {value!r}')
-        if low is not None and (value < low or (low_open and value == low)):
-            self.fail(key, f'must be {">" if low_open else ">="} {low:g}, found {value!r}')
-        return value
+        rule = self._range(low, high, low_open or positive, 0.0 if positive else low)
+        try:
+            number = float(value)
+        except OverflowError:
+            self.fail(key, f'must be a float{rule}, found an integer of {len(str(abs(value)))} '
+                      'digits')
+        if not math.isfinite(number):
+            self.fail(key, f'must be finite{rule}, found {number!r}')
+        if positive and number <= 0.0:
+            self.fail(key, f'must be > 0{rule}, found {number!r}')
+        if low is not None and (number < low or (low_open and number == low)):
+            self.fail(key, f'must be a float{rule}, found {number!r}')
+        if high is not None and number > high:
+            self.fail(key, f'must be a float{rule}, found {number!r}')
+        return number
 
-    def integer(self, value, key, low):
+    @staticmethod
+    def _range(low, high, open_low, shown_low):
+        if low is None and high is None:
+            return ''
+        low_text = '-inf' if shown_low is None else f'{shown_low:g}'
+        high_text = 'inf' if high is None else f'{high:g}'
+        return f' in {"(" if open_low else "["}{low_text}, {high_text}]'
+
+    def integer(self, value, key, low, high):
         if value is None:
             self.fail(key, 'missing value: expected an integer')
         if isinstance(value, bool) or not isinstance(value, int):
             self.fail(key, f'must be an integer, found {type(value).__name__} {value!r}')
-        if value < low:
-            self.fail(key, f'must be an integer >= {low}, found {value!r}')
+        if not low <= value <= high:
+            shown = value if len(str(abs(value))) <= 20 else \
+                f'an integer of {len(str(abs(value)))} digits'
+            self.fail(key, f'must be an integer in [{low}, {high}], found {shown}')
         return value
 
     def text(self, value, key, allow_empty=True):
@@ -331,7 +365,8 @@ class _Checker:
     def _flatten(self, mapping, prefix, key, flat):
         for name, item in mapping.items():
             if not isinstance(name, str):
-                self.fail(f'{key}.{prefix}{name}', 'keys must be strings')
+                self.fail(f'{key}.{prefix}'.rstrip('.'), f'key {name!r}: keys must be text, '
+                          f'found {type(name).__name__}')
             dotted = f'{prefix}{name}'
             if isinstance(item, dict):
                 self._flatten(item, dotted + '.', key, flat)
@@ -357,13 +392,16 @@ def _free_desired(check, value, key):
     if kind == TrajectoryKind.RAMP:
         check.mapping(value, key, ('kind', 'start', 'rate'), ('kind', 'start', 'rate'))
         return DesiredTrajectory(TrajectoryKind.RAMP,
-                                 start_m=check.number(value['start'], f'{key}.start'),
-                                 rate_m_per_s=check.number(value['rate'], f'{key}.rate'))
+                                 start_m=check.number(value['start'], f'{key}.start',
+                                                      *POSITION_RANGE_M),
+                                 rate_m_per_s=check.number(value['rate'], f'{key}.rate',
+                                                           *RATE_RANGE_M_PER_S))
     if kind == TrajectoryKind.CONSTANT:
         check.mapping(value, key, ('kind', 'position'), ('kind', 'position'))
         return DesiredTrajectory(TrajectoryKind.CONSTANT,
                                  position_m=check.number(value['position'],
-                                                         f'{key}.position'))
+                                                         f'{key}.position',
+                                                         *POSITION_RANGE_M))
     check.fail(f'{key}.kind', f"must be 'ramp' or 'constant', found {kind!r}")
 
 
@@ -379,10 +417,10 @@ def _contact_desired(check, value, key, wall_position):
         check.fail(f'{key}', 'give exactly one of offset_from_wall or position')
     if has_offset:
         offset = check.number(value['offset_from_wall'], f'{key}.offset_from_wall',
-                              positive=True)
+                              high=POSITION_RANGE_M[1] - POSITION_RANGE_M[0], positive=True)
         return DesiredTrajectory(TrajectoryKind.CONSTANT,
                                  position_m=wall_position + offset), offset
-    position = check.number(value['position'], f'{key}.position')
+    position = check.number(value['position'], f'{key}.position', *POSITION_RANGE_M)
     if position <= wall_position:
         check.fail(f'{key}.position', f'must lie behind the wall surface (> wall.position = '
                    f'{wall_position:g} m), found {position!r}')
@@ -421,9 +459,8 @@ def scenario_from_dict(document, source='<mapping>', raw_text=''):
     description = check.text(document.get('description', ''), 'description')
     duration = DEFAULT_DURATION_S
     if 'duration' in document:
-        duration = check.number(document['duration'], 'duration', positive=True)
-        if duration > MAX_DURATION_S:
-            check.fail('duration', f'must be <= {MAX_DURATION_S:g} s, found {duration!r}')
+        duration = check.number(document['duration'], 'duration', high=MAX_DURATION_S,
+                                positive=True)
     pinned = {}
     if 'pinned' in document:
         pinned = check.parameters(document['pinned'], 'pinned',
@@ -462,8 +499,9 @@ def scenario_from_dict(document, source='<mapping>', raw_text=''):
                                ('force_threshold', 'debounce_steps'))
         detection = ContactDetection(
             check.number(detect['force_threshold'], 'contact.detect.force_threshold',
-                         positive=True),
-            check.integer(detect['debounce_steps'], 'contact.detect.debounce_steps', 1))
+                         high=MAX_FORCE_THRESHOLD_N, positive=True),
+            check.integer(detect['debounce_steps'], 'contact.detect.debounce_steps', 1,
+                          MAX_DEBOUNCE_STEPS))
         if 'gains' in contact:
             contact_gains = check.parameters(contact['gains'], 'contact.gains',
                                              CONTROLLER_SPECS, SWITCHABLE_PREFIXES)

@@ -82,7 +82,16 @@ class ParamSpec:
         return ' '.join(parts)
 
 
+def _digits(value):
+    """``value`` for a message: a huge integer by its number of digits."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10 ** 20:
+        return f'an integer of {len(str(abs(value)))} digits'
+    return repr(value)
+
+
 def _check_number(spec, value, label):
+    if isinstance(value, int) and abs(value) >= 10 ** 300:  # beyond every range, and floats
+        raise ParameterError(f'{label} = {_digits(value)} refused: must be {spec.rule()}')
     if not math.isfinite(value):
         raise ParameterError(f'{label} = {value!r} refused: must be finite ({spec.rule()})')
     if spec.low is not None and (value < spec.low or (spec.low_open and value == spec.low)):
@@ -106,7 +115,11 @@ def validate_value(spec, value):
         if isinstance(value, bool) or not isinstance(value, numbers.Real):
             raise ParameterTypeError(f'{label} = {value!r} refused: must be a float '
                                      f'({spec.rule()}), found {type(value).__name__}')
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:
+            raise ParameterError(f'{label} = {_digits(value)} refused: must be '
+                                 f'{spec.rule()}') from None
         _check_number(spec, value, label)
     elif spec.kind is int:
         if isinstance(value, bool) or not isinstance(value, numbers.Integral):
@@ -134,7 +147,7 @@ def validate_value(spec, value):
         for i, item in enumerate(value):
             if isinstance(item, bool) or not isinstance(item, numbers.Real):
                 raise ParameterTypeError(f'{label}[{i}] = {item!r} refused: must be a float')
-            _check_number(spec, float(item), f'{label}[{i}]')
+            _check_number(spec, item, f'{label}[{i}]')
             converted.append(float(item))
         value = converted
     else:  # pragma: no cover - a programming error in a spec table
