@@ -222,6 +222,19 @@ def test_cli_design_bad_input_exit_2(capsys):
     assert code == 2 and 'contact-stiffness' in err
 
 
+@pytest.mark.parametrize('command', ['design', 'sweep'])
+def test_a_contact_stiffness_beyond_the_walls_range_is_refused(capsys, tmp_path, command):
+    # 1e308 N/m gave a LinAlgError traceback: a wall stiffness takes wall.stiffness's rule.
+    from flexlink_impedance_controller.cli import main
+    code = main([command, '--contact-stiffness', '1e308'] +
+                (['--points', '4', '--output', str(tmp_path / 'map')] if command == 'sweep'
+                 else []))
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and 'Traceback' not in err
+    assert '--contact-stiffness 1e+308 refused' in err and '[0, 1e+07]' in err
+    assert not (tmp_path / 'map').exists()
+
+
 def test_cli_design_unstable_exit_1(capsys):
     code, out, _ = _run_cli(['design', '--set', 'control.period=0.002'], capsys)
     assert code == 1

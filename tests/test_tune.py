@@ -242,6 +242,9 @@ def test_cli_tune_json_keys_and_output(capsys, tmp_path):
     assert data['search_time_s'] + data['confirmation_time_s'] <= data['wall_time_s'] + 1e-6
     assert code == (0 if data['margin_per_s'] > 0 else 1)
     assert 'tune: search 1/' in err
+    if code == 1:  # no design within the bound: no file a controller would refuse
+        assert not output.exists() and 'no parameter file written' in err
+        return
     values = load_params_file(output, ['impedance_controller'], CONTROLLER_NODE_SPECS)
     assert values['vibration.poles'] == pytest.approx(data['vibration_poles'])
 
@@ -294,3 +297,70 @@ def test_plant_corners_refuse_bad_fractions():
         plant_corners({'beam.tip_mass': 0.66}, [('beam.tip_mass', 1.5)])
     with pytest.raises(ValueError, match='expected one of'):
         plant_corners({}, [('wall.stiffness', 0.1)])
+
+
+CASE_A = str(SCENARIOS / 'case_a.yaml')
+QUICK = ['--starts', '1', '--budget', '10', '--workers', '1']
+
+
+@pytest.mark.parametrize('arguments, needle', [
+    (['--set', 'design.modes=0'], 'design.modes = 0 refused'),
+    (['--wall', '1e308'], '--wall 1e+308 refused'),
+    (['--duration', '1e300'], '--duration 1e+300'),
+    (['--max-command', 'nan'], '--max-command nan refused'),
+    (['--max-impedance-error', 'inf'], '--max-impedance-error inf refused'),
+    (['--output', 'OUT/nodir/x.yaml'], 'does not exist'),
+    (['--output', 'OUT'], 'is a folder'),
+    (['--output', 'OUT/kept.yaml'], 'exists; tune never overwrites'),
+])
+def test_tune_refuses_bad_arguments_before_the_search(capsys, tmp_path, arguments, needle):
+    # Each was found out after minutes of search (or not at all, with a traceback or a
+    # file lost at the end).
+    (tmp_path / 'kept.yaml').write_text('results of an earlier tune\n')
+    arguments = [a.replace('OUT', str(tmp_path)) for a in arguments]
+    code, out, err = _cli(cli_tune, ['tune', CASE_A, *QUICK, *arguments], capsys)
+    assert code == 2 and 'tune: search' not in err and not out, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0] and 'Traceback' not in err, lines
+    assert (tmp_path / 'kept.yaml').read_text() == 'results of an earlier tune\n'
+
+
+def test_tune_writes_no_file_without_a_design_the_controller_accepts(capsys, tmp_path):
+    # No design within an impossible bound: exit 1, and no file the controller would refuse.
+    output = tmp_path / 'tuned.yaml'
+    code, out, err = _cli(cli_tune, ['tune', CASE_A, *QUICK, '--no-confirm',
+                                     '--max-impedance-error', '0.01', '--output', str(output)],
+                          capsys)
+    assert code == 1 and not output.exists()
+    assert 'paper rule' in out  # the results are printed all the same
+    assert 'no parameter file written: no design within the bound' in err
+
+
+def test_a_second_ctrl_c_while_tune_stops_ends_it_with_130(tmp_path):
+    # A second SIGINT while the pool shut down hung the main process and its workers.
+    import os
+    import signal
+    import subprocess
+    import time
+    from rosgraph import executable, wait_for
+    process = subprocess.Popen([executable('flexlink'), 'tune', CASE_A, '--workers', '2',
+                                '--no-confirm'], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, start_new_session=True)
+    children = Path(f'/proc/{process.pid}/task/{process.pid}/children')
+    try:
+        wait_for(lambda: len(children.read_text().split()) >= 2, 'the pool of two workers',
+                 120, process)
+        time.sleep(0.5)  # the workers are in their searches
+        os.killpg(process.pid, signal.SIGINT)  # Ctrl-C: the whole process group
+        time.sleep(0.05)
+        os.killpg(process.pid, signal.SIGINT)
+        _, err = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+    assert process.returncode == 130, err
+    assert 'Traceback' not in err and err.strip().splitlines()[-1] == 'flexlink: interrupted'
+    time.sleep(0.5)
+    left = subprocess.run(['pgrep', '-g', str(process.pid)], capture_output=True, text=True)
+    assert not left.stdout.strip(), left.stdout  # no worker outlived it

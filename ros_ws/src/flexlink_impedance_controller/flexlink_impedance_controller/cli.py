@@ -9,12 +9,9 @@ refused switch, an unstable loop, a missed target), 2 bad input (file, parameter
 130 interrupted.
 """
 
-import argparse
-import importlib
 import os
 import signal
 import sys
-from typing import Optional, Sequence
 
 
 def _interrupted_at_start(signum, frame):
@@ -28,15 +25,21 @@ def _interrupted_at_start(signum, frame):
 
 
 _MAIN_PID = os.getpid()
+#: This process is the ``flexlink`` command (not a program that imports the module).
+_COMMAND = os.path.basename(sys.argv[0]) == 'flexlink'
 
 
-if os.path.basename(sys.argv[0]) == 'flexlink':
+if _COMMAND:
     # The console script imports this module first: from here on an early Ctrl-C or SIGTERM
     # (while the subcommands' modules are still being imported) is an interruption, not a
     # traceback. Only for the flexlink command itself, not for a program importing us.
     for _signal in (signal.SIGINT, signal.SIGTERM):
         if signal.getsignal(_signal) is not signal.SIG_IGN:  # nohup and friends: left alone
             signal.signal(_signal, _interrupted_at_start)
+
+import argparse  # noqa: E402 (after the handlers: an early signal is an interruption)
+import importlib  # noqa: E402
+from typing import Optional, Sequence  # noqa: E402
 
 __all__ = ['main', 'build_parser', 'SUBCOMMAND_MODULES']
 
@@ -76,10 +79,39 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: The signal that interrupted the command, once one has.
+_INTERRUPTED = []
+
+
 def _interrupt(signum, frame):
+    """SIGINT and SIGTERM: ``KeyboardInterrupt``, once.
+
+    A further signal while the command stops (its cleanup is bounded: workers are ended with
+    SIGKILL after a grace period, the bag is closed) is ignored instead of interrupting the
+    cleanup; once it is done, one ends the process at once (:func:`_stopping`).
+    """
     if os.getpid() != _MAIN_PID:
         os._exit(128 + signum)  # a forked worker (sweeps, tune) that its pool terminates
+    if _INTERRUPTED:
+        return
+    _INTERRUPTED.append(signum)
     raise KeyboardInterrupt
+
+
+def _stopping(signum, frame):
+    """A further SIGINT or SIGTERM while the command stops after one: exit 130 now."""
+    os._exit(130)
+
+
+def _end_interrupted():
+    """After an interruption: further signals end the process at once, and worker processes
+    still alive (a pool interrupted while it stopped) are ended, so that nothing at exit
+    waits on them."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _stopping)
+    import multiprocessing
+    from .workers import stop_workers
+    stop_workers(multiprocessing.active_children())
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -96,14 +128,25 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, _interrupted_at_start):
         signal.signal(signal.SIGTERM, _interrupt)
     if signal.getsignal(signal.SIGINT) is _interrupted_at_start:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGINT, _interrupt)
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
         one_blas_thread()  # small matrices: extra BLAS threads only cost cores (see .blas)
         return args.func(args)
     except KeyboardInterrupt:
+        _end_interrupted()
         print('flexlink: interrupted', file=sys.stderr)
+        if _COMMAND and argv is None:
+            # What had to be closed is closed (the unwinding ran every finally clause); the
+            # interpreter's own exit after ended workers (the pools' threads and pipes) is
+            # left out: it could still fail or wait.
+            for stream in (sys.stdout, sys.stderr):
+                try:
+                    stream.flush()
+                except (OSError, ValueError):
+                    pass
+            os._exit(EXIT_INTERRUPTED)
         return EXIT_INTERRUPTED
     except BrokenPipeError:
         _silence_stdout()

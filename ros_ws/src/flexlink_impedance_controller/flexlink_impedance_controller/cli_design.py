@@ -11,11 +11,11 @@ of each wall. Exit codes: 0 all analysed loops stable, 1 a design refused or a l
 
 import argparse
 import json
-import math
 import sys
 
-from flexlink_msgs_py.params import ParameterError, resolve_parameters
+from flexlink_msgs_py.params import ParameterError, resolve_parameters, validate_value
 from flexlink_plant.model import BeamParameters, ModalModel
+from flexlink_plant.params import PLANT_SPECS
 
 from .closed_loop import analyze_design
 from .design_report import analysis_to_dict, format_analysis, format_limits, limits_to_dict
@@ -24,7 +24,8 @@ from .runparams import parse_plant_sets, simulated_plant_values
 from .settings import ControllerSettings, DESIGN_SPECS
 from .surface import design_surface
 
-__all__ = ['register', 'design_command', 'NODE_NAME', 'add_parameter_options', 'resolve_design']
+__all__ = ['register', 'design_command', 'NODE_NAME', 'add_parameter_options', 'resolve_design',
+           'check_wall_stiffness']
 
 #: Node whose parameter-file section is read.
 NODE_NAME = 'impedance_controller'
@@ -66,6 +67,36 @@ def resolve_design(params_file, sets) -> tuple:
     return values, ControllerSettings.from_values(values), BeamParameters.from_values(values)
 
 
+_WALL_STIFFNESS = next(spec for spec in PLANT_SPECS if spec.name == 'wall.stiffness')
+
+
+def check_wall_stiffness(value, option='--contact-stiffness', positive=False):
+    """A wall stiffness of the command line by ``wall.stiffness``'s rule; return it [N/m].
+
+    Parameters
+    ----------
+    value : float
+    option : str
+        The option, for the message.
+    positive : bool
+        Refuse 0 as well (free motion is checked anyway).
+
+    Raises
+    ------
+    ParameterError
+        Naming the option, the value and the rule.
+    """
+    try:
+        value = validate_value(_WALL_STIFFNESS, value)
+    except ParameterError as error:
+        raise ParameterError(f'{option} {value!r} refused: {str(error).partition(": ")[2]} '
+                             '[N/m] (the rule of wall.stiffness)') from None
+    if positive and value <= 0.0:
+        raise ParameterError(f'{option} {value!r} refused: must be > 0 [N/m] (free motion is '
+                             'checked anyway)')
+    return value
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``design`` subcommand to an argparse subparsers object."""
     parser = subparsers.add_parser(
@@ -92,9 +123,7 @@ def design_command(args: argparse.Namespace) -> int:
         if stiffnesses is None:
             stiffnesses = list(settings.validation_contact_stiffness)
         for k in stiffnesses:
-            if not (math.isfinite(k) and k >= 0.0):
-                raise ParameterError(f'--contact-stiffness {k!r} refused: must be a finite '
-                                     f'float >= 0 [N/m]')
+            check_wall_stiffness(k)
         plant_values = simulated_plant_values(values, parse_plant_sets(args.plant_sets),
                                               settings.design_modes)
         plant_beam = BeamParameters.from_values(plant_values)

@@ -21,7 +21,6 @@ interrupted (finished points kept in both cases).
 
 import argparse
 import json
-import math
 import os
 from pathlib import Path
 import sys
@@ -30,7 +29,7 @@ import time
 from flexlink_msgs_py.params import ParameterError
 
 from .claims import PAPER_CONTACT_IMPEDANCE, PAPER_FREE_IMPEDANCE
-from .cli_design import add_parameter_options, resolve_design
+from .cli_design import add_parameter_options, check_wall_stiffness, resolve_design
 from .placement import DesignError
 from .scenario import load_scenario, ScenarioError
 from .settings import check_plant_modes
@@ -129,9 +128,7 @@ def sweep_command(args: argparse.Namespace) -> int:
         if stiffnesses is None:
             stiffnesses = list(DEFAULT_STIFFNESSES)
         for k in stiffnesses:
-            if not (math.isfinite(k) and k >= 0.0):
-                raise ParameterError(f'--contact-stiffness {k!r} refused: expected a finite '
-                                     f'float >= 0 [N/m]')
+            check_wall_stiffness(k)
         ranges = None
         if args.ranges is not None:
             if len(args.ranges) == 2:

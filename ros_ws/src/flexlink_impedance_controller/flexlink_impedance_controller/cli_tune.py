@@ -15,13 +15,18 @@ import argparse
 import json
 import math
 import os
+from pathlib import Path
 import sys
 import time
 from typing import Sequence
 
+from flexlink_msgs_py.errors import OutputError
 from flexlink_msgs_py.params import ParameterError
 
+from .cli_design import check_wall_stiffness
 from .placement import DesignError
+from .runparams import resolve_run
+from .runtime import design_for_values
 from .scenario import load_scenario, ScenarioError
 from .tune import (confirm_all, DEFAULT_MAX_IMPEDANCE_ERROR, DEFAULT_VARY, evaluation_to_dict,
                    EXTRA_WALLS, problem_for_scenarios, softest_corner, tune,
@@ -165,12 +170,59 @@ def _text(result, confirmations, labels, plant_only_label, args, timing):
     return '\n'.join(lines)
 
 
+def _check_output(output):
+    """Refuse an ``--output`` that cannot take the parameter file, before the search."""
+    if output is None:
+        return
+    path = Path(output)
+    if path.is_dir():
+        raise OutputError(f'--output {path}: is a folder; give the parameter file to write')
+    if path.exists():
+        raise OutputError(f'--output {path}: exists; tune never overwrites a file (give a new '
+                          'name)')
+    parent = path.parent if str(path.parent) else Path('.')
+    if not parent.is_dir():
+        raise OutputError(f'--output {path}: the folder {parent} does not exist')
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputError(f'--output {path}: cannot write in {parent} (permission denied)')
+
+
+def _check_arguments(args, scenarios):
+    """Every number of the command line and the output, before minutes of search."""
+    for option, value in (('--max-impedance-error', args.max_impedance_error),
+                          ('--max-command', args.max_command)):
+        if not (math.isfinite(value) and value > 0):
+            raise ParameterError(f'{option} {value!r} refused: must be a finite number > 0')
+    for k in args.wall or ():
+        check_wall_stiffness(k, '--wall', positive=True)
+    if args.workers is not None and args.workers < 1:
+        raise ParameterError(f'--workers {args.workers} refused: must be >= 1')
+    if not args.no_confirm:
+        for scenario in scenarios:  # the confirming runs: the duration a batch run accepts
+            resolve_run(scenario, args.sets, duration=args.duration, check_design=False,
+                        with_text=False)
+    _check_output(args.output)
+
+
+def _accepted_file(problem, best, ok):
+    """Why the best design would not make a parameter file the controller accepts, or ''."""
+    if not ok:
+        return (f'no design within the bound (--max-impedance-error '
+                f'{problem.max_impedance_error:g}) is stable in every checked loop')
+    try:
+        design_for_values(dict(problem.base_values, **{'vibration.poles': list(best.poles)}))
+    except (DesignError, ValueError) as error:
+        return f'the controller refuses the best design: {error}'
+    return ''
+
+
 def tune_command(args: argparse.Namespace) -> int:
     """``flexlink tune``; return the exit code."""
     try:
         scenarios = [load_scenario(path) for path in args.scenarios]
         vary = DEFAULT_VARY if args.vary is None else _parse_vary(args.vary)
         walls = EXTRA_WALLS if args.wall is None else tuple(args.wall)
+        _check_arguments(args, scenarios)
         problem = problem_for_scenarios(scenarios, vary=vary, extra_walls=walls,
                                         max_impedance_error=args.max_impedance_error,
                                         sets=args.sets)
@@ -206,8 +258,8 @@ def tune_command(args: argparse.Namespace) -> int:
                                     plant_only=plant_changes or None, workers=workers)
     wall_s = time.monotonic() - start
     timing = (search_s, wall_s - search_s)
-    if args.output:
-        write_params_file(args.output, problem, result.best)
+    ok = result.best.feasible and result.best.impedance_error_max <= problem.max_impedance_error
+    refusal = _accepted_file(problem, result.best, ok) if args.output else ''
     if args.json:
         data = evaluation_to_dict(result.best)
         data.update({
@@ -230,8 +282,12 @@ def tune_command(args: argparse.Namespace) -> int:
         print(json.dumps(data, indent=2, allow_nan=False,
                          default=lambda v: None))
     else:
-        print(_text(result, confirmations, labels, plant_label, args, timing))
-        if args.output:
+        print(_text(result, confirmations, labels, plant_label, args, timing), flush=True)
+    # The results are out before the file is written: a failed write loses none of them.
+    if args.output and refusal:
+        print(f'tune: no parameter file written: {refusal}', file=sys.stderr)
+    elif args.output:
+        write_params_file(args.output, problem, result.best)
+        if not args.json:
             print(f'parameter file: {args.output}')
-    ok = result.best.feasible and result.best.impedance_error_max <= problem.max_impedance_error
     return 0 if ok else 1

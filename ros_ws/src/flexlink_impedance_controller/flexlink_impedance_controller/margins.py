@@ -20,7 +20,8 @@ from typing import Sequence
 import numpy as np
 
 from flexlink_plant.model import BeamParameters, ModalModel
-from flexlink_plant.params import BEAM_SPECS
+from flexlink_msgs_py.params import ParameterError
+from flexlink_plant.params import BEAM_SPECS, PLANT_SPECS
 
 from .closed_loop import HeldLoop, impedance_error_peak
 from .placement import DesignError
@@ -171,9 +172,14 @@ def problem_for_scenarios(scenarios: Sequence, vary: Sequence = DEFAULT_VARY,
             if all(values != other for _, other in gain_sets):
                 gain_sets.append((label, values))
         walls |= {float(k) for k in free['validation.contact_stiffness']}
+    if gain_sets[0][1]['design.modes'] < 1:
+        raise ParameterError('design.modes = 0 refused: tune chooses the vibration poles of '
+                             'the design modes, and a rigid design (0 modes) has none')
+    high = next(s.high for s in PLANT_SPECS if s.name == 'wall.stiffness')
     for k in walls:
-        if not (math.isfinite(k) and k > 0.0):
-            raise ValueError(f'wall stiffness must be finite and > 0, found {k!r}')
+        if not (math.isfinite(k) and 0.0 < k <= high):
+            raise ValueError(f'wall stiffness {k!r} refused: must be in (0, {high:g}] N/m (the '
+                             'rule of wall.stiffness)')
     return TuneProblem(gain_sets=tuple(gain_sets), walls=tuple(sorted(walls)),
                        corners=plant_corners(plant_reference, vary),
                        max_impedance_error=float(max_impedance_error),

@@ -24,7 +24,6 @@ batch runs of the scenario (:func:`confirm_candidate`), also with the plant alon
 perturbed (:func:`run_plant_perturbed`).
 """
 
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 import math
 import os
@@ -39,6 +38,7 @@ from .margins import DEFAULT_MAX_IMPEDANCE_ERROR, DEFAULT_VARY, Evaluation, EXTR
     MarginEvaluator, paper_poles, plant_corners, problem_for_scenarios, TuneProblem
 from .tune_confirm import confirm_all, confirm_candidate, ideal_target_contact, \
     run_plant_perturbed, softest_corner
+from .workers import process_pool
 
 __all__ = ['DEFAULT_VARY', 'EXTRA_WALLS', 'DEFAULT_MAX_IMPEDANCE_ERROR', 'TuneProblem',
            'problem_for_scenarios', 'plant_corners', 'MarginEvaluator', 'Evaluation',
@@ -246,10 +246,13 @@ def tune(problem: TuneProblem, n_starts: int = 4, budget: int = 250, seed: int =
         for job in jobs:
             collect(_local_search(job))
     else:
-        with ProcessPoolExecutor(min(workers, len(jobs)), initializer=_init_worker,
-                                 initargs=(problem,)) as pool:
-            for history in pool.map(_local_search, jobs):
-                collect(history)
+        with process_pool(min(workers, len(jobs)), initializer=_init_worker,
+                          initargs=(problem,)) as pool:
+            # submit, not map: an interrupted map cancels its futures, and the pool's manager
+            # then fails on them when it finds its workers ended (Python 3.11).
+            futures = [pool.submit(_local_search, job) for job in jobs]
+            for future in futures:
+                collect(future.result())
     everything = [e for history in histories for e in history]
     within = [e for e in everything if e.feasible and e.impedance_error_max <= main]
     evaluator = _WORKER.get('evaluator')
@@ -283,11 +286,11 @@ def _nested(values):
 
 
 def _params_document(problem: TuneProblem, poles: Sequence) -> dict:
-    """ROS parameter document (``impedance_controller: ros__parameters:``) of a tuned design.
+    """ROS parameter document (``/**/impedance_controller: ros__parameters:``) of a design.
 
     The controller parameters of the first gain set (the free phase) with
     ``vibration.poles`` = ``poles``; accepted by ``flexlink run --params-file``, the
-    controller node and :func:`flexlink_msgs_py.params.load_params_file`.
+    controller node in any namespace and :func:`flexlink_msgs_py.params.load_params_file`.
     """
     from .settings import CONTROLLER_SPECS
 
@@ -296,11 +299,15 @@ def _params_document(problem: TuneProblem, poles: Sequence) -> dict:
         value = problem.base_values[spec.name]
         values[spec.name] = list(value) if isinstance(value, (list, tuple)) else value
     values['vibration.poles'] = [float(p) for p in poles]
-    return {'impedance_controller': {'ros__parameters': _nested(values)}}
+    return {'/**/impedance_controller': {'ros__parameters': _nested(values)}}
 
 
 def write_params_file(path, problem: TuneProblem, evaluation: 'Evaluation') -> None:
-    """Write :func:`_params_document` for ``evaluation`` to ``path``, with a header comment."""
+    """Write :func:`_params_document` for ``evaluation`` to ``path``, with a header comment.
+
+    Written to a temporary file beside ``path`` and renamed: never half a file.
+    """
+    import os
     from pathlib import Path
 
     header = (f'# flexlink tune: vibration poles for {problem.name}\n'
@@ -310,7 +317,14 @@ def write_params_file(path, problem: TuneProblem, evaluation: 'Evaluation') -> N
               f'{evaluation.impedance_error_frequency:.4g} rad/s\n')
     text = header + yaml.safe_dump(_params_document(problem, evaluation.poles),
                                    sort_keys=False)
-    Path(path).write_text(text)
+    path = Path(path)
+    tmp = path.with_name(f'.{path.name}.tmp')
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def evaluation_to_dict(evaluation: 'Evaluation', with_checked: bool = True) -> dict:

@@ -7,7 +7,6 @@ corner of the uncertainty (:func:`run_plant_perturbed`, :func:`softest_corner`);
 (``docs/controller.md``, section 8).
 """
 
-from concurrent.futures import ProcessPoolExecutor
 import math
 import os
 from typing import Optional, Sequence
@@ -22,6 +21,7 @@ from flexlink_plant.plant import PlantDiverged
 from .metrics import comparison_numbers, summarize
 from .placement import DesignError
 from .margins import TuneProblem
+from .workers import process_pool
 
 __all__ = ['run_plant_perturbed', 'confirm_candidate', 'softest_corner', 'confirm_all',
            'ideal_target_contact']
@@ -174,8 +174,9 @@ def confirm_all(scenarios: Sequence, candidates: Sequence, duration: Optional[fl
     if workers <= 1 or len(jobs) <= 1:
         outcomes = [_confirm_job(job) for job in jobs]
     else:
-        with ProcessPoolExecutor(min(workers, len(jobs))) as pool:
-            outcomes = list(pool.map(_confirm_job, jobs))
+        with process_pool(min(workers, len(jobs))) as pool:
+            futures = [pool.submit(_confirm_job, job) for job in jobs]  # not map (see tune)
+            outcomes = [future.result() for future in futures]
     result = []
     for i in range(len(candidates)):
         chunk = outcomes[i * len(scenarios):(i + 1) * len(scenarios)]
