@@ -234,11 +234,12 @@ def test_dask_lost_worker_chunk_is_rerun(scenario, tmp_path):
 
 
 def test_refused_value_is_recorded_not_raised(scenario, tmp_path):
-    sweep = SimSweep(scenario, [parse_axis('wall.stiffness=-100:100')], 2, 0.5)
+    # K = 4 N/m: the controller refuses the design (its contact loop is unstable).
+    sweep = SimSweep(scenario, [parse_axis('impedance.stiffness=4:16')], 2, 0.5)
     assert run_simsweep(sweep, tmp_path, workers=1) == (2, 2)
     records = read_results(tmp_path)
     assert records[0]['status'] == 'refused'
-    assert 'wall.stiffness' in records[0]['reason'] and '-100' in records[0]['reason']
+    assert 'free-phase gains refused' in records[0]['reason']
     assert records[1]['status'] == 'ok' and records[1]['exit_code'] == 0
 
 
@@ -256,3 +257,140 @@ def test_a_sweep_over_the_command_delay_equals_batch_runs(scenario, tmp_path):
         assert record['refused_commands'] == 0
     assert records[0]['final_force_n'] != records[1]['final_force_n'] or \
         records[0]['tracking_rms_m'] != records[1]['tracking_rms_m']
+
+
+@pytest.mark.parametrize('damage', [b'{"index": 1, "param\n', b'\xff\xfe not UTF-8\n'])
+def test_a_damaged_line_in_the_middle_loses_no_other_point(sweep, serial, tmp_path, damage):
+    # One bad line in the middle deleted every finished point after it on resume (and a
+    # byte that is not UTF-8 made the sweep impossible to resume).
+    run_simsweep(sweep, tmp_path, workers=1)
+    path = tmp_path / RESULTS_FILE
+    lines = path.read_bytes().splitlines(keepends=True)
+    lost = json.loads(lines[1])['index']
+    path.write_bytes(lines[0] + damage + b''.join(lines[2:]))
+    said = []
+    assert run_simsweep(sweep, tmp_path, workers=1, notice=said.append) == (1, 4)
+    assert read_results(tmp_path) == serial  # the three kept, the lost one computed again
+    assert len(said) == 2 and f'{path}: line 2 skipped' in said[0], said
+    assert lost in read_results(tmp_path)
+
+
+def _resume(folder, capsys):
+    code = main(['sweep', '--resume', str(folder)])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and 'Traceback' not in err, err
+    return err
+
+
+def test_malformed_sweep_folders_are_refused_naming_the_file_and_line(sweep, tmp_path, capsys):
+    # KeyError tracebacks on resume.
+    folder = tmp_path / 'sweep'
+    run_simsweep(sweep, folder, workers=1)
+    definition = (folder / 'sweep.json').read_text()
+    results = (folder / RESULTS_FILE).read_bytes()
+    (folder / 'sweep.json').write_text('{}')
+    assert "sweep.json: not a sweep definition: 'scenario' missing" in _resume(folder, capsys)
+    (folder / 'sweep.json').write_bytes(b'\xff{')
+    assert 'sweep.json: not UTF-8 text' in _resume(folder, capsys)
+    (folder / 'sweep.json').write_text(definition.replace('"points": 4', '"points": "x"'))
+    assert "sweep.json: points: 'x' is not a valid value" in _resume(folder, capsys)
+    (folder / 'sweep.json').write_text(definition)
+    for bad, needle in ((b'{"parameters": {}}\n', 'line 2: expected an integer index'),
+                        (b'[1, 2]\n', 'line 2: expected a point record'),
+                        (b'{"index": "3"}\n', 'line 2: expected an integer index'),
+                        (b'{"index": 900}\n', 'line 2: index 900 is outside the grid of 4'),
+                        (b'{"index": 0, "parameters": {"wall.stiffness": 1.0}}\n',
+                         'line 2: the parameters of point 0')):
+        lines = results.splitlines(keepends=True)
+        (folder / RESULTS_FILE).write_bytes(lines[0] + bad + b''.join(lines[1:]))
+        assert f'{RESULTS_FILE}: {needle}' in _resume(folder, capsys)
+    assert (folder / 'sweep.json').read_text() == definition  # nothing rewritten
+
+
+def test_an_output_folder_holding_something_else_is_refused(tmp_path, capsys):
+    for output in (tmp_path / 'full', tmp_path / 'file'):
+        if output.name == 'full':
+            output.mkdir()
+            (output / 'keep.txt').write_text('an earlier result')
+        else:
+            output.write_text('a file')
+        code = main(['sweep', '--simulate', str(SCENARIO), '--axis', 'wall.stiffness=100:400',
+                     '--points', '2', '--duration', '0.1', '--output', str(output)])
+        err = capsys.readouterr().err
+        assert code == 2 and 'Traceback' not in err and str(output) in err, err
+    assert sorted(p.name for p in (tmp_path / 'full').iterdir()) == ['keep.txt']
+    assert (tmp_path / 'file').read_text() == 'a file'
+
+
+@pytest.mark.parametrize('arguments, needle', [
+    (['--axis', 'plant.duration=1:2'], 'set by the run from the duration'),
+    (['--axis', 'wall.stiffness=-5:10'], 'LOW -5.0 is outside wall.stiffness'),
+    (['--axis', 'control.delay_steps=0:2'], 'HIGH 2.0 is outside control.delay_steps'),
+    (['--axis', 'control.delay_steps=0:1', '--points', '4'], 'only 2 integers'),
+    (['--axis', 'wall.stiffness=100:400', '--axis', 'impedance.stiffness=10:20', '--points',
+      '3'], '--points 3 over 2 axes gives 1 value per axis'),
+])
+def test_axes_that_no_point_can_use_are_refused(tmp_path, capsys, arguments, needle):
+    # Each ran and exited 0: every point refused, or repeated values, or one point for two axes.
+    code = main(['sweep', '--simulate', str(SCENARIO), '--duration', '0.1', '--output',
+                 str(tmp_path / 'out'), *arguments])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and needle in err, err
+    assert not (tmp_path / 'out').exists()
+
+
+def test_the_grid_is_said_exactly(scenario):
+    sweep = SimSweep(scenario, [parse_axis('wall.stiffness=100:400'),
+                                parse_axis('impedance.stiffness=10:20')], 5, 0.1)
+    assert sweep.describe() == ('grid of 4 points (--points 5 rounded down to a whole grid): '
+                                'wall.stiffness 2 values 100 to 400 x impedance.stiffness 2 '
+                                'values 10 to 20')
+
+
+def _server(reply):
+    """A TCP service on 127.0.0.1 that is not a Dask scheduler; returns (address, stop)."""
+    import socket
+    import threading
+    server = socket.create_server(('127.0.0.1', 0))
+    connections = []
+
+    def serve():
+        while True:
+            try:
+                connection, _ = server.accept()
+            except OSError:
+                return
+            connections.append(connection)
+            if reply:
+                connection.sendall(reply)
+    threading.Thread(target=serve, daemon=True).start()
+
+    def stop():
+        server.close()
+        for connection in connections:
+            connection.close()
+    return f'tcp://127.0.0.1:{server.getsockname()[1]}', stop
+
+
+def test_a_scheduler_address_that_is_no_dask_scheduler_is_refused(tmp_path, capsys):
+    # A traceback ("Unable to allocate 3.07 EiB") against garbage, a silent hang against an
+    # HTTP server (which waits for a request).
+    pytest.importorskip('distributed')
+    from flexlink_impedance_controller.simsweep import connect_scheduler
+    from flexlink_msgs_py.errors import InputError
+    address, stop = _server(b'\xff' * 8 + b'\x00\x10' * 64)
+    try:
+        code = main(['sweep', '--simulate', str(SCENARIO), '--axis', 'wall.stiffness=100:400',
+                     '--points', '2', '--duration', '0.1', '--scheduler', address,
+                     '--output', str(tmp_path / 'out')])
+    finally:
+        stop()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and f'--scheduler {address}: not a reachable Dask scheduler' in err[-1]
+    assert 'Traceback' not in '\n'.join(err) and not (tmp_path / 'out').exists()
+    address, stop = _server(b'')  # accepts and says nothing
+    try:
+        with pytest.raises(InputError, match='no Dask scheduler answered within 1 s'):
+            connect_scheduler(address, timeout_s=1.0)
+    finally:
+        stop()

@@ -33,8 +33,9 @@ from .cli_design import add_parameter_options, check_wall_stiffness, resolve_des
 from .placement import DesignError
 from .scenario import load_scenario, ScenarioError
 from .settings import check_plant_modes
-from .simsweep import DEFAULT_AXES, parse_axis, PointStatus, read_results, run_simsweep, \
-    SimSweep, SPEC_FILE
+from .runfolder import check_output
+from .simsweep import check_sweep_output, DEFAULT_AXES, grid_points, parse_axis, PointStatus, \
+    read_definition, read_results, run_simsweep, SimSweep, SPEC_FILE, SweepFileError
 from .simsweep_maps import linear_boundary, write_maps, write_points_csv
 from .surface import impedance_roots
 from .sweep import (AXES, boundary_summary, DEFAULT_POINTS, DEFAULT_RANGES,
@@ -142,6 +143,7 @@ def sweep_command(args: argparse.Namespace) -> int:
             raise ParameterError(f'--processes must be >= 1, found {args.processes}')
         output = Path(args.output) if args.output else \
             Path('runs') / time.strftime('sweep_%Y%m%d_%H%M%S')
+        check_output(str(output), True)  # a new or empty folder: nothing overwritten
         start = time.perf_counter()
         result = run_sweep(beam, settings, n_plant, stiffnesses, axes=args.axes,
                            points=DEFAULT_POINTS if args.points is None else args.points,
@@ -185,13 +187,13 @@ def _format_duration(seconds):
 class _Progress:
     """Points done, rate and estimated time left, on stderr."""
 
-    def __init__(self, already, total):
-        self.already, self.total = already, total
+    def __init__(self, total):
+        self.total = total
         self._shown = -1
 
     def __call__(self, done, missing, elapsed):
         left = elapsed / done * (missing - done) if done else 0.0
-        count = self.already + done
+        count = self.total - missing + done  # the points there before, and these
         fraction = count / self.total if self.total else 1.0
         bar = '#' * int(30 * fraction)
         text = (f'sweep: [{bar:<30}] {count}/{self.total} points, '
@@ -208,11 +210,10 @@ def _simulate(args):
     try:
         output = args.resume or args.output
         scenario_path = args.simulate
+        if output is not None:
+            check_sweep_output(output)
         if args.resume and scenario_path is None:
-            spec_path = Path(args.resume) / SPEC_FILE
-            if not spec_path.exists():
-                raise ParameterError(f'--resume {args.resume}: no {SPEC_FILE} there')
-            spec = json.loads(spec_path.read_text())
+            spec = read_definition(args.resume)
             scenario_path = spec['scenario']
             axes_texts = args.axes_list or spec['axes']
             points = args.points if args.points is not None else spec['points']
@@ -230,17 +231,22 @@ def _simulate(args):
         if args.workers is not None and args.workers < 1:
             raise ParameterError(f'--workers must be >= 1, found {args.workers}')
         scenario = load_scenario(scenario_path)
-        sweep = SimSweep(scenario, [parse_axis(text) for text in axes_texts], points,
-                         duration, params_file)
+        try:
+            axes = [parse_axis(text) for text in axes_texts]
+        except ParameterError as error:
+            if args.axes_list:
+                raise
+            raise SweepFileError(f'{Path(args.resume) / SPEC_FILE}: axes: {error}') from None
+        sweep = SimSweep(scenario, axes, points, duration, params_file)
         if output is None:
             output = Path('runs') / time.strftime('simsweep_%Y%m%d_%H%M%S')
         output = Path(output)
-        already = len(read_results(output))
         total = sweep.to_dict()['grid_points']
         start = time.perf_counter()
-        computed, total = run_simsweep(sweep, output, workers=args.workers,
-                                       scheduler=args.scheduler,
-                                       progress=_Progress(already, total))
+        computed, total = run_simsweep(
+            sweep, output, workers=args.workers, scheduler=args.scheduler,
+            progress=_Progress(total),
+            notice=lambda text: print(f'sweep: {text}', file=sys.stderr, flush=True))
     except (ParameterError, DesignError, ScenarioError, TypeError, ValueError, OSError) as error:
         print(f'sweep: {" ".join(str(error).split())}', file=sys.stderr)
         return 2
@@ -255,7 +261,7 @@ def _simulate(args):
     elapsed = time.perf_counter() - start
     if sys.stderr.isatty():
         print('', file=sys.stderr)
-    records = read_results(output)
+    records = read_results(output, grid_points(sweep.axes, sweep.points))
     write_points_csv(sweep, records, output / 'points.csv')
     write_maps(sweep, records, output / 'maps.png', linear_boundary(sweep, records))
     refused = sum(1 for r in records.values() if r.get('status') != PointStatus.OK)

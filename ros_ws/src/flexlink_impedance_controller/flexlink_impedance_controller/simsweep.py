@@ -27,6 +27,7 @@ import time
 import numpy as np
 
 from flexlink_msgs_py.blas import one_blas_thread
+from flexlink_msgs_py.errors import InputError, OutputError
 from flexlink_msgs_py.params import ParameterError
 from flexlink_plant.params import PLANT_SPECS
 from flexlink_plant.plant import PlantDiverged
@@ -41,7 +42,9 @@ from .settings import CONTROLLER_NODE_SPECS
 from .simsweep_linear import point_linear_radius
 
 __all__ = ['PointStatus', 'Axis', 'parse_axis', 'grid_values', 'grid_points',
-           'SimSweep', 'run_simsweep', 'read_results', 'RESULTS_FILE', 'SPEC_FILE', 'DEFAULT_AXES']
+           'SimSweep', 'run_simsweep', 'read_results', 'read_definition', 'SweepFileError',
+           'check_sweep_output', 'connect_scheduler', 'RESULTS_FILE', 'SPEC_FILE',
+           'DEFAULT_AXES', 'CONNECT_TIMEOUT_S']
 
 
 class PointStatus(str, Enum):
@@ -61,6 +64,14 @@ DEFAULT_AXES = ('wall.stiffness=30:3000:log', 'impedance.stiffness=10:25')
 SETTLE_BAND = 0.05
 
 _SPECS = {spec.name: spec for spec in PLANT_SPECS + CONTROLLER_NODE_SPECS}
+#: Set by the run itself (from the scenario's duration or --duration): not an axis.
+_RUN_OWNED = ('plant.duration',)
+#: Wall time a Dask scheduler has to answer before the sweep gives up [s].
+CONNECT_TIMEOUT_S = 10.0
+
+
+class SweepFileError(InputError):
+    """A sweep folder's file (``sweep.json``, ``points.jsonl``) that cannot be used."""
 
 
 @dataclass(frozen=True)
@@ -96,9 +107,21 @@ class Axis:
                     or not math.isfinite(value):
                 raise ParameterError(f'--axis {self.name}: {label} must be a finite number, '
                                      f'found {value!r}')
+        if self.name in _RUN_OWNED:
+            raise ParameterError(f'--axis {self.name}: set by the run from the duration '
+                                 '(--duration), not a parameter a point can take')
         if not self.low < self.high:
             raise ParameterError(f'--axis {self.name}: expected LOW < HIGH, found '
                                  f'{self.low!r}:{self.high!r}')
+        spec = _SPECS[self.name]
+        for label, value in (('LOW', self.low), ('HIGH', self.high)):
+            outside = (spec.low is not None and (value < spec.low or (
+                spec.low_open and value == spec.low))) or (spec.high is not None and (
+                    value > spec.high or (spec.high_open and value == spec.high)))
+            if outside:
+                raise ParameterError(f'--axis {self.to_text()}: {label} {value!r} is outside '
+                                     f'{self.name} = {spec.rule()}: every point there would be '
+                                     'refused')
         if self.log and self.low <= 0.0:
             raise ParameterError(f'--axis {self.name}: log spacing needs LOW > 0, found '
                                  f'{self.low!r}')
@@ -107,6 +130,13 @@ class Axis:
     def is_int(self) -> bool:
         """True for an integer parameter (values are rounded)."""
         return _SPECS[self.name].kind is int
+
+    @property
+    def distinct_values(self) -> float:
+        """How many different values the axis can take (integers in range; inf for floats)."""
+        if not self.is_int:
+            return math.inf
+        return math.floor(self.high) - math.ceil(self.low) + 1
 
     def to_text(self) -> str:
         """The ``NAME=LOW:HIGH[:log]`` form."""
@@ -168,6 +198,16 @@ def grid_values(axes, points) -> list:
     if isinstance(points, bool) or not isinstance(points, int) or points < 1:
         raise ValueError(f'points must be an integer >= 1, found {points!r}')
     m = _per_axis(points, len(axes))
+    if m == 1 and points > 1:
+        raise ParameterError(f'--points {points} over {len(axes)} axes gives 1 value per axis '
+                             f'(a grid of 1 point): give at least {2 ** len(axes)} points for '
+                             '2 values per axis')
+    for axis in axes:
+        if m > axis.distinct_values:
+            raise ParameterError(f'--axis {axis.to_text()}: {m} values per axis asked '
+                                 f'(--points {points} over {len(axes)} axes), but only '
+                                 f'{axis.distinct_values} integers lie in that range: values '
+                                 f'would repeat; give fewer points or one axis')
     values = []
     for axis in axes:
         if m == 1:
@@ -329,6 +369,19 @@ class SimSweep:
         self.run_scenario = resolve_run(self.scenario, (), None, self.duration,
                                         check_design=False).scenario
 
+    def describe(self) -> str:
+        """The grid in words: the axes, their values and the number of points."""
+        m = _per_axis(self.points, len(self.axes))
+        values = grid_values(self.axes, self.points)
+        parts = [f'{axis.name} {m} value{"s" if m > 1 else ""} '
+                 + (f'{row[0]:g}' if m == 1 else f'{row[0]:g} to {row[-1]:g}')
+                 + (' (log)' if axis.log and m > 1 else '')
+                 for axis, row in zip(self.axes, values)]
+        total = m ** len(self.axes)
+        note = '' if total == self.points else \
+            f' (--points {self.points} rounded down to a whole grid)'
+        return f'grid of {total} points{note}: ' + ' x '.join(parts)
+
     def to_dict(self) -> dict:
         """JSON-ready definition; equal dicts mean the same sweep."""
         text = self.scenario.raw_text or json.dumps(json_ready(self.scenario.document),
@@ -341,67 +394,182 @@ class SimSweep:
                 'params_file': None if self.params_file is None else str(self.params_file)}
 
 
-def read_results(folder) -> dict:
-    """Records in ``folder/points.jsonl`` by index (a torn last line is ignored).
+def _line_records(path):
+    """The lines of a results file: ``(number, bytes, record or None)``, in order.
+
+    ``record`` is None for a line that is not a JSON object in UTF-8 (damaged); the last
+    line may lack its newline (a write cut short).
+    """
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return []
+    except OSError as error:
+        raise SweepFileError(f'{path}: cannot read ({error.strerror})') from None
+    out = []
+    for number, line in enumerate(data.splitlines(keepends=True), 1):
+        try:
+            record = json.loads(line.decode('utf-8'))
+        except (UnicodeDecodeError, ValueError):
+            record = None
+        out.append((number, line, record))
+    return out
+
+
+def _check_record(path, number, record, points):
+    """A readable line's record, checked against the grid (``points``, None: not checked)."""
+    where = f'{path}: line {number}'
+    if not isinstance(record, dict):
+        raise SweepFileError(f'{where}: expected a point record (a JSON object), found '
+                             f'{type(record).__name__}; not a points file of this sweep')
+    index = record.get('index')
+    if isinstance(index, bool) or not isinstance(index, int):
+        raise SweepFileError(f'{where}: expected an integer index, found {index!r}; not a '
+                             'points file of this sweep')
+    if points is None:
+        return index
+    if not 0 <= index < len(points):
+        raise SweepFileError(f'{where}: index {index} is outside the grid of {len(points)} '
+                             'points: the folder holds the points of another sweep')
+    if record.get('parameters') != points[index]:
+        raise SweepFileError(f'{where}: the parameters of point {index} are '
+                             f'{record.get("parameters")!r}, on the grid {points[index]!r}: the '
+                             'folder holds the points of another sweep')
+    return index
+
+
+def read_results(folder, points=None, skipped=None) -> dict:
+    """Records in ``folder/points.jsonl`` by index.
+
+    Parameters
+    ----------
+    folder : path
+    points : list of dict, optional
+        The sweep's grid (:func:`grid_points`): each record's index and parameters must be
+        the grid's.
+    skipped : list, optional
+        Gets the numbers of the lines that are not readable records (damaged: not UTF-8,
+        not JSON, cut short); their points are computed again on resume.
 
     Returns
     -------
     dict
-        index -> record.
+        index -> record (for an index given twice, the later record).
+
+    Raises
+    ------
+    SweepFileError
+        A readable line that is no record of this sweep (no integer index, an index or
+        parameters not the grid's), naming the file and the line.
     """
     path = Path(folder) / RESULTS_FILE
     records = {}
-    if not path.exists():
-        return records
-    with open(path) as stream:
-        for line in stream:
-            try:
-                record = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            if isinstance(record, dict) and isinstance(record.get('index'), int):
-                records[record['index']] = record
+    for number, _, record in _line_records(path):
+        if record is None:
+            if skipped is not None:
+                skipped.append(number)
+            continue
+        records[_check_record(path, number, record, points)] = record
     return records
 
 
-def _done_indices(path):
-    """Indices already in the results file; cut a torn last line off first."""
-    done = set()
-    if not path.exists():
-        return done
-    good = 0
-    with open(path, 'rb') as stream:
-        data = stream.read()
-    for line in data.splitlines(keepends=True):
-        if not line.endswith(b'\n'):
-            break
-        try:
-            record = json.loads(line)
-        except json.JSONDecodeError:
-            break
-        done.add(int(record['index']))
-        good += len(line)
-    if good != len(data):
-        with open(path, 'r+b') as stream:
-            stream.truncate(good)
-    return done
+def _repair_tail(path):
+    """A last line without its newline: given one if it is a record, else cut off."""
+    lines = _line_records(path)
+    if not lines or lines[-1][1].endswith(b'\n'):
+        return
+    number, line, record = lines[-1]
+    with open(path, 'r+b') as stream:
+        if record is None:  # a write cut short: its point is computed again
+            stream.truncate(sum(len(entry[1]) for entry in lines[:-1]))
+        else:
+            stream.seek(0, os.SEEK_END)
+            stream.write(b'\n')
 
 
-def _prepare(sweep, output):
+def read_definition(folder) -> dict:
+    """The sweep definition in ``folder/sweep.json``, checked.
+
+    Raises
+    ------
+    SweepFileError
+        The file is missing, not UTF-8 JSON, or not a sweep definition (naming the key).
+    """
+    path = Path(folder) / SPEC_FILE
+    try:
+        text = path.read_bytes().decode('utf-8')
+        definition = json.loads(text)
+    except FileNotFoundError:
+        raise SweepFileError(f'{folder}: no {SPEC_FILE} there: not a sweep folder') from None
+    except OSError as error:
+        raise SweepFileError(f'{path}: cannot read ({error.strerror})') from None
+    except UnicodeDecodeError as error:
+        raise SweepFileError(f'{path}: not UTF-8 text (byte {error.start})') from None
+    except json.JSONDecodeError as error:
+        raise SweepFileError(f'{path}: not valid JSON (line {error.lineno}, column '
+                             f'{error.colno}: {error.msg})') from None
+    if not isinstance(definition, dict):
+        raise SweepFileError(f'{path}: not a sweep definition: expected a JSON object, found '
+                             f'{type(definition).__name__}')
+    rules = {'scenario': (str,), 'axes': (list,), 'points': (int,),
+             'duration_s': (int, float, type(None)), 'params_file': (str, type(None))}
+    for key, kinds in rules.items():
+        if key not in definition:
+            raise SweepFileError(f'{path}: not a sweep definition: {key!r} missing')
+        value = definition[key]
+        if isinstance(value, bool) or not isinstance(value, kinds):
+            raise SweepFileError(f'{path}: {key}: {value!r} is not a valid value')
+    if not all(isinstance(text, str) for text in definition['axes']) or \
+            not definition['axes'] or definition['points'] < 1:
+        raise SweepFileError(f'{path}: axes and points: expected a list of NAME=LOW:HIGH '
+                             f'texts and an integer >= 1, found {definition["axes"]!r} and '
+                             f'{definition["points"]!r}')
+    return definition
+
+
+def check_sweep_output(output) -> None:
+    """Refuse an output that is a file, or a folder holding other files than a sweep's.
+
+    Raises
+    ------
+    OutputError
+        Before anything is written.
+    """
+    output = Path(output)
+    if output.exists() and not output.is_dir():
+        raise OutputError(f'--output {output}: exists and is not a folder')
+    if output.is_dir() and any(output.iterdir()) and not (output / SPEC_FILE).exists():
+        raise OutputError(f'--output {output}: holds files and no {SPEC_FILE}: a sweep '
+                          'writes into a new or empty folder, or completes its own (give a new '
+                          'folder)')
+
+
+def _prepare(sweep, output, points, notice=None):
     """Create or check the output folder; return the indices still to compute."""
     output = Path(output)
-    output.mkdir(parents=True, exist_ok=True)
-    spec_path = output / SPEC_FILE
+    check_sweep_output(output)
     definition = sweep.to_dict()
-    if spec_path.exists():
-        existing = json.loads(spec_path.read_text())
+    if (output / SPEC_FILE).exists():
+        existing = read_definition(output)
         if existing != definition:
             changed = sorted(k for k in definition if existing.get(k) != definition[k])
             raise ParameterError(f'{output}: holds a different sweep (differs in '
                                  f'{", ".join(changed)}); use another --output')
     else:
-        spec_path.write_text(json.dumps(definition, indent=2) + '\n')
-    return _done_indices(output / RESULTS_FILE)
+        try:
+            output.mkdir(parents=True, exist_ok=True)
+            (output / SPEC_FILE).write_text(json.dumps(definition, indent=2) + '\n')
+        except OSError as error:
+            raise OutputError(f'--output {output}: cannot write ({error.strerror})') from None
+    path = output / RESULTS_FILE
+    skipped = []
+    done = set(read_results(output, points, skipped))
+    _repair_tail(path)
+    if skipped and notice is not None:
+        notice(f'{path}: line{"s" if len(skipped) > 1 else ""} '
+               f'{", ".join(str(n) for n in skipped)} skipped (not a readable record); every '
+               'other record is kept and the points of those lines are computed again')
+    return done
 
 
 _WORKER = {}
@@ -429,17 +597,50 @@ def _local_results(sweep, chunks, workers):
         yield from pool.imap(_pool_chunk, chunks)
 
 
-def _dask_results(sweep, chunks, scheduler, window, attempts=4):
-    """Chunks' records in order, as tasks on the Dask cluster at ``scheduler``.
+def connect_scheduler(scheduler, timeout_s=CONNECT_TIMEOUT_S):
+    """A Dask client of the scheduler at ``scheduler``, or a refusal within ``timeout_s``.
+
+    The connection is made in a thread of its own: a service that is not a Dask scheduler
+    may answer garbage (the client then fails) or nothing (an HTTP server waits for a
+    request: the client would wait for ever).
+
+    Raises
+    ------
+    InputError
+        Naming the address and what went wrong, after at most ``timeout_s`` [s].
+    """
+    import threading
+
+    outcome = {}
+
+    def connect():
+        try:
+            from distributed import Client
+            outcome['client'] = Client(scheduler, timeout=f'{timeout_s}s')
+        except BaseException as error:  # anything a foreign service makes the client raise
+            outcome['error'] = error
+    thread = threading.Thread(target=connect, name='flexlink-dask-connect', daemon=True)
+    thread.start()
+    thread.join(timeout_s + 1.0)
+    if 'client' in outcome:
+        return outcome['client']
+    if thread.is_alive():
+        raise InputError(f'--scheduler {scheduler}: no Dask scheduler answered within '
+                         f'{timeout_s:g} s (is it a Dask scheduler address?)')
+    error = outcome.get('error')
+    reason = ' '.join(str(error).split()) or type(error).__name__
+    raise InputError(f'--scheduler {scheduler}: not a reachable Dask scheduler ({reason})')
+
+
+def _dask_results(sweep, chunks, client, window, attempts=4):
+    """Chunks' records in order, as tasks on the Dask cluster of ``client``.
 
     At most ``window`` chunks are in flight. A chunk whose task failed for a reason outside
     the computation (its worker died: the scheduler reruns such tasks itself, up to its
     ``allowed-failures``; after that, or on a lost connection, the chunk is submitted again
-    here) is retried up to ``attempts`` times.
+    here) is retried up to ``attempts`` times. The client is closed at the end.
     """
-    from distributed import Client
-
-    with Client(scheduler, timeout='20s') as client:
+    with client:
         scenario = client.scatter(sweep.run_scenario, broadcast=True)
         pending = []
         chunks = iter(chunks)
@@ -477,7 +678,8 @@ def _dask_results(sweep, chunks, scheduler, window, attempts=4):
 
 
 def run_simsweep(sweep: SimSweep, output, workers: int = None, scheduler: str = None,
-                 chunk_size: int = None, progress=None) -> tuple:
+                 chunk_size: int = None, progress=None, notice=None,
+                 connect_timeout_s: float = CONNECT_TIMEOUT_S) -> tuple:
     """Compute the sweep's missing points into ``output``.
 
     Parameters
@@ -494,6 +696,11 @@ def run_simsweep(sweep: SimSweep, output, workers: int = None, scheduler: str = 
         Points per task (default: about 8 tasks per worker, at most 50 points).
     progress : callable, optional
         ``progress(done, total, elapsed_s)`` after each chunk (points of this call).
+    notice : callable, optional
+        ``notice(text)`` for what the caller should say once the folder is checked: the grid
+        (:meth:`SimSweep.describe`), lines of ``points.jsonl`` skipped.
+    connect_timeout_s : float
+        Wall time the scheduler has to answer [s] (:func:`connect_scheduler`).
 
     Returns
     -------
@@ -507,13 +714,23 @@ def run_simsweep(sweep: SimSweep, output, workers: int = None, scheduler: str = 
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ParameterError(f'--workers must be an integer >= 1, found {workers!r}')
     points = grid_points(sweep.axes, sweep.points)
-    done = _prepare(sweep, output)
+    check_sweep_output(output)
+    # The scheduler answers before anything is written; a local pool needs no check.
+    client = connect_scheduler(scheduler, connect_timeout_s) if scheduler is not None else None
+    try:
+        done = _prepare(sweep, output, points, notice)
+    except BaseException:
+        if client is not None:
+            client.close()
+        raise
     missing = [(i, p) for i, p in enumerate(points) if i not in done]
+    if notice is not None:
+        notice(sweep.describe())
     if chunk_size is None:
         chunk_size = max(1, min(50, len(missing) // (8 * workers) or 1))
     chunks = [missing[i:i + chunk_size] for i in range(0, len(missing), chunk_size)]
-    if scheduler is not None:
-        results = _dask_results(sweep, chunks, scheduler, window=max(4, 2 * workers))
+    if client is not None:
+        results = _dask_results(sweep, chunks, client, window=max(4, 2 * workers))
     else:
         results = _local_results(sweep, chunks, min(workers, max(1, len(chunks))))
     started = time.perf_counter()
