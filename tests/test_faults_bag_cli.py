@@ -48,3 +48,21 @@ def test_exit_codes_for_bad_input(tmp_path):
     assert result.returncode == 2 and 'not a bag' in result.stderr
     assert not list(empty.iterdir())
     assert flexlink('bag', 'info', str(empty)).returncode == 2
+
+
+def test_a_damaged_metadata_file_is_a_damaged_bag(tmp_path, capsys):
+    # info exited 2 (bad input) for an unreadable metadata.yaml but 1 for a damaged data file;
+    # both are a damaged bag (exit 1, README), a folder without a bag stays bad input.
+    from flexlink_impedance_controller.cli import main
+    path = tmp_path / 'bag'
+    crashed_bag(path, 250)
+    assert main(['bag', 'repair', str(path)]) == 0
+    capsys.readouterr()
+    (path / 'metadata.yaml').write_text('rosbag2_bagfile_information: [unclosed\n')
+    assert main(['bag', 'info', str(path)]) == 1
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and 'metadata.yaml unreadable' in err, err
+    (path / 'metadata.yaml').unlink()
+    assert main(['bag', 'info', str(path)]) == 1
+    assert 'metadata.yaml missing' in capsys.readouterr().err
+    assert main(['bag', 'info', str(tmp_path / 'missing')]) == 2

@@ -7,10 +7,12 @@ once, and a command, ``desired_tip`` or ``controller_state`` is attached to the 
 stamp it carries.
 """
 
+from pathlib import Path
+
 import numpy as np
-import yaml
 
 from flexlink_msgs_py import bag, contract
+from flexlink_msgs_py.yamlfile import parse_yaml
 
 from .rundata import RunData
 
@@ -43,6 +45,13 @@ def _step_gaps(stamps) -> list:
     gaps = [(0, stamps[0])] if stamps[0] > 0 else []
     gaps += [(stamps[i], stamps[i + 1]) for i in np.flatnonzero(spacing > step)]
     return [(start / 1e9, end / 1e9) for start, end in gaps]
+
+
+def _scenario_of(path, text):
+    """The scenario document the recorder stored in the bag (parsed as a scenario file is;
+    checked against the schema where the analysis needs it, :meth:`RunData.scenario`)."""
+    source = f'{Path(path) / "metadata.yaml"}: custom_data scenario_yaml'
+    return parse_yaml(text, source, 'the scenario', bag.BagError)
 
 
 def run_from_bag(path) -> RunData:
@@ -105,7 +114,7 @@ def run_from_bag(path) -> RunData:
                 'counts': {name: len(messages) for name, messages in topics.items()},
                 'faults': faults, 'gaps': gaps}
     if custom.get('scenario_yaml'):
-        metadata['scenario'] = yaml.safe_load(custom['scenario_yaml'])
+        metadata['scenario'] = _scenario_of(path, custom['scenario_yaml'])
     # The tail: the run reached its end event (or else its duration); a bag that stops before
     # it has lost its last steps.
     end = next((e['time_s'] for e in events if e['what'] == contract.ScenarioEvent.END),
@@ -116,7 +125,12 @@ def run_from_bag(path) -> RunData:
             round(end * 1e9) - stamps[-1] > (stamps[-1] - stamps[-2]):
         gaps.append((stamps[-1] / 1e9, float(end)))
     if custom.get('scenario_duration_s'):
-        metadata['duration_override_s'] = float(custom['scenario_duration_s'])
+        try:
+            metadata['duration_override_s'] = float(custom['scenario_duration_s'])
+        except ValueError:
+            raise bag.BagError(f'{Path(path) / "metadata.yaml"}: custom_data '
+                               f'scenario_duration_s = {custom["scenario_duration_s"]!r} is not '
+                               'a number of seconds') from None
     q = np.array([modal[t][1] for t in stamps], dtype=float).reshape(len(stamps), n_modes)
     q_dot = np.array([modal[t][2] for t in stamps], dtype=float).reshape(len(stamps), n_modes)
     return RunData(

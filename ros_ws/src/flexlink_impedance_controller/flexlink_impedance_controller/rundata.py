@@ -156,7 +156,10 @@ def run_scenario(run: RunData) -> object:
     if isinstance(scenario, str):
         scenario = yaml.safe_load(scenario)
     if isinstance(scenario, dict):
-        scenario = scenario_from_dict(scenario, source='metadata.scenario')
+        bag = run.metadata.get('bag')
+        source = f'{bag}/metadata.yaml: custom_data scenario_yaml' if bag else \
+            'metadata.scenario'
+        scenario = scenario_from_dict(scenario, source=source)
     return scenario if isinstance(scenario, Scenario) else None
 
 

@@ -229,15 +229,43 @@ def recorded_topics(topic_names: dict = None) -> dict:
             for t in contract.RECORDED_TOPICS}
 
 
+#: Largest ``metadata.yaml`` read [bytes] (a bag of thousands of files stays far below).
+MAX_METADATA_BYTES = 64 << 20
+
+
 def load_metadata(path) -> dict:
-    """``rosbag2_bagfile_information`` of the bag directory ``path``."""
-    text = (Path(path) / METADATA_FILE).read_text()
-    return yaml.safe_load(text)['rosbag2_bagfile_information']
+    """``rosbag2_bagfile_information`` of the bag directory ``path``.
+
+    Raises
+    ------
+    BagError
+        ``metadata.yaml`` missing, unreadable, not UTF-8 YAML or without that mapping, naming
+        the file.
+    """
+    from .yamlfile import read_yaml
+    file = Path(path) / METADATA_FILE
+    document, _ = read_yaml(file, 'bag metadata', BagError, MAX_METADATA_BYTES)
+    info = document.get('rosbag2_bagfile_information') if isinstance(document, dict) else None
+    if not isinstance(info, dict):
+        raise BagError(f'{file}: not rosbag2 metadata (no rosbag2_bagfile_information '
+                       'mapping)')
+    return info
 
 
 def bag_custom_data(path) -> dict:
-    """``custom_data`` of a bag directory (dict of str, empty when there is none)."""
-    return dict(load_metadata(path).get('custom_data') or {})
+    """``custom_data`` of a bag directory (dict of str, empty when there is none).
+
+    Raises
+    ------
+    BagError
+        As :func:`load_metadata`, or ``custom_data`` not a mapping of text to text.
+    """
+    custom = load_metadata(path).get('custom_data') or {}
+    if not isinstance(custom, dict) or not all(
+            isinstance(k, str) and isinstance(v, str) for k, v in custom.items()):
+        raise BagError(f'{Path(path) / METADATA_FILE}: custom_data must map text to text '
+                       '(rosbag2 stores strings)')
+    return dict(custom)
 
 
 def bag_info(path) -> dict:

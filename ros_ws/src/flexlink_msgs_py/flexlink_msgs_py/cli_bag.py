@@ -6,8 +6,9 @@ damaged or still open one (a recorder killed with SIGKILL leaves its open chunk 
 keeps the damaged file renamed ``*.damaged`` and rewrites ``metadata.yaml``; recorded data is
 never deleted (see :func:`flexlink_msgs_py.bag.repair_bag`).
 
-Exit codes: 0 success, 1 a damaged bag (``info``: a file missing, incomplete or corrupted; each
-is named) or nothing recoverable (``repair``), 2 bad input (no such directory, not a bag).
+Exit codes: 0 success, 1 a damaged bag (``info``: a file missing, incomplete or corrupted, its
+``metadata.yaml`` included; each is named) or nothing recoverable (``repair``), 2 bad input (no
+such directory, a folder that holds no bag).
 """
 
 import argparse
@@ -69,13 +70,16 @@ def bag_command(args: argparse.Namespace) -> int:
         if not report['message_count']:
             return _fail(f'{path}: nothing recoverable (no readable message)', 1)
     if not (path / 'metadata.yaml').is_file():
-        return _fail(f'{path}: not a bag (no metadata.yaml); try flexlink bag repair {path}',
-                     2)
+        if _looks_like_bag(path):  # the files of a bag whose metadata.yaml is lost: damaged
+            return _fail(f'{path}: damaged bag: metadata.yaml missing; flexlink bag repair '
+                         f'{path} rebuilds it from the files', 1)
+        return _fail(f'{path}: not a bag (no metadata.yaml, no .mcap or .db3 file)', 2)
     try:
         info = bag.bag_info(path)
     except (OSError, ValueError, KeyError, TypeError) as error:
-        return _fail(f'{path}: unreadable metadata.yaml ({error}); try flexlink bag repair '
-                     f'{path}', 2)
+        reason = ' '.join(str(error).split())
+        return _fail(f'{path}: damaged bag: metadata.yaml unreadable ({reason}); flexlink bag '
+                     f'repair {path} rebuilds it from the files', 1)
     print(bag.format_bag_info(info))
     if args.bag_action == 'info':
         problems = bag.check_bag(path)

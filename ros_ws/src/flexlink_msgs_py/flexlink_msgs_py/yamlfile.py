@@ -11,7 +11,7 @@ import yaml
 
 from .errors import InputError
 
-__all__ = ['read_yaml', 'MAX_BYTES']
+__all__ = ['read_yaml', 'parse_yaml', 'MAX_BYTES']
 
 #: Largest YAML file read [bytes]; scenarios and parameter files are a few kB.
 MAX_BYTES = 1 << 20
@@ -48,7 +48,28 @@ def _yaml_reason(error):
     return ' '.join(f'{where}{problem}'.split())
 
 
-def read_yaml(path, what, error=InputError):
+def parse_yaml(text, source, what, error=InputError):
+    """Parse YAML ``text`` with the rules of :func:`read_yaml`; return the document.
+
+    Parameters
+    ----------
+    text : str
+    source : str
+        Where the text comes from, the message's first word (a file, a field of one).
+    what : str
+        What the text is, for messages.
+    error : type
+        The :class:`~flexlink_msgs_py.errors.InputError` subclass to raise.
+    """
+    if not isinstance(text, str):
+        raise error(f'{source}: {what} must be text, found {type(text).__name__}')
+    try:
+        return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader)
+    except yaml.YAMLError as failure:
+        raise error(f'{source}: {what} is not valid YAML ({_yaml_reason(failure)})') from None
+
+
+def read_yaml(path, what, error=InputError, limit=MAX_BYTES):
     """Read and parse a YAML file; return ``(document, text)``.
 
     Parameters
@@ -58,6 +79,8 @@ def read_yaml(path, what, error=InputError):
         What the file is, for messages (``scenario file``, ``parameter file``).
     error : type
         The :class:`~flexlink_msgs_py.errors.InputError` subclass to raise.
+    limit : int
+        Largest file read [bytes].
 
     Raises
     ------
@@ -69,8 +92,8 @@ def read_yaml(path, what, error=InputError):
         if path.is_dir():
             raise error(f'{path}: cannot read {what}: it is a folder')
         size = path.stat().st_size
-        if size > MAX_BYTES:
-            raise error(f'{path}: {what} of {size} bytes refused: at most {MAX_BYTES} bytes')
+        if size > limit:
+            raise error(f'{path}: {what} of {size} bytes refused: at most {limit} bytes')
         data = path.read_bytes()
     except OSError as failure:
         raise error(f'{path}: cannot read {what} ({failure.strerror})') from None
@@ -78,8 +101,4 @@ def read_yaml(path, what, error=InputError):
         text = data.decode('utf-8')
     except UnicodeDecodeError as failure:
         raise error(f'{path}: {what} is not UTF-8 text (byte {failure.start})') from None
-    try:
-        document = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader)
-    except yaml.YAMLError as failure:
-        raise error(f'{path}: {what} is not valid YAML ({_yaml_reason(failure)})') from None
-    return document, text
+    return parse_yaml(text, path, what, error), text
