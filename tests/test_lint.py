@@ -32,6 +32,8 @@ CORE_MODULES = (
     'flexlink_msgs_py/services.py',
     'flexlink_msgs_py/blas.py',
     'flexlink_msgs_py/params.py',
+    'flexlink_msgs_py/paramfile.py',
+    'flexlink_msgs_py/yamlfile.py',
     'flexlink_msgs_py/bag.py',
     'flexlink_msgs_py/bag_metadata.py',
     'flexlink_msgs_py/bag_storage.py',
@@ -63,6 +65,7 @@ CORE_MODULES = (
     'flexlink_impedance_controller/tune.py',
     'flexlink_impedance_controller/margins.py',
     'flexlink_impedance_controller/tune_confirm.py',
+    'flexlink_impedance_controller/workers.py',
 )
 
 FORBIDDEN = 'rclpy'
