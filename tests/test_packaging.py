@@ -266,7 +266,9 @@ def test_plant_config_installed(install):
     assert installed.read_bytes() == source.read_bytes()
     document = yaml.safe_load(installed.read_text())
     assert 'ros__parameters' in document['/**']
-    assert 'ros__parameters' in document['flexlink_plant']
+    # node sections that apply in any namespace (a plain name matches the root one only)
+    assert 'ros__parameters' in document['/**/flexlink_plant']
+    assert 'ros__parameters' in document['/**/impedance_controller']
 
 
 @pytest.mark.parametrize('package', PACKAGES)
