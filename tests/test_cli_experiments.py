@@ -85,13 +85,13 @@ def test_analyze_refuses_a_folder_that_is_not_a_bag(tmp_path):
     assert 'not a bag' in result.stderr
 
 
-def test_analyze_takes_a_run_folder_for_its_bag(tmp_path, capsys, monkeypatch):
+def test_analyze_takes_a_run_folder_for_its_bag(tmp_path, capsys):
     # "not a bag; try flexlink bag repair" for runs/<run>, the folder flexlink run prints.
     pytest.importorskip('rclpy')
     import test_bagdata
-    monkeypatch.setattr(test_bagdata, 'SCENARIO', (REPO / 'scenarios' / 'case_a.yaml').read_text())
     run = tmp_path / 'run'
-    test_bagdata._record(run / 'bag', 12)
+    test_bagdata._record(run / 'bag', 12,
+                         scenario=(REPO / 'scenarios' / 'case_a.yaml').read_text())
     assert main(['analyze', str(run), '--no-figures', '--json']) in (0, 1)
     summary = json.loads(capsys.readouterr().out)
     assert summary['steps'] == 12 and (run / 'summary.json').is_file()
