@@ -5,11 +5,14 @@ interrupted. Commands run as a user runs them (the ``flexlink`` executable) wher
 signals matter, in-process (``cli.main``) elsewhere.
 """
 
+import argparse
 import json
+import os
 from pathlib import Path
 import shutil
 import signal
 import subprocess
+import sys
 import time
 
 import pytest
@@ -179,6 +182,56 @@ def test_early_signals_exit_130_without_a_traceback(tmp_path, signum, delay):
     if status.exists():  # the folder, once created, never looks complete
         assert json.loads(status.read_text())['state'] == 'interrupted'
         assert not (tmp_path / 'run' / 'summary.json').exists()
+
+
+class _FinalizerInterrupted:
+    """An object whose finalizer receives SIGINT: the handler's ``KeyboardInterrupt`` is raised
+    inside ``__del__``, where Python reports it and drops it."""
+
+    def __del__(self):
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.2)  # the handler runs here, inside the finalizer
+
+
+def test_an_interrupt_a_finalizer_drops_still_ends_the_command_interrupted(monkeypatch, capsys):
+    # A Ctrl-C during flexlink run's start-up once went unseen (the run completed, exit 0):
+    # the handler ran inside a finalizer. The interruption is recorded, not only raised.
+    from flexlink_impedance_controller import cli
+    from flexlink_msgs_py import errors
+    monkeypatch.setattr(errors, '_INTERRUPTS', [])
+
+    def command(args):
+        _FinalizerInterrupted()  # collected at once, the signal handled inside its __del__
+        return 0
+
+    class Parser:
+        def parse_args(self, argv):
+            return argparse.Namespace(func=command)
+    monkeypatch.setattr(cli, 'build_parser', Parser)
+    dropped = []
+    monkeypatch.setattr(sys, 'unraisablehook', lambda report: dropped.append(report.exc_type))
+    handlers = {sig: signal.signal(sig, cli._interrupt) for sig in (signal.SIGINT,
+                                                                    signal.SIGTERM)}
+    try:
+        code = cli.main(['whatever'])
+    finally:
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+    assert dropped == [KeyboardInterrupt]  # raised inside the finalizer, and dropped there
+    assert code == 130
+    assert capsys.readouterr().err == 'flexlink: interrupted\n'
+
+
+def test_a_graph_run_does_not_start_after_an_interrupt(monkeypatch):
+    from flexlink_impedance_controller.graphrun import safe_stop
+    from flexlink_msgs_py import errors
+    monkeypatch.setattr(errors, '_INTERRUPTS', [])
+    errors.note_interrupt(signal.SIGINT)
+    started = []
+    with pytest.raises(KeyboardInterrupt):
+        with safe_stop():
+            started.append(True)
+    assert not started
 
 
 def test_realtime_gate_counts_a_far_future_stamp_and_keeps_taking_commands():

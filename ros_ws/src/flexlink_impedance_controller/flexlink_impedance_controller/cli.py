@@ -41,6 +41,8 @@ import argparse  # noqa: E402 (after the handlers: an early signal is an interru
 import importlib  # noqa: E402
 from typing import Optional, Sequence  # noqa: E402
 
+from flexlink_msgs_py.errors import interrupted, note_interrupt  # noqa: E402
+
 __all__ = ['main', 'build_parser', 'SUBCOMMAND_MODULES']
 
 #: Modules providing subcommands, in the order ``flexlink --help`` lists them.
@@ -79,22 +81,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-#: The signal that interrupted the command, once one has.
-_INTERRUPTED = []
-
-
 def _interrupt(signum, frame):
-    """SIGINT and SIGTERM: ``KeyboardInterrupt``, once.
+    """SIGINT and SIGTERM: ``KeyboardInterrupt``, once, and the interruption recorded.
 
     A further signal while the command stops (its cleanup is bounded: workers are ended with
     SIGKILL after a grace period, the bag is closed) is ignored instead of interrupting the
-    cleanup; once it is done, one ends the process at once (:func:`_stopping`).
+    cleanup; once it is done, one ends the process at once (:func:`_stopping`). Should the
+    exception be dropped (raised inside a finalizer), the record still ends the command as
+    interrupted (:func:`flexlink_msgs_py.errors.note_interrupt`).
     """
     if os.getpid() != _MAIN_PID:
         os._exit(128 + signum)  # a forked worker (sweeps, tune) that its pool terminates
-    if _INTERRUPTED:
+    if interrupted():
         return
-    _INTERRUPTED.append(signum)
+    note_interrupt(signum)
     raise KeyboardInterrupt
 
 
@@ -133,7 +133,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         parser = build_parser()
         args = parser.parse_args(argv)
         one_blas_thread()  # small matrices: extra BLAS threads only cost cores (see .blas)
-        return args.func(args)
+        code = args.func(args)
+        if interrupted():  # a signal whose KeyboardInterrupt a finalizer dropped
+            raise KeyboardInterrupt
+        return code
     except KeyboardInterrupt:
         _end_interrupted()
         print('flexlink: interrupted', file=sys.stderr)

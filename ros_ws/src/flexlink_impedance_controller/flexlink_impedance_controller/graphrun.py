@@ -15,6 +15,8 @@ import subprocess
 import sys
 import time
 
+from flexlink_msgs_py.errors import interrupted, note_interrupt
+
 __all__ = ['executable', 'NodeProcesses', 'safe_stop', 'check_stop', 'run_processes',
            'run_single', 'RecordingFailed']
 
@@ -111,6 +113,8 @@ def safe_stop():
     The run loops stop at a safe point (never inside a bag write), stop the nodes and close
     the bag, then raise ``KeyboardInterrupt``. Outside (the analysis), both interrupt at once.
     """
+    if interrupted():  # a signal before, whose KeyboardInterrupt a finalizer dropped
+        raise KeyboardInterrupt
     _STOP['requested'] = False
     previous = {sig: signal.signal(sig, _request_stop) for sig in (signal.SIGINT,
                                                                    signal.SIGTERM)}
@@ -127,6 +131,7 @@ _STOP = {'requested': False}
 
 
 def _request_stop(signum, frame):
+    note_interrupt(signum)
     _STOP['requested'] = True
 
 

@@ -9,8 +9,8 @@ Exit codes (documented in the README): 0 done, 1 the run failed (a refused switc
 plant, a failed write), 2 bad input, 130 interrupted (SIGINT or SIGTERM).
 """
 
-__all__ = ['FlexlinkError', 'InputError', 'OutputError', 'one_line',
-           'EXIT_OK', 'EXIT_FAILED', 'EXIT_BAD_INPUT', 'EXIT_INTERRUPTED']
+__all__ = ['FlexlinkError', 'InputError', 'OutputError', 'one_line', 'note_interrupt',
+           'interrupted', 'EXIT_OK', 'EXIT_FAILED', 'EXIT_BAD_INPUT', 'EXIT_INTERRUPTED']
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -44,3 +44,23 @@ def one_line(error, limit=600):
             return match.group(0)
     text = re.sub(r'-?\d+\.\d{12,}(?:[eE][-+]?\d+)?', shorten, text)
     return text if len(text) <= limit else text[:limit - 3] + '...'
+
+
+#: The signals (SIGINT, SIGTERM) that interrupted this process, in order.
+_INTERRUPTS: list = []
+
+
+def note_interrupt(signum: int) -> None:
+    """Record that ``signum`` interrupted the process.
+
+    A signal handler that raises ``KeyboardInterrupt`` can run inside a finalizer (a
+    ``__del__`` or a weak-reference callback at any allocation), where Python reports the
+    exception and drops it. The record survives: the command's safe points
+    (:func:`interrupted`) and its exit code see the interruption all the same.
+    """
+    _INTERRUPTS.append(signum)
+
+
+def interrupted() -> bool:
+    """Whether a SIGINT or SIGTERM has interrupted this process (:func:`note_interrupt`)."""
+    return bool(_INTERRUPTS)
