@@ -48,7 +48,7 @@ __all__ = [
     'EVENT_KEYS', 'ScenarioEvent', 'PlantEvent', 'mode_names', 'stamp_to_ns', 'ns_to_stamp',
     'seconds_to_ns', 'read_joint_states', 'read_modal_states', 'read_tip_state',
     'read_contact_wrench', 'read_command', 'read_desired_tip', 'read_controller_state',
-    'read_events', 'build_joint_states', 'build_modal_states', 'build_tip_state',
+    'read_clock', 'read_events', 'build_joint_states', 'build_modal_states', 'build_tip_state',
     'build_contact_wrench', 'build_command', 'build_desired_tip', 'build_controller_state',
     'build_events', 'build_clock', 'ContractError', 'QOS_DEPTH', 'QOS_DESCRIPTION',
     'StateMessages', 'AnswerMessages',
@@ -258,6 +258,11 @@ def read_controller_state(msg):
                             f'{list(CONTROLLER_STATE_FIELDS)}, found {list(msg.name)}')
     return stamp_to_ns(msg.header.stamp), dict(zip(CONTROLLER_STATE_FIELDS,
                                                    (float(v) for v in msg.position)))
+
+
+def read_clock(msg):
+    """Return ``t_ns`` of a ``/clock`` message."""
+    return stamp_to_ns(msg.clock)
 
 
 def read_events(msg):
