@@ -112,6 +112,20 @@ class StorageWriter(Writer):
 
     STORAGE_PLUGINS = {StoragePlugin.SQLITE3: _SqliteStorage, StoragePlugin.MCAP: _McapStorage}
 
+    def close(self):
+        """Close the storage file with the metadata :func:`embed_metadata` set.
+
+        rosbags' ``close`` would build its own metadata twice (YAML, a third of the recorder's
+        time at every roll-over) for a ``metadata.yaml`` in the chunk's folder that the bag
+        writer deletes and an embedded text the storages replace; with embedded metadata set,
+        neither is built.
+        """
+        if self.storage is None or self.storage.final_metadata is None:
+            super().close()
+            return
+        storage, self.storage = self.storage, None
+        storage.close(self.version, storage.final_metadata)
+
 
 def embed_metadata(writer: Writer, storage: str, chunks: list, topics: dict,
                    custom_data: dict) -> None:
