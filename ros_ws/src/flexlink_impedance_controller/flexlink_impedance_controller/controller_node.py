@@ -37,9 +37,9 @@ import time
 import numpy as np
 from rclpy.node import Node
 
-from flexlink_msgs_py import contract
+from flexlink_msgs_py import codec, contract
 from flexlink_msgs_py.qos import qos_profile
-from flexlink_msgs_py.executors import run_node, wall_timer
+from flexlink_msgs_py.executors import run_node, take_waiting, wall_timer
 from flexlink_msgs_py.lockstep import Reply, Responder, StepAssembler
 from flexlink_msgs_py.params import LIFECYCLE_SPECS
 from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
@@ -55,9 +55,9 @@ _INPUTS = ('modal_states', 'tip_state', 'contact_wrench', 'desired_tip')
 _WAIT_REPORT_S = 2.0
 
 
-def _read_modal_states(msg):
+def _read_modal_states(data):
     """``modal_states`` as float64 arrays: the law's fast path takes arrays, not lists."""
-    t_ns, q, q_dot = contract.read_modal_states(msg)
+    t_ns, q, q_dot = codec.read_modal_states(data)
     return t_ns, np.asarray(q, dtype=float), np.asarray(q_dot, dtype=float)
 
 
@@ -81,19 +81,24 @@ class ControllerNode(Node):
         #: The stamp of a command is that of the state it answers plus this lead [ns].
         self._lead_ns = delay * contract.seconds_to_ns(self.values['control.period'])
         self._responder = Responder(depth=1 + delay)
-        self._messages = contract.AnswerMessages()
         qos = qos_profile()
         self._pub_command = self.create_publisher(contract.COMMAND.python_class,
                                                   contract.COMMAND.name, qos)
         self._pub_state = self.create_publisher(contract.CONTROLLER_STATE.python_class,
                                                 contract.CONTROLLER_STATE.name, qos)
         readers = {'modal_states': (contract.MODAL_STATES, _read_modal_states),
-                   'tip_state': (contract.TIP_STATE, contract.read_tip_state),
-                   'contact_wrench': (contract.CONTACT_WRENCH, contract.read_contact_wrench),
-                   'desired_tip': (contract.DESIRED_TIP, contract.read_desired_tip)}
+                   'tip_state': (contract.TIP_STATE, codec.read_tip_state),
+                   'contact_wrench': (contract.CONTACT_WRENCH, codec.read_contact_wrench),
+                   'desired_tip': (contract.DESIRED_TIP, codec.read_desired_tip)}
+        # Raw subscriptions read by the codec. Whichever input wakes the node, its callback
+        # takes every input waiting on all four (one wake-up per step when they came
+        # together); the executor's events for the ones taken find nothing.
+        self._inputs = []
         for key, (topic, reader) in readers.items():
-            self.create_subscription(topic.python_class, topic.name,
-                                     self._receiver(key, reader), qos)
+            receive = self._receiver(key, reader)
+            subscription = self.create_subscription(topic.python_class, topic.name,
+                                                    self._drainer(receive), qos, raw=True)
+            self._inputs.append((subscription, receive))
         self._reported = set()
         self._bad_inputs = 0
         wall_timer(self, 0.5, self._watchdog)
@@ -130,6 +135,16 @@ class ControllerNode(Node):
 
     # --- inputs -------------------------------------------------------------------------
 
+    def _drainer(self, receive):
+        inputs = self._inputs
+
+        def on_input(data):
+            receive(data)
+            for subscription, receive_other in inputs:
+                for data, _ in take_waiting(subscription):
+                    receive_other(data)
+        return on_input
+
     def _receiver(self, key, reader):
         is_control_instant = self.core.is_control_instant
         steps, responder = self._steps, self._responder
@@ -152,7 +167,7 @@ class ControllerNode(Node):
                 answer = responder.resend(t_ns)
                 if resend_on and answer is not None:
                     # The plant sent this state again: it may have lost our command.
-                    self._pub_command.publish(contract.build_command(*answer))
+                    self._pub_command.publish(codec.write_command(*answer))
                 return
             entry = steps.add(t_ns, key, decoded, monotonic())
             if entry is not None:
@@ -169,11 +184,10 @@ class ControllerNode(Node):
         except (ValueError, DesignError) as error:
             self.get_logger().error(f'no command for t = {t_ns * 1e-9:.6f} s: {error}')
             return
-        messages = self._messages
         stamp = t_ns + self._lead_ns
-        messages.fill(stamp, u, self.core.controller_state())
-        self._pub_command.publish(messages.command)
-        self._pub_state.publish(messages.controller_state)
+        self._pub_command.publish(codec.write_command(stamp, u))
+        self._pub_state.publish(codec.write_controller_state(stamp,
+                                                             self.core.controller_state()))
         self._responder.record(t_ns, (stamp, u))
         self._waiting_since = time.monotonic()
 

@@ -32,7 +32,7 @@ from rcl_interfaces.srv import GetParameters, SetParametersAtomically
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from flexlink_msgs_py import contract
+from flexlink_msgs_py import codec, contract
 from flexlink_msgs_py.executors import run_node, wall_timer
 from flexlink_msgs_py.lockstep import Reply, Responder, SamplingGrid
 from flexlink_msgs_py.qos import qos_profile
@@ -115,8 +115,11 @@ class ScenarioNode(Node):
                                                   contract.DESIRED_TIP.name, qos)
         self._pub_events = self.create_publisher(contract.SCENARIO_EVENTS.python_class,
                                                  contract.SCENARIO_EVENTS.name, qos)
+        # Raw: the state's stamp and force are read from its bytes, and desired_tip is
+        # published as bytes (flexlink_msgs_py.codec).
         self.create_subscription(contract.CONTACT_WRENCH.python_class,
-                                 contract.CONTACT_WRENCH.name, self._on_state, qos)
+                                 contract.CONTACT_WRENCH.name, self._on_wrench, qos, raw=True)
+        self._unreadable = 0
         self.create_subscription(contract.PLANT_FAULTS.python_class, contract.PLANT_FAULTS.name,
                                  self._on_fault, qos)
         plant = self.get_parameter('plant_node').value
@@ -287,7 +290,7 @@ class ScenarioNode(Node):
     def _publish_desired(self, t_ns):
         """Publish ``desired_tip`` stamped ``t_ns`` from the schedule's current phase."""
         x_d, x_d_dot, x_d_ddot = self.schedule.desired(t_ns * 1e-9)
-        desired = contract.build_desired_tip(t_ns, x_d, x_d_dot, x_d_ddot)
+        desired = codec.write_desired_tip(t_ns, x_d, x_d_dot, x_d_ddot)
         self._pub_desired.publish(desired)
         self._desired_ns = t_ns
         self._desired_msgs[t_ns] = desired
@@ -295,19 +298,31 @@ class ScenarioNode(Node):
             del self._desired_msgs[min(self._desired_msgs)]
         return desired
 
-    def _on_state(self, msg):
+    def _on_wrench(self, data):
+        try:
+            state = codec.read_contact_wrench(data)
+        except contract.ContractError as error:
+            self._unreadable += 1
+            if self._unreadable == 1:
+                self.get_logger().error(f'{contract.CONTACT_WRENCH.name}: message refused: '
+                                        f'{error} (further ones are dropped silently)')
+            return
+        self._on_state(state)
+
+    def _on_state(self, state):
+        """One plant state: ``(t_ns, force)`` of its ``contact_wrench``."""
         if self.exit_code is not None:
             return
         if not self._ready or self._busy:
-            t_ns = contract.stamp_to_ns(msg.header.stamp)
+            t_ns = state[0]
             waiting = self._awaiting_step
             if waiting is not None and t_ns > waiting[0] + self._answered_after_ns:
                 # The plant stepped past the switch step: the controller has computed it.
                 self._awaiting_step = None
                 waiting[1]()
-            self._held.append(msg)
+            self._held.append(state)
             return
-        t_ns, force = contract.read_contact_wrench(msg)
+        t_ns, force = state
         while self._deferred:
             self._publish_event(*self._deferred.pop(0))
         reply = self._responder.classify(t_ns)

@@ -12,8 +12,8 @@ import os
 
 from rclpy.executors import SingleThreadedExecutor
 
-__all__ = ['make_executor', 'run_node', 'wall_timer', 'ExecutorKind', 'EXECUTOR_ENV',
-           'CHECK_PERIOD_S']
+__all__ = ['make_executor', 'run_node', 'wall_timer', 'take_waiting', 'ExecutorKind',
+           'EXECUTOR_ENV', 'CHECK_PERIOD_S']
 
 #: Environment variable selecting the executor: ``events`` (default) or ``single``.
 EXECUTOR_ENV = 'FLEXLINK_EXECUTOR'
@@ -48,6 +48,31 @@ def wall_timer(node, period_s, callback):
     """
     from rclpy.clock import Clock, ClockType
     return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
+def take_waiting(subscription):
+    """Every message waiting on ``subscription``, oldest first, taken now.
+
+    The messages are taken as an executor takes them (``rclpy.wait_for_message`` does the same):
+    bytes for a raw subscription, else message objects. A node that needs several inputs for
+    one step takes them all in one callback this way, so one wake-up of its executor serves
+    the step; the executor's own events for the messages taken find nothing and call nothing.
+
+    Returns
+    -------
+    list of (message, dict)
+        Each message with its ``MessageInfo`` dict (``source_timestamp``,
+        ``received_timestamp`` [ns], ...).
+    """
+    taken = []
+    handle = subscription.handle
+    msg_type, raw = subscription.msg_type, subscription.raw
+    with handle:
+        while True:
+            message = handle.take_message(msg_type, raw)
+            if message is None:
+                return taken
+            taken.append(message)
 
 
 #: Wall time between two checks of the stop flag and of a node's outcome [s].

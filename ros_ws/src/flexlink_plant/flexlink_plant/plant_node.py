@@ -45,8 +45,8 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from flexlink_msgs_py import contract
-from flexlink_msgs_py.executors import run_node, wall_timer
+from flexlink_msgs_py import codec, contract
+from flexlink_msgs_py.executors import run_node, take_waiting, wall_timer
 from flexlink_msgs_py.lockstep import CommandGate, FlowWindow, GateMode, SamplingGrid
 from flexlink_msgs_py.params import LIFECYCLE_SPECS, ParameterError
 from flexlink_msgs_py.qos import qos_profile
@@ -97,7 +97,6 @@ class PlantNode(Node):
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self._pending_wall = None
         self.window = FlowWindow(self.values['sync.recorder_window'], self.plant.step_ns)
-        self._messages = contract.StateMessages(self.model.n_modes)
 
         qos = qos_profile()
         self._pub_joint = self.create_publisher(contract.JOINT_STATES.python_class,
@@ -114,8 +113,11 @@ class PlantNode(Node):
                                                  contract.BEAM_MARKER.name, qos)
         self._pub_faults = self.create_publisher(contract.PLANT_FAULTS.python_class,
                                                  contract.PLANT_FAULTS.name, qos)
+        # Raw: commands are read from their bytes (flexlink_msgs_py.codec), and the states
+        # are published as bytes.
         self._sub_command = self.create_subscription(
-            contract.COMMAND.python_class, contract.COMMAND.name, self._on_command, qos)
+            contract.COMMAND.python_class, contract.COMMAND.name, self._on_commands, qos,
+            raw=True)
         self._sub_progress = self.create_subscription(
             contract.RECORDER_PROGRESS.python_class, contract.RECORDER_PROGRESS.name,
             self._on_recorder_progress, qos)
@@ -129,6 +131,7 @@ class PlantNode(Node):
         self.paused = False
         self.stopped = None
         self.fault_counts = {}
+        self._unreadable = 0  # command messages that are no AccelStamped
         self.late_steps = 0
         self._tick_times = []  # realtime: wall time of every timer callback [s]
         self._applied = self.plant.last_command  # the command held over the current step
@@ -263,8 +266,22 @@ class PlantNode(Node):
 
     # --- lockstep -----------------------------------------------------------------------
 
-    def _on_command(self, msg):
-        t_ns, u = contract.read_command(msg)
+    def _on_commands(self, data):
+        """One wake-up takes the step's inputs: the recorder's progress, then every command."""
+        self._take_progress()
+        self._on_command(data)
+        for data, _ in take_waiting(self._sub_command):
+            self._on_command(data)
+
+    def _on_command(self, data):
+        try:
+            t_ns, u = codec.read_command(data)
+        except contract.ContractError as error:
+            self._unreadable += 1
+            if self._unreadable == 1:
+                self.get_logger().error(f'{contract.COMMAND.name}: message refused: {error} '
+                                        '(further ones are dropped silently)')
+            return
         self._last_activity = self._waiting_since = time.monotonic()
         self._warned_waiting = False
         verdict = self.gate.offer(t_ns, u)
@@ -283,7 +300,12 @@ class PlantNode(Node):
 
     def _on_recorder_progress(self, msg):
         self.window.progress(contract.stamp_to_ns(msg.stamp))
+        self._take_progress()
         self._try_step()
+
+    def _take_progress(self):
+        for msg, _ in take_waiting(self._sub_progress):
+            self.window.progress(contract.stamp_to_ns(msg.stamp))
 
     def _try_step(self):
         window = self.window
@@ -500,16 +522,16 @@ class PlantNode(Node):
 
     def _publish_sample(self, sample):
         t_ns = sample.t_ns
-        messages = self._messages
-        messages.fill(t_ns, sample.theta, sample.theta_dot, sample.tau, sample.q.tolist(),
-                      sample.q_dot.tolist(), sample.x, sample.x_dot, sample.force)
         # The controller's inputs first (it answers once it has the three it reads), then
-        # what only the scenario and the recorder read.
-        self._pub_modal.publish(messages.modal_states)
-        self._pub_tip.publish(messages.tip_state)
-        self._pub_wrench.publish(messages.contact_wrench)
-        self._pub_joint.publish(messages.joint_states)
-        self._pub_clock.publish(messages.clock)
+        # what only the scenario and the recorder read; each message's bytes written by the
+        # codec.
+        self._pub_modal.publish(codec.write_modal_states(t_ns, sample.q.tolist(),
+                                                         sample.q_dot.tolist()))
+        self._pub_tip.publish(codec.write_tip_state(t_ns, sample.x, sample.x_dot))
+        self._pub_wrench.publish(codec.write_contact_wrench(t_ns, sample.force))
+        self._pub_joint.publish(codec.write_joint_states(t_ns, sample.theta, sample.theta_dot,
+                                                         sample.tau))
+        self._pub_clock.publish(codec.write_clock(t_ns))
         period = self.values['marker.period']
         if period > 0 and t_ns >= self._next_marker_ns:
             self._next_marker_ns = t_ns + contract.seconds_to_ns(period)
