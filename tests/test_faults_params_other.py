@@ -35,6 +35,7 @@ def candidates(tmp_path):
             'storage': (True, ['sqlite3', 'zip'] + BAD_STR),
             'scenario_file': (True, [scenario] + BAD_STR),
             'split.period': (True, [0.5, 0.0] + BAD_FLOAT),
+            'drain_period': (True, [0.01, 0.0, 0.5] + BAD_FLOAT),
             # the one live parameter: only its bad values are refused
             'idle_timeout': (False, BAD_FLOAT),
         },

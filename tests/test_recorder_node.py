@@ -173,6 +173,43 @@ def test_clean_stop_keeps_everything(node, tmp_path, sig, storage):
         _kill(proc)
 
 
+def test_drained_batches_keep_the_order_of_arrival(node, tmp_path):
+    """The recorder writes in batches (one drain every 50 ms here, hundreds of messages of
+    every topic each), yet the bag lists the messages as they were published, one after the
+    other across all topics, with log times that never decrease."""
+    proc, out = _start(tmp_path, 'drain_period:=0.05', 'split.period:=0.1')
+    try:
+        n_steps = 200
+        sent = _record(node, n_steps, proc)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=WAIT_S) == 0
+    finally:
+        _kill(proc)
+    stored = [(bag.contract_topic(topic).name, t_ns, data)
+              for topic, _, t_ns, data in bag.iter_raw(out)]
+    order = list(_messages(0))  # the order _record publishes the topics of a step in
+    published = [(name, sent[name][k]) for k in range(n_steps) for name in order]
+    assert len(stored) == len(published) == sum(len(v) for v in sent.values())
+    assert [name for name, _, _ in stored] == [name for name, _ in published]
+    assert all(_same(data, sent_data)
+               for (_, _, data), (_, sent_data) in zip(stored, published))
+    log_times = [t_ns for _, t_ns, _ in stored]
+    assert log_times == sorted(log_times)
+
+
+def test_refused_drain_period_ends_the_recorder_at_start(tmp_path):
+    log = tmp_path / 'stderr.txt'
+    with open(log, 'wb') as stderr:
+        proc, out = _start(tmp_path, 'drain_period:=0.0', stderr=stderr)
+        try:
+            assert proc.wait(timeout=WAIT_S) == 2
+        finally:
+            _kill(proc)
+    text = log.read_text()
+    assert 'drain_period 0.0 refused' in text and 'Traceback' not in text, text
+    assert not out.exists() or not any(out.iterdir())
+
+
 @pytest.mark.parametrize('storage', sorted(bag.STORAGES))
 def test_sigkill_then_repair(node, tmp_path, storage):
     period = 0.1

@@ -5,9 +5,19 @@ keep-last ``contract.QOS_DEPTH``: the recorder never drops as long as it stays w
 ``QOS_DEPTH`` messages of the publishers, which the plant's flow control
 (``sync.recorder_window``) guarantees using ``recorder_progress``.
 
+Draining
+--------
+The recorded subscriptions are not dispatched by the executor, one callback per message (ten
+per plant step): a timer takes every message waiting on them every ``drain_period`` seconds
+of wall time, writes them in the order they arrived (their DDS receive time, each topic in
+its own order) with that receive time as log time (the node's clock at the drain when
+``use_sim_time`` is set), then publishes ``recorder_progress`` with the newest per-step
+stamp written. The plant's flow control therefore counts only what is in the bag. The
+bag is closed after a last drain, so nothing that arrived is lost.
+
 Run: ``bag_recorder --ros-args -p output:=run1 [-p storage:=sqlite3] [-p scenario_file:=s.yaml]
-[-p split.period:=1.0] [-p idle_timeout:=5.0]``. SIGINT / SIGTERM close the bag cleanly
-(exit 0).
+[-p split.period:=1.0] [-p idle_timeout:=5.0] [-p drain_period:=0.005]``. SIGINT / SIGTERM
+close the bag cleanly (exit 0).
 """
 
 import math
@@ -20,13 +30,16 @@ from std_msgs.msg import Header
 
 from . import bag, contract
 from .qos import qos_profile
-from .executors import run_node, wall_timer
+from .executors import run_node, take_waiting, wall_timer
 from .params import LIFECYCLE_SPECS
 
-__all__ = ['RecorderNode', 'main', 'PROGRESS_EVERY']
+__all__ = ['RecorderNode', 'main', 'DRAIN_PERIOD_S', 'DRAIN_PERIOD_MAX_S']
 
-#: Publish ``recorder_progress`` after this many messages (and on roll-over and when idle).
-PROGRESS_EVERY = 50
+#: Default wall time between two drains of the recorded subscriptions [s].
+DRAIN_PERIOD_S = 0.005
+#: Longest drain period [s]: the DDS history (``contract.QOS_DEPTH`` messages per topic) then
+#: holds what arrives between two drains up to 20,000 steps per second.
+DRAIN_PERIOD_MAX_S = 0.1
 
 
 #: Timer ticks (0.2 s each) between seeing every per-step publisher and announcing ready.
@@ -41,6 +54,9 @@ class RecorderNode(Node):
     **kwargs
         Passed to :class:`rclpy.node.Node`.
     """
+
+    #: The recorded subscriptions, which :meth:`drain` takes (not the executor).
+    _drained = frozenset()
 
     def __init__(self, **kwargs):
         super().__init__('bag_recorder', **kwargs)
@@ -61,6 +77,10 @@ class RecorderNode(Node):
         self.declare_parameter('idle_timeout', 0.0, ParameterDescriptor(
             description='stop and close the bag after this many wall seconds without a '
                         'message, counted from the first message [s] (0 = never)'))
+        self.declare_parameter('drain_period', DRAIN_PERIOD_S, ParameterDescriptor(
+            description='wall time between two drains of the recorded subscriptions [s] '
+                        f'(> 0, <= {DRAIN_PERIOD_MAX_S:g}); each drain writes what arrived and '
+                        'reports it on recorder_progress', read_only=True))
         for spec in LIFECYCLE_SPECS:
             self.declare_parameter(spec.name, spec.default, ParameterDescriptor(
                 description=spec.description))
@@ -76,16 +96,19 @@ class RecorderNode(Node):
         period_ns = contract.seconds_to_ns(self.get_parameter('split.period').value)
         qos = qos_profile()
         # Subscribe first: the bag stores the names the subscriptions resolved to (fully
-        # qualified, namespace and remapping applied), as rosbag2 does.
+        # qualified, namespace and remapping applied), as rosbag2 does. These subscriptions
+        # are drained by a timer, not dispatched by the executor (see ``subscriptions``).
         self._subs = [self.create_subscription(topic.python_class, topic.name,
                                                self._callback(topic.name), qos, raw=True)
                       for topic in contract.RECORDED_TOPICS]
+        self._drained = frozenset(self._subs)
+        self._recorded = [(topic.name, sub) for topic, sub in
+                          zip(contract.RECORDED_TOPICS, self._subs)]
         names = {topic.name: sub.topic_name
                  for topic, sub in zip(contract.RECORDED_TOPICS, self._subs)}
         self.writer = bag.open_writer(output, self.get_parameter('storage').value, custom,
                                       split_period_ns=period_ns, topic_names=names)
         self._unflushed = False
-        self._since_progress = 0
         self._progress_dirty = False
         self._announced = False
         self._all_seen_ticks = 0
@@ -96,6 +119,8 @@ class RecorderNode(Node):
         self.progress_pub = self.create_publisher(
             contract.RECORDER_PROGRESS.python_class, contract.RECORDER_PROGRESS.name, qos)
         self._timer = wall_timer(self, 0.2, self._on_timer)
+        self._drain_timer = wall_timer(self, self.get_parameter('drain_period').value,
+                                       lambda: self.drain())
         self.create_subscription(contract.SCENARIO_EVENTS.python_class,
                                  contract.SCENARIO_EVENTS.name, self._on_scenario_event, qos)
         self.get_logger().info(f'recording {len(self._subs)} topics into {output} '
@@ -112,6 +137,11 @@ class RecorderNode(Node):
             elif param.name == 'split.period' and not (isinstance(value, float) and value > 0):
                 result.successful = False
                 result.reason = f'split.period {value!r} refused: must be a float > 0 [s]'
+            elif param.name == 'drain_period' and not (
+                    isinstance(value, float) and 0 < value <= DRAIN_PERIOD_MAX_S):
+                result.successful = False
+                result.reason = (f'drain_period {value!r} refused: must be a float in '
+                                 f'(0, {DRAIN_PERIOD_MAX_S:g}] [s]')
             elif param.name == 'idle_timeout' and not (isinstance(value, float)
                                                        and 0 <= value < math.inf):
                 result.successful = False
@@ -127,26 +157,54 @@ class RecorderNode(Node):
                                  'directory; a bag is never overwritten')
         return result
 
-    def _callback(self, topic_name):
-        time_ns, monotonic = time.time_ns, time.monotonic
+    @property
+    def subscriptions(self):
+        """The subscriptions an executor dispatches: not the recorded ones (:meth:`drain`)."""
+        drained = self._drained
+        return (sub for sub in super().subscriptions if sub not in drained)
 
+    def _callback(self, topic_name):
+        """For an executor that dispatches the recorded subscriptions after all: one message."""
         def on_message(data):
-            writer = self.writer
-            if writer is None or writer.closed:
-                return
-            now = self.get_clock().now().nanoseconds if self._sim_time else time_ns()
-            try:
-                rolled = writer.write(topic_name, now, data)
-            except OSError as error:
-                self._write_failed(error)
-                return
-            self._last_message = monotonic()
-            self._since_progress += 1
-            self._progress_dirty = True
-            self._unflushed = True
-            if rolled or self._since_progress >= PROGRESS_EVERY:
-                self.publish_progress()
+            self._write([(time.time_ns(), 0, topic_name, data)])
         return on_message
+
+    def drain(self, report=True):
+        """Write every message waiting on the recorded subscriptions, in arrival order.
+
+        Each topic's messages come in their order; across topics they are ordered by their
+        DDS receive time (``received_timestamp``), which is also their log time (the node's
+        clock now, with ``use_sim_time``). ``recorder_progress`` reports the result unless
+        ``report`` is false.
+        """
+        writer = self.writer
+        if writer is None or writer.closed:
+            return
+        batch = []
+        for name, subscription in self._recorded:
+            for data, info in take_waiting(subscription):
+                batch.append((info.get('received_timestamp') or time.time_ns(), len(batch),
+                              name, data))
+        if batch:
+            batch.sort()  # by receive time; the index keeps each topic's order on ties
+            self._write(batch, report)
+
+    def _write(self, batch, report=True):
+        """Write ``(log time [ns], index, topic, bytes)`` records, then report progress."""
+        writer = self.writer
+        if writer is None or writer.closed:
+            return
+        now = self.get_clock().now().nanoseconds if self._sim_time else None
+        try:
+            for received, _, topic_name, data in batch:
+                writer.write(topic_name, received if now is None else now, data)
+        except OSError as error:
+            self._write_failed(error)
+            return
+        self._last_message = time.monotonic()
+        self._unflushed = True
+        if report:
+            self.publish_progress()
 
     def _on_scenario_event(self, msg):
         t_ns, events = contract.read_events(msg)
@@ -171,7 +229,6 @@ class RecorderNode(Node):
         contract.ns_to_stamp(self.writer.newest_stamp_ns or 0, msg.stamp)
         msg.frame_id = str(self.writer.message_count)
         self.progress_pub.publish(msg)
-        self._since_progress = 0
         self._progress_dirty = False
 
     def _on_timer(self):
@@ -224,7 +281,10 @@ class RecorderNode(Node):
         self.context.try_shutdown()
 
     def close_bag(self):
-        """Close the bag (idempotent): complete last chunk and final ``metadata.yaml``."""
+        """Close the bag (idempotent) after a last drain: complete last chunk and final
+        ``metadata.yaml``."""
+        if self.writer is not None and not self.writer.closed and self.context.ok():
+            self.drain(report=False)  # what arrived since the last drain
         if self.writer is not None and not self.writer.closed:
             try:
                 self.writer.close()
