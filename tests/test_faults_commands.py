@@ -186,3 +186,34 @@ def test_realtime_without_controller_applies_fallback_and_counts(graph, tmp_path
     theta_dot = np.array([j[2] for j in joint])
     expected = u * step if fallback == 'hold' else 0.0
     np.testing.assert_allclose(np.diff(theta_dot), expected, rtol=1e-9, atol=1e-12)
+
+
+def test_realtime_plant_that_cannot_hold_its_step_says_so_and_stops(graph, tmp_path):
+    """A 10 us realtime step no Python timer holds: measured over the first ticks, the plant
+    says so (error, and a level-2 realtime_budget status naming the figures) and stops
+    rather than running in slow motion."""
+    step = 1e-5
+    log = tmp_path / 'plant.log'
+    graph.start('plant_node', '-p', 'plant.clock:=realtime', '-p', f'plant.step:={step}',
+                '-p', f'control.period:={step}', '-p', 'wall.enabled:=false', log=log)
+    driver = Driver(graph, answer=False)
+    sent = []
+
+    def close_the_loop():
+        # One command for the initial state: the realtime clock starts (a loop is closed).
+        if not sent and driver.messages['joint_states']:
+            sent.append(driver.publisher.publish(contract.build_command(0, 0.0)))
+        return any(f['name'] == 'realtime_budget' for f in driver.faults)
+    assert graph.spin_until(close_the_loop, 120)
+    budget, = [f for f in driver.faults if f['name'] == 'realtime_budget']
+    assert budget['level'] == 2
+    assert float(budget['realtime_factor']) < 0.98
+    # The plant stopped: its last states are no longer followed by new ones.
+    graph.spin_until(lambda: False, 1.0)
+    count = len(driver.messages['joint_states'])
+    graph.spin_until(lambda: False, 1.0)
+    assert len(driver.messages['joint_states']) == count
+    graph.close()
+    text = log.read_text(errors='replace')
+    assert 'realtime cannot hold plant.step on this machine now' in text, text
+    assert 'the plant stops' in text

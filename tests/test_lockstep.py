@@ -1,12 +1,14 @@
-"""The lockstep protocol's ROS-free core, without a graph: assembler, responder, flow window.
+"""The lockstep protocol's ROS-free core, without a graph: assembler, responder, flow window,
+and the judgement of a realtime timer.
 
 The nodes run these classes on their messages; here they get the orders a transport may
 produce (interleaved stamps, repeats, a lost message, a re-sent state).
 """
 
+import numpy as np
 import pytest
 
-from flexlink_msgs_py.lockstep import FlowWindow, Reply, Responder, StepAssembler
+from flexlink_msgs_py.lockstep import FlowWindow, judge_timer, Reply, Responder, StepAssembler
 
 INPUTS = ('modal_states', 'tip_state', 'contact_wrench', 'desired_tip')
 
@@ -114,3 +116,43 @@ def test_flow_window_zero_never_waits():
 def test_flow_window_refuses_bad_values(steps, step_ns):
     with pytest.raises(ValueError, match='refused'):
         FlowWindow(steps, step_ns)
+
+
+MS = 1e-3
+
+
+def _ticks(intervals):
+    return np.concatenate([[10.0], 10.0 + np.cumsum(intervals)])
+
+
+def test_a_timer_on_time_holds_the_step():
+    verdict = judge_timer(_ticks([MS] * 400), MS)
+    assert verdict.holds and not verdict.slow
+    assert verdict.p50_s == pytest.approx(MS) and verdict.factor == pytest.approx(1.0)
+
+
+def test_a_timer_three_percent_slow_is_slow_motion():
+    verdict = judge_timer(_ticks([1.03 * MS] * 400), MS)
+    assert verdict.slow and not verdict.holds
+    assert verdict.factor == pytest.approx(1 / 1.03)
+
+
+def test_lost_ticks_are_slow_motion_though_the_median_is_on_time():
+    # every 20th tick comes a period late and the timer skips the period it missed
+    verdict = judge_timer(_ticks(([MS] * 19 + [2 * MS]) * 20), MS)
+    assert verdict.p50_s == pytest.approx(MS)
+    assert verdict.factor == pytest.approx(20 / 21)
+    assert verdict.slow and not verdict.holds
+
+
+def test_late_ticks_caught_up_keep_the_clock_but_not_the_tail():
+    # a tick 3 ms late, then the two it owed at once (the executor's queued events)
+    verdict = judge_timer(_ticks(([MS] * 47 + [3 * MS, 0.0, 0.0]) * 8), MS)
+    assert verdict.factor == pytest.approx(1.0) and verdict.p50_s == pytest.approx(MS)
+    assert verdict.p99_s == pytest.approx(3 * MS)
+    assert not verdict.slow and not verdict.holds
+
+
+def test_judge_timer_refuses_too_few_ticks():
+    with pytest.raises(ValueError, match='at least two'):
+        judge_timer([1.0], MS)

@@ -81,6 +81,7 @@ class ControllerNode(Node):
         #: The stamp of a command is that of the state it answers plus this lead [ns].
         self._lead_ns = delay * contract.seconds_to_ns(self.values['control.period'])
         self._responder = Responder(depth=1 + delay)
+        codec.prepare(self.values['plant.modes'])
         qos = qos_profile()
         self._pub_command = self.create_publisher(contract.COMMAND.python_class,
                                                   contract.COMMAND.name, qos)

@@ -120,6 +120,7 @@ class ScenarioNode(Node):
         self.create_subscription(contract.CONTACT_WRENCH.python_class,
                                  contract.CONTACT_WRENCH.name, self._on_wrench, qos, raw=True)
         self._unreadable = 0
+        codec.prepare()
         self.create_subscription(contract.PLANT_FAULTS.python_class, contract.PLANT_FAULTS.name,
                                  self._on_fault, qos)
         plant = self.get_parameter('plant_node').value
@@ -280,7 +281,10 @@ class ScenarioNode(Node):
     def _on_fault(self, msg):
         t_ns, events = contract.read_events(msg)
         for event in events:
-            if event['name'] == contract.PlantEvent.DIVERGED:
+            # The plant stopped: diverged, or (realtime) its timer cannot hold plant.step.
+            if event['name'] == contract.PlantEvent.DIVERGED or (
+                    event['name'] == contract.PlantEvent.REALTIME_BUDGET
+                    and event['level'] >= 2):
                 self._end(1, f'plant stopped: {event["message"]}', t_ns)
 
     def _release_held(self):

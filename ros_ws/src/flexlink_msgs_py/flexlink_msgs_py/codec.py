@@ -42,7 +42,7 @@ __all__ = ['write_joint_states', 'write_modal_states', 'write_tip_state',
            'write_contact_wrench', 'write_clock', 'write_command', 'write_controller_state',
            'write_desired_tip', 'write_joint_state', 'read_joint_states', 'read_modal_states',
            'read_tip_state', 'read_contact_wrench', 'read_clock', 'read_command',
-           'read_controller_state', 'read_desired_tip', 'Layout', 'CDR_LE']
+           'read_controller_state', 'read_desired_tip', 'prepare', 'Layout', 'CDR_LE']
 
 #: Encapsulation header of little-endian plain CDR, options 0 (what rclpy and Fast DDS write).
 CDR_LE = b'\x00\x01\x00\x00'
@@ -483,3 +483,22 @@ def read_clock(data):
         sec, nanosec = layout.unpack(data)
         return sec * _NS + nanosec
     return _fallback(data, contract.CLOCK, contract.read_clock)
+
+
+def prepare(n_modes=None):
+    """Build every layout now (a few ms), not on a node's first message of each topic.
+
+    Parameters
+    ----------
+    n_modes : int, optional
+        Joint count of the ``modal_states`` the node expects (the reader adapts to any).
+    """
+    for key in _BUILDERS:
+        _shape(key)
+    _joint_state('', (contract.HUB_JOINT,), 1, 1, 1)
+    _joint_state('', (contract.TIP_JOINT,), 1, 1, 0)
+    _joint_state('', contract.CONTROLLER_STATE_FIELDS, len(contract.CONTROLLER_STATE_FIELDS),
+                 0, 0)
+    if n_modes is not None:
+        zeros = [0.0] * n_modes
+        read_modal_states(write_modal_states(0, zeros, zeros))

@@ -4,7 +4,8 @@ Every node and the bag analysis use this module, so a topic is named and laid ou
 one place. It does not import rclpy at module level: the analysis reads bags with rosbags,
 whose message objects carry the same field names, and the ``read_*`` functions below accept
 either kind (duck typing). The ``build_*`` functions need the ROS message classes and import
-them lazily.
+them lazily. On the per-step path the nodes write and read the serialized bytes with
+:mod:`flexlink_msgs_py.codec`, whose writers and readers agree with these bit for bit.
 
 Topic names are relative so that a whole graph can be pushed into a namespace, except
 ``/clock``, which ROS requires to be absolute.
@@ -51,7 +52,6 @@ __all__ = [
     'read_clock', 'read_events', 'build_joint_states', 'build_modal_states', 'build_tip_state',
     'build_contact_wrench', 'build_command', 'build_desired_tip', 'build_controller_state',
     'build_events', 'build_clock', 'ContractError', 'QOS_DEPTH', 'QOS_DESCRIPTION',
-    'StateMessages', 'AnswerMessages',
 ]
 
 
@@ -137,6 +137,8 @@ class PlantEvent(str, Enum):
     LATE_COMMAND = 'late_command'
     #: Realtime: the timer's period statistics and the late-command count, at the end.
     REALTIME_STATS = 'realtime_stats'
+    #: Realtime: measured at start, the timer does not hold ``plant.step`` on this machine.
+    REALTIME_BUDGET = 'realtime_budget'
 
 
 class ScenarioEvent(str, Enum):
@@ -385,82 +387,6 @@ def build_clock(t_ns):
     msg = Clock()
     ns_to_stamp(t_ns, msg.clock)
     return msg
-
-
-class StateMessages:
-    """The plant's per-step messages, built once and refilled in place for every step.
-
-    rclpy serializes a message when it is published, so one object per topic serves every
-    step; refilling it is a few field writes where building it is a nested construction
-    (``build_*``). The layout is the one of the ``build_*`` functions.
-
-    Parameters
-    ----------
-    n_modes : int
-        Number of modal coordinates of ``modal_states``.
-    """
-
-    def __init__(self, n_modes):
-        self.joint_states = build_joint_states(0, 0.0, 0.0, 0.0)
-        self.modal_states = build_modal_states(0, [0.0] * n_modes, [0.0] * n_modes)
-        self.tip_state = build_tip_state(0, 0.0, 0.0)
-        self.contact_wrench = build_contact_wrench(0, 0.0)
-        self.clock = build_clock(0)
-        self._stamps = (self.joint_states.header.stamp, self.modal_states.header.stamp,
-                        self.tip_state.header.stamp, self.contact_wrench.header.stamp,
-                        self.clock.clock)
-        self._force = self.contact_wrench.wrench.force
-        self._n = n_modes
-
-    def fill(self, t_ns, theta, theta_dot, tau, q, q_dot, x, x_dot, force):
-        """Write one step (stamp [ns], SI values as in the ``build_*`` functions)."""
-        if t_ns < 0:
-            raise ContractError(f'simulated time must be >= 0, found {t_ns} ns')
-        sec, nanosec = divmod(int(t_ns), 1_000_000_000)
-        for stamp in self._stamps:
-            stamp.sec = sec
-            stamp.nanosec = nanosec
-        joint = self.joint_states
-        joint.position[0] = theta
-        joint.velocity[0] = theta_dot
-        joint.effort[0] = tau
-        modal = self.modal_states
-        position, velocity = modal.position, modal.velocity
-        for i in range(self._n):
-            position[i] = q[i]
-            velocity[i] = q_dot[i]
-        tip = self.tip_state
-        tip.position[0] = x
-        tip.velocity[0] = x_dot
-        self._force.x = float(force)
-
-
-class AnswerMessages:
-    """The controller's per-step ``command`` and ``controller_state``, refilled in place.
-
-    See :class:`StateMessages`. The command object is the one last published: a node that
-    sends it again (the plant re-sent its state) sends the newest command.
-    """
-
-    def __init__(self):
-        self.command = build_command(0, 0.0)
-        self.controller_state = build_controller_state(
-            0, dict.fromkeys(CONTROLLER_STATE_FIELDS, 0.0))
-        self._stamps = (self.command.header.stamp, self.controller_state.header.stamp)
-        self._angular = self.command.accel.angular
-
-    def fill(self, t_ns, u, values):
-        """Write the command ``u`` [rad/s^2] and the ``controller_state`` ``values`` (dict)."""
-        if t_ns < 0:
-            raise ContractError(f'simulated time must be >= 0, found {t_ns} ns')
-        sec, nanosec = divmod(int(t_ns), 1_000_000_000)
-        for stamp in self._stamps:
-            stamp.sec = sec
-            stamp.nanosec = nanosec
-        self._angular.z = float(u)
-        position = self.controller_state.position
-        for i, name in enumerate(CONTROLLER_STATE_FIELDS):
-            position[i] = values[name]
 
 
 # --- QoS ----------------------------------------------------------------------------------------

@@ -138,6 +138,7 @@ def run_node(factory, node_name, args=None, outcome=None, on_end=None, interrupt
         What ``factory()`` may raise on a refused configuration (default
         :data:`~flexlink_msgs_py.ros_params.STARTUP_ERRORS`).
     """
+    import gc
     import signal
     import sys
 
@@ -165,6 +166,9 @@ def run_node(factory, node_name, args=None, outcome=None, on_end=None, interrupt
             for sig in handled:  # rclpy.init puts back the handlers it found at import
                 signal.signal(sig, on_signal)
             node = factory()
+            # The objects of the start-up (modules, the model, the design) are kept out of
+            # the garbage collector's passes: fewer and shorter pauses while the node runs.
+            gc.freeze()
         except refused as error:
             print(startup_refusal(node_name, error, args), file=sys.stderr, flush=True)
             code = 2

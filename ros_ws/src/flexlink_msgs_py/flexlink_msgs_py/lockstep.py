@@ -15,16 +15,21 @@ protocol is written once and is tested without a graph (``tests/test_lockstep.py
   of that stamp is sent again (:class:`Reply`).
 * :class:`FlowWindow` is the plant's flow control against the bag recorder
   (``sync.recorder_window``).
+* :func:`judge_timer` says whether a realtime plant's timer holds ``plant.step``
+  (:class:`TimerVerdict`).
 """
 
 from dataclasses import dataclass
 from enum import Enum
 import math
 
+import numpy as np
+
 from .params import ParameterError
 
 __all__ = ['SamplingGrid', 'CommandGate', 'CommandFault', 'GateMode', 'GateDecision',
-           'StepAssembler', 'Responder', 'Reply', 'FlowWindow']
+           'StepAssembler', 'Responder', 'Reply', 'FlowWindow', 'TimerVerdict', 'judge_timer',
+           'TIMER_MEDIAN_TOLERANCE', 'TIMER_TAIL_PERIODS', 'TIMER_MIN_FACTOR']
 
 
 def _to_ns(seconds, name):
@@ -442,3 +447,63 @@ class FlowWindow:
     def recorded(self, t_ns):
         """True when the recorder has the state stamped ``t_ns`` (or flow control is off)."""
         return not self.enabled or (self.recorded_ns is not None and self.recorded_ns >= t_ns)
+
+
+#: A realtime timer holds ``plant.step`` when its median period is within this fraction of it,
+TIMER_MEDIAN_TOLERANCE = 0.02
+#: its 99th percentile under this many periods,
+TIMER_TAIL_PERIODS = 2.0
+#: and the simulated time of its ticks at least this fraction of their wall time (below, the
+#: run goes in slow motion: the timer lost ticks).
+TIMER_MIN_FACTOR = 0.98
+
+
+@dataclass(frozen=True)
+class TimerVerdict:
+    """What :func:`judge_timer` found.
+
+    Attributes
+    ----------
+    p50_s, p99_s : float
+        Median and 99th percentile of the intervals between ticks [s].
+    factor : float
+        Real-time factor of the ticks: one step each, over the wall time they took.
+    slow : bool
+        The run goes in slow motion: the median is off by more than
+        :data:`TIMER_MEDIAN_TOLERANCE`, or the factor under :data:`TIMER_MIN_FACTOR`.
+    holds : bool
+        Not slow, and the 99th percentile under :data:`TIMER_TAIL_PERIODS` periods.
+    """
+
+    p50_s: float
+    p99_s: float
+    factor: float
+    slow: bool
+    holds: bool
+
+
+def judge_timer(tick_times, step_s):
+    """Judge a realtime plant's timer from the wall times of its ticks.
+
+    Parameters
+    ----------
+    tick_times : sequence of float
+        Wall time of each tick [s], increasing, at least two.
+    step_s : float
+        ``plant.step`` [s], > 0.
+
+    Returns
+    -------
+    TimerVerdict
+    """
+    ticks = np.asarray(tick_times, dtype=float)
+    if ticks.ndim != 1 or ticks.size < 2:
+        raise ValueError(f'tick_times must hold at least two times, found {ticks.size}')
+    if not step_s > 0:
+        raise ValueError(f'step_s must be > 0, found {step_s!r}')
+    periods = np.diff(ticks)
+    p50, p99 = (float(v) for v in np.percentile(periods, [50, 99]))
+    wall = float(ticks[-1] - ticks[0])
+    factor = periods.size * step_s / wall if wall > 0 else math.inf
+    slow = abs(p50 - step_s) > TIMER_MEDIAN_TOLERANCE * step_s or factor < TIMER_MIN_FACTOR
+    return TimerVerdict(p50, p99, factor, slow, not slow and p99 < TIMER_TAIL_PERIODS * step_s)

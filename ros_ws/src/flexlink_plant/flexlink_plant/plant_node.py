@@ -15,7 +15,17 @@ Clocks
 ``realtime``
     A wall-clock timer steps at ``plant.step`` with the latest valid command held; a step
     whose command did not come in time is counted as late and ``realtime.fallback`` (hold the
-    last command or apply zero) is applied.
+    last command or apply zero) is applied. Over its first ``REALTIME_CHECK_TICKS`` ticks the
+    plant measures its timer and says whether it holds ``plant.step`` (median period within
+    2 %, 99th percentile under two periods). A median period off by more than 2 %, or a
+    real-time factor under 0.98 (``lockstep.judge_timer``), is a run in slow motion: the plant
+    stops,
+    saying so with the measured figures (an error, and a ``realtime_budget`` status of level
+    2 on ``plant_faults``, on which the scenario ends the run). A median that holds with a
+    longer tail is a warning (level 1) and the run goes on; so is a later window that no
+    longer holds (said once). Taking the steps a late tick missed back to back was measured
+    too: the bursts of states outran the controller and the loop diverged sooner
+    (bench/README.md).
 
 Either way the plant is the time source and publishes ``clock`` (``/clock`` in the root
 namespace).
@@ -47,7 +57,8 @@ from std_srvs.srv import Trigger
 
 from flexlink_msgs_py import codec, contract
 from flexlink_msgs_py.executors import run_node, take_waiting, wall_timer
-from flexlink_msgs_py.lockstep import CommandGate, FlowWindow, GateMode, SamplingGrid
+from flexlink_msgs_py.lockstep import CommandGate, FlowWindow, GateMode, judge_timer, \
+    SamplingGrid
 from flexlink_msgs_py.params import LIFECYCLE_SPECS, ParameterError
 from flexlink_msgs_py.qos import qos_profile
 from flexlink_msgs_py.ros_params import declare_specs, ParameterGuard
@@ -71,6 +82,9 @@ def _refuse_sim_time(parameters):
 
 
 _MARKER_POINTS = 31
+
+#: Realtime: the timer ticks over which the plant judges its timer (the first ones: at start).
+REALTIME_CHECK_TICKS = 200
 
 
 class PlantNode(Node):
@@ -97,6 +111,7 @@ class PlantNode(Node):
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self._pending_wall = None
         self.window = FlowWindow(self.values['sync.recorder_window'], self.plant.step_ns)
+        codec.prepare(self.model.n_modes)
 
         qos = qos_profile()
         self._pub_joint = self.create_publisher(contract.JOINT_STATES.python_class,
@@ -134,6 +149,8 @@ class PlantNode(Node):
         self._unreadable = 0  # command messages that are no AccelStamped
         self.late_steps = 0
         self._tick_times = []  # realtime: wall time of every timer callback [s]
+        self._budget_checked = False
+        self._warned_budget = False
         self._applied = self.plant.last_command  # the command held over the current step
         self._commands = {}  # realtime: stamp -> valid command not applied yet
         self._early = None  # lockstep, delay 1: (t_ns, u) of a command ahead of the state
@@ -379,6 +396,68 @@ class PlantNode(Node):
             if not self._started:
                 return
         self._tick_times.append(time.monotonic())
+        # Commands that came before this tick (their callbacks may still be queued behind
+        # it) are taken first: a command that is here is not late.
+        for data, _ in take_waiting(self._sub_command):
+            self._on_command(data)
+        self._realtime_step()
+        if len(self._tick_times) % REALTIME_CHECK_TICKS == 1 and self.stopped is None and \
+                len(self._tick_times) > 1:
+            self._check_budget()
+
+    def _check_budget(self):
+        """Judge the timer over its last ``REALTIME_CHECK_TICKS`` ticks against ``plant.step``.
+
+        The first judgement (at start) is logged either way; a median period off by more
+        than 2 % then stops the plant (slow motion). Later ones say once when the timer stops
+        holding (a warning: the run goes on).
+        """
+        ticks = self._tick_times[-REALTIME_CHECK_TICKS - 1:]
+        step_s = self.plant.step_s
+        verdict = judge_timer(ticks, step_s)
+        p50, p99, factor, slow, holds = (verdict.p50_s, verdict.p99_s, verdict.factor,
+                                         verdict.slow, verdict.holds)
+        at_start = not self._budget_checked
+        self._budget_checked = True
+        if not at_start:
+            if not holds and not self._warned_budget:
+                self._warned_budget = True
+                self.get_logger().warning(
+                    f'realtime no longer holds plant.step: timer period over the last '
+                    f'{len(ticks) - 1} ticks p50 {p50 * 1e3:.3f} ms, p99 {p99 * 1e3:.3f} ms, '
+                    f'real-time factor {factor:.3f} (from t = {self.plant.time_ns * 1e-9:.3f} '
+                    's; the machine got busier)')
+            return
+        figures = (f'timer period over the first {len(ticks) - 1} ticks p50 {p50 * 1e3:.3f} ms, '
+                   f'p99 {p99 * 1e3:.3f} ms, real-time factor {factor:.3f} for plant.step = '
+                   f'{step_s * 1e3:g} ms (target: median within 2 %, p99 under two periods)')
+        if holds:
+            self.get_logger().info(f'realtime holds plant.step: {figures}')
+            return
+        if slow:
+            message = (f'realtime cannot hold plant.step on this machine now: {figures}; the '
+                       'run would go on in slow motion, so the plant stops. The graph gets '
+                       'less CPU per step than it needs: use lockstep (the default) for '
+                       'numbers; for realtime run the graph in one process, on an idle '
+                       'machine, or with a longer plant.step')
+        else:
+            message = (f'realtime holds plant.step on the median but not in the tail: '
+                       f'{figures}; late ticks delay commands (counted as late)')
+        event = {'name': contract.PlantEvent.REALTIME_BUDGET.value, 'level': 2 if slow else 1,
+                 'message': message, 'period_p50_s': p50, 'period_p99_s': p99,
+                 'realtime_factor': factor}
+        if slow:
+            self.get_logger().error(message)
+            self.stopped = 'realtime cannot hold plant.step'
+        else:
+            self.get_logger().warning(message)
+        self._pub_faults.publish(contract.build_events(self.plant.time_ns, [event],
+                                                       self.get_name()))
+        if slow:
+            self._publish_realtime_stats()
+
+    def _realtime_step(self):
+        """One realtime step with the command of its instant, the held one or the fallback."""
         now_ns = self.plant.time_ns
         commands = self._commands
         for stamp in [s for s in commands if s < now_ns]:
@@ -446,11 +525,16 @@ class PlantNode(Node):
         -------
         dict
             ``steps``, ``late_steps``, ``period_p50_s``, ``period_p99_s``, ``period_max_s``
-            (wall-clock intervals between timer callbacks [s]).
+            (wall-clock intervals between timer callbacks [s]) and ``realtime_factor``
+            (simulated time of the steps over the wall time of their ticks; below 1, the run
+            went slower than the wall clock).
         """
-        periods = np.diff(np.array(self._tick_times)) if len(self._tick_times) > 1 else \
-            np.zeros(1)
-        return {'steps': len(self._tick_times), 'late_steps': self.late_steps,
+        ticks = np.array(self._tick_times)
+        periods = np.diff(ticks) if len(ticks) > 1 else np.zeros(1)
+        wall = ticks[-1] - ticks[0] if len(ticks) > 1 else 0.0
+        return {'steps': len(ticks), 'late_steps': self.late_steps,
+                'realtime_factor': float((len(ticks) - 1) * self.plant.step_s / wall)
+                if wall > 0 else 0.0,
                 'period_p50_s': float(np.percentile(periods, 50)),
                 'period_p99_s': float(np.percentile(periods, 99)),
                 'period_max_s': float(np.max(periods))}
@@ -460,7 +544,7 @@ class PlantNode(Node):
         message = (f'{stats["steps"]} realtime steps, {stats["late_steps"]} with a late '
                    f'command; step period p50 {stats["period_p50_s"] * 1e3:.3f} ms, p99 '
                    f'{stats["period_p99_s"] * 1e3:.3f} ms, max {stats["period_max_s"] * 1e3:.3f}'
-                   ' ms')
+                   f' ms; real-time factor {stats["realtime_factor"]:.3f}')
         self.get_logger().info(message)
         self._pub_faults.publish(contract.build_events(
             self.plant.time_ns, [dict({'name': contract.PlantEvent.REALTIME_STATS.value,
