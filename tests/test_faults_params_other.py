@@ -36,6 +36,7 @@ def candidates(tmp_path):
             'scenario_file': (True, [scenario] + BAD_STR),
             'split.period': (True, [0.5, 0.0] + BAD_FLOAT),
             'drain_period': (True, [0.01, 0.0, 0.5] + BAD_FLOAT),
+            'nice': (True, [5, 0, -1, 20, 1.5, True, 'a']),
             # the one live parameter: only its bad values are refused
             'idle_timeout': (False, BAD_FLOAT),
         },

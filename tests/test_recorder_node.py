@@ -13,7 +13,7 @@ rclpy = pytest.importorskip('rclpy')
 
 from rclpy.serialization import serialize_message  # noqa: E402
 
-from flexlink_msgs_py import bag, contract  # noqa: E402
+from flexlink_msgs_py import bag, contract, recorder_node  # noqa: E402
 from flexlink_msgs_py.qos import qos_profile  # noqa: E402
 
 STEP_NS = 1_000_000
@@ -175,8 +175,10 @@ def test_clean_stop_keeps_everything(node, tmp_path, sig, storage):
 
 def test_drained_batches_keep_the_order_of_arrival(node, tmp_path):
     """The recorder writes in batches (one drain every 50 ms here, hundreds of messages of
-    every topic each), yet the bag lists the messages as they were published, one after the
-    other across all topics, with log times that never decrease."""
+    every topic each), yet each topic's messages are stored in the order they were published
+    and, across topics, in the order they arrived: interleaved, with log times (their DDS
+    receive times) that never decrease. (DDS orders each topic; a reader may see two topics
+    of one publisher in another order when it falls behind, and the bag keeps that order.)"""
     proc, out = _start(tmp_path, 'drain_period:=0.05', 'split.period:=0.1')
     try:
         n_steps = 200
@@ -187,14 +189,40 @@ def test_drained_batches_keep_the_order_of_arrival(node, tmp_path):
         _kill(proc)
     stored = [(bag.contract_topic(topic).name, t_ns, data)
               for topic, _, t_ns, data in bag.iter_raw(out)]
-    order = list(_messages(0))  # the order _record publishes the topics of a step in
-    published = [(name, sent[name][k]) for k in range(n_steps) for name in order]
-    assert len(stored) == len(published) == sum(len(v) for v in sent.values())
-    assert [name for name, _, _ in stored] == [name for name, _ in published]
-    assert all(_same(data, sent_data)
-               for (_, _, data), (_, sent_data) in zip(stored, published))
+    assert len(stored) == n_steps * len(sent)
+    for name, messages in sent.items():
+        assert _same_lists([data for topic, _, data in stored if topic == name], messages), name
     log_times = [t_ns for _, t_ns, _ in stored]
     assert log_times == sorted(log_times)
+    # Interleaved as they came, not one topic after the other per batch: nearly every
+    # message follows one of another topic (batch by batch there would be about 11 changes
+    # per drain, a few hundred in all).
+    changes = sum(a[0] != b[0] for a, b in zip(stored, stored[1:]))
+    assert changes > 0.8 * len(stored), changes
+
+
+def _nice_of_threads(pid):
+    """The nice value of every thread of a process (``/proc/<pid>/task/*/stat`` field 19)."""
+    values = []
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        stat = (task / 'stat').read_text()
+        values.append(int(stat[stat.rindex(')') + 2:].split()[16]))
+    return values
+
+
+@pytest.mark.parametrize('increment', [None, 0])
+def test_recorder_process_lowers_the_priority_of_all_its_threads(node, tmp_path, increment):
+    own = os.getpriority(os.PRIO_PROCESS, 0)
+    proc, out = _start(tmp_path, *([] if increment is None else [f'nice:={increment}']))
+    try:
+        _record(node, 5, proc)  # up and recording
+        expected = own + (recorder_node.NICE if increment is None else increment)
+        threads = _nice_of_threads(proc.pid)
+        assert len(threads) > 3 and set(threads) == {min(expected, 19)}, threads
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=WAIT_S)
+        _kill(proc)
 
 
 def test_refused_drain_period_ends_the_recorder_at_start(tmp_path):

@@ -15,17 +15,29 @@ its own order) with that receive time as log time (the node's clock at the drain
 stamp written. The plant's flow control therefore counts only what is in the bag. The
 bag is closed after a last drain, so nothing that arrived is lost.
 
+Priority
+--------
+Run as a process of its own (``main``), the recorder lowers the scheduling priority of all
+its threads by ``nice`` (default 10). It is off the loop's critical path: the plant's flow
+control waits for it when it falls ``sync.recorder_window`` steps behind, so nothing is lost
+when it gets less CPU. At a lower priority the kernel no longer preempts the plant and the
+controller to wake the recorder's DDS thread for each of the ten messages of a step: it takes
+them in batches (measured: its wake-ups per step 7 to 10 -> 2 to 3, bench/README.md).
+``nice:=0`` keeps the priority it was started with. In one process (``flexlink run``'s
+default) the recorder shares the loop's thread and ``nice`` does nothing.
+
 Run: ``bag_recorder --ros-args -p output:=run1 [-p storage:=sqlite3] [-p scenario_file:=s.yaml]
-[-p split.period:=1.0] [-p idle_timeout:=5.0] [-p drain_period:=0.005]``. SIGINT / SIGTERM
-close the bag cleanly (exit 0).
+[-p split.period:=1.0] [-p idle_timeout:=5.0] [-p drain_period:=0.005] [-p nice:=10]``.
+SIGINT / SIGTERM close the bag cleanly (exit 0).
 """
 
 import math
+import os
 from pathlib import Path
 import time
 
 from rclpy.node import Node
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, SetParametersResult
 from std_msgs.msg import Header
 
 from . import bag, contract
@@ -33,13 +45,36 @@ from .qos import qos_profile
 from .executors import run_node, take_waiting, wall_timer
 from .params import LIFECYCLE_SPECS
 
-__all__ = ['RecorderNode', 'main', 'DRAIN_PERIOD_S', 'DRAIN_PERIOD_MAX_S']
+__all__ = ['RecorderNode', 'main', 'DRAIN_PERIOD_S', 'DRAIN_PERIOD_MAX_S', 'NICE',
+           'lower_priority']
 
 #: Default wall time between two drains of the recorded subscriptions [s].
 DRAIN_PERIOD_S = 0.005
 #: Longest drain period [s]: the DDS history (``contract.QOS_DEPTH`` messages per topic) then
 #: holds what arrives between two drains up to 20,000 steps per second.
 DRAIN_PERIOD_MAX_S = 0.1
+
+
+#: Default increment of the recorder process's nice value (its own process only).
+NICE = 10
+
+
+def lower_priority(increment):
+    """Lower the scheduling priority of every thread of this process by ``increment``.
+
+    The DDS threads exist already when a node reads its parameters, and a nice value set on
+    one thread does not reach the others (Linux schedules threads), so each one in
+    ``/proc/self/task`` is set. Returns the new nice value of the calling thread.
+    """
+    own = os.getpriority(os.PRIO_PROCESS, 0)
+    for task in Path('/proc/self/task').iterdir():
+        tid = int(task.name)
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, min(
+                os.getpriority(os.PRIO_PROCESS, tid) + increment, 19))
+        except (OSError, ProcessLookupError):
+            pass  # a thread that ended meanwhile
+    return min(own + increment, 19)
 
 
 #: Timer ticks (0.2 s each) between seeing every per-step publisher and announcing ready.
@@ -58,7 +93,7 @@ class RecorderNode(Node):
     #: The recorded subscriptions, which :meth:`drain` takes (not the executor).
     _drained = frozenset()
 
-    def __init__(self, **kwargs):
+    def __init__(self, own_process=False, **kwargs):
         super().__init__('bag_recorder', **kwargs)
         self.writer = None
         self.write_error = None  # why the bag could not be written, when it could not
@@ -81,6 +116,12 @@ class RecorderNode(Node):
             description='wall time between two drains of the recorded subscriptions [s] '
                         f'(> 0, <= {DRAIN_PERIOD_MAX_S:g}); each drain writes what arrived and '
                         'reports it on recorder_progress', read_only=True))
+        self.declare_parameter('nice', NICE, ParameterDescriptor(
+            description='lower the scheduling priority of the recorder process by this much '
+                        '(a nice increment, 0 to 19) when it runs as a process of its own: it '
+                        "is off the loop's critical path (flow control) and takes its "
+                        'messages in batches', read_only=True,
+            integer_range=[IntegerRange(from_value=0, to_value=19, step=1)]))
         for spec in LIFECYCLE_SPECS:
             self.declare_parameter(spec.name, spec.default, ParameterDescriptor(
                 description=spec.description))
@@ -123,8 +164,12 @@ class RecorderNode(Node):
                                        lambda: self.drain())
         self.create_subscription(contract.SCENARIO_EVENTS.python_class,
                                  contract.SCENARIO_EVENTS.name, self._on_scenario_event, qos)
+        priority = ''
+        increment = self.get_parameter('nice').value
+        if own_process and increment:
+            priority = f', nice {lower_priority(increment)}'
         self.get_logger().info(f'recording {len(self._subs)} topics into {output} '
-                               f'({self.writer.storage})')
+                               f'({self.writer.storage}{priority})')
 
     def _on_set_parameters(self, params):
         result = SetParametersResult(successful=True)
@@ -137,6 +182,11 @@ class RecorderNode(Node):
             elif param.name == 'split.period' and not (isinstance(value, float) and value > 0):
                 result.successful = False
                 result.reason = f'split.period {value!r} refused: must be a float > 0 [s]'
+            elif param.name == 'nice' and not (
+                    isinstance(value, int) and not isinstance(value, bool)
+                    and 0 <= value <= 19):
+                result.successful = False
+                result.reason = f'nice {value!r} refused: must be an integer in [0, 19]'
             elif param.name == 'drain_period' and not (
                     isinstance(value, float) and 0 < value <= DRAIN_PERIOD_MAX_S):
                 result.successful = False
@@ -306,7 +356,7 @@ def main(args=None):
     callback, so a signal at any instant leaves a complete bag and exit code 0. A refused
     configuration exits 2, a failed write 1.
     """
-    run_node(RecorderNode, 'bag_recorder', args,
+    run_node(lambda: RecorderNode(own_process=True), 'bag_recorder', args,
              outcome=lambda node: 0 if node.run_over() else None,
              cleanup=RecorderNode.close_bag,
              final=lambda node, code: 1 if node.write_error else code,
