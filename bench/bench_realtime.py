@@ -1,63 +1,103 @@
-"""The ``realtime`` clock at 1 kHz over a 10 s run (issues 5 and 11).
+"""The ``realtime`` clock at 1 kHz over a 10 s run of case (a) (issue 20's targets).
 
-Runs case (a) through ``flexlink run`` (one process, then four) with
-``plant.clock = realtime`` (the plant steps on a 1 ms wall-clock timer with the latest command
-held), and reads from the bag the plant's own report (``plant_faults``, status
-``realtime_stats``): the wall-clock period between timer callbacks (p50, p99, max) and the
-number of steps whose command came late (the ``realtime.fallback`` was applied). Also reports
-the jitter of ``/clock`` as received by the recorder. Targets (issue 11): four processes
-stable over the 10 s of case (a) (the run completes) with late commands < 5 % of the steps,
-one process < 1 %; the timer period p99 is reported. A command computed from the state of
-tick k that arrives before tick k + 1 is applied at k + 1; a later one counts as late. Each
-mode runs with ``control.delay_steps`` 0 (the command of tick k must be back before tick
-k + 1) and 1 (the command computed from tick k is applied at tick k + 1 with the law's one-step
-prediction, so it has until tick k + 2: the configuration docs/controller.md recommends for
-realtime runs); the targets are judged on delay 1. Figures are printed last; exits 1 when a
-target is missed.
+Runs ``flexlink run`` with ``plant.clock = realtime`` (the plant steps on a 1 ms wall-clock
+timer with the latest command held) in four processes and in one, with
+``control.delay_steps`` 0 and 1, and reads the plant's own report from the bag
+(``plant_faults``, status ``realtime_stats``; from its log when the bag missed it): the
+wall-clock period between timer callbacks (p50, p99, max), the real-time factor of its ticks
+and the steps whose command came late (``realtime.fallback`` applied). The plant's verdict on
+its timer at start (``realtime holds plant.step`` / ``cannot hold``, measured over its first
+ticks) is read from its log.
+
+Targets (issue 20): four processes with ``control.delay_steps = 1``: the run completes (stable),
+< 1 % late commands, the timer's median period within 2 % of 1 ms and its p99 under two
+periods; one process, with a second graph running beside it (a lockstep run of case (a) in a
+process of its own, started before and stopped after): the same timer targets with both
+delays and < 1 % late with the delay. A target the plant could not hold and said so at
+start is printed as such (still a miss). ``/proc/loadavg`` is printed with every figure.
+``--json PATH`` writes the figures for ``run_all.py``. Exits 1 when a target is missed.
 """
 
 import argparse
+import json
 import os
 from pathlib import Path
 import re
+import signal
 import subprocess
 import sys
 import tempfile
+import time
 
-import numpy as np
+
+from proccpu import load_average
 
 REPO = Path(__file__).resolve().parents[1]
-
+CASE_A = REPO / 'scenarios' / 'case_a.yaml'
+FLEXLINK = str(Path(sys.executable).parent / 'flexlink')
 
 #: The plant's closing report in its log (the same figures as its ``realtime_stats`` event).
 _REPORT = re.compile(r'(\d+) realtime steps, (\d+) with a late command; step period p50 '
-                     r'([\d.]+) ms, p99 ([\d.]+) ms, max ([\d.]+) ms')
+                     r'([\d.]+) ms, p99 ([\d.]+) ms, max ([\d.]+) ms(?:; real-time factor '
+                     r'([\d.]+))?')
+#: The plant's verdict on its timer at start.
+_VERDICT = re.compile(r'realtime (holds plant\.step|cannot hold plant\.step|holds plant\.step '
+                      r'on the median but not in the tail)[^\n]*')
+
+#: Late commands [%], timer median tolerance [fraction] and tail [periods] of issue 20.
+LATE_LIMIT = 1.0
+MEDIAN_TOLERANCE = 0.02
+TAIL_PERIODS = 2.0
+STEP_S = 1e-3
 
 
 def _report_from_log(text):
     found = _REPORT.findall(text)
     if not found:
         return None
-    steps, late, p50, p99, top = found[-1]
+    steps, late, p50, p99, top, factor = found[-1]
     return {'steps': int(steps), 'late_steps': int(late), 'period_p50_s': float(p50) * 1e-3,
-            'period_p99_s': float(p99) * 1e-3, 'period_max_s': float(top) * 1e-3}
+            'period_p99_s': float(p99) * 1e-3, 'period_max_s': float(top) * 1e-3,
+            'realtime_factor': float(factor) if factor else float('nan')}
 
 
-def measure(duration, single_process, delay_steps=0):
-    """One realtime run; return a dict of figures (``failed`` says why the run ended early).
+class SecondGraph:
+    """A lockstep run of case (a) in a process of its own, beside the measured one."""
 
-    The plant's ``realtime_stats`` event is read from the bag; when the run ended before the
-    recorder had it (a loop that diverges at once), from the plant's log line.
-    """
+    def __init__(self, folder):
+        self.process = subprocess.Popen(
+            [FLEXLINK, 'run', str(CASE_A), '--duration', '1000', '--output', str(folder),
+             '--no-analyze', '--single-process'], stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL)
+        time.sleep(8.0)  # started and stepping
+
+    def stop(self):
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
+        try:
+            self.process.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+
+
+def measure(duration, single_process, delay_steps, beside=False):
+    """One realtime run; a dict of figures (``failed`` says why the run ended early)."""
     from flexlink_msgs_py import bag, contract
+    load = load_average()
     with tempfile.TemporaryDirectory() as tmp:
-        folder = Path(tmp) / 'realtime'
-        command = [str(Path(sys.executable).parent / 'flexlink'), 'run',
-                   str(REPO / 'scenarios' / 'case_a.yaml'), '--duration', str(duration),
-                   '--set', 'plant.clock=realtime', '--set', f'control.delay_steps={delay_steps}',
-                   '--output', str(folder), '--no-analyze',
-                   '--single-process' if single_process else '--processes']
-        result = subprocess.run(command, capture_output=True, text=True)
+        second = SecondGraph(Path(tmp) / 'beside') if beside else None
+        try:
+            load = load_average()
+            folder = Path(tmp) / 'realtime'
+            command = [FLEXLINK, 'run', str(CASE_A), '--duration', str(duration),
+                       '--set', 'plant.clock=realtime',
+                       '--set', f'control.delay_steps={delay_steps}', '--output', str(folder),
+                       '--no-analyze', '--single-process' if single_process else '--processes']
+            result = subprocess.run(command, capture_output=True, text=True)
+        finally:
+            if second is not None:
+                second.stop()
         if not (folder / 'bag' / 'metadata.yaml').is_file():
             raise RuntimeError(f'no bag: {result.stdout}{result.stderr}')
         topics = bag.read_bag(folder / 'bag')
@@ -76,49 +116,82 @@ def measure(duration, single_process, delay_steps=0):
     if result.returncode != 0:
         lines = [line for line in result.stdout.splitlines() if line.startswith('case_a: ')]
         failed = lines[-1] if lines else f'exit {result.returncode}'
-    clock_log = np.array(sorted(t for t, _ in topics.get(contract.CLOCK.name, [])), dtype=float)
-    received = np.diff(clock_log) * 1e-9 if clock_log.size > 1 else np.zeros(1)
-    return {'steps': int(stats['steps']), 'late': int(stats['late_steps']),
-            'p50': float(stats['period_p50_s']), 'p99': float(stats['period_p99_s']),
-            'max': float(stats['period_max_s']), 'clock_p50': np.percentile(received, 50),
-            'clock_p99': np.percentile(received, 99), 'clock_max': received.max(),
-            'failed': failed}
+    verdict = _VERDICT.search(logs)
+    steps = int(stats['steps'])
+    return {'steps': steps, 'late': int(stats['late_steps']),
+            'late_percent': 100.0 * int(stats['late_steps']) / max(steps, 1),
+            'p50_s': float(stats['period_p50_s']), 'p99_s': float(stats['period_p99_s']),
+            'max_s': float(stats['period_max_s']),
+            'factor': float(stats.get('realtime_factor', 'nan')),
+            'failed': failed, 'verdict': verdict.group(0) if verdict else '',
+            'said_so': bool(verdict) and 'holds plant.step:' not in verdict.group(0),
+            'load_average': load, 'beside': beside}
 
 
-#: Largest share of late commands [%] per mode (issue 11).
-LATE_LIMITS = {'one process': 1.0, 'four processes': 5.0}
+#: (mode, delay, with a second graph, the late-command target judged)
+CASES = (('four processes', 1, False, True), ('four processes', 0, False, False),
+         ('one process', 1, True, True), ('one process', 0, True, False))
+
+
+def judge(case, figures):
+    """The targets of one case that were missed (empty: met)."""
+    mode, delay, _, late_judged = case
+    if mode == 'four processes' and delay == 0:
+        return []  # reported
+    missed = []
+    if figures['failed']:
+        missed.append('stable run')
+    if late_judged and figures['late_percent'] >= LATE_LIMIT:
+        missed.append(f'late < {LATE_LIMIT:g} %')
+    if abs(figures['p50_s'] - STEP_S) > MEDIAN_TOLERANCE * STEP_S:
+        missed.append('timer median within 2 %')
+    if figures['p99_s'] >= TAIL_PERIODS * STEP_S:
+        missed.append('timer p99 under 2 periods')
+    return missed
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--duration', type=float, default=10.0, help='simulated seconds')
+    parser.add_argument('--json', type=Path, default=None, help='write the figures here')
     args = parser.parse_args(argv)
     os.environ.setdefault('ROS_DOMAIN_ID', str(1 + (os.getpid() + 37) % 100))
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    results = {(mode, delay): measure(args.duration, mode == 'one process', delay)
-               for mode in LATE_LIMITS for delay in (0, 1)}
-    print(f'realtime clock, {args.duration:g} s at 1 kHz, case (a)')
-    missed = []
-    for (mode, delay), r in results.items():
-        late = 100.0 * r['late'] / max(r['steps'], 1)
-        judged = delay == 1
-        print(f'{mode}, control.delay_steps = {delay}:')
-        print(f'  timer period: p50 {r["p50"] * 1e3:.3f} ms, p99 {r["p99"] * 1e3:.3f} ms, '
-              f'max {r["max"] * 1e3:.3f} ms over {r["steps"]} steps')
-        print(f'  /clock at the recorder: p50 {r["clock_p50"] * 1e3:.3f} ms, p99 '
-              f'{r["clock_p99"] * 1e3:.3f} ms, max {r["clock_max"] * 1e3:.3f} ms')
-        limit = LATE_LIMITS[mode]
-        verdict = ('met' if late < limit else 'MISSED') if judged else 'reported'
-        print(f'  late commands: {r["late"]} of {r["steps"]} steps ({late:.1f} %, target '
-              f'< {limit:g} % with the delay): {verdict}')
-        if r['failed']:
-            print(f'  run ended early (not stable over {args.duration:g} s): {r["failed"]}')
-        if judged and late >= limit:
-            missed.append(f'{mode} late commands')
-        if judged and r['failed']:
-            missed.append(f'{mode} stable run')
+    print(f'realtime clock, {args.duration:g} s at 1 kHz, case (a)', flush=True)
+    results, missed = [], []
+    for case in CASES:
+        mode, delay, beside, _ = case
+        figures = measure(args.duration, mode == 'one process', delay, beside)
+        misses = judge(case, figures)
+        figures.update(mode=mode, delay=delay, missed=misses)
+        results.append(figures)
+        print(f'{mode}, control.delay_steps = {delay}'
+              f'{", a second graph beside it" if beside else ""} '
+              f'(load {figures["load_average"]}):')
+        print(f'  timer period: p50 {figures["p50_s"] * 1e3:.3f} ms, p99 '
+              f'{figures["p99_s"] * 1e3:.3f} ms, max {figures["max_s"] * 1e3:.3f} ms over '
+              f'{figures["steps"]} steps; real-time factor {figures["factor"]:.3f}')
+        print(f'  late commands: {figures["late"]} of {figures["steps"]} steps '
+              f'({figures["late_percent"]:.2f} %)')
+        print(f'  at start: {figures["verdict"] or "(no verdict in the log)"}'[:400])
+        if figures['failed']:
+            print(f'  run ended early (not stable over {args.duration:g} s): '
+                  f'{figures["failed"]}'[:400])
+        if mode == 'four processes' and delay == 0:
+            print('  reported')
+        elif misses:
+            said = ' (the plant said so at start)' if figures['said_so'] else ''
+            print(f'  MISSED: {", ".join(misses)}{said}')
+            missed.append(f'{mode} delay {delay}: {", ".join(misses)}')
+        else:
+            print('  targets met')
+        sys.stdout.flush()
+    if args.json is not None:
+        args.json.write_text(json.dumps({'cases': results}, indent=1,
+                                        default=lambda v: None if v != v else v))
     if missed:
-        print('TARGET MISSED: ' + ', '.join(missed))
+        print('TARGET MISSED: ' + '; '.join(missed))
         return 1
     print('targets met')
     return 0

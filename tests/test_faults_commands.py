@@ -207,7 +207,7 @@ def test_realtime_plant_that_cannot_hold_its_step_says_so_and_stops(graph, tmp_p
     assert graph.spin_until(close_the_loop, 120)
     budget, = [f for f in driver.faults if f['name'] == 'realtime_budget']
     assert budget['level'] == 2
-    assert float(budget['realtime_factor']) < 0.98
+    assert float(budget['realtime_factor']) < 0.95
     # The plant stopped: its last states are no longer followed by new ones.
     graph.spin_until(lambda: False, 1.0)
     count = len(driver.messages['joint_states'])

@@ -138,11 +138,18 @@ def test_a_timer_three_percent_slow_is_slow_motion():
 
 
 def test_lost_ticks_are_slow_motion_though_the_median_is_on_time():
-    # every 20th tick comes a period late and the timer skips the period it missed
-    verdict = judge_timer(_ticks(([MS] * 19 + [2 * MS]) * 20), MS)
+    # every 10th tick comes a period late and the timer skips the period it missed
+    verdict = judge_timer(_ticks(([MS] * 9 + [2 * MS]) * 40), MS)
     assert verdict.p50_s == pytest.approx(MS)
-    assert verdict.factor == pytest.approx(20 / 21)
+    assert verdict.factor == pytest.approx(10 / 11)
     assert verdict.slow and not verdict.holds
+
+
+def test_one_stall_is_a_tail_not_slow_motion():
+    # 500 ticks on time but one 5 ms stall (four ticks lost): factor 0.99
+    verdict = judge_timer(_ticks([MS] * 250 + [5 * MS] + [MS] * 249), MS)
+    assert verdict.factor == pytest.approx(500 / 504)
+    assert not verdict.slow
 
 
 def test_late_ticks_caught_up_keep_the_clock_but_not_the_tail():

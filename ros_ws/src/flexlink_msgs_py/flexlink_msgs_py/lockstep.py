@@ -454,8 +454,9 @@ TIMER_MEDIAN_TOLERANCE = 0.02
 #: its 99th percentile under this many periods,
 TIMER_TAIL_PERIODS = 2.0
 #: and the simulated time of its ticks at least this fraction of their wall time (below, the
-#: run goes in slow motion: the timer lost ticks).
-TIMER_MIN_FACTOR = 0.98
+#: run goes in slow motion: the timer lost ticks; one stall of a few periods in a window is no
+#: slow motion, and shows in the 99th percentile).
+TIMER_MIN_FACTOR = 0.95
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ Clocks
     last command or apply zero) is applied. Over its first ``REALTIME_CHECK_TICKS`` ticks the
     plant measures its timer and says whether it holds ``plant.step`` (median period within
     2 %, 99th percentile under two periods). A median period off by more than 2 %, or a
-    real-time factor under 0.98 (``lockstep.judge_timer``), is a run in slow motion: the plant
+    real-time factor under 0.95 (``lockstep.judge_timer``), is a run in slow motion: the plant
     stops,
     saying so with the measured figures (an error, and a ``realtime_budget`` status of level
     2 on ``plant_faults``, on which the scenario ends the run). A median that holds with a
@@ -84,7 +84,7 @@ def _refuse_sim_time(parameters):
 _MARKER_POINTS = 31
 
 #: Realtime: the timer ticks over which the plant judges its timer (the first ones: at start).
-REALTIME_CHECK_TICKS = 200
+REALTIME_CHECK_TICKS = 500
 
 
 class PlantNode(Node):
