@@ -194,8 +194,11 @@ def test_realtime_plant_that_cannot_hold_its_step_says_so_and_stops(graph, tmp_p
     rather than running in slow motion."""
     step = 1e-5
     log = tmp_path / 'plant.log'
+    # No start on the fallback: the clock starts on the test's command, once the test's
+    # subscriptions are matched (they got the initial state).
     graph.start('plant_node', '-p', 'plant.clock:=realtime', '-p', f'plant.step:={step}',
-                '-p', f'control.period:={step}', '-p', 'wall.enabled:=false', log=log)
+                '-p', f'control.period:={step}', '-p', 'wall.enabled:=false',
+                '-p', 'lockstep.warn_timeout:=60.0', log=log)
     driver = Driver(graph, answer=False)
     sent = []
 
