@@ -183,7 +183,8 @@ def graph_run(single, duration, folder, sets=()):
     steps = max(len(set(stamps)) - 1, 1)
     simulated = (max(stamps) - min(stamps)) * 1e-9
     t0, t1 = log_times[0] * 1e-9, log_times[-1] * 1e-9
-    figures = {'factor': simulated / (t1 - t0), 'wall_s': total}
+    figures = {'factor': simulated / (t1 - t0), 'wall_s': total,
+               'others_cores': series.others_cores(t0, t1)}
     if not single:
         figures['cpu_ms'] = {k: 1e3 * v / steps for k, v in series.between(t0, t1).items()}
         figures['wakeups'] = {k: v / steps
@@ -228,7 +229,8 @@ def main(argv=None):
                                  f'({_per_role(figures["cpu_ms"])}); wake-ups per step '
                                  f'{figures["wakeups"]["total"]:.1f} '
                                  f'({_per_role(figures["wakeups"])})')
-                    print(line + f'; load {loads[name][-1]}', flush=True)
+                    print(line + f'; load {loads[name][-1]}, other processes '
+                          f'{figures["others_cores"]:.2f} cores', flush=True)
                 runs[name].append(figures)
 
     def median(name, *keys):
@@ -252,6 +254,8 @@ def main(argv=None):
                                     for role in list(ROLES) + ['total']},
         'wakeups_per_step': {role: median('four', 'wakeups', role)
                              for role in list(ROLES) + ['total']},
+        'others_cores': {name: [f['others_cores'] for f in runs[name]]
+                         for name in ('four', 'four delayed', 'one')},
         'four': median('four', 'factor'), 'four_delayed': median('four delayed', 'factor'),
         'one': median('one', 'factor'), 'repeat': args.repeat, 'duration_s': args.duration,
     }

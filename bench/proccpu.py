@@ -15,11 +15,14 @@ import subprocess
 import threading
 import time
 
-__all__ = ['ROLES', 'CpuSeries', 'run_sampled', 'load_average']
+__all__ = ['ROLES', 'SUPERVISOR', 'CpuSeries', 'run_sampled', 'load_average', 'machine_busy_s']
 
 #: Node executables of the graph, by role.
 ROLES = {'plant': 'plant_node', 'controller': 'controller_node', 'scenario': 'scenario_node',
          'recorder': 'bag_recorder'}
+
+#: The command itself (``flexlink run``: its monitor, or the whole graph in one process).
+SUPERVISOR = 'supervisor'
 
 _TICK = os.sysconf('SC_CLK_TCK')
 
@@ -27,6 +30,14 @@ _TICK = os.sysconf('SC_CLK_TCK')
 def load_average():
     """The 1, 5 and 15 minute load averages of ``/proc/loadavg`` as text."""
     return ' '.join(Path('/proc/loadavg').read_text().split()[:3])
+
+
+def machine_busy_s():
+    """CPU time all cores have spent busy since boot [s] (``/proc/stat``, idle and iowait
+    excluded)."""
+    fields = Path('/proc/stat').read_text().splitlines()[0].split()[1:]
+    values = [int(v) for v in fields[:8]]
+    return (sum(values) - values[3] - values[4]) / _TICK
 
 
 def _stat_fields(pid):
@@ -79,6 +90,7 @@ class CpuSeries:
 
     def __init__(self):
         self.samples = {}  # pid -> (role, [wall times], [cpu times], [wake-ups])
+        self.machine = ([], [])  # wall times, busy CPU of the whole machine [s]
 
     def add(self, pid, role, wall, cpu, wakeups):
         entry = self.samples.setdefault(pid, (role, [], [], []))
@@ -99,12 +111,22 @@ class CpuSeries:
     def between(self, t0, t1, wakeups=False):
         """CPU [s] each role spent between wall times ``t0`` and ``t1`` [s], and ``total``;
         with ``wakeups``, the voluntary context switches of all its threads instead."""
-        cpu = dict.fromkeys(ROLES, 0.0)
+        cpu = dict.fromkeys(list(ROLES) + [SUPERVISOR], 0.0)
         for role, walls, cpus, switches in self.samples.values():
             series = switches if wakeups else cpus
             cpu[role] += self._at(walls, series, t1) - self._at(walls, series, t0)
         cpu['total'] = sum(cpu[role] for role in ROLES)
         return cpu
+
+    def others_cores(self, t0, t1):
+        """Cores the machine's other processes kept busy between ``t0`` and ``t1`` on average:
+        the whole machine's busy CPU minus the graph's node processes, over the wall time."""
+        walls, busy = self.machine
+        if t1 <= t0 or len(walls) < 2:
+            return float('nan')
+        machine = self._at(walls, busy, t1) - self._at(walls, busy, t0)
+        ours = self.between(t0, t1)
+        return max(machine - ours['total'] - ours[SUPERVISOR], 0.0) / (t1 - t0)
 
 
 def run_sampled(command, poll_s=0.05, env=None):
@@ -123,6 +145,8 @@ def run_sampled(command, poll_s=0.05, env=None):
     series = CpuSeries()
     roles = {}
     while process.poll() is None:
+        series.machine[0].append(time.time())
+        series.machine[1].append(machine_busy_s())
         family, grew = {process.pid}, True
         parents = _parents()
         while grew:
@@ -133,7 +157,7 @@ def run_sampled(command, poll_s=0.05, env=None):
                     grew = True
         for pid in family:
             if pid not in roles:
-                roles[pid] = _role(pid)
+                roles[pid] = SUPERVISOR if pid == process.pid else _role(pid)
             fields = _stat_fields(pid) if roles[pid] else None
             switches = _switches(pid) if fields is not None else None
             if switches is not None:
