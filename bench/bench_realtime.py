@@ -30,7 +30,7 @@ import tempfile
 import time
 
 
-from proccpu import load_average
+from proccpu import load_average, run_sampled
 
 REPO = Path(__file__).resolve().parents[1]
 CASE_A = REPO / 'scenarios' / 'case_a.yaml'
@@ -94,14 +94,17 @@ def measure(duration, single_process, delay_steps, beside=False):
                        '--set', 'plant.clock=realtime',
                        '--set', f'control.delay_steps={delay_steps}', '--output', str(folder),
                        '--no-analyze', '--single-process' if single_process else '--processes']
-            result = subprocess.run(command, capture_output=True, text=True)
+            result, series = run_sampled(command)
         finally:
             if second is not None:
                 second.stop()
         if not (folder / 'bag' / 'metadata.yaml').is_file():
-            raise RuntimeError(f'no bag: {result.stdout}{result.stderr}')
+            raise RuntimeError(f'no bag: {result.stdout}')
         topics = bag.read_bag(folder / 'bag')
-        logs = result.stdout + result.stderr + ''.join(
+        clock = sorted(t for t, _ in topics.get(contract.CLOCK.name, []))
+        others = series.others_cores(clock[0] * 1e-9, clock[-1] * 1e-9) if len(clock) > 1 \
+            else float('nan')
+        logs = result.stdout + ''.join(
             path.read_text(errors='replace') for path in folder.glob('*.log'))
     stats = None
     for _, msg in topics.get(contract.PLANT_FAULTS.name, []):
@@ -125,7 +128,7 @@ def measure(duration, single_process, delay_steps, beside=False):
             'factor': float(stats.get('realtime_factor', 'nan')),
             'failed': failed, 'verdict': verdict.group(0) if verdict else '',
             'said_so': bool(verdict) and 'holds plant.step:' not in verdict.group(0),
-            'load_average': load, 'beside': beside}
+            'load_average': load, 'others_cores': others, 'beside': beside}
 
 
 #: (mode, delay, with a second graph, the late-command target judged)
@@ -168,7 +171,8 @@ def main(argv=None):
         results.append(figures)
         print(f'{mode}, control.delay_steps = {delay}'
               f'{", a second graph beside it" if beside else ""} '
-              f'(load {figures["load_average"]}):')
+              f'(load {figures["load_average"]}; other processes {figures["others_cores"]:.2f} '
+              'cores):')
         print(f'  timer period: p50 {figures["p50_s"] * 1e3:.3f} ms, p99 '
               f'{figures["p99_s"] * 1e3:.3f} ms, max {figures["max_s"] * 1e3:.3f} ms over '
               f'{figures["steps"]} steps; real-time factor {figures["factor"]:.3f}')
@@ -188,7 +192,8 @@ def main(argv=None):
             print('  targets met')
         sys.stdout.flush()
     if args.json is not None:
-        args.json.write_text(json.dumps({'cases': results}, indent=1,
+        args.json.write_text(json.dumps({'cases': results, 'duration_s': args.duration},
+                                        indent=1,
                                         default=lambda v: None if v != v else v))
     if missed:
         print('TARGET MISSED: ' + '; '.join(missed))

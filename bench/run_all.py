@@ -45,14 +45,17 @@ def graph_table(graph, realtime):
             f'{cpu["controller"]:.3f}, scenario {cpu["scenario"]:.3f}, recorder '
             f'{cpu["recorder"]:.3f}); {cpu["total"] / floor_cpu:.1f} floor round trips; '
             f'{graph["wakeups_per_step"]["total"]:.1f} wake-ups per step',
-            'yes' if cpu_target['met'] else '**no**', load['four'][0]))
+            'yes' if cpu_target['met'] else '**no**',
+            f'{load["four"][0]}; others {graph["others_cores"]["four"][0]:.2f} cores'))
         for (key, name), target in zip((('four', 'lockstep, four processes, case (a), recorder'),
                                         ('four delayed', 'same, control.delay_steps = 1'),
                                         ('one', 'lockstep, one process')), factor_targets):
             value = graph[key.replace(' ', '_')]
             rows.append(_row(f'{name}, {graph["duration_s"]:g} s', f'>= {target["target"]:g}',
                              f'{value:.2f} ({value / floor_rt:.2f} of the floor)',
-                             'yes' if target['met'] else '**no**', load[key][0]))
+                             'yes' if target['met'] else '**no**',
+                             f'{load[key][0]}; others {graph["others_cores"][key][0]:.2f} '
+                             'cores'))
     if realtime is not None:
         for case in realtime['cases']:
             if case['mode'] == 'four processes' and case['delay'] == 0:
@@ -70,8 +73,10 @@ def graph_table(graph, realtime):
             met = '-' if target == 'reported' else ('yes' if not case['missed'] else '**no**')
             beside = ', a second graph beside it' if case['beside'] else ''
             rows.append(_row(f'realtime, {case["mode"]}, control.delay_steps = '
-                             f'{case["delay"]}{beside}, 10 s', target, measured, met,
-                             case['load_average']))
+                             f'{case["delay"]}{beside}, {realtime["duration_s"]:g} s', target,
+                             measured, met,
+                             f'{case["load_average"]}; others '
+                             f'{case["others_cores"]:.2f} cores'))
     return '\n'.join(rows)
 
 
