@@ -43,8 +43,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _common(run)
     mode = run.add_mutually_exclusive_group()
     mode.add_argument('--single-process', dest='processes', action='store_false',
-                      help='run the four nodes in one executor in this process (default: about '
-                      'twice as fast, see bench/README.md)')
+                      help='run the four nodes in one executor in this process (default: three to '
+                      'four times as fast, see bench/README.md)')
     mode.add_argument('--processes', dest='processes', action='store_true',
                       help='run plant, controller, scenario and recorder as four processes, '
                       'each what ros2 run starts')
