@@ -18,13 +18,15 @@ bag is closed after a last drain, so nothing that arrived is lost.
 Priority
 --------
 Run as a process of its own (``main``), the recorder lowers the scheduling priority of all
-its threads by ``nice`` (default 10). It is off the loop's critical path: the plant's flow
-control waits for it when it falls ``sync.recorder_window`` steps behind, so nothing is lost
-when it gets less CPU. At a lower priority the kernel no longer preempts the plant and the
-controller to wake the recorder's DDS thread for each of the ten messages of a step: it takes
-them in batches (measured: its wake-ups per step 7 to 10 -> 2 to 3, bench/README.md).
-``nice:=0`` keeps the priority it was started with. In one process (``flexlink run``'s
-default) the recorder shares the loop's thread and ``nice`` does nothing.
+its threads by ``nice`` (default 10) once it is ready (every per-step publisher matched: the
+discovery with the graph's nodes runs at the priority it was started with). It is off the
+loop's critical path: the plant's flow control waits for it when it falls
+``sync.recorder_window`` steps behind, so nothing is lost when it gets less CPU. At a lower
+priority the kernel no longer preempts the plant and the controller to wake the recorder's
+DDS thread for each of the ten messages of a step: it takes them in batches (measured: its
+wake-ups per step 7 to 10 -> 1 to 4, bench/README.md). ``nice:=0`` keeps the priority it was
+started with. In one process (``flexlink run``'s default) the recorder shares the loop's
+thread and ``nice`` does nothing.
 
 Run: ``bag_recorder --ros-args -p output:=run1 [-p storage:=sqlite3] [-p scenario_file:=s.yaml]
 [-p split.period:=1.0] [-p idle_timeout:=5.0] [-p drain_period:=0.005] [-p nice:=10]``.
@@ -164,12 +166,11 @@ class RecorderNode(Node):
                                        lambda: self.drain())
         self.create_subscription(contract.SCENARIO_EVENTS.python_class,
                                  contract.SCENARIO_EVENTS.name, self._on_scenario_event, qos)
-        priority = ''
-        increment = self.get_parameter('nice').value
-        if own_process and increment:
-            priority = f', nice {lower_priority(increment)}'
+        # Lowered once the recorder is ready: discovery with the graph's nodes runs at the
+        # priority it was started with, so every publisher has matched before the first step.
+        self._nice = self.get_parameter('nice').value if own_process else 0
         self.get_logger().info(f'recording {len(self._subs)} topics into {output} '
-                               f'({self.writer.storage}{priority})')
+                               f'({self.writer.storage})')
 
     def _on_set_parameters(self, params):
         result = SetParametersResult(successful=True)
@@ -304,6 +305,9 @@ class RecorderNode(Node):
             if self._all_seen_ticks >= READY_TICKS:
                 self._announced = True
                 self.publish_progress()
+                if self._nice:
+                    self.get_logger().info(f'ready; priority lowered to nice '
+                                           f'{lower_priority(self._nice)}')
         if self._progress_dirty or self._announced:
             # Also when nothing changed: a plant that subscribes late (or lost the ready
             # message) learns where the recorder is within one tick.
