@@ -118,7 +118,7 @@ def test_flow_window_refuses_bad_values(steps, step_ns):
         FlowWindow(steps, step_ns)
 
 
-MS = 1e-3
+STEP_S = 1e-3  # a 1 ms plant step [s]
 
 
 def _ticks(intervals):
@@ -126,40 +126,40 @@ def _ticks(intervals):
 
 
 def test_a_timer_on_time_holds_the_step():
-    verdict = judge_timer(_ticks([MS] * 400), MS)
+    verdict = judge_timer(_ticks([STEP_S] * 400), STEP_S)
     assert verdict.holds and not verdict.slow
-    assert verdict.p50_s == pytest.approx(MS) and verdict.factor == pytest.approx(1.0)
+    assert verdict.p50_s == pytest.approx(STEP_S) and verdict.factor == pytest.approx(1.0)
 
 
 def test_a_timer_three_percent_slow_is_slow_motion():
-    verdict = judge_timer(_ticks([1.03 * MS] * 400), MS)
+    verdict = judge_timer(_ticks([1.03 * STEP_S] * 400), STEP_S)
     assert verdict.slow and not verdict.holds
     assert verdict.factor == pytest.approx(1 / 1.03)
 
 
 def test_lost_ticks_are_slow_motion_though_the_median_is_on_time():
     # every 10th tick comes a period late and the timer skips the period it missed
-    verdict = judge_timer(_ticks(([MS] * 9 + [2 * MS]) * 40), MS)
-    assert verdict.p50_s == pytest.approx(MS)
+    verdict = judge_timer(_ticks(([STEP_S] * 9 + [2 * STEP_S]) * 40), STEP_S)
+    assert verdict.p50_s == pytest.approx(STEP_S)
     assert verdict.factor == pytest.approx(10 / 11)
     assert verdict.slow and not verdict.holds
 
 
 def test_one_stall_is_a_tail_not_slow_motion():
     # 500 ticks on time but one 5 ms stall (four ticks lost): factor 0.99
-    verdict = judge_timer(_ticks([MS] * 250 + [5 * MS] + [MS] * 249), MS)
+    verdict = judge_timer(_ticks([STEP_S] * 250 + [5 * STEP_S] + [STEP_S] * 249), STEP_S)
     assert verdict.factor == pytest.approx(500 / 504)
     assert not verdict.slow
 
 
 def test_late_ticks_caught_up_keep_the_clock_but_not_the_tail():
     # a tick 3 ms late, then the two it owed at once (the executor's queued events)
-    verdict = judge_timer(_ticks(([MS] * 47 + [3 * MS, 0.0, 0.0]) * 8), MS)
-    assert verdict.factor == pytest.approx(1.0) and verdict.p50_s == pytest.approx(MS)
-    assert verdict.p99_s == pytest.approx(3 * MS)
+    verdict = judge_timer(_ticks(([STEP_S] * 47 + [3 * STEP_S, 0.0, 0.0]) * 8), STEP_S)
+    assert verdict.factor == pytest.approx(1.0) and verdict.p50_s == pytest.approx(STEP_S)
+    assert verdict.p99_s == pytest.approx(3 * STEP_S)
     assert not verdict.slow and not verdict.holds
 
 
 def test_judge_timer_refuses_too_few_ticks():
     with pytest.raises(ValueError, match='at least two'):
-        judge_timer([1.0], MS)
+        judge_timer([1.0], STEP_S)
