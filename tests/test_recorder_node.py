@@ -13,7 +13,7 @@ rclpy = pytest.importorskip('rclpy')
 
 from rclpy.serialization import serialize_message  # noqa: E402
 
-from flexlink_msgs_py import bag, contract  # noqa: E402
+from flexlink_msgs_py import bag, contract, recorder_node  # noqa: E402
 from flexlink_msgs_py.qos import qos_profile  # noqa: E402
 
 STEP_NS = 1_000_000
@@ -171,6 +171,71 @@ def test_clean_stop_keeps_everything(node, tmp_path, sig, storage):
         assert len(bag.read_bag(out)[contract.JOINT_STATES.name]) == n_steps
     finally:
         _kill(proc)
+
+
+def test_drained_batches_keep_the_order_of_arrival(node, tmp_path):
+    """The recorder writes in batches (one drain every 50 ms here, hundreds of messages of
+    every topic each), yet each topic's messages are stored in the order they were published
+    and, across topics, in the order they arrived: interleaved, with log times (their DDS
+    receive times) that never decrease. (DDS orders each topic; a reader may see two topics
+    of one publisher in another order when it falls behind, and the bag keeps that order.)"""
+    proc, out = _start(tmp_path, 'drain_period:=0.05', 'split.period:=0.1')
+    try:
+        n_steps = 200
+        sent = _record(node, n_steps, proc)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=WAIT_S) == 0
+    finally:
+        _kill(proc)
+    stored = [(bag.contract_topic(topic).name, t_ns, data)
+              for topic, _, t_ns, data in bag.iter_raw(out)]
+    assert len(stored) == n_steps * len(sent)
+    for name, messages in sent.items():
+        assert _same_lists([data for topic, _, data in stored if topic == name], messages), name
+    log_times = [t_ns for _, t_ns, _ in stored]
+    assert log_times == sorted(log_times)
+    # Interleaved as they came, not one topic after the other per batch: nearly every
+    # message follows one of another topic (batch by batch there would be about 11 changes
+    # per drain, a few hundred in all).
+    changes = sum(a[0] != b[0] for a, b in zip(stored, stored[1:]))
+    assert changes > 0.8 * len(stored), changes
+
+
+def _nice_of_threads(pid):
+    """The nice value of every thread of a process (``/proc/<pid>/task/*/stat`` field 19)."""
+    values = []
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        stat = (task / 'stat').read_text()
+        values.append(int(stat[stat.rindex(')') + 2:].split()[16]))
+    return values
+
+
+@pytest.mark.parametrize('increment', [None, 0])
+def test_recorder_process_lowers_the_priority_of_all_its_threads(node, tmp_path, increment):
+    own = os.getpriority(os.PRIO_PROCESS, 0)
+    proc, out = _start(tmp_path, *([] if increment is None else [f'nice:={increment}']))
+    try:
+        _record(node, 5, proc)  # up and recording
+        expected = own + (recorder_node.NICE if increment is None else increment)
+        threads = _nice_of_threads(proc.pid)
+        assert len(threads) > 3 and set(threads) == {min(expected, 19)}, threads
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=WAIT_S)
+        _kill(proc)
+
+
+def test_refused_drain_period_ends_the_recorder_at_start(tmp_path):
+    log = tmp_path / 'stderr.txt'
+    with open(log, 'wb') as stderr:
+        proc, out = _start(tmp_path, 'drain_period:=0.0', stderr=stderr)
+        try:
+            assert proc.wait(timeout=WAIT_S) == 2
+        finally:
+            _kill(proc)
+    text = log.read_text()
+    assert 'drain_period 0.0 refused' in text and 'Traceback' not in text, text
+    assert not out.exists() or not any(out.iterdir())
 
 
 @pytest.mark.parametrize('storage', sorted(bag.STORAGES))
