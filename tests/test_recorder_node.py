@@ -245,6 +245,9 @@ def test_sigkill_then_repair(node, tmp_path, storage):
     try:
         n_steps = 500
         sent = _record(node, n_steps, proc)
+        # The recorder flushes the open file every FLUSH_PERIOD_S of wall time: killed after
+        # that, it loses nothing (killed at once, it may lose the open file's last 0.2 s).
+        time.sleep(3 * bag.FLUSH_PERIOD_S)
         proc.kill()
         proc.wait(timeout=WAIT_S)
     finally:
@@ -263,10 +266,9 @@ def test_sigkill_then_repair(node, tmp_path, storage):
                    for k in lost_steps), (name, len(got))
     assert report['message_count'] == sum(len(v) for v in raw.values())
     lost = sum(len(v) for v in sent.values()) - report['message_count']
-    if storage == 'sqlite3':
-        # sqlite3 commits as the file grows: the open file keeps all but the uncommitted rows
-        assert lost < bag.SQLITE_COMMIT_MESSAGES, lost
-    assert report['salvaged'] or lost == 0, report
+    assert lost == 0, report  # flushed (MCAP) or committed (sqlite3) before the kill
+    if storage == 'mcap':
+        assert report['salvaged'], report  # the open file, read back record by record
 
 
 def test_player_republishes_bag(node, tmp_path):
