@@ -20,6 +20,7 @@ setup(
         'console_scripts': [
             'bag_recorder = flexlink_msgs_py.recorder_node:main',
             'bag_player = flexlink_msgs_py.player_node:main',
+            'foxglove_server = flexlink_msgs_py.foxglove_node:main',
         ],
     },
 )

@@ -62,8 +62,8 @@ from rosbags.rosbag2.errors import ReaderError
 from rosbags.serde import SerdeError
 
 from .bag_metadata import BAG_VERSION, bag_custom_data, bag_info, BagError, contract_topic, \
-    format_bag_info, fully_qualified, METADATA_FILE, offered_qos_profiles, OPEN_PREFIX, \
-    recorded_topics, ROS_DISTRO, stamp_ns, STORAGES, typestore, write_metadata
+    format_bag_info, fully_qualified, message_definition, METADATA_FILE, offered_qos_profiles, \
+    OPEN_PREFIX, recorded_topics, ROS_DISTRO, stamp_ns, STORAGES, typestore, write_metadata
 from .bag_repair import check_bag, repair_bag
 from .bag_storage import embed_metadata, SQLITE_COMMIT_MESSAGES, StorageWriter
 
@@ -131,7 +131,6 @@ class BagWriter:
             self._names[contract_topic(stored).name] = stored
         self._per_step = {stored for stored in self._topics if contract_topic(stored).per_step}
         self._chunks = []
-        self._msgdefs = {}
         self._index = 0
         self._writer = None
         self._connections = {}
@@ -163,13 +162,10 @@ class BagWriter:
         for key, value in self.custom_data.items():
             self._writer.set_custom_data(key, value)
         self._writer.open()
-        store = typestore()
         self._connections = {}
         for name, (msgtype, digest, qos) in self._topics.items():
-            if msgtype not in self._msgdefs:
-                self._msgdefs[msgtype] = store.generate_msgdef(msgtype, ros_version=2)[0]
             self._connections[name] = self._writer.add_connection(
-                name, msgtype, msgdef=self._msgdefs[msgtype], rihs01=digest,
+                name, msgtype, msgdef=message_definition(msgtype), rihs01=digest,
                 serialization_format='cdr', offered_qos_profiles=qos)
         self._chunk_counts = {name: 0 for name in self._topics}
         self._chunk_count = 0

@@ -24,9 +24,9 @@ from .errors import InputError
 
 __all__ = ['BAG_VERSION', 'BagError', 'STORAGES', 'SUFFIX_STORAGE', 'OPEN_PREFIX', 'OPEN_RE',
            'CHUNK_RE', 'METADATA_FILE', 'ROS_DISTRO', 'fully_qualified', 'contract_topic',
-           'typestore', 'offered_qos_profiles', 'stamp_ns', 'dump_yaml', 'write_metadata',
-           'bag_metadata', 'recorded_topics', 'load_metadata', 'bag_custom_data', 'bag_info',
-           'format_bag_info']
+           'typestore', 'message_definition', 'offered_qos_profiles', 'stamp_ns', 'dump_yaml',
+           'write_metadata', 'bag_metadata', 'recorded_topics', 'load_metadata',
+           'bag_custom_data', 'bag_info', 'format_bag_info']
 
 #: rosbag2 metadata version written.
 BAG_VERSION = 9
@@ -102,6 +102,28 @@ def typestore() -> object:
     if _TYPESTORE is None:
         _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
     return _TYPESTORE
+
+
+_MSGDEFS = {}
+
+
+def message_definition(msgtype: str) -> str:
+    """The ``ros2msg`` definition text of ``msgtype``, as the bags' MCAP schemas carry it.
+
+    The text rosbag2 writes: the type's fields, then each type it uses after a separator line
+    (``MSG: <type>``), generated from the Jazzy typestore. The bag writer and the Foxglove
+    server (:mod:`.foxglove_stream`) both take it from here, so a bag and a live stream carry
+    the same schema text.
+
+    Parameters
+    ----------
+    msgtype : str
+        ROS type name, for example ``sensor_msgs/msg/JointState``.
+    """
+    text = _MSGDEFS.get(msgtype)
+    if text is None:
+        text = _MSGDEFS[msgtype] = typestore().generate_msgdef(msgtype, ros_version=2)[0]
+    return text
 
 
 def _qos_time(seconds_nsec):

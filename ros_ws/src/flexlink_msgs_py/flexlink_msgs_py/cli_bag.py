@@ -6,6 +6,10 @@ damaged or still open one (a recorder killed with SIGKILL leaves its open chunk 
 keeps the damaged file renamed ``*.damaged`` and rewrites ``metadata.yaml``; recorded data is
 never deleted (see :func:`flexlink_msgs_py.bag.repair_bag`).
 
+``flexlink bag serve BAG`` plays a bag to Foxglove over its WebSocket protocol, in simulated
+time, with the player's ``rate``, ``loop`` and ``start_offset`` (see
+:mod:`flexlink_msgs_py.foxglove_stream`).
+
 Exit codes: 0 success, 1 a damaged bag (``info``: a file missing, incomplete or corrupted; each
 is named) or nothing recoverable (``repair``), 2 bad input (no such directory, not a bag).
 """
@@ -13,8 +17,13 @@ is named) or nothing recoverable (``repair``), 2 bad input (no such directory, n
 import argparse
 from pathlib import Path
 import sys
+import time
 
-__all__ = ['register', 'bag_command']
+__all__ = ['register', 'bag_command', 'serve_command', 'add_server_arguments', 'server_host',
+           'SETTLE_S']
+
+#: Wall time [s] ``serve`` waits after the first subscription, for the client's others.
+SETTLE_S = 1.0
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -30,6 +39,40 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                 'readable (keeps everything, rewrites metadata.yaml)')
     repair.add_argument('bag', metavar='BAG', help='bag directory')
     repair.set_defaults(func=bag_command)
+    serve = actions.add_parser('serve', help='play a bag to Foxglove (WebSocket protocol) in '
+                               'simulated time', description=serve_command.__doc__)
+    serve.add_argument('bag', metavar='BAG', help='bag directory')
+    serve.add_argument('--rate', type=float, default=1.0, metavar='R',
+                       help='playback speed: 1 = simulated time as it passed in the run, 0 = as '
+                       'fast as possible (default 1)')
+    serve.add_argument('--loop', action='store_true', help='start again at the end')
+    serve.add_argument('--start-offset', type=float, default=0.0, metavar='S',
+                       help='skip this much simulated time from the start [s]')
+    serve.add_argument('--no-wait', dest='wait', action='store_false',
+                       help='play at once (default: wait until a client subscribes)')
+    add_server_arguments(serve)
+    serve.set_defaults(func=serve_command)
+
+
+def add_server_arguments(parser):
+    """``--host`` and ``--port`` of a Foxglove WebSocket server (shared with ``watch``)."""
+    from .foxglove_stream import DEFAULT_HOST, DEFAULT_PORT
+    parser.add_argument('--host', default=None, metavar='ADDRESS',
+                        help=f'address to serve on (default {DEFAULT_HOST}, this machine only; '
+                        'another one serves every machine that reaches it, without '
+                        'authentication)')
+    parser.add_argument('--port', type=int, default=DEFAULT_PORT, metavar='N',
+                        help=f'TCP port (default {DEFAULT_PORT}; 0 = any free port)')
+
+
+def server_host(args, prog):
+    """The host to serve on from ``--host``; a warning on stderr for a non-loopback one."""
+    from .foxglove_stream import DEFAULT_HOST, host_warning
+    host = DEFAULT_HOST if args.host is None else args.host
+    warning = host_warning(host)
+    if warning:
+        print(f'{prog}: warning: {warning}', file=sys.stderr, flush=True)
+    return host
 
 
 def _fail(message, code):
@@ -84,4 +127,53 @@ def bag_command(args: argparse.Namespace) -> int:
                 print(f'  damaged: {problem}')
             return _fail(f'{path}: damaged bag ({len(problems)} file(s)); flexlink bag repair '
                          f'{path} keeps what is readable', 1)
+    return 0
+
+
+def serve_command(args: argparse.Namespace) -> int:
+    """Play a bag to Foxglove over its WebSocket protocol, in simulated time.
+
+    Every topic of the bag is a channel (CDR with the bag's ros2msg schemas), the clock topic
+    is the server's time. Open ws://127.0.0.1:8765 in Foxglove (Open connection, Foxglove
+    WebSocket) with the layout flexlink watch --foxglove names. Ends at the end of the bag
+    (exit 0) unless --loop; Ctrl-C ends it at any time (exit 130).
+    """
+    from . import bag
+    from .errors import InputError
+    from .foxglove_stream import bag_channels, check_port, FoxgloveStream, play_bag, \
+        stderr_sink
+    path = Path(args.bag)
+    prog = 'flexlink bag serve'
+    if not (path / 'metadata.yaml').is_file():
+        return _fail(f'{path}: not a bag (no metadata.yaml)', 2)
+    if not args.rate >= 0 or not args.start_offset >= 0:
+        return _fail(f'--rate {args.rate} and --start-offset {args.start_offset} refused: must '
+                     'be >= 0', 2)
+    try:
+        check_port(args.port)
+        host = server_host(args, prog)
+        info = bag.bag_info(path)
+        problems = bag.check_bag(path)
+        if problems:
+            return _fail(f'{path}: damaged bag ({"; ".join(problems)}); flexlink bag repair '
+                         f'{path} keeps what is readable', 1)
+        stream = FoxgloveStream(bag_channels(info), host, args.port, name=f'flexlink {path.name}',
+                                log=stderr_sink(prog))
+    except InputError as error:
+        return _fail(str(error), 2)
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        return _fail(f'{path}: unreadable metadata.yaml ({error})', 2)
+    try:
+        print(f'{prog}: {path} on {stream.url} ({len(stream.topics)} topics, rate '
+              f'{args.rate:g}{", loop" if args.loop else ""})', flush=True)
+        if args.wait:
+            print(f'{prog}: waiting for a client (Foxglove: Open connection, Foxglove '
+                  f'WebSocket, {stream.url})', flush=True)
+            while not stream.stats()['subscriptions']:
+                time.sleep(0.05)
+            time.sleep(SETTLE_S)
+        served = play_bag(stream, path, args.rate, args.loop, args.start_offset)
+        print(f'{prog}: served {served} messages', flush=True)
+    finally:
+        stream.close()
     return 0
