@@ -12,8 +12,10 @@ through it checks what any client sees.
 """
 
 import json
+import socket
 import struct
 import time
+from urllib.parse import urlparse
 
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
@@ -28,6 +30,11 @@ TIME = 0x02
 class FoxgloveClient:
     """One connection; frames are read only by :meth:`poll` (a test can stall it at will).
 
+    One thread at a time polls a client. ``max_queue`` is the frames the connection's own
+    reading thread holds before it stops reading the socket (None: no limit, the client never
+    holds the server back); ``receive_buffer`` [bytes] the socket's receive buffer (a small
+    one makes a stalled client felt by the server at once).
+
     Attributes
     ----------
     server_info : dict or None
@@ -41,14 +48,22 @@ class FoxgloveClient:
         Server times [ns] received.
     """
 
-    def __init__(self, url, subprotocols=(SUBPROTOCOL,), timeout=10.0):
+    def __init__(self, url, subprotocols=(SUBPROTOCOL,), timeout=10.0, max_queue=None,
+                 receive_buffer=None):
         deadline = time.monotonic() + timeout
+        host, port = urlparse(url).hostname, urlparse(url).port
         while True:
             try:
-                self.ws = connect(url, subprotocols=list(subprotocols), max_size=None,
-                                  open_timeout=timeout)
+                sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+                if receive_buffer:  # before connecting: the TCP window follows it
+                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, receive_buffer)
+                sock.connect((host, port))
+                self.ws = connect(url, sock=sock, subprotocols=list(subprotocols),
+                                  max_size=None, max_queue=max_queue, open_timeout=timeout,
+                                  legacy=True)
                 break
             except ConnectionRefusedError:
+                sock.close()
                 if time.monotonic() > deadline:
                     raise
                 time.sleep(0.05)
@@ -147,3 +162,70 @@ class FoxgloveClient:
         except (OSError, ConnectionClosed):
             pass
         self.closed = True
+
+
+class StalledClient:
+    """A client that completes the WebSocket handshake (RFC 6455), subscribes, then reads nothing.
+
+    A plain socket with a small receive buffer: nothing reads it until :meth:`frames`, so the
+    server feels it as a client that stopped reading (no library thread reads on its behalf).
+    """
+
+    def __init__(self, url, receive_buffer=4096):
+        import base64
+        import os
+        parts = urlparse(url)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, receive_buffer)
+        self.sock.connect((parts.hostname, parts.port))
+        key = base64.b64encode(os.urandom(16)).decode()
+        self.sock.sendall((f'GET / HTTP/1.1\r\nHost: {parts.hostname}:{parts.port}\r\n'
+                           'Upgrade: websocket\r\nConnection: Upgrade\r\n'
+                           f'Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n'
+                           f'Sec-WebSocket-Protocol: {SUBPROTOCOL}\r\n\r\n').encode())
+        self._buffer = b''
+        while b'\r\n\r\n' not in self._buffer:
+            self._buffer += self.sock.recv(4096)
+        head, self._buffer = self._buffer.split(b'\r\n\r\n', 1)
+        assert head.startswith(b'HTTP/1.1 101'), head
+
+    def send(self, payload):
+        """Send a JSON object as a masked text frame."""
+        import os
+        data = json.dumps(payload).encode()
+        mask = os.urandom(4)
+        header = bytes([0x81])
+        if len(data) < 126:
+            header += bytes([0x80 | len(data)])
+        else:
+            header += bytes([0x80 | 126]) + struct.pack('>H', len(data))
+        self.sock.sendall(header + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(data)))
+
+    def frames(self, quiet=1.0):
+        """Read everything now; return the frames ``(opcode, payload)`` received so far."""
+        self.sock.settimeout(quiet)
+        data = self._buffer
+        try:
+            while True:
+                chunk = self.sock.recv(1 << 20)
+                if not chunk:
+                    break
+                data += chunk
+        except (TimeoutError, OSError):
+            pass
+        frames, at = [], 0
+        while at + 2 <= len(data):
+            opcode, length = data[at] & 0x0F, data[at + 1] & 0x7F
+            at += 2
+            if length == 126:
+                length, at = struct.unpack_from('>H', data, at)[0], at + 2
+            elif length == 127:
+                length, at = struct.unpack_from('>Q', data, at)[0], at + 8
+            if at + length > len(data):
+                break
+            frames.append((opcode, data[at:at + length]))
+            at += length
+        return frames
+
+    def close(self):
+        self.sock.close()

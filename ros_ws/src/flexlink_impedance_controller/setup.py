@@ -14,6 +14,8 @@ setup(
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
         # scenarios/ is a symbolic link to the repository's scenarios/ (followed by the copy)
         ('share/' + package_name + '/scenarios', glob('scenarios/*.yaml')),
+        # the Foxglove layout of flexlink watch --foxglove and flexlink bag serve
+        ('share/' + package_name + '/foxglove', glob('foxglove/*.json')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -3,10 +3,10 @@
 Subcommands come from modules with ``register(subparsers)``, which adds the module's
 subcommands, each with its function ``<name>_command(args) -> int`` (``args.func``) that returns
 the exit code: ``modes`` (``flexlink_plant.cli_modes``), ``design`` (``cli_design``), ``run``,
-``batch`` and ``analyze`` (``cli_run``), ``sweep`` (``cli_sweep``), ``tune`` (``cli_tune``) and
-``bag`` (``flexlink_msgs_py.cli_bag``). Exit codes: 0 success, 1 the job ran and failed (a
-refused switch, an unstable loop, a missed target), 2 bad input (file, parameter or argument),
-130 interrupted.
+``batch`` and ``analyze`` (``cli_run``), ``sweep`` (``cli_sweep``), ``tune`` (``cli_tune``),
+``watch`` (``cli_watch``) and ``bag`` (``flexlink_msgs_py.cli_bag``). Exit codes: 0 success, 1
+the job ran and failed (a refused switch, an unstable loop, a missed target), 2 bad input
+(file, parameter or argument), 130 interrupted.
 """
 
 import argparse
@@ -47,6 +47,7 @@ SUBCOMMAND_MODULES = (
     'flexlink_impedance_controller.cli_run',
     'flexlink_impedance_controller.cli_sweep',
     'flexlink_impedance_controller.cli_tune',
+    'flexlink_impedance_controller.cli_watch',
     'flexlink_msgs_py.cli_bag',
 )
 

@@ -84,9 +84,14 @@ class FoxgloveNode(Node):
                                f'(Foxglove WebSocket protocol)')
 
     def _log(self, level, text):
+        # one call per severity: rclpy refuses a call site whose severity changes
         logger = self.get_logger()
-        (logger.error if level >= logging.ERROR else logger.warning if level >= logging.WARNING
-         else logger.info)(text)
+        if level >= logging.ERROR:
+            logger.error(text)
+        elif level >= logging.WARNING:
+            logger.warning(text)
+        else:
+            logger.info(text)
 
     def _on_set_parameters(self, params):
         result = SetParametersResult(successful=True)
