@@ -434,3 +434,9 @@ def test_launch_files_name_only_installed_things(install, resolved):
     # the four nodes, their two parameter sources, the included file
     assert checked >= 7
     assert 'case_a.yaml' in values['scenario']
+
+
+def test_foxglove_layout_installed(install):
+    share = install / LAUNCH_PACKAGE / 'share' / LAUNCH_PACKAGE
+    source = SRC / LAUNCH_PACKAGE / 'foxglove' / 'flexlink.json'
+    assert (share / 'foxglove' / 'flexlink.json').read_bytes() == source.read_bytes()

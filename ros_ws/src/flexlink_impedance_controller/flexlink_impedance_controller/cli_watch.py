@@ -110,7 +110,9 @@ def _serve(args, context, domain):
     from rclpy.task import Future
     from flexlink_msgs_py.executors import make_executor
     from flexlink_msgs_py.foxglove_node import FoxgloveNode
+    from flexlink_msgs_py.foxglove_stream import check_port
     try:
+        check_port(args.port)
         host = server_host(args, PROG)
         node = FoxgloveNode(context=context, namespace=args.namespace, parameter_overrides=[
             Parameter('host', value=host), Parameter('port', value=args.port)])
