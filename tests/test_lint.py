@@ -36,6 +36,7 @@ CORE_MODULES = (
     'flexlink_msgs_py/bag_metadata.py',
     'flexlink_msgs_py/bag_storage.py',
     'flexlink_msgs_py/bag_repair.py',
+    'flexlink_msgs_py/foxglove_stream.py',
     'flexlink_impedance_controller/design.py',
     'flexlink_impedance_controller/placement.py',
     'flexlink_impedance_controller/surface.py',
@@ -46,6 +47,7 @@ CORE_MODULES = (
     'flexlink_impedance_controller/predictor.py',
     'flexlink_impedance_controller/runtime.py',
     'flexlink_impedance_controller/batch.py',
+    'flexlink_impedance_controller/watch.py',
     'flexlink_impedance_controller/scenario.py',
     'flexlink_impedance_controller/schedule.py',
     'flexlink_impedance_controller/analysis.py',
@@ -194,7 +196,7 @@ def test_subcommands_follow_one_naming_scheme():
                 [argparse.Namespace] and signature.return_annotation is int, name
             found[name] = func.__module__
     assert sorted(found) == ['analyze', 'bag', 'batch', 'design', 'modes', 'run', 'sweep',
-                             'tune']
+                             'tune', 'watch']
     for module in SUBCOMMAND_MODULES:
         register = sys.modules[module].register
         assert inspect.signature(register).return_annotation is None, module

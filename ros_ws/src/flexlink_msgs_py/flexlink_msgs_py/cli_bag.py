@@ -19,7 +19,7 @@ from pathlib import Path
 import sys
 import time
 
-__all__ = ['register', 'bag_command', 'serve_command', 'add_server_arguments', 'server_host',
+__all__ = ['register', 'bag_command', 'serve_bag', 'add_server_arguments', 'server_host',
            'SETTLE_S']
 
 #: Wall time [s] ``serve`` waits after the first subscription, for the client's others.
@@ -40,7 +40,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     repair.add_argument('bag', metavar='BAG', help='bag directory')
     repair.set_defaults(func=bag_command)
     serve = actions.add_parser('serve', help='play a bag to Foxglove (WebSocket protocol) in '
-                               'simulated time', description=serve_command.__doc__)
+                               'simulated time', description=serve_bag.__doc__)
     serve.add_argument('bag', metavar='BAG', help='bag directory')
     serve.add_argument('--rate', type=float, default=1.0, metavar='R',
                        help='playback speed: 1 = simulated time as it passed in the run, 0 = as '
@@ -51,7 +51,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     serve.add_argument('--no-wait', dest='wait', action='store_false',
                        help='play at once (default: wait until a client subscribes)')
     add_server_arguments(serve)
-    serve.set_defaults(func=serve_command)
+    serve.set_defaults(func=bag_command)
 
 
 def add_server_arguments(parser):
@@ -89,7 +89,9 @@ def _looks_like_bag(path):
 
 
 def bag_command(args: argparse.Namespace) -> int:
-    """Run ``flexlink bag info|repair BAG``; return the exit code."""
+    """Run ``flexlink bag info|repair|serve BAG``; return the exit code."""
+    if args.bag_action == 'serve':
+        return serve_bag(args)
     from . import bag
     path = Path(args.bag)
     if not path.is_dir():
@@ -130,7 +132,7 @@ def bag_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def serve_command(args: argparse.Namespace) -> int:
+def serve_bag(args: argparse.Namespace) -> int:
     """Play a bag to Foxglove over its WebSocket protocol, in simulated time.
 
     Every topic of the bag is a channel (CDR with the bag's ros2msg schemas), the clock topic
