@@ -22,7 +22,8 @@ import time
 __all__ = ['register', 'bag_command', 'serve_bag', 'add_server_arguments', 'server_host',
            'SETTLE_S']
 
-#: Wall time [s] ``serve`` waits after the first subscription, for the client's others.
+#: Wall time [s] ``serve`` waits after the first subscription, for the client's others, and
+#: after the last message, for the clients to receive it before the server stops.
 SETTLE_S = 1.0
 
 
@@ -175,6 +176,8 @@ def serve_bag(args: argparse.Namespace) -> int:
                 time.sleep(0.05)
             time.sleep(SETTLE_S)
         served = play_bag(stream, path, args.rate, args.loop, args.start_offset)
+        # the clients' last messages are still on their way: stopping now would drop them
+        time.sleep(SETTLE_S)
         print(f'{prog}: served {served} messages', flush=True)
     finally:
         stream.close()
