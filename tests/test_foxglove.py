@@ -240,7 +240,9 @@ def test_a_client_that_does_not_read_is_dropped_from_not_waited_for(live):
         served = play_bag(stream, live['bag'], rate=0, loop=False)
         received = [payload[13:] for opcode, payload in stalled.frames() if opcode == 2
                     and payload[0] == 0x01]
-        assert served == live['expected'] and 0 < len(received) < served
+        # (it may get no message data at all: disconnected once its control messages, the
+        # clock's times among them, overflow before any data reached its socket)
+        assert served == live['expected'] and len(received) < served
         order = {data: i for i, (_, _, _, data) in enumerate(iter_raw(live['bag']))}
         positions = [order[data] for data in received if data in order]
         assert positions == sorted(positions)
