@@ -36,6 +36,8 @@ CHANNELS = {f'/{t.name}' for t in contract.RECORDED_TOPICS} | {'/viewer/wall'}
 #: Per-client buffer of the server (the default): more than the run's messages, so that the
 #: reading client loses none however far it lags.
 BACKLOG = 4096
+#: Plays of the bag at most before a client that reads nothing must have overflowed.
+MAX_PLAYS = 40
 URL = re.compile(r'on (ws://\S+) ')
 
 
@@ -226,6 +228,8 @@ def test_a_client_that_does_not_read_is_dropped_from_not_waited_for(live):
     # small per-client buffer: playing never waits for it (every message is handed to the
     # server), the client loses messages (its oldest data, or, once its buffer of control
     # messages overflows too, its connection), and what it got is in the bag's order.
+    # The kernel's socket buffers (up to a few MB each way) absorb a short bag before the
+    # server's own buffer fills, so the bag is played again until the server says it is full.
     from flexlink_msgs_py.bag import bag_info
     from flexlink_msgs_py.foxglove_stream import bag_channels, FoxgloveStream, play_bag
     lines = []
@@ -237,16 +241,23 @@ def test_a_client_that_does_not_read_is_dropped_from_not_waited_for(live):
             {'id': i + 1, 'channelId': i + 1} for i in range(len(stream.topics))]})
         wait_for(lambda: stream.stats()['subscriptions'] == len(stream.topics),
                  'the subscriptions', timeout=10)
-        served = play_bag(stream, live['bag'], rate=0, loop=False)
+        served = []
+        for _ in range(MAX_PLAYS):
+            served.append(play_bag(stream, live['bag'], rate=0, loop=False))
+            if any('full' in line for line in lines):
+                break
+        wait_for(lambda: any('full' in line for line in lines), 'the server saying it is full',
+                 timeout=10)
         received = [payload[13:] for opcode, payload in stalled.frames() if opcode == 2
                     and payload[0] == 0x01]
         # (it may get no message data at all: disconnected once its control messages, the
         # clock's times among them, overflow before any data reached its socket)
-        assert served == live['expected'] and len(received) < served
+        assert served == [live['expected']] * len(served) and len(received) < sum(served)
+        # in the bag's order within each play (a play starts again from the bag's start)
         order = {data: i for i, (_, _, _, data) in enumerate(iter_raw(live['bag']))}
         positions = [order[data] for data in received if data in order]
-        assert positions == sorted(positions)
-        assert any('full' in line for line in lines), lines  # the server says so
+        restarts = sum(1 for a, b in zip(positions, positions[1:]) if b < a)
+        assert restarts < len(served)
     finally:
         stream.close()
 

@@ -117,6 +117,25 @@ def test_frame_queue_drops_its_oldest_and_counts():
         FrameQueue(0)
 
 
+def test_a_resent_stamp_is_one_sample_and_a_clock_going_back_starts_again():
+    from rclpy.serialization import serialize_message
+
+    def tip(t_ns, x):
+        return contract.TIP_STATE.name, serialize_message(contract.build_tip_state(t_ns, x, 0.0))
+
+    view = LiveView()
+    # the plant resends its first state until the controller answers: the first one stays
+    view.ingest([tip(0, 0.1), tip(0, 0.2), tip(0, 0.3), tip(1_000_000, 0.4), tip(2_000_000, 0.5)])
+    t, x = view.arrays('tip')
+    np.testing.assert_array_equal(t, [0.0, 0.001, 0.002])
+    np.testing.assert_array_equal(x, [0.1, 0.4, 0.5])
+    view.ingest([tip(1_000_000, 0.7), tip(2_000_000, 0.8)])  # a new run: the clock went back
+    t, x = view.arrays('tip')
+    np.testing.assert_array_equal(t, [0.001, 0.002])
+    np.testing.assert_array_equal(x, [0.7, 0.8])
+    assert (view.decoded, view.refused) == (7, 0)
+
+
 def _clock(t_ns):
     from rclpy.serialization import serialize_message
     return serialize_message(contract.build_clock(t_ns))

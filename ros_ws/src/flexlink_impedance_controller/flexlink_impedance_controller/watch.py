@@ -48,13 +48,26 @@ def layout_path() -> Path:
 
 
 class _Series:
-    """A bounded series of (t [s], value)."""
+    """A bounded series of (t [s], value), one sample per stamp.
+
+    A message stamped as the newest sample is a resend (the plant repeats its first state
+    until the controller answers): the first one stays, as the bag analysis reads it. An
+    older stamp means the clock went back, a new run: the series starts again.
+    """
 
     def __init__(self, max_points):
         self.t = deque(maxlen=max_points)
         self.value = deque(maxlen=max_points)
+        self._last_ns = None
 
     def add(self, t_ns, value):
+        if self._last_ns is not None:
+            if t_ns == self._last_ns:
+                return
+            if t_ns < self._last_ns:
+                self.t.clear()
+                self.value.clear()
+        self._last_ns = t_ns
         self.t.append(t_ns * 1e-9)
         self.value.append(value)
 
