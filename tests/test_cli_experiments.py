@@ -95,3 +95,31 @@ def test_analyze_takes_a_run_folder_for_its_bag(tmp_path, capsys):
     assert main(['analyze', str(run), '--no-figures', '--json']) in (0, 1)
     summary = json.loads(capsys.readouterr().out)
     assert summary['steps'] == 12 and (run / 'summary.json').is_file()
+
+
+def test_analysis_folder_is_the_run_folder_or_one_beside_the_bag(tmp_path):
+    from flexlink_impedance_controller.cli_run import analysis_folder
+    assert analysis_folder(tmp_path / 'runs' / 'r1' / 'bag') == tmp_path / 'runs' / 'r1'
+    assert analysis_folder(tmp_path / 'runs' / 'by_hand') == tmp_path / 'runs' / 'by_hand_analysis'
+
+
+def test_analyze_of_a_bag_by_hand_writes_into_its_own_folder(tmp_path, capsys):
+    # A bag recorded by hand (runs/by_hand): its 20 files went loose into runs/, and the next
+    # analysis overwrote them.
+    pytest.importorskip('rclpy')
+    import test_bagdata
+    runs = tmp_path / 'runs'
+    for name in ('by_hand', 'by_hand2'):
+        test_bagdata._record(runs / name, 12,
+                             scenario=(REPO / 'scenarios' / 'case_a.yaml').read_text())
+    assert main(['analyze', str(runs / 'by_hand'), '--no-figures']) in (0, 1)
+    out = capsys.readouterr().out
+    assert f'folder:  {runs / "by_hand_analysis"}' in out
+    assert (runs / 'by_hand_analysis' / 'summary.json').is_file()
+    names = sorted(path.name for path in runs.iterdir())
+    assert names == ['by_hand', 'by_hand2', 'by_hand_analysis']
+    assert main(['analyze', str(runs / 'by_hand2'), '--no-figures', '--json']) in (0, 1)
+    captured = capsys.readouterr()
+    assert f'analysis in {runs / "by_hand2_analysis"}' in captured.err
+    assert json.loads(captured.out)['steps'] == 12
+    assert (runs / 'by_hand2_analysis' / 'summary.json').is_file()

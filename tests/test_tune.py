@@ -364,3 +364,25 @@ def test_a_second_ctrl_c_while_tune_stops_ends_it_with_130(tmp_path):
     time.sleep(0.5)
     left = subprocess.run(['pgrep', '-g', str(process.pid)], capture_output=True, text=True)
     assert not left.stdout.strip(), left.stdout  # no worker outlived it
+
+
+def test_tune_output_goes_under_runs_unless_a_folder_is_named(tmp_path):
+    from flexlink_impedance_controller.cli_tune import output_path
+    assert output_path('tuned.yaml', ['case_a']) == Path('runs') / 'tuned.yaml'
+    assert output_path('./tuned.yaml', ['case_a']) == Path('tuned.yaml')
+    assert output_path(str(tmp_path / 'x.yaml'), ['case_a']) == tmp_path / 'x.yaml'
+    default = output_path('', ['case_a', 'case_b'])
+    assert default.parent == Path('runs') and default.name.endswith('_case_a+case_b_tuned.yaml')
+
+
+def test_tune_output_of_a_bare_name_is_written_in_runs(capsys, tmp_path, monkeypatch):
+    # "flexlink tune --output tuned.yaml" wrote into the repository root.
+    monkeypatch.chdir(tmp_path)
+    code, out, err = _cli(cli_tune, ['tune', CASE_A, '--starts', '1', '--budget', '30',
+                                     '--workers', '1', '--no-confirm', '--max-impedance-error',
+                                     '50', '--vary', 'EI=0.05', '--wall', '1000', '--output',
+                                     'tuned.yaml'], capsys)
+    assert code == 0, err
+    assert (tmp_path / 'runs' / 'tuned.yaml').is_file()
+    assert not (tmp_path / 'tuned.yaml').exists()
+    assert f'parameter file: {Path("runs") / "tuned.yaml"}' in out

@@ -35,7 +35,10 @@ from .runparams import CONTROLLER_NODE, PLANT_NODE, resolve_run
 from .scenario import load_scenario, ScenarioError
 
 __all__ = ['register', 'run_command', 'batch_command', 'analyze_command',
-           'node_parameters']
+           'node_parameters', 'analysis_folder', 'RUN_BAG_NAME']
+
+#: The bag's name inside a run folder (``runs/<run>/bag``).
+RUN_BAG_NAME = 'bag'
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -76,7 +79,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                     description=analyze_command.__doc__)
     analyze.add_argument('bags', nargs='+', metavar='BAG')
     analyze.add_argument('--output', metavar='DIR', default=None,
-                         help='where to write (default: the folder that holds the bag)')
+                         help='where to write (default: the run folder when BAG is a run '
+                         "folder's bag/, else <BAG>_analysis beside the bag)")
     analyze.add_argument('--csv', action='store_true', help='export every topic as CSV')
     analyze.add_argument('--json', action='store_true', help='print the summary as JSON')
     _no_figures(analyze)
@@ -232,6 +236,7 @@ def batch_command(args: argparse.Namespace) -> int:
         runs[scenario.name] = result.run
         if args.json:
             print(json.dumps(summary, indent=2))
+            print(f'{scenario.name}: run folder {folder}', file=sys.stderr)
         else:
             print(f'{scenario.name}: {result.reason}; {result.run.t[-1]:.3f} s simulated in '
                   f'{wall:.3f} s')
@@ -261,14 +266,19 @@ def _write_inputs(folder, path, parameters):
 # --- analyze ---------------------------------------------------------------------------------
 
 def analyze_command(args: argparse.Namespace) -> int:
-    """Analyse bags: figures, summary.json, report.md (and CSV) next to each bag."""
+    """Analyse bags: figures, summary.json, report.md (and CSV) of each bag.
+
+    A run folder's bag (``runs/<run>/bag``) is analysed into its run folder; any other bag
+    ``B`` into ``B_analysis`` beside it; ``--output`` names the folder.
+    """
     from .bagdata import run_from_bag, topic_tables
     runs = {}
     code = 0
     for path in args.bags:
         path = Path(path)
-        if not (path / 'metadata.yaml').is_file() and (path / 'bag' / 'metadata.yaml').is_file():
-            path = path / 'bag'  # a run folder: its bag
+        if not (path / 'metadata.yaml').is_file() and \
+                (path / RUN_BAG_NAME / 'metadata.yaml').is_file():
+            path = path / RUN_BAG_NAME  # a run folder: its bag
         if not (path / 'metadata.yaml').is_file():
             return _fail(f'{path}: not a bag or a run folder (no metadata.yaml, no bag/); '
                          'if it is a bag of a recording that crashed: flexlink bag repair '
@@ -277,7 +287,7 @@ def analyze_command(args: argparse.Namespace) -> int:
             run = run_from_bag(path)
         except BagError as error:
             return _fail(str(error))
-        folder = Path(args.output) if args.output else path.parent
+        folder = Path(args.output) if args.output else analysis_folder(path)
         try:
             folder.mkdir(parents=True, exist_ok=True)
         except OSError as error:
@@ -296,6 +306,7 @@ def analyze_command(args: argparse.Namespace) -> int:
         runs[f'{name}'] = run
         if args.json:
             print(json.dumps(summary, indent=2))
+            print(f'{path}: analysis in {folder}', file=sys.stderr)
         else:
             print(f'{path}:')
             _print_outputs(folder, summary)
@@ -303,10 +314,31 @@ def analyze_command(args: argparse.Namespace) -> int:
         # judge ('stable' null) is not a failure.
         code = max(code, 1 if summary.get('stable') is False else 0)
     if len(runs) > 1 and args.figures:
-        folder = Path(args.output) if args.output else Path(args.bags[0]).parent
+        folder = Path(args.output) if args.output else create_run_folder(None, 'overlay', False)
         write_overlay(folder, runs)
         print(f'overlay figures: {folder}')
     return code
+
+
+def analysis_folder(bag_dir: Path) -> Path:
+    """Where ``flexlink analyze`` writes the analysis of ``bag_dir`` without ``--output``.
+
+    Parameters
+    ----------
+    bag_dir : Path
+        A bag directory (it holds ``metadata.yaml``).
+
+    Returns
+    -------
+    Path
+        The run folder when the bag is a run folder's ``bag/`` (the name ``flexlink run``
+        gives it), else ``<bag>_analysis`` beside the bag: never the bag's parent itself,
+        where a second analysis would overwrite the first one's files.
+    """
+    bag_dir = Path(bag_dir)
+    if bag_dir.name == RUN_BAG_NAME:
+        return bag_dir.parent
+    return bag_dir.with_name(f'{bag_dir.name}_analysis')
 
 
 # --- run -------------------------------------------------------------------------------------
@@ -400,7 +432,7 @@ def _run_all(args, loaded, domain_id):
         scenario = parameters.scenario
         folder = _run_dir(args, scenario)
         status = RunStatus(folder, scenario.name, 'ros', scenario.duration_s)
-        bag_dir = folder / 'bag'
+        bag_dir = folder / RUN_BAG_NAME
         scenario_file = _write_inputs(folder, path, parameters)
         params = node_parameters(parameters, scenario_file, bag_dir, args.storage)
         params_file = folder / 'params.yaml'

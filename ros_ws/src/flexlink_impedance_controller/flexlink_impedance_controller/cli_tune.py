@@ -12,6 +12,7 @@ design within the bound is stable in every checked loop, 1 none found, 2 bad inp
 """
 
 import argparse
+from datetime import datetime
 import json
 import math
 import os
@@ -32,7 +33,10 @@ from .tune import (confirm_all, DEFAULT_MAX_IMPEDANCE_ERROR, DEFAULT_VARY, evalu
                    EXTRA_WALLS, problem_for_scenarios, softest_corner, tune,
                    write_params_file)
 
-__all__ = ['register', 'tune_command']
+__all__ = ['register', 'tune_command', 'output_path', 'RUNS']
+
+#: Where ``--output`` puts a bare file name (as ``flexlink run`` its run folders).
+RUNS = Path('runs')
 
 #: Short names accepted by ``--vary``.
 VARY_ALIASES = {'EI': 'beam.youngs_modulus', 'ei': 'beam.youngs_modulus',
@@ -73,8 +77,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--max-command', type=float, default=250.0, metavar='U',
                         help='|u| [rad/s^2] a confirmed run should stay below (default 250)')
     parser.add_argument('--json', action='store_true', help='print the result as JSON')
-    parser.add_argument('--output', metavar='FILE', default=None,
-                        help='write the best design as a ROS parameter file')
+    parser.add_argument('--output', metavar='FILE', nargs='?', const='', default=None,
+                        help='write the best design as a ROS parameter file: a bare file name '
+                        'goes into runs/, a path with a folder is taken as given, no FILE is '
+                        'runs/<timestamp>_<scenario>_tuned.yaml')
     parser.set_defaults(func=tune_command)
 
 
@@ -170,6 +176,31 @@ def _text(result, confirmations, labels, plant_only_label, args, timing):
     return '\n'.join(lines)
 
 
+def output_path(text: str, scenario_names: Sequence) -> Path:
+    """The parameter file ``--output TEXT`` names.
+
+    Parameters
+    ----------
+    text : str
+        The argument of ``--output``: ``''`` (the option without a file) for
+        ``runs/<timestamp>_<scenarios>_tuned.yaml``; a bare file name (no folder part, as
+        ``tuned.yaml``) for ``runs/<name>``; anything else (``./tuned.yaml``,
+        ``out/tuned.yaml``, an absolute path) as given.
+    scenario_names : sequence of str
+        The tuned scenarios, for the default name.
+
+    Returns
+    -------
+    Path
+    """
+    if not text:
+        stem = '+'.join(scenario_names) or 'tune'
+        return RUNS / f'{datetime.now():%Y%m%d-%H%M%S}_{stem}_tuned.yaml'
+    if os.sep not in text and (os.altsep is None or os.altsep not in text):
+        return RUNS / text
+    return Path(text)
+
+
 def _check_output(output):
     """Refuse an ``--output`` that cannot take the parameter file, before the search."""
     if output is None:
@@ -181,6 +212,12 @@ def _check_output(output):
         raise OutputError(f'--output {path}: exists; tune never overwrites a file (give a new '
                           'name)')
     parent = path.parent if str(path.parent) else Path('.')
+    if parent == RUNS and not parent.exists():
+        try:
+            parent.mkdir()
+        except OSError as error:
+            raise OutputError(f'--output {path}: cannot create {parent} '
+                              f'({error.strerror})') from None
     if not parent.is_dir():
         raise OutputError(f'--output {path}: the folder {parent} does not exist')
     if not os.access(parent, os.W_OK | os.X_OK):
@@ -220,6 +257,8 @@ def tune_command(args: argparse.Namespace) -> int:
     """``flexlink tune``; return the exit code."""
     try:
         scenarios = [load_scenario(path) for path in args.scenarios]
+        if args.output is not None:
+            args.output = output_path(args.output, [sc.name for sc in scenarios])
         vary = DEFAULT_VARY if args.vary is None else _parse_vary(args.vary)
         walls = EXTRA_WALLS if args.wall is None else tuple(args.wall)
         _check_arguments(args, scenarios)
@@ -288,6 +327,5 @@ def tune_command(args: argparse.Namespace) -> int:
         print(f'tune: no parameter file written: {refusal}', file=sys.stderr)
     elif args.output:
         write_params_file(args.output, problem, result.best)
-        if not args.json:
-            print(f'parameter file: {args.output}')
+        print(f'parameter file: {args.output}', file=sys.stderr if args.json else sys.stdout)
     return 0 if ok else 1
