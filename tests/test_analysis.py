@@ -317,12 +317,12 @@ def test_write_csv_full_precision_with_units(tmp_path):
     header = lines[0].split(',')
     assert header[:4] == ['t [s]', 'theta [rad]', 'theta_dot [rad/s]', 'tau [N m]']
     assert 'x [m]' in header and 'force [N]' in header and 'u [rad/s^2]' in header
-    assert 'q_1 [modal]' in header and 'q_dot_2 [modal/s]' in header
+    assert 'q_1 [m kg^0.5]' in header and 'q_dot_2 [m kg^0.5/s]' in header
     # Times with 9 decimals (the ns grid), every other value reading back to the same double.
     assert lines[1723].split(',')[0] == '1.722000000'
     data = np.loadtxt(paths['run'], delimiter=',', skiprows=1)
     np.testing.assert_array_equal(data[:, header.index('x [m]')], run.x)
-    np.testing.assert_array_equal(data[:, header.index('q_1 [modal]')], run.q[:, 0])
+    np.testing.assert_array_equal(data[:, header.index('q_1 [m kg^0.5]')], run.q[:, 0])
     np.testing.assert_array_equal(data[:, 0], np.round(run.t, 9))
     assert paths['small'].read_text() == 'a,b\n1,3\n2,4\n'
     assert paths['stamps'].read_text().splitlines()[1:] == ['1734567890123456789',

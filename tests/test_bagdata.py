@@ -102,7 +102,7 @@ def test_topic_tables_hold_every_topic_by_column(tmp_path):
     np.testing.assert_array_equal(joint['stamp [ns]'], np.arange(4) * STEP_NS)
     np.testing.assert_array_equal(joint['log_time [ns]'], 10 + 70 * np.arange(4))
     np.testing.assert_array_equal(joint['theta [rad]'], 0.1 * np.arange(4))
-    assert tables[contract.MODAL_STATES.name]['q [modal]'].shape == (4, 2)
+    assert tables[contract.MODAL_STATES.name]['q [m kg^0.5]'].shape == (4, 2)
     np.testing.assert_array_equal(tables[contract.CONTROLLER_STATE.name]['u [rad/s^2]'],
                                   np.arange(4.0))
     assert list(tables[contract.DESIRED_TIP.name])[2:] == ['x_d [m]', 'x_d_dot [m/s]',

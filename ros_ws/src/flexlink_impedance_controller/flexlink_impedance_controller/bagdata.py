@@ -148,7 +148,7 @@ def run_from_bag(path) -> RunData:
 
 
 def _header(name):
-    """``name [unit]`` for a CSV header (``q_1 [modal]`` for the 2-D ``q``)."""
+    """``name [unit]`` for a CSV header (``q_1 [m kg^0.5]`` for the 2-D ``q``)."""
     unit = UNITS.get(name)
     return f'{name} [{unit}]' if unit else name
 

@@ -301,8 +301,8 @@ def write_csv(run_dir, tables: dict) -> dict:
     run_dir : str or path-like
     tables : dict
         file stem -> dict column header -> 1-D array; a header carries its unit (``x [m]``),
-        and a 2-D array ``q [modal]`` becomes ``q_1 [modal]`` ... ``q_n [modal]``. All columns
-        of a table have the same length.
+        and a 2-D array ``q [m kg^0.5]`` becomes ``q_1 [m kg^0.5]`` ... ``q_n [m kg^0.5]``.
+        All columns of a table have the same length.
 
     Returns
     -------

@@ -19,8 +19,8 @@ SERIES = ('t', 'theta', 'theta_dot', 'tau', 'x', 'x_dot', 'force', 'u', 'x_d', '
 #: Unit of each series and topic field, as written in CSV headers (``x [m]``).
 UNITS = {'t': 's', 'theta': 'rad', 'theta_dot': 'rad/s', 'tau': 'N m', 'x': 'm', 'x_dot': 'm/s',
          'force': 'N', 'u': 'rad/s^2', 'x_d': 'm', 'x_d_dot': 'm/s', 'x_d_ddot': 'm/s^2',
-         's': 'm/s', 'eta': 'N s', 'impedance_error': 'N', 'e': 'm', 'q': 'modal',
-         'q_dot': 'modal/s', 'gains_version': '-', 'contact_unstable': '-'}
+         's': 'm/s', 'eta': 'N s', 'impedance_error': 'N', 'e': 'm', 'q': 'm kg^0.5',
+         'q_dot': 'm kg^0.5/s', 'gains_version': '-', 'contact_unstable': '-'}
 _OPTIONAL = ('tau', 'u', 'x_d', 's', 'eta', 'impedance_error')
 
 
@@ -35,7 +35,8 @@ class RunData:
     theta, theta_dot, tau : ndarray, shape (N,)
         Hub angle [rad], velocity [rad/s], torque [N m] (NaN if not recorded).
     q, q_dot : ndarray, shape (N, n_modes)
-        Modal coordinates and velocities of the plant (mass-normalised modal units).
+        Modal coordinates [m kg^0.5] and velocities [m kg^0.5/s] of the plant's
+        mass-normalised modes.
     x, x_dot : ndarray, shape (N,)
         Tip position [m] and velocity [m/s].
     force : ndarray, shape (N,)
@@ -203,10 +204,11 @@ def contact_setup(run: RunData) -> ContactSetup:
 
 def run_columns(run: RunData) -> dict:
     """The run's time series as a column dict for :func:`.report.write_csv`: headers with
-    their unit (``t [s]``, ``x [m]``; ``q [modal]`` becomes ``q_1 [modal]``, ...)."""
+    their unit (``t [s]``, ``x [m]``; ``q [m kg^0.5]`` becomes ``q_1 [m kg^0.5]``, ...; the
+    modal coordinates of the mass-normalised modes are in m kg^0.5)."""
     columns = {f'{name} [{UNITS[name]}]': getattr(run, name) for name in SERIES}
-    columns['q [modal]'] = run.q
-    columns['q_dot [modal/s]'] = run.q_dot
+    columns[f'q [{UNITS["q"]}]'] = run.q
+    columns[f'q_dot [{UNITS["q_dot"]}]'] = run.q_dot
     return columns
 
 

@@ -12,7 +12,7 @@ from .simsweep_linear import LINEAR_AXES
 from .verdicts import SEVERITY
 
 __all__ = ['CSV_KEYS', 'MAP_QUANTITIES', 'STABILITY_LEVELS', 'write_points_csv',
-           'linear_boundary', 'write_maps']
+           'linear_boundary', 'write_maps', 'maps_figure']
 
 #: Summary values shown in the maps: (key, title).
 MAP_QUANTITIES = (('separations', 'separations after the first contact'),
@@ -96,55 +96,116 @@ def linear_boundary(sweep, records) -> np.ndarray:
 
 
 def write_maps(sweep, records, path, boundary=None) -> None:
-    """PNG maps of ``MAP_QUANTITIES`` over the first two axes (a line plot for one axis).
+    """PNG of :func:`maps_figure` (the same parameters) to ``path``."""
+    maps_figure(sweep, records, boundary).savefig(path, dpi=100)
+
+
+def maps_figure(sweep, records, boundary=None):
+    """Maps of ``MAP_QUANTITIES`` over the first two axes (a line plot for one axis).
 
     Parameters
     ----------
     boundary : ndarray, optional
         Linear spectral radius over the first two axes (:func:`linear_boundary`); its level 1
         is drawn on every panel.
+
+    Notes
+    -----
+    Every axis is labelled with its parameter's unit (from the parameter tables) and every
+    colour bar with its quantity's; the verdict panel has a legend of its discrete levels, not
+    a colour bar. Refused points (a design or a command refused: no run) are grey and points
+    that ran but have no value there (a force that never settled) light grey, both in the
+    legend.
     """
     import matplotlib
-    matplotlib.use('Agg')
-    from matplotlib.colors import ListedColormap
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Patch
 
-    figure, grid = plt.subplots(2, 2, figsize=(12.0, 9.0), squeeze=False)
+    from flexlink_plant.params import PLANT_SPECS
+    from .settings import CONTROLLER_NODE_SPECS
+
+    units = {spec.name: spec.unit for spec in PLANT_SPECS + CONTROLLER_NODE_SPECS}
+
+    def axis_label(name):
+        unit = units.get(name) or '-'
+        return f'{name} [{unit}]'
+
+    refused_colour, empty_colour = '0.45', '0.85'
+    figure = Figure(figsize=(13.0, 9.5), layout='constrained')
+    FigureCanvasAgg(figure)
+    grid = figure.subplots(2, 2, squeeze=False)
     names = [a.name for a in sweep.axes]
+    m = len(grid_values(sweep.axes, sweep.points)[0])
+    refused = np.zeros((m, m) if len(sweep.axes) > 1 else (m,), dtype=bool)
+    for index, record in records.items():
+        if record.get('status') == PointStatus.REFUSED and len(sweep.axes) == 1 \
+                and index < m:
+            refused[index] = True
+        elif record.get('status') == PointStatus.REFUSED and index < m * m:
+            refused[index // m, index % m] = True
     for n, (key, title) in enumerate(MAP_QUANTITIES):
         ax = grid[n // 2][n % 2]
+        handles = []
         if len(sweep.axes) == 1:
-            xs = grid_values(sweep.axes, sweep.points)[0]
-            ys = [np.nan if records.get(i, {}).get(key) is None
-                  else _map_value(key, records[i][key]) for i in range(len(xs))]
-            ax.plot(xs, ys, 'o-')
-            ax.set_xlabel(names[0])
+            xs = np.asarray(grid_values(sweep.axes, sweep.points)[0], dtype=float)
+            ys = np.array([np.nan if records.get(i, {}).get(key) is None
+                           or records[i].get('status') != PointStatus.OK
+                           else _map_value(key, records[i][key]) for i in range(len(xs))])
+            ax.plot(xs, ys, 'o-', label=title)
+            if refused.any():
+                handles.append(ax.plot(xs[refused], np.zeros(int(refused.sum())), 'x',
+                                       color=refused_colour, label='refused (no run)')[0])
+            ax.set_xlabel(axis_label(names[0]))
             if key == 'stability':
                 ax.set_yticks(range(len(STABILITY_LEVELS)), STABILITY_LEVELS)
                 ax.set_ylim(-0.5, len(STABILITY_LEVELS) - 0.5)
+            else:
+                ax.set_ylabel(title)
             if sweep.axes[0].log:
                 ax.set_xscale('log')
         else:
             first, second, plane = _plane(sweep, records, key)
+            empty = np.isnan(plane) & ~refused
+            shown = np.ma.masked_invalid(plane)
             if key == 'stability':
                 cmap = ListedColormap(STABILITY_COLOURS)
-                limits = {'vmin': -0.5, 'vmax': len(STABILITY_LEVELS) - 0.5}
+                norm = BoundaryNorm(np.arange(len(STABILITY_LEVELS) + 1) - 0.5, cmap.N)
+                mesh = ax.pcolormesh(first, second, shown, cmap=cmap, norm=norm,
+                                     shading='nearest')
+                present = {int(v) for v in plane[np.isfinite(plane)]}
+                handles += [Patch(facecolor=colour, label=level)
+                            for i, (level, colour) in enumerate(zip(STABILITY_LEVELS,
+                                                                    STABILITY_COLOURS))
+                            if i in present]
+            elif np.isfinite(plane).any():
+                mesh = ax.pcolormesh(first, second, shown, cmap=matplotlib.colormaps['viridis'],
+                                     shading='nearest')
+                figure.colorbar(mesh, ax=ax, label=title if '[' in title else f'{title} [count]')
             else:
-                cmap, limits = matplotlib.colormaps['viridis'], {}
-            cmap = cmap.with_extremes(bad='0.8')
-            mesh = ax.pcolormesh(first, second, np.ma.masked_invalid(plane), cmap=cmap,
-                                 shading='nearest', **limits)
-            bar = figure.colorbar(mesh, ax=ax)
-            if key == 'stability':
-                bar.set_ticks(range(len(STABILITY_LEVELS)), labels=STABILITY_LEVELS)
+                ax.text(0.5, 0.5, 'no value at any point', transform=ax.transAxes,
+                        ha='center', va='center', bbox={'facecolor': 'white'})
+            # Refused points and points without a value, each its own grey.
+            greys = np.where(refused, 1.0, np.where(empty, 0.0, np.nan))
+            if np.isfinite(greys).any():
+                ax.pcolormesh(first, second, np.ma.masked_invalid(greys),
+                              cmap=ListedColormap([empty_colour, refused_colour]), vmin=0.0,
+                              vmax=1.0, shading='nearest')
+            if refused.any():
+                handles.append(Patch(facecolor=refused_colour, label='refused (no run)'))
+            if empty.any():
+                handles.append(Patch(facecolor=empty_colour, label='ran, no value'))
             if boundary is not None and np.nanmin(boundary) < 1.0 < np.nanmax(boundary):
                 ax.contour(first, second, boundary, levels=[1.0], colors='k', linewidths=1.5)
-            ax.set_xlabel(names[0])
-            ax.set_ylabel(names[1])
+            ax.set_xlabel(axis_label(names[0]))
+            ax.set_ylabel(axis_label(names[1]))
             if sweep.axes[0].log:
                 ax.set_xscale('log')
             if sweep.axes[1].log:
                 ax.set_yscale('log')
+        if handles:
+            ax.legend(handles=handles, fontsize='small', loc='best', framealpha=0.85)
         ax.set_title(title)
     note = ''
     if len(sweep.axes) > 2:
@@ -154,8 +215,5 @@ def write_maps(sweep, records, path, boundary=None) -> None:
         low, high = np.nanmin(boundary), np.nanmax(boundary)
         line = ('; black line: linear sampled loop, spectral radius 1' if low < 1.0 < high
                 else f'; linear sampled loop: spectral radius {low:.6f} to {high:.6f}')
-    figure.suptitle(f'{sweep.scenario.name}: {len(records)} points, grey = refused or no '
-                    f'value{line}{note}')
-    figure.tight_layout()
-    figure.savefig(path, dpi=100)
-    plt.close(figure)
+    figure.suptitle(f'{sweep.scenario.name}: {len(records)} points{line}{note}')
+    return figure

@@ -36,7 +36,7 @@ from .surface import design_model_matrices, surface_on, surface_transform, Surfa
 
 __all__ = ['ImpedanceAxes', 'AXES', 'DEFAULT_STIFFNESSES', 'DEFAULT_POINTS', 'DEFAULT_RANGES',
            'SweepResult', 'impedance_of', 'SweepEvaluator', 'run_sweep', 'write_csv',
-           'write_png', 'boundary_summary']
+           'write_png', 'boundary_summary', 'map_figure', 'rate_norm', 'growth_rate']
 
 
 class ImpedanceAxes(str, Enum):
@@ -358,55 +358,120 @@ def write_csv(result, path) -> None:
         stream.write('\n'.join(lines) + '\n')
 
 
-def write_png(result, path, marks=()) -> None:
-    """Heat map of the spectral radius, one panel per wall stiffness, boundary rho = 1.
+#: Marker and colour of each mark of :func:`write_png`, in turn (told apart in the legend).
+MARK_STYLES = (('*', 'black'), ('D', 'tab:orange'), ('s', 'tab:green'), ('^', 'tab:purple'),
+               ('v', 'tab:brown'), ('P', 'tab:pink'))
+#: Colour of the refused designs (no spectral radius) on the maps.
+REFUSED_COLOUR = '0.55'
+
+
+def growth_rate(result) -> np.ndarray:
+    """ln(rho) / T_c [1/s] of every point: negative decays, positive grows (NaN: refused)."""
+    radius = np.where(result.radius > 0, result.radius, np.nan)
+    return np.log(radius) / result.control_period
+
+
+def rate_norm(rate: np.ndarray):
+    """Diverging colour norm of growth rates, centred on 0, each side scaled to its own range.
 
     Parameters
     ----------
-    marks : sequence of (float, float, str)
-        Points (first axis, second axis, label) to mark, e.g. the paper's gains.
+    rate : ndarray
+        Growth rates ln(rho) / T_c [1/s] (NaN ignored).
+
+    Returns
+    -------
+    matplotlib.colors.TwoSlopeNorm
+        ``vcenter`` 0; ``vmin`` the 2nd percentile of the negative rates (the stable points'
+        decay: about -0.05 1/s in much of the paper's map, where a symmetric +/- 20 1/s scale
+        drew the whole stable region white), ``vmax`` the 98th percentile of the positive
+        ones. A side without points gets 1e-3 times the other side's extent.
     """
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
     from matplotlib.colors import TwoSlopeNorm
+
+    finite = rate[np.isfinite(rate)]
+    negative, positive = finite[finite < 0], finite[finite > 0]
+    low = float(np.percentile(negative, 2.0)) if negative.size else 0.0
+    high = float(np.percentile(positive, 98.0)) if positive.size else 0.0
+    extent = max(-low, high, 1e-9)
+    low = low if low < 0.0 else -1e-3 * extent
+    high = high if high > 0.0 else 1e-3 * extent
+    return TwoSlopeNorm(vmin=low, vcenter=0.0, vmax=high)
+
+
+def map_figure(result, marks=()):
+    """The stability map as a matplotlib figure (Agg canvas): see :func:`write_png`."""
+    import matplotlib
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
 
     count = len(result.stiffnesses)
     columns = min(count, 2)
     rows = math.ceil(count / columns)
-    figure, axes_grid = plt.subplots(rows, columns, figsize=(6.0 * columns, 5.0 * rows),
-                                     squeeze=False)
+    figure = Figure(figsize=(6.5 * columns, 5.2 * rows), layout='constrained')
+    FigureCanvasAgg(figure)
+    axes_grid = figure.subplots(rows, columns, squeeze=False)
     # Colour: the continuous-time growth rate equivalent to the spectral radius,
-    # ln(rho) / T_c [1/s]: negative (blue) decays, positive (red) grows. The radius itself
-    # sits within 1e-3 of 1 over most of the map, where a linear colour scale shows nothing.
-    rate = np.log(np.where(result.radius > 0, result.radius, np.nan)) / result.control_period
-    limit = 20.0
-    norm = TwoSlopeNorm(vmin=-limit, vcenter=0.0, vmax=limit)
+    # ln(rho) / T_c [1/s]: blue decays, red grows, each side on its own scale (the stable
+    # points decay at a few hundredths of 1/s, the unstable ones grow at up to hundreds).
+    rate = growth_rate(result)
     labels = AXIS_LABELS[result.axes]
     for s, k_e in enumerate(result.stiffnesses):
         ax = axes_grid[s // columns][s % columns]
-        mesh = ax.pcolormesh(result.first, result.second, np.clip(rate[s], -limit, limit),
-                             cmap='RdBu_r', norm=norm, shading='nearest')
+        norm = rate_norm(rate[s])
+        cmap = matplotlib.colormaps['RdBu_r'].with_extremes(bad=REFUSED_COLOUR)
+        mesh = ax.pcolormesh(result.first, result.second, np.ma.masked_invalid(rate[s]),
+                             cmap=cmap, norm=norm, shading='nearest')
+        handles = []
         if np.nanmin(result.radius[s]) < 1.0 < np.nanmax(result.radius[s]):
             ax.contour(result.first, result.second, result.radius[s], levels=[1.0],
                        colors='k', linewidths=1.5)
+            handles.append(Line2D([], [], color='k', linewidth=1.5,
+                                  label='boundary: spectral radius 1'))
+        if np.isnan(rate[s]).any():
+            handles.append(Patch(facecolor=REFUSED_COLOUR, label='design refused'))
         for index, (a, b, label) in enumerate(marks):
-            ax.plot([a], [b], 'k*', markersize=10)
-            ax.annotate(label, (a, b), textcoords='offset points',
-                        xytext=(6, 6 if index % 2 == 0 else -12), fontsize=8)
+            marker, colour = MARK_STYLES[index % len(MARK_STYLES)]
+            handles.append(ax.plot([a], [b], linestyle='none', marker=marker, color=colour,
+                                   markeredgecolor='white', markersize=11, label=label)[0])
         stable = result.stable[s]
         title = 'free motion' if k_e == 0.0 else f'contact k_e = {k_e:g} N/m'
         ax.set_title(f'{title}: {100.0 * stable.mean():.0f} % stable (rho < 1)')
         ax.set_xlabel(labels[0])
         ax.set_ylabel(labels[1])
-        figure.colorbar(mesh, ax=ax, label='ln(rho) / T_c [1/s] (blue decays, red grows)')
+        if handles:
+            ax.legend(handles=handles, fontsize='small', loc='best', framealpha=0.85)
+        bar = figure.colorbar(mesh, ax=ax, extend='both')
+        bar.set_label('growth rate ln(rho) / T_c [1/s]: < 0 decays (blue), > 0 grows (red)')
+        bar.set_ticks([norm.vmin, norm.vmin / 2.0, 0.0, norm.vmax / 2.0, norm.vmax])
+        bar.ax.yaxis.set_major_formatter('{x:.3g}')
     for s in range(count, rows * columns):
         axes_grid[s // columns][s % columns].set_visible(False)
     figure.suptitle(f'Sampled closed loop at T_c = {result.control_period:g} s, '
-                    f'M = {result.mass:g} kg; black line: spectral radius 1')
-    figure.tight_layout()
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
+                    f'M = {result.mass:g} kg (colour scales: each side its own range)')
+    return figure
+
+
+def write_png(result, path, marks=()) -> None:
+    """Map of the growth rate, one panel per wall stiffness, boundary rho = 1, to ``path``.
+
+    Parameters
+    ----------
+    result : SweepResult
+    path : path-like
+        The PNG written.
+    marks : sequence of (float, float, str)
+        Points (first axis, second axis, label) to mark, e.g. the paper's gains: each its
+        own marker and colour, named in the legend.
+
+    Notes
+    -----
+    The colour is the growth rate ln(rho) / T_c [1/s] on a diverging scale centred on 0,
+    each side scaled to its own range (:func:`rate_norm`); refused designs are grey.
+    """
+    map_figure(result, marks).savefig(path, dpi=110)
 
 
 def boundary_summary(result) -> list:
