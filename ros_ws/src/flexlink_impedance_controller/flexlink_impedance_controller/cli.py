@@ -4,9 +4,9 @@ Subcommands come from modules with ``register(subparsers)``, which adds the modu
 subcommands, each with its function ``<name>_command(args) -> int`` (``args.func``) that returns
 the exit code: ``modes`` (``flexlink_plant.cli_modes``), ``design`` (``cli_design``), ``run``,
 ``batch`` and ``analyze`` (``cli_run``), ``sweep`` (``cli_sweep``), ``tune`` (``cli_tune``),
-``watch`` (``cli_watch``) and ``bag`` (``flexlink_msgs_py.cli_bag``). Exit codes: 0 success, 1
-the job ran and failed (a refused switch, an unstable loop, a missed target), 2 bad input
-(file, parameter or argument), 130 interrupted.
+``watch`` (``cli_watch``), ``plot`` (``cli_plot``) and ``bag`` (``flexlink_msgs_py.cli_bag``).
+Exit codes: 0 success, 1 the job ran and failed (a refused switch, an unstable loop, a missed
+target), 2 bad input (file, parameter or argument), 130 interrupted.
 """
 
 import os
@@ -53,6 +53,7 @@ SUBCOMMAND_MODULES = (
     'flexlink_impedance_controller.cli_sweep',
     'flexlink_impedance_controller.cli_tune',
     'flexlink_impedance_controller.cli_watch',
+    'flexlink_impedance_controller.cli_plot',
     'flexlink_msgs_py.cli_bag',
 )
 

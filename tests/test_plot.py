@@ -1,0 +1,79 @@
+"""``flexlink plot``: a bag, a run folder or a batch run's table to a PNG, without a display."""
+
+import os
+from pathlib import Path
+import subprocess
+
+import numpy as np
+import pytest
+from rosgraph import executable
+
+from flexlink_impedance_controller.cli import main
+from flexlink_impedance_controller.cli_plot import parse_series, read_run_csv
+
+REPO = Path(__file__).resolve().parents[1]
+CASE_A = REPO / 'scenarios' / 'case_a.yaml'
+
+
+def _no_display():
+    env = dict(os.environ, MPLBACKEND='Agg')
+    env.pop('DISPLAY', None)
+    env.pop('WAYLAND_DISPLAY', None)
+    return env
+
+
+def test_unknown_series_is_one_line_naming_it_and_the_allowed_ones(tmp_path):
+    result = subprocess.run([executable('flexlink'), 'plot', str(tmp_path), '--series',
+                             'tip,bogus,q1'], capture_output=True, text=True, env=_no_display())
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, lines
+    assert "'bogus'" in lines[0] and 'allowed: tip, force, u' in lines[0] and 'q1' in lines[0]
+    assert not list(tmp_path.iterdir())
+    assert parse_series('tip, force') == ('tip', 'force')
+
+
+def test_plot_of_a_bag_writes_a_png_beside_it_and_says_where(tmp_path):
+    pytest.importorskip('rclpy')
+    import test_bagdata
+    bag = test_bagdata._record(tmp_path / 'by_hand', 30, skip=(10, 11),
+                               scenario=CASE_A.read_text())
+    result = subprocess.run([executable('flexlink'), 'plot', str(bag), '--series',
+                             'tip,force,q1,u'], capture_output=True, text=True,
+                            env=_no_display(), timeout=120)
+    assert result.returncode == 0, result.stderr
+    png = tmp_path / 'by_hand_analysis' / 'plot_tip_force_q1_u.png'
+    assert f'wrote {png}' in result.stdout
+    assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+
+
+def test_plot_of_a_run_folder_and_a_mode_it_lacks(tmp_path, capsys, monkeypatch):
+    pytest.importorskip('rclpy')
+    import test_bagdata
+    from flexlink_impedance_controller import cli_plot
+    monkeypatch.setattr(cli_plot, '_interactive_backend', lambda: False)
+    run = tmp_path / 'run'
+    test_bagdata._record(run / 'bag', 12, scenario=CASE_A.read_text())
+    assert main(['plot', str(run), '--series', 'q2,theta', '--output',
+                 str(tmp_path / 'x.png')]) == 0
+    assert (tmp_path / 'x.png').is_file()
+    # The test bag has two modes.
+    assert main(['plot', str(run), '--series', 'q3']) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'q_3' in err[0] and '2 modes' in err[0]
+
+
+def test_plot_of_a_batch_run_folder_reads_its_table(tmp_path, capsys, monkeypatch):
+    from flexlink_impedance_controller import cli_plot
+    monkeypatch.setattr(cli_plot, '_interactive_backend', lambda: False)
+    folder = tmp_path / 'b'
+    assert main(['batch', str(CASE_A), '--duration', '0.3', '--csv', '--output',
+                 str(folder)]) == 0
+    run = read_run_csv(folder / 'run.csv')
+    assert run.t.size == 301 and run.n_modes == 4
+    assert np.isfinite(run.force).all()
+    capsys.readouterr()
+    assert main(['plot', str(folder)]) == 0
+    assert f'wrote {folder / "plot_tip_force_q1_u.png"}' in capsys.readouterr().out
+    assert main(['plot', str(tmp_path)]) == 2
+    assert 'not a bag or a run folder' in capsys.readouterr().err
