@@ -289,3 +289,43 @@ def test_sqlite3_commits_as_it_grows(tmp_path):
     writer.flush()
     assert committed() == bag.SQLITE_COMMIT_MESSAGES + 10
     writer.close()
+
+
+def test_playback_clock_plays_stamps_or_log_times():
+    from flexlink_msgs_py.bag import Pace, PlaybackClock
+    clock_msg = lambda t: serialize_message(contract.build_clock(t))  # noqa: E731
+    stamped = {'/clock': True, '/other': False}
+    simulated = PlaybackClock(stamped)
+    # no stamp yet: at once; then the stamps; an unstamped message keeps the newest stamp;
+    # a stamp older than the newest does not take the time back
+    assert simulated.time_ns('/other', 5, b'\x00' * 16) is None
+    assert simulated.time_ns('/clock', 10, clock_msg(2_000_000)) == 2_000_000
+    assert simulated.time_ns('/other', 900, b'\x00' * 16) == 2_000_000
+    assert simulated.time_ns('/clock', 901, clock_msg(1_000_000)) == 2_000_000
+    assert simulated.time_ns('/clock', 1000, clock_msg(7_000_000)) == 7_000_000
+    recorded = PlaybackClock(stamped, Pace.RECORDED)
+    assert recorded.time_ns('/clock', 1000, clock_msg(7_000_000)) == 1000
+    assert bag.is_stamped('sensor_msgs/msg/JointState') and bag.is_stamped(
+        'rosgraph_msgs/msg/Clock')
+    assert not bag.is_stamped('visualization_msgs/msg/MarkerArray')
+
+
+def test_bag_info_shows_the_simulated_span_beside_the_wall_span(tmp_path):
+    # A graph slower than real time: 5 steps of 1 ms logged 1 s apart.
+    path = tmp_path / 'slow'
+    with bag.open_writer(path, 'mcap', {}) as writer:
+        for k in range(5):
+            t = (k + 3) * 1_000_000
+            writer.write(contract.JOINT_STATES.name, 1_000_000_000 * (k + 1),
+                         serialize_message(contract.build_joint_states(t, 0.0, 0.0, 0.0)))
+            writer.write(contract.CLOCK.name, 1_000_000_000 * (k + 1) + 1,
+                         serialize_message(contract.build_clock(t)))
+    assert bag.simulated_span(path) == (3_000_000, 7_000_000)
+    from flexlink_impedance_controller.cli import main
+    import contextlib
+    import io
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(['bag', 'info', str(path)]) == 0
+    assert ('duration: 4.000 s wall (log time), 0.004 s simulated (stamps 0.003 to 0.007 s)'
+            in out.getvalue())

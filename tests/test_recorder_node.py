@@ -380,7 +380,8 @@ def _get_parameter(node, name, timeout=WAIT_S):
 def test_player_answers_while_playing_and_stops_on_sigint(node, tmp_path, when):
     """Playback does not block the executor; SIGINT at any moment: exit 0, no traceback."""
     path = tmp_path / 'played'
-    # 200 steps 0.1 s apart: 20 s of playback at rate 1, far longer than the test needs
+    # 200 steps recorded 0.1 s apart: 20 s of playback at rate 1 at the recorded pace, far
+    # longer than the test needs
     _bag_to_play(path, 200, 100_000_000)
     received = []
     sub = node.create_subscription(contract.JOINT_STATES.python_class,
@@ -391,7 +392,8 @@ def test_player_answers_while_playing_and_stops_on_sigint(node, tmp_path, when):
     with open(log, 'wb') as stderr:
         proc = subprocess.Popen(
             [sys.executable, '-m', 'flexlink_msgs_py.player_node', '--ros-args',
-             '-p', f'bag:={path}', '-p', 'rate:=1.0', '-p', f'wait_for_subscribers:={wait}'],
+             '-p', f'bag:={path}', '-p', 'rate:=1.0', '-p', 'pace:=recorded',
+             '-p', f'wait_for_subscribers:={wait}'],
             env=_env(), stderr=stderr)
         try:
             if when == 'playing':
@@ -410,3 +412,34 @@ def test_player_answers_while_playing_and_stops_on_sigint(node, tmp_path, when):
             node.destroy_subscription(sub)
     text = log.read_text()
     assert 'Traceback' not in text and 'RCLError' not in text, text
+
+
+def test_player_at_rate_1_plays_simulated_time_not_the_recording_pace(node, tmp_path):
+    # 100 steps of 1 ms recorded 1 s apart (a graph 1000 times slower than real time): 0.1 s
+    # of simulated time, 100 s at the recorded pace; played in simulated time by default.
+    path = tmp_path / 'slow'
+    _bag_to_play(path, 100, 1_000_000_000)
+    received = []
+    sub = node.create_subscription(contract.JOINT_STATES.python_class,
+                                   contract.JOINT_STATES.name, received.append, qos_profile(),
+                                   raw=True)
+    proc = subprocess.Popen([sys.executable, '-m', 'flexlink_msgs_py.player_node', '--ros-args',
+                             '-p', f'bag:={path}', '-p', 'rate:=1.0',
+                             '-p', 'wait_for_subscribers:=30.0'], env=_env())
+    try:
+        _spin_until(node, lambda: len(received) == 100 or proc.poll() is not None)
+        assert proc.wait(timeout=WAIT_S) == 0  # 100 s at the recorded pace: the wait ends
+        assert len(received) == 100
+    finally:
+        _kill(proc)
+        node.destroy_subscription(sub)
+
+
+def test_player_refuses_an_unknown_pace(tmp_path):
+    path = tmp_path / 'played'
+    _bag_to_play(path, 2, 1_000_000)
+    result = subprocess.run([sys.executable, '-m', 'flexlink_msgs_py.player_node', '--ros-args',
+                             '-p', f'bag:={path}', '-p', 'pace:=wall'], env=_env(),
+                            capture_output=True, text=True, timeout=WAIT_S)
+    assert result.returncode == 2
+    assert "pace 'wall' refused" in result.stderr and 'simulated, recorded' in result.stderr

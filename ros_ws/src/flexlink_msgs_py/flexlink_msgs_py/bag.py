@@ -49,6 +49,7 @@ and re-exports the rest: names, QoS and metadata from :mod:`.bag_metadata`, the 
 writers from :mod:`.bag_storage`, checking and repair from :mod:`.bag_repair`.
 """
 
+from enum import Enum
 import os
 from pathlib import Path
 import shutil
@@ -61,6 +62,7 @@ from rosbags.rosbag2 import Reader
 from rosbags.rosbag2.errors import ReaderError
 from rosbags.serde import SerdeError
 
+from . import contract
 from .bag_metadata import BAG_VERSION, bag_custom_data, bag_info, BagError, contract_topic, \
     format_bag_info, fully_qualified, message_definition, METADATA_FILE, offered_qos_profiles, \
     OPEN_PREFIX, recorded_topics, ROS_DISTRO, stamp_ns, STORAGES, typestore, write_metadata
@@ -71,7 +73,7 @@ __all__ = ['BagWriter', 'open_writer', 'read_bag', 'bag_custom_data', 'bag_info'
            'format_bag_info', 'repair_bag', 'deserialize', 'iter_raw', 'typestore',
            'offered_qos_profiles', 'contract_topic', 'fully_qualified', 'to_plain', 'STORAGES',
            'BAG_VERSION', 'ROS_DISTRO', 'SQLITE_COMMIT_MESSAGES', 'FLUSH_PERIOD_S', 'BagError',
-           'check_bag']
+           'check_bag', 'simulated_span', 'Pace', 'PlaybackClock', 'is_stamped']
 
 #: A writer flushes (sqlite3: commit; MCAP: buffered records to the file) on the first write
 #: after this much wall time [s] since its last flush.
@@ -315,6 +317,88 @@ def open_writer(path, storage='mcap', custom_data=None, split_period_ns=1_000_00
     """
     return BagWriter(path, storage, custom_data, split_period_ns, split_max_messages,
                      topic_names)
+
+
+class Pace(str, Enum):
+    """The time a bag is played by (``bag_player`` parameter ``pace``)."""
+
+    #: The messages' header stamps: ``rate`` 1 plays the run in its simulated time.
+    SIMULATED = 'simulated'
+    #: The log times: the pace at which the run was recorded.
+    RECORDED = 'recorded'
+
+
+#: First fields of the message definitions whose stamp :func:`stamp_ns` reads.
+_STAMP_FIRST = ('std_msgs/Header ', 'builtin_interfaces/Time ')
+
+
+def is_stamped(msgtype: str) -> bool:
+    """True when a message of ``msgtype`` starts with a Header or a Time."""
+    try:
+        return message_definition(msgtype).startswith(_STAMP_FIRST)
+    except (KeyError, ValueError):
+        return False
+
+
+class PlaybackClock:
+    """The time each message of a bag is played at, by :class:`Pace`.
+
+    Parameters
+    ----------
+    stamped : mapping
+        Stored topic name -> True when its messages start with a Header or a Time
+        (:func:`is_stamped`).
+    pace : Pace or str
+
+    Notes
+    -----
+    With ``Pace.SIMULATED`` a message is played at its own stamp, or, without one, at the
+    newest stamp seen (None before the first): the time never goes back, so the messages
+    stay in their recorded order. With ``Pace.RECORDED`` every message is played at its log
+    time.
+    """
+
+    def __init__(self, stamped, pace=Pace.SIMULATED):
+        self.stamped = dict(stamped)
+        self.pace = Pace(pace)
+        self.now_ns = None
+
+    def time_ns(self, topic: str, log_ns: int, data: bytes):
+        """Play time [ns] of one message (None: at once, no stamp seen yet)."""
+        if self.pace == Pace.RECORDED:
+            return log_ns
+        stamp = stamp_ns(data) if self.stamped.get(topic) else None
+        if stamp is not None and stamp >= 0 and (self.now_ns is None or stamp > self.now_ns):
+            self.now_ns = stamp
+        return self.now_ns
+
+
+def simulated_span(path):
+    """First and last simulated time of a bag's plant states, from their header stamps.
+
+    Parameters
+    ----------
+    path : str or Path
+        Bag directory (or one storage file).
+
+    Returns
+    -------
+    (int, int) or None
+        The smallest and largest ``joint_states`` header stamp [ns] (the plant publishes one
+        per step, stamped with the step's simulated instant); None when the bag holds no
+        plant state. The bytes are read, not deserialized.
+    """
+    first = last = None
+    for topic, _, _, data in iter_raw(path):
+        known = contract_topic(topic)
+        if known is None or known.name != contract.JOINT_STATES.name:
+            continue
+        stamp = stamp_ns(data)
+        if stamp is None:
+            continue
+        first = stamp if first is None else min(first, stamp)
+        last = stamp if last is None else max(last, stamp)
+    return None if first is None else (first, last)
 
 
 def iter_raw(path):

@@ -314,9 +314,19 @@ def bag_info(path) -> dict:
 
 
 def format_bag_info(info: dict) -> str:
-    """Human-readable text of a :func:`bag_info` dict."""
+    """Human-readable text of a :func:`bag_info` dict.
+
+    With ``info['simulated_span_ns']`` (``(first, last)`` header stamps [ns] of the plant
+    states, :func:`bag.simulated_span`) the simulated span is shown beside the wall span (the
+    log times: how long the recording took).
+    """
+    span = info.get('simulated_span_ns')
+    duration = f'duration: {info["duration_s"]:.3f} s wall (log time)'
+    if span is not None:
+        first, last = (value * 1e-9 for value in span)
+        duration += f', {last - first:.3f} s simulated (stamps {first:.3f} to {last:.3f} s)'
     lines = [f'storage:  {info["storage"]}', f'files:    {len(info["files"])}',
-             f'messages: {info["message_count"]}', f'duration: {info["duration_s"]:.3f} s',
+             f'messages: {info["message_count"]}', duration,
              f'custom:   {", ".join(info["custom_data"]) or "-"}', 'topics:']
     width = max((len(n) for n in info['topics']), default=0)
     for name, topic in info['topics'].items():

@@ -126,9 +126,15 @@ def bag_command(args: argparse.Namespace) -> int:
         reason = ' '.join(str(error).split())
         return _fail(f'{path}: damaged bag: metadata.yaml unreadable ({reason}); flexlink bag '
                      f'repair {path} rebuilds it from the files', 1)
+    problems = bag.check_bag(path) if args.bag_action == 'info' else []
+    if not problems:  # the simulated span, from the stamps: the files are all read
+        from rosbags.rosbag2.errors import ReaderError
+        try:
+            info['simulated_span_ns'] = bag.simulated_span(path)
+        except (OSError, ValueError, ReaderError):
+            pass
     print(bag.format_bag_info(info))
     if args.bag_action == 'info':
-        problems = bag.check_bag(path)
         if problems:
             for problem in problems:
                 print(f'  damaged: {problem}')

@@ -4,16 +4,20 @@ Messages are published as the recorded serialized bytes (rclpy ``Publisher.publi
 ``bytes``) with the contract QoS, on the names stored in the bag, as ``ros2 bag play`` does:
 fully qualified in bags of the current recorder (``/joint_states``, ``/arm1/joint_states``;
 remap them with ``--ros-args -r /joint_states:=/other``), relative in older bags (then the
-player's namespace applies). Messages are paced by their log time divided by ``rate``.
+player's namespace applies). Messages are paced by their simulated time (their header
+stamps; a message without one keeps the pace of the stamp before it) divided by ``rate``, so
+``rate`` 1 plays the run as long as it was simulated; ``pace:=recorded`` paces them by their
+log time instead (how the run was recorded: a graph slower than real time recorded 5 s
+simulated in 14 s).
 
 Playback is driven by a timer on the steady clock (never by the clock topic it publishes):
 each tick publishes what is due, so the executor keeps answering parameter and service
 requests while the bag plays. SIGINT / SIGTERM at any moment end the process with exit code
 0; a tick that finds the context shut down by the signal stops quietly.
 
-Run: ``bag_player --ros-args -p bag:=run1 [-p rate:=1.0] [-p loop:=false]
-[-p start_offset:=0.0] [-p wait_for_subscribers:=0.0]``. Exits 0 at the end of the bag
-(unless ``loop``), 2 when the bag or a parameter is refused.
+Run: ``bag_player --ros-args -p bag:=run1 [-p rate:=1.0] [-p pace:=simulated|recorded]
+[-p loop:=false] [-p start_offset:=0.0] [-p wait_for_subscribers:=0.0]``. Exits 0 at the end
+of the bag (unless ``loop``), 2 when the bag or a parameter is refused.
 """
 
 import time
@@ -60,16 +64,26 @@ class PlayerNode(Node):
         self.declare_parameter('bag', '', ParameterDescriptor(
             description='bag directory to play (required)', read_only=True))
         self.declare_parameter('rate', 1.0, ParameterDescriptor(
-            description='playback speed, 1.0 = real time, 0 = as fast as possible [-]'))
+            description='playback speed, 1.0 = the pace of the time played by (pace), 0 = as '
+                        'fast as possible [-]'))
+        self.declare_parameter('pace', bag.Pace.SIMULATED.value, ParameterDescriptor(
+            description='the time played by: simulated (header stamps) or recorded (log '
+                        'times)', read_only=True))
         self.declare_parameter('loop', False, ParameterDescriptor(
             description='restart at the end instead of exiting'))
         self.declare_parameter('start_offset', 0.0, ParameterDescriptor(
-            description='skip this much log time from the bag start [s] (>= 0)'))
+            description='skip this much of the time played by from the first message [s] '
+                        '(>= 0)'))
         self.declare_parameter('wait_for_subscribers', 0.0, ParameterDescriptor(
             description='before playing, wait up to this long until every topic has a '
                         'matched subscriber, then play anyway [s, wall] (0 = do not wait)',
             read_only=True))
         check_startup_arguments(self)
+        pace = self.get_parameter('pace').value
+        if pace not in [p.value for p in bag.Pace]:
+            raise ValueError(f'pace {pace!r} refused: must be one of '
+                             f'{", ".join(p.value for p in bag.Pace)}')
+        self.pace = bag.Pace(pace)
         self.path = self.get_parameter('bag').value
         if not self.path:
             raise ValueError('parameter bag (bag directory) is required')
@@ -85,6 +99,10 @@ class PlayerNode(Node):
             cls = (known.python_class if known is not None and known.msgtype == topic['type']
                    else contract.Topic(name, topic['type']).python_class)
             self.pubs[name] = self.create_publisher(cls, name, qos)
+        self._stamped = {name: bag.is_stamped(topic['type'])
+                         for name, topic in self.info['topics'].items()}
+        self._clock = bag.PlaybackClock(self._stamped, self.pace)
+        self._origin = None
         self.published = 0
         self.finished = False
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -119,6 +137,8 @@ class PlayerNode(Node):
         self._messages = bag.iter_raw(self.path)
         self._pending = None
         self._wall0 = self._first = None
+        self._clock = bag.PlaybackClock(self._stamped, self.pace)
+        self._origin = None
 
     def _close_pass(self):
         if self._messages is not None:
@@ -126,12 +146,18 @@ class PlayerNode(Node):
             self._messages = None
 
     def _next(self):
-        """The next message of this pass at or after the start offset, or None at the end."""
-        start_ns = self.info['start_ns'] + contract.seconds_to_ns(
-            self.get_parameter('start_offset').value)
+        """The next message of this pass at or after the start offset, or None at the end:
+        ``(topic, play time [ns] or None, data)``."""
+        offset_ns = contract.seconds_to_ns(self.get_parameter('start_offset').value)
         for topic, _, t_ns, data in self._messages:
-            if t_ns >= start_ns and topic in self.pubs:
-                return topic, t_ns, data
+            if topic not in self.pubs:
+                continue
+            at = self._clock.time_ns(topic, t_ns, data)
+            if self._origin is None and at is not None:
+                self._origin = at
+            if offset_ns and (at is None or at - self._origin < offset_ns):
+                continue
+            return topic, at, data
         return None
 
     def _tick(self):
@@ -153,7 +179,9 @@ class PlayerNode(Node):
                     self._end_of_pass()
                     return
             topic, t_ns, data = self._pending
-            if self._wall0 is None:
+            if t_ns is None:
+                pass  # before the first stamp: at once
+            elif self._wall0 is None:
                 self._wall0, self._first = time.monotonic(), t_ns
             elif rate > 0 and time.monotonic() < self._wall0 + (t_ns - self._first) * 1e-9 / rate:
                 return
