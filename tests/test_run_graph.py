@@ -187,3 +187,20 @@ def test_interrupt_mid_run_leaves_a_readable_bag(tmp_path, mode, stop):
 
 if __name__ == '__main__':
     sys.exit(pytest.main([__file__, '-v']))
+
+
+@pytest.mark.slow
+def test_single_process_progress_moves_on_off_a_terminal(tmp_path):
+    # The single-process progress line stayed at 0.000 s until the end: the monitor shares
+    # the executor with the graph. Off a terminal: one line every 5 s, simulated time rising.
+    duration = 30.0  # over 5 s of wall time up to 6 times real time
+    result = flexlink('run', str(CASE_A), '--duration', str(duration), '--output',
+                      str(tmp_path / 'run'), '--single-process', '--no-analyze')
+    assert result.returncode == 0, result.stdout + result.stderr
+    simulated = [float(line.split()[1]) for line in result.stderr.splitlines()
+                 if line.startswith('  simulated ')]
+    assert simulated[-1] == duration
+    assert any(0.0 < value < duration for value in simulated), simulated
+    assert simulated == sorted(simulated)
+    assert all(line.endswith('left') for line in result.stderr.splitlines()
+               if line.startswith('  simulated '))

@@ -17,6 +17,8 @@ import time
 
 from flexlink_msgs_py.errors import interrupted, note_interrupt
 
+from .progress import ProgressLine, Ticker, time_left_text
+
 __all__ = ['executable', 'NodeProcesses', 'safe_stop', 'check_stop', 'run_processes',
            'run_single', 'RecordingFailed']
 
@@ -144,7 +146,10 @@ class _Progress:
     """Prints simulated and wall time while a run goes on (an rclpy node of its own).
 
     ``final_ns`` is the stamp of the last step; the recorder has everything once its progress
-    reaches it.
+    reaches it. The simulated time shown is the recorder's progress: from its
+    ``recorder_progress`` messages, or, when the recorder runs in this process, read from it
+    (``source``), so that the line moves on even while the shared executor is busy with the
+    graph's callbacks (:class:`~.progress.Ticker` prints it from a thread of its own).
     """
 
     def __init__(self, context, duration_s, status=None):
@@ -157,9 +162,11 @@ class _Progress:
         self.sim_ns = 0
         self.recorded_ns = -1
         self.recorded_count = 0
-        self.started = time.monotonic()
-        self._printed = 0.0
         self.status = status
+        #: ``source() -> int or None``: the newest stamp the recorder wrote [ns].
+        self.source = None
+        self._first = None
+        self.line = ProgressLine(self._text)
         self.node.create_subscription(contract.RECORDER_PROGRESS.python_class,
                                       contract.RECORDER_PROGRESS.name, self._on_progress,
                                       qos_profile())
@@ -169,26 +176,25 @@ class _Progress:
         self.recorded_ns = max(self.recorded_ns, contract.stamp_to_ns(msg.stamp))
         # The recorder's progress is the simulated time shown: it trails the plant by at most
         # sync.recorder_window steps, and watching it costs nothing per step (no /clock).
-        self.sim_ns = self.recorded_ns
+        self.sim_ns = max(self.sim_ns, self.recorded_ns)
         self.recorded_count = max(self.recorded_count, int(msg.frame_id or 0))
 
-    def show(self, force=False):
-        now = time.monotonic()
-        interactive = sys.stderr.isatty()
-        if not force and now - self._printed < (0.5 if interactive else 5.0):
-            return
-        self._printed = now
-        wall = now - self.started
+    def _text(self, wall):
+        if self.source is not None:
+            self.sim_ns = max(self.sim_ns, self.source() or 0)
         sim = self.sim_ns * 1e-9
         if self.status is not None:
             self.status.document['simulated_s'] = sim
         factor = sim / wall if wall > 0 else 0.0
-        line = (f'  simulated {sim:7.3f} / {self.duration_s:g} s   wall {wall:6.1f} s   '
-                f'real-time factor {factor:5.2f}')
-        if interactive:
-            print('\r' + line, end='', file=sys.stderr, flush=True)
-        else:
-            print(line, file=sys.stderr, flush=True)
+        if self._first is None and sim > 0:
+            self._first = (sim, wall)  # the start-up is behind: the rate is measured from here
+        first_sim, first_wall = self._first or (sim, wall)
+        left = time_left_text(sim - first_sim, self.duration_s - first_sim, wall - first_wall)
+        return (f'simulated {sim:7.3f} / {self.duration_s:g} s   wall {wall:6.1f} s   '
+                f'real-time factor {factor:5.2f}   {left}')
+
+    def show(self, force=False):
+        self.line.show(force)
 
 
 def run_processes(params_file, scenario, timeout, domain_id, status):
@@ -302,6 +308,7 @@ def run_single(params_file, scenario, timeout, domain_id, status):
     started = time.monotonic()
     interrupted = False
     recorded = True
+    ticker = None
     try:
         recorder = RecorderNode(context=context)
         nodes.append(recorder)
@@ -312,6 +319,8 @@ def run_single(params_file, scenario, timeout, domain_id, status):
         nodes.append(scenario_node)
         for node in nodes:
             executor.add_node(node)
+        progress.source = lambda: recorder.writer.newest_stamp_ns
+        ticker = Ticker(progress.line).start()
         code, message = 1, 'not finished'
         # The executor dispatches in its own loop until a steady timer ticks (50 ms): with
         # messages always queued, spin_until_future_complete's own timeout never ends the
@@ -335,6 +344,7 @@ def run_single(params_file, scenario, timeout, domain_id, status):
                                       'the closed files are kept: flexlink bag repair')
             if time.monotonic() - started > timeout:
                 raise TimeoutError(f'run did not finish within {timeout:g} s wall time')
+        ticker.stop()
         progress.show(force=True)
         code, message = scenario_node.exit_code, scenario_node.end_reason
         scenario_node.flush()
@@ -350,6 +360,8 @@ def run_single(params_file, scenario, timeout, domain_id, status):
     except KeyboardInterrupt:
         interrupted = True
     finally:
+        if ticker is not None:
+            ticker.stop()
         for node in nodes:
             if hasattr(node, 'close_bag'):
                 node.close_bag()
