@@ -123,3 +123,21 @@ def test_analyze_of_a_bag_by_hand_writes_into_its_own_folder(tmp_path, capsys):
     assert f'analysis in {runs / "by_hand2_analysis"}' in captured.err
     assert json.loads(captured.out)['steps'] == 12
     assert (runs / 'by_hand2_analysis' / 'summary.json').is_file()
+
+
+def test_analyze_of_a_long_bag_shows_its_reading_progress(tmp_path, capsys, monkeypatch):
+    pytest.importorskip('rclpy')
+    import test_bagdata
+    from flexlink_impedance_controller import cli_run
+    from flexlink_msgs_py import bag
+    # A long bag in miniature: progress every 50 messages, shown from the start.
+    monkeypatch.setattr(bag, 'PROGRESS_MESSAGES', 50)
+    monkeypatch.setattr(cli_run._ReadingProgress, 'QUIET_S', 0.0)
+    path = test_bagdata._record(tmp_path / 'long', 40,
+                                scenario=(REPO / 'scenarios' / 'case_a.yaml').read_text())
+    assert main(['analyze', str(path), '--no-figures']) in (0, 1)
+    err = capsys.readouterr().err.splitlines()
+    reading = [line for line in err if line.startswith('  analyze: reading')]
+    assert reading[0].endswith('left') and ': 50 of 281 messages' in reading[0]
+    assert ': 281 of 281 messages, 0 s left' in reading[-1]
+    assert any(line.startswith(f'analyze: {path} read in') for line in err)

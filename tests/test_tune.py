@@ -386,3 +386,4 @@ def test_tune_output_of_a_bare_name_is_written_in_runs(capsys, tmp_path, monkeyp
     assert (tmp_path / 'runs' / 'tuned.yaml').is_file()
     assert not (tmp_path / 'tuned.yaml').exists()
     assert f'parameter file: {Path("runs") / "tuned.yaml"}' in out
+    assert 'tune: search 1/' in err and ' left' in err

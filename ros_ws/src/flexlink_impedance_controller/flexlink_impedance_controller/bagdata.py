@@ -55,13 +55,15 @@ def _scenario_of(path, text):
     return parse_yaml(text, source, 'the scenario', bag.BagError)
 
 
-def run_from_bag(path) -> RunData:
+def run_from_bag(path, progress=None) -> RunData:
     """Read a flexlink bag into a :class:`RunData`.
 
     Parameters
     ----------
     path : str or path-like
         Bag directory.
+    progress : callable, optional
+        ``progress(read, total)`` while the messages are read (:func:`bag.read_bag`).
 
     Returns
     -------
@@ -74,7 +76,7 @@ def run_from_bag(path) -> RunData:
     ValueError
         When the bag has no complete plant step.
     """
-    topics = bag.read_bag(path)
+    topics = bag.read_bag(path, progress=progress)
     joint = _by_stamp(topics.get(contract.JOINT_STATES.name, []), contract.read_joint_states)
     modal = _by_stamp(topics.get(contract.MODAL_STATES.name, []), contract.read_modal_states)
     tip = _by_stamp(topics.get(contract.TIP_STATE.name, []), contract.read_tip_state)

@@ -29,6 +29,7 @@ from .analysis import claims, run_columns, run_setup, summarize, tuned_compariso
 from .batch import run_resolved
 from .design import DesignError
 from .graphrun import run_processes, run_single, safe_stop
+from .progress import ProgressLine, time_left_text
 from .runfolder import check_output, create_run_folder, read_status, RunState, RunStatus, \
     write_summary
 from .runparams import CONTROLLER_NODE, PLANT_NODE, resolve_run
@@ -283,10 +284,12 @@ def analyze_command(args: argparse.Namespace) -> int:
             return _fail(f'{path}: not a bag or a run folder (no metadata.yaml, no bag/); '
                          'if it is a bag of a recording that crashed: flexlink bag repair '
                          f'{path}')
+        reading = _ReadingProgress(path)
         try:
-            run = run_from_bag(path)
+            run = run_from_bag(path, reading)
         except BagError as error:
             return _fail(str(error))
+        reading.done()
         folder = Path(args.output) if args.output else analysis_folder(path)
         try:
             folder.mkdir(parents=True, exist_ok=True)
@@ -318,6 +321,39 @@ def analyze_command(args: argparse.Namespace) -> int:
         write_overlay(folder, runs)
         print(f'overlay figures: {folder}')
     return code
+
+
+class _ReadingProgress:
+    """``progress(read, total)`` of a bag being read: a progress line with the time left once
+    the reading has taken :data:`QUIET_S` (a short bag reads without one)."""
+
+    #: Wall time [s] a bag is read before its progress is shown.
+    QUIET_S = 2.0
+
+    def __init__(self, path):
+        self.path = path
+        self.read = self.total = 0
+        self.started = time.monotonic()
+        self.line = ProgressLine(self._text)
+
+    def _text(self, elapsed):
+        return (f'analyze: reading {self.path}: {self.read:,} of {self.total:,} messages, '
+                f'{time_left_text(self.read, self.total, time.monotonic() - self.started)}')
+
+    def __call__(self, read, total):
+        self.read, self.total = read, total
+        if time.monotonic() - self.started >= self.QUIET_S:
+            self.line.show()
+
+    def done(self):
+        """The last line, when any was shown, and what comes next."""
+        if self.line.shown:
+            self.read = self.total
+            self.line.show(force=True)
+            if self.line.interactive:
+                print(file=sys.stderr)
+            print(f'analyze: {self.path} read in {time.monotonic() - self.started:.1f} s; '
+                  'summary, report and figures', file=sys.stderr, flush=True)
 
 
 def analysis_folder(bag_dir: Path) -> Path:

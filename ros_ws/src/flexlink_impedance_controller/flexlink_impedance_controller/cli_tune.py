@@ -26,6 +26,7 @@ from flexlink_msgs_py.params import ParameterError
 
 from .cli_design import check_wall_stiffness
 from .placement import DesignError
+from .progress import time_left_text
 from .runparams import resolve_run
 from .runtime import design_for_values
 from .scenario import load_scenario, ScenarioError
@@ -104,10 +105,18 @@ def _parse_vary(texts: Sequence) -> tuple:
     return tuple(result)
 
 
-def _progress(done, total, best):
-    text = f'tune: search {done}/{total}, best margin {best:.4g} 1/s'
-    end = '\r' if sys.stderr.isatty() and done < total else '\n'
-    print(text, end=end, file=sys.stderr, flush=True)
+class _SearchProgress:
+    """``progress(done, total, best)`` of :func:`tune.tune`: a line per finished search, with
+    the time left at the rate so far."""
+
+    def __init__(self):
+        self.started = time.monotonic()
+
+    def __call__(self, done, total, best):
+        left = time_left_text(done, total, time.monotonic() - self.started)
+        text = f'tune: search {done}/{total}, best margin {best:.4g} 1/s, {left}'
+        end = '\x1b[K\r' if sys.stderr.isatty() and done < total else '\n'
+        print(text, end=end, file=sys.stderr, flush=True)
 
 
 def _poles_text(poles):
@@ -274,7 +283,7 @@ def tune_command(args: argparse.Namespace) -> int:
     start = time.monotonic()
     try:
         result = tune(problem, n_starts=args.starts, budget=args.budget, seed=args.seed,
-                      workers=workers, progress=_progress)
+                      workers=workers, progress=_SearchProgress())
     except (TypeError, ValueError) as error:
         print(f'tune: {error}', file=sys.stderr)
         return 2

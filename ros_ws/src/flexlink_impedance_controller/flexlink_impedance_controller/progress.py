@@ -73,6 +73,11 @@ class ProgressLine:
         self._printed: Optional[float] = None
         self._lock = threading.Lock()
 
+    @property
+    def shown(self) -> bool:
+        """True once a line has been printed."""
+        return self._printed is not None
+
     def show(self, force: bool = False) -> bool:
         """Print the line if a period has passed since the last one (or ``force``); return
         whether it was printed."""

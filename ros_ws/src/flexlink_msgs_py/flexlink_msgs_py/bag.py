@@ -75,6 +75,8 @@ __all__ = ['BagWriter', 'open_writer', 'read_bag', 'bag_custom_data', 'bag_info'
            'BAG_VERSION', 'ROS_DISTRO', 'SQLITE_COMMIT_MESSAGES', 'FLUSH_PERIOD_S', 'BagError',
            'check_bag', 'simulated_span', 'Pace', 'PlaybackClock', 'is_stamped']
 
+#: Messages between two calls of :func:`read_bag`'s ``progress``.
+PROGRESS_MESSAGES = 20_000
 #: A writer flushes (sqlite3: commit; MCAP: buffered records to the file) on the first write
 #: after this much wall time [s] since its last flush.
 FLUSH_PERIOD_S = 0.2
@@ -461,7 +463,7 @@ def to_plain(value) -> object:
     return value
 
 
-def read_bag(path, names: str = 'contract') -> dict:
+def read_bag(path, names: str = 'contract', progress=None) -> dict:
     """Read a whole bag and deserialize it with the Jazzy typestore.
 
     Parameters
@@ -474,6 +476,8 @@ def read_bag(path, names: str = 'contract') -> dict:
         the bag stores it fully qualified (``/arm1/joint_states``) or relative (older bags);
         it is matched on the last name component. Other topics keep their stored names.
         ``'stored'``: every topic keyed by the name stored in the bag.
+    progress : callable, optional
+        ``progress(read, total)`` every :data:`PROGRESS_MESSAGES` messages (counts).
 
     Returns
     -------
@@ -493,9 +497,12 @@ def read_bag(path, names: str = 'contract') -> dict:
         with Reader(Path(path)) as reader:
             for connection in reader.connections:
                 result.setdefault(key(connection.topic), [])
-            for connection, t_ns, data in reader.messages():
+            total = reader.message_count
+            for count, (connection, t_ns, data) in enumerate(reader.messages(), 1):
                 result[key(connection.topic)].append(
                     (t_ns, deserialize(bytes(data), connection.msgtype)))
+                if progress is not None and count % PROGRESS_MESSAGES == 0:
+                    progress(count, total)
     except (ReaderError, SerdeError, struct.error, ValueError, KeyError, IndexError,
             OSError, sqlite3.DatabaseError, EOFError, MemoryError, OverflowError) as error:
         raise BagError(f'{path}: bag cannot be read ({" ".join(str(error).split())}); '
