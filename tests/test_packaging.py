@@ -442,3 +442,37 @@ def test_foxglove_layout_installed(install):
     share = install / LAUNCH_PACKAGE / 'share' / LAUNCH_PACKAGE
     source = SRC / LAUNCH_PACKAGE / 'foxglove' / 'flexlink.json'
     assert (share / 'foxglove' / 'flexlink.json').read_bytes() == source.read_bytes()
+
+
+# --- RViz: the configuration a full ROS 2 install opens (rviz2 is not on PyPI) ---------------
+
+RVIZ_CONFIG = SRC / 'flexlink_plant' / 'rviz' / 'flexlink.rviz'
+
+
+def test_rviz_config_shows_beam_marker_in_the_plants_frame():
+    from flexlink_msgs_py import contract
+    document = yaml.safe_load(RVIZ_CONFIG.read_text())
+    manager = document['Visualization Manager']
+    assert manager['Global Options']['Fixed Frame'] == contract.WORLD_FRAME == 'world'
+    (markers,) = [d for d in manager['Displays']
+                  if d['Class'] == 'rviz_default_plugins/MarkerArray']
+    assert markers['Enabled'] is True
+    topic = markers['Topic']
+    assert topic['Value'] == '/' + contract.BEAM_MARKER.name
+    assert contract.BEAM_MARKER.msgtype == 'visualization_msgs/msg/MarkerArray'
+    # A subscription RViz makes must match the plant's publisher (reliable, volatile).
+    assert topic['Reliability Policy'].lower() == contract.QOS_DESCRIPTION['reliability']
+    assert topic['Durability Policy'].lower() == contract.QOS_DESCRIPTION['durability']
+    assert topic['History Policy'].lower().replace(' ', '_') == \
+        contract.QOS_DESCRIPTION['history']
+    # The namespaces the plant's markers use (plant_node._marker): both shown.
+    source = (SRC / 'flexlink_plant' / 'flexlink_plant' / 'plant_node.py').read_text()
+    assert 'link.header.frame_id = contract.WORLD_FRAME' in source
+    assert "= 'link', 0, Marker.LINE_STRIP" in source and "= 'wall', 1, Marker.CUBE" in source
+    assert markers['Namespaces'] == {'link': True, 'wall': True}
+    assert manager['Views']['Current']['Target Frame'] == contract.WORLD_FRAME
+
+
+def test_rviz_config_installed(install):
+    installed = install / 'flexlink_plant' / 'share' / 'flexlink_plant' / 'rviz' / 'flexlink.rviz'
+    assert installed.read_bytes() == RVIZ_CONFIG.read_bytes()

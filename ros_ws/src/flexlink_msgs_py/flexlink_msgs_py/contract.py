@@ -45,7 +45,7 @@ __all__ = [
     'Topic', 'TOPICS', 'STATE_TOPICS', 'RECORDED_TOPICS',
     'JOINT_STATES', 'MODAL_STATES', 'TIP_STATE', 'CONTACT_WRENCH', 'COMMAND', 'DESIRED_TIP',
     'CONTROLLER_STATE', 'SCENARIO_EVENTS', 'PLANT_FAULTS', 'RECORDER_PROGRESS', 'BEAM_MARKER',
-    'CLOCK', 'HUB_JOINT', 'TIP_JOINT', 'WALL_FRAME', 'CONTROLLER_STATE_FIELDS',
+    'CLOCK', 'HUB_JOINT', 'TIP_JOINT', 'WALL_FRAME', 'WORLD_FRAME', 'CONTROLLER_STATE_FIELDS',
     'EVENT_KEYS', 'ScenarioEvent', 'PlantEvent', 'mode_names', 'stamp_to_ns', 'ns_to_stamp',
     'seconds_to_ns', 'read_joint_states', 'read_modal_states', 'read_tip_state',
     'read_contact_wrench', 'read_command', 'read_desired_tip', 'read_controller_state',
@@ -112,6 +112,8 @@ RECORDED_TOPICS = tuple(t for t in TOPICS if t is not RECORDER_PROGRESS)
 HUB_JOINT = 'hub'
 TIP_JOINT = 'tip'
 WALL_FRAME = 'wall'
+#: Frame of ``beam_marker``: the hub's, fixed (the RViz configuration's fixed frame).
+WORLD_FRAME = 'world'
 
 #: Layout of ``controller_state``: ``name`` holds these strings and ``position`` the values.
 #: s [m/s or scaled], impedance_error M e'' + C e' + K e + f [N] estimated from the design

@@ -648,7 +648,7 @@ class PlantNode(Node):
         deflection = self.model.deflection(sample.q, along)
         cos_t, sin_t = math.cos(sample.theta), math.sin(sample.theta)
         link = Marker()
-        link.header.frame_id = 'world'
+        link.header.frame_id = contract.WORLD_FRAME
         contract.ns_to_stamp(sample.t_ns, link.header.stamp)
         link.ns, link.id, link.type, link.action = 'link', 0, Marker.LINE_STRIP, Marker.ADD
         link.scale.x = 0.01
