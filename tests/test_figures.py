@@ -88,7 +88,7 @@ def test_stability_map_colours_span_the_stable_range_centred_on_zero():
     assert norm.vcenter == 0.0
     negative = rates[0][rates[0] < 0]
     assert norm.vmin == pytest.approx(np.percentile(negative, 2.0))
-    assert norm.vmax == pytest.approx(np.percentile(rates[0][rates[0] > 0], 98.0))
+    assert norm.vmax == pytest.approx(np.median(rates[0][rates[0] > 0]))
     # The slowest stable point (-0.01 1/s) is clearly blue, the fastest at the blue end; the
     # old symmetric +/- 20 1/s scale put both within 0.002 of the white centre.
     assert norm(-0.01) < 0.45 and norm(-0.05) <= 0.01

@@ -361,6 +361,8 @@ def write_csv(result, path) -> None:
 #: Marker and colour of each mark of :func:`write_png`, in turn (told apart in the legend).
 MARK_STYLES = (('*', 'black'), ('D', 'tab:orange'), ('s', 'tab:green'), ('^', 'tab:purple'),
                ('v', 'tab:brown'), ('P', 'tab:pink'))
+#: Percentile of the positive growth rates at the red end of the map's colour scale.
+UNSTABLE_PERCENTILE = 50.0
 #: Colour of the refused designs (no spectral radius) on the maps.
 REFUSED_COLOUR = '0.55'
 
@@ -384,15 +386,17 @@ def rate_norm(rate: np.ndarray):
     matplotlib.colors.TwoSlopeNorm
         ``vcenter`` 0; ``vmin`` the 2nd percentile of the negative rates (the stable points'
         decay: about -0.05 1/s in much of the paper's map, where a symmetric +/- 20 1/s scale
-        drew the whole stable region white), ``vmax`` the 98th percentile of the positive
-        ones. A side without points gets 1e-3 times the other side's extent.
+        drew the whole stable region white), ``vmax`` the median of the positive ones (the
+        growth spans 0.01 to 150 1/s: on a linear scale to its top, the slowly growing points
+        beside the boundary were as white as neutral ones; those above the median are drawn
+        at full red). A side without points gets 1e-3 times the other side's extent.
     """
     from matplotlib.colors import TwoSlopeNorm
 
     finite = rate[np.isfinite(rate)]
     negative, positive = finite[finite < 0], finite[finite > 0]
     low = float(np.percentile(negative, 2.0)) if negative.size else 0.0
-    high = float(np.percentile(positive, 98.0)) if positive.size else 0.0
+    high = float(np.percentile(positive, UNSTABLE_PERCENTILE)) if positive.size else 0.0
     extent = max(-low, high, 1e-9)
     low = low if low < 0.0 else -1e-3 * extent
     high = high if high > 0.0 else 1e-3 * extent
