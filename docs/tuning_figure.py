@@ -51,7 +51,7 @@ def main(argv):
     axes[0, 0].set(title='Case (a), nominal plant: contact force', xlabel='t [s]',
                    ylabel='f [N]')
     axes[0, 1].set(title='Case (a), nominal plant: mode 1', xlabel='t [s]',
-                   ylabel='q_1 [modal]')
+                   ylabel='q_1 [m kg^0.5]')
     axes[1, 0].set(title='Plant only: tip mass +10 %, EI -10 % (controller nominal)',
                    xlabel='t [s]', ylabel='f [N]', yscale='symlog')
     by_poles = {tuple(c['vibration_poles'] or ()): c for c in data['confirmation']}
