@@ -268,9 +268,12 @@ def test_sqlite3_files_as_rosbag2_writes_them(tmp_path):
         assert all(n.startswith('/') and h.startswith('RIHS01_') for n, h in topics)
 
 
-def test_sqlite3_commits_as_it_grows(tmp_path):
+def test_sqlite3_commits_as_it_grows(tmp_path, monkeypatch):
     """Rows of the open chunk are committed every SQLITE_COMMIT_MESSAGES (and on flush)."""
     import sqlite3
+    # no flush by wall time while writing (a loaded machine took 0.2 s for the first rows,
+    # flushed, and the count of rows since the last commit started again)
+    monkeypatch.setattr(bag, 'FLUSH_PERIOD_S', float('inf'))
     messages = _steps(bag.SQLITE_COMMIT_MESSAGES // 2)        # 2 x that many messages
     path = tmp_path / 'run'
     writer = bag.open_writer(path, 'sqlite3', CUSTOM, split_period_ns=0)
