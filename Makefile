@@ -2,6 +2,8 @@
 #   make demo   runs case (a) of the paper through the ROS node graph and analyses the bag
 #   make test   runs the whole test suite (what CI runs)
 # Both create .venv at the repository root on first use.
+#   make foxglove-app  installs Chromium (apt-get, if absent) and the Foxglove web app (npm ci)
+#               for the headless-browser test (tests/test_foxglove_browser.py)
 
 PYTHON ?= python3
 VENV := .venv
@@ -13,7 +15,7 @@ SETUP_FILES := $(foreach p,$(PACKAGES),$(p)/setup.py $(p)/setup.cfg $(p)/package
 # Isolate ROS traffic of tests and demos from other graphs on this machine.
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: demo test bench lint clean venv
+.PHONY: demo test bench lint clean venv foxglove-app
 
 venv: $(STAMP)
 
@@ -32,8 +34,30 @@ $(STAMP): requirements.txt constraints.txt $(SETUP_FILES)
 demo: $(STAMP)
 	$(BIN)/flexlink run scenarios/case_a.yaml
 
+# With a Chromium on the machine, the test suite installs the app first (npm ci: 35 to 50 s
+# measured here) so the browser test runs; without one, or offline, that test is skipped.
 test: $(STAMP)
+	-@if { $(CHROMIUM_FOUND); } >/dev/null && command -v npm >/dev/null; then \
+		$(MAKE) --no-print-directory $(FOXGLOVE_STAMP); fi
 	$(BIN)/python -m pytest tests
+
+# The Foxglove web app the headless-browser test opens (tests/foxglove_app: the host page, and
+# the packages of package-lock.json in node_modules, git-ignored) and a Chromium to open it in.
+FOXGLOVE_APP := tests/foxglove_app
+FOXGLOVE_STAMP := $(FOXGLOVE_APP)/node_modules/.installed
+CHROMIUM_FOUND := command -v chromium || command -v chromium-browser || \
+	command -v google-chrome || command -v google-chrome-stable
+APT_GET := $(if $(filter 0,$(shell id -u)),,sudo )apt-get
+
+foxglove-app: $(FOXGLOVE_STAMP)
+	@$(CHROMIUM_FOUND) >/dev/null || { \
+		DEBIAN_FRONTEND=noninteractive $(APT_GET) install -y --no-install-recommends chromium || \
+		{ $(APT_GET) update && DEBIAN_FRONTEND=noninteractive \
+		  $(APT_GET) install -y --no-install-recommends chromium; }; }
+
+$(FOXGLOVE_STAMP): $(FOXGLOVE_APP)/package.json $(FOXGLOVE_APP)/package-lock.json
+	cd $(FOXGLOVE_APP) && npm ci --no-audit --no-fund --ignore-scripts --loglevel=error
+	touch $@
 
 bench: $(STAMP)
 	$(BIN)/python bench/run_all.py
@@ -42,4 +66,4 @@ lint: $(STAMP)
 	$(BIN)/python -m flake8 ros_ws/src tests bench docs
 
 clean:
-	rm -rf $(VENV) ros_ws/build ros_ws/install ros_ws/log
+	rm -rf $(VENV) ros_ws/build ros_ws/install ros_ws/log $(FOXGLOVE_APP)/node_modules
