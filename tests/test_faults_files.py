@@ -124,6 +124,12 @@ def test_scenario_node_refuses_a_bad_scenario_file(tmp_path):
     ('plant_node', ['--params-file', 'flexlink_plant:\n  ros__parameters:\n    wall.stiffness: '
                                      '5.0\n    wall.stiffness: 6.0\n'], 'given twice'),
     ('controller_node', ['-p', 'impedance.stifness:=3.0'], 'did you mean impedance.stiffness?'),
+    ('foxglove_server', ['-p', 'prot:=0'], 'did you mean port?'),
+    ('foxglove_server', ['--params-file', 'foxglove_server:\n  ros__parameters:\n    '
+                                          'client_backlg: 16\n'],
+     'did you mean client_backlog?'),
+    ('foxglove_server', ['--params-file', 'foxglove_sever:\n  ros__parameters: {}\n'],
+     'did you mean foxglove_server?'),
 ])
 def test_nodes_read_their_arguments_with_the_rules_of_the_command_line(
         tmp_path, exe, arguments, needle):

@@ -164,3 +164,20 @@ def test_node_arguments_of_the_shipped_file_and_other_nodes_sections_pass(tmp_pa
             check_node_arguments(['x', '--ros-args', '--params-file', str(CONFIG),
                                   '--params-file', str(other), '-p', 'use_sim_time:=false'],
                                  fqn, node_parameter_names(node))
+
+
+def test_a_node_beside_the_graph_takes_its_own_parameters_from_a_shared_section(tmp_path):
+    # The viewer (foxglove_server) is no node of the graph: a /** section may set its port,
+    # which no graph node declares; a typo there is still refused, and so is its port for
+    # a node of the graph.
+    viewer = frozenset({'host', 'port', 'queue_frames', 'client_backlog', 'use_sim_time'})
+    shared = write(tmp_path, '/**:\n  ros__parameters:\n    port: 9000\n', 'shared.yaml')
+    check_node_arguments(['x', '--ros-args', '--params-file', str(shared)],
+                         '/foxglove_server', viewer)
+    with pytest.raises(ParameterFileError, match="unknown parameter 'port'"):
+        check_node_arguments(['x', '--ros-args', '--params-file', str(shared)],
+                             '/flexlink_plant', node_parameter_names('flexlink_plant'))
+    typo = write(tmp_path, '/**:\n  ros__parameters:\n    prot: 9000\n', 'typo.yaml')
+    with pytest.raises(ParameterFileError, match="unknown parameter 'prot'.*did you mean port"):
+        check_node_arguments(['x', '--ros-args', '--params-file', str(typo)],
+                             '/foxglove_server', viewer)

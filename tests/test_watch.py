@@ -95,6 +95,12 @@ def test_the_layout_has_the_panels_on_the_contract_topics():
                      '/modal_states.position[1]'}
     topics = {f'/{t.name}' for t in contract.RECORDED_TOPICS} | {'/viewer/wall'}
     assert {path.split('.')[0] for path in paths} <= topics
+    # plotted at their own stamps (the app's receive time is the newest server time it has:
+    # a batch of messages shares one), except the wall, a JSON channel without a header
+    methods = {p['value']: p['timestampMethod'] for panel in panels.values()
+               for p in panel.get('paths', [])}
+    assert {v for v, m in methods.items() if m == 'receiveTime'} == {'/viewer/wall.position'}
+    assert set(methods.values()) == {'receiveTime', 'headerStamp'}
     three_d = [panel for key, panel in panels.items() if key.startswith('3D!')]
     assert len(three_d) == 1 and three_d[0]['topics'] == {'/beam_marker': {'visible': True}}
     assert three_d[0]['followTf'] == 'world'
@@ -176,3 +182,22 @@ def test_only_loopback_is_served_without_a_warning():
     for port in (-1, 65536, 8765.0, True):
         with pytest.raises(InputError, match='port'):
             check_port(port)
+
+
+def test_the_watch_node_refuses_parameters_given_to_it(monkeypatch):
+    # It declares none (its options are flexlink watch's): a parameter for it is a mistake,
+    # refused as every node refuses an unknown one.
+    import rclpy
+    from flexlink_impedance_controller.watch_node import WatchNode
+    from flexlink_msgs_py.paramfile import ParameterFileError
+    context = rclpy.Context()
+    rclpy.init(context=context, args=['flexlink'])
+    try:
+        monkeypatch.setattr('sys.argv', ['flexlink', '--ros-args', '-p', 'window:=3.0'])
+        with pytest.raises(ParameterFileError, match="unknown parameter 'window' of "
+                                                     'flexlink_watch'):
+            WatchNode(context=context)
+        monkeypatch.setattr('sys.argv', ['flexlink', 'watch'])
+        WatchNode(context=context).destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)

@@ -11,6 +11,7 @@ from rclpy.node import Node
 
 from flexlink_msgs_py.foxglove_stream import FrameQueue
 from flexlink_msgs_py.qos import qos_profile
+from flexlink_msgs_py.ros_params import check_startup_arguments
 
 from .watch import WATCHED_TOPICS
 
@@ -30,7 +31,15 @@ class WatchNode(Node):
     """
 
     def __init__(self, queue_frames=QUEUE_FRAMES, **kwargs):
+        """Subscribe; the start-up arguments are checked as every node's are.
+
+        Raises
+        ------
+        flexlink_msgs_py.paramfile.ParameterFileError
+            A parameter given to it (``--ros-args -p``, a file's section).
+        """
         super().__init__('flexlink_watch', **kwargs)
+        check_startup_arguments(self)  # it declares none: a parameter for it is a mistake
         self.frames = FrameQueue(queue_frames)
         qos = qos_profile()
         self._subs = []

@@ -23,6 +23,7 @@ from .executors import run_node, wall_timer
 from .foxglove_stream import CLIENT_BACKLOG, check_port, contract_channels, DEFAULT_HOST, \
     DEFAULT_PORT, FoxgloveStream, host_warning, QUEUE_FRAMES
 from .qos import qos_profile
+from .ros_params import check_startup_arguments
 
 __all__ = ['FoxgloveNode', 'main', 'REPORT_PERIOD_S']
 
@@ -60,6 +61,7 @@ class FoxgloveNode(Node):
         self.declare_parameter('client_backlog', CLIENT_BACKLOG, ParameterDescriptor(
             description='messages buffered per client; a client that does not read loses '
                         'its oldest [-] (> 0)', read_only=True))
+        check_startup_arguments(self)
         host = self.get_parameter('host').value
         warning = host_warning(host)
         if warning:

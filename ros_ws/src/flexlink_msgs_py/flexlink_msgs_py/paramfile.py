@@ -355,7 +355,8 @@ def check_node_arguments(args, fqn, own_names):
     Every ``--params-file`` is read as :func:`read_parameter_file` reads it (a file of over
     1 MiB, with a key given twice, not UTF-8, ... is refused), every section must name a
     node of the graph, every section that applies to the node ``fqn`` may hold only
-    parameters it declares (``own_names``; any graph node's in a wildcard-named section),
+    parameters it declares (``own_names``; any graph node's in a wildcard-named section, and
+    its own there too for a node that is not one of the graph's),
     and every ``-p`` override (it applies to every node of the process) only ``own_names``.
 
     Parameters
@@ -376,6 +377,12 @@ def check_node_arguments(args, fqn, own_names):
     own = frozenset(own_names)
     name = fqn.rsplit('/', 1)[-1]
     cache = {name: own}
+    if name not in GRAPH_NODES:
+        # a node beside the graph (a viewer) or a renamed one: a section for every node may
+        # hold its own parameters too
+        graph = graph_parameter_names()
+        for wildcard in _WILDCARDS:
+            cache[wildcard] = None if graph is None else graph | own
     nodes = GRAPH_NODES + (() if name in GRAPH_NODES else (name,))  # a renamed node
     for entry in ros_arguments(args):
         if entry[0] == 'param':
