@@ -109,12 +109,13 @@ def live(tmp_path_factory):
         assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
         bag = folder / 'run' / 'bag'
         expected = sum(1 for _ in iter_raw(bag))  # messages in the bag
-        # The reading client has everything once the last clock came through (its thread
-        # reads, this one only looks) and nothing came for a while.
+        # The reading client has everything once the bag's last message of every topic came
+        # through (its thread reads, this one only looks). (A quiet half second after the
+        # last clock was not enough: on a busy machine the last messages of the other
+        # processes' topics came later, and the client was stopped without them.)
         last_clock = [data for topic, _, _, data in iter_raw(bag) if topic == '/clock'][-1]
-        wait_for(lambda: last_clock in [d for t, d in zip(_topics(reader), _payloads(reader))
-                                        if t == '/clock'], 'the last clock', timeout=30)
-        wait_for(_quiet(reader), 'the last messages', timeout=30)
+        wait_for(_has_the_last_messages(reader, bag), 'the last message of every topic',
+                 timeout=60, poll_s=0.1)
         threads[0].stop.set()
         for thread in threads:
             thread.join(5)
@@ -127,23 +128,21 @@ def live(tmp_path_factory):
         nodes.stop()
 
 
-def _payloads(client):
-    return [payload for _, _, payload in client.messages]
+def _has_the_last_messages(client, bag):
+    """A condition: ``client`` received the bag's last message of every topic."""
+    last = {topic: data for topic, _, _, data in iter_raw(bag)}
+    missing = set(last)
+    seen = [0]
 
-
-def _quiet(client, settle=0.5):
-    import time
-    seen = {'count': -1, 'since': time.monotonic()}
-
-    def quiet():
-        if len(client.messages) != seen['count']:
-            seen['count'], seen['since'] = len(client.messages), time.monotonic()
-        return time.monotonic() - seen['since'] > settle
-    return quiet
-
-
-def _topics(client):
-    return [client.channels[client.subscriptions[s]]['topic'] for s, _, _ in client.messages]
+    def received_all():
+        messages = client.messages[seen[0]:]  # the reader thread appends meanwhile
+        seen[0] += len(messages)
+        for subscription, _, payload in messages:
+            topic = client.channels[client.subscriptions[subscription]]['topic']
+            if topic in missing and _unpadded(payload, [last[topic]]) == last[topic]:
+                missing.discard(topic)
+        return not missing
+    return received_all
 
 
 def test_the_run_watched_is_the_batch_run_bit_for_bit(live, tmp_path):
