@@ -39,6 +39,9 @@ BACKLOG = 4096
 #: Plays of the bag at most before a client that reads nothing must have overflowed.
 MAX_PLAYS = 40
 URL = re.compile(r'on (ws://\S+) ')
+#: Wall time the run may take [s] (its default, 70 s for 0.5 s, was reached once with the
+#: machine's two cores under a load of 16: four processes starting took 48 s).
+RUN_TIMEOUT_S = 300
 
 
 def _served_url(log, process):
@@ -105,7 +108,8 @@ def live(tmp_path_factory):
         run = subprocess.run(
             [executable('flexlink'), 'run', str(REPO / 'scenarios' / SCENARIO), '--output',
              str(folder / 'run'), '--no-figures', '--domain-id', os.environ['ROS_DOMAIN_ID'],
-             '--processes', *ARGUMENTS], cwd=REPO, capture_output=True, text=True, timeout=300)
+             '--processes', '--timeout', str(RUN_TIMEOUT_S), *ARGUMENTS], cwd=REPO,
+            capture_output=True, text=True, timeout=RUN_TIMEOUT_S + 60)
         assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
         bag = folder / 'run' / 'bag'
         expected = sum(1 for _ in iter_raw(bag))  # messages in the bag

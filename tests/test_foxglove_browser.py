@@ -43,8 +43,9 @@ def bag(tmp_path_factory):
     repo = LAYOUT.parents[4]
     run = subprocess.run(
         [executable('flexlink'), 'run', str(repo / 'scenarios' / SCENARIO), '--duration',
-         DURATION_S, '--output', str(folder), '--no-figures', '--domain-id',
-         os.environ['ROS_DOMAIN_ID']], cwd=repo, capture_output=True, text=True, timeout=300)
+         DURATION_S, '--output', str(folder), '--no-figures', '--timeout', '300',
+         '--domain-id', os.environ['ROS_DOMAIN_ID']], cwd=repo, capture_output=True,
+        text=True, timeout=360)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     return folder / 'bag'
 
