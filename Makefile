@@ -50,7 +50,7 @@ CHROMIUM_FOUND := command -v chromium || command -v chromium-browser || \
 APT_GET := $(if $(filter 0,$(shell id -u)),,sudo )apt-get
 
 foxglove-app: $(FOXGLOVE_STAMP)
-	@$(CHROMIUM_FOUND) >/dev/null || { \
+	@{ $(CHROMIUM_FOUND); } >/dev/null || { \
 		DEBIAN_FRONTEND=noninteractive $(APT_GET) install -y --no-install-recommends chromium || \
 		{ $(APT_GET) update && DEBIAN_FRONTEND=noninteractive \
 		  $(APT_GET) install -y --no-install-recommends chromium; }; }
