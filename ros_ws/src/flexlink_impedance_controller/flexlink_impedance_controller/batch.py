@@ -187,7 +187,7 @@ def run_resolved(parameters, progress=None):
     commands, surfaces, etas, impedance_errors = [], [], [], []
     first_command = applied = plant.last_command
     applied_commands = []
-    law = controller.law
+    n_modes = model.n_modes
     step_ns = plant.step_ns
     steps_per_second = int(round(1.0 / plant.step_s))
     update, desired, finished = schedule.update, schedule.desired, schedule.finished
@@ -216,8 +216,9 @@ def run_resolved(parameters, progress=None):
             # x_d of the phase decided from the states up to k - 1 (pipelined scenario).
             x_d, x_d_dot, x_d_ddot = desired(t_s)
             x_ds.append(x_d)
-            u = controller.compute(x, x_dot, q_k, q_dot_k, force, x_d, x_d_dot, x_d_ddot)
-            s_k, impedance_error, eta = law.last_step()[:3]
+            u = controller.compute(x, x_dot, q_k, q_dot_k, force, x_d, x_d_dot, x_d_ddot,
+                                   float(states[k, 0]), float(states[k, n_modes + 1]))
+            s_k, impedance_error, eta = controller.last_outputs()
             commands.append(u)
             surfaces.append(s_k)
             etas.append(eta)
@@ -248,7 +249,6 @@ def run_resolved(parameters, progress=None):
     size = len(times)
     if size < 2:
         raise PlantDiverged(f'the run ended after its first state: {reason}')
-    n_modes = model.n_modes
     z = states[:size]
     q, q_dot = z[:, 1:n_modes + 1], z[:, n_modes + 2:]
     force = np.array(forces)

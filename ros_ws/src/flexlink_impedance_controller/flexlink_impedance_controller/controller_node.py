@@ -1,4 +1,4 @@
-"""ROS 2 node ``impedance_controller``: the sliding-mode impedance controller on the contract.
+"""ROS 2 node ``impedance_controller``: the impedance controller on the contract.
 
 The node converts messages and parameters to and from
 :class:`~flexlink_impedance_controller.runtime.ControllerCore`, which owns the design and the
@@ -10,7 +10,8 @@ The command for the state stamped k (a control instant: a whole multiple of
 ``control.period``; states between control instants are ignored, the plant holds the command
 over them) is computed only once the node holds the three state messages of step k that the
 law reads (``modal_states``, ``tip_state``, ``contact_wrench``; ``joint_states`` carries
-nothing the law uses, so the controller does not subscribe to it) and the ``desired_tip``
+nothing the sliding-mode law uses, so the controller subscribes to it only for a law whose
+``needs_hub_state`` is true) and the ``desired_tip``
 stamped k (the scenario publishes it after the state of step k - 1, pipelined). It is
 published on ``command`` with stamp k, together with ``controller_state``. When the plant
 sends a state again (it does so when no command came), the node sends the same command again
@@ -78,7 +79,9 @@ class ControllerNode(Node):
         self.add_on_set_parameters_callback(self._guard)
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
-        self._steps = StepAssembler(_INPUTS)
+        # A law that reads the hub angle and rate gets joint_states too.
+        self._input_names = _INPUTS + (('joint_states',) if self.core.needs_hub_state else ())
+        self._steps = StepAssembler(self._input_names)
         delay = self.values['control.delay_steps']
         #: The stamp of a command is that of the state it answers plus this lead [ns].
         self._lead_ns = delay * contract.seconds_to_ns(self.values['control.period'])
@@ -93,6 +96,8 @@ class ControllerNode(Node):
                    'tip_state': (contract.TIP_STATE, codec.read_tip_state),
                    'contact_wrench': (contract.CONTACT_WRENCH, codec.read_contact_wrench),
                    'desired_tip': (contract.DESIRED_TIP, codec.read_desired_tip)}
+        if self.core.needs_hub_state:
+            readers['joint_states'] = (contract.JOINT_STATES, codec.read_joint_states)
         # Raw subscriptions read by the codec. Whichever input wakes the node, its callback
         # takes every input waiting on all four (one wake-up per step when they came
         # together); the executor's events for the ones taken find nothing.
@@ -111,11 +116,8 @@ class ControllerNode(Node):
         self._run_ended = False
         self.create_subscription(contract.SCENARIO_EVENTS.python_class,
                                  contract.SCENARIO_EVENTS.name, self._on_scenario_event, qos)
-        self.get_logger().info(
-            f'design on {self.core.design.n_design} modes, C B = {self.core.design.CB:.6g}, '
-            f'sampled free-motion spectral radius '
-            f'{self.core.analysis.free.sampled_spectral_radius:.6f} at '
-            f'{self.values["control.period"]:g} s')
+        self._faults_logged = 0
+        self.get_logger().info(self.core.describe())
 
     # --- parameters ---------------------------------------------------------------------
 
@@ -182,11 +184,22 @@ class ControllerNode(Node):
         _, x, x_dot = entry['tip_state']
         _, force = entry['contact_wrench']
         _, x_d, x_d_dot, x_d_ddot = entry['desired_tip']
+        theta = theta_dot = float('nan')
+        if 'joint_states' in entry:
+            _, theta, theta_dot, _ = entry['joint_states']
         try:
-            u = self.core.compute(x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot)
+            u = self.core.compute(x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot, theta,
+                                  theta_dot)
         except (ValueError, DesignError) as error:
             self.get_logger().error(f'no command for t = {t_ns * 1e-9:.6f} s: {error}')
             return
+        if self.core.faults != self._faults_logged:
+            # The NaN goes out: the plant's gate holds the last valid command and counts it.
+            if not self._faults_logged:
+                self.get_logger().error(f'no valid command for t = {t_ns * 1e-9:.6f} s: '
+                                        f'{self.core.last_fault} (the plant holds the last '
+                                        'valid command; further faults are counted)')
+            self._faults_logged = self.core.faults
         stamp = t_ns + self._lead_ns
         self._pub_command.publish(codec.write_command(stamp, u))
         self._pub_state.publish(codec.write_controller_state(stamp,
@@ -218,7 +231,7 @@ class ControllerNode(Node):
                     _WAIT_REPORT_S and 'first' not in self._reported:
                 self._reported.add('first')
                 self.get_logger().info('waiting for the first complete state (no '
-                                       f'{", ".join(_INPUTS)} received yet)')
+                                       f'{", ".join(self._input_names)} received yet)')
             return
         stamp, first_seen = oldest
         if now - first_seen < _WAIT_REPORT_S:

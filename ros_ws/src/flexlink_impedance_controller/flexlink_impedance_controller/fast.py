@@ -56,6 +56,7 @@ compiled stretches): ``FlexiblePlant._w``, ``._regime``, ``._stacked``, ``._meas
 
 from dataclasses import dataclass
 import math
+import sys
 import warnings
 
 from flexlink_plant.plant import PlantDiverged, plant_from_values
@@ -63,9 +64,10 @@ import numpy as np
 from numba import njit
 
 from .analysis import RunData
-from .batch import apply_actions, BatchResult
+from .batch import apply_actions, BatchResult, run_resolved
 from .blascheck import blas_agrees
 from .design import DesignError
+from .law import SlidingModeLaw
 from .runparams import resolve_run
 from .runtime import ControllerCore
 from .scenario import Scenario, ScenarioSchedule, TrajectoryKind
@@ -342,6 +344,23 @@ def build_run(scenario, sets=(), duration=None, params_file=None, reuse_designs=
     return RunSetup(scenario, plant_values, controller_values, plant, controller, schedule)
 
 
+#: Laws the compiled engine has said it falls back for (one line per law and process).
+_FALLBACK_SAID = set()
+
+
+def _reference_run(name, scenario, sets, duration, params_file, reuse_designs):
+    """A law the compiled engine does not run: the reference engine, said once per law."""
+    if name not in _FALLBACK_SAID:
+        _FALLBACK_SAID.add(name)
+        print(f'controller.law = {name}: the compiled engine runs only sliding_mode; running '
+              'the reference engine', file=sys.stderr, flush=True)
+    parameters = resolve_run(scenario, sets, params_file, duration,
+                             check_design=not reuse_designs, with_text=not reuse_designs)
+    result = run_resolved(parameters)
+    result.run.metadata['refused_commands'] = sum(result.faults.values())
+    return result
+
+
 def _control_every(controller, step_ns):
     """Plant steps per control period; the period must be a whole multiple of the step."""
     period = float(controller.values['control.period'])
@@ -388,6 +407,9 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
         the commands the gate refused.
     """
     setup = build_run(scenario, sets, duration, params_file, reuse_designs)
+    if type(setup.controller.law) is not SlidingModeLaw:
+        return _reference_run(setup.controller.law_name, scenario, sets, duration, params_file,
+                              reuse_designs)
     scenario, plant, controller, schedule = (setup.scenario, setup.plant, setup.controller,
                                              setup.schedule)
     plant_values, controller_values = setup.plant_values, setup.controller_values
@@ -560,7 +582,7 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
                 control(math.nan)
             else:
                 us[k] = u
-                surfaces[k], imps[k], etas[k] = controller.law.last_step()[:3]
+                surfaces[k], imps[k], etas[k] = controller.last_outputs()
                 control(u)
             scalars[_ETA], scalars[_SIGMA] = controller.law._eta, controller.law._sigma
             scalars[_PREVIOUS] = controller.law._previous_u

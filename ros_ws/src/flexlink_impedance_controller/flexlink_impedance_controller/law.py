@@ -33,8 +33,13 @@ import numbers
 
 import numpy as np
 
-from .design import DesignError, SurfaceDesign
+from flexlink_msgs_py.params import ParamTable
+from flexlink_plant.model import BeamParameters
+
+from .control_law import ControlLaw, DEFAULT_LAW
+from .design import check_design, DesignError, SurfaceDesign
 from .predictor import one_step_predictor
+from .settings import CONTROLLER_SPECS, ControllerSettings
 
 __all__ = ['SlidingModeLaw', 'saturation', 'STATE_KEYS']
 
@@ -73,8 +78,13 @@ def _modal_vector(value, name, minimum):
     return array
 
 
-class SlidingModeLaw:
-    """Sliding-mode impedance law for one design.
+class SlidingModeLaw(ControlLaw):
+    """Sliding-mode impedance law for one design: the paper's, the built-in ``sliding_mode``.
+
+    One implementation of :class:`~flexlink_impedance_controller.control_law.ControlLaw`:
+    :meth:`check` is the project's design check
+    (:func:`~flexlink_impedance_controller.design.check_design`), :meth:`command` is
+    :meth:`compute`, :meth:`retune` the bumpless :meth:`redesign`.
 
     Parameters
     ----------
@@ -82,9 +92,30 @@ class SlidingModeLaw:
         From :func:`flexlink_impedance_controller.design.design_surface`.
     """
 
+    name = DEFAULT_LAW
+    parameters = ParamTable(tuple(spec for spec in CONTROLLER_SPECS
+                                  if spec.name != 'controller.law'))
+    needs_hub_state = False
+
     def __init__(self, design):
         self._set_design(design)
         self.reset()
+
+    @classmethod
+    def check(cls, values, plant_model):
+        """The design check (:func:`~flexlink_impedance_controller.design.check_design`)."""
+        return check_design(BeamParameters.from_values(values),
+                            ControllerSettings.from_values(values), plant_model)
+
+    def command(self, measurement, desired):
+        """:meth:`compute` on a :class:`~.control_law.Measurement` and a ``Desired``."""
+        return self.compute(measurement.x, measurement.x_dot, measurement.q,
+                            measurement.q_dot, measurement.force, desired.x_d,
+                            desired.x_d_dot, desired.x_d_ddot)
+
+    def retune(self, design):
+        """:meth:`redesign` (bumpless)."""
+        return self.redesign(design)
 
     def _set_design(self, design):
         if not isinstance(design, SurfaceDesign):
@@ -122,8 +153,11 @@ class SlidingModeLaw:
         """Control period T_c [s]."""
         return self._period
 
-    def reset(self):
-        """Zero the controller states (eta, integral of s) and forget the last step."""
+    def reset(self, start=None):
+        """Zero the controller states (eta, integral of s) and forget the last step.
+
+        ``start`` (the first measurement) is not used: the law starts from zero states.
+        """
         self._eta = 0.0
         self._sigma = 0.0
         # (x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot) of the last step, or None.

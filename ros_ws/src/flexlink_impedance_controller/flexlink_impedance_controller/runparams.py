@@ -25,7 +25,11 @@ Rules applied here, once:
 * ``plant.duration`` is the run's: it comes from the scenario's ``duration`` (or
   ``--duration``), and a file or ``--set`` that gives it is refused;
 * the design for the free-phase values is checked before anything starts
-  (:func:`~flexlink_impedance_controller.runtime.design_for_values`).
+  (:func:`~flexlink_impedance_controller.runtime.design_for_values`);
+* ``controller.law`` names a law (:func:`~flexlink_impedance_controller.control_law.load_law`),
+  and a law other than the built-in ``sliding_mode`` is given the run's first measurement
+  once before anything starts: one that raises or gives a non-finite command is refused
+  (:func:`probe_law`).
 """
 
 import copy
@@ -39,12 +43,15 @@ from flexlink_msgs_py.params import flatten_parameters, load_params_file, parse_
     ParameterError
 from flexlink_plant.params import PLANT_SPECS, PlantSettings, SIMULATED_PLANT_SPECS
 
+from .control_law import DEFAULT_LAW, Desired, LawError, load_law, Measurement
 from .design import DesignError
 from .runtime import design_for_values
-from .scenario import MAX_DURATION_S, Scenario, scenario_from_dict, ScenarioError
+from .scenario import MAX_DURATION_S, Scenario, scenario_from_dict, ScenarioError, \
+    ScenarioSchedule
 from .settings import check_plant_modes, CONTROLLER_NODE_SPECS, CONTROLLER_SPECS
 
 __all__ = ['RunParameters', 'resolve_run', 'parse_plant_sets', 'simulated_plant_values',
+           'probe_law',
            'PLANT_NODE', 'CONTROLLER_NODE', 'SHARED_NAMES',
            'RUN_SPECS', 'RECORDER_WINDOW', 'MAX_RUN_STEPS']
 
@@ -307,10 +314,62 @@ def resolve_run(scenario, sets=(), params_file=None, duration=None, plant_sets=(
                             f'{steps} plant steps of {plant["plant.step"]:g} s, more than the '
                             f'{MAX_RUN_STEPS} a run keeps in memory for its analysis; '
                             'shorten the duration or lengthen plant.step')
+    try:
+        law = load_law(controller['controller.law'])
+    except LawError as error:
+        raise LawError(f'{scenario.source}: {error}') from None
     checked = None
     if check_design:
         try:
             checked = design_for_values(controller)
         except DesignError as error:
             raise DesignError(f'{scenario.source}: free-phase gains refused: {error}') from None
+        if controller['controller.law'] != DEFAULT_LAW:
+            probe_law(law, checked, plant, effective, controller['controller.law'])
     return RunParameters(effective, plant, controller, checked)
+
+
+def probe_law(law, checked, plant_values, scenario, name):
+    """Give a law the run's first measurement once, on a copy; refuse it if it fails there.
+
+    A law that raises, or gives a command that is not a finite number, at the first control
+    instant of the run would only hold the plant's initial command for the whole run; it is
+    refused before anything starts instead.
+
+    Parameters
+    ----------
+    law : type
+        The law's class (:func:`~flexlink_impedance_controller.control_law.load_law`).
+    checked : tuple
+        ``(design, analysis, warnings)`` of the free-phase values.
+    plant_values : dict
+        The simulated plant's values.
+    scenario : Scenario
+        The effective scenario (its x_d at t = 0).
+    name : str
+        ``controller.law`` as given.
+
+    Raises
+    ------
+    LawError
+        One line naming the scenario, the law and what went wrong.
+    """
+    from flexlink_plant.plant import plant_from_values
+
+    plant = plant_from_values(plant_values)
+    x, x_dot, force, q, q_dot = plant.measurements()
+    state = plant.state
+    n_modes = plant.model.n_modes
+    measurement = Measurement(float(state[0]), float(state[n_modes + 1]), q, q_dot, x, x_dot,
+                              force)
+    desired = Desired(*ScenarioSchedule(scenario, plant.step_ns).desired(0.0))
+    label = f'{scenario.source}: controller.law = {name!r}'
+    try:
+        instance = law(checked[0])
+        instance.reset(measurement)
+        u = float(instance.command(measurement, desired))
+    except Exception as error:  # a user's law: whatever it raises is reported
+        reason = ' '.join(f'{type(error).__name__}: {error}'.split())
+        raise LawError(f'{label} refused: its first command raises ({reason})') from None
+    if not math.isfinite(u):
+        raise LawError(f'{label} refused: its first command is {u!r}, not a finite number')

@@ -50,6 +50,10 @@ CONTROLLER_TABLE = ParamTable((
               0.0, 1e7),
     ParamSpec('validation.strict', bool, True,
               'Refuse a design whose contact loop is unstable (else only warn)'),
+    ParamSpec('controller.law', str, 'sliding_mode',
+              "The control law: a built-in name ('sliding_mode', the paper's) or "
+              'package.module:Class of a law importable from the environment '
+              '(docs/writing-a-controller.md)', read_only=True),
 ))
 
 #: The controller's own parameters.
@@ -99,6 +103,8 @@ class ControllerSettings:
         Wall stiffnesses checked [N/m].
     validation_strict : bool
         Contact instability refuses the design when True.
+    controller_law : str
+        The control law (:func:`~flexlink_impedance_controller.control_law.load_law`).
     """
 
     impedance_mass: float
@@ -116,6 +122,7 @@ class ControllerSettings:
     control_delay_steps: int
     validation_contact_stiffness: tuple
     validation_strict: bool
+    controller_law: str
 
     @property
     def explicit_vibration_poles(self):
