@@ -7,6 +7,8 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# examples/ (the example control laws, docs/writing-a-controller.md) on the venv's path.
+EXAMPLES := $(VENV)/.examples
 PACKAGES := ros_ws/src/flexlink_msgs_py ros_ws/src/flexlink_plant \
 	ros_ws/src/flexlink_impedance_controller
 SETUP_FILES := $(foreach p,$(PACKAGES),$(p)/setup.py $(p)/setup.cfg $(p)/package.xml)
@@ -15,7 +17,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
 .PHONY: demo test bench lint clean venv
 
-venv: $(STAMP)
+venv: $(STAMP) $(EXAMPLES)
 
 $(STAMP): requirements.txt constraints.txt $(SETUP_FILES)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -29,17 +31,21 @@ $(STAMP): requirements.txt constraints.txt $(SETUP_FILES)
 		test -f "$$exe" && ln -sf "../lib/$$p/$$(basename $$exe)" $(BIN)/; done; done
 	touch $(STAMP)
 
-demo: $(STAMP)
+$(EXAMPLES): $(STAMP)
+	$(BIN)/python -c "import pathlib, sysconfig; pathlib.Path(sysconfig.get_paths()['purelib'], 'flexlink_examples.pth').write_text(str(pathlib.Path('examples').resolve()) + '\n')"
+	touch $(EXAMPLES)
+
+demo: $(STAMP) $(EXAMPLES)
 	$(BIN)/flexlink run scenarios/case_a.yaml
 
-test: $(STAMP)
+test: $(STAMP) $(EXAMPLES)
 	$(BIN)/python -m pytest tests
 
-bench: $(STAMP)
+bench: $(STAMP) $(EXAMPLES)
 	$(BIN)/python bench/run_all.py
 
 lint: $(STAMP)
-	$(BIN)/python -m flake8 ros_ws/src tests bench docs
+	$(BIN)/python -m flake8 ros_ws/src tests bench docs examples
 
 clean:
 	rm -rf $(VENV) ros_ws/build ros_ws/install ros_ws/log

@@ -44,7 +44,8 @@ from .placement import DesignError
 
 __all__ = ['ControlLaw', 'Measurement', 'Desired', 'LinearLaw', 'LawError', 'BUILT_IN_LAWS',
            'DEFAULT_LAW', 'load_law', 'check_linear_loop', 'bumpless_state',
-           'measurement_vector_size', 'LAW_STATE_KEYS']
+           'measurement_vector_size', 'LAW_STATE_KEYS', 'sampled_linear_loop',
+           'LinearLoopAnalysis']
 
 #: ``controller.law`` when none is given: the paper's sliding-mode impedance law.
 DEFAULT_LAW = 'sliding_mode'
