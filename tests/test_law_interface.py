@@ -8,7 +8,6 @@ runs in ``flexlink batch`` and in the four-process graph bit for bit, and the co
 falls back to the reference engine for it, saying so once.
 """
 
-import math
 import os
 from pathlib import Path
 import subprocess
@@ -19,9 +18,10 @@ import pytest
 
 from flexlink_examples.hub_impedance import HubImpedanceDesign, HubImpedanceLaw
 from flexlink_impedance_controller.batch import run_batch
+from flexlink_impedance_controller.collocated import CollocatedImpedanceLaw
 from flexlink_impedance_controller.control_law import bumpless_state, check_linear_loop, \
     ControlLaw, Desired, LawError, LinearLaw, load_law, Measurement, \
-    measurement_vector_size
+    measurement_vector_size, sampled_linear_loop
 from flexlink_impedance_controller.design import DesignError
 from flexlink_impedance_controller.fast import run_fast
 from flexlink_impedance_controller.law import SlidingModeLaw
@@ -125,8 +125,8 @@ def test_the_core_runs_the_sliding_mode_law_through_the_interface_unchanged():
 
 
 @pytest.mark.parametrize('name, needle', [
-    ('pid', "controller.law = 'pid' refused: unknown law; expected one of sliding_mode or "
-            'package.module:Class'),
+    ('pid', "controller.law = 'pid' refused: unknown law; expected one of collocated_pd, "
+            'sliding_mode or package.module:Class'),
     ('nosuchmodule_xyz:Law', 'module nosuchmodule_xyz fails to import (ModuleNotFoundError'),
     ('broken:Law', 'module broken fails to import (ImportError: needs a GPU)'),
     ('badlaws:Missing', 'module badlaws has no Missing'),
@@ -195,7 +195,8 @@ def test_a_law_that_fails_during_a_run_gives_the_same_run_in_the_graph(bad_laws,
                            ['--duration', '0.12', '--set', 'controller.law=badlaws:Flaky',
                             '--set', 'validation.strict=false'])
     assert code == 0
-    assert np.count_nonzero(np.isnan(run.u[:-1])) == 3  # calls 7, 20, 33
+    faults_at = [k for k in range(120) if (k + 1) % 50 in (7, 20, 33)]
+    assert list(np.flatnonzero(np.isnan(run.u[:-1]))) == faults_at
 
 
 # --- linear laws, bumpless helper ---------------------------------------------------------
@@ -233,6 +234,44 @@ def test_the_linear_check_refuses_a_loop_without_feedback_and_accepts_hub_dampin
     assert again.spectral_radii == pytest.approx(analysis.spectral_radii, abs=1e-12)
 
 
+@pytest.mark.parametrize('changes', [{}, {'impedance.stiffness': 8.0},
+                                     {'design.modes': 3, 'reaching.alpha': 300.0},
+                                     {'plant.modes': 3}])
+def test_the_sliding_mode_linear_form_gives_the_spectral_radii_of_the_design_check(changes):
+    # Two independent assemblies of the sampled loop: the design check's
+    # (closed_loop.assemble_sampled_loop) and the generic one of any linear law.
+    values = {**DEFAULTS, 'validation.strict': False, **changes}
+    core = ControllerCore(values)
+    model = modal_model(BeamParameters.from_values(values), values['plant.modes'])
+    linear = SlidingModeLaw.linear_form(core.design, model)
+    for result in core.analysis.closed_loop:
+        phi = sampled_linear_loop(linear, model, result.contact_stiffness, 1e-3)
+        assert float(np.max(np.abs(np.linalg.eigvals(phi)))) == pytest.approx(
+            result.sampled_spectral_radius, rel=1e-12, abs=1e-12)
+    assert SlidingModeLaw.linear_form(
+        ControllerCore({**values, 'control.delay_steps': 1}).design, model) is None
+
+
+def test_the_collocated_linear_form_gives_the_commands_of_the_law():
+    model = plant_model()
+    values = {**DEFAULTS, 'controller.law': 'collocated_pd', 'validation.strict': False}
+    core = ControllerCore(values)
+    law, linear = core.law, CollocatedImpedanceLaw.linear_form(core.design, model)
+    rng = np.random.default_rng(11)
+    xi = None
+    for _ in range(30):
+        theta, theta_dot, x, x_dot, f = rng.normal(size=5)
+        q, q_dot = rng.normal(size=4), rng.normal(size=4)
+        m = Measurement(theta, theta_dot, q, q_dot, x, x_dot, f)
+        if xi is None:
+            law.reset(m)
+            xi = 0.9 * np.array([theta, theta_dot])  # the reference starts at the rigid tip
+        y = np.concatenate(([theta, theta_dot, x, x_dot, f], q, q_dot))
+        u = law.command(m, Desired(0.0, 0.0, 0.0))
+        assert float(linear.C @ xi + linear.D @ y) == pytest.approx(u, rel=1e-9, abs=1e-12)
+        xi = linear.A @ xi + linear.B @ y
+
+
 def test_bumpless_state_matches_the_previous_command():
     xi = bumpless_state(3.0, 1.0, -4.0)
     assert 1.0 + -4.0 * xi == 3.0
@@ -265,3 +304,11 @@ def test_the_example_law_in_four_processes_equals_batch(tmp_path):
     assert code == 0
     assert np.all(np.isfinite(run.theta)) and np.all(np.isfinite(run.u[:-1]))
     assert summary['scenario'] == 'case_a'
+
+
+def test_the_collocated_baseline_runs_in_the_graph_as_in_batch(tmp_path):
+    code, run, _ = compare(tmp_path, 'case_a.yaml',
+                           ['--duration', '0.3', '--set', 'controller.law=collocated_pd',
+                            '--set', 'validation.strict=false'])
+    assert code == 0
+    assert np.all(np.isfinite(run.impedance_error[:-1])) and np.all(np.isnan(run.s))

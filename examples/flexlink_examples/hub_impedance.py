@@ -14,7 +14,11 @@ against every ``validation.contact_stiffness``.
 
 Run it:
 
-    flexlink batch scenarios/case_a.yaml --set controller.law=flexlink_examples.hub_impedance:HubImpedanceLaw
+    flexlink batch scenarios/case_a.yaml --set validation.strict=false \
+        --set controller.law=flexlink_examples.hub_impedance:HubImpedanceLaw
+
+(``validation.strict=false``: the check finds its contact loop unstable, see
+docs/writing-a-controller.md.)
 """
 
 import numpy as np
@@ -77,6 +81,11 @@ class HubImpedanceLaw(ControlLaw):
             values['validation.contact_stiffness'], values['validation.strict'],
             values['control.delay_steps'], cls.name)
         return design, analysis, warnings
+
+    @classmethod
+    def linear_form(cls, design, plant_model):
+        """The gain row (the law has no states)."""
+        return design.linear(plant_model.n_modes)
 
     def __init__(self, design):
         self.design = design

@@ -19,9 +19,10 @@ node, ``flexlink batch`` and ``flexlink run``, drive every law through this inte
 5. :meth:`ControlLaw.retune` swaps in a new accepted design between two control instants (live
    parameter changes, the scenario's switch at contact); keeping the command continuous is the
    law's business, :func:`bumpless_state` solves the common case;
-6. a law that is linear in the state may describe itself as a :class:`LinearLaw`, and
-   :func:`check_linear_loop` then gives it the sampled-loop check of the project's design
-   check (free motion and every ``validation.contact_stiffness``).
+6. a law that is linear in the state may describe itself as a :class:`LinearLaw`
+   (:meth:`ControlLaw.linear_form`), and :func:`check_linear_loop` then gives it the
+   sampled-loop check of the project's design check (free motion and every
+   ``validation.contact_stiffness``).
 
 A law is chosen with ``controller.law``: a built-in name (:data:`BUILT_IN_LAWS`) or
 ``package.module:Class`` importable from the environment (:func:`load_law`). See
@@ -52,6 +53,7 @@ DEFAULT_LAW = 'sliding_mode'
 #: Built-in law names -> ``package.module:Class``.
 BUILT_IN_LAWS = {
     DEFAULT_LAW: 'flexlink_impedance_controller.law:SlidingModeLaw',
+    'collocated_pd': 'flexlink_impedance_controller.collocated:CollocatedImpedanceLaw',
 }
 #: Keys of :meth:`ControlLaw.state` (NaN where a law has no such value).
 LAW_STATE_KEYS = ('s', 'impedance_error', 'eta')
@@ -168,6 +170,16 @@ class ControlLaw(ABC):
         here. A non-finite u, or an exception, is a fault: the plant's command gate holds the
         last valid command and counts it.
         """
+
+    @classmethod
+    def linear_form(cls, design, plant_model) -> Optional['LinearLaw']:
+        """The law as a :class:`LinearLaw` for ``design`` and ``plant_model``, or None.
+
+        A law linear in the measurement (in a region around the rest point) gives it; the
+        sampled-loop analysis (:func:`check_linear_loop`, :func:`sampled_linear_loop`) then
+        applies to it. The default: None (not linear, or not said).
+        """
+        return None
 
     def retune(self, design) -> dict:
         """Swap in a new accepted design between two control instants.

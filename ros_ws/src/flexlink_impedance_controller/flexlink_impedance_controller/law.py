@@ -36,7 +36,7 @@ import numpy as np
 from flexlink_msgs_py.params import ParamTable
 from flexlink_plant.model import BeamParameters
 
-from .control_law import ControlLaw, DEFAULT_LAW
+from .control_law import ControlLaw, DEFAULT_LAW, LinearLaw, measurement_vector_size
 from .design import check_design, DesignError, SurfaceDesign
 from .predictor import one_step_predictor
 from .settings import CONTROLLER_SPECS, ControllerSettings
@@ -93,8 +93,8 @@ class SlidingModeLaw(ControlLaw):
     """
 
     name = DEFAULT_LAW
-    parameters = ParamTable(tuple(spec for spec in CONTROLLER_SPECS
-                                  if spec.name != 'controller.law'))
+    parameters = ParamTable(tuple(spec for spec in CONTROLLER_SPECS if spec.name.startswith(
+        ('impedance.', 'vibration.', 'reaching.', 'design.', 'control.', 'validation.'))))
     needs_hub_state = False
 
     def __init__(self, design):
@@ -106,6 +106,43 @@ class SlidingModeLaw(ControlLaw):
         """The design check (:func:`~flexlink_impedance_controller.design.check_design`)."""
         return check_design(BeamParameters.from_values(values),
                             ControllerSettings.from_values(values), plant_model)
+
+    @classmethod
+    def linear_form(cls, design, plant_model):
+        """The law in its linear region (|s| <= phi) as a ``LinearLaw``, delay 0 only.
+
+        ``u = G z + g_f f + g_sigma sigma`` (:meth:`.surface.SurfaceDesign.linear_gains`) with
+        ``z = [eta, x, x', q_1, q_1', ..., q_n, q_n']`` at x_d = 0 and the states
+        ``[eta, sigma]``, ``eta+ = eta + T (K x + f)``, ``sigma+ = sigma + T C z``: the loop of
+        :func:`~flexlink_impedance_controller.closed_loop.assemble_sampled_loop`.
+
+        Returns
+        -------
+        LinearLaw or None
+            None with ``control.delay_steps = 1`` (the law then runs on its prediction).
+        """
+        st = design.settings
+        if st.control_delay_steps:
+            return None
+        n, N, T = design.n_design, plant_model.n_modes, st.control_period
+        gains = design.linear_gains()
+        G, C = np.asarray(gains['G'], dtype=float), np.asarray(design.C, dtype=float)
+
+        def on_measurement(row):
+            """A row on z[1:] = [x, x', q_1, q_1', ...] as a row on the measurement vector."""
+            out = np.zeros(measurement_vector_size(N))
+            out[2], out[3] = row[0], row[1]
+            out[5:5 + n] = row[2::2]
+            out[5 + N:5 + N + n] = row[3::2]
+            return out
+
+        D = on_measurement(G[1:])
+        D[4] = gains['g_f']
+        B = np.zeros((2, D.size))
+        B[0, 2], B[0, 4] = T * st.impedance_stiffness, T
+        B[1] = T * on_measurement(C[1:])
+        A = np.array([[1.0, 0.0], [T * C[0], 1.0]])
+        return LinearLaw(A, B, np.array([G[0], gains['g_sigma']]), D)
 
     def command(self, measurement, desired):
         """:meth:`compute` on a :class:`~.control_law.Measurement` and a ``Desired``."""

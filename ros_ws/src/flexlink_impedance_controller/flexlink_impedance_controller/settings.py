@@ -50,8 +50,13 @@ CONTROLLER_TABLE = ParamTable((
               0.0, 1e7),
     ParamSpec('validation.strict', bool, True,
               'Refuse a design whose contact loop is unstable (else only warn)'),
+    ParamSpec('collocated.bandwidth', float, 30.0,
+              'Hub PD bandwidth omega_h of the collocated_pd law [rad/s]', 'rad/s', 1e-3, 1e4),
+    ParamSpec('collocated.damping_ratio', float, 1.0,
+              'Hub PD damping ratio zeta_h of the collocated_pd law [-]', '', 1e-3, 1e3),
     ParamSpec('controller.law', str, 'sliding_mode',
-              "The control law: a built-in name ('sliding_mode', the paper's) or "
+              "The control law: a built-in name ('sliding_mode', the paper's; "
+              "'collocated_pd', the rigid-model baseline) or "
               'package.module:Class of a law importable from the environment '
               '(docs/writing-a-controller.md)', read_only=True),
 ))
@@ -67,7 +72,7 @@ CONTROLLER_NODE_SPECS = DESIGN_SPECS + (PLANT_STEP,)
 #: ``vibration.poles`` value meaning "use vibration.alpha" (an array ROS can store).
 NO_EXPLICIT_POLES = (0.0,)
 #: Controller parameter families that a scenario's ``contact.gains`` may switch.
-SWITCHABLE_PREFIXES = ('impedance.', 'vibration.', 'reaching.')
+SWITCHABLE_PREFIXES = ('impedance.', 'vibration.', 'reaching.', 'collocated.')
 
 
 @typed_settings(CONTROLLER_TABLE)
@@ -103,6 +108,8 @@ class ControllerSettings:
         Wall stiffnesses checked [N/m].
     validation_strict : bool
         Contact instability refuses the design when True.
+    collocated_bandwidth, collocated_damping_ratio : float
+        omega_h [rad/s], zeta_h [-] of the ``collocated_pd`` law.
     controller_law : str
         The control law (:func:`~flexlink_impedance_controller.control_law.load_law`).
     """
@@ -122,6 +129,8 @@ class ControllerSettings:
     control_delay_steps: int
     validation_contact_stiffness: tuple
     validation_strict: bool
+    collocated_bandwidth: float
+    collocated_damping_ratio: float
     controller_law: str
 
     @property
