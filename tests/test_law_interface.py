@@ -8,6 +8,7 @@ runs in ``flexlink batch`` and in the four-process graph bit for bit, and the co
 falls back to the reference engine for it, saying so once.
 """
 
+import json
 import os
 from pathlib import Path
 import subprocess
@@ -312,3 +313,20 @@ def test_the_collocated_baseline_runs_in_the_graph_as_in_batch(tmp_path):
                             '--set', 'validation.strict=false'])
     assert code == 0
     assert np.all(np.isfinite(run.impedance_error[:-1])) and np.all(np.isnan(run.s))
+
+
+def test_flexlink_design_analyses_the_linear_form_of_another_law():
+    result = subprocess.run(
+        [executable('flexlink'), 'design', '--set', 'controller.law=collocated_pd', '--json',
+         '--contact-stiffness', '100'], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 1, result.stderr  # unstable against the wall
+    loops = json.loads(result.stdout)['closed_loop']
+    values = {**DEFAULTS, 'controller.law': 'collocated_pd', 'validation.strict': False,
+              'validation.contact_stiffness': [100.0]}
+    radii = ControllerCore(values).analysis.spectral_radii
+    measured = [loop['sampled_spectral_radius'] for loop in loops]
+    assert measured == pytest.approx(radii, rel=1e-12)
+    assert [loop['stable'] for loop in loops] == [True, False]
+    result = subprocess.run([executable('flexlink'), 'design', '--set', 'controller.law=pid'],
+                            cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and 'unknown law' in result.stderr

@@ -6,18 +6,22 @@ file (sections ``/**`` and ``impedance_controller``), then ``--set name=value`` 
 closed with: the surface stays designed on the nominal ``beam.*``. The output adds the zeros
 from u to the tip (non-minimum-phase ones limit the achievable impedance) and the contact mode
 of each wall. Exit codes: 0 all analysed loops stable, 1 a design refused or a loop unstable,
-2 bad input.
+2 bad input. For a ``controller.law`` other than ``sliding_mode`` the law's linear form is
+analysed instead (the sampled spectral radius free and against each wall).
 """
 
 import argparse
 import json
 import sys
 
+import numpy as np
+
 from flexlink_msgs_py.params import ParameterError, resolve_parameters, validate_value
 from flexlink_plant.model import BeamParameters, ModalModel
 from flexlink_plant.params import PLANT_SPECS
 
 from .closed_loop import analyze_design
+from .control_law import DEFAULT_LAW, LawError, load_law, sampled_linear_loop
 from .design_report import analysis_to_dict, format_analysis, format_limits, limits_to_dict
 from .placement import DesignError
 from .runparams import parse_plant_sets, simulated_plant_values
@@ -131,6 +135,8 @@ def design_command(args: argparse.Namespace) -> int:
     except (ParameterError, DesignError, TypeError, ValueError) as error:
         print(f'design: {error}', file=sys.stderr)
         return 2
+    if settings.controller_law != DEFAULT_LAW:
+        return _other_law(args, values, settings, ModalModel(plant_beam, n_plant), stiffnesses)
     try:
         design = design_surface(beam, settings)
     except DesignError as error:
@@ -153,3 +159,52 @@ def design_command(args: argparse.Namespace) -> int:
         print(format_analysis(analysis))
         print(format_limits(limits))
     return 0 if all(r.stable for r in analysis.closed_loop) else 1
+
+
+def _other_law(args, values, settings, plant_model, stiffnesses):
+    """``flexlink design`` for a law other than the sliding-mode law: its linear form's loop.
+
+    The law's own check builds its design (with ``validation.strict`` false, so that unstable
+    contact loops are shown rather than refused); the sampled loop of its
+    :class:`~.control_law.LinearLaw` is then closed with the plant, free and against each
+    wall (:func:`~.control_law.sampled_linear_loop`).
+    """
+    name = settings.controller_law
+    try:
+        law = load_law(name)
+    except LawError as error:
+        print(f'design: {error}', file=sys.stderr)
+        return 2
+    try:
+        design = law.check(dict(values, **{'validation.strict': False}), plant_model)[0]
+    except DesignError as error:
+        print(f'design refused: {error}', file=sys.stderr)
+        return 1
+    linear = law.linear_form(design, plant_model)
+    if linear is None:
+        print(f'design: controller.law = {name!r} gives no linear form: no sampled loop to '
+              'analyse', file=sys.stderr)
+        return 2
+    period, delay = settings.control_period, settings.control_delay_steps
+    loops = []
+    for k_e in [0.0] + [float(k) for k in stiffnesses]:
+        eigenvalues = np.linalg.eigvals(sampled_linear_loop(linear, plant_model, k_e, period,
+                                                            delay))
+        k = int(np.argmax(np.abs(eigenvalues)))
+        radius = float(np.abs(eigenvalues[k]))
+        loops.append({'contact_stiffness': k_e, 'sampled_spectral_radius': radius,
+                      'dominant_sampled_eigenvalue': [float(eigenvalues[k].real),
+                                                      float(eigenvalues[k].imag)],
+                      'stable': radius < 1.0})
+    if args.json:
+        print(json.dumps({'law': name, 'control_period': period, 'control_delay_steps': delay,
+                          'n_plant': plant_model.n_modes, 'closed_loop': loops}, indent=2))
+    else:
+        print(f'controller.law = {name}: the sampled loop of its linear form at control.period '
+              f'= {period:g} s with {plant_model.n_modes} plant modes')
+        for loop in loops:
+            wall = ('free motion' if loop['contact_stiffness'] == 0.0
+                    else f'k_e = {loop["contact_stiffness"]:g} N/m')
+            print(f'  {wall}: spectral radius {loop["sampled_spectral_radius"]:.6f} '
+                  f'({"stable" if loop["stable"] else "unstable"})')
+    return 0 if all(loop['stable'] for loop in loops) else 1
