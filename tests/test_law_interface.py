@@ -330,3 +330,20 @@ def test_flexlink_design_analyses_the_linear_form_of_another_law():
     result = subprocess.run([executable('flexlink'), 'design', '--set', 'controller.law=pid'],
                             cwd=REPO, capture_output=True, text=True, timeout=120)
     assert result.returncode == 2 and 'unknown law' in result.stderr
+
+
+def test_the_simulated_sweeps_linear_verdict_uses_the_laws_linear_form(tmp_path):
+    from flexlink_impedance_controller.runparams import resolve_run
+    from flexlink_impedance_controller.simsweep_linear import linear_spectral_radius
+
+    path = tmp_path / 'collocated.yaml'
+    path.write_text(CASE_A.read_text() + 'pinned:\n  controller.law: collocated_pd\n'
+                    '  validation.strict: false\n')
+    resolved = resolve_run(load_scenario(path), check_design=False)
+    contact = {**resolved.controller, **resolved.scenario.contact_gains,
+               'validation.contact_stiffness': [resolved.plant['wall.stiffness']]}
+    free_radius, wall_radius = ControllerCore(contact).analysis.spectral_radii
+    free_core = ControllerCore({**resolved.controller, 'validation.contact_stiffness': []})
+    expected = max(free_core.analysis.free_spectral_radius, wall_radius)
+    assert linear_spectral_radius(resolved) == pytest.approx(expected, rel=1e-12)
+    assert expected > 1.0  # the baseline is unstable against case (a)'s wall

@@ -13,8 +13,9 @@ from dataclasses import replace
 import math
 
 from flexlink_msgs_py.params import ParameterError
-from flexlink_plant.model import BeamParameters
+from flexlink_plant.model import BeamParameters, modal_model
 
+from .control_law import DEFAULT_LAW, load_law, sampled_linear_loop
 from .placement import DesignError
 from .runparams import resolve_run
 from .scenario import ScenarioError
@@ -62,7 +63,9 @@ def linear_spectral_radius(resolved) -> float:
         The larger of the free phase's radius (the controller's starting values, no wall)
         and, when the scenario switches at contact, the contact phase's (its contact gains
         against the wall's stiffness); None when the wall has a damper, which the linear
-        evaluator does not model.
+        evaluator does not model. For a ``controller.law`` other than ``sliding_mode`` the
+        loop of the law's linear form (:func:`.control_law.sampled_linear_loop`), None when
+        it gives none.
 
     Raises
     ------
@@ -80,12 +83,33 @@ def linear_spectral_radius(resolved) -> float:
                        else 0.0))
     radii = []
     for values, wall in phases:
+        if values['controller.law'] != DEFAULT_LAW:
+            radius = _law_radius(values, wall)
+            if radius is None:
+                return None
+            radii.append(radius)
+            continue
         evaluator = _evaluator(BeamParameters.from_values(values),
                                ControllerSettings.from_values(values), values['plant.modes'],
                                wall)
         free_rho, walls, _ = evaluator.spectral_radii(*(values[n] for n in _IMPEDANCE))
         radii.append(float(walls[0] if wall > 0.0 else free_rho))
     return max(radii)
+
+
+def _law_radius(values, wall):
+    """The radius of a law other than the sliding-mode law: its linear form, or None."""
+    import numpy as np
+
+    law = load_law(values['controller.law'])
+    model = modal_model(BeamParameters.from_values(values), values['plant.modes'])
+    design = law.check(dict(values, **{'validation.strict': False}), model)[0]
+    linear = law.linear_form(design, model)
+    if linear is None:
+        return None
+    phi = sampled_linear_loop(linear, model, wall, values['control.period'],
+                              values['control.delay_steps'])
+    return float(np.max(np.abs(np.linalg.eigvals(phi))))
 
 
 def point_linear_radius(scenario, sets, params_file=None) -> float:
