@@ -307,11 +307,15 @@ def test_the_example_law_in_four_processes_equals_batch(tmp_path):
     assert summary['scenario'] == 'case_a'
 
 
-def test_the_collocated_baseline_runs_in_the_graph_as_in_batch(tmp_path):
+def test_the_collocated_baseline_switches_at_contact_in_the_graph_as_in_batch(tmp_path):
+    # The wall nearer the start: the scenario switches the baseline's gains at 0.6 s (a live
+    # parameter change of the controller node, retune between two control instants).
     code, run, _ = compare(tmp_path, 'case_a.yaml',
-                           ['--duration', '0.3', '--set', 'controller.law=collocated_pd',
-                            '--set', 'validation.strict=false'])
+                           ['--duration', '0.8', '--set', 'controller.law=collocated_pd',
+                            '--set', 'validation.strict=false', '--set', 'wall.position=0.1'])
     assert code == 0
+    switch = next(e for e in run.events if e['what'] == 'contact_gains')
+    assert switch['accepted'] and switch['time_s'] == pytest.approx(0.6)
     assert np.all(np.isfinite(run.impedance_error[:-1])) and np.all(np.isnan(run.s))
 
 
@@ -347,3 +351,20 @@ def test_the_simulated_sweeps_linear_verdict_uses_the_laws_linear_form(tmp_path)
     expected = max(free_core.analysis.free_spectral_radius, wall_radius)
     assert linear_spectral_radius(resolved) == pytest.approx(expected, rel=1e-12)
     assert expected > 1.0  # the baseline is unstable against case (a)'s wall
+
+
+def test_the_papers_claims_are_not_tested_on_another_laws_run():
+    from flexlink_impedance_controller.claims import claims, Verdict
+    from flexlink_impedance_controller.metrics import summarize
+
+    run = run_batch(load_scenario(CASE_A), ['controller.law=collocated_pd',
+                                            'validation.strict=false'], 0.5).run
+    # The claims about the paper's law; the steady state of eqs. 69-71 is the target
+    # impedance's, judged for any law (not reached in this short run).
+    about_the_law = {'free_tracking', 'contact_time', 'soft_wall_contact',
+                     'stiff_wall_contact'}
+    found = [c for c in claims(run, summarize(run)) if c['id'] in about_the_law]
+    assert len(found) == 4
+    for claim in found:
+        assert claim['verdict'] == Verdict.NOT_TESTED.value
+        assert "controller.law = 'collocated_pd' (paper: 'sliding_mode')" in claim['measured']

@@ -11,6 +11,7 @@ their tests are listed in ``docs/analysis.md`` ("Claims").
 from enum import Enum
 import math
 
+from .control_law import DEFAULT_LAW
 from .rundata import run_setup, RunData
 from .verdicts import Stability, Trend, UNSTABLE
 
@@ -134,6 +135,8 @@ def setup_differences(setup, phases=('free',), wall_stiffness=None) -> list:
             + ' (paper: the design model)')
     for name, expected in PAPER_CONTROL.items():
         compare(name, setup.free.get(name), expected)
+    # The claims are the paper's law's: another law's run is not their set-up.
+    compare('controller.law', setup.free.get('controller.law', DEFAULT_LAW), DEFAULT_LAW)
     if wall_stiffness is not None:
         compare('wall.stiffness', setup.plant.get('wall.stiffness'), wall_stiffness)
     for phase in phases:

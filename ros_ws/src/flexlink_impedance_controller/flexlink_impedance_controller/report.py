@@ -17,7 +17,9 @@ import numpy as np
 from .claims import format_number
 from .figures import write_figures
 from .metrics import comparison_numbers, summarize
+from .control_law import DEFAULT_LAW
 from .rundata import run_scenario, run_setup, RunData
+from .settings import SWITCHABLE_PREFIXES
 from .verdicts import CONFIDENCE
 
 __all__ = ['write_report', 'report_text', 'tuned_comparison', 'write_csv', 'setup_lines']
@@ -28,7 +30,23 @@ def _poles_text(poles):
                      for p in poles)
 
 
+def _law_gain_rows(label, values):
+    """The gains of a law other than the sliding-mode law: the values its table reads."""
+    from .control_law import LawError, load_law
+
+    name = values['controller.law']
+    try:
+        names = [spec.name for spec in load_law(name).parameters.specs
+                 if spec.name.startswith(SWITCHABLE_PREFIXES)]
+    except LawError:
+        names = []
+    gains = ', '.join(f'{n} = {values[n]:g}' for n in names if n in values)
+    return [(f'{label} gains', f'controller.law = {name}' + (f'; {gains}' if gains else ''))]
+
+
 def _gain_rows(label, values, poles, explicit):
+    if values.get('controller.law', DEFAULT_LAW) != DEFAULT_LAW:
+        return _law_gain_rows(label, values)
     rows = [(f'{label} gains',
              f'M = {values["impedance.mass"]:g} kg, C = {values["impedance.damping"]:g} N s/m, '
              f'K = {values["impedance.stiffness"]:g} N/m, omega_0 = '
