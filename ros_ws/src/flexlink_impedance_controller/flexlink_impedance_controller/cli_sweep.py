@@ -30,6 +30,7 @@ from flexlink_msgs_py.params import ParameterError
 
 from .claims import PAPER_CONTACT_IMPEDANCE, PAPER_FREE_IMPEDANCE
 from .cli_design import add_parameter_options, check_wall_stiffness, resolve_design
+from .control_law import DEFAULT_LAW
 from .placement import DesignError
 from .scenario import load_scenario, ScenarioError
 from .settings import check_plant_modes
@@ -123,6 +124,11 @@ def sweep_command(args: argparse.Namespace) -> int:
         if not any(text.partition('=')[0].strip() == 'impedance.mass' for text in sets):
             sets.insert(0, 'impedance.mass=0.06')
         values, settings, beam = resolve_design(args.params_file, sets)
+        if settings.controller_law != DEFAULT_LAW:
+            raise ParameterError(f'controller.law = {settings.controller_law!r} refused: the '
+                                 'stability map designs the sliding surface (sliding_mode '
+                                 'only); for another law use flexlink design, or sweep '
+                                 '--simulate with the law in the scenario file')
         n_plant = values['plant.modes']
         check_plant_modes(n_plant, settings.design_modes)
         stiffnesses = args.contact_stiffness

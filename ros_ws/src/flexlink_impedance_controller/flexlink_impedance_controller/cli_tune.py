@@ -24,6 +24,7 @@ from flexlink_msgs_py.errors import OutputError
 from flexlink_msgs_py.params import ParameterError
 
 from .cli_design import check_wall_stiffness
+from .control_law import DEFAULT_LAW
 from .placement import DesignError
 from .runparams import resolve_run
 from .runtime import design_for_values
@@ -226,6 +227,10 @@ def tune_command(args: argparse.Namespace) -> int:
         problem = problem_for_scenarios(scenarios, vary=vary, extra_walls=walls,
                                         max_impedance_error=args.max_impedance_error,
                                         sets=args.sets)
+        law = problem.base_values.get('controller.law', DEFAULT_LAW)
+        if law != DEFAULT_LAW:
+            raise ParameterError(f'controller.law = {law!r} refused: flexlink tune tunes the '
+                                 'vibration poles of the sliding-mode law only')
         if not (math.isfinite(args.duration) and args.duration > 0):
             raise ValueError(f'--duration must be finite and > 0, found {args.duration!r}')
         workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
