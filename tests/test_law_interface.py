@@ -381,3 +381,19 @@ def test_tools_of_the_sliding_mode_law_refuse_another_law_in_one_line(command, t
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "controller.law = 'collocated_pd' refused" in lines[0]
     assert not (tmp_path / 'o').exists()
+
+
+def test_the_core_resets_a_law_with_the_first_measurement_only():
+    values = {**DEFAULTS, 'controller.law': 'collocated_pd', 'validation.strict': False}
+    core = ControllerCore(values)
+    starts = []
+    reset = core.law.reset
+    core.law.reset = lambda start=None: (starts.append(start), reset(start))
+    q = np.zeros(4)
+    commands = [core.compute(0.09, 0.0, q, q, 0.0, 0.08, 0.05, 0.0, theta, 0.0)
+                for theta in (0.1, 0.2, 0.3)]
+    assert len(starts) == 1 and starts[0].theta == 0.1
+    # The reference starts at the rigid tip l theta = 0.09 m at rest: the hub error is zero
+    # and u is the reference's acceleration over l.
+    x_r_ddot = -(2.1 * (0.0 - 0.05) + 16.0 * (0.09 - 0.08)) / 0.06
+    assert commands[0] == pytest.approx(x_r_ddot / 0.9, rel=1e-12)

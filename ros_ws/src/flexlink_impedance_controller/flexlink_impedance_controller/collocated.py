@@ -125,7 +125,7 @@ class CollocatedImpedanceLaw(ControlLaw):
     def command(self, measurement, desired):
         """u of this instant; then the reference advances one period (forward Euler)."""
         d = self.design
-        if math.isnan(self._x_r):
+        if math.isnan(self._x_r):  # not reset with a start (used outside the core)
             self.reset(measurement)
         x_r, x_r_dot = self._x_r, self._x_r_dot
         e_r, e_r_dot = x_r - desired.x_d, x_r_dot - desired.x_d_dot

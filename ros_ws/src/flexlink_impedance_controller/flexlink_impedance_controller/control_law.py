@@ -114,6 +114,10 @@ class ControlLaw(ABC):
     needs_hub_state : bool
         True when :meth:`command` reads ``theta`` / ``theta_dot`` (the controller node then
         subscribes to ``joint_states``).
+    starts_from_measurement : bool
+        True (the default) when the run-time core calls :meth:`reset` with the first
+        measurement, just before the first :meth:`command`; a law whose states start at
+        zero whatever the plant does (the sliding-mode law) sets it False.
 
     Parameters
     ----------
@@ -124,6 +128,7 @@ class ControlLaw(ABC):
     name: ClassVar[str] = ''
     parameters: ClassVar[ParamTable]
     needs_hub_state: ClassVar[bool] = True
+    starts_from_measurement: ClassVar[bool] = True
 
     @classmethod
     @abstractmethod

@@ -96,6 +96,7 @@ class SlidingModeLaw(ControlLaw):
     parameters = ParamTable(tuple(spec for spec in CONTROLLER_SPECS if spec.name.startswith(
         ('impedance.', 'vibration.', 'reaching.', 'design.', 'control.', 'validation.'))))
     needs_hub_state = False
+    starts_from_measurement = False  # eta and sigma start at zero
 
     def __init__(self, design):
         self._set_design(design)

@@ -366,7 +366,8 @@ def probe_law(law, checked, plant_values, scenario, name):
     label = f'{scenario.source}: controller.law = {name!r}'
     try:
         instance = law(checked[0])
-        instance.reset(measurement)
+        if law.starts_from_measurement:
+            instance.reset(measurement)
         u = float(instance.command(measurement, desired))
     except Exception as error:  # a user's law: whatever it raises is reported
         reason = ' '.join(f'{type(error).__name__}: {error}'.split())

@@ -135,6 +135,7 @@ class ControllerCore:
         self.last_fault = None
         self._failed = False
         self._last = (math.nan, math.nan, math.nan)  # u, x_d, e of the last command
+        self._fresh = True  # no command computed yet: the law is reset with the first input
 
     @property
     def needs_hub_state(self):
@@ -251,10 +252,13 @@ class ControllerCore:
         """
         if self._staged is not None:
             self._swap()
+        measurement = Measurement(theta, theta_dot, q, q_dot, x, x_dot, force)
         try:
-            u = self.law.command(Measurement(theta, theta_dot, q, q_dot, x, x_dot, force),
-                                 Desired(x_d, x_d_dot, x_d_ddot))
-            u = float(u)
+            if self._fresh:
+                self._fresh = False
+                if self.law_class.starts_from_measurement:
+                    self.law.reset(measurement)
+            u = float(self.law.command(measurement, Desired(x_d, x_d_dot, x_d_ddot)))
         except Exception as error:  # a law's fault must not stop the controller
             return self._fault(f'{type(error).__name__}: {error}')
         if not math.isfinite(u):
