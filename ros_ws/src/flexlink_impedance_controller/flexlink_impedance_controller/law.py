@@ -33,8 +33,13 @@ import numbers
 
 import numpy as np
 
-from .design import DesignError, SurfaceDesign
+from flexlink_msgs_py.params import ParamTable
+from flexlink_plant.model import BeamParameters
+
+from .control_law import ControlLaw, DEFAULT_LAW, LinearLaw, measurement_vector_size
+from .design import check_design, DesignError, SurfaceDesign
 from .predictor import one_step_predictor
+from .settings import CONTROLLER_SPECS, ControllerSettings
 
 __all__ = ['SlidingModeLaw', 'saturation', 'STATE_KEYS']
 
@@ -73,8 +78,13 @@ def _modal_vector(value, name, minimum):
     return array
 
 
-class SlidingModeLaw:
-    """Sliding-mode impedance law for one design.
+class SlidingModeLaw(ControlLaw):
+    """Sliding-mode impedance law for one design: the paper's, the built-in ``sliding_mode``.
+
+    One implementation of :class:`~flexlink_impedance_controller.control_law.ControlLaw`:
+    :meth:`check` is the project's design check
+    (:func:`~flexlink_impedance_controller.design.check_design`), :meth:`command` is
+    :meth:`compute`, :meth:`retune` the bumpless :meth:`redesign`.
 
     Parameters
     ----------
@@ -82,9 +92,68 @@ class SlidingModeLaw:
         From :func:`flexlink_impedance_controller.design.design_surface`.
     """
 
+    name = DEFAULT_LAW
+    parameters = ParamTable(tuple(spec for spec in CONTROLLER_SPECS if spec.name.startswith(
+        ('impedance.', 'vibration.', 'reaching.', 'design.', 'control.', 'validation.'))))
+    needs_hub_state = False
+    starts_from_measurement = False  # eta and sigma start at zero
+
     def __init__(self, design):
         self._set_design(design)
         self.reset()
+
+    @classmethod
+    def check(cls, values, plant_model):
+        """The design check (:func:`~flexlink_impedance_controller.design.check_design`)."""
+        return check_design(BeamParameters.from_values(values),
+                            ControllerSettings.from_values(values), plant_model)
+
+    @classmethod
+    def linear_form(cls, design, plant_model):
+        """The law in its linear region (|s| <= phi) as a ``LinearLaw``, delay 0 only.
+
+        ``u = G z + g_f f + g_sigma sigma`` (:meth:`.surface.SurfaceDesign.linear_gains`) with
+        ``z = [eta, x, x', q_1, q_1', ..., q_n, q_n']`` at x_d = 0 and the states
+        ``[eta, sigma]``, ``eta+ = eta + T (K x + f)``, ``sigma+ = sigma + T C z``: the loop of
+        :func:`~flexlink_impedance_controller.closed_loop.assemble_sampled_loop`.
+
+        Returns
+        -------
+        LinearLaw or None
+            None with ``control.delay_steps = 1`` (the law then runs on its prediction).
+        """
+        st = design.settings
+        if st.control_delay_steps:
+            return None
+        n, N, T = design.n_design, plant_model.n_modes, st.control_period
+        gains = design.linear_gains()
+        G, C = np.asarray(gains['G'], dtype=float), np.asarray(design.C, dtype=float)
+
+        def on_measurement(row):
+            """A row on z[1:] = [x, x', q_1, q_1', ...] as a row on the measurement vector."""
+            out = np.zeros(measurement_vector_size(N))
+            out[2], out[3] = row[0], row[1]
+            out[5:5 + n] = row[2::2]
+            out[5 + N:5 + N + n] = row[3::2]
+            return out
+
+        D = on_measurement(G[1:])
+        D[4] = gains['g_f']
+        B = np.zeros((2, D.size))
+        B[0, 2], B[0, 4] = T * st.impedance_stiffness, T
+        B[1] = T * on_measurement(C[1:])
+        A = np.array([[1.0, 0.0], [T * C[0], 1.0]])
+        return LinearLaw(A, B, np.array([G[0], gains['g_sigma']]), D)
+
+    def command(self, measurement, desired):
+        """:meth:`compute` on a :class:`~.control_law.Measurement` and a ``Desired``."""
+        return self.compute(measurement.x, measurement.x_dot, measurement.q,
+                            measurement.q_dot, measurement.force, desired.x_d,
+                            desired.x_d_dot, desired.x_d_ddot)
+
+    def retune(self, design):
+        """:meth:`redesign` (bumpless)."""
+        return self.redesign(design)
 
     def _set_design(self, design):
         if not isinstance(design, SurfaceDesign):
@@ -122,8 +191,11 @@ class SlidingModeLaw:
         """Control period T_c [s]."""
         return self._period
 
-    def reset(self):
-        """Zero the controller states (eta, integral of s) and forget the last step."""
+    def reset(self, start=None):
+        """Zero the controller states (eta, integral of s) and forget the last step.
+
+        ``start`` (the first measurement) is not used: the law starts from zero states.
+        """
         self._eta = 0.0
         self._sigma = 0.0
         # (x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot) of the last step, or None.
