@@ -10,27 +10,44 @@ STAMP := $(VENV)/.installed
 PACKAGES := ros_ws/src/flexlink_msgs_py ros_ws/src/flexlink_plant \
 	ros_ws/src/flexlink_impedance_controller
 SETUP_FILES := $(foreach p,$(PACKAGES),$(p)/setup.py $(p)/setup.cfg $(p)/package.xml)
+PIP_FLAGS ?=
+# What to source for flexlink and the node executables on PATH (what install/setup.bash is
+# to a ROS 2 workspace).
+define print_activate
+	@echo 'To put flexlink and the nodes on PATH in this shell (as install/setup.bash does in a ROS 2 workspace):'
+	@echo '    . $(VENV)/bin/activate'
+endef
 # Isolate ROS traffic of tests and demos from other graphs on this machine.
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
 .PHONY: demo test bench lint clean venv
 
 venv: $(STAMP)
+	$(print_activate)
 
+# One line per step, then pip's own output (PIP_FLAGS=--quiet for none): the first install
+# downloads and unpacks about 150 packages and takes a minute or two.
 $(STAMP): requirements.txt constraints.txt $(SETUP_FILES)
-	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip==23.2.1
-	$(BIN)/python -m pip install --quiet -r requirements.txt -c constraints.txt
-	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation \
+	@if test -x $(BIN)/python; then echo '[1/4] $(VENV) exists, installing into it'; \
+	else echo '[1/4] creating $(VENV) ($(PYTHON) -m venv $(VENV))'; $(PYTHON) -m venv $(VENV); fi
+	@echo '[2/4] pip 23.2.1 into $(VENV)'
+	@$(BIN)/python -m pip install --quiet --upgrade pip==23.2.1
+	@echo '[3/4] the pinned dependencies (requirements.txt, resolved set constraints.txt):' \
+		'ROS 2 Jazzy wheels, numpy, scipy, matplotlib, numba, ...'
+	@$(BIN)/python -m pip install $(PIP_FLAGS) -r requirements.txt -c constraints.txt
+	@echo '[4/4] the three flexlink packages, editable, their executables linked into $(BIN)/'
+	@$(BIN)/python -m pip install $(PIP_FLAGS) --no-deps --no-build-isolation \
 		$(foreach p,$(PACKAGES),-e $(p))
-	# setup.cfg installs executables into lib/<package> (where ros2 run finds them);
-	# link them onto the venv's PATH too.
-	for p in $(notdir $(PACKAGES)); do for exe in $(VENV)/lib/$$p/*; do \
+	@# setup.cfg installs executables into lib/<package> (where ros2 run finds them);
+	@# link them onto the venv's PATH too.
+	@for p in $(notdir $(PACKAGES)); do for exe in $(VENV)/lib/$$p/*; do \
 		test -f "$$exe" && ln -sf "../lib/$$p/$$(basename $$exe)" $(BIN)/; done; done
-	touch $(STAMP)
+	@touch $(STAMP)
+	@echo '$(VENV) is ready.'
 
 demo: $(STAMP)
 	$(BIN)/flexlink run scenarios/case_a.yaml
+	$(print_activate)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest tests
