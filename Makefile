@@ -1,7 +1,9 @@
 # flexlink: the two commands a newcomer needs.
 #   make demo   runs case (a) of the paper through the ROS node graph and analyses the bag
 #   make test   runs the whole test suite (what CI runs)
-# Both create .venv at the repository root on first use.
+#   make venv   only the install
+# Each creates .venv at the repository root on first use and ends saying what to source for
+# flexlink on PATH (. .venv/bin/activate).
 
 PYTHON ?= python3
 VENV := .venv
@@ -22,18 +24,21 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
 .PHONY: demo test bench lint clean venv
 
+# The hint ends every install (the first make test or make demo too); make venv with nothing
+# to install prints it alone.
 venv: $(STAMP)
-	$(print_activate)
+	$(if $(JUST_INSTALLED),,$(print_activate))
 
 # One line per step, then pip's own output (PIP_FLAGS=--quiet for none): the first install
-# downloads and unpacks about 150 packages and takes a minute or two.
+# downloads and unpacks about 150 packages (a few minutes on 2 cores).
 $(STAMP): requirements.txt constraints.txt $(SETUP_FILES)
 	@if test -x $(BIN)/python; then echo '[1/4] $(VENV) exists, installing into it'; \
 	else echo '[1/4] creating $(VENV) ($(PYTHON) -m venv $(VENV))'; $(PYTHON) -m venv $(VENV); fi
 	@echo '[2/4] pip 23.2.1 into $(VENV)'
 	@$(BIN)/python -m pip install --quiet --upgrade pip==23.2.1
 	@echo '[3/4] the pinned dependencies (requirements.txt, resolved set constraints.txt):' \
-		'ROS 2 Jazzy wheels, numpy, scipy, matplotlib, numba, ...'
+		'ROS 2 Jazzy wheels, numpy, scipy, matplotlib, numba, ...;' \
+		'after "Installing collected packages" pip unpacks them all without a word (the longest part)'
 	@$(BIN)/python -m pip install $(PIP_FLAGS) -r requirements.txt -c constraints.txt
 	@echo '[4/4] the three flexlink packages, editable, their executables linked into $(BIN)/'
 	@$(BIN)/python -m pip install $(PIP_FLAGS) --no-deps --no-build-isolation \
@@ -44,6 +49,8 @@ $(STAMP): requirements.txt constraints.txt $(SETUP_FILES)
 		test -f "$$exe" && ln -sf "../lib/$$p/$$(basename $$exe)" $(BIN)/; done; done
 	@touch $(STAMP)
 	@echo '$(VENV) is ready.'
+	$(print_activate)
+	$(eval JUST_INSTALLED := yes)
 
 demo: $(STAMP)
 	$(BIN)/flexlink run scenarios/case_a.yaml
