@@ -13,6 +13,7 @@ PACKAGES := ros_ws/src/flexlink_msgs_py ros_ws/src/flexlink_plant \
 	ros_ws/src/flexlink_impedance_controller
 SETUP_FILES := $(foreach p,$(PACKAGES),$(p)/setup.py $(p)/setup.cfg $(p)/package.xml)
 PIP_FLAGS ?=
+HEARTBEAT := $(PYTHON) tools/heartbeat.py --
 # What to source for flexlink and the node executables on PATH (what install/setup.bash is
 # to a ROS 2 workspace).
 define print_activate
@@ -30,18 +31,20 @@ venv: $(STAMP)
 	$(if $(JUST_INSTALLED),,$(print_activate))
 
 # One line per step, then pip's own output (PIP_FLAGS=--quiet for none): the first install
-# downloads and unpacks about 150 packages (a few minutes on 2 cores).
+# downloads and unpacks about 150 packages (a few minutes on 2 cores). The long steps run
+# through tools/heartbeat.py, which says "still running" after every 15 s of silence.
 $(STAMP): requirements.txt constraints.txt $(SETUP_FILES)
 	@if test -x $(BIN)/python; then echo '[1/4] $(VENV) exists, installing into it'; \
-	else echo '[1/4] creating $(VENV) ($(PYTHON) -m venv $(VENV))'; $(PYTHON) -m venv $(VENV); fi
+	else echo '[1/4] creating $(VENV) ($(PYTHON) -m venv $(VENV))'; \
+		$(HEARTBEAT) $(PYTHON) -m venv $(VENV); fi
 	@echo '[2/4] pip 23.2.1 into $(VENV)'
 	@$(BIN)/python -m pip install --quiet --upgrade pip==23.2.1
 	@echo '[3/4] the pinned dependencies (requirements.txt, resolved set constraints.txt):' \
 		'ROS 2 Jazzy wheels, numpy, scipy, matplotlib, numba, ...;' \
-		'after "Installing collected packages" pip unpacks them all without a word (the longest part)'
-	@$(BIN)/python -m pip install $(PIP_FLAGS) -r requirements.txt -c constraints.txt
+		'after "Installing collected packages" pip unpacks them all (the longest part)'
+	@$(HEARTBEAT) $(BIN)/python -m pip install $(PIP_FLAGS) -r requirements.txt -c constraints.txt
 	@echo '[4/4] the three flexlink packages, editable, their executables linked into $(BIN)/'
-	@$(BIN)/python -m pip install $(PIP_FLAGS) --no-deps --no-build-isolation \
+	@$(HEARTBEAT) $(BIN)/python -m pip install $(PIP_FLAGS) --no-deps --no-build-isolation \
 		$(foreach p,$(PACKAGES),-e $(p))
 	@# setup.cfg installs executables into lib/<package> (where ros2 run finds them);
 	@# link them onto the venv's PATH too.
@@ -63,7 +66,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/run_all.py
 
 lint: $(STAMP)
-	$(BIN)/python -m flake8 ros_ws/src tests bench docs
+	$(BIN)/python -m flake8 ros_ws/src tests bench docs tools
 
 clean:
 	rm -rf $(VENV) ros_ws/build ros_ws/install ros_ws/log

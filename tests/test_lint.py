@@ -16,7 +16,7 @@ REPO = Path(__file__).resolve().parents[1]
 SRC = REPO / 'ros_ws' / 'src'
 
 #: Directories flake8 checks (each only when it exists), relative to the repository.
-LINT_TARGETS = tuple(name for name in ('ros_ws/src', 'tests', 'bench', 'docs')
+LINT_TARGETS = tuple(name for name in ('ros_ws/src', 'tests', 'bench', 'docs', 'tools')
                      if (REPO / name).is_dir())
 
 #: Modules shared by nodes, tools, the batch engine and the analysis: they must not import
