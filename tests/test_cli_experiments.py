@@ -95,3 +95,49 @@ def test_analyze_takes_a_run_folder_for_its_bag(tmp_path, capsys):
     assert main(['analyze', str(run), '--no-figures', '--json']) in (0, 1)
     summary = json.loads(capsys.readouterr().out)
     assert summary['steps'] == 12 and (run / 'summary.json').is_file()
+
+
+def test_analysis_folder_is_the_run_folder_or_one_beside_the_bag(tmp_path):
+    from flexlink_impedance_controller.cli_run import analysis_folder
+    assert analysis_folder(tmp_path / 'runs' / 'r1' / 'bag') == tmp_path / 'runs' / 'r1'
+    assert analysis_folder(tmp_path / 'runs' / 'by_hand') == tmp_path / 'runs' / 'by_hand_analysis'
+
+
+def test_analyze_of_a_bag_by_hand_writes_into_its_own_folder(tmp_path, capsys):
+    # A bag recorded by hand (runs/by_hand): its 20 files went loose into runs/, and the next
+    # analysis overwrote them.
+    pytest.importorskip('rclpy')
+    import test_bagdata
+    runs = tmp_path / 'runs'
+    for name in ('by_hand', 'by_hand2'):
+        test_bagdata._record(runs / name, 12,
+                             scenario=(REPO / 'scenarios' / 'case_a.yaml').read_text())
+    assert main(['analyze', str(runs / 'by_hand'), '--no-figures']) in (0, 1)
+    out = capsys.readouterr().out
+    assert f'folder:  {runs / "by_hand_analysis"}' in out
+    assert (runs / 'by_hand_analysis' / 'summary.json').is_file()
+    names = sorted(path.name for path in runs.iterdir())
+    assert names == ['by_hand', 'by_hand2', 'by_hand_analysis']
+    assert main(['analyze', str(runs / 'by_hand2'), '--no-figures', '--json']) in (0, 1)
+    captured = capsys.readouterr()
+    assert f'analysis in {runs / "by_hand2_analysis"}' in captured.err
+    assert json.loads(captured.out)['steps'] == 12
+    assert (runs / 'by_hand2_analysis' / 'summary.json').is_file()
+
+
+def test_analyze_of_a_long_bag_shows_its_reading_progress(tmp_path, capsys, monkeypatch):
+    pytest.importorskip('rclpy')
+    import test_bagdata
+    from flexlink_impedance_controller import cli_run
+    from flexlink_msgs_py import bag
+    # A long bag in miniature: progress every 50 messages, shown from the start.
+    monkeypatch.setattr(bag, 'PROGRESS_MESSAGES', 50)
+    monkeypatch.setattr(cli_run._ReadingProgress, 'QUIET_S', 0.0)
+    path = test_bagdata._record(tmp_path / 'long', 40,
+                                scenario=(REPO / 'scenarios' / 'case_a.yaml').read_text())
+    assert main(['analyze', str(path), '--no-figures']) in (0, 1)
+    err = capsys.readouterr().err.splitlines()
+    reading = [line for line in err if line.startswith('  analyze: reading')]
+    assert reading[0].endswith('left') and ': 50 of 281 messages' in reading[0]
+    assert ': 281 of 281 messages, 0 s left' in reading[-1]
+    assert any(line.startswith(f'analyze: {path} read in') for line in err)
