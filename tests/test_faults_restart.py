@@ -80,7 +80,9 @@ def test_restarted_controller_resumes_the_loop(graph):
     assert scenario.newest() == waiting, 'the plant stepped without a controller'
     resent = scenario.states[count:]
     assert resent and set(resent) == {waiting}, 'the waiting state was not sent again'
-    assert waiting not in scenario.commands
+    # (a SIGKILL in the middle of a publish may deliver the command of the waiting state to
+    # some readers, this test's among them, and not to the plant: count what came before)
+    answered_before = len(scenario.commands.get(waiting, []))
 
     # A new controller process: it declares its parameters afresh (the design is re-read
     # from them) and starts with eta = 0; it needs no history, only the waiting state, which
@@ -93,7 +95,7 @@ def test_restarted_controller_resumes_the_loop(graph):
 
     # Resumed from the same stamp: the first command of the new controller answers the
     # waiting state, and the plant went on step by step from there (no gap, no restart).
-    assert len(scenario.commands[waiting]) >= 1
+    assert len(scenario.commands[waiting]) > answered_before
     stamps = sorted(set(scenario.states))
     assert stamps == [k * STEP_NS for k in range(len(stamps))]
     assert stamps[-1] >= target
