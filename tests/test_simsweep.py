@@ -394,3 +394,43 @@ def test_a_scheduler_address_that_is_no_dask_scheduler_is_refused(tmp_path, caps
             connect_scheduler(address, timeout_s=1.0)
     finally:
         stop()
+
+
+_REPEATED_SWEEPS = r'''
+import sys
+from pathlib import Path
+from flexlink_impedance_controller.cli import main
+from flexlink_impedance_controller.fast import run_fast
+from flexlink_impedance_controller.scenario import load_scenario
+
+scenario, root, runs = sys.argv[1], Path(sys.argv[2]), int(sys.argv[3])
+run_fast(load_scenario(scenario), duration=0.01)  # the workers fork a compiled engine
+for n in range(runs):
+    output = root / f'sweep_{n}'
+    code = main(['sweep', '--simulate', scenario, '--axis', 'wall.stiffness=100:400',
+                 '--axis', 'impedance.stiffness=10:14', '--points', '4', '--duration', '0.05',
+                 '--workers', '2', '--output', str(output)])
+    written = [name for name in ('points.jsonl', 'points.csv', 'maps.png')
+               if (output / name).is_file()]
+    print('run', n, code, len((output / 'points.jsonl').read_text().splitlines()), *written,
+          flush=True)
+'''
+
+
+def test_the_full_path_ends_every_time(tmp_path):
+    """`sweep --simulate` on two worker processes, start to maps, many times in a row: each
+    run writes its tables and maps and returns (the pool's end cannot wait for ever). The
+    runs go in a child process that a hang would leave behind its time limit (a failure with
+    what was done, not a suite that never ends)."""
+    import subprocess
+    import sys
+    runs = 10
+    try:
+        done = subprocess.run([sys.executable, '-c', _REPEATED_SWEEPS, str(SCENARIO),
+                               str(tmp_path), str(runs)], capture_output=True, text=True,
+                              timeout=300)
+    except subprocess.TimeoutExpired as error:
+        pytest.fail(f'a sweep did not end; runs done: {error.stdout!r}')
+    assert done.returncode == 0, done.stderr[-2000:]
+    lines = [line for line in done.stdout.splitlines() if line.startswith('run ')]
+    assert lines == [f'run {n} 0 4 points.jsonl points.csv maps.png' for n in range(runs)]

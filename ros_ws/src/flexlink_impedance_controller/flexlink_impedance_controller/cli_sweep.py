@@ -15,7 +15,8 @@ NAME=VALUE ...`` gives, on ``--workers`` local processes or on the Dask cluster 
 ``--scheduler``. Writes into ``--output`` (default ``runs/simsweep_<timestamp>``; a folder
 holding the same sweep is resumed, also with ``--resume FOLDER``) ``sweep.json``,
 ``points.jsonl`` (as points finish), ``points.csv`` and ``maps.png``; ``--json`` prints the
-points. Exit codes: 0 written, 1 a chunk failed on the cluster repeatedly, 2 bad input, 130
+points. Exit codes: 0 written, 1 a chunk failed on the cluster repeatedly or a local worker
+process ended (killed) before its chunk was done, 2 bad input, 130
 interrupted (finished points kept in both cases).
 """
 
@@ -250,7 +251,7 @@ def _simulate(args):
     except (ParameterError, DesignError, ScenarioError, TypeError, ValueError, OSError) as error:
         print(f'sweep: {" ".join(str(error).split())}', file=sys.stderr)
         return 2
-    except RuntimeError as error:  # a chunk failed on the cluster more often than allowed
+    except RuntimeError as error:  # a chunk failed on the cluster too often, a worker was lost
         print(f'sweep: {" ".join(str(error).split())}; finished points kept in {output}',
               file=sys.stderr)
         return 1

@@ -19,7 +19,6 @@ from enum import Enum
 import hashlib
 import json
 import math
-import multiprocessing
 import os
 from pathlib import Path
 import time
@@ -40,6 +39,7 @@ from .runparams import resolve_run
 from .scenario import Scenario, ScenarioError
 from .settings import CONTROLLER_NODE_SPECS
 from .simsweep_linear import point_linear_radius
+from .workers import ordered_map
 
 __all__ = ['PointStatus', 'Axis', 'parse_axis', 'grid_values', 'grid_points',
            'SimSweep', 'run_simsweep', 'read_results', 'read_definition', 'SweepFileError',
@@ -591,10 +591,10 @@ def _local_results(sweep, chunks, workers):
         for chunk in chunks:
             yield _evaluate_chunk(sweep.run_scenario, chunk, None, sweep.params_file)
         return
-    context = multiprocessing.get_context('fork')
-    with context.Pool(workers, initializer=_init_worker,
-                      initargs=(sweep.run_scenario, None, sweep.params_file)) as pool:
-        yield from pool.imap(_pool_chunk, chunks)
+    # Not multiprocessing.Pool: its terminate waits without a bound on its workers (a
+    # finished sweep could hang there before writing its tables); see workers.ordered_map.
+    yield from ordered_map(_pool_chunk, chunks, workers, initializer=_init_worker,
+                           initargs=(sweep.run_scenario, None, sweep.params_file))
 
 
 def connect_scheduler(scheduler, timeout_s=CONNECT_TIMEOUT_S):
