@@ -61,6 +61,7 @@ CORE_MODULES = (
     'flexlink_impedance_controller/report.py',
     'flexlink_impedance_controller/fast.py',
     'flexlink_impedance_controller/blascheck.py',
+    'flexlink_impedance_controller/engines.py',
     'flexlink_impedance_controller/simsweep.py',
     'flexlink_impedance_controller/simsweep_maps.py',
     'flexlink_impedance_controller/simsweep_linear.py',

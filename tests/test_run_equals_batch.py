@@ -28,7 +28,8 @@ SCENARIOS = REPO / 'scenarios'
 SERIES = ('t', 'theta', 'theta_dot', 'q', 'q_dot', 'x', 'x_dot', 'force', 'tau', 'u', 'x_d',
           's', 'eta', 'impedance_error')
 #: Summary keys that are about the wall clock or the engine, not the simulation.
-NOT_COMPARED = {'wall_time_s', 'engine', 'claims', 'bag', 'counts', 'realtime'}
+NOT_COMPARED = {'wall_time_s', 'engine', 'batch_engine', 'batch_engine_fallback', 'claims',
+                'bag', 'counts', 'realtime'}
 
 
 def start_run(folder, scenario, arguments):

@@ -26,7 +26,7 @@ from flexlink_plant.plant import PlantDiverged
 
 from .analysis import claims, run_columns, run_setup, summarize, tuned_comparison, \
     write_csv, write_overlay, write_report
-from .batch import run_resolved
+from .engines import choose_engine, Engine, run_engine
 from .design import DesignError
 from .graphrun import run_processes, run_single, safe_stop
 from .runfolder import check_output, create_run_folder, read_status, RunState, RunStatus, \
@@ -70,6 +70,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _common(batch)
     batch.add_argument('--json', action='store_true', help='print the summary as JSON')
     batch.add_argument('--figures', action='store_true', help='also write the figures')
+    batch.add_argument('--engine', choices=[e.value for e in Engine],
+                       default=Engine.COMPILED.value,
+                       help='compiled (default: bit-identical, the reference runs where it does '
+                       'not cover a run, saying why) or reference (the Python loop)')
     batch.set_defaults(func=batch_command)
 
     analyze = subparsers.add_parser('analyze', help='analyse recorded bags',
@@ -138,6 +142,10 @@ def _common(parser):
     parser.add_argument('--csv', action='store_true', help='also export CSV tables')
 
 
+def _notice(text):
+    print(f'flexlink: batch: {text}', file=sys.stderr, flush=True)
+
+
 def _fail(message, code=2):
     print(f'flexlink: {message}', file=sys.stderr)
     return code
@@ -159,7 +167,7 @@ def _load(args):
 
 
 def _analyze_run(run, folder, exit_code, end_reason, engine, wall_time_s=None, csv=False,
-                 tables=None, figures=True):
+                 tables=None, figures=True, batch_engine=None):
     """Summary, claims, report and figures of one run into ``folder``; return the summary.
 
     ``summary.json`` is written by :func:`runfolder.write_summary`, the one writer.
@@ -175,8 +183,10 @@ def _analyze_run(run, folder, exit_code, end_reason, engine, wall_time_s=None, c
             summary['paper_rule_comparison'] = comparison
     if csv:
         write_csv(folder, tables if tables is not None else {'run': run_columns(run)})
+    used, fallback = (None, None) if batch_engine is None else \
+        (batch_engine.engine.value, batch_engine.fallback)
     return write_summary(folder, summary, claim_list, exit_code, end_reason, engine,
-                         wall_time_s)
+                         wall_time_s, used, fallback)
 
 
 def _print_outputs(folder, summary):
@@ -205,9 +215,13 @@ def batch_command(args: argparse.Namespace) -> int:
         folder = _run_dir(args, scenario, '_batch')
         status = RunStatus(folder, scenario.name, 'batch', scenario.duration_s)
         _write_inputs(folder, path, parameters)
+        # The reference, saying why, where the compiled engine does not cover the run; the
+        # compiled engine's first use in an environment compiles it (said, and not timed).
+        engine, fallback = choose_engine(parameters, args.engine, _notice)
         started = time.perf_counter()
         try:
-            result = run_resolved(parameters)
+            ran = run_engine(parameters, engine, fallback)
+            result = ran.result
         except KeyboardInterrupt:
             status.finish(RunState.INTERRUPTED, 130, 'interrupted')
             raise
@@ -218,7 +232,8 @@ def batch_command(args: argparse.Namespace) -> int:
         try:
             with _no_partial_outputs(folder):
                 summary = _analyze_run(result.run, folder, result.exit_code, result.reason,
-                                       'batch', wall, args.csv, figures=args.figures)
+                                       'batch', wall, args.csv, figures=args.figures,
+                                       batch_engine=ran)
         except KeyboardInterrupt:
             status.finish(RunState.INTERRUPTED, 130, 'interrupted during the analysis',
                           result.run.t[-1])

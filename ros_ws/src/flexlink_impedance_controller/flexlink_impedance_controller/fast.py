@@ -58,6 +58,7 @@ from dataclasses import dataclass
 import math
 import warnings
 
+from flexlink_msgs_py.lockstep import CommandFault
 from flexlink_plant.plant import PlantDiverged, plant_from_values
 import numpy as np
 from numba import njit
@@ -66,12 +67,13 @@ from .analysis import RunData
 from .batch import apply_actions, BatchResult
 from .blascheck import blas_agrees
 from .design import DesignError
-from .runparams import resolve_run
+from .runparams import resolve_run, RunParameters
 from .runtime import ControllerCore
 from .scenario import Scenario, ScenarioSchedule, TrajectoryKind
 from .schedule import Phase
 
-__all__ = ['RunSetup', 'build_run', 'run_fast', 'blas_agrees']
+__all__ = ['RunSetup', 'build_run', 'build_resolved', 'run_fast', 'run_fast_resolved',
+           'run_setup', 'blas_agrees', 'needs_compiling', 'warm_up']
 
 
 # Why _advance returned.
@@ -80,7 +82,9 @@ _END, _FULL, _PLANT = 0, 1, 2
 # _PREVIOUS is the law's previous command (what its predictor holds), _QUEUED the command
 # computed at the last control instant, to be gated and applied at the next, and _HAS_QUEUED
 # 0 until the first one is computed (the first instant applies the held command).
-_ETA, _SIGMA, _VALID, _COUNT, _REGIME, _REFUSED, _PREVIOUS, _QUEUED, _HAS_QUEUED = range(9)
+# _NON_FINITE counts the refusals (of the _REFUSED ones) of a non-finite command.
+(_ETA, _SIGMA, _VALID, _COUNT, _REGIME, _REFUSED, _PREVIOUS, _QUEUED, _HAS_QUEUED,
+ _NON_FINITE) = range(10)
 # Slots of the law's scalar parameters.
 (_CBF, _C3, _KGAIN, _PHI, _ALPHA, _BETA, _CB, _B2, _BF2, _M, _D, _KIMP,
  _PERIOD) = range(13)
@@ -201,6 +205,8 @@ def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_stat
                     scalars[_VALID] = candidate
                 else:
                     scalars[_REFUSED] += 1.0
+                    if not math.isfinite(candidate):  # a NaN queued by the reference step
+                        scalars[_NON_FINITE] += 1.0
         command = scalars[_VALID]
         applied[k] = command
         # 5. The plant step without a regime change (FlexiblePlant.step).
@@ -242,6 +248,50 @@ def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_stat
             w[i] = out[i]
         k += 1
     return k, _END
+
+
+#: Compilation of the engine's kernels where numba has no cache of them yet [s]: measured
+#: 21.5 s here on 2 cores shared with other jobs (load average 11).
+COMPILE_TIME_S = 20
+
+
+def _kernels():
+    from .blascheck import _compiled_products
+    return (_advance, _compiled_products)
+
+
+def needs_compiling() -> bool:
+    """True when the next compiled run compiles its kernels (numba has no usable cache).
+
+    The kernels are compiled once per environment (``cache=True``: numba keeps them next to
+    the sources, keyed by the source's stamp) and loaded from there by every later process.
+    """
+    for kernel in _kernels():
+        if kernel.signatures:
+            continue  # compiled or loaded in this process
+        try:
+            index = kernel._cache._cache_file._load_index()
+        except Exception:  # numba's cache layout: not ours to rely on; say so rather than not
+            return True
+        if not index:
+            return True
+    return False
+
+
+def warm_up(notice=None) -> None:
+    """Compile (once per environment) or load the compiled kernels into this process.
+
+    Worker processes forked afterwards inherit them. ``notice(text)`` is called first when
+    they have to be compiled, which takes about :data:`COMPILE_TIME_S`.
+    """
+    if notice is not None and needs_compiling():
+        notice(f'compiling the fast engine (once per environment, ~{COMPILE_TIME_S} s)...')
+    empty, one, square = np.empty(0), np.zeros(1), np.zeros((1, 1))
+    # The argument types of run_setup's call (one signature: a second would compile again).
+    _advance(0, 0, 1, 0, 1, False, one, 0, 1.0, square, 0, square, 0, False, square, square,
+             0, one, 0, square, False, 0.0, 1.0, False, one, 1.0, one, one, square, empty,
+             empty, empty, empty, empty, empty, empty, empty, empty, empty, empty, empty)
+    _kernels()[1](square, square)
 
 
 class _ReusingCore(ControllerCore):
@@ -330,6 +380,26 @@ def build_run(scenario, sets=(), duration=None, params_file=None, reuse_designs=
         raise TypeError(f'scenario must be a Scenario, found {type(scenario).__name__}')
     parameters = resolve_run(scenario, sets, params_file, duration,
                              check_design=not reuse_designs, with_text=not reuse_designs)
+    return build_resolved(parameters, reuse_designs)
+
+
+def build_resolved(parameters, reuse_designs=False):
+    """Plant, controller and schedule of resolved parameters, as :func:`.batch.run_resolved`.
+
+    Parameters
+    ----------
+    parameters : RunParameters
+        From :func:`~flexlink_impedance_controller.runparams.resolve_run`.
+    reuse_designs : bool
+        See :func:`build_run`.
+
+    Returns
+    -------
+    RunSetup
+    """
+    if not isinstance(parameters, RunParameters):
+        raise TypeError(f'parameters must be RunParameters, found '
+                        f'{type(parameters).__name__}')
     scenario = parameters.scenario
     plant_values, controller_values = parameters.plant, parameters.controller
     plant = plant_from_values(plant_values)
@@ -387,7 +457,33 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
         ``run.metadata['engine']`` is ``'fast'``; ``run.metadata['refused_commands']`` counts
         the commands the gate refused.
     """
-    setup = build_run(scenario, sets, duration, params_file, reuse_designs)
+    return run_setup(build_run(scenario, sets, duration, params_file, reuse_designs))
+
+
+def run_fast_resolved(parameters):
+    """:func:`run_fast` of resolved parameters: the compiled twin of :func:`.batch.run_resolved`.
+
+    Parameters
+    ----------
+    parameters : RunParameters
+        From :func:`~flexlink_impedance_controller.runparams.resolve_run` (with its design
+        check: the engine starts from the checked design, as the reference does).
+
+    Returns
+    -------
+    BatchResult
+    """
+    return run_setup(build_resolved(parameters))
+
+
+def run_setup(setup):
+    """Run a :class:`RunSetup` (:func:`build_run`, :func:`build_resolved`) to its end.
+
+    Returns
+    -------
+    BatchResult
+        As :func:`run_fast`.
+    """
     scenario, plant, controller, schedule = (setup.scenario, setup.plant, setup.controller,
                                              setup.schedule)
     plant_values, controller_values = setup.plant_values, setup.controller_values
@@ -422,7 +518,7 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
     threshold = detection.force_threshold_n if detection is not None else math.inf
     debounce = detection.debounce_steps if detection is not None else 1
     scalars = np.array([controller.law._eta, controller.law._sigma, first_command, 0.0,
-                        float(plant._regime), 0.0, controller.law._previous_u, 0.0, 0.0])
+                        float(plant._regime), 0.0, controller.law._previous_u, 0.0, 0.0, 0.0])
     # The last compiled law step: its index, the sigma and the previous command it used.
     last_in = np.array([-1.0, 0.0, 0.0])
     w = plant._w.copy()
@@ -460,6 +556,7 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
             scalars[_VALID] = candidate
         else:
             scalars[_REFUSED] += 1.0
+            scalars[_NON_FINITE] += not math.isfinite(candidate)
 
     def control(u):
         """Gate the command of this control instant (with the delay: the queued one)."""
@@ -598,6 +695,11 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
         column = np.full(size, math.nan)
         column[lead:] = values[:max(size - lead, 0)]
         return column
+    # The command gate's fault counts, named as the reference engine (and the plant) name them.
+    non_finite = int(scalars[_NON_FINITE])
+    faults = {fault.value: count for fault, count in (
+        (CommandFault.LIMIT, int(scalars[_REFUSED]) - non_finite),
+        (CommandFault.NON_FINITE, non_finite)) if count}
     run = RunData(
         t=times[:size].copy(), theta=z[:, 0].copy(), theta_dot=z[:, n_modes + 1].copy(),
         q=z[:, 1:n_modes + 1].copy(), q_dot=z[:, n_modes + 2:].copy(), x=xs[:size].copy(),
@@ -606,5 +708,6 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
         eta=at_application(etas), impedance_error=at_application(imps), events=events,
         metadata={'scenario': scenario, 'engine': 'fast', 'plant': plant_values,
                   'controller': controller_values, 'exit_code': exit_code,
-                  'end_reason': reason, 'refused_commands': int(scalars[_REFUSED])})
-    return BatchResult(run, exit_code, reason, plant_values, controller_values)
+                  'end_reason': reason, 'refused_commands': int(scalars[_REFUSED]),
+                  'faults': faults})
+    return BatchResult(run, exit_code, reason, plant_values, controller_values, faults)

@@ -215,7 +215,8 @@ def read_status(folder):
     return document if isinstance(document, dict) else {}
 
 
-def write_summary(folder, summary, claims, exit_code, end_reason, engine, wall_time_s=None):
+def write_summary(folder, summary, claims, exit_code, end_reason, engine, wall_time_s=None,
+                  batch_engine=None, batch_engine_fallback=None):
     """Write ``summary.json`` of a run (the only writer) and return the document.
 
     Parameters
@@ -232,6 +233,12 @@ def write_summary(folder, summary, claims, exit_code, end_reason, engine, wall_t
     engine : str
         ``ros`` or ``batch``.
     wall_time_s : float, optional
+    batch_engine : str, optional
+        For a batch run, the engine that made it (``compiled`` or ``reference``, see
+        :class:`~flexlink_impedance_controller.engines.Engine`): the key ``batch_engine``.
+    batch_engine_fallback : str, optional
+        Why the reference engine ran where the compiled one was asked for (the key
+        ``batch_engine_fallback``, written with ``batch_engine``).
 
     Returns
     -------
@@ -241,6 +248,8 @@ def write_summary(folder, summary, claims, exit_code, end_reason, engine, wall_t
     document = dict(summary)
     document.update(claims=claims, exit_code=exit_code, end_reason=end_reason, engine=engine,
                     wall_time_s=wall_time_s)
+    if batch_engine is not None:
+        document.update(batch_engine=batch_engine, batch_engine_fallback=batch_engine_fallback)
     document = json_ready(document)
     _write_json(Path(folder) / SUMMARY_FILE, document)
     return document
