@@ -8,6 +8,7 @@ cluster on 127.0.0.1 (two worker processes) and always closes it.
 import json
 from pathlib import Path
 
+from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
 
@@ -15,15 +16,20 @@ from flexlink_impedance_controller.analysis import summarize
 from flexlink_impedance_controller.batch import run_batch
 from flexlink_impedance_controller.cli import main
 from flexlink_impedance_controller.scenario import load_scenario
-from flexlink_impedance_controller.simsweep import (Axis, grid_points, grid_values, parse_axis,
-                                                    read_results, RESULTS_FILE, run_simsweep,
+from flexlink_impedance_controller.design import DesignError
+from flexlink_impedance_controller.runfolder import json_ready
+from flexlink_impedance_controller.simsweep import (Axis, _evaluate_point, grid_points,
+                                                    grid_values, parse_axis, read_results,
+                                                    RESULTS_FILE, run_simsweep,
                                                     _settling_time, SimSweep)
 from flexlink_impedance_controller.runparams import resolve_run
-from flexlink_impedance_controller.simsweep_linear import linear_spectral_radius
+from flexlink_impedance_controller.simsweep_linear import (linear_spectral_radius,
+                                                           point_linear_radius)
 from flexlink_impedance_controller.simsweep_maps import linear_boundary
 from flexlink_msgs_py.params import ParameterError
 
 SCENARIO = Path(__file__).resolve().parents[1] / 'scenarios' / 'case_a.yaml'
+SCENARIO_OBJECT = load_scenario(SCENARIO)
 DURATION = 2.0
 
 
@@ -434,3 +440,31 @@ def test_the_full_path_ends_every_time(tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
     lines = [line for line in done.stdout.splitlines() if line.startswith('run ')]
     assert lines == [f'run {n} 0 4 points.jsonl points.csv maps.png' for n in range(runs)]
+
+
+@settings(max_examples=6, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(wall=st.floats(30.0, 3000.0), stiffness=st.floats(10.0, 25.0),
+       delay=st.sampled_from([0, 1]))
+def test_property_a_drawn_point_is_its_batch_run(sweep, wall, stiffness, delay):
+    """Each point's record (route resolved once, designs and plants built once per process)
+    is ``flexlink batch SCENARIO --duration D --set ...`` of its values, bit for bit."""
+    parameters = {'wall.stiffness': wall, 'impedance.stiffness': stiffness,
+                  'control.delay_steps': delay}
+    record = _evaluate_point(sweep.run_scenario, parameters)
+    again = _evaluate_point(sweep.run_scenario, parameters)  # from the caches
+    assert json.dumps(again, sort_keys=True) == json.dumps(record, sort_keys=True)
+    sets = [f'{name}={value!r}' for name, value in parameters.items()]
+    expected = {'linear_spectral_radius': point_linear_radius(SCENARIO_OBJECT, sets)}
+    try:
+        result = run_batch(SCENARIO_OBJECT, sets, DURATION)
+    except DesignError as error:
+        assert record['status'] == 'refused' and record['reason'] == ' '.join(str(error).split())
+    else:
+        assert record['status'] == 'ok'
+        expected.update(json_ready(summarize(result.run)), exit_code=result.exit_code,
+                        reason=result.reason, peak_force_n=float(np.max(result.run.force)),
+                        settling_time_s=_settling_time(result.run.t, result.run.force),
+                        refused_commands=sum(result.faults.values()))
+    for key, value in expected.items():
+        assert record[key] == value, key

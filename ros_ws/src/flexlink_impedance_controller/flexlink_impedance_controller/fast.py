@@ -54,6 +54,7 @@ compiled stretches): ``FlexiblePlant._w``, ``._regime``, ``._stacked``, ``._meas
 ``._predictor``, ``._previous_u``, ``._z``, ``._predicted``.
 """
 
+import copy
 from dataclasses import dataclass
 import math
 import warnings
@@ -322,6 +323,29 @@ class _ReusingCore(ControllerCore):
         return design, analysis, list(warnings)
 
 
+#: Plants kept per process by :func:`_reused_plant` (a sweep axis of plant values: one each).
+PLANT_LIMIT = 128
+_PLANTS = {}
+
+
+def _reused_plant(plant_values):
+    """A fresh plant for ``plant_values``: a copy of one built once in this process.
+
+    Building a plant (the modal model, both regimes' propagators and their sub-step grids)
+    is a pure function of its values; a sweep builds the same plant at every point of an
+    axis that leaves it unchanged. The copy is the plant :func:`plant_from_values` builds,
+    array for array (the same computation, done once), in its initial state.
+    """
+    key = repr(sorted(plant_values.items()))
+    prototype = _PLANTS.get(key)
+    if prototype is None:
+        prototype = plant_from_values(plant_values)
+        if len(_PLANTS) >= PLANT_LIMIT:
+            _PLANTS.clear()
+        _PLANTS[key] = prototype
+    return copy.deepcopy(prototype)
+
+
 @dataclass
 class RunSetup:
     """Everything one run needs, built as :func:`.batch.run_batch` builds it.
@@ -361,9 +385,9 @@ def build_run(scenario, sets=(), duration=None, params_file=None, reuse_designs=
     params_file : path, optional
         ROS parameter file.
     reuse_designs : bool
-        For sweeps: remember validated designs in this process, and do not
+        For sweeps: remember validated designs and built plants in this process, and do not
         write the effective scenario's YAML text (``scenario.raw_text`` is ''); the same
-        run, without designing the same values twice.
+        run, without designing the same values or building the same plant twice.
 
     Returns
     -------
@@ -402,7 +426,7 @@ def build_resolved(parameters, reuse_designs=False):
                         f'{type(parameters).__name__}')
     scenario = parameters.scenario
     plant_values, controller_values = parameters.plant, parameters.controller
-    plant = plant_from_values(plant_values)
+    plant = _reused_plant(plant_values) if reuse_designs else plant_from_values(plant_values)
     try:
         controller = _ReusingCore(controller_values) if reuse_designs else \
             ControllerCore(controller_values, parameters.checked)

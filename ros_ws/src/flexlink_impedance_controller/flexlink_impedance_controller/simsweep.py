@@ -2,7 +2,8 @@
 
 Each point is the run ``flexlink batch SCENARIO --duration D --set NAME=VALUE ...`` would make
 for its parameters (the compiled engine :func:`.fast.run_fast`, bit-identical to the batch
-engine), reduced with :func:`.metrics.summarize` plus ``peak_force_n`` and
+engine; the route is resolved once per point, and designs and plants that repeat are built
+once per worker), reduced with :func:`.metrics.summarize` plus ``peak_force_n`` and
 ``settling_time_s``. A point whose parameters are refused (a value out of range, a design the
 controller refuses) is recorded with its reason.
 
@@ -31,14 +32,15 @@ from flexlink_msgs_py.params import ParameterError
 from flexlink_plant.params import PLANT_SPECS
 from flexlink_plant.plant import PlantDiverged
 
-from .fast import run_fast
+from .engines import prepare_compiled
+from .fast import build_resolved, run_setup
 from .metrics import summarize
 from .placement import DesignError
 from .runfolder import json_ready
 from .runparams import resolve_run
 from .scenario import Scenario, ScenarioError
 from .settings import CONTROLLER_NODE_SPECS
-from .simsweep_linear import point_linear_radius
+from .simsweep_linear import resolved_linear_radius
 from .workers import ordered_map
 
 __all__ = ['PointStatus', 'Axis', 'parse_axis', 'grid_values', 'grid_points',
@@ -297,12 +299,18 @@ def _evaluate_point(scenario, parameters, duration=None, params_file=None) -> di
     """
     sets = [_set_text(name, value) for name, value in parameters.items()]
     record = {'parameters': dict(parameters)}
+    resolved = None
     try:
-        result = run_fast(scenario, sets, duration, params_file, reuse_designs=True)
+        # The route of run_fast(..., reuse_designs=True), resolved once for the run and the
+        # linear verdict.
+        resolved = resolve_run(scenario, sets, params_file, duration, check_design=False,
+                               with_text=False)
+        result = run_setup(build_resolved(resolved, reuse_designs=True))
     except (ParameterError, DesignError, ScenarioError, PlantDiverged, ValueError,
             TypeError) as error:
         record.update(status=PointStatus.REFUSED.value, reason=' '.join(str(error).split()))
-        record['linear_spectral_radius'] = point_linear_radius(scenario, sets, params_file)
+        record['linear_spectral_radius'] = None if resolved is None else \
+            resolved_linear_radius(resolved)
         return record
     run = result.run
     summary = summarize(run)
@@ -311,7 +319,7 @@ def _evaluate_point(scenario, parameters, duration=None, params_file=None) -> di
     record['peak_force_n'] = json_ready(float(np.max(run.force)))
     record['settling_time_s'] = _settling_time(run.t, run.force)
     record['refused_commands'] = run.metadata['refused_commands']
-    record['linear_spectral_radius'] = point_linear_radius(scenario, sets, params_file)
+    record['linear_spectral_radius'] = resolved_linear_radius(resolved)
     return record
 
 
@@ -726,6 +734,10 @@ def run_simsweep(sweep: SimSweep, output, workers: int = None, scheduler: str = 
     missing = [(i, p) for i, p in enumerate(points) if i not in done]
     if notice is not None:
         notice(sweep.describe())
+    if missing and client is None:
+        # Compiled (once per environment) or loaded here, before the workers fork: they
+        # inherit it instead of each compiling or loading it.
+        prepare_compiled(notice)
     if chunk_size is None:
         chunk_size = max(1, min(50, len(missing) // (8 * workers) or 1))
     chunks = [missing[i:i + chunk_size] for i in range(0, len(missing), chunk_size)]

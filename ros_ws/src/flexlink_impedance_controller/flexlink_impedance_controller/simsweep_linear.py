@@ -20,7 +20,8 @@ from .runparams import resolve_run
 from .scenario import ScenarioError
 from .settings import CONTROLLER_NODE_SPECS, ControllerSettings
 
-__all__ = ['LINEAR_AXES', 'linear_spectral_radius', 'point_linear_radius']
+__all__ = ['LINEAR_AXES', 'linear_spectral_radius', 'point_linear_radius',
+           'resolved_linear_radius']
 
 #: Axes the linear evaluator follows: controller parameters and the wall's spring.
 LINEAR_AXES = frozenset(spec.name for spec in CONTROLLER_NODE_SPECS) | {'wall.stiffness'}
@@ -86,6 +87,21 @@ def linear_spectral_radius(resolved) -> float:
         free_rho, walls, _ = evaluator.spectral_radii(*(values[n] for n in _IMPEDANCE))
         radii.append(float(walls[0] if wall > 0.0 else free_rho))
     return max(radii)
+
+
+def resolved_linear_radius(resolved) -> float:
+    """:func:`linear_spectral_radius` of a point's resolved run, or None where it has none.
+
+    Returns
+    -------
+    float or None
+        None where the point has no linear verdict: a wall damper, or a design refused.
+    """
+    try:
+        radius = linear_spectral_radius(resolved)
+    except (ParameterError, DesignError, ScenarioError, ValueError, TypeError):
+        return None
+    return radius if radius is None or math.isfinite(radius) else None
 
 
 def point_linear_radius(scenario, sets, params_file=None) -> float:
