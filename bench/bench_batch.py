@@ -10,6 +10,11 @@ plant, ``C_A @ z`` for the controller), timed the same way (a Python loop over t
 OpenBLAS threads are limited to one (unless ``OPENBLAS_NUM_THREADS`` is set): the matrices are
 tiny, and on a busy 2-core machine an idle-spinning BLAS worker thread slows the loop.
 
+Both engines of ``flexlink batch`` (issue 23: the compiled one by default) are also timed on
+the route ``flexlink batch`` takes (:func:`~flexlink_impedance_controller.runparams.resolve_run`
+then :func:`~flexlink_impedance_controller.engines.run_engine`): case (a) for 201 s minus 1 s,
+so that start-up does not count, as a real-time factor (printed, not part of the exit code).
+
 Usage: ``python bench/bench_batch.py [--repeat N]``. Prints the figures last; exits 1 when the
 target is missed.
 """
@@ -25,6 +30,9 @@ os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 import numpy as np  # noqa: E402  (after the thread setting)
 
 from flexlink_impedance_controller.batch import run_batch  # noqa: E402
+from flexlink_impedance_controller.engines import (choose_engine, Engine,  # noqa: E402
+                                                   run_engine)
+from flexlink_impedance_controller.runparams import resolve_run  # noqa: E402
 from flexlink_impedance_controller.runtime import ControllerCore  # noqa: E402
 from flexlink_impedance_controller.scenario import load_scenario  # noqa: E402
 from flexlink_plant.plant import plant_from_values  # noqa: E402
@@ -52,6 +60,28 @@ def plant_for(result):
     """A fresh plant with the run's parameters, reset to the run's initial state."""
     values = result.plant_values
     return plant_from_values(values), values['initial.tip_position']
+
+
+def engine_factors(scenario, engine, repeat):
+    """Real-time factors of ``flexlink batch``'s run on ``engine``: 200 s / (wall of 201 s
+    minus wall of 1 s), ``repeat`` times; and the wall of the 1 s run [s]."""
+    long_run = resolve_run(scenario, duration=201.0)
+    short_run = resolve_run(scenario, duration=1.0)
+    used, fallback = choose_engine(long_run, engine)  # compiled or loaded: not timed
+    if used is not engine:
+        raise SystemExit(f'bench_batch: the {engine.value} engine cannot run here: {fallback}')
+    factors = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        run_engine(short_run, engine)
+        short = time.perf_counter() - start
+        start = time.perf_counter()
+        result = run_engine(long_run, engine).result
+        long = time.perf_counter() - start
+        if result.exit_code != 0:
+            raise SystemExit(f'bench_batch: case (a) 201 s ended early: {result.reason}')
+        factors.append(200.0 / (long - short))
+    return factors, short
 
 
 def main(argv=None):
@@ -116,6 +146,9 @@ def main(argv=None):
 
     bare_controller_step = best_of(bare_controller, args.repeat) / len(rows)
 
+    engines = {engine: engine_factors(scenario, engine, max(1, min(args.repeat, 3)))
+               for engine in (Engine.REFERENCE, Engine.COMPILED)}
+
     met = rtf >= TARGET_RTF
     print(f'machine: {os.cpu_count()} cores, Python {sys.version.split()[0]}, '
           f'OPENBLAS_NUM_THREADS={os.environ.get("OPENBLAS_NUM_THREADS")}')
@@ -137,6 +170,12 @@ def main(argv=None):
           f'(ratio {controller_step / bare_controller_step:.1f})')
     print(f'real-time factor: {rtf:.0f}x (target >= {TARGET_RTF:.0f}x): '
           + ('met' if met else 'MISSED'))
+    for engine, (factors, short) in engines.items():
+        print(f'flexlink batch, {engine.value} engine, case (a) 201 s minus 1 s '
+              f'({short * 1e3:.0f} ms): {min(factors):.0f} to {max(factors):.0f}x real time '
+              f'({len(factors)} runs)')
+    reference, compiled = (max(engines[e][0]) for e in (Engine.REFERENCE, Engine.COMPILED))
+    print(f'  compiled / reference: {compiled / reference:.1f} (best of each)')
     return 0 if met else 1
 
 
