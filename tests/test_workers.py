@@ -88,11 +88,21 @@ def test_a_worker_that_cannot_act_does_not_hold_up_the_end():
     assert _no_workers_left() == []
 
 
-def test_a_closed_generator_ends_its_workers():
-    results = ordered_map(_double, range(100), 2)
+def _slow(item):
+    if item > 0:
+        time.sleep(60.0)
+    return item
+
+
+def test_a_closed_generator_ends_its_workers_at_once():
+    """An interruption (here: the generator closed) does not wait for the items computing."""
+    results = ordered_map(_slow, range(4), 2, grace_s=30.0)
     assert next(results) == 0
+    workers = multiprocessing.active_children()
     results.close()
     assert _no_workers_left() == []
+    # Ended by SIGTERM, not by the SIGKILL after the grace, nor after their items.
+    assert [p.exitcode for p in workers] == [-signal.SIGTERM] * 2
 
 
 def test_bad_worker_count_is_refused():

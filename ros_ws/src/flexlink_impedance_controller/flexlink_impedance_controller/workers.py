@@ -110,11 +110,13 @@ def _serve(connection, function, initializer, initargs):
         os._exit(code)
 
 
-def _end(processes, connections, grace_s):
+def _end(processes, connections, grace_s, at_once=False):
     """Tell every worker to exit, SIGKILL those still alive after ``grace_s`` [s].
 
-    Bounded in every case: nothing here waits on a worker for longer than the grace (a
-    worker that is stopped, stuck in C code or ignoring signals is killed).
+    With ``at_once`` (an exception, an interruption) the workers are sent SIGTERM first: a
+    worker still computing ends now instead of after its item. Bounded in every case:
+    nothing here waits on a worker for longer than the grace (a worker that is stopped,
+    stuck in C code or ignoring signals is killed).
     """
     handled = (signal.SIGINT, signal.SIGTERM)
     previous = {sig: signal.signal(sig, signal.SIG_IGN) for sig in handled}
@@ -124,6 +126,10 @@ def _end(processes, connections, grace_s):
                 connection.send(None)  # a few bytes into an emptied pipe: never blocks
             except (OSError, ValueError):
                 pass
+        if at_once:
+            for process in processes:
+                if process.exitcode is None:
+                    process.terminate()  # the default action in the workers: they end
         deadline = time.monotonic() + grace_s
         alive = [p for p in processes if p.exitcode is None]
         while alive:
@@ -177,9 +183,10 @@ def ordered_map(function, items, workers, initializer=None, initargs=(),
     -----
     Each worker has its own pipe: an item goes to an idle worker, the main process waits on
     the pipes and on the processes' sentinels together, so a dead worker is noticed at once
-    (``multiprocessing.Pool`` would wait for its lost task for ever). After the last result,
-    or on any exception (``KeyboardInterrupt``, a closed generator), the workers are told to
-    exit and killed after ``grace_s``: unlike ``Pool.terminate``, which waits without a
+    (``multiprocessing.Pool`` would wait for its lost task for ever). After the last result
+    the workers are told to exit, on any exception (``KeyboardInterrupt``, a closed
+    generator) they are sent SIGTERM too, and any still alive after ``grace_s`` is killed:
+    unlike ``Pool.terminate``, which waits without a
     bound on a shared queue lock and on every worker to act on SIGTERM, no step of the
     shutdown can wait for ever.
     """
@@ -190,6 +197,7 @@ def ordered_map(function, items, workers, initializer=None, initargs=(),
         return
     context = multiprocessing.get_context('fork')
     processes, connections = [], []
+    finished = False
     try:
         for _ in range(min(workers, len(items))):
             mine, theirs = context.Pipe()
@@ -238,5 +246,6 @@ def ordered_map(function, items, workers, initializer=None, initargs=(),
                 if not ok:
                     raise value
                 yield value
+        finished = True
     finally:
-        _end(processes, connections, grace_s)
+        _end(processes, connections, grace_s, at_once=not finished)
