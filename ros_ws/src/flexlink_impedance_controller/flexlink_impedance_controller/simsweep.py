@@ -599,8 +599,9 @@ def _local_results(sweep, chunks, workers):
         for chunk in chunks:
             yield _evaluate_chunk(sweep.run_scenario, chunk, None, sweep.params_file)
         return
-    # Not multiprocessing.Pool: its terminate waits without a bound on its workers (a
-    # finished sweep could hang there before writing its tables); see workers.ordered_map.
+    # Not multiprocessing.Pool: its terminate waits without a bound on its workers, and a
+    # worker with the command's Python SIGTERM handler could outlive the SIGTERM (a finished
+    # sweep hung there before writing its tables, bench/README.md); see workers.ordered_map.
     yield from ordered_map(_pool_chunk, chunks, workers, initializer=_init_worker,
                            initargs=(sweep.run_scenario, None, sweep.params_file))
 
