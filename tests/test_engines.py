@@ -136,3 +136,27 @@ def test_compiled_unsupported_checks_its_input():
     with pytest.raises(TypeError, match='parameters must be RunParameters'):
         compiled_unsupported({'plant.modes': 4})
     assert np.isfinite(fast.COMPILE_TIME_S)
+
+
+def test_another_law_runs_on_the_reference_in_batch_and_in_a_sweep_point(tmp_path, capsys):
+    """controller.law other than sliding_mode: batch says so once and runs the reference; a
+    simulated sweep's point gives the reference run's numbers."""
+    from flexlink_impedance_controller.batch import run_batch
+    from flexlink_impedance_controller.simsweep import _evaluate_point
+    sets = ['controller.law=collocated_pd', 'validation.strict=false']
+    case = SCENARIOS / 'case_a.yaml'
+    parameters = resolve_run(load_scenario(case), sets, duration=0.3)
+    reason = compiled_unsupported(parameters)
+    assert reason == ('controller.law = collocated_pd: the compiled engine runs only '
+                      'sliding_mode')
+    assert main(['batch', str(case), '--duration', '0.3', *sum((['--set', s] for s in sets), []),
+                 '--output', str(tmp_path / 'b')]) == 0
+    assert f'the reference engine runs it: {reason}' in capsys.readouterr().err
+    summary = _summary(tmp_path / 'b')
+    assert (summary['batch_engine'], summary['batch_engine_fallback']) == ('reference', reason)
+    record = _evaluate_point(load_scenario(case), {'controller.law': 'collocated_pd',
+                                                   'validation.strict': False}, duration=0.3)
+    reference = run_batch(load_scenario(case), sets, 0.3).run
+    assert record['status'] == 'ok'
+    assert record['peak_force_n'] == float(np.max(reference.force))
+    assert record['max_abs_command'] == float(np.nanmax(np.abs(reference.u)))  # (no u at the end)
