@@ -202,5 +202,6 @@ def test_single_process_progress_moves_on_off_a_terminal(tmp_path):
     assert simulated[-1] == duration
     assert any(0.0 < value < duration for value in simulated), simulated
     assert simulated == sorted(simulated)
-    assert all(line.endswith('left') for line in result.stderr.splitlines()
-               if line.startswith('  simulated '))
+    lines = [line for line in result.stderr.splitlines() if line.startswith('  simulated ')]
+    assert all(line.endswith('left') for line in lines)
+    assert lines[-1].endswith(' 0 s left'), lines[-1]  # at the end nothing is left

@@ -189,7 +189,9 @@ class _Progress:
         if self._first is None and sim > 0:
             self._first = (sim, wall)  # the start-up is behind: the rate is measured from here
         first_sim, first_wall = self._first or (sim, wall)
-        left = time_left_text(sim - first_sim, self.duration_s - first_sim, wall - first_wall)
+        # (off a terminal the first line after the start-up may be the last one: nothing is left)
+        left = '0 s left' if sim >= self.duration_s else \
+            time_left_text(sim - first_sim, self.duration_s - first_sim, wall - first_wall)
         return (f'simulated {sim:7.3f} / {self.duration_s:g} s   wall {wall:6.1f} s   '
                 f'real-time factor {factor:5.2f}   {left}')
 
