@@ -56,6 +56,7 @@ import shutil
 import sqlite3
 import struct
 import time
+from typing import Any
 
 import numpy as np
 from rosbags.rosbag2 import Reader
@@ -410,7 +411,7 @@ def iter_raw(path):
             yield connection.topic, connection.msgtype, t_ns, bytes(data)
 
 
-def deserialize(raw, msgtype) -> object:
+def deserialize(raw, msgtype) -> Any:
     """Deserialize CDR bytes with the Jazzy typestore, tolerating Fast CDR tail padding.
 
     Fast CDR (rclpy ``serialize_message`` and Fast DDS) can leave up to 8 bytes after the
@@ -492,7 +493,7 @@ def read_bag(path, names: str = 'contract', progress=None) -> dict:
         known = contract_topic(topic) if names == 'contract' else None
         return topic if known is None else known.name
 
-    result = {}
+    result: dict[str, list] = {}
     try:
         with Reader(Path(path)) as reader:
             for connection in reader.connections:

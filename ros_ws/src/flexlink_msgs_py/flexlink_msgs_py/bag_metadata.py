@@ -11,6 +11,7 @@ import os
 from pathlib import Path
 import re
 import struct
+from typing import Optional, TYPE_CHECKING
 
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
                                 QosReliability, QosTime)
@@ -21,6 +22,9 @@ import yaml
 
 from . import contract
 from .errors import InputError
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
 
 __all__ = ['BAG_VERSION', 'BagError', 'STORAGES', 'SUFFIX_STORAGE', 'OPEN_PREFIX', 'OPEN_RE',
            'CHUNK_RE', 'METADATA_FILE', 'ROS_DISTRO', 'fully_qualified', 'contract_topic',
@@ -47,7 +51,7 @@ OPEN_RE = re.compile(r'^_open_chunk_(\d+)$')
 CHUNK_RE = re.compile(r'_(\d+)\.(mcap|db3)$')
 #: The bag's metadata file.
 METADATA_FILE = 'metadata.yaml'
-_TYPESTORE = None
+_TYPESTORE: Optional['Typestore'] = None
 #: ROS distribution written into the bag metadata and the sqlite3 ``schema`` table.
 ROS_DISTRO = 'jazzy'
 
@@ -96,7 +100,7 @@ def contract_topic(name: str):
     return None
 
 
-def typestore() -> object:
+def typestore() -> 'Typestore':
     """The ROS 2 Jazzy typestore of rosbags (created once)."""
     global _TYPESTORE
     if _TYPESTORE is None:
@@ -104,7 +108,7 @@ def typestore() -> object:
     return _TYPESTORE
 
 
-_MSGDEFS = {}
+_MSGDEFS: dict[str, str] = {}
 
 
 def message_definition(msgtype: str) -> str:
@@ -238,7 +242,7 @@ def bag_metadata(storage: str, chunks: list, topics: dict, custom_data: dict) ->
     return info
 
 
-def recorded_topics(topic_names: dict = None) -> dict:
+def recorded_topics(topic_names: Optional[dict] = None) -> dict:
     """Stored name -> (msgtype, RIHS01 hash, QoS list) of every recorded contract topic.
 
     ``topic_names`` maps contract names to stored names; missing ones are qualified in the root

@@ -15,6 +15,7 @@ import shutil
 import sqlite3
 import struct
 import tempfile
+from typing import Any
 
 from mcap.exceptions import McapError
 from mcap.records import Channel, Chunk, Message, Metadata
@@ -272,23 +273,29 @@ def repair_bag(path) -> dict:
         storage = meta.get('storage_identifier')
     except Exception:  # noqa: B902 - missing or broken metadata.yaml is what we repair
         pass
+
+    def open_index(folder):
+        match = OPEN_RE.match(folder.name)
+        assert match is not None  # only folders OPEN_RE matched
+        return int(match.group(1))
+
     open_dirs = sorted((p for p in path.iterdir() if p.is_dir() and OPEN_RE.match(p.name)),
-                       key=lambda p: int(OPEN_RE.match(p.name).group(1)))
+                       key=open_index)
     top = [p for p in path.iterdir() if p.is_file() and p.suffix in SUFFIX_STORAGE]
     if storage not in STORAGES:
         inner = [q.suffix for d in open_dirs for q in d.iterdir() if q.suffix in SUFFIX_STORAGE]
         suffixes = {p.suffix for p in top} | set(inner)
         storage = SUFFIX_STORAGE[suffixes.pop()] if len(suffixes) == 1 else 'mcap'
     suffix = STORAGES[storage][1]
-    report = {'storage': storage, 'complete': [], 'salvaged': {}, 'damaged': [],
-              'message_count': 0, 'metadata_rewritten': False}
+    report: dict[str, Any] = {'storage': storage, 'complete': [], 'salvaged': {},
+                              'damaged': [], 'message_count': 0, 'metadata_rewritten': False}
 
     def index_of(file):
         match = CHUNK_RE.search(file.name)
         return int(match.group(1)) if match else -1
 
     chunks = {}
-    topics = {}
+    topics: dict[str, tuple] = {}
     damaged = []
     for file in sorted(top, key=index_of):
         scanned = _is_complete(file)
@@ -300,7 +307,7 @@ def repair_bag(path) -> dict:
                 topics.setdefault(name, (msgtype, digest, qos or offered_qos_profiles()))
             report['complete'].append(file.name)
     for folder in open_dirs:
-        index = int(OPEN_RE.match(folder.name).group(1))
+        index = open_index(folder)
         for file in [q for q in folder.iterdir() if q.suffix == suffix]:
             # an open sqlite3 file may have a hot journal next to it: always salvaged (its
             # committed rows, read from a rolled-back copy), never moved as it is

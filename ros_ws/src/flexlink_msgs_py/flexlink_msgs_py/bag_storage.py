@@ -10,6 +10,7 @@ the bag's metadata when a file is closed (:func:`embed_metadata`).
 from binascii import crc32
 from io import BytesIO
 import struct
+from typing import Optional
 
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel, write_string
@@ -30,7 +31,7 @@ class _McapStorage(McapWriter):
     """rosbags' MCAP storage with rosbag2's channel metadata and embedded bag metadata."""
 
     #: Bag metadata (YAML text) to embed at close instead of the one rosbags builds.
-    final_metadata = None
+    final_metadata: Optional[str] = None
 
     def add_connection(self, connection, offered_qos_profiles):
         # rosbag2_storage_mcap: metadata offered_qos_profiles and topic_type_hash
@@ -75,7 +76,7 @@ class _McapStorage(McapWriter):
 class _SqliteStorage(Sqlite3Writer):
     """rosbags' sqlite3 storage committing as it grows, with rosbag2's embedded metadata."""
 
-    final_metadata = None
+    final_metadata: Optional[str] = None
 
     def __init__(self, path, compression):
         super().__init__(path, compression)
@@ -111,6 +112,8 @@ class StorageWriter(Writer):
     """rosbags ``Writer`` on the storages above."""
 
     STORAGE_PLUGINS = {StoragePlugin.SQLITE3: _SqliteStorage, StoragePlugin.MCAP: _McapStorage}
+    #: The open storage: one of the two above (rosbags' ``Writer`` types it as its own).
+    storage: Optional[_McapStorage | _SqliteStorage]
 
     def close(self):
         """Close the storage file with the metadata :func:`embed_metadata` set.
@@ -127,7 +130,8 @@ class StorageWriter(Writer):
         storage.close(self.version, storage.final_metadata)
 
 
-def embed_metadata(writer: Writer, storage: str, chunks: list, topics: dict,
+def embed_metadata(writer: StorageWriter, storage: str, chunks: list, topics: dict,
                    custom_data: dict) -> None:
     """Set the metadata ``writer`` embeds at close: ``chunks`` (this file last) and jazzy."""
+    assert writer.storage is not None  # an open writer
     writer.storage.final_metadata = dump_yaml(bag_metadata(storage, chunks, topics, custom_data))

@@ -214,7 +214,7 @@ def _joint_state_layout(frame_id, names, n_position, n_velocity, n_effort):
     return layout.seal(serialize_message(msg), sample)
 
 
-_SHAPES = {}  # shape key -> Layout, built once per process
+_SHAPES: dict[tuple, 'Layout'] = {}  # shape key -> Layout, built once per process
 
 
 def _joint_state(frame_id, names, n_position, n_velocity, n_effort):

@@ -40,6 +40,7 @@ step, an integer number of nanoseconds ``k * step_ns``.
 
 from dataclasses import dataclass
 from enum import Enum
+from typing import Any
 
 __all__ = [
     'Topic', 'TOPICS', 'STATE_TOPICS', 'RECORDED_TOPICS',
@@ -202,7 +203,7 @@ def read_joint_states(msg):
             effort)
 
 
-_MODE_NAMES = {}  # n -> mode_names(n), built once per size
+_MODE_NAMES: dict[int, list[str]] = {}  # n -> mode_names(n), built once per size
 
 
 def read_modal_states(msg):
@@ -400,5 +401,5 @@ def build_clock(t_ns):
 QOS_DEPTH = 2000
 
 #: The same profile written into bag metadata (``offered_qos_profiles``), as rosbag2 expects.
-QOS_DESCRIPTION = {'history': 'keep_last', 'depth': QOS_DEPTH, 'reliability': 'reliable',
-                   'durability': 'volatile'}
+QOS_DESCRIPTION: dict[str, Any] = {'history': 'keep_last', 'depth': QOS_DEPTH,
+                                   'reliability': 'reliable', 'durability': 'volatile'}

@@ -46,6 +46,7 @@ import ipaddress
 import logging
 import threading
 import time
+from typing import Optional
 
 from . import contract
 from .bag_metadata import fully_qualified, message_definition, stamp_ns
@@ -114,7 +115,7 @@ class ChannelSpec:
             self.topic.rsplit('/', 1)[-1] == contract.CLOCK.name
 
 
-def contract_channels(namespace: str = '/', topic_names: dict = None) -> list:
+def contract_channels(namespace: str = '/', topic_names: Optional[dict] = None) -> list:
     """The channels of ``contract.RECORDED_TOPICS`` in ``namespace``.
 
     Parameters

@@ -25,6 +25,7 @@ protocol is written once and is tested without a graph (``tests/test_lockstep.py
 from dataclasses import dataclass
 from enum import Enum
 import math
+from typing import Optional
 
 import numpy as np
 
@@ -130,8 +131,8 @@ class GateDecision:
         One line naming the value or stamp and the rule; '' when accepted.
     """
 
-    value: float = None
-    fault: CommandFault = None
+    value: Optional[float] = None
+    fault: Optional[CommandFault] = None
     message: str = ''
 
 

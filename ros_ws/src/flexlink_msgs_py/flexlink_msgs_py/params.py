@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import math
 import numbers
 import re
+from typing import Optional
 
 import yaml
 
@@ -61,8 +62,8 @@ class ParamSpec:
     default: object
     description: str
     unit: str = ''
-    low: float = None
-    high: float = None
+    low: Optional[float] = None
+    high: Optional[float] = None
     low_open: bool = False
     high_open: bool = False
     choices: tuple = ()

@@ -94,7 +94,7 @@ class RecorderNode(Node):
     """
 
     #: The recorded subscriptions, which :meth:`drain` takes (not the executor).
-    _drained = frozenset()
+    _drained: frozenset = frozenset()
 
     def __init__(self, own_process=False, **kwargs):
         super().__init__('bag_recorder', **kwargs)

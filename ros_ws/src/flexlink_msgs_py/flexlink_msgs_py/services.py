@@ -73,7 +73,7 @@ class RetriedCall:
         #: Whether the call is over (answered, or given up).
         self.done = False
         #: The reason it gave up, or None.
-        self.failure = None
+        self.failure: Optional[str] = None
         self._pending = None
         self._sent_at = 0.0
         self._send()
