@@ -8,7 +8,8 @@ declares the plant parameters its design and sampling depend on
 (:data:`flexlink_plant.params.SHARED_SPECS`: ``beam.*``, ``plant.modes``, ``plant.step``).
 """
 
-from flexlink_msgs_py.params import ParameterError, ParamSpec, ParamTable, typed_settings
+from flexlink_msgs_py.params import ParameterError, ParamSpec, ParamTable, typed_settings, \
+    TypedSettings
 from flexlink_plant.params import BEAM_SPECS, CONTROL_DELAY, CONTROL_PERIOD, MAX_MODES, \
     PLANT_MODES, PLANT_STEP
 
@@ -76,7 +77,7 @@ SWITCHABLE_PREFIXES = ('impedance.', 'vibration.', 'reaching.', 'collocated.')
 
 
 @typed_settings(CONTROLLER_TABLE)
-class ControllerSettings:
+class ControllerSettings(TypedSettings):
     """Validated controller settings, generated from :data:`CONTROLLER_TABLE`.
 
     Each field is the parameter of the same name with dots as underscores

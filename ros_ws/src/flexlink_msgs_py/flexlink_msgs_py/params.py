@@ -12,14 +12,14 @@ from dataclasses import dataclass
 import math
 import numbers
 import re
-from typing import Optional
+from typing import Any, ClassVar, Mapping, Optional, Self, TYPE_CHECKING
 
 import yaml
 
 from .errors import InputError
 
 __all__ = ['ParamSpec', 'ParamTable', 'ParameterError', 'ParameterTypeError', 'typed_settings',
-           'validate_value', 'parse_set_option', 'load_params_file',
+           'TypedSettings', 'validate_value', 'parse_set_option', 'load_params_file',
            'resolve_parameters', 'flatten_parameters', 'markdown_table', 'LIFECYCLE_SPECS']
 
 
@@ -433,6 +433,27 @@ class ParamTable:
 
 def _copy_default(value):
     return list(value) if isinstance(value, (list, tuple)) else value
+
+
+if TYPE_CHECKING:
+    class TypedSettings:
+        """The members :func:`typed_settings` adds to a settings class, for type checkers."""
+
+        TABLE: ClassVar['ParamTable']
+
+        @classmethod
+        def from_values(cls, values: Mapping[str, Any]) -> Self: ...
+
+        @classmethod
+        def defaults(cls, **changes: Any) -> Self: ...
+
+        def replace(self, **changes: Any) -> Self: ...
+
+        def as_values(self) -> dict[str, Any]: ...
+else:
+    #: The base of a settings class: ``object`` at run time (:func:`typed_settings` adds the
+    #: members), the declaration of those members for type checkers.
+    TypedSettings = object
 
 
 def typed_settings(table):

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from flexlink_msgs_py.params import typed_settings
+from flexlink_msgs_py.params import typed_settings, TypedSettings
 
 from .params import WALL_TABLE
 
@@ -36,7 +36,7 @@ FREE, CONTACT = Regime.FREE, Regime.CONTACT
 
 
 @typed_settings(WALL_TABLE)
-class WallParameters:
+class WallParameters(TypedSettings):
     """The wall the tip pushes against.
 
     Generated from :data:`flexlink_plant.params.WALL_TABLE` (defaults, units and ranges are

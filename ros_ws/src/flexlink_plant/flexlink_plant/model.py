@@ -35,7 +35,7 @@ import math
 import numpy as np
 from scipy.optimize import brentq
 
-from flexlink_msgs_py.params import typed_settings
+from flexlink_msgs_py.params import typed_settings, TypedSettings
 
 from .params import BEAM_TABLE, MAX_MODES
 
@@ -48,7 +48,7 @@ _QUADRATURE_NODES = 256
 
 
 @typed_settings(BEAM_TABLE)
-class BeamParameters:
+class BeamParameters(TypedSettings):
     """Physical parameters of the flexible link (``docs/plant.md``, "The link").
 
     Generated from :data:`flexlink_plant.params.BEAM_TABLE` (defaults, units and ranges are
@@ -154,7 +154,7 @@ def frequency_roots(n_modes, mass_ratio) -> np.ndarray:
     grid = np.linspace(1e-6, upper, int(upper / 1e-3) + 1)
     values = frequency_equation(grid, mass_ratio)
     crossings = np.nonzero(np.sign(values[:-1]) * np.sign(values[1:]) <= 0)[0]
-    roots = []
+    found: list[float] = []
     for index in crossings:
         left, right = grid[index], grid[index + 1]
         if values[index] == 0.0:
@@ -162,9 +162,9 @@ def frequency_roots(n_modes, mass_ratio) -> np.ndarray:
         else:
             root = brentq(frequency_equation, left, right, args=(mass_ratio,),
                           xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200)
-        if not roots or root - roots[-1] > 1e-9:
-            roots.append(root)
-    roots = np.array(roots[:n_modes])
+        if not found or root - found[-1] > 1e-9:
+            found.append(root)
+    roots = np.array(found[:n_modes])
     if roots.size != n_modes:
         raise ArithmeticError(f'found {roots.size} roots of the frequency equation, '
                               f'expected {n_modes}')

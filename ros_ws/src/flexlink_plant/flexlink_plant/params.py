@@ -12,7 +12,7 @@ scenario files and users' parameter files (``config/flexlink.yaml``).
 
 from enum import Enum
 
-from flexlink_msgs_py.params import ParamSpec, ParamTable, typed_settings
+from flexlink_msgs_py.params import ParamSpec, ParamTable, typed_settings, TypedSettings
 
 __all__ = ['MAX_MODES', 'BEAM_TABLE', 'WALL_TABLE', 'PLANT_OWN_TABLE', 'BEAM_SPECS',
            'WALL_SPECS', 'PLANT_SPECS', 'SHARED_SPECS', 'SIMULATED_PLANT_SPECS', 'CONTROL_PERIOD',
@@ -143,7 +143,7 @@ SIMULATED_PLANT_SPECS = BEAM_SPECS + (PLANT_MODES,)
 
 
 @typed_settings(PLANT_OWN_TABLE)
-class PlantSettings:
+class PlantSettings(TypedSettings):
     """The plant node's own settings (beam and wall apart); see :data:`PLANT_OWN_TABLE`.
 
     Attributes

@@ -248,7 +248,7 @@ class FlexiblePlant:
         self.diverged = None
         self._regime = self._regime_of(self._w)
         #: Regime changes so far: (simulated time [s], new regime FREE or CONTACT).
-        self.contact_events = []
+        self.contact_events: list[tuple[float, Regime]] = []
 
     def _regime_of(self, w):
         if self.wall.active and in_contact(self._row_penetration @ w, self._row_force @ w):
@@ -296,7 +296,7 @@ class FlexiblePlant:
         force = contact_force(force, self._regime)
         return x, x_dot, force, w[1:n + 1].copy(), w[n + 2:self.n_states].copy()
 
-    def hub_torques(self, states, commands, forces) -> np.ndarray:
+    def hub_torques(self, states, commands, forces) -> np.ndarray | float:
         """Hub torque tau = J_tot u + sum_i b_i q_i'' + l f for states of this plant [N m].
 
         Parameters
