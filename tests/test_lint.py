@@ -1,7 +1,8 @@
-"""Lint: flake8 over the sources, and no rclpy in the ROS-free core modules.
+"""Lint: flake8 over the sources, mypy over the packages, no rclpy in the ROS-free core modules.
 
 flake8 reads its configuration (99 columns, single quotes through flake8-quotes) from the
-repository's ``setup.cfg``, as ``make lint`` does.
+repository's ``setup.cfg``, as ``make lint`` does; mypy reads its own from there too (the
+``[mypy]`` section: Python 3.11, the files it checks, the untyped third-party modules).
 """
 
 import ast
@@ -138,6 +139,36 @@ def test_flake8_finds_nothing():
     if result.returncode != 0 or findings:
         pytest.fail(f'flake8 {" ".join(LINT_TARGETS)} found {len(findings.splitlines())} '
                     f'problem(s):\n{findings}\n{result.stderr}', pytrace=False)
+
+
+#: What mypy checks (the ``files`` of setup.cfg's ``[mypy]`` section): the Python modules of
+#: the three packages and the examples.
+MYPY_TARGETS = ('ros_ws/src/flexlink_msgs_py/flexlink_msgs_py',
+                'ros_ws/src/flexlink_plant/flexlink_plant',
+                'ros_ws/src/flexlink_impedance_controller/flexlink_impedance_controller',
+                'examples')
+
+
+def test_mypy_is_configured():
+    import configparser
+
+    config = configparser.ConfigParser()
+    config.read(REPO / 'setup.cfg')
+    assert config['mypy']['python_version'] == '3.11'
+    assert tuple(config['mypy']['files'].replace(',', ' ').split()) == MYPY_TARGETS
+    assert not any(config[section].getboolean('ignore_errors', False)
+                   for section in config.sections() if section.startswith('mypy')), \
+        'no module is exempt from mypy'
+
+
+def test_mypy_finds_nothing(tmp_path):
+    # A fresh cache: the result does not depend on an earlier run (about 20 s on 2 cores).
+    result = subprocess.run([sys.executable, '-m', 'mypy', '--cache-dir', str(tmp_path),
+                             *MYPY_TARGETS], capture_output=True, text=True, cwd=REPO,
+                            timeout=600)
+    if result.returncode != 0:
+        pytest.fail(f'mypy {" ".join(MYPY_TARGETS)} (exit {result.returncode}):\n'
+                    f'{result.stdout}{result.stderr}', pytrace=False)
 
 
 def test_forbidden_import_detector(tmp_path):

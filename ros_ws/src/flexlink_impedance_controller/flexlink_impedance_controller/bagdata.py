@@ -107,7 +107,7 @@ def run_from_bag(path, progress=None) -> RunData:
                            'what': event.get('what', event['name']),
                            'accepted': event.get('accepted') == 'true',
                            'reason': event.get('reason', event['message'])})
-    faults = []
+    faults: list = []
     for _, msg in topics.get(contract.PLANT_FAULTS.name, []):
         t_ns, statuses = contract.read_events(msg)
         faults.extend(dict(event, time_s=t_ns * 1e-9) for event in statuses)

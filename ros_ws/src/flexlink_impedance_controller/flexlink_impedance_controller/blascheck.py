@@ -19,7 +19,7 @@ def _compiled_products(matrix, vectors):
     return out
 
 
-_BLAS_CHECKED = {}
+_BLAS_CHECKED: dict = {}
 
 
 def blas_agrees(*matrices, trials=8):

@@ -185,7 +185,7 @@ def _gains_text(values, poles, explicit):
             f'{vibration or "none"} ({rule})')
 
 
-def claims(run: RunData, summary: dict, compare_to: dict = None) -> list:
+def claims(run: RunData, summary: dict, compare_to: dict | None = None) -> list:
     """Confront a run with the paper's claims (``docs/analysis.md``, "Claims").
 
     Parameters

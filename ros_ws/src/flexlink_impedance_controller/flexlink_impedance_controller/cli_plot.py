@@ -84,9 +84,9 @@ def read_run_csv(path: Path):
                        if n.startswith(prefix) and n[len(prefix):].isdigit())
         return np.column_stack([columns[n] for _, n in found])
 
-    fields = {name: columns[name] for name in ('t', 'theta', 'theta_dot', 'x', 'x_dot',
-                                               'force', 'tau', 'u', 'x_d', 's', 'eta',
-                                               'impedance_error') if name in columns}
+    fields: dict = {name: columns[name] for name in ('t', 'theta', 'theta_dot', 'x', 'x_dot',
+                                                     'force', 'tau', 'u', 'x_d', 's', 'eta',
+                                                     'impedance_error') if name in columns}
     metadata: dict = {}
     scenario_file = path.parent / 'scenario.yaml'  # the effective scenario, when written
     if scenario_file.is_file():

@@ -96,7 +96,7 @@ class DesignAnalysis:
     control_period: float
     n_plant: int
     n_design: int
-    settings: ControllerSettings = field(repr=False, default=None)
+    settings: ControllerSettings | None = field(repr=False, default=None)
 
     @property
     def free(self) -> ClosedLoopResult:
@@ -234,7 +234,7 @@ def closed_loop_matrices(design: SurfaceDesign, plant_model: ModalModel,
 
 
 def sampled_closed_loop(design: SurfaceDesign, plant_model: ModalModel,
-                        contact_stiffness: float = 0.0, period: float = None) -> np.ndarray:
+                        contact_stiffness: float = 0.0, period: float | None = None) -> np.ndarray:
     """One-period transition matrix of the sampled loop, w_{k+1} = Phi w_k.
 
     Zero-order hold of u over the period, exact integration of the plant (in contact the

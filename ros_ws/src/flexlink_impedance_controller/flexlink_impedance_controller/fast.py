@@ -255,7 +255,7 @@ class _ReusingCore(ControllerCore):
     """
 
     LIMIT = 512
-    _cache = {}
+    _cache: dict = {}
 
     def validate(self, values):
         key = repr(sorted(values.items()))
@@ -345,7 +345,7 @@ def build_run(scenario, sets=(), duration=None, params_file=None, reuse_designs=
 
 
 #: Laws the compiled engine has said it falls back for (one line per law and process).
-_FALLBACK_SAID = set()
+_FALLBACK_SAID: set = set()
 
 
 def _reference_run(name, scenario, sets, duration, params_file, reuse_designs):

@@ -106,7 +106,7 @@ def plant_corners(values: dict, vary: Sequence = DEFAULT_VARY) -> tuple:
                              f'found {name!r}')
         if not (math.isfinite(fraction) and 0.0 < fraction < 1.0):
             raise ValueError(f'--vary {name}={fraction!r}: expected a fraction in (0, 1)')
-    corners = [('nominal', {})]
+    corners: list = [('nominal', {})]
     for signs in itertools.product((1, -1), repeat=len(vary)):
         label = ', '.join(f'{name} {"+" if sign > 0 else "-"}{fraction:.0%}'
                           for (name, fraction), sign in zip(vary, signs))

@@ -83,7 +83,7 @@ class OneStepPredictor:
         return self.matrix @ v
 
 
-def one_step_predictor(design: SurfaceDesign, period: float = None) -> OneStepPredictor:
+def one_step_predictor(design: SurfaceDesign, period: float | None = None) -> OneStepPredictor:
     """The predictor of ``design``'s model over one control period (zero-order holds).
 
     Parameters

@@ -182,7 +182,7 @@ def report_text(summary: dict, claim_list: list, figures: dict, setup) -> str:
     return '\n'.join(lines) + '\n'
 
 
-def tuned_comparison(run: RunData, summary: dict) -> dict:
+def tuned_comparison(run: RunData, summary: dict) -> dict | None:
     """Paper rule against the tuned design of a run on a tuned scenario.
 
     A scenario is tuned when its free gains set ``vibration.poles``. The same scenario with

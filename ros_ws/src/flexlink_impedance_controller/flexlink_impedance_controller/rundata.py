@@ -7,8 +7,12 @@ metadata (the run's effective scenario).
 
 from dataclasses import dataclass, field
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .scenario import Scenario
 
 __all__ = ['RunData', 'ContactSetup', 'contact_setup', 'run_scenario', 'RunSetup', 'run_setup',
            'SERIES', 'UNITS', 'run_columns']
@@ -63,12 +67,14 @@ class RunData:
     x: np.ndarray
     x_dot: np.ndarray
     force: np.ndarray
-    tau: np.ndarray = None
-    u: np.ndarray = None
-    x_d: np.ndarray = None
-    s: np.ndarray = None
-    eta: np.ndarray = None
-    impedance_error: np.ndarray = None
+    # The optional series: None is accepted and __post_init__ replaces it with NaN, so the
+    # attribute is always an array (what a dataclass field's type cannot say).
+    tau: np.ndarray = None  # type: ignore[assignment]
+    u: np.ndarray = None  # type: ignore[assignment]
+    x_d: np.ndarray = None  # type: ignore[assignment]
+    s: np.ndarray = None  # type: ignore[assignment]
+    eta: np.ndarray = None  # type: ignore[assignment]
+    impedance_error: np.ndarray = None  # type: ignore[assignment]
     events: list = field(default_factory=list)
     metadata: dict = field(default_factory=dict)
 
@@ -151,7 +157,7 @@ class ContactSetup:
     name: str = ''
 
 
-def run_scenario(run: RunData) -> object:
+def run_scenario(run: RunData) -> 'Scenario | None':
     """The run's scenario as a ``Scenario`` (None when the metadata has none).
 
     ``metadata['scenario']`` may be a ``Scenario``, a scenario mapping (validated with the
@@ -178,7 +184,7 @@ def contact_setup(run: RunData) -> ContactSetup:
     ``contact.impedance.stiffness``, ``contact.impedance.mass``, ``contact.impedance.damping``
     and ``contact.desired_position_m`` directly in ``metadata`` override it.
     """
-    values = {}
+    values: dict = {}
     scenario = run_scenario(run)
     if scenario is not None:
         values['name'] = scenario.name
@@ -246,9 +252,9 @@ class RunSetup:
     duration_s: float
     plant: dict
     free: dict
-    contact: dict
+    contact: dict | None
     free_poles: list
-    contact_poles: list
+    contact_poles: list | None
     free_desired: str
     contact_desired: str
     detection: str
@@ -259,6 +265,7 @@ class RunSetup:
         """Whether the gain set of ``phase`` gives ``vibration.poles`` (not the alpha rule)."""
         from .settings import NO_EXPLICIT_POLES
         values = self.free if phase == 'free' else self.contact
+        assert values is not None  # asked only of a phase the run has
         poles = tuple(values.get('vibration.poles') or ())
         return poles not in ((), NO_EXPLICIT_POLES)
 

@@ -178,7 +178,7 @@ class RunStatus:
             pass  # a full disk must not hide the run's own outcome; the caller reports it
 
     def finish(self, state: RunState, exit_code: int, end_reason: str,
-               simulated_s: float = None, wall_time_s: float = None) -> None:
+               simulated_s: float | None = None, wall_time_s: float | None = None) -> None:
         """Record how the run ended.
 
         Parameters

@@ -97,7 +97,7 @@ class RunParameters:
     scenario: Scenario
     plant: dict
     controller: dict
-    checked: tuple = field(default=None, compare=False, repr=False)
+    checked: Optional[tuple] = field(default=None, compare=False, repr=False)
 
     def plant_node_values(self):
         """The plant node's start values in ``flexlink run``.

@@ -213,10 +213,10 @@ class Scenario:
     plant_params: dict
     free_gains: dict
     free_desired: DesiredTrajectory
-    contact_detection: ContactDetection = None
+    contact_detection: ContactDetection | None = None
     contact_gains: dict = field(default_factory=dict)
-    contact_desired: DesiredTrajectory = None
-    contact_offset_from_wall_m: float = None
+    contact_desired: DesiredTrajectory | None = None
+    contact_offset_from_wall_m: float | None = None
     pinned: dict = field(default_factory=dict)
     contact_pinned: dict = field(default_factory=dict)
     simulated_plant: dict = field(default_factory=dict)

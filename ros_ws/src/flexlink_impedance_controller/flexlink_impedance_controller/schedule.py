@@ -52,7 +52,7 @@ class SwitchAction:
     step_index: int
     time_ns: int
     parameters: dict = field(default_factory=dict)
-    desired_position_m: float = None
+    desired_position_m: float | None = None
     reason: str = ''
 
     @property

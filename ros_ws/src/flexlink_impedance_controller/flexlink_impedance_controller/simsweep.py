@@ -344,8 +344,8 @@ class SimSweep:
     scenario: Scenario
     axes: tuple
     points: int
-    duration: float = None
-    params_file: str = None
+    duration: float | None = None
+    params_file: str | None = None
 
     def __post_init__(self):
         if not isinstance(self.scenario, Scenario):
@@ -572,7 +572,7 @@ def _prepare(sweep, output, points, notice=None):
     return done
 
 
-_WORKER = {}
+_WORKER: dict = {}
 
 
 def _init_worker(scenario, duration, params_file):
@@ -677,8 +677,8 @@ def _dask_results(sweep, chunks, client, window, attempts=4):
             yield records
 
 
-def run_simsweep(sweep: SimSweep, output, workers: int = None, scheduler: str = None,
-                 chunk_size: int = None, progress=None, notice=None,
+def run_simsweep(sweep: SimSweep, output, workers: int | None = None, scheduler: str | None = None,
+                 chunk_size: int | None = None, progress=None, notice=None,
                  connect_timeout_s: float = CONNECT_TIMEOUT_S) -> tuple:
     """Compute the sweep's missing points into ``output``.
 

@@ -28,7 +28,7 @@ LINEAR_AXES = frozenset(spec.name for spec in CONTROLLER_NODE_SPECS) | {'wall.st
 #: Evaluators kept per process (one per beam, mode count, wall and gains but the impedance).
 MAX_EVALUATORS = 200
 _IMPEDANCE = ('impedance.mass', 'impedance.damping', 'impedance.stiffness')
-_EVALUATORS = OrderedDict()
+_EVALUATORS: OrderedDict = OrderedDict()
 
 
 def _evaluator(beam, settings, modes, wall):

@@ -274,7 +274,7 @@ def surface_transform(B: np.ndarray) -> np.ndarray:
 
 
 def surface_on(model: ModalModel, settings: ControllerSettings,
-               T: np.ndarray = None) -> 'SurfaceDesign':
+               T: np.ndarray | None = None) -> 'SurfaceDesign':
     """The sliding surface for ``settings`` on the design model ``model``.
 
     Parameters

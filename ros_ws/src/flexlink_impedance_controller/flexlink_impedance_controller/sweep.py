@@ -245,7 +245,7 @@ class SweepResult:
         return int(self.radius.size)
 
 
-_WORKER = {}
+_WORKER: dict = {}
 
 
 def _init_worker(beam, settings, n_plant, stiffnesses):
@@ -295,7 +295,7 @@ def run_sweep(beam, settings, n_plant, stiffnesses=DEFAULT_STIFFNESSES, axes='po
     mass = settings.impedance_mass
     # Cells sharing one impedance (with poles, (p1, p2) and (p2, p1): the sum and the
     # product are exactly symmetric) are evaluated once.
-    cells = {}
+    cells: dict = {}
     for i2, b in enumerate(second):
         for i1, a in enumerate(first):
             cells.setdefault(impedance_of(axes, float(a), float(b), mass), []).append((i2, i1))

@@ -73,7 +73,7 @@ def _score(evaluation, bound):
     return -evaluation.margin_per_s + 10.0 * excess
 
 
-_WORKER = {}
+_WORKER: dict = {}
 
 
 def _init_worker(problem):
@@ -167,7 +167,7 @@ def _pareto_front(evaluations: Iterable, bound: float = math.inf, size: int = 6)
     """
     pool = sorted((e for e in evaluations if e.feasible and e.impedance_error_max <= bound),
                   key=lambda e: (e.impedance_error_max, -e.margin_per_s))
-    front = []
+    front: list = []
     for evaluation in pool:
         if not front or evaluation.margin_per_s > front[-1].margin_per_s:
             front.append(evaluation)

@@ -27,7 +27,7 @@ the sweeps show them.
 from dataclasses import dataclass
 from enum import Enum
 import math
-from typing import Optional
+from typing import Any, Optional
 
 import numpy as np
 from scipy import stats
@@ -190,6 +190,7 @@ class EnvelopeFit:
         """The trend and its rate in words (for reasons and the report)."""
         if self.growth_rate_per_s is None:
             return self.trend.value
+        assert self.growth_rate_ci_per_s is not None  # fitted together with the rate
         low, high = self.growth_rate_ci_per_s
         if self.growth_rate_per_s > 0:
             word, rate, low, high = 'grows', self.growth_rate_per_s, low, high
@@ -637,9 +638,10 @@ class PhaseAssessment:
 
     def as_dict(self) -> dict:
         """JSON-ready (``summary.json``)."""
-        document = {'span_s': [float(v) for v in self.span_s], 'verdict': self.verdict.value,
-                    'reason': self.reason,
-                    'envelopes': {name: fit.as_dict() for name, fit in self.fits.items()}}
+        document: dict[str, Any] = {'span_s': [float(v) for v in self.span_s],
+                                    'verdict': self.verdict.value, 'reason': self.reason,
+                                    'envelopes': {name: fit.as_dict()
+                                                  for name, fit in self.fits.items()}}
         if self.final_separations is not None:
             document['final_separations'] = self.final_separations
         return document
@@ -791,11 +793,12 @@ def settle_check(run, final: FinalWindow, penetration_predicted: float,
     window = final.indices
     force = run.force[window]
     penetration = run.x[window] - x_wall
-    result = {'settled': False, 'steady': False, 'window_s': final.span(run.t),
-              'in_contact': False,
-              'force_spread_n': None, 'penetration_spread_m': None, 'force_deviation': None,
-              'penetration_deviation': None, 'tolerance': tolerance, 'reason': '',
-              'suggested_duration_s': None}
+    result: dict[str, Any] = {'settled': False, 'steady': False,
+                              'window_s': final.span(run.t), 'in_contact': False,
+                              'force_spread_n': None, 'penetration_spread_m': None,
+                              'force_deviation': None, 'penetration_deviation': None,
+                              'tolerance': tolerance, 'reason': '',
+                              'suggested_duration_s': None}
     if force.size == 0:
         result['reason'] = 'the final window holds no data'
         return result
