@@ -42,7 +42,8 @@ def _step_gaps(stamps) -> list:
     if len(stamps) < 2:
         return []
     spacing = np.diff(np.asarray(stamps, dtype=np.int64))
-    step = int(np.median(spacing))
+    # numpy's stubs pick median's timedelta64 overload for an int64 array (a float here)
+    step = int(np.median(spacing))  # type: ignore[arg-type]
     gaps = [(0, stamps[0])] if stamps[0] > 0 else []
     gaps += [(stamps[i], stamps[i + 1]) for i in np.flatnonzero(spacing > step)]
     return [(start / 1e9, end / 1e9) for start, end in gaps]
@@ -113,9 +114,9 @@ def run_from_bag(path, progress=None) -> RunData:
         faults.extend(dict(event, time_s=t_ns * 1e-9) for event in statuses)
     custom = bag.bag_custom_data(path)
     gaps = _step_gaps(stamps)
-    metadata = {'engine': 'ros', 'bag': str(path), 'custom_data': custom,
-                'counts': {name: len(messages) for name, messages in topics.items()},
-                'faults': faults, 'gaps': gaps}
+    metadata: dict = {'engine': 'ros', 'bag': str(path), 'custom_data': custom,
+                      'counts': {name: len(messages) for name, messages in topics.items()},
+                      'faults': faults, 'gaps': gaps}
     if custom.get('scenario_yaml'):
         metadata['scenario'] = _scenario_of(path, custom['scenario_yaml'])
     # The tail: the run reached its end event (or else the plant's stop, or else its

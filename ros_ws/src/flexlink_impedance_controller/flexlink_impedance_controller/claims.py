@@ -151,14 +151,14 @@ def setup_differences(setup, phases=('free',), wall_stiffness=None) -> list:
             different.append(f'{phase} vibration.poles = {list(values["vibration.poles"])!r} '
                              '(paper: the rule -alpha_v zeta_i omega_i +/- j omega_i)')
     if 'free' in phases:
-        expected = (f'ramp x_d = {PAPER_FREE_RAMP[0]:g} + {PAPER_FREE_RAMP[1]:g} t [m]')
-        if setup.free_desired != expected:
-            different.append(f'free x_d: {setup.free_desired} (paper: {expected})')
+        expected_text = (f'ramp x_d = {PAPER_FREE_RAMP[0]:g} + {PAPER_FREE_RAMP[1]:g} t [m]')
+        if setup.free_desired != expected_text:
+            different.append(f'free x_d: {setup.free_desired} (paper: {expected_text})')
     if 'contact' in phases and setup.contact is not None:
         wall = setup.plant.get('wall.position')
-        expected = (f'constant x_d = {wall + PAPER_CONTACT_DEPTH_M:g} m'
-                    if isinstance(wall, (int, float)) else '')
-        if not setup.contact_desired.startswith(expected):
+        expected_text = (f'constant x_d = {wall + PAPER_CONTACT_DEPTH_M:g} m'
+                         if isinstance(wall, (int, float)) else '')
+        if not setup.contact_desired.startswith(expected_text):
             different.append(f'contact x_d: {setup.contact_desired} (paper: wall + '
                              f'{PAPER_CONTACT_DEPTH_M:g} m)')
     return different

@@ -152,7 +152,8 @@ def problem_for_scenarios(scenarios: Sequence, vary: Sequence = DEFAULT_VARY,
             isinstance(max_impedance_error, (int, float)) and max_impedance_error > 0):
         raise ValueError(f'max_impedance_error must be a number > 0, found '
                          f'{max_impedance_error!r}')
-    gain_sets, walls, plant_reference = [], {float(k) for k in extra_walls}, None
+    gain_sets: list = []
+    walls, plant_reference = {float(k) for k in extra_walls}, None
     shared = ('design.modes', 'control.period', 'plant.modes')
     for scenario in scenarios:
         resolved = resolve_run(scenario, sets, check_design=False, with_text=False)
@@ -180,6 +181,7 @@ def problem_for_scenarios(scenarios: Sequence, vary: Sequence = DEFAULT_VARY,
         if not (math.isfinite(k) and 0.0 < k <= high):
             raise ValueError(f'wall stiffness {k!r} refused: must be in (0, {high:g}] N/m (the '
                              'rule of wall.stiffness)')
+    assert plant_reference is not None  # set by the first of the scenarios (at least one)
     return TuneProblem(gain_sets=tuple(gain_sets), walls=tuple(sorted(walls)),
                        corners=plant_corners(plant_reference, vary),
                        max_impedance_error=float(max_impedance_error),

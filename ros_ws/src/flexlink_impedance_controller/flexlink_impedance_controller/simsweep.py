@@ -246,7 +246,7 @@ def _set_text(name: str, value) -> str:
     return f'{name}={value}'
 
 
-def _settling_time(t, force, band=SETTLE_BAND, final_fraction=0.1) -> float:
+def _settling_time(t, force, band=SETTLE_BAND, final_fraction=0.1) -> float | None:
     """First time after which the contact force stays within ``band`` of its final value.
 
     Parameters
@@ -296,7 +296,7 @@ def _evaluate_point(scenario, parameters, duration=None, params_file=None) -> di
         it has none). JSON-ready: non-finite values are None.
     """
     sets = [_set_text(name, value) for name, value in parameters.items()]
-    record = {'parameters': dict(parameters)}
+    record: dict = {'parameters': dict(parameters)}
     try:
         result = run_fast(scenario, sets, duration, params_file, reuse_designs=True)
     except (ParameterError, DesignError, ScenarioError, PlantDiverged, ValueError,

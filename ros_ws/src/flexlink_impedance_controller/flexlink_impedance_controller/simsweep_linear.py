@@ -48,7 +48,7 @@ def _evaluator(beam, settings, modes, wall):
     return evaluator
 
 
-def linear_spectral_radius(resolved) -> float:
+def linear_spectral_radius(resolved) -> float | None:
     """Spectral radius of the linear sampled loop of a resolved run [-] (< 1: stable).
 
     Parameters
@@ -112,7 +112,7 @@ def _law_radius(values, wall):
     return float(np.max(np.abs(np.linalg.eigvals(phi))))
 
 
-def point_linear_radius(scenario, sets, params_file=None) -> float:
+def point_linear_radius(scenario, sets, params_file=None) -> float | None:
     """:func:`linear_spectral_radius` of the run ``scenario`` with ``--set`` ``sets``.
 
     Returns

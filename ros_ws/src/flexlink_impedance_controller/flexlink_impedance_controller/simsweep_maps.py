@@ -76,7 +76,7 @@ def _plane(sweep, records, key, statuses=(PointStatus.OK,)):
     return np.array(values[0], dtype=float), np.array(values[1], dtype=float), plane
 
 
-def linear_boundary(sweep, records) -> np.ndarray:
+def linear_boundary(sweep, records) -> np.ndarray | None:
     """The points' linear spectral radius over the first two axes (others at their first).
 
     Each record carries its ``linear_spectral_radius``

@@ -265,11 +265,11 @@ def tune(problem: TuneProblem, n_starts: int = 4, budget: int = 250, seed: int =
         best = min(everything, key=lambda e: _score(e, main))
     # the search used unpolished peaks: report the polished ones
     best = evaluator.evaluate(best.poles)
-    front = [evaluator.evaluate(e.poles) for e in _pareto_front(everything)
-             if e.poles != best.poles]
+    polished = [evaluator.evaluate(e.poles) for e in _pareto_front(everything)
+                if e.poles != best.poles]
     if best.feasible:  # the chosen design is on the front by construction: keep it there
-        front.append(best)
-    front = tuple(sorted(front, key=lambda e: e.impedance_error_max))
+        polished.append(best)
+    front = tuple(sorted(polished, key=lambda e: e.impedance_error_max))
     return TuneResult(problem=problem, best=best, front=front, paper=paper,
                       evaluations=len(everything), bounds=bounds)
 
