@@ -93,6 +93,7 @@ bench: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/python -m flake8 ros_ws/src tests bench docs examples tools
+	$(BIN)/python -m mypy
 
 clean:
 	rm -rf $(VENV) ros_ws/build ros_ws/install ros_ws/log $(FOXGLOVE_APP)/node_modules
