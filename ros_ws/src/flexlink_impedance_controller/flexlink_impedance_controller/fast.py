@@ -54,11 +54,13 @@ compiled stretches): ``FlexiblePlant._w``, ``._regime``, ``._stacked``, ``._meas
 ``._predictor``, ``._previous_u``, ``._z``, ``._predicted``.
 """
 
+import copy
 from dataclasses import dataclass
 import math
 import sys
 import warnings
 
+from flexlink_msgs_py.lockstep import CommandFault
 from flexlink_plant.plant import PlantDiverged, plant_from_values
 import numpy as np
 from numba import njit
@@ -67,13 +69,15 @@ from .analysis import RunData
 from .batch import apply_actions, BatchResult, run_resolved
 from .blascheck import blas_agrees
 from .design import DesignError
+from .control_law import DEFAULT_LAW
 from .law import SlidingModeLaw
-from .runparams import resolve_run
+from .runparams import resolve_run, RunParameters
 from .runtime import ControllerCore
 from .scenario import Scenario, ScenarioSchedule, TrajectoryKind
 from .schedule import Phase
 
-__all__ = ['RunSetup', 'build_run', 'run_fast', 'blas_agrees']
+__all__ = ['RunSetup', 'build_run', 'build_resolved', 'run_fast', 'run_fast_resolved',
+           'run_setup', 'blas_agrees', 'needs_compiling', 'warm_up']
 
 
 # Why _advance returned.
@@ -82,7 +86,9 @@ _END, _FULL, _PLANT = 0, 1, 2
 # _PREVIOUS is the law's previous command (what its predictor holds), _QUEUED the command
 # computed at the last control instant, to be gated and applied at the next, and _HAS_QUEUED
 # 0 until the first one is computed (the first instant applies the held command).
-_ETA, _SIGMA, _VALID, _COUNT, _REGIME, _REFUSED, _PREVIOUS, _QUEUED, _HAS_QUEUED = range(9)
+# _NON_FINITE counts the refusals (of the _REFUSED ones) of a non-finite command.
+(_ETA, _SIGMA, _VALID, _COUNT, _REGIME, _REFUSED, _PREVIOUS, _QUEUED, _HAS_QUEUED,
+ _NON_FINITE) = range(10)
 # Slots of the law's scalar parameters.
 (_CBF, _C3, _KGAIN, _PHI, _ALPHA, _BETA, _CB, _B2, _BF2, _M, _D, _KIMP,
  _PERIOD) = range(13)
@@ -203,6 +209,8 @@ def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_stat
                     scalars[_VALID] = candidate
                 else:
                     scalars[_REFUSED] += 1.0
+                    if not math.isfinite(candidate):  # a NaN queued by the reference step
+                        scalars[_NON_FINITE] += 1.0
         command = scalars[_VALID]
         applied[k] = command
         # 5. The plant step without a regime change (FlexiblePlant.step).
@@ -246,6 +254,50 @@ def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_stat
     return k, _END
 
 
+#: Compilation of the engine's kernels where numba has no cache of them yet [s]: measured
+#: 21.5 s here on 2 cores shared with other jobs (load average 11).
+COMPILE_TIME_S = 20
+
+
+def _kernels():
+    from .blascheck import _compiled_products
+    return (_advance, _compiled_products)
+
+
+def needs_compiling() -> bool:
+    """True when the next compiled run compiles its kernels (numba has no usable cache).
+
+    The kernels are compiled once per environment (``cache=True``: numba keeps them next to
+    the sources, keyed by the source's stamp) and loaded from there by every later process.
+    """
+    for kernel in _kernels():
+        if kernel.signatures:
+            continue  # compiled or loaded in this process
+        try:
+            index = kernel._cache._cache_file._load_index()
+        except Exception:  # numba's cache layout: not ours to rely on; say so rather than not
+            return True
+        if not index:
+            return True
+    return False
+
+
+def warm_up(notice=None) -> None:
+    """Compile (once per environment) or load the compiled kernels into this process.
+
+    Worker processes forked afterwards inherit them. ``notice(text)`` is called first when
+    they have to be compiled, which takes about :data:`COMPILE_TIME_S`.
+    """
+    if notice is not None and needs_compiling():
+        notice(f'compiling the fast engine (once per environment, ~{COMPILE_TIME_S} s)...')
+    empty, one, square = np.empty(0), np.zeros(1), np.zeros((1, 1))
+    # The argument types of run_setup's call (one signature: a second would compile again).
+    _advance(0, 0, 1, 0, 1, False, one, 0, 1.0, square, 0, square, 0, False, square, square,
+             0, one, 0, square, False, 0.0, 1.0, False, one, 1.0, one, one, square, empty,
+             empty, empty, empty, empty, empty, empty, empty, empty, empty, empty, empty)
+    _kernels()[1](square, square)
+
+
 class _ReusingCore(ControllerCore):
     """A :class:`ControllerCore` whose validations are remembered in this process.
 
@@ -272,6 +324,29 @@ class _ReusingCore(ControllerCore):
             raise DesignError(str(found))
         design, analysis, warnings = found
         return design, analysis, list(warnings)
+
+
+#: Plants kept per process by :func:`_reused_plant` (a sweep axis of plant values: one each).
+PLANT_LIMIT = 128
+_PLANTS: dict = {}
+
+
+def _reused_plant(plant_values):
+    """A fresh plant for ``plant_values``: a copy of one built once in this process.
+
+    Building a plant (the modal model, both regimes' propagators and their sub-step grids)
+    is a pure function of its values; a sweep builds the same plant at every point of an
+    axis that leaves it unchanged. The copy is the plant :func:`plant_from_values` builds,
+    array for array (the same computation, done once), in its initial state.
+    """
+    key = repr(sorted(plant_values.items()))
+    prototype = _PLANTS.get(key)
+    if prototype is None:
+        prototype = plant_from_values(plant_values)
+        if len(_PLANTS) >= PLANT_LIMIT:
+            _PLANTS.clear()
+        _PLANTS[key] = prototype
+    return copy.deepcopy(prototype)
 
 
 @dataclass
@@ -313,9 +388,9 @@ def build_run(scenario, sets=(), duration=None, params_file=None, reuse_designs=
     params_file : path, optional
         ROS parameter file.
     reuse_designs : bool
-        For sweeps: remember validated designs in this process, and do not
+        For sweeps: remember validated designs and built plants in this process, and do not
         write the effective scenario's YAML text (``scenario.raw_text`` is ''); the same
-        run, without designing the same values twice.
+        run, without designing the same values or building the same plant twice.
 
     Returns
     -------
@@ -332,9 +407,29 @@ def build_run(scenario, sets=(), duration=None, params_file=None, reuse_designs=
         raise TypeError(f'scenario must be a Scenario, found {type(scenario).__name__}')
     parameters = resolve_run(scenario, sets, params_file, duration,
                              check_design=not reuse_designs, with_text=not reuse_designs)
+    return build_resolved(parameters, reuse_designs)
+
+
+def build_resolved(parameters, reuse_designs=False):
+    """Plant, controller and schedule of resolved parameters, as :func:`.batch.run_resolved`.
+
+    Parameters
+    ----------
+    parameters : RunParameters
+        From :func:`~flexlink_impedance_controller.runparams.resolve_run`.
+    reuse_designs : bool
+        See :func:`build_run`.
+
+    Returns
+    -------
+    RunSetup
+    """
+    if not isinstance(parameters, RunParameters):
+        raise TypeError(f'parameters must be RunParameters, found '
+                        f'{type(parameters).__name__}')
     scenario = parameters.scenario
     plant_values, controller_values = parameters.plant, parameters.controller
-    plant = plant_from_values(plant_values)
+    plant = _reused_plant(plant_values) if reuse_designs else plant_from_values(plant_values)
     try:
         controller = _ReusingCore(controller_values) if reuse_designs else \
             ControllerCore(controller_values, parameters.checked)
@@ -350,12 +445,34 @@ _FALLBACK_SAID: set = set()
 
 def _reference_run(name, scenario, sets, duration, params_file, reuse_designs):
     """A law the compiled engine does not run: the reference engine, said once per law."""
-    if name not in _FALLBACK_SAID:
-        _FALLBACK_SAID.add(name)
-        print(f'controller.law = {name}: the compiled engine runs only sliding_mode; running '
-              'the reference engine', file=sys.stderr, flush=True)
     parameters = resolve_run(scenario, sets, params_file, duration,
                              check_design=not reuse_designs, with_text=not reuse_designs)
+    return run_resolved_point(parameters, reuse_designs)
+
+
+def run_resolved_point(parameters, reuse_designs=False):
+    """Resolved parameters on the compiled engine, or on the reference for another law.
+
+    Parameters
+    ----------
+    parameters : RunParameters
+        From :func:`~flexlink_impedance_controller.runparams.resolve_run`.
+    reuse_designs : bool
+        See :func:`build_run`.
+
+    Returns
+    -------
+    BatchResult
+        As :func:`run_fast`; a law other than ``sliding_mode`` runs on
+        :func:`.batch.run_resolved` (said once per law and process, on stderr).
+    """
+    name = parameters.controller.get('controller.law', DEFAULT_LAW)
+    if name == DEFAULT_LAW:
+        return run_setup(build_resolved(parameters, reuse_designs=reuse_designs))
+    if name not in _FALLBACK_SAID:
+        _FALLBACK_SAID.add(name)
+        print(f'controller.law = {name}: the compiled engine runs only {DEFAULT_LAW}; running '
+              'the reference engine', file=sys.stderr, flush=True)
     result = run_resolved(parameters)
     result.run.metadata['refused_commands'] = sum(result.faults.values())
     return result
@@ -410,6 +527,33 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
     if type(setup.controller.law) is not SlidingModeLaw:
         return _reference_run(setup.controller.law_name, scenario, sets, duration, params_file,
                               reuse_designs)
+    return run_setup(setup)
+
+
+def run_fast_resolved(parameters):
+    """:func:`run_fast` of resolved parameters: the compiled twin of :func:`.batch.run_resolved`.
+
+    Parameters
+    ----------
+    parameters : RunParameters
+        From :func:`~flexlink_impedance_controller.runparams.resolve_run` (with its design
+        check: the engine starts from the checked design, as the reference does).
+
+    Returns
+    -------
+    BatchResult
+    """
+    return run_setup(build_resolved(parameters))
+
+
+def run_setup(setup):
+    """Run a :class:`RunSetup` (:func:`build_run`, :func:`build_resolved`) to its end.
+
+    Returns
+    -------
+    BatchResult
+        As :func:`run_fast`.
+    """
     scenario, plant, controller, schedule = (setup.scenario, setup.plant, setup.controller,
                                              setup.schedule)
     plant_values, controller_values = setup.plant_values, setup.controller_values
@@ -444,7 +588,7 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
     threshold = detection.force_threshold_n if detection is not None else math.inf
     debounce = detection.debounce_steps if detection is not None else 1
     scalars = np.array([controller.law._eta, controller.law._sigma, first_command, 0.0,
-                        float(plant._regime), 0.0, controller.law._previous_u, 0.0, 0.0])
+                        float(plant._regime), 0.0, controller.law._previous_u, 0.0, 0.0, 0.0])
     # The last compiled law step: its index, the sigma and the previous command it used.
     last_in = np.array([-1.0, 0.0, 0.0])
     w = plant._w.copy()
@@ -482,6 +626,7 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
             scalars[_VALID] = candidate
         else:
             scalars[_REFUSED] += 1.0
+            scalars[_NON_FINITE] += not math.isfinite(candidate)
 
     def control(u):
         """Gate the command of this control instant (with the delay: the queued one)."""
@@ -620,6 +765,11 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
         column = np.full(size, math.nan)
         column[lead:] = values[:max(size - lead, 0)]
         return column
+    # The command gate's fault counts, named as the reference engine (and the plant) name them.
+    non_finite = int(scalars[_NON_FINITE])
+    faults = {fault.value: count for fault, count in (
+        (CommandFault.LIMIT, int(scalars[_REFUSED]) - non_finite),
+        (CommandFault.NON_FINITE, non_finite)) if count}
     run = RunData(
         t=times[:size].copy(), theta=z[:, 0].copy(), theta_dot=z[:, n_modes + 1].copy(),
         q=z[:, 1:n_modes + 1].copy(), q_dot=z[:, n_modes + 2:].copy(), x=xs[:size].copy(),
@@ -628,5 +778,6 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
         eta=at_application(etas), impedance_error=at_application(imps), events=events,
         metadata={'scenario': scenario, 'engine': 'fast', 'plant': plant_values,
                   'controller': controller_values, 'exit_code': exit_code,
-                  'end_reason': reason, 'refused_commands': int(scalars[_REFUSED])})
-    return BatchResult(run, exit_code, reason, plant_values, controller_values)
+                  'end_reason': reason, 'refused_commands': int(scalars[_REFUSED]),
+                  'faults': faults})
+    return BatchResult(run, exit_code, reason, plant_values, controller_values, faults)

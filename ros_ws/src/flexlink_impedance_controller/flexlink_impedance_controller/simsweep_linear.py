@@ -21,7 +21,8 @@ from .runparams import resolve_run
 from .scenario import ScenarioError
 from .settings import CONTROLLER_NODE_SPECS, ControllerSettings
 
-__all__ = ['LINEAR_AXES', 'linear_spectral_radius', 'point_linear_radius']
+__all__ = ['LINEAR_AXES', 'linear_spectral_radius', 'point_linear_radius',
+           'resolved_linear_radius']
 
 #: Axes the linear evaluator follows: controller parameters and the wall's spring.
 LINEAR_AXES = frozenset(spec.name for spec in CONTROLLER_NODE_SPECS) | {'wall.stiffness'}
@@ -110,6 +111,21 @@ def _law_radius(values, wall):
     phi = sampled_linear_loop(linear, model, wall, values['control.period'],
                               values['control.delay_steps'])
     return float(np.max(np.abs(np.linalg.eigvals(phi))))
+
+
+def resolved_linear_radius(resolved) -> float | None:
+    """:func:`linear_spectral_radius` of a point's resolved run, or None where it has none.
+
+    Returns
+    -------
+    float or None
+        None where the point has no linear verdict: a wall damper, or a design refused.
+    """
+    try:
+        radius = linear_spectral_radius(resolved)
+    except (ParameterError, DesignError, ScenarioError, ValueError, TypeError):
+        return None
+    return radius if radius is None or math.isfinite(radius) else None
 
 
 def point_linear_radius(scenario, sets, params_file=None) -> float | None:
