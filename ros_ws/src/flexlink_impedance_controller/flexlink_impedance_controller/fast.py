@@ -307,7 +307,7 @@ class _ReusingCore(ControllerCore):
     """
 
     LIMIT = 512
-    _cache = {}
+    _cache: dict = {}
 
     def validate(self, values):
         key = repr(sorted(values.items()))
@@ -328,7 +328,7 @@ class _ReusingCore(ControllerCore):
 
 #: Plants kept per process by :func:`_reused_plant` (a sweep axis of plant values: one each).
 PLANT_LIMIT = 128
-_PLANTS = {}
+_PLANTS: dict = {}
 
 
 def _reused_plant(plant_values):
@@ -440,7 +440,7 @@ def build_resolved(parameters, reuse_designs=False):
 
 
 #: Laws the compiled engine has said it falls back for (one line per law and process).
-_FALLBACK_SAID = set()
+_FALLBACK_SAID: set = set()
 
 
 def _reference_run(name, scenario, sets, duration, params_file, reuse_designs):

@@ -248,7 +248,7 @@ def _set_text(name: str, value) -> str:
     return f'{name}={value}'
 
 
-def _settling_time(t, force, band=SETTLE_BAND, final_fraction=0.1) -> float:
+def _settling_time(t, force, band=SETTLE_BAND, final_fraction=0.1) -> float | None:
     """First time after which the contact force stays within ``band`` of its final value.
 
     Parameters
@@ -298,7 +298,7 @@ def _evaluate_point(scenario, parameters, duration=None, params_file=None) -> di
         it has none). JSON-ready: non-finite values are None.
     """
     sets = [_set_text(name, value) for name, value in parameters.items()]
-    record = {'parameters': dict(parameters)}
+    record: dict = {'parameters': dict(parameters)}
     resolved = None
     try:
         # The route of run_fast(..., reuse_designs=True), resolved once for the run and the
@@ -352,8 +352,8 @@ class SimSweep:
     scenario: Scenario
     axes: tuple
     points: int
-    duration: float = None
-    params_file: str = None
+    duration: float | None = None
+    params_file: str | None = None
 
     def __post_init__(self):
         if not isinstance(self.scenario, Scenario):
@@ -580,7 +580,7 @@ def _prepare(sweep, output, points, notice=None):
     return done
 
 
-_WORKER = {}
+_WORKER: dict = {}
 
 
 def _init_worker(scenario, duration, params_file):
@@ -686,8 +686,8 @@ def _dask_results(sweep, chunks, client, window, attempts=4):
             yield records
 
 
-def run_simsweep(sweep: SimSweep, output, workers: int = None, scheduler: str = None,
-                 chunk_size: int = None, progress=None, notice=None,
+def run_simsweep(sweep: SimSweep, output, workers: int | None = None, scheduler: str | None = None,
+                 chunk_size: int | None = None, progress=None, notice=None,
                  connect_timeout_s: float = CONNECT_TIMEOUT_S) -> tuple:
     """Compute the sweep's missing points into ``output``.
 

@@ -29,7 +29,7 @@ LINEAR_AXES = frozenset(spec.name for spec in CONTROLLER_NODE_SPECS) | {'wall.st
 #: Evaluators kept per process (one per beam, mode count, wall and gains but the impedance).
 MAX_EVALUATORS = 200
 _IMPEDANCE = ('impedance.mass', 'impedance.damping', 'impedance.stiffness')
-_EVALUATORS = OrderedDict()
+_EVALUATORS: OrderedDict = OrderedDict()
 
 
 def _evaluator(beam, settings, modes, wall):
@@ -49,7 +49,7 @@ def _evaluator(beam, settings, modes, wall):
     return evaluator
 
 
-def linear_spectral_radius(resolved) -> float:
+def linear_spectral_radius(resolved) -> float | None:
     """Spectral radius of the linear sampled loop of a resolved run [-] (< 1: stable).
 
     Parameters
@@ -113,7 +113,7 @@ def _law_radius(values, wall):
     return float(np.max(np.abs(np.linalg.eigvals(phi))))
 
 
-def resolved_linear_radius(resolved) -> float:
+def resolved_linear_radius(resolved) -> float | None:
     """:func:`linear_spectral_radius` of a point's resolved run, or None where it has none.
 
     Returns
@@ -128,7 +128,7 @@ def resolved_linear_radius(resolved) -> float:
     return radius if radius is None or math.isfinite(radius) else None
 
 
-def point_linear_radius(scenario, sets, params_file=None) -> float:
+def point_linear_radius(scenario, sets, params_file=None) -> float | None:
     """:func:`linear_spectral_radius` of the run ``scenario`` with ``--set`` ``sets``.
 
     Returns

@@ -73,7 +73,7 @@ def _score(evaluation, bound):
     return -evaluation.margin_per_s + 10.0 * excess
 
 
-_WORKER = {}
+_WORKER: dict = {}
 
 
 def _init_worker(problem):
@@ -167,7 +167,7 @@ def _pareto_front(evaluations: Iterable, bound: float = math.inf, size: int = 6)
     """
     pool = sorted((e for e in evaluations if e.feasible and e.impedance_error_max <= bound),
                   key=lambda e: (e.impedance_error_max, -e.margin_per_s))
-    front = []
+    front: list = []
     for evaluation in pool:
         if not front or evaluation.margin_per_s > front[-1].margin_per_s:
             front.append(evaluation)
@@ -265,11 +265,11 @@ def tune(problem: TuneProblem, n_starts: int = 4, budget: int = 250, seed: int =
         best = min(everything, key=lambda e: _score(e, main))
     # the search used unpolished peaks: report the polished ones
     best = evaluator.evaluate(best.poles)
-    front = [evaluator.evaluate(e.poles) for e in _pareto_front(everything)
-             if e.poles != best.poles]
+    polished = [evaluator.evaluate(e.poles) for e in _pareto_front(everything)
+                if e.poles != best.poles]
     if best.feasible:  # the chosen design is on the front by construction: keep it there
-        front.append(best)
-    front = tuple(sorted(front, key=lambda e: e.impedance_error_max))
+        polished.append(best)
+    front = tuple(sorted(polished, key=lambda e: e.impedance_error_max))
     return TuneResult(problem=problem, best=best, front=front, paper=paper,
                       evaluations=len(everything), bounds=bounds)
 
