@@ -70,7 +70,6 @@ from .batch import apply_actions, BatchResult, run_resolved
 from .blascheck import blas_agrees
 from .design import DesignError
 from .control_law import DEFAULT_LAW
-from .law import SlidingModeLaw
 from .runparams import resolve_run, RunParameters
 from .runtime import ControllerCore
 from .scenario import Scenario, ScenarioSchedule, TrajectoryKind
@@ -443,13 +442,6 @@ def build_resolved(parameters, reuse_designs=False):
 _FALLBACK_SAID: set = set()
 
 
-def _reference_run(name, scenario, sets, duration, params_file, reuse_designs):
-    """A law the compiled engine does not run: the reference engine, said once per law."""
-    parameters = resolve_run(scenario, sets, params_file, duration,
-                             check_design=not reuse_designs, with_text=not reuse_designs)
-    return run_resolved_point(parameters, reuse_designs)
-
-
 def run_resolved_point(parameters, reuse_designs=False):
     """Resolved parameters on the compiled engine, or on the reference for another law.
 
@@ -523,11 +515,11 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
         ``run.metadata['engine']`` is ``'fast'``; ``run.metadata['refused_commands']`` counts
         the commands the gate refused.
     """
-    setup = build_run(scenario, sets, duration, params_file, reuse_designs)
-    if type(setup.controller.law) is not SlidingModeLaw:
-        return _reference_run(setup.controller.law_name, scenario, sets, duration, params_file,
-                              reuse_designs)
-    return run_setup(setup)
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f'scenario must be a Scenario, found {type(scenario).__name__}')
+    parameters = resolve_run(scenario, sets, params_file, duration,
+                             check_design=not reuse_designs, with_text=not reuse_designs)
+    return run_resolved_point(parameters, reuse_designs)
 
 
 def run_fast_resolved(parameters):
