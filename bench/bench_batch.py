@@ -1,6 +1,7 @@
 """Benchmark of ``flexlink batch``'s engine (issue 5, target 3).
 
-Times :func:`flexlink_impedance_controller.batch.run_batch` on ``scenarios/case_a.yaml``
+Times :func:`flexlink_impedance_controller.runs.reference_engine.run_batch` on
+``scenarios/case_a.yaml``
 (5 s at 1 kHz, 4 plant modes), best of several runs, and reports the real-time factor
 (simulated seconds per wall second; target >= 200). The per-step cost of the plant step and
 of the controller's compute are measured separately, by replaying the run's own commands and
@@ -11,8 +12,9 @@ OpenBLAS threads are limited to one (unless ``OPENBLAS_NUM_THREADS`` is set): th
 tiny, and on a busy 2-core machine an idle-spinning BLAS worker thread slows the loop.
 
 Both engines of ``flexlink batch`` (issue 23: the compiled one by default) are also timed on
-the route ``flexlink batch`` takes (:func:`~flexlink_impedance_controller.runparams.resolve_run`
-then :func:`~flexlink_impedance_controller.engines.run_engine`): case (a) for 201 s minus 1 s,
+the route ``flexlink batch`` takes
+(:func:`~flexlink_impedance_controller.runs.parameters.resolve_run`
+then :func:`~flexlink_impedance_controller.runs.engines.run_engine`): case (a) for 201 s minus 1 s,
 so that start-up does not count, as a real-time factor (printed, not part of the exit code).
 
 Usage: ``python bench/bench_batch.py [--repeat N]``. Prints the figures last; exits 1 when the
@@ -29,12 +31,12 @@ os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
 import numpy as np  # noqa: E402  (after the thread setting)
 
-from flexlink_impedance_controller.batch import run_batch  # noqa: E402
-from flexlink_impedance_controller.engines import (choose_engine, Engine,  # noqa: E402
-                                                   run_engine)
-from flexlink_impedance_controller.runparams import resolve_run  # noqa: E402
-from flexlink_impedance_controller.runtime import ControllerCore  # noqa: E402
-from flexlink_impedance_controller.scenario import load_scenario  # noqa: E402
+from flexlink_impedance_controller.runs.reference_engine import run_batch  # noqa: E402
+from flexlink_impedance_controller.runs.engines import (  # noqa: E402
+    choose_engine, Engine, run_engine)
+from flexlink_impedance_controller.runs.parameters import resolve_run  # noqa: E402
+from flexlink_impedance_controller.control.core import ControllerCore  # noqa: E402
+from flexlink_impedance_controller.scenario.schema import load_scenario  # noqa: E402
 from flexlink_plant.plant import plant_from_values  # noqa: E402
 
 SCENARIO = Path(__file__).resolve().parents[1] / 'scenarios' / 'case_a.yaml'

@@ -1,7 +1,7 @@
 """Benchmark of the compiled engine and of full-scenario sweeps (issue "Simulation at scale").
 
 1. Engine speed, start-up excluded: case (a) run for 201 s and for 1 s with
-   :func:`flexlink_impedance_controller.fast.run_fast`; the real-time factor is
+   :func:`flexlink_impedance_controller.runs.compiled_engine.run_fast`; the real-time factor is
    200 s / (wall(201 s) - wall(1 s)) (target >= 500). The compiled function is loaded first.
 2. The floor: the bare arithmetic of a fused closed-loop step (one matrix-vector product of
    the size plant and controller need together, the saturation, contact and bound checks in
@@ -28,8 +28,8 @@ os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 import numpy as np  # noqa: E402  (after the thread setting)
 from numba import njit  # noqa: E402
 
-from flexlink_impedance_controller.fast import run_fast  # noqa: E402
-from flexlink_impedance_controller.scenario import load_scenario  # noqa: E402
+from flexlink_impedance_controller.runs.compiled_engine import run_fast  # noqa: E402
+from flexlink_impedance_controller.scenario.schema import load_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / 'scenarios' / 'case_a.yaml'

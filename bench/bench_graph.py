@@ -51,8 +51,8 @@ import sys, rclpy, rclpy.executors
 from rclpy.node import Node
 from rclpy.task import Future
 from flexlink_msgs_py import codec, contract
-from flexlink_msgs_py.executors import make_executor
-from flexlink_msgs_py.qos import qos_profile
+from flexlink_msgs_py.ros.executors import make_executor
+from flexlink_msgs_py.ros.qos import qos_profile
 raw = sys.argv[1] == 'codec'
 rclpy.init()
 node = Node('pong')
@@ -93,9 +93,10 @@ def ping_pong(round_trips, mode):
     from rclpy.node import Node
     from rclpy.task import Future
 
-    from flexlink_msgs_py import codec, contract
-    from flexlink_msgs_py.executors import make_executor
-    from flexlink_msgs_py.qos import qos_profile
+    from flexlink_msgs_py import contract
+    from flexlink_msgs_py.ros import codec
+    from flexlink_msgs_py.ros.executors import make_executor
+    from flexlink_msgs_py.ros.qos import qos_profile
     raw = mode == 'codec'
     echo = subprocess.Popen([sys.executable, '-c', ECHO, mode])
     context = rclpy.Context()
@@ -166,7 +167,8 @@ def graph_run(single, duration, folder, sets=()):
         ``factor``, ``wall_s`` (the whole command), ``cpu_ms`` and ``wakeups`` (per step, by
         role and ``total``; four processes only).
     """
-    from flexlink_msgs_py import bag, contract
+    from flexlink_msgs_py import contract
+    from flexlink_msgs_py.bag import io as bag
     command = [str(Path(sys.executable).parent / 'flexlink'), 'run', str(CASE_A),
                '--duration', str(duration), '--output', str(folder), '--no-analyze']
     for text in sets:

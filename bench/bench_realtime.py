@@ -83,7 +83,8 @@ class SecondGraph:
 
 def measure(duration, single_process, delay_steps, beside=False):
     """One realtime run; a dict of figures (``failed`` says why the run ended early)."""
-    from flexlink_msgs_py import bag, contract
+    from flexlink_msgs_py import contract
+    from flexlink_msgs_py.bag import io as bag
     load = load_average()
     with tempfile.TemporaryDirectory() as tmp:
         second = SecondGraph(Path(tmp) / 'beside') if beside else None

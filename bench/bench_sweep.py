@@ -15,9 +15,9 @@ import time
 
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
-from flexlink_impedance_controller.settings import ControllerSettings  # noqa: E402
-from flexlink_impedance_controller.sweep import (boundary_summary, DEFAULT_POINTS,  # noqa: E402
-                                                 run_sweep)
+from flexlink_impedance_controller.design.settings import ControllerSettings  # noqa: E402
+from flexlink_impedance_controller.experiments.stability_map import (  # noqa: E402
+    boundary_summary, DEFAULT_POINTS, run_sweep)
 from flexlink_plant.model import PAPER_BEAM  # noqa: E402
 
 #: Wall time allowed for the default map [s].

@@ -14,9 +14,9 @@ import sys
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from flexlink_impedance_controller.batch import run_batch
-from flexlink_impedance_controller.scenario import load_scenario
-from flexlink_impedance_controller.tune import run_plant_perturbed
+from flexlink_impedance_controller.runs.reference_engine import run_batch
+from flexlink_impedance_controller.scenario.schema import load_scenario
+from flexlink_impedance_controller.experiments.tuner_confirm import run_plant_perturbed
 
 SCENARIOS = Path(__file__).resolve().parent.parent / 'scenarios'
 SOFT_PLANT = {'beam.tip_mass': 0.66 * 1.1, 'beam.youngs_modulus': 2.06e11 * 0.9}

@@ -5,7 +5,7 @@ Run from the repository root: ``.venv/bin/python docs/update_readme_tables.py``.
 
 from pathlib import Path
 
-from flexlink_impedance_controller.settings import CONTROLLER_NODE_SPECS
+from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
 from flexlink_msgs_py.params import markdown_table
 from flexlink_plant.params import PLANT_SPECS
 

@@ -1,17 +1,20 @@
 """The real plant and the real law stepped in time, for the tests of the sampled-loop analysis.
 
-The analysis (:mod:`flexlink_impedance_controller.closed_loop`) predicts how a small deviation
+The analysis (:mod:`flexlink_impedance_controller.design.closed_loop`) predicts how a small
+deviation
 of the loop evolves in one regime, with the law in the linear region of its saturation. These
 helpers run :class:`~flexlink_plant.plant.FlexiblePlant` (exact stepping, unilateral wall) and
-:class:`~flexlink_impedance_controller.law.SlidingModeLaw` at the control period, twice from
+:class:`~flexlink_impedance_controller.control.sliding_mode.SlidingModeLaw` at the control period,
+twice from
 states a small deviation apart, and check that both runs stayed in that regime and region, so
 the growth of their difference is what the analysis speaks about.
 """
 
 import numpy as np
 
-from flexlink_impedance_controller.law import SlidingModeLaw
-from flexlink_plant.plant import FlexiblePlant, WallParameters
+from flexlink_impedance_controller.control.sliding_mode import SlidingModeLaw
+from flexlink_plant.plant import FlexiblePlant
+from flexlink_plant.contact import WallParameters
 
 
 def wall_plant(model, period, k_e, x_wall=0.0):

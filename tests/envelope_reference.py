@@ -2,7 +2,7 @@
 
 :func:`damped_sine_rate` fits ``y = c0 + c1 t + c2 t^2 + A e^(g t) sin(w t + p)`` by non-linear
 least squares (scipy's ``curve_fit``) and returns g: no extrema, no moving averages, no
-log-linear fit, nothing shared with :mod:`flexlink_impedance_controller.verdicts`.
+log-linear fit, nothing shared with :mod:`flexlink_impedance_controller.analysis.verdicts`.
 """
 
 import numpy as np

@@ -37,8 +37,8 @@ def main(argv=None):
     if missing:
         print(missing, file=sys.stderr)
         return 2
-    from flexlink_msgs_py.bag import bag_info
-    from flexlink_msgs_py.foxglove_stream import bag_channels, FoxgloveStream, play_bag
+    from flexlink_msgs_py.bag.metadata import bag_info
+    from flexlink_msgs_py.foxglove.stream import bag_channels, FoxgloveStream, play_bag
     bag, output = Path(argv[0]), Path(argv[1])
     stream = FoxgloveStream(bag_channels(bag_info(bag)), port=0)
     app = AppServer()

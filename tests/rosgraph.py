@@ -4,7 +4,7 @@ The one test driver: the test process itself is an rclpy participant (:class:`Ro
 that can publish, subscribe and call parameter services; node processes are started with
 :meth:`RosGraph.start` and always stopped by :meth:`RosGraph.close` (SIGINT, then SIGKILL
 after a grace period), by the supervision ``flexlink run`` uses
-(:class:`flexlink_impedance_controller.graphrun.NodeProcesses`). The ROS domain is the
+(:class:`flexlink_impedance_controller.nodes.graph.NodeProcesses`). The ROS domain is the
 session's (``tests/conftest.py``); no test changes it.
 """
 
@@ -17,7 +17,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically
 
-from flexlink_impedance_controller.graphrun import executable, NodeProcesses
+from flexlink_impedance_controller.nodes.graph import executable, NodeProcesses
 from flexlink_msgs_py.services import RETRY_AFTER_S, RetriedCall
 
 __all__ = ['REPO', 'RosGraph', 'call_service', 'executable', 'wait_for']

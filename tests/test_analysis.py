@@ -8,10 +8,12 @@ import numpy as np
 import pytest
 import yaml
 
-from flexlink_impedance_controller.analysis import (
-    RunData, summarize, comparison_numbers, claims, write_report, write_overlay, write_csv,
-    run_columns, FIGURE_QUANTITIES, Verdict, VERDICTS)
-from flexlink_impedance_controller.runfolder import write_summary
+from flexlink_impedance_controller.runs.data import RunData, run_columns
+from flexlink_impedance_controller.analysis.metrics import summarize, comparison_numbers
+from flexlink_impedance_controller.analysis.claims import claims, Verdict, VERDICTS
+from flexlink_impedance_controller.analysis.report import write_report, write_csv
+from flexlink_impedance_controller.analysis.figures import write_overlay, FIGURE_QUANTITIES
+from flexlink_impedance_controller.runs.folder import write_summary
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / 'scenarios'
 STEP_S = 0.001

@@ -17,8 +17,8 @@ import time
 
 import pytest
 
-from flexlink_impedance_controller.cli import main
-from flexlink_impedance_controller.runfolder import create_run_folder, RunState, RunStatus
+from flexlink_impedance_controller.cli.main import main
+from flexlink_impedance_controller.runs.folder import create_run_folder, RunState, RunStatus
 from flexlink_msgs_py.lockstep import CommandFault, CommandGate, GateMode, SamplingGrid
 from flexlink_msgs_py.params import ParameterError
 from rosgraph import executable, wait_for
@@ -196,7 +196,7 @@ class _FinalizerInterrupted:
 def test_an_interrupt_a_finalizer_drops_still_ends_the_command_interrupted(monkeypatch, capsys):
     # A Ctrl-C during flexlink run's start-up once went unseen (the run completed, exit 0):
     # the handler ran inside a finalizer. The interruption is recorded, not only raised.
-    from flexlink_impedance_controller import cli
+    from flexlink_impedance_controller.cli import main as cli
     from flexlink_msgs_py import errors
     monkeypatch.setattr(errors, '_INTERRUPTS', [])
 
@@ -223,7 +223,7 @@ def test_an_interrupt_a_finalizer_drops_still_ends_the_command_interrupted(monke
 
 
 def test_a_graph_run_does_not_start_after_an_interrupt(monkeypatch):
-    from flexlink_impedance_controller.graphrun import safe_stop
+    from flexlink_impedance_controller.nodes.graph import safe_stop
     from flexlink_msgs_py import errors
     monkeypatch.setattr(errors, '_INTERRUPTS', [])
     errors.note_interrupt(signal.SIGINT)
@@ -275,9 +275,9 @@ def test_sampling_grid():
 
 def test_extreme_values_in_range_give_a_design_or_a_refusal(capsys):
     # Every bound of every float parameter of the design: an answer, in bounded time.
-    from flexlink_impedance_controller.runparams import resolve_run
-    from flexlink_impedance_controller.scenario import load_scenario
-    from flexlink_impedance_controller.settings import DESIGN_SPECS
+    from flexlink_impedance_controller.runs.parameters import resolve_run
+    from flexlink_impedance_controller.scenario.schema import load_scenario
+    from flexlink_impedance_controller.design.settings import DESIGN_SPECS
     scenario = load_scenario(CASE_A)
     for spec in DESIGN_SPECS:
         if spec.kind is not float or spec.name == 'control.period':

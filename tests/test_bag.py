@@ -1,4 +1,4 @@
-"""flexlink_msgs_py.bag without nodes: round trip, metadata, chunking, repair after a crash."""
+"""flexlink_msgs_py.bag.io without nodes: round trip, metadata, chunking, repair after a crash."""
 
 import os
 from pathlib import Path
@@ -11,7 +11,8 @@ pytest.importorskip('rclpy')
 
 from rclpy.serialization import serialize_message  # noqa: E402
 
-from flexlink_msgs_py import bag, contract  # noqa: E402
+from flexlink_msgs_py import contract  # noqa: E402
+from flexlink_msgs_py.bag import io as bag  # noqa: E402
 
 STEP_NS = 1_000_000
 PERIOD_NS = 50_000_000
@@ -295,7 +296,7 @@ def test_sqlite3_commits_as_it_grows(tmp_path, monkeypatch):
 
 
 def test_playback_clock_plays_stamps_or_log_times():
-    from flexlink_msgs_py.bag import Pace, PlaybackClock
+    from flexlink_msgs_py.bag.io import Pace, PlaybackClock
     clock_msg = lambda t: serialize_message(contract.build_clock(t))  # noqa: E731
     stamped = {'/clock': True, '/other': False}
     simulated = PlaybackClock(stamped)
@@ -324,7 +325,7 @@ def test_bag_info_shows_the_simulated_span_beside_the_wall_span(tmp_path):
             writer.write(contract.CLOCK.name, 1_000_000_000 * (k + 1) + 1,
                          serialize_message(contract.build_clock(t)))
     assert bag.simulated_span(path) == (3_000_000, 7_000_000)
-    from flexlink_impedance_controller.cli import main
+    from flexlink_impedance_controller.cli.main import main
     import contextlib
     import io
     out = io.StringIO()

@@ -1,4 +1,4 @@
-"""flexlink_msgs_py.bag_repair: salvage of damaged MCAP chunks, checks, embedded metadata."""
+"""flexlink_msgs_py.bag.repair: salvage of damaged MCAP chunks, checks, embedded metadata."""
 
 import pytest
 
@@ -6,7 +6,9 @@ pytest.importorskip('rclpy')
 
 from rclpy.serialization import serialize_message  # noqa: E402
 
-from flexlink_msgs_py import bag, bag_repair, contract  # noqa: E402
+from flexlink_msgs_py import contract  # noqa: E402
+from flexlink_msgs_py.bag import io as bag  # noqa: E402
+from flexlink_msgs_py.bag import repair as bag_repair  # noqa: E402
 
 CUSTOM = {'scenario_file': 'scenarios/contact.yaml', 'scenario_yaml': 'wall: {x: 0.3}\n'}
 

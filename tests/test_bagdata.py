@@ -1,4 +1,4 @@
-"""flexlink_impedance_controller.bagdata: a recorded bag read back as RunData and tables."""
+"""flexlink_impedance_controller.runs.bag_data: a recorded bag read back as RunData and tables."""
 
 import numpy as np
 import pytest
@@ -7,9 +7,10 @@ pytest.importorskip('rclpy')
 
 from rclpy.serialization import serialize_message  # noqa: E402
 
-from flexlink_impedance_controller.bagdata import run_from_bag, _step_gaps, \
-    topic_tables  # noqa: E402
-from flexlink_msgs_py import bag, contract  # noqa: E402
+from flexlink_impedance_controller.runs.bag_data import (  # noqa: E402
+    run_from_bag, _step_gaps, topic_tables)
+from flexlink_msgs_py import contract  # noqa: E402
+from flexlink_msgs_py.bag import io as bag  # noqa: E402
 
 STEP_NS = 1_000_000
 SCENARIO = 'name: tiny\nduration: 0.009\n'  # the state of 9 ms is the last

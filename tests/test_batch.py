@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 import yaml
 
-from flexlink_impedance_controller.batch import run_batch
-from flexlink_impedance_controller.runparams import resolve_run
-from flexlink_impedance_controller.runtime import ControllerCore
-from flexlink_impedance_controller.scenario import (load_scenario, scenario_from_dict,
-                                                    ScenarioSchedule)
+from flexlink_impedance_controller.runs.reference_engine import run_batch
+from flexlink_impedance_controller.runs.parameters import resolve_run
+from flexlink_impedance_controller.control.core import ControllerCore
+from flexlink_impedance_controller.scenario.schema import load_scenario, scenario_from_dict
+from flexlink_impedance_controller.scenario.schedule import ScenarioSchedule
 from flexlink_msgs_py.params import ParameterError
 from flexlink_plant.plant import plant_from_values
 

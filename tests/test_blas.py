@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 from threadpoolctl import threadpool_info, threadpool_limits
 
-from flexlink_impedance_controller import simsweep, sweep
+from flexlink_impedance_controller.experiments import simulated_sweep as simsweep
+from flexlink_impedance_controller.experiments import stability_map as sweep
 from flexlink_msgs_py.blas import one_blas_thread
-from flexlink_impedance_controller.settings import ControllerSettings
+from flexlink_impedance_controller.design.settings import ControllerSettings
 from flexlink_plant.model import PAPER_BEAM
 
 

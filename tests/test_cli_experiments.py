@@ -7,7 +7,7 @@ import subprocess
 import pytest
 from rosgraph import executable
 
-from flexlink_impedance_controller.cli import main
+from flexlink_impedance_controller.cli.main import main
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = sorted((REPO / 'scenarios').glob('*.yaml'))
@@ -98,7 +98,7 @@ def test_analyze_takes_a_run_folder_for_its_bag(tmp_path, capsys):
 
 
 def test_analysis_folder_is_the_run_folder_or_one_beside_the_bag(tmp_path):
-    from flexlink_impedance_controller.cli_run import analysis_folder
+    from flexlink_impedance_controller.cli.run import analysis_folder
     assert analysis_folder(tmp_path / 'runs' / 'r1' / 'bag') == tmp_path / 'runs' / 'r1'
     assert analysis_folder(tmp_path / 'runs' / 'by_hand') == tmp_path / 'runs' / 'by_hand_analysis'
 
@@ -128,8 +128,8 @@ def test_analyze_of_a_bag_by_hand_writes_into_its_own_folder(tmp_path, capsys):
 def test_analyze_of_a_long_bag_shows_its_reading_progress(tmp_path, capsys, monkeypatch):
     pytest.importorskip('rclpy')
     import test_bagdata
-    from flexlink_impedance_controller import cli_run
-    from flexlink_msgs_py import bag
+    from flexlink_impedance_controller.cli import run as cli_run
+    from flexlink_msgs_py.bag import io as bag
     # A long bag in miniature: progress every 50 messages, shown from the start.
     monkeypatch.setattr(bag, 'PROGRESS_MESSAGES', 50)
     monkeypatch.setattr(cli_run._ReadingProgress, 'QUIET_S', 0.0)

@@ -1,6 +1,6 @@
 """``flexlink modes``: the modal table and the truncation checks (``docs/plant.md``).
 
-Runs the subcommand in-process through :func:`flexlink_impedance_controller.cli.main` and once
+Runs the subcommand in-process through :func:`flexlink_impedance_controller.cli.main.main` and once
 as the installed ``flexlink`` executable of the environment running the tests.
 """
 
@@ -9,7 +9,7 @@ import math
 from pathlib import Path
 import subprocess
 
-from flexlink_impedance_controller.cli import main
+from flexlink_impedance_controller.cli.main import main
 import pytest
 from rosgraph import executable
 

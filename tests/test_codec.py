@@ -19,7 +19,8 @@ pytest.importorskip('rclpy')
 
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 
-from flexlink_msgs_py import codec, contract  # noqa: E402
+from flexlink_msgs_py import contract  # noqa: E402
+from flexlink_msgs_py.ros import codec  # noqa: E402
 
 PROPERTY = settings(max_examples=150, deadline=None, derandomize=True)
 

@@ -5,8 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from flexlink_plant.contact import (CONTACT, contact_force, contact_margin, FREE, in_contact,
-                                    locate_crossing, Regime, wall_rows, WallParameters)
+from flexlink_plant.contact import (
+    CONTACT, contact_force, contact_margin, FREE, in_contact, locate_crossing, Regime, wall_rows,
+    WallParameters)
 from flexlink_plant.model import ModalModel, PAPER_BEAM
 from flexlink_plant.plant import FlexiblePlant
 

@@ -8,7 +8,8 @@ pytest.importorskip('rclpy')
 
 from rclpy.serialization import serialize_message  # noqa: E402
 
-from flexlink_msgs_py import bag, contract  # noqa: E402
+from flexlink_msgs_py import contract  # noqa: E402
+from flexlink_msgs_py.bag import io as bag  # noqa: E402
 
 T_NS = 3_000_000_123
 STATE = {field: float(i) + 0.5 for i, field in enumerate(contract.CONTROLLER_STATE_FIELDS)}

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 from closed_loop_sim import deviation_growth, MeasuredPlant
 
-from flexlink_impedance_controller.design import analyze_design, design_surface
-from flexlink_impedance_controller.settings import ControllerSettings
-from flexlink_impedance_controller.law import SlidingModeLaw
+from flexlink_impedance_controller.design.closed_loop import analyze_design
+from flexlink_impedance_controller.design.surface import design_surface
+from flexlink_impedance_controller.design.settings import ControllerSettings
+from flexlink_impedance_controller.control.sliding_mode import SlidingModeLaw
 from flexlink_plant.model import ModalModel, PAPER_BEAM
 
 CONTACT = {'impedance.damping': 1.8, 'impedance.stiffness': 12.5}

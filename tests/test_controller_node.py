@@ -7,12 +7,13 @@ same loop run on the cores without ROS.
 
 import numpy as np
 
-from flexlink_impedance_controller.runtime import ControllerCore
-from flexlink_impedance_controller.settings import CONTROLLER_NODE_SPECS
+from flexlink_impedance_controller.control.core import ControllerCore
+from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
 from flexlink_msgs_py import contract
-from flexlink_msgs_py.qos import qos_profile
+from flexlink_msgs_py.ros.qos import qos_profile
 from flexlink_plant.model import ModalModel
-from flexlink_plant.plant import FlexiblePlant, WallParameters
+from flexlink_plant.plant import FlexiblePlant
+from flexlink_plant.contact import WallParameters
 
 
 STEPS = 1200

@@ -4,7 +4,7 @@ import signal
 
 
 from flexlink_msgs_py import contract
-from flexlink_msgs_py.qos import qos_profile
+from flexlink_msgs_py.ros.qos import qos_profile
 
 
 def test_missing_input_is_logged_once_and_no_command_is_sent(graph, tmp_path):

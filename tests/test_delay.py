@@ -13,12 +13,14 @@ import pytest
 from closed_loop_sim import equilibrium, wall_plant
 from scipy.integrate import solve_ivp
 
-from flexlink_impedance_controller.batch import run_batch
-from flexlink_impedance_controller.closed_loop import HeldLoop
-from flexlink_impedance_controller.design import check_design, DesignError, design_surface
-from flexlink_impedance_controller.predictor import one_step_predictor
-from flexlink_impedance_controller.scenario import load_scenario
-from flexlink_impedance_controller.settings import ControllerSettings
+from flexlink_impedance_controller.runs.reference_engine import run_batch
+from flexlink_impedance_controller.design.closed_loop import HeldLoop
+from flexlink_impedance_controller.design.acceptance import check_design
+from flexlink_impedance_controller.design.errors import DesignError
+from flexlink_impedance_controller.design.surface import design_surface
+from flexlink_impedance_controller.design.predictor import one_step_predictor
+from flexlink_impedance_controller.scenario.schema import load_scenario
+from flexlink_impedance_controller.design.settings import ControllerSettings
 from flexlink_msgs_py.lockstep import CommandFault, CommandGate, GateMode, Reply, Responder
 from flexlink_msgs_py.params import ParameterError
 from flexlink_plant.model import modal_model, PAPER_BEAM
@@ -185,7 +187,7 @@ def test_a_delay_mismatch_stops_the_plant_and_ends_the_graph(graph, tmp_path, pl
                                                              controller_delay):
     # Started by hand with different delays, the graph stalled or never ended.
     from flexlink_msgs_py import contract
-    from flexlink_msgs_py.qos import qos_profile
+    from flexlink_msgs_py.ros.qos import qos_profile
     stamps = set()
     graph.node.create_subscription(
         contract.TIP_STATE.python_class, contract.TIP_STATE.name,

@@ -7,11 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from flexlink_impedance_controller import cli_design
-from flexlink_impedance_controller.design import (
-    analysis_to_dict, analyze_design, check_design, DesignError, design_surface,
-    format_analysis, place_single_input, realised_impedance, surface_input_gain)
-from flexlink_impedance_controller.settings import CONTROLLER_SPECS, ControllerSettings
+from flexlink_impedance_controller.cli import design as cli_design
+from flexlink_impedance_controller.design.text import analysis_to_dict, format_analysis
+from flexlink_impedance_controller.design.closed_loop import analyze_design, realised_impedance
+from flexlink_impedance_controller.design.acceptance import check_design
+from flexlink_impedance_controller.design.errors import DesignError
+from flexlink_impedance_controller.design.placement import place_single_input
+from flexlink_impedance_controller.design.surface import design_surface, surface_input_gain
+from flexlink_impedance_controller.design.settings import CONTROLLER_SPECS, ControllerSettings
 from flexlink_msgs_py.params import ParameterError
 from flexlink_plant.model import ModalModel, PAPER_BEAM
 
@@ -225,7 +228,7 @@ def test_cli_design_bad_input_exit_2(capsys):
 @pytest.mark.parametrize('command', ['design', 'sweep'])
 def test_a_contact_stiffness_beyond_the_walls_range_is_refused(capsys, tmp_path, command):
     # 1e308 N/m gave a LinAlgError traceback: a wall stiffness takes wall.stiffness's rule.
-    from flexlink_impedance_controller.cli import main
+    from flexlink_impedance_controller.cli.main import main
     code = main([command, '--contact-stiffness', '1e308'] +
                 (['--points', '4', '--output', str(tmp_path / 'map')] if command == 'sweep'
                  else []))
@@ -244,7 +247,8 @@ def test_cli_design_unstable_exit_1(capsys):
 def test_design_model_is_the_entry_table_of_the_controller_page():
     # docs/controller.md section 1, entry by entry: the embedding of the model's state space
     # must give exactly these numbers.
-    from flexlink_impedance_controller.surface import design_model_matrices, design_state_map
+    from flexlink_impedance_controller.design.surface import (
+        design_model_matrices, design_state_map)
 
     model = ModalModel(PAPER_BEAM, 2)
     K = 12.5

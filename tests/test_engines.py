@@ -8,14 +8,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexlink_impedance_controller import blascheck, fast
-from flexlink_impedance_controller.analysis import summarize
-from flexlink_impedance_controller.cli import main
-from flexlink_impedance_controller.engines import (choose_engine, compiled_unsupported, Engine,
-                                                   run_engine)
-from flexlink_impedance_controller.runfolder import json_ready
-from flexlink_impedance_controller.runparams import resolve_run
-from flexlink_impedance_controller.scenario import load_scenario
+from flexlink_impedance_controller.runs import blas_check as blascheck
+from flexlink_impedance_controller.runs import compiled_engine as fast
+from flexlink_impedance_controller.analysis.metrics import summarize
+from flexlink_impedance_controller.cli.main import main
+from flexlink_impedance_controller.runs.engines import (
+    choose_engine, compiled_unsupported, Engine, run_engine)
+from flexlink_impedance_controller.runs.folder import json_ready
+from flexlink_impedance_controller.runs.parameters import resolve_run
+from flexlink_impedance_controller.scenario.schema import load_scenario
 
 SCENARIOS = Path(__file__).resolve().parents[1] / 'scenarios'
 SERIES = ('t', 'theta', 'theta_dot', 'q', 'q_dot', 'x', 'x_dot', 'force', 'tau', 'u', 'x_d',
@@ -141,8 +142,8 @@ def test_compiled_unsupported_checks_its_input():
 def test_another_law_runs_on_the_reference_in_batch_and_in_a_sweep_point(tmp_path, capsys):
     """controller.law other than sliding_mode: batch says so once and runs the reference; a
     simulated sweep's point gives the reference run's numbers."""
-    from flexlink_impedance_controller.batch import run_batch
-    from flexlink_impedance_controller.simsweep import _evaluate_point
+    from flexlink_impedance_controller.runs.reference_engine import run_batch
+    from flexlink_impedance_controller.experiments.simulated_sweep import _evaluate_point
     sets = ['controller.law=collocated_pd', 'validation.strict=false']
     case = SCENARIOS / 'case_a.yaml'
     parameters = resolve_run(load_scenario(case), sets, duration=0.3)

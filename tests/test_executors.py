@@ -1,9 +1,9 @@
-"""flexlink_msgs_py.executors: the executor choice and the one main() of the nodes."""
+"""flexlink_msgs_py.ros.executors: the executor choice and the one main() of the nodes."""
 
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 
-from flexlink_msgs_py.executors import EXECUTOR_ENV, make_executor, run_node
+from flexlink_msgs_py.ros.executors import EXECUTOR_ENV, make_executor, run_node
 from flexlink_msgs_py.params import ParameterError
 
 

@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 import yaml
 
-from flexlink_impedance_controller.batch import run_batch
-from flexlink_impedance_controller.fast import build_run, run_fast
-from flexlink_impedance_controller.runparams import resolve_run
-from flexlink_impedance_controller.design import DesignError
-from flexlink_impedance_controller.runtime import ControllerCore
-from flexlink_impedance_controller.scenario import (load_scenario, scenario_from_dict,
-                                                    ScenarioSchedule)
+from flexlink_impedance_controller.runs.reference_engine import run_batch
+from flexlink_impedance_controller.runs.compiled_engine import build_run, run_fast
+from flexlink_impedance_controller.runs.parameters import resolve_run
+from flexlink_impedance_controller.design.errors import DesignError
+from flexlink_impedance_controller.control.core import ControllerCore
+from flexlink_impedance_controller.scenario.schema import load_scenario, scenario_from_dict
+from flexlink_impedance_controller.scenario.schedule import ScenarioSchedule
 from flexlink_plant.plant import PlantDiverged, plant_from_values
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / 'scenarios'
@@ -222,7 +222,7 @@ def test_sweep_set_up_gives_the_same_run(case_a):
 
 def test_compiled_products_agree_with_numpy(case_a):
     """The premise of bit-identity on this machine: numba's np.dot equals NumPy's @."""
-    from flexlink_impedance_controller.fast import blas_agrees
+    from flexlink_impedance_controller.runs.blas_check import blas_agrees
     setup = build_run(case_a)
     matrices = [np.ascontiguousarray(m) for m in (setup.plant._stacked[0][0],
                                                   setup.plant._stacked[1][0],

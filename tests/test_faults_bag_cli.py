@@ -4,7 +4,8 @@ import subprocess
 
 from rclpy.serialization import serialize_message
 
-from flexlink_msgs_py import bag, contract
+from flexlink_msgs_py import contract
+from flexlink_msgs_py.bag import io as bag
 
 from rosgraph import executable
 
@@ -53,7 +54,7 @@ def test_exit_codes_for_bad_input(tmp_path):
 def test_a_damaged_metadata_file_is_a_damaged_bag(tmp_path, capsys):
     # info exited 2 (bad input) for an unreadable metadata.yaml but 1 for a damaged data file;
     # both are a damaged bag (exit 1, README), a folder without a bag stays bad input.
-    from flexlink_impedance_controller.cli import main
+    from flexlink_impedance_controller.cli.main import main
     path = tmp_path / 'bag'
     crashed_bag(path, 250)
     assert main(['bag', 'repair', str(path)]) == 0

@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 
 from flexlink_msgs_py import contract
-from flexlink_msgs_py.qos import qos_profile
+from flexlink_msgs_py.ros.qos import qos_profile
 from flexlink_plant.model import ModalModel
-from flexlink_plant.plant import FlexiblePlant, WallParameters
+from flexlink_plant.plant import FlexiblePlant
+from flexlink_plant.contact import WallParameters
 
 
 STEP_NS = 1_000_000

@@ -12,7 +12,8 @@ import subprocess
 
 import pytest
 
-from flexlink_msgs_py import bag, contract
+from flexlink_msgs_py import contract
+from flexlink_msgs_py.bag import io as bag
 
 from rosgraph import executable
 

@@ -10,8 +10,9 @@ import subprocess
 
 import numpy as np
 
-from flexlink_msgs_py import bag, contract
-from flexlink_msgs_py.qos import qos_profile
+from flexlink_msgs_py import contract
+from flexlink_msgs_py.bag import io as bag
+from flexlink_msgs_py.ros.qos import qos_profile
 
 from rosgraph import executable
 

@@ -22,12 +22,14 @@ import yaml
 import rclpy
 from rclpy.node import Node
 
-from flexlink_impedance_controller.runtime import ControllerCore
-from flexlink_impedance_controller.settings import CONTROLLER_NODE_SPECS
-from flexlink_msgs_py import bag, contract
-from flexlink_msgs_py.qos import qos_profile
+from flexlink_impedance_controller.control.core import ControllerCore
+from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
+from flexlink_msgs_py import contract
+from flexlink_msgs_py.bag import io as bag
+from flexlink_msgs_py.ros.qos import qos_profile
 from flexlink_plant.model import ModalModel
-from flexlink_plant.plant import FlexiblePlant, WallParameters
+from flexlink_plant.plant import FlexiblePlant
+from flexlink_plant.contact import WallParameters
 
 from rosgraph import executable, RosGraph
 

@@ -11,7 +11,7 @@ import math
 from hypothesis import given, HealthCheck, settings, strategies as st
 import pytest
 
-from flexlink_impedance_controller.settings import CONTROLLER_NODE_SPECS
+from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
 from flexlink_msgs_py.params import ParameterError, validate_value
 from flexlink_plant.params import PLANT_SPECS
 

@@ -12,7 +12,7 @@ import signal
 
 
 from flexlink_msgs_py import contract
-from flexlink_msgs_py.qos import qos_profile
+from flexlink_msgs_py.ros.qos import qos_profile
 
 
 STEP_NS = 1_000_000

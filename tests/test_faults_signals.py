@@ -21,8 +21,9 @@ import pytest
 
 from rclpy.serialization import serialize_message
 
-from flexlink_msgs_py import bag, contract
-from flexlink_msgs_py.qos import qos_profile
+from flexlink_msgs_py import contract
+from flexlink_msgs_py.bag import io as bag
+from flexlink_msgs_py.ros.qos import qos_profile
 
 from rosgraph import executable, RosGraph
 

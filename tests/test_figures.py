@@ -9,13 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexlink_impedance_controller.batch import run_batch
-from flexlink_impedance_controller.figures import draw_series, FIGURE_QUANTITIES, with_gaps
-from flexlink_impedance_controller.scenario import load_scenario
-from flexlink_impedance_controller.simsweep import parse_axis, SimSweep
-from flexlink_impedance_controller.simsweep_maps import maps_figure, STABILITY_LEVELS
-from flexlink_impedance_controller.sweep import growth_rate, map_figure, MARK_STYLES, \
-    rate_norm, SweepResult
+from flexlink_impedance_controller.runs.reference_engine import run_batch
+from flexlink_impedance_controller.analysis.figures import (
+    draw_series, FIGURE_QUANTITIES, with_gaps)
+from flexlink_impedance_controller.scenario.schema import load_scenario
+from flexlink_impedance_controller.experiments.simulated_sweep import parse_axis, SimSweep
+from flexlink_impedance_controller.experiments.simulated_sweep_maps import (
+    maps_figure, STABILITY_LEVELS)
+from flexlink_impedance_controller.experiments.stability_map import (
+    growth_rate, map_figure, MARK_STYLES, rate_norm, SweepResult)
 
 SCENARIOS = Path(__file__).resolve().parents[1] / 'scenarios'
 

@@ -7,7 +7,7 @@ recorder: it reports progress on ``recorder_progress`` only when it chooses to.
 
 
 from flexlink_msgs_py import contract
-from flexlink_msgs_py.qos import qos_profile
+from flexlink_msgs_py.ros.qos import qos_profile
 
 
 WINDOW = 10  # steps

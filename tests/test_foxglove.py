@@ -20,10 +20,10 @@ from mcap.reader import make_reader
 import pytest
 from rclpy.serialization import deserialize_message
 
-from flexlink_impedance_controller.graphrun import NodeProcesses
+from flexlink_impedance_controller.nodes.graph import NodeProcesses
 from flexlink_msgs_py import contract
-from flexlink_msgs_py.bag import iter_raw, read_bag
-from flexlink_msgs_py.bag_metadata import contract_topic, stamp_ns
+from flexlink_msgs_py.bag.io import iter_raw, read_bag
+from flexlink_msgs_py.bag.metadata import contract_topic, stamp_ns
 from foxglove_client import FoxgloveClient, StalledClient
 from rosgraph import executable, wait_for
 from test_run_equals_batch import assert_same_run, batch
@@ -247,8 +247,8 @@ def test_a_client_that_does_not_read_is_dropped_from_not_waited_for(live):
     # messages overflows too, its connection), and what it got is in the bag's order.
     # The kernel's socket buffers (up to a few MB each way) absorb a short bag before the
     # server's own buffer fills, so the bag is played again until the server says it is full.
-    from flexlink_msgs_py.bag import bag_info
-    from flexlink_msgs_py.foxglove_stream import bag_channels, FoxgloveStream, play_bag
+    from flexlink_msgs_py.bag.metadata import bag_info
+    from flexlink_msgs_py.foxglove.stream import bag_channels, FoxgloveStream, play_bag
     lines = []
     stream = FoxgloveStream(bag_channels(bag_info(live['bag'])), port=0, backlog=16,
                             log=lambda level, text: lines.append(text))

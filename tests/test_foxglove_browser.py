@@ -1,7 +1,7 @@
 """The Foxglove web app, headless, draws a run served by flexlink with the shipped layout.
 
 A short run of case (a) is recorded by ``flexlink run`` (one process); its bag is served by a
-:class:`~flexlink_msgs_py.foxglove_stream.FoxgloveStream` (what ``flexlink bag serve`` runs)
+:class:`~flexlink_msgs_py.foxglove.stream.FoxgloveStream` (what ``flexlink bag serve`` runs)
 to the Foxglove web app (``@foxglove/studio-base``, tests/foxglove_app, installed by ``make
 foxglove-app``) in a headless Chromium, opened with the layout of the controller package's
 share/ (tests/foxglove_browser.py). The tip plot is read off a screenshot twice: once the app
@@ -76,8 +76,8 @@ def _tip_pixels(browser):
 
 
 def test_the_app_draws_the_served_run_in_the_shipped_layout(bag, tmp_path):
-    from flexlink_msgs_py.bag import bag_info
-    from flexlink_msgs_py.foxglove_stream import bag_channels, FoxgloveStream, play_bag
+    from flexlink_msgs_py.bag.metadata import bag_info
+    from flexlink_msgs_py.foxglove.stream import bag_channels, FoxgloveStream, play_bag
     layout = json.loads(LAYOUT.read_text())
     stream = FoxgloveStream(bag_channels(bag_info(bag)), port=0)
     app = AppServer()

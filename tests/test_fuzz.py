@@ -21,7 +21,7 @@ from hypothesis import given, HealthCheck, settings, strategies as st
 import pytest
 import yaml
 
-from flexlink_impedance_controller.cli import main
+from flexlink_impedance_controller.cli.main import main
 from rosgraph import executable
 
 REPO = Path(__file__).resolve().parents[1]

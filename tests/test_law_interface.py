@@ -18,17 +18,17 @@ import numpy as np
 import pytest
 
 from flexlink_examples.hub_impedance import HubImpedanceDesign, HubImpedanceLaw
-from flexlink_impedance_controller.batch import run_batch
-from flexlink_impedance_controller.collocated import CollocatedImpedanceLaw
-from flexlink_impedance_controller.control_law import bumpless_state, check_linear_loop, \
-    ControlLaw, Desired, LawError, LinearLaw, load_law, Measurement, \
-    measurement_vector_size, sampled_linear_loop
-from flexlink_impedance_controller.design import DesignError
-from flexlink_impedance_controller.fast import run_fast
-from flexlink_impedance_controller.law import SlidingModeLaw
-from flexlink_impedance_controller.runtime import ControllerCore
-from flexlink_impedance_controller.scenario import load_scenario
-from flexlink_impedance_controller.settings import CONTROLLER_NODE_SPECS
+from flexlink_impedance_controller.runs.reference_engine import run_batch
+from flexlink_impedance_controller.control.collocated_pd import CollocatedImpedanceLaw
+from flexlink_impedance_controller.control.law_interface import (
+    bumpless_state, check_linear_loop, ControlLaw, Desired, LawError, LinearLaw, load_law,
+    Measurement, measurement_vector_size, sampled_linear_loop)
+from flexlink_impedance_controller.design.errors import DesignError
+from flexlink_impedance_controller.runs.compiled_engine import run_fast
+from flexlink_impedance_controller.control.sliding_mode import SlidingModeLaw
+from flexlink_impedance_controller.control.core import ControllerCore
+from flexlink_impedance_controller.scenario.schema import load_scenario
+from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
 from flexlink_plant.model import BeamParameters, modal_model
 from flexlink_plant.params import BEAM_SPECS
 from rosgraph import executable
@@ -337,8 +337,9 @@ def test_flexlink_design_analyses_the_linear_form_of_another_law():
 
 
 def test_the_simulated_sweeps_linear_verdict_uses_the_laws_linear_form(tmp_path):
-    from flexlink_impedance_controller.runparams import resolve_run
-    from flexlink_impedance_controller.simsweep_linear import linear_spectral_radius
+    from flexlink_impedance_controller.runs.parameters import resolve_run
+    from flexlink_impedance_controller.experiments.simulated_sweep_linear import (
+        linear_spectral_radius)
 
     path = tmp_path / 'collocated.yaml'
     path.write_text(CASE_A.read_text() + 'pinned:\n  controller.law: collocated_pd\n'
@@ -354,8 +355,8 @@ def test_the_simulated_sweeps_linear_verdict_uses_the_laws_linear_form(tmp_path)
 
 
 def test_the_papers_claims_are_not_tested_on_another_laws_run():
-    from flexlink_impedance_controller.claims import claims, Verdict
-    from flexlink_impedance_controller.metrics import summarize
+    from flexlink_impedance_controller.analysis.claims import claims, Verdict
+    from flexlink_impedance_controller.analysis.metrics import summarize
 
     run = run_batch(load_scenario(CASE_A), ['controller.law=collocated_pd',
                                             'validation.strict=false'], 0.5).run

@@ -21,59 +21,26 @@ LINT_TARGETS = tuple(name for name in ('ros_ws/src', 'tests', 'bench', 'docs', '
                                        'tools')
                      if (REPO / name).is_dir())
 
-#: Modules shared by nodes, tools, the batch engine and the analysis: they must not import
-#: rclpy, not even inside a function.
-CORE_MODULES = (
-    'flexlink_plant/model.py',
-    'flexlink_plant/plant.py',
-    'flexlink_plant/contact.py',
-    'flexlink_plant/params.py',
-    'flexlink_plant/cli_modes.py',
-    'flexlink_msgs_py/contract.py',
-    'flexlink_msgs_py/lockstep.py',
-    'flexlink_msgs_py/services.py',
-    'flexlink_msgs_py/blas.py',
-    'flexlink_msgs_py/params.py',
-    'flexlink_msgs_py/paramfile.py',
-    'flexlink_msgs_py/yamlfile.py',
-    'flexlink_msgs_py/bag.py',
-    'flexlink_msgs_py/bag_metadata.py',
-    'flexlink_msgs_py/bag_storage.py',
-    'flexlink_msgs_py/bag_repair.py',
-    'flexlink_msgs_py/foxglove_stream.py',
-    'flexlink_impedance_controller/design.py',
-    'flexlink_impedance_controller/placement.py',
-    'flexlink_impedance_controller/surface.py',
-    'flexlink_impedance_controller/closed_loop.py',
-    'flexlink_impedance_controller/limits.py',
-    'flexlink_impedance_controller/design_report.py',
-    'flexlink_impedance_controller/law.py',
-    'flexlink_impedance_controller/control_law.py',
-    'flexlink_impedance_controller/predictor.py',
-    'flexlink_impedance_controller/runtime.py',
-    'flexlink_impedance_controller/batch.py',
-    'flexlink_impedance_controller/watch.py',
-    'flexlink_impedance_controller/scenario.py',
-    'flexlink_impedance_controller/schedule.py',
-    'flexlink_impedance_controller/analysis.py',
-    'flexlink_impedance_controller/rundata.py',
-    'flexlink_impedance_controller/verdicts.py',
-    'flexlink_impedance_controller/metrics.py',
-    'flexlink_impedance_controller/claims.py',
-    'flexlink_impedance_controller/figures.py',
-    'flexlink_impedance_controller/report.py',
-    'flexlink_impedance_controller/fast.py',
-    'flexlink_impedance_controller/blascheck.py',
-    'flexlink_impedance_controller/engines.py',
-    'flexlink_impedance_controller/simsweep.py',
-    'flexlink_impedance_controller/simsweep_maps.py',
-    'flexlink_impedance_controller/simsweep_linear.py',
-    'flexlink_impedance_controller/sweep.py',
-    'flexlink_impedance_controller/tune.py',
-    'flexlink_impedance_controller/margins.py',
-    'flexlink_impedance_controller/tune_confirm.py',
-    'flexlink_impedance_controller/workers.py',
-)
+#: Rooms that may reach rclpy: the nodes, the rclpy glue of flexlink_msgs_py, and the command
+#: line (which starts graphs through ``nodes/``).
+ROS_ROOMS = ('nodes', 'ros', 'cli')
+
+#: Modules shared by nodes, tools, the batch engine and the analysis: every module of the three
+#: packages outside :data:`ROS_ROOMS`. They must not import rclpy, not even inside a function,
+#: nor load it through what they import.
+PACKAGES = ('flexlink_msgs_py', 'flexlink_plant', 'flexlink_impedance_controller')
+
+
+def _core_modules():
+    for package in PACKAGES:
+        base = REPO / 'ros_ws' / 'src' / package
+        for path in sorted((base / package).rglob('*.py')):
+            relative = path.relative_to(base)
+            if path.name != '__init__.py' and not set(relative.parts[1:-1]) & set(ROS_ROOMS):
+                yield relative.as_posix()
+
+
+CORE_MODULES = tuple(_core_modules())
 
 FORBIDDEN = 'rclpy'
 
@@ -214,7 +181,7 @@ def test_subcommands_follow_one_naming_scheme():
     import argparse
     import inspect
 
-    from flexlink_impedance_controller.cli import build_parser, SUBCOMMAND_MODULES
+    from flexlink_impedance_controller.cli.main import build_parser, SUBCOMMAND_MODULES
 
     def parsers(action_parser):
         for action in action_parser._actions:

@@ -8,8 +8,9 @@ produce (interleaved stamps, repeats, a lost message, a re-sent state).
 import numpy as np
 import pytest
 
-from flexlink_msgs_py.lockstep import CommandFault, CommandGate, FlowWindow, GateMode, \
-    judge_timer, Reply, Responder, StepAssembler, STOP_LEVEL
+from flexlink_msgs_py.lockstep import (
+    CommandFault, CommandGate, FlowWindow, GateMode, judge_timer, Reply, Responder, StepAssembler,
+    STOP_LEVEL)
 
 INPUTS = ('modal_states', 'tip_state', 'contact_wrench', 'desired_tip')
 

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from flexlink_plant.model import (BeamParameters, frequency_equation, frequency_roots,
-                                  ModalModel, PAPER_BEAM)
+from flexlink_plant.model import (
+    BeamParameters, frequency_equation, frequency_roots, ModalModel, PAPER_BEAM)
 
 CANTILEVER_ROOTS = [1.87510407, 4.69409113, 7.85475744, 10.99554073]
 PAPER_LAMBDA = [1.10025, 3.98797, 7.10606, 10.23643]

@@ -316,9 +316,9 @@ def test_installed_flexlink_runs(install, workspace_env, tmp_path):
 
 def test_installed_modules_come_from_the_install(install, workspace_env, tmp_path):
     code = ('import json, flexlink_plant.cli_modes, flexlink_msgs_py, '
-            'flexlink_impedance_controller.cli\n'
+            'flexlink_impedance_controller.cli.main\n'
             'print(json.dumps([flexlink_plant.cli_modes.__file__, flexlink_msgs_py.__file__, '
-            'flexlink_impedance_controller.cli.__file__]))\n')
+            'flexlink_impedance_controller.cli.main.__file__]))\n')
     result = subprocess.run([sys.executable, '-c', code], env=workspace_env, cwd=tmp_path,
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr

@@ -9,13 +9,13 @@ from pathlib import Path
 
 import pytest
 
-from flexlink_impedance_controller.cli import main
-from flexlink_impedance_controller.runparams import CONTROLLER_NODE, PLANT_NODE, resolve_run
-from flexlink_impedance_controller.scenario import load_scenario
-from flexlink_impedance_controller.settings import CONTROLLER_NODE_SPECS
-from flexlink_msgs_py.paramfile import check_graph_file, check_node_arguments, GRAPH_NODES, \
-    graph_parameter_names, node_parameter_names, ParameterFileError, read_parameter_file, \
-    ros_arguments
+from flexlink_impedance_controller.cli.main import main
+from flexlink_impedance_controller.runs.parameters import CONTROLLER_NODE, PLANT_NODE, resolve_run
+from flexlink_impedance_controller.scenario.schema import load_scenario
+from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
+from flexlink_msgs_py.paramfile import (
+    check_graph_file, check_node_arguments, GRAPH_NODES, graph_parameter_names,
+    node_parameter_names, ParameterFileError, read_parameter_file, ros_arguments)
 from flexlink_msgs_py.params import load_params_file
 from flexlink_plant.params import PLANT_SPECS
 

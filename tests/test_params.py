@@ -4,12 +4,12 @@ import math
 
 import pytest
 
-from flexlink_msgs_py.params import (flatten_parameters, load_params_file, markdown_table,
-                                     ParameterError, ParameterTypeError, ParamSpec, ParamTable,
-                                     parse_set_option, resolve_parameters, typed_settings,
-                                     validate_value)
-from flexlink_plant.params import (BEAM_SPECS, Clock, PLANT_OWN_TABLE, PLANT_SPECS,
-                                   PlantSettings, RealtimeFallback, SHARED_SPECS, WALL_SPECS)
+from flexlink_msgs_py.params import (
+    flatten_parameters, load_params_file, markdown_table, ParameterError, ParameterTypeError,
+    ParamSpec, ParamTable, parse_set_option, resolve_parameters, typed_settings, validate_value)
+from flexlink_plant.params import (
+    BEAM_SPECS, Clock, PLANT_OWN_TABLE, PLANT_SPECS, PlantSettings, RealtimeFallback,
+    SHARED_SPECS, WALL_SPECS)
 
 GAIN = ParamSpec('gain.k', float, 2.0, 'A gain [1/s]', '1/s', 0.0, 10.0, low_open=True)
 COUNT = ParamSpec('gain.count', int, 3, 'How many', '', 1, 5)

@@ -8,7 +8,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from flexlink_plant.model import ModalModel, PAPER_BEAM
-from flexlink_plant.plant import CONTACT, FlexiblePlant, PlantDiverged, WallParameters
+from flexlink_plant.contact import CONTACT, WallParameters
+from flexlink_plant.plant import FlexiblePlant, PlantDiverged
 
 
 def reference_rhs(model, wall):

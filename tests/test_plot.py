@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from rosgraph import executable
 
-from flexlink_impedance_controller.cli import main
-from flexlink_impedance_controller.cli_plot import parse_series, read_run_csv
+from flexlink_impedance_controller.cli.main import main
+from flexlink_impedance_controller.cli.plot import parse_series, read_run_csv
 
 REPO = Path(__file__).resolve().parents[1]
 CASE_A = REPO / 'scenarios' / 'case_a.yaml'
@@ -50,7 +50,7 @@ def test_plot_of_a_bag_writes_a_png_beside_it_and_says_where(tmp_path):
 def test_plot_of_a_run_folder_and_a_mode_it_lacks(tmp_path, capsys, monkeypatch):
     pytest.importorskip('rclpy')
     import test_bagdata
-    from flexlink_impedance_controller import cli_plot
+    from flexlink_impedance_controller.cli import plot as cli_plot
     monkeypatch.setattr(cli_plot, '_interactive_backend', lambda: False)
     run = tmp_path / 'run'
     test_bagdata._record(run / 'bag', 12, scenario=CASE_A.read_text())
@@ -64,7 +64,7 @@ def test_plot_of_a_run_folder_and_a_mode_it_lacks(tmp_path, capsys, monkeypatch)
 
 
 def test_plot_of_a_batch_run_folder_reads_its_table(tmp_path, capsys, monkeypatch):
-    from flexlink_impedance_controller import cli_plot
+    from flexlink_impedance_controller.cli import plot as cli_plot
     monkeypatch.setattr(cli_plot, '_interactive_backend', lambda: False)
     folder = tmp_path / 'b'
     assert main(['batch', str(CASE_A), '--duration', '0.3', '--csv', '--output',

@@ -4,8 +4,8 @@ thread of their own, with the time left."""
 import io
 import threading
 
-from flexlink_impedance_controller.progress import OFF_TERMINAL_PERIOD_S, ProgressLine, \
-    Ticker, time_left_text
+from flexlink_impedance_controller.runs.progress import (
+    OFF_TERMINAL_PERIOD_S, ProgressLine, Ticker, time_left_text)
 
 
 class FakeClock:

@@ -13,8 +13,10 @@ rclpy = pytest.importorskip('rclpy')
 
 from rclpy.serialization import serialize_message  # noqa: E402
 
-from flexlink_msgs_py import bag, contract, recorder_node  # noqa: E402
-from flexlink_msgs_py.qos import qos_profile  # noqa: E402
+from flexlink_msgs_py import contract  # noqa: E402
+from flexlink_msgs_py.bag import io as bag  # noqa: E402
+from flexlink_msgs_py.nodes import recorder_node  # noqa: E402
+from flexlink_msgs_py.ros.qos import qos_profile  # noqa: E402
 
 STEP_NS = 1_000_000
 WAIT_S = 60.0
@@ -64,7 +66,7 @@ def _messages(k):
 
 def _start(tmp_path, *params, namespace='/', stderr=None):
     out = tmp_path / 'bag'
-    cmd = [sys.executable, '-m', 'flexlink_msgs_py.recorder_node', '--ros-args',
+    cmd = [sys.executable, '-m', 'flexlink_msgs_py.nodes.recorder_node', '--ros-args',
            '-p', f'output:={out}', '-r', f'__ns:={namespace}']
     for param in params:
         cmd += ['-p', param]
@@ -285,9 +287,10 @@ def test_player_republishes_bag(node, tmp_path):
                                      lambda msg, n=t.name: received[n].append(msg),
                                      qos_profile(), raw=True)
             for t in contract.RECORDED_TOPICS]
-    proc = subprocess.Popen([sys.executable, '-m', 'flexlink_msgs_py.player_node', '--ros-args',
-                             '-p', f'bag:={path}', '-p', 'rate:=0.0',
-                             '-p', 'wait_for_subscribers:=30.0'], env=_env())
+    proc = subprocess.Popen([
+        sys.executable, '-m', 'flexlink_msgs_py.nodes.player_node', '--ros-args',
+        '-p', f'bag:={path}', '-p', 'rate:=0.0',
+        '-p', 'wait_for_subscribers:=30.0'], env=_env())
     try:
         # wait until the player's publishers matched every subscription of ours, then for data
         _spin_until(node, lambda: all(s.get_publisher_count() >= 1 for s in subs)
@@ -391,7 +394,7 @@ def test_player_answers_while_playing_and_stops_on_sigint(node, tmp_path, when):
     log = tmp_path / 'stderr.txt'
     with open(log, 'wb') as stderr:
         proc = subprocess.Popen(
-            [sys.executable, '-m', 'flexlink_msgs_py.player_node', '--ros-args',
+            [sys.executable, '-m', 'flexlink_msgs_py.nodes.player_node', '--ros-args',
              '-p', f'bag:={path}', '-p', 'rate:=1.0', '-p', 'pace:=recorded',
              '-p', f'wait_for_subscribers:={wait}'],
             env=_env(), stderr=stderr)
@@ -423,9 +426,10 @@ def test_player_at_rate_1_plays_simulated_time_not_the_recording_pace(node, tmp_
     sub = node.create_subscription(contract.JOINT_STATES.python_class,
                                    contract.JOINT_STATES.name, received.append, qos_profile(),
                                    raw=True)
-    proc = subprocess.Popen([sys.executable, '-m', 'flexlink_msgs_py.player_node', '--ros-args',
-                             '-p', f'bag:={path}', '-p', 'rate:=1.0',
-                             '-p', 'wait_for_subscribers:=30.0'], env=_env())
+    proc = subprocess.Popen([
+        sys.executable, '-m', 'flexlink_msgs_py.nodes.player_node', '--ros-args',
+        '-p', f'bag:={path}', '-p', 'rate:=1.0',
+        '-p', 'wait_for_subscribers:=30.0'], env=_env())
     try:
         _spin_until(node, lambda: len(received) == 100 or proc.poll() is not None)
         assert proc.wait(timeout=WAIT_S) == 0  # 100 s at the recorded pace: the wait ends
@@ -438,8 +442,9 @@ def test_player_at_rate_1_plays_simulated_time_not_the_recording_pace(node, tmp_
 def test_player_refuses_an_unknown_pace(tmp_path):
     path = tmp_path / 'played'
     _bag_to_play(path, 2, 1_000_000)
-    result = subprocess.run([sys.executable, '-m', 'flexlink_msgs_py.player_node', '--ros-args',
-                             '-p', f'bag:={path}', '-p', 'pace:=wall'], env=_env(),
+    result = subprocess.run([
+        sys.executable, '-m', 'flexlink_msgs_py.nodes.player_node', '--ros-args',
+        '-p', f'bag:={path}', '-p', 'pace:=wall'], env=_env(),
                             capture_output=True, text=True, timeout=WAIT_S)
     assert result.returncode == 2
     assert "pace 'wall' refused" in result.stderr and 'simulated, recorded' in result.stderr

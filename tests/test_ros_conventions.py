@@ -10,7 +10,7 @@ import subprocess
 import pytest
 import yaml
 
-from flexlink_impedance_controller.settings import CONTROLLER_NODE_SPECS
+from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
 from flexlink_msgs_py.params import load_params_file
 from flexlink_plant.params import PLANT_SPECS
 from rosgraph import executable
@@ -94,7 +94,7 @@ def test_parameters_are_described_with_units_and_ranges(graph, node):
 def test_reset_starts_a_clean_lockstep_exchange(graph):
     from std_srvs.srv import Trigger
     from flexlink_msgs_py import contract
-    from flexlink_msgs_py.qos import qos_profile
+    from flexlink_msgs_py.ros.qos import qos_profile
     qos = qos_profile()
     stop_at = 100 * 1_000_000
     tips, faults, answered = {}, [], set()
@@ -130,9 +130,9 @@ def test_by_hand_graph_records_every_message_and_ends_by_itself(graph, tmp_path)
     # The README's four commands: every node ends by itself after the scenario's end, the
     # bag holds every step, and it equals the batch run.
     import numpy as np
-    from flexlink_impedance_controller.bagdata import run_from_bag
-    from flexlink_impedance_controller.batch import run_batch
-    from flexlink_impedance_controller.scenario import load_scenario
+    from flexlink_impedance_controller.runs.bag_data import run_from_bag
+    from flexlink_impedance_controller.runs.reference_engine import run_batch
+    from flexlink_impedance_controller.scenario.schema import load_scenario
     case_a = REPO / 'scenarios' / 'case_a.yaml'
     bag = tmp_path / 'by_hand'
     processes = [
@@ -157,7 +157,7 @@ def test_sigint_while_nodes_publish_exits_cleanly(graph, tmp_path, steps):
     import signal
     import time
     from flexlink_msgs_py import contract
-    from flexlink_msgs_py.qos import qos_profile
+    from flexlink_msgs_py.ros.qos import qos_profile
     seen = []
     graph.node.create_subscription(contract.COMMAND.python_class, contract.COMMAND.name,
                                    lambda msg: seen.append(1), qos_profile())

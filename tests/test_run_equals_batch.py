@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 import yaml
 
-from flexlink_impedance_controller.bagdata import run_from_bag
-from flexlink_impedance_controller.batch import run_batch
-from flexlink_impedance_controller.runparams import resolve_run
-from flexlink_impedance_controller.scenario import load_scenario
+from flexlink_impedance_controller.runs.bag_data import run_from_bag
+from flexlink_impedance_controller.runs.reference_engine import run_batch
+from flexlink_impedance_controller.runs.parameters import resolve_run
+from flexlink_impedance_controller.scenario.schema import load_scenario
 from rosgraph import executable
 
 REPO = Path(__file__).resolve().parents[1]

@@ -17,10 +17,11 @@ import numpy as np
 import pytest
 import yaml
 
-from flexlink_impedance_controller.bagdata import run_from_bag
-from flexlink_impedance_controller.batch import run_batch
-from flexlink_impedance_controller.scenario import load_scenario
-from flexlink_msgs_py import bag, contract
+from flexlink_impedance_controller.runs.bag_data import run_from_bag
+from flexlink_impedance_controller.runs.reference_engine import run_batch
+from flexlink_impedance_controller.scenario.schema import load_scenario
+from flexlink_msgs_py import contract
+from flexlink_msgs_py.bag import io as bag
 
 from rosgraph import executable, wait_for
 

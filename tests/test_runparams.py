@@ -5,17 +5,17 @@ import re
 
 import pytest
 
-from flexlink_impedance_controller.batch import run_batch
-from flexlink_impedance_controller.design import DesignError
-from flexlink_impedance_controller.runparams import parse_plant_sets, RECORDER_WINDOW, \
-    resolve_run, simulated_plant_values
-from flexlink_impedance_controller.scenario import load_scenario, ScenarioError
-from flexlink_impedance_controller.settings import CONTROLLER_NODE_SPECS, ControllerSettings
-from flexlink_msgs_py.params import markdown_table, ParameterError, ParamSpec, ParamTable, \
-    typed_settings
+from flexlink_impedance_controller.runs.reference_engine import run_batch
+from flexlink_impedance_controller.design.errors import DesignError
+from flexlink_impedance_controller.runs.parameters import (
+    parse_plant_sets, RECORDER_WINDOW, resolve_run, simulated_plant_values)
+from flexlink_impedance_controller.scenario.schema import load_scenario, ScenarioError
+from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS, ControllerSettings
+from flexlink_msgs_py.params import (
+    markdown_table, ParameterError, ParamSpec, ParamTable, typed_settings)
 from flexlink_plant.model import BeamParameters
 from flexlink_plant.params import PLANT_SPECS
-from flexlink_plant.plant import WallParameters
+from flexlink_plant.contact import WallParameters
 
 REPO = Path(__file__).resolve().parents[1]
 CASE_A = REPO / 'scenarios' / 'case_a.yaml'

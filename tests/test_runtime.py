@@ -1,12 +1,12 @@
-"""flexlink_impedance_controller.runtime: the controller's run-time core, without ROS."""
+"""flexlink_impedance_controller.control.core: the controller's run-time core, without ROS."""
 
 import numpy as np
 import pytest
 
-from flexlink_impedance_controller.design import DesignError
-from flexlink_impedance_controller.law import SlidingModeLaw
-from flexlink_impedance_controller.runtime import ControllerCore, design_for_values
-from flexlink_impedance_controller.settings import ControllerSettings
+from flexlink_impedance_controller.design.errors import DesignError
+from flexlink_impedance_controller.control.sliding_mode import SlidingModeLaw
+from flexlink_impedance_controller.control.core import ControllerCore, design_for_values
+from flexlink_impedance_controller.design.settings import ControllerSettings
 
 DEFAULTS = ControllerSettings.defaults().as_values()
 STATE = dict(x=0.09, x_dot=0.01, q=np.array([1e-3, -2e-4]), q_dot=np.array([0.0, 0.01]),

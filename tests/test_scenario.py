@@ -4,10 +4,10 @@ from pathlib import Path
 
 import pytest
 
-from flexlink_impedance_controller.schedule import Phase
-from flexlink_impedance_controller.scenario import (
-    DesiredTrajectory, load_scenario, scenario_from_dict, ScenarioError, ScenarioSchedule,
-    TrajectoryKind)
+from flexlink_impedance_controller.scenario.schedule import Phase
+from flexlink_impedance_controller.scenario.schema import (
+    DesiredTrajectory, load_scenario, scenario_from_dict, ScenarioError, TrajectoryKind)
+from flexlink_impedance_controller.scenario.schedule import ScenarioSchedule
 from flexlink_msgs_py.contract import ScenarioEvent
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / 'scenarios'
@@ -291,7 +291,7 @@ def test_schedule_input_checks(tmp_path):
 def test_scenario_rules_are_the_parameter_tables(tmp_path):
     # No second copy of the rules: a value the controller table refuses is refused in a
     # scenario with the table's rule text.
-    from flexlink_impedance_controller.settings import CONTROLLER_TABLE
+    from flexlink_impedance_controller.design.settings import CONTROLLER_TABLE
     rule = CONTROLLER_TABLE.by_name['impedance.mass'].rule()
     with pytest.raises(ScenarioError, match=r'free.gains.impedance.mass: .*refused: must be '
                        + rule.replace('[', r'\[').replace(']', r'\]')):

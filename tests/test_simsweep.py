@@ -12,20 +12,19 @@ from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
 
-from flexlink_impedance_controller.analysis import summarize
-from flexlink_impedance_controller.batch import run_batch
-from flexlink_impedance_controller.cli import main
-from flexlink_impedance_controller.scenario import load_scenario
-from flexlink_impedance_controller.design import DesignError
-from flexlink_impedance_controller.runfolder import json_ready
-from flexlink_impedance_controller.simsweep import (Axis, _evaluate_point, grid_points,
-                                                    grid_values, parse_axis, read_results,
-                                                    RESULTS_FILE, run_simsweep,
-                                                    _settling_time, SimSweep)
-from flexlink_impedance_controller.runparams import resolve_run
-from flexlink_impedance_controller.simsweep_linear import (linear_spectral_radius,
-                                                           point_linear_radius)
-from flexlink_impedance_controller.simsweep_maps import linear_boundary
+from flexlink_impedance_controller.analysis.metrics import summarize
+from flexlink_impedance_controller.runs.reference_engine import run_batch
+from flexlink_impedance_controller.cli.main import main
+from flexlink_impedance_controller.scenario.schema import load_scenario
+from flexlink_impedance_controller.design.errors import DesignError
+from flexlink_impedance_controller.runs.folder import json_ready
+from flexlink_impedance_controller.experiments.simulated_sweep import (
+    Axis, _evaluate_point, grid_points, grid_values, parse_axis, read_results, RESULTS_FILE,
+    run_simsweep, _settling_time, SimSweep)
+from flexlink_impedance_controller.runs.parameters import resolve_run
+from flexlink_impedance_controller.experiments.simulated_sweep_linear import (
+    linear_spectral_radius, point_linear_radius)
+from flexlink_impedance_controller.experiments.simulated_sweep_maps import linear_boundary
 from flexlink_msgs_py.params import ParameterError
 
 SCENARIO = Path(__file__).resolve().parents[1] / 'scenarios' / 'case_a.yaml'
@@ -382,7 +381,7 @@ def test_a_scheduler_address_that_is_no_dask_scheduler_is_refused(tmp_path, caps
     # A traceback ("Unable to allocate 3.07 EiB") against garbage, a silent hang against an
     # HTTP server (which waits for a request).
     pytest.importorskip('distributed')
-    from flexlink_impedance_controller.simsweep import connect_scheduler
+    from flexlink_impedance_controller.experiments.simulated_sweep import connect_scheduler
     from flexlink_msgs_py.errors import InputError
     address, stop = _server(b'\xff' * 8 + b'\x00\x10' * 64)
     try:
@@ -405,9 +404,9 @@ def test_a_scheduler_address_that_is_no_dask_scheduler_is_refused(tmp_path, caps
 _REPEATED_SWEEPS = r'''
 import sys
 from pathlib import Path
-from flexlink_impedance_controller.cli import main
-from flexlink_impedance_controller.fast import run_fast
-from flexlink_impedance_controller.scenario import load_scenario
+from flexlink_impedance_controller.cli.main import main
+from flexlink_impedance_controller.runs.compiled_engine import run_fast
+from flexlink_impedance_controller.scenario.schema import load_scenario
 
 scenario, root, runs = sys.argv[1], Path(sys.argv[2]), int(sys.argv[3])
 run_fast(load_scenario(scenario), duration=0.01)  # the workers fork a compiled engine

@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 
 from closed_loop_sim import deviation_growth
-from flexlink_impedance_controller.cli import main
-from flexlink_impedance_controller.design import analyze_design, design_surface
-from flexlink_impedance_controller.settings import ControllerSettings
-from flexlink_impedance_controller.sweep import (_grid_axes, impedance_of, run_sweep,
-                                                 SweepEvaluator)
+from flexlink_impedance_controller.cli.main import main
+from flexlink_impedance_controller.design.closed_loop import analyze_design
+from flexlink_impedance_controller.design.surface import design_surface
+from flexlink_impedance_controller.design.settings import ControllerSettings
+from flexlink_impedance_controller.experiments.stability_map import (
+    _grid_axes, impedance_of, run_sweep, SweepEvaluator)
 from flexlink_plant.model import ModalModel, PAPER_BEAM
 
 SETTINGS = ControllerSettings.defaults(impedance_damping=1.8, impedance_stiffness=12.5)

@@ -9,18 +9,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexlink_impedance_controller import cli_design, cli_tune
-from flexlink_impedance_controller.analysis import comparison_numbers, summarize, \
-    tuned_comparison
-from flexlink_impedance_controller.batch import run_batch
-from flexlink_impedance_controller.design import (
-    contact_mode, design_surface, impedance_error_peak, impedance_limit, realised_impedance,
-    sampled_closed_loop, tip_zeros)
-from flexlink_impedance_controller.settings import CONTROLLER_NODE_SPECS, ControllerSettings
-from flexlink_impedance_controller.scenario import load_scenario
-from flexlink_impedance_controller.tune import (
-    ideal_target_contact, MarginEvaluator, paper_poles, plant_corners, problem_for_scenarios,
-    run_plant_perturbed, tune, write_params_file)
+from flexlink_impedance_controller.cli import design as cli_design
+from flexlink_impedance_controller.cli import tune as cli_tune
+from flexlink_impedance_controller.analysis.metrics import comparison_numbers, summarize
+from flexlink_impedance_controller.analysis.report import tuned_comparison
+from flexlink_impedance_controller.runs.reference_engine import run_batch
+from flexlink_impedance_controller.design.limits import contact_mode, impedance_limit, tip_zeros
+from flexlink_impedance_controller.design.surface import design_surface
+from flexlink_impedance_controller.design.closed_loop import (
+    impedance_error_peak, realised_impedance, sampled_closed_loop)
+from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS, ControllerSettings
+from flexlink_impedance_controller.scenario.schema import load_scenario
+from flexlink_impedance_controller.experiments.tuner_confirm import (
+    ideal_target_contact, run_plant_perturbed)
+from flexlink_impedance_controller.experiments.margins import (
+    MarginEvaluator, paper_poles, plant_corners, problem_for_scenarios)
+from flexlink_impedance_controller.experiments.tuner import tune, write_params_file
 from flexlink_msgs_py.params import load_params_file
 from flexlink_plant.model import BeamParameters, ModalModel, PAPER_BEAM
 
@@ -141,7 +145,7 @@ def test_impedance_peak_is_found_with_its_frequency():
     assert peak.maximum >= 47.4
     assert 4.0 < peak.frequency < 4.01
     # independent: a fine grid around the first mode, one linear solve per frequency
-    from flexlink_impedance_controller.design import closed_loop_matrices
+    from flexlink_impedance_controller.design.closed_loop import closed_loop_matrices
     parts = closed_loop_matrices(design, plant, 0.0)
     A, B, Ce = parts['A'], parts['B_ext'], parts['C_e']
     omegas = np.linspace(3.995, 4.010, 3001)
@@ -179,7 +183,7 @@ def test_zeros_contact_mode_and_pinned_error():
 
 
 def test_closed_loop_error_at_the_zero_is_pinned_whatever_the_poles():
-    from flexlink_impedance_controller.design import closed_loop_matrices
+    from flexlink_impedance_controller.design.closed_loop import closed_loop_matrices
     plant = ModalModel(PAPER_BEAM, 4)
     pinned = impedance_limit(ControllerSettings.from_values({}), plant)[0]
     z = pinned['zero'].real
@@ -367,7 +371,7 @@ def test_a_second_ctrl_c_while_tune_stops_ends_it_with_130(tmp_path):
 
 
 def test_tune_output_goes_under_runs_unless_a_folder_is_named(tmp_path):
-    from flexlink_impedance_controller.cli_tune import output_path
+    from flexlink_impedance_controller.cli.tune import output_path
     assert output_path('tuned.yaml', ['case_a']) == Path('runs') / 'tuned.yaml'
     assert output_path('./tuned.yaml', ['case_a']) == Path('tuned.yaml')
     assert output_path(str(tmp_path / 'x.yaml'), ['case_a']) == tmp_path / 'x.yaml'

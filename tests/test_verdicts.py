@@ -1,4 +1,5 @@
-"""The definitions of flexlink_impedance_controller.verdicts on signals with known answers.
+"""The definitions of flexlink_impedance_controller.analysis.verdicts on signals with known
+answers.
 
 Each synthetic signal has a known envelope (growth, decay, two modes beating, a limit cycle,
 noise); the estimator must classify it and give its rate. A second estimator,
@@ -13,10 +14,10 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from envelope_reference import damped_sine_rate
-from flexlink_impedance_controller.rundata import RunData
-from flexlink_impedance_controller.verdicts import assess_phase, CONFIDENCE, envelope_fit, \
-    final_window, FinalWindow, plant_stop, predicted_equilibrium, run_extent, \
-    run_stability, settle_check, Stability, Trend
+from flexlink_impedance_controller.runs.data import RunData
+from flexlink_impedance_controller.analysis.verdicts import (
+    assess_phase, CONFIDENCE, envelope_fit, final_window, FinalWindow, plant_stop,
+    predicted_equilibrium, run_extent, run_stability, settle_check, Stability, Trend)
 
 STEP = 0.001
 

@@ -16,14 +16,14 @@ import numpy as np
 import pytest
 
 from envelope_reference import damped_sine_rate
-from flexlink_impedance_controller.batch import run_batch
-from flexlink_impedance_controller.claims import claims, Verdict
-from flexlink_impedance_controller.fast import run_fast
-from flexlink_impedance_controller.metrics import summarize
-from flexlink_impedance_controller.report import report_text
-from flexlink_impedance_controller.runfolder import json_ready
-from flexlink_impedance_controller.rundata import run_setup
-from flexlink_impedance_controller.scenario import load_scenario
+from flexlink_impedance_controller.runs.reference_engine import run_batch
+from flexlink_impedance_controller.analysis.claims import claims, Verdict
+from flexlink_impedance_controller.runs.compiled_engine import run_fast
+from flexlink_impedance_controller.analysis.metrics import summarize
+from flexlink_impedance_controller.analysis.report import report_text
+from flexlink_impedance_controller.runs.folder import json_ready
+from flexlink_impedance_controller.runs.data import run_setup
+from flexlink_impedance_controller.scenario.schema import load_scenario
 
 SCENARIOS = Path(__file__).resolve().parents[1] / 'scenarios'
 WALL = 0.16

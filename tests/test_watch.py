@@ -14,13 +14,13 @@ import subprocess
 import numpy as np
 import pytest
 
-from flexlink_impedance_controller.bagdata import run_from_bag
-from flexlink_impedance_controller.watch import layout_path, LiveView
+from flexlink_impedance_controller.runs.bag_data import run_from_bag
+from flexlink_impedance_controller.analysis.live_view import layout_path, LiveView
 from flexlink_msgs_py import contract
-from flexlink_msgs_py.bag import iter_raw
+from flexlink_msgs_py.bag.io import iter_raw
 from flexlink_msgs_py.errors import InputError
-from flexlink_msgs_py.foxglove_stream import ChannelSpec, check_port, FrameQueue, host_warning, \
-    paced
+from flexlink_msgs_py.foxglove.stream import (
+    ChannelSpec, check_port, FrameQueue, host_warning, paced)
 from rosgraph import executable, wait_for
 
 REPO = Path(__file__).resolve().parents[1]
@@ -188,7 +188,7 @@ def test_the_watch_node_refuses_parameters_given_to_it(monkeypatch):
     # It declares none (its options are flexlink watch's): a parameter for it is a mistake,
     # refused as every node refuses an unknown one.
     import rclpy
-    from flexlink_impedance_controller.watch_node import WatchNode
+    from flexlink_impedance_controller.nodes.watch_node import WatchNode
     from flexlink_msgs_py.paramfile import ParameterFileError
     context = rclpy.Context()
     rclpy.init(context=context, args=['flexlink'])

@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from flexlink_impedance_controller.workers import ordered_map, WorkerLost
+from flexlink_impedance_controller.experiments.workers import ordered_map, WorkerLost
 
 
 def _double(item):

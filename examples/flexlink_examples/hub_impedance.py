@@ -24,10 +24,10 @@ docs/writing-a-controller.md.)
 import numpy as np
 
 from flexlink_msgs_py.params import ParamTable
-from flexlink_impedance_controller.control_law import check_linear_loop, ControlLaw, \
-    LinearLaw, measurement_vector_size
-from flexlink_impedance_controller.design import DesignError
-from flexlink_impedance_controller.settings import CONTROLLER_NODE_SPECS
+from flexlink_impedance_controller.control.law_interface import (
+    check_linear_loop, ControlLaw, LinearLaw, measurement_vector_size)
+from flexlink_impedance_controller.design.errors import DesignError
+from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
 
 __all__ = ['HubImpedanceLaw', 'HubImpedanceDesign']
 

@@ -26,9 +26,9 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'controller_node = flexlink_impedance_controller.controller_node:main',
-            'scenario_node = flexlink_impedance_controller.scenario_node:main',
-            'flexlink = flexlink_impedance_controller.cli:main',
+            'controller_node = flexlink_impedance_controller.nodes.controller_node:main',
+            'scenario_node = flexlink_impedance_controller.nodes.scenario_node:main',
+            'flexlink = flexlink_impedance_controller.cli.main:main',
         ],
     },
 )

@@ -18,9 +18,9 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'bag_recorder = flexlink_msgs_py.recorder_node:main',
-            'bag_player = flexlink_msgs_py.player_node:main',
-            'foxglove_server = flexlink_msgs_py.foxglove_node:main',
+            'bag_recorder = flexlink_msgs_py.nodes.recorder_node:main',
+            'bag_player = flexlink_msgs_py.nodes.player_node:main',
+            'foxglove_server = flexlink_msgs_py.nodes.foxglove_node:main',
         ],
     },
 )

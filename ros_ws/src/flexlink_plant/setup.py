@@ -23,7 +23,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'plant_node = flexlink_plant.plant_node:main',
+            'plant_node = flexlink_plant.nodes.plant_node:main',
         ],
     },
 )

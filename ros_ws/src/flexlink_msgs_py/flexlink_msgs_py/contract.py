@@ -5,7 +5,7 @@ one place. It does not import rclpy at module level: the analysis reads bags wit
 whose message objects carry the same field names, and the ``read_*`` functions below accept
 either kind (duck typing). The ``build_*`` functions need the ROS message classes and import
 them lazily. On the per-step path the nodes write and read the serialized bytes with
-:mod:`flexlink_msgs_py.codec`, whose writers and readers agree with these bit for bit.
+:mod:`flexlink_msgs_py.ros.codec`, whose writers and readers agree with these bit for bit.
 
 Topic names are relative so that a whole graph can be pushed into a namespace, except
 ``/clock``, which ROS requires to be absolute.
@@ -397,7 +397,7 @@ def build_clock(t_ns):
 #: History depth of every contract topic. Reliable delivery with this depth never drops a
 #: message as long as no subscriber lags by more than this many messages; the plant's
 #: ``sync.recorder_window`` keeps the bag recorder within that bound (flow control). The rclpy
-#: profile is built by :func:`flexlink_msgs_py.qos.qos_profile`.
+#: profile is built by :func:`flexlink_msgs_py.ros.qos.qos_profile`.
 QOS_DEPTH = 2000
 
 #: The same profile written into bag metadata (``offered_qos_profiles``), as rosbag2 expects.

@@ -16,7 +16,7 @@ import os
 from pathlib import Path
 import tempfile
 
-from .errors import InputError
+from flexlink_msgs_py.errors import InputError
 
 __all__ = ['DomainReservation', 'reserve_domain', 'DOMAIN_POOL', 'DomainError']
 

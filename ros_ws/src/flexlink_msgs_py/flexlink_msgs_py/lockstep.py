@@ -29,7 +29,7 @@ from typing import Optional
 
 import numpy as np
 
-from .params import ParameterError
+from flexlink_msgs_py.params import ParameterError
 
 __all__ = ['SamplingGrid', 'CommandGate', 'CommandFault', 'GateMode', 'GateDecision',
            'StepAssembler', 'Responder', 'Reply', 'FlowWindow', 'STOP_LEVEL', 'TimerVerdict',

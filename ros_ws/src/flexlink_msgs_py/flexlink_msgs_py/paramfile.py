@@ -32,8 +32,8 @@ import difflib
 import importlib
 import re
 
-from .params import LIFECYCLE_SPECS, ParameterError
-from .yamlfile import read_yaml
+from flexlink_msgs_py.params import LIFECYCLE_SPECS, ParameterError
+from flexlink_msgs_py.yamlfile import read_yaml
 
 __all__ = ['ParameterFileError', 'Section', 'ParameterFile', 'read_parameter_file',
            'GRAPH_NODES', 'node_parameter_names', 'graph_parameter_names',
@@ -49,7 +49,7 @@ _LIFECYCLE = tuple(spec.name for spec in LIFECYCLE_SPECS)
 #: the plant's and the controller's live in their own packages) or the names.
 _NODE_PARAMETERS = {
     'flexlink_plant': ('flexlink_plant.params:PLANT_SPECS', _LIFECYCLE),
-    'impedance_controller': ('flexlink_impedance_controller.settings:CONTROLLER_NODE_SPECS',
+    'impedance_controller': ('flexlink_impedance_controller.design.settings:CONTROLLER_NODE_SPECS',
                              _LIFECYCLE),
     'scenario': (None, ('scenario_file', 'duration', 'plant_node', 'controller_node')),
     'bag_recorder': (None, ('output', 'storage', 'scenario_file', 'split.period',
@@ -64,7 +64,7 @@ _ROS_PARAMETERS_KEY = 'ros__parameters'
 class ParameterFileError(ParameterError):
     """A parameter file or override breaks a rule; the message names the file first."""
 
-    #: A node reports it as it is (:func:`flexlink_msgs_py.ros_params.startup_refusal`).
+    #: A node reports it as it is (:func:`flexlink_msgs_py.ros.ros_params.startup_refusal`).
     names_its_file = True
 
 

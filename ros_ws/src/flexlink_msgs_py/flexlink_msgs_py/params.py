@@ -2,7 +2,7 @@
 
 A :class:`ParamSpec` says a parameter's name, type, default, unit, range and whether it may
 change while a node runs. Nodes turn specs into ROS parameter declarations (see
-:mod:`flexlink_msgs_py.ros_params`); command-line tools use the same specs to validate
+:mod:`flexlink_msgs_py.ros.ros_params`); command-line tools use the same specs to validate
 ``--set name=value`` overrides and ROS parameter files, so a value is judged by one rule
 everywhere.
 """
@@ -16,7 +16,7 @@ from typing import Any, ClassVar, Mapping, Optional, Self, TYPE_CHECKING
 
 import yaml
 
-from .errors import InputError
+from flexlink_msgs_py.errors import InputError
 
 __all__ = ['ParamSpec', 'ParamTable', 'ParameterError', 'ParameterTypeError', 'typed_settings',
            'TypedSettings', 'validate_value', 'parse_set_option', 'load_params_file',
@@ -286,7 +286,7 @@ def load_params_file(path, node_names, specs):
     ParameterError
         Naming the file, the section, the key and the rule.
     """
-    from .paramfile import check_graph_file, read_parameter_file
+    from flexlink_msgs_py.paramfile import check_graph_file, read_parameter_file
 
     parameter_file = read_parameter_file(path)
     namespace = check_graph_file(parameter_file)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import yaml
 
-from .errors import InputError
+from flexlink_msgs_py.errors import InputError
 
 __all__ = ['read_yaml', 'parse_yaml', 'MAX_BYTES']
 

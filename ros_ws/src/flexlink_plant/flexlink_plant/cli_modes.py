@@ -20,8 +20,8 @@ import sys
 
 from flexlink_msgs_py.params import ParameterError, resolve_parameters
 
-from .model import BeamParameters, ModalModel
-from .params import BEAM_SPECS, PLANT_SPECS
+from flexlink_plant.model import BeamParameters, ModalModel
+from flexlink_plant.params import BEAM_SPECS, PLANT_SPECS
 
 __all__ = ['register', 'modes_command', 'NODE_NAME']
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from flexlink_msgs_py.params import typed_settings, TypedSettings
 
-from .params import WALL_TABLE
+from flexlink_plant.params import WALL_TABLE
 
 __all__ = ['Regime', 'FREE', 'CONTACT', 'WallParameters', 'wall_rows', 'in_contact',
            'contact_margin', 'contact_force', 'locate_crossing']

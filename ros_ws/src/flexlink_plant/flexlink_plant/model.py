@@ -22,7 +22,7 @@ velocities). Every other layout is a permutation or an embedding of it:
   ``p = [theta, theta', q_1, q_1', ..., q_n, q_n'] = z[ModalModel.interleaved_order()]``;
 * the controller's design model ``[eta, e, e', q_1, q_1', ...]`` embeds the interleaved order
   (``e = x - x_d`` is the tip row ``hx``, ``e'`` the row ``hv``), see
-  ``flexlink_impedance_controller.surface.design_model_matrices``.
+  ``flexlink_impedance_controller.design.surface.design_model_matrices``.
 
 This module does not import rclpy: it is shared by the plant, the controller's design model,
 the batch engine and the analysis.
@@ -37,7 +37,7 @@ from scipy.optimize import brentq
 
 from flexlink_msgs_py.params import typed_settings, TypedSettings
 
-from .params import BEAM_TABLE, MAX_MODES
+from flexlink_plant.params import BEAM_TABLE, MAX_MODES
 
 __all__ = ['BeamParameters', 'ModalModel', 'ModalStateSpace', 'frequency_equation',
            'frequency_roots', 'PAPER_BEAM', 'MAX_MODES', 'torque_terms', 'summed_torque',

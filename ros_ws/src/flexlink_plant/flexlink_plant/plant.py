@@ -34,10 +34,12 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
-from .contact import CONTACT, contact_force, contact_margin, FREE, in_contact, \
-    locate_crossing, Regime, wall_rows, WallParameters
-from .model import BeamParameters, modal_model, ModalModel, summed_torque, torque_terms
-from .params import PlantSettings
+from flexlink_plant.contact import (
+    CONTACT, contact_force, contact_margin, FREE, in_contact, locate_crossing, Regime, wall_rows,
+    WallParameters)
+from flexlink_plant.model import (
+    BeamParameters, modal_model, ModalModel, summed_torque, torque_terms)
+from flexlink_plant.params import PlantSettings
 
 __all__ = ['WallParameters', 'PlantSample', 'FlexiblePlant', 'PlantDiverged', 'plant_from_values',
            'EVENT_TOLERANCE', 'FREE', 'CONTACT', 'Regime']

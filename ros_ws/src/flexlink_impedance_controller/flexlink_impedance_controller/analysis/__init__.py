@@ -1,0 +1,3 @@
+"""A finished run to numbers: verdicts, metrics, claims, figures and the report; no simulation (no
+rclpy).
+"""

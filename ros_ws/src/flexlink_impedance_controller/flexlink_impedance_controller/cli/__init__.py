@@ -1,0 +1,1 @@
+"""The flexlink command: argparse and printing only."""

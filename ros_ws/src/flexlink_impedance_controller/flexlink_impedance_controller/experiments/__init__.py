@@ -1,0 +1,1 @@
+"""Many runs or designs: the stability map, the simulated sweeps and the tuner (no rclpy)."""

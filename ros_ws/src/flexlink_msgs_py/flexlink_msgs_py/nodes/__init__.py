@@ -1,0 +1,1 @@
+"""The recorder, player and Foxglove bridge nodes."""

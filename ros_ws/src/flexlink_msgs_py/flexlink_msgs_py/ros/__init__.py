@@ -1,0 +1,1 @@
+"""The rclpy glue shared by the nodes: wire codec, executors, QoS, parameters."""

@@ -1,0 +1,1 @@
+"""The plant node: the only rclpy user of the package."""
