@@ -9,11 +9,11 @@ import numpy as np
 
 from flexlink_impedance_controller.control.core import ControllerCore
 from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
-from flexlink_msgs_py import contract
-from flexlink_msgs_py.ros.qos import qos_profile
 from flexlink_plant.model import ModalModel
 from flexlink_plant.plant import FlexiblePlant
 from flexlink_plant.contact import WallParameters
+
+from support.lockstep_driver import ScenarioStandIn
 
 
 STEPS = 1200
@@ -27,61 +27,6 @@ UNSTABLE = {'reaching.alpha': 3000.0}
 
 def desired(t_ns):
     return START + RATE * t_ns * 1e-9, RATE, 0.0
-
-
-class Scenario:
-    """Answers each state with desired_tip; collects commands and controller_state."""
-
-    def __init__(self, graph):
-        self.graph = graph
-        qos = qos_profile()
-        self.publisher = graph.node.create_publisher(contract.DESIRED_TIP.python_class,
-                                                     contract.DESIRED_TIP.name, qos)
-        graph.node.create_subscription(contract.CONTACT_WRENCH.python_class,
-                                       contract.CONTACT_WRENCH.name, self._on_state, qos)
-        graph.node.create_subscription(contract.TIP_STATE.python_class,
-                                       contract.TIP_STATE.name, self._on_tip, qos)
-        graph.node.create_subscription(contract.COMMAND.python_class, contract.COMMAND.name,
-                                       self._on_command, qos)
-        graph.node.create_subscription(contract.CONTROLLER_STATE.python_class,
-                                       contract.CONTROLLER_STATE.name, self._on_state_msg, qos)
-        self.hold_at = None
-        self.waiting = None
-        self.answered = set()
-        self.tip = {}
-        self.commands = {}
-        self.controller = {}
-
-    def _on_state(self, msg):
-        t_ns, _ = contract.read_contact_wrench(msg)
-        step = t_ns // 1_000_000
-        if t_ns in self.answered:
-            # The plant sent the state again (a first message can be lost while the graph
-            # connects): answer again, as the scenario node does.
-            self.publisher.publish(contract.build_desired_tip(t_ns, *desired(t_ns)))
-            return
-        if step >= STEPS:
-            return
-        if self.hold_at is not None and step == self.hold_at:
-            self.waiting = t_ns
-            return
-        self.answer(t_ns)
-
-    def answer(self, t_ns):
-        self.answered.add(t_ns)
-        self.publisher.publish(contract.build_desired_tip(t_ns, *desired(t_ns)))
-
-    def _on_tip(self, msg):
-        t_ns, x, _ = contract.read_tip_state(msg)
-        self.tip[t_ns] = x
-
-    def _on_command(self, msg):
-        t_ns, u = contract.read_command(msg)
-        self.commands[t_ns] = u
-
-    def _on_state_msg(self, msg):
-        t_ns, values = contract.read_controller_state(msg)
-        self.controller[t_ns] = values
 
 
 def reference_loop():
@@ -110,7 +55,7 @@ def reference_loop():
 def test_lockstep_tracking_refusal_and_bumpless_retune(graph):
     graph.start('plant_node', '-p', 'wall.enabled:=false')
     graph.start('controller_node')
-    scenario = Scenario(graph)
+    scenario = ScenarioStandIn(graph, desired, steps=STEPS)
 
     def run_until(step):
         stamp = (step - 1) * 1_000_000
@@ -139,8 +84,8 @@ def test_lockstep_tracking_refusal_and_bumpless_retune(graph):
     run_until(STEPS)
 
     stamps = [k * 1_000_000 for k in range(STEPS)]
-    commands = np.array([scenario.commands[t] for t in stamps])
-    tips = np.array([scenario.tip[t] for t in stamps])
+    commands = np.array([scenario.commands[t][0] for t in stamps])
+    tips = np.array([scenario.tip[t][0] for t in stamps])
     expected_commands, expected_tips = reference_loop()
     # The node runs the core: same commands and same motion, refused change ignored.
     np.testing.assert_allclose(commands, expected_commands, rtol=0, atol=1e-9)

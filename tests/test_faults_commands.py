@@ -14,10 +14,11 @@ import numpy as np
 import pytest
 
 from flexlink_msgs_py import contract
-from flexlink_msgs_py.ros.qos import qos_profile
 from flexlink_plant.model import ModalModel
 from flexlink_plant.plant import FlexiblePlant
 from flexlink_plant.contact import WallParameters
+
+from support.lockstep_driver import ControllerStandIn
 
 
 STEP_NS = 1_000_000
@@ -30,56 +31,24 @@ def good_command(k):
     return 3.0 * math.cos(0.3 * k)
 
 
-class Driver:
-    """Answers the plant's states with a scripted command sequence; collects everything."""
+def scripted_commands(k, t_ns):
+    """The commands answering the state of step k: good ones, and the faults of the test."""
+    if k in REFUSED_VALUE:
+        return [(t_ns, REFUSED_VALUE[k])]
+    sent = []
+    if k == STALE_AT:
+        sent.append((t_ns - 3 * STEP_NS, 1.0))  # out of order
+    if k == FUTURE_AT:
+        sent.append((t_ns + STEP_NS, 1.0))  # no state with that stamp yet
+    sent.append((t_ns, good_command(k)))
+    if k == DUPLICATE_AT:
+        sent.append((t_ns, -1.0))  # a second command for a step already taken
+    return sent
 
-    def __init__(self, graph, answer=True):
-        self.graph = graph
-        self.answer = answer
-        qos = qos_profile()
-        self.states = {}  # stamp -> list of (joint, modal, tip, wrench) per publication
-        self.messages = {t.name: [] for t in contract.STATE_TOPICS}
-        self.faults = []
-        for topic in contract.STATE_TOPICS:
-            graph.node.create_subscription(topic.python_class, topic.name,
-                                           self._collector(topic), qos)
-        graph.node.create_subscription(contract.PLANT_FAULTS.python_class,
-                                       contract.PLANT_FAULTS.name,
-                                       lambda msg: self.faults.extend(
-                                           contract.read_events(msg)[1]), qos)
-        self.publisher = graph.node.create_publisher(contract.COMMAND.python_class,
-                                                     contract.COMMAND.name, qos)
-        self.answered = set()
 
-    def _collector(self, topic):
-        def collect(msg):
-            self.messages[topic.name].append(msg)
-            if topic is contract.CONTACT_WRENCH and self.answer:
-                t_ns = contract.stamp_to_ns(msg.header.stamp)
-                if t_ns not in self.answered and t_ns < STEPS * STEP_NS:
-                    self.answered.add(t_ns)
-                    self._send(t_ns // STEP_NS, t_ns)
-        return collect
-
-    def _send(self, k, t_ns):
-        def publish(stamp, u):
-            self.publisher.publish(contract.build_command(stamp, u))
-        if k in REFUSED_VALUE:
-            publish(t_ns, REFUSED_VALUE[k])
-            return
-        if k == STALE_AT:
-            publish(t_ns - 3 * STEP_NS, 1.0)  # out of order
-        if k == FUTURE_AT:
-            publish(t_ns + STEP_NS, 1.0)  # no state with that stamp yet
-        publish(t_ns, good_command(k))
-        if k == DUPLICATE_AT:
-            publish(t_ns, -1.0)  # a second command for a step already taken
-
-    def first_by_stamp(self, name):
-        seen = {}
-        for msg in self.messages[name]:
-            seen.setdefault(contract.stamp_to_ns(msg.header.stamp), msg)
-        return seen
+def Driver(graph, answer=True):
+    """The test as the plant's controller, answering with :func:`scripted_commands`."""
+    return ControllerStandIn(graph, scripted_commands, limit=STEPS, answer=answer)
 
 
 def fault_counts(faults):

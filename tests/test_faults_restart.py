@@ -11,8 +11,7 @@ import math
 import signal
 
 
-from flexlink_msgs_py import contract
-from flexlink_msgs_py.ros.qos import qos_profile
+from support.lockstep_driver import ScenarioStandIn
 
 
 STEP_NS = 1_000_000
@@ -25,45 +24,11 @@ def desired(t_ns):
     return START + RATE * t_ns * 1e-9, RATE, 0.0
 
 
-class Scenario:
-    """Answers every state (also a re-sent one) with desired_tip; records what comes."""
-
-    def __init__(self, graph):
-        qos = qos_profile()
-        self.publisher = graph.node.create_publisher(contract.DESIRED_TIP.python_class,
-                                                     contract.DESIRED_TIP.name, qos)
-        self.states = []  # stamps of contact_wrench, in arrival order (re-sends included)
-        self.tip = {}
-        self.commands = {}  # stamp -> list of commands received for it
-        graph.node.create_subscription(contract.CONTACT_WRENCH.python_class,
-                                       contract.CONTACT_WRENCH.name, self._on_state, qos)
-        graph.node.create_subscription(contract.TIP_STATE.python_class,
-                                       contract.TIP_STATE.name, self._on_tip, qos)
-        graph.node.create_subscription(contract.COMMAND.python_class, contract.COMMAND.name,
-                                       self._on_command, qos)
-
-    def _on_state(self, msg):
-        t_ns, _ = contract.read_contact_wrench(msg)
-        self.states.append(t_ns)
-        self.publisher.publish(contract.build_desired_tip(t_ns, *desired(t_ns)))
-
-    def _on_tip(self, msg):
-        t_ns, x, x_dot = contract.read_tip_state(msg)
-        self.tip[t_ns] = (x, x_dot)
-
-    def _on_command(self, msg):
-        t_ns, u = contract.read_command(msg)
-        self.commands.setdefault(t_ns, []).append(u)
-
-    def newest(self):
-        return max(self.states, default=-1)
-
-
 def test_restarted_controller_resumes_the_loop(graph):
     graph.start('plant_node', '-p', 'wall.enabled:=false', '-p', 'lockstep.start_delay:=0.2',
                 '-p', 'lockstep.resend_period:=0.2')
     first = graph.start('controller_node')
-    scenario = Scenario(graph)
+    scenario = ScenarioStandIn(graph, desired)
     assert graph.spin_until(lambda: scenario.newest() >= KILL_AFTER * STEP_NS, 120), \
         'the loop did not start'
     first.send_signal(signal.SIGKILL)

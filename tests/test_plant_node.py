@@ -4,47 +4,27 @@ import numpy as np
 import pytest
 
 from flexlink_msgs_py import contract
-from flexlink_msgs_py.ros.qos import qos_profile
 from flexlink_plant.model import ModalModel
 from flexlink_plant.plant import FlexiblePlant
 from flexlink_plant.contact import WallParameters
+
+from support.lockstep_driver import ControllerStandIn
 
 
 STEPS = 60
 COMMAND = 2.0  # rad/s^2, pushes the tip towards the wall
 
 
-class Recorder:
-    """Collects every contract topic the plant publishes and answers each state."""
-
-    def __init__(self, graph, command):
-        self.graph = graph
-        self.command = command
-        self.messages = {topic.name: [] for topic in contract.TOPICS}
-        qos = qos_profile()
-        for topic in (*contract.STATE_TOPICS, contract.CLOCK, contract.BEAM_MARKER,
-                      contract.PLANT_FAULTS):
-            graph.node.create_subscription(topic.python_class, topic.name,
-                                           self._collector(topic), qos)
-        self.publisher = graph.node.create_publisher(contract.COMMAND.python_class,
-                                                     contract.COMMAND.name, qos)
-        self.answered = set()
-        self.limit = STEPS
-
-    def _collector(self, topic):
-        def collect(msg):
-            self.messages[topic.name].append(msg)
-            if topic is contract.CONTACT_WRENCH:
-                t_ns = contract.stamp_to_ns(msg.header.stamp)
-                if t_ns not in self.answered and len(self.answered) < self.limit:
-                    self.answered.add(t_ns)
-                    self.publisher.publish(contract.build_command(t_ns, self.command))
-        return collect
+def recorder_for(graph, command):
+    """The test as the plant's controller: ``command`` for each of the first STEPS states."""
+    return ControllerStandIn(graph, lambda k, t_ns: [(t_ns, command)], limit=STEPS,
+                             topics=(*contract.STATE_TOPICS, contract.CLOCK,
+                                     contract.BEAM_MARKER, contract.PLANT_FAULTS))
 
 
 def test_lockstep_contract_parameters_and_wall(graph):
     graph.start('plant_node', '-p', 'wall.position:=0.0799', '-p', 'wall.stiffness:=1000.0')
-    recorder = Recorder(graph, COMMAND)
+    recorder = recorder_for(graph, COMMAND)
     assert graph.spin_until(lambda: all(len(recorder.messages[t.name]) >= STEPS + 1
                                         for t in (*contract.STATE_TOPICS, contract.CLOCK)),
                             120)
