@@ -181,13 +181,13 @@ def test_every_parameter_is_declared_once():
 
 @pytest.mark.parametrize('marker, specs', [('plant', PLANT_SPECS),
                                            ('controller', CONTROLLER_NODE_SPECS)])
-def test_readme_parameter_tables_are_generated_from_the_specs(marker, specs):
-    readme = (REPO / 'README.md').read_text()
+def test_docs_parameter_tables_are_generated_from_the_specs(marker, specs):
+    page = (REPO / 'docs' / 'parameters.md').read_text()
     begin = f'<!-- parameter table: {marker} (generated: tests check it) -->\n'
-    assert begin in readme
-    body = readme.split(begin, 1)[1].split('<!-- end of table -->', 1)[0]
+    assert begin in page
+    body = page.split(begin, 1)[1].split('<!-- end of table -->', 1)[0]
     assert body == markdown_table(specs), (
-        'README table out of date; regenerate with docs/update_readme_tables.py')
+        'docs/parameters.md table out of date; regenerate with docs/update_parameter_tables.py')
 
 
 def _yaml_route(spec, text):

@@ -1,6 +1,7 @@
-"""Rewrite the README's parameter tables from the spec tables (the test suite checks them).
+"""Rewrite the parameter tables of docs/parameters.md from the spec tables (the test suite
+checks them).
 
-Run from the repository root: ``.venv/bin/python docs/update_readme_tables.py``.
+Run from the repository root: ``.venv/bin/python docs/update_parameter_tables.py``.
 """
 
 from pathlib import Path
@@ -9,18 +10,18 @@ from flexlink_impedance_controller.settings import CONTROLLER_NODE_SPECS
 from flexlink_msgs_py.params import markdown_table
 from flexlink_plant.params import PLANT_SPECS
 
-README = Path(__file__).resolve().parents[1] / 'README.md'
+PAGE = Path(__file__).resolve().parent / 'parameters.md'
 TABLES = {'plant': PLANT_SPECS, 'controller': CONTROLLER_NODE_SPECS}
 END = '<!-- end of table -->'
 
 
 def main():
-    text = README.read_text()
+    text = PAGE.read_text()
     for marker, specs in TABLES.items():
         begin = f'<!-- parameter table: {marker} (generated: tests check it) -->\n'
         head, rest = text.split(begin, 1)
         text = head + begin + markdown_table(specs) + END + rest.split(END, 1)[1]
-    README.write_text(text)
+    PAGE.write_text(text)
 
 
 if __name__ == '__main__':
