@@ -22,7 +22,7 @@ os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 @pytest.fixture
 def graph():
     """A :class:`rosgraph.RosGraph` for the test; its node processes are stopped afterwards."""
-    from rosgraph import RosGraph
+    from support.rosgraph import RosGraph
     graph = RosGraph()
     yield graph
     graph.close()

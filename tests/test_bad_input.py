@@ -21,7 +21,7 @@ from flexlink_impedance_controller.cli.main import main
 from flexlink_impedance_controller.runs.folder import create_run_folder, RunState, RunStatus
 from flexlink_msgs_py.lockstep import CommandFault, CommandGate, GateMode, SamplingGrid
 from flexlink_msgs_py.params import ParameterError
-from rosgraph import executable, wait_for
+from support.rosgraph import executable, wait_for
 
 REPO = Path(__file__).resolve().parents[1]
 CASE_A = str(REPO / 'scenarios' / 'case_a.yaml')

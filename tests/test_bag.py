@@ -5,6 +5,8 @@ from pathlib import Path
 import shutil
 
 import pytest
+
+from support.bags import check_with_mcap_reader
 import yaml
 
 pytest.importorskip('rclpy')
@@ -201,46 +203,6 @@ def test_readers_match_the_last_name_component(tmp_path, namespace):
     assert bag.contract_topic('/x/y/joint_states') is contract.JOINT_STATES
     assert bag.contract_topic('/arm1/clock') is contract.CLOCK
     assert bag.contract_topic('/arm1/unknown') is None
-
-
-def check_with_mcap_reader(path, namespace='/'):
-    """Read every MCAP file of a bag with the ``mcap`` / ``mcap-ros2-support`` packages.
-
-    Every message decodes, topic names are fully qualified, channels carry
-    ``topic_type_hash`` (the hash of metadata.yaml) and ``offered_qos_profiles``, and the
-    embedded rosbag2 metadata names the file by its final name and ``jazzy``. Returns the
-    number of messages decoded.
-    """
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
-    meta = yaml.safe_load((Path(path) / 'metadata.yaml').read_text())[
-        'rosbag2_bagfile_information']
-    hashes = {e['topic_metadata']['name']: e['topic_metadata']['type_description_hash']
-              for e in meta['topics_with_message_count']}
-    assert meta['ros_distro'] == 'jazzy'
-    decoded = 0
-    for name in meta['relative_file_paths']:
-        with open(Path(path) / name, 'rb') as stream:
-            reader = make_reader(stream, decoder_factories=[DecoderFactory()])
-            for channel in reader.get_summary().channels.values():
-                assert channel.topic.startswith('/'), channel.topic
-                known = bag.contract_topic(channel.topic)
-                assert channel.topic == bag.fully_qualified(known.name, namespace)
-                assert channel.metadata['topic_type_hash'] == hashes[channel.topic]
-                assert channel.metadata['topic_type_hash'].startswith('RIHS01_')
-                assert 'reliability' in channel.metadata['offered_qos_profiles']
-            for schema, channel, message, msg in reader.iter_decoded_messages():
-                assert schema.name == bag.contract_topic(channel.topic).msgtype
-                assert msg is not None
-                decoded += 1
-            (record,) = [m for m in reader.iter_metadata() if m.name == 'rosbag2']
-            embedded = yaml.safe_load(record.metadata['serialized_metadata'])
-        assert embedded['relative_file_paths'][-1] == name
-        assert embedded['files'][-1]['path'] == name
-        assert embedded['ros_distro'] == 'jazzy'
-        assert embedded['custom_data'] == meta['custom_data']
-    assert decoded == meta['message_count']
-    return decoded
 
 
 def test_independent_mcap_reader(tmp_path):

@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
+from support.bags import record_bag
+
 pytest.importorskip('rclpy')
 
-from rclpy.serialization import serialize_message  # noqa: E402
 
 from flexlink_impedance_controller.runs.bag_data import (  # noqa: E402
     run_from_bag, _step_gaps, topic_tables)
@@ -13,42 +14,10 @@ from flexlink_msgs_py import contract  # noqa: E402
 from flexlink_msgs_py.bag import io as bag  # noqa: E402
 
 STEP_NS = 1_000_000
-SCENARIO = 'name: tiny\nduration: 0.009\n'  # the state of 9 ms is the last
-
-
-def _record(path, steps, skip=(), resend=(), scenario=SCENARIO):
-    """A bag of ``steps`` plant steps (those in ``skip`` left out, ``resend`` twice)."""
-    writer = bag.open_writer(path, 'mcap', {'scenario_yaml': scenario})
-    log = 0
-    for k in range(steps):
-        if k in skip:
-            continue
-        t = k * STEP_NS
-        messages = [
-            (contract.JOINT_STATES, contract.build_joint_states(t, 0.1 * k, 1.0, 2.0 * k)),
-            (contract.MODAL_STATES, contract.build_modal_states(t, [0.01 * k, 0.0],
-                                                                [0.0, -0.01 * k])),
-            (contract.TIP_STATE, contract.build_tip_state(t, 0.5 * k, 0.25)),
-            (contract.CONTACT_WRENCH, contract.build_contact_wrench(t, 3.0 if k > 5 else 0.0)),
-            (contract.COMMAND, contract.build_command(t, -1.0 * k)),
-            (contract.DESIRED_TIP, contract.build_desired_tip(t, 0.2, 0.0, 0.0)),
-            (contract.CONTROLLER_STATE, contract.build_controller_state(
-                t, {f: float(k) for f in contract.CONTROLLER_STATE_FIELDS}))]
-        if k in resend:
-            messages += messages[:4]
-        for topic, msg in messages:
-            log += 10
-            writer.write(topic.name, log, serialize_message(msg))
-    events = [{'name': 'switch', 'message': '', 'time_s': '0.006', 'what': 'contact',
-               'accepted': 'true', 'reason': 'force'}]
-    writer.write(contract.SCENARIO_EVENTS.name, log + 10,
-                 serialize_message(contract.build_events(6 * STEP_NS, events, 'scenario')))
-    writer.close()
-    return path
 
 
 def test_a_bag_reads_back_on_the_step_grid(tmp_path):
-    run = run_from_bag(_record(tmp_path / 'run', 10, resend=(3,)))
+    run = run_from_bag(record_bag(tmp_path / 'run', 10, resend=(3,)))
     np.testing.assert_array_equal(run.t, np.arange(10) * 1e-3)  # the re-sent state once
     np.testing.assert_array_equal(run.theta, 0.1 * np.arange(10))
     np.testing.assert_array_equal(run.tau, 2.0 * np.arange(10))
@@ -66,17 +35,17 @@ def test_a_bag_reads_back_on_the_step_grid(tmp_path):
 
 
 def test_missing_steps_are_named_as_gaps(tmp_path):
-    run = run_from_bag(_record(tmp_path / 'run', 10, skip=(4, 5)))
+    run = run_from_bag(record_bag(tmp_path / 'run', 10, skip=(4, 5)))
     assert run.t.size == 8
     assert run.metadata['gaps'] == [(0.003, 0.006)]
 
 
 def test_a_bag_missing_only_its_last_step_names_the_gap(tmp_path):
     # The run lasted 10 ms (its last state is stamped 10 ms); the bag ends at 9 ms.
-    run = run_from_bag(_record(tmp_path / 'run', 10, scenario='name: tiny\nduration: 0.01\n'))
+    run = run_from_bag(record_bag(tmp_path / 'run', 10, scenario='name: tiny\nduration: 0.01\n'))
     assert run.metadata['gaps'] == [(0.009, 0.01)]
-    complete = run_from_bag(_record(tmp_path / 'full', 11,
-                                    scenario='name: tiny\nduration: 0.01\n'))
+    complete = run_from_bag(record_bag(tmp_path / 'full', 11,
+                                       scenario='name: tiny\nduration: 0.01\n'))
     assert complete.metadata['gaps'] == []
 
 
@@ -88,11 +57,11 @@ def test_step_gaps():
 
 def test_a_bag_without_two_complete_steps_is_refused(tmp_path):
     with pytest.raises(bag.BagError, match='1 complete plant steps'):
-        run_from_bag(_record(tmp_path / 'run', 1))
+        run_from_bag(record_bag(tmp_path / 'run', 1))
 
 
 def test_topic_tables_hold_every_topic_by_column(tmp_path):
-    tables = topic_tables(_record(tmp_path / 'run', 4))
+    tables = topic_tables(record_bag(tmp_path / 'run', 4))
     assert set(tables) >= {contract.JOINT_STATES.name, contract.MODAL_STATES.name,
                            contract.CONTROLLER_STATE.name, contract.DESIRED_TIP.name}
     joint = tables[contract.JOINT_STATES.name]

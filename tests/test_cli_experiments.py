@@ -5,7 +5,7 @@ from pathlib import Path
 import subprocess
 
 import pytest
-from rosgraph import executable
+from support.rosgraph import executable
 
 from flexlink_impedance_controller.cli.main import main
 
@@ -88,10 +88,10 @@ def test_analyze_refuses_a_folder_that_is_not_a_bag(tmp_path):
 def test_analyze_takes_a_run_folder_for_its_bag(tmp_path, capsys):
     # "not a bag; try flexlink bag repair" for runs/<run>, the folder flexlink run prints.
     pytest.importorskip('rclpy')
-    import test_bagdata
+    from support.bags import record_bag
     run = tmp_path / 'run'
-    test_bagdata._record(run / 'bag', 12,
-                         scenario=(REPO / 'scenarios' / 'case_a.yaml').read_text())
+    record_bag(run / 'bag', 12,
+               scenario=(REPO / 'scenarios' / 'case_a.yaml').read_text())
     assert main(['analyze', str(run), '--no-figures', '--json']) in (0, 1)
     summary = json.loads(capsys.readouterr().out)
     assert summary['steps'] == 12 and (run / 'summary.json').is_file()
@@ -107,11 +107,11 @@ def test_analyze_of_a_bag_by_hand_writes_into_its_own_folder(tmp_path, capsys):
     # A bag recorded by hand (runs/by_hand): its 20 files went loose into runs/, and the next
     # analysis overwrote them.
     pytest.importorskip('rclpy')
-    import test_bagdata
+    from support.bags import record_bag
     runs = tmp_path / 'runs'
     for name in ('by_hand', 'by_hand2'):
-        test_bagdata._record(runs / name, 12,
-                             scenario=(REPO / 'scenarios' / 'case_a.yaml').read_text())
+        record_bag(runs / name, 12,
+                   scenario=(REPO / 'scenarios' / 'case_a.yaml').read_text())
     assert main(['analyze', str(runs / 'by_hand'), '--no-figures']) in (0, 1)
     out = capsys.readouterr().out
     assert f'folder:  {runs / "by_hand_analysis"}' in out
@@ -127,14 +127,14 @@ def test_analyze_of_a_bag_by_hand_writes_into_its_own_folder(tmp_path, capsys):
 
 def test_analyze_of_a_long_bag_shows_its_reading_progress(tmp_path, capsys, monkeypatch):
     pytest.importorskip('rclpy')
-    import test_bagdata
+    from support.bags import record_bag
     from flexlink_impedance_controller.cli import run as cli_run
     from flexlink_msgs_py.bag import io as bag
     # A long bag in miniature: progress every 50 messages, shown from the start.
     monkeypatch.setattr(bag, 'PROGRESS_MESSAGES', 50)
     monkeypatch.setattr(cli_run._ReadingProgress, 'QUIET_S', 0.0)
-    path = test_bagdata._record(tmp_path / 'long', 40,
-                                scenario=(REPO / 'scenarios' / 'case_a.yaml').read_text())
+    path = record_bag(tmp_path / 'long', 40,
+                      scenario=(REPO / 'scenarios' / 'case_a.yaml').read_text())
     assert main(['analyze', str(path), '--no-figures']) in (0, 1)
     err = capsys.readouterr().err.splitlines()
     reading = [line for line in err if line.startswith('  analyze: reading')]

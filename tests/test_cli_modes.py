@@ -11,7 +11,7 @@ import subprocess
 
 from flexlink_impedance_controller.cli.main import main
 import pytest
-from rosgraph import executable
+from support.rosgraph import executable
 
 #: The paper's modal values (its table of the first four modes), with the number of decimals
 #: they are given to.

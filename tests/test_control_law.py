@@ -4,7 +4,7 @@ import copy
 
 import numpy as np
 import pytest
-from closed_loop_sim import deviation_growth, MeasuredPlant
+from support.closed_loop_sim import deviation_growth, MeasuredPlant
 
 from flexlink_impedance_controller.design.closed_loop import analyze_design
 from flexlink_impedance_controller.design.surface import design_surface

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from closed_loop_sim import equilibrium, wall_plant
+from support.closed_loop_sim import equilibrium, wall_plant
 from scipy.integrate import solve_ivp
 
 from flexlink_impedance_controller.runs.reference_engine import run_batch

@@ -7,7 +7,7 @@ from rclpy.serialization import serialize_message
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.bag import io as bag
 
-from rosgraph import executable
+from support.rosgraph import executable
 
 STEP_NS = 1_000_000
 

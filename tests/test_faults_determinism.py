@@ -15,7 +15,7 @@ import pytest
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.bag import io as bag
 
-from rosgraph import executable
+from support.rosgraph import executable
 
 REPO = Path(__file__).resolve().parents[1]
 CASE_A = REPO / 'scenarios' / 'case_a.yaml'

@@ -14,7 +14,7 @@ from flexlink_msgs_py import contract
 from flexlink_msgs_py.bag import io as bag
 from flexlink_msgs_py.ros.qos import qos_profile
 
-from rosgraph import executable
+from support.rosgraph import executable
 
 REPO = Path(__file__).resolve().parents[1]
 STEP_NS = 1_000_000

@@ -9,7 +9,7 @@ import subprocess
 
 import pytest
 
-from rosgraph import executable
+from support.rosgraph import executable
 
 REPO = Path(__file__).resolve().parents[1]
 CASE_A = (REPO / 'scenarios' / 'case_a.yaml').read_text()

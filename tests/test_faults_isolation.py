@@ -31,7 +31,7 @@ from flexlink_plant.model import ModalModel
 from flexlink_plant.plant import FlexiblePlant
 from flexlink_plant.contact import WallParameters
 
-from rosgraph import executable, RosGraph
+from support.rosgraph import executable, RosGraph
 
 REPO = Path(__file__).resolve().parents[1]
 STEP_NS = 1_000_000

@@ -15,7 +15,7 @@ from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
 from flexlink_msgs_py.params import ParameterError, validate_value
 from flexlink_plant.params import PLANT_SPECS
 
-from rosgraph import RosGraph
+from support.rosgraph import RosGraph
 
 NODES = {'flexlink_plant': ('plant_node', PLANT_SPECS),
          'impedance_controller': ('controller_node', CONTROLLER_NODE_SPECS)}

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from rosgraph import RosGraph
+from support.rosgraph import RosGraph
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -25,7 +25,7 @@ from flexlink_msgs_py import contract
 from flexlink_msgs_py.bag import io as bag
 from flexlink_msgs_py.ros.qos import qos_profile
 
-from rosgraph import executable, RosGraph
+from support.rosgraph import executable, RosGraph
 
 SEED = 20240606
 STEP_NS = 1_000_000

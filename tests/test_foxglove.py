@@ -2,7 +2,7 @@
 
 One graph run (``flexlink run --processes``, 0.5 s of case (a); its recorder is a process of
 its own, as the server is, so both discover the graph alike) is watched by a
-``foxglove_server`` node and three protocol clients (tests/foxglove_client.py): one that reads
+``foxglove_server`` node and three protocol clients (support/foxglove_client.py): one that reads
 everything, one that stalls (subscribes, then reads nothing until the run is over) and one that
 disconnects in the middle of the stream. The run is compared with the batch engine bit for bit;
 what the reading client received is compared with the bag byte for byte and decoded with
@@ -24,8 +24,8 @@ from flexlink_impedance_controller.nodes.graph import NodeProcesses
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.bag.io import iter_raw, read_bag
 from flexlink_msgs_py.bag.metadata import contract_topic, stamp_ns
-from foxglove_client import FoxgloveClient, StalledClient
-from rosgraph import executable, wait_for
+from support.foxglove_client import FoxgloveClient, StalledClient
+from support.rosgraph import executable, wait_for
 from test_run_equals_batch import assert_same_run, batch
 
 REPO = Path(__file__).resolve().parents[1]

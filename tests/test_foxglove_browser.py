@@ -4,7 +4,7 @@ A short run of case (a) is recorded by ``flexlink run`` (one process); its bag i
 :class:`~flexlink_msgs_py.foxglove.stream.FoxgloveStream` (what ``flexlink bag serve`` runs)
 to the Foxglove web app (``@foxglove/studio-base``, tests/foxglove_app, installed by ``make
 foxglove-app``) in a headless Chromium, opened with the layout of the controller package's
-share/ (tests/foxglove_browser.py). The tip plot is read off a screenshot twice: once the app
+share/ (support/foxglove_browser.py). The tip plot is read off a screenshot twice: once the app
 has subscribed and nothing was sent (its plot area, legend aside, has no pixel that is not
 grey: no series drawn), and once the bag was played (the tip's and x_d's lines in their
 colours across it). Skipped, saying why, where Chromium or the app is not installed.
@@ -18,8 +18,8 @@ import time
 
 import pytest
 
-from foxglove_browser import app_missing, AppServer, Browser, coloured_pixels, LAYOUT
-from rosgraph import executable, wait_for
+from support.foxglove_browser import app_missing, AppServer, Browser, coloured_pixels, LAYOUT
+from support.rosgraph import executable, wait_for
 
 pytestmark = pytest.mark.skipif(app_missing() is not None, reason=str(app_missing()))
 

@@ -22,7 +22,7 @@ import pytest
 import yaml
 
 from flexlink_impedance_controller.cli.main import main
-from rosgraph import executable
+from support.rosgraph import executable
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = sorted((REPO / 'scenarios').glob('*.yaml'))

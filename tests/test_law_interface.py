@@ -31,7 +31,7 @@ from flexlink_impedance_controller.scenario.schema import load_scenario
 from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
 from flexlink_plant.model import BeamParameters, modal_model
 from flexlink_plant.params import BEAM_SPECS
-from rosgraph import executable
+from support.rosgraph import executable
 from test_run_equals_batch import compare
 
 REPO = Path(__file__).resolve().parents[1]

@@ -6,7 +6,7 @@ import subprocess
 
 import numpy as np
 import pytest
-from rosgraph import executable
+from support.rosgraph import executable
 
 from flexlink_impedance_controller.cli.main import main
 from flexlink_impedance_controller.cli.plot import parse_series, read_run_csv
@@ -35,9 +35,9 @@ def test_unknown_series_is_one_line_naming_it_and_the_allowed_ones(tmp_path):
 
 def test_plot_of_a_bag_writes_a_png_beside_it_and_says_where(tmp_path):
     pytest.importorskip('rclpy')
-    import test_bagdata
-    bag = test_bagdata._record(tmp_path / 'by_hand', 30, skip=(10, 11),
-                               scenario=CASE_A.read_text())
+    from support.bags import record_bag
+    bag = record_bag(tmp_path / 'by_hand', 30, skip=(10, 11),
+                     scenario=CASE_A.read_text())
     result = subprocess.run([executable('flexlink'), 'plot', str(bag), '--series',
                              'tip,force,q1,u'], capture_output=True, text=True,
                             env=_no_display(), timeout=120)
@@ -49,11 +49,11 @@ def test_plot_of_a_bag_writes_a_png_beside_it_and_says_where(tmp_path):
 
 def test_plot_of_a_run_folder_and_a_mode_it_lacks(tmp_path, capsys, monkeypatch):
     pytest.importorskip('rclpy')
-    import test_bagdata
+    from support.bags import record_bag
     from flexlink_impedance_controller.cli import plot as cli_plot
     monkeypatch.setattr(cli_plot, '_interactive_backend', lambda: False)
     run = tmp_path / 'run'
-    test_bagdata._record(run / 'bag', 12, scenario=CASE_A.read_text())
+    record_bag(run / 'bag', 12, scenario=CASE_A.read_text())
     assert main(['plot', str(run), '--series', 'q2,theta', '--output',
                  str(tmp_path / 'x.png')]) == 0
     assert (tmp_path / 'x.png').is_file()

@@ -33,7 +33,7 @@ def _env():
 
 @pytest.fixture(scope='module')
 def node():
-    from rosgraph import RosGraph
+    from support.rosgraph import RosGraph
     graph = RosGraph('recorder_test')
     graph.node.executor_ = graph.executor
     yield graph.node
@@ -308,7 +308,7 @@ def test_player_republishes_bag(node, tmp_path):
 @pytest.mark.parametrize('namespace', ['/', '/arm1'])
 def test_recorded_names_hashes_and_independent_reader(node, tmp_path, namespace):
     """Stored names are the resolved ones; hashes are those the publishers announce."""
-    from test_bag import check_with_mcap_reader
+    from support.bags import check_with_mcap_reader
     proc, out = _start(tmp_path, 'split.period:=0.05', namespace=namespace)
     try:
         n_steps = 120
@@ -372,7 +372,7 @@ def _bag_to_play(path, n_steps, spacing_ns):
 
 def _get_parameter(node, name, timeout=WAIT_S):
     from rcl_interfaces.srv import GetParameters
-    from rosgraph import call_service
+    from support.rosgraph import call_service
     response = call_service(node, lambda done, wait: _spin_until(node, done, wait),
                             GetParameters, '/bag_player/get_parameters',
                             GetParameters.Request(names=[name]), timeout)

@@ -13,7 +13,7 @@ import yaml
 from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
 from flexlink_msgs_py.params import load_params_file
 from flexlink_plant.params import PLANT_SPECS
-from rosgraph import executable
+from support.rosgraph import executable
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'ros_ws' / 'src' / 'flexlink_plant' / 'config' / 'flexlink.yaml'

@@ -23,7 +23,7 @@ from flexlink_impedance_controller.scenario.schema import load_scenario
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.bag import io as bag
 
-from rosgraph import executable, wait_for
+from support.rosgraph import executable, wait_for
 
 REPO = Path(__file__).resolve().parents[1]
 CASE_A = REPO / 'scenarios' / 'case_a.yaml'

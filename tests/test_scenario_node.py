@@ -5,7 +5,7 @@ import subprocess
 
 import yaml
 
-from rosgraph import executable, RosGraph
+from support.rosgraph import executable, RosGraph
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from closed_loop_sim import deviation_growth
+from support.closed_loop_sim import deviation_growth
 from flexlink_impedance_controller.cli.main import main
 from flexlink_impedance_controller.design.closed_loop import analyze_design
 from flexlink_impedance_controller.design.surface import design_surface

@@ -346,7 +346,7 @@ def test_a_second_ctrl_c_while_tune_stops_ends_it_with_130(tmp_path):
     import signal
     import subprocess
     import time
-    from rosgraph import executable, wait_for
+    from support.rosgraph import executable, wait_for
     process = subprocess.Popen([executable('flexlink'), 'tune', CASE_A, '--workers', '2',
                                 '--no-confirm'], stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True, start_new_session=True)

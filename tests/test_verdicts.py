@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from envelope_reference import damped_sine_rate
+from support.envelope_reference import damped_sine_rate
 from flexlink_impedance_controller.runs.data import RunData
 from flexlink_impedance_controller.analysis.verdicts import (
     assess_phase, CONFIDENCE, envelope_fit, final_window, FinalWindow, plant_stop,

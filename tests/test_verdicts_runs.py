@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from envelope_reference import damped_sine_rate
+from support.envelope_reference import damped_sine_rate
 from flexlink_impedance_controller.runs.reference_engine import run_batch
 from flexlink_impedance_controller.analysis.claims import claims, Verdict
 from flexlink_impedance_controller.runs.compiled_engine import run_fast

@@ -21,7 +21,7 @@ from flexlink_msgs_py.bag.io import iter_raw
 from flexlink_msgs_py.errors import InputError
 from flexlink_msgs_py.foxglove.stream import (
     ChannelSpec, check_port, FrameQueue, host_warning, paced)
-from rosgraph import executable, wait_for
+from support.rosgraph import executable, wait_for
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -4,7 +4,7 @@
 (:func:`run_processes`, each what ``ros2 run`` starts) or as four nodes in one executor
 (:func:`run_single`). :class:`NodeProcesses` starts node executables and always stops them
 (SIGINT, then SIGKILL after a grace period); the tests start their nodes with it too
-(``tests/rosgraph.py``).
+(``tests/support/rosgraph.py``).
 """
 
 from contextlib import contextmanager

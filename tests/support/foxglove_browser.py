@@ -9,7 +9,7 @@ source, the layout the page is given). :class:`AppServer` serves that folder ove
 evaluate JavaScript, take a screenshot. :func:`coloured_pixels` counts the pixels of a
 region of the screenshot that are not grey (a plot's series).
 
-Used by ``tests/test_foxglove_browser.py`` and by ``tests/foxglove_screenshot.py`` (the
+Used by ``tests/test_foxglove_browser.py`` and by ``tests/support/foxglove_screenshot.py`` (the
 README's picture).
 """
 
@@ -33,7 +33,7 @@ __all__ = ['APP_DIR', 'app_missing', 'chromium_path', 'AppServer', 'Browser', 'c
            'LAYOUT']
 
 #: The host page and its packages.
-APP_DIR = Path(__file__).resolve().parent / 'foxglove_app'
+APP_DIR = Path(__file__).resolve().parents[1] / 'foxglove_app'
 #: The app's bundle (present once ``make foxglove-app`` ran).
 BUNDLE = APP_DIR / 'node_modules' / '@foxglove' / 'studio-base' / 'assets' / 'index.js'
 #: The layout the package ships.

@@ -1,8 +1,8 @@
 """The README's picture: a bag played to the Foxglove web app with the shipped layout.
 
-Usage: ``.venv/bin/python tests/foxglove_screenshot.py BAG OUTPUT.png`` (after ``make
+Usage: ``.venv/bin/python tests/support/foxglove_screenshot.py BAG OUTPUT.png`` (after ``make
 foxglove-app``). The bag is served as ``flexlink bag serve`` serves it (in simulated time, at
-rate 1, once the app has subscribed), the headless app draws it (tests/foxglove_browser.py),
+rate 1, once the app has subscribed), the headless app draws it (support/foxglove_browser.py),
 and the page is captured when the play is over.
 """
 

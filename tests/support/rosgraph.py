@@ -22,7 +22,7 @@ from flexlink_msgs_py.services import RETRY_AFTER_S, RetriedCall
 
 __all__ = ['REPO', 'RosGraph', 'call_service', 'executable', 'wait_for']
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def wait_for(condition, what, timeout=60.0, process=None, poll_s=0.005):
