@@ -232,8 +232,8 @@ def test_subcommands_follow_one_naming_scheme():
             assert [p.annotation for p in signature.parameters.values()] == \
                 [argparse.Namespace] and signature.return_annotation is int, name
             found[name] = func.__module__
-    assert sorted(found) == ['analyze', 'bag', 'batch', 'design', 'modes', 'plot', 'run',
-                             'sweep', 'tune', 'watch']
+    assert sorted(found) == ['analyze', 'bag', 'batch', 'compare', 'design', 'modes', 'plot',
+                             'run', 'sweep', 'tune', 'watch']
     for module in SUBCOMMAND_MODULES:
         register = sys.modules[module].register
         assert inspect.signature(register).return_annotation is None, module

@@ -3,8 +3,9 @@
 Subcommands come from modules with ``register(subparsers)``, which adds the module's
 subcommands, each with its function ``<name>_command(args) -> int`` (``args.func``) that returns
 the exit code: ``modes`` (``flexlink_plant.cli_modes``), ``design`` (``cli_design``), ``run``,
-``batch`` and ``analyze`` (``cli_run``), ``sweep`` (``cli_sweep``), ``tune`` (``cli_tune``),
-``watch`` (``cli_watch``), ``plot`` (``cli_plot``) and ``bag`` (``flexlink_msgs_py.cli_bag``).
+``batch`` and ``analyze`` (``cli_run``), ``compare`` (``cli_compare``), ``sweep``
+(``cli_sweep``), ``tune`` (``cli_tune``), ``watch`` (``cli_watch``), ``plot`` (``cli_plot``)
+and ``bag`` (``flexlink_msgs_py.cli_bag``).
 Exit codes: 0 success, 1 the job ran and failed (a refused switch, an unstable loop, a missed
 target), 2 bad input (file, parameter or argument), 130 interrupted.
 """
@@ -50,6 +51,7 @@ SUBCOMMAND_MODULES = (
     'flexlink_plant.cli_modes',
     'flexlink_impedance_controller.cli_design',
     'flexlink_impedance_controller.cli_run',
+    'flexlink_impedance_controller.cli_compare',
     'flexlink_impedance_controller.cli_sweep',
     'flexlink_impedance_controller.cli_tune',
     'flexlink_impedance_controller.cli_watch',
