@@ -127,7 +127,7 @@ def test_the_core_runs_the_sliding_mode_law_through_the_interface_unchanged():
 
 @pytest.mark.parametrize('name, needle', [
     ('pid', "controller.law = 'pid' refused: unknown law; expected one of collocated_pd, "
-            'sliding_mode or package.module:Class'),
+            'lqr_impedance, sliding_mode or package.module:Class'),
     ('nosuchmodule_xyz:Law', 'module nosuchmodule_xyz fails to import (ModuleNotFoundError'),
     ('broken:Law', 'module broken fails to import (ImportError: needs a GPU)'),
     ('badlaws:Missing', 'module badlaws has no Missing'),

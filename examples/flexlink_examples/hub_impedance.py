@@ -24,8 +24,8 @@ docs/writing-a-controller.md.)
 import numpy as np
 
 from flexlink_msgs_py.params import ParamTable
-from flexlink_impedance_controller.control_law import check_linear_loop, ControlLaw, \
-    LinearLaw, measurement_vector_size
+from flexlink_impedance_controller.control_law import ControlLaw, LinearLaw, \
+    measurement_vector_size
 from flexlink_impedance_controller.design import DesignError
 from flexlink_impedance_controller.settings import CONTROLLER_NODE_SPECS
 
@@ -76,11 +76,7 @@ class HubImpedanceLaw(ControlLaw):
                               'be > 0 (the hub loop has no other damping)')
         design = HubImpedanceDesign(mass, damping, values['impedance.stiffness'],
                                     values['beam.length'])
-        analysis, warnings = check_linear_loop(
-            design.linear(plant_model.n_modes), plant_model, values['control.period'],
-            values['validation.contact_stiffness'], values['validation.strict'],
-            values['control.delay_steps'], cls.name)
-        return design, analysis, warnings
+        return design.linear(plant_model.n_modes).checked(design, values, plant_model, cls.name)
 
     @classmethod
     def linear_form(cls, design, plant_model):

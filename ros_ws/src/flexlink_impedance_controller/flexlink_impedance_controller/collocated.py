@@ -28,7 +28,7 @@ import numpy as np
 
 from flexlink_msgs_py.params import ParamTable
 
-from .control_law import check_linear_loop, ControlLaw, LinearLaw, measurement_vector_size
+from .control_law import ControlLaw, LinearLaw, measurement_vector_size
 from .design import DesignError
 from .settings import CONTROLLER_NODE_SPECS
 
@@ -98,11 +98,7 @@ class CollocatedImpedanceLaw(ControlLaw):
             raise DesignError(f'control.delay_steps = {values["control.delay_steps"]} refused '
                               f'by {cls.name}: the law does not predict (use 0)')
         design = CollocatedDesign(values)
-        analysis, warnings = check_linear_loop(
-            design.linear(plant_model.n_modes), plant_model, values['control.period'],
-            values['validation.contact_stiffness'], values['validation.strict'],
-            values['control.delay_steps'], cls.name)
-        return design, analysis, warnings
+        return design.linear(plant_model.n_modes).checked(design, values, plant_model, cls.name)
 
     @classmethod
     def linear_form(cls, design, plant_model):

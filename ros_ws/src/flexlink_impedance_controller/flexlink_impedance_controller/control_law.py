@@ -22,7 +22,8 @@ node, ``flexlink batch`` and ``flexlink run``, drive every law through this inte
 6. a law that is linear in the state may describe itself as a :class:`LinearLaw`
    (:meth:`ControlLaw.linear_form`), and :func:`check_linear_loop` then gives it the
    sampled-loop check of the project's design check (free motion and every
-   ``validation.contact_stiffness``).
+   ``validation.contact_stiffness``); :meth:`LinearLaw.checked` is that check with the
+   controller's values, what such a law's ``check`` returns.
 
 A law is chosen with ``controller.law``: a built-in name (:data:`BUILT_IN_LAWS`) or
 ``package.module:Class`` importable from the environment (:func:`load_law`). See
@@ -54,6 +55,7 @@ DEFAULT_LAW = 'sliding_mode'
 BUILT_IN_LAWS = {
     DEFAULT_LAW: 'flexlink_impedance_controller.law:SlidingModeLaw',
     'collocated_pd': 'flexlink_impedance_controller.collocated:CollocatedImpedanceLaw',
+    'lqr_impedance': 'flexlink_impedance_controller.lqr_impedance:LqrImpedanceLaw',
 }
 #: Keys of :meth:`ControlLaw.state` (NaN where a law has no such value).
 LAW_STATE_KEYS = ('s', 'impedance_error', 'eta')
@@ -303,6 +305,37 @@ class LinearLaw:
         """A law without states, ``u = row . y``."""
         row = np.asarray(row, dtype=float)
         return cls(np.zeros((0, 0)), np.zeros((0, row.size)), np.zeros(0), row)
+
+    def checked(self, design, values, plant_model, name: str = 'the law') -> tuple:
+        """What :meth:`ControlLaw.check` returns for a law whose linear form this is.
+
+        :func:`check_linear_loop` with the controller's own values (``control.period``,
+        ``validation.contact_stiffness``, ``validation.strict``, ``control.delay_steps``).
+
+        Parameters
+        ----------
+        design : object
+            The law's design (returned first, unchanged).
+        values : dict
+            The candidate controller values.
+        plant_model : ModalModel
+        name : str
+            The law's name in messages.
+
+        Returns
+        -------
+        (object, LinearLoopAnalysis, list of str)
+            ``(design, analysis, warnings)``.
+
+        Raises
+        ------
+        DesignError
+            As :func:`check_linear_loop`.
+        """
+        analysis, warnings = check_linear_loop(
+            self, plant_model, values['control.period'], values['validation.contact_stiffness'],
+            values['validation.strict'], values['control.delay_steps'], name)
+        return design, analysis, warnings
 
 
 def _measurement_map(plant_model, contact_stiffness):
