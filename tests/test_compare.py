@@ -228,3 +228,28 @@ def test_an_existing_output_is_refused_and_the_default_is_never_reused(tmp_path,
     assert default_output('case_a') == Path('runs/compare_case_a')
     Path('runs/compare_case_a').mkdir(parents=True)
     assert default_output('case_a') == Path('runs/compare_case_a-2')
+
+
+def test_a_set_of_controller_law_is_refused_the_laws_come_from_law(capsys):
+    assert main(['compare', str(CASE_A), '--law', 'sliding_mode', '--law', EXAMPLE,
+                 '--set', 'controller.law=collocated_pd']) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ['flexlink: compare: --set controller.law=collocated_pd refused: the laws '
+                   'come from --law']
+
+
+def test_a_law_whose_plant_stops_is_reported_and_the_others_are_compared(tmp_path, capsys):
+    # The sliding-mode law's first command (1049 rad/s^2) takes the state past a bound of
+    # 0.2 in the first step; the collocated law's run stays inside it.
+    output = tmp_path / 'report'
+    code = main(['compare', str(CASE_A), '--duration', '1', '--law', 'sliding_mode', '--law',
+                 'collocated_pd', '--set', 'state.max_abs=0.2', '--set', SETS[0],
+                 '--output', str(output)])
+    assert code == 1
+    with open(output / 'compare.csv') as stream:
+        rows = {row['law']: row for row in csv.DictReader(stream)}
+    assert rows['sliding_mode']['end'].startswith('plant stopped')
+    assert rows['sliding_mode']['max |u| [rad/s^2]'] == ''
+    assert rows['collocated_pd']['end'] == 'duration 1 s reached'
+    assert float(rows['collocated_pd']['max |u| [rad/s^2]']) > 0.0
+    assert f'report: {output}' in capsys.readouterr().out
