@@ -423,8 +423,9 @@ def _draw(folder, results, scenario_name):
         axis.legend(fontsize='small', loc='best')
     axes[-1].set_yscale('symlog', linthresh=1.0)  # the impacts' spikes and the rest
     axes[-1].set_xlabel('t [s]')
-    figure.suptitle(f'{scenario_name}: ' + ' vs '.join(r.law for r in results),
-                    fontsize='large')
+    figure.suptitle(f'{scenario_name}: ' + ' vs '.join(
+        r.law + ('' if r.ran is not None else ' (not drawn: its run failed)') for r in results),
+        fontsize='large')
     path = folder / 'compare.png'
     figure.savefig(path, dpi=100)
     return path
