@@ -23,7 +23,7 @@ PACKAGES = ('flexlink_msgs_py', 'flexlink_plant', 'flexlink_impedance_controller
 
 #: The rooms of each package, lowest first; '' is the package's top-level modules.
 ROOMS = {
-    'flexlink_msgs_py': ('', 'bag', 'foxglove', 'ros', 'nodes'),
+    'flexlink_msgs_py': ('', 'bag', 'foxglove', 'ros', 'nodes', 'cli'),
     'flexlink_plant': ('', 'nodes'),
     'flexlink_impedance_controller': ('design', 'control', 'scenario', 'runs', 'analysis',
                                       'nodes', 'experiments', 'cli'),

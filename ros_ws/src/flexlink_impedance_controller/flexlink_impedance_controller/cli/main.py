@@ -3,8 +3,9 @@
 Subcommands come from modules with ``register(subparsers)``, which adds the module's
 subcommands, each with its function ``<name>_command(args) -> int`` (``args.func``) that returns
 the exit code: ``modes`` (``flexlink_plant.cli_modes``), ``design`` (``cli_design``), ``run``,
-``batch`` and ``analyze`` (``cli_run``), ``sweep`` (``cli_sweep``), ``tune`` (``cli_tune``),
-``watch`` (``cli_watch``), ``plot`` (``cli_plot``) and ``bag`` (``flexlink_msgs_py.bag.cli``).
+``batch`` and ``analyze`` (``cli.run``), ``compare`` (``cli.compare``), ``sweep``
+(``cli.sweep``), ``tune`` (``cli.tune``), ``watch`` (``cli.watch``), ``plot`` (``cli.plot``)
+and ``bag`` (``flexlink_msgs_py.cli.bag``).
 Exit codes: 0 success, 1 the job ran and failed (a refused switch, an unstable loop, a missed
 target), 2 bad input (file, parameter or argument), 130 interrupted.
 """
@@ -50,11 +51,12 @@ SUBCOMMAND_MODULES = (
     'flexlink_plant.cli_modes',
     'flexlink_impedance_controller.cli.design',
     'flexlink_impedance_controller.cli.run',
+    'flexlink_impedance_controller.cli.compare',
     'flexlink_impedance_controller.cli.sweep',
     'flexlink_impedance_controller.cli.tune',
     'flexlink_impedance_controller.cli.watch',
     'flexlink_impedance_controller.cli.plot',
-    'flexlink_msgs_py.bag.cli',
+    'flexlink_msgs_py.cli.bag',
 )
 
 

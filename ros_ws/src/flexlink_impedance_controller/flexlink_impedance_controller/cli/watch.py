@@ -17,7 +17,7 @@ import os
 import sys
 import time
 
-from flexlink_msgs_py.bag.cli import add_server_arguments, server_host
+from flexlink_msgs_py.cli.bag import add_server_arguments, server_host
 from flexlink_msgs_py.errors import InputError
 
 from flexlink_impedance_controller.analysis.live_view import layout_path, WINDOW_S

@@ -1,0 +1,1 @@
+"""The command line of this package: `flexlink bag` (argparse and printing only)."""
