@@ -44,7 +44,7 @@ def layout_path() -> Path:
         installed = None
     if installed is not None and (installed / LAYOUT_FILE).is_file():
         return installed / LAYOUT_FILE
-    return Path(__file__).resolve().parents[1] / LAYOUT_FILE
+    return Path(__file__).resolve().parents[2] / LAYOUT_FILE
 
 
 class _Series:
