@@ -25,7 +25,7 @@ endef
 # Isolate ROS traffic of tests and demos from other graphs on this machine.
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: demo test bench lint clean venv foxglove-app
+.PHONY: demo test test-fast bench lint clean venv foxglove-app
 
 # The hint ends every install (the first make test or make demo too); make venv with nothing
 # to install prints it alone.
@@ -69,6 +69,10 @@ test: $(STAMP)
 	-@if { $(CHROMIUM_FOUND); } >/dev/null && command -v npm >/dev/null; then \
 		$(MAKE) --no-print-directory $(FOXGLOVE_STAMP); fi
 	$(BIN)/python -m pytest tests
+
+# The process-free tests (tests/unit: no node, no subprocess, no worker process), not slow.
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest tests/unit -m "not slow" -q
 
 # The Foxglove web app the headless-browser test opens (tests/foxglove_app: the host page, and
 # the packages of package-lock.json in node_modules, git-ignored) and a Chromium to open it in.

@@ -1,10 +1,17 @@
-"""Test-session isolation: every test run gets its own ROS domain, on localhost only.
+"""Test-session isolation and the three kinds of test.
 
-Set before any test imports rclpy, so the test's own nodes and every node process it starts
-(they inherit the environment) live in a domain no other run on this machine uses.
+Every test run gets its own ROS domain, on localhost only: set before any test imports rclpy,
+so the test's own nodes and every node process it starts (they inherit the environment) live
+in a domain no other run on this machine uses.
+
+``tests/unit`` mirrors the packages' modules and starts no process (its conftest refuses one);
+``tests/graph`` starts nodes or ``flexlink run`` (marker ``graph``); ``tests/system`` runs
+packaging, lint, fuzz, the docs' commands and command-line processes (marker ``system``).
+``tests/support`` holds what they share (the graph driver, the lockstep stand-ins, references).
 """
 
 import os
+from pathlib import Path
 
 import pytest
 
@@ -17,6 +24,21 @@ os.environ.pop('ROS_STATIC_PEERS', None)
 os.environ.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '1')
 # One BLAS thread, here and in every process a test starts (flexlink_msgs_py.blas says why).
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+
+
+_KIND_MARKERS = {'graph': pytest.mark.graph, 'system': pytest.mark.system}
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark every test by its folder: ``tests/graph`` -> graph, ``tests/system`` -> system."""
+    root = Path(__file__).resolve().parent
+    for item in items:
+        try:
+            kind = Path(item.fspath).resolve().relative_to(root).parts[0]
+        except ValueError:
+            continue
+        if kind in _KIND_MARKERS:
+            item.add_marker(_KIND_MARKERS[kind])
 
 
 @pytest.fixture

@@ -33,11 +33,11 @@ __all__ = ['APP_DIR', 'app_missing', 'chromium_path', 'AppServer', 'Browser', 'c
            'LAYOUT']
 
 #: The host page and its packages.
-APP_DIR = Path(__file__).resolve().parents[1] / 'foxglove_app'
+APP_DIR = Path(__file__).resolve().parents[2] / 'foxglove_app'
 #: The app's bundle (present once ``make foxglove-app`` ran).
 BUNDLE = APP_DIR / 'node_modules' / '@foxglove' / 'studio-base' / 'assets' / 'index.js'
 #: The layout the package ships.
-LAYOUT = Path(__file__).resolve().parents[1] / 'ros_ws' / 'src' / \
+LAYOUT = Path(__file__).resolve().parents[2] / 'ros_ws' / 'src' / \
     'flexlink_impedance_controller' / 'foxglove' / 'flexlink.json'
 _CHROMIUM_NAMES = ('chromium', 'chromium-browser', 'google-chrome', 'google-chrome-stable')
 _DEVTOOLS = re.compile(r'DevTools listening on (ws://\S+)')

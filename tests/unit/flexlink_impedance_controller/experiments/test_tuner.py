@@ -1,0 +1,351 @@
+"""Tests of ``flexlink tune``, its core and the design limits it reports (no rclpy)."""
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexlink_impedance_controller.cli import design as cli_design
+from flexlink_impedance_controller.cli import tune as cli_tune
+from flexlink_impedance_controller.analysis.metrics import comparison_numbers, summarize
+from flexlink_impedance_controller.analysis.report import tuned_comparison
+from flexlink_impedance_controller.runs.reference_engine import run_batch
+from flexlink_impedance_controller.design.limits import contact_mode, impedance_limit, tip_zeros
+from flexlink_impedance_controller.design.surface import design_surface
+from flexlink_impedance_controller.design.closed_loop import (
+    impedance_error_peak, realised_impedance, sampled_closed_loop)
+from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS, ControllerSettings
+from flexlink_impedance_controller.scenario.schema import load_scenario
+from flexlink_impedance_controller.experiments.tuner_confirm import (
+    ideal_target_contact, run_plant_perturbed)
+from flexlink_impedance_controller.experiments.margins import (
+    MarginEvaluator, paper_poles, plant_corners, problem_for_scenarios)
+from flexlink_impedance_controller.experiments.tuner import write_params_file
+from flexlink_msgs_py.params import load_params_file
+from flexlink_plant.model import BeamParameters, ModalModel, PAPER_BEAM
+
+SCENARIOS = Path(__file__).resolve().parents[4] / 'scenarios'
+#: Tip mass +10 %, EI -10 %: the softest corner, in the plant only.
+SOFT_PLANT = {'beam.tip_mass': 0.66 * 1.1, 'beam.youngs_modulus': 2.06e11 * 0.9}
+
+
+@pytest.fixture(scope='module')
+def case_a():
+    return load_scenario(SCENARIOS / 'case_a.yaml')
+
+
+@pytest.fixture(scope='module')
+def problem_a(case_a):
+    return problem_for_scenarios([case_a])
+
+
+@pytest.fixture(scope='module')
+def evaluator_a(problem_a):
+    return MarginEvaluator(problem_a)
+
+
+def _tuned_poles(name):
+    scenario = load_scenario(SCENARIOS / name)
+    poles = scenario.free_gains['vibration.poles']
+    assert scenario.contact_gains['vibration.poles'] == poles
+    return scenario, poles
+
+
+def test_problem_has_both_gain_sets_the_walls_and_the_corners(problem_a):
+    assert [label for label, _ in problem_a.gain_sets] == ['case_a free', 'case_a contact']
+    assert problem_a.gain_sets[1][1]['impedance.stiffness'] == 12.5
+    assert problem_a.walls == (100.0, 1000.0, 10000.0)
+    labels = [label for label, _ in problem_a.corners]
+    assert labels[0] == 'nominal' and len(labels) == 5
+    assert problem_a.corners[1][1] == pytest.approx({'beam.tip_mass': 0.726,
+                                                     'beam.youngs_modulus': 2.266e11})
+
+
+def test_objective_equals_an_independent_spectral_radius(problem_a, evaluator_a):
+    poles = [-2.0, 5.0, -9.0, 3.0]
+    evaluation = evaluator_a.evaluate(poles)
+    assert len(evaluation.checked) == 2 * 5 * 4
+    radii = []
+    for label, values in problem_a.gain_sets:
+        values = dict(values, **{'vibration.poles': poles})
+        design = design_surface(PAPER_BEAM, ControllerSettings.from_values(values))
+        for corner, changes in problem_a.corners:
+            plant = ModalModel(BeamParameters.from_values(dict(values, **changes)), 4)
+            for k_e in (0.0, 100.0, 1000.0, 10000.0):
+                Phi = sampled_closed_loop(design, plant, k_e)
+                radii.append(float(np.max(np.abs(np.linalg.eigvals(Phi)))))
+    got = [entry['spectral_radius'] for entry in evaluation.checked]
+    np.testing.assert_allclose(got, radii, rtol=1e-12)
+    assert evaluation.margin_per_s == pytest.approx(-math.log(max(radii)) / 1e-3, rel=1e-9)
+
+
+def test_paper_rule_fails_the_robust_check(problem_a, evaluator_a):
+    poles = paper_poles(problem_a)
+    assert poles[:2] == pytest.approx([-0.0480555, 4.002312], rel=1e-5)
+    evaluation = evaluator_a.evaluate(poles)
+    assert evaluation.margin_per_s < 0.0 and not evaluation.feasible
+
+
+@pytest.mark.parametrize('name', ['case_a_tuned.yaml', 'case_b_tuned.yaml'])
+def test_tuned_scenarios_are_robustly_stable(name):
+    scenario, poles = _tuned_poles(name)
+    evaluation = MarginEvaluator(problem_for_scenarios([scenario])).evaluate(poles)
+    assert all(entry['spectral_radius'] < 1.0 for entry in evaluation.checked)
+    walls = {entry['contact_stiffness'] for entry in evaluation.checked}
+    assert walls == {0.0, 100.0, 1000.0, 10000.0}
+    assert evaluation.margin_per_s >= 0.1
+    assert evaluation.impedance_error_max <= 1.3
+
+
+def test_tuned_case_a_short_run_does_not_bounce():
+    scenario, _ = _tuned_poles('case_a_tuned.yaml')
+    summary = summarize(run_batch(scenario, duration=4.0).run)
+    assert summary['contact_time_s'] is not None
+    assert summary['separations'] == 0
+    assert summary['max_abs_command'] <= 250.0
+
+
+def test_plant_only_perturbation_paper_rule_grows_tuned_settles(case_a):
+    tuned, _ = _tuned_poles('case_a_tuned.yaml')
+
+    def window_ptp(run, start, stop):
+        inside = (run.t > start) & (run.t <= stop)
+        return float(np.ptp(run.q[inside, 0]))
+
+    paper, code, _ = run_plant_perturbed(case_a, SOFT_PLANT, duration=8.0)
+    assert code == 0
+    assert paper.metadata['plant']['beam.tip_mass'] == pytest.approx(0.726)
+    assert summarize(paper)['separations'] > 2
+    assert window_ptp(paper, 6.0, 8.0) > 1.3 * window_ptp(paper, 3.0, 5.0)  # growing
+    run, code, _ = run_plant_perturbed(tuned, SOFT_PLANT, duration=8.0)
+    assert code == 0
+    assert summarize(run)['separations'] <= 2
+    assert window_ptp(run, 6.0, 8.0) < 0.5 * window_ptp(run, 3.0, 5.0)  # decaying
+
+
+def test_impedance_peak_is_found_with_its_frequency():
+    plant = ModalModel(PAPER_BEAM, 4)
+    design = design_surface(PAPER_BEAM, ControllerSettings.from_values({}))
+    peak = impedance_error_peak(design, plant)
+    assert peak.maximum >= 47.4
+    assert 4.0 < peak.frequency < 4.01
+    # independent: a fine grid around the first mode, one linear solve per frequency
+    from flexlink_impedance_controller.design.closed_loop import closed_loop_matrices
+    parts = closed_loop_matrices(design, plant, 0.0)
+    A, B, Ce = parts['A'], parts['B_ext'], parts['C_e']
+    omegas = np.linspace(3.995, 4.010, 3001)
+    realised = np.array([Ce @ np.linalg.solve(1j * w * np.eye(A.shape[0]) - A, B)
+                         for w in omegas])
+    target = -1.0 / (0.06 * (1j * omegas) ** 2 + 2.1j * omegas + 16.0)
+    error = np.abs(realised - target) / np.abs(target)
+    assert peak.maximum == pytest.approx(error.max(), rel=1e-6)
+    assert peak.frequency == pytest.approx(omegas[np.argmax(error)], abs=1e-5)
+    coarse = np.geomspace(0.015, 15.0, 400)
+    g, t = realised_impedance(design, plant, coarse)
+    assert np.max(np.abs(g - t) / np.abs(t)) < 44.0  # the old 400-point answer misses it
+
+
+def test_zeros_contact_mode_and_pinned_error():
+    model = ModalModel(PAPER_BEAM, 2)
+    zeros = tip_zeros(model)
+    # independent: numerator of X/U = l/s^2 - sum phi_i b_i/(s^2 + 2 zeta_i omega_i s + w_i^2)
+    den = [np.array([1.0, 2 * z * w, w * w]) for z, w in zip(model.zeta, model.omega)]
+    num = PAPER_BEAM.length * np.polymul(den[0], den[1])
+    for i in range(2):
+        num = np.polysub(num, model.phi_tip[i] * model.b[i]
+                         * np.polymul([1.0, 0.0, 0.0], den[1 - i]))
+    np.testing.assert_allclose(np.sort_complex(zeros), np.sort_complex(np.roots(num)),
+                               rtol=1e-8)
+    assert np.sum(zeros.real > 0) == 2
+    mode = contact_mode(ModalModel(PAPER_BEAM, 4), 10000.0)
+    # a stiff wall: the tip mass (plus a share of the beam) on the wall spring
+    assert 0.66 < mode['effective_mass'] < 0.8
+    assert mode['frequency'] == pytest.approx(math.sqrt(1e4 / mode['effective_mass']),
+                                              rel=0.05)
+    limits = impedance_limit(ControllerSettings.from_values({}), ModalModel(PAPER_BEAM, 4))
+    assert limits[0]['zero'].real == pytest.approx(37.07, abs=0.01)
+    assert 0.8 < limits[0]['pinned_error'] < 0.85
+
+
+def test_closed_loop_error_at_the_zero_is_pinned_whatever_the_poles():
+    from flexlink_impedance_controller.design.closed_loop import closed_loop_matrices
+    plant = ModalModel(PAPER_BEAM, 4)
+    pinned = impedance_limit(ControllerSettings.from_values({}), plant)[0]
+    z = pinned['zero'].real
+    for poles in ([], [-2.4233, 6.9636, -10.067, 3.3763], [-1.0, 1.0, -20.0, 30.0]):
+        values = {'vibration.poles': poles} if poles else {}
+        design = design_surface(PAPER_BEAM, ControllerSettings.from_values(values))
+        parts = closed_loop_matrices(design, plant, 0.0)
+        A, B, Ce = parts['A'], parts['B_ext'], parts['C_e']
+        g = Ce @ np.linalg.solve(z * np.eye(A.shape[0]) - A, B)
+        assert abs(-(0.06 * z * z + 2.1 * z + 16.0) * g - 1.0) == pytest.approx(
+            pinned['pinned_error'], rel=1e-9)
+
+
+def test_ideal_target_undamped_separates_when_the_analysis_says():
+    # C = 0: x = p (1 - cos w t) + (v/w) sin w t returns to 0 at w t = 2 (pi - atan(v/(w p)))
+    mass, stiffness, k_e, v, depth = 0.06, 12.5, 1000.0, 0.05, 0.02
+    result = ideal_target_contact(mass, 0.0, stiffness, k_e, v, depth, duration=0.1)
+    w = math.sqrt((stiffness + k_e) / mass)
+    p = stiffness * depth / (stiffness + k_e)
+    expected = 2.0 * (math.pi - math.atan(v / (w * p))) / w
+    assert result['first_separation_s'] == pytest.approx(expected, abs=2e-4)
+    assert ideal_target_contact(mass, 1.8, stiffness, k_e, v, depth)['separations'] == 0
+
+
+def test_output_file_is_a_controller_parameter_file(problem_a, evaluator_a, tmp_path):
+    evaluation = evaluator_a.evaluate([-2.4233, 6.9636, -10.067, 3.3763])
+    path = tmp_path / 'tuned.yaml'
+    write_params_file(path, problem_a, evaluation)
+    values = load_params_file(path, ['impedance_controller'], CONTROLLER_NODE_SPECS)
+    assert values['vibration.poles'] == pytest.approx([-2.4233, 6.9636, -10.067, 3.3763])
+    assert values['impedance.stiffness'] == 16.0 and values['control.period'] == 0.001
+    ControllerSettings.from_values(values)
+
+
+def _cli(module, argv, capsys):
+    parser = argparse.ArgumentParser()
+    module.register(parser.add_subparsers())
+    args = parser.parse_args(argv)
+    code = args.func(args)
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def test_cli_tune_json_keys_and_output(capsys, tmp_path):
+    output = tmp_path / 'tuned.yaml'
+    code, out, err = _cli(cli_tune, [
+        'tune', str(SCENARIOS / 'case_a.yaml'), '--starts', '1', '--budget', '10',
+        '--workers', '1', '--duration', '0.5', '--max-impedance-error', '50',
+        '--vary', 'EI=0.05', '--json', '--output', str(output)], capsys)
+    data = json.loads(out)
+    assert {'vibration_poles', 'margin_per_s', 'impedance_error_median',
+            'impedance_error_max', 'checked', 'front', 'paper', 'confirmation'} <= set(data)
+    assert len(data['vibration_poles']) == 4
+    assert len(data['checked']) == 2 * 3 * 4  # gain sets x (nominal + 2 corners) x loops
+    assert {'gains', 'corner', 'contact_stiffness', 'spectral_radius'} <= set(data['checked'][0])
+    assert data['confirmation'][0]['design'] == 'paper rule'
+    best = [c for c in data['confirmation'] if c['vibration_poles'] == data['vibration_poles']]
+    assert len(best) == 1 and best[0]['design'].endswith('best')
+    assert 'separations' in best[0]['runs']['case_a']['nominal']
+    assert data['search_time_s'] + data['confirmation_time_s'] <= data['wall_time_s'] + 1e-6
+    assert code == (0 if data['margin_per_s'] > 0 else 1)
+    assert 'tune: search 1/' in err
+    if code == 1:  # no design within the bound: no file a controller would refuse
+        assert not output.exists() and 'no parameter file written' in err
+        return
+    values = load_params_file(output, ['impedance_controller'], CONTROLLER_NODE_SPECS)
+    assert values['vibration.poles'] == pytest.approx(data['vibration_poles'])
+
+
+def test_cli_tune_bad_input(capsys):
+    code, _, err = _cli(cli_tune, ['tune', str(SCENARIOS / 'case_a.yaml'), '--vary',
+                                   'tip_mass=2'], capsys)
+    assert code == 2 and 'beam.tip_mass' in err and '(0, 1)' in err
+    code, _, err = _cli(cli_tune, ['tune', str(SCENARIOS / 'missing.yaml')], capsys)
+    assert code == 2
+
+
+def test_cli_design_plant_set_and_limits(capsys):
+    code, out, _ = _cli(cli_design, ['design', '--json', '--plant-set', 'beam.tip_mass=0.726',
+                                     '--plant-set', 'beam.youngs_modulus=1.854e11'], capsys)
+    data = json.loads(out)
+    assert code == 1 and not data['closed_loop'][0]['stable']  # paper rule, free motion
+    assert data['plant_changes'] == {'beam.tip_mass': 0.726, 'beam.youngs_modulus': 1.854e11}
+    assert len(data['non_minimum_phase_zeros']) == 2
+    assert [m['contact_stiffness'] for m in data['contact_modes']] == [100.0, 1000.0]
+    code, out, _ = _cli(cli_design, ['design', '--set',
+                                     'vibration.poles=[-2.4233, 6.9636, -10.067, 3.3763]',
+                                     '--plant-set', 'beam.tip_mass=0.726', '--plant-set',
+                                     'beam.youngs_modulus=1.854e11'], capsys)
+    assert code == 0
+    assert 'plant only' in out and 'effective tip mass' in out and 'non-minimum-phase' in out
+    code, _, err = _cli(cli_design, ['design', '--plant-set', 'impedance.mass=1'], capsys)
+    assert code == 2 and '--plant-set' in err
+
+
+def test_report_compares_paper_rule_and_tuned():
+    scenario, _ = _tuned_poles('case_a_tuned.yaml')
+    run = run_batch(scenario, duration=3.0).run
+    summary = summarize(run)
+    comparison = tuned_comparison(run, summary)
+    # The numbers of the tuner's confirming runs (summary.json gained 'settled' with them).
+    assert comparison['tuned'] == comparison_numbers(run, summary)
+    assert set(comparison['paper_rule']) == set(comparison['tuned'])
+    assert comparison['tuned']['settled'] is summary['settled']
+    assert comparison['tuned']['separations'] == 0
+    assert comparison['paper_rule']['max_abs_command'] > 1000.0
+    assert comparison['tuned']['max_abs_command'] < 250.0
+    assert tuned_comparison(run_batch(load_scenario(SCENARIOS / 'case_a.yaml'),
+                                      duration=0.2).run,
+                            {}) is None
+
+
+def test_plant_corners_refuse_bad_fractions():
+    with pytest.raises(ValueError, match=r'fraction in \(0, 1\)'):
+        plant_corners({'beam.tip_mass': 0.66}, [('beam.tip_mass', 1.5)])
+    with pytest.raises(ValueError, match='expected one of'):
+        plant_corners({}, [('wall.stiffness', 0.1)])
+
+
+CASE_A = str(SCENARIOS / 'case_a.yaml')
+QUICK = ['--starts', '1', '--budget', '10', '--workers', '1']
+
+
+@pytest.mark.parametrize('arguments, needle', [
+    (['--set', 'design.modes=0'], 'design.modes = 0 refused'),
+    (['--wall', '1e308'], '--wall 1e+308 refused'),
+    (['--duration', '1e300'], '--duration 1e+300'),
+    (['--max-command', 'nan'], '--max-command nan refused'),
+    (['--max-impedance-error', 'inf'], '--max-impedance-error inf refused'),
+    (['--output', 'OUT/nodir/x.yaml'], 'does not exist'),
+    (['--output', 'OUT'], 'is a folder'),
+    (['--output', 'OUT/kept.yaml'], 'exists; tune never overwrites'),
+])
+def test_tune_refuses_bad_arguments_before_the_search(capsys, tmp_path, arguments, needle):
+    # Each was found out after minutes of search (or not at all, with a traceback or a
+    # file lost at the end).
+    (tmp_path / 'kept.yaml').write_text('results of an earlier tune\n')
+    arguments = [a.replace('OUT', str(tmp_path)) for a in arguments]
+    code, out, err = _cli(cli_tune, ['tune', CASE_A, *QUICK, *arguments], capsys)
+    assert code == 2 and 'tune: search' not in err and not out, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0] and 'Traceback' not in err, lines
+    assert (tmp_path / 'kept.yaml').read_text() == 'results of an earlier tune\n'
+
+
+def test_tune_writes_no_file_without_a_design_the_controller_accepts(capsys, tmp_path):
+    # No design within an impossible bound: exit 1, and no file the controller would refuse.
+    output = tmp_path / 'tuned.yaml'
+    code, out, err = _cli(cli_tune, ['tune', CASE_A, *QUICK, '--no-confirm',
+                                     '--max-impedance-error', '0.01', '--output', str(output)],
+                          capsys)
+    assert code == 1 and not output.exists()
+    assert 'paper rule' in out  # the results are printed all the same
+    assert 'no parameter file written: no design within the bound' in err
+
+
+def test_tune_output_goes_under_runs_unless_a_folder_is_named(tmp_path):
+    from flexlink_impedance_controller.cli.tune import output_path
+    assert output_path('tuned.yaml', ['case_a']) == Path('runs') / 'tuned.yaml'
+    assert output_path('./tuned.yaml', ['case_a']) == Path('tuned.yaml')
+    assert output_path(str(tmp_path / 'x.yaml'), ['case_a']) == tmp_path / 'x.yaml'
+    default = output_path('', ['case_a', 'case_b'])
+    assert default.parent == Path('runs') and default.name.endswith('_case_a+case_b_tuned.yaml')
+
+
+def test_tune_output_of_a_bare_name_is_written_in_runs(capsys, tmp_path, monkeypatch):
+    # "flexlink tune --output tuned.yaml" wrote into the repository root.
+    monkeypatch.chdir(tmp_path)
+    code, out, err = _cli(cli_tune, ['tune', CASE_A, '--starts', '1', '--budget', '30',
+                                     '--workers', '1', '--no-confirm', '--max-impedance-error',
+                                     '50', '--vary', 'EI=0.05', '--wall', '1000', '--output',
+                                     'tuned.yaml'], capsys)
+    assert code == 0, err
+    assert (tmp_path / 'runs' / 'tuned.yaml').is_file()
+    assert not (tmp_path / 'tuned.yaml').exists()
+    assert f'parameter file: {Path("runs") / "tuned.yaml"}' in out
+    assert 'tune: search 1/' in err and ' left' in err
