@@ -26,7 +26,7 @@ from flexlink_msgs_py.bag.io import iter_raw, read_bag
 from flexlink_msgs_py.bag.metadata import contract_topic, stamp_ns
 from support.foxglove_client import FoxgloveClient, StalledClient
 from support.rosgraph import executable, wait_for
-from test_run_equals_batch import assert_same_run, batch
+from support.run_compare import assert_same_run, batch
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIO = 'case_a.yaml'

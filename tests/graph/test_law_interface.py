@@ -20,7 +20,7 @@ import pytest
 from flexlink_impedance_controller.control.core import ControllerCore
 from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
 from support.rosgraph import executable
-from test_run_equals_batch import compare
+from support.run_compare import compare
 
 REPO = Path(__file__).resolve().parents[2]
 CASE_A = REPO / 'scenarios' / 'case_a.yaml'

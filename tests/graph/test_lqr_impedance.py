@@ -9,7 +9,7 @@ run settles at the equilibrium of eqs. 69-71, and the node graph gives the batch
 
 import numpy as np
 
-from test_run_equals_batch import compare
+from support.run_compare import compare
 
 
 def test_the_graph_switches_the_lqr_gains_at_contact_as_batch(tmp_path):
