@@ -127,6 +127,23 @@ def test_mypy_is_configured():
     assert not any(config[section].getboolean('ignore_errors', False)
                    for section in config.sections() if section.startswith('mypy')), \
         'no module is exempt from mypy'
+    for section in STRICT_SECTIONS:
+        assert section in config, f'setup.cfg has no [{section}] section (strict mypy)'
+        missing = [flag for flag in STRICT_FLAGS if not config[section].getboolean(flag, False)]
+        assert not missing, f'[{section}] does not set {", ".join(missing)}'
+
+
+#: The modules mypy checks strictly (setup.cfg: per-module sections, as ``strict = True`` is a
+#: global option only): the message contract package and the controller's design and control
+#: rooms.
+STRICT_SECTIONS = ('mypy-flexlink_msgs_py.*', 'mypy-flexlink_impedance_controller.design.*',
+                   'mypy-flexlink_impedance_controller.control.*')
+
+#: The per-module flags of ``mypy --strict`` each strict section sets.
+STRICT_FLAGS = ('disallow_untyped_defs', 'disallow_incomplete_defs', 'disallow_untyped_calls',
+                'disallow_untyped_decorators', 'disallow_any_generics',
+                'disallow_subclassing_any', 'check_untyped_defs', 'no_implicit_reexport',
+                'warn_return_any', 'strict_equality', 'extra_checks')
 
 
 def test_mypy_finds_nothing(tmp_path):

@@ -40,7 +40,7 @@ step, an integer number of nanoseconds ``k * step_ns``.
 
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any
+from typing import Any, Iterable, Mapping, Sequence
 
 __all__ = [
     'Topic', 'TOPICS', 'STATE_TOPICS', 'RECORDED_TOPICS',
@@ -79,7 +79,7 @@ class Topic:
     per_step: bool = True
 
     @property
-    def python_class(self):
+    def python_class(self) -> Any:
         """The rclpy message class (imports the ROS message package)."""
         package, _, name = self.msgtype.split('/')
         module = __import__(f'{package}.msg', fromlist=[name])
@@ -159,19 +159,19 @@ class ScenarioEvent(str, Enum):
     CONTACT_DESIRED = 'contact_desired'
 
 
-def mode_names(n_modes):
+def mode_names(n_modes: int) -> list[str]:
     """Joint names of ``modal_states``: ``['mode_1', ..., 'mode_N']``."""
     return [f'mode_{i + 1}' for i in range(n_modes)]
 
 
 # --- time -------------------------------------------------------------------------------------
 
-def stamp_to_ns(stamp):
+def stamp_to_ns(stamp: Any) -> int:
     """builtin_interfaces/Time (``sec``, ``nanosec``) to integer nanoseconds."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def ns_to_stamp(t_ns, stamp):
+def ns_to_stamp(t_ns: int, stamp: Any) -> Any:
     """Write integer nanoseconds into a builtin_interfaces/Time object and return it."""
     if t_ns < 0:
         raise ContractError(f'simulated time must be >= 0, found {t_ns} ns')
@@ -179,14 +179,14 @@ def ns_to_stamp(t_ns, stamp):
     return stamp
 
 
-def seconds_to_ns(seconds):
+def seconds_to_ns(seconds: float) -> int:
     """Float seconds to the nearest integer nanosecond."""
     return int(round(seconds * 1e9))
 
 
 # --- reading (rclpy or rosbags messages) ------------------------------------------------------
 
-def _single(msg, topic, joint):
+def _single(msg: Any, topic: Topic, joint: str) -> None:
     names = list(msg.name)
     if names != [joint]:
         raise ContractError(f'{topic.name}: expected name [{joint!r}], found {names}')
@@ -195,7 +195,7 @@ def _single(msg, topic, joint):
                             f'{len(msg.position)} and {len(msg.velocity)}')
 
 
-def read_joint_states(msg):
+def read_joint_states(msg: Any) -> tuple[int, float, float, float]:
     """Return ``(t_ns, theta [rad], theta_dot [rad/s], tau [N m])``."""
     _single(msg, JOINT_STATES, HUB_JOINT)
     effort = float(msg.effort[0]) if len(msg.effort) else float('nan')
@@ -206,7 +206,7 @@ def read_joint_states(msg):
 _MODE_NAMES: dict[int, list[str]] = {}  # n -> mode_names(n), built once per size
 
 
-def read_modal_states(msg):
+def read_modal_states(msg: Any) -> tuple[int, list[float], list[float]]:
     """Return ``(t_ns, q list, q_dot list)``."""
     names = list(msg.name)
     expected = _MODE_NAMES.get(len(names))
@@ -221,13 +221,13 @@ def read_modal_states(msg):
         [float(v) for v in msg.velocity]
 
 
-def read_tip_state(msg):
+def read_tip_state(msg: Any) -> tuple[int, float, float]:
     """Return ``(t_ns, x [m], x_dot [m/s])``."""
     _single(msg, TIP_STATE, TIP_JOINT)
     return stamp_to_ns(msg.header.stamp), float(msg.position[0]), float(msg.velocity[0])
 
 
-def read_contact_wrench(msg):
+def read_contact_wrench(msg: Any) -> tuple[int, float]:
     """Return ``(t_ns, f [N])``."""
     if msg.header.frame_id != WALL_FRAME:
         raise ContractError(f'{CONTACT_WRENCH.name}: expected frame {WALL_FRAME!r}, found '
@@ -235,12 +235,12 @@ def read_contact_wrench(msg):
     return stamp_to_ns(msg.header.stamp), float(msg.wrench.force.x)
 
 
-def read_command(msg):
+def read_command(msg: Any) -> tuple[int, float]:
     """Return ``(t_ns, u [rad/s^2])``."""
     return stamp_to_ns(msg.header.stamp), float(msg.accel.angular.z)
 
 
-def read_desired_tip(msg):
+def read_desired_tip(msg: Any) -> tuple[int, float, float, float]:
     """Return ``(t_ns, x_d [m], x_d_dot [m/s], x_d_ddot [m/s^2])``."""
     if list(msg.joint_names) != [TIP_JOINT]:
         raise ContractError(f'{DESIRED_TIP.name}: expected joint_names [{TIP_JOINT!r}], found '
@@ -256,7 +256,7 @@ def read_desired_tip(msg):
             float(point.velocities[0]), float(point.accelerations[0]))
 
 
-def read_controller_state(msg):
+def read_controller_state(msg: Any) -> tuple[int, dict[str, float]]:
     """Return ``(t_ns, dict field -> value)`` of a ``controller_state`` message."""
     if tuple(msg.name) != CONTROLLER_STATE_FIELDS:
         raise ContractError(f'{CONTROLLER_STATE.name}: expected names '
@@ -265,12 +265,12 @@ def read_controller_state(msg):
                                                    (float(v) for v in msg.position)))
 
 
-def read_clock(msg):
+def read_clock(msg: Any) -> int:
     """Return ``t_ns`` of a ``/clock`` message."""
     return stamp_to_ns(msg.clock)
 
 
-def read_events(msg):
+def read_events(msg: Any) -> tuple[int, list[dict[str, Any]]]:
     """Return ``(t_ns, list of dicts)`` from a DiagnosticArray event message.
 
     Each dict has ``name``, ``level`` (0 OK, 1 WARN, 2 ERROR), ``message`` and the key-value
@@ -288,7 +288,8 @@ def read_events(msg):
 
 # --- building (rclpy messages) ----------------------------------------------------------------
 
-def _joint_state(t_ns, names, positions, velocities, efforts=()):
+def _joint_state(t_ns: int, names: Iterable[str], positions: Iterable[float],
+                 velocities: Iterable[float], efforts: Iterable[float] = ()) -> Any:
     from sensor_msgs.msg import JointState
     msg = JointState()
     ns_to_stamp(t_ns, msg.header.stamp)
@@ -299,22 +300,22 @@ def _joint_state(t_ns, names, positions, velocities, efforts=()):
     return msg
 
 
-def build_joint_states(t_ns, theta, theta_dot, tau):
+def build_joint_states(t_ns: int, theta: float, theta_dot: float, tau: float) -> Any:
     """``joint_states`` message for one step."""
     return _joint_state(t_ns, [HUB_JOINT], [theta], [theta_dot], [tau])
 
 
-def build_modal_states(t_ns, q, q_dot):
+def build_modal_states(t_ns: int, q: Sequence[float], q_dot: Sequence[float]) -> Any:
     """``modal_states`` message for one step."""
     return _joint_state(t_ns, mode_names(len(q)), q, q_dot)
 
 
-def build_tip_state(t_ns, x, x_dot):
+def build_tip_state(t_ns: int, x: float, x_dot: float) -> Any:
     """``tip_state`` message for one step."""
     return _joint_state(t_ns, [TIP_JOINT], [x], [x_dot])
 
 
-def build_contact_wrench(t_ns, force):
+def build_contact_wrench(t_ns: int, force: float) -> Any:
     """``contact_wrench`` message for one step."""
     from geometry_msgs.msg import WrenchStamped
     msg = WrenchStamped()
@@ -324,7 +325,7 @@ def build_contact_wrench(t_ns, force):
     return msg
 
 
-def build_command(t_ns, u):
+def build_command(t_ns: int, u: float) -> Any:
     """``command`` message answering the state stamped ``t_ns``."""
     from geometry_msgs.msg import AccelStamped
     msg = AccelStamped()
@@ -333,7 +334,7 @@ def build_command(t_ns, u):
     return msg
 
 
-def build_desired_tip(t_ns, x_d, x_d_dot, x_d_ddot):
+def build_desired_tip(t_ns: int, x_d: float, x_d_dot: float, x_d_ddot: float) -> Any:
     """``desired_tip`` message for the step stamped ``t_ns``."""
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
     msg = JointTrajectory()
@@ -347,7 +348,7 @@ def build_desired_tip(t_ns, x_d, x_d_dot, x_d_ddot):
     return msg
 
 
-def build_controller_state(t_ns, values):
+def build_controller_state(t_ns: int, values: Mapping[str, float]) -> Any:
     """``controller_state`` message from a dict keyed by ``CONTROLLER_STATE_FIELDS``."""
     missing = [k for k in CONTROLLER_STATE_FIELDS if k not in values]
     if missing:
@@ -356,7 +357,7 @@ def build_controller_state(t_ns, values):
                         [values[k] for k in CONTROLLER_STATE_FIELDS], [])
 
 
-def build_events(t_ns, events, hardware_id):
+def build_events(t_ns: int, events: Iterable[Mapping[str, Any]], hardware_id: str) -> Any:
     """DiagnosticArray with one status per event dict.
 
     Parameters
@@ -384,7 +385,7 @@ def build_events(t_ns, events, hardware_id):
     return msg
 
 
-def build_clock(t_ns):
+def build_clock(t_ns: int) -> Any:
     """``/clock`` message."""
     from rosgraph_msgs.msg import Clock
     msg = Clock()

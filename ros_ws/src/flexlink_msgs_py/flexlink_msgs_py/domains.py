@@ -14,6 +14,7 @@ import errno
 import fcntl
 import os
 from pathlib import Path
+from typing import IO
 import tempfile
 
 from flexlink_msgs_py.errors import InputError
@@ -36,28 +37,28 @@ class DomainReservation:
     domain_id : int
     """
 
-    def __init__(self, domain_id, handle):
+    def __init__(self, domain_id: int, handle: IO[str] | None) -> None:
         self.domain_id = domain_id
         self._handle = handle
 
-    def close(self):
+    def close(self) -> None:
         """Release the domain."""
         if self._handle is not None:
             self._handle.close()
             self._handle = None
 
-    def __enter__(self):
+    def __enter__(self) -> 'DomainReservation':
         return self
 
-    def __exit__(self, *exc_info):
+    def __exit__(self, *exc_info: object) -> None:
         self.close()
 
 
-def _lock_path(domain_id):
+def _lock_path(domain_id: int) -> Path:
     return Path(tempfile.gettempdir()) / f'flexlink-ros-domain-{domain_id}.lock'
 
 
-def _try_lock(domain_id):
+def _try_lock(domain_id: int) -> IO[str] | None:
     handle = open(_lock_path(domain_id), 'a+')
     try:
         fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -72,7 +73,8 @@ def _try_lock(domain_id):
     return handle
 
 
-def reserve_domain(domain_id=None, start=None):
+def reserve_domain(domain_id: int | None = None, start: int | None = None
+                   ) -> 'DomainReservation':
     """Reserve a ROS domain id for one graph.
 
     Parameters

@@ -32,12 +32,12 @@ class OutputError(InputError):
     """An output folder or file that cannot be written as asked (exit 2, nothing lost)."""
 
 
-def one_line(error, limit=600):
+def one_line(error: object, limit: int = 600) -> str:
     """The message of ``error`` as one line (whitespace collapsed, long numbers shortened)."""
     import re
     text = ' '.join(str(error).split()) or type(error).__name__
 
-    def shorten(match):
+    def shorten(match: 're.Match[str]') -> str:
         try:
             return f'{float(match.group(0)):.6g}'
         except ValueError:
@@ -47,7 +47,7 @@ def one_line(error, limit=600):
 
 
 #: The signals (SIGINT, SIGTERM) that interrupted this process, in order.
-_INTERRUPTS: list = []
+_INTERRUPTS: list[int] = []
 
 
 def note_interrupt(signum: int) -> None:

@@ -30,7 +30,9 @@ flexlink's rules on top, the same for the command line and the nodes:
 from dataclasses import dataclass
 import difflib
 import importlib
+from pathlib import Path
 import re
+from typing import Any, Iterable, NoReturn, Sequence
 
 from flexlink_msgs_py.params import LIFECYCLE_SPECS, ParameterError
 from flexlink_msgs_py.yamlfile import read_yaml
@@ -68,13 +70,13 @@ class ParameterFileError(ParameterError):
     names_its_file = True
 
 
-def nearest(name, known):
+def nearest(name: str, known: Iterable[str]) -> str:
     """`` (did you mean X?)`` for the known name nearest ``name``, or ''."""
     found = difflib.get_close_matches(str(name), sorted(known), n=1, cutoff=0.6)
     return f' (did you mean {found[0]}?)' if found else ''
 
 
-def node_parameter_names(node):
+def node_parameter_names(node: str) -> frozenset[str] | None:
     """The parameters node ``node`` declares (rclpy's own included), or None if unknown.
 
     None when the node's package is not installed: its parameters cannot be checked.
@@ -91,9 +93,9 @@ def node_parameter_names(node):
     return frozenset(found)
 
 
-def graph_parameter_names():
+def graph_parameter_names() -> frozenset[str] | None:
     """Every parameter some node of the graph declares (None if a node's is unknown)."""
-    found = set()
+    found: set[str] = set()
     for node in GRAPH_NODES:
         names = node_parameter_names(node)
         if names is None:
@@ -118,20 +120,20 @@ class Section:
 
     key: str
     name: str
-    parameters: dict
+    parameters: dict[str, Any]
 
     @property
-    def tokens(self):
+    def tokens(self) -> list[str]:
         """The name's tokens (namespace parts, then the node's name)."""
         return self.name.split('/')[1:]
 
     @property
-    def node(self):
+    def node(self) -> str:
         """The node name the section is for (a wildcard for any node)."""
         return self.tokens[-1]
 
     @property
-    def namespace(self):
+    def namespace(self) -> str | None:
         """The namespace the section names explicitly ('' for the root), or None when it
         holds a wildcard."""
         parts = self.tokens[:-1]
@@ -141,7 +143,7 @@ class Section:
             return None  # /arm1/** also reaches nodes below /arm1
         return ''.join('/' + part for part in parts)
 
-    def applies_to(self, fqn):
+    def applies_to(self, fqn: str) -> bool:
         """True when ROS applies this section to the node named ``fqn``."""
         pattern = ''.join(r'(/\w+)*' if token == '**' else r'(/\w+)' if token == '*'
                           else '/' + re.escape(token) for token in self.tokens)
@@ -159,11 +161,11 @@ class ParameterFile:
     """
 
     path: str
-    sections: list
+    sections: list[Section]
 
-    def overrides_for(self, fqn):
+    def overrides_for(self, fqn: str) -> dict[str, tuple[Any, str]]:
         """The values ROS gives the node ``fqn``: name -> (value, section key)."""
-        values = {}
+        values: dict[str, tuple[Any, str]] = {}
         for section in self.sections:
             if section.applies_to(fqn):
                 for name, value in section.parameters.items():
@@ -171,11 +173,12 @@ class ParameterFile:
         return values
 
 
-def _fail(path, message):
+def _fail(path: str | Path, message: str) -> NoReturn:
     raise ParameterFileError(f'{path}: {message}')
 
 
-def _flatten(path, key, mapping, prefix, flat):
+def _flatten(path: str, key: str, mapping: dict[Any, Any], prefix: str, flat: dict[str, Any]
+             ) -> None:
     for name, value in mapping.items():
         if not isinstance(name, str) or not name:
             _fail(path, f'section {key!r}: parameter names must be text, found {name!r}')
@@ -190,14 +193,15 @@ def _flatten(path, key, mapping, prefix, flat):
             flat[dotted] = value
 
 
-def _check_key(path, key):
+def _check_key(path: str, key: str) -> None:
     tokens = key.lstrip('/').split('/') if key not in ('/', '') else ['']
     if key.startswith('//') or not all(_TOKEN.fullmatch(t) or t in _WILDCARDS for t in tokens):
         _fail(path, f'section {key!r} is not a node name (names of letters, digits and _ '
               'joined by /, or the wildcards * and **)')
 
 
-def _walk(path, mapping, prefix, sections, order):
+def _walk(path: str, mapping: dict[Any, Any], prefix: str, sections: list[Section],
+          order: dict[str, Section]) -> None:
     for key, body in mapping.items():
         if not isinstance(key, str) or not key:
             _fail(path, f'{prefix + str(key)!r}: section names must be node names (text), '
@@ -218,7 +222,7 @@ def _walk(path, mapping, prefix, sections, order):
             if not isinstance(parameters, dict):
                 _fail(path, f'section {full!r}: ros__parameters must be a mapping, found '
                       f'{type(parameters).__name__}')
-            flat = {}
+            flat: dict[str, Any] = {}
             _flatten(path, full, parameters, '', flat)
             name = full if full.startswith('/') else '/' + full
             if name in order:  # one node named two ways (nested and flat): merged, as rcl
@@ -230,7 +234,7 @@ def _walk(path, mapping, prefix, sections, order):
             _walk(path, body, full, sections, order)
 
 
-def read_parameter_file(path):
+def read_parameter_file(path: str | Path) -> ParameterFile:
     """Read a ROS 2 parameter file; return its sections in ROS's order.
 
     Raises
@@ -242,12 +246,12 @@ def read_parameter_file(path):
     if not isinstance(document, dict) or not document:
         _fail(path, 'expected a mapping of node names to ros__parameters, found '
               f'{type(document).__name__ if document is not None else "an empty file"}')
-    sections = []
+    sections: list[Section] = []
     _walk(str(path), document, '', sections, {})
     return ParameterFile(str(path), sections)
 
 
-def _check_names(path, section, names):
+def _check_names(path: str, section: Section, names: frozenset[str] | None) -> None:
     if names is None:
         return
     for name in section.parameters:
@@ -258,7 +262,8 @@ def _check_names(path, section, names):
                   f'parameter {whose}{nearest(name, names)}')
 
 
-def _known_names(section, cache):
+def _known_names(section: Section, cache: dict[str, frozenset[str] | None]
+                 ) -> frozenset[str] | None:
     node = section.node
     if node not in cache:
         cache[node] = graph_parameter_names() if node in _WILDCARDS else \
@@ -266,7 +271,8 @@ def _known_names(section, cache):
     return cache[node]
 
 
-def _check_section(path, section, cache, nodes=GRAPH_NODES):
+def _check_section(path: str, section: Section, cache: dict[str, frozenset[str] | None],
+                   nodes: Sequence[str] = GRAPH_NODES) -> None:
     node = section.node
     if node not in _WILDCARDS and node not in nodes:
         _fail(path, f'section {section.key!r}: no node of the flexlink graph is named '
@@ -274,7 +280,7 @@ def _check_section(path, section, cache, nodes=GRAPH_NODES):
     _check_names(path, section, _known_names(section, cache))
 
 
-def check_graph_file(parameter_file):
+def check_graph_file(parameter_file: ParameterFile) -> str:
     """Check a parameter file for the one graph a command runs; return its namespace.
 
     Parameters
@@ -294,7 +300,7 @@ def check_graph_file(parameter_file):
         section that applies to no node of the graph.
     """
     path = parameter_file.path
-    cache = {}
+    cache: dict[str, frozenset[str] | None] = {}
     for section in parameter_file.sections:
         _check_section(path, section, cache)
     named = sorted({s.namespace for s in parameter_file.sections if s.namespace is not None})
@@ -311,7 +317,7 @@ def check_graph_file(parameter_file):
     return namespace
 
 
-def ros_arguments(args):
+def ros_arguments(args: Iterable[str]) -> list[tuple[str, ...]]:
     """The parameter arguments of a command line, in order.
 
     Parameters
@@ -325,7 +331,7 @@ def ros_arguments(args):
         ``('file', path)`` for ``--params-file PATH``, ``('param', name, text)`` for ``-p``
         / ``--param name:=value``.
     """
-    found = []
+    found: list[tuple[str, ...]] = []
     inside = False
     args = list(args)
     i = 0
@@ -349,7 +355,7 @@ def ros_arguments(args):
     return found
 
 
-def check_node_arguments(args, fqn, own_names):
+def check_node_arguments(args: Iterable[str], fqn: str, own_names: Iterable[str]) -> None:
     """Apply the command line's rules to a node's start-up arguments.
 
     Every ``--params-file`` is read as :func:`read_parameter_file` reads it (a file of over
@@ -376,7 +382,7 @@ def check_node_arguments(args, fqn, own_names):
     """
     own = frozenset(own_names)
     name = fqn.rsplit('/', 1)[-1]
-    cache = {name: own}
+    cache: dict[str, frozenset[str] | None] = {name: own}
     if name not in GRAPH_NODES:
         # a node beside the graph (a viewer) or a renamed one: a section for every node may
         # hold its own parameters too

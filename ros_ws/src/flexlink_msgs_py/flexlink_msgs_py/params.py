@@ -12,7 +12,9 @@ from dataclasses import dataclass
 import math
 import numbers
 import re
-from typing import Any, ClassVar, Mapping, Optional, Self, TYPE_CHECKING
+from pathlib import Path
+from typing import (Any, Callable, ClassVar, Iterable, Iterator, Mapping, Optional, Self,
+                    Sequence, TYPE_CHECKING, TypeVar)
 
 import yaml
 
@@ -66,10 +68,10 @@ class ParamSpec:
     high: Optional[float] = None
     low_open: bool = False
     high_open: bool = False
-    choices: tuple = ()
+    choices: tuple[str, ...] = ()
     read_only: bool = False
 
-    def rule(self):
+    def rule(self) -> str:
         """Human-readable rule, used in refusal messages."""
         parts = [self.kind.__name__ if self.kind is not list else 'list of floats']
         if self.low is not None or self.high is not None:
@@ -83,14 +85,14 @@ class ParamSpec:
         return ' '.join(parts)
 
 
-def _digits(value):
+def _digits(value: object) -> str:
     """``value`` for a message: a huge integer by its number of digits."""
     if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10 ** 20:
         return f'an integer of {len(str(abs(value)))} digits'
     return repr(value)
 
 
-def _check_number(spec, value, label):
+def _check_number(spec: ParamSpec, value: Any, label: str) -> None:
     if isinstance(value, int) and abs(value) >= 10 ** 300:  # beyond every range, and floats
         raise ParameterError(f'{label} = {_digits(value)} refused: must be {spec.rule()}')
     if not math.isfinite(value):
@@ -101,7 +103,7 @@ def _check_number(spec, value, label):
         raise ParameterError(f'{label} = {value!r} refused: must be {spec.rule()}')
 
 
-def validate_value(spec, value):
+def validate_value(spec: ParamSpec, value: Any) -> Any:
     """Check ``value`` against ``spec`` and return it converted to the spec's type.
 
     Integers are accepted for float parameters; nothing else is converted.
@@ -156,7 +158,7 @@ def validate_value(spec, value):
     return value
 
 
-def _parse_value(spec, raw, label):
+def _parse_value(spec: ParamSpec, raw: str, label: str) -> Any:
     """Read the text ``raw`` as a value of ``spec`` (YAML: ``1e-3``, ``true``, ``[1, 2]``).
 
     Parameters
@@ -172,7 +174,7 @@ def _parse_value(spec, raw, label):
     object
         The validated value.
     """
-    value = _plain_number(spec, raw)
+    value: Any = _plain_number(spec, raw)
     if value is None:
         try:
             value = yaml.safe_load(raw)
@@ -202,7 +204,7 @@ _DECIMAL_FLOAT = re.compile(r'[-+]?(?:[0-9]+\.[0-9]*|\.[0-9]+|[0-9]+(?=[eE]))'
                             r'(?:[eE][-+]?[0-9]+)?')
 
 
-def _plain_number(spec, raw):
+def _plain_number(spec: ParamSpec, raw: str) -> int | float | None:
     """The number ``raw`` reads as for a numeric ``spec``, without the YAML parser; else None.
 
     A shortcut of :func:`_parse_value` for the values sweeps write (``--set k=17.3``): about
@@ -218,7 +220,7 @@ def _plain_number(spec, raw):
     return None
 
 
-def _is_float(text):
+def _is_float(text: str) -> bool:
     try:
         float(text)
     except ValueError:
@@ -226,7 +228,8 @@ def _is_float(text):
     return True
 
 
-def parse_set_option(text, specs, option='--set'):
+def parse_set_option(text: str, specs: Iterable[ParamSpec], option: str = '--set'
+                     ) -> tuple[str, Any]:
     """Parse one ``--set name=value`` override.
 
     The value is read as YAML (``1e-3``, ``true``, ``[1, 2]``, ``lockstep``) and validated
@@ -257,7 +260,8 @@ def parse_set_option(text, specs, option='--set'):
     return name, _parse_value(by_name[name], raw, f'{option} {text!r}')
 
 
-def load_params_file(path, node_names, specs):
+def load_params_file(path: str | Path, node_names: Sequence[str], specs: Iterable[ParamSpec]
+                     ) -> dict[str, Any]:
     """Read a ROS 2 parameter file (``--ros-args --params-file`` format) for a command.
 
     The file is read and matched as ROS does (:mod:`flexlink_msgs_py.paramfile`): each of
@@ -291,7 +295,7 @@ def load_params_file(path, node_names, specs):
     parameter_file = read_parameter_file(path)
     namespace = check_graph_file(parameter_file)
     by_name = {s.name: s for s in specs}
-    values = {}
+    values: dict[str, Any] = {}
     for node in node_names:
         found = parameter_file.overrides_for(f'{namespace}/{node.lstrip("/")}')
         for name, (value, section) in found.items():
@@ -304,9 +308,9 @@ def load_params_file(path, node_names, specs):
     return values
 
 
-def flatten_parameters(mapping, prefix=''):
+def flatten_parameters(mapping: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     """Nested parameter mapping (``beam: {length: 0.9}``) to dotted names."""
-    flat = {}
+    flat: dict[str, Any] = {}
     for key, value in mapping.items():
         name = f'{prefix}{key}'
         if isinstance(value, dict):
@@ -316,8 +320,10 @@ def flatten_parameters(mapping, prefix=''):
     return flat
 
 
-def resolve_parameters(specs, params_file=None, node_names=(), scenario=None, sets=(),
-                       where='scenario'):
+def resolve_parameters(specs: Iterable[ParamSpec], params_file: str | Path | None = None,
+                       node_names: Sequence[str] = (),
+                       scenario: Mapping[str, Any] | None = None, sets: Sequence[str] = (),
+                       where: str = 'scenario') -> dict[str, Any]:
     """The one precedence of parameter values: defaults < file < scenario < ``--set``.
 
     Parameters
@@ -374,10 +380,10 @@ class ParamTable:
     A table iterates over its specs, so it is accepted wherever a sequence of specs is.
     """
 
-    def __init__(self, specs, prefix=''):
+    def __init__(self, specs: Iterable[ParamSpec], prefix: str = '') -> None:
         self.specs = tuple(specs)
         self.prefix = prefix
-        self.by_name = {}
+        self.by_name: dict[str, ParamSpec] = {}
         for spec in self.specs:
             if not isinstance(spec, ParamSpec):
                 raise TypeError(f'expected ParamSpec, found {type(spec).__name__}')
@@ -387,35 +393,35 @@ class ParamTable:
                 raise ValueError(f'parameter {spec.name!r} lacks the prefix {prefix!r}')
             self.by_name[spec.name] = spec
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[ParamSpec]:
         return iter(self.specs)
 
-    def __len__(self):
+    def __len__(self) -> int:
         return len(self.specs)
 
-    def __contains__(self, name):
+    def __contains__(self, name: object) -> bool:
         return name in self.by_name
 
-    def __add__(self, other):
+    def __add__(self, other: Iterable[ParamSpec]) -> tuple[ParamSpec, ...]:
         return tuple(self.specs) + tuple(other)
 
-    def __radd__(self, other):
+    def __radd__(self, other: Iterable[ParamSpec]) -> tuple[ParamSpec, ...]:
         return tuple(other) + tuple(self.specs)
 
     @property
-    def names(self):
+    def names(self) -> tuple[str, ...]:
         """Parameter names, in table order."""
         return tuple(self.by_name)
 
-    def field(self, name):
+    def field(self, name: str) -> str:
         """Field name of parameter ``name`` in the typed settings."""
         return name[len(self.prefix):].replace('.', '_')
 
-    def defaults(self):
+    def defaults(self) -> dict[str, Any]:
         """name -> default value."""
         return {spec.name: _copy_default(spec.default) for spec in self.specs}
 
-    def validate(self, values, where=''):
+    def validate(self, values: Mapping[str, Any], where: str = '') -> dict[str, Any]:
         """Validated copy of ``values`` (names of this table only), defaults filled in.
 
         Keys that are not parameters of this table are ignored: a value dict often holds
@@ -431,7 +437,7 @@ class ParamTable:
         return checked
 
 
-def _copy_default(value):
+def _copy_default(value: Any) -> Any:
     return list(value) if isinstance(value, (list, tuple)) else value
 
 
@@ -456,7 +462,10 @@ else:
     TypedSettings = object
 
 
-def typed_settings(table):
+_Settings = TypeVar('_Settings', bound=type)
+
+
+def typed_settings(table: ParamTable) -> Callable[[_Settings], _Settings]:
     """Class decorator: a frozen dataclass whose fields are the parameters of ``table``.
 
     The decorated class declares the fields (with types, no defaults: the defaults live in
@@ -482,10 +491,10 @@ def typed_settings(table):
     ParameterError
         On construction, naming the parameter, the value and its rule.
     """
-    def decorate(cls):
+    def decorate(cls: Any) -> Any:
         extra_check = cls.__dict__.get('_check')
 
-        def __post_init__(self):
+        def __post_init__(self: Any) -> None:
             for spec in table.specs:
                 key = table.field(spec.name)
                 value = validate_value(spec, getattr(self, key))
@@ -503,23 +512,23 @@ def typed_settings(table):
             raise TypeError(f'{cls.__name__} fields {declared} differ from its parameter '
                             f'table {expected}')
 
-        def from_values(klass, values):
+        def from_values(klass: Any, values: Mapping[str, Any]) -> Any:
             merged = table.defaults()
             merged.update({name: values[name] for name in table.names if name in values})
             return klass(**{table.field(name): value for name, value in merged.items()})
 
-        def defaults(klass, **changes):
+        def defaults(klass: Any, **changes: Any) -> Any:
             return klass.from_values({}).replace(**changes)
 
-        def replace(self, **changes):
+        def replace(self: Any, **changes: Any) -> Any:
             return dataclasses.replace(self, **changes)
 
-        def as_values(self):
+        def as_values(self: Any) -> dict[str, Any]:
             return {name: _copy_default(getattr(self, table.field(name)))
                     for name in table.names}
 
         cls.from_values = classmethod(from_values)
-        cls.defaults = classmethod(defaults)
+        cls.defaults = classmethod(defaults)  # type: ignore[arg-type]  # klass by position
         cls.replace = replace
         cls.as_values = as_values
         cls.TABLE = table
@@ -527,7 +536,7 @@ def typed_settings(table):
     return decorate
 
 
-def markdown_table(specs, live_column=True):
+def markdown_table(specs: Iterable[ParamSpec], live_column: bool = True) -> str:
     """The README's table of ``specs``: parameter, default, unit and rule, live.
 
     Parameters

@@ -20,7 +20,7 @@ loop: it creates no timer of its own.
 """
 
 import time
-from typing import Callable, Optional
+from typing import Any, Callable, Optional, Protocol
 
 __all__ = ['RetriedCall', 'RETRY_AFTER_S', 'ATTEMPTS']
 
@@ -29,6 +29,17 @@ RETRY_AFTER_S = 1.0
 
 #: Requests sent before a call gives up.
 ATTEMPTS = 30
+
+
+class ServiceClient(Protocol):
+    """What :class:`RetriedCall` uses of an rclpy ``Client`` (for type checkers)."""
+
+    @property
+    def service_name(self) -> str: ...
+
+    def call_async(self, request: Any) -> Any: ...
+
+    def remove_pending_request(self, future: Any) -> None: ...
 
 
 class RetriedCall:
@@ -53,10 +64,10 @@ class RetriedCall:
         Wall clock in seconds (:func:`time.monotonic`; a test passes its own).
     """
 
-    def __init__(self, client, request, on_response: Callable,
+    def __init__(self, client: 'ServiceClient', request: Any, on_response: Callable[[Any], object],
                  on_failure: Optional[Callable[[str], None]] = None,
                  retry_after_s: float = RETRY_AFTER_S, attempts: int = ATTEMPTS,
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic) -> None:
         if not retry_after_s > 0:
             raise ValueError(f'retry_after_s must be > 0 s, found {retry_after_s!r}')
         if int(attempts) != attempts or attempts < 1:
@@ -74,7 +85,7 @@ class RetriedCall:
         self.done = False
         #: The reason it gave up, or None.
         self.failure: Optional[str] = None
-        self._pending = None
+        self._pending: Any = None  # the future of the request in flight
         self._sent_at = 0.0
         self._send()
 
@@ -83,14 +94,14 @@ class RetriedCall:
         """The service's name."""
         return self._client.service_name
 
-    def _send(self):
+    def _send(self) -> None:
         self.sent += 1
         self._sent_at = self._clock()
         pending = self._client.call_async(self._request)
         self._pending = pending
         pending.add_done_callback(self._answered)
 
-    def _answered(self, future):
+    def _answered(self, future: Any) -> None:
         if self.done or future is not self._pending or future.cancelled():
             return
         self.done = True

@@ -6,6 +6,7 @@ repeats a key in one mapping (PyYAML would silently keep the last one).
 """
 
 from pathlib import Path
+from typing import Any
 
 import yaml
 
@@ -17,11 +18,11 @@ __all__ = ['read_yaml', 'parse_yaml', 'MAX_BYTES']
 MAX_BYTES = 1 << 20
 
 
-class _UniqueKeyLoader(yaml.SafeLoader):
+class _UniqueKeyLoader(yaml.SafeLoader):  # type: ignore[misc]  # PyYAML ships no types
     """SafeLoader that refuses a key given twice in one mapping."""
 
 
-def _construct_mapping(loader, node, deep=False):
+def _construct_mapping(loader: Any, node: Any, deep: bool = False) -> Any:
     seen = set()
     for key_node, _ in node.value:
         key = loader.construct_object(key_node, deep=deep)
@@ -41,14 +42,15 @@ _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
                                  _construct_mapping)
 
 
-def _yaml_reason(error):
+def _yaml_reason(error: Any) -> str:
     mark = getattr(error, 'problem_mark', None)
     problem = getattr(error, 'problem', None) or str(error)
     where = f'line {mark.line + 1}, column {mark.column + 1}: ' if mark is not None else ''
     return ' '.join(f'{where}{problem}'.split())
 
 
-def parse_yaml(text, source, what, error=InputError):
+def parse_yaml(text: str, source: str | Path, what: str,
+               error: type[Exception] = InputError) -> Any:
     """Parse YAML ``text`` with the rules of :func:`read_yaml`; return the document.
 
     Parameters
@@ -69,7 +71,8 @@ def parse_yaml(text, source, what, error=InputError):
         raise error(f'{source}: {what} is not valid YAML ({_yaml_reason(failure)})') from None
 
 
-def read_yaml(path, what, error=InputError, limit=MAX_BYTES):
+def read_yaml(path: str | Path, what: str, error: type[Exception] = InputError,
+              limit: int = MAX_BYTES) -> tuple[Any, str]:
     """Read and parse a YAML file; return ``(document, text)``.
 
     Parameters

@@ -15,6 +15,8 @@ on its augmented state ``[z, u, 1]`` (:func:`wall_rows`), and locates a regime c
 from enum import IntEnum
 import math
 
+from typing import Callable
+
 import numpy as np
 
 from flexlink_msgs_py.params import typed_settings, TypedSettings
@@ -102,7 +104,8 @@ def in_contact(penetration: float, force: float) -> bool:
     return penetration > 0.0 and force > 0.0
 
 
-def contact_margin(penetration, scaled_force) -> np.ndarray:
+def contact_margin(penetration: float | np.ndarray, scaled_force: float | np.ndarray
+                   ) -> np.ndarray:
     """``min(delta, f / k_e)``: > 0 exactly where :func:`in_contact` holds (element-wise).
 
     The event function whose zero crossing is a regime change: contact begins where it
@@ -125,7 +128,9 @@ def contact_force(force: float, regime: Regime) -> float:
     return max(0.0, float(force))
 
 
-def locate_crossing(evaluate, low, high, low_value, high_value, tolerance):
+def locate_crossing(evaluate: Callable[[float], tuple[float, float, np.ndarray]], low: float,
+                    high: float, low_value: float, high_value: float, tolerance: float
+                    ) -> tuple[float, np.ndarray]:
     """Time in ``[low, high]`` where a smooth event function crosses zero.
 
     Safeguarded Newton iteration: it starts from the chord through the bracket's end values,

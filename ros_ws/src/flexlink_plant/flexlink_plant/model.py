@@ -31,8 +31,10 @@ the batch engine and the analysis.
 from dataclasses import dataclass
 import functools
 import math
+from typing import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import brentq
 
 from flexlink_msgs_py.params import typed_settings, TypedSettings
@@ -104,7 +106,7 @@ class BeamParameters(TypedSettings):
 PAPER_BEAM = BeamParameters.defaults()
 
 
-def frequency_equation(lam, mass_ratio) -> np.ndarray:
+def frequency_equation(lam: ArrayLike, mass_ratio: float) -> np.ndarray:
     """Clamped-mass frequency equation, scaled by 1/cosh(lambda) so it stays bounded.
 
     ``1 + cos(l) cosh(l) + mu l (cos(l) sinh(l) - sin(l) cosh(l)) = 0`` divided by
@@ -127,7 +129,7 @@ def frequency_equation(lam, mass_ratio) -> np.ndarray:
             + mass_ratio * lam * (np.cos(lam) * np.tanh(lam) - np.sin(lam)))
 
 
-def frequency_roots(n_modes, mass_ratio) -> np.ndarray:
+def frequency_roots(n_modes: int, mass_ratio: float) -> np.ndarray:
     """Return the first ``n_modes`` positive roots of the frequency equation.
 
     The roots are bracketed by a sign scan of the scaled equation and refined with Brent's
@@ -201,7 +203,7 @@ class ModalStateSpace:
     hx: np.ndarray
     hv: np.ndarray
 
-    def permuted(self, order) -> 'ModalStateSpace':
+    def permuted(self, order: ArrayLike) -> 'ModalStateSpace':
         """The same system on the states ``z[order]`` (an exact reordering).
 
         Parameters
@@ -218,12 +220,12 @@ class ModalStateSpace:
 
 
 @functools.lru_cache(maxsize=1)
-def _gauss_legendre():
+def _gauss_legendre() -> tuple[np.ndarray, np.ndarray]:
     """Gauss-Legendre nodes and weights on [-1, 1], computed once (an eigenvalue problem)."""
     return np.polynomial.legendre.leggauss(_QUADRATURE_NODES)
 
 
-def _check_mode_count(n_modes):
+def _check_mode_count(n_modes: object) -> int:
     if isinstance(n_modes, bool) or not isinstance(n_modes, (int, np.integer)):
         raise TypeError(f'number of modes must be an integer, found {n_modes!r}')
     if not 0 <= n_modes <= MAX_MODES:
@@ -259,7 +261,7 @@ class ModalModel:
         sum_i phi_i(l)^2 [1/kg], the tip's modal compliance to a tip force.
     """
 
-    def __init__(self, beam=PAPER_BEAM, n_modes=4):
+    def __init__(self, beam: BeamParameters = PAPER_BEAM, n_modes: int = 4) -> None:
         if not isinstance(beam, BeamParameters):
             raise TypeError(f'beam must be a BeamParameters, found {type(beam).__name__}')
         self.beam = beam
@@ -286,9 +288,9 @@ class ModalModel:
                   + beam.tip_mass * length * self.phi_tip)
         self.k_t = length - float(self.phi_tip @ self.b)
         self.a = float(self.phi_tip @ self.phi_tip)
-        self._state_space = None
+        self._state_space: ModalStateSpace | None = None
 
-    def shapes(self, x) -> np.ndarray:
+    def shapes(self, x: ArrayLike) -> np.ndarray:
         """Mode shapes phi_i(x) at sample points.
 
         Uses ``cosh(y) - sigma sinh(y) = (sinh(lambda - y) + cosh(y) sin(lambda)
@@ -338,7 +340,7 @@ class ModalModel:
                   * (hyperbolic + np.cos(y) - sigma * np.sin(y)))
         return self.beam.flexural_rigidity * (second * self._quad_w) @ second.T
 
-    def deflection(self, q, x) -> np.ndarray:
+    def deflection(self, q: ArrayLike, x: ArrayLike) -> np.ndarray:
         """Deflection w(x) = sum_i phi_i(x) q_i in the rotating frame [m].
 
         Parameters
@@ -351,11 +353,12 @@ class ModalModel:
         q = _as_vector(q, self.n_modes, 'q')
         return q @ self.shapes(x)
 
-    def tip_position(self, theta, q) -> float:
+    def tip_position(self, theta: float, q: ArrayLike) -> float:
         """Tip coordinate x = l theta + sum_i phi_i(l) q_i [m]."""
         return self.beam.length * theta + float(self.phi_tip @ _as_vector(q, self.n_modes, 'q'))
 
-    def modal_accelerations(self, q, q_dot, u, force) -> np.ndarray:
+    def modal_accelerations(self, q: ArrayLike, q_dot: ArrayLike, u: float, force: float
+                            ) -> np.ndarray:
         """q_i'' from the modal equations [sqrt(kg) m / s^2]."""
         q = _as_vector(q, self.n_modes, 'q')
         q_dot = _as_vector(q_dot, self.n_modes, 'q_dot')
@@ -415,7 +418,7 @@ class ModalModel:
                               [self.beam.total_inertia - float(self.b @ self.b), 0.0]))
         return row, self.beam.length - float(self.b @ self.phi_tip)
 
-    def hub_torque(self, q, q_dot, u, force) -> float:
+    def hub_torque(self, q: ArrayLike, q_dot: ArrayLike, u: float, force: float) -> float:
         """Hub torque tau = J_tot u + b^T q'' + l f [N m] (``docs/plant.md``, "Hub torque").
 
         The row of :meth:`hub_torque_row` summed as the plant sums it (:func:`summed_torque`).
@@ -454,19 +457,20 @@ class ModalModel:
                  'b': float(self.b[i])} for i in range(self.n_modes)]
 
 
-def _as_vector(value, size, name):
+def _as_vector(value: ArrayLike, size: int, name: str) -> np.ndarray:
     array = np.asarray(value, dtype=float)
     if array.shape != (size,):
         raise ValueError(f'{name} must have shape ({size},), found {array.shape}')
     return array
 
 
-def torque_terms(row) -> tuple:
+def torque_terms(row: np.ndarray) -> tuple[tuple[int, float], ...]:
     """The nonzero entries of a hub-torque row as ``((index, coefficient), ...)``, in order."""
     return tuple((int(i), float(row[i])) for i in np.flatnonzero(row))
 
 
-def summed_torque(terms, w, force_gain, force) -> float:
+def summed_torque(terms: Sequence[tuple[int, float]], w: Sequence[float] | np.ndarray,
+                  force_gain: float, force: float) -> float:
     """``sum(coefficient * w[index]) + force_gain * force`` term by term, in ``terms`` order [N m].
 
     One fixed order of rounded products and sums: the plant's per-sample torque and its

@@ -10,9 +10,10 @@ their tests are listed in ``docs/analysis.md`` ("Claims").
 
 from enum import Enum
 import math
+from typing import Sequence
 
 from flexlink_impedance_controller.control.law_interface import DEFAULT_LAW
-from flexlink_impedance_controller.runs.data import run_setup, RunData
+from flexlink_impedance_controller.runs.data import run_setup, RunData, RunSetup
 from flexlink_impedance_controller.analysis.verdicts import Stability, Trend, UNSTABLE
 
 __all__ = ['claims', 'Verdict', 'VERDICTS', 'STEADY_STATE_TOLERANCE', 'TRACKING_TOLERANCE',
@@ -74,7 +75,7 @@ PAPER_CONTACT_DEPTH_M = 0.02
 PAPER_CASES = {'a': PAPER_SOFT_WALL, 'b': PAPER_STIFF_WALL}
 
 
-def format_number(value, unit: str = '', digits: int = 4) -> str:
+def format_number(value: float | None, unit: str = '', digits: int = 4) -> str:
     """``value`` with ``digits`` significant digits and its unit; 'n/a' when unknown."""
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return 'n/a'
@@ -102,7 +103,8 @@ def _same(value, expected):
     return value == expected
 
 
-def setup_differences(setup, phases=('free',), wall_stiffness=None) -> list:
+def setup_differences(setup: RunSetup, phases: Sequence[str] = ('free',),
+                      wall_stiffness: float | None = None) -> list[str]:
     """Where the run's set-up differs from the paper's, as ``name = run value (paper:
     value)`` texts; [] when it is the paper's.
 
@@ -238,7 +240,8 @@ def claims(run: RunData, summary: dict, compare_to: dict | None = None) -> list:
             outcome = Verdict.HOLDS
         result.append(_claim(
             'free_tracking', text,
-            f'{_gains_text(setup.free, setup.free_poles, False)}; RMS(x - x_d) = '
+            f'{_gains_text(setup.free, setup.free_poles, False)}; '  # type: ignore[union-attr]
+            'RMS(x - x_d) = '
             f'{number(rms * 1e3, "mm")} from {first:.3f} to {last:.3f} s, x_d travel '
             f'{number(travel * 1e3, "mm")} (tolerance {TRACKING_TOLERANCE:.0%} of travel); '
             f'{_phase_text(summary, "free")}', outcome))

@@ -6,6 +6,7 @@ backend change), so this module is safe to import from nodes and tests.
 
 import math
 from pathlib import Path
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -26,7 +27,8 @@ FIGURE_QUANTITIES = (
 )
 
 
-def with_gaps(t: np.ndarray, values: np.ndarray, gaps) -> tuple:
+def with_gaps(t: np.ndarray, values: np.ndarray, gaps: Sequence[tuple[float, float]]
+              ) -> tuple[np.ndarray, np.ndarray]:
     """``t`` and ``values`` with a NaN sample inside each data gap, so a line breaks there.
 
     Parameters
@@ -115,7 +117,8 @@ def _contact_times(runs):
     return sorted(set(times))
 
 
-def write_figures(run_dir, runs: dict, prefix: str, title_suffix: str) -> dict:
+def write_figures(run_dir: str | Path, runs: dict[str, RunData], prefix: str, title_suffix: str
+                  ) -> dict[str, Path]:
     """One PNG per quantity of :data:`FIGURE_QUANTITIES` and an overview, for ``runs``.
 
     Parameters
@@ -164,7 +167,7 @@ def write_figures(run_dir, runs: dict, prefix: str, title_suffix: str) -> dict:
     return paths
 
 
-def write_overlay(run_dir, runs: dict) -> dict:
+def write_overlay(run_dir: str | Path, runs: dict[Any, RunData]) -> dict[str, Path]:
     """Overlay several runs (case c: two contact stiffnesses) on the same axes.
 
     Parameters
@@ -215,7 +218,7 @@ def _series_spec(name):
     return (f'q_{index}', f'q_{index} [{UNITS["q"]}]', f'Vibration mode {index}')
 
 
-def draw_series(run: RunData, names, title: str = '', figure=None):
+def draw_series(run: RunData, names: Sequence[str], title: str = '', figure: Any = None) -> Any:
     """One panel per series of ``run``, stacked on a shared time axis; return the figure.
 
     Parameters

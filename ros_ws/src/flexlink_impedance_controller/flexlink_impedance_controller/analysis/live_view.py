@@ -12,6 +12,7 @@ readers, as the analysis reads a bag, so the view shows the numbers the bag hold
 from collections import deque
 import os
 from pathlib import Path
+from typing import Any, Iterable
 
 import numpy as np
 
@@ -102,19 +103,19 @@ class LiveView:
 
     NAMES = ('tip', 'x_d', 'force', 'u')
 
-    def __init__(self, window_s=WINDOW_S, max_points=MAX_POINTS):
+    def __init__(self, window_s: float = WINDOW_S, max_points: int = MAX_POINTS) -> None:
         if not window_s > 0:
             raise ValueError(f'window {window_s!r} refused: must be > 0 [s]')
         self.window_s = float(window_s)
         self.series = {name: _Series(max_points) for name in self.NAMES}
-        self.wall = None
+        self.wall: tuple[float, bool] | None = None
         self.ended = False
         self.decoded = 0
         self.refused = 0
-        self.figure = None
-        self._lines = {}
+        self.figure: Any = None
+        self._lines: dict[str, Any] = {}
 
-    def ingest(self, frames) -> None:
+    def ingest(self, frames: Iterable[tuple[str, bytes]]) -> None:
         """Decode ``frames``, ``(topic, CDR bytes)`` in arrival order, into the series.
 
         ``topic`` is a contract name or a name it is stored or resolved under
@@ -155,11 +156,11 @@ class LiveView:
             if any(e.get('what') == contract.ScenarioEvent.END for e in events):
                 self.ended = True
 
-    def arrays(self, name):
+    def arrays(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """``(t [s], value)`` arrays of series ``name``."""
         return self.series[name].arrays()
 
-    def create_figure(self, figure=None):
+    def create_figure(self, figure: Any = None) -> Any:
         """Build (or fill ``figure``, a matplotlib Figure) with the three panels."""
         if figure is None:
             from matplotlib.figure import Figure
@@ -207,7 +208,7 @@ class LiveView:
         state = 'run ended' if self.ended else 'live'
         self._title.set_text(f'flexlink watch: simulated {t_end:.3f} s ({state})')
 
-    def save(self, path) -> None:
+    def save(self, path: str | Path) -> None:
         """Write the figure to ``path`` (PNG) atomically: a reader never sees half a file."""
         path = Path(path)
         tmp = path.with_name(f'.{path.name}.tmp')

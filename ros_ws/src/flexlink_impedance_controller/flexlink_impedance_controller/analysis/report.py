@@ -11,6 +11,7 @@ are written in full precision with the unit of each column in its header (:func:
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -18,7 +19,7 @@ from flexlink_impedance_controller.analysis.claims import format_number
 from flexlink_impedance_controller.analysis.figures import write_figures
 from flexlink_impedance_controller.analysis.metrics import comparison_numbers, summarize
 from flexlink_impedance_controller.control.law_interface import DEFAULT_LAW
-from flexlink_impedance_controller.runs.data import run_scenario, run_setup, RunData
+from flexlink_impedance_controller.runs.data import run_scenario, run_setup, RunData, RunSetup
 from flexlink_impedance_controller.design.settings import SWITCHABLE_PREFIXES
 from flexlink_impedance_controller.analysis.verdicts import CONFIDENCE
 
@@ -69,7 +70,7 @@ def _assignments(values):
     return ', '.join(f'{name} = {value!r}' for name, value in values.items()) or 'none'
 
 
-def setup_lines(setup, summary) -> list:
+def setup_lines(setup: RunSetup | None, summary: dict[str, Any]) -> list[str]:
     """The ``## Set-up`` section of ``report.md`` (markdown lines) for a :class:`RunSetup`."""
     lines = ['## Set-up', '']
     if setup is None:
@@ -137,7 +138,8 @@ def _verdict_lines(summary):
     return lines + ['']
 
 
-def report_text(summary: dict, claim_list: list, figures: dict, setup) -> str:
+def report_text(summary: dict[str, Any], claim_list: list[dict[str, Any]], figures: dict[str, Any],
+                setup: RunSetup | None) -> str:
     """The text of ``report.md``: set-up, verdicts, claims, key numbers, figure links.
 
     Parameters
@@ -262,8 +264,8 @@ def _comparison_text(comparison):
     return lines
 
 
-def write_report(run_dir, run: RunData, summary: dict, claim_list: list,
-                 comparison='auto') -> dict:
+def write_report(run_dir: str | Path, run: RunData, summary: dict[str, Any],
+                 claim_list: list[dict[str, Any]], comparison: Any = 'auto') -> dict[str, Path]:
     """Write ``report.md`` and the figures of one run (``summary.json`` has its own writer,
     :func:`flexlink_impedance_controller.runs.folder.write_summary`).
 
@@ -311,7 +313,7 @@ def _column_format(name, values):
     return '%.17g'
 
 
-def write_csv(run_dir, tables: dict) -> dict:
+def write_csv(run_dir: str | Path, tables: dict[str, Any]) -> dict[str, Path]:
     """Write one CSV file per table, in full precision.
 
     Parameters

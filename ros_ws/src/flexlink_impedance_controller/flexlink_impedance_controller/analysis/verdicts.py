@@ -27,13 +27,16 @@ the sweeps show them.
 from dataclasses import dataclass
 from enum import Enum
 import math
-from typing import Any, Optional
+from typing import Any, Iterable, Optional, TYPE_CHECKING
 
 import numpy as np
 from scipy import stats
 from scipy.signal import find_peaks
 
 from flexlink_msgs_py.contract import PlantEvent
+
+if TYPE_CHECKING:
+    from flexlink_impedance_controller.runs.data import RunData
 
 __all__ = ['Trend', 'Stability', 'EnvelopeFit', 'envelope_fit', 'oscillation',
            'peak_to_peak_points', 'plant_stop', 'run_extent',
@@ -114,13 +117,13 @@ SEVERITY = (Stability.STABLE, Stability.NOT_RESOLVED, Stability.LIMIT_CYCLE,
 UNSTABLE = (Stability.LIMIT_CYCLE, Stability.GROWING, Stability.DIVERGED)
 
 
-def worst(verdicts) -> Stability:
+def worst(verdicts: Iterable[Stability]) -> Stability:
     """The most severe of ``verdicts`` (:attr:`Stability.STABLE` for none)."""
     verdicts = [Stability(v) for v in verdicts]
     return max(verdicts, key=SEVERITY.index, default=Stability.STABLE)
 
 
-def run_stability(verdicts) -> Stability:
+def run_stability(verdicts: Iterable[Stability | str]) -> Stability:
     """A run's verdict from its phases' verdicts, in order: the most severe of them that is
     not stable (:data:`UNSTABLE`), else the last phase's (stable or not resolved)."""
     verdicts = [Stability(v) for v in verdicts]
@@ -261,7 +264,7 @@ def _moving_average(t, y, width):
     return t[offset:offset + average.size], average
 
 
-def oscillation(t, y, period):
+def oscillation(t: np.ndarray, y: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray]:
     """``y`` minus its centred moving average over one ``period``: ``(t, residual)``.
 
     The average over one period removes the oscillation at that period and keeps the drift
@@ -296,7 +299,8 @@ def _swings(t, y, period):
     return t[extrema[1:-1]], ptp
 
 
-def peak_to_peak_points(t, y, period, min_points=MIN_POINTS):
+def peak_to_peak_points(t: np.ndarray, y: np.ndarray, period: float, min_points: int = MIN_POINTS
+                        ) -> tuple[np.ndarray, np.ndarray]:
     """The envelope sampled at the extrema: ``(times, peak-to-peak)``.
 
     At each interior extremum k, ``|r_k - (r_{k-1} + r_{k+1}) / 2|``: the swing from the mean
@@ -312,7 +316,7 @@ def peak_to_peak_points(t, y, period, min_points=MIN_POINTS):
     return _swings(t, y, period)
 
 
-def envelope_fit(t, y, growth_tolerance: float = GROWTH_TOLERANCE_PER_S,
+def envelope_fit(t: Any, y: Any, growth_tolerance: float = GROWTH_TOLERANCE_PER_S,
                  confidence: float = CONFIDENCE, fit_fraction: float = FIT_FRACTION,
                  min_points: int = MIN_POINTS, floor: float = AMPLITUDE_FLOOR) -> EnvelopeFit:
     """Fit the growth rate of the oscillation envelope of ``y`` (``docs/analysis.md``).
@@ -458,7 +462,7 @@ def _monotone_fit(t, y, growth_tolerance, confidence, min_points):
 
 # --- the run's extent, its final window and its phases ----------------------------------------
 
-def run_extent(run) -> tuple:
+def run_extent(run: 'RunData') -> tuple[float, float]:
     """``(start_s, end_s)`` of the run: its data, and before or after it the missing steps.
 
     A bag that lost its first or last steps (``run.metadata['gaps']``, from
@@ -494,14 +498,14 @@ class FinalWindow:
     indices: slice
     complete: bool
 
-    def span(self, t) -> Optional[list]:
+    def span(self, t: np.ndarray) -> Optional[list[float]]:
         """``[first, last]`` sample time used [s], None when the window holds no sample."""
         if self.indices.stop - self.indices.start < 1:
             return None
         return [float(t[self.indices.start]), float(t[self.indices.stop - 1])]
 
 
-def final_window(run, fraction: float = FINAL_FRACTION) -> FinalWindow:
+def final_window(run: 'RunData', fraction: float = FINAL_FRACTION) -> FinalWindow:
     """The final window of ``run`` (:class:`FinalWindow`).
 
     Parameters
@@ -528,7 +532,7 @@ def final_window(run, fraction: float = FINAL_FRACTION) -> FinalWindow:
     return FinalWindow(float(window_start), float(end), slice(first, t.size), complete)
 
 
-def phase_bounds(run) -> int:
+def phase_bounds(run: 'RunData') -> int:
     """Index of the first sample of the contact phase: the first f > 0 or the accepted
     switch, whichever comes first; ``run.t.size`` when there is neither."""
     boundary = run.t.size
@@ -546,7 +550,7 @@ def phase_bounds(run) -> int:
     return boundary
 
 
-def plant_stop(run) -> Optional[str]:
+def plant_stop(run: 'RunData') -> Optional[str]:
     """Why the plant stopped (it diverged), or None.
 
     The plant stops when its state leaves ``state.max_abs`` or becomes non-finite: the
@@ -647,10 +651,10 @@ class PhaseAssessment:
         return document
 
 
-def assess_phase(run, phase: str, start: int, stop: int, final: FinalWindow,
+def assess_phase(run: 'RunData', phase: str, start: int, stop: int, final: FinalWindow,
                  stopped: Optional[str], x_wall: float = math.nan,
                  limit_separations: int = LIMIT_CYCLE_SEPARATIONS,
-                 **fit_options) -> PhaseAssessment:
+                 **fit_options: Any) -> PhaseAssessment:
     """The verdict on one phase of a run: diverged, growing, limit cycle or stable.
 
     Parameters
@@ -753,9 +757,9 @@ def _round_up_duration(seconds):
     return step * math.ceil(seconds / step - 1e-9)
 
 
-def settle_check(run, final: FinalWindow, penetration_predicted: float,
+def settle_check(run: 'RunData', final: FinalWindow, penetration_predicted: float,
                  force_predicted: float, x_wall: float, decay_rate_per_s: Optional[float],
-                 no_decay: str = '', tolerance: float = SETTLE_TOLERANCE) -> dict:
+                 no_decay: str = '', tolerance: float = SETTLE_TOLERANCE) -> dict[str, Any]:
     """Whether the run settled at the predicted contact equilibrium, and if not by how much.
 
     Settled: in contact at every sample of the final window, and |f - f*| and |p - p*| within

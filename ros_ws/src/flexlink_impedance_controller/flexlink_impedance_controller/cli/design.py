@@ -13,6 +13,7 @@ analysed instead (the sampled spectral radius free and against each wall).
 import argparse
 import json
 import sys
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -37,7 +38,7 @@ __all__ = ['register', 'design_command', 'NODE_NAME', 'add_parameter_options', '
 NODE_NAME = 'impedance_controller'
 
 
-def add_parameter_options(parser, set_help: str = '') -> None:
+def add_parameter_options(parser: argparse.ArgumentParser, set_help: str = '') -> None:
     """``--params-file`` and ``--set``, resolved by :func:`resolve_design`."""
     parser.add_argument('--params-file', metavar='FILE', default=None,
                         help='ROS 2 parameter YAML (sections /** and impedance_controller)')
@@ -47,7 +48,8 @@ def add_parameter_options(parser, set_help: str = '') -> None:
                              '(repeatable)' + set_help)
 
 
-def resolve_design(params_file, sets) -> tuple:
+def resolve_design(params_file: str | None, sets: Sequence[str]
+                   ) -> tuple[dict[str, Any], ControllerSettings, BeamParameters]:
     """The design parameters as the controller node resolves them.
 
     Defaults, then the parameter file (sections ``/**`` and :data:`NODE_NAME`), then ``sets``.
@@ -76,7 +78,8 @@ def resolve_design(params_file, sets) -> tuple:
 _WALL_STIFFNESS = next(spec for spec in PLANT_SPECS if spec.name == 'wall.stiffness')
 
 
-def check_wall_stiffness(value, option='--contact-stiffness', positive=False):
+def check_wall_stiffness(value: float, option: str = '--contact-stiffness',
+                         positive: bool = False) -> float:
     """A wall stiffness of the command line by ``wall.stiffness``'s rule; return it [N/m].
 
     Parameters

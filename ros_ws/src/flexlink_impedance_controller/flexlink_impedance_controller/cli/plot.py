@@ -10,11 +10,15 @@ shows them until the window is closed, unless ``--no-show``.
 
 import argparse
 import sys
+from typing import TYPE_CHECKING
 from pathlib import Path
 
 import numpy as np
 
 from flexlink_impedance_controller.analysis.figures import draw_series, plot_series_names
+
+if TYPE_CHECKING:
+    from flexlink_impedance_controller.runs.data import RunData
 
 __all__ = ['register', 'plot_command', 'parse_series', 'DEFAULT_SERIES', 'read_run_csv']
 
@@ -62,7 +66,7 @@ def _fail(message, code=2):
     return code
 
 
-def read_run_csv(path: Path):
+def read_run_csv(path: Path) -> 'RunData':
     """A ``run.csv`` of ``flexlink batch --csv`` (or ``analyze --csv``) as a RunData.
 
     The headers are ``name [unit]`` (``q_1 [m kg^0.5]`` for the modes); the folder's

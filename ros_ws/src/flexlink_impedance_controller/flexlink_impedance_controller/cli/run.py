@@ -15,6 +15,7 @@ import os
 from pathlib import Path
 import sys
 import time
+from typing import Any
 
 import yaml
 
@@ -35,7 +36,8 @@ from flexlink_impedance_controller.nodes.graph import run_processes, run_single,
 from flexlink_impedance_controller.runs.progress import ProgressLine, time_left_text
 from flexlink_impedance_controller.runs.folder import (
     check_output, create_run_folder, read_status, RunState, RunStatus, write_summary)
-from flexlink_impedance_controller.runs.parameters import CONTROLLER_NODE, PLANT_NODE, resolve_run
+from flexlink_impedance_controller.runs.parameters import (
+    CONTROLLER_NODE, PLANT_NODE, resolve_run, RunParameters)
 from flexlink_impedance_controller.scenario.schema import load_scenario, ScenarioError
 
 __all__ = ['register', 'run_command', 'batch_command', 'analyze_command',
@@ -397,7 +399,8 @@ def analysis_folder(bag_dir: Path) -> Path:
 
 # --- run -------------------------------------------------------------------------------------
 
-def node_parameters(parameters, scenario_path, bag_dir, storage):
+def node_parameters(parameters: RunParameters, scenario_path: Path, bag_dir: Path,
+                    storage: str) -> dict[str, Any]:
     """The ROS parameter file of a run: one section per node.
 
     Parameters

@@ -23,13 +23,16 @@ measurement: its :class:`~.control_law.LinearLaw` gives the project's sampled-lo
 """
 
 import math
+from typing import Any, Mapping, Optional
 
 import numpy as np
 
 from flexlink_msgs_py.params import ParamTable
+from flexlink_plant.model import ModalModel
 
 from flexlink_impedance_controller.control.law_interface import (
-    check_linear_loop, ControlLaw, LinearLaw, measurement_vector_size)
+    check_linear_loop, ControlLaw, Desired, LinearLaw, LinearLoopAnalysis, Measurement,
+    measurement_vector_size)
 from flexlink_impedance_controller.design.errors import DesignError
 from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
 
@@ -59,7 +62,7 @@ class CollocatedDesign:
         Control period T [s].
     """
 
-    def __init__(self, values):
+    def __init__(self, values: Mapping[str, Any]) -> None:
         self.mass = float(values['impedance.mass'])
         self.damping = float(values['impedance.damping'])
         self.stiffness = float(values['impedance.stiffness'])
@@ -69,7 +72,7 @@ class CollocatedDesign:
         self.length = float(values['beam.length'])
         self.period = float(values['control.period'])
 
-    def linear(self, n_modes):
+    def linear(self, n_modes: int) -> LinearLaw:
         """The law as a :class:`LinearLaw` (states ``[x_r, x_r']``, x_d = 0)."""
         M, C, K, T, length = self.mass, self.damping, self.stiffness, self.period, self.length
         size = measurement_vector_size(n_modes)
@@ -93,7 +96,8 @@ class CollocatedImpedanceLaw(ControlLaw):
     needs_hub_state = True
 
     @classmethod
-    def check(cls, values, plant_model):
+    def check(cls, values: Mapping[str, Any], plant_model: ModalModel
+              ) -> tuple[CollocatedDesign, LinearLoopAnalysis, list[str]]:
         """The gains, then the sampled loop free and against every validation wall."""
         if values['control.delay_steps']:
             raise DesignError(f'control.delay_steps = {values["control.delay_steps"]} refused '
@@ -106,16 +110,16 @@ class CollocatedImpedanceLaw(ControlLaw):
         return design, analysis, warnings
 
     @classmethod
-    def linear_form(cls, design, plant_model):
+    def linear_form(cls, design: CollocatedDesign, plant_model: ModalModel) -> LinearLaw:
         """:meth:`CollocatedDesign.linear` for the plant's modes."""
         return design.linear(plant_model.n_modes)
 
-    def __init__(self, design):
+    def __init__(self, design: CollocatedDesign) -> None:
         self.design = design
         self._x_r = self._x_r_dot = math.nan
         self._last = dict.fromkeys(('s', 'impedance_error', 'eta'), math.nan)
 
-    def reset(self, start=None):
+    def reset(self, start: Optional[Measurement] = None) -> None:
         """Start the reference at the rigid tip of ``start`` (l theta, l theta')."""
         if start is None:
             self._x_r = self._x_r_dot = math.nan
@@ -123,7 +127,7 @@ class CollocatedImpedanceLaw(ControlLaw):
         self._x_r = self.design.length * float(start.theta)
         self._x_r_dot = self.design.length * float(start.theta_dot)
 
-    def command(self, measurement, desired):
+    def command(self, measurement: Measurement, desired: Desired) -> float:
         """u of this instant; then the reference advances one period (forward Euler)."""
         d = self.design
         if math.isnan(self._x_r):  # not reset with a start (used outside the core)
@@ -146,11 +150,11 @@ class CollocatedImpedanceLaw(ControlLaw):
                           + d.damping * e_dot + d.stiffness * e + measurement.force}
         return u
 
-    def retune(self, design):
+    def retune(self, design: CollocatedDesign) -> dict[str, Any]:
         """New gains; the reference x_r, x_r' goes on continuous (not the command)."""
         self.design = design
         return {'bumpless': False}
 
-    def state(self):
+    def state(self) -> dict[str, float]:
         """``impedance_error`` M (x_r'' - x_d'') + C e' + K e + f [N]; no s, eta."""
         return dict(self._last)

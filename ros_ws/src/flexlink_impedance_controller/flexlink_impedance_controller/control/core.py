@@ -15,14 +15,18 @@ every engine; the core counts it too (:attr:`ControllerCore.faults`).
 """
 
 import math
+from typing import Any, Mapping
+
+import numpy as np
+from numpy.typing import NDArray
 
 from flexlink_msgs_py.lockstep import SamplingGrid
 from flexlink_msgs_py.params import ParameterError, ParamTable
-from flexlink_plant.model import BeamParameters, modal_model
+from flexlink_plant.model import BeamParameters, modal_model, ModalModel
 
 from flexlink_impedance_controller.design.closed_loop import DesignAnalysis
 from flexlink_impedance_controller.control.law_interface import (
-    Desired, LawError, load_law, Measurement)
+    ControlLaw, Desired, LawError, load_law, Measurement)
 from flexlink_impedance_controller.design.errors import DesignError
 from flexlink_impedance_controller.design.settings import (
     check_plant_modes, CONTROLLER_NODE_SPECS, ControllerSettings)
@@ -32,7 +36,8 @@ __all__ = ['ControllerCore', 'design_for_values']
 _NODE_TABLE = ParamTable(CONTROLLER_NODE_SPECS)
 
 
-def design_for_values(values, plant_model=None):
+def design_for_values(values: Mapping[str, Any], plant_model: ModalModel | None = None
+                      ) -> tuple[Any, Any, list[str]]:
     """Validate a controller's parameter values and design for them.
 
     The one place where the cross-parameter rules of the controller are checked: every
@@ -78,7 +83,8 @@ def design_for_values(values, plant_model=None):
     return _law_check(law, full, plant_model)
 
 
-def _law_check(law, values, plant_model):
+def _law_check(law: type[ControlLaw], values: Mapping[str, Any], plant_model: ModalModel
+               ) -> tuple[Any, Any, list[str]]:
     """``law.check``; anything but a refusal from a user's law is reported as its fault."""
     try:
         checked = law.check(values, plant_model)
@@ -112,7 +118,8 @@ class ControllerCore:
         When the initial values do not give an acceptable design.
     """
 
-    def __init__(self, values, checked=None):
+    def __init__(self, values: Mapping[str, Any],
+                 checked: tuple[Any, Any, list[str]] | None = None) -> None:
         try:
             self.values = _NODE_TABLE.validate(values)
             #: The law's class (``controller.law``, read-only: the same for the whole run).
@@ -131,21 +138,22 @@ class ControllerCore:
         self.grid = SamplingGrid.from_seconds(self.values['plant.step'],
                                               self.values['control.period'])
         self.version = 1
-        self._staged = None
+        self._staged: tuple[dict[str, Any], tuple[Any, Any, list[str]]] | None = None
         #: Commands the law could not give (it raised, or gave a non-finite number).
         self.faults = 0
         #: What went wrong the last time (one line naming the law), or None.
-        self.last_fault = None
+        self.last_fault: str | None = None
         self._failed = False
-        self._last = (math.nan, math.nan, math.nan)  # u, x_d, e of the last command
+        # u, x_d, e of the last command
+        self._last: tuple[float, float, float] = (math.nan, math.nan, math.nan)
         self._fresh = True  # no command computed yet: the law is reset with the first input
 
     @property
-    def needs_hub_state(self):
+    def needs_hub_state(self) -> bool:
         """True when the law reads the hub angle and rate."""
         return bool(self.law_class.needs_hub_state)
 
-    def describe(self):
+    def describe(self) -> str:
         """One line on the active design (the controller node logs it at start)."""
         analysis = self.analysis
         if isinstance(analysis, DesignAnalysis):
@@ -160,10 +168,10 @@ class ControllerCore:
                      f'{self.values["control.period"]:g} s')
         return line
 
-    def _plant_model(self, values):
+    def _plant_model(self, values: Mapping[str, Any]) -> ModalModel:
         return modal_model(BeamParameters.from_values(values), values['plant.modes'])
 
-    def validate(self, values):
+    def validate(self, values: Mapping[str, Any]) -> tuple[Any, Any, list[str]]:
         """Design for ``values`` and check it; return ``(design, analysis, warnings)``.
 
         See :func:`design_for_values`.
@@ -179,11 +187,12 @@ class ControllerCore:
             raise DesignError(str(error)) from None
         return design_for_values(values, model)
 
-    def is_control_instant(self, t_ns):
+    def is_control_instant(self, t_ns: int) -> bool:
         """True when the state stamped ``t_ns`` [ns] gets a command (a control instant)."""
-        return self.grid.is_control_instant(t_ns)
+        return self.grid.is_control_instant(t_ns)  # type: ignore[no-any-return]  # lockstep
 
-    def stage(self, values, checked=None):
+    def stage(self, values: Mapping[str, Any],
+              checked: tuple[Any, Any, list[str]] | None = None) -> None:
         """Stage new values; they take effect at the start of the next :meth:`compute`.
 
         Parameters
@@ -202,7 +211,7 @@ class ControllerCore:
             checked = self.validate(full)
         self._staged = (full, checked)
 
-    def try_set(self, changes):
+    def try_set(self, changes: Mapping[str, Any]) -> tuple[bool, str]:
         """Validate and stage ``changes``; return ``(accepted, reason)``.
 
         Used by the batch engine in place of a SetParameters call.
@@ -217,20 +226,22 @@ class ControllerCore:
         return True, '; '.join(checked[2])
 
     @property
-    def pending(self):
+    def pending(self) -> bool:
         """True when a staged design waits for the next step."""
         return self._staged is not None
 
-    def _swap(self):
-        values, (design, analysis, warnings) = self._staged
+    def _swap(self) -> None:
+        values, (design, analysis, warnings) = self._staged  # type: ignore[misc]  # staged
         self._staged = None
         self.law.retune(design)
         self.values, self.design, self.analysis, self.warnings = values, design, analysis, \
             warnings
         self.version += 1
 
-    def compute(self, x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot,
-                theta=math.nan, theta_dot=math.nan):
+    def compute(self, x: float, x_dot: float, q: NDArray[np.float64], q_dot: NDArray[np.float64],
+                force: float,
+                x_d: float, x_d_dot: float, x_d_ddot: float, theta: float = math.nan,
+                theta_dot: float = math.nan) -> float:
         """One control step: swap in a staged design, then compute the command.
 
         Parameters
@@ -270,20 +281,20 @@ class ControllerCore:
         self._last = (u, x_d, x - x_d)
         return u
 
-    def _fault(self, reason):
+    def _fault(self, reason: str) -> float:
         self.faults += 1
         self.last_fault = f'controller.law {self.law_name}: {" ".join(reason.split())}'
         self._failed = True
         self._last = (math.nan, math.nan, math.nan)
         return math.nan
 
-    def last_outputs(self):
+    def last_outputs(self) -> tuple[float, ...]:
         """``(s, impedance_error, eta)`` of the last step (NaN after a fault)."""
         if self._failed:
             return (math.nan, math.nan, math.nan)
         return tuple(self.law.last_step()[:3])
 
-    def controller_state(self):
+    def controller_state(self) -> dict[str, float]:
         """Values for ``controller_state`` (``contract.CONTROLLER_STATE_FIELDS``)."""
         nan = math.nan
         state = {'s': nan, 'impedance_error': nan, 'eta': nan}

@@ -35,14 +35,18 @@ from dataclasses import dataclass
 import importlib
 import math
 import re
-from typing import ClassVar, NamedTuple, Optional, Sequence
+from typing import Any, ClassVar, Mapping, NamedTuple, Optional, Sequence, TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from flexlink_msgs_py.params import ParameterError, ParamTable
 
 from flexlink_impedance_controller.design.closed_loop import interleaved_plant, plant_hold
 from flexlink_impedance_controller.design.errors import DesignError
+
+if TYPE_CHECKING:
+    from flexlink_plant.model import ModalModel
 
 __all__ = ['ControlLaw', 'Measurement', 'Desired', 'LinearLaw', 'LawError', 'BUILT_IN_LAWS',
            'DEFAULT_LAW', 'load_law', 'check_linear_loop', 'bumpless_state',
@@ -87,8 +91,8 @@ class Measurement(NamedTuple):
 
     theta: float
     theta_dot: float
-    q: np.ndarray
-    q_dot: np.ndarray
+    q: NDArray[np.float64]
+    q_dot: NDArray[np.float64]
     x: float
     x_dot: float
     force: float
@@ -133,7 +137,8 @@ class ControlLaw(ABC):
 
     @classmethod
     @abstractmethod
-    def check(cls, values, plant_model) -> tuple:
+    def check(cls, values: Mapping[str, Any], plant_model: 'ModalModel'
+              ) -> tuple[Any, Any, list[str]]:
         """Validate a complete candidate set of values; return ``(design, analysis, warnings)``.
 
         Parameters
@@ -161,7 +166,7 @@ class ControlLaw(ABC):
         """
 
     @abstractmethod
-    def __init__(self, design):
+    def __init__(self, design: Any) -> None:
         """Build the law for an accepted design."""
 
     @abstractmethod
@@ -178,7 +183,7 @@ class ControlLaw(ABC):
         """
 
     @classmethod
-    def linear_form(cls, design, plant_model) -> Optional['LinearLaw']:
+    def linear_form(cls, design: Any, plant_model: 'ModalModel') -> Optional['LinearLaw']:
         """The law as a :class:`LinearLaw` for ``design`` and ``plant_model``, or None.
 
         A law linear in the measurement (in a region around the rest point) gives it; the
@@ -187,7 +192,7 @@ class ControlLaw(ABC):
         """
         return None
 
-    def retune(self, design) -> dict:
+    def retune(self, design: Any) -> dict[str, Any]:
         """Swap in a new accepted design between two control instants.
 
         The default rebuilds the law and is not bumpless; a law with states overrides it
@@ -201,7 +206,7 @@ class ControlLaw(ABC):
         type(self).__init__(self, design)
         return {'bumpless': False}
 
-    def state(self) -> dict:
+    def state(self) -> dict[str, float]:
         """The law's values of the last step, ``LAW_STATE_KEYS`` (NaN where it has none).
 
         ``s`` (a sliding variable) [m/s], ``impedance_error`` [N], ``eta`` (an integral
@@ -209,13 +214,13 @@ class ControlLaw(ABC):
         """
         return dict.fromkeys(LAW_STATE_KEYS, math.nan)
 
-    def last_step(self) -> tuple:
+    def last_step(self) -> tuple[float, ...]:
         """:meth:`state` as a tuple in the order of ``LAW_STATE_KEYS``."""
         state = self.state()
         return tuple(state[key] for key in LAW_STATE_KEYS)
 
 
-def load_law(name: str) -> type:
+def load_law(name: str) -> type[ControlLaw]:
     """The law class that ``controller.law = name`` names.
 
     Parameters
@@ -294,19 +299,19 @@ class LinearLaw:
         The gain row on the measurement.
     """
 
-    A: np.ndarray
-    B: np.ndarray
-    C: np.ndarray
-    D: np.ndarray
+    A: NDArray[np.float64]
+    B: NDArray[np.float64]
+    C: NDArray[np.float64]
+    D: NDArray[np.float64]
 
     @classmethod
-    def static(cls, row) -> 'LinearLaw':
+    def static(cls, row: ArrayLike) -> 'LinearLaw':
         """A law without states, ``u = row . y``."""
         row = np.asarray(row, dtype=float)
         return cls(np.zeros((0, 0)), np.zeros((0, row.size)), np.zeros(0), row)
 
 
-def _measurement_map(plant_model, contact_stiffness):
+def _measurement_map(plant_model: 'ModalModel', contact_stiffness: float) -> NDArray[np.float64]:
     """y = Cy p for the interleaved plant state p (force = k_e x against a wall at x = 0)."""
     _, _, _, Cx, Cv = interleaved_plant(plant_model)
     n = plant_model.n_modes
@@ -323,8 +328,8 @@ def _measurement_map(plant_model, contact_stiffness):
     return Cy
 
 
-def sampled_linear_loop(linear: LinearLaw, plant_model, contact_stiffness: float,
-                        period: float, delay_steps: int = 0) -> np.ndarray:
+def sampled_linear_loop(linear: LinearLaw, plant_model: 'ModalModel', contact_stiffness: float,
+                        period: float, delay_steps: int = 0) -> NDArray[np.float64]:
     """Transition matrix over one period of the plant closed by a :class:`LinearLaw`.
 
     The plant is held over the period (:func:`.closed_loop.plant_hold`, the wall spring acting
@@ -378,8 +383,8 @@ class LinearLoopAnalysis:
         Largest eigenvalue modulus of each transition matrix [-].
     """
 
-    contact_stiffnesses: tuple
-    spectral_radii: tuple
+    contact_stiffnesses: tuple[float, ...]
+    spectral_radii: tuple[float, ...]
 
     @property
     def free_spectral_radius(self) -> float:
@@ -387,9 +392,10 @@ class LinearLoopAnalysis:
         return self.spectral_radii[0]
 
 
-def check_linear_loop(linear: LinearLaw, plant_model, period: float,
+def check_linear_loop(linear: LinearLaw, plant_model: 'ModalModel', period: float,
                       contact_stiffnesses: Sequence[float], strict: bool = True,
-                      delay_steps: int = 0, name: str = 'the law') -> tuple:
+                      delay_steps: int = 0, name: str = 'the law'
+                      ) -> tuple[LinearLoopAnalysis, list[str]]:
     """The design check of a linear law: the sampled loop stable free and against each wall.
 
     Parameters
@@ -419,7 +425,7 @@ def check_linear_loop(linear: LinearLaw, plant_model, period: float,
         spectral radius, the wall and the period.
     """
     stiffnesses = (0.0,) + tuple(float(k) for k in contact_stiffnesses)
-    radii = []
+    radii: list[float] = []
     for k_e in stiffnesses:
         phi = sampled_linear_loop(linear, plant_model, k_e, period, delay_steps)
         radii.append(float(np.max(np.abs(np.linalg.eigvals(phi)))) if phi.size else 0.0)
@@ -429,7 +435,7 @@ def check_linear_loop(linear: LinearLaw, plant_model, period: float,
     if not radii[0] < 1.0:
         raise DesignError(f'{name}: sampled free-motion closed loop unstable at {at}: '
                           f'spectral radius {radii[0]:.6f} >= 1')
-    warnings = []
+    warnings: list[str] = []
     for k_e, radius in zip(stiffnesses[1:], radii[1:]):
         if radius < 1.0:
             continue

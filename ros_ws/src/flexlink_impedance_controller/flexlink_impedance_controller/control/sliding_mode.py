@@ -32,18 +32,21 @@ the design model are one stacked matrix-vector product.
 import copy
 import math
 import numbers
+from typing import Any, Mapping, Optional
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from flexlink_msgs_py.params import ParamTable
-from flexlink_plant.model import BeamParameters
+from flexlink_plant.model import BeamParameters, ModalModel
 
 from flexlink_impedance_controller.control.law_interface import (
-    ControlLaw, DEFAULT_LAW, LinearLaw, measurement_vector_size)
+    ControlLaw, DEFAULT_LAW, Desired, LinearLaw, Measurement, measurement_vector_size)
 from flexlink_impedance_controller.design.acceptance import check_design
 from flexlink_impedance_controller.design.errors import DesignError
 from flexlink_impedance_controller.design.surface import SurfaceDesign
-from flexlink_impedance_controller.design.predictor import one_step_predictor
+from flexlink_impedance_controller.design.closed_loop import DesignAnalysis
+from flexlink_impedance_controller.design.predictor import one_step_predictor, OneStepPredictor
 from flexlink_impedance_controller.design.settings import CONTROLLER_SPECS, ControllerSettings
 
 __all__ = ['SlidingModeLaw', 'saturation', 'STATE_KEYS']
@@ -55,12 +58,12 @@ _FAST_SCALARS = (float, np.float64)
 _FLOAT64 = np.dtype(np.float64)
 
 
-def saturation(value):
+def saturation(value: float) -> float:
     """sat(v) = v for |v| <= 1, sign(v) otherwise (the paper's eq. 66)."""
     return max(-1.0, min(1.0, value))
 
 
-def _finite_float(value, name):
+def _finite_float(value: object, name: str) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise TypeError(f'{name} must be a real number, found {type(value).__name__} '
                         f'{value!r}')
@@ -70,7 +73,7 @@ def _finite_float(value, name):
     return value
 
 
-def _modal_vector(value, name, minimum):
+def _modal_vector(value: ArrayLike, name: str, minimum: int) -> NDArray[np.float64]:
     array = np.asarray(value, dtype=float)
     if array.ndim != 1:
         raise ValueError(f'{name} must be 1-D with at least {minimum} entries, found shape '
@@ -103,19 +106,20 @@ class SlidingModeLaw(ControlLaw):
     needs_hub_state = False
     starts_from_measurement = False  # eta and sigma start at zero
 
-    def __init__(self, design):
+    def __init__(self, design: SurfaceDesign) -> None:
         self._set_design(design)
         self.reset()
 
     @classmethod
-    def check(cls, values, plant_model):
+    def check(cls, values: Mapping[str, Any], plant_model: ModalModel
+              ) -> tuple[SurfaceDesign, DesignAnalysis, list[str]]:
         """The design check
         (:func:`~flexlink_impedance_controller.design.acceptance.check_design`)."""
         return check_design(BeamParameters.from_values(values),
                             ControllerSettings.from_values(values), plant_model)
 
     @classmethod
-    def linear_form(cls, design, plant_model):
+    def linear_form(cls, design: SurfaceDesign, plant_model: ModalModel) -> Optional[LinearLaw]:
         """The law in its linear region (|s| <= phi) as a ``LinearLaw``, delay 0 only.
 
         ``u = G z + g_f f + g_sigma sigma`` (:meth:`.surface.SurfaceDesign.linear_gains`) with
@@ -135,7 +139,7 @@ class SlidingModeLaw(ControlLaw):
         gains = design.linear_gains()
         G, C = np.asarray(gains['G'], dtype=float), np.asarray(design.C, dtype=float)
 
-        def on_measurement(row):
+        def on_measurement(row: NDArray[np.float64]) -> NDArray[np.float64]:
             """A row on z[1:] = [x, x', q_1, q_1', ...] as a row on the measurement vector."""
             out = np.zeros(measurement_vector_size(N))
             out[2], out[3] = row[0], row[1]
@@ -151,17 +155,17 @@ class SlidingModeLaw(ControlLaw):
         A = np.array([[1.0, 0.0], [T * C[0], 1.0]])
         return LinearLaw(A, B, np.array([G[0], gains['g_sigma']]), D)
 
-    def command(self, measurement, desired):
+    def command(self, measurement: Measurement, desired: Desired) -> float:
         """:meth:`compute` on a :class:`~.control_law.Measurement` and a ``Desired``."""
         return self.compute(measurement.x, measurement.x_dot, measurement.q,
                             measurement.q_dot, measurement.force, desired.x_d,
                             desired.x_d_dot, desired.x_d_ddot)
 
-    def retune(self, design):
+    def retune(self, design: SurfaceDesign) -> dict[str, Any]:
         """:meth:`redesign` (bumpless)."""
         return self.redesign(design)
 
-    def _set_design(self, design):
+    def _set_design(self, design: SurfaceDesign) -> None:
         if not isinstance(design, SurfaceDesign):
             raise TypeError(f'design must be a SurfaceDesign, found {type(design).__name__}')
         self.design = design
@@ -185,19 +189,20 @@ class SlidingModeLaw(ControlLaw):
         self._Bf2 = float(design.B_f[2])
         self._delay = st.control_delay_steps
         # The one-step predictor of the design model (delay 1 only).
-        self._predictor = one_step_predictor(design) if self._delay else None
+        self._predictor: OneStepPredictor | None = (one_step_predictor(design) if self._delay
+                                                    else None)
 
     @property
-    def delay_steps(self):
+    def delay_steps(self) -> int:
         """``control.delay_steps``: periods between the measurements and the command's use."""
         return self._delay
 
     @property
-    def period(self):
+    def period(self) -> float:
         """Control period T_c [s]."""
         return self._period
 
-    def reset(self, start=None):
+    def reset(self, start: Optional[Measurement] = None) -> None:
         """Zero the controller states (eta, integral of s) and forget the last step.
 
         ``start`` (the first measurement) is not used: the law starts from zero states.
@@ -205,11 +210,12 @@ class SlidingModeLaw(ControlLaw):
         self._eta = 0.0
         self._sigma = 0.0
         # (x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot) of the last step, or None.
-        self._last_inputs = None
-        self._last = (0.0,) * len(STATE_KEYS)
+        self._last_inputs: tuple[Any, ...] | None = None
+        self._last: tuple[float, ...] = (0.0,) * len(STATE_KEYS)
         self._previous_u = 0.0  # the command held now (delay 1): the plant starts on 0
 
-    def _z(self, eta, x, x_dot, q, q_dot, x_d, x_d_dot, n):
+    def _z(self, eta: float, x: float, x_dot: float, q: NDArray[np.float64],
+           q_dot: NDArray[np.float64], x_d: float, x_d_dot: float, n: int) -> NDArray[np.float64]:
         z = np.empty(2 * n + 3)
         z[0] = eta
         z[1] = x - x_d
@@ -218,7 +224,7 @@ class SlidingModeLaw(ControlLaw):
         z[4::2] = q_dot[:n]
         return z
 
-    def _reaching(self, c_a_z, s, force, x_d_ddot):
+    def _reaching(self, c_a_z: float, s: float, force: float, x_d_ddot: float) -> float:
         """The bracket of u without its beta sigma term (the one place it is written).
 
         ``C (A z + B_f f) - C_3 x_d'' + k sat(s / phi) + alpha s``, with ``c_a_z`` = C A z;
@@ -228,7 +234,9 @@ class SlidingModeLaw(ControlLaw):
         return (c_a_z + self._CBf * force - self._C3 * x_d_ddot
                 + self._k * saturation(s / self._phi) + self._alpha * s)
 
-    def _validate(self, x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot):
+    def _validate(self, x: float, x_dot: float, q: ArrayLike, q_dot: ArrayLike, force: float,
+                  x_d: float, x_d_dot: float, x_d_ddot: float
+                  ) -> tuple[dict[str, float], NDArray[np.float64], NDArray[np.float64]]:
         scalars = {name: _finite_float(value, name) for name, value in (
             ('x', x), ('x_dot', x_dot), ('force', force), ('x_d', x_d), ('x_d_dot', x_d_dot),
             ('x_d_ddot', x_d_ddot))}
@@ -239,7 +247,8 @@ class SlidingModeLaw(ControlLaw):
                              f'{q_dot.shape}')
         return scalars, q, q_dot
 
-    def compute(self, x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot):
+    def compute(self, x: float, x_dot: float, q: ArrayLike, q_dot: ArrayLike, force: float,
+                x_d: float, x_d_dot: float, x_d_ddot: float) -> float:
         """Command of this control step and advance of the controller states.
 
         Parameters
@@ -295,7 +304,10 @@ class SlidingModeLaw(ControlLaw):
         self._previous_u = u
         return u
 
-    def _predicted(self, z, q, q_dot, force, x_d, x_d_dot, x_d_ddot):
+    def _predicted(self, z: NDArray[np.float64], q: NDArray[np.float64],
+                   q_dot: NDArray[np.float64], force: float, x_d: float, x_d_dot: float,
+                   x_d_ddot: float) -> tuple[float, float, NDArray[np.float64],
+                                             NDArray[np.float64], float, float]:
         """Replace z's measured part by its prediction one period ahead (delay 1), in place.
 
         Returns the inputs the law then runs on: the predicted tip (on the extrapolated
@@ -303,7 +315,8 @@ class SlidingModeLaw(ControlLaw):
         which the law does not read, as measured), and the extrapolated reference.
         """
         n = self._n
-        z[1:] = self._predictor.predict(z[1:], self._previous_u, force, x_d_ddot)
+        z[1:] = self._predictor.predict(  # type: ignore[union-attr]  # delay 1: a predictor
+            z[1:], self._previous_u, force, x_d_ddot)
         T = self._period
         x_d = x_d + T * x_d_dot + 0.5 * T * T * x_d_ddot
         x_d_dot = x_d_dot + T * x_d_ddot
@@ -311,7 +324,7 @@ class SlidingModeLaw(ControlLaw):
         q_dot[:n] = z[4::2]
         return x_d + z[1], x_d_dot + z[2], q, q_dot, x_d, x_d_dot
 
-    def state(self):
+    def state(self) -> dict[str, float]:
         """Values of the last step.
 
         Returns
@@ -323,11 +336,11 @@ class SlidingModeLaw(ControlLaw):
         """
         return dict(zip(STATE_KEYS, self._last))
 
-    def last_step(self):
+    def last_step(self) -> tuple[float, ...]:
         """The values of :meth:`state` as a tuple in the order of ``STATE_KEYS`` (no dict)."""
         return self._last
 
-    def redesign(self, new_design):
+    def redesign(self, new_design: SurfaceDesign) -> dict[str, Any]:
         """Switch to a new design between steps, bumplessly.
 
         With m the measurements of the last step, the old law would compute at the next step

@@ -18,17 +18,17 @@ The derivation of what MODEL.md leaves open is in ``docs/controller.md``.
 
 from flexlink_plant.model import BeamParameters, ModalModel
 
-from flexlink_impedance_controller.design.closed_loop import analyze_design
+from flexlink_impedance_controller.design.closed_loop import analyze_design, DesignAnalysis
 from flexlink_impedance_controller.design.errors import DesignError
 from flexlink_impedance_controller.design.settings import ControllerSettings
-from flexlink_impedance_controller.design.surface import design_surface
+from flexlink_impedance_controller.design.surface import design_surface, SurfaceDesign
 from flexlink_impedance_controller.design.text import format_complex, format_radius
 
 __all__ = ['check_design']
 
 
 def check_design(beam: BeamParameters, settings: ControllerSettings,
-                 plant_model: ModalModel) -> tuple:
+                 plant_model: ModalModel) -> tuple[SurfaceDesign, DesignAnalysis, list[str]]:
     """Design and validate, as the controller node does before accepting settings.
 
     Returns

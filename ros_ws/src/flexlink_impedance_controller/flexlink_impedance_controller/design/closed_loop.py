@@ -19,8 +19,10 @@ discretisation for a wall depends on the plant and the wall only and is computed
 
 from dataclasses import dataclass, field
 import math
+from typing import Any, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import expm
 
 from flexlink_plant.model import ModalModel
@@ -58,9 +60,9 @@ class ClosedLoopResult:
     """
 
     contact_stiffness: float
-    continuous_eigenvalues: np.ndarray
+    continuous_eigenvalues: NDArray[np.inexact[Any]]
     continuous_max_real: float
-    sampled_eigenvalues: np.ndarray
+    sampled_eigenvalues: NDArray[np.inexact[Any]]
     sampled_spectral_radius: float
     dominant_sampled_eigenvalue: complex
     stable: bool
@@ -86,11 +88,11 @@ class DesignAnalysis:
     n_plant, n_design : int
     """
 
-    C: np.ndarray
+    C: NDArray[np.float64]
     CB: float
-    requested_poles: np.ndarray
-    sliding_poles: np.ndarray
-    closed_loop: tuple
+    requested_poles: NDArray[np.complex128]
+    sliding_poles: NDArray[np.complex128]
+    closed_loop: tuple[ClosedLoopResult, ...]
     impedance_error_max: float
     impedance_error_frequency: float
     control_period: float
@@ -104,7 +106,7 @@ class DesignAnalysis:
         return self.closed_loop[0]
 
 
-def interleaved_plant(plant_model: ModalModel) -> tuple:
+def interleaved_plant(plant_model: ModalModel) -> tuple[NDArray[np.float64], ...]:
     """The plant's state space in p = [theta, theta', q_1, q_1', ..., q_N, q_N'].
 
     Returns
@@ -120,7 +122,8 @@ def interleaved_plant(plant_model: ModalModel) -> tuple:
     return ss.A, ss.B, ss.G, ss.hx, ss.hv
 
 
-def plant_hold(plant_model: ModalModel, contact_stiffness: float, period: float) -> tuple:
+def plant_hold(plant_model: ModalModel, contact_stiffness: float, period: float
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Zero-order-hold discretisation of the plant against a wall spring at x = 0.
 
     ``[A_d, B_d] = expm([[A_p + B_fp k_e C_x, B_p], [0, 0]] T)``: exact over a period with u
@@ -177,7 +180,7 @@ class HeldLoop:
         self.Cx = interleaved_plant(plant_model)[3]
         self.Ad, self.Bd = plant_hold(plant_model, self.contact_stiffness, period)
 
-    def transition_matrix(self, design: SurfaceDesign) -> np.ndarray:
+    def transition_matrix(self, design: SurfaceDesign) -> NDArray[np.float64]:
         """Transition matrix Phi over one period (:func:`assemble_sampled_loop`)."""
         return assemble_sampled_loop(design, self.Ad, self.Bd, self.Cx, self.Pz, self.ez,
                                      self.contact_stiffness, self.period)
@@ -188,7 +191,7 @@ class HeldLoop:
 
 
 def closed_loop_matrices(design: SurfaceDesign, plant_model: ModalModel,
-                         contact_stiffness: float = 0.0) -> dict:
+                         contact_stiffness: float = 0.0) -> dict[str, Any]:
     """Linearised continuous closed loop of the law (sat in its linear region) and plant.
 
     State w = [p, eta, sigma] with p = [theta, theta', q_1, q_1', ..., q_N, q_N'] the full
@@ -234,7 +237,8 @@ def closed_loop_matrices(design: SurfaceDesign, plant_model: ModalModel,
 
 
 def sampled_closed_loop(design: SurfaceDesign, plant_model: ModalModel,
-                        contact_stiffness: float = 0.0, period: float | None = None) -> np.ndarray:
+                        contact_stiffness: float = 0.0, period: float | None = None
+                        ) -> NDArray[np.float64]:
     """One-period transition matrix of the sampled loop, w_{k+1} = Phi w_k.
 
     Zero-order hold of u over the period, exact integration of the plant (in contact the
@@ -258,9 +262,10 @@ def sampled_closed_loop(design: SurfaceDesign, plant_model: ModalModel,
     return HeldLoop(plant_model, design.n_design, contact_stiffness, T).transition_matrix(design)
 
 
-def assemble_sampled_loop(design: SurfaceDesign, Ad: np.ndarray, Bd: np.ndarray, Cx: np.ndarray,
-                          Pz: np.ndarray, ez: np.ndarray, contact_stiffness: float,
-                          period: float) -> np.ndarray:
+def assemble_sampled_loop(design: SurfaceDesign, Ad: NDArray[np.float64],
+                          Bd: NDArray[np.float64], Cx: NDArray[np.float64],
+                          Pz: NDArray[np.float64], ez: NDArray[np.float64],
+                          contact_stiffness: float, period: float) -> NDArray[np.float64]:
     """Transition matrix of the sampled loop from the plant's zero-order-hold matrices.
 
     With ``design.settings.control_delay_steps = 0``: ``u_k = G z_k + g_f f_k + g_s sigma_k``
@@ -341,7 +346,8 @@ def assemble_sampled_loop(design: SurfaceDesign, Ad: np.ndarray, Bd: np.ndarray,
     return Phi
 
 
-def realised_impedance(design: SurfaceDesign, plant_model: ModalModel, omegas) -> tuple:
+def realised_impedance(design: SurfaceDesign, plant_model: ModalModel, omegas: ArrayLike
+                       ) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
     """Realised continuous free-motion transfer function from tip force f to e.
 
     Parameters
@@ -378,7 +384,8 @@ def realised_impedance(design: SurfaceDesign, plant_model: ModalModel, omegas) -
     return realised, target
 
 
-def _closed_loop_result(design, plant_model, k_e):
+def _closed_loop_result(design: SurfaceDesign, plant_model: ModalModel, k_e: float
+                        ) -> ClosedLoopResult:
     parts = closed_loop_matrices(design, plant_model, k_e)
     cont = np.linalg.eigvals(parts['A'])
     disc = np.linalg.eigvals(sampled_closed_loop(design, plant_model, k_e))
@@ -391,7 +398,7 @@ def _closed_loop_result(design, plant_model, k_e):
 
 
 def analyze_design(design: SurfaceDesign, plant_model: ModalModel,
-                   contact_stiffnesses=(100.0, 1000.0),
+                   contact_stiffnesses: Sequence[float] = (100.0, 1000.0),
                    n_frequencies: int = 400) -> 'DesignAnalysis':
     """Analyse a design against the full plant (continuous and sampled).
 
@@ -444,11 +451,12 @@ class ImpedanceErrorPeak:
     maximum: float
     frequency: float
     median: float
-    omegas: np.ndarray = field(repr=False)
-    errors: np.ndarray = field(repr=False)
+    omegas: NDArray[np.float64] = field(repr=False)
+    errors: NDArray[np.float64] = field(repr=False)
 
 
-def _relative_impedance_error(design, plant_model, omegas):
+def _relative_impedance_error(design: SurfaceDesign, plant_model: ModalModel,
+                              omegas: ArrayLike) -> NDArray[np.float64]:
     realised, target = realised_impedance(design, plant_model, omegas)
     return np.abs(realised - target) / np.abs(target)
 

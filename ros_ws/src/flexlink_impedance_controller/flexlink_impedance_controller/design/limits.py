@@ -6,8 +6,10 @@ derivation in ``docs/controller.md``, section 7.
 """
 
 import math
+from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy.linalg import eigvals
 
 from flexlink_plant.model import ModalModel
@@ -18,7 +20,7 @@ from flexlink_impedance_controller.design.settings import ControllerSettings
 __all__ = ['tip_zeros', 'contact_mode', 'impedance_limit']
 
 
-def tip_zeros(model: ModalModel) -> np.ndarray:
+def tip_zeros(model: ModalModel) -> NDArray[np.complex128]:
     """Transmission zeros from the hub acceleration u to the tip position x [rad/s].
 
     Finite generalised eigenvalues of the Rosenbrock pencil of ``x = l theta + sum phi_i q_i``
@@ -46,12 +48,12 @@ def tip_zeros(model: ModalModel) -> np.ndarray:
     system[n, :n] = Cx
     mass = np.zeros((n + 1, n + 1))
     mass[:n, :n] = np.eye(n)
-    values = eigvals(system, mass)
+    values: NDArray[np.complex128] = eigvals(system, mass)
     values = values[np.isfinite(values)]
     return values[np.argsort(values.real)]
 
 
-def contact_mode(model: ModalModel, contact_stiffness: float) -> dict:
+def contact_mode(model: ModalModel, contact_stiffness: float) -> dict[str, Any]:
     """The contact mode of the link against a wall, hub acceleration held (u = 0).
 
     The modal stiffness becomes ``diag(omega_i^2) + k_e phi phi^T`` (mass matrix the
@@ -91,7 +93,8 @@ def contact_mode(model: ModalModel, contact_stiffness: float) -> dict:
             'tip_mass_free': float(1.0 / np.sum(phi ** 2))}
 
 
-def impedance_limit(settings: ControllerSettings, plant_model: ModalModel) -> list:
+def impedance_limit(settings: ControllerSettings, plant_model: ModalModel
+                    ) -> list[dict[str, Any]]:
     """Error of the target impedance that no controller acting through u can avoid.
 
     At a zero z of u -> x with Re z > 0 the realised f -> e transfer of any internally stable

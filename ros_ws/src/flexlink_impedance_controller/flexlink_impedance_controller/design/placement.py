@@ -5,7 +5,10 @@ Generic: nothing here knows the flexible link. The sliding-surface design
 :func:`place_single_input`.
 """
 
+from typing import Any
+
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import hessenberg
 from scipy.optimize import linear_sum_assignment
 
@@ -21,7 +24,7 @@ POLE_RELATIVE_TOLERANCE = 1e-6
 CONTROLLABILITY_TOLERANCE = 1e-10
 
 
-def _check_pole_set(poles, order):
+def _check_pole_set(poles: ArrayLike, order: int) -> NDArray[np.complex128]:
     poles = np.asarray(poles, dtype=complex).ravel()
     if poles.size != order:
         raise DesignError(f'cannot place {poles.size} poles: the reduced system has order '
@@ -46,7 +49,8 @@ def _check_pole_set(poles, order):
     return np.array(fixed, dtype=complex)
 
 
-def _match_error(requested, obtained):
+def _match_error(requested: NDArray[np.complex128], obtained: NDArray[np.complex128]
+                 ) -> tuple[NDArray[np.float64], NDArray[np.complex128]]:
     """Per-pole relative error after an optimal one-to-one matching."""
     if requested.size == 0:
         return np.zeros(0), obtained
@@ -57,7 +61,8 @@ def _match_error(requested, obtained):
     return error, ordered
 
 
-def place_single_input(A, b, poles) -> tuple:
+def place_single_input(A: ArrayLike, b: ArrayLike, poles: ArrayLike
+                       ) -> tuple[NDArray[np.float64], NDArray[np.complex128]]:
     """Single-input pole placement that accepts repeated poles.
 
     Finds F with eig(A - b F) = poles. The pair (A, b) is brought to controller-Hessenberg
@@ -114,7 +119,7 @@ def place_single_input(A, b, poles) -> tuple:
             if abs(H[j + 1, j]) <= CONTROLLABILITY_TOLERANCE * scale:
                 r = j + 1
                 break
-    remaining = list(poles)
+    remaining: Any = list(poles)  # the list, then the checked array
     if r < m:
         fixed = np.linalg.eigvals(H[r:, r:])
         pscale = max(1.0, float(np.max(np.abs(poles))))

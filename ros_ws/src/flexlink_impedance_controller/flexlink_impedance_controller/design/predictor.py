@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy.linalg import expm
 
 from flexlink_impedance_controller.design.surface import SurfaceDesign
@@ -40,26 +41,26 @@ class OneStepPredictor:
         The control period T_c it advances over [s].
     """
 
-    matrix: np.ndarray
+    matrix: NDArray[np.float64]
     period: float
 
     @property
-    def transition(self) -> np.ndarray:
+    def transition(self) -> NDArray[np.float64]:
         """Phi, the one-period transition of m with no input [-]."""
         return self.matrix[:, :-3]
 
     @property
-    def command_gain(self) -> np.ndarray:
+    def command_gain(self) -> NDArray[np.float64]:
         """g_u, the effect of the held command over the period."""
         return self.matrix[:, -3]
 
     @property
-    def force_gain(self) -> np.ndarray:
+    def force_gain(self) -> NDArray[np.float64]:
         """g_f, the effect of the held contact force over the period."""
         return self.matrix[:, -2]
 
-    def predict(self, m: np.ndarray, command: float, force: float,
-                desired_acceleration: float) -> np.ndarray:
+    def predict(self, m: NDArray[np.float64], command: float, force: float,
+                desired_acceleration: float) -> NDArray[np.float64]:
         """The measured design state one period ahead.
 
         Parameters

@@ -120,7 +120,7 @@ class ControllerSettings(TypedSettings):
     impedance_stiffness: float
     impedance_bandwidth: float
     vibration_alpha: float
-    vibration_poles: tuple
+    vibration_poles: tuple[float, ...]
     reaching_k: float
     reaching_alpha: float
     reaching_beta: float
@@ -128,14 +128,14 @@ class ControllerSettings(TypedSettings):
     design_modes: int
     control_period: float
     control_delay_steps: int
-    validation_contact_stiffness: tuple
+    validation_contact_stiffness: tuple[float, ...]
     validation_strict: bool
     collocated_bandwidth: float
     collocated_damping_ratio: float
     controller_law: str
 
     @property
-    def explicit_vibration_poles(self):
+    def explicit_vibration_poles(self) -> tuple[float, ...]:
         """The explicit (re, im) list, or () when the alpha rule applies.
 
         ``[0.0]`` is the "no explicit poles" value: ROS cannot store an empty array whose
@@ -144,7 +144,7 @@ class ControllerSettings(TypedSettings):
         """
         return () if self.vibration_poles in ((), NO_EXPLICIT_POLES) else self.vibration_poles
 
-    def _check(self):
+    def _check(self) -> None:
         poles, n_design = self.explicit_vibration_poles, self.design_modes
         if poles and len(poles) != 2 * n_design:
             raise ParameterError(

@@ -16,8 +16,10 @@ QR of ``B`` gives ``T = Q^T`` with rows reordered so ``T B = [0; B_2]``
 
 from dataclasses import dataclass
 import math
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from flexlink_plant.model import BeamParameters, modal_model, ModalModel
 
@@ -56,16 +58,16 @@ class SurfaceDesign:
         The design model (n_design modes).
     """
 
-    C: np.ndarray
+    C: NDArray[np.float64]
     CB: float
-    A: np.ndarray
-    B: np.ndarray
-    B_f: np.ndarray
-    B_d: np.ndarray
-    requested_poles: np.ndarray
-    sliding_poles: np.ndarray
-    F: np.ndarray
-    T: np.ndarray
+    A: NDArray[np.float64]
+    B: NDArray[np.float64]
+    B_f: NDArray[np.float64]
+    B_d: NDArray[np.float64]
+    requested_poles: NDArray[np.complex128]
+    sliding_poles: NDArray[np.complex128]
+    F: NDArray[np.float64]
+    T: NDArray[np.float64]
     settings: ControllerSettings
     model: ModalModel
 
@@ -74,7 +76,7 @@ class SurfaceDesign:
         """Number of design modes."""
         return self.model.n_modes
 
-    def linear_gains(self) -> dict:
+    def linear_gains(self) -> dict[str, Any]:
         """Gains of the law in its linear region, u = G z + g_f f + g_d x_d'' + g_s sigma.
 
         Returns
@@ -93,7 +95,7 @@ class SurfaceDesign:
         }
 
 
-def design_model_matrices(model: ModalModel, stiffness: float) -> tuple:
+def design_model_matrices(model: ModalModel, stiffness: float) -> tuple[NDArray[np.float64], ...]:
     """Matrices of the design model in z = [eta, e, e', q_1, q_1', ..., q_n, q_n'].
 
     ``z' = A z + B u + B_f f + B_d x_d''`` with ``eta' = K e + f``, ``e'' = x'' - x_d''`` and
@@ -138,7 +140,7 @@ def design_model_matrices(model: ModalModel, stiffness: float) -> tuple:
     return A, B, B_f, B_d
 
 
-def design_state_map(n_design: int, plant_model: ModalModel) -> tuple:
+def design_state_map(n_design: int, plant_model: ModalModel) -> tuple[NDArray[np.float64], ...]:
     """The design state z of a plant state p (interleaved order), ``z = Pz p + ez eta``.
 
     The controller measures the tip (``e = x``, ``e' = x'`` with x_d = 0) and the first
@@ -172,7 +174,7 @@ def design_state_map(n_design: int, plant_model: ModalModel) -> tuple:
     return Pz, ez
 
 
-def impedance_roots(mass: float, damping: float, stiffness: float) -> list:
+def impedance_roots(mass: float, damping: float, stiffness: float) -> list[complex]:
     """Roots of the target impedance M s^2 + C s + K [rad/s].
 
     Real roots in increasing order (a double root when C^2 = 4 M K), else the complex pair
@@ -198,7 +200,8 @@ def impedance_roots(mass: float, damping: float, stiffness: float) -> list:
     return [complex(centre, root), complex(centre, -root)]
 
 
-def requested_sliding_poles(model: ModalModel, settings: ControllerSettings) -> np.ndarray:
+def requested_sliding_poles(model: ModalModel, settings: ControllerSettings
+                            ) -> NDArray[np.complex128]:
     """The 2n+2 eigenvalues to assign (``docs/controller.md``, section 2) [rad/s].
 
     :func:`impedance_roots` of M s^2 + C s + K, then per design mode either
@@ -222,7 +225,7 @@ def requested_sliding_poles(model: ModalModel, settings: ControllerSettings) -> 
     return np.array(poles, dtype=complex)
 
 
-def surface_input_gain(C, B) -> float:
+def surface_input_gain(C: ArrayLike, B: ArrayLike) -> float:
     """C B, refused when it is (near) zero.
 
     Parameters
@@ -252,7 +255,7 @@ def surface_input_gain(C, B) -> float:
     return cb
 
 
-def surface_transform(B: np.ndarray) -> np.ndarray:
+def surface_transform(B: NDArray[np.float64]) -> NDArray[np.float64]:
     """The orthogonal transform T of the design: ``T B = [0, ..., 0, |B|]``.
 
     ``T = Q^T`` of the QR of B, its first row (along B, sign fixed so that the last entry of
@@ -275,7 +278,7 @@ def surface_transform(B: np.ndarray) -> np.ndarray:
 
 
 def surface_on(model: ModalModel, settings: ControllerSettings,
-               T: np.ndarray | None = None) -> 'SurfaceDesign':
+               T: NDArray[np.float64] | None = None) -> 'SurfaceDesign':
     """The sliding surface for ``settings`` on the design model ``model``.
 
     Parameters

@@ -5,6 +5,8 @@ closed loop (:mod:`.closed_loop`), :func:`limits_to_dict` / :func:`format_limits
 of the achievable impedance (:mod:`.limits`).
 """
 
+from typing import Any, Iterable, Sequence
+
 from flexlink_plant.model import ModalModel
 
 from flexlink_impedance_controller.design.closed_loop import DesignAnalysis
@@ -15,13 +17,13 @@ __all__ = ['analysis_to_dict', 'format_analysis', 'limits_to_dict', 'format_limi
            'format_complex', 'format_radius']
 
 
-def _pair(value) -> list:
+def _pair(value: complex) -> list[float]:
     """A complex number as [re, im]."""
     value = complex(value)
     return [float(value.real), float(value.imag)]
 
 
-def format_complex(value) -> str:
+def format_complex(value: complex) -> str:
     """A complex number as ``re + im j`` (6 significant digits; real numbers alone)."""
     value = complex(value)
     if value.imag == 0.0:
@@ -35,7 +37,7 @@ def format_radius(value: float) -> str:
     return f'{value:.6f}' if abs(value) < 1e6 else f'{value:.6g}'
 
 
-def analysis_to_dict(analysis: DesignAnalysis) -> dict:
+def analysis_to_dict(analysis: DesignAnalysis) -> dict[str, Any]:
     """JSON-ready dict of an analysis; complex numbers as [re, im]."""
     return {
         'sliding_surface': [float(c) for c in analysis.C],
@@ -58,7 +60,7 @@ def analysis_to_dict(analysis: DesignAnalysis) -> dict:
     }
 
 
-def _delay(analysis):
+def _delay(analysis: DesignAnalysis) -> int:
     return analysis.settings.control_delay_steps if analysis.settings is not None else 0
 
 
@@ -88,7 +90,7 @@ def format_analysis(analysis: DesignAnalysis) -> str:
 
 
 def limits_to_dict(design: SurfaceDesign, plant_model: ModalModel,
-                   contact_stiffnesses=()) -> dict:
+                   contact_stiffnesses: Sequence[float] = ()) -> dict[str, Any]:
     """JSON-ready limits of a design: zeros u -> tip, contact modes, pinned impedance error.
 
     Parameters
@@ -119,9 +121,9 @@ def limits_to_dict(design: SurfaceDesign, plant_model: ModalModel,
     }
 
 
-def format_limits(limits: dict) -> str:
+def format_limits(limits: dict[str, Any]) -> str:
     """Readable text of :func:`limits_to_dict`."""
-    def zeros(pairs):
+    def zeros(pairs: Iterable[Sequence[float]]) -> str:
         return ', '.join(format_complex(complex(*p)) for p in pairs) or 'none'
 
     lines = ['zeros u -> tip x of the design model [rad/s]: ' + zeros(limits['tip_zeros']),

@@ -178,7 +178,7 @@ def problem_for_scenarios(scenarios: Sequence, vary: Sequence = DEFAULT_VARY,
                              'the design modes, and a rigid design (0 modes) has none')
     high = next(s.high for s in PLANT_SPECS if s.name == 'wall.stiffness')
     for k in walls:
-        if not (math.isfinite(k) and 0.0 < k <= high):
+        if not (math.isfinite(k) and 0.0 < k <= high):  # type: ignore[operator]  # bounded
             raise ValueError(f'wall stiffness {k!r} refused: must be in (0, {high:g}] N/m (the '
                              'rule of wall.stiffness)')
     assert plant_reference is not None  # set by the first of the scenarios (at least one)

@@ -23,6 +23,7 @@ import math
 import os
 from pathlib import Path
 import time
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -145,7 +146,7 @@ class Axis:
         return f'{self.name}={self.low!r}:{self.high!r}' + (':log' if self.log else '')
 
 
-def parse_axis(text) -> 'Axis':
+def parse_axis(text: str) -> 'Axis':
     """Parse ``NAME=LOW:HIGH[:log]``.
 
     Returns
@@ -181,7 +182,7 @@ def _per_axis(points, n_axes):
     return m
 
 
-def grid_values(axes, points) -> list:
+def grid_values(axes: Sequence['Axis'], points: int) -> list[list[Any]]:
     """Values of each axis: ``points`` split evenly, ``floor(points ** (1 / n))`` each.
 
     Parameters
@@ -222,7 +223,7 @@ def grid_values(axes, points) -> list:
     return values
 
 
-def grid_points(axes, points) -> list:
+def grid_points(axes: Sequence['Axis'], points: int) -> list[dict[str, Any]]:
     """Parameter dicts of every grid point; the first axis varies fastest.
 
     Returns
@@ -446,7 +447,8 @@ def _check_record(path, number, record, points):
     return index
 
 
-def read_results(folder, points=None, skipped=None) -> dict:
+def read_results(folder: str | Path, points: list[dict[str, Any]] | None = None,
+                 skipped: list[Any] | None = None) -> dict[int, dict[str, Any]]:
     """Records in ``folder/points.jsonl`` by index.
 
     Parameters
@@ -471,7 +473,7 @@ def read_results(folder, points=None, skipped=None) -> dict:
         parameters not the grid's), naming the file and the line.
     """
     path = Path(folder) / RESULTS_FILE
-    records = {}
+    records: dict[int, dict[str, Any]] = {}
     for number, _, record in _line_records(path):
         if record is None:
             if skipped is not None:
@@ -495,7 +497,7 @@ def _repair_tail(path):
             stream.write(b'\n')
 
 
-def read_definition(folder) -> dict:
+def read_definition(folder: str | Path) -> dict[str, Any]:
     """The sweep definition in ``folder/sweep.json``, checked.
 
     Raises
@@ -535,7 +537,7 @@ def read_definition(folder) -> dict:
     return definition
 
 
-def check_sweep_output(output) -> None:
+def check_sweep_output(output: str | Path) -> None:
     """Refuse an output that is a file, or a folder holding other files than a sweep's.
 
     Raises
@@ -606,7 +608,7 @@ def _local_results(sweep, chunks, workers):
                            initargs=(sweep.run_scenario, None, sweep.params_file))
 
 
-def connect_scheduler(scheduler, timeout_s=CONNECT_TIMEOUT_S):
+def connect_scheduler(scheduler: str, timeout_s: float = CONNECT_TIMEOUT_S) -> Any:
     """A Dask client of the scheduler at ``scheduler``, or a refusal within ``timeout_s``.
 
     The connection is made in a thread of its own: a service that is not a Dask scheduler
@@ -686,9 +688,11 @@ def _dask_results(sweep, chunks, client, window, attempts=4):
             yield records
 
 
-def run_simsweep(sweep: SimSweep, output, workers: int | None = None, scheduler: str | None = None,
-                 chunk_size: int | None = None, progress=None, notice=None,
-                 connect_timeout_s: float = CONNECT_TIMEOUT_S) -> tuple:
+def run_simsweep(sweep: SimSweep, output: str | Path, workers: int | None = None,
+                 scheduler: str | None = None, chunk_size: int | None = None,
+                 progress: Callable[..., object] | None = None,
+                 notice: Callable[[str], None] | None = None,
+                 connect_timeout_s: float = CONNECT_TIMEOUT_S) -> tuple[int, int]:
     """Compute the sweep's missing points into ``output``.
 
     Parameters

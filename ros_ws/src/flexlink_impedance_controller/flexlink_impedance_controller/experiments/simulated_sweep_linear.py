@@ -11,6 +11,7 @@ linear stability boundary.
 from collections import OrderedDict
 from dataclasses import replace
 import math
+from typing import Sequence
 
 from flexlink_msgs_py.params import ParameterError
 from flexlink_plant.model import BeamParameters, modal_model
@@ -18,8 +19,8 @@ from flexlink_plant.model import BeamParameters, modal_model
 from flexlink_impedance_controller.control.law_interface import (
     DEFAULT_LAW, load_law, sampled_linear_loop)
 from flexlink_impedance_controller.design.errors import DesignError
-from flexlink_impedance_controller.runs.parameters import resolve_run
-from flexlink_impedance_controller.scenario.schema import ScenarioError
+from flexlink_impedance_controller.runs.parameters import resolve_run, RunParameters
+from flexlink_impedance_controller.scenario.schema import Scenario, ScenarioError
 from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS, ControllerSettings
 
 __all__ = ['LINEAR_AXES', 'linear_spectral_radius', 'point_linear_radius',
@@ -50,7 +51,7 @@ def _evaluator(beam, settings, modes, wall):
     return evaluator
 
 
-def linear_spectral_radius(resolved) -> float | None:
+def linear_spectral_radius(resolved: RunParameters) -> float | None:
     """Spectral radius of the linear sampled loop of a resolved run [-] (< 1: stable).
 
     Parameters
@@ -114,7 +115,7 @@ def _law_radius(values, wall):
     return float(np.max(np.abs(np.linalg.eigvals(phi))))
 
 
-def resolved_linear_radius(resolved) -> float | None:
+def resolved_linear_radius(resolved: RunParameters) -> float | None:
     """:func:`linear_spectral_radius` of a point's resolved run, or None where it has none.
 
     Returns
@@ -129,7 +130,8 @@ def resolved_linear_radius(resolved) -> float | None:
     return radius if radius is None or math.isfinite(radius) else None
 
 
-def point_linear_radius(scenario, sets, params_file=None) -> float | None:
+def point_linear_radius(scenario: Scenario, sets: Sequence[str], params_file: str | None = None
+                        ) -> float | None:
     """:func:`linear_spectral_radius` of the run ``scenario`` with ``--set`` ``sets``.
 
     Returns

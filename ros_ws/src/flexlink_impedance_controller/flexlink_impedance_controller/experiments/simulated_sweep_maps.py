@@ -5,9 +5,13 @@ loop's spectral radius at its point (:mod:`.simsweep_linear`), so that the maps 
 the linear analysis puts the stability boundary (:func:`linear_boundary`).
 """
 
+from pathlib import Path
+from typing import Any
+
 import numpy as np
 
-from flexlink_impedance_controller.experiments.simulated_sweep import grid_values, PointStatus
+from flexlink_impedance_controller.experiments.simulated_sweep import (
+    grid_values, PointStatus, SimSweep)
 from flexlink_impedance_controller.experiments.simulated_sweep_linear import LINEAR_AXES
 from flexlink_impedance_controller.analysis.verdicts import SEVERITY
 
@@ -35,7 +39,8 @@ def _map_value(key, value):
     return float(value)
 
 
-def write_points_csv(sweep, records, path) -> None:
+def write_points_csv(sweep: SimSweep, records: dict[int, dict[str, Any]], path: str | Path
+                     ) -> None:
     """One row per grid point: index, the axes' values, then ``CSV_KEYS``."""
     names = [a.name for a in sweep.axes]
     with open(path, 'w') as stream:
@@ -76,7 +81,7 @@ def _plane(sweep, records, key, statuses=(PointStatus.OK,)):
     return np.array(values[0], dtype=float), np.array(values[1], dtype=float), plane
 
 
-def linear_boundary(sweep, records) -> np.ndarray | None:
+def linear_boundary(sweep: SimSweep, records: dict[int, dict[str, Any]]) -> np.ndarray | None:
     """The points' linear spectral radius over the first two axes (others at their first).
 
     Each record carries its ``linear_spectral_radius``
@@ -95,12 +100,14 @@ def linear_boundary(sweep, records) -> np.ndarray | None:
     return rho if np.any(np.isfinite(rho)) else None
 
 
-def write_maps(sweep, records, path, boundary=None) -> None:
+def write_maps(sweep: SimSweep, records: dict[int, dict[str, Any]], path: str | Path,
+               boundary: np.ndarray | None = None) -> None:
     """PNG of :func:`maps_figure` (the same parameters) to ``path``."""
     maps_figure(sweep, records, boundary).savefig(path, dpi=100)
 
 
-def maps_figure(sweep, records, boundary=None):
+def maps_figure(sweep: SimSweep, records: dict[int, dict[str, Any]],
+                boundary: np.ndarray | None = None) -> Any:
     """Maps of ``MAP_QUANTITIES`` over the first two axes (a line plot for one axis).
 
     Parameters

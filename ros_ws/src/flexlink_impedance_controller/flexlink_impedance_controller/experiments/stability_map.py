@@ -23,11 +23,13 @@ from enum import Enum
 import math
 import multiprocessing
 import os
+from pathlib import Path
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from flexlink_msgs_py.blas import one_blas_thread
-from flexlink_plant.model import modal_model
+from flexlink_plant.model import BeamParameters, modal_model
 
 from flexlink_impedance_controller.design.closed_loop import HeldLoop
 from flexlink_impedance_controller.design.errors import DesignError
@@ -120,7 +122,8 @@ def _grid_axes(axes, points, n_stiffnesses, ranges=None) -> tuple:
     return vectors[0], vectors[1]
 
 
-def impedance_of(axes, first, second, mass) -> tuple:
+def impedance_of(axes: 'ImpedanceAxes | str', first: float, second: float, mass: float
+                 ) -> tuple[float, float, float]:
     """Target impedance (M, C, K) of a grid point.
 
     Parameters
@@ -156,7 +159,8 @@ class SweepEvaluator:
         Wall stiffnesses k_e [N/m]; free motion (k_e = 0) is always evaluated too.
     """
 
-    def __init__(self, beam, settings, n_plant, stiffnesses):
+    def __init__(self, beam: BeamParameters, settings: ControllerSettings, n_plant: int,
+                 stiffnesses: Sequence[float]) -> None:
         if not isinstance(settings, ControllerSettings):
             raise TypeError(f'settings must be ControllerSettings, found '
                             f'{type(settings).__name__}')
@@ -180,11 +184,13 @@ class SweepEvaluator:
     def design_for(self, mass: float, damping: float, stiffness: float) -> SurfaceDesign:
         """The surface for the target impedance (M [kg], C [N s/m], K [N/m])."""
         return surface_on(self.design_model,
-                          replace(self.settings, impedance_mass=float(mass),
+                          replace(self.settings,  # type: ignore[type-var]  # a dataclass
+                                  impedance_mass=float(mass),
                                   impedance_damping=float(damping),
                                   impedance_stiffness=float(stiffness)), self._T)
 
-    def spectral_radii(self, mass, damping, stiffness) -> tuple:
+    def spectral_radii(self, mass: float, damping: float, stiffness: float
+                       ) -> tuple[float, list[float], str]:
         """Sampled spectral radii: free motion, then each wall stiffness.
 
         Returns
@@ -259,9 +265,11 @@ def _evaluate_chunk(chunk):
     return [(index, *evaluator.spectral_radii(*impedance)) for index, impedance in chunk]
 
 
-def run_sweep(beam, settings, n_plant, stiffnesses=DEFAULT_STIFFNESSES, axes='poles',
-              points=DEFAULT_POINTS, ranges=None, processes=None, chunk_size=50,
-              progress=None) -> 'SweepResult':
+def run_sweep(beam: BeamParameters, settings: ControllerSettings, n_plant: int,
+              stiffnesses: Sequence[float] = DEFAULT_STIFFNESSES,
+              axes: 'ImpedanceAxes | str' = 'poles', points: Any = DEFAULT_POINTS,
+              ranges: Any = None, processes: int | None = None, chunk_size: int = 50,
+              progress: Callable[..., object] | None = None) -> 'SweepResult':
     """Compute the stability map.
 
     Parameters
@@ -340,7 +348,7 @@ def run_sweep(beam, settings, n_plant, stiffnesses=DEFAULT_STIFFNESSES, axes='po
                        control_period=settings.control_period)
 
 
-def write_csv(result, path) -> None:
+def write_csv(result: 'SweepResult', path: str | Path) -> None:
     """One row per grid point: axes, M, C, K, k_e, radius, stable, free radius, reason."""
     names = AXIS_NAMES[result.axes]
     lines = [','.join((*names, 'M', 'C', 'K', 'k_e', 'spectral_radius', 'stable',
@@ -368,13 +376,13 @@ UNSTABLE_PERCENTILE = 50.0
 REFUSED_COLOUR = '0.55'
 
 
-def growth_rate(result) -> np.ndarray:
+def growth_rate(result: 'SweepResult') -> np.ndarray:
     """ln(rho) / T_c [1/s] of every point: negative decays, positive grows (NaN: refused)."""
     radius = np.where(result.radius > 0, result.radius, np.nan)
     return np.log(radius) / result.control_period
 
 
-def rate_norm(rate: np.ndarray):
+def rate_norm(rate: np.ndarray) -> Any:
     """Diverging colour norm of growth rates, centred on 0, each side scaled to its own range.
 
     Parameters
@@ -404,7 +412,7 @@ def rate_norm(rate: np.ndarray):
     return TwoSlopeNorm(vmin=low, vcenter=0.0, vmax=high)
 
 
-def map_figure(result, marks=()):
+def map_figure(result: 'SweepResult', marks: Sequence[tuple[float, float, str]] = ()) -> Any:
     """The stability map as a matplotlib figure (Agg canvas): see :func:`write_png`."""
     import matplotlib
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -429,7 +437,7 @@ def map_figure(result, marks=()):
         cmap = matplotlib.colormaps['RdBu_r'].with_extremes(bad=REFUSED_COLOUR)
         mesh = ax.pcolormesh(result.first, result.second, np.ma.masked_invalid(rate[s]),
                              cmap=cmap, norm=norm, shading='nearest')
-        handles = []
+        handles: list[Any] = []
         if np.nanmin(result.radius[s]) < 1.0 < np.nanmax(result.radius[s]):
             ax.contour(result.first, result.second, result.radius[s], levels=[1.0],
                        colors='k', linewidths=1.5)
@@ -459,7 +467,8 @@ def map_figure(result, marks=()):
     return figure
 
 
-def write_png(result, path, marks=()) -> None:
+def write_png(result: 'SweepResult', path: str | Path,
+              marks: Sequence[tuple[float, float, str]] = ()) -> None:
     """Map of the growth rate, one panel per wall stiffness, boundary rho = 1, to ``path``.
 
     Parameters
@@ -479,7 +488,7 @@ def write_png(result, path, marks=()) -> None:
     map_figure(result, marks).savefig(path, dpi=110)
 
 
-def boundary_summary(result) -> list:
+def boundary_summary(result: 'SweepResult') -> list[str]:
     """Readable lines on where the stability boundary lies, per wall stiffness."""
     lines = []
     names = AXIS_NAMES[result.axes]

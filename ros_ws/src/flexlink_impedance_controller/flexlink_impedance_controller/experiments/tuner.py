@@ -27,6 +27,7 @@ perturbed (:func:`run_plant_perturbed`).
 from dataclasses import dataclass
 import math
 import os
+from pathlib import Path
 from typing import Callable, Iterable, Optional, Sequence
 
 import numpy as np
@@ -303,7 +304,7 @@ def _params_document(problem: TuneProblem, poles: Sequence) -> dict:
     return {'/**/impedance_controller': {'ros__parameters': _nested(values)}}
 
 
-def write_params_file(path, problem: TuneProblem, evaluation: 'Evaluation') -> None:
+def write_params_file(path: str | Path, problem: TuneProblem, evaluation: 'Evaluation') -> None:
     """Write :func:`_params_document` for ``evaluation`` to ``path``, with a header comment.
 
     Written to a temporary file beside ``path`` and renamed: never half a file.

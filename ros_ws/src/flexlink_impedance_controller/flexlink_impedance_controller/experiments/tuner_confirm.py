@@ -9,7 +9,7 @@ corner of the uncertainty (:func:`run_plant_perturbed`, :func:`softest_corner`);
 
 import math
 import os
-from typing import Optional, Sequence
+from typing import Any, Optional, Sequence, TYPE_CHECKING
 
 import numpy as np
 from scipy.linalg import expm
@@ -23,12 +23,17 @@ from flexlink_impedance_controller.design.errors import DesignError
 from flexlink_impedance_controller.experiments.margins import TuneProblem
 from flexlink_impedance_controller.experiments.workers import process_pool
 
+if TYPE_CHECKING:
+    from flexlink_impedance_controller.runs.data import RunData
+    from flexlink_impedance_controller.scenario.schema import Scenario
+
 __all__ = ['run_plant_perturbed', 'confirm_candidate', 'softest_corner', 'confirm_all',
            'ideal_target_contact']
 
 
-def run_plant_perturbed(scenario, plant_changes: dict, sets: Sequence = (),
-                        duration: Optional[float] = None) -> tuple:
+def run_plant_perturbed(scenario: 'Scenario', plant_changes: dict[str, Any],
+                        sets: Sequence[str] = (), duration: Optional[float] = None
+                        ) -> tuple['RunData', int, str]:
     """Batch run of ``scenario`` with some plant parameters changed in the plant only.
 
     The controller keeps the nominal values (scenario and ``sets``) while the simulated plant
@@ -83,8 +88,9 @@ def _run_numbers(run, exit_code, reason):
             **comparison_numbers(run, summarize(run))}
 
 
-def confirm_candidate(scenario, poles: Optional[Sequence], duration: Optional[float] = None,
-                      plant_only: Optional[dict] = None) -> dict:
+def confirm_candidate(scenario: 'Scenario', poles: Optional[Sequence[float]],
+                      duration: Optional[float] = None,
+                      plant_only: Optional[dict[str, Any]] = None) -> dict[str, Any]:
     """Batch runs of ``scenario`` with ``poles`` in both gain sets.
 
     Parameters

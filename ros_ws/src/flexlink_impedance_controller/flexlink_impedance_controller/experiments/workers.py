@@ -17,6 +17,7 @@ from multiprocessing.connection import wait
 import os
 import signal
 import time
+from typing import Any, Callable, Iterable, Iterator, Sequence
 
 __all__ = ['process_pool', 'stop_workers', 'ordered_map', 'WorkerLost', 'SHUTDOWN_GRACE_S']
 
@@ -30,7 +31,7 @@ def _start_worker(initializer, initargs):
         initializer(*initargs)
 
 
-def stop_workers(processes, grace_s=2.0):
+def stop_workers(processes: Iterable[Any], grace_s: float = 2.0) -> None:
     """End ``processes`` now: SIGTERM, then SIGKILL after ``grace_s`` [s].
 
     SIGINT and SIGTERM are ignored in this process meanwhile (the caller is already
@@ -53,7 +54,8 @@ def stop_workers(processes, grace_s=2.0):
 
 
 @contextmanager
-def process_pool(workers, initializer=None, initargs=()):
+def process_pool(workers: int, initializer: Callable[..., object] | None = None,
+                 initargs: Sequence[Any] = ()) -> Iterator[ProcessPoolExecutor]:
     """A ``ProcessPoolExecutor`` of ``workers`` forked processes that an exception ends.
 
     On any exception in the block (``KeyboardInterrupt`` first of all) the workers are
@@ -149,8 +151,9 @@ def _end(processes, connections, grace_s, at_once=False):
             signal.signal(sig, handler)
 
 
-def ordered_map(function, items, workers, initializer=None, initargs=(),
-                grace_s=SHUTDOWN_GRACE_S):
+def ordered_map(function: Callable[..., Any], items: Sequence[Any], workers: int,
+                initializer: Callable[..., object] | None = None, initargs: Sequence[Any] = (),
+                grace_s: float = SHUTDOWN_GRACE_S) -> Iterator[Any]:
     """``function(item)`` of every item on ``workers`` forked processes, yielded in order.
 
     Parameters
@@ -217,7 +220,7 @@ def ordered_map(function, items, workers, initializer=None, initargs=(),
                 connections[worker].send((sent, items[sent]))
                 busy[worker] = sent
                 sent += 1
-            watched = {}
+            watched: dict[Any, int] = {}
             for worker in busy:
                 watched[connections[worker]] = worker
                 watched[processes[worker].sentinel] = worker

@@ -34,6 +34,7 @@ swapped in bumplessly at the next control step.
 """
 
 import time
+from typing import Any
 
 import numpy as np
 from rclpy.node import Node
@@ -66,7 +67,7 @@ def _read_modal_states(data):
 class ControllerNode(Node):
     """The controller node (see the module docstring)."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__('impedance_controller', **kwargs)
         self.values = declare_specs(self, CONTROLLER_NODE_SPECS + LIFECYCLE_SPECS)
         check_startup_arguments(self)
@@ -107,7 +108,7 @@ class ControllerNode(Node):
             subscription = self.create_subscription(topic.python_class, topic.name,
                                                     self._drainer(receive), qos, raw=True)
             self._inputs.append((subscription, receive))
-        self._reported = set()
+        self._reported: set[str] = set()
         self._bad_inputs = 0
         wall_timer(self, 0.5, self._watchdog)
         self._waiting_since = time.monotonic()
@@ -212,7 +213,7 @@ class ControllerNode(Node):
                for event in contract.read_events(msg)[1]):
             self._run_ended = True
 
-    def end_code(self):
+    def end_code(self) -> int | None:
         """0 once the scenario reported the end (with ``run.exit_on_end``), else None."""
         if not (self._run_ended and self.values['run.exit_on_end']):
             return None
@@ -249,7 +250,7 @@ class ControllerNode(Node):
         self.get_logger().warning(message + '; no command is sent on invented input')
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> None:
     """Entry point of ``controller_node`` (``ros2 run flexlink_impedance_controller ...``).
 
     Exits 2 with one line naming the parameter (and the parameter file) when the initial

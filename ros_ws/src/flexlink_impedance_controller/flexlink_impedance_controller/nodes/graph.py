@@ -14,10 +14,15 @@ import signal
 import subprocess
 import sys
 import time
+from typing import Any, Iterator, Mapping, Sequence, TYPE_CHECKING
 
 from flexlink_msgs_py.errors import interrupted, note_interrupt
 
 from flexlink_impedance_controller.runs.progress import ProgressLine, Ticker, time_left_text
+
+if TYPE_CHECKING:
+    from flexlink_impedance_controller.runs.folder import RunStatus
+    from flexlink_impedance_controller.scenario.schema import Scenario
 
 __all__ = ['executable', 'NodeProcesses', 'safe_stop', 'check_stop', 'run_processes',
            'run_single', 'RecordingFailed']
@@ -27,7 +32,7 @@ class RecordingFailed(RuntimeError):
     """The recorder could not write the bag (a full disk): the bag is incomplete."""
 
 
-def executable(name):
+def executable(name: str) -> str:
     """Path of a flexlink executable: on PATH, else next to this interpreter.
 
     Raises
@@ -57,13 +62,14 @@ class NodeProcesses:
         Wall time a process has to exit after SIGINT before it is killed [s].
     """
 
-    def __init__(self, env=None, grace_s=30.0):
+    def __init__(self, env: Mapping[str, str] | None = None, grace_s: float = 30.0) -> None:
         self.env = env
         self.grace_s = grace_s
-        self.processes = {}
-        self._logs = []
+        self.processes: dict[str, subprocess.Popen[bytes]] = {}
+        self._logs: list[Any] = []
 
-    def start(self, exe, *ros_args, log=None, role=None):
+    def start(self, exe: str, *ros_args: str, log: Path | None = None, role: str | None = None
+              ) -> 'subprocess.Popen[bytes]':
         """Start ``exe`` with ``--ros-args ros_args``; output to ``log`` (a path) or nowhere.
 
         Returns
@@ -73,7 +79,7 @@ class NodeProcesses:
         command = [executable(exe)]
         if ros_args:
             command += ['--ros-args', *ros_args]
-        out = subprocess.DEVNULL
+        out: Any = subprocess.DEVNULL
         if log is not None:
             out = open(log, 'wb')
             self._logs.append(out)
@@ -82,7 +88,7 @@ class NodeProcesses:
         self.processes[role or f'{exe}#{len(self.processes)}'] = process
         return process
 
-    def stop(self, order=None):
+    def stop(self, order: Sequence[str] | None = None) -> None:
         """SIGINT to every running process (in ``order`` of roles first), then wait; kill
         what is still running after the grace period. Idempotent."""
         roles = list(order or ()) + [r for r in self.processes if r not in (order or ())]
@@ -109,7 +115,7 @@ class NodeProcesses:
 
 
 @contextmanager
-def safe_stop():
+def safe_stop() -> Iterator[None]:
     """While the graph runs, SIGINT and SIGTERM only set a flag.
 
     The run loops stop at a safe point (never inside a bag write), stop the nodes and close
@@ -137,7 +143,7 @@ def _request_stop(signum, frame):
     _STOP['requested'] = True
 
 
-def check_stop():
+def check_stop() -> None:
     if _STOP['requested']:
         raise KeyboardInterrupt
 
@@ -199,7 +205,8 @@ class _Progress:
         self.line.show(force)
 
 
-def run_processes(params_file, scenario, timeout, domain_id, status):
+def run_processes(params_file: Path, scenario: 'Scenario', timeout: float, domain_id: int,
+                  status: 'RunStatus') -> tuple[int, str, float, bool]:
     """Four processes, each what ``ros2 run`` would start.
 
     Returns
@@ -285,7 +292,8 @@ def _last_line(path):
     return lines[-1][len('scenario: '):] if lines else ''
 
 
-def run_single(params_file, scenario, timeout, domain_id, status):
+def run_single(params_file: Path, scenario: 'Scenario', timeout: float, domain_id: int,
+               status: 'RunStatus') -> tuple[int, str, float, bool]:
     """All four nodes in one executor in this process (as ros2/examples composed.py).
 
     Returns what :func:`run_processes` returns.
@@ -321,7 +329,7 @@ def run_single(params_file, scenario, timeout, domain_id, status):
         nodes.append(scenario_node)
         for node in nodes:
             executor.add_node(node)
-        progress.source = lambda: recorder.writer.newest_stamp_ns
+        progress.source = lambda: recorder.writer.newest_stamp_ns  # type: ignore[union-attr]
         ticker = Ticker(progress.line).start()
         code, message = 1, 'not finished'
         # The executor dispatches in its own loop until a steady timer ticks (50 ms): with

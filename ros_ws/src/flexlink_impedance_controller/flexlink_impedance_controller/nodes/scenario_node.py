@@ -27,6 +27,7 @@ service does not answer 30 requests, or the plant stops, 2 when the scenario fil
 
 from collections import deque
 from enum import Enum
+from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.srv import GetParameters, SetParametersAtomically
@@ -77,7 +78,7 @@ class ScenarioNode(Node):
         Set when the run has ended; ``main`` exits with it.
     """
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__('scenario', **kwargs)
         self.declare_parameter('scenario_file', '', ParameterDescriptor(
             description='Scenario YAML file (schema in docs/scenarios.md)', read_only=True))
@@ -107,13 +108,14 @@ class ScenarioNode(Node):
         self._ready = False
         self._responder = Responder()
         self._desired_ns = None  # stamp of the newest desired_tip published
-        self._desired_msgs = {}  # stamp -> desired_tip, the newest two (for re-sent states)
+        # stamp -> desired_tip, the newest two (for re-sent states)
+        self._desired_msgs: dict[int, Any] = {}
         self._awaiting_step = None  # (stamp, callable): a switch waiting for a newer state
-        self._held = deque()  # states received while a switch is in flight
+        self._held: deque[Any] = deque()  # states received while a switch is in flight
         self.grid = None
         self._answered_after_ns = 0
         self._busy = False
-        self._deferred = []
+        self._deferred: list[Any] = []
 
         qos = qos_profile()
         self._pub_desired = self.create_publisher(contract.DESIRED_TIP.python_class,
@@ -139,7 +141,7 @@ class ScenarioNode(Node):
                                                   f'{controller}/get_parameters')
         self._start_timer = wall_timer(self, 0.05, self._start)
         #: Service calls waiting for their response (:class:`RetriedCall`).
-        self._calls = []
+        self._calls: list[Any] = []
         wall_timer(self, 0.25, self._poll_calls)
         self._stage = _Stage.WAITING
         self.get_logger().info(f'scenario {self.scenario.name} from {self.scenario.source}, '
@@ -395,7 +397,7 @@ class ScenarioNode(Node):
         else:
             switch()
 
-    def flush(self, timeout_s=5.0):
+    def flush(self, timeout_s: float = 5.0) -> None:
         """Wait until every subscriber acknowledged what this node published.
 
         A reliable writer that is destroyed loses the samples not yet delivered; the bag
@@ -420,7 +422,7 @@ def _finish(node):
     print(f'scenario: {node.end_reason}', flush=True)
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> None:
     """Entry point of ``scenario_node``: exits with the run's code (130 when interrupted)."""
     run_node(ScenarioNode, 'scenario', args, outcome=lambda node: node.exit_code,
              on_end=_finish, interrupted_code=130)

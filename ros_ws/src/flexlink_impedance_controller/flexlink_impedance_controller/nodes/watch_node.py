@@ -9,6 +9,7 @@ hertz: the node keeps up with the graph and publishes nothing the graph reads.
 
 import contextlib
 import threading
+from typing import Any, Callable, Iterator
 
 import rclpy
 from rclpy.node import Node
@@ -39,7 +40,7 @@ class WatchNode(Node):
         ``(contract topic name, CDR bytes)`` in arrival order.
     """
 
-    def __init__(self, queue_frames=QUEUE_FRAMES, **kwargs):
+    def __init__(self, queue_frames: int = QUEUE_FRAMES, **kwargs: Any) -> None:
         """Subscribe; the start-up arguments are checked as every node's are.
 
         Raises
@@ -51,13 +52,13 @@ class WatchNode(Node):
         check_startup_arguments(self)  # it declares none: a parameter for it is a mistake
         self.frames = FrameQueue(queue_frames)
         qos = qos_profile()
-        self._subs = []
+        self._subs: list[Any] = []
         for topic in WATCHED_TOPICS:
             self._subs.append(self.create_subscription(
                 topic.python_class, topic.name, self._callback(topic.name), qos, raw=True))
 
     @property
-    def topic_names(self):
+    def topic_names(self) -> list[str]:
         """The resolved names of the watched topics."""
         return [s.topic_name for s in self._subs]
 
@@ -70,7 +71,7 @@ class WatchNode(Node):
 
 
 @contextlib.contextmanager
-def watch_context(domain: int):
+def watch_context(domain: int) -> Iterator[rclpy.context.Context]:
     """An rclpy context of ROS domain ``domain`` for the watcher (no signal handlers: the
     command handles SIGINT itself), shut down on leaving."""
     context = rclpy.Context()
@@ -82,7 +83,8 @@ def watch_context(domain: int):
         rclpy.try_shutdown(context=context)
 
 
-def serve_foxglove(context, namespace: str, host: str, port: int, on_ready) -> None:
+def serve_foxglove(context: rclpy.context.Context, namespace: str, host: str, port: int,
+                   on_ready: Callable[[str], object]) -> None:
     """Serve the graph of ``namespace`` to Foxglove until interrupted.
 
     ``on_ready(url)`` is called once the server listens. Raises
@@ -92,7 +94,7 @@ def serve_foxglove(context, namespace: str, host: str, port: int, on_ready) -> N
         Parameter('host', value=host), Parameter('port', value=port)])
     executor = make_executor(context)
     executor.add_node(node)
-    on_ready(node.stream.url)
+    on_ready(node.stream.url)  # type: ignore[union-attr]  # the node started its server
     never = Future()
     try:
         while True:
@@ -106,7 +108,7 @@ def serve_foxglove(context, namespace: str, host: str, port: int, on_ready) -> N
 
 
 @contextlib.contextmanager
-def watching(context, namespace: str):
+def watching(context: rclpy.context.Context, namespace: str) -> Iterator['WatchNode']:
     """A :class:`WatchNode` spun on its own thread while the block runs; yields the node."""
     node = WatchNode(context=context, namespace=namespace)
     executor = make_executor(context)

@@ -9,6 +9,7 @@ stamp it carries.
 
 import math
 from pathlib import Path
+from typing import Any, Callable
 
 import numpy as np
 
@@ -57,7 +58,8 @@ def _scenario_of(path, text):
     return parse_yaml(text, source, 'the scenario', bag.BagError)
 
 
-def run_from_bag(path, progress=None) -> RunData:
+def run_from_bag(path: str | Path, progress: Callable[[int, int], object] | None = None
+                 ) -> RunData:
     """Read a flexlink bag into a :class:`RunData`.
 
     Parameters
@@ -157,7 +159,7 @@ def _header(name):
     return f'{name} [{unit}]' if unit else name
 
 
-def topic_tables(path) -> dict:
+def topic_tables(path: str | Path) -> dict[str, dict[str, np.ndarray]]:
     """Every topic of a bag as a column table (for ``flexlink analyze --csv``).
 
     Returns
@@ -185,7 +187,7 @@ def topic_tables(path) -> dict:
         messages = topics.get(name, [])
         if not messages:
             continue
-        decoded = [reader(msg) for _, msg in messages]
+        decoded: list[Any] = [reader(msg) for _, msg in messages]
         table = stamped(messages, decoded)
         for i, column in enumerate(columns):
             table[_header(column)] = np.array([d[i + 1] for d in decoded], dtype=float)

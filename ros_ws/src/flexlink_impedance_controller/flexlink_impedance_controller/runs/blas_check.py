@@ -22,7 +22,7 @@ def _compiled_products(matrix, vectors):
 _BLAS_CHECKED: dict = {}
 
 
-def blas_agrees(*matrices, trials=8):
+def blas_agrees(*matrices: np.ndarray, trials: int = 8) -> bool:
     """True when numba's ``np.dot`` gives NumPy's ``@`` bit for bit on these matrices.
 
     NumPy and SciPy (whose BLAS numba calls) ship their own OpenBLAS builds; on this project's

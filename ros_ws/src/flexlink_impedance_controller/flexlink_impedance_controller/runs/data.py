@@ -301,7 +301,7 @@ def _trajectory_text(trajectory):
     return f'constant x_d = {trajectory.position_m:g} m'
 
 
-def run_setup(run: RunData):
+def run_setup(run: RunData) -> 'RunSetup | None':
     """The run's set-up from its effective scenario (:class:`RunSetup`), or None.
 
     The values are those both engines start from: the effective scenario through the one

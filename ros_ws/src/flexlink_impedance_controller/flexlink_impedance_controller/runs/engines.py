@@ -67,7 +67,7 @@ def _blas_reason(parameters) -> Optional[str]:
             'would not be bit-identical)')
 
 
-def compiled_unsupported(parameters) -> Optional[str]:
+def compiled_unsupported(parameters: RunParameters) -> Optional[str]:
     """Why the compiled engine cannot run ``parameters`` bit-identically, or None.
 
     Parameters
@@ -103,7 +103,9 @@ def prepare_compiled(notice: Optional[Callable[[str], None]] = None) -> None:
     warm_up(notice)
 
 
-def choose_engine(parameters, engine=Engine.COMPILED, notice=None) -> tuple:
+def choose_engine(parameters: RunParameters, engine: 'Engine | str' = Engine.COMPILED,
+                  notice: Callable[[str], None] | None = None
+                  ) -> tuple['Engine', Optional[str]]:
     """The engine that runs ``parameters`` when ``engine`` is asked for, made ready.
 
     Parameters
@@ -132,7 +134,8 @@ def choose_engine(parameters, engine=Engine.COMPILED, notice=None) -> tuple:
     return Engine.COMPILED, None
 
 
-def run_engine(parameters, engine=Engine.COMPILED, fallback=None) -> EngineRun:
+def run_engine(parameters: RunParameters, engine: 'Engine | str' = Engine.COMPILED,
+               fallback: Optional[str] = None) -> EngineRun:
     """Run resolved parameters on ``engine`` (chosen by :func:`choose_engine`).
 
     Parameters

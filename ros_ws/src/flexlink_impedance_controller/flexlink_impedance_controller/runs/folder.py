@@ -17,6 +17,7 @@ import json
 import math
 import os
 from pathlib import Path
+from typing import Any
 
 from flexlink_msgs_py.errors import OutputError
 
@@ -27,7 +28,7 @@ STATUS_FILE = 'status.json'
 SUMMARY_FILE = 'summary.json'
 
 
-def json_ready(value):
+def json_ready(value: Any) -> Any:
     """``value`` with NumPy types made plain and non-finite floats as None (JSON null)."""
     if isinstance(value, dict):
         return {str(k): json_ready(v) for k, v in value.items()}
@@ -74,7 +75,7 @@ def _nearest_existing(path):
     return path
 
 
-def check_output(output, explicit_single):
+def check_output(output: str | None, explicit_single: bool) -> None:
     """Refuse an output location that cannot hold a new run folder, before anything starts.
 
     Parameters
@@ -104,7 +105,8 @@ def check_output(output, explicit_single):
         raise OutputError(f'{label}: cannot create folders in {ancestor} (permission denied)')
 
 
-def create_run_folder(output, name, explicit_single, suffix=''):
+def create_run_folder(output: str | None, name: str, explicit_single: bool, suffix: str = ''
+                      ) -> Path:
     """Create a new, empty run folder and return it.
 
     With ``explicit_single`` the folder is ``output`` itself (created, or existing and
@@ -118,7 +120,7 @@ def create_run_folder(output, name, explicit_single, suffix=''):
     """
     try:
         if explicit_single:
-            folder = Path(output)
+            folder = Path(output)  # type: ignore[arg-type]  # given with explicit_single
             folder.mkdir(parents=True, exist_ok=True)
             if any(folder.iterdir()):
                 raise OutputError(f'--output {folder}: exists and is not empty; a run is never '
@@ -163,9 +165,9 @@ class RunStatus:
         Simulated duration asked for [s].
     """
 
-    def __init__(self, folder, scenario, engine, duration_s):
+    def __init__(self, folder: str | Path, scenario: str, engine: str, duration_s: float) -> None:
         self.path = Path(folder) / STATUS_FILE
-        self.document = {'state': RunState.RUNNING.value, 'scenario': scenario, 'engine': engine,
+        self.document: dict[str, Any] = {'state': RunState.RUNNING.value, 'scenario': scenario, 'engine': engine,
                          'duration_s': duration_s, 'simulated_s': 0.0, 'exit_code': None,
                          'end_reason': '', 'started': datetime.now().isoformat(
                              timespec='seconds')}
@@ -206,7 +208,7 @@ class RunStatus:
         self._write()
 
 
-def read_status(folder):
+def read_status(folder: str | Path) -> dict[str, Any]:
     """The ``status.json`` of ``folder`` as a dict, or {} when there is none (or it is bad)."""
     try:
         document = json.loads((Path(folder) / STATUS_FILE).read_text())
@@ -215,8 +217,10 @@ def read_status(folder):
     return document if isinstance(document, dict) else {}
 
 
-def write_summary(folder, summary, claims, exit_code, end_reason, engine, wall_time_s=None,
-                  batch_engine=None, batch_engine_fallback=None):
+def write_summary(folder: Path, summary: dict[str, Any], claims: list[dict[str, Any]],
+                  exit_code: int | None, end_reason: str, engine: str,
+                  wall_time_s: float | None = None, batch_engine: str | None = None,
+                  batch_engine_fallback: str | None = None) -> dict[str, Any]:
     """Write ``summary.json`` of a run (the only writer) and return the document.
 
     Parameters

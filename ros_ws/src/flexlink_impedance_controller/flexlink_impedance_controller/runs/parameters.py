@@ -35,7 +35,7 @@ Rules applied here, once:
 import copy
 from dataclasses import dataclass, field
 import math
-from typing import Mapping, Optional, Sequence
+from typing import Any, Mapping, Optional, Sequence
 
 import yaml
 
@@ -44,7 +44,7 @@ from flexlink_msgs_py.params import (
 from flexlink_plant.params import PLANT_SPECS, PlantSettings, SIMULATED_PLANT_SPECS
 
 from flexlink_impedance_controller.control.law_interface import (
-    DEFAULT_LAW, Desired, LawError, load_law, Measurement)
+    ControlLaw, DEFAULT_LAW, Desired, LawError, load_law, Measurement)
 from flexlink_impedance_controller.design.errors import DesignError
 from flexlink_impedance_controller.control.core import design_for_values
 from flexlink_impedance_controller.scenario.schema import (
@@ -102,7 +102,7 @@ class RunParameters:
     controller: dict
     checked: Optional[tuple] = field(default=None, compare=False, repr=False)
 
-    def plant_node_values(self):
+    def plant_node_values(self) -> dict[str, Any]:
         """The plant node's start values in ``flexlink run``.
 
         ``plant.duration`` is the scenario's (the plant publishes the last state and stops),
@@ -220,8 +220,9 @@ def _check_duration(duration):
     return duration
 
 
-def resolve_run(scenario, sets=(), params_file=None, duration=None, plant_sets=(), *,
-                check_design=True, with_text=True):
+def resolve_run(scenario: Scenario, sets: Sequence[str] = (), params_file: str | None = None,
+                duration: float | None = None, plant_sets: Sequence[str] = (), *,
+                check_design: bool = True, with_text: bool = True) -> 'RunParameters':
     """Apply the one precedence and check the result; return the run's parameters.
 
     Parameters
@@ -288,9 +289,9 @@ def resolve_run(scenario, sets=(), params_file=None, duration=None, plant_sets=(
         effective = scenario_from_dict(document, source=scenario.source, raw_text=text)
     else:
         effective = scenario
-    plant = {spec.name: spec.default for spec in PLANT_SPECS}
+    plant: dict[str, Any] = {spec.name: spec.default for spec in PLANT_SPECS}
     plant.update(effective.plant_params)
-    controller = {spec.name: spec.default for spec in CONTROLLER_NODE_SPECS}
+    controller: dict[str, Any] = {spec.name: spec.default for spec in CONTROLLER_NODE_SPECS}
     controller.update({name: plant[name] for name in SHARED_NAMES})
     controller.update(effective.free_gains)
     for name in SHARED_NAMES & set(effective.free_gains):
@@ -332,7 +333,8 @@ def resolve_run(scenario, sets=(), params_file=None, duration=None, plant_sets=(
     return RunParameters(effective, plant, controller, checked)
 
 
-def probe_law(law, checked, plant_values, scenario, name):
+def probe_law(law: type[ControlLaw], checked: tuple[Any, Any, list[str]], plant_values: dict[str, Any],
+              scenario: Scenario, name: str) -> None:
     """Give a law the run's first measurement once, on a copy; refuse it if it fails there.
 
     A law that raises, or gives a command that is not a finite number, at the first control

@@ -30,6 +30,7 @@ a lockstep ROS run and a batch run of one scenario give the same trajectories.
 """
 
 from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -40,7 +41,8 @@ from flexlink_plant.plant import PlantDiverged, plant_from_values
 from flexlink_impedance_controller.runs.data import RunData
 from flexlink_impedance_controller.runs.parameters import resolve_run, RunParameters
 from flexlink_impedance_controller.control.core import ControllerCore
-from flexlink_impedance_controller.scenario.schedule import ScenarioSchedule
+from flexlink_impedance_controller.scenario.schedule import ScenarioSchedule, SwitchAction
+from flexlink_impedance_controller.scenario.schema import Scenario
 
 __all__ = ['BatchResult', 'run_batch', 'run_resolved', 'apply_actions']
 
@@ -86,7 +88,8 @@ def _apply(gate, t_ns, u, faults):
     return verdict.value
 
 
-def apply_actions(actions, controller, events):
+def apply_actions(actions: list[SwitchAction], controller: ControllerCore,
+                  events: list[dict[str, Any]]) -> str | None:
     """Carry out the schedule's switch actions of one step, as the scenario node does.
 
     Parameters
@@ -117,8 +120,9 @@ def apply_actions(actions, controller, events):
     return None
 
 
-def run_batch(scenario, sets=(), duration=None, params_file=None, progress=None,
-              plant_sets=()):
+def run_batch(scenario: Scenario, sets: Sequence[str] = (), duration: float | None = None,
+              params_file: str | None = None, progress: Callable[..., object] | None = None,
+              plant_sets: Sequence[str] = ()) -> 'BatchResult':
     """Run ``scenario`` without ROS.
 
     Parameters

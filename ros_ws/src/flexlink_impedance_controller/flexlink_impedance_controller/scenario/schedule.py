@@ -9,6 +9,7 @@ the states up to k - 1.
 
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import Any
 
 from flexlink_msgs_py.contract import ScenarioEvent
 
@@ -58,11 +59,11 @@ class SwitchAction:
     reason: str = ''
 
     @property
-    def time_s(self):
+    def time_s(self) -> float:
         """Simulated time of the step [s] (correctly rounded, as parsed from an event)."""
         return self.time_ns / 1e9
 
-    def describe(self):
+    def describe(self) -> str:
         """The reason an accepted action reports on ``scenario_events`` (both engines)."""
         if self.what == ScenarioEvent.CONTACT_DESIRED:
             return f'x_d = {self.desired_position_m:g} m; {self.reason}'
@@ -87,7 +88,7 @@ class ScenarioSchedule:
     index (a state sent again) is ignored; a skipped index breaks the consecutive run.
     """
 
-    def __init__(self, scenario, step_ns):
+    def __init__(self, scenario: Scenario, step_ns: int) -> None:
         if not isinstance(scenario, Scenario):
             raise TypeError(f'scenario must be a Scenario, found {type(scenario).__name__}')
         if isinstance(step_ns, bool) or not isinstance(step_ns, int):
@@ -100,22 +101,22 @@ class ScenarioSchedule:
         self.duration_ns = int(round(scenario.duration_s * 1e9))
         self._phase = Phase.FREE
         self._consecutive = 0
-        self._last_index = None
-        self.switch_step_index = None
+        self._last_index: int | None = None
+        self.switch_step_index: int | None = None
 
     @property
-    def phase(self):
+    def phase(self) -> 'Phase':
         """:attr:`Phase.FREE` before the switch, :attr:`Phase.CONTACT` after."""
         return self._phase
 
     @property
-    def switch_time_s(self):
+    def switch_time_s(self) -> float | None:
         """Simulated time of the switch [s], None before it."""
         if self.switch_step_index is None:
             return None
         return self.switch_step_index * self.step_ns * 1e-9
 
-    def initial_parameters(self):
+    def initial_parameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
         """Parameters to apply before the first step.
 
         Returns
@@ -127,7 +128,7 @@ class ScenarioSchedule:
         return (dict(self.scenario.plant_params, **self.scenario.simulated_plant),
                 dict(self.scenario.free_gains))
 
-    def update(self, step_index, force):
+    def update(self, step_index: int, force: float) -> list[SwitchAction]:
         """Account for one plant step and return the switch actions due at it.
 
         Parameters
@@ -175,12 +176,15 @@ class ScenarioSchedule:
             actions.append(SwitchAction(ScenarioEvent.CONTACT_GAINS.value, step_index, time_ns,
                                         parameters=dict(self.scenario.contact_gains),
                                         reason=reason))
+        # a scenario with a contact phase has its contact trajectory
         actions.append(SwitchAction(ScenarioEvent.CONTACT_DESIRED.value, step_index, time_ns,
-                                    desired_position_m=self.scenario.contact_desired.position_m,
+                                    desired_position_m=(
+                                        self.scenario.contact_desired  # type: ignore[union-attr]
+                                        .position_m),
                                     reason=reason))
         return actions
 
-    def desired(self, t_s):
+    def desired(self, t_s: float) -> tuple[float, float, float]:
         """Desired tip trajectory of the current phase.
 
         Parameters
@@ -195,10 +199,10 @@ class ScenarioSchedule:
             switch.
         """
         if self._phase == Phase.CONTACT:
-            return self.scenario.contact_desired.evaluate(t_s)
+            return self.scenario.contact_desired.evaluate(t_s)  # type: ignore[union-attr]
         return self.scenario.free_desired.evaluate(t_s)
 
-    def finished(self, step_index):
+    def finished(self, step_index: int) -> bool:
         """True when step ``step_index`` is at or past the scenario duration.
 
         The state of that step is the last one of the run; no command is needed for it.

@@ -69,7 +69,9 @@ hold for the whole run. A pinned value replaces the file's value in ``plant`` an
 from dataclasses import dataclass, field
 from enum import Enum
 import math
+from pathlib import Path
 import re
+from typing import Any
 
 from flexlink_msgs_py.errors import InputError
 from flexlink_msgs_py.params import ParameterError, validate_value
@@ -146,7 +148,7 @@ class DesiredTrajectory:
             raise ValueError(f'kind must be one of {", ".join(k.value for k in TrajectoryKind)}'
                              f', found {self.kind!r}') from None
 
-    def evaluate(self, t_s):
+    def evaluate(self, t_s: float) -> tuple[float, float, float]:
         """Return ``(x_d [m], x_d_dot [m/s], x_d_ddot [m/s^2])`` at time ``t_s`` [s]."""
         if self.kind == TrajectoryKind.RAMP:
             return self.start_m + self.rate_m_per_s * t_s, self.rate_m_per_s, 0.0
@@ -224,7 +226,7 @@ class Scenario:
     raw_text: str = ''
     document: dict = field(default_factory=dict)
 
-    def plant_value(self, name):
+    def plant_value(self, name: str) -> Any:
         """A plant parameter: the scenario's override, else the plant default."""
         if name in self.plant_params:
             return self.plant_params[name]
@@ -234,16 +236,16 @@ class Scenario:
         raise KeyError(f'unknown plant parameter {name!r}')
 
     @property
-    def wall_position_m(self):
+    def wall_position_m(self) -> float:
         """Wall surface position x_wall [m]."""
         return self.plant_value('wall.position')
 
     @property
-    def wall_stiffness_n_per_m(self):
+    def wall_stiffness_n_per_m(self) -> float:
         """Wall stiffness k_e [N/m]."""
         return self.plant_value('wall.stiffness')
 
-    def contact_value(self, name, default=None):
+    def contact_value(self, name: str, default: Any = None) -> Any:
         """A controller parameter in force after the switch (contact, else free gains)."""
         if name in self.contact_gains:
             return self.contact_gains[name]
@@ -427,7 +429,8 @@ def _contact_desired(check, value, key, wall_position):
     return DesiredTrajectory(TrajectoryKind.CONSTANT, position_m=position), None
 
 
-def scenario_from_dict(document, source='<mapping>', raw_text=''):
+def scenario_from_dict(document: dict[str, Any], source: str = '<mapping>', raw_text: str = ''
+                       ) -> 'Scenario':
     """Validate a parsed scenario mapping.
 
     Parameters
@@ -518,7 +521,7 @@ def scenario_from_dict(document, source='<mapping>', raw_text=''):
                     raw_text=raw_text, document=document)
 
 
-def load_scenario(path):
+def load_scenario(path: str | Path) -> 'Scenario':
     """Read and validate a scenario YAML file.
 
     Parameters

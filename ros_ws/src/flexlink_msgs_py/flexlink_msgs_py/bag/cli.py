@@ -28,7 +28,7 @@ __all__ = ['register', 'bag_command', 'serve_bag', 'add_server_arguments', 'serv
 SETTLE_S = 1.0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: 'argparse._SubParsersAction[argparse.ArgumentParser]') -> None:
     """Add ``bag`` with its ``info`` and ``repair`` actions to an argparse subparsers object."""
     parser = subparsers.add_parser('bag', help='inspect or repair a recorded bag',
                                    description=__doc__.split('\n\n')[0])
@@ -56,7 +56,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     serve.set_defaults(func=bag_command)
 
 
-def add_server_arguments(parser):
+def add_server_arguments(parser: argparse.ArgumentParser) -> None:
     """``--host`` and ``--port`` of a Foxglove WebSocket server (shared with ``watch``)."""
     from flexlink_msgs_py.foxglove.stream import DEFAULT_HOST, DEFAULT_PORT
     parser.add_argument('--host', default=None, metavar='ADDRESS',
@@ -67,7 +67,7 @@ def add_server_arguments(parser):
                         help=f'TCP port (default {DEFAULT_PORT}; 0 = any free port)')
 
 
-def server_host(args, prog):
+def server_host(args: argparse.Namespace, prog: str) -> str:
     """The host to serve on from ``--host``; a warning on stderr for a non-loopback one."""
     from flexlink_msgs_py.foxglove.stream import DEFAULT_HOST, host_warning
     host = DEFAULT_HOST if args.host is None else args.host
@@ -77,12 +77,12 @@ def server_host(args, prog):
     return host
 
 
-def _fail(message, code):
+def _fail(message: str, code: int) -> int:
     print(f'flexlink bag: {message}', file=sys.stderr)
     return code
 
 
-def _looks_like_bag(path):
+def _looks_like_bag(path: Path) -> bool:
     for entry in path.iterdir():
         if entry.name == 'metadata.yaml' or entry.suffix in ('.mcap', '.db3') \
                 or (entry.is_dir() and entry.name.startswith('_open_chunk_')):

@@ -56,7 +56,8 @@ import shutil
 import sqlite3
 import struct
 import time
-from typing import Any
+from types import TracebackType
+from typing import Any, Callable, Generator, Literal, Mapping
 
 import numpy as np
 from rosbags.rosbag2 import Reader
@@ -114,8 +115,10 @@ class BagWriter:
         Newest header stamp [ns] of a per-step topic written.
     """
 
-    def __init__(self, path, storage='mcap', custom_data=None, split_period_ns=1_000_000_000,
-                 split_max_messages=0, topic_names=None):
+    def __init__(self, path: str | Path, storage: str = 'mcap',
+                 custom_data: Mapping[str, object] | None = None,
+                 split_period_ns: int = 1_000_000_000, split_max_messages: int = 0,
+                 topic_names: Mapping[str, str] | None = None) -> None:
         if storage not in STORAGES:
             raise ValueError(f'storage {storage!r} is not one of {sorted(STORAGES)}')
         if int(split_period_ns) < 0 or int(split_max_messages) < 0:
@@ -131,23 +134,24 @@ class BagWriter:
         self.split_period_ns = int(split_period_ns)
         self.split_max_messages = int(split_max_messages)
         self._topics = recorded_topics(topic_names)
-        self._names = {}
+        self._names: dict[str, str] = {}
         for stored in self._topics:
             self._names[stored] = stored
-            self._names[contract_topic(stored).name] = stored
-        self._per_step = {stored for stored in self._topics if contract_topic(stored).per_step}
-        self._chunks = []
+            self._names[contract_topic(stored).name] = stored  # type: ignore[union-attr]
+        self._per_step = {stored for stored in self._topics
+                          if contract_topic(stored).per_step}  # type: ignore[union-attr]
+        self._chunks: list[dict[str, Any]] = []
         self._index = 0
-        self._writer = None
-        self._connections = {}
-        self._chunk_counts = {}
+        self._writer: StorageWriter | None = None
+        self._connections: dict[str, Any] = {}
+        self._chunk_counts: dict[str, int] = {}
         self._chunk_count = 0
-        self._chunk_start = None
-        self._chunk_end = None
-        self._chunk_lo = None
-        self._chunk_hi = None
+        self._chunk_start: int | None = None
+        self._chunk_end: int | None = None
+        self._chunk_lo: int | None = None
+        self._chunk_hi: int | None = None
         self.message_count = 0
-        self.newest_stamp_ns = None
+        self.newest_stamp_ns: int | None = None
         self._closed = False
         self._flushed_at = time.monotonic()
         write_metadata(self.path, self.storage, self._chunks, self._topics, self.custom_data)
@@ -158,10 +162,10 @@ class BagWriter:
         """Number of complete chunks on disk."""
         return len(self._chunks)
 
-    def _chunk_name(self, index):
+    def _chunk_name(self, index: int) -> str:
         return f'{self.path.name}_{index}{STORAGES[self.storage][1]}'
 
-    def _open_chunk(self):
+    def _open_chunk(self) -> None:
         plugin = STORAGES[self.storage][0]
         self._writer = StorageWriter(self.path / f'{OPEN_PREFIX}{self._index}',
                                      version=BAG_VERSION, storage_plugin=plugin)
@@ -178,8 +182,9 @@ class BagWriter:
         self._chunk_start = self._chunk_end = None
         self._chunk_lo = self._chunk_hi = None
 
-    def _close_chunk(self):
-        writer, self._writer = self._writer, None
+    def _close_chunk(self) -> None:
+        writer: StorageWriter
+        writer, self._writer = self._writer, None  # type: ignore[assignment]  # a chunk is open
         tmpdir = writer.path
         if self._chunk_count == 0:
             writer.abort()
@@ -206,7 +211,7 @@ class BagWriter:
         self._close_chunk()
         self._open_chunk()
 
-    def write(self, topic_name, t_ns_receive, raw_cdr_bytes) -> bool:
+    def write(self, topic_name: str, t_ns_receive: int, raw_cdr_bytes: bytes) -> bool:
         """Write one serialized message.
 
         Parameters
@@ -242,7 +247,8 @@ class BagWriter:
             self.roll_over()
             rolled = True
         t_ns = int(t_ns_receive)
-        self._writer.write(self._connections[topic_name], t_ns, raw_cdr_bytes)
+        self._writer.write(  # type: ignore[union-attr]  # open until closed
+            self._connections[topic_name], t_ns, raw_cdr_bytes)
         if time.monotonic() - self._flushed_at >= FLUSH_PERIOD_S:
             self.flush()
         self._chunk_counts[topic_name] += 1
@@ -252,13 +258,14 @@ class BagWriter:
         self._chunk_end = t_ns if self._chunk_end is None else max(self._chunk_end, t_ns)
         return rolled
 
-    def _maybe_roll(self, stamp):
+    def _maybe_roll(self, stamp: int) -> bool:
         period = self.split_period_ns
         if not period:
             return False
         rolled = False
         if self._chunk_hi is not None and self._chunk_count and (
-                stamp >= self._chunk_hi or stamp < self._chunk_lo - period):
+                stamp >= self._chunk_hi
+                or stamp < self._chunk_lo - period):  # type: ignore[operator]  # set with hi
             self.roll_over()
             rolled = True
         if self._chunk_hi is None:
@@ -274,7 +281,7 @@ class BagWriter:
         """
         self._flushed_at = time.monotonic()
         if not self._closed and self._writer is not None:
-            self._writer.storage.flush()
+            self._writer.storage.flush()  # type: ignore[union-attr]  # open writer
 
     def close(self) -> None:
         """Close the open chunk and write the final ``metadata.yaml`` (idempotent)."""
@@ -288,16 +295,19 @@ class BagWriter:
         """True after :meth:`close`."""
         return self._closed
 
-    def __enter__(self):
+    def __enter__(self) -> 'BagWriter':
         return self
 
-    def __exit__(self, exc_type, exc, tb):
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> Literal[False]:
         self.close()
         return False
 
 
-def open_writer(path, storage='mcap', custom_data=None, split_period_ns=1_000_000_000,
-                split_max_messages=0, topic_names=None) -> BagWriter:
+def open_writer(path: str | Path, storage: str = 'mcap',
+                custom_data: Mapping[str, object] | None = None,
+                split_period_ns: int = 1_000_000_000, split_max_messages: int = 0,
+                topic_names: Mapping[str, str] | None = None) -> BagWriter:
     """Create a bag for ``contract.RECORDED_TOPICS``; see :class:`BagWriter`.
 
     Parameters
@@ -362,12 +372,12 @@ class PlaybackClock:
     time.
     """
 
-    def __init__(self, stamped, pace=Pace.SIMULATED):
+    def __init__(self, stamped: Mapping[str, bool], pace: Pace | str = Pace.SIMULATED) -> None:
         self.stamped = dict(stamped)
         self.pace = Pace(pace)
-        self.now_ns = None
+        self.now_ns: int | None = None
 
-    def time_ns(self, topic: str, log_ns: int, data: bytes):
+    def time_ns(self, topic: str, log_ns: int, data: bytes) -> int | None:
         """Play time [ns] of one message (None: at once, no stamp seen yet)."""
         if self.pace == Pace.RECORDED:
             return log_ns
@@ -377,7 +387,7 @@ class PlaybackClock:
         return self.now_ns
 
 
-def simulated_span(path):
+def simulated_span(path: str | Path) -> tuple[int, int] | None:
     """First and last simulated time of a bag's plant states, from their header stamps.
 
     Parameters
@@ -392,7 +402,8 @@ def simulated_span(path):
         per step, stamped with the step's simulated instant); None when the bag holds no
         plant state. The bytes are read, not deserialized.
     """
-    first = last = None
+    first: int | None = None
+    last: int | None = None
     for topic, _, _, data in iter_raw(path):
         known = contract_topic(topic)
         if known is None or known.name != contract.JOINT_STATES.name:
@@ -402,17 +413,17 @@ def simulated_span(path):
             continue
         first = stamp if first is None else min(first, stamp)
         last = stamp if last is None else max(last, stamp)
-    return None if first is None else (first, last)
+    return None if first is None else (first, last)  # type: ignore[return-value]  # both set
 
 
-def iter_raw(path):
+def iter_raw(path: str | Path) -> Generator[tuple[str, str, int, bytes], None, None]:
     """Yield ``(topic, msgtype, t_ns_log, raw_bytes)`` of a bag directory or storage file."""
     with Reader(Path(path)) as reader:
         for connection, t_ns, data in reader.messages():
             yield connection.topic, connection.msgtype, t_ns, bytes(data)
 
 
-def deserialize(raw, msgtype) -> Any:
+def deserialize(raw: bytes, msgtype: str) -> Any:
     """Deserialize CDR bytes with the Jazzy typestore, tolerating Fast CDR tail padding.
 
     Fast CDR (rclpy ``serialize_message`` and Fast DDS) can leave up to 8 bytes after the
@@ -447,7 +458,7 @@ def deserialize(raw, msgtype) -> Any:
     return message
 
 
-def to_plain(value) -> object:
+def to_plain(value: object) -> object:
     """A deserialised message as plain Python data (dicts, lists, numbers), comparable with ==.
 
     Parameters
@@ -465,7 +476,9 @@ def to_plain(value) -> object:
     return value
 
 
-def read_bag(path, names: str = 'contract', progress=None) -> dict:
+def read_bag(path: str | Path, names: str = 'contract',
+             progress: Callable[[int, int], object] | None = None
+             ) -> dict[str, list[tuple[int, Any]]]:
     """Read a whole bag and deserialize it with the Jazzy typestore.
 
     Parameters
@@ -490,11 +503,11 @@ def read_bag(path, names: str = 'contract', progress=None) -> dict:
     if names not in ('contract', 'stored'):
         raise ValueError(f'names {names!r} refused: must be contract or stored')
 
-    def key(topic):
+    def key(topic: str) -> str:
         known = contract_topic(topic) if names == 'contract' else None
         return topic if known is None else known.name
 
-    result: dict[str, list] = {}
+    result: dict[str, list[tuple[int, Any]]] = {}
     try:
         with Reader(Path(path)) as reader:
             for connection in reader.connections:

@@ -11,7 +11,7 @@ import os
 from pathlib import Path
 import re
 import struct
-from typing import Optional, TYPE_CHECKING
+from typing import Any, Final, Mapping, Optional, TYPE_CHECKING
 
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
                                 QosReliability, QosTime)
@@ -33,7 +33,7 @@ __all__ = ['BAG_VERSION', 'BagError', 'STORAGES', 'SUFFIX_STORAGE', 'OPEN_PREFIX
            'bag_custom_data', 'bag_info', 'format_bag_info']
 
 #: rosbag2 metadata version written.
-BAG_VERSION = 9
+BAG_VERSION: Final = 9
 
 
 class BagError(InputError):
@@ -78,7 +78,7 @@ def fully_qualified(name: str, namespace: str = '/') -> str:
     return f'{namespace.rstrip("/")}/{name}'
 
 
-def contract_topic(name: str):
+def contract_topic(name: str) -> contract.Topic | None:
     """The contract topic a stored topic name stands for, matched on its last name component.
 
     Parameters
@@ -130,11 +130,11 @@ def message_definition(msgtype: str) -> str:
     return text
 
 
-def _qos_time(seconds_nsec):
+def _qos_time(seconds_nsec: tuple[int, int]) -> QosTime:
     return QosTime(*seconds_nsec)
 
 
-def offered_qos_profiles() -> list:
+def offered_qos_profiles() -> list[Qos]:
     """Offered QoS of every contract topic as rosbags ``Qos`` (from ``QOS_DESCRIPTION``).
 
     Durations are ``0 s 0 ns`` (unspecified, the rmw default: infinite deadline, lifespan
@@ -149,7 +149,7 @@ def offered_qos_profiles() -> list:
                 liveliness_lease_duration=zero, avoid_ros_namespace_conventions=False)]
 
 
-def stamp_ns(data: bytes):
+def stamp_ns(data: bytes) -> int | None:
     """Simulated time [ns] of a serialized message whose first field is a Time or Header.
 
     Parameters
@@ -166,16 +166,18 @@ def stamp_ns(data: bytes):
         return None
     fmt = '<iI' if data[1] & 1 else '>iI'
     sec, nanosec = struct.unpack_from(fmt, data, 4)
-    return sec * 1_000_000_000 + nanosec
+    t_ns: int = sec * 1_000_000_000 + nanosec
+    return t_ns
 
 
-def dump_yaml(obj) -> str:
+def dump_yaml(obj: object) -> str:
     """YAML text of ``obj`` (block style, the C dumper when available)."""
     dumper = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
-    return yaml.dump(obj, Dumper=dumper, default_flow_style=False)
+    text: str = yaml.dump(obj, Dumper=dumper, default_flow_style=False)
+    return text
 
 
-def _atomic_write(path, text):
+def _atomic_write(path: Path, text: str) -> None:
     tmp = path.with_name(path.name + '.tmp')
     with open(tmp, 'w', encoding='utf8') as out:
         out.write(text)
@@ -184,13 +186,17 @@ def _atomic_write(path, text):
     os.replace(tmp, path)
 
 
-def write_metadata(path, storage: str, chunks: list, topics: dict, custom_data: dict) -> None:
+def write_metadata(path: str | Path, storage: str, chunks: list[dict[str, Any]],
+                   topics: dict[str, tuple[str, str, list[Qos]]],
+                   custom_data: dict[str, str]) -> None:
     """Write ``metadata.yaml`` of a bag directory (see :func:`bag_metadata` for the arguments)."""
     info = bag_metadata(storage, chunks, topics, custom_data)
     _atomic_write(Path(path) / METADATA_FILE, dump_yaml({'rosbag2_bagfile_information': info}))
 
 
-def bag_metadata(storage: str, chunks: list, topics: dict, custom_data: dict) -> dict:
+def bag_metadata(storage: str, chunks: list[dict[str, Any]],
+                 topics: dict[str, tuple[str, str, list[Qos]]],
+                 custom_data: dict[str, str]) -> dict[str, Any]:
     """The rosbag2 bag metadata (version 9) of a bag, as a dict.
 
     Parameters
@@ -242,7 +248,8 @@ def bag_metadata(storage: str, chunks: list, topics: dict, custom_data: dict) ->
     return info
 
 
-def recorded_topics(topic_names: Optional[dict] = None) -> dict:
+def recorded_topics(topic_names: Optional[Mapping[str, str]] = None
+                    ) -> dict[str, tuple[str, str, list[Qos]]]:
     """Stored name -> (msgtype, RIHS01 hash, QoS list) of every recorded contract topic.
 
     ``topic_names`` maps contract names to stored names; missing ones are qualified in the root
@@ -259,7 +266,7 @@ def recorded_topics(topic_names: Optional[dict] = None) -> dict:
 MAX_METADATA_BYTES = 64 << 20
 
 
-def load_metadata(path) -> dict:
+def load_metadata(path: str | Path) -> dict[str, Any]:
     """``rosbag2_bagfile_information`` of the bag directory ``path``.
 
     Raises
@@ -278,7 +285,7 @@ def load_metadata(path) -> dict:
     return info
 
 
-def bag_custom_data(path) -> dict:
+def bag_custom_data(path: str | Path) -> dict[str, str]:
     """``custom_data`` of a bag directory (dict of str, empty when there is none).
 
     Raises
@@ -294,7 +301,7 @@ def bag_custom_data(path) -> dict:
     return dict(custom)
 
 
-def bag_info(path) -> dict:
+def bag_info(path: str | Path) -> dict[str, Any]:
     """Summary of a bag directory.
 
     Returns
@@ -317,7 +324,7 @@ def bag_info(path) -> dict:
             'custom_data': sorted((meta.get('custom_data') or {}).keys())}
 
 
-def format_bag_info(info: dict) -> str:
+def format_bag_info(info: dict[str, Any]) -> str:
     """Human-readable text of a :func:`bag_info` dict.
 
     With ``info['simulated_span_ns']`` (``(first, last)`` header stamps [ns] of the plant

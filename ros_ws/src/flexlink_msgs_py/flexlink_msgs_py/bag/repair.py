@@ -15,7 +15,7 @@ import shutil
 import sqlite3
 import struct
 import tempfile
-from typing import Any
+from typing import Any, Iterable, Iterator
 
 from mcap.exceptions import McapError
 from mcap.records import Channel, Chunk, Message, Metadata
@@ -37,7 +37,7 @@ _READ_ERRORS = (McapError, EOFError, ValueError, OSError, MemoryError, OverflowE
                 UnicodeDecodeError, struct.error, IndexError)
 
 
-def _mcap_records(data):
+def _mcap_records(data: bytes) -> Iterator[Any]:
     """The records of the MCAP bytes ``data`` up to the end or the first damaged record."""
     reader = StreamReader(BytesIO(data), skip_magic=True, emit_chunks=True,
                           record_size_limit=len(data))
@@ -51,15 +51,15 @@ def _mcap_records(data):
             return
 
 
-def _salvage_mcap(file):
+def _salvage_mcap(file: str | Path) -> list[tuple[str, int, bytes]]:
     """``(topic, t_ns, data)`` of every message before a truncation, in file order."""
     data = Path(file).read_bytes()
-    out = []
+    out: list[tuple[str, int, bytes]] = []
     if data[:8] != b'\x89MCAP0\r\n':
         return out
-    channels = {}
+    channels: dict[int, str] = {}
 
-    def take(record):
+    def take(record: object) -> None:
         if isinstance(record, Channel):
             channels[record.id] = record.topic
         elif isinstance(record, Message) and record.channel_id in channels:
@@ -80,8 +80,8 @@ def _salvage_mcap(file):
     return out
 
 
-def _salvage_sqlite(file):
-    out = []
+def _salvage_sqlite(file: str | Path) -> list[tuple[str, int, bytes]]:
+    out: list[tuple[str, int, bytes]] = []
     with tempfile.TemporaryDirectory() as tmp:
         copy = Path(tmp) / Path(file).name
         for extra in ('', '-journal', '-wal', '-shm'):
@@ -103,10 +103,12 @@ def _salvage_sqlite(file):
     return out
 
 
-def _scan_chunk(file):
+def _scan_chunk(file: str | Path
+                ) -> tuple[dict[str, Any], dict[str, tuple[str, str, list[Any]]], dict[str, str]]:
     """Read a complete storage file fully; return its chunk dict and custom data."""
-    counts = {}
-    start = end = None
+    counts: dict[str, int] = {}
+    start: int | None = None
+    end: int | None = None
     total = 0
     with Reader(Path(file)) as reader:
         topics = {c.topic: (c.msgtype, c.digest, list(getattr(c.ext, 'offered_qos_profiles', [])))
@@ -121,7 +123,7 @@ def _scan_chunk(file):
              'topic_counts': counts}, topics, custom)
 
 
-def check_bag(path) -> list:
+def check_bag(path: str | Path) -> list[str]:
     """Problems of a bag directory: files missing, incomplete, damaged or miscounted.
 
     Every file that ``metadata.yaml`` lists is read through (chunk CRCs checked where the
@@ -136,7 +138,7 @@ def check_bag(path) -> list:
     meta = load_metadata(path)
     expected = {entry['path']: entry.get('message_count')
                 for entry in meta.get('files') or []}
-    problems = []
+    problems: list[str] = []
     for name in meta.get('relative_file_paths') or []:
         file = path / name
         if not file.is_file():
@@ -151,9 +153,9 @@ def check_bag(path) -> list:
     return problems
 
 
-def _embedded_custom_data(file, storage):
+def _embedded_custom_data(file: str | Path, storage: str) -> dict[str, str]:
     """Custom data from the rosbag2 metadata embedded in a complete storage file."""
-    text = None
+    text: str | None = None
     try:
         if storage == 'sqlite3':
             con = sqlite3.connect(f'file:{file}?mode=ro', uri=True)
@@ -180,14 +182,16 @@ def _embedded_custom_data(file, storage):
     return dict((meta or {}).get('custom_data') or {}) if isinstance(meta, dict) else {}
 
 
-def _is_complete(file):
+def _is_complete(file: str | Path
+                 ) -> tuple[dict[str, Any], dict[str, tuple[str, str, list[Any]]],
+                            dict[str, str]] | None:
     try:
         return _scan_chunk(file)
     except Exception:  # noqa: B902 - rosbags raises various errors on damaged files
         return None
 
 
-def _free_name(path):
+def _free_name(path: Path) -> Path:
     candidate = path
     n = 1
     while candidate.exists():
@@ -196,10 +200,11 @@ def _free_name(path):
     return candidate
 
 
-def _salvaged_topics(messages):
+def _salvaged_topics(messages: Iterable[tuple[str, int, bytes]]
+                     ) -> dict[str, tuple[str, str, list[Any]]]:
     """Stored name -> (msgtype, hash, QoS) of the contract topics among salvaged messages."""
     store = typestore()
-    topics = {}
+    topics: dict[str, tuple[str, str, list[Any]]] = {}
     for topic, _, _ in messages:
         known = contract_topic(topic)
         if topic not in topics and known is not None and known in contract.RECORDED_TOPICS:
@@ -208,7 +213,8 @@ def _salvaged_topics(messages):
     return topics
 
 
-def _write_salvaged(path, storage, index, messages, custom_data):
+def _write_salvaged(path: Path, storage: str, index: int,
+                    messages: list[tuple[str, int, bytes]], custom_data: dict[str, str]) -> Path:
     """Write salvaged ``(topic, t_ns, data)`` into a complete chunk ``<bag>_<index>``."""
     suffix = STORAGES[storage][1]
     tmpdir = path / f'_salvage_{index}'
@@ -239,7 +245,7 @@ def _write_salvaged(path, storage, index, messages, custom_data):
     return target
 
 
-def repair_bag(path) -> dict:
+def repair_bag(path: str | Path) -> dict[str, Any]:
     """Make the remains of a crashed recording readable; never deletes recorded data.
 
     Complete chunk files are kept as they are. A damaged chunk (the open chunk left in
@@ -265,8 +271,8 @@ def repair_bag(path) -> dict:
     path = Path(path)
     if not path.is_dir():
         raise FileNotFoundError(f'no bag directory at {path}')
-    old_custom = None
-    storage = None
+    old_custom: dict[str, str] | None = None
+    storage: str | None = None
     try:
         meta = load_metadata(path)
         old_custom = dict(meta.get('custom_data') or {})
@@ -274,7 +280,7 @@ def repair_bag(path) -> dict:
     except Exception:  # noqa: B902 - missing or broken metadata.yaml is what we repair
         pass
 
-    def open_index(folder):
+    def open_index(folder: Path) -> int:
         match = OPEN_RE.match(folder.name)
         assert match is not None  # only folders OPEN_RE matched
         return int(match.group(1))
@@ -290,13 +296,13 @@ def repair_bag(path) -> dict:
     report: dict[str, Any] = {'storage': storage, 'complete': [], 'salvaged': {},
                               'damaged': [], 'message_count': 0, 'metadata_rewritten': False}
 
-    def index_of(file):
+    def index_of(file: Path) -> int:
         match = CHUNK_RE.search(file.name)
         return int(match.group(1)) if match else -1
 
-    chunks = {}
-    topics: dict[str, tuple] = {}
-    damaged = []
+    chunks: dict[str, tuple[int, dict[str, Any]]] = {}
+    topics: dict[str, tuple[str, str, list[Any]]] = {}
+    damaged: list[tuple[int, Path]] = []
     for file in sorted(top, key=index_of):
         scanned = _is_complete(file)
         if scanned is None:

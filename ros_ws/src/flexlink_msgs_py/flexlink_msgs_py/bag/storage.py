@@ -9,10 +9,12 @@ the bag's metadata when a file is closed (:func:`embed_metadata`).
 
 from binascii import crc32
 from io import BytesIO
+from pathlib import Path
 import struct
-from typing import Optional
+from typing import Any, Optional
 
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.interfaces import Connection
+from rosbags.rosbag2 import CompressionMode, StoragePlugin, Writer
 from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel, write_string
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 
@@ -33,20 +35,21 @@ class _McapStorage(McapWriter):
     #: Bag metadata (YAML text) to embed at close instead of the one rosbags builds.
     final_metadata: Optional[str] = None
 
-    def add_connection(self, connection, offered_qos_profiles):
+    def add_connection(self, connection: Connection, offered_qos_profiles: str) -> None:
         # rosbag2_storage_mcap: metadata offered_qos_profiles and topic_type_hash
         metadata = BytesIO()
         for key, value in (('offered_qos_profiles', offered_qos_profiles),
                            ('topic_type_hash', connection.digest)):
             write_string(metadata, key)
             write_string(metadata, value)
-        self.channels.append(Channel(connection.id, connection.msgtype, connection.topic,
-                                     connection.ext.serialization_format,
-                                     metadata.getvalue()))
+        self.channels.append(Channel(
+            connection.id, connection.msgtype, connection.topic,
+            connection.ext.serialization_format,  # type: ignore[union-attr]  # a rosbag2 one
+            metadata.getvalue()))
         self.channel_stats[connection.id] = 0
         write_channel(self.chunk.bio, self.channels[-1], self.schemas)
 
-    def close_chunk(self):
+    def close_chunk(self) -> None:
         """Close the chunk as rosbags does, then fill in its ``uncompressed_crc``.
 
         rosbags writes 0 ("not computed"); with the CRC-32 of the chunk's records, a reader
@@ -63,13 +66,13 @@ class _McapStorage(McapWriter):
         self.bio.write(struct.pack('<I', crc32(records)))
         self.bio.seek(end)
 
-    def flush(self):
+    def flush(self) -> None:
         """Write the buffered records to the file (a SIGKILL then loses nothing written)."""
         if self.chunk.bio.tell():
             self.close_chunk()
         self.bio.flush()
 
-    def close(self, version, metadata):
+    def close(self, version: int, metadata: str) -> None:
         super().close(version, self.final_metadata or metadata)
 
 
@@ -78,7 +81,7 @@ class _SqliteStorage(Sqlite3Writer):
 
     final_metadata: Optional[str] = None
 
-    def __init__(self, path, compression):
+    def __init__(self, path: Path, compression: CompressionMode) -> None:
         super().__init__(path, compression)
         # rosbag2's 'resilient' storage preset: a commit is cheap (no fsync) and survives a
         # killed process; the write-ahead log is folded into the file at close
@@ -88,18 +91,18 @@ class _SqliteStorage(Sqlite3Writer):
         self.conn.commit()
         self._pending = 0
 
-    def write(self, connection, timestamp, data):
+    def write(self, connection: Connection, timestamp: int, data: bytes | memoryview) -> None:
         super().write(connection, timestamp, data)
         self._pending += 1
         if self._pending >= SQLITE_COMMIT_MESSAGES:
             self.flush()
 
-    def flush(self):
+    def flush(self) -> None:
         """Commit the rows written so far."""
         self.conn.commit()
         self._pending = 0
 
-    def close(self, version, metadata):
+    def close(self, version: int, metadata: str) -> None:
         self.cursor.execute('INSERT INTO metadata(metadata_version, metadata) VALUES(?, ?)',
                             (version, self.final_metadata or metadata))
         self.conn.commit()
@@ -115,7 +118,7 @@ class StorageWriter(Writer):
     #: The open storage: one of the two above (rosbags' ``Writer`` types it as its own).
     storage: Optional[_McapStorage | _SqliteStorage]
 
-    def close(self):
+    def close(self) -> None:
         """Close the storage file with the metadata :func:`embed_metadata` set.
 
         rosbags' ``close`` would build its own metadata twice (YAML, a third of the recorder's
@@ -127,11 +130,12 @@ class StorageWriter(Writer):
             super().close()
             return
         storage, self.storage = self.storage, None
-        storage.close(self.version, storage.final_metadata)
+        storage.close(self.version, storage.final_metadata)  # type: ignore[arg-type]  # set
 
 
-def embed_metadata(writer: StorageWriter, storage: str, chunks: list, topics: dict,
-                   custom_data: dict) -> None:
+def embed_metadata(writer: StorageWriter, storage: str, chunks: list[dict[str, Any]],
+                   topics: dict[str, tuple[str, str, list[Any]]],
+                   custom_data: dict[str, str]) -> None:
     """Set the metadata ``writer`` embeds at close: ``chunks`` (this file last) and jazzy."""
     assert writer.storage is not None  # an open writer
     writer.storage.final_metadata = dump_yaml(bag_metadata(storage, chunks, topics, custom_data))

@@ -46,7 +46,9 @@ import ipaddress
 import logging
 import threading
 import time
-from typing import Optional
+from pathlib import Path
+from types import ModuleType
+from typing import Any, Callable, Iterable, Iterator, Optional
 
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.bag.metadata import fully_qualified, message_definition, stamp_ns
@@ -115,7 +117,8 @@ class ChannelSpec:
             self.topic.rsplit('/', 1)[-1] == contract.CLOCK.name
 
 
-def contract_channels(namespace: str = '/', topic_names: Optional[dict] = None) -> list:
+def contract_channels(namespace: str = '/', topic_names: Optional[dict[str, str]] = None
+                      ) -> list['ChannelSpec']:
     """The channels of ``contract.RECORDED_TOPICS`` in ``namespace``.
 
     Parameters
@@ -135,13 +138,13 @@ def contract_channels(namespace: str = '/', topic_names: Optional[dict] = None) 
             for t in contract.RECORDED_TOPICS]
 
 
-def bag_channels(info: dict) -> list:
+def bag_channels(info: dict[str, Any]) -> list['ChannelSpec']:
     """The channels of a bag: one per stored topic (``bag_info(...)['topics']``)."""
     return [ChannelSpec(name if name.startswith('/') else '/' + name, topic['type'])
             for name, topic in info['topics'].items()]
 
 
-def host_warning(host: str):
+def host_warning(host: str) -> str | None:
     """The warning to print for serving on ``host``, None for a loopback address.
 
     Raises
@@ -162,7 +165,7 @@ def host_warning(host: str):
             'Foxglove WebSocket protocol has no authentication)')
 
 
-def check_port(port) -> int:
+def check_port(port: object) -> int:
     """``port`` as an int in [0, 65535] (0: any free port), else :class:`InputError`."""
     if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
         raise InputError(f'port {port!r} refused: must be an integer in [0, 65535] (0 = any '
@@ -170,7 +173,7 @@ def check_port(port) -> int:
     return port
 
 
-def wall_position(marker_cdr: bytes):
+def wall_position(marker_cdr: bytes) -> tuple[float, bool] | None:
     """``(position [m], enabled)`` of the wall in a serialized ``beam_marker``, else None.
 
     The plant draws the wall as the marker of namespace ``wall``: a cube whose face is at
@@ -204,16 +207,16 @@ class FrameQueue:
         Frames dropped because the queue was full.
     """
 
-    def __init__(self, capacity=QUEUE_FRAMES):
+    def __init__(self, capacity: int = QUEUE_FRAMES) -> None:
         if isinstance(capacity, bool) or not isinstance(capacity, int) or capacity < 1:
             raise ValueError(f'capacity {capacity!r} refused: must be an integer > 0')
-        self._frames = deque(maxlen=capacity)
+        self._frames: deque[tuple[str, bytes]] = deque(maxlen=capacity)
         self._ready = threading.Condition(threading.Lock())
         self.received = 0
         self.dropped = 0
         self.closed = False
 
-    def put(self, frame) -> bool:
+    def put(self, frame: tuple[str, bytes]) -> bool:
         """Append ``frame``; return False when the oldest frame was dropped for it."""
         with self._ready:
             full = len(self._frames) == self._frames.maxlen
@@ -224,7 +227,7 @@ class FrameQueue:
             self._ready.notify()
         return not full
 
-    def take(self, timeout=None) -> list:
+    def take(self, timeout: float | None = None) -> list[tuple[str, bytes]]:
         """Every frame held (oldest first), waiting up to ``timeout`` [s] for one."""
         with self._ready:
             if not self._frames and not self.closed:
@@ -243,7 +246,7 @@ class FrameQueue:
 class SimulatedClock:
     """The simulated time of a stream: the newest stamp seen [ns], never going back."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.now_ns = 0
 
     def stamp(self, spec: ChannelSpec, data: bytes) -> int:
@@ -259,26 +262,26 @@ class SimulatedClock:
 class _Listener:
     """Server callbacks: subscriptions logged, counted."""
 
-    def __init__(self, logger):
+    def __init__(self, logger: logging.Logger) -> None:
         self.logger = logger
         self.subscriptions = 0
 
-    def on_subscribe(self, client, channel):
+    def on_subscribe(self, client: Any, channel: Any) -> None:
         self.subscriptions += 1
         self.logger.debug(f'client {client.id} subscribed to {channel.topic}')
 
-    def on_unsubscribe(self, client, channel):
+    def on_unsubscribe(self, client: Any, channel: Any) -> None:
         self.logger.debug(f'client {client.id} unsubscribed from {channel.topic}')
 
 
 class _SdkLines(logging.Handler):
     """The SDK's log records handed to the sink of the newest stream."""
 
-    sink = None
+    sink: Callable[[int, str], None] | None = None
     #: The server's own start and stop lines: the stream says where it serves itself.
     LIFECYCLE = ('Started server', 'Shutting down', 'Shutdown complete')
 
-    def emit(self, record):
+    def emit(self, record: logging.LogRecord) -> None:
         sink = self.sink
         text = record.getMessage()
         if sink is not None and not text.startswith(self.LIFECYCLE):
@@ -288,7 +291,7 @@ class _SdkLines(logging.Handler):
 _SDK_LINES = _SdkLines()
 
 
-def _route_sdk_logging(sink):
+def _route_sdk_logging(sink: Callable[[int, str], None]) -> None:
     """The SDK's log lines (refused requests, handshakes) to ``sink(level, text)``.
 
     The SDK forwards its lines to the Python loggers ``foxglove.*`` once enabled (and adds a
@@ -309,11 +312,11 @@ def _route_sdk_logging(sink):
         logger.addHandler(_SDK_LINES)
 
 
-def stderr_sink(prefix):
+def stderr_sink(prefix: str) -> Callable[[int, str], None]:
     """A log sink printing ``<prefix>: <text>`` (warnings and errors say so) on stderr."""
     import sys
 
-    def sink(level, text):
+    def sink(level: int, text: str) -> None:
         kind = 'error: ' if level >= logging.ERROR else \
             'warning: ' if level >= logging.WARNING else ''
         print(f'{prefix}: {kind}{text}', file=sys.stderr, flush=True)
@@ -347,8 +350,10 @@ class FoxgloveStream:
         Messages handed to the server.
     """
 
-    def __init__(self, channels, host=DEFAULT_HOST, port=DEFAULT_PORT, name='flexlink',
-                 queue_frames=QUEUE_FRAMES, backlog=CLIENT_BACKLOG, log=None):
+    def __init__(self, channels: Iterable[ChannelSpec], host: str = DEFAULT_HOST,
+                 port: int = DEFAULT_PORT, name: str = 'flexlink',
+                 queue_frames: int = QUEUE_FRAMES, backlog: int = CLIENT_BACKLOG,
+                 log: Callable[[int, str], None] | None = None) -> None:
         import foxglove
         from foxglove.websocket import Capability
         host_warning(host)
@@ -360,9 +365,9 @@ class FoxgloveStream:
         self.forwarded = 0
         self._listener = _Listener(self.logger)
         self._context = foxglove.Context()
-        self._specs = {}
-        self._channels = {}
-        self._walls = {}
+        self._specs: dict[str, ChannelSpec] = {}
+        self._channels: dict[str, Any] = {}
+        self._walls: dict[str, Any] = {}
         for spec in channels:
             self._add_channel(foxglove, spec)
             if spec.msgtype == contract.BEAM_MARKER.msgtype:
@@ -373,7 +378,8 @@ class FoxgloveStream:
         try:
             self.server = foxglove.start_server(
                 name=name, host=host, port=port, capabilities=[Capability.Time],
-                server_listener=self._listener, context=self._context,
+                server_listener=self._listener,  # type: ignore[arg-type]  # the two callbacks
+                context=self._context,
                 message_backlog_size=int(backlog))
         except RuntimeError as error:
             raise InputError(f'cannot serve on {host}:{port} ({error})') from None
@@ -382,7 +388,7 @@ class FoxgloveStream:
                                         daemon=True)
         self._thread.start()
 
-    def _add_channel(self, foxglove, spec):
+    def _add_channel(self, foxglove: ModuleType, spec: ChannelSpec) -> None:
         schema = foxglove.Schema(name=spec.msgtype, encoding='ros2msg',
                                  data=spec.schema_text.encode('utf8'))
         self._channels[spec.topic] = foxglove.Channel(
@@ -401,7 +407,7 @@ class FoxgloveStream:
         return f'ws://{host}:{self.port}'
 
     @property
-    def topics(self) -> list:
+    def topics(self) -> list[str]:
         """The topics of the forwarded channels, in order (the wall channel not included)."""
         return list(self._channels)
 
@@ -432,7 +438,7 @@ class FoxgloveStream:
         self.clock = SimulatedClock()
         self.server.clear_session()
 
-    def _forward(self):
+    def _forward(self) -> None:
         queue = self.queue
         while True:
             frames = queue.take(timeout=0.5)
@@ -442,12 +448,12 @@ class FoxgloveStream:
             if queue.closed and not frames:
                 return
 
-    def stats(self) -> dict:
+    def stats(self) -> dict[str, int]:
         """Counts: ``received``, ``forwarded``, ``dropped`` (queue full), ``subscriptions``."""
         return {'received': self.queue.received, 'forwarded': self.forwarded,
                 'dropped': self.queue.dropped, 'subscriptions': self._listener.subscriptions}
 
-    def close(self, timeout=2.0) -> None:
+    def close(self, timeout: float = 2.0) -> None:
         """Forward what is queued (up to ``timeout`` [s]), stop the server (idempotent)."""
         if self.queue.closed:
             return
@@ -456,7 +462,10 @@ class FoxgloveStream:
         self.server.stop()
 
 
-def paced(messages, rate=1.0, start_offset_s=0.0, sleep=time.sleep, monotonic=time.monotonic):
+def paced(messages: Iterable[tuple[ChannelSpec, bytes]], rate: float = 1.0,
+          start_offset_s: float = 0.0, sleep: Callable[[float], object] = time.sleep,
+          monotonic: Callable[[], float] = time.monotonic
+          ) -> Iterator[tuple[ChannelSpec, bytes]]:
     """Yield ``messages`` at the pace of their simulated time divided by ``rate``.
 
     The simulated time of a message is the newest stamp seen so far (a header stamp, the
@@ -481,7 +490,8 @@ def paced(messages, rate=1.0, start_offset_s=0.0, sleep=time.sleep, monotonic=ti
         raise ValueError(f'rate {rate!r} and start_offset {start_offset_s!r} refused: must be '
                          '>= 0')
     clock = SimulatedClock()
-    first = wall0 = None
+    first: int | None = None
+    wall0: float | None = None
     offset_ns = contract.seconds_to_ns(start_offset_s)
     for spec, data in messages:
         clock.stamp(spec, data)
@@ -499,7 +509,8 @@ def paced(messages, rate=1.0, start_offset_s=0.0, sleep=time.sleep, monotonic=ti
         yield spec, data
 
 
-def play_bag(stream, path, rate=1.0, loop=False, start_offset_s=0.0):
+def play_bag(stream: 'FoxgloveStream', path: str | Path, rate: float = 1.0, loop: bool = False,
+             start_offset_s: float = 0.0) -> int:
     """Serve a bag on ``stream`` in simulated time; return the messages served.
 
     One pass after the other while ``loop`` (the clients are told that time starts again,

@@ -13,9 +13,11 @@ Run: ``foxglove_server --ros-args [-p host:=127.0.0.1] [-p port:=8765] [-r __ns:
 """
 
 import logging
+from typing import Any, Callable
 
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.errors import InputError
@@ -45,9 +47,9 @@ class FoxgloveNode(Node):
     stream : FoxgloveStream
     """
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__('foxglove_server', **kwargs)
-        self.stream = None
+        self.stream: FoxgloveStream | None = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.declare_parameter('host', DEFAULT_HOST, ParameterDescriptor(
             description='address the WebSocket server binds; anything but loopback is served '
@@ -86,7 +88,7 @@ class FoxgloveNode(Node):
         self.get_logger().info(f'serving {len(names)} topics on {self.stream.url} '
                                f'(Foxglove WebSocket protocol)')
 
-    def _log(self, level, text):
+    def _log(self, level: int, text: str) -> None:
         # one call per severity: rclpy refuses a call site whose severity changes
         logger = self.get_logger()
         if level >= logging.ERROR:
@@ -96,7 +98,7 @@ class FoxgloveNode(Node):
         else:
             logger.info(text)
 
-    def _on_set_parameters(self, params):
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         result = SetParametersResult(successful=True)
         for param in params:
             value = param.value
@@ -113,22 +115,22 @@ class FoxgloveNode(Node):
                 result.reason = str(error)
         return result
 
-    def _callback(self, name):
-        def on_message(data):
+    def _callback(self, name: str) -> Callable[[bytes], None]:
+        def on_message(data: bytes) -> None:
             stream = self.stream
             if stream is not None:  # None until the server is up
                 stream.publish(self._names[name], data)
         return on_message
 
-    def _report(self):
-        dropped = self.stream.queue.dropped
+    def _report(self) -> None:
+        dropped = self.stream.queue.dropped  # type: ignore[union-attr]  # timer after start
         if dropped > self._reported_drops:
             self.get_logger().warning(
                 f'{dropped - self._reported_drops} frames dropped in the last '
                 f'{REPORT_PERIOD_S:g} s (the server did not keep up); {dropped} in all')
             self._reported_drops = dropped
 
-    def close_stream(self):
+    def close_stream(self) -> None:
         """Stop the server (idempotent) and log the counts once."""
         if self.stream is not None and not self.stream.queue.closed:
             self.stream.close()
@@ -137,13 +139,13 @@ class FoxgloveNode(Node):
                 f'served {stats["forwarded"]} of {stats["received"]} messages, '
                 f'{stats["dropped"]} dropped (queue full)')
 
-    def destroy_node(self):
+    def destroy_node(self) -> None:
         """Stop the server, then destroy the node."""
         self.close_stream()
-        return super().destroy_node()
+        return super().destroy_node()  # type: ignore[no-any-return]  # rclpy: unannotated
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> int:
     """Console script ``foxglove_server`` (:func:`~flexlink_msgs_py.ros.executors.run_node`)."""
     run_node(FoxgloveNode, 'foxglove_server', args, cleanup=FoxgloveNode.close_stream)
     return 0

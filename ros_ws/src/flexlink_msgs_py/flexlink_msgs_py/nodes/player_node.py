@@ -21,10 +21,12 @@ of the bag (unless ``loop``), 2 when the bag or a parameter is refused.
 """
 
 import time
+from typing import Any, Generator
 
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 
 from flexlink_msgs_py import contract
@@ -59,7 +61,7 @@ class PlayerNode(Node):
         True once the last pass ended and the readers acknowledged (or the wait timed out).
     """
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__('bag_player', **kwargs)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.declare_parameter('bag', '', ParameterDescriptor(
@@ -102,19 +104,20 @@ class PlayerNode(Node):
             self.pubs[name] = self.create_publisher(cls, name, qos)
         self._stamped = {name: bag.is_stamped(topic['type'])
                          for name, topic in self.info['topics'].items()}
-        self._clock = bag.PlaybackClock(self._stamped, self.pace)
-        self._origin = None
+        self._clock = bag.PlaybackClock(self._stamped, self.pace)  # type: ignore[assignment]
+        self._origin: int | None = None
         self.published = 0
         self.finished = False
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._messages = None
-        self._pending = None
-        self._wall0 = self._first = None
+        self._messages: Generator[tuple[str, str, int, bytes], None, None] | None = None
+        self._pending: tuple[str, int | None, bytes] | None = None
+        self._wall0: float | None = None
+        self._first: int | None = None
         self._wait_until = time.monotonic() + self.get_parameter('wait_for_subscribers').value
-        self._ack_until = None
+        self._ack_until: float | None = None
         self._timer = self.create_timer(TICK_S, self._on_tick, clock=self._steady)
 
-    def _on_set_parameters(self, params):
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         result = SetParametersResult(successful=True)
         for param in params:
             value = param.value
@@ -124,7 +127,7 @@ class PlayerNode(Node):
                 result.reason = f'{param.name} {value!r} refused: must be a float >= 0'
         return result
 
-    def _on_tick(self):
+    def _on_tick(self) -> None:
         try:
             self._tick()
         except Exception:  # noqa: B902 - see below
@@ -133,27 +136,27 @@ class PlayerNode(Node):
             # SIGINT / SIGTERM shut the context down while this tick was publishing: stop.
             self._timer.cancel()
 
-    def _start_pass(self):
+    def _start_pass(self) -> None:
         self._close_pass()
         self._messages = bag.iter_raw(self.path)
         self._pending = None
         self._wall0 = self._first = None
-        self._clock = bag.PlaybackClock(self._stamped, self.pace)
+        self._clock = bag.PlaybackClock(self._stamped, self.pace)  # type: ignore[assignment]
         self._origin = None
 
-    def _close_pass(self):
+    def _close_pass(self) -> None:
         if self._messages is not None:
             self._messages.close()
             self._messages = None
 
-    def _next(self):
+    def _next(self) -> tuple[str, int | None, bytes] | None:
         """The next message of this pass at or after the start offset, or None at the end:
         ``(topic, play time [ns] or None, data)``."""
         offset_ns = contract.seconds_to_ns(self.get_parameter('start_offset').value)
-        for topic, _, t_ns, data in self._messages:
+        for topic, _, t_ns, data in self._messages:  # type: ignore[union-attr]  # a pass runs
             if topic not in self.pubs:
                 continue
-            at = self._clock.time_ns(topic, t_ns, data)
+            at = self._clock.time_ns(topic, t_ns, data)  # type: ignore[attr-defined]
             if self._origin is None and at is not None:
                 self._origin = at
             if offset_ns and (at is None or at - self._origin < offset_ns):
@@ -161,7 +164,7 @@ class PlayerNode(Node):
             return topic, at, data
         return None
 
-    def _tick(self):
+    def _tick(self) -> None:
         if self.finished:
             return
         if self._ack_until is not None:
@@ -184,13 +187,14 @@ class PlayerNode(Node):
                 pass  # before the first stamp: at once
             elif self._wall0 is None:
                 self._wall0, self._first = time.monotonic(), t_ns
-            elif rate > 0 and time.monotonic() < self._wall0 + (t_ns - self._first) * 1e-9 / rate:
+            elif rate > 0 and time.monotonic() < \
+                    self._wall0 + (t_ns - self._first) * 1e-9 / rate:  # type: ignore[operator]
                 return
             self.pubs[topic].publish(data)
             self.published += 1
             self._pending = None
 
-    def _end_of_pass(self):
+    def _end_of_pass(self) -> None:
         if self.get_parameter('loop').value:
             self._start_pass()
             return
@@ -198,22 +202,22 @@ class PlayerNode(Node):
         self._ack_until = time.monotonic() + ACK_TIMEOUT_S
         self._finish()
 
-    def _finish(self):
+    def _finish(self) -> None:
         # A reliable writer destroyed at exit loses what its readers have not yet taken.
         acked = all(p.wait_for_all_acked(Duration(seconds=0)) for p in self.pubs.values())
-        if acked or time.monotonic() >= self._ack_until:
+        if acked or time.monotonic() >= self._ack_until:  # type: ignore[operator]  # set
             self.finished = True
             self._timer.cancel()
             self.get_logger().info(f'published {self.published} messages')
             self.context.try_shutdown()
 
-    def destroy_node(self):
+    def destroy_node(self) -> None:
         """Close the bag reader, then destroy the node."""
         self._close_pass()
-        return super().destroy_node()
+        return super().destroy_node()  # type: ignore[no-any-return]  # rclpy: unannotated
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> int:
     """Console script ``bag_player``: exits 0 at the end of the bag (unless ``loop``)."""
     run_node(PlayerNode, 'bag_player', args)
     return 0

@@ -37,8 +37,11 @@ import math
 import os
 from pathlib import Path
 import time
+from typing import Any, Callable, Iterator, Sequence
 
 from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.subscription import Subscription
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, SetParametersResult
 from std_msgs.msg import Header
 
@@ -63,7 +66,7 @@ DRAIN_PERIOD_MAX_S = 0.1
 NICE = 10
 
 
-def lower_priority(increment):
+def lower_priority(increment: int) -> int:
     """Lower the scheduling priority of every thread of this process by ``increment``.
 
     The DDS threads exist already when a node reads its parameters, and a nice value set on
@@ -95,12 +98,12 @@ class RecorderNode(Node):
     """
 
     #: The recorded subscriptions, which :meth:`drain` takes (not the executor).
-    _drained: frozenset = frozenset()
+    _drained: frozenset[Subscription] = frozenset()
 
-    def __init__(self, own_process=False, **kwargs):
+    def __init__(self, own_process: bool = False, **kwargs: Any) -> None:
         super().__init__('bag_recorder', **kwargs)
-        self.writer = None
-        self.write_error = None  # why the bag could not be written, when it could not
+        self.writer: bag.BagWriter | None = None
+        self.write_error: str | None = None  # why the bag could not be written, when it could not
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.declare_parameter('output', '', ParameterDescriptor(
             description='bag directory to create (required; must not exist or be empty)',
@@ -130,7 +133,7 @@ class RecorderNode(Node):
             self.declare_parameter(spec.name, spec.default, ParameterDescriptor(
                 description=spec.description))
         check_startup_arguments(self)
-        self._end_ns = None  # stamp of the scenario's end event
+        self._end_ns: int | None = None  # stamp of the scenario's end event
         output = self.get_parameter('output').value
         if not output:
             raise ValueError('parameter output (bag directory) is required')
@@ -158,7 +161,7 @@ class RecorderNode(Node):
         self._progress_dirty = False
         self._announced = False
         self._all_seen_ticks = 0
-        self._last_message = None
+        self._last_message: float | None = None
         # Log times: the node's clock (ROS time) when use_sim_time is set, else the system
         # clock read directly (what ROS time is then, without a Time object per message).
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
@@ -175,7 +178,7 @@ class RecorderNode(Node):
         self.get_logger().info(f'recording {len(self._subs)} topics into {output} '
                                f'({self.writer.storage})')
 
-    def _on_set_parameters(self, params):
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         result = SetParametersResult(successful=True)
         for param in params:
             value = param.value
@@ -212,18 +215,18 @@ class RecorderNode(Node):
         return result
 
     @property
-    def subscriptions(self):
+    def subscriptions(self) -> Iterator[Subscription]:
         """The subscriptions an executor dispatches: not the recorded ones (:meth:`drain`)."""
         drained = self._drained
         return (sub for sub in super().subscriptions if sub not in drained)
 
-    def _callback(self, topic_name):
+    def _callback(self, topic_name: str) -> Callable[[bytes], None]:
         """For an executor that dispatches the recorded subscriptions after all: one message."""
-        def on_message(data):
+        def on_message(data: bytes) -> None:
             self._write([(time.time_ns(), 0, topic_name, data)])
         return on_message
 
-    def drain(self, report=True):
+    def drain(self, report: bool = True) -> None:
         """Write every message waiting on the recorded subscriptions, in arrival order.
 
         Each topic's messages come in their order; across topics they are ordered by their
@@ -234,7 +237,7 @@ class RecorderNode(Node):
         writer = self.writer
         if writer is None or writer.closed:
             return
-        batch = []
+        batch: list[tuple[int, int, str, bytes]] = []
         for name, subscription in self._recorded:
             for data, info in take_waiting(subscription):
                 batch.append((info.get('received_timestamp') or time.time_ns(), len(batch),
@@ -243,7 +246,7 @@ class RecorderNode(Node):
             batch.sort()  # by receive time; the index keeps each topic's order on ties
             self._write(batch, report)
 
-    def _write(self, batch, report=True):
+    def _write(self, batch: Sequence[tuple[int, int, str, bytes]], report: bool = True) -> None:
         """Write ``(log time [ns], index, topic, bytes)`` records, then report progress."""
         writer = self.writer
         if writer is None or writer.closed:
@@ -260,13 +263,13 @@ class RecorderNode(Node):
         if report:
             self.publish_progress()
 
-    def _on_scenario_event(self, msg):
+    def _on_scenario_event(self, msg: Any) -> None:
         t_ns, events = contract.read_events(msg)
         if self._end_ns is None and any(event.get('what') == contract.ScenarioEvent.END
                                         for event in events):
             self._end_ns = t_ns
 
-    def run_over(self):
+    def run_over(self) -> bool:
         """True once the scenario ended the run (``run.exit_on_end``) and the bag holds its
         last step, with no message for half a second."""
         if self._end_ns is None or not self.get_parameter('run.exit_on_end').value:
@@ -277,15 +280,17 @@ class RecorderNode(Node):
         return (self.writer.newest_stamp_ns or -1) >= self._end_ns and quiet > 0.5 or \
             quiet > 10.0
 
-    def publish_progress(self):
+    def publish_progress(self) -> None:
         """Publish ``recorder_progress``: newest per-step stamp and messages written."""
         msg = Header()
-        contract.ns_to_stamp(self.writer.newest_stamp_ns or 0, msg.stamp)
-        msg.frame_id = str(self.writer.message_count)
+        # called while the bag is open
+        contract.ns_to_stamp(self.writer.newest_stamp_ns or 0,  # type: ignore[union-attr]
+                             msg.stamp)
+        msg.frame_id = str(self.writer.message_count)  # type: ignore[union-attr]
         self.progress_pub.publish(msg)
         self._progress_dirty = False
 
-    def _on_timer(self):
+    def _on_timer(self) -> None:
         if self.writer is None or self.writer.closed:
             return
         if self._unflushed:
@@ -323,7 +328,7 @@ class RecorderNode(Node):
                 self.close_bag()
                 self.context.try_shutdown()
 
-    def _write_failed(self, error):
+    def _write_failed(self, error: OSError) -> None:
         """A write failed (a full disk, a removed folder): stop recording, say so once.
 
         The files closed so far stay as they are; the open one is left for
@@ -334,12 +339,16 @@ class RecorderNode(Node):
         """
         self.write_error = f'{error.strerror or error}'
         self.get_logger().error(
-            f'cannot write the bag {self.writer.path} ({self.write_error}): recording stopped '
-            f'after {self.writer.message_count} messages; the closed files are kept, '
-            f'flexlink bag repair {self.writer.path} makes the rest readable')
+            # the bag was open until now
+            f'cannot write the bag {self.writer.path} '  # type: ignore[union-attr]
+            f'({self.write_error}): recording stopped '
+            f'after {self.writer.message_count} messages; '  # type: ignore[union-attr]
+            f'the closed files are kept, '
+            f'flexlink bag repair {self.writer.path} '  # type: ignore[union-attr]
+            'makes the rest readable')
         self.writer = None
 
-    def close_bag(self):
+    def close_bag(self) -> None:
         """Close the bag (idempotent) after a last drain: complete last chunk and final
         ``metadata.yaml``."""
         if self.writer is not None and not self.writer.closed and self.context.ok():
@@ -355,7 +364,7 @@ class RecorderNode(Node):
                                    f'{self.writer.chunk_count} files')
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> int:
     """Console script ``bag_recorder`` (:func:`~flexlink_msgs_py.ros.executors.run_node`).
 
     SIGINT and SIGTERM only set a flag (rclpy's own handlers are not installed: they shut the

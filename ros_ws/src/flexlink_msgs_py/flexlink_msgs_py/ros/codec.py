@@ -34,6 +34,7 @@ draws values, stamps, joint counts and names and checks writers and readers agai
 """
 
 import struct
+from typing import Any, Callable, Iterable, Mapping, Sequence, TypeVar
 
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.contract import ContractError
@@ -68,51 +69,54 @@ class Layout:
     declaration order.
     """
 
-    def __init__(self):
+    def __init__(self) -> None:
         self._bytes = bytearray(CDR_LE)
         self._kinds = bytearray([_CONST] * 4)
-        self._groups = []  # (offset, struct format) of each group of values
-        self.length = None
-        self.template = None
+        self._groups: list[tuple[int, str]] = []  # (offset, struct format) of each group
+        self.length: Any = None  # int once sealed
+        self.template: Any = None  # bytes once sealed
+        self.constants: list[bytes]
+        self.pack: Callable[..., bytes]
+        self.unpack: Callable[[Any], tuple[Any, ...]]
 
-    def _align(self, size):
+    def _align(self, size: int) -> None:
         pad = -(len(self._bytes) - 4) % size  # CDR aligns from the end of the header
         self._bytes += bytes(pad)
         self._kinds += bytes([_PAD]) * pad
 
-    def _append(self, data, kind):
+    def _append(self, data: bytes, kind: int) -> None:
         self._bytes += data
         self._kinds += bytes([kind]) * len(data)
 
-    def count(self, value):
+    def count(self, value: int) -> None:
         """A uint32 the layout fixes (a sequence length)."""
         self._align(4)
         self._append(struct.pack('<I', value), _CONST)
 
-    def string(self, text):
+    def string(self, text: str) -> None:
         """A string the layout fixes (a frame id, a joint name)."""
         data = text.encode() + b'\0'
         self.count(len(data))
         self._append(data, _CONST)
 
-    def values(self, fmt):
+    def values(self, fmt: str) -> None:
         """A group of values written and read: a ``struct`` format of one-letter fields."""
         if fmt:
             self._align(struct.calcsize('<' + fmt[0]))
         self._groups.append((len(self._bytes), fmt))
         self._append(bytes(struct.calcsize('<' + fmt)), _VALUE)
 
-    def doubles(self, n):
+    def doubles(self, n: int) -> None:
         """A float64 sequence of ``n`` values (its length fixed, its values one group)."""
         self.count(n)
         self.values('d' * n)
 
-    def kept(self, fmt):
+    def kept(self, fmt: str) -> None:
         """Fields a reader skips; a writer writes the template's values (0 in the contract)."""
         self._align(struct.calcsize('<' + fmt[0]))
         self._append(bytes(struct.calcsize('<' + fmt)), _KEPT)
 
-    def seal(self, serialized, sample):
+    def seal(self, serialized: bytes, sample: Sequence[float]) -> 'Layout':
         """Take ``serialized`` (``serialize_message`` of a message of this shape) as template.
 
         Parameters
@@ -164,7 +168,7 @@ class Layout:
         self._expected = int.from_bytes(self.template, 'little') & self._mask
         return self
 
-    def fits(self, data):
+    def fits(self, data: bytes) -> bool:
         """True when ``data`` has this layout: length, header and every fixed byte."""
         return len(data) >= self.length and \
             int.from_bytes(data[:self.length], 'little') & self._mask == self._expected
@@ -172,7 +176,7 @@ class Layout:
 
 # --- time -----------------------------------------------------------------------------------
 
-def _stamp(t_ns):
+def _stamp(t_ns: int) -> tuple[int, int]:
     if not 0 <= t_ns <= _MAX_NS:
         raise ContractError(f'simulated time must be >= 0 and fit a builtin_interfaces/Time, '
                             f'found {t_ns} ns')
@@ -183,13 +187,14 @@ def _stamp(t_ns):
 _SAMPLE_NS = 1_234_567_891_011
 
 
-def _sample(n, base):
+def _sample(n: int, base: float) -> list[float]:
     return [base + 0.125 * i for i in range(n)]
 
 
 # --- layouts of the contract's shapes ---------------------------------------------------------
 
-def _joint_state_layout(frame_id, names, n_position, n_velocity, n_effort):
+def _joint_state_layout(frame_id: str, names: Sequence[str], n_position: int, n_velocity: int,
+                        n_effort: int) -> Layout:
     """Layout and template of a sensor_msgs/JointState of this shape."""
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
@@ -214,10 +219,12 @@ def _joint_state_layout(frame_id, names, n_position, n_velocity, n_effort):
     return layout.seal(serialize_message(msg), sample)
 
 
-_SHAPES: dict[tuple, 'Layout'] = {}  # shape key -> Layout, built once per process
+#: Shape key -> Layout, built once per process.
+_SHAPES: dict[tuple[object, ...] | str, 'Layout'] = {}
 
 
-def _joint_state(frame_id, names, n_position, n_velocity, n_effort):
+def _joint_state(frame_id: str, names: Iterable[str], n_position: int, n_velocity: int,
+                 n_effort: int) -> Layout:
     key = ('JointState', frame_id, tuple(names), n_position, n_velocity, n_effort)
     layout = _SHAPES.get(key)
     if layout is None:
@@ -226,14 +233,14 @@ def _joint_state(frame_id, names, n_position, n_velocity, n_effort):
     return layout
 
 
-def _shape(key):
+def _shape(key: str) -> Layout:
     layout = _SHAPES.get(key)
     if layout is None:
         layout = _SHAPES[key] = _BUILDERS[key]()
     return layout
 
 
-def _wrench_layout():
+def _wrench_layout() -> Layout:
     from geometry_msgs.msg import WrenchStamped
     from rclpy.serialization import serialize_message
     layout = Layout()
@@ -249,7 +256,7 @@ def _wrench_layout():
     return layout.seal(serialize_message(msg), (*divmod(_SAMPLE_NS, _NS), 1.5))
 
 
-def _command_layout():
+def _command_layout() -> Layout:
     from geometry_msgs.msg import AccelStamped
     from rclpy.serialization import serialize_message
     layout = Layout()
@@ -264,7 +271,7 @@ def _command_layout():
     return layout.seal(serialize_message(msg), (*divmod(_SAMPLE_NS, _NS), 1.5))
 
 
-def _desired_layout():
+def _desired_layout() -> Layout:
     from rclpy.serialization import serialize_message
     layout = Layout()
     layout.values('iI')
@@ -281,7 +288,7 @@ def _desired_layout():
     return layout.seal(serialize_message(msg), (*divmod(_SAMPLE_NS, _NS), 1.5, 2.5, 3.5))
 
 
-def _clock_layout():
+def _clock_layout() -> Layout:
     from rclpy.serialization import serialize_message
     layout = Layout()
     layout.values('iI')
@@ -289,13 +296,16 @@ def _clock_layout():
                        divmod(_SAMPLE_NS, _NS))
 
 
-_BUILDERS = {'WrenchStamped': _wrench_layout, 'AccelStamped': _command_layout,
-             'JointTrajectory': _desired_layout, 'Clock': _clock_layout}
+_BUILDERS: dict[str, Callable[[], Layout]] = {
+    'WrenchStamped': _wrench_layout, 'AccelStamped': _command_layout,
+    'JointTrajectory': _desired_layout, 'Clock': _clock_layout}
 
 
 # --- writers ----------------------------------------------------------------------------------
 
-def write_joint_state(t_ns, names, positions, velocities, efforts=(), frame_id=''):
+def write_joint_state(t_ns: int, names: Sequence[str], positions: Sequence[float],
+                      velocities: Sequence[float], efforts: Sequence[float] = (),
+                      frame_id: str = '') -> bytes:
     """CDR bytes of a sensor_msgs/JointState (any names and sequence lengths).
 
     Parameters
@@ -312,14 +322,14 @@ def write_joint_state(t_ns, names, positions, velocities, efforts=(), frame_id='
                        *efforts, c[4])
 
 
-def write_joint_states(t_ns, theta, theta_dot, tau):
+def write_joint_states(t_ns: int, theta: float, theta_dot: float, tau: float) -> bytes:
     """``joint_states`` bytes for one step (see ``contract.build_joint_states``)."""
     layout = _joint_state('', (contract.HUB_JOINT,), 1, 1, 1)
     c = layout.constants
     return layout.pack(c[0], *_stamp(t_ns), c[1], theta, c[2], theta_dot, c[3], tau, c[4])
 
 
-def write_modal_states(t_ns, q, q_dot):
+def write_modal_states(t_ns: int, q: Sequence[float], q_dot: Sequence[float]) -> bytes:
     """``modal_states`` bytes for one step (see ``contract.build_modal_states``)."""
     n = len(q)
     layout = _SHAPES.get(('modal', n))
@@ -332,14 +342,14 @@ def write_modal_states(t_ns, q, q_dot):
     return layout.pack(c[0], *_stamp(t_ns), c[1], *q, c[2], *q_dot, c[3], c[4])
 
 
-def write_tip_state(t_ns, x, x_dot):
+def write_tip_state(t_ns: int, x: float, x_dot: float) -> bytes:
     """``tip_state`` bytes for one step (see ``contract.build_tip_state``)."""
     layout = _joint_state('', (contract.TIP_JOINT,), 1, 1, 0)
     c = layout.constants
     return layout.pack(c[0], *_stamp(t_ns), c[1], x, c[2], x_dot, c[3], c[4])
 
 
-def write_controller_state(t_ns, values):
+def write_controller_state(t_ns: int, values: Mapping[str, float]) -> bytes:
     """``controller_state`` bytes from a dict keyed by ``CONTROLLER_STATE_FIELDS``."""
     fields = contract.CONTROLLER_STATE_FIELDS
     layout = _joint_state('', fields, len(fields), 0, 0)
@@ -352,28 +362,28 @@ def write_controller_state(t_ns, values):
     return layout.pack(c[0], *_stamp(t_ns), c[1], *ordered, c[2], c[3], c[4])
 
 
-def write_contact_wrench(t_ns, force):
+def write_contact_wrench(t_ns: int, force: float) -> bytes:
     """``contact_wrench`` bytes for one step (see ``contract.build_contact_wrench``)."""
     layout = _shape('WrenchStamped')
     c = layout.constants
     return layout.pack(c[0], *_stamp(t_ns), c[1], force, c[2])
 
 
-def write_command(t_ns, u):
+def write_command(t_ns: int, u: float) -> bytes:
     """``command`` bytes answering the state stamped ``t_ns`` (``contract.build_command``)."""
     layout = _shape('AccelStamped')
     c = layout.constants
     return layout.pack(c[0], *_stamp(t_ns), c[1], u, c[2])
 
 
-def write_desired_tip(t_ns, x_d, x_d_dot, x_d_ddot):
+def write_desired_tip(t_ns: int, x_d: float, x_d_dot: float, x_d_ddot: float) -> bytes:
     """``desired_tip`` bytes for the step stamped ``t_ns`` (``contract.build_desired_tip``)."""
     layout = _shape('JointTrajectory')
     c = layout.constants
     return layout.pack(c[0], *_stamp(t_ns), c[1], x_d, c[2], x_d_dot, c[3], x_d_ddot, c[4])
 
 
-def write_clock(t_ns):
+def write_clock(t_ns: int) -> bytes:
     """``/clock`` bytes (see ``contract.build_clock``)."""
     layout = _shape('Clock')
     c = layout.constants
@@ -382,7 +392,10 @@ def write_clock(t_ns):
 
 # --- readers ----------------------------------------------------------------------------------
 
-def _fallback(data, topic, read):
+_T = TypeVar('_T')
+
+
+def _fallback(data: Any, topic: contract.Topic, read: Callable[[Any], _T]) -> _T:
     """The contract's reader of ``data`` deserialized by rclpy (or of a message object)."""
     if not isinstance(data, (bytes, bytearray, memoryview)):
         return read(data)
@@ -395,7 +408,7 @@ def _fallback(data, topic, read):
     return read(msg)
 
 
-def read_joint_states(data):
+def read_joint_states(data: Any) -> tuple[int, float, float, float]:
     """``(t_ns, theta [rad], theta_dot [rad/s], tau [N m])``, as ``contract.read_joint_states``."""
     layout = _joint_state('', (contract.HUB_JOINT,), 1, 1, 1)
     if isinstance(data, bytes) and layout.fits(data):
@@ -407,16 +420,17 @@ def read_joint_states(data):
 class _ModalReader:
     """``read_modal_states``: the layout of the joint count last seen, rebuilt when it changes."""
 
-    def __init__(self):
-        self._n = None
-        self._layout = None
+    def __init__(self) -> None:
+        self._n: int | None = None
+        self._layout: Layout | None = None
 
-    def __call__(self, data):
+    def __call__(self, data: Any) -> tuple[int, list[float], list[float]]:
         layout = self._layout
         if layout is not None and isinstance(data, bytes) and layout.fits(data):
             n = self._n
             values = layout.unpack(data)
-            return values[0] * _NS + values[1], list(values[2:2 + n]), list(values[2 + n:])
+            return (values[0] * _NS + values[1], list(values[2:2 + n]),  # type: ignore[operator]
+                    list(values[2 + n:]))  # type: ignore[operator]  # n is set with the layout
         result = _fallback(data, contract.MODAL_STATES, contract.read_modal_states)
         n = len(result[1])
         if n != self._n:
@@ -430,7 +444,7 @@ read_modal_states.__doc__ = ('``(t_ns, q list, q_dot list)``, as '
                              '``contract.read_modal_states``.')
 
 
-def read_tip_state(data):
+def read_tip_state(data: Any) -> tuple[int, float, float]:
     """``(t_ns, x [m], x_dot [m/s])``, as ``contract.read_tip_state``."""
     layout = _joint_state('', (contract.TIP_JOINT,), 1, 1, 0)
     if isinstance(data, bytes) and layout.fits(data):
@@ -439,7 +453,7 @@ def read_tip_state(data):
     return _fallback(data, contract.TIP_STATE, contract.read_tip_state)
 
 
-def read_controller_state(data):
+def read_controller_state(data: Any) -> tuple[int, dict[str, float]]:
     """``(t_ns, dict field -> value)``, as ``contract.read_controller_state``."""
     fields = contract.CONTROLLER_STATE_FIELDS
     layout = _joint_state('', fields, len(fields), 0, 0)
@@ -449,7 +463,7 @@ def read_controller_state(data):
     return _fallback(data, contract.CONTROLLER_STATE, contract.read_controller_state)
 
 
-def read_contact_wrench(data):
+def read_contact_wrench(data: Any) -> tuple[int, float]:
     """``(t_ns, f [N])``, as ``contract.read_contact_wrench``."""
     layout = _shape('WrenchStamped')
     if isinstance(data, bytes) and layout.fits(data):
@@ -458,7 +472,7 @@ def read_contact_wrench(data):
     return _fallback(data, contract.CONTACT_WRENCH, contract.read_contact_wrench)
 
 
-def read_command(data):
+def read_command(data: Any) -> tuple[int, float]:
     """``(t_ns, u [rad/s^2])``, as ``contract.read_command``."""
     layout = _shape('AccelStamped')
     if isinstance(data, bytes) and layout.fits(data):
@@ -467,7 +481,7 @@ def read_command(data):
     return _fallback(data, contract.COMMAND, contract.read_command)
 
 
-def read_desired_tip(data):
+def read_desired_tip(data: Any) -> tuple[int, float, float, float]:
     """``(t_ns, x_d [m], x_d_dot [m/s], x_d_ddot [m/s^2])``, as ``contract.read_desired_tip``."""
     layout = _shape('JointTrajectory')
     if isinstance(data, bytes) and layout.fits(data):
@@ -476,16 +490,17 @@ def read_desired_tip(data):
     return _fallback(data, contract.DESIRED_TIP, contract.read_desired_tip)
 
 
-def read_clock(data):
+def read_clock(data: Any) -> int:
     """``t_ns`` of a ``/clock`` message, as ``contract.read_clock``."""
     layout = _shape('Clock')
     if isinstance(data, bytes) and layout.fits(data):
         sec, nanosec = layout.unpack(data)
-        return sec * _NS + nanosec
+        t_ns: int = sec * _NS + nanosec
+        return t_ns
     return _fallback(data, contract.CLOCK, contract.read_clock)
 
 
-def prepare(n_modes=None):
+def prepare(n_modes: int | None = None) -> None:
     """Build every layout now (a few ms), not on a node's first message of each topic.
 
     Parameters

@@ -9,8 +9,16 @@ or should the experimental executor misbehave on some installation).
 
 from enum import Enum
 import os
+from types import FrameType
+from typing import Any, Callable, TYPE_CHECKING, TypeVar
 
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import Executor, SingleThreadedExecutor
+
+if TYPE_CHECKING:
+    from rclpy.context import Context
+    from rclpy.node import Node
+    from rclpy.subscription import Subscription
+    from rclpy.timer import Timer
 
 __all__ = ['make_executor', 'run_node', 'wall_timer', 'take_waiting', 'ExecutorKind',
            'EXECUTOR_ENV', 'CHECK_PERIOD_S']
@@ -26,7 +34,7 @@ class ExecutorKind(str, Enum):
     SINGLE = 'single'
 
 
-def make_executor(context=None):
+def make_executor(context: 'Context | None' = None) -> Executor:
     """A new executor for ``context`` (default: the global context)."""
     choice = os.environ.get(EXECUTOR_ENV, ExecutorKind.EVENTS.value)
     try:
@@ -39,7 +47,7 @@ def make_executor(context=None):
     return SingleThreadedExecutor(context=context)
 
 
-def wall_timer(node, period_s, callback):
+def wall_timer(node: 'Node', period_s: float, callback: Callable[[], Any]) -> 'Timer':
     """A timer of ``period_s`` seconds of wall time on ``node``, whatever ``use_sim_time`` is.
 
     Watchdogs, re-sends and start-up polls measure wall time. On the node's own clock they
@@ -50,7 +58,7 @@ def wall_timer(node, period_s, callback):
     return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
-def take_waiting(subscription):
+def take_waiting(subscription: 'Subscription') -> list[tuple[Any, dict[str, Any]]]:
     """Every message waiting on ``subscription``, oldest first, taken now.
 
     The messages are taken as an executor takes them (``rclpy.wait_for_message`` does the same):
@@ -64,7 +72,7 @@ def take_waiting(subscription):
         Each message with its ``MessageInfo`` dict (``source_timestamp``,
         ``received_timestamp`` [ns], ...).
     """
-    taken = []
+    taken: list[tuple[Any, dict[str, Any]]] = []
     handle = subscription.handle
     msg_type, raw = subscription.msg_type, subscription.raw
     with handle:
@@ -79,7 +87,7 @@ def take_waiting(subscription):
 CHECK_PERIOD_S = 0.1
 
 
-def _spin_until(executor, node, done):
+def _spin_until(executor: Executor, node: 'Node', done: Callable[[], bool]) -> None:
     """Dispatch callbacks until ``done()`` is true or the context shuts down.
 
     The dispatch loop stays inside the executor (``spin_until_future_complete``, the
@@ -91,7 +99,7 @@ def _spin_until(executor, node, done):
     from rclpy.task import Future
     future = Future()
 
-    def check():
+    def check() -> None:
         if not future.done() and done():
             future.set_result(True)
     timer = wall_timer(node, CHECK_PERIOD_S, check)
@@ -103,8 +111,15 @@ def _spin_until(executor, node, done):
         node.destroy_timer(timer)
 
 
-def run_node(factory, node_name, args=None, outcome=None, on_end=None, interrupted_code=0,
-             cleanup=None, final=None, startup_errors=None):
+_N = TypeVar('_N', bound='Node')
+
+
+def run_node(factory: Callable[[], _N], node_name: str, args: list[str] | None = None,
+             outcome: Callable[[_N], int | None] | None = None,
+             on_end: Callable[[_N], object] | None = None, interrupted_code: int = 0,
+             cleanup: Callable[[_N], object] | None = None,
+             final: Callable[[_N, int], int] | None = None,
+             startup_errors: tuple[type[BaseException], ...] | None = None) -> None:
     """The Jazzy ``main()`` of every flexlink node.
 
     ``rclpy.init``, construct with ``factory()``, spin, and at the end ``destroy_node`` and
@@ -150,14 +165,14 @@ def run_node(factory, node_name, args=None, outcome=None, on_end=None, interrupt
     from flexlink_msgs_py.ros.ros_params import STARTUP_ERRORS, startup_refusal
     one_blas_thread()
     refused = STARTUP_ERRORS if startup_errors is None else startup_errors
-    stop = []
+    stop: list[int] = []
 
-    def on_signal(signum, frame):
+    def on_signal(signum: int, frame: FrameType | None) -> None:
         stop.append(signum)
 
     handled = (signal.SIGINT, signal.SIGTERM)
     previous = {sig: signal.signal(sig, on_signal) for sig in handled}
-    node = None
+    node: _N | None = None
     code = interrupted_code
     try:
         try:
@@ -173,9 +188,9 @@ def run_node(factory, node_name, args=None, outcome=None, on_end=None, interrupt
             print(startup_refusal(node_name, error, args), file=sys.stderr, flush=True)
             code = 2
         else:
-            result = []
+            result: list[int] = []
 
-            def done():
+            def done() -> bool:
                 if stop:
                     return True
                 value = None if outcome is None else outcome(node)

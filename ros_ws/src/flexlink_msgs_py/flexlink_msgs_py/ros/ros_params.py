@@ -9,12 +9,17 @@ tick, never inside the on-set callback.
 """
 
 import array
+from typing import Any, Callable, Iterable, Mapping, Sequence, TYPE_CHECKING
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 
 from flexlink_msgs_py.errors import one_line
-from flexlink_msgs_py.params import ParameterError, validate_value
+from flexlink_msgs_py.params import ParameterError, ParamSpec, validate_value
+
+if TYPE_CHECKING:
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
 
 __all__ = ['declare_specs', 'ParameterGuard', 'STARTUP_ERRORS',
            'startup_refusal', 'check_startup_arguments']
@@ -24,14 +29,14 @@ _TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_IN
           list: ParameterType.PARAMETER_DOUBLE_ARRAY}
 
 
-def _native_value(value):
+def _native_value(value: Any) -> Any:
     """Convert an rclpy parameter value to plain Python (arrays to lists of floats)."""
     if isinstance(value, (array.array, tuple)) or type(value).__name__ == 'ndarray':
         return [float(v) for v in value]
     return value
 
 
-def _descriptor(spec):
+def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
     descriptor = ParameterDescriptor(
         name=spec.name, type=_TYPES[spec.kind],
         description=spec.description + (
@@ -47,7 +52,7 @@ def _descriptor(spec):
     return descriptor
 
 
-def declare_specs(node, specs):
+def declare_specs(node: 'Node', specs: Iterable[ParamSpec]) -> dict[str, Any]:
     """Declare every spec on ``node`` and return the values it starts with.
 
     Values given on the command line or in a ``--params-file`` override the defaults; they
@@ -59,7 +64,7 @@ def declare_specs(node, specs):
     dict
         name -> validated value.
     """
-    values = {}
+    values: dict[str, Any] = {}
     for spec in specs:
         if spec.kind is list and not spec.default:
             # ROS infers no type for an empty list, and get, dump and load need a value.
@@ -88,13 +93,14 @@ class ParameterGuard:
     node applies accepted values itself (post-set callback or next tick).
     """
 
-    def __init__(self, specs, current, check=None):
+    def __init__(self, specs: Iterable[ParamSpec], current: Mapping[str, Any],
+                 check: Callable[[dict[str, Any]], None] | None = None) -> None:
         self.specs = {spec.name: spec for spec in specs}
         self.current = current
         self.check = check
-        self.last_refusal = None
+        self.last_refusal: str | None = None
 
-    def candidate(self, parameters):
+    def candidate(self, parameters: Iterable['Parameter']) -> dict[str, Any]:
         """Validated copy of the current values with ``parameters`` applied."""
         values = dict(self.current)
         for parameter in parameters:
@@ -108,7 +114,7 @@ class ParameterGuard:
             values[parameter.name] = validate_value(spec, value)
         return values
 
-    def __call__(self, parameters):
+    def __call__(self, parameters: Sequence['Parameter']) -> SetParametersResult:
         result = SetParametersResult(successful=True)
         try:
             values = self.candidate(parameters)
@@ -121,7 +127,7 @@ class ParameterGuard:
         return result
 
 
-def check_startup_arguments(node, args=None):
+def check_startup_arguments(node: 'Node', args: Sequence[str] | None = None) -> None:
     """Refuse the node's start-up arguments where the command line would refuse them.
 
     Call once the node has declared its parameters, before it starts working: every
@@ -146,7 +152,7 @@ def check_startup_arguments(node, args=None):
                          node.get_parameters_by_prefix(''))
 
 
-def _startup_errors():
+def _startup_errors() -> tuple[type[Exception], ...]:
     from rclpy.exceptions import (InvalidParameterTypeException,
                                   InvalidParameterValueException)
     from rclpy.impl.implementation_singleton import rclpy_implementation
@@ -158,7 +164,8 @@ def _startup_errors():
 STARTUP_ERRORS = _startup_errors()
 
 
-def startup_refusal(node_name, error, args=None):
+def startup_refusal(node_name: str, error: BaseException, args: Sequence[str] | None = None
+                    ) -> str:
     """One-line message for a start-up refusal, naming the parameter files given.
 
     Parameters
