@@ -35,6 +35,7 @@ import numpy as np
 
 from flexlink_msgs_py.contract import ScenarioEvent
 from flexlink_msgs_py.lockstep import CommandGate, GateMode
+from flexlink_msgs_py.plant_protocol import DelayQueue, Taken, TakenSource
 from flexlink_plant.plant import PlantDiverged, plant_from_values
 
 from flexlink_impedance_controller.runs.data import RunData
@@ -71,16 +72,12 @@ class BatchResult:
     faults: dict = field(default_factory=dict)
 
 
-#: ``queued`` before the first control instant with a delay: apply the held command.
-_HELD = object()
-
-
-def _apply(gate, t_ns, u, faults):
+def _apply(gate, t_ns, taken: Taken, faults):
     """The command the plant applies at control instant ``t_ns`` (its gate's verdict)."""
     gate.open(t_ns)  # the plant published the state of this instant
-    if u is _HELD:
+    if taken.source is TakenSource.FIRST:
         return gate.held  # delay 1, the first instant: no command can exist yet
-    verdict = gate.offer(t_ns, u)
+    verdict = gate.offer(t_ns, taken.value)
     if verdict.fault is not None:
         faults[verdict.fault.value] = faults.get(verdict.fault.value, 0) + 1
     return verdict.value
@@ -173,9 +170,10 @@ def run_resolved(parameters, progress=None):
     faults = {}
     is_control_instant = controller.is_control_instant
     lead_steps = delay * controller.grid.ratio  # the controller's outputs are stamped ahead
-    # delay 1: the command computed at the previous control instant (the first applies the
-    # held command, no gate: as the plant node)
-    queued = _HELD
+    # The plant node's delay queue: a command is stamped with the instant it applies at (delay
+    # 1: the next one); the first instant of a delayed run applies the held command, no gate.
+    queue = DelayQueue(controller.grid, delay, plant.time_ns)
+    lead_ns = queue.lead_ns
 
     n_steps = int(round(scenario.duration_s * 1e9)) // plant.step_ns + 1
     events = []
@@ -206,10 +204,11 @@ def run_resolved(parameters, progress=None):
         t_ns = k * step_ns
         if ending:
             if is_control_instant(t_ns):
-                if queued is None:
+                taken = queue.take(t_ns)
+                if taken.source is TakenSource.MISSING:
                     break  # the graph's plant waits here for a command that never comes
                 # delay 1: the command computed at the last answered instant still applies
-                applied, queued = _apply(gate, t_ns, queued, faults), None
+                applied = _apply(gate, t_ns, taken, faults)
             for column in (x_ds, commands, surfaces, etas, impedance_errors):
                 column.append(np.nan)
         elif is_control_instant(t_ns):
@@ -223,9 +222,8 @@ def run_resolved(parameters, progress=None):
             surfaces.append(s_k)
             etas.append(eta)
             impedance_errors.append(impedance_error)
-            if delay:
-                u, queued = queued, u
-            applied = _apply(gate, t_ns, u, faults)
+            queue.push(t_ns + lead_ns, u)
+            applied = _apply(gate, t_ns, queue.take(t_ns), faults)
         else:
             for column in (x_ds, commands, surfaces, etas, impedance_errors):
                 column.append(np.nan)  # no controller output at this step
@@ -236,8 +234,6 @@ def run_resolved(parameters, progress=None):
             failed = apply_actions(update(k, force), controller, events)
             if failed is not None:
                 exit_code, reason, ending = 1, failed, True
-                if not delay:
-                    queued = None
         applied_commands.append(applied)
         try:
             plant.step(applied)

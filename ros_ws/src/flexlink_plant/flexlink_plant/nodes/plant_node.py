@@ -15,7 +15,8 @@ Clocks
 ``realtime``
     A wall-clock timer steps at ``plant.step`` with the latest valid command held; a step
     whose command did not come in time is counted as late and ``realtime.fallback`` (hold the
-    last command or apply zero) is applied. Over its first ``REALTIME_CHECK_TICKS`` ticks the
+    last command or apply zero) is applied. Over its first
+    :data:`~flexlink_msgs_py.plant_protocol.REALTIME_CHECK_TICKS` ticks the
     plant measures its timer and says whether it holds ``plant.step`` (median period within
     2 %, 99th percentile under two periods). A median period off by more than 2 %, or a
     real-time factor under 0.95 (``lockstep.judge_timer``), is a run in slow motion: the plant
@@ -36,6 +37,17 @@ A command is needed only at control instants, the whole multiples of ``control.p
 (a whole multiple of ``plant.step``); between them the plant steps on, holding the command,
 and publishes every step's state. Commands are judged by
 :class:`flexlink_msgs_py.lockstep.CommandGate`, the rule the batch engine applies too.
+
+Protocol
+--------
+The rules of the exchange are ROS-free objects of :mod:`flexlink_msgs_py.plant_protocol`,
+called here with plain values: :class:`~flexlink_msgs_py.plant_protocol.DelayQueue` (the
+commands that came before their instant and what applies at each control instant, shared with
+the reference engine), :class:`~flexlink_msgs_py.plant_protocol.RealtimeSteps` (the realtime
+command of each step, late steps and the timer's judgement),
+:class:`~flexlink_msgs_py.plant_protocol.StartGate` (when the first state is published) and
+:class:`~flexlink_msgs_py.plant_protocol.ResendWatchdog` (when a waiting plant sends its state
+again). This node converts messages and parameters, logs and publishes.
 
 Delay
 -----
@@ -61,9 +73,10 @@ from std_srvs.srv import Trigger
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.ros import codec
 from flexlink_msgs_py.ros.executors import run_node, take_waiting, wall_timer
-from flexlink_msgs_py.lockstep import (
-    CommandGate, FlowWindow, GateMode, judge_timer, SamplingGrid, STOP_LEVEL)
+from flexlink_msgs_py.lockstep import CommandGate, FlowWindow, GateMode, SamplingGrid, STOP_LEVEL
 from flexlink_msgs_py.params import LIFECYCLE_SPECS, ParameterError
+from flexlink_msgs_py.plant_protocol import (
+    BudgetOutcome, DelayQueue, RealtimeSteps, ResendWatchdog, StartGate, StartState)
 from flexlink_msgs_py.ros.qos import qos_profile
 from flexlink_msgs_py.ros.ros_params import check_startup_arguments, declare_specs, ParameterGuard
 
@@ -87,9 +100,6 @@ def _refuse_sim_time(parameters):
 
 
 _MARKER_POINTS = 31
-
-#: Realtime: the timer ticks over which the plant judges its timer (the first ones: at start).
-REALTIME_CHECK_TICKS = 500
 
 
 class PlantNode(Node):
@@ -155,25 +165,19 @@ class PlantNode(Node):
         self._failed = False  # stopped on a fault: a diverged state, a delay mismatch
         self.fault_counts = {}
         self._unreadable = 0  # command messages that are no AccelStamped
-        self.late_steps = 0
-        self._tick_times = []  # realtime: wall time of every timer callback [s]
-        self._budget_checked = False
-        self._warned_budget = False
         self._applied = self.plant.last_command  # the command held over the current step
-        self._commands = {}  # realtime: stamp -> valid command not applied yet
-        self._early = None  # lockstep, delay 1: (t_ns, u) of a command ahead of the state
+        # Commands that came before their control instant; the first instant; the states to
+        # send again (delay 1).
+        self.queue = DelayQueue(self.grid, self._delay, self.plant.time_ns)
+        self.realtime = RealtimeSteps(self.queue, self._hold_on_late())
+        self._start = StartGate(self.values['lockstep.start_delay'],
+                                self.values['lockstep.warn_timeout'])
+        self._watchdog = ResendWatchdog(self.values['lockstep.resend_period'],
+                                        self.values['lockstep.warn_timeout'], time.monotonic())
         self._pending_command = None  # lockstep: command for the current step, awaiting sync
         self._published_ns = None
-        self._first_ns = self.plant.time_ns  # the first control instant (delay 1: no command)
-        self._previous_sample = None  # delay 1: the state of the previous control instant
-        self._instant_sample = None  # the state of the newest control instant
-        self._last_activity = time.monotonic()  # newest command or (re)sent state
-        self._waiting_since = time.monotonic()  # newest command or newly stepped state
-        self._warned_waiting = False
         self._next_marker_ns = 0
         self._started = False
-        self._discovered_at = None
-        self._warned_recorder = False
 
         if self._clock_mode is Clock.LOCKSTEP:
             self._timer = wall_timer(self, 0.05, self._lockstep_watchdog)
@@ -188,6 +192,14 @@ class PlantNode(Node):
 
     # --- parameters ---------------------------------------------------------------------
 
+    def _hold_on_late(self):
+        return RealtimeFallback(self.values['realtime.fallback']) is RealtimeFallback.HOLD
+
+    @property
+    def late_steps(self):
+        """Realtime: control instants whose command was late."""
+        return self.realtime.late_steps
+
     def _check_values(self, values):
         WallParameters.from_values(values)
         PlantSettings.from_values(values)
@@ -201,6 +213,11 @@ class PlantNode(Node):
             self.plant.state_bound = self.values['state.max_abs']
         if 'command.max_abs' in names:
             self.gate.max_abs = self.values['command.max_abs']
+        self.realtime.hold_on_late = self._hold_on_late()
+        self._start.start_delay_s = self.values['lockstep.start_delay']
+        self._start.warn_timeout_s = self._watchdog.warn_timeout_s = \
+            self.values['lockstep.warn_timeout']
+        self._watchdog.resend_period_s = self.values['lockstep.resend_period']
         if 'sync.recorder_window' in names:
             recorded = self.window.recorded_ns
             self.window = FlowWindow(self.values['sync.recorder_window'], self.plant.step_ns)
@@ -247,10 +264,7 @@ class PlantNode(Node):
         self.plant.reset(self.values['initial.tip_position'], time_ns=time_ns)
         self.gate.reset()
         self._pending_command = None
-        self._early = None
-        self._commands.clear()
-        self._first_ns = time_ns
-        self._previous_sample = self._instant_sample = None
+        self.queue.reset(time_ns)
         self.stopped = None
         self._failed = False
         response.success = True
@@ -309,8 +323,7 @@ class PlantNode(Node):
                 self.get_logger().error(f'{contract.COMMAND.name}: message refused: {error} '
                                         '(further ones are dropped silently)')
             return
-        self._last_activity = self._waiting_since = time.monotonic()
-        self._warned_waiting = False
+        self._watchdog.command(time.monotonic())
         verdict = self.gate.offer(t_ns, u)
         if verdict.fault is not None:
             if verdict.fault.stops:
@@ -322,13 +335,10 @@ class PlantNode(Node):
             self._fault(verdict.fault.value, verdict.message)
         if verdict.value is None:
             return  # no step on this message
-        if self._clock_mode is Clock.REALTIME:
-            self._commands[t_ns] = verdict.value
-            return
-        if t_ns > self.gate.expected_ns:
-            self._early = (t_ns, verdict.value)  # delay 1: for the next control instant
-            return
-        self._pending_command = verdict.value
+        self.queue.push(t_ns, verdict.value)
+        if self._clock_mode is Clock.REALTIME or t_ns > self.gate.expected_ns:
+            return  # realtime: taken at its tick; lockstep, delay 1: at its control instant
+        self._pending_command = self.queue.take(t_ns).value
         self._try_step()
 
     def _on_recorder_progress(self, msg):
@@ -355,24 +365,14 @@ class PlantNode(Node):
 
     def _ready_to_start(self):
         """True once a command publisher is known and every subscriber had time to match."""
-        if self._sub_command.get_publisher_count() == 0:
-            self._discovered_at = None
-            return False
-        now = time.monotonic()
-        if self._discovered_at is None:
-            self._discovered_at = now
-        if now - self._discovered_at < self.values['lockstep.start_delay']:
-            return False
-        if not self.window.ready:
-            if now - self._discovered_at > self.values['lockstep.warn_timeout'] and \
-                    not self._warned_recorder:
-                self._warned_recorder = True
-                self.get_logger().warning(
-                    f'waiting for a bag recorder on {contract.RECORDER_PROGRESS.name} '
-                    f'(sync.recorder_window = {self.values["sync.recorder_window"]}); start '
-                    'one, or start the plant with sync.recorder_window:=0 to run without')
-            return False  # the recorder has not said it is ready
-        return True
+        state = self._start.check(time.monotonic(), self._sub_command.get_publisher_count(),
+                                  self.window.ready)
+        if state is StartState.RECORDER_OVERDUE:
+            self.get_logger().warning(
+                f'waiting for a bag recorder on {contract.RECORDER_PROGRESS.name} '
+                f'(sync.recorder_window = {self.values["sync.recorder_window"]}); start '
+                'one, or start the plant with sync.recorder_window:=0 to run without')
+        return state is StartState.READY
 
     def _lockstep_watchdog(self):
         if self.stopped is not None:
@@ -385,22 +385,22 @@ class PlantNode(Node):
             return
         now = time.monotonic()
         if self.paused or self._pending_command is not None:
-            self._last_activity = self._waiting_since = now
+            self._watchdog.busy(now)
             return
         # The warning counts from the newest command (or step), not from the newest resend.
-        waited = now - self._waiting_since
-        if waited > self.values['lockstep.warn_timeout'] and not self._warned_waiting:
-            self._warned_waiting = True
+        decision = self._watchdog.check(now)
+        if decision.warn:
+            self._watchdog.warned()
             self.get_logger().warning(
                 f'no command for the state at t = {self.plant.time_ns * 1e-9:.6f} s for '
-                f'{waited:.1f} s; waiting (no step is taken without a command)')
-        idle = now - self._last_activity
-        if idle > self.values['lockstep.resend_period']:
-            if self._delay and self._previous_sample is not None:
+                f'{decision.waited_s:.1f} s; waiting (no step is taken without a command)')
+        if decision.resend:
+            previous = self.queue.resend_first
+            if previous is not None:
                 # The command awaited answers the previous control instant's state.
-                self._publish_sample(self._previous_sample)
+                self._publish_sample(previous)
             self._publish_state(resend=True)
-            self._last_activity = now - (idle - self.values['lockstep.resend_period'])
+            self._watchdog.resent(now, decision)
 
     # --- realtime -----------------------------------------------------------------------
 
@@ -411,45 +411,46 @@ class PlantNode(Node):
             self._realtime_start()
             if not self._started:
                 return
-        self._tick_times.append(time.monotonic())
+        self.realtime.tick(time.monotonic())
         # Commands that came before this tick (their callbacks may still be queued behind
         # it) are taken first: a command that is here is not late.
         for data, _ in take_waiting(self._sub_command):
             self._on_command(data)
         self._realtime_step()
-        if len(self._tick_times) % REALTIME_CHECK_TICKS == 1 and self.stopped is None and \
-                len(self._tick_times) > 1:
+        if self.stopped is None and self.realtime.budget_due():
             self._check_budget()
 
     def _check_budget(self):
         """Judge the timer over its last ``REALTIME_CHECK_TICKS`` ticks against ``plant.step``.
 
+        The judgement is :meth:`RealtimeSteps.judge_budget
+        <flexlink_msgs_py.plant_protocol.RealtimeSteps.judge_budget>`; here it is said.
+
         The first judgement (at start) is logged either way; a median period off by more
         than 2 % then stops the plant (slow motion). Later ones say once when the timer stops
         holding (a warning: the run goes on).
         """
-        ticks = self._tick_times[-REALTIME_CHECK_TICKS - 1:]
         step_s = self.plant.step_s
-        verdict = judge_timer(ticks, step_s)
-        p50, p99, factor, slow, holds = (verdict.p50_s, verdict.p99_s, verdict.factor,
-                                         verdict.slow, verdict.holds)
-        at_start = not self._budget_checked
-        self._budget_checked = True
-        if not at_start:
-            if not holds and not self._warned_budget:
-                self._warned_budget = True
-                self.get_logger().warning(
-                    f'realtime no longer holds plant.step: timer period over the last '
-                    f'{len(ticks) - 1} ticks p50 {p50 * 1e3:.3f} ms, p99 {p99 * 1e3:.3f} ms, '
-                    f'real-time factor {factor:.3f} (from t = {self.plant.time_ns * 1e-9:.3f} '
-                    's; the machine got busier)')
+        judgement = self.realtime.judge_budget(step_s)
+        outcome, intervals = judgement.outcome, judgement.intervals
+        verdict = judgement.verdict
+        p50, p99, factor = verdict.p50_s, verdict.p99_s, verdict.factor
+        if outcome is BudgetOutcome.QUIET:
             return
-        figures = (f'timer period over the first {len(ticks) - 1} ticks p50 {p50 * 1e3:.3f} ms, '
+        if outcome is BudgetOutcome.NO_LONGER_HOLDS:
+            self.get_logger().warning(
+                f'realtime no longer holds plant.step: timer period over the last '
+                f'{intervals} ticks p50 {p50 * 1e3:.3f} ms, p99 {p99 * 1e3:.3f} ms, '
+                f'real-time factor {factor:.3f} (from t = {self.plant.time_ns * 1e-9:.3f} '
+                's; the machine got busier)')
+            return
+        figures = (f'timer period over the first {intervals} ticks p50 {p50 * 1e3:.3f} ms, '
                    f'p99 {p99 * 1e3:.3f} ms, real-time factor {factor:.3f} for plant.step = '
                    f'{step_s * 1e3:g} ms (target: median within 2 %, p99 under two periods)')
-        if holds:
+        if outcome is BudgetOutcome.HOLDS:
             self.get_logger().info(f'realtime holds plant.step: {figures}')
             return
+        slow = outcome is BudgetOutcome.SLOW
         if slow:
             message = (f'realtime cannot hold plant.step on this machine now: {figures}; the '
                        'run would go on in slow motion, so the plant stops. The graph gets '
@@ -476,32 +477,21 @@ class PlantNode(Node):
 
     def _realtime_step(self):
         """One realtime step with the command of its instant, the held one or the fallback."""
-        now_ns = self.plant.time_ns
-        commands = self._commands
-        for stamp in [s for s in commands if s < now_ns]:
-            del commands[stamp]  # arrived after its tick: never applied
-        if not self.grid.is_control_instant(now_ns):
-            u = self._applied  # between control instants the command is held
-        elif now_ns in commands:
-            u = commands.pop(now_ns)
-        elif self._delay and now_ns == self._first_ns:
-            u = self.gate.held  # delay 1: no command can exist for the first instant
-        else:
-            self.late_steps += 1
-            if self.late_steps == 1:
+        command = self.realtime.command(self.plant.time_ns, self._applied, self.gate.held)
+        if command.late:
+            late_steps = self.realtime.late_steps
+            if late_steps == 1:
                 self.get_logger().warning(
                     f'command for t = {self.plant.time_ns * 1e-9:.6f} s late; applying '
                     f'realtime.fallback = {self.values["realtime.fallback"]} (late steps are '
                     f'counted on {contract.PLANT_FAULTS.name})')
-            if self.late_steps % 100 == 1:
+            if command.report:
                 self._pub_faults.publish(contract.build_events(
                     self.plant.time_ns, [{'name': contract.PlantEvent.LATE_COMMAND.value,
                                           'level': 1, 'message': 'command late',
-                                          'count': self.late_steps}],
+                                          'count': late_steps}],
                     self.get_name()))
-            u = self.gate.held if RealtimeFallback(self.values['realtime.fallback']) is \
-                RealtimeFallback.HOLD else 0.0
-        if self._advance(u):
+        if self._advance(command.value):
             self._publish_state()
 
     def _realtime_start(self):
@@ -524,14 +514,14 @@ class PlantNode(Node):
                                           'on realtime.fallback')
                 self._started = True
             return
-        if self._commands:
+        if len(self.queue):
             self._started = True  # the loop is closed: the clock runs from the next tick
             return
-        if now - self._last_activity > self.values['lockstep.resend_period']:
+        decision = self._watchdog.check(now)
+        if decision.resend:
             self._publish_state(resend=True)
-            if now - self._waiting_since > self.values['lockstep.warn_timeout'] and \
-                    not self._warned_waiting:
-                self._warned_waiting = True
+            if decision.warn:
+                self._watchdog.warned()
                 self.get_logger().warning(
                     'no command for the initial state yet; the realtime clock starts when '
                     'the first one arrives')
@@ -547,15 +537,7 @@ class PlantNode(Node):
             (simulated time of the steps over the wall time of their ticks; below 1, the run
             went slower than the wall clock).
         """
-        ticks = np.array(self._tick_times)
-        periods = np.diff(ticks) if len(ticks) > 1 else np.zeros(1)
-        wall = ticks[-1] - ticks[0] if len(ticks) > 1 else 0.0
-        return {'steps': len(ticks), 'late_steps': self.late_steps,
-                'realtime_factor': float((len(ticks) - 1) * self.plant.step_s / wall)
-                if wall > 0 else 0.0,
-                'period_p50_s': float(np.percentile(periods, 50)),
-                'period_p99_s': float(np.percentile(periods, 99)),
-                'period_max_s': float(np.max(periods))}
+        return self.realtime.stats(self.plant.step_s)
 
     def _publish_realtime_stats(self):
         stats = self.realtime_stats()
@@ -602,27 +584,18 @@ class PlantNode(Node):
         sample = plant.sample()
         if t_ns != self._published_ns:
             instant = self.grid.is_control_instant(t_ns)
-            if instant:
-                self._previous_sample, self._instant_sample = self._instant_sample, sample
+            self.queue.published(t_ns, sample)
             if self.gate.mode is GateMode.REALTIME or instant:
                 self.gate.open(t_ns)
-            if instant and self.gate.mode is GateMode.LOCKSTEP:
-                self._take_early(t_ns)
+            if instant and self.gate.mode is GateMode.LOCKSTEP and self._delay:
+                # delay 1: the command of this instant if it is already here (the held one at
+                # the first instant, for which none can exist)
+                u = self.queue.take(t_ns).command(self.gate.held)
+                if u is not None:
+                    self._pending_command = u
         self._published_ns = t_ns
-        self._last_activity = time.monotonic()
-        if not resend:
-            self._waiting_since = self._last_activity
+        self._watchdog.published(time.monotonic(), resend)
         self._publish_sample(sample)
-
-    def _take_early(self, t_ns):
-        """Lockstep, delay 1: the command of the instant ``t_ns`` if it is already here."""
-        if not self._delay:
-            return
-        if t_ns == self._first_ns:
-            self._pending_command = self.gate.held  # no command can exist for it
-        elif self._early is not None and self._early[0] == t_ns:
-            self._pending_command = self._early[1]
-            self._early = None
 
     def _publish_sample(self, sample):
         t_ns = sample.t_ns
