@@ -321,3 +321,8 @@ def test_busy_plant_neither_resends_nor_warns():
     watchdog.busy(10.0)
     decision = watchdog.check(10.25)
     assert not decision.resend and not decision.warn
+
+
+def test_realtime_plant_alone_after_warn_timeout_from_its_creation():
+    gate = StartGate(0.5, 2.0, 10.0)
+    assert [gate.alone(now) for now in (11.0, 12.0, 12.25)] == [False, False, True]

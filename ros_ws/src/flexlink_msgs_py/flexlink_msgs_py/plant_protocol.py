@@ -365,7 +365,10 @@ class StartGate:
         publisher and the first state, so that every subscriber is matched.
     warn_timeout_s : float
         ``lockstep.warn_timeout`` [s]: after this long since the discovery without the
-        recorder's report, :attr:`StartState.RECORDER_OVERDUE` is said once.
+        recorder's report, :attr:`StartState.RECORDER_OVERDUE` is said once; a realtime plant
+        this long after its creation does not wait for a command publisher (:meth:`alone`).
+    created_s : float
+        Wall time the plant was created at [s] (monotonic).
 
     Notes
     -----
@@ -373,9 +376,11 @@ class StartGate:
     away starts the wait again). Both durations may be changed between checks.
     """
 
-    def __init__(self, start_delay_s: float, warn_timeout_s: float) -> None:
+    def __init__(self, start_delay_s: float, warn_timeout_s: float,
+                 created_s: float = 0.0) -> None:
         self.start_delay_s = start_delay_s
         self.warn_timeout_s = warn_timeout_s
+        self.created_s = created_s
         self.discovered_at: Optional[float] = None  # wall time of the discovery [s]
         self._warned_recorder = False
 
@@ -408,6 +413,12 @@ class StartGate:
                 return StartState.RECORDER_OVERDUE
             return StartState.RECORDER
         return StartState.READY
+
+    def alone(self, now_s: float) -> bool:
+        """Realtime: True at wall time ``now_s`` [s] when ``warn_timeout_s`` has passed since the
+        plant's creation: it publishes its first state without waiting for the start (and
+        without a command publisher its clock starts on ``realtime.fallback``)."""
+        return now_s - self.created_s > self.warn_timeout_s
 
 
 @dataclass(frozen=True)

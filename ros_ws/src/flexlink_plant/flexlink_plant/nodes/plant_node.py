@@ -171,7 +171,7 @@ class PlantNode(Node):
         self.queue = DelayQueue(self.grid, self._delay, self.plant.time_ns)
         self.realtime = RealtimeSteps(self.queue, self._hold_on_late())
         self._start = StartGate(self.values['lockstep.start_delay'],
-                                self.values['lockstep.warn_timeout'])
+                                self.values['lockstep.warn_timeout'], time.monotonic())
         self._watchdog = ResendWatchdog(self.values['lockstep.resend_period'],
                                         self.values['lockstep.warn_timeout'], time.monotonic())
         self._pending_command = None  # lockstep: command for the current step, awaiting sync
@@ -183,7 +183,7 @@ class PlantNode(Node):
             self._timer = wall_timer(self, 0.05, self._lockstep_watchdog)
         else:
             self._timer = wall_timer(self, self.plant.step_s, self._realtime_tick)
-            self._created_at = time.monotonic()
+            self._start.created_s = time.monotonic()
         self.get_logger().info(
             f'{self.model.n_modes} modes, step {self.plant.step_s:g} s, clock '
             f'{self.values["plant.clock"]}, wall at {self.plant.wall.position:g} m '
@@ -505,7 +505,7 @@ class PlantNode(Node):
         """
         now = time.monotonic()
         if self._published_ns is None:
-            alone = now - self._created_at > self.values['lockstep.warn_timeout']
+            alone = self._start.alone(now)
             if not (self._ready_to_start() or alone):
                 return
             self._publish_state()
