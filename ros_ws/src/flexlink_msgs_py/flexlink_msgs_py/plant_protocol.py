@@ -241,7 +241,7 @@ class RealtimeSteps:
     tick and is never applied. :meth:`budget_due` says when the ticks make a window to judge.
     """
 
-    def __init__(self, queue: DelayQueue, hold_on_late: bool,
+    def __init__(self, queue: DelayQueue[Any], hold_on_late: bool,
                  check_ticks: int = REALTIME_CHECK_TICKS) -> None:
         if isinstance(check_ticks, bool) or not isinstance(check_ticks, int) or check_ticks < 1:
             raise ValueError(f'check_ticks must be an integer >= 1, found {check_ticks!r}')
