@@ -312,7 +312,8 @@ class LinearLaw:
         row = np.asarray(row, dtype=float)
         return cls(np.zeros((0, 0)), np.zeros((0, row.size)), np.zeros(0), row)
 
-    def checked(self, design, values, plant_model, name: str = 'the law') -> tuple:
+    def checked(self, design: Any, values: Mapping[str, Any], plant_model: 'ModalModel',
+                name: str = 'the law') -> tuple[Any, 'LinearLoopAnalysis', list[str]]:
         """What :meth:`ControlLaw.check` returns for a law whose linear form this is.
 
         :func:`check_linear_loop` with the controller's own values (``control.period``,

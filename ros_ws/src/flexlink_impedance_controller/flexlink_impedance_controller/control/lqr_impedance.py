@@ -31,15 +31,18 @@ project's sampled-loop check.
 """
 
 import math
+from typing import Any, Mapping, Optional
 
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
 from flexlink_msgs_py.params import ParamTable
+from flexlink_plant.model import ModalModel
 
 from flexlink_impedance_controller.design.closed_loop import interleaved_plant, plant_hold
 from flexlink_impedance_controller.control.law_interface import (
-    bumpless_state, ControlLaw, LinearLaw, measurement_vector_size)
+    bumpless_state, ControlLaw, Desired, LinearLaw, LinearLoopAnalysis, Measurement,
+    measurement_vector_size)
 from flexlink_impedance_controller.design.errors import DesignError
 from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
 
@@ -58,8 +61,9 @@ _READS = ('impedance.mass', 'impedance.damping', 'impedance.stiffness', 'beam.le
           'validation.strict')
 
 
-def lqr_gains(plant_model, mass, damping, stiffness, period,
-              impedance_weight=IMPEDANCE_WEIGHT, mode_weight=MODE_ENERGY_WEIGHT) -> tuple:
+def lqr_gains(plant_model: ModalModel, mass: float, damping: float, stiffness: float,
+              period: float, impedance_weight: float = IMPEDANCE_WEIGHT,
+              mode_weight: float = MODE_ENERGY_WEIGHT) -> tuple[np.ndarray, float]:
     """The LQR gains on ``w = [p, eta]`` (module docstring).
 
     Parameters
@@ -123,7 +127,7 @@ class LqrImpedanceDesign:
         Gain on eta [rad/s^2 / (N s)].
     """
 
-    def __init__(self, values, plant_model):
+    def __init__(self, values: Mapping[str, Any], plant_model: ModalModel) -> None:
         self.mass = float(values['impedance.mass'])
         self.damping = float(values['impedance.damping'])
         self.stiffness = float(values['impedance.stiffness'])
@@ -133,7 +137,7 @@ class LqrImpedanceDesign:
         self.k_p, self.k_eta = lqr_gains(plant_model, self.mass, self.damping, self.stiffness,
                                          self.period)
 
-    def linear(self, n_modes):
+    def linear(self, n_modes: int) -> LinearLaw:
         """The law as a :class:`LinearLaw` (state eta, x_d = 0)."""
         if n_modes != self.n_modes:
             raise DesignError(f'{LQR_LAW}: designed for {self.n_modes} plant modes, not '
@@ -147,7 +151,7 @@ class LqrImpedanceDesign:
         B[0, 2], B[0, 4] = self.period * self.stiffness, self.period
         return LinearLaw(np.ones((1, 1)), B, np.array([-self.k_eta]), D)
 
-    def command_without_eta(self, measurement, desired):
+    def command_without_eta(self, measurement: Measurement, desired: Desired) -> float:
         """``x_d'' / l - K_p (p - p_d)`` [rad/s^2]."""
         length = self.length
         error = np.empty(2 + 2 * self.n_modes)
@@ -168,7 +172,8 @@ class LqrImpedanceLaw(ControlLaw):
     starts_from_measurement = False  # eta starts at zero, as the sliding-mode law's
 
     @classmethod
-    def check(cls, values, plant_model):
+    def check(cls, values: Mapping[str, Any], plant_model: ModalModel
+              ) -> tuple['LqrImpedanceDesign', LinearLoopAnalysis, list[str]]:
         """The LQR gains, then the sampled loop free and against every validation wall."""
         if values['control.delay_steps']:
             raise DesignError(f'control.delay_steps = {values["control.delay_steps"]} refused '
@@ -177,21 +182,23 @@ class LqrImpedanceLaw(ControlLaw):
         return design.linear(plant_model.n_modes).checked(design, values, plant_model, cls.name)
 
     @classmethod
-    def linear_form(cls, design, plant_model):
+    def linear_form(cls, design: Any, plant_model: ModalModel) -> Optional[LinearLaw]:
         """:meth:`LqrImpedanceDesign.linear` for the plant's modes."""
-        return design.linear(plant_model.n_modes)
+        linear: LinearLaw = design.linear(plant_model.n_modes)
+        return linear
 
-    def __init__(self, design):
+    def __init__(self, design: LqrImpedanceDesign) -> None:
         self.design = design
         self.reset()
 
-    def reset(self, start=None):
+    def reset(self, start: Optional[Measurement] = None) -> None:
         """eta = 0."""
         self._eta = 0.0
-        self._last = None  # (measurement, desired, u) of the last instant
+        # (measurement, desired, u) of the last instant
+        self._last: Optional[tuple[Measurement, Desired, float]] = None
         self._state = dict.fromkeys(('s', 'impedance_error', 'eta'), math.nan)
 
-    def command(self, measurement, desired):
+    def command(self, measurement: Measurement, desired: Desired) -> float:
         """u of this instant; then eta advances one period (forward Euler)."""
         d = self.design
         u = d.command_without_eta(measurement, desired) - d.k_eta * self._eta
@@ -205,7 +212,7 @@ class LqrImpedanceLaw(ControlLaw):
             self._eta += d.period * (d.stiffness * e + measurement.force)
         return u
 
-    def retune(self, design):
+    def retune(self, design: Any) -> dict[str, Any]:
         """New gains; eta chosen so that the last measurement gives the last command."""
         last = self._last
         self.design = design
@@ -219,6 +226,6 @@ class LqrImpedanceLaw(ControlLaw):
                                    -design.k_eta, 'eta') + advance
         return {'bumpless': True}
 
-    def state(self):
+    def state(self) -> dict[str, float]:
         """``s`` = epsilon / M [m/s] and ``eta`` [N s] of the last step; no impedance_error."""
         return dict(self._state)

@@ -116,8 +116,9 @@ def check_laws(laws: Sequence[str]) -> list:
     return [load_law(name) for name in laws]
 
 
-def resolve_laws(scenario_path, laws: Sequence[str], sets: Sequence[str] = (),
-                 params_file=None, duration=None, plant_sets: Sequence[str] = ()) -> list:
+def resolve_laws(scenario_path: str | Path, laws: Sequence[str], sets: Sequence[str] = (),
+                 params_file: Optional[str] = None, duration: Optional[float] = None,
+                 plant_sets: Sequence[str] = ()) -> list:
     """Every law's resolved run of the scenario, before anything runs.
 
     ``controller.law = NAME`` is added after ``sets``; a ``--set controller.law`` of the
@@ -172,7 +173,8 @@ def _design(law, values, model):
 
 
 def stability_of(law_name: str, parameters: RunParameters,
-                 walls: Sequence[float] = COMPARE_WALLS, vary=DEFAULT_VARY) -> dict:
+                 walls: Sequence[float] = COMPARE_WALLS,
+                 vary: Sequence[tuple[str, float]] = DEFAULT_VARY) -> dict:
     """Spectral radii of one law's sampled loops, nominal and worst plant corner.
 
     Free motion with the free-phase gains, each wall with the contact-phase gains; the law is
@@ -214,7 +216,8 @@ def stability_of(law_name: str, parameters: RunParameters,
     return out
 
 
-def sampled_force_response(linear: LinearLaw, plant_model, period, omegas):
+def sampled_force_response(linear: LinearLaw, plant_model: ModalModel, period: float,
+                           omegas: np.ndarray) -> np.ndarray:
     """G(e^{jwT}) of the free sampled loop from a tip force held over each period to x."""
     Ap, Bp, Bfp, Cx, _ = interleaved_plant(plant_model)
     size = Ap.shape[0]
@@ -241,7 +244,7 @@ def sampled_force_response(linear: LinearLaw, plant_model, period, omegas):
     return np.array([out_row @ np.linalg.solve(zk * eye - phi, gamma) for zk in z])
 
 
-def sampled_impedance_error(linear: LinearLaw, plant_model, values) -> tuple:
+def sampled_impedance_error(linear: LinearLaw, plant_model: ModalModel, values: dict) -> tuple:
     """Largest relative realised impedance error of a linear law's free sampled loop.
 
     ``max |G - G_t| / |G_t|`` over ``[1e-3 omega_0, omega_0]``, ``omega_0 =
@@ -290,7 +293,7 @@ def _impedance_error(law_name, parameters):
     return sampled_impedance_error(linear, model, values)[0]
 
 
-def run_laws(resolved: list, engine=Engine.COMPILED,
+def run_laws(resolved: list, engine: Engine = Engine.COMPILED,
              notice: Optional[Callable[[str], None]] = None) -> list:
     """Run every law's resolved scenario and measure it; return the :class:`LawRun` list."""
     from flexlink_plant.plant import PlantDiverged
@@ -467,7 +470,7 @@ def _report_text(results, rows, scenario_name, figure_name):
     return '\n'.join(lines) + '\n'
 
 
-def write_report(target, results: list) -> Path:
+def write_report(target: str | Path, results: list) -> Path:
     """Write the report folder ``target`` whole (temporary folder, then a rename).
 
     Returns
