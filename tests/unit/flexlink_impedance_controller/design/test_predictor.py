@@ -15,8 +15,6 @@ from scipy.integrate import solve_ivp
 
 from flexlink_impedance_controller.runs.reference_engine import run_batch
 from flexlink_impedance_controller.design.closed_loop import HeldLoop
-from flexlink_impedance_controller.design.acceptance import check_design
-from flexlink_impedance_controller.design.errors import DesignError
 from flexlink_impedance_controller.design.surface import design_surface
 from flexlink_impedance_controller.design.predictor import one_step_predictor
 from flexlink_impedance_controller.scenario.schema import load_scenario
@@ -96,13 +94,6 @@ def test_the_predictor_is_what_keeps_the_delayed_loop_stable():
         growth[predict] = np.linalg.norm(plant.state) / 1e-9
     assert growth[False] > 100.0 and growth[True] < 10.0
     assert HeldLoop(PLANT, 2, 0.0, 0.001).spectral_radius(_design(1)) < 1.0
-
-
-def test_design_check_refuses_an_unstable_delayed_loop_naming_the_delay():
-    settings = ControllerSettings.defaults(control_delay_steps=1, control_period=0.002)
-    with pytest.raises(DesignError, match=r'control.period = 0.002 s with '
-                                          r'control.delay_steps = 1: spectral radius'):
-        check_design(PAPER_BEAM, settings, PLANT)
 
 
 def test_gate_takes_a_command_one_period_ahead_and_no_further():

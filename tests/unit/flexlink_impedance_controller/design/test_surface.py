@@ -1,4 +1,4 @@
-"""Tests of the sliding-surface design, its analysis and the design CLI (no rclpy)."""
+"""Tests of the design model and the sliding surface (design/surface.py), and the design CLI."""
 
 import argparse
 import json
@@ -8,56 +8,17 @@ import numpy as np
 import pytest
 
 from flexlink_impedance_controller.cli import design as cli_design
-from flexlink_impedance_controller.design.text import analysis_to_dict, format_analysis
-from flexlink_impedance_controller.design.closed_loop import analyze_design, realised_impedance
-from flexlink_impedance_controller.design.acceptance import check_design
+from flexlink_impedance_controller.design.closed_loop import realised_impedance
 from flexlink_impedance_controller.design.errors import DesignError
-from flexlink_impedance_controller.design.placement import place_single_input
 from flexlink_impedance_controller.design.surface import design_surface, surface_input_gain
-from flexlink_impedance_controller.design.settings import CONTROLLER_SPECS, ControllerSettings
-from flexlink_msgs_py.params import ParameterError
+from flexlink_impedance_controller.design.settings import ControllerSettings
 from flexlink_plant.model import ModalModel, PAPER_BEAM
 
 CONTACT = {'impedance.damping': 1.8, 'impedance.stiffness': 12.5}
 
 
-@pytest.fixture(scope='module')
-def plant4():
-    return ModalModel(PAPER_BEAM, 4)
-
-
 def _relative_pole_error(requested, obtained):
     return np.abs(np.asarray(obtained) - np.asarray(requested)) / np.abs(requested)
-
-
-def test_specs_have_the_contract_names_and_defaults():
-    by_name = {spec.name: spec for spec in CONTROLLER_SPECS}
-    expected = {'impedance.mass': 0.06, 'impedance.damping': 2.1, 'impedance.stiffness': 16.0,
-                'impedance.bandwidth': 15.0, 'vibration.alpha': 50.0, 'vibration.poles': [0.0],
-                'reaching.k': 0.2, 'reaching.alpha': 1000.0, 'reaching.beta': 500.0,
-                'reaching.boundary_layer': 0.01, 'design.modes': 2, 'control.period': 0.001,
-                'validation.contact_stiffness': [100.0, 1000.0], 'validation.strict': True}
-    assert {name: by_name[name].default for name in expected} == expected
-    assert all(spec.description for spec in CONTROLLER_SPECS)
-
-
-@pytest.mark.parametrize('name, value, rule', [
-    ('impedance.mass', 0.0, '[1e-06, 10000]'),
-    ('impedance.damping', -1.0, '[0, 1e+06]'),
-    ('design.modes', 11, '[0, 10]'),
-    ('control.period', 0.0, '[1e-06, 1]'),
-    ('reaching.boundary_layer', 0.0, '[1e-09, 1000]'),
-])
-def test_settings_refuse_values_naming_parameter_and_rule(name, value, rule):
-    with pytest.raises(ParameterError) as info:
-        ControllerSettings.from_values({name: value})
-    assert name in str(info.value)
-    assert rule in str(info.value)
-
-
-def test_settings_refuse_wrong_number_of_vibration_poles():
-    with pytest.raises(ParameterError, match='vibration.poles.*expected 4 numbers'):
-        ControllerSettings.from_values({'vibration.poles': [-1.0, 4.0]})
 
 
 def test_rigid_limit_surface_is_the_target_impedance():
@@ -111,19 +72,6 @@ def test_zero_target_stiffness_keeps_the_uncontrollable_integrator():
         < 1e-9
 
 
-def test_unplaceable_sets_are_refused_with_the_reason():
-    A = np.diag([-1.0, -2.0])
-    b = np.array([1.0, 0.0])  # mode -2 uncontrollable
-    with pytest.raises(DesignError, match='uncontrollable'):
-        place_single_input(A, b, [-3.0, -4.0])
-    F, obtained = place_single_input(A, b, [-3.0, -2.0])
-    assert np.allclose(np.sort(obtained.real), [-3.0, -2.0])
-    with pytest.raises(DesignError, match='conjugate'):
-        place_single_input(np.zeros((2, 2)) + np.diag([1.0], 1), [0.0, 1.0], [-1 + 1j, -2 + 1j])
-    with pytest.raises(DesignError, match='expected 2 poles'):
-        place_single_input(np.diag([1.0], 1), [0.0, 1.0], [-1.0, -2.0, -3.0])
-
-
 def test_cb_near_zero_is_refused_naming_the_value():
     with pytest.raises(DesignError, match=r'C B = 0 is \(near\) zero'):
         surface_input_gain([1.0, 0.0, 2.0], [0.0, 3.0, 0.0])
@@ -134,55 +82,6 @@ def test_paper_cb_is_the_norm_of_b():
     design = design_surface(PAPER_BEAM, ControllerSettings.from_values({}))
     assert design.CB == pytest.approx(np.linalg.norm(design.B), rel=1e-12)
     assert design.CB == pytest.approx(float(design.C @ design.B), rel=1e-12)
-
-
-@pytest.mark.parametrize('gains', [{}, CONTACT])
-def test_paper_gains_stable_at_1ms_unstable_at_2ms(plant4, gains):
-    for period, stable in ((0.001, True), (0.002, False)):
-        settings = ControllerSettings.from_values(dict(gains, **{'control.period': period}))
-        analysis = analyze_design(design_surface(PAPER_BEAM, settings), plant4, (100.0, 1000.0))
-        assert [r.contact_stiffness for r in analysis.closed_loop] == [0.0, 100.0, 1000.0]
-        for result in analysis.closed_loop:
-            assert result.stable is stable
-            assert (result.sampled_spectral_radius < 1.0) is stable
-            # The continuous loop is stable in both cases: only sampling breaks it.
-            assert result.continuous_max_real < 0.0
-
-
-def test_check_design_refuses_unstable_sampled_free_loop(plant4):
-    settings = ControllerSettings.from_values({'control.period': 0.002})
-    with pytest.raises(DesignError) as info:
-        check_design(PAPER_BEAM, settings, plant4)
-    message = str(info.value)
-    assert 'free-motion' in message and 'spectral radius 1.03' in message
-    assert 'eigenvalue -1.03' in message
-
-
-def test_check_design_contact_instability_strict_and_lenient(plant4):
-    values = dict(CONTACT, **{'validation.contact_stiffness': [100.0, 1e4]})
-    with pytest.raises(DesignError, match='k_e = 10000 N/m.*spectral radius'):
-        check_design(PAPER_BEAM, ControllerSettings.from_values(values), plant4)
-    values['validation.strict'] = False
-    design, analysis, warnings = check_design(PAPER_BEAM, ControllerSettings.from_values(values),
-                                              plant4)
-    assert len(warnings) == 1 and 'k_e = 10000' in warnings[0]
-    assert [r.stable for r in analysis.closed_loop] == [True, True, False]
-
-
-def test_analysis_dict_and_text(plant4):
-    analysis = analyze_design(design_surface(PAPER_BEAM, ControllerSettings.defaults()), plant4)
-    data = json.loads(json.dumps(analysis_to_dict(analysis)))
-    for key in ('sliding_surface', 'cb', 'requested_poles', 'sliding_poles', 'closed_loop',
-                'impedance_error_max'):
-        assert key in data
-    assert len(data['sliding_surface']) == 7
-    assert all(len(p) == 2 for p in data['sliding_poles'])
-    assert set(data['closed_loop'][0]) >= {'contact_stiffness', 'continuous_max_real',
-                                           'sampled_spectral_radius', 'stable'}
-    assert data['closed_loop'][0]['contact_stiffness'] == 0.0
-    assert data['impedance_error_max'] > 0.0
-    text = format_analysis(analysis)
-    assert 'C B = 0.795' in text and 'free motion' in text
 
 
 def _run_cli(argv, capsys):

@@ -13,10 +13,8 @@ from flexlink_impedance_controller.cli import tune as cli_tune
 from flexlink_impedance_controller.analysis.metrics import comparison_numbers, summarize
 from flexlink_impedance_controller.analysis.report import tuned_comparison
 from flexlink_impedance_controller.runs.reference_engine import run_batch
-from flexlink_impedance_controller.design.limits import contact_mode, impedance_limit, tip_zeros
 from flexlink_impedance_controller.design.surface import design_surface
-from flexlink_impedance_controller.design.closed_loop import (
-    impedance_error_peak, realised_impedance, sampled_closed_loop)
+from flexlink_impedance_controller.design.closed_loop import sampled_closed_loop
 from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS, ControllerSettings
 from flexlink_impedance_controller.scenario.schema import load_scenario
 from flexlink_impedance_controller.experiments.tuner_confirm import (
@@ -124,65 +122,6 @@ def test_plant_only_perturbation_paper_rule_grows_tuned_settles(case_a):
     assert code == 0
     assert summarize(run)['separations'] <= 2
     assert window_ptp(run, 6.0, 8.0) < 0.5 * window_ptp(run, 3.0, 5.0)  # decaying
-
-
-def test_impedance_peak_is_found_with_its_frequency():
-    plant = ModalModel(PAPER_BEAM, 4)
-    design = design_surface(PAPER_BEAM, ControllerSettings.from_values({}))
-    peak = impedance_error_peak(design, plant)
-    assert peak.maximum >= 47.4
-    assert 4.0 < peak.frequency < 4.01
-    # independent: a fine grid around the first mode, one linear solve per frequency
-    from flexlink_impedance_controller.design.closed_loop import closed_loop_matrices
-    parts = closed_loop_matrices(design, plant, 0.0)
-    A, B, Ce = parts['A'], parts['B_ext'], parts['C_e']
-    omegas = np.linspace(3.995, 4.010, 3001)
-    realised = np.array([Ce @ np.linalg.solve(1j * w * np.eye(A.shape[0]) - A, B)
-                         for w in omegas])
-    target = -1.0 / (0.06 * (1j * omegas) ** 2 + 2.1j * omegas + 16.0)
-    error = np.abs(realised - target) / np.abs(target)
-    assert peak.maximum == pytest.approx(error.max(), rel=1e-6)
-    assert peak.frequency == pytest.approx(omegas[np.argmax(error)], abs=1e-5)
-    coarse = np.geomspace(0.015, 15.0, 400)
-    g, t = realised_impedance(design, plant, coarse)
-    assert np.max(np.abs(g - t) / np.abs(t)) < 44.0  # the old 400-point answer misses it
-
-
-def test_zeros_contact_mode_and_pinned_error():
-    model = ModalModel(PAPER_BEAM, 2)
-    zeros = tip_zeros(model)
-    # independent: numerator of X/U = l/s^2 - sum phi_i b_i/(s^2 + 2 zeta_i omega_i s + w_i^2)
-    den = [np.array([1.0, 2 * z * w, w * w]) for z, w in zip(model.zeta, model.omega)]
-    num = PAPER_BEAM.length * np.polymul(den[0], den[1])
-    for i in range(2):
-        num = np.polysub(num, model.phi_tip[i] * model.b[i]
-                         * np.polymul([1.0, 0.0, 0.0], den[1 - i]))
-    np.testing.assert_allclose(np.sort_complex(zeros), np.sort_complex(np.roots(num)),
-                               rtol=1e-8)
-    assert np.sum(zeros.real > 0) == 2
-    mode = contact_mode(ModalModel(PAPER_BEAM, 4), 10000.0)
-    # a stiff wall: the tip mass (plus a share of the beam) on the wall spring
-    assert 0.66 < mode['effective_mass'] < 0.8
-    assert mode['frequency'] == pytest.approx(math.sqrt(1e4 / mode['effective_mass']),
-                                              rel=0.05)
-    limits = impedance_limit(ControllerSettings.from_values({}), ModalModel(PAPER_BEAM, 4))
-    assert limits[0]['zero'].real == pytest.approx(37.07, abs=0.01)
-    assert 0.8 < limits[0]['pinned_error'] < 0.85
-
-
-def test_closed_loop_error_at_the_zero_is_pinned_whatever_the_poles():
-    from flexlink_impedance_controller.design.closed_loop import closed_loop_matrices
-    plant = ModalModel(PAPER_BEAM, 4)
-    pinned = impedance_limit(ControllerSettings.from_values({}), plant)[0]
-    z = pinned['zero'].real
-    for poles in ([], [-2.4233, 6.9636, -10.067, 3.3763], [-1.0, 1.0, -20.0, 30.0]):
-        values = {'vibration.poles': poles} if poles else {}
-        design = design_surface(PAPER_BEAM, ControllerSettings.from_values(values))
-        parts = closed_loop_matrices(design, plant, 0.0)
-        A, B, Ce = parts['A'], parts['B_ext'], parts['C_e']
-        g = Ce @ np.linalg.solve(z * np.eye(A.shape[0]) - A, B)
-        assert abs(-(0.06 * z * z + 2.1 * z + 16.0) * g - 1.0) == pytest.approx(
-            pinned['pinned_error'], rel=1e-9)
 
 
 def test_ideal_target_undamped_separates_when_the_analysis_says():
