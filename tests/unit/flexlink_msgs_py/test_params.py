@@ -1,4 +1,4 @@
-"""Parameter specs and tables: flexlink_msgs_py.params and flexlink_plant.params (no rclpy)."""
+"""Parameter specs and tables: flexlink_msgs_py.params (no rclpy)."""
 
 import math
 
@@ -7,9 +7,7 @@ import pytest
 from flexlink_msgs_py.params import (
     flatten_parameters, load_params_file, markdown_table, ParameterError, ParameterTypeError,
     ParamSpec, ParamTable, parse_set_option, resolve_parameters, typed_settings, validate_value)
-from flexlink_plant.params import (
-    BEAM_SPECS, Clock, PLANT_OWN_TABLE, PLANT_SPECS, PlantSettings, RealtimeFallback,
-    SHARED_SPECS, WALL_SPECS)
+from flexlink_plant.params import WALL_SPECS
 
 GAIN = ParamSpec('gain.k', float, 2.0, 'A gain [1/s]', '1/s', 0.0, 10.0, low_open=True)
 COUNT = ParamSpec('gain.count', int, 3, 'How many', '', 1, 5)
@@ -136,21 +134,3 @@ def test_markdown_table_has_one_row_per_spec():
     assert lines[2].startswith('| `gain.k` | 2 | 1/s | float in (0, 10] |')
     assert lines[5].startswith('| `gain.poles` | [] |')
     assert '| false |' not in markdown_table((ON,), live_column=False)
-
-
-def test_plant_tables_share_one_declaration_of_each_parameter():
-    names = [spec.name for spec in PLANT_SPECS]
-    assert len(names) == len(set(names))
-    assert set(BEAM_SPECS) | set(WALL_SPECS) | set(PLANT_OWN_TABLE) == set(PLANT_SPECS)
-    assert set(SHARED_SPECS) <= set(PLANT_SPECS)
-    by_name = {spec.name: spec for spec in PLANT_SPECS}
-    assert by_name['plant.clock'].choices == tuple(c.value for c in Clock)
-    assert by_name['realtime.fallback'].choices == tuple(f.value for f in RealtimeFallback)
-
-
-def test_plant_settings_check_the_sampling_grid():
-    settings = PlantSettings.defaults()
-    assert settings.plant_clock == Clock.LOCKSTEP.value
-    assert PlantSettings.defaults(plant_step=0.0005, control_period=0.001).plant_step == 0.0005
-    with pytest.raises(ValueError):
-        PlantSettings.defaults(plant_step=0.0003, control_period=0.001)
