@@ -5,17 +5,20 @@ a few hundred flops. This engine runs the ordinary steps in one numba-compiled f
 hands every other step back to the reference objects:
 
 - **compiled** (``_advance``): the plant's measurement rows, the contact-force counting of the
-  scenario's free phase, x_d(t), the sliding-mode law, the command gate and the plant step
-  without a regime change. Each is the reference's own arithmetic in the reference's order:
+  scenario's free phase, x_d(t), the sliding-mode law, the command gate, the plant step
+  without a regime change and the plant step with contact changes (the plant's own event
+  search, :mod:`.fast_events`). Each is the reference's own arithmetic in the reference's order:
   the matrix-vector products are ``np.dot`` on the plant's and the law's own stacked
   matrices, which numba sends to the same BLAS ``dgemv`` that NumPy's ``@`` uses; the scalar
   expressions are written term for term as in ``law.py`` and ``plant.py`` (numba keeps IEEE
   semantics: no fast-math, no contraction into fused multiply-adds).
 - **reference** (``FlexiblePlant.step``, ``ControllerCore.compute``, ``ScenarioSchedule``):
-  a step whose sub-grid shows a contact change (the event is located by the plant's own
-  Brent search, unchanged), a step leaving ``state.max_abs`` or turning non-finite, the step
-  where contact detection completes (gains validated and staged, design swapped with bumpless
-  transfer, x_d switched), a non-finite command, and a control step with a staged design.
+  a step leaving ``state.max_abs`` or turning non-finite, a contact-change step whose search
+  does not finish in the compiled copy (more than 64 changes, no convergence: never seen), the
+  step where contact detection completes (gains validated and staged, design swapped with
+  bumpless transfer, x_d switched), a non-finite command, and a control step with a staged
+  design. ``run.metadata['hand_backs']`` counts these steps by cause,
+  ``run.metadata['compiled_contact_changes']`` the contact changes located compiled.
 
 NumPy and SciPy ship their own OpenBLAS builds (here 0.3.31 and 0.3.30); that they agree bit
 for bit on these products is checked once per process and matrix shape
@@ -61,7 +64,9 @@ import sys
 import warnings
 
 from flexlink_msgs_py.lockstep import CommandFault
-from flexlink_plant.plant import PlantDiverged, plant_from_values
+from flexlink_plant.contact import CONTACT, FREE
+from flexlink_plant.plant import EVENT_LEVELS, EVENT_MIN_DWELL, EVENT_TOLERANCE, \
+    PlantDiverged, plant_from_values
 import numpy as np
 from numba import njit
 
@@ -69,6 +74,7 @@ from .analysis import RunData
 from .batch import apply_actions, BatchResult, run_resolved
 from .blascheck import blas_agrees
 from .design import DesignError
+from .fast_events import EVENT_DONE, event_step
 from .control_law import DEFAULT_LAW
 from .runparams import resolve_run, RunParameters
 from .runtime import ControllerCore
@@ -81,6 +87,14 @@ __all__ = ['RunSetup', 'build_run', 'build_resolved', 'run_fast', 'run_fast_reso
 
 # Why _advance returned.
 _END, _FULL, _PLANT = 0, 1, 2
+# Counters of _advance (``causes``): the steps handed back to the reference objects by cause,
+# and the contact changes the compiled search located.
+(_BY_DETECTION, _BY_STAGED, _BY_NON_FINITE, _BY_BOUND, _BY_CONTACT, _LOCATED,
+ _EVENT_STEPS) = range(7)
+#: Names of the hand-back causes in ``run.metadata['hand_backs']``.
+HAND_BACK_CAUSES = {'detection': _BY_DETECTION, 'staged_design': _BY_STAGED,
+                    'non_finite_command': _BY_NON_FINITE, 'plant_bound': _BY_BOUND,
+                    'contact_change': _BY_CONTACT}
 # Slots of the scalar state vector shared with _advance. With control.delay_steps = 1:
 # _PREVIOUS is the law's previous command (what its predictor holds), _QUEUED the command
 # computed at the last control instant, to be gated and applied at the next, and _HAS_QUEUED
@@ -98,8 +112,14 @@ def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_stat
              stacked_free, count_free, stacked_contact, count_contact, wall_active,
              measure_rows, rows, n_design, law, delay, predict, detect, threshold, debounce,
              ramp, desired, max_abs, scalars, last_in, states, times, xs, x_dots, forces, x_ds,
-             x_d_dots, x_d_ddots, us, applied, surfaces, etas, imps):
-    """Run steps k, k + 1, ... until one needs the reference objects; return (k, why)."""
+             x_d_dots, x_d_ddots, us, applied, surfaces, etas, imps, step_s, levels_free,
+             levels_contact, events_free, events_contact, fastest_free, fastest_contact,
+             level_scale, n_levels, min_dwell, tolerance, causes):
+    """Run steps k, k + 1, ... until one needs the reference objects; return (k, why).
+
+    A step with contact changes runs :func:`.fast_events.event_step` (the plant's own search);
+    ``causes`` counts the steps handed back by cause and the contact changes located.
+    """
     size = n_states + 2
     n = (n_states - 2) // 2
     z = np.empty(2 * n_design + 3)
@@ -136,6 +156,7 @@ def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_stat
             else:
                 scalars[_COUNT] = 0.0
             if scalars[_COUNT] >= debounce:
+                causes[_BY_DETECTION] += 1
                 return k, _FULL
         if k * step_ns >= duration_ns:
             return k, _END
@@ -150,6 +171,7 @@ def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_stat
         # 4. The law (SlidingModeLaw.compute) at control steps, then the command gate.
         if k % control_every == 0:
             if pending:
+                causes[_BY_STAGED] += 1
                 return k, _FULL
             eta, sigma = scalars[_ETA], scalars[_SIGMA]
             z[0] = eta
@@ -181,6 +203,7 @@ def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_stat
             u = -(c_a_z + law[_CBF] * force - law[_C3] * x_d_ddot + law[_KGAIN] * sat
                   + law[_ALPHA] * s + law[_BETA] * sigma) / law[_CB]
             if not math.isfinite(u):
+                causes[_BY_NON_FINITE] += 1
                 return k, _FULL
             e, e_dot = x_law - x_d, x_dot_law - x_d_dot
             e_ddot = (a2_z + law[_B2] * u + law[_BF2] * force) - x_d_ddot
@@ -224,6 +247,7 @@ def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_stat
             count = count_free
         for i in range(out.size):
             if math.isnan(out[i]):
+                causes[_BY_BOUND] += 1
                 return k, _PLANT
         if wall_active:
             grid = out[size + 1:]
@@ -238,14 +262,41 @@ def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_stat
                     if grid[i] > 0.0 and grid[count + i] > 0.0:
                         inside = False
             if not inside:
-                return k, _PLANT
+                # FlexiblePlant._step_with_events, compiled; the step goes back to the
+                # reference when the search does not finish or the state leaves the bound
+                # (the reference then stops the plant with its own message).
+                status, moved, moved_regime, changes = event_step(
+                    w, regime, out, step_s, count_free, count_contact, levels_free,
+                    levels_contact, events_free, events_contact, fastest_free,
+                    fastest_contact, level_scale, n_levels, min_dwell, tolerance)
+                if status != EVENT_DONE:
+                    causes[_BY_CONTACT] += 1
+                    return k, _PLANT
+                # FlexiblePlant._finish_step: the bound on the state and on the tip.
+                np.dot(measure_rows, moved, measured)
+                within = abs(measured[0]) <= bound
+                for i in range(n_states):
+                    if not abs(moved[i]) <= bound:
+                        within = False
+                if not within:
+                    causes[_BY_BOUND] += 1
+                    return k, _PLANT
+                for i in range(size):
+                    w[i] = moved[i]
+                scalars[_REGIME] = float(moved_regime)
+                causes[_LOCATED] += changes
+                causes[_EVENT_STEPS] += 1
+                k += 1
+                continue
         total = 0.0
         for i in range(n_states):
             value = out[i]
             if value > bound or value < -bound:
+                causes[_BY_BOUND] += 1
                 return k, _PLANT
             total += value
         if abs(out[size]) > bound or not math.isfinite(total):
+            causes[_BY_BOUND] += 1
             return k, _PLANT
         for i in range(size):
             w[i] = out[i]
@@ -260,7 +311,7 @@ COMPILE_TIME_S = 20
 
 def _kernels():
     from .blascheck import _compiled_products
-    return (_advance, _compiled_products)
+    return (_advance, _compiled_products, event_step)
 
 
 def needs_compiling() -> bool:
@@ -291,9 +342,12 @@ def warm_up(notice=None) -> None:
         notice(f'compiling the fast engine (once per environment, ~{COMPILE_TIME_S} s)...')
     empty, one, square = np.empty(0), np.zeros(1), np.zeros((1, 1))
     # The argument types of run_setup's call (one signature: a second would compile again).
+    cube = np.zeros((1, 1, 1))
     _advance(0, 0, 1, 0, 1, False, one, 0, 1.0, square, 0, square, 0, False, square, square,
              0, one, 0, square, False, 0.0, 1.0, False, one, 1.0, one, one, square, empty,
-             empty, empty, empty, empty, empty, empty, empty, empty, empty, empty, empty)
+             empty, empty, empty, empty, empty, empty, empty, empty, empty, empty, empty,
+             1.0, cube, cube, square, square, 1.0, 1.0, 1.0, 0, 0.0, 0.0,
+             np.zeros(len(HAND_BACK_CAUSES) + 2, dtype=np.int64))
     _kernels()[1](square, square)
 
 
@@ -572,6 +626,16 @@ def run_setup(setup):
                np.ascontiguousarray(controller.law._rows)]
     if delay:
         checked.append(controller.law._predictor.matrix)
+    # The plant's contact-change search (fast_events.event_step): its levels and event rows.
+    aug = n_states + 2
+    if plant._wall_active:
+        levels_free, levels_contact = plant.levels(FREE), plant.levels(CONTACT)
+        checked.extend((levels_free[0], plant._event_stack[FREE], plant._event_stack[CONTACT]))
+    else:
+        levels_free = levels_contact = np.zeros((1, aug, aug))
+    events_free = plant._event_stack[FREE]
+    events_contact = plant._event_stack[CONTACT]
+    causes = np.zeros(len(HAND_BACK_CAUSES) + 2, dtype=np.int64)
     if not blas_agrees(*checked):
         warnings.warn('the BLAS numba calls differs from the one of NumPy on this machine: '
                       'the fast engine is not bit-identical to the batch engine here',
@@ -689,7 +753,9 @@ def run_setup(setup):
             threshold, float(debounce),
             trajectory.kind == TrajectoryKind.RAMP, desired, max_abs, scalars, last_in, states,
             times, xs, x_dots, forces, x_ds, x_d_dots, x_d_ddots, us, applied, surfaces, etas,
-            imps)
+            imps, plant.step_s, levels_free, levels_contact, events_free, events_contact,
+            plant._fastest[FREE], plant._fastest[CONTACT], plant._level_scale, EVENT_LEVELS,
+            EVENT_MIN_DWELL, EVENT_TOLERANCE, causes)
         if why == _END:
             size = min(k + 1, n_steps)
             break
@@ -771,5 +837,9 @@ def run_setup(setup):
         metadata={'scenario': scenario, 'engine': 'fast', 'plant': plant_values,
                   'controller': controller_values, 'exit_code': exit_code,
                   'end_reason': reason, 'refused_commands': int(scalars[_REFUSED]),
-                  'faults': faults})
+                  'faults': faults,
+                  'hand_backs': {name: int(causes[slot])
+                                 for name, slot in HAND_BACK_CAUSES.items()},
+                  'compiled_contact_changes': int(causes[_LOCATED]),
+                  'compiled_event_steps': int(causes[_EVENT_STEPS])})
     return BatchResult(run, exit_code, reason, plant_values, controller_values, faults)

@@ -17,8 +17,11 @@ so the step is integrated exactly with the matrix exponential of the augmented m
 ``[[A_r, B, c_r], [0, 0, 0], [0, 0, 0]]`` acting on ``[z, u, 1]``. The instants where the
 regime changes (contact begins: :func:`~flexlink_plant.contact.contact_margin`
 ``min(delta, f / k_e)`` crosses zero upwards; contact ends: ``f`` crosses zero downwards) are
-located inside the step by Brent's method on the exact solution, to ``EVENT_TOLERANCE``, and
-the step continues in the other regime from there.
+located inside the step by a safeguarded Newton search on the exact solution, to
+``EVENT_TOLERANCE``, and the step continues in the other regime from there. Inside a step the
+exact solution ``exp(M t) w`` is the product of precomputed binary levels
+``exp(M step 2^-i)`` over the bits of ``t / step`` on ``2^-EVENT_LEVELS`` (:func:`moved_state`):
+matrix-vector products only, so the compiled engine repeats the search bit for bit.
 The event functions are sampled on a sub-grid at most a quarter of the fastest period of the
 regime apart, so a contact shorter than a step is not missed.
 
@@ -40,12 +43,63 @@ from .model import BeamParameters, modal_model, ModalModel, summed_torque, torqu
 from .params import PlantSettings
 
 __all__ = ['WallParameters', 'PlantSample', 'FlexiblePlant', 'PlantDiverged', 'plant_from_values',
-           'EVENT_TOLERANCE', 'FREE', 'CONTACT', 'Regime']
+           'EVENT_TOLERANCE', 'EVENT_LEVELS', 'EVENT_MIN_DWELL', 'FREE', 'CONTACT', 'Regime',
+           'moved_state', 'propagator_levels']
 
 #: Accuracy to which a contact change is located inside a step [s].
 EVENT_TOLERANCE = 1e-13
 #: A regime change closer than this to the previous one is a grazing touch and ignored [s].
 _MIN_DWELL = 1e-12
+#: The same, for the compiled engine's copy of the search [s].
+EVENT_MIN_DWELL = _MIN_DWELL
+#: Binary levels of the in-step exponential: a time inside a step is resolved to
+#: ``step * 2**-EVENT_LEVELS`` (2.2e-19 s at a 1 ms step: the resolution of t itself).
+EVENT_LEVELS = 52
+#: Levels kept per process by :func:`propagator_levels` (regime matrices: a sweep's walls).
+_LEVEL_LIMIT = 256
+_LEVELS: dict = {}
+
+
+def propagator_levels(matrix, step_s) -> np.ndarray:
+    """``expm(matrix * step_s / 2**i)`` for i = 0 .. ``EVENT_LEVELS``, stacked (C order).
+
+    A pure function of its arguments, kept per process (a sweep's plants share the free
+    regime's levels, and those of each wall).
+
+    Parameters
+    ----------
+    matrix : ndarray, shape (m, m)
+        The augmented regime matrix [1/s].
+    step_s : float
+        The plant step [s].
+
+    Returns
+    -------
+    ndarray, shape (EVENT_LEVELS + 1, m, m)
+    """
+    key = (matrix.shape, matrix.tobytes(), float(step_s))
+    found = _LEVELS.get(key)
+    if found is None:
+        found = np.ascontiguousarray(np.stack(
+            [expm(matrix * (step_s / 2.0 ** i)) for i in range(EVENT_LEVELS + 1)]))
+        if len(_LEVELS) >= _LEVEL_LIMIT:
+            _LEVELS.clear()
+        _LEVELS[key] = found
+    return found
+
+
+def moved_state(levels, scale, w, t) -> np.ndarray:
+    """The augmented state ``exp(M t) @ w`` from the binary levels of :func:`propagator_levels`.
+
+    ``t`` [s] (0 <= t <= step) is resolved to ``n = int(t * scale)`` units of
+    ``step * 2**-EVENT_LEVELS`` (``scale = 2**EVENT_LEVELS / step``); the levels of the bits of
+    ``n`` are applied from the largest to the smallest, one matrix-vector product each.
+    """
+    n = int(t * scale)
+    for i in range(EVENT_LEVELS + 1):
+        if (n >> (EVENT_LEVELS - i)) & 1:
+            w = levels[i] @ w
+    return w
 
 
 class PlantDiverged(ArithmeticError):
@@ -167,6 +221,10 @@ class FlexiblePlant:
         self._event_slopes = {regime: tuple(row @ self._matrices[regime]
                                             for row in self._event_rows(regime))
                               for regime in Regime}
+        # The event rows and then their slopes, stacked: one product gives both.
+        self._event_stack = {regime: np.ascontiguousarray(np.vstack(
+            self._event_rows(regime) + self._event_slopes[regime])) for regime in Regime}
+        self._level_scale = 2.0 ** EVENT_LEVELS / self.step_s
         # Fastest rate of each regime [1/s]: sets the sub-grid of the event search.
         self._fastest = {regime: float(np.max(np.abs(np.linalg.eigvals(
             matrix[:size, :size])), initial=0.0)) for regime, matrix in self._matrices.items()}
@@ -399,7 +457,7 @@ class FlexiblePlant:
             else:
                 inside = min(grid) >= 0.0
             if not inside:
-                self._step_with_events(w, regime, u)
+                self._step_with_events(w, regime, u, out)
                 return
         z = values[:self.n_states]
         bound = self.state_bound
@@ -412,23 +470,51 @@ class FlexiblePlant:
         self.last_command = u
         self.step_index += 1
 
-    def _step_with_events(self, w, regime, u):
-        """Step from the augmented state ``w``, locating every regime change on the way."""
+    def levels(self, regime) -> np.ndarray:
+        """The binary propagator levels of ``regime`` (:func:`propagator_levels`)."""
+        return propagator_levels(self._matrices[regime], self.step_s)
+
+    def _moved(self, regime, w, t):
+        return moved_state(self.levels(regime), self._level_scale, w, t)
+
+    def _horizon(self, regime, w, horizon):
+        """Sub-grid of a horizon: (times, event values (rows, times), state at its end)."""
+        count = max(2, int(math.ceil(horizon * self._fastest[regime] / (math.pi / 4.0))) + 1)
+        times = horizon * np.arange(1, count + 1) / count
+        stack = self._event_stack[regime]
+        n_rows = 2 if regime == FREE else 1
+        values = np.empty((n_rows, count))
+        moved = w
+        for i in range(count):
+            moved = self._moved(regime, w, float(times[i]))
+            values[:, i] = (stack @ moved)[:n_rows]
+        return times, values, moved
+
+    def _step_with_events(self, w, regime, u, out):
+        """Step from the augmented state ``w``, locating every regime change on the way.
+
+        ``out`` is the step's stacked product (``_stacked[regime] @ w``): the state at the
+        end of the step and the event rows on its sub-grid, from the start of the step.
+        """
+        aug = self.n_states + 2
         remaining = self.step_s
         elapsed = 0.0
         events = []
         just_switched = False
-        for _ in range(64):
-            if remaining == self.step_s:
-                propagator, grid, times = self._full_step[regime]
+        for attempt in range(64):
+            if attempt == 0:
+                count = self._stacked[regime][1]
+                times = self._full_step[regime][2]
+                values = out[aug + 1:].reshape(-1, count)
+                end = out[:aug]
             else:
-                propagator, grid, times = self._propagator_grid(regime, remaining)
-            found = self._first_exit(regime, w, grid, times, just_switched)
+                times, values, end = self._horizon(regime, w, remaining)
+            found = self._first_exit(regime, w, values, times, just_switched)
             if found is None:
-                w = propagator @ w
+                w = end
                 break
             crossing, moved = found
-            w = expm(self._matrices[regime] * crossing) @ w if moved is None else moved
+            w = self._moved(regime, w, crossing) if moved is None else moved
             elapsed += crossing
             remaining = self.step_s - elapsed
             regime = CONTACT if regime == FREE else FREE
@@ -438,8 +524,7 @@ class FlexiblePlant:
                 break
         else:  # pragma: no cover - would need 64 contact changes inside one step
             raise PlantDiverged('more than 64 contact changes inside one step')
-        z = w[:self.n_states]
-        self._finish_step(w, regime, u, events, float(self._hx @ z))
+        self._finish_step(w, regime, u, events, float((self._measure_rows @ w)[0]))
 
     def _finish_step(self, w, regime, u, events, tip):
         """Check the new augmented state ``w`` (tip position ``tip``) and commit the step."""
@@ -459,26 +544,28 @@ class FlexiblePlant:
         if events:
             self.contact_events.extend(events)
 
-    def _first_exit(self, regime, w, grid, times, just_switched):
+    def _first_exit(self, regime, w, values, times, just_switched):
         """The first regime change inside the horizon, or None.
+
+        ``values`` are the event rows (rows, times) on the horizon's sub-grid ``times``.
 
         Returns
         -------
         (float, ndarray or None) or None
             Its time from the start of the horizon [s] and, when it was computed on the way,
-            the augmented state there (``expm(M t) @ w``).
+            the augmented state there (``exp(M t) @ w``, :func:`moved_state`).
         """
         if not self.wall.active:
             return None
-        values = grid @ w  # (n_rows, n_times)
+        stack = self._event_stack[regime]
+        at_start = stack @ w
         if regime == FREE:
             exit_values = contact_margin(values[0], values[1])  # contact when > 0
-            start = contact_margin(self._row_penetration @ w,
-                                   self._row_force @ w / self._force_scale)
+            start = contact_margin(at_start[0], at_start[1])
             outside = exit_values > 0.0
         else:
             exit_values = values[0]
-            start = self._row_force @ w / self._force_scale
+            start = at_start[0]
             outside = exit_values < 0.0
         hits = np.nonzero(outside)[0]
         if hits.size == 0:
@@ -488,19 +575,18 @@ class FlexiblePlant:
         high = float(times[index])
         if just_switched and index == 0:
             low = _MIN_DWELL
-        matrix = self._matrices[regime]
-        rows = self._event_rows(regime)
-        slopes = self._event_slopes[regime]
+        levels, scale = self.levels(regime), self._level_scale
 
         def exit_function(tau):
             """(event function, its time derivative, state) at ``tau`` [s]."""
-            moved = expm(matrix * tau) @ w
+            moved = moved_state(levels, scale, w, tau)
+            rows = stack @ moved
             if regime == FREE:
-                penetration, force = rows[0] @ moved, rows[1] @ moved
+                penetration, force = rows[0], rows[1]
                 active = 0 if penetration <= force else 1  # the smaller one decides
-                return (float(contact_margin(penetration, force)),
-                        float(slopes[active] @ moved), moved)
-            return float(rows[0] @ moved), float(slopes[0] @ moved), moved
+                return (float(contact_margin(penetration, force)), float(rows[2 + active]),
+                        moved)
+            return float(rows[0]), float(rows[1]), moved
 
         low_value = exit_function(low)[0] if low > 0.0 else start
         if (regime == FREE and low_value > 0.0) or (regime == CONTACT and low_value < 0.0):
