@@ -25,6 +25,7 @@ from flexlink_impedance_controller.simsweep import (Axis, _evaluate_point, grid_
 from flexlink_impedance_controller.runparams import resolve_run
 from flexlink_impedance_controller.simsweep_linear import (linear_spectral_radius,
                                                            point_linear_radius)
+from flexlink_impedance_controller import simsweep_linear
 from flexlink_impedance_controller.simsweep_maps import linear_boundary
 from flexlink_msgs_py.params import ParameterError
 
@@ -455,6 +456,7 @@ def test_property_a_drawn_point_is_its_batch_run(sweep, wall, stiffness, delay):
     again = _evaluate_point(sweep.run_scenario, parameters)  # from the caches
     assert json.dumps(again, sort_keys=True) == json.dumps(record, sort_keys=True)
     sets = [f'{name}={value!r}' for name, value in parameters.items()]
+    simsweep_linear._RADII.clear()  # the expected radius computed afresh, not recalled
     expected = {'linear_spectral_radius': point_linear_radius(SCENARIO_OBJECT, sets)}
     try:
         result = run_batch(SCENARIO_OBJECT, sets, DURATION)

@@ -30,6 +30,9 @@ LINEAR_AXES = frozenset(spec.name for spec in CONTROLLER_NODE_SPECS) | {'wall.st
 MAX_EVALUATORS = 200
 _IMPEDANCE = ('impedance.mass', 'impedance.damping', 'impedance.stiffness')
 _EVALUATORS: OrderedDict = OrderedDict()
+#: Phase radii kept per process (:func:`_phase_radius`: one per distinct gain set and wall).
+MAX_RADII = 4096
+_RADII: OrderedDict = OrderedDict()
 
 
 def _evaluator(beam, settings, modes, wall):
@@ -84,18 +87,46 @@ def linear_spectral_radius(resolved) -> float | None:
                        else 0.0))
     radii = []
     for values, wall in phases:
-        if values['controller.law'] != DEFAULT_LAW:
-            radius = _law_radius(values, wall)
-            if radius is None:
-                return None
-            radii.append(radius)
-            continue
-        evaluator = _evaluator(BeamParameters.from_values(values),
-                               ControllerSettings.from_values(values), values['plant.modes'],
-                               wall)
-        free_rho, walls, _ = evaluator.spectral_radii(*(values[n] for n in _IMPEDANCE))
-        radii.append(float(walls[0] if wall > 0.0 else free_rho))
+        radius = _phase_radius(values, wall)
+        if radius is None:
+            return None
+        radii.append(radius)
     return max(radii)
+
+
+def _phase_radius(values, wall):
+    """The radius of one phase: its controller values against a wall of stiffness ``wall``.
+
+    A pure function of ``values`` (everything that enters the design and the sampled loop:
+    the beam, the modes, the period, the gains) and ``wall``; a sweep asks for the same pair
+    at every point of an axis that leaves the phase unchanged (the free phase along the wall
+    axis, the contact phase along a free-gain axis), so the result, or the refusal, is kept
+    per process (at most :data:`MAX_RADII`).
+    """
+    key = (repr(sorted(values.items())), float(wall))
+    found = _RADII.get(key)
+    if found is None:
+        try:
+            found = (_designed_radius(values, wall),)
+        except (DesignError, ValueError) as error:
+            found = error
+        _RADII[key] = found
+        if len(_RADII) > MAX_RADII:
+            _RADII.popitem(last=False)
+    else:
+        _RADII.move_to_end(key)
+    if isinstance(found, Exception):
+        raise found.with_traceback(None)
+    return found[0]
+
+
+def _designed_radius(values, wall):
+    if values['controller.law'] != DEFAULT_LAW:
+        return _law_radius(values, wall)
+    evaluator = _evaluator(BeamParameters.from_values(values),
+                           ControllerSettings.from_values(values), values['plant.modes'], wall)
+    free_rho, walls, _ = evaluator.spectral_radii(*(values[n] for n in _IMPEDANCE))
+    return float(walls[0] if wall > 0.0 else free_rho)
 
 
 def _law_radius(values, wall):

@@ -26,6 +26,7 @@ the sweeps show them.
 
 from dataclasses import dataclass
 from enum import Enum
+import functools
 import math
 from typing import Any, Optional
 
@@ -405,6 +406,12 @@ def envelope_fit(t, y, growth_tolerance: float = GROWTH_TOLERANCE_PER_S,
                            NEIGHBOUR_INFLATION, frequency)
 
 
+@functools.lru_cache(maxsize=1024)
+def _t_quantile(probability, dof):
+    """Student's t quantile (``scipy.stats.t.ppf``, a pure function kept per process)."""
+    return float(stats.t.ppf(probability, dof))
+
+
 def _log_linear_fit(x, amplitude, growth_tolerance, confidence, inflation, frequency):
     """Least-squares line through ``(x, ln amplitude)`` and the trend it shows."""
     log_amplitude = np.log(amplitude)
@@ -416,7 +423,7 @@ def _log_linear_fit(x, amplitude, growth_tolerance, confidence, inflation, frequ
     residual = log_amplitude - intercept - rate * centred
     scatter = math.sqrt(float(residual @ residual) / (n - 2))
     error = scatter / math.sqrt(sxx) * inflation
-    half = float(stats.t.ppf(0.5 + confidence / 2.0, n - 2)) * error
+    half = _t_quantile(0.5 + confidence / 2.0, n - 2) * error
     low, high = rate - half, rate + half
     if low > 0.0 and rate > growth_tolerance:
         trend = Trend.GROWING
