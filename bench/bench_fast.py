@@ -1,15 +1,22 @@
-"""Benchmark of the compiled engine and of full-scenario sweeps (issue "Simulation at scale").
+"""Benchmark of the compiled engine, its floor and full-scenario sweeps (issue 23), one run.
 
-1. Engine speed, start-up excluded: case (a) run for 201 s and for 1 s with
-   :func:`flexlink_impedance_controller.fast.run_fast`; the real-time factor is
-   200 s / (wall(201 s) - wall(1 s)) (target >= 500). The compiled function is loaded first.
+1. ``flexlink batch``'s engine, start-up excluded: case (a) resolved as ``flexlink batch``
+   resolves it and run by :func:`flexlink_impedance_controller.engines.run_engine` (the
+   compiled engine) for 201 s and for 1 s; the real-time factor is
+   200 s / (wall(201 s) - wall(1 s)) (target >= 1,000). The compiled functions are loaded
+   first. The run's hand-backs to Python (by cause) are printed with it.
 2. The floor: the bare arithmetic of a fused closed-loop step (one matrix-vector product of
    the size plant and controller need together, the saturation, contact and bound checks in
-   scalar code, the per-step stores), compiled the same way, per step.
-3. ``flexlink sweep --simulate scenarios/case_a.yaml`` (default axes) with 2,500 points of 10 s
-   (target < 60 s wall) and 10,000 points (target < 240 s), as a subprocess on all cores.
+   scalar code, the per-step stores), compiled the same way, per step (a benchmark only);
+   target: the engine's step within 3 floors (engine/floor >= 1/3).
+3. The README's ``flexlink sweep --simulate scenarios/case_a.yaml --axis
+   wall.stiffness=30:3000:log --axis impedance.stiffness=10:25 --duration 10`` with 2,500
+   points (target <= 6 s wall) and 10,000 points (target <= 20 s), ``--workers 2``, as a
+   subprocess.
 
-OpenBLAS threads are limited to one (unless ``OPENBLAS_NUM_THREADS`` is set).
+OpenBLAS threads are limited to one (unless ``OPENBLAS_NUM_THREADS`` is set). The load
+average is printed with the figures: on a machine shared with other jobs they are upper
+bounds. Each engine and floor figure is the best of ``--repeat`` runs.
 
 Usage: ``python bench/bench_fast.py [--repeat N] [--skip-large]``. Prints the figures last;
 exits 1 when a target is missed.
@@ -28,15 +35,22 @@ os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 import numpy as np  # noqa: E402  (after the thread setting)
 from numba import njit  # noqa: E402
 
-from flexlink_impedance_controller.fast import run_fast  # noqa: E402
+from flexlink_impedance_controller.engines import Engine, prepare_compiled, \
+    run_engine  # noqa: E402
+from flexlink_impedance_controller.runparams import resolve_run  # noqa: E402
 from flexlink_impedance_controller.scenario import load_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / 'scenarios' / 'case_a.yaml'
 #: Real-time factor of one run, start-up excluded [-].
-TARGET_RTF = 500.0
+TARGET_RTF = 1000.0
+#: The engine's speed against the floor's, at least [-].
+TARGET_FLOOR_RATIO = 1.0 / 3.0
 #: Sweep wall times [s] by points (10 s each).
-TARGET_SWEEP = {2500: 60.0, 10000: 240.0}
+TARGET_SWEEP = {2500: 6.0, 10000: 20.0}
+#: The README's sweep axes and its worker processes.
+SWEEP_AXES = ('wall.stiffness=30:3000:log', 'impedance.stiffness=10:25')
+SWEEP_WORKERS = 2
 
 
 @njit(cache=True)
@@ -94,30 +108,41 @@ def floor_per_step(n_states=10, steps=200_000, repeat=5):
     return best, (rows, columns)
 
 
+def _batch_run(scenario, duration):
+    """``flexlink batch SCENARIO --duration D``'s run, without its files: (wall [s], result)."""
+    start = time.perf_counter()
+    parameters = resolve_run(scenario, (), None, duration)
+    result = run_engine(parameters, Engine.COMPILED).result
+    return time.perf_counter() - start, result
+
+
 def engine_rtf(repeat):
     """Real-time factors of ``repeat`` measurements (201 s run minus 1 s run)."""
     scenario = load_scenario(SCENARIO)
-    run_fast(scenario, duration=1.0)  # load the compiled function
+    prepare_compiled(print)
+    _batch_run(scenario, 1.0)  # the compiled functions and the plant's levels loaded
     factors = []
     for _ in range(repeat):
-        start = time.perf_counter()
-        run_fast(scenario, duration=1.0)
-        short = time.perf_counter() - start
-        start = time.perf_counter()
-        result = run_fast(scenario, duration=201.0)
-        long = time.perf_counter() - start
+        short, _ = _batch_run(scenario, 1.0)
+        long, result = _batch_run(scenario, 201.0)
         if result.exit_code != 0:
             raise SystemExit(f'case (a) 201 s ended early: {result.reason}')
         factors.append(200.0 / (long - short))
-    return factors, short
+    return factors, short, result.run.metadata
+
+
+def load_average():
+    """The 1, 5 and 15 minute load averages, as text."""
+    return ' '.join(f'{value:.2f}' for value in os.getloadavg())
 
 
 def sweep_wall(points):
     """Wall time of ``flexlink sweep --simulate`` with ``points`` points of 10 s [s]."""
     with tempfile.TemporaryDirectory() as folder:
         command = [str(Path(sys.executable).with_name('flexlink')), 'sweep', '--simulate',
-                   str(SCENARIO), '--points', str(points), '--duration', '10',
-                   '--output', str(Path(folder) / 'sweep')]
+                   str(SCENARIO), *(part for axis in SWEEP_AXES for part in ('--axis', axis)),
+                   '--points', str(points), '--duration', '10',
+                   '--workers', str(SWEEP_WORKERS), '--output', str(Path(folder) / 'sweep')]
         start = time.perf_counter()
         result = subprocess.run(command, capture_output=True, text=True)
         wall = time.perf_counter() - start
@@ -134,27 +159,40 @@ def main():
                         help='skip the 10,000-point sweep (about 4 minutes)')
     args = parser.parse_args()
     missed = []
-    factors, short = engine_rtf(args.repeat)
-    floor, shape = floor_per_step()
+    loads = {'start': load_average()}
+    factors, short, metadata = engine_rtf(args.repeat)
+    loads['engine'] = load_average()
+    floor, shape = floor_per_step(repeat=max(args.repeat, 5))
+    loads['floor'] = load_average()
     per_step = 1.0 / (max(factors) * 1000.0)
+    ratio = floor / per_step
     sweeps = {}
     for points in sorted(TARGET_SWEEP):
         if points > 2500 and args.skip_large:
             continue
         sweeps[points] = sweep_wall(points)
-    print(f'engine, case (a), 1 ms step, 201 s run minus 1 s run ({short:.3f} s): real-time '
-          f'factor {min(factors):.0f} to {max(factors):.0f} (target >= {TARGET_RTF:.0f}); '
-          f'best {per_step * 1e6:.2f} us per step')
+        loads[f'sweep {points}'] = load_average()
+    print(f'load average (1, 5, 15 min) at the start {loads["start"]}, after the engine '
+          f'{loads["engine"]}, after the floor {loads["floor"]}')
+    print(f'batch engine, case (a), 1 ms step, 201 s run minus 1 s run ({short:.3f} s): '
+          f'real-time factor {min(factors):.0f} to {max(factors):.0f}, best '
+          f'{max(factors):.0f} (target >= {TARGET_RTF:.0f}); {per_step * 1e6:.2f} us per step; '
+          f'hand-backs to Python {metadata["hand_backs"]}, contact changes located '
+          f'compiled {metadata["compiled_contact_changes"]}')
     if max(factors) < TARGET_RTF:
-        missed.append('engine real-time factor')
+        missed.append('batch engine real-time factor')
     print(f'floor: fused step {shape[0]} x {shape[1]} with checks and stores: '
-          f'{floor * 1e9:.0f} ns per step (real-time factor {1e-3 / floor:.0f}); the engine '
-          f'takes {per_step / floor:.1f}x the floor')
+          f'{floor * 1e9:.0f} ns per step (real-time factor {1e-3 / floor:.0f}); '
+          f'engine/floor = {ratio:.3f} (the engine takes {1.0 / ratio:.1f} floors per step; '
+          f'target >= {TARGET_FLOOR_RATIO:.3f})')
+    if ratio < TARGET_FLOOR_RATIO:
+        missed.append('engine against the floor')
     for points, (wall, summary) in sweeps.items():
         target = TARGET_SWEEP[points]
-        print(f'sweep --simulate case_a, {points} points of 10 s, {os.cpu_count()} cores: '
-              f'{wall:.1f} s wall (target < {target:.0f} s): {summary}')
-        if wall >= target:
+        print(f'sweep --simulate case_a {" ".join(SWEEP_AXES)}, {points} points of 10 s, '
+              f'{SWEEP_WORKERS} processes: {wall:.1f} s wall (target <= {target:.0f} s; load '
+              f'after {loads[f"sweep {points}"]}): {summary}')
+        if wall > target:
             missed.append(f'sweep {points}')
     if missed:
         print('MISSED: ' + ', '.join(missed))
