@@ -310,8 +310,9 @@ COMPILE_TIME_S = 20
 
 
 def _kernels():
+    # _advance's cache holds the contact-change step it calls (fast_events.event_step).
     from .blascheck import _compiled_products
-    return (_advance, _compiled_products, event_step)
+    return (_advance, _compiled_products)
 
 
 def needs_compiling() -> bool:
