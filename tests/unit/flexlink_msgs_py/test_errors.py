@@ -6,8 +6,8 @@ import pytest
 
 from flexlink_msgs_py import errors
 from flexlink_msgs_py.errors import (
-    EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, FlexlinkError, InputError,
-    one_line, OutputError)
+    EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, FlexlinkError, InputError, one_line,
+    OutputError)
 
 
 def test_the_exit_codes_are_the_documented_ones():

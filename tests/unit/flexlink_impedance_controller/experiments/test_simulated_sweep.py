@@ -25,6 +25,7 @@ from flexlink_impedance_controller.runs.parameters import resolve_run
 from flexlink_impedance_controller.experiments.simulated_sweep_linear import (
     linear_spectral_radius, point_linear_radius)
 from flexlink_impedance_controller.experiments.simulated_sweep_maps import linear_boundary
+from flexlink_impedance_controller.experiments import simulated_sweep_linear
 from flexlink_msgs_py.params import ParameterError
 
 SCENARIO = Path(__file__).resolve().parents[4] / 'scenarios' / 'case_a.yaml'
@@ -347,6 +348,7 @@ def test_property_a_drawn_point_is_its_batch_run(sweep, wall, stiffness, delay):
     again = _evaluate_point(sweep.run_scenario, parameters)  # from the caches
     assert json.dumps(again, sort_keys=True) == json.dumps(record, sort_keys=True)
     sets = [f'{name}={value!r}' for name, value in parameters.items()]
+    simulated_sweep_linear._RADII.clear()  # the expected radius computed afresh, not recalled
     expected = {'linear_spectral_radius': point_linear_radius(SCENARIO_OBJECT, sets)}
     try:
         result = run_batch(SCENARIO_OBJECT, sets, DURATION)
