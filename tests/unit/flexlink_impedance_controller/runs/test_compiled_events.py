@@ -21,9 +21,9 @@ from flexlink_plant.plant import (
     EVENT_LEVELS, EVENT_MIN_DWELL, EVENT_TOLERANCE, FlexiblePlant, moved_state)
 from flexlink_plant.contact import WallParameters
 
-from test_fast import assert_same, gated_reference
+from unit.flexlink_impedance_controller.runs.test_compiled_engine import assert_same, gated_reference
 
-SCENARIO_DIR = Path(__file__).resolve().parents[1] / 'scenarios'
+SCENARIO_DIR = Path(__file__).resolve().parents[4] / 'scenarios'
 #: A stiff wall: case (a) bounces about 50 times in 5 s against it.
 BOUNCING = ['wall.stiffness=10000']
 
