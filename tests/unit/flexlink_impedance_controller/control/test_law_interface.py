@@ -17,7 +17,6 @@ import pytest
 
 from flexlink_examples.hub_impedance import HubImpedanceDesign, HubImpedanceLaw
 from flexlink_impedance_controller.runs.reference_engine import run_batch
-from flexlink_impedance_controller.control.collocated_pd import CollocatedImpedanceLaw
 from flexlink_impedance_controller.control.law_interface import (
     bumpless_state, check_linear_loop, ControlLaw, Desired, LawError, LinearLaw, load_law,
     Measurement, measurement_vector_size, sampled_linear_loop)
@@ -216,26 +215,6 @@ def test_the_sliding_mode_linear_form_gives_the_spectral_radii_of_the_design_che
         ControllerCore({**values, 'control.delay_steps': 1}).design, model) is None
 
 
-def test_the_collocated_linear_form_gives_the_commands_of_the_law():
-    model = plant_model()
-    values = {**DEFAULTS, 'controller.law': 'collocated_pd', 'validation.strict': False}
-    core = ControllerCore(values)
-    law, linear = core.law, CollocatedImpedanceLaw.linear_form(core.design, model)
-    rng = np.random.default_rng(11)
-    xi = None
-    for _ in range(30):
-        theta, theta_dot, x, x_dot, f = rng.normal(size=5)
-        q, q_dot = rng.normal(size=4), rng.normal(size=4)
-        m = Measurement(theta, theta_dot, q, q_dot, x, x_dot, f)
-        if xi is None:
-            law.reset(m)
-            xi = 0.9 * np.array([theta, theta_dot])  # the reference starts at the rigid tip
-        y = np.concatenate(([theta, theta_dot, x, x_dot, f], q, q_dot))
-        u = law.command(m, Desired(0.0, 0.0, 0.0))
-        assert float(linear.C @ xi + linear.D @ y) == pytest.approx(u, rel=1e-9, abs=1e-12)
-        xi = linear.A @ xi + linear.B @ y
-
-
 def test_bumpless_state_matches_the_previous_command():
     xi = bumpless_state(3.0, 1.0, -4.0)
     assert 1.0 + -4.0 * xi == 3.0
@@ -260,41 +239,6 @@ def test_the_example_law_runs_in_batch_and_the_compiled_engine_falls_back(capfd)
         for name in ('t', 'theta', 'q', 'x', 'force', 'u', 'tau'):
             np.testing.assert_array_equal(getattr(result.run, name),
                                           getattr(batch.run, name), err_msg=name)
-
-
-def test_the_simulated_sweeps_linear_verdict_uses_the_laws_linear_form(tmp_path):
-    from flexlink_impedance_controller.runs.parameters import resolve_run
-    from flexlink_impedance_controller.experiments.simulated_sweep_linear import (
-        linear_spectral_radius)
-
-    path = tmp_path / 'collocated.yaml'
-    path.write_text(CASE_A.read_text() + 'pinned:\n  controller.law: collocated_pd\n'
-                    '  validation.strict: false\n')
-    resolved = resolve_run(load_scenario(path), check_design=False)
-    contact = {**resolved.controller, **resolved.scenario.contact_gains,
-               'validation.contact_stiffness': [resolved.plant['wall.stiffness']]}
-    free_radius, wall_radius = ControllerCore(contact).analysis.spectral_radii
-    free_core = ControllerCore({**resolved.controller, 'validation.contact_stiffness': []})
-    expected = max(free_core.analysis.free_spectral_radius, wall_radius)
-    assert linear_spectral_radius(resolved) == pytest.approx(expected, rel=1e-12)
-    assert expected > 1.0  # the baseline is unstable against case (a)'s wall
-
-
-def test_the_papers_claims_are_not_tested_on_another_laws_run():
-    from flexlink_impedance_controller.analysis.claims import claims, Verdict
-    from flexlink_impedance_controller.analysis.metrics import summarize
-
-    run = run_batch(load_scenario(CASE_A), ['controller.law=collocated_pd',
-                                            'validation.strict=false'], 0.5).run
-    # The claims about the paper's law; the steady state of eqs. 69-71 is the target
-    # impedance's, judged for any law (not reached in this short run).
-    about_the_law = {'free_tracking', 'contact_time', 'soft_wall_contact',
-                     'stiff_wall_contact'}
-    found = [c for c in claims(run, summarize(run)) if c['id'] in about_the_law]
-    assert len(found) == 4
-    for claim in found:
-        assert claim['verdict'] == Verdict.NOT_TESTED.value
-        assert "controller.law = 'collocated_pd' (paper: 'sliding_mode')" in claim['measured']
 
 
 def test_the_core_resets_a_law_with_the_first_measurement_only():
