@@ -13,9 +13,6 @@ from flexlink_impedance_controller.runs.reference_engine import run_batch
 from flexlink_impedance_controller.analysis.figures import (
     draw_series, FIGURE_QUANTITIES, with_gaps)
 from flexlink_impedance_controller.scenario.schema import load_scenario
-from flexlink_impedance_controller.experiments.simulated_sweep import parse_axis, SimSweep
-from flexlink_impedance_controller.experiments.simulated_sweep_maps import (
-    maps_figure, STABILITY_LEVELS)
 from flexlink_impedance_controller.experiments.stability_map import (
     growth_rate, map_figure, MARK_STYLES, rate_norm, SweepResult)
 
@@ -114,34 +111,3 @@ def test_stability_map_marks_are_told_apart_and_refused_points_named():
     assert 'design refused' in [t.get_text() for t in contact.get_legend().get_texts()]
     assert 'design refused' not in [t.get_text() for t in free.get_legend().get_texts()]
     assert free.get_xlabel() == 'pole p1 [rad/s]'
-
-
-def test_simulated_sweep_maps_have_units_a_verdict_legend_and_refused_points():
-    scenario = load_scenario(SCENARIOS / 'case_a.yaml')
-    sweep = SimSweep(scenario, [parse_axis('wall.stiffness=100:400:log'),
-                                parse_axis('impedance.damping=0.5:2')], 4, 1.0)
-    records = {
-        0: {'status': 'refused', 'reason': 'design refused'},
-        1: {'status': 'ok', 'separations': 2, 'peak_force_n': 0.4, 'settling_time_s': None,
-            'stability': 'limit cycle'},
-        2: {'status': 'ok', 'separations': 0, 'peak_force_n': 0.3, 'settling_time_s': 0.8,
-            'stability': 'stable'},
-        3: {'status': 'ok', 'separations': 0, 'peak_force_n': 0.2, 'settling_time_s': 0.5,
-            'stability': 'stable'},
-    }
-    figure = maps_figure(sweep, records)
-    panels = [axis for axis in figure.axes if axis.get_title()]
-    assert len(panels) == 4
-    for axis in panels:
-        assert axis.get_xlabel() == 'wall.stiffness [N/m]'
-        assert axis.get_ylabel() == 'impedance.damping [N s/m]'
-        assert 'refused (no run)' in [t.get_text() for t in axis.get_legend().get_texts()]
-    verdict = panels[3]
-    labels = [t.get_text() for t in verdict.get_legend().get_texts()]
-    assert labels[:2] == ['stable', 'limit cycle'] and set(labels[:2]) <= set(STABILITY_LEVELS)
-    bars = [axis.get_ylabel() for axis in figure.axes if not axis.get_title()]
-    # A colour bar per continuous panel, each with its unit; none for the verdicts.
-    assert bars == ['separations after the first contact [count]', 'peak contact force [N]',
-                    'force settling time (5 %) [s]']
-    settling = panels[2]
-    assert 'ran, no value' in [t.get_text() for t in settling.get_legend().get_texts()]

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from support.scenario_files import tuned_poles
 from flexlink_impedance_controller.cli import design as cli_design
 from flexlink_impedance_controller.cli import tune as cli_tune
 from flexlink_impedance_controller.analysis.metrics import comparison_numbers, summarize
@@ -16,114 +17,22 @@ from flexlink_impedance_controller.runs.reference_engine import run_batch
 from flexlink_impedance_controller.design.limits import contact_mode, impedance_limit, tip_zeros
 from flexlink_impedance_controller.design.surface import design_surface
 from flexlink_impedance_controller.design.closed_loop import (
-    impedance_error_peak, realised_impedance, sampled_closed_loop)
+    impedance_error_peak, realised_impedance)
 from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS, ControllerSettings
 from flexlink_impedance_controller.scenario.schema import load_scenario
-from flexlink_impedance_controller.experiments.tuner_confirm import (
-    ideal_target_contact, run_plant_perturbed)
-from flexlink_impedance_controller.experiments.margins import (
-    MarginEvaluator, paper_poles, plant_corners, problem_for_scenarios)
 from flexlink_impedance_controller.experiments.tuner import write_params_file
 from flexlink_msgs_py.params import load_params_file
-from flexlink_plant.model import BeamParameters, ModalModel, PAPER_BEAM
+from flexlink_plant.model import ModalModel, PAPER_BEAM
 
 SCENARIOS = Path(__file__).resolve().parents[4] / 'scenarios'
-#: Tip mass +10 %, EI -10 %: the softest corner, in the plant only.
-SOFT_PLANT = {'beam.tip_mass': 0.66 * 1.1, 'beam.youngs_modulus': 2.06e11 * 0.9}
-
-
-@pytest.fixture(scope='module')
-def case_a():
-    return load_scenario(SCENARIOS / 'case_a.yaml')
-
-
-@pytest.fixture(scope='module')
-def problem_a(case_a):
-    return problem_for_scenarios([case_a])
-
-
-@pytest.fixture(scope='module')
-def evaluator_a(problem_a):
-    return MarginEvaluator(problem_a)
-
-
-def _tuned_poles(name):
-    scenario = load_scenario(SCENARIOS / name)
-    poles = scenario.free_gains['vibration.poles']
-    assert scenario.contact_gains['vibration.poles'] == poles
-    return scenario, poles
-
-
-def test_problem_has_both_gain_sets_the_walls_and_the_corners(problem_a):
-    assert [label for label, _ in problem_a.gain_sets] == ['case_a free', 'case_a contact']
-    assert problem_a.gain_sets[1][1]['impedance.stiffness'] == 12.5
-    assert problem_a.walls == (100.0, 1000.0, 10000.0)
-    labels = [label for label, _ in problem_a.corners]
-    assert labels[0] == 'nominal' and len(labels) == 5
-    assert problem_a.corners[1][1] == pytest.approx({'beam.tip_mass': 0.726,
-                                                     'beam.youngs_modulus': 2.266e11})
-
-
-def test_objective_equals_an_independent_spectral_radius(problem_a, evaluator_a):
-    poles = [-2.0, 5.0, -9.0, 3.0]
-    evaluation = evaluator_a.evaluate(poles)
-    assert len(evaluation.checked) == 2 * 5 * 4
-    radii = []
-    for label, values in problem_a.gain_sets:
-        values = dict(values, **{'vibration.poles': poles})
-        design = design_surface(PAPER_BEAM, ControllerSettings.from_values(values))
-        for corner, changes in problem_a.corners:
-            plant = ModalModel(BeamParameters.from_values(dict(values, **changes)), 4)
-            for k_e in (0.0, 100.0, 1000.0, 10000.0):
-                Phi = sampled_closed_loop(design, plant, k_e)
-                radii.append(float(np.max(np.abs(np.linalg.eigvals(Phi)))))
-    got = [entry['spectral_radius'] for entry in evaluation.checked]
-    np.testing.assert_allclose(got, radii, rtol=1e-12)
-    assert evaluation.margin_per_s == pytest.approx(-math.log(max(radii)) / 1e-3, rel=1e-9)
-
-
-def test_paper_rule_fails_the_robust_check(problem_a, evaluator_a):
-    poles = paper_poles(problem_a)
-    assert poles[:2] == pytest.approx([-0.0480555, 4.002312], rel=1e-5)
-    evaluation = evaluator_a.evaluate(poles)
-    assert evaluation.margin_per_s < 0.0 and not evaluation.feasible
-
-
-@pytest.mark.parametrize('name', ['case_a_tuned.yaml', 'case_b_tuned.yaml'])
-def test_tuned_scenarios_are_robustly_stable(name):
-    scenario, poles = _tuned_poles(name)
-    evaluation = MarginEvaluator(problem_for_scenarios([scenario])).evaluate(poles)
-    assert all(entry['spectral_radius'] < 1.0 for entry in evaluation.checked)
-    walls = {entry['contact_stiffness'] for entry in evaluation.checked}
-    assert walls == {0.0, 100.0, 1000.0, 10000.0}
-    assert evaluation.margin_per_s >= 0.1
-    assert evaluation.impedance_error_max <= 1.3
 
 
 def test_tuned_case_a_short_run_does_not_bounce():
-    scenario, _ = _tuned_poles('case_a_tuned.yaml')
+    scenario, _ = tuned_poles('case_a_tuned.yaml')
     summary = summarize(run_batch(scenario, duration=4.0).run)
     assert summary['contact_time_s'] is not None
     assert summary['separations'] == 0
     assert summary['max_abs_command'] <= 250.0
-
-
-def test_plant_only_perturbation_paper_rule_grows_tuned_settles(case_a):
-    tuned, _ = _tuned_poles('case_a_tuned.yaml')
-
-    def window_ptp(run, start, stop):
-        inside = (run.t > start) & (run.t <= stop)
-        return float(np.ptp(run.q[inside, 0]))
-
-    paper, code, _ = run_plant_perturbed(case_a, SOFT_PLANT, duration=8.0)
-    assert code == 0
-    assert paper.metadata['plant']['beam.tip_mass'] == pytest.approx(0.726)
-    assert summarize(paper)['separations'] > 2
-    assert window_ptp(paper, 6.0, 8.0) > 1.3 * window_ptp(paper, 3.0, 5.0)  # growing
-    run, code, _ = run_plant_perturbed(tuned, SOFT_PLANT, duration=8.0)
-    assert code == 0
-    assert summarize(run)['separations'] <= 2
-    assert window_ptp(run, 6.0, 8.0) < 0.5 * window_ptp(run, 3.0, 5.0)  # decaying
 
 
 def test_impedance_peak_is_found_with_its_frequency():
@@ -183,17 +92,6 @@ def test_closed_loop_error_at_the_zero_is_pinned_whatever_the_poles():
         g = Ce @ np.linalg.solve(z * np.eye(A.shape[0]) - A, B)
         assert abs(-(0.06 * z * z + 2.1 * z + 16.0) * g - 1.0) == pytest.approx(
             pinned['pinned_error'], rel=1e-9)
-
-
-def test_ideal_target_undamped_separates_when_the_analysis_says():
-    # C = 0: x = p (1 - cos w t) + (v/w) sin w t returns to 0 at w t = 2 (pi - atan(v/(w p)))
-    mass, stiffness, k_e, v, depth = 0.06, 12.5, 1000.0, 0.05, 0.02
-    result = ideal_target_contact(mass, 0.0, stiffness, k_e, v, depth, duration=0.1)
-    w = math.sqrt((stiffness + k_e) / mass)
-    p = stiffness * depth / (stiffness + k_e)
-    expected = 2.0 * (math.pi - math.atan(v / (w * p))) / w
-    assert result['first_separation_s'] == pytest.approx(expected, abs=2e-4)
-    assert ideal_target_contact(mass, 1.8, stiffness, k_e, v, depth)['separations'] == 0
 
 
 def test_output_file_is_a_controller_parameter_file(problem_a, evaluator_a, tmp_path):
@@ -268,7 +166,7 @@ def test_cli_design_plant_set_and_limits(capsys):
 
 
 def test_report_compares_paper_rule_and_tuned():
-    scenario, _ = _tuned_poles('case_a_tuned.yaml')
+    scenario, _ = tuned_poles('case_a_tuned.yaml')
     run = run_batch(scenario, duration=3.0).run
     summary = summarize(run)
     comparison = tuned_comparison(run, summary)
@@ -282,13 +180,6 @@ def test_report_compares_paper_rule_and_tuned():
     assert tuned_comparison(run_batch(load_scenario(SCENARIOS / 'case_a.yaml'),
                                       duration=0.2).run,
                             {}) is None
-
-
-def test_plant_corners_refuse_bad_fractions():
-    with pytest.raises(ValueError, match=r'fraction in \(0, 1\)'):
-        plant_corners({'beam.tip_mass': 0.66}, [('beam.tip_mass', 1.5)])
-    with pytest.raises(ValueError, match='expected one of'):
-        plant_corners({}, [('wall.stiffness', 0.1)])
 
 
 CASE_A = str(SCENARIOS / 'case_a.yaml')
