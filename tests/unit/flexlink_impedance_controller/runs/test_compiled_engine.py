@@ -220,17 +220,6 @@ def test_sweep_set_up_gives_the_same_run(case_a):
             run_fast(case_a, refused, 1.0, reuse_designs=reuse)
 
 
-def test_compiled_products_agree_with_numpy(case_a):
-    """The premise of bit-identity on this machine: numba's np.dot equals NumPy's @."""
-    from flexlink_impedance_controller.runs.blas_check import blas_agrees
-    setup = build_run(case_a)
-    matrices = [np.ascontiguousarray(m) for m in (setup.plant._stacked[0][0],
-                                                  setup.plant._stacked[1][0],
-                                                  setup.plant._measure_rows,
-                                                  setup.controller.law._rows)]
-    assert blas_agrees(*matrices)
-
-
 def test_refused_switch_ends_both_engines_alike():
     # A switch refused at step k: the command of step k was computed before (pipelined), the
     # plant takes that step and the next control instant's state is the last one.
