@@ -5,8 +5,10 @@ import numpy as np
 import pytest
 
 from support.synthetic_runs import by_id, SCENARIO_DIR, synthetic_run
-from flexlink_impedance_controller.analysis.claims import claims, Verdict, VERDICTS
+from flexlink_impedance_controller.analysis.claims import (
+    claims, format_number, setup_differences, Verdict, VERDICTS)
 from flexlink_impedance_controller.analysis.metrics import summarize
+from flexlink_impedance_controller.runs.data import run_setup
 from flexlink_impedance_controller.runs.reference_engine import run_batch
 from flexlink_impedance_controller.scenario.schema import load_scenario
 
@@ -114,3 +116,25 @@ def test_the_papers_claims_are_not_tested_on_another_laws_run():
     for claim in found:
         assert claim['verdict'] == Verdict.NOT_TESTED.value
         assert "controller.law = 'collocated_pd' (paper: 'sliding_mode')" in claim['measured']
+
+
+def test_format_number_significant_digits_unit_and_unknown():
+    assert format_number(0.22222222, 'N') == '0.2222 N'
+    assert format_number(12345.6, digits=3) == '1.23e+04'
+    assert format_number(3) == '3'
+    assert format_number(None, 'm') == format_number(float('nan'), 'm') == 'n/a'
+    assert format_number(float('inf')) == 'n/a'
+
+
+def test_setup_differences_name_each_value_that_is_not_the_papers():
+    paper = run_setup(synthetic_run())
+    assert setup_differences(paper, ('free', 'contact'), wall_stiffness=100.0) == []
+    assert setup_differences(paper, ('free', 'contact'), wall_stiffness=1000.0) == [
+        'wall.stiffness = 100.0 (paper: 1000.0)']
+    softer = run_setup(synthetic_run(stiffness=8.0))
+    assert setup_differences(softer, ('free',)) == []  # the free phase is the paper's
+    assert setup_differences(softer, ('contact',)) == [
+        'contact impedance.stiffness = 8.0 (paper: 12.5)']
+    tuned = setup_differences(run_setup(synthetic_run(name='case_a_tuned')), ('contact',))
+    assert tuned == ['contact vibration.poles = [-2.4233, 6.9636, -10.067, 3.3763] (paper: '
+                     'the rule -alpha_v zeta_i omega_i +/- j omega_i)']
