@@ -3,7 +3,7 @@
 import pytest
 
 from support.scenario_files import VALID, write
-from flexlink_impedance_controller.scenario.schedule import Phase, ScenarioSchedule
+from flexlink_impedance_controller.scenario.schedule import Phase, ScenarioSchedule, SwitchAction
 from flexlink_impedance_controller.scenario.schema import load_scenario
 from flexlink_msgs_py.contract import ScenarioEvent
 
@@ -99,3 +99,15 @@ def test_schedule_input_checks(tmp_path):
         ScenarioSchedule(scenario, 0)
     with pytest.raises(TypeError):
         ScenarioSchedule({'name': 'x'}, 1000)
+
+
+def test_the_actions_describe_themselves_for_scenario_events(tmp_path):
+    schedule = make_schedule(tmp_path, debounce=1)
+    gains, desired = schedule.update(7, 1.0)
+    assert (gains.step_index, desired.step_index) == (7, 7)
+    assert gains.time_ns == 7_000_000 and gains.time_s == 0.007  # 7e6 / 1e9, rounded once
+    assert gains.describe() == f'impedance.stiffness = 12.5; {gains.reason}'
+    assert desired.describe() == f'x_d = 0.18 m; {desired.reason}'
+    assert gains.reason  # names the cause
+    bare = SwitchAction(ScenarioEvent.CONTACT_GAINS, 1, 1000, reason='forced')
+    assert bare.describe() == 'forced'
