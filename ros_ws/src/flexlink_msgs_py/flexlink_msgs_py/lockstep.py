@@ -1,7 +1,8 @@
 """The lockstep protocol's ROS-free rules (no rclpy).
 
 The plant, controller and scenario nodes and the batch engine run these classes, so the
-protocol is written once and is tested without a graph (``tests/test_lockstep.py``):
+protocol is written once and is tested without a graph
+(``tests/unit/flexlink_msgs_py/test_lockstep.py``):
 
 * :class:`SamplingGrid` says which plant steps are control instants: the controller
   computes at every whole multiple of ``control.period`` and the plant holds the command in

@@ -3,7 +3,7 @@
 The plant node calls these objects with plain values (times in ns of simulated time or in s of
 wall time, commands as floats) and turns their answers into messages and log lines; the
 reference engine runs the same :class:`DelayQueue`. Each is tested without a graph
-(``tests/test_lockstep_protocol.py``):
+(``tests/unit/flexlink_msgs_py/test_plant_protocol.py``):
 
 * :class:`DelayQueue`: the commands that came before their control instant (with
   ``control.delay_steps = 1`` the controller answers the state of instant k with the command of

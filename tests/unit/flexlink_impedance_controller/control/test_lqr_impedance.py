@@ -123,7 +123,7 @@ def test_the_switch_at_contact_is_bumpless():
 
 @pytest.mark.slow
 def test_case_a_settles_at_the_equilibrium_of_eqs_69_71():
-    from flexlink_impedance_controller.analysis.analyze import summarize
+    from flexlink_impedance_controller.analysis.metrics import summarize
     result = run_batch(load_scenario(SCENARIOS / 'case_a.yaml'),
                        ['controller.law=lqr_impedance'], 25.0)
     summary = summarize(result.run)

@@ -24,7 +24,7 @@ NumPy and SciPy ship their own OpenBLAS builds (here 0.3.31 and 0.3.30); that th
 for bit on these products is checked once per process and matrix shape
 (:func:`blas_agrees`; a warning when they do not, and the results then differ from the
 reference in the last bits of a product). The results are therefore bit-identical to the
-reference engine: ``tests/test_fast.py`` checks every array of case (a), of runs with many
+reference engine: ``tests/unit/flexlink_impedance_controller/runs/test_compiled_engine.py`` checks every array of case (a), of runs with many
 contact events, and of case (c) K = 8 over its divergence with command-gate hits (against
 ``run_batch`` up to the first refused command, against a plain gated loop over the reference
 objects throughout). Fusing plant and controller into one matrix per step

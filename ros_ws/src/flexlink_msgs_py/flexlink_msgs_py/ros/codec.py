@@ -27,10 +27,11 @@ Readers
     the contract reads it, refusals (:class:`~flexlink_msgs_py.contract.ContractError`)
     included.
 
-What goes on the wire stays the standard message: ``ros2 topic echo``, rosbag2 and the bag
-readers see the messages they saw when the nodes published objects. ``tests/test_codec.py``
-draws values, stamps, joint counts and names and checks writers and readers against
-``serialize_message`` and ``deserialize_message`` both ways, bit for bit.
+What goes on the wire stays the standard message: ``ros2 topic echo``, rosbag2 and the bag readers
+see the messages they saw when the nodes published objects.
+``tests/unit/flexlink_msgs_py/ros/test_codec.py`` draws values, stamps, joint counts and names and
+checks writers and readers against ``serialize_message`` and ``deserialize_message`` both ways, bit
+for bit.
 """
 
 import struct
