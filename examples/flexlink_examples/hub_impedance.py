@@ -4,13 +4,15 @@ The law one writes when the link's flexibility is ignored. With the rigid model 
 x_r = l theta, so the hub acceleration u = theta'' gives the tip acceleration l u. Asking the
 rigid tip to obey the target impedance M e'' + C e' + K e = -f (e = x_r - x_d) gives
 
-    u = (x_d'' - (C (l theta' - x_d') + K (l theta - x_d) + f) / M) / l,
+    u = (x_d'' - (C (l theta' - x_d') + K (l theta - x_d) + rho f) / M) / l,
 
-a collocated PD on the hub angle (the hub is where u acts) plus the measured force. The law
-has no states; it reads only parameters the controller already has (``impedance.*``,
-``beam.length``, ``control.*``, ``validation.*``). It is linear in the measurement, so it gives
-its gain row and the project's sampled-loop check accepts or refuses its gains, free and
-against every ``validation.contact_stiffness``.
+a collocated PD on the hub angle (the hub is where u acts) plus the measured force, of which
+the fraction rho is fed back (rho = 1 is the target impedance). The law has no states; it
+reads parameters the controller already has (``impedance.*``, ``beam.length``, ``control.*``,
+``validation.*``) and one of its own, ``hub_impedance.force_feedback`` (rho, live: the route
+carries it for this law, ``--set hub_impedance.force_feedback=0.5``). It is linear in the
+measurement, so it gives its gain row and the project's sampled-loop check accepts or refuses
+its gains, free and against every ``validation.contact_stiffness``.
 
 Run it:
 
@@ -23,17 +25,24 @@ docs/writing-a-controller.md.)
 
 import numpy as np
 
-from flexlink_msgs_py.params import ParamTable
+from flexlink_msgs_py.params import ParamSpec, ParamTable
 from flexlink_impedance_controller.control_law import check_linear_loop, ControlLaw, \
     LinearLaw, measurement_vector_size
 from flexlink_impedance_controller.design import DesignError
 from flexlink_impedance_controller.settings import CONTROLLER_NODE_SPECS
 
-__all__ = ['HubImpedanceLaw', 'HubImpedanceDesign']
+__all__ = ['HubImpedanceLaw', 'HubImpedanceDesign', 'FORCE_FEEDBACK']
 
 _READS = ('impedance.mass', 'impedance.damping', 'impedance.stiffness', 'beam.length',
           'control.period', 'control.delay_steps', 'validation.contact_stiffness',
           'validation.strict')
+
+
+#: The law's own parameter (``<law name>.<parameter>``: the route carries it for this law).
+FORCE_FEEDBACK = ParamSpec(
+    'hub_impedance.force_feedback', float, 1.0,
+    "Fraction rho of the measured contact force fed back: u = (x_d'' - (C e' + K e + rho f) "
+    '/ M) / l (1: the target impedance; 0: a hub PD that ignores the force)', '', 0.0, 2.0)
 
 
 class HubImpedanceDesign:
@@ -45,17 +54,20 @@ class HubImpedanceDesign:
         Target impedance M [kg], C [N s/m], K [N/m].
     length : float
         Link length l [m].
+    force_feedback : float
+        rho, the fraction of the contact force fed back [-].
     """
 
-    def __init__(self, mass, damping, stiffness, length):
+    def __init__(self, mass, damping, stiffness, length, force_feedback=1.0):
         self.mass, self.damping, self.stiffness, self.length = mass, damping, stiffness, length
+        self.force_feedback = force_feedback
 
     def linear(self, n_modes):
         """The law as a :class:`LinearLaw` for ``n_modes`` plant modes (no states)."""
         row = np.zeros(measurement_vector_size(n_modes))
         row[0] = -self.stiffness / self.mass  # theta: -K l / (M l)
         row[1] = -self.damping / self.mass  # theta'
-        row[4] = -1.0 / (self.mass * self.length)  # f
+        row[4] = -self.force_feedback / (self.mass * self.length)  # f
         return LinearLaw.static(row)
 
 
@@ -64,7 +76,7 @@ class HubImpedanceLaw(ControlLaw):
 
     name = 'hub_impedance'
     parameters = ParamTable(tuple(spec for spec in CONTROLLER_NODE_SPECS
-                                  if spec.name in _READS))
+                                  if spec.name in _READS) + (FORCE_FEEDBACK,))
     needs_hub_state = True
 
     @classmethod
@@ -75,7 +87,7 @@ class HubImpedanceLaw(ControlLaw):
             raise DesignError(f'impedance.damping = {damping!r} refused by {cls.name}: must '
                               'be > 0 (the hub loop has no other damping)')
         design = HubImpedanceDesign(mass, damping, values['impedance.stiffness'],
-                                    values['beam.length'])
+                                    values['beam.length'], values[FORCE_FEEDBACK.name])
         analysis, warnings = check_linear_loop(
             design.linear(plant_model.n_modes), plant_model, values['control.period'],
             values['validation.contact_stiffness'], values['validation.strict'],
@@ -94,9 +106,9 @@ class HubImpedanceLaw(ControlLaw):
         """Nothing to reset: the law has no states."""
 
     def command(self, measurement, desired):
-        """u = (x_d'' - (C e' + K e + f) / M) / l with e = l theta - x_d (rigid tip)."""
+        """u = (x_d'' - (C e' + K e + rho f) / M) / l with e = l theta - x_d (rigid tip)."""
         d = self.design
         e = d.length * measurement.theta - desired.x_d
         e_dot = d.length * measurement.theta_dot - desired.x_d_dot
-        return (desired.x_d_ddot
-                - (d.damping * e_dot + d.stiffness * e + measurement.force) / d.mass) / d.length
+        return (desired.x_d_ddot - (d.damping * e_dot + d.stiffness * e
+                                    + d.force_feedback * measurement.force) / d.mass) / d.length

@@ -109,8 +109,10 @@ class ControlLaw(ABC):
     name : str
         The law's name in messages.
     parameters : ParamTable
-        The parameters the law reads. Every name must be a parameter of the controller
-        (``settings.CONTROLLER_NODE_SPECS``): the one parameter route carries them.
+        The parameters the law reads: controller parameters
+        (``settings.CONTROLLER_NODE_SPECS``) and the law's own, named
+        ``<name>.<parameter>`` (:mod:`.law_params`), which the one parameter route then
+        carries for this law.
     needs_hub_state : bool
         True when :meth:`command` reads ``theta`` / ``theta_dot`` (the controller node then
         subscribes to ``joint_states``).
@@ -261,12 +263,8 @@ def load_law(name: str) -> type:
                        f'{", ".join(missing)} of the control-law interface')
     if not isinstance(getattr(cls, 'parameters', None), ParamTable):
         raise LawError(f'{label} refused: {class_name}.parameters must be a ParamTable')
-    from .settings import CONTROLLER_NODE_SPECS
-    known = {spec.name for spec in CONTROLLER_NODE_SPECS}
-    foreign = [spec.name for spec in cls.parameters.specs if spec.name not in known]
-    if foreign:
-        raise LawError(f'{label} refused: {class_name}.parameters names {", ".join(foreign)}, '
-                       'not a controller parameter (the parameter route carries only those)')
+    from .law_params import check_own_specs
+    check_own_specs(cls, label)  # a law's own parameters: <law name>.<parameter>
     return cls
 
 

@@ -28,9 +28,13 @@ resending.
 
 Parameters
 ----------
-Validated in the on-set callback (design, C B, pole placement, sampled closed-loop stability
-at ``control.period`` in free motion and against every ``validation.contact_stiffness``) and
-swapped in bumplessly at the next control step.
+The controller's table (``settings.CONTROLLER_NODE_SPECS``) and the own parameters of the
+law that ``controller.law`` names (:mod:`.law_params`), each declared with a
+``ParameterDescriptor`` (description with its unit, range, read-only flag). Changes are
+validated in the on-set callback through the law's check (for the sliding-mode law: design,
+C B, pole placement, sampled closed-loop stability at ``control.period`` in free motion and
+against every ``validation.contact_stiffness``) and swapped in at the next control step
+(bumplessly for the sliding-mode law).
 """
 
 import time
@@ -47,6 +51,7 @@ from flexlink_msgs_py.ros_params import check_startup_arguments, declare_specs, 
     ParameterGuard
 
 from .design import DesignError
+from .law_params import law_own_specs
 from .runtime import ControllerCore
 from .settings import CONTROLLER_NODE_SPECS
 
@@ -69,13 +74,16 @@ class ControllerNode(Node):
     def __init__(self, **kwargs):
         super().__init__('impedance_controller', **kwargs)
         self.values = declare_specs(self, CONTROLLER_NODE_SPECS + LIFECYCLE_SPECS)
+        # The chosen law's own parameters (read-only controller.law: known from here on).
+        own = law_own_specs(self.values['controller.law'])
+        self.values.update(declare_specs(self, own))
         check_startup_arguments(self)
         self.core = ControllerCore(self.values)
         for warning in self.core.warnings:
             self.get_logger().warning(warning)
         self._checked = None
-        self._guard = ParameterGuard(CONTROLLER_NODE_SPECS + LIFECYCLE_SPECS, self.values,
-                                     check=self._check)
+        self._guard = ParameterGuard(CONTROLLER_NODE_SPECS + own + LIFECYCLE_SPECS,
+                                     self.values, check=self._check)
         self.add_on_set_parameters_callback(self._guard)
         self.add_post_set_parameters_callback(self._on_parameters_set)
 

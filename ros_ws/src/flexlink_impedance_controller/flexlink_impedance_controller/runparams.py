@@ -26,6 +26,9 @@ Rules applied here, once:
   ``--duration``), and a file or ``--set`` that gives it is refused;
 * the design for the free-phase values is checked before anything starts
   (:func:`~flexlink_impedance_controller.runtime.design_for_values`);
+* the chosen law's own parameters (:mod:`.law_params`) are parameters of the run: the
+  parameter file's controller section, the scenario and ``--set`` take them, other names of
+  that form are refused (:func:`run_law` finds the law first);
 * ``controller.law`` names a law (:func:`~flexlink_impedance_controller.control_law.load_law`),
   and a law other than the built-in ``sliding_mode`` is given the run's first measurement
   once before anything starts: one that raises or gives a non-finite command is refused
@@ -45,13 +48,14 @@ from flexlink_plant.params import PLANT_SPECS, PlantSettings, SIMULATED_PLANT_SP
 
 from .control_law import DEFAULT_LAW, Desired, LawError, load_law, Measurement
 from .design import DesignError
+from .law_params import law_name_in, law_own_specs
 from .runtime import design_for_values
 from .scenario import MAX_DURATION_S, Scenario, scenario_from_dict, ScenarioError, \
     ScenarioSchedule
 from .settings import check_plant_modes, CONTROLLER_NODE_SPECS, CONTROLLER_SPECS
 
 __all__ = ['RunParameters', 'resolve_run', 'parse_plant_sets', 'simulated_plant_values',
-           'probe_law',
+           'probe_law', 'run_law',
            'PLANT_NODE', 'CONTROLLER_NODE', 'SHARED_NAMES',
            'RUN_SPECS', 'RECORDER_WINDOW', 'MAX_RUN_STEPS']
 
@@ -88,7 +92,8 @@ class RunParameters:
         The plant node's values (every ``PLANT_SPECS`` name), ``plant.duration`` excluded
         from the run's own choice (see :meth:`plant_node_values`).
     controller : dict
-        The controller node's values (every ``CONTROLLER_NODE_SPECS`` name).
+        The controller node's values (every ``CONTROLLER_NODE_SPECS`` name and the chosen
+        law's own parameters).
     checked : tuple or None
         ``(design, analysis, warnings)`` of the free-phase values, when resolved with the
         design check (the engine starts from it instead of designing again).
@@ -112,12 +117,61 @@ class RunParameters:
         return values
 
 
-def _parse_sets(sets):
+def _parse_sets(sets, own=()):
     pinned = {}
     for text in sets:
-        name, value = parse_set_option(text, RUN_SPECS)
+        name, value = parse_set_option(text, RUN_SPECS + tuple(own))
         pinned[name] = value
     return pinned
+
+
+def _set_law(sets):
+    """``controller.law`` of the ``--set`` texts (the last one), or None."""
+    law = None
+    for text in sets:
+        if isinstance(text, str) and text.partition('=')[0].strip() == 'controller.law':
+            law = parse_set_option(text, RUN_SPECS)[1]
+    return law
+
+
+def _file_law(params_file):
+    """``controller.law`` that a parameter file gives the controller, or None.
+
+    Read before the file's names are checked: the law's own parameters are names of the
+    controller's section only for the law the file (or a higher layer) chooses.
+    """
+    from flexlink_msgs_py.paramfile import read_parameter_file
+
+    parameter_file = read_parameter_file(params_file)
+    named = sorted({s.namespace for s in parameter_file.sections if s.namespace is not None})
+    namespace = named[0] if named else ''
+    found = parameter_file.overrides_for(f'{namespace}/{CONTROLLER_NODE}').get('controller.law')
+    return found[0] if found and isinstance(found[0], str) else None
+
+
+def run_law(scenario, sets=(), params_file=None):
+    """The law a run chooses: ``controller.law`` of ``--set``, the scenario's ``pinned``,
+    its ``free.gains``, the parameter file, else ``sliding_mode``, and its own parameters.
+
+    Returns
+    -------
+    (str, tuple of ParamSpec)
+        The name and :func:`~.law_params.law_own_specs` of it.
+
+    Raises
+    ------
+    LawError
+        Naming the scenario and the law.
+    """
+    name = _set_law(sets)
+    if name is None:
+        name = law_name_in(scenario.pinned, scenario.free_gains)
+        if 'controller.law' not in scenario.free_gains and params_file is not None:
+            name = _file_law(params_file) or name
+    try:
+        return name, law_own_specs(name)
+    except LawError as error:
+        raise LawError(f'{scenario.source}: {error}') from None
 
 
 def parse_plant_sets(texts: Sequence[str]) -> dict:
@@ -190,10 +244,15 @@ def simulated_plant_values(values: Mapping, changes: Mapping,
     return simulated
 
 
-def _file_layer(params_file):
-    """The parameter file's values: (plant section, controller section) as one run layer."""
-    plant = load_params_file(params_file, (PLANT_NODE,), PLANT_SPECS)
-    controller = load_params_file(params_file, (CONTROLLER_NODE,), CONTROLLER_NODE_SPECS)
+def _file_layer(params_file, own=()):
+    """The parameter file's values: (plant section, controller section) as one run layer.
+
+    ``own``: the chosen law's own parameters, names of the controller's section too.
+    """
+    own_names = {CONTROLLER_NODE: [spec.name for spec in own]}
+    plant = load_params_file(params_file, (PLANT_NODE,), PLANT_SPECS, own_names)
+    controller = load_params_file(params_file, (CONTROLLER_NODE,),
+                                  CONTROLLER_NODE_SPECS + tuple(own), own_names)
     for name in sorted(SHARED_NAMES & set(plant) & set(controller)):
         if plant[name] != controller[name]:
             raise ParameterError(
@@ -205,7 +264,8 @@ def _file_layer(params_file):
     if 'plant.duration' in plant:
         raise ParameterError(f"{params_file}: plant.duration is set from the scenario's "
                              'duration by the run; use duration (or --duration)')
-    return plant, {n: v for n, v in controller.items() if n in _CONTROLLER_OWN}
+    own_names = _CONTROLLER_OWN | {spec.name for spec in own}
+    return plant, {n: v for n, v in controller.items() if n in own_names}
 
 
 def _check_duration(duration):
@@ -255,13 +315,14 @@ def resolve_run(scenario, sets=(), params_file=None, duration=None, plant_sets=(
     """
     if not isinstance(scenario, Scenario):
         raise TypeError(f'scenario must be a Scenario, found {type(scenario).__name__}')
-    pinned = _parse_sets(sets)
+    law_name, own = run_law(scenario, sets, params_file)
+    pinned = _parse_sets(sets, own)
     if duration is not None:
         duration = _check_duration(duration)
     document = copy.deepcopy(scenario.document)
     header = []
     if params_file is not None:
-        file_plant, file_controller = _file_layer(params_file)
+        file_plant, file_controller = _file_layer(params_file, own)
         if file_plant:
             document['plant'] = dict(file_plant, **flatten_parameters(document.get('plant') or {}))
         if file_controller:
@@ -287,7 +348,7 @@ def resolve_run(scenario, sets=(), params_file=None, duration=None, plant_sets=(
         effective = scenario
     plant = {spec.name: spec.default for spec in PLANT_SPECS}
     plant.update(effective.plant_params)
-    controller = {spec.name: spec.default for spec in CONTROLLER_NODE_SPECS}
+    controller = {spec.name: spec.default for spec in CONTROLLER_NODE_SPECS + tuple(own)}
     controller.update({name: plant[name] for name in SHARED_NAMES})
     controller.update(effective.free_gains)
     for name in SHARED_NAMES & set(effective.free_gains):

@@ -23,6 +23,7 @@ from flexlink_plant.model import BeamParameters, modal_model
 from .closed_loop import DesignAnalysis
 from .control_law import Desired, LawError, load_law, Measurement
 from .design import DesignError
+from .law_params import own_specs
 from .settings import check_plant_modes, CONTROLLER_NODE_SPECS, ControllerSettings
 
 __all__ = ['ControllerCore', 'design_for_values']
@@ -43,8 +44,8 @@ def design_for_values(values, plant_model=None):
     Parameters
     ----------
     values : dict
-        Parameter name -> value (``CONTROLLER_NODE_SPECS``; missing ones default, others are
-        ignored).
+        Parameter name -> value (``CONTROLLER_NODE_SPECS`` and the law's own parameters,
+        :mod:`.law_params`; missing ones default, others are ignored).
     plant_model : ModalModel, optional
         The plant the sampled loop is checked with (default: ``plant.modes`` modes of the
         ``beam.*`` link).
@@ -68,11 +69,17 @@ def design_for_values(values, plant_model=None):
         SamplingGrid.from_seconds(full['plant.step'], full['control.period'])
         check_plant_modes(full['plant.modes'], settings.design_modes)
         law = load_law(full['controller.law'])
+        full.update(_own_table(law).validate(values))
     except ParameterError as error:
         raise DesignError(str(error)) from None
     if plant_model is None:
         plant_model = modal_model(beam, full['plant.modes'])
     return _law_check(law, full, plant_model)
+
+
+def _own_table(law):
+    """The law's own parameters (:func:`.law_params.own_specs`) as a table."""
+    return ParamTable(own_specs(law))
 
 
 def _law_check(law, values, plant_model):
@@ -98,7 +105,8 @@ class ControllerCore:
     Parameters
     ----------
     values : dict
-        Parameter name -> value for ``CONTROLLER_NODE_SPECS`` (missing ones default).
+        Parameter name -> value for ``CONTROLLER_NODE_SPECS`` and the law's own parameters
+        (missing ones default).
     checked : tuple, optional
         ``(design, analysis, warnings)`` of :func:`design_for_values` for exactly these
         values, when the caller already has it (it is not designed twice).
@@ -114,6 +122,7 @@ class ControllerCore:
             self.values = _NODE_TABLE.validate(values)
             #: The law's class (``controller.law``, read-only: the same for the whole run).
             self.law_class = load_law(self.values['controller.law'])
+            self.values.update(_own_table(self.law_class).validate(values))
         except (ParameterError, LawError) as error:
             raise DesignError(str(error)) from None
         self.law_name = self.values['controller.law']

@@ -20,7 +20,9 @@ A scenario file is a YAML mapping (see also ``docs/scenarios.md``)::
       wall.enabled: true
       initial.tip_position: 0.08
     free:                         # required
-      gains:                      # optional: any controller parameter (CONTROLLER_SPECS)
+      gains:                      # optional: any controller parameter (CONTROLLER_SPECS),
+                                  #   and the own parameters of the law controller.law
+                                  #   names here or in pinned (law_params)
         impedance.mass: 0.06
         impedance.damping: 2.1
         impedance.stiffness: 16.0
@@ -38,7 +40,8 @@ A scenario file is a YAML mapping (see also ``docs/scenarios.md``)::
       detect:                     # required
         force_threshold: 0.05     # [N], float > 0
         debounce_steps: 3         # consecutive plant steps with f > threshold, int >= 1
-      gains:                      # optional: impedance.*, vibration.*, reaching.* only
+      gains:                      # optional: impedance.*, vibration.*, reaching.*,
+                                  #   collocated.* and the law's own live parameters only
         impedance.mass: 0.06
         impedance.damping: 1.8
         impedance.stiffness: 12.5
@@ -72,7 +75,7 @@ import math
 import re
 
 from flexlink_msgs_py.errors import InputError
-from flexlink_msgs_py.params import ParameterError, validate_value
+from flexlink_msgs_py.params import flatten_parameters, ParameterError, validate_value
 from flexlink_msgs_py.yamlfile import read_yaml
 from flexlink_plant.params import PLANT_SPECS, SIMULATED_PLANT_SPECS
 
@@ -350,7 +353,12 @@ class _Checker:
         for name, item in flat.items():
             dotted = f'{key}.{name}'
             if name not in by_name:
-                self.fail(dotted, 'unknown parameter; known: ' + ', '.join(sorted(by_name)))
+                hint = ''
+                if key != 'plant' and key != 'simulated_plant':
+                    hint = ("; a law's own parameter (<law name>.<parameter>) needs the law: "
+                            'controller.law in free.gains or pinned of this scenario')
+                self.fail(dotted, 'unknown parameter' + hint + '; known: '
+                          + ', '.join(sorted(by_name)))
             if allowed_prefixes is not None and not name.startswith(allowed_prefixes):
                 self.fail(dotted, 'cannot be switched at contact; only '
                           + ', '.join(p + '*' for p in allowed_prefixes))
@@ -384,6 +392,43 @@ _PLANT_NAMES = frozenset(spec.name for spec in PLANT_SPECS)
 _CONTROLLER_NAMES = frozenset(spec.name for spec in CONTROLLER_SPECS)
 #: Set by the run from ``duration``; refused in a scenario.
 _RUN_OWNED = ('plant.duration',)
+
+
+def _raw_parameters(value):
+    """A section's parameters as written (dotted names), {} when it is not a mapping."""
+    if not isinstance(value, dict):
+        return {}
+    try:
+        return flatten_parameters(value)
+    except TypeError:  # keys that are not text: the section's own check says so
+        return {}
+
+
+def _law_specs(check, document):
+    """The own parameters (:mod:`.law_params`) of the law the document names.
+
+    Loaded only when a controller section gives a name the controller's table lacks: the law
+    is ``controller.law`` of ``pinned``, else of ``free.gains``, else the default.
+    """
+    free = document.get('free') if isinstance(document, dict) else None
+    free = free if isinstance(free, dict) else {}
+    contact = document.get('contact') if isinstance(document, dict) else None
+    contact = contact if isinstance(contact, dict) else {}
+    pinned = _raw_parameters(document.get('pinned'))
+    gains = _raw_parameters(free.get('gains'))
+    given = set(pinned) | set(gains) | set(_raw_parameters(contact.get('gains')))
+    if not given - _PLANT_NAMES - _CONTROLLER_NAMES:
+        return ()
+    from .control_law import DEFAULT_LAW
+    from .law_params import law_own_specs
+    where = 'pinned' if 'controller.law' in pinned else 'free.gains'
+    law = pinned.get('controller.law', gains.get('controller.law', DEFAULT_LAW))
+    if not isinstance(law, str):
+        return ()  # refused by the parameter's own rule
+    try:
+        return law_own_specs(law)
+    except InputError as error:
+        check.fail(f'{where}.controller.law', str(error))
 
 
 def _free_desired(check, value, key):
@@ -461,10 +506,13 @@ def scenario_from_dict(document, source='<mapping>', raw_text=''):
     if 'duration' in document:
         duration = check.number(document['duration'], 'duration', high=MAX_DURATION_S,
                                 positive=True)
+    own = _law_specs(check, document)
+    controller_specs = CONTROLLER_SPECS + own
+    controller_names = _CONTROLLER_NAMES | {spec.name for spec in own}
     pinned = {}
     if 'pinned' in document:
         pinned = check.parameters(document['pinned'], 'pinned',
-                                  PLANT_SPECS + CONTROLLER_SPECS)
+                                  PLANT_SPECS + controller_specs)
     plant = {}
     if 'plant' in document:
         plant = check.parameters(document['plant'], 'plant', PLANT_SPECS)
@@ -482,9 +530,9 @@ def scenario_from_dict(document, source='<mapping>', raw_text=''):
     free = check.mapping(document['free'], 'free', ('gains', 'desired'), ('desired',))
     free_gains = {}
     if 'gains' in free:
-        free_gains = check.parameters(free['gains'], 'free.gains', CONTROLLER_SPECS)
+        free_gains = check.parameters(free['gains'], 'free.gains', controller_specs)
     free_gains.update({key: value for key, value in pinned.items()
-                       if key in _CONTROLLER_NAMES})
+                       if key in controller_names})
     free_desired = _free_desired(check, free['desired'], 'free.desired')
 
     wall_position = plant.get('wall.position',
@@ -503,8 +551,9 @@ def scenario_from_dict(document, source='<mapping>', raw_text=''):
             check.integer(detect['debounce_steps'], 'contact.detect.debounce_steps', 1,
                           MAX_DEBOUNCE_STEPS))
         if 'gains' in contact:
-            contact_gains = check.parameters(contact['gains'], 'contact.gains',
-                                             CONTROLLER_SPECS, SWITCHABLE_PREFIXES)
+            contact_gains = check.parameters(
+                contact['gains'], 'contact.gains', controller_specs,
+                SWITCHABLE_PREFIXES + tuple(spec.name for spec in own if not spec.read_only))
             contact_pinned = {key: contact_gains.pop(key) for key in list(contact_gains)
                               if key in pinned}
         contact_desired, offset = _contact_desired(check, contact['desired'],

@@ -40,6 +40,7 @@ from flexlink_msgs_py.ros_params import check_startup_arguments
 from flexlink_msgs_py.services import RetriedCall
 from flexlink_plant.params import PLANT_SPECS
 
+from .law_params import law_name_in, law_own_specs
 from .scenario import load_scenario, ScenarioError, ScenarioSchedule
 from .settings import CONTROLLER_NODE_SPECS
 
@@ -92,6 +93,10 @@ class ScenarioNode(Node):
         if not path:
             raise ScenarioError('scenario: parameter scenario_file is required')
         self.scenario = load_scenario(path)
+        #: Read-only parameters, the chosen law's own read-only ones included.
+        self._read_only = _READ_ONLY | {
+            spec.name for spec in law_own_specs(law_name_in(self.scenario.free_gains))
+            if spec.read_only}
         duration = self.get_parameter('duration').value
         if duration < 0 or duration != duration:
             raise ScenarioError(f'scenario: duration = {duration!r} refused: must be >= 0')
@@ -200,7 +205,7 @@ class ScenarioNode(Node):
         # The controller's get_parameters only when read-only gains must be checked: every
         # service more to discover delays the start of the loop.
         needed = [self._plant_set, self._plant_get, self._controller_set]
-        if any(name in _READ_ONLY for name in self.scenario.free_gains):
+        if any(name in self._read_only for name in self.scenario.free_gains):
             needed.append(self._controller_get)
         if not all(client.service_is_ready() for client in needed):
             return
@@ -227,8 +232,8 @@ class ScenarioNode(Node):
                  plant_values),
                 ('free-phase gains', 'controller', self._controller_get,
                  self._controller_set, controller_values)):
-            fixed = {name: v for name, v in values.items() if name in _READ_ONLY}
-            live = {name: v for name, v in values.items() if name not in _READ_ONLY}
+            fixed = {name: v for name, v in values.items() if name in self._read_only}
+            live = {name: v for name, v in values.items() if name not in self._read_only}
             if fixed:
                 self._initial.append((what, node, getter, fixed))
             self._initial.append((what, node, setter, live))

@@ -274,12 +274,15 @@ def _check_section(path, section, cache, nodes=GRAPH_NODES):
     _check_names(path, section, _known_names(section, cache))
 
 
-def check_graph_file(parameter_file):
+def check_graph_file(parameter_file, extra_names=None):
     """Check a parameter file for the one graph a command runs; return its namespace.
 
     Parameters
     ----------
     parameter_file : ParameterFile
+    extra_names : mapping, optional
+        Node name -> parameter names the node declares beyond its table (the controller's
+        law's own parameters): accepted in its sections and in wildcard sections.
 
     Returns
     -------
@@ -295,6 +298,14 @@ def check_graph_file(parameter_file):
     """
     path = parameter_file.path
     cache = {}
+    extra = {node: frozenset(names) for node, names in (extra_names or {}).items() if names}
+    if extra:
+        graph = graph_parameter_names()
+        for node, names in extra.items():
+            known = node_parameter_names(node)
+            cache[node] = None if known is None else known | names
+        for wildcard in _WILDCARDS:
+            cache[wildcard] = None if graph is None else graph.union(*extra.values())
     for section in parameter_file.sections:
         _check_section(path, section, cache)
     named = sorted({s.namespace for s in parameter_file.sections if s.namespace is not None})

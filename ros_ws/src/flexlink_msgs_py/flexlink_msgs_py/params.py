@@ -257,7 +257,7 @@ def parse_set_option(text, specs, option='--set'):
     return name, _parse_value(by_name[name], raw, f'{option} {text!r}')
 
 
-def load_params_file(path, node_names, specs):
+def load_params_file(path, node_names, specs, extra_names=None):
     """Read a ROS 2 parameter file (``--ros-args --params-file`` format) for a command.
 
     The file is read and matched as ROS does (:mod:`flexlink_msgs_py.paramfile`): each of
@@ -275,6 +275,9 @@ def load_params_file(path, node_names, specs):
         The nodes whose values are wanted (graph node names), merged in order.
     specs : iterable of ParamSpec
         The parameters taken; other parameters those nodes declare are left out.
+    extra_names : mapping, optional
+        Node name -> parameter names it declares beyond its table (a controller's law's own
+        parameters), accepted in its sections and in wildcard sections.
 
     Returns
     -------
@@ -289,7 +292,7 @@ def load_params_file(path, node_names, specs):
     from .paramfile import check_graph_file, read_parameter_file
 
     parameter_file = read_parameter_file(path)
-    namespace = check_graph_file(parameter_file)
+    namespace = check_graph_file(parameter_file, extra_names)
     by_name = {s.name: s for s in specs}
     values = {}
     for node in node_names:
