@@ -370,19 +370,6 @@ def test_the_papers_claims_are_not_tested_on_another_laws_run():
         assert "controller.law = 'collocated_pd' (paper: 'sliding_mode')" in claim['measured']
 
 
-@pytest.mark.parametrize('command', [
-    ['sweep', '--set', 'controller.law=collocated_pd'],
-    ['tune', str(CASE_A), '--no-confirm', '--set', 'controller.law=collocated_pd'],
-])
-def test_tools_of_the_sliding_mode_law_refuse_another_law_in_one_line(command, tmp_path):
-    result = subprocess.run([executable('flexlink'), *command, '--output', str(tmp_path / 'o')],
-                            cwd=REPO, capture_output=True, text=True, timeout=120)
-    assert result.returncode == 2
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and "controller.law = 'collocated_pd' refused" in lines[0]
-    assert not (tmp_path / 'o').exists()
-
-
 def test_the_core_resets_a_law_with_the_first_measurement_only():
     values = {**DEFAULTS, 'controller.law': 'collocated_pd', 'validation.strict': False}
     core = ControllerCore(values)

@@ -188,6 +188,8 @@ def test_concurrent_runs_in_one_domain_each_equal_their_batch(tmp_path, count):
     assert len(domains) == count
 
 
+#: The example law of examples/ (docs/writing-a-controller.md), with its own parameter.
+EXAMPLE_LAW = 'flexlink_examples.hub_impedance:HubImpedanceLaw'
 # Overrides drawn for the property test: valid and invalid values of plant, wall,
 # controller and scenario parameters (each example is a full graph run, so few of them).
 OVERRIDES = st.lists(st.sampled_from([
@@ -200,20 +202,34 @@ OVERRIDES = st.lists(st.sampled_from([
     'plant.step=0.0015', 'reaching.alpha=3000.0', 'vibration.poles=[-1.0]',
     'plant-set beam.tip_mass=0.7', 'plant-set plant.modes=3', 'plant-set wall.stiffness=5',
     'control.delay_steps=1', 'control.delay_steps=2',
+    # controller.law (a law that fails the strict check refuses the run in both engines; with
+    # 'law ' the law runs: validation.strict=false, the example law with its own parameter)
+    'controller.law=collocated_pd', 'law collocated_pd', f'law {EXAMPLE_LAW}',
+    'hub_impedance.force_feedback=0.25',
 ]), min_size=1, max_size=3, unique=True)
+#: What a drawn 'law NAME' sets.
+LAW_SETS = {'collocated_pd': ['controller.law=collocated_pd', 'validation.strict=false'],
+            EXAMPLE_LAW: [f'controller.law={EXAMPLE_LAW}', 'validation.strict=false',
+                          'hub_impedance.force_feedback=0.5']}
 
 
-@settings(max_examples=7, deadline=None, derandomize=True,
+# Six draws and two examples: the eight graph runs (two of them refused) of before the law
+# was drawn, so the test takes about as long.
+@settings(max_examples=6, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(sets=OVERRIDES)
 # The derandomized draws do not pick the delay: it is drawn here, with a contact switch in
 # the 0.25 s (at 0.217 s).
 @example(sets=['control.delay_steps=1', 'wall.position=0.085'])
+# Nor the example law run (the draws refuse collocated_pd by its strict check): here with its
+# own parameter and the scenario's switch at contact.
+@example(sets=[f'law {EXAMPLE_LAW}', 'wall.position=0.085'])
 def test_property_run_equals_batch_for_drawn_overrides(tmp_path_factory, sets):
     tmp_path = tmp_path_factory.mktemp('drawn')
     arguments = ['--duration', '0.25']
     plant_sets = [text.split(' ', 1)[1] for text in sets if text.startswith('plant-set ')]
-    sets = [text for text in sets if not text.startswith('plant-set ')]
+    sets = [law_set for text in sets if not text.startswith('plant-set ')
+            for law_set in (LAW_SETS[text[4:]] if text.startswith('law ') else [text])]
     for text in sets:
         arguments += ['--set', text]
     for text in plant_sets:

@@ -78,6 +78,8 @@ class HubImpedanceLaw(ControlLaw):
     parameters = ParamTable(tuple(spec for spec in CONTROLLER_NODE_SPECS
                                   if spec.name in _READS) + (FORCE_FEEDBACK,))
     needs_hub_state = True
+    #: What ``flexlink tune`` may choose: the force feedback fraction rho.
+    tunable = {FORCE_FEEDBACK.name: (0.0, 1.0)}
 
     @classmethod
     def check(cls, values, plant_model):

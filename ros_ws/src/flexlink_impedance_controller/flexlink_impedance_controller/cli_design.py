@@ -22,6 +22,7 @@ from flexlink_plant.params import PLANT_SPECS
 
 from .closed_loop import analyze_design
 from .control_law import DEFAULT_LAW, LawError, load_law, sampled_linear_loop
+from .law_params import law_in_file, law_in_sets, law_name_in, law_own_specs
 from .design_report import analysis_to_dict, format_analysis, format_limits, limits_to_dict
 from .placement import DesignError
 from .runparams import parse_plant_sets, simulated_plant_values
@@ -48,7 +49,8 @@ def add_parameter_options(parser, set_help: str = '') -> None:
 def resolve_design(params_file, sets) -> tuple:
     """The design parameters as the controller node resolves them.
 
-    Defaults, then the parameter file (sections ``/**`` and :data:`NODE_NAME`), then ``sets``.
+    Defaults, then the parameter file (sections ``/**`` and :data:`NODE_NAME`), then ``sets``;
+    the own parameters of the law they choose (:mod:`.law_params`) included.
 
     Parameters
     ----------
@@ -66,8 +68,13 @@ def resolve_design(params_file, sets) -> tuple:
     ------
     ParameterError
     """
-    values = resolve_parameters(DESIGN_SPECS, params_file=params_file, node_names=(NODE_NAME,),
-                                sets=sets)
+    law = law_in_sets(sets)
+    if law is None and params_file is not None:
+        law = law_in_file(params_file, NODE_NAME)
+    own = law_own_specs(law_name_in({'controller.law': law} if law else None))
+    values = resolve_parameters(DESIGN_SPECS + own, params_file=params_file,
+                                node_names=(NODE_NAME,), sets=sets,
+                                extra_names={NODE_NAME: [spec.name for spec in own]})
     return values, ControllerSettings.from_values(values), BeamParameters.from_values(values)
 
 

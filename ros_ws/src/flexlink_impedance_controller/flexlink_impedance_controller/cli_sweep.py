@@ -2,7 +2,9 @@
 
 For each grid point of the target impedance (its two real poles p1, p2 with M fixed, or K and
 C) the sliding surface is designed and the sampled closed loop's spectral radius at
-``control.period`` is taken in free motion and against each wall stiffness. Writes
+``control.period`` is taken in free motion and against each wall stiffness; for a
+``controller.law`` that gives its linear form (``--set controller.law=collocated_pd``) the
+loop of that form instead. Writes
 ``stability_map.csv`` (one row per grid point) and ``stability_map.png`` (one panel per wall
 stiffness) into ``--output`` (default ``runs/sweep_<timestamp>``); progress on stderr.
 Parameters are resolved as for ``design``: defaults, ``--params-file``, ``--set``. Exit codes:
@@ -31,8 +33,9 @@ from flexlink_msgs_py.params import ParameterError
 
 from .claims import PAPER_CONTACT_IMPEDANCE, PAPER_FREE_IMPEDANCE
 from .cli_design import add_parameter_options, check_wall_stiffness, resolve_design
-from .control_law import DEFAULT_LAW
+from .control_law import DEFAULT_LAW, load_law
 from .placement import DesignError
+from .runparams import run_law
 from .scenario import load_scenario, ScenarioError
 from .settings import check_plant_modes
 from .runfolder import check_output
@@ -40,6 +43,7 @@ from .simsweep import check_sweep_output, DEFAULT_AXES, grid_points, parse_axis,
     read_definition, read_results, run_simsweep, SimSweep, SPEC_FILE, SweepFileError
 from .simsweep_maps import linear_boundary, write_maps, write_points_csv
 from .surface import impedance_roots
+from .sweep_law import gives_linear_form
 from .sweep import (AXES, boundary_summary, DEFAULT_POINTS, DEFAULT_RANGES,
                     DEFAULT_STIFFNESSES, impedance_of, ImpedanceAxes, run_sweep, write_csv,
                     write_png)
@@ -125,11 +129,14 @@ def sweep_command(args: argparse.Namespace) -> int:
         if not any(text.partition('=')[0].strip() == 'impedance.mass' for text in sets):
             sets.insert(0, 'impedance.mass=0.06')
         values, settings, beam = resolve_design(args.params_file, sets)
+        law_values = None
         if settings.controller_law != DEFAULT_LAW:
-            raise ParameterError(f'controller.law = {settings.controller_law!r} refused: the '
-                                 'stability map designs the sliding surface (sliding_mode '
-                                 'only); for another law use flexlink design, or sweep '
-                                 '--simulate with the law in the scenario file')
+            if not gives_linear_form(load_law(settings.controller_law)):
+                raise ParameterError(f'controller.law = {settings.controller_law!r} refused: '
+                                     'the stability map needs the linear form of the law '
+                                     '(ControlLaw.linear_form), and this law gives none; '
+                                     'use sweep --simulate with the law in the scenario file')
+            law_values = values
         n_plant = values['plant.modes']
         check_plant_modes(n_plant, settings.design_modes)
         stiffnesses = args.contact_stiffness
@@ -155,7 +162,7 @@ def sweep_command(args: argparse.Namespace) -> int:
         result = run_sweep(beam, settings, n_plant, stiffnesses, axes=args.axes,
                            points=DEFAULT_POINTS if args.points is None else args.points,
                            ranges=ranges, processes=args.processes,
-                           progress=_progress)
+                           progress=_progress, law_values=law_values)
     except (ParameterError, DesignError, TypeError, ValueError) as error:
         print(f'sweep: {error}', file=sys.stderr)
         return 2
@@ -238,8 +245,9 @@ def _simulate(args):
         if args.workers is not None and args.workers < 1:
             raise ParameterError(f'--workers must be >= 1, found {args.workers}')
         scenario = load_scenario(scenario_path)
+        own = run_law(scenario, (), params_file)[1]  # the law's own parameters: axes too
         try:
-            axes = [parse_axis(text) for text in axes_texts]
+            axes = [parse_axis(text, own) for text in axes_texts]
         except ParameterError as error:
             if args.axes_list:
                 raise

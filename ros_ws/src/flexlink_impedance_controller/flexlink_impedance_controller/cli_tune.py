@@ -25,12 +25,14 @@ from flexlink_msgs_py.errors import OutputError
 from flexlink_msgs_py.params import ParameterError
 
 from .cli_design import check_wall_stiffness
-from .control_law import DEFAULT_LAW
+from .control_law import DEFAULT_LAW, load_law
 from .placement import DesignError
 from .progress import time_left_text
 from .runparams import resolve_run
 from .runtime import design_for_values
 from .scenario import load_scenario, ScenarioError
+from .tune_law import confirm_law, evaluation_dict, law_params_document, tunable_ranges, \
+    tune_law
 from .tune import (confirm_all, DEFAULT_MAX_IMPEDANCE_ERROR, DEFAULT_VARY, evaluation_to_dict,
                    EXTRA_WALLS, problem_for_scenarios, softest_corner, tune,
                    write_params_file)
@@ -276,15 +278,16 @@ def tune_command(args: argparse.Namespace) -> int:
                                         max_impedance_error=args.max_impedance_error,
                                         sets=args.sets)
         law = problem.base_values.get('controller.law', DEFAULT_LAW)
-        if law != DEFAULT_LAW:
-            raise ParameterError(f'controller.law = {law!r} refused: flexlink tune tunes the '
-                                 'vibration poles of the sliding-mode law only')
+        if law != DEFAULT_LAW:  # what the law declares to tune (refused when nothing)
+            tunable_ranges(load_law(law), f'controller.law = {law!r}')
         if not (math.isfinite(args.duration) and args.duration > 0):
             raise ValueError(f'--duration must be finite and > 0, found {args.duration!r}')
         workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     except (ScenarioError, ParameterError, DesignError, TypeError, ValueError) as error:
         print(f'tune: {error}', file=sys.stderr)
         return 2
+    if law != DEFAULT_LAW:
+        return _tune_law(args, scenarios, problem)
     start = time.monotonic()
     try:
         result = tune(problem, n_starts=args.starts, budget=args.budget, seed=args.seed,
@@ -343,3 +346,79 @@ def tune_command(args: argparse.Namespace) -> int:
         write_params_file(args.output, problem, result.best)
         print(f'parameter file: {args.output}', file=sys.stderr if args.json else sys.stdout)
     return 0 if ok else 1
+
+
+def _law_row(label, evaluation):
+    values = ', '.join(f'{name} = {value:.6g}' for name, value in evaluation.values.items())
+    if evaluation.refused:
+        return f'{label:<16} {values}: refused ({evaluation.refused})'
+    return (f'{label:<16} {values}: margin {evaluation.margin_per_s:.4g} 1/s, rho '
+            f'{evaluation.spectral_radius:.8f}')
+
+
+def _tune_law(args, scenarios, problem):
+    """``flexlink tune`` for a law other than the sliding-mode law (:mod:`.tune_law`)."""
+    start = time.monotonic()
+    try:
+        result = tune_law(problem, n_starts=args.starts, budget=args.budget, seed=args.seed)
+    except (ParameterError, TypeError, ValueError) as error:
+        print(f'tune: {error}', file=sys.stderr)
+        return 2
+    search_s = time.monotonic() - start
+    best = result.best
+    confirmations = [] if args.no_confirm else confirm_law(scenarios, best.values, args.sets,
+                                                           args.duration)
+    law = problem.base_values['controller.law']
+    if args.json:
+        data = evaluation_dict(best)
+        data.update({'law': law, 'scenarios': [sc.name for sc in scenarios],
+                     'tunable': {n: list(r) for n, r in result.ranges.items()},
+                     'gain_sets': [label for label, _ in problem.gain_sets],
+                     'walls': list(problem.walls),
+                     'corners': [label for label, _ in problem.corners],
+                     'evaluations': result.evaluations, 'seed': args.seed,
+                     'search_time_s': search_s,
+                     'scenario_values': evaluation_dict(result.start, with_checked=False),
+                     'confirmation': confirmations})
+        print(json.dumps(data, indent=2, allow_nan=False, default=lambda v: None))
+    else:
+        ranges = ', '.join(f'{n} in [{lo:g}, {hi:g}]' for n, (lo, hi) in result.ranges.items())
+        lines = [f'tune: {problem.name}: controller.law = {law}: {ranges}; gain sets '
+                 + ', '.join(g for g, _ in problem.gain_sets) + '; walls free, '
+                 + ', '.join(f'{k:g}' for k in problem.walls) + f' N/m; {len(problem.corners)} '
+                 f'plant variants; {result.evaluations} candidates in {search_s:.1f} s, seed '
+                 f'{args.seed}',
+                 _law_row('scenario values', result.start), _law_row('best', best)]
+        if best.checked:
+            worst = sorted(best.checked, key=lambda c: -c['spectral_radius'])[:3]
+            lines.append('best: tightest loops: ' + '; '.join(
+                f'{c["gains"]}, k_e {c["contact_stiffness"]:g}, {c["corner"]}: rho '
+                f'{c["spectral_radius"]:.8f}' for c in worst))
+        for run in confirmations:
+            lines.append(f'confirmation ({args.duration:g} s batch run) {run["scenario"]}: exit '
+                         f'{run["exit_code"]}, {run["reason"]}'
+                         + (f', max |u| {run["max_abs_command"]:.4g} rad/s^2, final force '
+                            f'{run["final_force_n"]:.6g} N' if 'final_force_n' in run else ''))
+        print('\n'.join(lines), flush=True)
+    if args.output and not best.stable:
+        print('tune: no parameter file written: no tuned values are stable in every checked '
+              'loop', file=sys.stderr)
+    elif args.output:
+        import yaml
+        from pathlib import Path
+
+        path = Path(args.output)
+        tmp = path.with_name(f'.{path.name}.tmp')
+        header = (f'# flexlink tune: {", ".join(best.values)} for {problem.name} '
+                  f'(controller.law = {law})\n# worst-case margin {best.margin_per_s:.4g} 1/s '
+                  f'(spectral radius {best.spectral_radius:.8f}) over {len(best.checked)} '
+                  'loops\n')
+        try:
+            tmp.write_text(header + yaml.safe_dump(law_params_document(problem, best.values),
+                                                   sort_keys=False))
+            os.replace(tmp, path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+        print(f'parameter file: {args.output}', file=sys.stderr if args.json else sys.stdout)
+    return 0 if best.stable else 1

@@ -90,6 +90,8 @@ class CollocatedImpedanceLaw(ControlLaw):
     parameters = ParamTable(tuple(spec for spec in CONTROLLER_NODE_SPECS
                                   if spec.name in _READS))
     needs_hub_state = True
+    #: ``flexlink tune`` chooses the hub loop (:mod:`.tune_law`).
+    tunable = {'collocated.bandwidth': (2.0, 300.0), 'collocated.damping_ratio': (0.1, 5.0)}
 
     @classmethod
     def check(cls, values, plant_model):

@@ -120,6 +120,11 @@ class ControlLaw(ABC):
         True (the default) when the run-time core calls :meth:`reset` with the first
         measurement, just before the first :meth:`command`; a law whose states start at
         zero whatever the plant does (the sliding-mode law) sets it False.
+    tunable : dict
+        What ``flexlink tune`` may tune for the law: a live float parameter of
+        ``parameters`` -> (low, high) inside its rule (:mod:`.tune_law`; the law must give
+        its :meth:`linear_form`). Empty (the default): tune refuses the law. The sliding-mode
+        law is tuned by its own tuner (its vibration poles, :mod:`.tune`).
 
     Parameters
     ----------
@@ -131,6 +136,7 @@ class ControlLaw(ABC):
     parameters: ClassVar[ParamTable]
     needs_hub_state: ClassVar[bool] = True
     starts_from_measurement: ClassVar[bool] = True
+    tunable: ClassVar[dict] = {}
 
     @classmethod
     @abstractmethod

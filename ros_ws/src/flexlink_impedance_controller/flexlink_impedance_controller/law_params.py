@@ -22,7 +22,7 @@ when none names one): :func:`law_name_in`.
 import re
 from typing import Mapping, Optional
 
-from flexlink_msgs_py.params import ParamSpec
+from flexlink_msgs_py.params import parse_set_option, ParamSpec
 from flexlink_plant.params import PLANT_SPECS
 
 from .control_law import DEFAULT_LAW, LawError, load_law
@@ -30,7 +30,7 @@ from .settings import CONTROLLER_NODE_SPECS, CONTROLLER_SPECS, SWITCHABLE_PREFIX
 
 __all__ = ['own_specs', 'check_own_specs', 'law_own_specs', 'law_name_in',
            'controller_node_specs', 'controller_specs', 'switchable_names',
-           'LAW_NAME_RULE']
+           'law_in_sets', 'law_in_file', 'LAW_NAME_RULE']
 
 _CONTROLLER_NAMES = frozenset(spec.name for spec in CONTROLLER_NODE_SPECS)
 #: Families (the text before the first dot) of every existing plant and controller
@@ -117,6 +117,36 @@ def law_name_in(*layers: Optional[Mapping]) -> str:
         if layer and 'controller.law' in layer:
             return layer['controller.law']
     return DEFAULT_LAW
+
+
+def law_in_sets(sets) -> Optional[str]:
+    """``controller.law`` of ``--set NAME=VALUE`` texts (the last one), or None.
+
+    Raises
+    ------
+    ParameterError
+        When its value breaks the parameter's rule.
+    """
+    law = None
+    for text in sets:
+        if isinstance(text, str) and text.partition('=')[0].strip() == 'controller.law':
+            law = parse_set_option(text, CONTROLLER_SPECS)[1]
+    return law
+
+
+def law_in_file(params_file, node: str) -> Optional[str]:
+    """``controller.law`` that a parameter file gives the node ``node``, or None.
+
+    Read before the file's names are checked: the law's own parameters are names of the
+    controller's section only for the law the file (or a higher layer) chooses.
+    """
+    from flexlink_msgs_py.paramfile import read_parameter_file
+
+    parameter_file = read_parameter_file(params_file)
+    named = sorted({s.namespace for s in parameter_file.sections if s.namespace is not None})
+    namespace = named[0] if named else ''
+    found = parameter_file.overrides_for(f'{namespace}/{node}').get('controller.law')
+    return found[0] if found and isinstance(found[0], str) else None
 
 
 def controller_node_specs(name: str) -> tuple:

@@ -33,14 +33,21 @@ def _poles_text(poles):
 def _law_gain_rows(label, values):
     """The gains of a law other than the sliding-mode law: the values its table reads."""
     from .control_law import LawError, load_law
+    from .law_params import own_specs
 
     name = values['controller.law']
     try:
-        names = [spec.name for spec in load_law(name).parameters.specs
-                 if spec.name.startswith(SWITCHABLE_PREFIXES)]
+        law = load_law(name)
+        own = {spec.name for spec in own_specs(law)}  # the law's own parameters too
+        names = [spec.name for spec in law.parameters.specs
+                 if spec.name.startswith(SWITCHABLE_PREFIXES) or spec.name in own]
     except LawError:
         names = []
-    gains = ', '.join(f'{n} = {values[n]:g}' for n in names if n in values)
+
+    def text(value):
+        return f'{value:g}' if isinstance(value, (int, float)) and \
+            not isinstance(value, bool) else repr(value)
+    gains = ', '.join(f'{n} = {text(values[n])}' for n in names if n in values)
     return [(f'{label} gains', f'controller.law = {name}' + (f'; {gains}' if gains else ''))]
 
 

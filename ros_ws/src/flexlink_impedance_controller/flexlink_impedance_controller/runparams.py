@@ -48,7 +48,7 @@ from flexlink_plant.params import PLANT_SPECS, PlantSettings, SIMULATED_PLANT_SP
 
 from .control_law import DEFAULT_LAW, Desired, LawError, load_law, Measurement
 from .design import DesignError
-from .law_params import law_name_in, law_own_specs
+from .law_params import law_in_file, law_in_sets, law_name_in, law_own_specs
 from .runtime import design_for_values
 from .scenario import MAX_DURATION_S, Scenario, scenario_from_dict, ScenarioError, \
     ScenarioSchedule
@@ -125,30 +125,6 @@ def _parse_sets(sets, own=()):
     return pinned
 
 
-def _set_law(sets):
-    """``controller.law`` of the ``--set`` texts (the last one), or None."""
-    law = None
-    for text in sets:
-        if isinstance(text, str) and text.partition('=')[0].strip() == 'controller.law':
-            law = parse_set_option(text, RUN_SPECS)[1]
-    return law
-
-
-def _file_law(params_file):
-    """``controller.law`` that a parameter file gives the controller, or None.
-
-    Read before the file's names are checked: the law's own parameters are names of the
-    controller's section only for the law the file (or a higher layer) chooses.
-    """
-    from flexlink_msgs_py.paramfile import read_parameter_file
-
-    parameter_file = read_parameter_file(params_file)
-    named = sorted({s.namespace for s in parameter_file.sections if s.namespace is not None})
-    namespace = named[0] if named else ''
-    found = parameter_file.overrides_for(f'{namespace}/{CONTROLLER_NODE}').get('controller.law')
-    return found[0] if found and isinstance(found[0], str) else None
-
-
 def run_law(scenario, sets=(), params_file=None):
     """The law a run chooses: ``controller.law`` of ``--set``, the scenario's ``pinned``,
     its ``free.gains``, the parameter file, else ``sliding_mode``, and its own parameters.
@@ -163,11 +139,11 @@ def run_law(scenario, sets=(), params_file=None):
     LawError
         Naming the scenario and the law.
     """
-    name = _set_law(sets)
+    name = law_in_sets(sets)
     if name is None:
         name = law_name_in(scenario.pinned, scenario.free_gains)
         if 'controller.law' not in scenario.free_gains and params_file is not None:
-            name = _file_law(params_file) or name
+            name = law_in_file(params_file, CONTROLLER_NODE) or name
     try:
         return name, law_own_specs(name)
     except LawError as error:

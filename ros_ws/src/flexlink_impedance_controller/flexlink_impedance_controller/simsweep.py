@@ -15,7 +15,7 @@ maps of a sweep, with the linear sampled loop's boundary drawn on them, are in
 :mod:`.simsweep_maps`.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
 import hashlib
 import json
@@ -88,18 +88,27 @@ class Axis:
         Range, both ends included (in the parameter's unit).
     log : bool
         Logarithmic spacing (``low > 0``).
+    own : tuple of ParamSpec
+        The own parameters of the scenario's law (:mod:`.law_params`), axes too.
     """
 
     name: str
     low: float
     high: float
     log: bool = False
+    own: tuple = field(default=(), compare=False, repr=False)
+
+    @property
+    def spec(self):
+        """The swept parameter's spec."""
+        return _SPECS.get(self.name) or next(s for s in self.own if s.name == self.name)
 
     def __post_init__(self):
-        if self.name not in _SPECS:
+        known = set(_SPECS) | {spec.name for spec in self.own}
+        if self.name not in known:
             raise ParameterError(f'--axis {self.name}: unknown parameter; known: '
-                                 + ', '.join(sorted(_SPECS)))
-        kind = _SPECS[self.name].kind
+                                 + ', '.join(sorted(known)))
+        kind = self.spec.kind
         if kind not in (float, int):
             raise ParameterError(f'--axis {self.name}: expected a float or int parameter, '
                                  f'found a {kind.__name__} parameter')
@@ -115,7 +124,7 @@ class Axis:
         if not self.low < self.high:
             raise ParameterError(f'--axis {self.name}: expected LOW < HIGH, found '
                                  f'{self.low!r}:{self.high!r}')
-        spec = _SPECS[self.name]
+        spec = self.spec
         for label, value in (('LOW', self.low), ('HIGH', self.high)):
             outside = (spec.low is not None and (value < spec.low or (
                 spec.low_open and value == spec.low))) or (spec.high is not None and (
@@ -131,7 +140,7 @@ class Axis:
     @property
     def is_int(self) -> bool:
         """True for an integer parameter (values are rounded)."""
-        return _SPECS[self.name].kind is int
+        return self.spec.kind is int
 
     @property
     def distinct_values(self) -> float:
@@ -145,8 +154,15 @@ class Axis:
         return f'{self.name}={self.low!r}:{self.high!r}' + (':log' if self.log else '')
 
 
-def parse_axis(text) -> 'Axis':
+def parse_axis(text, own=()) -> 'Axis':
     """Parse ``NAME=LOW:HIGH[:log]``.
+
+    Parameters
+    ----------
+    text : str
+    own : tuple of ParamSpec
+        The own parameters of the scenario's law (:func:`.runparams.run_law`): names an
+        axis may take besides the plant's and the controller's.
 
     Returns
     -------
@@ -168,7 +184,7 @@ def parse_axis(text) -> 'Axis':
     except ValueError:
         raise ParameterError(f'--axis {text!r}: LOW and HIGH must be numbers, found '
                              f'{parts[0]!r} and {parts[1]!r}') from None
-    return Axis(name.strip(), low, high, len(parts) == 3)
+    return Axis(name.strip(), low, high, len(parts) == 3, tuple(own))
 
 
 def _per_axis(points, n_axes):

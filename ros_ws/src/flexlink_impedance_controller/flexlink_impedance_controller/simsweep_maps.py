@@ -89,7 +89,8 @@ def linear_boundary(sweep, records) -> np.ndarray | None:
         one of the first two is not in ``LINEAR_AXES`` (the radius does not follow it), or
         when no point has a radius (a wall with a damper).
     """
-    if len(sweep.axes) < 2 or not all(a.name in LINEAR_AXES for a in sweep.axes[:2]):
+    if len(sweep.axes) < 2 or not all(a.name in LINEAR_AXES or a.spec in a.own
+                                      for a in sweep.axes[:2]):  # a law's own: the law's
         return None
     rho = _plane(sweep, records, 'linear_spectral_radius', statuses=None)[2]
     return rho if np.any(np.isfinite(rho)) else None
@@ -127,6 +128,7 @@ def maps_figure(sweep, records, boundary=None):
     from .settings import CONTROLLER_NODE_SPECS
 
     units = {spec.name: spec.unit for spec in PLANT_SPECS + CONTROLLER_NODE_SPECS}
+    units.update({axis.name: axis.spec.unit for axis in sweep.axes})  # a law's own too
 
     def axis_label(name):
         unit = units.get(name) or '-'

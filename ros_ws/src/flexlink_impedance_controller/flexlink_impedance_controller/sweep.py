@@ -222,6 +222,9 @@ class SweepResult:
         (i2, i1) -> reason for refused designs.
     control_period : float
         T_c [s].
+    law : str
+        ``controller.law`` mapped (its linear form for a law other than the sliding-mode
+        law).
     """
 
     axes: str
@@ -233,6 +236,7 @@ class SweepResult:
     free_radius: np.ndarray
     refused: dict
     control_period: float
+    law: str = 'sliding_mode'
 
     @property
     def stable(self) -> np.ndarray:
@@ -248,8 +252,12 @@ class SweepResult:
 _WORKER: dict = {}
 
 
-def _init_worker(beam, settings, n_plant, stiffnesses):
+def _init_worker(beam, settings, n_plant, stiffnesses, values=None):
     one_blas_thread()
+    if values is not None:  # a law other than the sliding-mode law: its linear form
+        from .sweep_law import LawSweepEvaluator
+        _WORKER['evaluator'] = LawSweepEvaluator(values, n_plant, stiffnesses)
+        return
     _WORKER['evaluator'] = SweepEvaluator(beam, settings, n_plant, stiffnesses)
 
 
@@ -260,7 +268,7 @@ def _evaluate_chunk(chunk):
 
 def run_sweep(beam, settings, n_plant, stiffnesses=DEFAULT_STIFFNESSES, axes='poles',
               points=DEFAULT_POINTS, ranges=None, processes=None, chunk_size=50,
-              progress=None) -> 'SweepResult':
+              progress=None, law_values=None) -> 'SweepResult':
     """Compute the stability map.
 
     Parameters
@@ -282,6 +290,10 @@ def run_sweep(beam, settings, n_plant, stiffnesses=DEFAULT_STIFFNESSES, axes='po
         Impedance points per task.
     progress : callable, optional
         ``progress(done, total)`` in grid points, after each chunk.
+    law_values : dict, optional
+        Every controller-node parameter of a ``controller.law`` other than the sliding-mode
+        law: its linear form's loop is mapped instead of the sliding surface's
+        (:class:`.sweep_law.LawSweepEvaluator`).
 
     Returns
     -------
@@ -311,7 +323,7 @@ def run_sweep(beam, settings, n_plant, stiffnesses=DEFAULT_STIFFNESSES, axes='po
     refused = {}
     total = radius.size
     done = 0
-    args = (beam, settings, n_plant, stiffnesses)
+    args = (beam, settings, n_plant, stiffnesses, law_values)
 
     def store(results):
         nonlocal done
@@ -336,7 +348,8 @@ def run_sweep(beam, settings, n_plant, stiffnesses=DEFAULT_STIFFNESSES, axes='po
                 store(results)
     return SweepResult(axes=axes, first=first, second=second, stiffnesses=stiffnesses,
                        mass=mass, radius=radius, free_radius=free_radius, refused=refused,
-                       control_period=settings.control_period)
+                       control_period=settings.control_period,
+                       law=settings.controller_law)
 
 
 def write_csv(result, path) -> None:
@@ -453,7 +466,9 @@ def map_figure(result, marks=()):
         bar.ax.yaxis.set_major_formatter('{x:.3g}')
     for s in range(count, rows * columns):
         axes_grid[s // columns][s % columns].set_visible(False)
-    figure.suptitle(f'Sampled closed loop at T_c = {result.control_period:g} s, '
+    law = '' if result.law == 'sliding_mode' else \
+        f' of controller.law = {result.law} (its linear form)'
+    figure.suptitle(f'Sampled closed loop{law} at T_c = {result.control_period:g} s, '
                     f'M = {result.mass:g} kg (colour scales: each side its own range)')
     return figure
 

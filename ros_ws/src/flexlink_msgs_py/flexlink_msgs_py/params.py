@@ -320,7 +320,7 @@ def flatten_parameters(mapping, prefix=''):
 
 
 def resolve_parameters(specs, params_file=None, node_names=(), scenario=None, sets=(),
-                       where='scenario'):
+                       where='scenario', extra_names=None):
     """The one precedence of parameter values: defaults < file < scenario < ``--set``.
 
     Parameters
@@ -337,6 +337,9 @@ def resolve_parameters(specs, params_file=None, node_names=(), scenario=None, se
         ``name=value`` texts; every name must be in ``specs``.
     where : str
         Label of the scenario layer in messages.
+    extra_names : mapping, optional
+        Node name -> names it declares beyond its table, accepted in the file
+        (:func:`load_params_file`).
 
     Returns
     -------
@@ -347,7 +350,7 @@ def resolve_parameters(specs, params_file=None, node_names=(), scenario=None, se
     by_name = {s.name: s for s in specs}
     values = {s.name: s.default for s in specs}
     if params_file is not None:
-        values.update(load_params_file(params_file, node_names, specs))
+        values.update(load_params_file(params_file, node_names, specs, extra_names))
     for name, value in (scenario or {}).items():
         if name in by_name:
             try:
