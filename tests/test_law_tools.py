@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from flexlink_examples.hub_impedance import FORCE_FEEDBACK, HubImpedanceDesign
+from flexlink_impedance_controller import fast
 from flexlink_impedance_controller.control_law import check_linear_loop
 from flexlink_impedance_controller.law_params import law_own_specs
 from flexlink_impedance_controller.margins import problem_for_scenarios
@@ -60,7 +61,10 @@ def example_scenario(tmp_path):
     return path
 
 
-def test_a_simulated_sweep_of_the_example_law_equals_flexlink_batch(tmp_path):
+def test_a_simulated_sweep_of_the_example_law_equals_flexlink_batch(tmp_path, monkeypatch):
+    # The compiled engine's fallback notice is said once per process: said here on a set of
+    # this test's own (test_law_interface checks it is said).
+    monkeypatch.setattr(fast, '_FALLBACK_SAID', set())
     path = example_scenario(tmp_path)
     scenario = load_scenario(path)
     own = law_own_specs(EXAMPLE)
