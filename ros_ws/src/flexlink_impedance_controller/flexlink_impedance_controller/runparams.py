@@ -117,10 +117,17 @@ class RunParameters:
         return values
 
 
-def _parse_sets(sets, own=()):
+def _parse_sets(sets, own=(), law=DEFAULT_LAW):
     pinned = {}
+    specs = RUN_SPECS + tuple(own)
+    known = {spec.name for spec in specs}
     for text in sets:
-        name, value = parse_set_option(text, RUN_SPECS + tuple(own))
+        name = text.partition('=')[0].strip() if isinstance(text, str) else ''
+        if isinstance(text, str) and '=' in text and name not in known:
+            raise ParameterError(f'--set {text!r}: unknown parameter {name!r}: not a plant or '
+                                 f'controller parameter, nor one of controller.law = {law!r}; '
+                                 'known: ' + ', '.join(sorted(known)))
+        name, value = parse_set_option(text, specs)
         pinned[name] = value
     return pinned
 
@@ -292,7 +299,7 @@ def resolve_run(scenario, sets=(), params_file=None, duration=None, plant_sets=(
     if not isinstance(scenario, Scenario):
         raise TypeError(f'scenario must be a Scenario, found {type(scenario).__name__}')
     law_name, own = run_law(scenario, sets, params_file)
-    pinned = _parse_sets(sets, own)
+    pinned = _parse_sets(sets, own, law_name)
     if duration is not None:
         duration = _check_duration(duration)
     document = copy.deepcopy(scenario.document)
