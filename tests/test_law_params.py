@@ -151,6 +151,20 @@ def test_the_own_parameter_is_refused_for_another_law(tmp_path):
         resolve_run(scenario, params_file=params, check_design=False)
 
 
+def test_the_own_parameter_goes_in_the_controllers_section_of_a_file(tmp_path):
+    # A wildcard section is checked against every node's table (a node started by hand with
+    # the file does so too): the law's own parameter belongs to the controller's section.
+    params = tmp_path / 'params.yaml'
+    params.write_text(f'/**:\n  ros__parameters:\n    controller.law: {EXAMPLE}\n'
+                      f'    {OWN}: 0.5\n')
+    with pytest.raises(ParameterError, match=f"section '/[*][*]': unknown parameter '{OWN}'"):
+        resolve_run(load_scenario(CASE_A), params_file=params, check_design=False)
+    params.write_text(f'/**:\n  ros__parameters:\n    controller.law: {EXAMPLE}\n'
+                      f'impedance_controller:\n  ros__parameters:\n    {OWN}: 0.5\n')
+    assert resolve_run(load_scenario(CASE_A), params_file=params,
+                       check_design=False).controller[OWN] == 0.5
+
+
 def test_an_unknown_parameter_for_the_chosen_law_exits_2_with_one_line(tmp_path):
     for command in ('batch', 'run'):
         output = tmp_path / command

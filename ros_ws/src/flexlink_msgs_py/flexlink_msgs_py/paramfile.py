@@ -282,7 +282,8 @@ def check_graph_file(parameter_file, extra_names=None):
     parameter_file : ParameterFile
     extra_names : mapping, optional
         Node name -> parameter names the node declares beyond its table (the controller's
-        law's own parameters): accepted in its sections and in wildcard sections.
+        law's own parameters): accepted in its own sections (not in wildcard sections,
+        which every node checks against the graph's tables).
 
     Returns
     -------
@@ -298,14 +299,11 @@ def check_graph_file(parameter_file, extra_names=None):
     """
     path = parameter_file.path
     cache = {}
-    extra = {node: frozenset(names) for node, names in (extra_names or {}).items() if names}
-    if extra:
-        graph = graph_parameter_names()
-        for node, names in extra.items():
-            known = node_parameter_names(node)
-            cache[node] = None if known is None else known | names
-        for wildcard in _WILDCARDS:
-            cache[wildcard] = None if graph is None else graph.union(*extra.values())
+    # Only in the node's own sections: a node started by hand with the file checks a
+    # wildcard section against every node's table (check_node_arguments), so does this.
+    for node, names in (extra_names or {}).items():
+        known = node_parameter_names(node)
+        cache[node] = None if known is None else known | frozenset(names)
     for section in parameter_file.sections:
         _check_section(path, section, cache)
     named = sorted({s.namespace for s in parameter_file.sections if s.namespace is not None})

@@ -277,7 +277,7 @@ def load_params_file(path, node_names, specs, extra_names=None):
         The parameters taken; other parameters those nodes declare are left out.
     extra_names : mapping, optional
         Node name -> parameter names it declares beyond its table (a controller's law's own
-        parameters), accepted in its sections and in wildcard sections.
+        parameters), accepted in its own sections.
 
     Returns
     -------
