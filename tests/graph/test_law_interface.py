@@ -164,16 +164,3 @@ def test_flexlink_design_analyses_the_linear_form_of_another_law():
     result = subprocess.run([executable('flexlink'), 'design', '--set', 'controller.law=pid'],
                             cwd=REPO, capture_output=True, text=True, timeout=120)
     assert result.returncode == 2 and 'unknown law' in result.stderr
-
-
-@pytest.mark.parametrize('command', [
-    ['sweep', '--set', 'controller.law=collocated_pd'],
-    ['tune', str(CASE_A), '--no-confirm', '--set', 'controller.law=collocated_pd'],
-])
-def test_tools_of_the_sliding_mode_law_refuse_another_law_in_one_line(command, tmp_path):
-    result = subprocess.run([executable('flexlink'), *command, '--output', str(tmp_path / 'o')],
-                            cwd=REPO, capture_output=True, text=True, timeout=120)
-    assert result.returncode == 2
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and "controller.law = 'collocated_pd' refused" in lines[0]
-    assert not (tmp_path / 'o').exists()

@@ -32,7 +32,7 @@ import difflib
 import importlib
 from pathlib import Path
 import re
-from typing import Any, Iterable, NoReturn, Sequence
+from typing import Any, Iterable, Mapping, NoReturn, Sequence
 
 from flexlink_msgs_py.params import LIFECYCLE_SPECS, ParameterError
 from flexlink_msgs_py.yamlfile import read_yaml
@@ -280,12 +280,17 @@ def _check_section(path: str, section: Section, cache: dict[str, frozenset[str] 
     _check_names(path, section, _known_names(section, cache))
 
 
-def check_graph_file(parameter_file: ParameterFile) -> str:
+def check_graph_file(parameter_file: ParameterFile,
+                     extra_names: Mapping[str, Iterable[str]] | None = None) -> str:
     """Check a parameter file for the one graph a command runs; return its namespace.
 
     Parameters
     ----------
     parameter_file : ParameterFile
+    extra_names : mapping, optional
+        Node name -> parameter names the node declares beyond its table (the controller's
+        law's own parameters): accepted in its own sections (not in wildcard sections,
+        which every node checks against the graph's tables).
 
     Returns
     -------
@@ -301,6 +306,11 @@ def check_graph_file(parameter_file: ParameterFile) -> str:
     """
     path = parameter_file.path
     cache: dict[str, frozenset[str] | None] = {}
+    # Only in the node's own sections: a node started by hand with the file checks a
+    # wildcard section against every node's table (check_node_arguments), so does this.
+    for node, names in (extra_names or {}).items():
+        known = node_parameter_names(node)
+        cache[node] = None if known is None else known | frozenset(names)
     for section in parameter_file.sections:
         _check_section(path, section, cache)
     named = sorted({s.namespace for s in parameter_file.sections if s.namespace is not None})

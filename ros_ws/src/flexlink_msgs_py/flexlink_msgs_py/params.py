@@ -260,8 +260,8 @@ def parse_set_option(text: str, specs: Iterable[ParamSpec], option: str = '--set
     return name, _parse_value(by_name[name], raw, f'{option} {text!r}')
 
 
-def load_params_file(path: str | Path, node_names: Sequence[str], specs: Iterable[ParamSpec]
-                     ) -> dict[str, Any]:
+def load_params_file(path: str | Path, node_names: Sequence[str], specs: Iterable[ParamSpec],
+                     extra_names: Mapping[str, Iterable[str]] | None = None) -> dict[str, Any]:
     """Read a ROS 2 parameter file (``--ros-args --params-file`` format) for a command.
 
     The file is read and matched as ROS does (:mod:`flexlink_msgs_py.paramfile`): each of
@@ -279,6 +279,9 @@ def load_params_file(path: str | Path, node_names: Sequence[str], specs: Iterabl
         The nodes whose values are wanted (graph node names), merged in order.
     specs : iterable of ParamSpec
         The parameters taken; other parameters those nodes declare are left out.
+    extra_names : mapping, optional
+        Node name -> parameter names it declares beyond its table (a controller's law's own
+        parameters), accepted in its own sections.
 
     Returns
     -------
@@ -293,7 +296,7 @@ def load_params_file(path: str | Path, node_names: Sequence[str], specs: Iterabl
     from flexlink_msgs_py.paramfile import check_graph_file, read_parameter_file
 
     parameter_file = read_parameter_file(path)
-    namespace = check_graph_file(parameter_file)
+    namespace = check_graph_file(parameter_file, extra_names)
     by_name = {s.name: s for s in specs}
     values: dict[str, Any] = {}
     for node in node_names:
@@ -323,7 +326,8 @@ def flatten_parameters(mapping: Mapping[str, Any], prefix: str = '') -> dict[str
 def resolve_parameters(specs: Iterable[ParamSpec], params_file: str | Path | None = None,
                        node_names: Sequence[str] = (),
                        scenario: Mapping[str, Any] | None = None, sets: Sequence[str] = (),
-                       where: str = 'scenario') -> dict[str, Any]:
+                       where: str = 'scenario',
+                       extra_names: Mapping[str, Iterable[str]] | None = None) -> dict[str, Any]:
     """The one precedence of parameter values: defaults < file < scenario < ``--set``.
 
     Parameters
@@ -340,6 +344,9 @@ def resolve_parameters(specs: Iterable[ParamSpec], params_file: str | Path | Non
         ``name=value`` texts; every name must be in ``specs``.
     where : str
         Label of the scenario layer in messages.
+    extra_names : mapping, optional
+        Node name -> names it declares beyond its table, accepted in the file
+        (:func:`load_params_file`).
 
     Returns
     -------
@@ -350,7 +357,7 @@ def resolve_parameters(specs: Iterable[ParamSpec], params_file: str | Path | Non
     by_name = {s.name: s for s in specs}
     values = {s.name: s.default for s in specs}
     if params_file is not None:
-        values.update(load_params_file(params_file, node_names, specs))
+        values.update(load_params_file(params_file, node_names, specs, extra_names))
     for name, value in (scenario or {}).items():
         if name in by_name:
             try:

@@ -17,8 +17,7 @@ import threading
 import pytest
 
 from flexlink_impedance_controller.experiments import workers
-from flexlink_impedance_controller.experiments.workers import (
-    ordered_map, stop_workers, WorkerLost)
+from flexlink_impedance_controller.experiments.workers import ordered_map, stop_workers, WorkerLost
 
 
 class Exited(BaseException):

@@ -30,6 +30,8 @@ from flexlink_impedance_controller.design.errors import DesignError
 from flexlink_impedance_controller.runs.parameters import parse_plant_sets, simulated_plant_values
 from flexlink_impedance_controller.design.settings import ControllerSettings, DESIGN_SPECS
 from flexlink_impedance_controller.design.surface import design_surface
+from flexlink_impedance_controller.control.law_parameters import (
+    law_in_file, law_in_sets, law_name_in, law_own_specs)
 
 __all__ = ['register', 'design_command', 'NODE_NAME', 'add_parameter_options', 'resolve_design',
            'check_wall_stiffness']
@@ -52,7 +54,8 @@ def resolve_design(params_file: str | None, sets: Sequence[str]
                    ) -> tuple[dict[str, Any], ControllerSettings, BeamParameters]:
     """The design parameters as the controller node resolves them.
 
-    Defaults, then the parameter file (sections ``/**`` and :data:`NODE_NAME`), then ``sets``.
+    Defaults, then the parameter file (sections ``/**`` and :data:`NODE_NAME`), then ``sets``;
+    the own parameters of the law they choose (:mod:`.law_params`) included.
 
     Parameters
     ----------
@@ -70,8 +73,13 @@ def resolve_design(params_file: str | None, sets: Sequence[str]
     ------
     ParameterError
     """
-    values = resolve_parameters(DESIGN_SPECS, params_file=params_file, node_names=(NODE_NAME,),
-                                sets=sets)
+    law = law_in_sets(sets)
+    if law is None and params_file is not None:
+        law = law_in_file(params_file, NODE_NAME)
+    own = law_own_specs(law_name_in({'controller.law': law} if law else None))
+    values = resolve_parameters(DESIGN_SPECS + own, params_file=params_file,
+                                node_names=(NODE_NAME,), sets=sets,
+                                extra_names={NODE_NAME: [spec.name for spec in own]})
     return values, ControllerSettings.from_values(values), BeamParameters.from_values(values)
 
 

@@ -30,6 +30,7 @@ from flexlink_impedance_controller.control.law_interface import (
 from flexlink_impedance_controller.design.errors import DesignError
 from flexlink_impedance_controller.design.settings import (
     check_plant_modes, CONTROLLER_NODE_SPECS, ControllerSettings)
+from flexlink_impedance_controller.control.law_parameters import own_specs
 
 __all__ = ['ControllerCore', 'design_for_values']
 
@@ -51,8 +52,8 @@ def design_for_values(values: Mapping[str, Any], plant_model: ModalModel | None 
     Parameters
     ----------
     values : dict
-        Parameter name -> value (``CONTROLLER_NODE_SPECS``; missing ones default, others are
-        ignored).
+        Parameter name -> value (``CONTROLLER_NODE_SPECS`` and the law's own parameters,
+        :mod:`.law_params`; missing ones default, others are ignored).
     plant_model : ModalModel, optional
         The plant the sampled loop is checked with (default: ``plant.modes`` modes of the
         ``beam.*`` link).
@@ -76,11 +77,17 @@ def design_for_values(values: Mapping[str, Any], plant_model: ModalModel | None 
         SamplingGrid.from_seconds(full['plant.step'], full['control.period'])
         check_plant_modes(full['plant.modes'], settings.design_modes)
         law = load_law(full['controller.law'])
+        full.update(_own_table(law).validate(values))
     except ParameterError as error:
         raise DesignError(str(error)) from None
     if plant_model is None:
         plant_model = modal_model(beam, full['plant.modes'])
     return _law_check(law, full, plant_model)
+
+
+def _own_table(law: type[ControlLaw]) -> ParamTable:
+    """The law's own parameters (:func:`.law_parameters.own_specs`) as a table."""
+    return ParamTable(own_specs(law))
 
 
 def _law_check(law: type[ControlLaw], values: Mapping[str, Any], plant_model: ModalModel
@@ -107,7 +114,8 @@ class ControllerCore:
     Parameters
     ----------
     values : dict
-        Parameter name -> value for ``CONTROLLER_NODE_SPECS`` (missing ones default).
+        Parameter name -> value for ``CONTROLLER_NODE_SPECS`` and the law's own parameters
+        (missing ones default).
     checked : tuple, optional
         ``(design, analysis, warnings)`` of :func:`design_for_values` for exactly these
         values, when the caller already has it (it is not designed twice).
@@ -124,6 +132,7 @@ class ControllerCore:
             self.values = _NODE_TABLE.validate(values)
             #: The law's class (``controller.law``, read-only: the same for the whole run).
             self.law_class = load_law(self.values['controller.law'])
+            self.values.update(_own_table(self.law_class).validate(values))
         except (ParameterError, LawError) as error:
             raise DesignError(str(error)) from None
         self.law_name = self.values['controller.law']

@@ -116,8 +116,10 @@ class ControlLaw(ABC):
     name : str
         The law's name in messages.
     parameters : ParamTable
-        The parameters the law reads. Every name must be a parameter of the controller
-        (``settings.CONTROLLER_NODE_SPECS``): the one parameter route carries them.
+        The parameters the law reads: controller parameters
+        (``settings.CONTROLLER_NODE_SPECS``) and the law's own, named
+        ``<name>.<parameter>`` (:mod:`.law_params`), which the one parameter route then
+        carries for this law.
     needs_hub_state : bool
         True when :meth:`command` reads ``theta`` / ``theta_dot`` (the controller node then
         subscribes to ``joint_states``).
@@ -125,6 +127,11 @@ class ControlLaw(ABC):
         True (the default) when the run-time core calls :meth:`reset` with the first
         measurement, just before the first :meth:`command`; a law whose states start at
         zero whatever the plant does (the sliding-mode law) sets it False.
+    tunable : dict
+        What ``flexlink tune`` may tune for the law: a live float parameter of
+        ``parameters`` -> (low, high) inside its rule (:mod:`.tune_law`; the law must give
+        its :meth:`linear_form`). Empty (the default): tune refuses the law. The sliding-mode
+        law is tuned by its own tuner (its vibration poles, :mod:`.tune`).
 
     Parameters
     ----------
@@ -136,6 +143,7 @@ class ControlLaw(ABC):
     parameters: ClassVar[ParamTable]
     needs_hub_state: ClassVar[bool] = True
     starts_from_measurement: ClassVar[bool] = True
+    tunable: ClassVar[dict] = {}
 
     @classmethod
     @abstractmethod
@@ -269,12 +277,8 @@ def load_law(name: str) -> type[ControlLaw]:
                        f'{", ".join(missing)} of the control-law interface')
     if not isinstance(getattr(cls, 'parameters', None), ParamTable):
         raise LawError(f'{label} refused: {class_name}.parameters must be a ParamTable')
-    from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
-    known = {spec.name for spec in CONTROLLER_NODE_SPECS}
-    foreign = [spec.name for spec in cls.parameters.specs if spec.name not in known]
-    if foreign:
-        raise LawError(f'{label} refused: {class_name}.parameters names {", ".join(foreign)}, '
-                       'not a controller parameter (the parameter route carries only those)')
+    from flexlink_impedance_controller.control.law_parameters import check_own_specs
+    check_own_specs(cls, label)  # a law's own parameters: <law name>.<parameter>
     return cls
 
 
