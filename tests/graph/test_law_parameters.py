@@ -11,7 +11,7 @@ import subprocess
 import pytest
 
 from flexlink_examples.hub_impedance import FORCE_FEEDBACK
-from rosgraph import executable
+from support.rosgraph import executable
 from support.laws import CASE_A, EXAMPLE, REPO
 from support.run_compare import compare
 

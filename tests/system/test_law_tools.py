@@ -22,7 +22,7 @@ from flexlink_impedance_controller.scenario.schema import load_scenario
 from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
 from flexlink_impedance_controller.experiments.simulated_sweep import (
     parse_axis, read_results, run_simsweep, SimSweep)
-from rosgraph import executable
+from support.rosgraph import executable
 from support.laws import CASE_A, EXAMPLE, REPO
 
 OWN = FORCE_FEEDBACK.name
