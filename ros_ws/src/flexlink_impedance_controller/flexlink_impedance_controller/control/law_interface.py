@@ -143,7 +143,7 @@ class ControlLaw(ABC):
     parameters: ClassVar[ParamTable]
     needs_hub_state: ClassVar[bool] = True
     starts_from_measurement: ClassVar[bool] = True
-    tunable: ClassVar[dict] = {}
+    tunable: ClassVar[dict[str, tuple[float, float]]] = {}
 
     @classmethod
     @abstractmethod

@@ -19,13 +19,15 @@ The law is found in the route's layers in the one precedence (``--set`` over the
 when none names one): :func:`law_name_in`.
 """
 
+from pathlib import Path
 import re
-from typing import Mapping, Optional
+from typing import Any, Iterable, Mapping, Optional
 
 from flexlink_msgs_py.params import parse_set_option, ParamSpec
 from flexlink_plant.params import PLANT_SPECS
 
-from flexlink_impedance_controller.control.law_interface import DEFAULT_LAW, LawError, load_law
+from flexlink_impedance_controller.control.law_interface import (
+    ControlLaw, DEFAULT_LAW, LawError, load_law)
 from flexlink_impedance_controller.design.settings import (
     CONTROLLER_NODE_SPECS, CONTROLLER_SPECS, SWITCHABLE_PREFIXES)
 
@@ -44,7 +46,7 @@ LAW_NAME_RULE = ("a law's own parameters are named <law name>.<parameter> (lower
                  'letters, digits, _), <law name> its name attribute')
 
 
-def own_specs(law) -> tuple:
+def own_specs(law: type[ControlLaw]) -> tuple[ParamSpec, ...]:
     """The law's own parameters: the specs of ``law.parameters`` the controller lacks.
 
     Parameters
@@ -60,7 +62,7 @@ def own_specs(law) -> tuple:
     return tuple(spec for spec in law.parameters.specs if spec.name not in _CONTROLLER_NAMES)
 
 
-def check_own_specs(law, label: str) -> None:
+def check_own_specs(law: type[ControlLaw], label: str) -> None:
     """Refuse own parameters that break the naming rule (:data:`LAW_NAME_RULE`).
 
     Parameters
@@ -94,7 +96,7 @@ def check_own_specs(law, label: str) -> None:
                            'parameter kind the route carries (float, int, bool, str, list)')
 
 
-def law_own_specs(name: str) -> tuple:
+def law_own_specs(name: str) -> tuple[ParamSpec, ...]:
     """The own parameters of the law ``controller.law = name`` names.
 
     Raises
@@ -105,7 +107,7 @@ def law_own_specs(name: str) -> tuple:
     return own_specs(load_law(name))
 
 
-def law_name_in(*layers: Optional[Mapping]) -> str:
+def law_name_in(*layers: Optional[Mapping[str, Any]]) -> str:
     """``controller.law`` of the highest layer that gives it (first given first), or the
     default law.
 
@@ -116,11 +118,12 @@ def law_name_in(*layers: Optional[Mapping]) -> str:
     """
     for layer in layers:
         if layer and 'controller.law' in layer:
-            return layer['controller.law']
+            law: str = layer['controller.law']
+            return law
     return DEFAULT_LAW
 
 
-def law_in_sets(sets) -> Optional[str]:
+def law_in_sets(sets: Iterable[Any]) -> Optional[str]:
     """``controller.law`` of ``--set NAME=VALUE`` texts (the last one), or None.
 
     Raises
@@ -128,14 +131,14 @@ def law_in_sets(sets) -> Optional[str]:
     ParameterError
         When its value breaks the parameter's rule.
     """
-    law = None
+    law: Optional[str] = None
     for text in sets:
         if isinstance(text, str) and text.partition('=')[0].strip() == 'controller.law':
             law = parse_set_option(text, CONTROLLER_SPECS)[1]
     return law
 
 
-def law_in_file(params_file, node: str) -> Optional[str]:
+def law_in_file(params_file: str | Path, node: str) -> Optional[str]:
     """``controller.law`` that a parameter file gives the node ``node``, or None.
 
     Read before the file's names are checked: the law's own parameters are names of the
@@ -150,17 +153,17 @@ def law_in_file(params_file, node: str) -> Optional[str]:
     return found[0] if found and isinstance(found[0], str) else None
 
 
-def controller_node_specs(name: str) -> tuple:
+def controller_node_specs(name: str) -> tuple[ParamSpec, ...]:
     """Every parameter of the controller node running ``controller.law = name``."""
     return tuple(CONTROLLER_NODE_SPECS) + law_own_specs(name)
 
 
-def controller_specs(name: str) -> tuple:
+def controller_specs(name: str) -> tuple[ParamSpec, ...]:
     """The controller's own parameters (``CONTROLLER_SPECS``) and the law's."""
     return tuple(CONTROLLER_SPECS) + law_own_specs(name)
 
 
-def switchable_names(name: str) -> tuple:
+def switchable_names(name: str) -> tuple[str, ...]:
     """What a scenario's ``contact.gains`` may switch for the law: the families of
     ``SWITCHABLE_PREFIXES`` and the law's own live parameters (names, used as prefixes)."""
     return tuple(SWITCHABLE_PREFIXES) + tuple(spec.name for spec in law_own_specs(name)
