@@ -26,9 +26,10 @@ protocol is written once and is tested without a graph
 from dataclasses import dataclass
 from enum import Enum
 import math
-from typing import Optional
+from typing import Any, Iterable, Optional
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from flexlink_msgs_py.params import ParameterError
 
@@ -42,7 +43,7 @@ __all__ = ['SamplingGrid', 'CommandGate', 'CommandFault', 'GateMode', 'GateDecis
 STOP_LEVEL = 2
 
 
-def _to_ns(seconds, name):
+def _to_ns(seconds: float, name: str) -> int:
     ns = int(round(seconds * 1e9))
     if abs(ns - seconds * 1e9) > 1e-3:
         raise ParameterError(f'{name} = {seconds!r} s refused: must be a whole number of '
@@ -65,7 +66,7 @@ class SamplingGrid:
     step_ns: int
     period_ns: int
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ('step_ns', 'period_ns'):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
@@ -80,16 +81,16 @@ class SamplingGrid:
                 'computes at control instants, the plant holds the command between them)')
 
     @classmethod
-    def from_seconds(cls, step_s, period_s):
+    def from_seconds(cls, step_s: float, period_s: float) -> 'SamplingGrid':
         """Grid of ``plant.step`` and ``control.period`` given in seconds."""
         return cls(_to_ns(step_s, 'plant.step'), _to_ns(period_s, 'control.period'))
 
     @property
-    def ratio(self):
+    def ratio(self) -> int:
         """Plant steps per control period."""
         return self.period_ns // self.step_ns
 
-    def is_control_instant(self, t_ns):
+    def is_control_instant(self, t_ns: int) -> bool:
         """True when the state stamped ``t_ns`` [ns] needs a command."""
         return t_ns % self.period_ns == 0
 
@@ -113,7 +114,7 @@ class CommandFault(str, Enum):
     DELAY_MISMATCH = 'delay_mismatch'
 
     @property
-    def stops(self):
+    def stops(self) -> bool:
         """True when the plant takes no further step after this fault."""
         return self is CommandFault.DELAY_MISMATCH
 
@@ -175,8 +176,9 @@ class CommandGate:
     before the reset may carry the new first stamp).
     """
 
-    def __init__(self, max_abs, mode=GateMode.LOCKSTEP, initial=0.0, lead_ns=0,
-                 period_ns=None):
+    def __init__(self, max_abs: float, mode: GateMode | str = GateMode.LOCKSTEP,
+                 initial: float = 0.0, lead_ns: int = 0, period_ns: Optional[int] = None
+                 ) -> None:
         self.mode = GateMode(mode)
         self.max_abs = max_abs
         self.held = float(initial)
@@ -187,43 +189,44 @@ class CommandGate:
                                       not isinstance(period_ns, int) or period_ns <= 0):
             raise ValueError(f'period_ns must be an integer > 0 or None, found {period_ns!r}')
         self.period_ns = period_ns
-        self._expected_ns = None  # lockstep: stamp awaiting a command; realtime: plant time
-        self._taken_ns = None  # stamp of the newest command taken
-        self._first_ns = None  # the first state published since the gate was made
+        # lockstep: stamp awaiting a command; realtime: plant time
+        self._expected_ns: Optional[int] = None
+        self._taken_ns: Optional[int] = None  # stamp of the newest command taken
+        self._first_ns: Optional[int] = None  # the first state published since the gate was made
         self._opened = False
 
     @property
-    def max_abs(self):
+    def max_abs(self) -> float:
         """``command.max_abs`` [rad/s^2]."""
         return self._max_abs
 
     @max_abs.setter
-    def max_abs(self, value):
+    def max_abs(self, value: float) -> None:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or \
                 not math.isfinite(value) or value <= 0:
             raise ValueError(f'command.max_abs must be a finite float > 0, found {value!r}')
         self._max_abs = float(value)
 
     @property
-    def expected_ns(self):
+    def expected_ns(self) -> Optional[int]:
         """Stamp of the state the gate waits on (lockstep) or the plant's time (realtime)."""
         return self._expected_ns
 
-    def open(self, t_ns):
+    def open(self, t_ns: int) -> None:
         """The plant published the state stamped ``t_ns`` [ns] (a new one, not a resend)."""
         if not self._opened:
             self._opened = True
             self._first_ns = t_ns
         self._expected_ns = t_ns
 
-    def reset(self, t_ns=None):
+    def reset(self, t_ns: Optional[int] = None) -> None:
         """Forget the stamps taken (plant reset); the next state opens a clean exchange."""
         self._expected_ns = t_ns
         self._taken_ns = None
         self._first_ns = None
         self._opened = True
 
-    def offer(self, t_ns, u):
+    def offer(self, t_ns: int, u: float) -> GateDecision:
         """Judge the command ``u`` [rad/s^2] stamped ``t_ns`` [ns].
 
         Returns
@@ -262,7 +265,7 @@ class CommandGate:
         self._taken_ns = t_ns
         return self._judge_value(t_ns, u)
 
-    def _mismatch(self, t_ns, expected):
+    def _mismatch(self, t_ns: int, expected: int) -> Optional[GateDecision]:
         """The delay-mismatch decision for the first command of a run, else None."""
         if self.lead_ns == 0 and self.period_ns is not None and \
                 t_ns == expected + self.period_ns:
@@ -281,14 +284,14 @@ class CommandGate:
                                 'plant stops')
         return None
 
-    def _lead_text(self):
+    def _lead_text(self) -> str:
         if self.lead_ns:
             return f' plus a lead of {self.lead_ns} ns'
         # A controller with control.delay_steps = 1 stamps its answers one period ahead.
         return ('; a command stamped ahead comes from a controller with control.delay_steps = '
                 '1: give both nodes the same value')
 
-    def _judge_value(self, t_ns, u):
+    def _judge_value(self, t_ns: int, u: float) -> GateDecision:
         if not isinstance(u, float):
             u = float(u)
         if not math.isfinite(u):
@@ -319,17 +322,18 @@ class StepAssembler:
     refused (returns None) without being kept.
     """
 
-    def __init__(self, inputs):
+    def __init__(self, inputs: Iterable[str]) -> None:
         self.inputs = tuple(inputs)
         if not self.inputs or len(set(self.inputs)) != len(self.inputs):
             raise ValueError(f'inputs must be distinct names, at least one; found '
                              f'{self.inputs!r}')
         self._count = len(self.inputs)
-        self._pending = {}  # stamp -> {name: value}
-        self._first_seen = {}  # stamp -> time its first input arrived [s]
-        self.done_ns = None  # newest stamp completed
+        self._pending: dict[int, dict[str, Any]] = {}  # stamp -> {name: value}
+        self._first_seen: dict[int, float] = {}  # stamp -> time its first input arrived [s]
+        self.done_ns: Optional[int] = None  # newest stamp completed
 
-    def add(self, t_ns, name, value, now=0.0):
+    def add(self, t_ns: int, name: str, value: Any, now: float = 0.0
+            ) -> Optional[dict[str, Any]]:
         """Keep input ``name`` of stamp ``t_ns`` [ns] (arrival time ``now`` [s]).
 
         Returns
@@ -357,24 +361,24 @@ class StepAssembler:
         self.done_ns = t_ns
         return entry
 
-    def discard_through(self, t_ns):
+    def discard_through(self, t_ns: int) -> None:
         """Forget every stamp at or below ``t_ns`` [ns]."""
         for stamp in [s for s in self._pending if s <= t_ns]:
             del self._pending[stamp]
             del self._first_seen[stamp]
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget everything (the plant was reset: stamps may be taken again)."""
         self._pending.clear()
         self._first_seen.clear()
         self.done_ns = None
 
     @property
-    def waiting(self):
+    def waiting(self) -> bool:
         """True when some stamp has inputs but is not complete."""
         return bool(self._pending)
 
-    def oldest(self):
+    def oldest(self) -> Optional[tuple[int, float]]:
         """The oldest incomplete stamp [ns] and the time its first input arrived [s].
 
         Returns
@@ -386,12 +390,12 @@ class StepAssembler:
         stamp = min(self._pending)
         return stamp, self._first_seen[stamp]
 
-    def missing(self, t_ns):
+    def missing(self, t_ns: int) -> tuple[str, ...]:
         """Names of the inputs of stamp ``t_ns`` that have not arrived, in input order."""
         entry = self._pending.get(t_ns, {})
         return tuple(name for name in self.inputs if name not in entry)
 
-    def overtaken(self, t_ns):
+    def overtaken(self, t_ns: int) -> tuple[str, ...]:
         """The missing inputs of ``t_ns`` of which a newer stamp arrived (they are stale)."""
         return tuple(name for name in self.missing(t_ns)
                      if any(name in entry for stamp, entry in self._pending.items()
@@ -422,36 +426,37 @@ class Responder:
         newest one, so the controller keeps two.
     """
 
-    def __init__(self, depth=1):
+    def __init__(self, depth: int = 1) -> None:
         if isinstance(depth, bool) or not isinstance(depth, int) or depth < 1:
             raise ValueError(f'depth must be an integer >= 1, found {depth!r}')
         self.depth = depth
-        self._answers = {}  # stamp -> answer, the newest ``depth`` stamps
-        self.answered_ns = None
+        self._answers: dict[int, Any] = {}  # stamp -> answer, the newest ``depth`` stamps
+        self.answered_ns: Optional[int] = None
 
     @property
-    def answer(self):
+    def answer(self) -> Any:
         """The newest answer (None before the first)."""
-        return self._answers.get(self.answered_ns)
+        # answered_ns is None before the first answer: no key, so None.
+        return self._answers.get(self.answered_ns)  # type: ignore[arg-type]
 
-    def classify(self, t_ns):
+    def classify(self, t_ns: int) -> Reply:
         """:class:`Reply` for the state stamped ``t_ns`` [ns]."""
         if self.answered_ns is None or t_ns > self.answered_ns:
             return Reply.NEW
         return Reply.RESEND if t_ns in self._answers else Reply.STALE
 
-    def record(self, t_ns, answer):
+    def record(self, t_ns: int, answer: Any) -> None:
         """The state stamped ``t_ns`` [ns] was answered with ``answer`` (None: no message)."""
         self.answered_ns = t_ns
         self._answers[t_ns] = answer
         while len(self._answers) > self.depth:
             del self._answers[min(self._answers)]
 
-    def resend(self, t_ns):
+    def resend(self, t_ns: int) -> Any:
         """The answer to send again for a re-sent state stamped ``t_ns``, else None."""
         return self._answers.get(t_ns)
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget the answers (the plant was reset)."""
         self.answered_ns = None
         self._answers.clear()
@@ -474,7 +479,7 @@ class FlowWindow:
     report it is not known to be ready.
     """
 
-    def __init__(self, window_steps, step_ns):
+    def __init__(self, window_steps: int, step_ns: int) -> None:
         if isinstance(window_steps, bool) or not isinstance(window_steps, int) or \
                 window_steps < 0:
             raise ValueError(f'sync.recorder_window = {window_steps!r} refused: must be an '
@@ -483,24 +488,25 @@ class FlowWindow:
             raise ValueError(f'step_ns = {step_ns!r} refused: must be an integer > 0')
         self.window_steps = window_steps
         self.step_ns = step_ns
-        self.recorded_ns = None  # newest stamp on disk; None before the recorder spoke
+        # newest stamp on disk; None before the recorder spoke
+        self.recorded_ns: Optional[int] = None
 
     @property
-    def enabled(self):
+    def enabled(self) -> bool:
         """True when the plant waits for the recorder."""
         return self.window_steps > 0
 
     @property
-    def ready(self):
+    def ready(self) -> bool:
         """True when stepping may start: flow control off, or the recorder reported."""
         return not self.enabled or self.recorded_ns is not None
 
-    def progress(self, t_ns):
+    def progress(self, t_ns: int) -> None:
         """The recorder reported stamp ``t_ns`` [ns] on disk (reports may come out of order)."""
         if self.recorded_ns is None or t_ns > self.recorded_ns:
             self.recorded_ns = t_ns
 
-    def allows(self, next_ns):
+    def allows(self, next_ns: int) -> bool:
         """True when the state stamped ``next_ns`` [ns] may be published now."""
         if not self.enabled:
             return True
@@ -508,7 +514,7 @@ class FlowWindow:
             return False
         return next_ns - self.recorded_ns <= self.window_steps * self.step_ns
 
-    def recorded(self, t_ns):
+    def recorded(self, t_ns: int) -> bool:
         """True when the recorder has the state stamped ``t_ns`` (or flow control is off)."""
         return not self.enabled or (self.recorded_ns is not None and self.recorded_ns >= t_ns)
 
@@ -547,7 +553,7 @@ class TimerVerdict:
     holds: bool
 
 
-def judge_timer(tick_times, step_s):
+def judge_timer(tick_times: ArrayLike, step_s: float) -> TimerVerdict:
     """Judge a realtime plant's timer from the wall times of its ticks.
 
     Parameters

@@ -198,7 +198,7 @@ class ControllerCore:
 
     def is_control_instant(self, t_ns: int) -> bool:
         """True when the state stamped ``t_ns`` [ns] gets a command (a control instant)."""
-        return self.grid.is_control_instant(t_ns)  # type: ignore[no-any-return]  # lockstep
+        return self.grid.is_control_instant(t_ns)
 
     def stage(self, values: Mapping[str, Any],
               checked: tuple[Any, Any, list[str]] | None = None) -> None:
