@@ -33,8 +33,10 @@ lies outside the regime is the event located (the same algorithm as before, from
 
 from dataclasses import dataclass
 import math
+from typing import Any, Mapping, Optional
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.linalg import expm
 
 from flexlink_plant.contact import (
@@ -62,7 +64,7 @@ _LEVEL_LIMIT = 256
 _LEVELS: dict = {}
 
 
-def propagator_levels(matrix, step_s) -> np.ndarray:
+def propagator_levels(matrix: np.ndarray, step_s: float) -> np.ndarray:
     """``expm(matrix * step_s / 2**i)`` for i = 0 .. ``EVENT_LEVELS``, stacked (C order).
 
     A pure function of its arguments, kept per process (a sweep's plants share the free
@@ -90,7 +92,7 @@ def propagator_levels(matrix, step_s) -> np.ndarray:
     return found
 
 
-def moved_state(levels, scale, w, t) -> np.ndarray:
+def moved_state(levels: np.ndarray, scale: float, w: np.ndarray, t: float) -> np.ndarray:
     """The augmented state ``exp(M t) @ w`` from the binary levels of :func:`propagator_levels`.
 
     ``t`` [s] (0 <= t <= step) is resolved to ``n = int(t * scale)`` units of
@@ -162,7 +164,8 @@ class FlexiblePlant:
         position, exceeds this in magnitude.
     """
 
-    def __init__(self, model, wall=None, step=1e-3, state_bound=1e3):
+    def __init__(self, model: ModalModel, wall: Optional[WallParameters] = None,
+                 step: float = 1e-3, state_bound: float = 1e3) -> None:
         if not isinstance(model, ModalModel):
             raise TypeError(f'model must be a ModalModel, found {type(model).__name__}')
         if wall is None:
@@ -191,13 +194,13 @@ class FlexiblePlant:
         self._tau_row, self._tau_force = model.hub_torque_row()
         # Summed term by term in one order, per sample and per column over a run (model.py).
         self._tau_terms = torque_terms(self._tau_row)
-        self.diverged = None
+        self.diverged: Optional[str] = None
         self.set_wall(wall)
         self.reset(0.0)
 
     # --- configuration ------------------------------------------------------------------
 
-    def set_wall(self, wall) -> None:
+    def set_wall(self, wall: Optional[WallParameters]) -> None:
         """Change the wall; takes effect from the current instant (next step)."""
         if wall is None:
             wall = WallParameters.defaults()
@@ -265,7 +268,8 @@ class FlexiblePlant:
 
     # --- state --------------------------------------------------------------------------
 
-    def reset(self, tip_position, theta_dot=0.0, q=None, q_dot=None, time_ns=0) -> None:
+    def reset(self, tip_position: float, theta_dot: float = 0.0, q: Optional[ArrayLike] = None,
+              q_dot: Optional[ArrayLike] = None, time_ns: int = 0) -> None:
         """Reset to a state at rest with the link undeformed and the tip at ``tip_position``.
 
         Parameters
@@ -293,7 +297,7 @@ class FlexiblePlant:
         z = np.concatenate(([theta], q, [theta_dot], q_dot))
         self.set_state(z, time_ns=time_ns)
 
-    def set_state(self, z, u=0.0, time_ns=0) -> None:
+    def set_state(self, z: ArrayLike, u: float = 0.0, time_ns: int = 0) -> None:
         """Set the full state vector ``z`` (layout in the module docstring)."""
         z = np.asarray(z, dtype=float)
         if z.shape != (self.n_states,):
@@ -330,7 +334,7 @@ class FlexiblePlant:
         """True when the tip is in contact with the wall."""
         return self._regime == CONTACT
 
-    def contact_force(self, z=None) -> float:
+    def contact_force(self, z: Optional[ArrayLike] = None) -> float:
         """Wall force f >= 0 at state ``z`` (default: the current state) [N]."""
         if z is None:
             return self._force_of(self._w, self._regime)
@@ -356,7 +360,8 @@ class FlexiblePlant:
         force = contact_force(force, self._regime)
         return x, x_dot, force, w[1:n + 1].copy(), w[n + 2:self.n_states].copy()
 
-    def hub_torques(self, states, commands, forces) -> np.ndarray | float:
+    def hub_torques(self, states: ArrayLike, commands: ArrayLike, forces: ArrayLike
+                    ) -> np.ndarray | float:
         """Hub torque tau = J_tot u + sum_i b_i q_i'' + l f for states of this plant [N m].
 
         Parameters
@@ -422,7 +427,7 @@ class FlexiblePlant:
 
     # --- stepping -----------------------------------------------------------------------
 
-    def step(self, u) -> None:
+    def step(self, u: float) -> None:
         """Advance one step with the hub acceleration ``u`` held [rad/s^2].
 
         Raises
@@ -472,7 +477,7 @@ class FlexiblePlant:
         self.last_command = u
         self.step_index += 1
 
-    def levels(self, regime) -> np.ndarray:
+    def levels(self, regime: Regime) -> np.ndarray:
         """The binary propagator levels of ``regime`` (:func:`propagator_levels`)."""
         return propagator_levels(self._matrices[regime], self.step_s)
 
@@ -601,7 +606,7 @@ class FlexiblePlant:
                                float(exit_values[index]), EVENT_TOLERANCE)
 
 
-def plant_from_values(values) -> 'FlexiblePlant':
+def plant_from_values(values: Mapping[str, Any]) -> 'FlexiblePlant':
     """The plant a node or a batch run simulates for these parameter values.
 
     Parameters
