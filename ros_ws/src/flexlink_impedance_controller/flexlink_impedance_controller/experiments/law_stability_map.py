@@ -15,11 +15,11 @@ law's reason.
 """
 
 import math
-from typing import Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from flexlink_plant.model import BeamParameters, modal_model
+from flexlink_plant.model import BeamParameters, modal_model, ModalModel
 
 from flexlink_impedance_controller.control.law_interface import (
     ControlLaw, load_law, sampled_linear_loop)
@@ -28,18 +28,19 @@ from flexlink_impedance_controller.design.errors import DesignError
 __all__ = ['gives_linear_form', 'law_loop_radii', 'LawSweepEvaluator']
 
 
-def gives_linear_form(law) -> bool:
+def gives_linear_form(law: type[ControlLaw]) -> bool:
     """True when the law class overrides :meth:`~.control_law.ControlLaw.linear_form`."""
     owner = next(klass for klass in law.__mro__ if 'linear_form' in vars(klass))
     return owner is not ControlLaw
 
 
-def _spectral_radius(phi) -> float:
+def _spectral_radius(phi: np.ndarray) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(phi)))) if phi.size else 0.0
 
 
-def law_loop_radii(law, values: dict, design_model, plants: Sequence,
-                   stiffnesses: Sequence) -> list:
+def law_loop_radii(law: type[ControlLaw], values: dict[str, Any], design_model: ModalModel,
+                   plants: Sequence[ModalModel], stiffnesses: Sequence[float]
+                   ) -> list[list[float]]:
     """Sampled spectral radii of the law's linear loop for one set of values.
 
     Parameters
@@ -68,7 +69,7 @@ def law_loop_radii(law, values: dict, design_model, plants: Sequence,
     checked = dict(values, **{'validation.strict': False, 'validation.contact_stiffness': []})
     design = law.check(checked, design_model)[0]
     period, delay = float(values['control.period']), int(values['control.delay_steps'])
-    radii = []
+    radii: list[list[float]] = []
     for plant in plants:
         linear = law.linear_form(design, plant)
         if linear is None:
@@ -92,7 +93,8 @@ class LawSweepEvaluator:
         Wall stiffnesses k_e [N/m]; free motion is always evaluated too.
     """
 
-    def __init__(self, values, n_plant, stiffnesses):
+    def __init__(self, values: Mapping[str, Any], n_plant: int, stiffnesses: Iterable[float]
+                 ) -> None:
         self.values = dict(values)
         self.law = load_law(self.values['controller.law'])
         self.stiffnesses = tuple(float(k) for k in stiffnesses)
@@ -103,7 +105,8 @@ class LawSweepEvaluator:
         self.design_model = modal_model(beam, self.values['plant.modes'])
         self.plant_model = modal_model(beam, n_plant)
 
-    def spectral_radii(self, mass, damping, stiffness) -> tuple:
+    def spectral_radii(self, mass: float, damping: float, stiffness: float
+                       ) -> tuple[float, list[float], str]:
         """Free-motion radius, the radii for ``stiffnesses`` (NaN when refused), the reason."""
         values = dict(self.values, **{'impedance.mass': float(mass),
                                       'impedance.damping': float(damping),
