@@ -61,12 +61,14 @@ import copy
 from dataclasses import dataclass
 import math
 import sys
+from typing import Callable, Sequence
 import warnings
 
 from flexlink_msgs_py.lockstep import CommandFault
 from flexlink_plant.contact import CONTACT, FREE
 from flexlink_plant.plant import (
-    EVENT_LEVELS, EVENT_MIN_DWELL, EVENT_TOLERANCE, PlantDiverged, plant_from_values)
+    EVENT_LEVELS, EVENT_MIN_DWELL, EVENT_TOLERANCE, FlexiblePlant, PlantDiverged,
+    plant_from_values)
 import numpy as np
 from numba import njit
 
@@ -335,7 +337,7 @@ def needs_compiling() -> bool:
     return False
 
 
-def warm_up(notice=None) -> None:
+def warm_up(notice: Callable[[str], object] | None = None) -> None:
     """Compile (once per environment) or load the compiled kernels into this process.
 
     Worker processes forked afterwards inherit them. ``notice(text)`` is called first when
@@ -423,12 +425,13 @@ class RunSetup:
     scenario: Scenario
     plant_values: dict
     controller_values: dict
-    plant: object
+    plant: FlexiblePlant
     controller: ControllerCore
     schedule: ScenarioSchedule
 
 
-def build_run(scenario, sets=(), duration=None, params_file=None, reuse_designs=False):
+def build_run(scenario: Scenario, sets: Sequence[str] = (), duration: float | None = None,
+              params_file: str | None = None, reuse_designs: bool = False) -> RunSetup:
     """Resolve the parameters and build plant, controller and schedule of one run.
 
     The parameters take the one route of both engines
@@ -466,7 +469,7 @@ def build_run(scenario, sets=(), duration=None, params_file=None, reuse_designs=
     return build_resolved(parameters, reuse_designs)
 
 
-def build_resolved(parameters, reuse_designs=False):
+def build_resolved(parameters: RunParameters, reuse_designs: bool = False) -> RunSetup:
     """Plant, controller and schedule of resolved parameters, as :func:`.batch.run_resolved`.
 
     Parameters
@@ -499,7 +502,7 @@ def build_resolved(parameters, reuse_designs=False):
 _FALLBACK_SAID: set = set()
 
 
-def run_resolved_point(parameters, reuse_designs=False):
+def run_resolved_point(parameters: RunParameters, reuse_designs: bool = False) -> BatchResult:
     """Resolved parameters on the compiled engine, or on the reference for another law.
 
     Parameters
@@ -550,7 +553,8 @@ def _run_length(forces, k, threshold, limit):
     return count
 
 
-def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_designs=False):
+def run_fast(scenario: Scenario, sets: Sequence[str] = (), duration: float | None = None,
+             params_file: str | None = None, *, reuse_designs: bool = False) -> BatchResult:
     """Run ``scenario`` with the compiled engine; same result as :func:`.batch.run_batch`.
 
     Parameters
@@ -579,7 +583,7 @@ def run_fast(scenario, sets=(), duration=None, params_file=None, *, reuse_design
     return run_resolved_point(parameters, reuse_designs)
 
 
-def run_fast_resolved(parameters):
+def run_fast_resolved(parameters: RunParameters) -> BatchResult:
     """:func:`run_fast` of resolved parameters: the compiled twin of :func:`.batch.run_resolved`.
 
     Parameters
