@@ -466,7 +466,7 @@ def test_rviz_config_shows_beam_marker_in_the_plants_frame():
     assert topic['History Policy'].lower().replace(' ', '_') == \
         contract.QOS_DESCRIPTION['history']
     # The namespaces the plant's markers use (plant_node._marker): both shown.
-    source = (SRC / 'flexlink_plant' / 'flexlink_plant' / 'plant_node.py').read_text()
+    source = (SRC / 'flexlink_plant' / 'flexlink_plant' / 'nodes' / 'plant_node.py').read_text()
     assert 'link.header.frame_id = contract.WORLD_FRAME' in source
     assert "= 'link', 0, Marker.LINE_STRIP" in source and "= 'wall', 1, Marker.CUBE" in source
     assert markers['Namespaces'] == {'link': True, 'wall': True}
