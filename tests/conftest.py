@@ -58,3 +58,18 @@ def _session_domain_kept():
     assert os.environ.get('ROS_DOMAIN_ID') == _SESSION_DOMAIN, (
         f'ROS_DOMAIN_ID is {os.environ.get("ROS_DOMAIN_ID")!r} after the test, expected the '
         f"session's {_SESSION_DOMAIN!r}")
+
+
+@pytest.fixture
+def bad_laws(tmp_path, monkeypatch):
+    """A module ``badlaws`` (and ``broken``, which fails to import) on the path, also for
+    the subprocesses (PYTHONPATH)."""
+    folder = tmp_path / 'laws'
+    folder.mkdir()
+    from support.laws import BAD_LAWS
+    (folder / 'badlaws.py').write_text(BAD_LAWS)
+    (folder / 'broken.py').write_text('import math\nraise ImportError("needs a GPU")\n')
+    monkeypatch.syspath_prepend(str(folder))
+    path = os.environ.get('PYTHONPATH')
+    monkeypatch.setenv('PYTHONPATH', str(folder) + (os.pathsep + path if path else ''))
+    return folder

@@ -16,23 +16,11 @@ import pytest
 
 from flexlink_impedance_controller.cli.main import main
 from flexlink_impedance_controller.runs.folder import RunState, RunStatus
+from support.cli import assert_one_line, flexlink
 from support.rosgraph import executable, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
 CASE_A = str(REPO / 'scenarios' / 'case_a.yaml')
-
-
-def flexlink(*arguments, timeout=120, **kwargs):
-    return subprocess.run([executable('flexlink'), *arguments], capture_output=True, text=True,
-                          timeout=timeout, cwd=kwargs.pop('cwd', REPO), **kwargs)
-
-
-def assert_one_line(text, *needles):
-    lines = text.strip().splitlines()
-    assert len(lines) == 1, text
-    assert 'Traceback' not in text
-    for needle in needles:
-        assert needle in lines[0], (needle, lines[0])
 
 
 @pytest.mark.parametrize('arguments, needle', [

@@ -8,9 +8,6 @@ runs in ``flexlink batch`` and in the four-process graph bit for bit, and the co
 falls back to the reference engine for it, saying so once.
 """
 
-import os
-from pathlib import Path
-import textwrap
 
 import numpy as np
 import pytest
@@ -29,69 +26,7 @@ from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
 from flexlink_plant.model import BeamParameters, modal_model
 from flexlink_plant.params import BEAM_SPECS
 
-REPO = Path(__file__).resolve().parents[4]
-CASE_A = REPO / 'scenarios' / 'case_a.yaml'
-EXAMPLE = 'flexlink_examples.hub_impedance:HubImpedanceLaw'
-#: The example's gains are refused against the validation walls (module docstring of the
-#: example and docs/writing-a-controller.md): the runs accept them with a warning.
-EXAMPLE_SETS = ['--set', f'controller.law={EXAMPLE}', '--set', 'validation.strict=false']
-DEFAULTS = {spec.name: spec.default for spec in CONTROLLER_NODE_SPECS}
-
-BAD_LAWS = textwrap.dedent('''
-    import math
-    from flexlink_examples.hub_impedance import HubImpedanceLaw
-
-
-    class NotALaw:
-        pass
-
-
-    class Incomplete(HubImpedanceLaw.__mro__[1]):
-        parameters = HubImpedanceLaw.parameters
-
-
-    class RaisesAtOnce(HubImpedanceLaw):
-        def command(self, measurement, desired):
-            raise RuntimeError('no model of this link')
-
-
-    class NanAtOnce(HubImpedanceLaw):
-        def command(self, measurement, desired):
-            return math.nan
-
-
-    class Flaky(HubImpedanceLaw):
-        """Faults at calls 7 (NaN), 20 (raises) and 33 (inf) of every 50."""
-
-        def __init__(self, design):
-            super().__init__(design)
-            self.calls = 0
-
-        def command(self, measurement, desired):
-            self.calls += 1
-            phase = self.calls % 50
-            if phase == 7:
-                return math.nan
-            if phase == 20:
-                raise ValueError('lost the plot')
-            if phase == 33:
-                return math.inf
-            return super().command(measurement, desired)
-''')
-
-
-@pytest.fixture
-def bad_laws(tmp_path, monkeypatch):
-    """A module ``badlaws`` (and ``broken``, which fails to import) on the path, also for
-    the subprocesses (PYTHONPATH)."""
-    folder = tmp_path / 'laws'
-    folder.mkdir()
-    (folder / 'badlaws.py').write_text(BAD_LAWS)
-    (folder / 'broken.py').write_text('import math\nraise ImportError("needs a GPU")\n')
-    monkeypatch.syspath_prepend(str(folder))
-    path = os.environ.get('PYTHONPATH')
-    monkeypatch.setenv('PYTHONPATH', str(folder) + (os.pathsep + path if path else ''))
-    return folder
+from support.laws import CASE_A, DEFAULTS, EXAMPLE, EXAMPLE_SETS
 
 
 def plant_model():

@@ -20,23 +20,11 @@ from flexlink_impedance_controller.cli.main import main
 from flexlink_impedance_controller.runs.folder import create_run_folder, RunState, RunStatus
 from flexlink_msgs_py.lockstep import CommandFault, CommandGate, GateMode, SamplingGrid
 from flexlink_msgs_py.params import ParameterError
+from support.cli import assert_one_line, flexlink
 from support.rosgraph import executable, wait_for
 
 REPO = Path(__file__).resolve().parents[4]
 CASE_A = str(REPO / 'scenarios' / 'case_a.yaml')
-
-
-def flexlink(*arguments, timeout=120, **kwargs):
-    return subprocess.run([executable('flexlink'), *arguments], capture_output=True, text=True,
-                          timeout=timeout, cwd=kwargs.pop('cwd', REPO), **kwargs)
-
-
-def assert_one_line(text, *needles):
-    lines = text.strip().splitlines()
-    assert len(lines) == 1, text
-    assert 'Traceback' not in text
-    for needle in needles:
-        assert needle in lines[0], (needle, lines[0])
 
 
 def test_output_that_is_a_file_or_not_empty_is_refused(tmp_path, capsys):
