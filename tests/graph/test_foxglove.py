@@ -36,6 +36,9 @@ CHANNELS = {f'/{t.name}' for t in contract.RECORDED_TOPICS} | {'/viewer/wall'}
 #: Per-client buffer of the server (the default): more than the run's messages, so that the
 #: reading client loses none however far it lags.
 BACKLOG = 4096
+#: Per-step messages of each topic the live server must have (it joins the running graph
+#: late, by a load-dependent delay).
+MIN_PER_STEP = 20
 #: Plays of the bag at most before a client that reads nothing must have overflowed.
 MAX_PLAYS = 40
 #: Messages at the end of a topic the server may not get from a node that exits at once.
@@ -194,9 +197,10 @@ def test_every_message_is_the_bags_bytes_and_decodes_to_its_values(live):
     assert set(received) == set(stored) | {'/viewer/wall'}
     for topic, datas in stored.items():
         # The graph does not wait for a viewer: the server joins late (it discovers the
-        # new graph's publishers while the plant already steps; seen: 0.01 to 0.13 s of this
-        # run), and may see a marker the recorder was not yet there for. From its first
-        # message of the bag on it has every one, the bag's bytes untouched.
+        # new graph's publishers while the plant already steps; seen: 0.01 to 0.89 s of this
+        # run, the latest on a loaded machine), and may see a marker the recorder was not yet
+        # there for. From its first message of the bag on it has every one, the bag's bytes
+        # untouched.
         payloads = [_unpadded(payload, datas) for _, payload in received[topic]]
         in_bag = [payload for payload in payloads if payload in datas]
         assert in_bag, (topic, len(payloads), len(datas))
@@ -205,7 +209,8 @@ def test_every_message_is_the_bags_bytes_and_decodes_to_its_values(live):
         assert in_bag == datas[first:first + len(in_bag)], topic
         assert len(datas) - first - len(in_bag) <= MAX_TAIL_LOST, topic
         if contract_topic(topic).per_step:
-            assert payloads == in_bag and len(payloads) >= len(datas) // 2, topic
+            # (at least MIN_PER_STEP: enough steps to check their bytes and their order)
+            assert payloads == in_bag and len(payloads) >= MIN_PER_STEP, topic
     bag = read_bag(live['bag'])
     readers = {contract.TIP_STATE: contract.read_tip_state,
                contract.CONTACT_WRENCH: contract.read_contact_wrench,

@@ -33,7 +33,7 @@ __all__ = ['APP_DIR', 'app_missing', 'chromium_path', 'AppServer', 'Browser', 'c
            'LAYOUT']
 
 #: The host page and its packages.
-APP_DIR = Path(__file__).resolve().parents[2] / 'foxglove_app'
+APP_DIR = Path(__file__).resolve().parents[1] / 'foxglove_app'
 #: The app's bundle (present once ``make foxglove-app`` ran).
 BUNDLE = APP_DIR / 'node_modules' / '@foxglove' / 'studio-base' / 'assets' / 'index.js'
 #: The layout the package ships.
