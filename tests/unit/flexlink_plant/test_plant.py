@@ -220,3 +220,32 @@ def test_divergence_stops_the_plant():
 def test_bad_steps_are_refused(step):
     with pytest.raises(ValueError, match='step'):
         FlexiblePlant(ModalModel(PAPER_BEAM, 1), WallParameters.defaults(), step)
+
+
+def test_the_stepping_interface_gives_the_steps_own_numbers_and_resumes_a_state():
+    """stepping_data's products are step()'s; resume() continues exactly from a given w."""
+    from flexlink_plant.contact import FREE
+    wall = WallParameters.defaults(position=0.16, stiffness=5000.0)
+    plant = FlexiblePlant(ModalModel(PAPER_BEAM, 4), wall, 1e-3)
+    plant.reset(0.1, theta_dot=0.3)
+    data = plant.stepping_data()
+    assert data.wall_active and plant.regime == FREE
+    w = plant.augmented_state
+    w[plant.n_states] = 2.0
+    expected = data.stacked[FREE] @ w
+    size = plant.n_states + 2
+    twin = FlexiblePlant(ModalModel(PAPER_BEAM, 4), wall, 1e-3)
+    twin.resume(plant.augmented_state, plant.regime, plant.step_index, plant.last_command)
+    plant.step(2.0)
+    np.testing.assert_array_equal(plant.augmented_state, expected[:size])
+    twin.step(2.0)
+    np.testing.assert_array_equal(twin.augmented_state, plant.augmented_state)
+    assert twin.step_index == plant.step_index == 1 and twin.last_command == 2.0
+    copy = plant.augmented_state
+    copy[0] = 99.0  # a copy: the plant's state is not changed through it
+    assert plant.state[0] != 99.0
+    with pytest.raises(ValueError, match=r'w must have shape \(12,\), found \(3,\)'):
+        twin.resume(np.zeros(3), FREE, 0, 0.0)
+    off = FlexiblePlant(ModalModel(PAPER_BEAM, 4), WallParameters.defaults(enabled=False))
+    assert not off.stepping_data().wall_active
+    assert not off.stepping_data().levels[0].any()

@@ -48,7 +48,7 @@ from flexlink_plant.params import PlantSettings
 
 __all__ = ['WallParameters', 'PlantSample', 'FlexiblePlant', 'PlantDiverged', 'plant_from_values',
            'EVENT_TOLERANCE', 'EVENT_LEVELS', 'EVENT_MIN_DWELL', 'FREE', 'CONTACT', 'Regime',
-           'moved_state', 'propagator_levels']
+           'moved_state', 'propagator_levels', 'SteppingData']
 
 #: Accuracy to which a contact change is located inside a step [s].
 EVENT_TOLERANCE = 1e-13
@@ -145,6 +145,44 @@ class PlantSample:
     force: float
     tau: float
     in_contact: bool
+
+
+@dataclass(frozen=True)
+class SteppingData:
+    """The numbers :meth:`FlexiblePlant.step` computes with, for a compiled copy of it.
+
+    Per regime, indexed by :class:`~flexlink_plant.contact.Regime` (``FREE``, ``CONTACT``).
+
+    Attributes
+    ----------
+    stacked : tuple of ndarray
+        The propagator over the step, the tip row after it and the event rows on the
+        sub-grid, stacked (C-contiguous): one product per step.
+    grid_counts : tuple of int
+        Sub-grid points of each regime's step.
+    measure_rows : ndarray, shape (3, 2 n + 4)
+        Rows of x, x' and the wall's force law on ``w = [z, u, 1]``.
+    wall_active : bool
+        False: the wall is off and the regime never changes.
+    event_stacks : tuple of ndarray
+        The event rows and their slopes of each regime (the contact-change search).
+    levels : tuple of ndarray
+        :meth:`FlexiblePlant.levels` of each regime; zeros of shape (1, 2 n + 4, 2 n + 4)
+        when the wall is off (no search runs).
+    fastest : tuple of float
+        The fastest rate of each regime [1/s] (its sub-grid).
+    level_scale : float
+        ``2**EVENT_LEVELS / step`` [1/s] (:func:`moved_state`).
+    """
+
+    stacked: tuple[np.ndarray, np.ndarray]
+    grid_counts: tuple[int, int]
+    measure_rows: np.ndarray
+    wall_active: bool
+    event_stacks: tuple[np.ndarray, np.ndarray]
+    levels: tuple[np.ndarray, np.ndarray]
+    fastest: tuple[float, float]
+    level_scale: float
 
 
 class FlexiblePlant:
@@ -318,6 +356,58 @@ class FlexiblePlant:
         if self.wall.active and in_contact(self._row_penetration @ w, self._row_force @ w):
             return CONTACT
         return FREE
+
+    def stepping_data(self) -> SteppingData:
+        """The numbers of :meth:`step` with the current wall (:class:`SteppingData`)."""
+        aug = self.n_states + 2
+        if self._wall_active:
+            levels = (self.levels(FREE), self.levels(CONTACT))
+        else:
+            levels = (np.zeros((1, aug, aug)), np.zeros((1, aug, aug)))
+        stacked, events = self._stacked, self._event_stack
+        return SteppingData(
+            stacked=(np.ascontiguousarray(stacked[FREE][0]),
+                     np.ascontiguousarray(stacked[CONTACT][0])),
+            grid_counts=(int(stacked[FREE][1]), int(stacked[CONTACT][1])),
+            measure_rows=np.ascontiguousarray(self._measure_rows),
+            wall_active=bool(self._wall_active),
+            event_stacks=(events[FREE], events[CONTACT]), levels=levels,
+            fastest=(float(self._fastest[FREE]), float(self._fastest[CONTACT])),
+            level_scale=float(self._level_scale))
+
+    @property
+    def augmented_state(self) -> np.ndarray:
+        """Copy of ``w = [z, u, 1]``, the state :meth:`step` propagates (u: the last command)."""
+        return self._w.copy()
+
+    @property
+    def regime(self) -> Regime:
+        """The regime of the current state (``FREE`` or ``CONTACT``)."""
+        return Regime(self._regime)
+
+    def resume(self, w: ArrayLike, regime: Regime, step_index: int,
+               last_command: float) -> None:
+        """Go on from a state that a compiled copy of :meth:`step` reached.
+
+        Parameters
+        ----------
+        w : array_like, shape (2 n + 4,)
+            The augmented state ``[z, u, 1]`` after step ``step_index``.
+        regime : Regime
+            Its regime, as the copy decided it (not recomputed: a state on the wall's
+            boundary keeps the regime the step left it in).
+        step_index : int
+            Steps taken.
+        last_command : float
+            The command held over the last step [rad/s^2].
+        """
+        w = np.array(w, dtype=float)
+        if w.shape != (self.n_states + 2,):
+            raise ValueError(f'w must have shape ({self.n_states + 2},), found {w.shape}')
+        self._w = w
+        self._regime = Regime(int(regime))
+        self.step_index = int(step_index)
+        self.last_command = float(last_command)
 
     @property
     def state(self) -> np.ndarray:

@@ -15,8 +15,8 @@ import pytest
 from flexlink_examples.hub_impedance import HubImpedanceDesign, HubImpedanceLaw
 from flexlink_impedance_controller.runs.reference_engine import run_batch
 from flexlink_impedance_controller.control.law_interface import (
-    bumpless_state, check_linear_loop, ControlLaw, Desired, LawError, LinearLaw, load_law,
-    Measurement, measurement_vector_size, sampled_linear_loop)
+    BUILT_IN_LAWS, bumpless_state, check_linear_loop, CompiledInstant, ControlLaw, Desired,
+    LawError, LinearLaw, load_law, Measurement, measurement_vector_size, sampled_linear_loop)
 from flexlink_impedance_controller.design.errors import DesignError
 from flexlink_impedance_controller.runs.compiled_engine import run_fast
 from flexlink_impedance_controller.control.sliding_mode import SlidingModeLaw
@@ -168,8 +168,9 @@ def test_the_example_law_runs_in_batch_and_the_compiled_engine_falls_back(capfd)
     fast = run_fast(scenario, EXAMPLE_SETS[1::2], 0.3)
     again = run_fast(scenario, EXAMPLE_SETS[1::2], 0.3)
     err = capfd.readouterr().err.strip().splitlines()
-    assert err == [f'controller.law = {EXAMPLE}: the compiled engine runs only sliding_mode; '
-                   'running the reference engine']
+    assert err == [f'controller.law = {EXAMPLE}: the compiled engine runs only the built-in '
+                   'laws (sliding_mode, collocated_pd, lqr_impedance); running the reference '
+                   'engine']
     for result in (fast, again):
         for name in ('t', 'theta', 'q', 'x', 'force', 'u', 'tau'):
             np.testing.assert_array_equal(getattr(result.run, name),
@@ -190,3 +191,69 @@ def test_the_core_resets_a_law_with_the_first_measurement_only():
     # and u is the reference's acceleration over l.
     x_r_ddot = -(2.1 * (0.0 - 0.05) + 16.0 * (0.09 - 0.08)) / 0.06
     assert commands[0] == pytest.approx(x_r_ddot / 0.9, rel=1e-12)
+
+
+# --- the compiled form and the running states --------------------------------------------
+
+RESUMED = {
+    'sliding_mode': {},
+    'sliding_mode delay 1': {'control.delay_steps': 1},
+    'collocated_pd': {'controller.law': 'collocated_pd', 'validation.strict': False},
+    'lqr_impedance': {'controller.law': 'lqr_impedance', 'validation.strict': False},
+}
+
+
+def _instants(count, seed=5):
+    """Measurements and desired values of ``count`` control instants near contact."""
+    rng = np.random.default_rng(seed)
+    for k in range(count):
+        q, q_dot = rng.normal(0, 1e-3, 4), rng.normal(0, 1e-2, 4)
+        theta, theta_dot = 0.09 + rng.normal(0, 1e-3), rng.normal(0, 1e-2)
+        measurement = Measurement(theta, theta_dot, q, q_dot, 0.08 + rng.normal(0, 1e-3),
+                                  rng.normal(0, 1e-2), max(0.0, rng.normal(0.5, 0.5)))
+        yield measurement, Desired(0.08 + 0.05e-3 * k, 0.05, 0.0)
+
+
+def _compute(core, measurement, desired):
+    m = measurement
+    return core.compute(m.x, m.x_dot, m.q, m.q_dot, m.force, *desired, m.theta, m.theta_dot)
+
+
+@pytest.mark.parametrize('name', list(RESUMED))
+def test_a_resumed_law_is_the_law_that_computed_every_instant(name):
+    """resume() after instants the law did not compute (the compiled engine computed them)
+    leaves it where its own command would: the same states, outputs, bumpless switch and
+    next commands, bit for bit."""
+    values = {**DEFAULTS, **RESUMED[name]}
+    own, resumed = ControllerCore(values), ControllerCore(values)
+    instants = list(_instants(12))
+    for measurement, desired in instants[:3]:  # both start alike (a reset from the first)
+        assert _compute(own, measurement, desired) == _compute(resumed, measurement, desired)
+    for measurement, desired in instants[3:8]:  # the compiled engine's stretch
+        before = own.law.running_state()
+        u = _compute(own, measurement, desired)
+        last = CompiledInstant(measurement, desired, before, u, own.last_outputs())
+    resumed.law.resume(own.law.running_state(), last)
+    np.testing.assert_array_equal(resumed.law.running_state(), own.law.running_state())
+    assert resumed.law.state() == own.law.state()
+    changes = {'impedance.stiffness': 14.0, 'impedance.damping': 2.5}
+    for core in (own, resumed):
+        assert core.try_set(changes)[0]
+    for measurement, desired in instants[8:]:
+        assert _compute(resumed, measurement, desired) == _compute(own, measurement, desired)
+        assert resumed.last_outputs() == own.last_outputs()
+    np.testing.assert_array_equal(resumed.law.running_state(), own.law.running_state())
+
+
+@pytest.mark.parametrize('name', BUILT_IN_LAWS)
+def test_every_built_in_law_has_a_compiled_form_and_a_user_law_none(name):
+    values = {**DEFAULTS, 'controller.law': name, 'validation.strict': False}
+    law = ControllerCore(values).law
+    form = law.compiled_form()
+    assert form is not None and form.rows.ndim == 2 and form.rows.flags.c_contiguous
+    assert form.gains.ndim == 1 and np.all(np.isfinite(form.gains))
+    example = ControllerCore({**DEFAULTS, 'controller.law': EXAMPLE,
+                              'validation.strict': False}).law
+    assert example.compiled_form() is None
+    with pytest.raises(NotImplementedError, match='no compiled form'):
+        example.running_state()

@@ -94,8 +94,8 @@ def test_the_sliding_mode_row_equals_batch_json_of_the_same_scenario(report, cap
         assert float(row['predicted force (eqs. 69-71) [N]']) == summary['predicted_force_n']
         assert float(row['force relative error [-]']) == summary['force_relative_error']
         assert row['stability verdict'] == summary['stability']
-    assert rows['sliding_mode']['engine'] == 'compiled'
-    assert rows['collocated_pd']['engine'].startswith('reference (fallback: controller.law')
+    # the built-in laws all run on the compiled engine
+    assert rows['sliding_mode']['engine'] == rows['collocated_pd']['engine'] == 'compiled'
 
 
 def test_max_abs_command_of_the_table_is_the_runs_own(compared):

@@ -5,7 +5,7 @@ import pytest
 
 from support.scenario_files import SCENARIO_DIR
 from flexlink_impedance_controller.runs import blas_check
-from flexlink_impedance_controller.runs.blas_check import blas_agrees
+from flexlink_impedance_controller.runs.blas_check import blas_agrees, dots_agree
 from flexlink_impedance_controller.runs.compiled_engine import build_run
 from flexlink_impedance_controller.scenario.schema import load_scenario
 
@@ -18,11 +18,10 @@ def case_a():
 def test_compiled_products_agree_with_numpy(case_a):
     """The premise of bit-identity on this machine: numba's np.dot equals NumPy's @."""
     setup = build_run(case_a)
-    matrices = [np.ascontiguousarray(m) for m in (setup.plant._stacked[0][0],
-                                                  setup.plant._stacked[1][0],
-                                                  setup.plant._measure_rows,
-                                                  setup.controller.law._rows)]
-    assert blas_agrees(*matrices)
+    data = setup.plant.stepping_data()
+    assert blas_agrees(*data.stacked, data.measure_rows, setup.controller.law.compiled_form().rows)
+    lqr = build_run(case_a, ['controller.law=lqr_impedance', 'validation.strict=false'])
+    assert dots_agree(lqr.controller.law.compiled_form().rows[0])
 
 
 def test_the_answer_is_kept_per_shape_and_a_disagreement_is_false(monkeypatch):

@@ -263,3 +263,42 @@ def test_command_delay_bit_identical_to_run_batch(name):
         assert fast.run.metadata['refused_commands'] > 0
     if name == 'refused switch':
         assert fast.exit_code == 1 and 'refused' in fast.reason
+
+
+BASELINES = {
+    # contact, the accepted switch at contact and the law's own retune
+    'case_a': ('case_a.yaml', [], 4.0),
+    'contact events': ('case_a.yaml', ['wall.damping=0.3', 'initial.tip_position=0.1'], 3.0),
+    'gate hits': ('case_a.yaml', ['command.max_abs=3.0'], 2.0),
+    'every second step': ('case_a.yaml', ['plant.step=0.0005'], 2.5),
+    # the collocated law's contact instability against a stiff wall: gate refusals until the
+    # plant stops (docs/baseline-collocated.md)
+    'stiff wall': ('case_a.yaml', ['wall.stiffness=10000.0'], 30.0),
+}
+
+
+@pytest.mark.parametrize('law', ['collocated_pd', 'lqr_impedance'])
+@pytest.mark.parametrize('name', list(BASELINES))
+def test_the_baseline_laws_run_compiled_bit_identical_to_run_batch(law, name):
+    """The built-in baselines on their compiled copies (runs/compiled_laws.py)."""
+    file, sets, duration = BASELINES[name]
+    scenario = load_scenario(SCENARIO_DIR / file)
+    sets = [f'controller.law={law}', 'validation.strict=false', *sets]
+    reference = run_batch(scenario, sets, duration)
+    fast = run_fast(scenario, sets, duration)
+    assert (fast.exit_code, fast.reason) == (reference.exit_code, reference.reason)
+    assert_same(fast.run, reference.run)
+    assert fast.run.events == reference.run.events
+    assert fast.run.metadata['refused_commands'] == sum(reference.faults.values())
+    hand_backs = fast.run.metadata['hand_backs']
+    # Compiled, not handed back: the first instant of the law that starts from the
+    # measurement, the detection and the staged switch, and a plant stop at most.
+    assert hand_backs['law_start'] == (law == 'collocated_pd')
+    assert sum(hand_backs.values()) <= 4
+    if name == 'gate hits' and law == 'lqr_impedance':
+        assert fast.run.metadata['refused_commands'] > 100
+    if name == 'stiff wall' and law == 'collocated_pd':
+        assert fast.exit_code == 1 and 'plant stopped' in fast.reason
+        assert fast.run.metadata['refused_commands'] > 100
+    if name == 'contact events':
+        assert fast.run.metadata['compiled_contact_changes'] >= 3

@@ -30,14 +30,12 @@ BOUNCING = ['wall.stiffness=10000']
 
 def compiled_step(plant, u):
     """The compiled event step from the plant's state: (status, state, regime, changes)."""
-    w = plant._w.copy()
+    data = plant.stepping_data()
+    w = plant.augmented_state
     w[plant.n_states] = u
-    stacked, _ = plant._stacked[plant._regime]
-    out = stacked @ w
-    return event_step(w, int(plant._regime), out, plant.step_s, plant._stacked[FREE][1],
-                      plant._stacked[CONTACT][1], plant.levels(FREE), plant.levels(CONTACT),
-                      plant._event_stack[FREE], plant._event_stack[CONTACT],
-                      plant._fastest[FREE], plant._fastest[CONTACT], plant._level_scale,
+    out = data.stacked[plant.regime] @ w
+    return event_step(w, int(plant.regime), out, plant.step_s, *data.grid_counts,
+                      *data.levels, *data.event_stacks, *data.fastest, data.level_scale,
                       EVENT_LEVELS, EVENT_MIN_DWELL, EVENT_TOLERANCE)
 
 

@@ -139,25 +139,36 @@ def test_compiled_unsupported_checks_its_input():
     assert np.isfinite(fast.COMPILE_TIME_S)
 
 
-def test_another_law_runs_on_the_reference_in_batch_and_in_a_sweep_point(tmp_path, capsys):
-    """controller.law other than sliding_mode: batch says so once and runs the reference; a
-    simulated sweep's point gives the reference run's numbers."""
+@pytest.mark.parametrize('law', ['collocated_pd', 'lqr_impedance'])
+def test_the_baseline_laws_run_compiled_in_batch_and_in_a_sweep_point(tmp_path, law):
+    """The built-in baselines: batch runs them compiled; a simulated sweep's point gives the
+    reference run's numbers."""
     from flexlink_impedance_controller.runs.reference_engine import run_batch
     from flexlink_impedance_controller.experiments.simulated_sweep import _evaluate_point
-    sets = ['controller.law=collocated_pd', 'validation.strict=false']
+    sets = [f'controller.law={law}', 'validation.strict=false']
     case = SCENARIOS / 'case_a.yaml'
-    parameters = resolve_run(load_scenario(case), sets, duration=0.3)
-    reason = compiled_unsupported(parameters)
-    assert reason == ('controller.law = collocated_pd: the compiled engine runs only '
-                      'sliding_mode')
+    assert compiled_unsupported(resolve_run(load_scenario(case), sets, duration=0.3)) is None
     assert main(['batch', str(case), '--duration', '0.3', *sum((['--set', s] for s in sets), []),
                  '--output', str(tmp_path / 'b')]) == 0
-    assert f'the reference engine runs it: {reason}' in capsys.readouterr().err
     summary = _summary(tmp_path / 'b')
-    assert (summary['batch_engine'], summary['batch_engine_fallback']) == ('reference', reason)
-    record = _evaluate_point(load_scenario(case), {'controller.law': 'collocated_pd',
+    assert (summary['batch_engine'], summary['batch_engine_fallback']) == ('compiled', None)
+    record = _evaluate_point(load_scenario(case), {'controller.law': law,
                                                    'validation.strict': False}, duration=0.3)
     reference = run_batch(load_scenario(case), sets, 0.3).run
     assert record['status'] == 'ok'
     assert record['peak_force_n'] == float(np.max(reference.force))
     assert record['max_abs_command'] == float(np.nanmax(np.abs(reference.u)))  # (no u at the end)
+
+
+def test_a_users_law_runs_on_the_reference_in_batch_saying_why(tmp_path, capsys):
+    from support.laws import EXAMPLE, EXAMPLE_SETS
+    case = SCENARIOS / 'case_a.yaml'
+    parameters = resolve_run(load_scenario(case), EXAMPLE_SETS[1::2], duration=0.3)
+    reason = compiled_unsupported(parameters)
+    assert reason == (f'controller.law = {EXAMPLE}: the compiled engine runs only the built-in '
+                      'laws (sliding_mode, collocated_pd, lqr_impedance)')
+    assert main(['batch', str(case), '--duration', '0.3', *EXAMPLE_SETS,
+                 '--output', str(tmp_path / 'b')]) == 0
+    assert f'the reference engine runs it: {reason}' in capsys.readouterr().err
+    summary = _summary(tmp_path / 'b')
+    assert (summary['batch_engine'], summary['batch_engine_fallback']) == ('reference', reason)

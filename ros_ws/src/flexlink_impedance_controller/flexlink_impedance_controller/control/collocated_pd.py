@@ -26,16 +26,21 @@ import math
 from typing import Any, Mapping, Optional
 
 import numpy as np
+from numpy.typing import NDArray
 
 from flexlink_msgs_py.params import ParamTable
 from flexlink_plant.model import ModalModel
 
 from flexlink_impedance_controller.control.law_interface import (
-    ControlLaw, Desired, LinearLaw, LinearLoopAnalysis, Measurement, measurement_vector_size)
+    CompiledForm, CompiledInstant, CompiledKind, ControlLaw, Desired, LinearLaw,
+    LinearLoopAnalysis, Measurement, measurement_vector_size)
 from flexlink_impedance_controller.design.errors import DesignError
 from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
 
-__all__ = ['CollocatedImpedanceLaw', 'CollocatedDesign', 'COLLOCATED_LAW']
+__all__ = ['CollocatedImpedanceLaw', 'CollocatedDesign', 'COLLOCATED_LAW', 'COMPILED_GAINS']
+
+#: Slots of :attr:`CompiledForm.gains` of the law (``runs/compiled_laws.py`` reads them).
+COMPILED_GAINS = ('M', 'C', 'K', 'k_p', 'k_d', 'l', 'T')
 
 #: The built-in name of this law (``controller.law``).
 COLLOCATED_LAW = 'collocated_pd'
@@ -155,3 +160,18 @@ class CollocatedImpedanceLaw(ControlLaw):
     def state(self) -> dict[str, float]:
         """``impedance_error`` M (x_r'' - x_d'') + C e' + K e + f [N]; no s, eta."""
         return dict(self._last)
+
+    def compiled_form(self) -> CompiledForm:
+        """The gains (:data:`COMPILED_GAINS`); no matrix, no predictor."""
+        d = self.design
+        gains = np.array([d.mass, d.damping, d.stiffness, d.k_p, d.k_d, d.length, d.period])
+        return CompiledForm(CompiledKind.COLLOCATED_PD, gains, np.zeros((1, 1)), None, 0)
+
+    def running_state(self) -> NDArray[np.float64]:
+        """``[x_r, x_r']``: the reference tip [m] and its rate [m/s]."""
+        return np.array([self._x_r, self._x_r_dot])
+
+    def resume(self, state: NDArray[np.float64], last: CompiledInstant) -> None:
+        """The reference ``state`` and the impedance error of ``last``."""
+        self._x_r, self._x_r_dot = (float(value) for value in state)
+        self._last = {'s': math.nan, 'eta': math.nan, 'impedance_error': last.outputs[1]}

@@ -235,6 +235,11 @@ class ControllerCore:
         return True, '; '.join(checked[2])
 
     @property
+    def started(self) -> bool:
+        """True once :meth:`compute` has been called (the law was reset with its first input)."""
+        return not self._fresh
+
+    @property
     def pending(self) -> bool:
         """True when a staged design waits for the next step."""
         return self._staged is not None

@@ -24,7 +24,12 @@ node, ``flexlink batch`` and ``flexlink run``, drive every law through this inte
    (:meth:`ControlLaw.linear_form`), and :func:`check_linear_loop` then gives it the
    sampled-loop check of the project's design check (free motion and every
    ``validation.contact_stiffness``); :meth:`LinearLaw.checked` is that check with the
-   controller's values, what such a law's ``check`` returns.
+   controller's values, what such a law's ``check`` returns;
+7. a built-in law also gives its :class:`CompiledForm` (:meth:`ControlLaw.compiled_form`):
+   the numbers the compiled engine's copy of its :meth:`ControlLaw.command` reads, and its
+   running states as one vector (:meth:`ControlLaw.running_state`), which the engine hands
+   back with :meth:`ControlLaw.resume` when the reference objects take over a step. A user's
+   law has none; the compiled engine then runs the reference engine (and says so).
 
 A law is chosen with ``controller.law``: a built-in name (:data:`BUILT_IN_LAWS`) or
 ``package.module:Class`` importable from the environment (:func:`load_law`). See
@@ -33,6 +38,7 @@ A law is chosen with ``controller.law``: a built-in name (:data:`BUILT_IN_LAWS`)
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+import enum
 import importlib
 import math
 import re
@@ -52,7 +58,7 @@ if TYPE_CHECKING:
 __all__ = ['ControlLaw', 'Measurement', 'Desired', 'LinearLaw', 'LawError', 'BUILT_IN_LAWS',
            'DEFAULT_LAW', 'load_law', 'check_linear_loop', 'bumpless_state',
            'measurement_vector_size', 'LAW_STATE_KEYS', 'sampled_linear_loop',
-           'LinearLoopAnalysis']
+           'LinearLoopAnalysis', 'CompiledKind', 'CompiledForm', 'CompiledInstant']
 
 #: ``controller.law`` when none is given: the paper's sliding-mode impedance law.
 DEFAULT_LAW = 'sliding_mode'
@@ -106,6 +112,63 @@ class Desired(NamedTuple):
     x_d: float
     x_d_dot: float
     x_d_ddot: float
+
+
+class CompiledKind(enum.IntEnum):
+    """Which built-in law a :class:`CompiledForm` is (the compiled engine's copy to run)."""
+
+    SLIDING_MODE = 0
+    COLLOCATED_PD = 1
+    LQR_IMPEDANCE = 2
+
+
+@dataclass(frozen=True)
+class CompiledForm:
+    """What the compiled engine's copy of a built-in law's :meth:`ControlLaw.command` reads.
+
+    The law's own numbers, not copies of its formulas: the compiled copy
+    (``runs/compiled_laws.py``) repeats the law's arithmetic term for term on them.
+
+    Attributes
+    ----------
+    kind : CompiledKind
+    gains : ndarray, shape (g,)
+        The law's scalar gains, in the slots its compiled copy names.
+    rows : ndarray, shape (r, c)
+        The law's matrix of products (C-contiguous; shape (1, 1) when it has none).
+    predictor : ndarray or None
+        The one-step predictor's matrix (``control.delay_steps = 1``), else None.
+    n_design : int
+        Modes the law reads (at most ``plant.modes``).
+    """
+
+    kind: CompiledKind
+    gains: NDArray[np.float64]
+    rows: NDArray[np.float64]
+    predictor: Optional[NDArray[np.float64]]
+    n_design: int
+
+
+class CompiledInstant(NamedTuple):
+    """The last control instant that the compiled engine's copy of a law computed.
+
+    Attributes
+    ----------
+    measurement : Measurement
+    desired : Desired
+    before : ndarray
+        :meth:`ControlLaw.running_state` that instant started from.
+    command : float
+        The command u it computed [rad/s^2].
+    outputs : tuple of float
+        ``(s, impedance_error, eta)`` of that instant (``LAW_STATE_KEYS``; NaN where none).
+    """
+
+    measurement: 'Measurement'
+    desired: 'Desired'
+    before: NDArray[np.float64]
+    command: float
+    outputs: tuple[float, float, float]
 
 
 class ControlLaw(ABC):
@@ -228,6 +291,38 @@ class ControlLaw(ABC):
         """:meth:`state` as a tuple in the order of ``LAW_STATE_KEYS``."""
         state = self.state()
         return tuple(state[key] for key in LAW_STATE_KEYS)
+
+    def compiled_form(self) -> Optional[CompiledForm]:
+        """The numbers of the compiled engine's copy of :meth:`command`, or None (default).
+
+        Only the built-in laws give one; for any other law the compiled engine runs the
+        reference engine.
+        """
+        return None
+
+    def running_state(self) -> NDArray[np.float64]:
+        """The states :meth:`command` advances, as one vector (laws with a compiled form).
+
+        Raises
+        ------
+        NotImplementedError
+            For a law without a :meth:`compiled_form` (the default).
+        """
+        raise NotImplementedError(f'{type(self).__name__} has no compiled form')
+
+    def resume(self, state: NDArray[np.float64], last: CompiledInstant) -> None:
+        """Be the law that computed ``last`` with its own :meth:`command` and left ``state``.
+
+        The compiled engine calls it before the reference objects take over a step, so that
+        :meth:`retune`, :meth:`state` and the next :meth:`command` see what they would have
+        seen had the law run every instant itself.
+
+        Raises
+        ------
+        NotImplementedError
+            For a law without a :meth:`compiled_form` (the default).
+        """
+        raise NotImplementedError(f'{type(self).__name__} has no compiled form')
 
 
 def load_law(name: str) -> type[ControlLaw]:

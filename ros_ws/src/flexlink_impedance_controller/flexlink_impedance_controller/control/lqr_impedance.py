@@ -34,6 +34,7 @@ import math
 from typing import Any, Mapping, Optional
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy.linalg import solve_discrete_are
 
 from flexlink_msgs_py.params import ParamTable
@@ -41,13 +42,16 @@ from flexlink_plant.model import ModalModel
 
 from flexlink_impedance_controller.design.closed_loop import interleaved_plant, plant_hold
 from flexlink_impedance_controller.control.law_interface import (
-    bumpless_state, ControlLaw, Desired, LinearLaw, LinearLoopAnalysis, Measurement,
-    measurement_vector_size)
+    bumpless_state, CompiledForm, CompiledInstant, CompiledKind, ControlLaw, Desired, LinearLaw,
+    LinearLoopAnalysis, Measurement, measurement_vector_size)
 from flexlink_impedance_controller.design.errors import DesignError
 from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
 
 __all__ = ['LqrImpedanceLaw', 'LqrImpedanceDesign', 'LQR_LAW', 'IMPEDANCE_WEIGHT',
-           'MODE_ENERGY_WEIGHT', 'lqr_gains']
+           'MODE_ENERGY_WEIGHT', 'lqr_gains', 'COMPILED_GAINS']
+
+#: Slots of :attr:`CompiledForm.gains` of the law (``runs/compiled_laws.py`` reads them).
+COMPILED_GAINS = ('M', 'C', 'K', 'l', 'T', 'k_eta')
 
 #: The built-in name of this law (``controller.law``).
 LQR_LAW = 'lqr_impedance'
@@ -229,3 +233,21 @@ class LqrImpedanceLaw(ControlLaw):
     def state(self) -> dict[str, float]:
         """``s`` = epsilon / M [m/s] and ``eta`` [N s] of the last step; no impedance_error."""
         return dict(self._state)
+
+    def compiled_form(self) -> CompiledForm:
+        """The gains (:data:`COMPILED_GAINS`) and ``K_p`` as the one row of the matrix."""
+        d = self.design
+        gains = np.array([d.mass, d.damping, d.stiffness, d.length, d.period, d.k_eta])
+        return CompiledForm(CompiledKind.LQR_IMPEDANCE, gains,
+                            np.ascontiguousarray(d.k_p.reshape(1, -1)), None, d.n_modes)
+
+    def running_state(self) -> NDArray[np.float64]:
+        """``[eta]``: the impedance integral [N s]."""
+        return np.array([self._eta])
+
+    def resume(self, state: NDArray[np.float64], last: CompiledInstant) -> None:
+        """eta = ``state[0]`` after the instant ``last``, kept for :meth:`retune`."""
+        self._eta = float(state[0])
+        s, _, eta = last.outputs
+        self._state = {'s': s, 'impedance_error': math.nan, 'eta': eta}
+        self._last = (last.measurement, last.desired, float(last.command))

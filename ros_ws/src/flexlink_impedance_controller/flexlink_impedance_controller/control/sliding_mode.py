@@ -41,7 +41,8 @@ from flexlink_msgs_py.params import ParamTable
 from flexlink_plant.model import BeamParameters, ModalModel
 
 from flexlink_impedance_controller.control.law_interface import (
-    ControlLaw, DEFAULT_LAW, Desired, LinearLaw, Measurement, measurement_vector_size)
+    CompiledForm, CompiledInstant, CompiledKind, ControlLaw, DEFAULT_LAW, Desired, LinearLaw,
+    Measurement, measurement_vector_size)
 from flexlink_impedance_controller.design.acceptance import check_design
 from flexlink_impedance_controller.design.errors import DesignError
 from flexlink_impedance_controller.design.surface import SurfaceDesign
@@ -49,7 +50,11 @@ from flexlink_impedance_controller.design.closed_loop import DesignAnalysis
 from flexlink_impedance_controller.design.predictor import one_step_predictor, OneStepPredictor
 from flexlink_impedance_controller.design.settings import CONTROLLER_SPECS, ControllerSettings
 
-__all__ = ['SlidingModeLaw', 'saturation', 'STATE_KEYS']
+__all__ = ['SlidingModeLaw', 'saturation', 'STATE_KEYS', 'COMPILED_GAINS']
+
+#: Slots of :attr:`CompiledForm.gains` of the law (``runs/compiled_laws.py`` reads them).
+COMPILED_GAINS = ('C B_f', 'C_3', 'k', 'phi', 'alpha', 'beta', 'C B', 'B_2', 'B_f2', 'M', 'C',
+                  'K', 'T')
 
 #: Keys of :meth:`SlidingModeLaw.state`, in the order of :meth:`SlidingModeLaw.last_step`.
 STATE_KEYS = ('s', 'impedance_error', 'eta', 'u', 'e', 'x_d', 'sigma')
@@ -323,6 +328,40 @@ class SlidingModeLaw(ControlLaw):
         q[:n] = z[3::2]
         q_dot[:n] = z[4::2]
         return x_d + z[1], x_d_dot + z[2], q, q_dot, x_d, x_d_dot
+
+    def compiled_form(self) -> CompiledForm:
+        """The gains (:data:`COMPILED_GAINS`), the stacked rows ``[C; C A; A[2]]`` and the
+        predictor's matrix (delay 1) of the active design."""
+        gains = np.array([self._CBf, self._C3, self._k, self._phi, self._alpha, self._beta,
+                          self._cb, self._B2, self._Bf2, self._M, self._D, self._K,
+                          self._period])
+        predictor = self._predictor.matrix if self._predictor is not None else None
+        return CompiledForm(CompiledKind.SLIDING_MODE, gains, np.ascontiguousarray(self._rows),
+                            predictor, self._n)
+
+    def running_state(self) -> NDArray[np.float64]:
+        """``[eta, sigma, u_{k-1}]``: the integrals [N s], [m] and the command held [rad/s^2]."""
+        return np.array([self._eta, self._sigma, self._previous_u])
+
+    def resume(self, state: NDArray[np.float64], last: CompiledInstant) -> None:
+        """The law after :meth:`compute` of ``last``, with the states ``state``.
+
+        The inputs :meth:`redesign` matches are rebuilt as :meth:`compute` kept them (with the
+        delay, its prediction from the command it then held).
+        """
+        m, (x_d, x_d_dot, x_d_ddot) = last.measurement, last.desired
+        eta, sigma, previous = (float(value) for value in last.before)
+        x, x_dot, force = float(m.x), float(m.x_dot), float(m.force)
+        q, q_dot = np.array(m.q, dtype=float), np.array(m.q_dot, dtype=float)
+        if self._delay:
+            self._previous_u = previous
+            z = self._z(eta, x, x_dot, q, q_dot, x_d, x_d_dot, self._n)
+            x, x_dot, q, q_dot, x_d, x_d_dot = self._predicted(z, q, q_dot, force, x_d,
+                                                               x_d_dot, x_d_ddot)
+        self._last_inputs = (x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot)
+        s, impedance_error, eta_used = last.outputs
+        self._last = (s, impedance_error, eta_used, float(last.command), x - x_d, x_d, sigma)
+        self._eta, self._sigma, self._previous_u = (float(value) for value in state)
 
     def state(self) -> dict[str, float]:
         """Values of the last step.

@@ -1,37 +1,48 @@
-"""Compiled batch engine: the same steps as :func:`.batch.run_batch`, bit for bit (no rclpy).
+"""Compiled batch engine: the steps of :func:`.reference_engine.run_resolved`, bit for bit.
 
-The loop of :func:`.batch.run_batch` spends about 15 us per 1 ms step in Python calls around
-a few hundred flops. This engine runs the ordinary steps in one numba-compiled function and
-hands every other step back to the reference objects:
+The reference loop spends about 15 us per 1 ms step in Python calls around a few hundred
+flops. This engine runs the ordinary steps in one numba-compiled function and hands every
+other step back to the reference objects:
 
 - **compiled** (``_advance``): the plant's measurement rows, the contact-force counting of the
-  scenario's free phase, x_d(t), the sliding-mode law, the command gate, the plant step
-  without a regime change and the plant step with contact changes (the plant's own event
-  search, :mod:`.fast_events`). Each is the reference's own arithmetic in the reference's order:
-  the matrix-vector products are ``np.dot`` on the plant's and the law's own stacked
-  matrices, which numba sends to the same BLAS ``dgemv`` that NumPy's ``@`` uses; the scalar
-  expressions are written term for term as in ``law.py`` and ``plant.py`` (numba keeps IEEE
+  scenario's free phase, x_d(t), the control law (each built-in law's copy,
+  :mod:`.compiled_laws`), the command gate, the plant step without a regime change and the
+  plant step with contact changes (the plant's own event search, :mod:`.compiled_events`).
+  Each is the reference's own arithmetic in the reference's order: the matrix-vector
+  products are ``np.dot`` on the plant's and the law's own matrices, which numba sends to the
+  same BLAS ``dgemv`` (``ddot`` for two vectors) that NumPy's ``@`` uses; the scalar
+  expressions are written term for term as in the laws and ``plant.py`` (numba keeps IEEE
   semantics: no fast-math, no contraction into fused multiply-adds).
 - **reference** (``FlexiblePlant.step``, ``ControllerCore.compute``, ``ScenarioSchedule``):
   a step leaving ``state.max_abs`` or turning non-finite, a contact-change step whose search
   does not finish in the compiled copy (more than 64 changes, no convergence: never seen), the
   step where contact detection completes (gains validated and staged, design swapped with
-  bumpless transfer, x_d switched), a non-finite command, and a control step with a staged
-  design. ``run.metadata['hand_backs']`` counts these steps by cause,
+  bumpless transfer, x_d switched), a non-finite command, a control step with a staged
+  design, and the first control instant of a law the core resets with its first measurement
+  (``collocated_pd``). ``run.metadata['hand_backs']`` counts these steps by cause,
   ``run.metadata['compiled_contact_changes']`` the contact changes located compiled.
 
-NumPy and SciPy ship their own OpenBLAS builds (here 0.3.31 and 0.3.30); that they agree bit
-for bit on these products is checked once per process and matrix shape
-(:func:`blas_agrees`; a warning when they do not, and the results then differ from the
-reference in the last bits of a product). The results are therefore bit-identical to the
-reference engine: ``tests/unit/flexlink_impedance_controller/runs/test_compiled_engine.py`` checks every array of case (a), of runs with many
-contact events, and of case (c) K = 8 over its divergence with command-gate hits (against
-``run_batch`` up to the first refused command, against a plain gated loop over the reference
-objects throughout). Fusing plant and controller into one matrix per step
-would change the summation order and is not done: see ``bench/README.md`` for its measured
-floor.
+The engine reads and writes the plant and the law through their typed state interfaces only:
+:meth:`FlexiblePlant.stepping_data` (the matrices of its step), ``augmented_state``,
+``regime`` and ``resume`` (the state between compiled stretches); the law's
+``compiled_form`` (its gains, matrix and predictor), ``running_state`` and ``resume``
+(:class:`~flexlink_impedance_controller.control.law_interface.CompiledInstant`: the law after
+the last instant its compiled copy computed, as its own ``command`` would have left it). A
+user's law has no compiled form: :func:`run_resolved_point` runs the reference engine for it
+and says so once.
 
-Semantics this engine follows (the reference engine is getting them too):
+NumPy and SciPy ship their own OpenBLAS builds (here 0.3.31 and 0.3.30); that they agree bit
+for bit on these products is checked once per process and shape (:func:`blas_agrees`,
+:func:`dots_agree`; a warning when they do not, and the results then differ from the
+reference in the last bits of a product). The results are therefore bit-identical to the
+reference engine: ``tests/unit/flexlink_impedance_controller/runs/test_compiled_engine.py``
+checks every array of case (a), of runs with many contact events, of case (c) K = 8 over its
+divergence with command-gate hits (against ``run_batch`` up to the first refused command,
+against a plain gated loop over the reference objects throughout) and of the two baseline
+laws. Fusing plant and controller into one matrix per step would change the summation order
+and is not done: see ``bench/README.md`` for its measured floor.
+
+Semantics this engine follows (the reference engine's):
 
 - **command gate**: a non-finite command, or ``|u| > command.max_abs``, is refused and the last
   valid command (initially the plant's 0.0) is held for that step; refusals are counted in
@@ -40,21 +51,14 @@ Semantics this engine follows (the reference engine is getting them too):
 - **sampling**: the controller computes only at plant steps whose time is a whole multiple of
   ``control.period`` (a whole multiple of ``plant.step``); in between the plant holds the last
   applied command and ``u``, ``s``, ``eta``, ``impedance_error`` are NaN at those steps.
-- a command the law cannot compute (``SlidingModeLaw.compute`` raises on a non-finite u) is
-  refused like a non-finite one; the law's states are then left as they were.
-- **command delay** (``control.delay_steps = 1``, as :func:`.batch.run_batch`): the law runs
-  on its one-step prediction (``SlidingModeLaw._predicted``, written term for term, the
-  product on the law's own predictor matrix), the command computed at one control instant is
-  gated and applied at the next (the first instant applies the held command), the
-  controller's outputs ``u``, ``s``, ``eta``, ``impedance_error`` are shown at the step their
-  command applies, and a refused switch ends the run one control instant later.
-
-Private attributes read or written here (the reference objects own the state between
-compiled stretches): ``FlexiblePlant._w``, ``._regime``, ``._stacked``, ``._measure_rows``,
-``._wall_active``; ``SlidingModeLaw._rows``, ``._CBf``, ``._C3``, ``._k``, ``._phi``,
-``._alpha``, ``._beta``, ``._cb``, ``._B2``, ``._Bf2``, ``._M``, ``._D``, ``._K``,
-``._period``, ``._n``, ``._eta``, ``._sigma``, ``._last``, ``._last_inputs``,
-``._predictor``, ``._previous_u``, ``._z``, ``._predicted``.
+- a command the law cannot compute (a non-finite u) is refused like a non-finite one; the
+  law's states are then left as they were.
+- **command delay** (``control.delay_steps = 1``, the sliding-mode law only): the law runs on
+  its one-step prediction (written term for term, the product on the law's own predictor
+  matrix), the command computed at one control instant is gated and applied at the next (the
+  first instant applies the held command), the controller's outputs ``u``, ``s``, ``eta``,
+  ``impedance_error`` are shown at the step their command applies, and a refused switch ends
+  the run one control instant later.
 """
 
 import copy
@@ -68,17 +72,21 @@ from flexlink_msgs_py.lockstep import CommandFault
 from flexlink_plant.contact import CONTACT, FREE
 from flexlink_plant.plant import (
     EVENT_LEVELS, EVENT_MIN_DWELL, EVENT_TOLERANCE, FlexiblePlant, PlantDiverged,
-    plant_from_values)
+    plant_from_values, Regime)
 import numpy as np
 from numba import njit
 
 from flexlink_impedance_controller.runs.data import RunData
 from flexlink_impedance_controller.runs.reference_engine import (
     apply_actions, BatchResult, run_resolved)
-from flexlink_impedance_controller.runs.blas_check import blas_agrees
+from flexlink_impedance_controller.runs.blas_check import blas_agrees, dots_agree
 from flexlink_impedance_controller.runs.compiled_events import EVENT_DONE, event_step
+from flexlink_impedance_controller.runs.compiled_laws import (
+    collocated_command, lqr_command, sliding_mode_command)
+from flexlink_impedance_controller.runs.engines import law_not_compiled
 from flexlink_impedance_controller.design.errors import DesignError
-from flexlink_impedance_controller.control.law_interface import DEFAULT_LAW
+from flexlink_impedance_controller.control.law_interface import (
+    CompiledForm, CompiledInstant, CompiledKind, DEFAULT_LAW, Desired, Measurement)
 from flexlink_impedance_controller.runs.parameters import resolve_run, RunParameters
 from flexlink_impedance_controller.control.core import ControllerCore
 from flexlink_impedance_controller.scenario.schema import Scenario, TrajectoryKind
@@ -93,47 +101,54 @@ __all__ = ['RunSetup', 'build_run', 'build_resolved', 'run_fast', 'run_fast_reso
 _END, _FULL, _PLANT = 0, 1, 2
 # Counters of _advance (``causes``): the steps handed back to the reference objects by cause,
 # and the contact changes the compiled search located.
-(_BY_DETECTION, _BY_STAGED, _BY_NON_FINITE, _BY_BOUND, _BY_CONTACT, _LOCATED,
- _EVENT_STEPS) = range(7)
-#: Names of the hand-back causes in ``run.metadata['hand_backs']``.
+(_BY_DETECTION, _BY_STAGED, _BY_NON_FINITE, _BY_BOUND, _BY_CONTACT, _BY_LAW_START, _LOCATED,
+ _EVENT_STEPS) = range(8)
+#: Names of the hand-back causes in ``run.metadata['hand_backs']`` (``law_start``: the first
+#: control instant of a law that the core resets with its first measurement).
 HAND_BACK_CAUSES = {'detection': _BY_DETECTION, 'staged_design': _BY_STAGED,
                     'non_finite_command': _BY_NON_FINITE, 'plant_bound': _BY_BOUND,
-                    'contact_change': _BY_CONTACT}
+                    'contact_change': _BY_CONTACT, 'law_start': _BY_LAW_START}
 # Slots of the scalar state vector shared with _advance. With control.delay_steps = 1:
-# _PREVIOUS is the law's previous command (what its predictor holds), _QUEUED the command
-# computed at the last control instant, to be gated and applied at the next, and _HAS_QUEUED
-# 0 until the first one is computed (the first instant applies the held command).
-# _NON_FINITE counts the refusals (of the _REFUSED ones) of a non-finite command.
-(_ETA, _SIGMA, _VALID, _COUNT, _REGIME, _REFUSED, _PREVIOUS, _QUEUED, _HAS_QUEUED,
- _NON_FINITE) = range(10)
-# Slots of the law's scalar parameters.
-(_CBF, _C3, _KGAIN, _PHI, _ALPHA, _BETA, _CB, _B2, _BF2, _M, _D, _KIMP,
- _PERIOD) = range(13)
+# _QUEUED is the command computed at the last control instant, to be gated and applied at the
+# next, and _HAS_QUEUED 0 until the first one is computed (the first instant applies the held
+# command). _NON_FINITE counts the refusals (of the _REFUSED ones) of a non-finite command.
+(_VALID, _COUNT, _REGIME, _REFUSED, _QUEUED, _HAS_QUEUED, _NON_FINITE) = range(7)
+# The built-in laws' compiled copies (CompiledKind), as constants of the kernel.
+_SLIDING_MODE = int(CompiledKind.SLIDING_MODE)
+_COLLOCATED_PD = int(CompiledKind.COLLOCATED_PD)
+# Slots of ``last_in``: the index of the last control instant computed compiled (-1: none
+# since the law was last resumed), then the law's running states it started from.
+_LAST_STEP, _LAST_BEFORE = 0, 1
+#: Most running states of a built-in law (the sliding-mode law's eta, sigma, u_{k-1}).
+_MAX_LAW_STATES = 3
 
 
 @njit(cache=True)
-def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_states, bound,
-             stacked_free, count_free, stacked_contact, count_contact, wall_active,
-             measure_rows, rows, n_design, law, delay, predict, detect, threshold, debounce,
-             ramp, desired, max_abs, scalars, last_in, states, times, xs, x_dots, forces, x_ds,
-             x_d_dots, x_d_ddots, us, applied, surfaces, etas, imps, step_s, levels_free,
-             levels_contact, events_free, events_contact, fastest_free, fastest_contact,
-             level_scale, n_levels, min_dwell, tolerance, causes):
+def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, fresh, w, n_states,
+             bound, stacked_free, count_free, stacked_contact, count_contact, wall_active,
+             measure_rows, kind, law_state, gains, rows, n_design, delay, predict, detect,
+             threshold, debounce, ramp, desired, max_abs, scalars, last_in, states, times, xs,
+             x_dots, forces, x_ds, x_d_dots, x_d_ddots, us, applied, surfaces, etas, imps,
+             step_s, levels_free, levels_contact, events_free, events_contact, fastest_free,
+             fastest_contact, level_scale, n_levels, min_dwell, tolerance, causes):
     """Run steps k, k + 1, ... until one needs the reference objects; return (k, why).
 
-    A step with contact changes runs :func:`.fast_events.event_step` (the plant's own search);
-    ``causes`` counts the steps handed back by cause and the contact changes located.
+    The law is the built-in one ``kind`` names (:mod:`.compiled_laws`), on its gains, rows,
+    predictor and running states ``law_state`` (advanced in place). A step with contact
+    changes runs :func:`.compiled_events.event_step` (the plant's own search); ``causes``
+    counts the steps handed back by cause and the contact changes located.
     """
     size = n_states + 2
     n = (n_states - 2) // 2
+    # Work arrays of the laws' copies (np.dot with out: the same BLAS call, no allocation).
     z = np.empty(2 * n_design + 3)
-    # The predictor's input [m, u_{k-1}, f, x_d''] and output m (delay 1).
-    m_size = 2 * n_design + 2
-    predictor_in = np.empty(m_size + 3)
-    predicted = np.empty(m_size)
-    # Outputs of the products (np.dot with out: the same BLAS call, no allocation).
-    measured = np.empty(3)
+    predictor_in = np.empty(2 * n_design + 5)
+    predicted = np.empty(2 * n_design + 2)
     product = np.empty(3)
+    error = np.empty(n_states)
+    law_out = np.empty(3)
+    before = np.empty(law_state.size)
+    measured = np.empty(3)
     out_free = np.empty(stacked_free.shape[0])
     out_contact = np.empty(stacked_contact.shape[0])
     while k < n_steps:
@@ -172,55 +187,36 @@ def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, w, n_stat
         x_ds[k] = x_d
         x_d_dots[k] = x_d_dot
         x_d_ddots[k] = x_d_ddot
-        # 4. The law (SlidingModeLaw.compute) at control steps, then the command gate.
+        # 4. The law at control steps (its compiled copy), then the command gate.
         if k % control_every == 0:
             if pending:
                 causes[_BY_STAGED] += 1
                 return k, _FULL
-            eta, sigma = scalars[_ETA], scalars[_SIGMA]
-            z[0] = eta
-            z[1] = x - x_d
-            z[2] = x_dot - x_d_dot
-            for i in range(n_design):
-                z[3 + 2 * i] = w[1 + i]
-                z[4 + 2 * i] = w[n + 2 + i]
-            x_law, x_dot_law = x, x_dot
-            if delay:
-                # SlidingModeLaw._predicted: m one period ahead, the reference extrapolated.
-                for i in range(m_size):
-                    predictor_in[i] = z[1 + i]
-                predictor_in[m_size] = scalars[_PREVIOUS]
-                predictor_in[m_size + 1] = force
-                predictor_in[m_size + 2] = x_d_ddot
-                np.dot(predict, predictor_in, predicted)
-                for i in range(m_size):
-                    z[1 + i] = predicted[i]
-                period = law[_PERIOD]
-                x_d = x_d + period * x_d_dot + 0.5 * period * period * x_d_ddot
-                x_d_dot = x_d_dot + period * x_d_ddot
-                x_law, x_dot_law = x_d + z[1], x_d_dot + z[2]
-            np.dot(rows, z, product)
-            s, c_a_z, a2_z = product[0], product[1], product[2]
-            v = s / law[_PHI]
-            low = v if v < 1.0 else 1.0
-            sat = low if low > -1.0 else -1.0
-            u = -(c_a_z + law[_CBF] * force - law[_C3] * x_d_ddot + law[_KGAIN] * sat
-                  + law[_ALPHA] * s + law[_BETA] * sigma) / law[_CB]
+            if fresh:  # the core resets the law with this first measurement
+                causes[_BY_LAW_START] += 1
+                return k, _FULL
+            for i in range(law_state.size):
+                before[i] = law_state[i]
+            if kind == _SLIDING_MODE:
+                u = sliding_mode_command(law_state, gains, rows, predict, delay, n_design, n,
+                                         w, x, x_dot, force, x_d, x_d_dot, x_d_ddot, z,
+                                         predictor_in, predicted, product, law_out)
+            elif kind == _COLLOCATED_PD:
+                u = collocated_command(law_state, gains, w[0], w[n + 1], x, x_dot, force, x_d,
+                                       x_d_dot, x_d_ddot, law_out)
+            else:
+                u = lqr_command(law_state, gains, rows, n, w, x, x_dot, force, x_d, x_d_dot,
+                                x_d_ddot, error, law_out)
             if not math.isfinite(u):
                 causes[_BY_NON_FINITE] += 1
                 return k, _FULL
-            e, e_dot = x_law - x_d, x_dot_law - x_d_dot
-            e_ddot = (a2_z + law[_B2] * u + law[_BF2] * force) - x_d_ddot
             us[k] = u
-            surfaces[k] = s
-            etas[k] = eta
-            imps[k] = law[_M] * e_ddot + law[_D] * e_dot + law[_KIMP] * e + force
-            scalars[_ETA] = eta + law[_PERIOD] * (law[_KIMP] * e + force)
-            scalars[_SIGMA] = sigma + law[_PERIOD] * s
-            last_in[0] = k
-            last_in[1] = sigma
-            last_in[2] = scalars[_PREVIOUS]
-            scalars[_PREVIOUS] = u
+            surfaces[k] = law_out[0]
+            imps[k] = law_out[1]
+            etas[k] = law_out[2]
+            last_in[_LAST_STEP] = k
+            for i in range(law_state.size):
+                last_in[_LAST_BEFORE + i] = before[i]
             if delay:
                 # The gate takes the command queued at the last instant; u waits a period.
                 gated = scalars[_HAS_QUEUED] != 0.0
@@ -314,9 +310,9 @@ COMPILE_TIME_S = 20
 
 
 def _kernels():
-    # _advance's cache holds the contact-change step it calls (compiled_events.event_step).
-    from flexlink_impedance_controller.runs.blas_check import _compiled_products
-    return (_advance, _compiled_products)
+    # _advance's cache holds what it calls (compiled_events.event_step, compiled_laws).
+    from flexlink_impedance_controller.runs.blas_check import _compiled_dots, _compiled_products
+    return (_advance, _compiled_products, _compiled_dots)
 
 
 def needs_compiling() -> bool:
@@ -348,12 +344,13 @@ def warm_up(notice: Callable[[str], object] | None = None) -> None:
     empty, one, square = np.empty(0), np.zeros(1), np.zeros((1, 1))
     # The argument types of run_setup's call (one signature: a second would compile again).
     cube = np.zeros((1, 1, 1))
-    _advance(0, 0, 1, 0, 1, False, one, 0, 1.0, square, 0, square, 0, False, square, square,
-             0, one, 0, square, False, 0.0, 1.0, False, one, 1.0, one, one, square, empty,
-             empty, empty, empty, empty, empty, empty, empty, empty, empty, empty, empty,
-             1.0, cube, cube, square, square, 1.0, 1.0, 1.0, 0, 0.0, 0.0,
+    _advance(0, 0, 1, 0, 1, False, False, one, 0, 1.0, square, 0, square, 0, False, square,
+             0, one, one, square, 0, 0, square, False, 0.0, 1.0, False, one, 1.0, one, one,
+             square, empty, empty, empty, empty, empty, empty, empty, empty, empty, empty,
+             empty, empty, 1.0, cube, cube, square, square, 1.0, 1.0, 1.0, 0, 0.0, 0.0,
              np.zeros(len(HAND_BACK_CAUSES) + 2, dtype=np.int64))
     _kernels()[1](square, square)
+    _kernels()[2](one, square)
 
 
 class _ReusingCore(ControllerCore):
@@ -515,16 +512,16 @@ def run_resolved_point(parameters: RunParameters, reuse_designs: bool = False) -
     Returns
     -------
     BatchResult
-        As :func:`run_fast`; a law other than ``sliding_mode`` runs on
-        :func:`.batch.run_resolved` (said once per law and process, on stderr).
+        As :func:`run_fast`; a law other than the built-in ones runs on
+        :func:`.reference_engine.run_resolved` (said once per law and process, on stderr).
     """
     name = parameters.controller.get('controller.law', DEFAULT_LAW)
-    if name == DEFAULT_LAW:
+    reason = law_not_compiled(name)
+    if reason is None:
         return run_setup(build_resolved(parameters, reuse_designs=reuse_designs))
     if name not in _FALLBACK_SAID:
         _FALLBACK_SAID.add(name)
-        print(f'controller.law = {name}: the compiled engine runs only {DEFAULT_LAW}; running '
-              'the reference engine', file=sys.stderr, flush=True)
+        print(f'{reason}; running the reference engine', file=sys.stderr, flush=True)
     result = run_resolved(parameters)
     result.run.metadata['refused_commands'] = sum(result.faults.values())
     return result
@@ -540,9 +537,13 @@ def _control_every(controller, step_ns):
     return period_ns // step_ns
 
 
-def _law_scalars(law):
-    return np.array([law._CBf, law._C3, law._k, law._phi, law._alpha, law._beta, law._cb,
-                     law._B2, law._Bf2, law._M, law._D, law._K, law._period])
+def _compiled_form(controller: ControllerCore) -> CompiledForm:
+    """The law's compiled form; a ValueError for a law that has none (not a built-in)."""
+    form = controller.law.compiled_form()
+    if form is None:
+        raise ValueError(f'controller.law = {controller.law_name}: no compiled form (the '
+                         'compiled engine runs the built-in laws only)')
+    return form
 
 
 def _run_length(forces, k, threshold, limit):
@@ -599,13 +600,22 @@ def run_fast_resolved(parameters: RunParameters) -> BatchResult:
     return run_setup(build_resolved(parameters))
 
 
-def run_setup(setup):
+def run_setup(setup: RunSetup) -> BatchResult:
     """Run a :class:`RunSetup` (:func:`build_run`, :func:`build_resolved`) to its end.
+
+    The plant and the law are read and written through their typed state interfaces only:
+    :meth:`FlexiblePlant.stepping_data`, ``augmented_state``, ``regime``, ``resume``, and the
+    law's ``compiled_form``, ``running_state``, ``resume``.
 
     Returns
     -------
     BatchResult
         As :func:`run_fast`.
+
+    Raises
+    ------
+    ValueError
+        When the law has no compiled form (not a built-in law).
     """
     scenario, plant, controller, schedule = (setup.scenario, setup.plant, setup.controller,
                                              setup.schedule)
@@ -621,67 +631,57 @@ def run_setup(setup):
     x_ds, x_d_dots, x_d_ddots, us, applied, surfaces, etas, imps = (
         np.full(n_steps, np.nan) for _ in range(8))
     first_command = plant.last_command
-    stacked_free, count_free = plant._stacked[0]
-    stacked_contact, count_contact = plant._stacked[1]
-    stacked_free = np.ascontiguousarray(stacked_free)
-    stacked_contact = np.ascontiguousarray(stacked_contact)
-    measure_rows = np.ascontiguousarray(plant._measure_rows)
+    data = plant.stepping_data()
+    (stacked_free, stacked_contact), (count_free, count_contact) = (data.stacked,
+                                                                    data.grid_counts)
+    measure_rows = data.measure_rows
+    levels_free, levels_contact = data.levels
+    events_free, events_contact = data.event_stacks
     delay = int(plant_values['control.delay_steps'])
     lead = delay * _control_every(controller, step_ns)  # outputs apply this many steps later
     no_predictor = np.zeros((1, 1))
-    checked = [stacked_free, stacked_contact, measure_rows,
-               np.ascontiguousarray(controller.law._rows)]
-    if delay:
-        checked.append(controller.law._predictor.matrix)
-    # The plant's contact-change search (fast_events.event_step): its levels and event rows.
-    aug = n_states + 2
-    if plant._wall_active:
-        levels_free, levels_contact = plant.levels(FREE), plant.levels(CONTACT)
-        checked.extend((levels_free[0], plant._event_stack[FREE], plant._event_stack[CONTACT]))
-    else:
-        levels_free = levels_contact = np.zeros((1, aug, aug))
-    events_free = plant._event_stack[FREE]
-    events_contact = plant._event_stack[CONTACT]
+    form = _compiled_form(controller)
+    checked = [stacked_free, stacked_contact, measure_rows]
+    if form.kind is CompiledKind.SLIDING_MODE:
+        checked.append(form.rows)
+    if form.predictor is not None:
+        checked.append(form.predictor)
+    if data.wall_active:  # the contact-change search (compiled_events.event_step)
+        checked.extend((levels_free[0], events_free, events_contact))
     causes = np.zeros(len(HAND_BACK_CAUSES) + 2, dtype=np.int64)
-    if not blas_agrees(*checked):
+    dots = [form.rows[0]] if form.kind is CompiledKind.LQR_IMPEDANCE else []
+    if not (blas_agrees(*checked) and dots_agree(*dots)):
         warnings.warn('the BLAS numba calls differs from the one of NumPy on this machine: '
                       'the fast engine is not bit-identical to the batch engine here',
                       RuntimeWarning)
     detection = scenario.contact_detection
     threshold = detection.force_threshold_n if detection is not None else math.inf
     debounce = detection.debounce_steps if detection is not None else 1
-    scalars = np.array([controller.law._eta, controller.law._sigma, first_command, 0.0,
-                        float(plant._regime), 0.0, controller.law._previous_u, 0.0, 0.0, 0.0])
-    # The last compiled law step: its index, the sigma and the previous command it used.
-    last_in = np.array([-1.0, 0.0, 0.0])
-    w = plant._w.copy()
-    events = []
+    scalars = np.array([first_command, 0.0, float(plant.regime), 0.0, 0.0, 0.0, 0.0])
+    law_state = controller.law.running_state()
+    # The last compiled law step: its index, then the running states it started from.
+    last_in = np.full(_LAST_BEFORE + _MAX_LAW_STATES, -1.0)
+    w = plant.augmented_state
+    events: list[dict] = []
     exit_code, reason = 0, f'duration {scenario.duration_s:g} s reached'
     fed = -1  # last step index the schedule has seen
     size = 0  # states recorded
     k = 0
 
     def sync_law():
-        """Give the law the state the compiled steps left (as its own compute would)."""
-        law = controller.law
-        law._eta, law._sigma = float(scalars[_ETA]), float(scalars[_SIGMA])
-        j = int(last_in[0])
-        if j >= 0:
-            q = states[j, 1:n_modes + 1].copy()
-            q_dot = states[j, n_modes + 2:].copy()
-            x, x_dot, force = float(xs[j]), float(x_dots[j]), float(forces[j])
-            x_d, x_d_dot, x_d_ddot = float(x_ds[j]), float(x_d_dots[j]), float(x_d_ddots[j])
-            if delay:
-                # What the law ran on: its own prediction, with the command it then held.
-                law._previous_u = float(last_in[2])
-                z = law._z(float(etas[j]), x, x_dot, q, q_dot, x_d, x_d_dot, law._n)
-                x, x_dot, q, q_dot, x_d, x_d_dot = law._predicted(z, q, q_dot, force, x_d,
-                                                                  x_d_dot, x_d_ddot)
-            law._last_inputs = (x, x_dot, q, q_dot, force, x_d, x_d_dot, x_d_ddot)
-            law._last = (float(surfaces[j]), float(imps[j]), float(etas[j]), float(us[j]),
-                         x - x_d, x_d, float(last_in[1]))
-            last_in[0] = -1.0
-        law._previous_u = float(scalars[_PREVIOUS])
+        """Give the law the state the compiled steps left (as its own command would)."""
+        j = int(last_in[_LAST_STEP])
+        if j < 0:
+            return  # no compiled control instant since the law was last resumed
+        measurement = Measurement(
+            float(states[j, 0]), float(states[j, n_modes + 1]), states[j, 1:n_modes + 1].copy(),
+            states[j, n_modes + 2:].copy(), float(xs[j]), float(x_dots[j]), float(forces[j]))
+        desired = Desired(float(x_ds[j]), float(x_d_dots[j]), float(x_d_ddots[j]))
+        before = last_in[_LAST_BEFORE:_LAST_BEFORE + law_state.size].copy()
+        outputs = (float(surfaces[j]), float(imps[j]), float(etas[j]))
+        controller.law.resume(law_state.copy(), CompiledInstant(measurement, desired, before,
+                                                                float(us[j]), outputs))
+        last_in[_LAST_STEP] = -1.0
 
     def gate(candidate):
         """The plant's command gate: a finite command within the limit, else the held one."""
@@ -703,17 +703,14 @@ def run_setup(setup):
     def plant_step(command):
         """One reference plant step from the compiled state; return False when it stopped."""
         nonlocal w, exit_code, reason
-        plant._w = w.copy()
-        plant._regime = int(scalars[_REGIME])
-        plant.step_index = k
-        plant.last_command = float(scalars[_VALID])
+        plant.resume(w, Regime(int(scalars[_REGIME])), k, float(scalars[_VALID]))
         try:
             plant.step(command)
         except (PlantDiverged, ValueError) as error:
             exit_code, reason = 1, f'plant stopped: {error}'
             return False
-        w = np.ascontiguousarray(plant._w, dtype=float).copy()
-        scalars[_REGIME] = float(plant._regime)
+        w = plant.augmented_state
+        scalars[_REGIME] = float(plant.regime)
         return True
 
     def _step_to_control_instant(j):
@@ -742,27 +739,32 @@ def run_setup(setup):
                 gate(float(scalars[_QUEUED]))
                 queued = False
 
+    starts_from_measurement = bool(controller.law_class.starts_from_measurement)
     while True:
         control_every = _control_every(controller, step_ns)
-        law = controller.law
-        if law._n > n_modes:  # pragma: no cover - the design check refuses this
-            raise DesignError(f'design.modes = {law._n} exceeds plant.modes = {n_modes}')
+        form = _compiled_form(controller)
+        if form.n_design > n_modes:  # pragma: no cover - the design check refuses this
+            raise DesignError(f'design.modes = {form.n_design} exceeds plant.modes = '
+                              f'{n_modes}')
         contact = schedule.phase is Phase.CONTACT
         trajectory = scenario.contact_desired if contact else scenario.free_desired
+        if trajectory is None:  # pragma: no cover - the schema gives each phase a trajectory
+            raise ValueError(f'{scenario.source}: no desired trajectory in this phase')
         desired = np.array([trajectory.start_m, trajectory.rate_m_per_s,
                             trajectory.position_m])
         detect = detection is not None and not contact
+        fresh = starts_from_measurement and not controller.started
         k, why = _advance(
-            k, n_steps, step_ns, duration_ns, control_every, bool(controller.pending), w, n_states,
-            plant.state_bound, stacked_free, count_free, stacked_contact, count_contact,
-            plant._wall_active, measure_rows, np.ascontiguousarray(law._rows), law._n,
-            _law_scalars(law), delay, law._predictor.matrix if delay else no_predictor, detect,
-            threshold, float(debounce),
-            trajectory.kind == TrajectoryKind.RAMP, desired, max_abs, scalars, last_in, states,
-            times, xs, x_dots, forces, x_ds, x_d_dots, x_d_ddots, us, applied, surfaces, etas,
-            imps, plant.step_s, levels_free, levels_contact, events_free, events_contact,
-            plant._fastest[FREE], plant._fastest[CONTACT], plant._level_scale, EVENT_LEVELS,
-            EVENT_MIN_DWELL, EVENT_TOLERANCE, causes)
+            k, n_steps, step_ns, duration_ns, control_every, bool(controller.pending), fresh, w,
+            n_states, plant.state_bound, stacked_free, count_free, stacked_contact,
+            count_contact, data.wall_active, measure_rows, int(form.kind), law_state,
+            form.gains, form.rows, form.n_design, delay,
+            form.predictor if form.predictor is not None else no_predictor, detect, threshold,
+            float(debounce), trajectory.kind == TrajectoryKind.RAMP, desired, max_abs, scalars,
+            last_in, states, times, xs, x_dots, forces, x_ds, x_d_dots, x_d_ddots, us, applied,
+            surfaces, etas, imps, plant.step_s, levels_free, levels_contact, events_free,
+            events_contact, data.fastest[FREE], data.fastest[CONTACT], data.level_scale,
+            EVENT_LEVELS, EVENT_MIN_DWELL, EVENT_TOLERANCE, causes)
         if why == _END:
             size = min(k + 1, n_steps)
             break
@@ -784,18 +786,14 @@ def run_setup(setup):
         if k % _control_every(controller, step_ns) == 0:
             q = states[k, 1:n_modes + 1].copy()
             q_dot = states[k, n_modes + 2:].copy()
-            try:
-                u = controller.compute(float(xs[k]), float(x_dots[k]), q, q_dot, force, x_d,
-                                       x_d_dot, x_d_ddot)
-            except ValueError:  # a non-finite command: refused, the law's state unchanged
-                us[k] = math.nan
-                control(math.nan)
-            else:
-                us[k] = u
-                surfaces[k], imps[k], etas[k] = controller.last_outputs()
-                control(u)
-            scalars[_ETA], scalars[_SIGMA] = controller.law._eta, controller.law._sigma
-            scalars[_PREVIOUS] = controller.law._previous_u
+            # A law's fault gives NaN (ControllerCore.compute): refused by the gate.
+            u = controller.compute(float(xs[k]), float(x_dots[k]), q, q_dot, force, x_d,
+                                   x_d_dot, x_d_ddot, float(states[k, 0]),
+                                   float(states[k, n_modes + 1]))
+            us[k] = u
+            surfaces[k], imps[k], etas[k] = controller.last_outputs()
+            control(u)
+            law_state = controller.law.running_state()
         # The schedule sees step k after the controller answered it (a switch applies from
         # step k + 1).
         if detection is not None and schedule.phase is Phase.FREE:
@@ -820,7 +818,7 @@ def run_setup(setup):
     # states the controller computes on).
     x_ds[:size][np.arange(size) % _control_every(controller, step_ns) != 0] = math.nan
     z = states[:size]
-    force = forces[:size].copy()
+    force_column = forces[:size].copy()
     held = np.concatenate(([first_command], applied[:size - 1]))
 
     def at_application(values):
@@ -838,7 +836,8 @@ def run_setup(setup):
     run = RunData(
         t=times[:size].copy(), theta=z[:, 0].copy(), theta_dot=z[:, n_modes + 1].copy(),
         q=z[:, 1:n_modes + 1].copy(), q_dot=z[:, n_modes + 2:].copy(), x=xs[:size].copy(),
-        x_dot=x_dots[:size].copy(), force=force, tau=plant.hub_torques(z, held, force),
+        x_dot=x_dots[:size].copy(), force=force_column,
+        tau=np.asarray(plant.hub_torques(z, held, force_column)),
         u=at_application(us), x_d=x_ds[:size].copy(), s=at_application(surfaces),
         eta=at_application(etas), impedance_error=at_application(imps), events=events,
         metadata={'scenario': scenario, 'engine': 'fast', 'plant': plant_values,

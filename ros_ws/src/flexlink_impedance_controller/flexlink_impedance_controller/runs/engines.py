@@ -11,11 +11,11 @@ from enum import Enum
 from typing import Callable, Optional
 
 from flexlink_impedance_controller.runs.reference_engine import BatchResult, run_resolved
-from flexlink_impedance_controller.control.law_interface import DEFAULT_LAW
+from flexlink_impedance_controller.control.law_interface import BUILT_IN_LAWS, DEFAULT_LAW
 from flexlink_impedance_controller.runs.parameters import RunParameters
 
 __all__ = ['Engine', 'EngineRun', 'compiled_unsupported', 'choose_engine', 'run_engine',
-           'prepare_compiled']
+           'prepare_compiled', 'law_not_compiled']
 
 
 class Engine(str, Enum):
@@ -45,23 +45,40 @@ class EngineRun:
     fallback: Optional[str] = None
 
 
+def law_not_compiled(name: str) -> Optional[str]:
+    """Why the compiled engine has no copy of ``controller.law = name``, or None.
+
+    It has one of each built-in law (:mod:`.compiled_laws`), of no other.
+    """
+    if name in BUILT_IN_LAWS:
+        return None
+    return (f'controller.law = {name}: the compiled engine runs only the built-in laws '
+            f'({", ".join(BUILT_IN_LAWS)})')
+
+
 def _blas_reason(parameters) -> Optional[str]:
     """Why numba's products would not be NumPy's on this machine for this run, or None."""
     import numpy as np
     from flexlink_plant.plant import plant_from_values
-    from flexlink_impedance_controller.runs.blas_check import blas_agrees
+    from flexlink_impedance_controller.runs.blas_check import blas_agrees, dots_agree
 
     plant = plant_from_values(parameters.plant)
-    n_design = int(parameters.controller['design.modes'])
-    size = 2 * n_design + 2  # the law's design state without eta (its predictor's output)
-    shapes = [(3, size + 1)]
-    if parameters.plant['control.delay_steps']:
-        shapes.append((size, size + 3))
+    law = parameters.controller.get('controller.law', DEFAULT_LAW)
+    if law == DEFAULT_LAW:
+        n_design = int(parameters.controller['design.modes'])
+        size = 2 * n_design + 2  # the law's design state without eta (its predictor's output)
+        shapes = [(3, size + 1)]
+        if parameters.plant['control.delay_steps']:
+            shapes.append((size, size + 3))
+    else:
+        shapes = []
     rng = np.random.default_rng(0)
-    matrices = [np.ascontiguousarray(plant._stacked[regime][0]) for regime in plant._stacked]
-    matrices.append(np.ascontiguousarray(plant._measure_rows))
+    data = plant.stepping_data()
+    matrices = [*data.stacked, data.measure_rows]
     matrices += [rng.standard_normal(shape) for shape in shapes]
-    if blas_agrees(*matrices):
+    # The LQR law's K_p @ error: a product of two vectors (ddot).
+    rows = [rng.standard_normal(plant.n_states)] if law == 'lqr_impedance' else []
+    if blas_agrees(*matrices) and dots_agree(*rows):
         return None
     return ("numba's BLAS products differ from NumPy's on this machine (the compiled engine "
             'would not be bit-identical)')
@@ -83,9 +100,9 @@ def compiled_unsupported(parameters: RunParameters) -> Optional[str]:
     if not isinstance(parameters, RunParameters):
         raise TypeError(f'parameters must be RunParameters, found '
                         f'{type(parameters).__name__}')
-    law = parameters.controller.get('controller.law', DEFAULT_LAW)
-    if law != DEFAULT_LAW:
-        return f'controller.law = {law}: the compiled engine runs only {DEFAULT_LAW}'
+    reason = law_not_compiled(parameters.controller.get('controller.law', DEFAULT_LAW))
+    if reason is not None:
+        return reason
     try:
         import numba  # noqa: F401
     except ImportError as error:
