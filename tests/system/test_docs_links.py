@@ -156,3 +156,20 @@ def test_the_readme_links_every_docs_page() -> None:
     linked = {(REPO / target.partition('#')[0]).resolve() for _, target in links(readme)}
     pages = set(doc_files()[1:])
     assert sorted(str(p.relative_to(REPO)) for p in pages if p.resolve() not in linked) == []
+
+
+#: Repository paths in inline code (``tests/...``, ``bench/...``, ...). Outputs that a run
+#: creates (``runs/``, the colcon folders) are not files of the repository.
+_CODE_PATH = re.compile(r'`((?:tests|bench|ros_ws/src|scenarios|examples|docs|tools)/'
+                        r'[A-Za-z0-9_./-]+?)(?:::[A-Za-z0-9_\[\]-]+)?`')
+
+
+@pytest.mark.parametrize('path', [*doc_files(), REPO / 'bench' / 'README.md'],
+                         ids=lambda p: str(p.relative_to(REPO)))
+def test_every_repository_path_in_inline_code_exists(path: Path) -> None:
+    """A file a page names in code (``tests/unit/.../test_x.py``) is where the page says."""
+    missing = [f'{path.relative_to(REPO)}:{number}: {name}'
+               for number, line in prose_lines(path.read_text(encoding='utf-8'))
+               for name in _CODE_PATH.findall(line)
+               if not (REPO / name.rstrip('/.')).exists() and '*' not in name]
+    assert missing == []

@@ -2,7 +2,7 @@
 
 Each claim is about a set-up of the paper (MODEL.md section 8: its link, its gains, its walls,
 its trajectory), written below as named constants. :func:`claims` compares it with the run's
-own effective scenario (:func:`~.rundata.run_setup`): a claim is judged only on a run of its
+own effective scenario (:func:`~.data.run_setup`): a claim is judged only on a run of its
 set-up, and is "not tested by this run" otherwise, with the values that differ. The verdicts
 use the definitions of :mod:`.verdicts` through :func:`~.metrics.summarize`; the claims and
 their tests are listed in ``docs/analysis.md`` ("Claims").
@@ -111,7 +111,7 @@ def setup_differences(setup: RunSetup, phases: Sequence[str] = ('free',),
     Parameters
     ----------
     setup : RunSetup
-        :func:`~.rundata.run_setup` of the run.
+        :func:`~.data.run_setup` of the run.
     phases : tuple of str
         The gain sets compared: ``'free'`` (:data:`PAPER_FREE_GAINS` and x_d ramp) and/or
         ``'contact'`` (:data:`PAPER_CONTACT_GAINS`, x_d :data:`PAPER_CONTACT_DEPTH_M` behind

@@ -1,6 +1,6 @@
 """The numbers the paper talks about, measured on one run (no rclpy).
 
-:func:`summarize` reduces a :class:`~.rundata.RunData` to contact time, separations,
+:func:`summarize` reduces a :class:`~.data.RunData` to contact time, separations,
 steady-state penetration and force against the prediction of eqs. 69-71, tracking error,
 the envelope of each mode and the verdicts of :mod:`.verdicts` (diverged, growing, limit
 cycle, stable, settled; the decay rate of each mode); the keys are documented in
@@ -201,7 +201,7 @@ def summarize(run: RunData, final_fraction: float = FINAL_FRACTION,
 def comparison_numbers(run: RunData, summary: dict) -> dict:
     """The numbers runs are compared by: the tuned design against the paper's rule in a run's
     report (:func:`~.report.tuned_comparison`) and the confirming runs of ``flexlink tune``
-    (:func:`~.tune_confirm.confirm_candidate`).
+    (:func:`~.tuner_confirm.confirm_candidate`).
 
     Parameters
     ----------

@@ -2,7 +2,7 @@
 numbers, and CSV tables (no rclpy).
 
 ``report.md`` starts with the run's set-up, from its effective scenario
-(:func:`~.rundata.run_setup`): scenario, duration, wall, both gain sets with their sliding
+(:func:`~.data.run_setup`): scenario, duration, wall, both gain sets with their sliding
 poles, ``control.period``, ``plant.step``, the command delay and any ``--set`` /
 ``--plant-set``. For a run of a tuned scenario it adds the paper's vibration-pole rule against
 the tuned design (:func:`tuned_comparison`, one batch run of the untuned scenario). CSV tables
@@ -158,7 +158,7 @@ def report_text(summary: dict[str, Any], claim_list: list[dict[str, Any]], figur
     figures : dict
         stem -> path of the figures to link.
     setup : RunSetup or None
-        :func:`.rundata.run_setup` of the run.
+        :func:`.data.run_setup` of the run.
     """
     lines = [f'# Run report: {summary.get("scenario") or "unnamed run"}', '']
     lines += setup_lines(setup, summary)

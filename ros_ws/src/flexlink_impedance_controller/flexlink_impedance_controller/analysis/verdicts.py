@@ -473,7 +473,7 @@ def run_extent(run: 'RunData') -> tuple[float, float]:
     """``(start_s, end_s)`` of the run: its data, and before or after it the missing steps.
 
     A bag that lost its first or last steps (``run.metadata['gaps']``, from
-    :func:`.bagdata.run_from_bag`) starts or ends where the gap does, not at its first or
+    :func:`.bag_data.run_from_bag`) starts or ends where the gap does, not at its first or
     last sample.
     """
     start, end = float(run.t[0]), float(run.t[-1])

@@ -55,7 +55,7 @@ def resolve_design(params_file: str | None, sets: Sequence[str]
     """The design parameters as the controller node resolves them.
 
     Defaults, then the parameter file (sections ``/**`` and :data:`NODE_NAME`), then ``sets``;
-    the own parameters of the law they choose (:mod:`.law_params`) included.
+    the own parameters of the law they choose (:mod:`.law_parameters`) included.
 
     Parameters
     ----------
@@ -179,8 +179,8 @@ def _other_law(args, values, settings, plant_model, stiffnesses):
 
     The law's own check builds its design (with ``validation.strict`` false, so that unstable
     contact loops are shown rather than refused); the sampled loop of its
-    :class:`~.control_law.LinearLaw` is then closed with the plant, free and against each
-    wall (:func:`~.control_law.sampled_linear_loop`).
+    :class:`~.law_interface.LinearLaw` is then closed with the plant, free and against each
+    wall (:func:`~.law_interface.sampled_linear_loop`).
     """
     name = settings.controller_law
     try:

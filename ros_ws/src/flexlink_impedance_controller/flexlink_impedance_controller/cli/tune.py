@@ -359,7 +359,7 @@ def _law_row(label, evaluation):
 
 
 def _tune_law(args, scenarios, problem):
-    """``flexlink tune`` for a law other than the sliding-mode law (:mod:`.tune_law`)."""
+    """``flexlink tune`` for a law other than the sliding-mode law (:mod:`.law_tuner`)."""
     start = time.monotonic()
     try:
         result = tune_law(problem, n_starts=args.starts, budget=args.budget, seed=args.seed)

@@ -19,7 +19,7 @@ bandwidth ``omega_h`` and damping ratio ``zeta_h`` and the reference acceleratio
 
 On the rigid model the hub error obeys ``eps'' + 2 zeta_h omega_h eps' + omega_h^2 eps = 0``,
 so the tip follows ``x_r`` and realises the target impedance. The law is linear in the
-measurement: its :class:`~.control_law.LinearLaw` gives the project's sampled-loop check.
+measurement: its :class:`~.law_interface.LinearLaw` gives the project's sampled-loop check.
 """
 
 import math
@@ -98,7 +98,7 @@ class CollocatedImpedanceLaw(ControlLaw):
     parameters = ParamTable(tuple(spec for spec in CONTROLLER_NODE_SPECS
                                   if spec.name in _READS))
     needs_hub_state = True
-    #: ``flexlink tune`` chooses the hub loop (:mod:`.tune_law`).
+    #: ``flexlink tune`` chooses the hub loop (:mod:`.law_tuner`).
     tunable = {'collocated.bandwidth': (2.0, 300.0), 'collocated.damping_ratio': (0.1, 5.0)}
 
     @classmethod

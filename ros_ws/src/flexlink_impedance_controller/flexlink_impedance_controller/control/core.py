@@ -1,7 +1,7 @@
 """The controller's run-time core, shared by the controller node and the batch engine (no rclpy).
 
 :class:`ControllerCore` owns the active design and the control law that ``controller.law``
-names (:mod:`.control_law`; the paper's sliding-mode law by default). Parameter changes are
+names (:mod:`.law_interface`; the paper's sliding-mode law by default). Parameter changes are
 validated (:meth:`ControllerCore.validate`: the law's own check, for the sliding-mode law the
 design, sampled free-motion stability, contact stability against
 ``validation.contact_stiffness``), staged (:meth:`ControllerCore.stage`) and swapped in at the
@@ -53,7 +53,7 @@ def design_for_values(values: Mapping[str, Any], plant_model: ModalModel | None 
     ----------
     values : dict
         Parameter name -> value (``CONTROLLER_NODE_SPECS`` and the law's own parameters,
-        :mod:`.law_params`; missing ones default, others are ignored).
+        :mod:`.law_parameters`; missing ones default, others are ignored).
     plant_model : ModalModel, optional
         The plant the sampled loop is checked with (default: ``plant.modes`` modes of the
         ``beam.*`` link).

@@ -181,7 +181,7 @@ class ControlLaw(ABC):
     parameters : ParamTable
         The parameters the law reads: controller parameters
         (``settings.CONTROLLER_NODE_SPECS``) and the law's own, named
-        ``<name>.<parameter>`` (:mod:`.law_params`), which the one parameter route then
+        ``<name>.<parameter>`` (:mod:`.law_parameters`), which the one parameter route then
         carries for this law.
     needs_hub_state : bool
         True when :meth:`command` reads ``theta`` / ``theta_dot`` (the controller node then
@@ -192,7 +192,7 @@ class ControlLaw(ABC):
         zero whatever the plant does (the sliding-mode law) sets it False.
     tunable : dict
         What ``flexlink tune`` may tune for the law: a live float parameter of
-        ``parameters`` -> (low, high) inside its rule (:mod:`.tune_law`; the law must give
+        ``parameters`` -> (low, high) inside its rule (:mod:`.law_tuner`; the law must give
         its :meth:`linear_form`). Empty (the default): tune refuses the law. The sliding-mode
         law is tuned by its own tuner (its vibration poles, :mod:`.tune`).
 

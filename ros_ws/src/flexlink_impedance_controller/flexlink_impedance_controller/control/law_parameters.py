@@ -1,6 +1,6 @@
 """A law's own parameters on the one parameter route (no rclpy).
 
-A control law (:mod:`.control_law`) reads controller parameters (its ``parameters`` table).
+A control law (:mod:`.law_interface`) reads controller parameters (its ``parameters`` table).
 Names of that table that are not the controller's (``settings.CONTROLLER_NODE_SPECS``) are the
 law's *own* parameters: the chosen law's table is then part of the route. Parameter files (the
 ``impedance_controller`` section), scenario files (``free.gains``, ``pinned`` and, for a live
@@ -102,7 +102,7 @@ def law_own_specs(name: str) -> tuple[ParamSpec, ...]:
     Raises
     ------
     LawError
-        When ``name`` names no usable law (:func:`~.control_law.load_law`).
+        When ``name`` names no usable law (:func:`~.law_interface.load_law`).
     """
     return own_specs(load_law(name))
 

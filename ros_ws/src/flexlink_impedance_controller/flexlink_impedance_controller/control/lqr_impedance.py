@@ -26,7 +26,7 @@ Euler, as the sliding-mode law), minimising
                                                              q_1, q_1', ..., q_N, q_N'].
 
 At rest in contact ``eta`` stops only where ``K e + f = 0``: the steady state of eqs. 69-71.
-The law is linear in the measurement: its :class:`~.control_law.LinearLaw` gives the
+The law is linear in the measurement: its :class:`~.law_interface.LinearLaw` gives the
 project's sampled-loop check.
 """
 

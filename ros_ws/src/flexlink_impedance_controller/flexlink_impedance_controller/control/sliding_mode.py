@@ -161,7 +161,7 @@ class SlidingModeLaw(ControlLaw):
         return LinearLaw(A, B, np.array([G[0], gains['g_sigma']]), D)
 
     def command(self, measurement: Measurement, desired: Desired) -> float:
-        """:meth:`compute` on a :class:`~.control_law.Measurement` and a ``Desired``."""
+        """:meth:`compute` on a :class:`~.law_interface.Measurement` and a ``Desired``."""
         return self.compute(measurement.x, measurement.x_dot, measurement.q,
                             measurement.q_dot, measurement.force, desired.x_d,
                             desired.x_d_dot, desired.x_d_ddot)
@@ -234,7 +234,7 @@ class SlidingModeLaw(ControlLaw):
 
         ``C (A z + B_f f) - C_3 x_d'' + k sat(s / phi) + alpha s``, with ``c_a_z`` = C A z;
         u = -(this + beta sigma) / (C B). The terms are summed left to right in this order,
-        the order ``fast.py`` repeats term for term.
+        the order ``runs/compiled_laws.py`` repeats term for term.
         """
         return (c_a_z + self._CBf * force - self._C3 * x_d_ddot
                 + self._k * saturation(s / self._phi) + self._alpha * s)

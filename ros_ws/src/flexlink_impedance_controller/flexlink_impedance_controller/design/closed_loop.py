@@ -1,6 +1,6 @@
 """The linearised closed loop of the law with the full plant, continuous and sampled (no rclpy).
 
-Sampled-data convention (the control law in :mod:`.law` uses exactly the same one): at the
+Sampled-data convention (the control law in :mod:`.sliding_mode` uses exactly the same one): at the
 sampling instant ``t_k = k T_c`` the controller reads the measurements, computes ``u_k`` from
 them and from its states ``eta_k`` and ``sigma_k`` (the integral of ``s``), and holds ``u_k``
 over ``[t_k, t_k + T_c)`` (zero-order hold). The controller states are then advanced with

@@ -11,7 +11,7 @@ held command, the measured force and the reference acceleration held too:
     [Phi, g_u, g_f, g_d] = the first rows of expm([[A_m, B_m, B_fm, B_dm], [0, 0, 0, 0]] T)
 
 The derivation and when to use a delay are in ``docs/controller.md`` (section "A command
-applied one period late"). The law (:mod:`.law`) and the sampled-loop analysis
+applied one period late"). The law (:mod:`.sliding_mode`) and the sampled-loop analysis
 (:mod:`.closed_loop`) take their matrices from :func:`one_step_predictor`, so the analysed
 loop is the loop that runs.
 """

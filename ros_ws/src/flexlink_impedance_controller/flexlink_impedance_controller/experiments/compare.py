@@ -7,18 +7,18 @@ reference engine, saying why). Every law's run is reduced by the project's own d
 
 - separations, max |u|, the steady-state force against eqs. 69-71 and the verdicts:
   :func:`~.metrics.summarize` (``docs/analysis.md``);
-- the settling time: the simulated sweep's (:func:`.simsweep._settling_time`, the first time
-  after which the force stays within :data:`.simsweep.SETTLE_BAND` of its final level);
+- the settling time: the simulated sweep's (:func:`.simulated_sweep._settling_time`, the first time
+  after which the force stays within :data:`.simulated_sweep.SETTLE_BAND` of its final level);
 - the realised free-motion impedance error: for the sliding-mode law the design check's
   (:func:`~.closed_loop.impedance_error_peak`, what ``flexlink design`` prints), for another
-  law that gives a :class:`~.control_law.LinearLaw` the same relative error
+  law that gives a :class:`~.law_interface.LinearLaw` the same relative error
   ``|G - G_t| / |G_t|`` over ``(0, impedance.bandwidth]`` on its sampled loop
   (:func:`sampled_impedance_error`);
 - stability: the spectral radius of the sampled loop free (free-phase gains) and against
   :data:`COMPARE_WALLS` (contact-phase gains), on the nominal plant and on the largest of the
   +/-10 % plant corners of ``flexlink tune`` (:func:`~.margins.plant_corners`, the design on
   the nominal plant): the design check's :class:`~.closed_loop.HeldLoop` for the sliding-mode
-  law, :func:`~.control_law.sampled_linear_loop` for a linear law, "not linear: not checked"
+  law, :func:`~.law_interface.sampled_linear_loop` for a linear law, "not linear: not checked"
   otherwise.
 
 :func:`write_report` writes the report folder (one overlay figure, ``compare.csv`` in full

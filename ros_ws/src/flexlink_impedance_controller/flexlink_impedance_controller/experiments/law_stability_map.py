@@ -1,12 +1,12 @@
 """The stability map and the loop margin of a law that gives its linear form (no rclpy).
 
 For a ``controller.law`` other than the sliding-mode law the project's linear tools close the
-sampled loop of the law's :class:`~.control_law.LinearLaw` (its gain row, and its states) with
-the plant held over the control period (:func:`~.control_law.sampled_linear_loop`):
+sampled loop of the law's :class:`~.law_interface.LinearLaw` (its gain row, and its states) with
+the plant held over the control period (:func:`~.law_interface.sampled_linear_loop`):
 :class:`LawSweepEvaluator` is the stability map's evaluator for such a law (the same
-``spectral_radii(M, C, K)`` as :class:`.sweep.SweepEvaluator`), :func:`law_loop_radii` the
+``spectral_radii(M, C, K)`` as :class:`.stability_map.SweepEvaluator`), :func:`law_loop_radii` the
 radii of one set of values against a list of walls and plants (what ``flexlink tune`` maximises
-for a law, :mod:`.tune_law`).
+for a law, :mod:`.law_tuner`).
 
 The law's own ``check`` builds its design (with ``validation.strict`` false and no validation
 walls, so that the map shows unstable contact loops instead of refusing them); a point where
@@ -29,7 +29,7 @@ __all__ = ['gives_linear_form', 'law_loop_radii', 'LawSweepEvaluator']
 
 
 def gives_linear_form(law: type[ControlLaw]) -> bool:
-    """True when the law class overrides :meth:`~.control_law.ControlLaw.linear_form`."""
+    """True when the law class overrides :meth:`~.law_interface.ControlLaw.linear_form`."""
     owner = next(klass for klass in law.__mro__ if 'linear_form' in vars(klass))
     return owner is not ControlLaw
 

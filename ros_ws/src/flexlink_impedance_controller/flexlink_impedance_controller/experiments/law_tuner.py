@@ -3,7 +3,7 @@
 A law says what may be tuned with its ``tunable`` class attribute: parameter name -> (low,
 high), each a live ``float`` parameter of its table (``parameters``) with the range inside the
 parameter's own rule (:func:`tunable_ranges` checks it). The law must give its linear form
-(:meth:`~.control_law.ControlLaw.linear_form`): the margin is that of its sampled loop.
+(:meth:`~.law_interface.ControlLaw.linear_form`): the margin is that of its sampled loop.
 
 The search is that of the sliding-mode tuner on the same problem
 (:func:`.margins.problem_for_scenarios`: every gain set of the scenarios, free motion and every
@@ -13,10 +13,10 @@ decay margin
 
     sigma = -ln(rho) / T_c,   rho = max spectral radius over every checked loop
 
-(:func:`.sweep_law.law_loop_radii`) is maximised by a deterministic multi-start Nelder-Mead in
-coordinates scaled to [0, 1] over the ranges (start points: the scenario's values, then
-``seed``-drawn ones). There is no impedance-error bound: the realised impedance of a general
-law is not modelled here.
+(:func:`.law_stability_map.law_loop_radii`) is maximised by a deterministic multi-start
+Nelder-Mead in coordinates scaled to [0, 1] over the ranges (start points: the scenario's
+values, then ``seed``-drawn ones). There is no impedance-error bound: the realised impedance
+of a general law is not modelled here.
 """
 
 from dataclasses import dataclass

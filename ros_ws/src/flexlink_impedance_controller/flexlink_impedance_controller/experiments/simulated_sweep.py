@@ -1,9 +1,9 @@
 """Full-scenario sweeps: one complete run per grid point of any parameters (no rclpy).
 
 Each point is the run ``flexlink batch SCENARIO --duration D --set NAME=VALUE ...`` would make
-for its parameters (the compiled engine :func:`.fast.run_fast`, bit-identical to the batch
-engine; the route is resolved once per point, and designs and plants that repeat are built
-once per worker), reduced with :func:`.metrics.summarize` plus ``peak_force_n`` and
+for its parameters (the compiled engine :func:`.compiled_engine.run_fast`, bit-identical to
+the batch engine; the route is resolved once per point, and designs and plants that repeat
+are built once per worker), reduced with :func:`.metrics.summarize` plus ``peak_force_n`` and
 ``settling_time_s``. A point whose parameters are refused (a value out of range, a design the
 controller refuses) is recorded with its reason.
 
@@ -12,7 +12,7 @@ appended to ``points.jsonl`` in the output folder as they arrive, so an interrup
 what it finished; running the same sweep into the same folder again computes only the missing
 points (``sweep.json`` holds the sweep's definition, checked on resume). The CSV table and the
 maps of a sweep, with the linear sampled loop's boundary drawn on them, are in
-:mod:`.simsweep_maps`.
+:mod:`.simulated_sweep_maps`.
 """
 
 from dataclasses import dataclass, field
@@ -90,7 +90,7 @@ class Axis:
     log : bool
         Logarithmic spacing (``low > 0``).
     own : tuple of ParamSpec
-        The own parameters of the scenario's law (:mod:`.law_params`), axes too.
+        The own parameters of the scenario's law (:mod:`.law_parameters`), axes too.
     """
 
     name: str
@@ -162,7 +162,7 @@ def parse_axis(text: str, own: Sequence[Any] = ()) -> 'Axis':
     ----------
     text : str
     own : tuple of ParamSpec
-        The own parameters of the scenario's law (:func:`.runparams.run_law`): names an
+        The own parameters of the scenario's law (:func:`.parameters.run_law`): names an
         axis may take besides the plant's and the controller's.
 
     Returns
@@ -311,7 +311,7 @@ def _evaluate_point(scenario, parameters, duration=None, params_file=None) -> di
         ``parameters``, ``status`` (``'ok'`` or ``'refused'``), ``reason``, and for ``'ok'``
         ``exit_code`` plus the keys of :func:`.metrics.summarize`, ``peak_force_n`` [N],
         ``settling_time_s`` [s], and for every point ``linear_spectral_radius``, the linear
-        sampled loop's verdict (:func:`.simsweep_linear.linear_spectral_radius`; None where
+        sampled loop's verdict (:func:`.simulated_sweep_linear.linear_spectral_radius`; None where
         it has none). JSON-ready: non-finite values are None.
     """
     sets = [_set_text(name, value) for name, value in parameters.items()]

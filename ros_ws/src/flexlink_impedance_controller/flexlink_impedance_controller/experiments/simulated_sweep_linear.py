@@ -1,7 +1,7 @@
 """The linear sampled loop's verdict at a point of a full-scenario sweep (no rclpy).
 
 Every point of ``flexlink sweep --simulate`` also gets the spectral radius of the linear
-sampled loop that ``flexlink sweep`` maps (:class:`.sweep.SweepEvaluator`), for the point's
+sampled loop that ``flexlink sweep`` maps (:class:`.stability_map.SweepEvaluator`), for the point's
 own parameters: the free-phase gains in free motion and the contact gains against the wall's
 spring, the larger of the two. Computed in the worker next to the nonlinear run, it is
 streamed, resumed and spread over the workers with it, and the maps draw its level 1 as the
@@ -60,7 +60,7 @@ def linear_spectral_radius(resolved: RunParameters) -> float | None:
     Parameters
     ----------
     resolved : RunParameters
-        What :func:`.runparams.resolve_run` gives for the point: the effective scenario, the
+        What :func:`.parameters.resolve_run` gives for the point: the effective scenario, the
         plant's and the controller's values.
 
     Returns
@@ -70,7 +70,7 @@ def linear_spectral_radius(resolved: RunParameters) -> float | None:
         and, when the scenario switches at contact, the contact phase's (its contact gains
         against the wall's stiffness); None when the wall has a damper, which the linear
         evaluator does not model. For a ``controller.law`` other than ``sliding_mode`` the
-        loop of the law's linear form (:func:`.control_law.sampled_linear_loop`), None when
+        loop of the law's linear form (:func:`.law_interface.sampled_linear_loop`), None when
         it gives none.
 
     Raises

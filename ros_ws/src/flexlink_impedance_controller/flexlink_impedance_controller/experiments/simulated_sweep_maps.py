@@ -1,7 +1,7 @@
 """Outputs of a full-scenario sweep: the CSV table, the maps and the linear boundary (no rclpy).
 
-The records are those of :func:`.simsweep.read_results`. Each carries the linear sampled
-loop's spectral radius at its point (:mod:`.simsweep_linear`), so that the maps show where
+The records are those of :func:`.simulated_sweep.read_results`. Each carries the linear sampled
+loop's spectral radius at its point (:mod:`.simulated_sweep_linear`), so that the maps show where
 the linear analysis puts the stability boundary (:func:`linear_boundary`).
 """
 
@@ -85,7 +85,7 @@ def linear_boundary(sweep: SimSweep, records: dict[int, dict[str, Any]]) -> np.n
     """The points' linear spectral radius over the first two axes (others at their first).
 
     Each record carries its ``linear_spectral_radius``
-    (:func:`.simsweep_linear.linear_spectral_radius`), computed with the point's run.
+    (:func:`.simulated_sweep_linear.linear_spectral_radius`), computed with the point's run.
 
     Returns
     -------

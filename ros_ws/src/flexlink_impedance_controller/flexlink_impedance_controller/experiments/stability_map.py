@@ -303,7 +303,7 @@ def run_sweep(beam: BeamParameters, settings: ControllerSettings, n_plant: int,
     law_values : dict, optional
         Every controller-node parameter of a ``controller.law`` other than the sliding-mode
         law: its linear form's loop is mapped instead of the sliding surface's
-        (:class:`.sweep_law.LawSweepEvaluator`).
+        (:class:`.law_stability_map.LawSweepEvaluator`).
 
     Returns
     -------

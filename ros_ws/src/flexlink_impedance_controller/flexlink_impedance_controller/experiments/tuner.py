@@ -15,7 +15,7 @@ design is always made on the nominal beam; only the plant the loop is closed wit
 The search is constrained by a bound on the realised free-motion impedance error over
 (0, omega_0] (:func:`.closed_loop.impedance_error_peak`, nominal plant, both targets). The
 problem and the evaluation of one candidate are in :mod:`.margins`, the confirmation runs in
-:mod:`.tune_confirm`; both are re-exported here.
+:mod:`.tuner_confirm`; both are re-exported here.
 
 The search is a deterministic multi-start Nelder-Mead (start points from ``seed``) in
 log-coordinates of the poles, run in parallel processes; its evaluated points give a

@@ -37,8 +37,8 @@ def run_plant_perturbed(scenario: 'Scenario', plant_changes: dict[str, Any],
     """Batch run of ``scenario`` with some plant parameters changed in the plant only.
 
     The controller keeps the nominal values (scenario and ``sets``) while the simulated plant
-    uses ``plant_changes``: ``flexlink batch --plant-set`` (:func:`.batch.run_batch` with
-    ``plant_sets``).
+    uses ``plant_changes``: ``flexlink batch --plant-set``
+    (:func:`.reference_engine.run_batch` with ``plant_sets``).
 
     Parameters
     ----------

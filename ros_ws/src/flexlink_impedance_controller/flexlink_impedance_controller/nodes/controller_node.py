@@ -22,14 +22,14 @@ protocol is :mod:`flexlink_msgs_py.lockstep`'s
 
 With ``control.delay_steps = 1`` the answer to the state of instant k is the command of
 instant k + 1 (stamped k + ``control.period``, with the law's one-step prediction, see
-:mod:`.law`), and ``controller_state`` carries the same stamp. The plant then waits on the
+:mod:`.sliding_mode`), and ``controller_state`` carries the same stamp. The plant then waits on the
 answer to the state before its newest one, so the node keeps its last two answers for
 resending.
 
 Parameters
 ----------
 The controller's table (``settings.CONTROLLER_NODE_SPECS``) and the own parameters of the
-law that ``controller.law`` names (:mod:`.law_params`), each declared with a
+law that ``controller.law`` names (:mod:`.law_parameters`), each declared with a
 ``ParameterDescriptor`` (description with its unit, range, read-only flag). Changes are
 validated in the on-set callback through the law's check (for the sliding-mode law: design,
 C B, pole placement, sampled closed-loop stability at ``control.period`` in free motion and

@@ -1,6 +1,6 @@
 """The ROS side of ``flexlink watch``: raw subscriptions feeding the live view's queue.
 
-:class:`WatchNode` subscribes raw to the topics of :data:`~.watch.WATCHED_TOPICS` in its
+:class:`WatchNode` subscribes raw to the topics of :data:`~.live_view.WATCHED_TOPICS` in its
 namespace (reliable, keep-last ``contract.QOS_DEPTH``, as the recorder); each callback only
 appends the CDR bytes to a bounded :class:`~flexlink_msgs_py.foxglove.stream.FrameQueue`
 (the oldest dropped and counted when full). Decoding and drawing happen elsewhere, at a few

@@ -406,7 +406,7 @@ def _reused_plant(plant_values):
 
 @dataclass
 class RunSetup:
-    """Everything one run needs, built as :func:`.batch.run_batch` builds it.
+    """Everything one run needs, built as :func:`.reference_engine.run_batch` builds it.
 
     Attributes
     ----------
@@ -467,7 +467,7 @@ def build_run(scenario: Scenario, sets: Sequence[str] = (), duration: float | No
 
 
 def build_resolved(parameters: RunParameters, reuse_designs: bool = False) -> RunSetup:
-    """Plant, controller and schedule of resolved parameters, as :func:`.batch.run_resolved`.
+    """Plant, controller and schedule of resolved parameters, as :func:`.reference_engine.run_resolved`.
 
     Parameters
     ----------
@@ -556,7 +556,7 @@ def _run_length(forces, k, threshold, limit):
 
 def run_fast(scenario: Scenario, sets: Sequence[str] = (), duration: float | None = None,
              params_file: str | None = None, *, reuse_designs: bool = False) -> BatchResult:
-    """Run ``scenario`` with the compiled engine; same result as :func:`.batch.run_batch`.
+    """Run ``scenario`` with the compiled engine; same result as :func:`.reference_engine.run_batch`.
 
     Parameters
     ----------
@@ -585,7 +585,7 @@ def run_fast(scenario: Scenario, sets: Sequence[str] = (), duration: float | Non
 
 
 def run_fast_resolved(parameters: RunParameters) -> BatchResult:
-    """:func:`run_fast` of resolved parameters: the compiled twin of :func:`.batch.run_resolved`.
+    """:func:`run_fast` of resolved parameters: the compiled twin of :func:`.reference_engine.run_resolved`.
 
     Parameters
     ----------

@@ -3,7 +3,7 @@
 A plant step whose sub-grid shows a contact change locates every regime change inside the step
 and continues in the other regime from there (``flexlink_plant/plant.py``). This module is the
 same search in numba, written statement for statement as the reference so that the compiled
-engine (:mod:`.fast`) no longer hands such a step back to Python:
+engine (:mod:`.compiled_engine`) no longer hands such a step back to Python:
 
 - the exact solution inside the step, ``exp(M t) w``, is the product of the plant's binary
   levels (:func:`flexlink_plant.plant.moved_state`: ``n = int(t * scale)``, the level of each
@@ -15,7 +15,7 @@ engine (:mod:`.fast`) no longer hands such a step back to Python:
   they are, ``np.minimum`` as a NaN-propagating minimum).
 
 The products are BLAS ``dgemv`` calls on the same matrices as NumPy's ``@`` in the reference;
-:func:`.blascheck.blas_agrees` checks that the two builds agree on their shapes.
+:func:`.blas_check.blas_agrees` checks that the two builds agree on their shapes.
 
 :func:`event_step` returns a status instead of raising: the caller hands the step back to the
 reference (which then raises or stops the plant as it always did) when the search does not

@@ -1,6 +1,6 @@
 """The time series of one run and the scenario context recorded with it (no rclpy).
 
-A :class:`RunData` holds a run on the plant step grid, from a bag (:mod:`.bagdata`) or from the
+A :class:`RunData` holds a run on the plant step grid, from a bag (:mod:`.bag_data`) or from the
 batch engines; :func:`run_scenario`, :func:`contact_setup` and :func:`run_setup` read its
 metadata (the run's effective scenario).
 """
@@ -305,7 +305,7 @@ def run_setup(run: RunData) -> 'RunSetup | None':
     """The run's set-up from its effective scenario (:class:`RunSetup`), or None.
 
     The values are those both engines start from: the effective scenario through the one
-    parameter route (:func:`~.runparams.resolve_run`, without the design check), so a bag and
+    parameter route (:func:`~.parameters.resolve_run`, without the design check), so a bag and
     its batch run give the same set-up. None when the metadata holds no scenario or one that
     does not resolve.
     """

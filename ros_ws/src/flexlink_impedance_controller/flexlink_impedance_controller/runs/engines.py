@@ -1,7 +1,7 @@
 """The two batch engines and the choice between them (no rclpy).
 
-``flexlink batch`` runs the compiled engine (:mod:`.fast`, bit-identical to the reference) by
-default and the reference loop (:func:`.batch.run_resolved`) where the compiled one does not
+``flexlink batch`` runs the compiled engine (:mod:`.compiled_engine`, bit-identical to the reference) by
+default and the reference loop (:func:`.reference_engine.run_resolved`) where the compiled one does not
 cover a run: :func:`compiled_unsupported` is the one place that says where (each reason a
 line of its own; a new one joins there), :func:`choose_engine` the one place that chooses.
 """
@@ -21,9 +21,9 @@ __all__ = ['Engine', 'EngineRun', 'compiled_unsupported', 'choose_engine', 'run_
 class Engine(str, Enum):
     """A batch engine (``flexlink batch --engine``)."""
 
-    #: :mod:`.fast`: the ordinary steps in one compiled function, bit-identical.
+    #: :mod:`.compiled_engine`: the ordinary steps in one compiled function, bit-identical.
     COMPILED = 'compiled'
-    #: :func:`.batch.run_resolved`: the node graph's loop in Python.
+    #: :func:`.reference_engine.run_resolved`: the node graph's loop in Python.
     REFERENCE = 'reference'
 
 
@@ -114,7 +114,7 @@ def prepare_compiled(notice: Optional[Callable[[str], None]] = None) -> None:
     """Compile (once per environment) or load the compiled engine into this process.
 
     ``notice(text)`` gets one progress line first when it has to be compiled
-    (:func:`.fast.warm_up`).
+    (:func:`.compiled_engine.warm_up`).
     """
     from flexlink_impedance_controller.runs.compiled_engine import warm_up
     warm_up(notice)

@@ -145,7 +145,7 @@ def run_law(scenario, sets=(), params_file=None):
     Returns
     -------
     (str, tuple of ParamSpec)
-        The name and :func:`~.law_params.law_own_specs` of it.
+        The name and :func:`~.law_parameters.law_own_specs` of it.
 
     Raises
     ------

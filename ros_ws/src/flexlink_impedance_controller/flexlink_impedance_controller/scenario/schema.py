@@ -407,7 +407,7 @@ def _raw_parameters(value):
 
 
 def _law_specs(check, document):
-    """The own parameters (:mod:`.law_params`) of the law the document names.
+    """The own parameters (:mod:`.law_parameters`) of the law the document names.
 
     Loaded only when a controller section gives a name the controller's table lacks: the law
     is ``controller.law`` of ``pinned``, else of ``free.gains``, else the default.

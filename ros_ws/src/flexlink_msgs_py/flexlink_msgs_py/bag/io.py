@@ -14,7 +14,7 @@ of the split period (default 1 s of simulated time), the open chunk is closed (a
 indexed storage file), moved to ``<bag>_<i>.<ext>`` and ``metadata.yaml`` is rewritten
 (atomically) to list all complete chunks. ``metadata.yaml`` therefore always describes a
 readable bag; a SIGKILL loses at most the open chunk, one split period.
-:func:`~.bag_repair.repair_bag` salvages what it can of the open chunk (for mcap: every record
+:func:`~.repair.repair_bag` salvages what it can of the open chunk (for mcap: every record
 before the truncation; rosbags buffers up to 1 MiB in memory, which is lost) into a complete
 chunk, keeps the damaged original renamed ``*.damaged`` and rewrites ``metadata.yaml``.
 
@@ -45,8 +45,8 @@ Conventions of rosbag2 (Jazzy) followed
 Modules
 -------
 This module writes (:class:`BagWriter`) and reads (:func:`read_bag`, :func:`iter_raw`) bags
-and re-exports the rest: names, QoS and metadata from :mod:`.bag_metadata`, the storage
-writers from :mod:`.bag_storage`, checking and repair from :mod:`.bag_repair`.
+and re-exports the rest: names, QoS and metadata from :mod:`.metadata`, the storage
+writers from :mod:`.storage`, checking and repair from :mod:`.repair`.
 """
 
 from enum import Enum
@@ -277,7 +277,7 @@ class BagWriter:
         """Make what was written so far survive a SIGKILL of this process.
 
         sqlite3: commit; MCAP: write the buffered records to the file. The open chunk stays
-        open (a killed recorder's open chunk is salvaged by :func:`~.bag_repair.repair_bag`).
+        open (a killed recorder's open chunk is salvaged by :func:`~.repair.repair_bag`).
         """
         self._flushed_at = time.monotonic()
         if not self._closed and self._writer is not None:

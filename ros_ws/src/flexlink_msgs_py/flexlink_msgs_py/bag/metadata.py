@@ -1,7 +1,7 @@
 """Names, QoS and ``metadata.yaml`` of the flexlink bags (rosbag2 version 9; no rclpy).
 
-What the writer (:mod:`.bag`), the storages (:mod:`.bag_storage`) and the repair
-(:mod:`.bag_repair`) share: the storages and their file names, how stored topic names map to
+What the writer (:mod:`.bag`), the storages (:mod:`.storage`) and the repair
+(:mod:`.repair`) share: the storages and their file names, how stored topic names map to
 the contract, the offered QoS, the rosbag2 metadata written into ``metadata.yaml`` and embedded
 in every storage file, and the summary of a bag read from it. The conventions followed are in
 the docstring of :mod:`.bag`.
