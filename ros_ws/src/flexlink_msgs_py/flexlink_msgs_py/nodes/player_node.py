@@ -104,7 +104,7 @@ class PlayerNode(Node):
             self.pubs[name] = self.create_publisher(cls, name, qos)
         self._stamped = {name: bag.is_stamped(topic['type'])
                          for name, topic in self.info['topics'].items()}
-        self._clock = bag.PlaybackClock(self._stamped, self.pace)  # type: ignore[assignment]
+        self._playback = bag.PlaybackClock(self._stamped, self.pace)
         self._origin: int | None = None
         self.published = 0
         self.finished = False
@@ -141,7 +141,7 @@ class PlayerNode(Node):
         self._messages = bag.iter_raw(self.path)
         self._pending = None
         self._wall0 = self._first = None
-        self._clock = bag.PlaybackClock(self._stamped, self.pace)  # type: ignore[assignment]
+        self._playback = bag.PlaybackClock(self._stamped, self.pace)
         self._origin = None
 
     def _close_pass(self) -> None:
@@ -156,10 +156,12 @@ class PlayerNode(Node):
         for topic, _, t_ns, data in self._messages:  # type: ignore[union-attr]  # a pass runs
             if topic not in self.pubs:
                 continue
-            at = self._clock.time_ns(topic, t_ns, data)  # type: ignore[attr-defined]
+            at = self._playback.time_ns(topic, t_ns, data)
             if self._origin is None and at is not None:
                 self._origin = at
-            if offset_ns and (at is None or at - self._origin < offset_ns):
+            # (the origin is set once a message has a play time)
+            if offset_ns and (at is None or self._origin is None
+                              or at - self._origin < offset_ns):
                 continue
             return topic, at, data
         return None
