@@ -23,7 +23,8 @@ def test_a_file_is_read_as_its_document_and_text(tmp_path):
     ('a: 1\nb: 2\na: 3\n', "line 3, column 1: key 'a' given twice"),
     ('top:\n  x: 1\n  x: 1\n', "line 3, column 3: key 'x' given twice"),
     ('a: [1, 2\n', 'is not valid YAML (line 2, column 1:'),
-    ('? [1, 2]\n: 3\n', 'line 1, column 3: unhashable key'),
+    ('? [1, 2]\n: 3\n', 'line 1, column 3: a list as a key (keys are names or numbers)'),
+    ('a: 1\n? {x: 1}\n: 2\n', 'line 2, column 3: a mapping as a key (keys are names or numbers)'),
 ])
 def test_a_repeated_key_or_bad_yaml_names_the_place(tmp_path, text, needle):
     path = tmp_path / 'bad.yaml'

@@ -29,8 +29,11 @@ def _construct_mapping(loader: Any, node: Any, deep: bool = False) -> Any:
         try:
             duplicate = key in seen
         except TypeError:
+            # (a key being constructed is still empty: name its kind, not its value)
+            kind = 'a list' if isinstance(key_node, yaml.SequenceNode) else 'a mapping'
             raise yaml.constructor.ConstructorError(
-                None, None, f'unhashable key {key!r}', key_node.start_mark) from None
+                None, None, f'{kind} as a key (keys are names or numbers)',
+                key_node.start_mark) from None
         if duplicate:
             raise yaml.constructor.ConstructorError(
                 None, None, f'key {key!r} given twice', key_node.start_mark)

@@ -66,3 +66,10 @@ def test_plant_corners_refuse_bad_fractions():
         plant_corners({'beam.tip_mass': 0.66}, [('beam.tip_mass', 1.5)])
     with pytest.raises(ValueError, match='expected one of'):
         plant_corners({}, [('wall.stiffness', 0.1)])
+
+
+def test_plant_corners_without_a_variation_are_the_nominal_plant_once():
+    assert plant_corners({'beam.tip_mass': 0.66}, ()) == (('nominal', {}),)
+    one = plant_corners({'beam.tip_mass': 0.66}, [('beam.tip_mass', 0.1)])
+    assert [label for label, _ in one] == ['nominal', 'beam.tip_mass +10%', 'beam.tip_mass -10%']
+    assert one[1][1] == {'beam.tip_mass': pytest.approx(0.726)}

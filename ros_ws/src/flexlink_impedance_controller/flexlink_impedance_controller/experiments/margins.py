@@ -107,7 +107,8 @@ def plant_corners(values: dict, vary: Sequence = DEFAULT_VARY) -> tuple:
         if not (math.isfinite(fraction) and 0.0 < fraction < 1.0):
             raise ValueError(f'--vary {name}={fraction!r}: expected a fraction in (0, 1)')
     corners: list = [('nominal', {})]
-    for signs in itertools.product((1, -1), repeat=len(vary)):
+    # (no variation: the nominal plant alone, not twice)
+    for signs in itertools.product((1, -1), repeat=len(vary)) if vary else ():
         label = ', '.join(f'{name} {"+" if sign > 0 else "-"}{fraction:.0%}'
                           for (name, fraction), sign in zip(vary, signs))
         changes = {name: values[name] * (1.0 + sign * fraction)
