@@ -233,6 +233,18 @@ def test_refused_switch_ends_both_engines_alike():
     assert np.isnan(fast.run.u[-1]) and np.isfinite(fast.run.u[-2])
 
 
+def same_as_run_batch(file, sets, duration):
+    """``run_fast`` of a scenario file equals ``run_batch``: outcome, series, events, refusals."""
+    scenario = load_scenario(SCENARIO_DIR / file)
+    reference = run_batch(scenario, sets, duration)
+    fast = run_fast(scenario, sets, duration)
+    assert (fast.exit_code, fast.reason) == (reference.exit_code, reference.reason)
+    assert_same(fast.run, reference.run)
+    assert fast.run.events == reference.run.events
+    assert fast.run.metadata['refused_commands'] == sum(reference.faults.values())
+    return fast
+
+
 DELAYED = {
     # contact, the accepted switch and its bumpless redesign on the predicted state
     'case_a': ('case_a.yaml', [], 3.0),
@@ -250,14 +262,7 @@ DELAYED = {
 def test_command_delay_bit_identical_to_run_batch(name):
     """control.delay_steps = 1: the prediction, the queued command and the shifted outputs."""
     file, sets, duration = DELAYED[name]
-    scenario = load_scenario(SCENARIO_DIR / file)
-    sets = ['control.delay_steps=1', *sets]
-    reference = run_batch(scenario, sets, duration)
-    fast = run_fast(scenario, sets, duration)
-    assert (fast.exit_code, fast.reason) == (reference.exit_code, reference.reason)
-    assert_same(fast.run, reference.run)
-    assert fast.run.events == reference.run.events
-    assert fast.run.metadata['refused_commands'] == sum(reference.faults.values())
+    fast = same_as_run_batch(file, ['control.delay_steps=1', *sets], duration)
     assert np.isnan(fast.run.u[0])  # no command applies at the first instant but the held one
     if name in ('gate hits', 'divergence'):
         assert fast.run.metadata['refused_commands'] > 0
@@ -282,14 +287,8 @@ BASELINES = {
 def test_the_baseline_laws_run_compiled_bit_identical_to_run_batch(law, name):
     """The built-in baselines on their compiled copies (runs/compiled_laws.py)."""
     file, sets, duration = BASELINES[name]
-    scenario = load_scenario(SCENARIO_DIR / file)
-    sets = [f'controller.law={law}', 'validation.strict=false', *sets]
-    reference = run_batch(scenario, sets, duration)
-    fast = run_fast(scenario, sets, duration)
-    assert (fast.exit_code, fast.reason) == (reference.exit_code, reference.reason)
-    assert_same(fast.run, reference.run)
-    assert fast.run.events == reference.run.events
-    assert fast.run.metadata['refused_commands'] == sum(reference.faults.values())
+    fast = same_as_run_batch(file, [f'controller.law={law}', 'validation.strict=false', *sets],
+                             duration)
     hand_backs = fast.run.metadata['hand_backs']
     # Compiled, not handed back: the first instant of the law that starts from the
     # measurement, the detection and the staged switch, and a plant stop at most.
