@@ -9,7 +9,11 @@
    the size plant and controller need together, the saturation, contact and bound checks in
    scalar code, the per-step stores), compiled the same way, per step (a benchmark only);
    target: the engine's step within 3 floors (engine/floor >= 1/3).
-3. The README's ``flexlink sweep --simulate scenarios/case_a.yaml --axis
+3. Each built-in control law (and the example law of ``examples/``, which runs on the
+   reference engine) on case (a) for 41 s minus 1 s, compiled and reference, as a real-time
+   factor of the simulated time each run reached (a report, no target: the collocated
+   baseline's contact loop diverges and the plant stops it before 41 s).
+4. The README's ``flexlink sweep --simulate scenarios/case_a.yaml --axis
    wall.stiffness=30:3000:log --axis impedance.stiffness=10:25 --duration 10`` with 2,500
    points (target <= 6 s wall) and 10,000 points (target <= 20 s), ``--workers 2``, as a
    subprocess.
@@ -36,7 +40,7 @@ import numpy as np  # noqa: E402  (after the thread setting)
 from numba import njit  # noqa: E402
 
 from flexlink_impedance_controller.runs.engines import (  # noqa: E402
-    Engine, prepare_compiled, run_engine)
+    choose_engine, Engine, prepare_compiled, run_engine)
 from flexlink_impedance_controller.runs.parameters import resolve_run  # noqa: E402
 from flexlink_impedance_controller.scenario.schema import load_scenario  # noqa: E402
 
@@ -108,12 +112,36 @@ def floor_per_step(n_states=10, steps=200_000, repeat=5):
     return best, (rows, columns)
 
 
-def _batch_run(scenario, duration):
+def _batch_run(scenario, duration, sets=(), engine=Engine.COMPILED):
     """``flexlink batch SCENARIO --duration D``'s run, without its files: (wall [s], result)."""
     start = time.perf_counter()
-    parameters = resolve_run(scenario, (), None, duration)
-    result = run_engine(parameters, Engine.COMPILED).result
+    parameters = resolve_run(scenario, sets, None, duration)
+    engine, _ = choose_engine(parameters, engine)  # a user's law: the reference
+    result = run_engine(parameters, engine).result
     return time.perf_counter() - start, result
+
+
+#: The laws of figure 3: the built-in ones and the example law.
+LAWS = ('sliding_mode', 'collocated_pd', 'lqr_impedance',
+        'flexlink_examples.hub_impedance:HubImpedanceLaw')
+
+
+def law_rtfs(repeat):
+    """``{law: {engine: best real-time factor}}`` on case (a), 41 s minus 1 s (figure 3)."""
+    scenario = load_scenario(SCENARIO)
+    factors = {}
+    for law in LAWS:
+        sets = (f'controller.law={law}', 'validation.strict=false')
+        built_in = ':' not in law  # a user's law runs on the reference engine only
+        for engine in (Engine.COMPILED, Engine.REFERENCE) if built_in else (Engine.REFERENCE,):
+            _batch_run(scenario, 1.0, sets, engine)  # loaded and designed once first
+            best = 0.0
+            for _ in range(repeat):
+                short, _ = _batch_run(scenario, 1.0, sets, engine)
+                long, result = _batch_run(scenario, 41.0, sets, engine)
+                best = max(best, (float(result.run.t[-1]) - 1.0) / (long - short))
+            factors.setdefault(law, {})[engine.value] = best
+    return factors
 
 
 def engine_rtf(repeat):
@@ -164,6 +192,8 @@ def main():
     loads['engine'] = load_average()
     floor, shape = floor_per_step(repeat=max(args.repeat, 5))
     loads['floor'] = load_average()
+    laws = law_rtfs(args.repeat)
+    loads['laws'] = load_average()
     per_step = 1.0 / (max(factors) * 1000.0)
     ratio = floor / per_step
     sweeps = {}
@@ -187,6 +217,10 @@ def main():
           f'target >= {TARGET_FLOOR_RATIO:.3f})')
     if ratio < TARGET_FLOOR_RATIO:
         missed.append('engine against the floor')
+    for law, by_engine in laws.items():
+        print(f'controller.law = {law}, case (a), 41 s minus 1 s: real-time factor '
+              + ', '.join(f'{engine} {factor:.0f}' for engine, factor in by_engine.items())
+              + f' (load after {loads["laws"]})')
     for points, (wall, summary) in sweeps.items():
         target = TARGET_SWEEP[points]
         print(f'sweep --simulate case_a {" ".join(SWEEP_AXES)}, {points} points of 10 s, '
