@@ -9,6 +9,7 @@ plant waits (no new stamp), sends its state again and warns once; a realtime pla
 """
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -184,8 +185,16 @@ def test_realtime_plant_that_cannot_hold_its_step_says_so_and_stops(graph, tmp_p
     budget, = [f for f in driver.faults if f['name'] == 'realtime_budget']
     assert budget['level'] == 2
     assert float(budget['realtime_factor']) < 0.95
-    # The plant stopped: its last states are no longer followed by new ones.
-    graph.spin_until(lambda: False, 1.0)
+    # The plant stopped: its last states are no longer followed by new ones. First the
+    # states already sent are taken (on a loaded machine the test's executor may still be
+    # behind them a second after the fault): until none came for a second.
+    seen = [len(driver.messages['joint_states']), time.monotonic()]
+
+    def quiet_for_a_second():
+        if len(driver.messages['joint_states']) != seen[0]:
+            seen[:] = [len(driver.messages['joint_states']), time.monotonic()]
+        return time.monotonic() - seen[1] >= 1.0
+    assert graph.spin_until(quiet_for_a_second, 60)
     count = len(driver.messages['joint_states'])
     graph.spin_until(lambda: False, 1.0)
     assert len(driver.messages['joint_states']) == count

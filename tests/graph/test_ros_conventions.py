@@ -8,6 +8,7 @@ from pathlib import Path
 import subprocess
 
 import pytest
+from rclpy._rclpy_pybind11 import NodeNameNonExistentError
 import yaml
 
 from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
@@ -267,7 +268,13 @@ def test_a_namespaced_launch_gets_the_root_parameters_and_its_own_clock(graph):
                                 ['sync.recorder_window'])['sync.recorder_window'] == 500
 
     def clock_topics():
-        return {name for name, _ in graph.node.get_subscriber_names_and_types_by_node(
-            'impedance_controller', '/arm1') if name.endswith('clock')}
+        # The node answered its parameter services, but the test's graph cache may not list
+        # it yet (discovery of the node's own entity, on a loaded machine): nothing seen yet.
+        try:
+            subscribed = graph.node.get_subscriber_names_and_types_by_node(
+                'impedance_controller', '/arm1')
+        except NodeNameNonExistentError:
+            return set()
+        return {name for name, _ in subscribed if name.endswith('clock')}
     assert graph.spin_until(lambda: clock_topics(), 30)
     assert clock_topics() == {'/arm1/clock'}  # the plant's, not the root graph's /clock
