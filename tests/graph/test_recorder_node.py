@@ -423,9 +423,12 @@ def test_player_at_rate_1_plays_simulated_time_not_the_recording_pace(node, tmp_
     path = tmp_path / 'slow'
     _bag_to_play(path, 100, 1_000_000_000)
     received = []
-    sub = node.create_subscription(contract.JOINT_STATES.python_class,
-                                   contract.JOINT_STATES.name, received.append, qos_profile(),
-                                   raw=True)
+    # A subscription to every topic of the bag: the player's wait for its subscribers ends
+    # once they are all matched (with joint_states alone it would wait the whole 30 s).
+    subs = [node.create_subscription(
+        t.python_class, t.name,
+        received.append if t.name == contract.JOINT_STATES.name else (lambda msg: None),
+        qos_profile(), raw=True) for t in contract.RECORDED_TOPICS]
     proc = subprocess.Popen([
         sys.executable, '-m', 'flexlink_msgs_py.nodes.player_node', '--ros-args',
         '-p', f'bag:={path}', '-p', 'rate:=1.0',
@@ -436,7 +439,8 @@ def test_player_at_rate_1_plays_simulated_time_not_the_recording_pace(node, tmp_
         assert len(received) == 100
     finally:
         _kill(proc)
-        node.destroy_subscription(sub)
+        for sub in subs:
+            node.destroy_subscription(sub)
 
 
 def test_player_refuses_an_unknown_pace(tmp_path):
