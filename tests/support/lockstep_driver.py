@@ -108,15 +108,17 @@ class ScenarioStandIn:
         qos = qos_profile()
         self.publisher = graph.node.create_publisher(contract.DESIRED_TIP.python_class,
                                                      contract.DESIRED_TIP.name, qos)
-        graph.node.create_subscription(contract.CONTACT_WRENCH.python_class,
-                                       contract.CONTACT_WRENCH.name, self._on_state, qos)
-        graph.node.create_subscription(contract.TIP_STATE.python_class,
-                                       contract.TIP_STATE.name, self._on_tip, qos)
-        graph.node.create_subscription(contract.COMMAND.python_class, contract.COMMAND.name,
-                                       self._on_command, qos)
-        graph.node.create_subscription(contract.CONTROLLER_STATE.python_class,
-                                       contract.CONTROLLER_STATE.name, self._on_controller,
-                                       qos)
+        self._subscriptions = [
+            graph.node.create_subscription(contract.CONTACT_WRENCH.python_class,
+                                           contract.CONTACT_WRENCH.name, self._on_state, qos),
+            graph.node.create_subscription(contract.TIP_STATE.python_class,
+                                           contract.TIP_STATE.name, self._on_tip, qos),
+            graph.node.create_subscription(contract.COMMAND.python_class,
+                                           contract.COMMAND.name, self._on_command, qos),
+            graph.node.create_subscription(contract.CONTROLLER_STATE.python_class,
+                                           contract.CONTROLLER_STATE.name,
+                                           self._on_controller, qos)]
+        self._connected = False
         self.hold_at: Optional[int] = None
         self.waiting: Optional[int] = None
         self.answered: set = set()
@@ -136,10 +138,22 @@ class ScenarioStandIn:
         step = t_ns // STEP_NS
         if self.steps is not None and step >= self.steps:
             return
+        if not self.connected():
+            return  # answered when the plant sends it again (lockstep.resend_period)
         if self.hold_at is not None and step == self.hold_at:
             self.waiting = t_ns
             return
         self.answer(t_ns)
+
+    def connected(self) -> bool:
+        """Whether every topic the stand-in records has a matched publisher, and its
+        desired_tip a matched subscriber (then and from then on): before that the loop does
+        not start, so that no step's message is published before the stand-in's reader for
+        it is matched (a reliable, volatile writer does not send it to a later reader)."""
+        self._connected = self._connected or (
+            all(sub.get_publisher_count() >= 1 for sub in self._subscriptions)
+            and self.publisher.get_subscription_count() >= 1)
+        return self._connected
 
     def answer(self, t_ns: int) -> None:
         """Publish desired_tip for the state of stamp ``t_ns``."""
