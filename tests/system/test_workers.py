@@ -16,6 +16,16 @@ import pytest
 from flexlink_impedance_controller.experiments.workers import ordered_map, WorkerLost
 
 
+@pytest.fixture(autouse=True)
+def _default_sigterm():
+    """SIGTERM has its default action in the test process, as in a program that imports
+    ``ordered_map``: a worker forked with another handler (rclpy's of an earlier test's
+    context, ``flexlink`` ``main``'s) would run it if terminated before its own reset."""
+    previous = signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    yield
+    signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
+
+
 def _double(item):
     return 2 * item
 
