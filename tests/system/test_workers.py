@@ -111,8 +111,11 @@ def test_a_closed_generator_ends_its_workers_at_once():
     workers = multiprocessing.active_children()
     results.close()
     assert _no_workers_left() == []
-    # Ended by SIGTERM, not by the SIGKILL after the grace, nor after their items.
-    assert [p.exitcode for p in workers] == [-signal.SIGTERM] * 2
+    # The worker computing item 1 (60 s) is ended by SIGTERM, not by the SIGKILL after the
+    # grace, nor after its item; the idle one (item 0 returned, the next not yet sent) by the
+    # SIGTERM or by the stop message, whichever it meets first.
+    codes = sorted(p.exitcode for p in workers)
+    assert codes in ([-signal.SIGTERM, -signal.SIGTERM], [-signal.SIGTERM, 0]), codes
 
 
 def test_bad_worker_count_is_refused():

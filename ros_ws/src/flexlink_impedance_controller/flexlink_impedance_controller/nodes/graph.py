@@ -247,10 +247,10 @@ def run_processes(params_file: Path, scenario: 'Scenario', timeout: float, domai
                                  f'{folder / (role + ".log")}')
             if time.monotonic() - started > timeout:
                 raise TimeoutError(f'run did not finish within {timeout:g} s wall time')
-        progress.show(force=True)
         code = scenario_process.returncode
         message = _last_line(folder / 'scenario.log') or f'scenario exited with {code}'
         _drain(executor, progress, processes['recorder'], finished=code == 0)
+        progress.show(force=True)  # the last line once the recorder has the last step
     except KeyboardInterrupt:
         interrupted = True
         code, message = 130, 'interrupted; the bag is closed and kept'
@@ -355,7 +355,6 @@ def run_single(params_file: Path, scenario: 'Scenario', timeout: float, domain_i
             if time.monotonic() - started > timeout:
                 raise TimeoutError(f'run did not finish within {timeout:g} s wall time')
         ticker.stop()
-        progress.show(force=True)
         code, message = scenario_node.exit_code, scenario_node.end_reason
         scenario_node.flush()
         deadline = time.monotonic() + 10.0
@@ -364,6 +363,7 @@ def run_single(params_file: Path, scenario: 'Scenario', timeout: float, domain_i
             executor.spin_once(timeout_sec=0.01)
         for _ in range(200):
             executor.spin_once(timeout_sec=0.0)
+        progress.show(force=True)  # the last line once the recorder has the last step
     except (TimeoutError, RuntimeError) as error:
         code, message = 1, str(error)
         recorded = not isinstance(error, RecordingFailed)
