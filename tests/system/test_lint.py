@@ -100,6 +100,22 @@ def test_flake8_is_configured():
     assert 'inline-quotes = single' in config
 
 
+def test_flake8_excludes_no_source_file():
+    """setup.cfg's exclude names outputs only: a bare name there (``runs``) would also hide
+    every folder of that name from flake8, such as the controller's ``runs/`` room."""
+    import configparser
+    import fnmatch
+
+    config = configparser.ConfigParser()
+    config.read(REPO / 'setup.cfg')
+    patterns = [p.strip() for p in config['flake8']['exclude'].split(',') if p.strip()]
+    hidden = sorted(str(path.relative_to(REPO)) for target in LINT_TARGETS
+                    for path in (REPO / target).rglob('*.py')
+                    if any(fnmatch.fnmatch(part, pattern) for part in path.relative_to(REPO).parts
+                           for pattern in patterns if '/' not in pattern))
+    assert hidden == []
+
+
 def test_flake8_finds_nothing():
     result = subprocess.run([sys.executable, '-m', 'flake8', *LINT_TARGETS],
                             capture_output=True, text=True, cwd=REPO, timeout=600)

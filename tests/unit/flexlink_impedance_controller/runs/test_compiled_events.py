@@ -21,7 +21,8 @@ from flexlink_plant.plant import (
     EVENT_LEVELS, EVENT_MIN_DWELL, EVENT_TOLERANCE, FlexiblePlant, moved_state)
 from flexlink_plant.contact import WallParameters
 
-from unit.flexlink_impedance_controller.runs.test_compiled_engine import assert_same, gated_reference
+from unit.flexlink_impedance_controller.runs.test_compiled_engine import (
+    assert_same, gated_reference)
 
 SCENARIO_DIR = Path(__file__).resolve().parents[4] / 'scenarios'
 #: A stiff wall: case (a) bounces about 50 times in 5 s against it.

@@ -10,18 +10,16 @@ import json
 import os
 from pathlib import Path
 import signal
-import subprocess
 import sys
 import time
 
 import pytest
 
 from flexlink_impedance_controller.cli.main import main
-from flexlink_impedance_controller.runs.folder import create_run_folder, RunState, RunStatus
+from flexlink_impedance_controller.runs.folder import create_run_folder
 from flexlink_msgs_py.lockstep import CommandFault, CommandGate, GateMode, SamplingGrid
 from flexlink_msgs_py.params import ParameterError
-from support.cli import assert_one_line, flexlink
-from support.rosgraph import executable, wait_for
+from support.cli import assert_one_line
 
 REPO = Path(__file__).resolve().parents[4]
 CASE_A = str(REPO / 'scenarios' / 'case_a.yaml')

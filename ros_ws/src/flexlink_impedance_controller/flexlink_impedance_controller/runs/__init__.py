@@ -1,1 +1,2 @@
-"""One run without ROS: its parameters, folder and data, the reference and the compiled engines (no rclpy)."""
+"""One run without ROS: its parameters, folder and data, the reference and the compiled engines
+(no rclpy)."""

@@ -1,9 +1,10 @@
 """The two batch engines and the choice between them (no rclpy).
 
-``flexlink batch`` runs the compiled engine (:mod:`.compiled_engine`, bit-identical to the reference) by
-default and the reference loop (:func:`.reference_engine.run_resolved`) where the compiled one does not
-cover a run: :func:`compiled_unsupported` is the one place that says where (each reason a
-line of its own; a new one joins there), :func:`choose_engine` the one place that chooses.
+``flexlink batch`` runs the compiled engine (:mod:`.compiled_engine`, bit-identical to the
+reference) by default and the reference loop (:func:`.reference_engine.run_resolved`) where the
+compiled one does not cover a run: :func:`compiled_unsupported` is the one place that says
+where (each reason a line of its own; a new one joins there), :func:`choose_engine` the one
+place that chooses.
 """
 
 from dataclasses import dataclass

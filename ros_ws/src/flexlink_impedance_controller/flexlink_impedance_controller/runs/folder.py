@@ -6,7 +6,7 @@ doing or how it ended (``running``, ``complete``, ``failed``, ``interrupted``), 
 code, the reason and the simulated time reached. A folder whose status is not ``complete``
 never looks complete. ``summary.json`` has one writer, :func:`write_summary`, and one
 schema: the metrics and verdicts of
-:func:`~flexlink_impedance_controller.analysis.metrics.summarize`, the run's set-up, the claims, and
+:func:`.metrics.summarize`, the run's set-up, the claims, and
 the run's ``exit_code``, ``end_reason``, ``engine`` and ``wall_time_s``;
 non-finite numbers are written as ``null`` (valid JSON).
 """
@@ -167,10 +167,10 @@ class RunStatus:
 
     def __init__(self, folder: str | Path, scenario: str, engine: str, duration_s: float) -> None:
         self.path = Path(folder) / STATUS_FILE
-        self.document: dict[str, Any] = {'state': RunState.RUNNING.value, 'scenario': scenario, 'engine': engine,
-                         'duration_s': duration_s, 'simulated_s': 0.0, 'exit_code': None,
-                         'end_reason': '', 'started': datetime.now().isoformat(
-                             timespec='seconds')}
+        self.document: dict[str, Any] = {
+            'state': RunState.RUNNING.value, 'scenario': scenario, 'engine': engine,
+            'duration_s': duration_s, 'simulated_s': 0.0, 'exit_code': None, 'end_reason': '',
+            'started': datetime.now().isoformat(timespec='seconds')}
         self._write()
 
     def _write(self):

@@ -30,7 +30,7 @@ Rules applied here, once:
   are parameters of the run: the parameter file's controller section, the scenario and
   ``--set`` take them, other names of that form are refused (:func:`run_law` finds the law
   first);
-* ``controller.law`` names a law (:func:`~flexlink_impedance_controller.control.law_interface.load_law`),
+* ``controller.law`` names a law (:func:`.law_interface.load_law`),
   and a law other than the built-in ``sliding_mode`` is given the run's first measurement
   once before anything starts: one that raises or gives a non-finite command is refused
   (:func:`probe_law`).
@@ -56,7 +56,6 @@ from flexlink_impedance_controller.scenario.schema import (
 from flexlink_impedance_controller.scenario.schedule import ScenarioSchedule
 from flexlink_impedance_controller.design.settings import (
     check_plant_modes, CONTROLLER_NODE_SPECS, CONTROLLER_SPECS)
-from flexlink_impedance_controller.design.errors import DesignError
 from flexlink_impedance_controller.control.law_parameters import (
     law_in_file, law_in_sets, law_name_in, law_own_specs)
 
@@ -381,8 +380,8 @@ def resolve_run(scenario: Scenario, sets: Sequence[str] = (), params_file: str |
     return RunParameters(effective, plant, controller, checked)
 
 
-def probe_law(law: type[ControlLaw], checked: tuple[Any, Any, list[str]], plant_values: dict[str, Any],
-              scenario: Scenario, name: str) -> None:
+def probe_law(law: type[ControlLaw], checked: tuple[Any, Any, list[str]],
+              plant_values: dict[str, Any], scenario: Scenario, name: str) -> None:
     """Give a law the run's first measurement once, on a copy; refuse it if it fails there.
 
     A law that raises, or gives a command that is not a finite number, at the first control

@@ -146,7 +146,7 @@ def run_batch(scenario: Scenario, sets: Sequence[str] = (), duration: float | No
 
 
 def run_resolved(parameters, progress=None):
-    """Run resolved parameters (:func:`~flexlink_impedance_controller.runs.parameters.resolve_run`).
+    """Run resolved parameters (:func:`.parameters.resolve_run`).
 
     Parameters
     ----------
