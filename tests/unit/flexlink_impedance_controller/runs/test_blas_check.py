@@ -40,3 +40,18 @@ def test_the_answer_is_kept_per_shape_and_a_disagreement_is_false(monkeypatch):
     assert blas_check._BLAS_CHECKED == {(3, 7): True, (5, 7): False}
     monkeypatch.setattr(blas_check, '_compiled_products', compiled)
     assert blas_agrees(differing) is False  # once per process and shape
+
+
+def test_the_dot_check_is_kept_per_length_and_a_disagreement_is_false(monkeypatch):
+    monkeypatch.setattr(blas_check, '_DOTS_CHECKED', {})
+    rng = np.random.default_rng(6)
+    agreeing, differing = rng.standard_normal(10), rng.standard_normal(4)
+    assert dots_agree(agreeing) is True
+    # Dot products one unit in the last place off: no, for that length only.
+    compiled = blas_check._compiled_dots
+    monkeypatch.setattr(blas_check, '_compiled_dots',
+                        lambda row, vectors: np.nextafter(compiled(row, vectors), np.inf))
+    assert dots_agree(differing) is False
+    assert dots_agree(agreeing) is True  # kept from the first check
+    assert blas_check._DOTS_CHECKED == {10: True, 4: False}
+    assert dots_agree() is True  # nothing to check (a law without a dot product)

@@ -119,8 +119,6 @@ _COLLOCATED_PD = int(CompiledKind.COLLOCATED_PD)
 # Slots of ``last_in``: the index of the last control instant computed compiled (-1: none
 # since the law was last resumed), then the law's running states it started from.
 _LAST_STEP, _LAST_BEFORE = 0, 1
-#: Most running states of a built-in law (the sliding-mode law's eta, sigma, u_{k-1}).
-_MAX_LAW_STATES = 3
 
 
 @njit(cache=True)
@@ -467,7 +465,8 @@ def build_run(scenario: Scenario, sets: Sequence[str] = (), duration: float | No
 
 
 def build_resolved(parameters: RunParameters, reuse_designs: bool = False) -> RunSetup:
-    """Plant, controller and schedule of resolved parameters, as :func:`.reference_engine.run_resolved`.
+    """Plant, controller and schedule of resolved parameters, as
+    :func:`.reference_engine.run_resolved`.
 
     Parameters
     ----------
@@ -556,7 +555,8 @@ def _run_length(forces, k, threshold, limit):
 
 def run_fast(scenario: Scenario, sets: Sequence[str] = (), duration: float | None = None,
              params_file: str | None = None, *, reuse_designs: bool = False) -> BatchResult:
-    """Run ``scenario`` with the compiled engine; same result as :func:`.reference_engine.run_batch`.
+    """Run ``scenario`` with the compiled engine; same result as
+    :func:`.reference_engine.run_batch`.
 
     Parameters
     ----------
@@ -585,7 +585,8 @@ def run_fast(scenario: Scenario, sets: Sequence[str] = (), duration: float | Non
 
 
 def run_fast_resolved(parameters: RunParameters) -> BatchResult:
-    """:func:`run_fast` of resolved parameters: the compiled twin of :func:`.reference_engine.run_resolved`.
+    """:func:`run_fast` of resolved parameters: the compiled twin of
+    :func:`.reference_engine.run_resolved`.
 
     Parameters
     ----------
@@ -660,7 +661,8 @@ def run_setup(setup: RunSetup) -> BatchResult:
     scalars = np.array([first_command, 0.0, float(plant.regime), 0.0, 0.0, 0.0, 0.0])
     law_state = controller.law.running_state()
     # The last compiled law step: its index, then the running states it started from.
-    last_in = np.full(_LAST_BEFORE + _MAX_LAW_STATES, -1.0)
+    # (one law for the whole run: its running states keep their size)
+    last_in = np.full(_LAST_BEFORE + law_state.size, -1.0)
     w = plant.augmented_state
     events: list[dict] = []
     exit_code, reason = 0, f'duration {scenario.duration_s:g} s reached'
