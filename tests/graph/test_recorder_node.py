@@ -203,6 +203,76 @@ def test_drained_batches_keep_the_order_of_arrival(node, tmp_path):
     assert changes > 0.8 * len(stored), changes
 
 
+def test_a_message_received_during_a_drain_waits_for_the_next_one(node, tmp_path,
+                                                                  monkeypatch):
+    """The drain takes the topics one after the other: a message of the first topic that
+    arrives while the second is taken is left for the next drain, while one of the second
+    topic received after it is taken now. The drain holds what was received after it started,
+    so the bag's log times still never go back (a recorder under load wrote them 20-60 us
+    out of order)."""
+    from rclpy.parameter import Parameter
+    recorder = recorder_node.RecorderNode(
+        context=node.context, parameter_overrides=[
+            Parameter('output', value=str(tmp_path / 'bag')),
+            Parameter('drain_period', value=0.1)])
+    first, second = (name for name, _ in recorder._recorded[:2])
+    data = _messages(1)
+    calls = []
+    waiting = {}
+
+    def take_waiting(subscription):
+        name = next(n for n, sub in recorder._recorded if sub is subscription)
+        calls.append(name)
+        if name == first and len(calls) == 1:  # first drain, first topic: nothing yet
+            waiting['started'] = time.time_ns()
+        elif name == second and 'late' not in waiting:
+            # First drain, second topic: a message of the first topic arrives now, after
+            # that topic was taken; this one came after it.
+            waiting['late'] = waiting['started'] + 1
+            return [(data[second], {'received_timestamp': waiting['started'] + 2})]
+        elif name == first and 'late' in waiting and 'taken' not in waiting:
+            waiting['taken'] = True
+            return [(data[first], {'received_timestamp': waiting['late']})]
+        return []
+
+    monkeypatch.setattr(recorder_node, 'take_waiting', take_waiting)
+    try:
+        recorder.drain()  # takes the second topic's message, received after it started
+        assert recorder.writer.message_count == 0
+        recorder.drain()
+        assert recorder.writer.message_count == 2
+    finally:
+        recorder.close_bag()
+        recorder.destroy_node()
+    stored = [(bag.contract_topic(topic).name, t_ns) for topic, _, t_ns, _ in bag.iter_raw(
+        tmp_path / 'bag')]
+    assert stored == [(first, waiting['started'] + 1), (second, waiting['started'] + 2)]
+
+
+def test_the_last_drain_writes_what_is_held(node, tmp_path, monkeypatch):
+    """A message held by a drain (received after it started) is written when the bag closes,
+    even when no drain comes after."""
+    from rclpy.parameter import Parameter
+    recorder = recorder_node.RecorderNode(
+        context=node.context, parameter_overrides=[
+            Parameter('output', value=str(tmp_path / 'bag')),
+            Parameter('drain_period', value=0.1)])
+    name = recorder._recorded[0][0]
+    later = time.time_ns() + 10**9  # received "after" the drain started
+    monkeypatch.setattr(recorder_node, 'take_waiting', lambda subscription: (
+        [(_messages(1)[name], {'received_timestamp': later})]
+        if subscription is recorder._recorded[0][1] else []))
+    try:
+        recorder.drain()
+        assert recorder.writer.message_count == 0
+        monkeypatch.setattr(recorder_node, 'take_waiting', lambda subscription: [])
+        recorder.close_bag()
+    finally:
+        recorder.destroy_node()
+    assert [(bag.contract_topic(topic).name, t_ns) for topic, _, t_ns, _ in bag.iter_raw(
+        tmp_path / 'bag')] == [(name, later)]
+
+
 def _nice_of_threads(pid):
     """The nice value of every thread of a process (``/proc/<pid>/task/*/stat`` field 19)."""
     values = []

@@ -12,7 +12,9 @@ per plant step): a timer takes every message waiting on them every ``drain_perio
 of wall time, writes them in the order they arrived (their DDS receive time, each topic in
 its own order) with that receive time as log time (the node's clock at the drain when
 ``use_sim_time`` is set), then publishes ``recorder_progress`` with the newest per-step
-stamp written. The plant's flow control therefore counts only what is in the bag. The
+stamp written. A message received after a drain started waits for the next drain (the topics
+are taken one after the other, so an earlier message of a topic already taken could come
+only then), so the log times in the bag never go back. The plant's flow control therefore counts only what is in the bag. The
 bag is closed after a last drain, so nothing that arrived is lost.
 
 Priority
@@ -33,6 +35,7 @@ Run: ``bag_recorder --ros-args -p output:=run1 [-p storage:=sqlite3] [-p scenari
 SIGINT / SIGTERM close the bag cleanly (exit 0).
 """
 
+import bisect
 import math
 import os
 from pathlib import Path
@@ -157,6 +160,8 @@ class RecorderNode(Node):
                  for topic, sub in zip(contract.RECORDED_TOPICS, self._subs)}
         self.writer = bag.open_writer(output, self.get_parameter('storage').value, custom,
                                       split_period_ns=period_ns, topic_names=names)
+        #: Messages taken by a drain but received after it started (see :meth:`drain`).
+        self._held: list[tuple[int, int, str, bytes]] = []
         self._unflushed = False
         self._progress_dirty = False
         self._announced = False
@@ -226,24 +231,43 @@ class RecorderNode(Node):
             self._write([(time.time_ns(), 0, topic_name, data)])
         return on_message
 
-    def drain(self, report: bool = True) -> None:
+    def drain(self, report: bool = True, final: bool = False) -> None:
         """Write every message waiting on the recorded subscriptions, in arrival order.
 
         Each topic's messages come in their order; across topics they are ordered by their
         DDS receive time (``received_timestamp``), which is also their log time (the node's
-        clock now, with ``use_sim_time``). ``recorder_progress`` reports the result unless
-        ``report`` is false.
+        clock now, with ``use_sim_time``). The topics are taken one after the other, so a
+        message received while the drain runs may be taken on one topic and missed on one
+        taken before it: what was received after the drain started is held for the next
+        drain (sorted with what that one takes), so the log times written never go back.
+        ``final`` (the last drain, :meth:`close_bag`) writes what is held too.
+        ``recorder_progress`` reports the result unless ``report`` is false.
+
+        Parameters
+        ----------
+        report : bool
+            Publish ``recorder_progress`` after writing.
+        final : bool
+            Write every message taken or held, whatever its receive time.
         """
         writer = self.writer
         if writer is None or writer.closed:
             return
-        batch: list[tuple[int, int, str, bytes]] = []
-        for name, subscription in self._recorded:
-            for data, info in take_waiting(subscription):
-                batch.append((info.get('received_timestamp') or time.time_ns(), len(batch),
-                              name, data))
+        started_ns = time.time_ns()  # the clock of received_timestamp (the system clock)
+        batch = [(received, index, name, data)
+                 for index, (received, _, name, data) in enumerate(self._held)]
+        if not final or self.context.ok():
+            for name, subscription in self._recorded:
+                for data, info in take_waiting(subscription):
+                    batch.append((info.get('received_timestamp') or time.time_ns(),
+                                  len(batch), name, data))
+        batch.sort()  # by receive time; the index keeps each topic's order on ties
+        if final:
+            self._held = []
+        else:
+            cut = bisect.bisect_right(batch, (started_ns, len(batch)))
+            batch, self._held = batch[:cut], batch[cut:]
         if batch:
-            batch.sort()  # by receive time; the index keeps each topic's order on ties
             self._write(batch, report)
 
     def _write(self, batch: Sequence[tuple[int, int, str, bytes]], report: bool = True) -> None:
@@ -351,8 +375,7 @@ class RecorderNode(Node):
     def close_bag(self) -> None:
         """Close the bag (idempotent) after a last drain: complete last chunk and final
         ``metadata.yaml``."""
-        if self.writer is not None and not self.writer.closed and self.context.ok():
-            self.drain(report=False)  # what arrived since the last drain
+        self.drain(report=False, final=True)  # what arrived since the last drain, and is held
         if self.writer is not None and not self.writer.closed:
             try:
                 self.writer.close()
