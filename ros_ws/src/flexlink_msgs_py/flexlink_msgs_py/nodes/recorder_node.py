@@ -14,8 +14,9 @@ its own order) with that receive time as log time (the node's clock at the drain
 ``use_sim_time`` is set), then publishes ``recorder_progress`` with the newest per-step
 stamp written. A message received after a drain started waits for the next drain (the topics
 are taken one after the other, so an earlier message of a topic already taken could come
-only then), so the log times in the bag never go back. The plant's flow control therefore counts only what is in the bag. The
-bag is closed after a last drain, so nothing that arrived is lost.
+only then), so the log times in the bag never go back. The plant's flow control therefore
+counts only what is in the bag. The bag is closed after a last drain, which writes what is
+held too, so nothing that arrived is lost.
 
 Priority
 --------
