@@ -64,6 +64,42 @@ def test_watch_draws_a_running_graph_without_a_display(tmp_path):
     assert (tmp_path / 'again.png').stat().st_size > 10_000
 
 
+def test_watch_ends_when_the_graph_leaves_without_its_end_event(tmp_path):
+    """A graph that stops without the scenario's end event reaching the watch (a fault, or a
+    watch starved of CPU when the last writer left) ends ``--exit-on-end`` too, once every
+    publisher of the watched topics is gone; before the first one came it waits."""
+    from support.rosgraph import RosGraph
+    from flexlink_msgs_py import contract
+    from flexlink_msgs_py.ros.qos import qos_profile
+    env = dict(os.environ, MPLBACKEND='Agg')
+    png = tmp_path / 'live.png'
+    graph = RosGraph('watch_leaving_graph')
+    watch = subprocess.Popen(
+        [executable('flexlink'), 'watch', '--output', str(png), '--exit-on-end', '--rate', '8'],
+        cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        wait_for(lambda: png.exists(), 'the first redraw', timeout=60, process=watch)
+        graph.spin_until(lambda: False, timeout=1.0)
+        assert watch.poll() is None  # no graph yet: it waits for one
+        publisher = graph.node.create_publisher(contract.TIP_STATE.python_class,
+                                                contract.TIP_STATE.name, qos_profile())
+        graph.spin_until(lambda: publisher.get_subscription_count() > 0, timeout=60)
+        for k in range(20):
+            publisher.publish(contract.build_tip_state(k * 1_000_000, 0.001 * k, 0.0))
+        graph.spin_until(lambda: False, timeout=1.0)
+        assert watch.poll() is None  # a graph without its end event: still watching
+        graph.node.destroy_publisher(publisher)
+        out, _ = watch.communicate(timeout=60)
+    finally:
+        if watch.poll() is None:
+            watch.kill()
+            watch.wait()
+        graph.close()
+    assert watch.returncode == 0, out
+    assert 'the graph left without its end event reaching the watch' in out, out
+    assert '20 messages drawn, 0 dropped' in out, out
+
+
 def test_watch_refuses_bad_arguments_in_one_line(tmp_path):
     env = dict(os.environ, MPLBACKEND='Agg')
     for arguments, text in [([], 'give --output PNG'), (['--host', '127.0.0.1'], '--host'),

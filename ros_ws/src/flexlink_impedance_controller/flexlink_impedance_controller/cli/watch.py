@@ -9,7 +9,10 @@ times a second; without a display it writes the figure to ``--output`` instead.
 
 Either way the watcher is a process of its own that only subscribes: the graph never waits
 for it, and its run, bag and numbers are the same with and without it. Ctrl-C ends it
-(exit 0); ``--exit-on-end`` ends the matplotlib view when the scenario ends the run.
+(exit 0); ``--exit-on-end`` ends the matplotlib view when the scenario ends the run, or when
+every publisher of the watched topics has left without that end event reaching the watch (a
+run that stopped on a fault, or ended while the watch was starved of CPU: DDS does not deliver
+what a writer that has gone left unacknowledged).
 """
 
 import argparse
@@ -50,7 +53,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                        help='also write the figure to this PNG at every redraw (without a '
                        'display: only there)')
     watch.add_argument('--exit-on-end', action='store_true',
-                       help='stop when the scenario ends the run (after a last redraw)')
+                       help='stop when the scenario ends the run, or when the graph leaves '
+                       'without that end event reaching the watch (after a last redraw)')
     watch.set_defaults(func=watch_command)
 
 
@@ -148,6 +152,8 @@ def _draw(args, context, domain):
         print(f'{PROG}: watching the graph of ROS domain {domain}, namespace {args.namespace}'
               + (f'; drawing into {args.output}' if args.output else ''), flush=True)
         period = 1.0 / args.rate
+        graph_seen = False  # a publisher of the watched topics was there
+        left = 0  # redraws since the last publisher left, nothing arriving
         try:
             while True:
                 if interactive:
@@ -156,7 +162,8 @@ def _draw(args, context, domain):
                         break  # the window was closed
                 else:
                     time.sleep(period)
-                view.ingest(node.frames.take(timeout=0))
+                frames = node.frames.take(timeout=0)
+                view.ingest(frames)
                 view.draw()
                 if interactive:
                     figure.canvas.draw_idle()
@@ -164,6 +171,14 @@ def _draw(args, context, domain):
                     view.save(args.output)
                 if args.exit_on_end and view.ended:
                     break
+                if args.exit_on_end:
+                    publishers = node.publisher_count()
+                    graph_seen = graph_seen or publishers > 0
+                    left = left + 1 if graph_seen and not publishers and not frames else 0
+                    if left >= 2:  # a redraw after they left got what was in flight
+                        print(f'{PROG}: the graph left without its end event reaching the '
+                              'watch', flush=True)
+                        break
         except KeyboardInterrupt:
             pass
     print(f'{PROG}: {view.decoded} messages drawn, {node.frames.dropped} dropped (queue full), '

@@ -62,6 +62,10 @@ class WatchNode(Node):
         """The resolved names of the watched topics."""
         return [s.topic_name for s in self._subs]
 
+    def publisher_count(self) -> int:
+        """How many publishers the graph has on the watched topics now (0: none, or gone)."""
+        return sum(self.count_publishers(name) for name in self.topic_names)
+
     def _callback(self, name):
         put = self.frames.put
 
