@@ -194,8 +194,18 @@ def test_every_message_is_the_bags_bytes_and_decodes_to_its_values(live):
     stored = {}
     for topic, msgtype, _, data in iter_raw(live['bag']):
         stored.setdefault(topic, []).append(data)
-    assert set(received) == set(stored) | {'/viewer/wall'}
+    assert '/viewer/wall' in received and set(received) <= set(stored) | {'/viewer/wall'}
+    # A topic with a few messages only (the scenario's events, the plant's faults) may have
+    # had them all before the server joined; none after the latest per-step join.
+    missing = set(stored) - set(received)
+    assert not {topic for topic in missing if contract_topic(topic).per_step}, missing
+    joined_ns = max(stamp_ns(received[topic][0][1])
+                    for topic in stored if contract_topic(topic).per_step)
+    for topic in missing:
+        assert max(stamp_ns(data) for data in stored[topic]) < joined_ns, topic
     for topic, datas in stored.items():
+        if topic not in received:
+            continue
         # The graph does not wait for a viewer: the server joins late (it discovers the
         # new graph's publishers while the plant already steps; seen: 0.01 to 0.89 s of this
         # run, the latest on a loaded machine), and may see a marker the recorder was not yet
