@@ -65,12 +65,11 @@ demo: $(STAMP)
 
 # With a Chromium on the machine, the test suite installs the app first (npm ci: 35 to 50 s
 # measured here) so the browser test runs; without one, or offline, that test is skipped.
-# The suite runs in one process by default (TEST_WORKERS=0: what CI runs). TEST_WORKERS=2 runs
-# it on two pytest-xdist worker processes (each in a ROS domain of its own, tests/conftest.py;
-# the tests of a module that share one module-scoped run stay on one worker, --dist
-# loadgroup): about half the time, but some real-time graph tests still fail under that load
-# now and then (docs/contributing.md).
-TEST_WORKERS ?= 0
+# The suite runs on two pytest-xdist worker processes (TEST_WORKERS=2, what CI runs), each in a
+# ROS domain of its own (tests/conftest.py); the tests of a module that share one module-scoped
+# run stay on one worker (--dist loadgroup). TEST_WORKERS=0 runs it in one process (about twice
+# as long; docs/contributing.md).
+TEST_WORKERS ?= 2
 test: $(STAMP)
 	-@if { $(CHROMIUM_FOUND); } >/dev/null && command -v npm >/dev/null; then \
 		$(MAKE) --no-print-directory $(FOXGLOVE_STAMP); fi
