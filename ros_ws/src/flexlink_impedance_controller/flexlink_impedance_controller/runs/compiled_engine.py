@@ -62,7 +62,6 @@ Semantics this engine follows (the reference engine's):
 """
 
 import copy
-from dataclasses import dataclass
 import math
 import sys
 from typing import Callable, Sequence
@@ -71,14 +70,14 @@ import warnings
 from flexlink_msgs_py.lockstep import CommandFault
 from flexlink_plant.contact import CONTACT, FREE
 from flexlink_plant.plant import (
-    EVENT_LEVELS, EVENT_MIN_DWELL, EVENT_TOLERANCE, FlexiblePlant, PlantDiverged,
+    EVENT_LEVELS, EVENT_MIN_DWELL, EVENT_TOLERANCE, PlantDiverged,
     plant_from_values, Regime)
 import numpy as np
 from numba import njit
 
 from flexlink_impedance_controller.runs.data import RunData
 from flexlink_impedance_controller.runs.reference_engine import (
-    apply_actions, BatchResult, run_resolved)
+    apply_actions, BatchResult, build_resolved, BuiltRun, run_resolved)
 from flexlink_impedance_controller.runs.blas_check import blas_agrees, dots_agree
 from flexlink_impedance_controller.runs.compiled_events import EVENT_DONE, event_step
 from flexlink_impedance_controller.runs.compiled_laws import (
@@ -90,11 +89,10 @@ from flexlink_impedance_controller.control.law_interface import (
 from flexlink_impedance_controller.runs.parameters import resolve_run, RunParameters
 from flexlink_impedance_controller.control.core import ControllerCore
 from flexlink_impedance_controller.scenario.schema import Scenario, TrajectoryKind
-from flexlink_impedance_controller.scenario.schedule import ScenarioSchedule
 from flexlink_impedance_controller.scenario.schedule import Phase
 
-__all__ = ['RunSetup', 'build_run', 'build_resolved', 'run_fast', 'run_fast_resolved',
-           'run_setup', 'blas_agrees', 'needs_compiling', 'warm_up']
+__all__ = ['build_run', 'run_fast', 'run_fast_resolved', 'run_built', 'blas_agrees',
+           'needs_compiling', 'warm_up']
 
 
 # Why _advance returned.
@@ -340,7 +338,7 @@ def warm_up(notice: Callable[[str], object] | None = None) -> None:
     if notice is not None and needs_compiling():
         notice(f'compiling the fast engine (once per environment, ~{COMPILE_TIME_S} s)...')
     empty, one, square = np.empty(0), np.zeros(1), np.zeros((1, 1))
-    # The argument types of run_setup's call (one signature: a second would compile again).
+    # The argument types of run_built's call (one signature: a second would compile again).
     cube = np.zeros((1, 1, 1))
     _advance(0, 0, 1, 0, 1, False, False, one, 0, 1.0, square, 0, square, 0, False, square,
              0, one, one, square, 0, 0, square, False, 0.0, 1.0, False, one, 1.0, one, one,
@@ -402,31 +400,8 @@ def _reused_plant(plant_values):
     return copy.deepcopy(prototype)
 
 
-@dataclass
-class RunSetup:
-    """Everything one run needs, built as :func:`.reference_engine.run_batch` builds it.
-
-    Attributes
-    ----------
-    scenario : Scenario
-        The effective scenario (``--set`` plant overrides and ``--duration`` applied).
-    plant_values, controller_values : dict
-        Resolved parameters.
-    plant : FlexiblePlant
-    controller : ControllerCore
-    schedule : ScenarioSchedule
-    """
-
-    scenario: Scenario
-    plant_values: dict
-    controller_values: dict
-    plant: FlexiblePlant
-    controller: ControllerCore
-    schedule: ScenarioSchedule
-
-
 def build_run(scenario: Scenario, sets: Sequence[str] = (), duration: float | None = None,
-              params_file: str | None = None, reuse_designs: bool = False) -> RunSetup:
+              params_file: str | None = None, reuse_designs: bool = False) -> BuiltRun:
     """Resolve the parameters and build plant, controller and schedule of one run.
 
     The parameters take the one route of both engines
@@ -448,7 +423,7 @@ def build_run(scenario: Scenario, sets: Sequence[str] = (), duration: float | No
 
     Returns
     -------
-    RunSetup
+    BuiltRun
 
     Raises
     ------
@@ -461,37 +436,15 @@ def build_run(scenario: Scenario, sets: Sequence[str] = (), duration: float | No
         raise TypeError(f'scenario must be a Scenario, found {type(scenario).__name__}')
     parameters = resolve_run(scenario, sets, params_file, duration,
                              check_design=not reuse_designs, with_text=not reuse_designs)
-    return build_resolved(parameters, reuse_designs)
+    return _built(parameters, reuse_designs)
 
 
-def build_resolved(parameters: RunParameters, reuse_designs: bool = False) -> RunSetup:
-    """Plant, controller and schedule of resolved parameters, as
-    :func:`.reference_engine.run_resolved`.
-
-    Parameters
-    ----------
-    parameters : RunParameters
-        From :func:`~flexlink_impedance_controller.runs.parameters.resolve_run`.
-    reuse_designs : bool
-        See :func:`build_run`.
-
-    Returns
-    -------
-    RunSetup
-    """
-    if not isinstance(parameters, RunParameters):
-        raise TypeError(f'parameters must be RunParameters, found '
-                        f'{type(parameters).__name__}')
-    scenario = parameters.scenario
-    plant_values, controller_values = parameters.plant, parameters.controller
-    plant = _reused_plant(plant_values) if reuse_designs else plant_from_values(plant_values)
-    try:
-        controller = _ReusingCore(controller_values) if reuse_designs else \
-            ControllerCore(controller_values, parameters.checked)
-    except DesignError as error:
-        raise DesignError(f'{scenario.source}: free-phase gains refused: {error}') from None
-    schedule = ScenarioSchedule(scenario, plant.step_ns)
-    return RunSetup(scenario, plant_values, controller_values, plant, controller, schedule)
+def _built(parameters: RunParameters, reuse_designs: bool) -> BuiltRun:
+    """:func:`.reference_engine.build_resolved`, with this process's designs and plants
+    reused when ``reuse_designs`` (see :func:`build_run`)."""
+    if reuse_designs:
+        return build_resolved(parameters, make_plant=_reused_plant, make_core=_ReusingCore)
+    return build_resolved(parameters)
 
 
 #: Laws the compiled engine has said it falls back for (one line per law and process).
@@ -517,7 +470,7 @@ def run_resolved_point(parameters: RunParameters, reuse_designs: bool = False) -
     name = parameters.controller.get('controller.law', DEFAULT_LAW)
     reason = law_not_compiled(name)
     if reason is None:
-        return run_setup(build_resolved(parameters, reuse_designs=reuse_designs))
+        return run_built(_built(parameters, reuse_designs))
     if name not in _FALLBACK_SAID:
         _FALLBACK_SAID.add(name)
         print(f'{reason}; running the reference engine', file=sys.stderr, flush=True)
@@ -598,11 +551,12 @@ def run_fast_resolved(parameters: RunParameters) -> BatchResult:
     -------
     BatchResult
     """
-    return run_setup(build_resolved(parameters))
+    return run_built(build_resolved(parameters))
 
 
-def run_setup(setup: RunSetup) -> BatchResult:
-    """Run a :class:`RunSetup` (:func:`build_run`, :func:`build_resolved`) to its end.
+def run_built(built: BuiltRun) -> BatchResult:
+    """Run a :class:`~.reference_engine.BuiltRun` (:func:`build_run`,
+    :func:`.reference_engine.build_resolved`) to its end.
 
     The plant and the law are read and written through their typed state interfaces only:
     :meth:`FlexiblePlant.stepping_data`, ``augmented_state``, ``regime``, ``resume``, and the
@@ -618,9 +572,9 @@ def run_setup(setup: RunSetup) -> BatchResult:
     ValueError
         When the law has no compiled form (not a built-in law).
     """
-    scenario, plant, controller, schedule = (setup.scenario, setup.plant, setup.controller,
-                                             setup.schedule)
-    plant_values, controller_values = setup.plant_values, setup.controller_values
+    scenario, plant, controller, schedule = (built.scenario, built.plant, built.controller,
+                                             built.schedule)
+    plant_values, controller_values = built.plant_values, built.controller_values
     max_abs = float(plant_values['command.max_abs'])
     step_ns = plant.step_ns
     n_states = plant.n_states

@@ -374,10 +374,15 @@ def resolve_run(scenario: Scenario, sets: Sequence[str] = (), params_file: str |
         try:
             checked = design_for_values(controller)
         except DesignError as error:
-            raise DesignError(f'{scenario.source}: free-phase gains refused: {error}') from None
+            raise free_phase_refused(scenario, error) from None
         if controller['controller.law'] != DEFAULT_LAW:
             probe_law(law, checked, plant, effective, controller['controller.law'])
     return RunParameters(effective, plant, controller, checked)
+
+
+def free_phase_refused(scenario: Scenario, error: DesignError) -> DesignError:
+    """The error of a run whose free-phase gains the design refuses (named by its scenario)."""
+    return DesignError(f'{scenario.source}: free-phase gains refused: {error}')
 
 
 def probe_law(law: type[ControlLaw], checked: tuple[Any, Any, list[str]],

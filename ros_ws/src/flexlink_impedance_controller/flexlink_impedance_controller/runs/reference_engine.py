@@ -37,15 +37,18 @@ import numpy as np
 from flexlink_msgs_py.contract import ScenarioEvent
 from flexlink_msgs_py.lockstep import CommandGate, GateMode
 from flexlink_msgs_py.plant_protocol import DelayQueue, Taken, TakenSource
-from flexlink_plant.plant import PlantDiverged, plant_from_values
+from flexlink_plant.plant import FlexiblePlant, PlantDiverged, plant_from_values
 
 from flexlink_impedance_controller.runs.data import RunData
-from flexlink_impedance_controller.runs.parameters import resolve_run, RunParameters
+from flexlink_impedance_controller.design.errors import DesignError
+from flexlink_impedance_controller.runs.parameters import (
+    free_phase_refused, resolve_run, RunParameters)
 from flexlink_impedance_controller.control.core import ControllerCore
 from flexlink_impedance_controller.scenario.schedule import ScenarioSchedule, SwitchAction
 from flexlink_impedance_controller.scenario.schema import Scenario
 
-__all__ = ['BatchResult', 'run_batch', 'run_resolved', 'apply_actions']
+__all__ = ['BatchResult', 'BuiltRun', 'build_resolved', 'run_batch', 'run_resolved',
+           'apply_actions']
 
 
 @dataclass
@@ -117,6 +120,68 @@ def apply_actions(actions: list[SwitchAction], controller: ControllerCore,
     return None
 
 
+@dataclass
+class BuiltRun:
+    """Everything one run needs, built from its resolved parameters (:func:`build_resolved`).
+
+    Attributes
+    ----------
+    scenario : Scenario
+        The effective scenario (``--set`` plant overrides and ``--duration`` applied).
+    plant_values, controller_values : dict
+        Resolved parameters.
+    plant : FlexiblePlant
+    controller : ControllerCore
+    schedule : ScenarioSchedule
+    """
+
+    scenario: Scenario
+    plant_values: dict
+    controller_values: dict
+    plant: FlexiblePlant
+    controller: ControllerCore
+    schedule: ScenarioSchedule
+
+
+def build_resolved(parameters: RunParameters,
+                   make_plant: Callable[[dict], FlexiblePlant] = plant_from_values,
+                   make_core: Callable[..., ControllerCore] = ControllerCore) -> BuiltRun:
+    """Plant, controller and schedule of resolved parameters: what both engines run.
+
+    Parameters
+    ----------
+    parameters : RunParameters
+        From :func:`~flexlink_impedance_controller.runs.parameters.resolve_run`.
+    make_plant : callable
+        ``make_plant(plant_values)``: a plant in its initial state (a sweep's gives a copy of
+        one built once).
+    make_core : callable
+        ``make_core(controller_values, checked)``: the controller core (a sweep's remembers
+        its validations).
+
+    Returns
+    -------
+    BuiltRun
+
+    Raises
+    ------
+    DesignError
+        When the free-phase gains are refused (named by the scenario).
+    """
+    if not isinstance(parameters, RunParameters):
+        raise TypeError(f'parameters must be RunParameters, found '
+                        f'{type(parameters).__name__}')
+    scenario = parameters.scenario
+    plant_values, controller_values = parameters.plant, parameters.controller
+    plant = make_plant(plant_values)
+    try:
+        controller = make_core(controller_values, parameters.checked)
+    except DesignError as error:
+        raise free_phase_refused(scenario, error) from None
+    schedule = ScenarioSchedule(scenario, plant.step_ns)
+    return BuiltRun(scenario, plant_values, controller_values, plant, controller, schedule)
+
+
 def run_batch(scenario: Scenario, sets: Sequence[str] = (), duration: float | None = None,
               params_file: str | None = None, progress: Callable[..., object] | None = None,
               plant_sets: Sequence[str] = ()) -> 'BatchResult':
@@ -158,15 +223,11 @@ def run_resolved(parameters, progress=None):
     -------
     BatchResult
     """
-    if not isinstance(parameters, RunParameters):
-        raise TypeError(f'parameters must be RunParameters, found '
-                        f'{type(parameters).__name__}')
-    scenario = parameters.scenario
-    plant_values, controller_values = parameters.plant, parameters.controller
-    plant = plant_from_values(plant_values)
+    built = build_resolved(parameters)
+    scenario, plant, controller, schedule = (built.scenario, built.plant, built.controller,
+                                             built.schedule)
+    plant_values, controller_values = built.plant_values, built.controller_values
     model = plant.model
-    controller = ControllerCore(controller_values, parameters.checked)
-    schedule = ScenarioSchedule(scenario, plant.step_ns)
     period_ns = controller.grid.period_ns
     delay = plant_values['control.delay_steps']
     gate = CommandGate(plant_values['command.max_abs'], GateMode.LOCKSTEP, plant.last_command,
