@@ -12,29 +12,10 @@ import pytest
 
 from flexlink_examples.hub_impedance import FORCE_FEEDBACK
 from support.rosgraph import executable
-from support.laws import CASE_A, EXAMPLE, REPO
+from support.laws import CASE_A, EXAMPLE, own_parameter_scenario as scenario_text, REPO
 from support.run_compare import compare
 
 OWN = FORCE_FEEDBACK.name
-
-
-def scenario_text(free='', contact=''):
-    """A scenario reaching the wall at 0.6 s; ``free`` / ``contact``: more gain lines."""
-    return ('name: own_parameter\n'
-            'duration: 0.8\n'
-            'plant:\n'
-            '  wall.position: 0.1\n'
-            'free:\n'
-            '  gains:\n'
-            '    validation.strict: false\n'
-            + free
-            + '  desired: {kind: ramp, start: 0.08, rate: 0.05}\n'
-            'contact:\n'
-            '  detect: {force_threshold: 0.05, debounce_steps: 3}\n'
-            '  gains:\n'
-            '    impedance.stiffness: 12.5\n'
-            + contact
-            + '  desired: {kind: constant, offset_from_wall: 0.02}\n')
 
 
 def test_an_unknown_parameter_for_the_chosen_law_exits_2_with_one_line(tmp_path):

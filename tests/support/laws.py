@@ -15,6 +15,27 @@ EXAMPLE_SETS = ['--set', f'controller.law={EXAMPLE}', '--set', 'validation.stric
 #: The controller's defaults.
 DEFAULTS = {spec.name: spec.default for spec in CONTROLLER_NODE_SPECS}
 
+
+def own_parameter_scenario(free: str = '', contact: str = '') -> str:
+    """A scenario (YAML text) reaching the wall at 0.6 s; ``free`` / ``contact``: more gain
+    lines."""
+    return ('name: own_parameter\n'
+            'duration: 0.8\n'
+            'plant:\n'
+            '  wall.position: 0.1\n'
+            'free:\n'
+            '  gains:\n'
+            '    validation.strict: false\n'
+            + free
+            + '  desired: {kind: ramp, start: 0.08, rate: 0.05}\n'
+            'contact:\n'
+            '  detect: {force_threshold: 0.05, debounce_steps: 3}\n'
+            '  gains:\n'
+            '    impedance.stiffness: 12.5\n'
+            + contact
+            + '  desired: {kind: constant, offset_from_wall: 0.02}\n')
+
+
 BAD_LAWS = textwrap.dedent('''
     import math
     from flexlink_examples.hub_impedance import HubImpedanceLaw

@@ -5,7 +5,6 @@ Small grids and short runs: each point is checked against the batch engine run t
 cluster on 127.0.0.1 (two worker processes) and always closes it.
 """
 
-from pathlib import Path
 
 import pytest
 
@@ -13,9 +12,7 @@ from flexlink_impedance_controller.cli.main import main
 from flexlink_impedance_controller.scenario.schema import load_scenario
 from flexlink_impedance_controller.experiments.simulated_sweep import (
     parse_axis, read_results, RESULTS_FILE, run_simsweep, SimSweep)
-
-SCENARIO = Path(__file__).resolve().parents[2] / 'scenarios' / 'case_a.yaml'
-DURATION = 2.0
+from support.simulated_sweeps import DURATION, SCENARIO, serial_results, small_sweep
 
 
 @pytest.fixture(scope='module')
@@ -25,18 +22,12 @@ def scenario():
 
 @pytest.fixture(scope='module')
 def sweep(scenario):
-    """2 x 2 points: a free-phase stiffness (one refused) and the wall stiffness."""
-    axes = [parse_axis('impedance.stiffness=4:16'), parse_axis('wall.stiffness=100:400:log')]
-    return SimSweep(scenario, axes, 4, DURATION)
+    return small_sweep(scenario)
 
 
 @pytest.fixture(scope='module')
 def serial(sweep, tmp_path_factory):
-    """The sweep computed in this process: index -> record."""
-    folder = tmp_path_factory.mktemp('serial')
-    computed, total = run_simsweep(sweep, folder, workers=1)
-    assert computed == total == 4
-    return read_results(folder)
+    return serial_results(sweep, tmp_path_factory.mktemp('serial'))
 
 
 def test_local_processes_equal_serial(sweep, serial, tmp_path):

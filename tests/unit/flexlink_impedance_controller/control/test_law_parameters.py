@@ -21,7 +21,7 @@ from flexlink_impedance_controller.control.core import ControllerCore
 from flexlink_impedance_controller.scenario.schema import load_scenario, ScenarioError
 from flexlink_impedance_controller.design.settings import CONTROLLER_NODE_SPECS
 from flexlink_msgs_py.params import ParameterError
-from support.laws import CASE_A, EXAMPLE
+from support.laws import CASE_A, EXAMPLE, own_parameter_scenario as scenario_text
 
 OWN = FORCE_FEEDBACK.name
 SETS = [f'controller.law={EXAMPLE}', 'validation.strict=false']
@@ -41,25 +41,6 @@ OWN_LAWS = textwrap.dedent('''
         parameters = ParamTable(HubImpedanceLaw.parameters.specs
                                 + (ParamSpec('impedance.extra', float, 1.0, 'a gain'),))
 ''')
-
-
-def scenario_text(free='', contact=''):
-    """A scenario reaching the wall at 0.6 s; ``free`` / ``contact``: more gain lines."""
-    return ('name: own_parameter\n'
-            'duration: 0.8\n'
-            'plant:\n'
-            '  wall.position: 0.1\n'
-            'free:\n'
-            '  gains:\n'
-            '    validation.strict: false\n'
-            + free
-            + '  desired: {kind: ramp, start: 0.08, rate: 0.05}\n'
-            'contact:\n'
-            '  detect: {force_threshold: 0.05, debounce_steps: 3}\n'
-            '  gains:\n'
-            '    impedance.stiffness: 12.5\n'
-            + contact
-            + '  desired: {kind: constant, offset_from_wall: 0.02}\n')
 
 
 def test_the_example_declares_its_own_parameter_and_the_route_carries_it():

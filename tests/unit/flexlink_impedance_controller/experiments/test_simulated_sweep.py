@@ -6,7 +6,6 @@ cluster on 127.0.0.1 (two worker processes) and always closes it.
 """
 
 import json
-from pathlib import Path
 
 from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
@@ -27,10 +26,9 @@ from flexlink_impedance_controller.experiments.simulated_sweep_linear import (
 from flexlink_impedance_controller.experiments.simulated_sweep_maps import linear_boundary
 from flexlink_impedance_controller.experiments import simulated_sweep_linear
 from flexlink_msgs_py.params import ParameterError
+from support.simulated_sweeps import DURATION, SCENARIO, serial_results, small_sweep
 
-SCENARIO = Path(__file__).resolve().parents[4] / 'scenarios' / 'case_a.yaml'
 SCENARIO_OBJECT = load_scenario(SCENARIO)
-DURATION = 2.0
 
 
 @pytest.fixture(scope='module')
@@ -40,18 +38,12 @@ def scenario():
 
 @pytest.fixture(scope='module')
 def sweep(scenario):
-    """2 x 2 points: a free-phase stiffness (one refused) and the wall stiffness."""
-    axes = [parse_axis('impedance.stiffness=4:16'), parse_axis('wall.stiffness=100:400:log')]
-    return SimSweep(scenario, axes, 4, DURATION)
+    return small_sweep(scenario)
 
 
 @pytest.fixture(scope='module')
 def serial(sweep, tmp_path_factory):
-    """The sweep computed in this process: index -> record."""
-    folder = tmp_path_factory.mktemp('serial')
-    computed, total = run_simsweep(sweep, folder, workers=1)
-    assert computed == total == 4
-    return read_results(folder)
+    return serial_results(sweep, tmp_path_factory.mktemp('serial'))
 
 
 def test_axis_parsing_and_grid():
