@@ -214,7 +214,11 @@ def maps_figure(sweep: SimSweep, records: dict[int, dict[str, Any]],
             if sweep.axes[1].log:
                 ax.set_yscale('log')
         if handles:
-            ax.legend(handles=handles, fontsize='small', loc='best', framealpha=0.85)
+            # A map is filled everywhere, so matplotlib's 'best' place (which it finds by
+            # testing every cell of the mesh: about 2 s for a 50 x 50 sweep) is a corner over
+            # the data anyway: the upper right one, where it put it on the README's sweep.
+            ax.legend(handles=handles, fontsize='small', framealpha=0.85,
+                      loc='best' if len(sweep.axes) == 1 else 'upper right')
         ax.set_title(title)
     note = ''
     if len(sweep.axes) > 2:
