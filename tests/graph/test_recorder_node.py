@@ -178,8 +178,8 @@ def test_clean_stop_keeps_everything(node, tmp_path, sig, storage):
 def test_drained_batches_keep_the_order_of_arrival(node, tmp_path):
     """The recorder writes in batches (one drain every 50 ms here, hundreds of messages of
     every topic each), yet each topic's messages are stored in the order they were published
-    and, across topics, in the order they arrived: interleaved, with log times (their DDS
-    receive times) that never decrease. (DDS orders each topic; a reader may see two topics
+    and, across topics, in the order they arrived, with log times (their DDS receive times)
+    that never decrease. (DDS orders each topic; a reader may see two topics
     of one publisher in another order when it falls behind, and the bag keeps that order.)"""
     proc, out = _start(tmp_path, 'drain_period:=0.05', 'split.period:=0.1')
     try:
@@ -196,11 +196,12 @@ def test_drained_batches_keep_the_order_of_arrival(node, tmp_path):
         assert _same_lists([data for topic, _, data in stored if topic == name], messages), name
     log_times = [t_ns for _, t_ns, _ in stored]
     assert log_times == sorted(log_times)
-    # Interleaved as they came, not one topic after the other per batch: nearly every
-    # message follows one of another topic (batch by batch there would be about 11 changes
-    # per drain, a few hundred in all).
-    changes = sum(a[0] != b[0] for a, b in zip(stored, stored[1:]))
-    assert changes > 0.8 * len(stored), changes
+    # The log times are each message's own receive time, not one time per drain (with which
+    # one topic after the other per batch would pass the check above): nearly all distinct.
+    # So the order is the order of arrival, interleaved as DDS delivered it (how much
+    # depends on the load: more than 80 % of the messages follow one of another topic on an
+    # idle machine, 70 % was seen under the test suite's two workers).
+    assert len(set(log_times)) > 0.9 * len(log_times)
 
 
 def test_a_message_received_during_a_drain_waits_for_the_next_one(node, tmp_path,
