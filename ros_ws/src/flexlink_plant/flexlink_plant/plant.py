@@ -476,10 +476,11 @@ class FlexiblePlant:
         commands = np.broadcast_to(np.asarray(commands, dtype=float), states.shape[:1])
         forces = np.broadcast_to(np.asarray(forces, dtype=float), states.shape[:1])
         torques = np.zeros(states.shape[0])
+        term = np.empty_like(torques)  # each term's products, in place (no temporaries)
         for index, coefficient in self._tau_terms:
             column = commands if index == self.n_states else states[:, index]
-            torques += coefficient * column
-        torques += self._tau_force * forces
+            torques += np.multiply(coefficient, column, out=term)
+        torques += np.multiply(self._tau_force, forces, out=term)
         return float(torques[0]) if single else torques
 
     def _torque_of(self, w, force):

@@ -157,7 +157,7 @@ def _advance(k, n_steps, step_ns, duration_ns, control_every, pending, fresh, w,
         else:
             force = 0.0
         for i in range(n_states):
-            states[k, i] = w[i]
+            states[i, k] = w[i]
         t_s = (k * step_ns) * 1e-9
         times[k] = t_s
         xs[k] = x
@@ -581,10 +581,14 @@ def run_built(built: BuiltRun) -> BatchResult:
     n_modes = plant.model.n_modes
     duration_ns = int(round(scenario.duration_s * 1e9))
     n_steps = duration_ns // step_ns + 1
-    states = np.full((n_steps, n_states), np.nan)
-    times, xs, x_dots, forces = (np.full(n_steps, np.nan) for _ in range(4))
-    x_ds, x_d_dots, x_d_ddots, us, applied, surfaces, etas, imps = (
-        np.full(n_steps, np.nan) for _ in range(8))
+    # One row per state (each state's series contiguous, the run's arrays views of these).
+    # The plant's series are written at every step a run records (by _advance at the top of
+    # each step, by the reference steps below), x_d' and x_d'' at every step the law may
+    # read back (sync_law): not filled first. What is written at control instants only, or
+    # not at the last step, starts as NaN.
+    states = np.empty((n_states, n_steps))
+    times, xs, x_dots, forces, x_d_dots, x_d_ddots = (np.empty(n_steps) for _ in range(6))
+    x_ds, us, applied, surfaces, etas, imps = (np.full(n_steps, np.nan) for _ in range(6))
     first_command = plant.last_command
     data = plant.stepping_data()
     (stacked_free, stacked_contact), (count_free, count_contact) = (data.stacked,
@@ -630,8 +634,8 @@ def run_built(built: BuiltRun) -> BatchResult:
         if j < 0:
             return  # no compiled control instant since the law was last resumed
         measurement = Measurement(
-            float(states[j, 0]), float(states[j, n_modes + 1]), states[j, 1:n_modes + 1].copy(),
-            states[j, n_modes + 2:].copy(), float(xs[j]), float(x_dots[j]), float(forces[j]))
+            float(states[0, j]), float(states[n_modes + 1, j]), states[1:n_modes + 1, j].copy(),
+            states[n_modes + 2:, j].copy(), float(xs[j]), float(x_dots[j]), float(forces[j]))
         desired = Desired(float(x_ds[j]), float(x_d_dots[j]), float(x_d_ddots[j]))
         before = last_in[_LAST_BEFORE:_LAST_BEFORE + law_state.size].copy()
         outputs = (float(surfaces[j]), float(imps[j]), float(etas[j]))
@@ -684,7 +688,7 @@ def run_built(built: BuiltRun) -> BatchResult:
                 return j + 1
             j += 1
             x, x_dot, force, _, _ = plant.measurements()
-            states[j] = plant.state
+            states[:, j] = plant.state
             times[j] = (j * step_ns) * 1e-9
             xs[j], x_dots[j], forces[j] = x, x_dot, force
             if schedule.finished(j):
@@ -740,12 +744,12 @@ def run_built(built: BuiltRun) -> BatchResult:
         x_d, x_d_dot, x_d_ddot = schedule.desired(t_s)
         x_ds[k], x_d_dots[k], x_d_ddots[k] = x_d, x_d_dot, x_d_ddot
         if k % _control_every(controller, step_ns) == 0:
-            q = states[k, 1:n_modes + 1].copy()
-            q_dot = states[k, n_modes + 2:].copy()
+            q = states[1:n_modes + 1, k].copy()
+            q_dot = states[n_modes + 2:, k].copy()
             # A law's fault gives NaN (ControllerCore.compute): refused by the gate.
             u = controller.compute(float(xs[k]), float(x_dots[k]), q, q_dot, force, x_d,
-                                   x_d_dot, x_d_ddot, float(states[k, 0]),
-                                   float(states[k, n_modes + 1]))
+                                   x_d_dot, x_d_ddot, float(states[0, k]),
+                                   float(states[n_modes + 1, k]))
             us[k] = u
             surfaces[k], imps[k], etas[k] = controller.last_outputs()
             control(u)
@@ -772,15 +776,22 @@ def run_built(built: BuiltRun) -> BatchResult:
         raise PlantDiverged(f'the run ended after its first state: {reason}')
     # x_d is what the scenario publishes: at control instants only (desired_tip answers the
     # states the controller computes on).
-    x_ds[:size][np.arange(size) % _control_every(controller, step_ns) != 0] = math.nan
-    z = states[:size]
-    force_column = forces[:size].copy()
+    every = _control_every(controller, step_ns)
+    if every > 1:
+        x_ds[:size][np.arange(size) % every != 0] = math.nan
+
+    def kept(values):
+        """The first ``size`` values: a view of the whole run's buffer, a copy of the part of
+        one that ended early (so the run does not hold the buffer of its full duration)."""
+        return values[..., :size] if size == n_steps else values[..., :size].copy()
+    z = kept(states).T  # (size, n_states) views, one state's series contiguous
+    force_column = kept(forces)
     held = np.concatenate(([first_command], applied[:size - 1]))
 
     def at_application(values):
         """The controller's outputs at the step their command applies (lead steps later)."""
         if not lead:
-            return values[:size].copy()
+            return kept(values)
         column = np.full(size, math.nan)
         column[lead:] = values[:max(size - lead, 0)]
         return column
@@ -790,11 +801,10 @@ def run_built(built: BuiltRun) -> BatchResult:
         (CommandFault.LIMIT, int(scalars[_REFUSED]) - non_finite),
         (CommandFault.NON_FINITE, non_finite)) if count}
     run = RunData(
-        t=times[:size].copy(), theta=z[:, 0].copy(), theta_dot=z[:, n_modes + 1].copy(),
-        q=z[:, 1:n_modes + 1].copy(), q_dot=z[:, n_modes + 2:].copy(), x=xs[:size].copy(),
-        x_dot=x_dots[:size].copy(), force=force_column,
+        t=kept(times), theta=z[:, 0], theta_dot=z[:, n_modes + 1], q=z[:, 1:n_modes + 1],
+        q_dot=z[:, n_modes + 2:], x=kept(xs), x_dot=kept(x_dots), force=force_column,
         tau=np.asarray(plant.hub_torques(z, held, force_column)),
-        u=at_application(us), x_d=x_ds[:size].copy(), s=at_application(surfaces),
+        u=at_application(us), x_d=kept(x_ds), s=at_application(surfaces),
         eta=at_application(etas), impedance_error=at_application(imps), events=events,
         metadata={'scenario': scenario, 'engine': 'fast', 'plant': plant_values,
                   'controller': controller_values, 'exit_code': exit_code,
