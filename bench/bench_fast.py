@@ -17,6 +17,13 @@
    wall.stiffness=30:3000:log --axis impedance.stiffness=10:25 --duration 10`` with 2,500
    points (target <= 6 s wall) and 10,000 points (target <= 20 s), ``--workers 2``, as a
    subprocess.
+5. What bounds those sweeps from below: the same command with 4 points (the command's own
+   time: imports, the compiled functions loaded, the pool, the tables and maps), and a
+   seeded sample of the 2,500-point grid run in this process, each point's CPU time and
+   the time of its compiled steps alone (``_advance``, the loop that stays bit-identical to
+   the reference by calling the same BLAS products). ``4-point wall + points x compiled
+   steps per point / workers`` is what a sweep takes with everything else (the verdicts,
+   the set-up, the records) at zero cost.
 
 OpenBLAS threads are limited to one (unless ``OPENBLAS_NUM_THREADS`` is set). The load
 average is printed with the figures: on a machine shared with other jobs they are upper
@@ -180,6 +187,39 @@ def sweep_wall(points):
     return wall, summary
 
 
+def sweep_point_costs(sample=200, seed=0):
+    """Per point of the README's 2,500-point grid, ``sample`` drawn points in this process:
+    ``(mean CPU ms, mean ms in the compiled steps, points run)`` (refused points count with
+    their cost; the compiled steps are timed around each call of ``_advance``)."""
+    import random
+    from flexlink_impedance_controller.experiments import simulated_sweep
+    from flexlink_impedance_controller.runs import compiled_engine
+
+    scenario = load_scenario(SCENARIO)
+    axes = [simulated_sweep.parse_axis(axis) for axis in SWEEP_AXES]
+    points = list(enumerate(simulated_sweep.grid_points(axes, 2500)))
+    drawn = random.Random(seed).sample(points, sample)
+    simulated_sweep._evaluate_chunk(scenario, drawn[:4], 10.0)  # loaded and warmed first
+    advance = compiled_engine._advance
+    spent = [0.0]
+
+    def timed(*args):
+        start = time.perf_counter()
+        try:
+            return advance(*args)
+        finally:
+            spent[0] += time.perf_counter() - start
+    compiled_engine._advance = timed
+    try:
+        start = time.process_time()
+        records = simulated_sweep._evaluate_chunk(scenario, drawn, 10.0)
+        cpu = time.process_time() - start
+    finally:
+        compiled_engine._advance = advance
+    ran = sum(record['status'] == 'ok' for record in records)
+    return 1e3 * cpu / sample, 1e3 * spent[0] / sample, ran
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--repeat', type=int, default=3)
@@ -196,6 +236,9 @@ def main():
     loads['laws'] = load_average()
     per_step = 1.0 / (max(factors) * 1000.0)
     ratio = floor / per_step
+    point_cpu, point_steps, ran = sweep_point_costs()
+    loads['points'] = load_average()
+    fixed, _ = sweep_wall(4)
     sweeps = {}
     for points in sorted(TARGET_SWEEP):
         if points > 2500 and args.skip_large:
@@ -228,6 +271,15 @@ def main():
               f'after {loads[f"sweep {points}"]}): {summary}')
         if wall > target:
             missed.append(f'sweep {points}')
+    print(f'sweep points, 200 drawn from the 2,500-point grid ({ran} run, the rest refused), '
+          f'one process: {point_cpu:.1f} ms of CPU per point, of which the compiled steps '
+          f'{point_steps:.1f} ms (load after {loads["points"]}); the command with 4 points: '
+          f'{fixed:.1f} s wall')
+    for points, target in sorted(TARGET_SWEEP.items()):
+        bound = fixed + points * point_steps * 1e-3 / SWEEP_WORKERS
+        print(f'  {points} points on {SWEEP_WORKERS} processes with all but the compiled steps '
+              f'at zero cost: {bound:.1f} s (target <= {target:.0f} s); at the CPU per point: '
+              f'{fixed + points * point_cpu * 1e-3 / SWEEP_WORKERS:.1f} s')
     if missed:
         print('MISSED: ' + ', '.join(missed))
         return 1

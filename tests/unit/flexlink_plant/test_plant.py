@@ -1,5 +1,6 @@
 """Exact stepping of the plant against independent references and conservation laws."""
 
+import copy
 import dataclasses
 import math
 
@@ -249,3 +250,25 @@ def test_the_stepping_interface_gives_the_steps_own_numbers_and_resumes_a_state(
     off = FlexiblePlant(ModalModel(PAPER_BEAM, 4), WallParameters.defaults(enabled=False))
     assert not off.stepping_data().wall_active
     assert not off.stepping_data().levels[0].any()
+
+
+def test_a_copy_steps_as_a_deep_copy_and_leaves_the_original_alone():
+    model = ModalModel(PAPER_BEAM, 4)
+    plant = FlexiblePlant(model, WallParameters.defaults(position=0.16, stiffness=1000.0), 1e-3)
+    plant.reset(0.155)
+    for _ in range(50):
+        plant.step(0.5)  # towards the wall: contact events on the original's record
+    original_state, original_events = plant.augmented_state, list(plant.contact_events)
+    twin, deep = plant.copy(), copy.deepcopy(plant)
+    for k in range(400):
+        u = 0.8 * math.sin(0.05 * k)
+        twin.step(u)
+        deep.step(u)
+    assert len(twin.contact_events) > len(original_events)
+    assert np.array_equal(twin.augmented_state, deep.augmented_state)
+    assert twin.contact_events == deep.contact_events and twin.regime == deep.regime
+    assert np.array_equal(plant.augmented_state, original_state)
+    assert plant.contact_events == original_events
+    twin.set_wall(WallParameters.defaults(position=0.2, stiffness=10.0))
+    assert plant.wall.stiffness == 1000.0
+    assert np.array_equal(plant.stepping_data().stacked[1], deep.stepping_data().stacked[1])

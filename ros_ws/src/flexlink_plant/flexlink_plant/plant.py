@@ -31,6 +31,7 @@ costs one matrix-vector product and a check of the sub-grid values; only when a 
 lies outside the regime is the event located (the same algorithm as before, from scratch).
 """
 
+import copy
 from dataclasses import dataclass
 import math
 from typing import Any, Mapping, Optional
@@ -305,6 +306,19 @@ class FlexiblePlant:
         return (self._row_force / self._force_scale,)
 
     # --- state --------------------------------------------------------------------------
+
+    def copy(self) -> 'FlexiblePlant':
+        """A plant in this one's state and configuration that steps on its own.
+
+        The plant never changes its matrices in place (:meth:`set_wall` and the steps bind new
+        ones), so the copy shares them and copies what does change in place: the state vector
+        and the list of contact events. It steps as a ``copy.deepcopy`` of the plant does,
+        without copying the propagators and event grids.
+        """
+        twin = copy.copy(self)
+        twin._w = self._w.copy()
+        twin.contact_events = list(self.contact_events)
+        return twin
 
     def reset(self, tip_position: float, theta_dot: float = 0.0, q: Optional[ArrayLike] = None,
               q_dot: Optional[ArrayLike] = None, time_ns: int = 0) -> None:

@@ -61,7 +61,6 @@ Semantics this engine follows (the reference engine's):
   the run one control instant later.
 """
 
-import copy
 import math
 import sys
 from typing import Callable, Sequence
@@ -388,7 +387,8 @@ def _reused_plant(plant_values):
     Building a plant (the modal model, both regimes' propagators and their sub-step grids)
     is a pure function of its values; a sweep builds the same plant at every point of an
     axis that leaves it unchanged. The copy is the plant :func:`plant_from_values` builds,
-    array for array (the same computation, done once), in its initial state.
+    array for array (the same computation, done once), in its initial state
+    (:meth:`FlexiblePlant.copy`: the matrices shared, the state its own).
     """
     key = repr(sorted(plant_values.items()))
     prototype = _PLANTS.get(key)
@@ -397,7 +397,7 @@ def _reused_plant(plant_values):
         if len(_PLANTS) >= PLANT_LIMIT:
             _PLANTS.clear()
         _PLANTS[key] = prototype
-    return copy.deepcopy(prototype)
+    return prototype.copy()
 
 
 def build_run(scenario: Scenario, sets: Sequence[str] = (), duration: float | None = None,
