@@ -27,7 +27,7 @@
 
 OpenBLAS threads are limited to one (unless ``OPENBLAS_NUM_THREADS`` is set). The load
 average is printed with the figures: on a machine shared with other jobs they are upper
-bounds. Each engine and floor figure is the best of ``--repeat`` runs.
+bounds. Each engine and floor figure is the best of ``--repeat`` runs (at least 5).
 
 Usage: ``python bench/bench_fast.py [--repeat N] [--skip-large]``. Prints the figures last;
 exits 1 when a target is missed.
@@ -228,7 +228,7 @@ def main():
     args = parser.parse_args()
     missed = []
     loads = {'start': load_average()}
-    factors, short, metadata = engine_rtf(args.repeat)
+    factors, short, metadata = engine_rtf(max(args.repeat, 5))
     loads['engine'] = load_average()
     floor, shape = floor_per_step(repeat=max(args.repeat, 5))
     loads['floor'] = load_average()
