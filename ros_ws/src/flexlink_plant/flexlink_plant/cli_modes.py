@@ -18,11 +18,6 @@ import json
 import math
 import sys
 
-from flexlink_msgs_py.params import ParameterError, resolve_parameters
-
-from flexlink_plant.model import BeamParameters, ModalModel
-from flexlink_plant.params import BEAM_SPECS, PLANT_SPECS
-
 __all__ = ['register', 'modes_command', 'NODE_NAME']
 
 #: Node whose parameter-file section is read.
@@ -73,6 +68,9 @@ def _modes_report(values):
         ``static_compliance_exact`` [m/N]) and ``convergence``, the same checks for every
         n = 1 .. ``n_modes``. Values are JSON-serialisable.
     """
+    from flexlink_plant.model import BeamParameters, ModalModel
+    from flexlink_plant.params import BEAM_SPECS
+
     beam = BeamParameters.from_values(values)
     n_modes = values['plant.modes']
     model = ModalModel(beam, n_modes)
@@ -157,6 +155,11 @@ def modes_command(args: argparse.Namespace) -> int:
     int
         The exit code: 0 success, 2 bad input.
     """
+    # The parameters and the model here, not at the top: building the flexlink parser
+    # (register) imports this module, and needs neither.
+    from flexlink_msgs_py.params import ParameterError, resolve_parameters
+    from flexlink_plant.params import PLANT_SPECS
+
     try:
         values = resolve_parameters(PLANT_SPECS, params_file=args.params_file,
                                     node_names=(NODE_NAME,), sets=args.sets)

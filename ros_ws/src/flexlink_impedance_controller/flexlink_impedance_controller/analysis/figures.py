@@ -10,10 +10,11 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from flexlink_impedance_controller.runs.data import contact_setup, RunData, UNITS
+from flexlink_impedance_controller.runs.data import contact_setup, RunData
+from flexlink_impedance_controller.runs.units import UNITS
+from flexlink_impedance_controller.analysis.views import PLOT_SERIES
 
-__all__ = ['FIGURE_QUANTITIES', 'write_figures', 'write_overlay', 'with_gaps', 'PLOT_SERIES',
-           'plot_series_names', 'draw_series']
+__all__ = ['FIGURE_QUANTITIES', 'write_figures', 'write_overlay', 'with_gaps', 'draw_series']
 
 #: (attribute or mode, y label, file stem, title) of the per-quantity figures. The modal
 #: coordinates of the mass-normalised modes are in m kg^0.5 (:data:`rundata.UNITS`).
@@ -190,27 +191,6 @@ def write_overlay(run_dir: str | Path, runs: dict[Any, RunData]) -> dict[str, Pa
                          ' (' + ', '.join(str(k) for k in runs) + ')')
 
 
-#: Series of ``flexlink plot``: name -> (RunData quantity, y label, title).
-PLOT_SERIES = {
-    'tip': ('x', f'x [{UNITS["x"]}]', 'Tip position (x_d dashed, wall dotted)'),
-    'force': ('force', f'f [{UNITS["force"]}]', 'Contact force'),
-    'u': ('u', f'u [{UNITS["u"]}]', 'Hub command'),
-    'theta': ('theta', f'theta [{UNITS["theta"]}]', 'Hub angle'),
-    'theta_dot': ('theta_dot', f'theta_dot [{UNITS["theta_dot"]}]', 'Hub angular velocity'),
-    's': ('s', f's [{UNITS["s"]}]', 'Sliding variable'),
-    'eta': ('eta', f'eta [{UNITS["eta"]}]', 'Impedance integral'),
-    'impedance_error': ('impedance_error', f'impedance error [{UNITS["impedance_error"]}]',
-                        'Impedance error'),
-}
-#: Largest mode index ``flexlink plot`` names (q1 .. q4: the plant's default modes).
-PLOT_MODES = 4
-
-
-def plot_series_names() -> tuple:
-    """Every series name ``flexlink plot --series`` accepts, in the order listed."""
-    return tuple(PLOT_SERIES) + tuple(f'q{i}' for i in range(1, PLOT_MODES + 1))
-
-
 def _series_spec(name):
     if name in PLOT_SERIES:
         return PLOT_SERIES[name]
@@ -225,7 +205,7 @@ def draw_series(run: RunData, names: Sequence[str], title: str = '', figure: Any
     ----------
     run : RunData
     names : sequence of str
-        Series of :func:`plot_series_names` (``tip``, ``force``, ``u``, ``q1``, ...).
+        Series of :func:`.views.plot_series_names` (``tip``, ``force``, ``u``, ``q1``, ...).
     title : str
         The figure's title (the scenario's name is added when the run knows it).
     figure : matplotlib.figure.Figure, optional

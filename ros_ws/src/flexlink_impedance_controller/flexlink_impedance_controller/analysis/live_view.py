@@ -21,14 +21,14 @@ from flexlink_msgs_py.bag.io import deserialize
 from flexlink_msgs_py.bag.metadata import contract_topic
 from flexlink_msgs_py.foxglove.stream import wall_position
 
-__all__ = ['LiveView', 'WATCHED_TOPICS', 'WINDOW_S', 'MAX_POINTS', 'layout_path',
+from flexlink_impedance_controller.analysis.views import WINDOW_S
+
+__all__ = ['LiveView', 'WATCHED_TOPICS', 'MAX_POINTS', 'layout_path',
            'LAYOUT_FILE']
 
 #: The topics the view reads.
 WATCHED_TOPICS = (contract.TIP_STATE, contract.DESIRED_TIP, contract.CONTACT_WRENCH,
                   contract.COMMAND, contract.BEAM_MARKER, contract.SCENARIO_EVENTS)
-#: Simulated time shown [s].
-WINDOW_S = 5.0
 #: Samples kept per series (a 1 kHz graph: 20 s).
 MAX_POINTS = 20_000
 #: The Foxglove layout shipped in the package's share/ (``foxglove/flexlink.json``).

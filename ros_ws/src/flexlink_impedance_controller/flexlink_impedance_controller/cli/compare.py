@@ -14,14 +14,10 @@ import math
 from pathlib import Path
 import sys
 
-from flexlink_msgs_py.errors import OutputError
-from flexlink_msgs_py.params import ParameterError
-
-from flexlink_impedance_controller.experiments.compare import (
-    check_report_output, default_output, resolve_laws, run_laws, table_rows, write_report)
-from flexlink_impedance_controller.design.errors import DesignError
 from flexlink_impedance_controller.runs.engines import Engine
-from flexlink_impedance_controller.scenario.schema import ScenarioError
+
+# The experiment's modules are imported by compare_command, not here: building the flexlink
+# parser (register) imports this module, and needs none of them.
 
 __all__ = ['register', 'compare_command']
 
@@ -69,6 +65,13 @@ def _short(value):
 
 def compare_command(args: argparse.Namespace) -> int:
     """``flexlink compare``; return the exit code."""
+    from flexlink_msgs_py.errors import OutputError
+    from flexlink_msgs_py.params import ParameterError
+    from flexlink_impedance_controller.design.errors import DesignError
+    from flexlink_impedance_controller.experiments.compare import (
+        check_report_output, default_output, resolve_laws, run_laws, table_rows, write_report)
+    from flexlink_impedance_controller.scenario.schema import ScenarioError
+
     try:
         check_report_output(args.output)
         resolved = resolve_laws(args.scenario, args.laws, args.sets, args.params_file,

@@ -13,25 +13,14 @@ analysed instead (the sampled spectral radius free and against each wall).
 import argparse
 import json
 import sys
-from typing import Any, Sequence
+from typing import Any, Sequence, TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:
+    from flexlink_plant.model import BeamParameters
+    from flexlink_impedance_controller.design.settings import ControllerSettings
 
-from flexlink_msgs_py.params import ParameterError, resolve_parameters, validate_value
-from flexlink_plant.model import BeamParameters, ModalModel
-from flexlink_plant.params import PLANT_SPECS
-
-from flexlink_impedance_controller.design.closed_loop import analyze_design
-from flexlink_impedance_controller.control.law_interface import (
-    DEFAULT_LAW, LawError, load_law, sampled_linear_loop)
-from flexlink_impedance_controller.design.text import (
-    analysis_to_dict, format_analysis, format_limits, limits_to_dict)
-from flexlink_impedance_controller.design.errors import DesignError
-from flexlink_impedance_controller.runs.parameters import parse_plant_sets, simulated_plant_values
-from flexlink_impedance_controller.design.settings import ControllerSettings, DESIGN_SPECS
-from flexlink_impedance_controller.design.surface import design_surface
-from flexlink_impedance_controller.control.law_parameters import (
-    law_in_file, law_in_sets, law_name_in, law_own_specs)
+# The design modules are imported by the functions that use them, not here: building the
+# flexlink parser (register) imports this module, and needs none of them.
 
 __all__ = ['register', 'design_command', 'NODE_NAME', 'add_parameter_options', 'resolve_design',
            'check_wall_stiffness']
@@ -51,7 +40,7 @@ def add_parameter_options(parser: argparse.ArgumentParser, set_help: str = '') -
 
 
 def resolve_design(params_file: str | None, sets: Sequence[str]
-                   ) -> tuple[dict[str, Any], ControllerSettings, BeamParameters]:
+                   ) -> tuple[dict[str, Any], 'ControllerSettings', 'BeamParameters']:
     """The design parameters as the controller node resolves them.
 
     Defaults, then the parameter file (sections ``/**`` and :data:`NODE_NAME`), then ``sets``;
@@ -73,6 +62,12 @@ def resolve_design(params_file: str | None, sets: Sequence[str]
     ------
     ParameterError
     """
+    from flexlink_msgs_py.params import resolve_parameters
+    from flexlink_plant.model import BeamParameters
+    from flexlink_impedance_controller.control.law_parameters import (
+        law_in_file, law_in_sets, law_name_in, law_own_specs)
+    from flexlink_impedance_controller.design.settings import ControllerSettings, DESIGN_SPECS
+
     law = law_in_sets(sets)
     if law is None and params_file is not None:
         law = law_in_file(params_file, NODE_NAME)
@@ -81,9 +76,6 @@ def resolve_design(params_file: str | None, sets: Sequence[str]
                                 node_names=(NODE_NAME,), sets=sets,
                                 extra_names={NODE_NAME: [spec.name for spec in own]})
     return values, ControllerSettings.from_values(values), BeamParameters.from_values(values)
-
-
-_WALL_STIFFNESS = next(spec for spec in PLANT_SPECS if spec.name == 'wall.stiffness')
 
 
 def check_wall_stiffness(value: float, option: str = '--contact-stiffness',
@@ -103,8 +95,12 @@ def check_wall_stiffness(value: float, option: str = '--contact-stiffness',
     ParameterError
         Naming the option, the value and the rule.
     """
+    from flexlink_msgs_py.params import ParameterError, validate_value
+    from flexlink_plant.params import PLANT_SPECS
+
+    wall_stiffness = next(spec for spec in PLANT_SPECS if spec.name == 'wall.stiffness')
     try:
-        value = validate_value(_WALL_STIFFNESS, value)
+        value = validate_value(wall_stiffness, value)
     except ParameterError as error:
         raise ParameterError(f'{option} {value!r} refused: {str(error).partition(": ")[2]} '
                              '[N/m] (the rule of wall.stiffness)') from None
@@ -134,6 +130,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def design_command(args: argparse.Namespace) -> int:
     """``flexlink design``; return the exit code."""
+    from flexlink_msgs_py.params import ParameterError
+    from flexlink_plant.model import BeamParameters, ModalModel
+    from flexlink_impedance_controller.control.law_interface import DEFAULT_LAW
+    from flexlink_impedance_controller.design.closed_loop import analyze_design
+    from flexlink_impedance_controller.design.errors import DesignError
+    from flexlink_impedance_controller.design.surface import design_surface
+    from flexlink_impedance_controller.design.text import (
+        analysis_to_dict, format_analysis, format_limits, limits_to_dict)
+    from flexlink_impedance_controller.runs.parameters import (
+        parse_plant_sets, simulated_plant_values)
+
     try:
         values, settings, beam = resolve_design(args.params_file, args.sets)
         stiffnesses = args.contact_stiffness
@@ -182,6 +189,12 @@ def _other_law(args, values, settings, plant_model, stiffnesses):
     :class:`~.law_interface.LinearLaw` is then closed with the plant, free and against each
     wall (:func:`~.law_interface.sampled_linear_loop`).
     """
+    import numpy as np
+
+    from flexlink_impedance_controller.control.law_interface import (
+        LawError, load_law, sampled_linear_loop)
+    from flexlink_impedance_controller.design.errors import DesignError
+
     name = settings.controller_law
     try:
         law = load_law(name)

@@ -13,9 +13,10 @@ import sys
 from typing import TYPE_CHECKING
 from pathlib import Path
 
-import numpy as np
+from flexlink_impedance_controller.analysis.views import plot_series_names
 
-from flexlink_impedance_controller.analysis.figures import draw_series, plot_series_names
+# NumPy, the figures and the bag readers are imported by the functions that use them, not here:
+# building the flexlink parser (register) imports this module, and needs only the series' names.
 
 if TYPE_CHECKING:
     from flexlink_impedance_controller.runs.data import RunData
@@ -74,6 +75,8 @@ def read_run_csv(path: Path) -> 'RunData':
     figure, and its ``summary.json`` gives the wall.
     """
     import json
+
+    import numpy as np
 
     from flexlink_impedance_controller.runs.data import RunData
 
@@ -136,6 +139,8 @@ def _interactive_backend() -> bool:
 
 def plot_command(args: argparse.Namespace) -> int:
     """``flexlink plot``; return the exit code."""
+    from flexlink_impedance_controller.analysis.figures import draw_series
+
     path = Path(args.run)
     try:
         run, folder = _load(path)

@@ -15,30 +15,21 @@ import os
 from pathlib import Path
 import sys
 import time
-from typing import Any
+from typing import Any, TYPE_CHECKING
 
-import yaml
-
-from flexlink_msgs_py.bag.metadata import BagError
-from flexlink_msgs_py.domains import DomainError, reserve_domain
 from flexlink_msgs_py.errors import one_line
-from flexlink_msgs_py.params import ParameterError
-from flexlink_plant.plant import PlantDiverged
 
-from flexlink_impedance_controller.analysis.claims import claims
-from flexlink_impedance_controller.runs.data import run_columns, run_setup
-from flexlink_impedance_controller.analysis.metrics import summarize
-from flexlink_impedance_controller.analysis.report import tuned_comparison, write_csv, write_report
-from flexlink_impedance_controller.analysis.figures import write_overlay
-from flexlink_impedance_controller.runs.engines import choose_engine, Engine, run_engine
-from flexlink_impedance_controller.design.errors import DesignError
-from flexlink_impedance_controller.nodes.graph import run_processes, run_single, safe_stop
+from flexlink_impedance_controller.runs.engines import Engine
 from flexlink_impedance_controller.runs.progress import ProgressLine, time_left_text
 from flexlink_impedance_controller.runs.folder import (
     check_output, create_run_folder, read_status, RunState, RunStatus, write_summary)
-from flexlink_impedance_controller.runs.parameters import (
-    CONTROLLER_NODE, PLANT_NODE, resolve_run, RunParameters)
-from flexlink_impedance_controller.scenario.schema import load_scenario, ScenarioError
+
+if TYPE_CHECKING:
+    from flexlink_impedance_controller.runs.parameters import RunParameters
+
+# The parameter route, the engines, the graph, the bags and the analysis are imported by the
+# functions that use them, not here: building the flexlink parser (register) imports this
+# module, and needs only argparse and the light modules above.
 
 __all__ = ['register', 'run_command', 'batch_command', 'analyze_command',
            'node_parameters', 'analysis_folder', 'RUN_BAG_NAME']
@@ -170,6 +161,9 @@ def _run_dir(args, scenario, suffix=''):
 def _load(args):
     """Resolve every scenario's parameters (the one route) and check the output location,
     before anything starts."""
+    from flexlink_impedance_controller.runs.parameters import resolve_run
+    from flexlink_impedance_controller.scenario.schema import load_scenario
+
     loaded = [(path, resolve_run(load_scenario(path), args.sets, args.params_file,
                                  args.duration, args.plant_sets)) for path in args.scenarios]
     check_output(args.output, bool(args.output) and len(args.scenarios) == 1)
@@ -182,6 +176,12 @@ def _analyze_run(run, folder, exit_code, end_reason, engine, wall_time_s=None, c
 
     ``summary.json`` is written by :func:`runfolder.write_summary`, the one writer.
     """
+    from flexlink_impedance_controller.analysis.claims import claims
+    from flexlink_impedance_controller.analysis.metrics import summarize
+    from flexlink_impedance_controller.analysis.report import (
+        tuned_comparison, write_csv, write_report)
+    from flexlink_impedance_controller.runs.data import run_columns, run_setup
+
     summary = summarize(run)
     claim_list = claims(run, summary)
     setup = run_setup(run)
@@ -214,6 +214,13 @@ def _print_outputs(folder, summary):
 
 def batch_command(args: argparse.Namespace) -> int:
     """Run scenarios with the ROS-free engine and write summary.json (and figures)."""
+    from flexlink_msgs_py.params import ParameterError
+    from flexlink_plant.plant import PlantDiverged
+    from flexlink_impedance_controller.analysis.figures import write_overlay
+    from flexlink_impedance_controller.design.errors import DesignError
+    from flexlink_impedance_controller.runs.engines import choose_engine, run_engine
+    from flexlink_impedance_controller.scenario.schema import ScenarioError
+
     try:
         loaded = _load(args)
     except (ScenarioError, ParameterError, DesignError, ValueError) as error:
@@ -292,6 +299,8 @@ def analyze_command(args: argparse.Namespace) -> int:
     A run folder's bag (``runs/<run>/bag``) is analysed into its run folder; any other bag
     ``B`` into ``B_analysis`` beside it; ``--output`` names the folder.
     """
+    from flexlink_msgs_py.bag.metadata import BagError
+    from flexlink_impedance_controller.analysis.figures import write_overlay
     from flexlink_impedance_controller.runs.bag_data import run_from_bag, topic_tables
     runs = {}
     code = 0
@@ -399,7 +408,7 @@ def analysis_folder(bag_dir: Path) -> Path:
 
 # --- run -------------------------------------------------------------------------------------
 
-def node_parameters(parameters: RunParameters, scenario_path: Path, bag_dir: Path,
+def node_parameters(parameters: 'RunParameters', scenario_path: Path, bag_dir: Path,
                     storage: str) -> dict[str, Any]:
     """The ROS parameter file of a run: one section per node.
 
@@ -416,6 +425,8 @@ def node_parameters(parameters: RunParameters, scenario_path: Path, bag_dir: Pat
     -----
     The sections are keyed ``/**/<node>`` so that they apply in any namespace.
     """
+    from flexlink_impedance_controller.runs.parameters import CONTROLLER_NODE, PLANT_NODE
+
     supervised = {'run.exit_on_end': False}  # flexlink run stops its nodes itself
     return {
         f'/**/{PLANT_NODE}': {'ros__parameters': dict(parameters.plant_node_values(),
@@ -431,6 +442,8 @@ def node_parameters(parameters: RunParameters, scenario_path: Path, bag_dir: Pat
 
 def _ros_yaml(sections):
     """Dump with floats kept as floats (``1.0``, not ``1``) so ROS types match."""
+    import yaml
+
     def fix(value):
         if isinstance(value, dict):
             # An empty list has no ROS type: leave it out (the node's default is empty).
@@ -443,6 +456,11 @@ def _ros_yaml(sections):
 
 def run_command(args: argparse.Namespace) -> int:
     """Run scenarios through the ROS 2 node graph, record bags and analyse them."""
+    from flexlink_msgs_py.domains import DomainError
+    from flexlink_msgs_py.params import ParameterError
+    from flexlink_impedance_controller.design.errors import DesignError
+    from flexlink_impedance_controller.scenario.schema import ScenarioError
+
     try:
         loaded = _load(args)
     except (ScenarioError, ParameterError, DesignError, ValueError) as error:
@@ -462,6 +480,8 @@ def _reserve_domain(requested):
     Every concurrent ``flexlink run`` on this machine gets a domain of its own
     (:mod:`flexlink_msgs_py.domains`), so runs never exchange a message.
     """
+    from flexlink_msgs_py.domains import DomainError, reserve_domain
+
     if requested is not None:
         return reserve_domain(requested)
     text = os.environ.get('ROS_DOMAIN_ID', '').strip() or '0'
@@ -483,6 +503,10 @@ def _reserve_domain(requested):
 
 def _run_all(args, loaded, domain_id):
     """The body of :func:`run_command`: each scenario's graph, bag and analysis."""
+    from flexlink_msgs_py.bag.metadata import BagError
+    from flexlink_impedance_controller.analysis.figures import write_overlay
+    from flexlink_impedance_controller.nodes.graph import run_processes, run_single, safe_stop
+
     code = 0
     runs = {}
     for path, parameters in loaded:

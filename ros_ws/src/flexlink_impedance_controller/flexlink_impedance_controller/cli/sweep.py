@@ -29,28 +29,12 @@ from pathlib import Path
 import sys
 import time
 
-from flexlink_msgs_py.params import ParameterError
+from flexlink_impedance_controller.cli.design import add_parameter_options
+from flexlink_impedance_controller.experiments.defaults import (
+    AXES, DEFAULT_AXES, DEFAULT_POINTS, DEFAULT_RANGES, DEFAULT_STIFFNESSES, ImpedanceAxes)
 
-from flexlink_impedance_controller.analysis.claims import (
-    PAPER_CONTACT_IMPEDANCE, PAPER_FREE_IMPEDANCE)
-from flexlink_impedance_controller.cli.design import (
-    add_parameter_options, check_wall_stiffness, resolve_design)
-from flexlink_impedance_controller.control.law_interface import DEFAULT_LAW, load_law
-from flexlink_impedance_controller.design.errors import DesignError
-from flexlink_impedance_controller.scenario.schema import load_scenario, ScenarioError
-from flexlink_impedance_controller.design.settings import check_plant_modes
-from flexlink_impedance_controller.runs.folder import check_output
-from flexlink_impedance_controller.experiments.simulated_sweep import (
-    check_sweep_output, DEFAULT_AXES, grid_points, parse_axis, PointStatus, read_definition,
-    read_results, run_simsweep, SimSweep, SPEC_FILE, SweepFileError)
-from flexlink_impedance_controller.experiments.simulated_sweep_maps import (
-    linear_boundary, write_maps, write_points_csv)
-from flexlink_impedance_controller.design.surface import impedance_roots
-from flexlink_impedance_controller.experiments.stability_map import (
-    AXES, boundary_summary, DEFAULT_POINTS, DEFAULT_RANGES, DEFAULT_STIFFNESSES, impedance_of,
-    ImpedanceAxes, run_sweep, write_csv, write_png)
-from flexlink_impedance_controller.runs.parameters import run_law
-from flexlink_impedance_controller.experiments.law_stability_map import gives_linear_form
+# The design, the map and the sweep are imported by the functions that run them, not here:
+# building the flexlink parser (register) imports this module, and needs only the defaults.
 
 __all__ = ['register', 'sweep_command', 'MAX_POINTS']
 
@@ -128,6 +112,19 @@ def sweep_command(args: argparse.Namespace) -> int:
     """``flexlink sweep`` (the linear map, or ``--simulate``); return the exit code."""
     if getattr(args, 'simulate', None) is not None or getattr(args, 'resume', None):
         return _simulate(args)
+    from flexlink_msgs_py.params import ParameterError
+    from flexlink_impedance_controller.analysis.claims import (
+        PAPER_CONTACT_IMPEDANCE, PAPER_FREE_IMPEDANCE)
+    from flexlink_impedance_controller.cli.design import check_wall_stiffness, resolve_design
+    from flexlink_impedance_controller.control.law_interface import DEFAULT_LAW, load_law
+    from flexlink_impedance_controller.design.errors import DesignError
+    from flexlink_impedance_controller.design.settings import check_plant_modes
+    from flexlink_impedance_controller.design.surface import impedance_roots
+    from flexlink_impedance_controller.experiments.law_stability_map import gives_linear_form
+    from flexlink_impedance_controller.experiments.stability_map import (
+        boundary_summary, impedance_of, run_sweep, write_csv, write_png)
+    from flexlink_impedance_controller.runs.folder import check_output
+
     try:
         sets = list(args.sets)
         if not any(text.partition('=')[0].strip() == 'impedance.mass' for text in sets):
@@ -225,6 +222,16 @@ class _Progress:
 
 def _simulate(args):
     """``sweep --simulate``: full scenario runs over a parameter grid; return the exit code."""
+    from flexlink_msgs_py.params import ParameterError
+    from flexlink_impedance_controller.design.errors import DesignError
+    from flexlink_impedance_controller.experiments.simulated_sweep import (
+        check_sweep_output, grid_points, parse_axis, PointStatus, read_definition,
+        read_results, run_simsweep, SimSweep, SPEC_FILE, SweepFileError)
+    from flexlink_impedance_controller.experiments.simulated_sweep_maps import (
+        linear_boundary, write_maps, write_points_csv)
+    from flexlink_impedance_controller.runs.parameters import run_law
+    from flexlink_impedance_controller.scenario.schema import load_scenario, ScenarioError
+
     try:
         output = args.resume or args.output
         scenario_path = args.simulate

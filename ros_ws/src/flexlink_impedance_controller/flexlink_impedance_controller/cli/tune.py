@@ -22,22 +22,14 @@ import time
 from typing import Sequence
 
 from flexlink_msgs_py.errors import OutputError
-from flexlink_msgs_py.params import ParameterError
 
-from flexlink_impedance_controller.cli.design import check_wall_stiffness
-from flexlink_impedance_controller.control.law_interface import DEFAULT_LAW, load_law
-from flexlink_impedance_controller.design.errors import DesignError
+from flexlink_impedance_controller.experiments.defaults import (
+    DEFAULT_MAX_IMPEDANCE_ERROR, DEFAULT_VARY, EXTRA_WALLS)
 from flexlink_impedance_controller.runs.progress import time_left_text
-from flexlink_impedance_controller.runs.parameters import resolve_run
-from flexlink_impedance_controller.control.core import design_for_values
-from flexlink_impedance_controller.scenario.schema import load_scenario, ScenarioError
-from flexlink_impedance_controller.experiments.tuner_confirm import confirm_all, softest_corner
-from flexlink_impedance_controller.experiments.margins import (
-    DEFAULT_MAX_IMPEDANCE_ERROR, DEFAULT_VARY, EXTRA_WALLS, problem_for_scenarios)
-from flexlink_impedance_controller.experiments.tuner import (
-    evaluation_to_dict, tune, write_params_file)
-from flexlink_impedance_controller.experiments.law_tuner import (
-    confirm_law, evaluation_dict, law_params_document, tunable_ranges, tune_law)
+
+# The design, the margins, the tuners and the batch runs are imported by the functions that use
+# them, not here: building the flexlink parser (register) imports this module, and needs only
+# the defaults.
 
 __all__ = ['register', 'tune_command', 'output_path', 'RUNS']
 
@@ -92,6 +84,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _parse_vary(texts: Sequence) -> tuple:
     """``NAME=FRACTION`` texts -> ((name, fraction), ...) with aliases resolved."""
+    from flexlink_msgs_py.params import ParameterError
+
     result = []
     for text in texts:
         name, sep, value = text.partition('=')
@@ -240,6 +234,10 @@ def _check_output(output):
 
 def _check_arguments(args, scenarios):
     """Every number of the command line and the output, before minutes of search."""
+    from flexlink_msgs_py.params import ParameterError
+    from flexlink_impedance_controller.cli.design import check_wall_stiffness
+    from flexlink_impedance_controller.runs.parameters import resolve_run
+
     for option, value in (('--max-impedance-error', args.max_impedance_error),
                           ('--max-command', args.max_command)):
         if not (math.isfinite(value) and value > 0):
@@ -257,6 +255,9 @@ def _check_arguments(args, scenarios):
 
 def _accepted_file(problem, best, ok):
     """Why the best design would not make a parameter file the controller accepts, or ''."""
+    from flexlink_impedance_controller.control.core import design_for_values
+    from flexlink_impedance_controller.design.errors import DesignError
+
     if not ok:
         return (f'no design within the bound (--max-impedance-error '
                 f'{problem.max_impedance_error:g}) is stable in every checked loop')
@@ -269,6 +270,17 @@ def _accepted_file(problem, best, ok):
 
 def tune_command(args: argparse.Namespace) -> int:
     """``flexlink tune``; return the exit code."""
+    from flexlink_msgs_py.params import ParameterError
+    from flexlink_impedance_controller.control.law_interface import DEFAULT_LAW, load_law
+    from flexlink_impedance_controller.design.errors import DesignError
+    from flexlink_impedance_controller.experiments.law_tuner import tunable_ranges
+    from flexlink_impedance_controller.experiments.margins import problem_for_scenarios
+    from flexlink_impedance_controller.experiments.tuner import (
+        evaluation_to_dict, tune, write_params_file)
+    from flexlink_impedance_controller.experiments.tuner_confirm import (
+        confirm_all, softest_corner)
+    from flexlink_impedance_controller.scenario.schema import load_scenario, ScenarioError
+
     try:
         scenarios = [load_scenario(path) for path in args.scenarios]
         if args.output is not None:
@@ -360,6 +372,10 @@ def _law_row(label, evaluation):
 
 def _tune_law(args, scenarios, problem):
     """``flexlink tune`` for a law other than the sliding-mode law (:mod:`.law_tuner`)."""
+    from flexlink_msgs_py.params import ParameterError
+    from flexlink_impedance_controller.experiments.law_tuner import (
+        confirm_law, evaluation_dict, law_params_document, tune_law)
+
     start = time.monotonic()
     try:
         result = tune_law(problem, n_starts=args.starts, budget=args.budget, seed=args.seed)

@@ -23,7 +23,11 @@ import time
 from flexlink_msgs_py.cli.bag import add_server_arguments, server_host
 from flexlink_msgs_py.errors import InputError
 
-from flexlink_impedance_controller.analysis.live_view import layout_path, WINDOW_S
+from flexlink_impedance_controller.analysis.views import WINDOW_S
+
+# The live view, the watcher's node and the Foxglove server are imported by the functions that
+# run them, not here: building the flexlink parser (register) imports this module, and needs
+# none of them.
 
 __all__ = ['register', 'watch_command', 'DEFAULT_RATE_HZ']
 
@@ -104,6 +108,7 @@ def watch_command(args: argparse.Namespace) -> int:
 
 def _serve(args, context, domain):
     from flexlink_msgs_py.foxglove.stream import check_port
+    from flexlink_impedance_controller.analysis.live_view import layout_path
     from flexlink_impedance_controller.nodes.watch_node import serve_foxglove
 
     def ready(url):

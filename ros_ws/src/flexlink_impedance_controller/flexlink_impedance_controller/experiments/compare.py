@@ -43,10 +43,11 @@ from flexlink_impedance_controller.design.closed_loop import (
 from flexlink_impedance_controller.control.law_interface import (
     LawError, LinearLaw, load_law, sampled_linear_loop)
 from flexlink_impedance_controller.runs.engines import choose_engine, Engine, EngineRun, run_engine
-from flexlink_impedance_controller.experiments.margins import DEFAULT_VARY, plant_corners
+from flexlink_impedance_controller.experiments.defaults import DEFAULT_VARY
+from flexlink_impedance_controller.experiments.margins import plant_corners
 from flexlink_impedance_controller.analysis.metrics import summarize
 from flexlink_impedance_controller.design.errors import DesignError
-from flexlink_impedance_controller.runs.data import UNITS
+from flexlink_impedance_controller.runs.units import UNITS
 from flexlink_impedance_controller.runs.folder import json_ready
 from flexlink_impedance_controller.runs.parameters import resolve_run, RunParameters
 from flexlink_impedance_controller.scenario.schema import load_scenario

@@ -2,8 +2,9 @@
 
 A :class:`TuneProblem` lists what a tuning run checks: the gain sets of the scenarios (free and
 contact impedance targets), the walls (``validation.contact_stiffness`` plus
-:data:`EXTRA_WALLS`) and the corners of the plant uncertainty (:func:`plant_corners`). The
-design is always made on the nominal beam; only the plant the loop is closed with changes.
+:data:`.defaults.EXTRA_WALLS`) and the corners of the plant uncertainty
+(:func:`plant_corners`). The design is always made on the nominal beam; only the plant the
+loop is closed with changes.
 :class:`MarginEvaluator` gives, for candidate ``vibration.poles``, the worst-case decay margin
 
     sigma = -ln(rho) / T_c,   rho = max spectral radius over every checked loop,
@@ -27,17 +28,11 @@ from flexlink_impedance_controller.design.closed_loop import HeldLoop, impedance
 from flexlink_impedance_controller.design.errors import DesignError
 from flexlink_impedance_controller.design.settings import ControllerSettings
 from flexlink_impedance_controller.design.surface import design_surface, surface_on
+from flexlink_impedance_controller.experiments.defaults import (
+    DEFAULT_MAX_IMPEDANCE_ERROR, DEFAULT_VARY, EXTRA_WALLS)
 
-__all__ = ['DEFAULT_VARY', 'EXTRA_WALLS', 'DEFAULT_MAX_IMPEDANCE_ERROR', 'TuneProblem',
-           'problem_for_scenarios', 'plant_corners', 'paper_poles', 'Evaluation',
+__all__ = ['TuneProblem', 'problem_for_scenarios', 'plant_corners', 'paper_poles', 'Evaluation',
            'MarginEvaluator']
-
-#: Plant parameters varied by default and by how much (relative, +/-).
-DEFAULT_VARY = (('beam.tip_mass', 0.1), ('beam.youngs_modulus', 0.1))
-#: Walls checked besides ``validation.contact_stiffness`` [N/m].
-EXTRA_WALLS = (10000.0,)
-#: Default bound on the largest relative impedance error over (0, omega_0] [-].
-DEFAULT_MAX_IMPEDANCE_ERROR = 1.3
 
 
 @dataclass(frozen=True)

@@ -47,7 +47,7 @@ from flexlink_impedance_controller.experiments.workers import ordered_map
 __all__ = ['PointStatus', 'Axis', 'parse_axis', 'grid_values', 'grid_points',
            'SimSweep', 'run_simsweep', 'read_results', 'read_definition', 'SweepFileError',
            'check_sweep_output', 'connect_scheduler', 'RESULTS_FILE', 'SPEC_FILE',
-           'DEFAULT_AXES', 'CONNECT_TIMEOUT_S']
+           'CONNECT_TIMEOUT_S']
 
 
 class PointStatus(str, Enum):
@@ -61,8 +61,6 @@ class PointStatus(str, Enum):
 RESULTS_FILE = 'points.jsonl'
 #: The sweep's definition, written first and checked on resume.
 SPEC_FILE = 'sweep.json'
-#: Axes when none is given: the wall's stiffness and the free-phase target stiffness.
-DEFAULT_AXES = ('wall.stiffness=30:3000:log', 'impedance.stiffness=10:25')
 #: Band around the final force inside which the force has settled (relative).
 SETTLE_BAND = 0.05
 

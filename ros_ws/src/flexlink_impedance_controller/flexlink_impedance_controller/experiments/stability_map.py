@@ -19,7 +19,6 @@ its eigenvalues remain. The points are split into chunks evaluated by a pool of 
 """
 
 from dataclasses import dataclass, replace
-from enum import Enum
 import math
 import multiprocessing
 import os
@@ -34,32 +33,15 @@ from flexlink_plant.model import BeamParameters, modal_model
 from flexlink_impedance_controller.design.closed_loop import HeldLoop
 from flexlink_impedance_controller.design.errors import DesignError
 from flexlink_impedance_controller.design.settings import ControllerSettings
+from flexlink_impedance_controller.experiments.defaults import (
+    AXES, DEFAULT_POINTS, DEFAULT_RANGES, DEFAULT_STIFFNESSES, ImpedanceAxes)
 from flexlink_impedance_controller.design.surface import (
     design_model_matrices, surface_on, surface_transform, SurfaceDesign)
 
-__all__ = ['ImpedanceAxes', 'AXES', 'DEFAULT_STIFFNESSES', 'DEFAULT_POINTS', 'DEFAULT_RANGES',
-           'SweepResult', 'impedance_of', 'SweepEvaluator', 'run_sweep', 'write_csv',
+__all__ = ['SweepResult', 'impedance_of', 'SweepEvaluator', 'run_sweep', 'write_csv',
            'write_png', 'boundary_summary', 'map_figure', 'rate_norm', 'growth_rate']
 
 
-class ImpedanceAxes(str, Enum):
-    """Grid parametrisations of the target impedance."""
-
-    #: Its two real poles p1, p2 [rad/s].
-    POLES = 'poles'
-    #: Its stiffness K [N/m] and damping C [N s/m].
-    KC = 'kc'
-
-
-#: The parametrisations by name.
-AXES = tuple(axes.value for axes in ImpedanceAxes)
-#: Wall stiffnesses of the map [N/m] (0 is free motion).
-DEFAULT_STIFFNESSES = (0.0, 100.0, 1000.0, 10000.0)
-#: Grid points in total (impedance points times wall stiffnesses).
-DEFAULT_POINTS = 10000
-#: Default axis ranges: poles p1, p2 [rad/s]; K [N/m] and C [N s/m].
-DEFAULT_RANGES = {ImpedanceAxes.POLES.value: ((-80.0, -1.0), (-80.0, -1.0)),
-                  ImpedanceAxes.KC.value: ((0.5, 100.0), (0.1, 10.0))}
 #: Names of the two axes, for the CSV header and the plot labels.
 AXIS_NAMES = {ImpedanceAxes.POLES.value: ('p1', 'p2'), ImpedanceAxes.KC.value: ('K', 'C')}
 AXIS_LABELS = {ImpedanceAxes.POLES.value: ('pole p1 [rad/s]', 'pole p2 [rad/s]'),

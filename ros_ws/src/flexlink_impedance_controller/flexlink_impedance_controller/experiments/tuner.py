@@ -35,9 +35,10 @@ import yaml
 
 from flexlink_plant.model import BeamParameters, ModalModel
 
+from flexlink_impedance_controller.experiments.defaults import (
+    DEFAULT_MAX_IMPEDANCE_ERROR, DEFAULT_VARY, EXTRA_WALLS)
 from flexlink_impedance_controller.experiments.margins import (
-    DEFAULT_MAX_IMPEDANCE_ERROR, DEFAULT_VARY, Evaluation, EXTRA_WALLS, MarginEvaluator,
-    paper_poles, plant_corners, problem_for_scenarios, TuneProblem)
+    Evaluation, MarginEvaluator, paper_poles, plant_corners, problem_for_scenarios, TuneProblem)
 from flexlink_impedance_controller.experiments.tuner_confirm import (
     confirm_all, confirm_candidate, ideal_target_contact, run_plant_perturbed, softest_corner)
 from flexlink_impedance_controller.experiments.workers import process_pool

@@ -17,7 +17,8 @@ from flexlink_msgs_py import contract
 from flexlink_msgs_py.bag import io as bag
 from flexlink_msgs_py.yamlfile import parse_yaml
 
-from flexlink_impedance_controller.runs.data import RunData, UNITS
+from flexlink_impedance_controller.runs.data import RunData
+from flexlink_impedance_controller.runs.units import UNITS
 
 __all__ = ['run_from_bag', 'topic_tables']
 

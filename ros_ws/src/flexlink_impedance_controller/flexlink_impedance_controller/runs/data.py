@@ -11,20 +11,17 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from flexlink_impedance_controller.runs.units import UNITS
+
 if TYPE_CHECKING:
     from flexlink_impedance_controller.scenario.schema import Scenario
 
 __all__ = ['RunData', 'ContactSetup', 'contact_setup', 'run_scenario', 'RunSetup', 'run_setup',
-           'SERIES', 'UNITS', 'run_columns']
+           'SERIES', 'run_columns']
 
 #: Time series of a :class:`RunData`, in CSV column order (``q``, ``q_dot`` follow).
 SERIES = ('t', 'theta', 'theta_dot', 'tau', 'x', 'x_dot', 'force', 'u', 'x_d', 's', 'eta',
           'impedance_error')
-#: Unit of each series and topic field, as written in CSV headers (``x [m]``).
-UNITS = {'t': 's', 'theta': 'rad', 'theta_dot': 'rad/s', 'tau': 'N m', 'x': 'm', 'x_dot': 'm/s',
-         'force': 'N', 'u': 'rad/s^2', 'x_d': 'm', 'x_d_dot': 'm/s', 'x_d_ddot': 'm/s^2',
-         's': 'm/s', 'eta': 'N s', 'impedance_error': 'N', 'e': 'm', 'q': 'm kg^0.5',
-         'q_dot': 'm kg^0.5/s', 'gains_version': '-', 'contact_unstable': '-'}
 _OPTIONAL = ('tau', 'u', 'x_d', 's', 'eta', 'impedance_error')
 
 

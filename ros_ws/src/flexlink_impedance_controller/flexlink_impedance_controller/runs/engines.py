@@ -5,15 +5,19 @@ reference) by default and the reference loop (:func:`.reference_engine.run_resol
 compiled one does not cover a run: :func:`compiled_unsupported` is the one place that says
 where (each reason a line of its own; a new one joins there), :func:`choose_engine` the one
 place that chooses.
+
+The module itself imports neither NumPy nor the engines: :class:`Engine` names the choices of
+the ``flexlink`` parser (``--engine``), which is built without the numerical modules; each
+function imports what it runs.
 """
 
 from dataclasses import dataclass
 from enum import Enum
-from typing import Callable, Optional
+from typing import Callable, Optional, TYPE_CHECKING
 
-from flexlink_impedance_controller.runs.reference_engine import BatchResult, run_resolved
-from flexlink_impedance_controller.control.law_interface import BUILT_IN_LAWS, DEFAULT_LAW
-from flexlink_impedance_controller.runs.parameters import RunParameters
+if TYPE_CHECKING:
+    from flexlink_impedance_controller.runs.reference_engine import BatchResult
+    from flexlink_impedance_controller.runs.parameters import RunParameters
 
 __all__ = ['Engine', 'EngineRun', 'compiled_unsupported', 'choose_engine', 'run_engine',
            'prepare_compiled', 'law_not_compiled']
@@ -41,7 +45,7 @@ class EngineRun:
         Why the reference engine ran when the compiled one was asked for, else None.
     """
 
-    result: BatchResult
+    result: 'BatchResult'
     engine: Engine
     fallback: Optional[str] = None
 
@@ -51,6 +55,7 @@ def law_not_compiled(name: str) -> Optional[str]:
 
     It has one of each built-in law (:mod:`.compiled_laws`), of no other.
     """
+    from flexlink_impedance_controller.control.law_interface import BUILT_IN_LAWS
     if name in BUILT_IN_LAWS:
         return None
     return (f'controller.law = {name}: the compiled engine runs only the built-in laws '
@@ -61,6 +66,7 @@ def _blas_reason(parameters) -> Optional[str]:
     """Why numba's products would not be NumPy's on this machine for this run, or None."""
     import numpy as np
     from flexlink_plant.plant import plant_from_values
+    from flexlink_impedance_controller.control.law_interface import DEFAULT_LAW
     from flexlink_impedance_controller.runs.blas_check import blas_agrees, dots_agree
 
     plant = plant_from_values(parameters.plant)
@@ -85,7 +91,7 @@ def _blas_reason(parameters) -> Optional[str]:
             'would not be bit-identical)')
 
 
-def compiled_unsupported(parameters: RunParameters) -> Optional[str]:
+def compiled_unsupported(parameters: 'RunParameters') -> Optional[str]:
     """Why the compiled engine cannot run ``parameters`` bit-identically, or None.
 
     Parameters
@@ -98,6 +104,8 @@ def compiled_unsupported(parameters: RunParameters) -> Optional[str]:
     str or None
         One line, for the user: the reason the reference engine runs instead.
     """
+    from flexlink_impedance_controller.control.law_interface import DEFAULT_LAW
+    from flexlink_impedance_controller.runs.parameters import RunParameters
     if not isinstance(parameters, RunParameters):
         raise TypeError(f'parameters must be RunParameters, found '
                         f'{type(parameters).__name__}')
@@ -121,7 +129,7 @@ def prepare_compiled(notice: Optional[Callable[[str], None]] = None) -> None:
     warm_up(notice)
 
 
-def choose_engine(parameters: RunParameters, engine: 'Engine | str' = Engine.COMPILED,
+def choose_engine(parameters: 'RunParameters', engine: 'Engine | str' = Engine.COMPILED,
                   notice: Callable[[str], None] | None = None
                   ) -> tuple['Engine', Optional[str]]:
     """The engine that runs ``parameters`` when ``engine`` is asked for, made ready.
@@ -152,7 +160,7 @@ def choose_engine(parameters: RunParameters, engine: 'Engine | str' = Engine.COM
     return Engine.COMPILED, None
 
 
-def run_engine(parameters: RunParameters, engine: 'Engine | str' = Engine.COMPILED,
+def run_engine(parameters: 'RunParameters', engine: 'Engine | str' = Engine.COMPILED,
                fallback: Optional[str] = None) -> EngineRun:
     """Run resolved parameters on ``engine`` (chosen by :func:`choose_engine`).
 
@@ -171,4 +179,5 @@ def run_engine(parameters: RunParameters, engine: 'Engine | str' = Engine.COMPIL
     if engine is Engine.COMPILED:
         from flexlink_impedance_controller.runs.compiled_engine import run_fast_resolved
         return EngineRun(run_fast_resolved(parameters), engine)
+    from flexlink_impedance_controller.runs.reference_engine import run_resolved
     return EngineRun(run_resolved(parameters), engine, fallback)

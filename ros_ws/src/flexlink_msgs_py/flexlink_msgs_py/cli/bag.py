@@ -58,7 +58,7 @@ def register(subparsers: 'argparse._SubParsersAction[argparse.ArgumentParser]') 
 
 def add_server_arguments(parser: argparse.ArgumentParser) -> None:
     """``--host`` and ``--port`` of a Foxglove WebSocket server (shared with ``watch``)."""
-    from flexlink_msgs_py.foxglove.stream import DEFAULT_HOST, DEFAULT_PORT
+    from flexlink_msgs_py.foxglove.defaults import DEFAULT_HOST, DEFAULT_PORT
     parser.add_argument('--host', default=None, metavar='ADDRESS',
                         help=f'address to serve on (default {DEFAULT_HOST}, this machine only; '
                         'another one serves every machine that reaches it, without '
@@ -69,7 +69,8 @@ def add_server_arguments(parser: argparse.ArgumentParser) -> None:
 
 def server_host(args: argparse.Namespace, prog: str) -> str:
     """The host to serve on from ``--host``; a warning on stderr for a non-loopback one."""
-    from flexlink_msgs_py.foxglove.stream import DEFAULT_HOST, host_warning
+    from flexlink_msgs_py.foxglove.defaults import DEFAULT_HOST
+    from flexlink_msgs_py.foxglove.stream import host_warning
     host = DEFAULT_HOST if args.host is None else args.host
     warning = host_warning(host)
     if warning:

@@ -53,19 +53,16 @@ from typing import Any, Callable, Iterable, Iterator, Optional
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.bag.metadata import fully_qualified, message_definition, stamp_ns
 from flexlink_msgs_py.errors import InputError
+from flexlink_msgs_py.foxglove.defaults import DEFAULT_HOST, DEFAULT_PORT
 
 __all__ = ['ChannelSpec', 'FrameQueue', 'FoxgloveStream', 'SimulatedClock', 'contract_channels',
            'bag_channels', 'host_warning', 'check_port', 'paced', 'SUBPROTOCOL',
-           'DEFAULT_HOST', 'DEFAULT_PORT', 'QUEUE_FRAMES', 'CLIENT_BACKLOG', 'LOGGER_NAME',
+           'QUEUE_FRAMES', 'CLIENT_BACKLOG', 'LOGGER_NAME',
            'WALL_CHANNEL', 'wall_position', 'play_bag', 'stderr_sink']
 
 #: WebSocket subprotocol of the server (foxglove-sdk; the protocol once named
 #: ``foxglove.websocket.v1``).
 SUBPROTOCOL = 'foxglove.sdk.v1'
-#: Where the server listens by default: loopback only (the protocol has no authentication).
-DEFAULT_HOST = '127.0.0.1'
-#: The Foxglove WebSocket protocol's usual port.
-DEFAULT_PORT = 8765
 #: Frames the queue between the message source and the server holds (about 1 s of a graph at
 #: its fastest: 12 topics at 1 kHz).
 QUEUE_FRAMES = 20_000

@@ -22,9 +22,9 @@ from rclpy.parameter import Parameter
 from flexlink_msgs_py import contract
 from flexlink_msgs_py.errors import InputError
 from flexlink_msgs_py.ros.executors import run_node, wall_timer
+from flexlink_msgs_py.foxglove.defaults import DEFAULT_HOST, DEFAULT_PORT
 from flexlink_msgs_py.foxglove.stream import (
-    CLIENT_BACKLOG, check_port, contract_channels, DEFAULT_HOST, DEFAULT_PORT, FoxgloveStream,
-    host_warning, QUEUE_FRAMES)
+    CLIENT_BACKLOG, check_port, contract_channels, FoxgloveStream, host_warning, QUEUE_FRAMES)
 from flexlink_msgs_py.ros.qos import qos_profile
 from flexlink_msgs_py.ros.ros_params import check_startup_arguments
 
