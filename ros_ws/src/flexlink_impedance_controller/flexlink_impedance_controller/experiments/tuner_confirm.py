@@ -1,6 +1,6 @@
 """Confirmation of tuned vibration poles by time simulation (no rclpy).
 
-The candidates of :func:`.tune.tune` are confirmed by ROS-free batch runs of the scenarios
+The candidates of :func:`.tuner.tune` are confirmed by ROS-free batch runs of the scenarios
 (:func:`confirm_candidate`, :func:`confirm_all`), also with the plant alone perturbed to a
 corner of the uncertainty (:func:`run_plant_perturbed`, :func:`softest_corner`);
 :func:`ideal_target_contact` shows what a perfect realisation of the contact target would do
