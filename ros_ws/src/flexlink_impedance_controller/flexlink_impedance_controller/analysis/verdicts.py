@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from enum import Enum
 import functools
 import math
+import warnings
 from typing import Any, Iterable, Optional, TYPE_CHECKING
 
 import numpy as np
@@ -204,32 +205,103 @@ class EnvelopeFit:
                 f'to {high:.3g} 1/s, {self.points} points)')
 
 
-def _dominant_period(t, y, floor, min_periods):
+@functools.lru_cache(maxsize=64)
+def _hanning(size):
+    """``np.hanning(size)``, kept per size (read-only: the same array for every caller)."""
+    window = np.hanning(size)
+    window.flags.writeable = False
+    return window
+
+
+def _read_only(array):
+    array.flags.writeable = False
+    return array
+
+
+class _SpanTimes:
+    """What :func:`_dominant_period` computes from the times alone, computed once for the
+    signals that share them (the signals of one phase).
+
+    The same operations as ``np.polyfit(centred, y, 1)`` on the times' side (its copy of
+    ``x``, ``np.vander``, the column scale, ``rcond``) and as the spectrum's window,
+    frequencies and bands; :meth:`trend_residual` does the rest of ``np.polyfit`` and
+    ``np.polyval`` for one signal, in their order. Built lazily, in the order
+    :func:`_dominant_period` needs its parts.
+    """
+
+    def __init__(self, t):
+        self.t = t
+        self.span = float(t[-1] - t[0])
+        self.step = self.span / (t.size - 1)
+        self.centred = _read_only(t - t[0])
+        self._design = None
+        self._bands = {}
+
+    def _polyfit_design(self):
+        if self._design is None:
+            # np.polyfit(x, y, 1) up to its lstsq: x + 0.0, vander, column scale, rcond.
+            x = self.centred + 0.0
+            lhs = np.vander(x, 2)
+            scale = np.sqrt((lhs * lhs).sum(axis=0))
+            lhs /= scale
+            self._design = (_read_only(lhs), _read_only(scale), len(x) * np.finfo(x.dtype).eps)
+        return self._design
+
+    def trend_residual(self, y):
+        """``y - np.polyval(np.polyfit(centred, y, 1), centred)``, bit for bit."""
+        lhs, scale, rcond = self._polyfit_design()
+        rhs = np.asarray(y) + 0.0
+        coefficients, _, rank, _ = np.linalg.lstsq(lhs, rhs, rcond)
+        coefficients = (coefficients.T / scale).T
+        if rank != 2:
+            warnings.warn('Polyfit may be poorly conditioned', np.exceptions.RankWarning,
+                          stacklevel=3)
+        fitted = np.zeros_like(self.centred)  # np.polyval's Horner loop
+        for coefficient in coefficients:
+            fitted = fitted * self.centred + coefficient
+        return y - fitted
+
+    def bands(self, min_periods):
+        """``(size, window, frequencies, band, slower)`` of the spectrum: its FFT size, the
+        Hann window, the frequencies [Hz], the indices of the search band and of the slower
+        oscillations (1 to ``min_periods`` periods in the span)."""
+        found = self._bands.get(min_periods)
+        if found is None:
+            span, step = self.span, self.step
+            size = 1 << int(math.ceil(math.log2(4 * self.t.size)))
+            frequencies = _read_only(np.fft.rfftfreq(size, step))
+            band = np.flatnonzero((frequencies >= min_periods / span)
+                                  & (frequencies <= 0.125 / step))
+            slower = np.flatnonzero((frequencies >= 1.0 / span)
+                                    & (frequencies < min_periods / span))
+            found = self._bands[min_periods] = (size, _hanning(self.t.size), frequencies,
+                                                _read_only(band), _read_only(slower))
+        return found
+
+
+def _dominant_period(t, y, floor, min_periods, times=None):
     """Period [s] of the largest spectral peak of ``y`` minus its linear trend, or None.
 
     The search band holds at least ``min_periods`` periods in the span and at least 8 samples
     per period. None when the peak is at the band's low edge (a trend, not an oscillation) or
-    a slower oscillation (1 to ``min_periods`` periods in the span) is larger.
+    a slower oscillation (1 to ``min_periods`` periods in the span) is larger. ``times``: the
+    :class:`_SpanTimes` of ``t`` when the caller keeps it for several signals.
     """
-    span = float(t[-1] - t[0])
-    step = span / (t.size - 1)
-    centred = t - t[0]
-    residual = y - np.polyval(np.polyfit(centred, y, 1), centred)
+    if times is None:
+        times = _SpanTimes(t)
+    residual = times.trend_residual(y)
     if not np.ptp(residual) > floor:
         return None
-    size = 1 << int(math.ceil(math.log2(4 * t.size)))
-    spectrum = np.abs(np.fft.rfft(residual * np.hanning(t.size), size))
-    frequencies = np.fft.rfftfreq(size, step)
-    band = np.flatnonzero((frequencies >= min_periods / span) & (frequencies <= 0.125 / step))
+    size, window, frequencies, band, slower = times.bands(min_periods)
     if band.size < 3:
         return None
+    spectrum = np.abs(np.fft.rfft(residual * window, size))
     peak = band[int(np.argmax(spectrum[band]))]
     if peak == band[0]:
         return None
     # An oscillation of 1 to min_periods periods in the span that is larger than the peak
     # dominates the signal: what the band shows is not its envelope.
-    slower = (frequencies >= 1.0 / span) & (frequencies < min_periods / span)
-    if np.any(slower) and spectrum[slower].max() > spectrum[peak]:
+    if slower.size and spectrum[slower].max() > spectrum[peak]:
         return None
     return 1.0 / float(frequencies[peak])
 
@@ -237,21 +309,31 @@ def _dominant_period(t, y, floor, min_periods):
 def _alternating_extrema(y, distance):
     """Indices of maxima and minima of ``y`` (at least ``distance`` samples between two of a
     kind, the larger kept), in order and alternating: of two of a kind in a row the more
-    extreme is kept."""
+    extreme is kept (the first of equal ones).
+
+    Of each run of extrema of one kind, the first whose ``sign * y`` is the run's maximum: what
+    walking the run and keeping an extremum only when strictly more extreme than the one kept
+    gives, without the walk.
+    """
     maxima, _ = find_peaks(y, distance=distance)
     minima, _ = find_peaks(-y, distance=distance)
     order = np.argsort(np.concatenate([maxima, minima]), kind='stable')
     indices = np.concatenate([maxima, minima])[order]
     signs = np.concatenate([np.ones(maxima.size), -np.ones(minima.size)])[order]
-    kept, kinds = [], []
-    for index, sign in zip(indices, signs):
-        if kinds and kinds[-1] == sign:
-            if sign * y[index] > sign * y[kept[-1]]:
-                kept[-1] = index
-        else:
-            kept.append(index)
-            kinds.append(sign)
-    return np.array(kept, dtype=int)
+    if indices.size == 0:
+        return np.array([], dtype=int)
+    new_run = np.empty(indices.size, dtype=bool)
+    new_run[0] = True
+    np.not_equal(signs[1:], signs[:-1], out=new_run[1:])
+    starts = np.flatnonzero(new_run)
+    run = np.cumsum(new_run) - 1
+    extremeness = signs * y[indices]
+    best = np.maximum.reduceat(extremeness, starts)
+    candidates = np.flatnonzero(extremeness == best[run])
+    first = np.empty(candidates.size, dtype=bool)
+    first[0] = True
+    np.not_equal(run[candidates[1:]], run[candidates[:-1]], out=first[1:])
+    return indices[candidates[first]].astype(int)
 
 
 def _moving_average(t, y, width):
@@ -353,6 +435,49 @@ def envelope_fit(t: Any, y: Any, growth_tolerance: float = GROWTH_TOLERANCE_PER_
         :attr:`Trend.STEADY`, or :attr:`Trend.AT_REST` / :attr:`Trend.NOT_RESOLVED`
         without a fit.
     """
+    return _envelope_fit(t, y, None, growth_tolerance, confidence, fit_fraction, min_points,
+                         floor)
+
+
+class _SharedTimes:
+    """What the envelope fits of signals on one time array ``t`` derive from the times alone
+    (:func:`assess_phase`: the signals of a phase): the fitted part's mask and the
+    :class:`_SpanTimes` of each span searched, per prefix ``t[:stop]`` (a signal that came to
+    rest is fitted on a prefix)."""
+
+    def __init__(self, t):
+        self.t = np.asarray(t, dtype=float)
+        self.finite = bool(np.all(np.isfinite(self.t)))
+        self._store: dict = {}
+
+    def late(self, stop, fit_fraction):
+        """``(mask, count, t[:stop][mask])`` of the last ``fit_fraction`` of ``t[:stop]``."""
+        key = ('late mask', stop, fit_fraction)
+        found = self._store.get(key)
+        if found is None:
+            found = self._store[key] = _late_part(self.t[:stop], fit_fraction)
+        return found
+
+    def span_times(self, what, stop, fit_fraction, t):
+        """The :class:`_SpanTimes` of ``t``: ``t[:stop]`` (``what`` 'whole'), its late part
+        ('late') or ``t[1:stop]`` ('difference')."""
+        key = (what, stop, fit_fraction if what == 'late' else None)
+        found = self._store.get(key)
+        if found is None:
+            found = self._store[key] = _SpanTimes(t)
+        return found
+
+
+def _late_part(t, fit_fraction):
+    late = t >= t[-1] - fit_fraction * (t[-1] - t[0])
+    return _read_only(late), int(np.count_nonzero(late)), _read_only(t[late])
+
+
+def _envelope_fit(t, y, shared, growth_tolerance=GROWTH_TOLERANCE_PER_S,
+                  confidence=CONFIDENCE, fit_fraction=FIT_FRACTION, min_points=MIN_POINTS,
+                  floor=AMPLITUDE_FLOOR):
+    """:func:`envelope_fit`; ``shared``: the :class:`_SharedTimes` of ``t`` (or None), kept
+    by the caller for several signals on the same times."""
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
     if t.ndim != 1 or y.shape != t.shape:
@@ -366,7 +491,8 @@ def envelope_fit(t: Any, y: Any, growth_tolerance: float = GROWTH_TOLERANCE_PER_
         raise ValueError(f'min_points must be >= 3, found {min_points!r}')
     if t.size < 16:
         return EnvelopeFit(Trend.NOT_RESOLVED)
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(y))):
+    finite_t = shared.finite if shared is not None else bool(np.all(np.isfinite(t)))
+    if not (finite_t and np.all(np.isfinite(y))):
         raise ValueError('envelope_fit needs finite t and y')
     scale = float(np.max(np.abs(y)))
     level = floor * scale
@@ -375,24 +501,37 @@ def envelope_fit(t: Any, y: Any, growth_tolerance: float = GROWTH_TOLERANCE_PER_
     # A signal that came to rest (within the floor of its last value) is judged on its
     # motion before that.
     moving = np.flatnonzero(np.abs(y - y[-1]) > level)
+    stop = t.size
     if moving[-1] + 1 < t.size and moving[-1] + 1 >= 16:
-        t, y = t[:moving[-1] + 1], y[:moving[-1] + 1]
-    late = t >= t[-1] - fit_fraction * (t[-1] - t[0])
+        stop = int(moving[-1]) + 1
+        t, y = t[:stop], y[:stop]
+    late, late_count, t_late = shared.late(stop, fit_fraction) if shared is not None \
+        else _late_part(t, fit_fraction)
+
+    def span_times(what, times):
+        return shared.span_times(what, stop, fit_fraction, times) if shared is not None \
+            else None
+
     # The period: from the fitted part, else the whole span, else the whole span's first
     # difference (whose spectrum a slow drift of the mean does not dominate).
     period = None
-    if np.count_nonzero(late) >= 16:
-        period = _dominant_period(t[late], y[late], level, MIN_PERIODS)
+    y_late = None
+    if late_count >= 16:
+        y_late = y[late]
+        period = _dominant_period(t_late, y_late, level, MIN_PERIODS,
+                                  span_times('late', t_late))
     if period is None:
-        period = _dominant_period(t, y, level, MIN_PERIODS)
+        period = _dominant_period(t, y, level, MIN_PERIODS, span_times('whole', t))
     if period is None:
         difference = np.diff(y)
         period = _dominant_period(t[1:], difference, floor * float(np.max(np.abs(difference))),
-                                  MIN_PERIODS)
+                                  MIN_PERIODS, span_times('difference', t[1:]))
     if period is None:
-        if not np.ptp(y[late]) > level:
+        if y_late is None:
+            y_late = y[late]
+        if not np.ptp(y_late) > level:
             return EnvelopeFit(Trend.AT_REST)  # settled without an oscillation
-        return _monotone_fit(t[late], y[late], growth_tolerance, confidence, min_points)
+        return _monotone_fit(t_late, y_late, growth_tolerance, confidence, min_points)
     times, ptp = peak_to_peak_points(t, y, period, min_points)
     frequency = 1.0 / period
     above = ptp > level
@@ -695,8 +834,10 @@ def assess_phase(run: 'RunData', phase: str, start: int, stop: int, final: Final
     bad = np.flatnonzero(~(np.all(np.isfinite(run.q[a:b]), axis=1) & np.isfinite(run.x[a:b])))
     b = a + int(bad[0]) if bad.size else b
     fits = {}
+    span = t[a:b]
+    shared = _SharedTimes(span) if span.size >= 16 else None  # the signals' common times
     for name, signal in _phase_signals(run, phase, a, b, x_wall).items():
-        fits[name] = envelope_fit(t[a:b], signal, **fit_options) if b - a >= 2 \
+        fits[name] = _envelope_fit(span, signal, shared, **fit_options) if b - a >= 2 \
             else EnvelopeFit(Trend.NOT_RESOLVED)
     growing = [name for name, fit in fits.items() if fit.trend is Trend.GROWING]
     separations = None
