@@ -262,9 +262,10 @@ class _SpanTimes:
         return y - fitted
 
     def bands(self, min_periods):
-        """``(size, window, frequencies, band, slower)`` of the spectrum: its FFT size, the
-        Hann window, the frequencies [Hz], the indices of the search band and of the slower
-        oscillations (1 to ``min_periods`` periods in the span)."""
+        """``(size, window, frequencies, read, band, slower)`` of the spectrum: its FFT size,
+        the Hann window, the frequencies [Hz], the slice of it read, and within that slice the
+        indices of the search band and of the slower oscillations (1 to ``min_periods``
+        periods in the span)."""
         found = self._bands.get(min_periods)
         if found is None:
             span, step = self.span, self.step
@@ -274,8 +275,11 @@ class _SpanTimes:
                                   & (frequencies <= 0.125 / step))
             slower = np.flatnonzero((frequencies >= 1.0 / span)
                                     & (frequencies < min_periods / span))
-            found = self._bands[min_periods] = (size, _hanning(self.t.size), frequencies,
-                                                _read_only(band), _read_only(slower))
+            used = np.concatenate([band, slower])
+            read = slice(int(used.min()), int(used.max()) + 1) if used.size else slice(0, 0)
+            found = self._bands[min_periods] = (
+                size, _hanning(self.t.size), frequencies, read,
+                _read_only(band - read.start), _read_only(slower - read.start))
         return found
 
 
@@ -292,10 +296,11 @@ def _dominant_period(t, y, floor, min_periods, times=None):
     residual = times.trend_residual(y)
     if not np.ptp(residual) > floor:
         return None
-    size, window, frequencies, band, slower = times.bands(min_periods)
+    size, window, frequencies, read, band, slower = times.bands(min_periods)
     if band.size < 3:
         return None
-    spectrum = np.abs(np.fft.rfft(residual * window, size))
+    # |X| of the bins read only (np.abs is taken element by element).
+    spectrum = np.abs(np.fft.rfft(residual * window, size)[read])
     peak = band[int(np.argmax(spectrum[band]))]
     if peak == band[0]:
         return None
@@ -303,7 +308,7 @@ def _dominant_period(t, y, floor, min_periods, times=None):
     # dominates the signal: what the band shows is not its envelope.
     if slower.size and spectrum[slower].max() > spectrum[peak]:
         return None
-    return 1.0 / float(frequencies[peak])
+    return 1.0 / float(frequencies[read.start + peak])
 
 
 def _alternating_extrema(y, distance):
@@ -494,9 +499,11 @@ def _envelope_fit(t, y, shared, growth_tolerance=GROWTH_TOLERANCE_PER_S,
     finite_t = shared.finite if shared is not None else bool(np.all(np.isfinite(t)))
     if not (finite_t and np.all(np.isfinite(y))):
         raise ValueError('envelope_fit needs finite t and y')
-    scale = float(np.max(np.abs(y)))
+    # max |y| and np.ptp(y) from one maximum and one minimum (both exact).
+    highest, lowest = float(np.max(y)), float(np.min(y))
+    scale = max(highest, -lowest)
     level = floor * scale
-    if not scale > 0.0 or not np.ptp(y) > level:
+    if not scale > 0.0 or not highest - lowest > level:
         return EnvelopeFit(Trend.AT_REST)
     # A signal that came to rest (within the floor of its last value) is judged on its
     # motion before that.
@@ -710,9 +717,12 @@ def plant_stop(run: 'RunData') -> Optional[str]:
     reason = run.metadata.get('end_reason')
     if isinstance(reason, str) and reason.startswith('plant stopped'):
         return reason
-    state = np.column_stack([run.theta, run.theta_dot, run.x, run.x_dot, run.force,
-                             run.q, run.q_dot])
-    bad = np.flatnonzero(~np.all(np.isfinite(state), axis=1))
+    finite = np.isfinite(run.theta)
+    for column in (run.theta_dot, run.x, run.x_dot, run.force):
+        finite &= np.isfinite(column)
+    for modes in (run.q, run.q_dot):
+        finite &= np.all(np.isfinite(modes), axis=1)
+    bad = np.flatnonzero(~finite)
     if bad.size:
         return f'state not finite from t = {run.t[bad[0]]:.6g} s'
     return None
