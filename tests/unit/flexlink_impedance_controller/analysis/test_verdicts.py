@@ -12,9 +12,11 @@ import math
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+from scipy.signal import find_peaks
 
 from support.envelope_reference import damped_sine_rate
 from flexlink_impedance_controller.runs.data import RunData
+from flexlink_impedance_controller.analysis import verdicts
 from flexlink_impedance_controller.analysis.verdicts import (
     assess_phase, CONFIDENCE, envelope_fit, final_window, FinalWindow, plant_stop,
     predicted_equilibrium, run_extent, run_stability, settle_check, Stability, Trend)
@@ -289,3 +291,216 @@ def test_settled_and_by_how_much():
     empty = FinalWindow(9.0, 10.0, slice(10001, 10001), False)
     assert settle_check(run, empty, penetration, 1.0, 0.16, None)['reason'] == \
         'the final window holds no data'
+
+
+# --- the faster helpers are the NumPy/SciPy operations they replace, bit for bit -------------
+#
+# Each faster spelling (a kept window or set of frequencies, np.polyfit's operations computed
+# once per span, the spectrum's magnitude over the bins read, the alternating extrema without
+# a walk, one max and one min for max |y| and the peak to peak, the finite mask without
+# stacking the state, the times shared by the signals of a phase) against the plain
+# NumPy/SciPy calls it stands for, on random signals of 16 to 20000 samples with trends,
+# oscillations and noise; equality is of the bits (-0.0 and 0.0 differ).
+
+def same_bits(a, b):
+    a, b = np.asarray(a), np.asarray(b)
+    return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+def random_span(rng, low=16, high=20000):
+    """A uniform time grid of 16 to 20000 samples (log-uniform), random start and step."""
+    n = int(np.exp(rng.uniform(np.log(low), np.log(high))))
+    step = float(rng.choice([1e-3, 5e-4, 2e-3, rng.uniform(1e-4, 1e-2)]))
+    return float(rng.uniform(-5.0, 20.0)) + step * np.arange(n)
+
+
+def random_signal(rng, t):
+    """Oscillations with exponential envelopes on a trend and an offset, with noise."""
+    span = t[-1] - t[0]
+    step = span / (t.size - 1)
+    y = np.zeros(t.size)
+    for _ in range(int(rng.integers(1, 3))):
+        frequency = np.exp(rng.uniform(np.log(0.5 / span), np.log(0.45 / step)))
+        growth = rng.normal(0.0, 2.0 / span)
+        y += rng.normal() * np.exp(growth * (t - t[0])) * np.sin(
+            2 * np.pi * frequency * t + rng.uniform(0, 2 * np.pi))
+    y += rng.normal() * (t - t[0]) * rng.integers(0, 2) + rng.normal() * rng.integers(0, 2)
+    return y + float(rng.choice([0.0, 1e-3, 0.1])) * rng.normal(size=t.size)
+
+
+def reference_dominant_period(t, y, floor, min_periods):
+    """:func:`verdicts._dominant_period` as it was written with NumPy's own calls."""
+    span = float(t[-1] - t[0])
+    step = span / (t.size - 1)
+    centred = t - t[0]
+    residual = y - np.polyval(np.polyfit(centred, y, 1), centred)
+    if not np.ptp(residual) > floor:
+        return None
+    size = 1 << int(math.ceil(math.log2(4 * t.size)))
+    spectrum = np.abs(np.fft.rfft(residual * np.hanning(t.size), size))
+    frequencies = np.fft.rfftfreq(size, step)
+    band = np.flatnonzero((frequencies >= min_periods / span) & (frequencies <= 0.125 / step))
+    if band.size < 3:
+        return None
+    peak = band[int(np.argmax(spectrum[band]))]
+    if peak == band[0]:
+        return None
+    slower = (frequencies >= 1.0 / span) & (frequencies < min_periods / span)
+    if np.any(slower) and spectrum[slower].max() > spectrum[peak]:
+        return None
+    return 1.0 / float(frequencies[peak])
+
+
+def reference_alternating_extrema(y, distance):
+    """:func:`verdicts._alternating_extrema` as it was written: the walk over the extrema."""
+    maxima, _ = find_peaks(y, distance=distance)
+    minima, _ = find_peaks(-y, distance=distance)
+    order = np.argsort(np.concatenate([maxima, minima]), kind='stable')
+    indices = np.concatenate([maxima, minima])[order]
+    signs = np.concatenate([np.ones(maxima.size), -np.ones(minima.size)])[order]
+    kept, kinds = [], []
+    for index, sign in zip(indices, signs):
+        if kinds and kinds[-1] == sign:
+            if sign * y[index] > sign * y[kept[-1]]:
+                kept[-1] = index
+        else:
+            kept.append(index)
+            kinds.append(sign)
+    return np.array(kept, dtype=int)
+
+
+def test_the_kept_hann_window_is_np_hanning_and_read_only():
+    rng = np.random.default_rng(11)
+    for n in list(rng.integers(16, 20001, size=60)) + [16, 17, 20000]:
+        window = verdicts._hanning(int(n))
+        assert same_bits(window, np.hanning(int(n)))
+        assert not window.flags.writeable
+        assert verdicts._hanning(int(n)) is window  # kept
+    assert verdicts._hanning.cache_info().maxsize is not None  # bounded
+
+
+def test_the_trend_residual_is_np_polyfit_and_np_polyval_bit_for_bit():
+    rng = np.random.default_rng(12)
+    for case in range(150):
+        t = random_span(rng)
+        if case % 5 == 0:  # not uniform: np.polyfit's path does not assume it
+            t = np.sort(t + rng.uniform(0.0, 0.3, t.size) * (t[1] - t[0]))
+        times_kept = verdicts._SpanTimes(t)
+        assert not times_kept.centred.flags.writeable
+        centred = t - t[0]
+        # Several signals on the times kept, one a strided column as assess_phase gives.
+        columns = np.column_stack([random_signal(rng, t) for _ in range(3)])
+        for y in (columns[:, 0], columns[:, 1], np.ascontiguousarray(columns[:, 2]),
+                  np.full(t.size, rng.normal()), np.zeros(t.size)):
+            expected = y - np.polyval(np.polyfit(centred, y, 1), centred)
+            assert same_bits(times_kept.trend_residual(y), expected), case
+
+
+def test_the_spectrum_bands_are_the_numpy_frequencies_and_masks():
+    rng = np.random.default_rng(13)
+    for case in range(150):
+        t = random_span(rng)
+        min_periods = float(rng.choice([verdicts.MIN_PERIODS, rng.uniform(1.0, 10.0)]))
+        span = float(t[-1] - t[0])
+        step = span / (t.size - 1)
+        size, window, frequencies, read, band, slower = \
+            verdicts._SpanTimes(t).bands(min_periods)
+        assert size == 1 << int(math.ceil(math.log2(4 * t.size)))
+        assert same_bits(window, np.hanning(t.size))
+        assert same_bits(frequencies, np.fft.rfftfreq(size, step))
+        assert not frequencies.flags.writeable and not band.flags.writeable
+        expected_band = np.flatnonzero((frequencies >= min_periods / span)
+                                       & (frequencies <= 0.125 / step))
+        expected_slower = np.flatnonzero((frequencies >= 1.0 / span)
+                                         & (frequencies < min_periods / span))
+        assert same_bits(band + read.start, expected_band), case
+        assert same_bits(slower + read.start, expected_slower), case
+        # np.abs of the bins read is the bins read of np.abs (taken element by element).
+        spectrum = np.fft.rfft(random_signal(rng, t) * window, size)
+        assert same_bits(np.abs(spectrum[read]), np.abs(spectrum)[read]), case
+        cut = slice(int(rng.integers(0, spectrum.size)), int(rng.integers(0, spectrum.size + 1)))
+        assert same_bits(np.abs(spectrum[cut]), np.abs(spectrum)[cut]), case
+
+
+def test_the_dominant_period_is_the_reference_with_and_without_times_kept():
+    rng = np.random.default_rng(14)
+    found = 0
+    for case in range(200):
+        t = random_span(rng)
+        times_kept = verdicts._SpanTimes(t)
+        for _ in range(2):
+            y = random_signal(rng, t)
+            floor = verdicts.AMPLITUDE_FLOOR * float(np.max(np.abs(y)))
+            expected = reference_dominant_period(t, y, floor, verdicts.MIN_PERIODS)
+            alone = verdicts._dominant_period(t, y, floor, verdicts.MIN_PERIODS)
+            kept = verdicts._dominant_period(t, y, floor, verdicts.MIN_PERIODS, times_kept)
+            assert repr(alone) == repr(kept) == repr(expected), case
+            found += expected is not None
+    assert 100 < found < 400  # both outcomes are exercised
+
+
+def test_the_alternating_extrema_are_the_walk_over_the_extrema():
+    rng = np.random.default_rng(15)
+    for case in range(400):
+        t = random_span(rng, high=5000)
+        y = random_signal(rng, t)
+        if case % 3 == 0:  # ties and plateaus: of equal extrema the walk keeps the first
+            y = np.round(y / (np.ptp(y) or 1.0) * rng.integers(2, 40)) * 0.5
+        distance = int(rng.integers(1, 60))
+        assert same_bits(verdicts._alternating_extrema(y, distance),
+                         reference_alternating_extrema(y, distance)), case
+    assert same_bits(verdicts._alternating_extrema(np.ones(20), 1), np.array([], dtype=int))
+
+
+def test_max_abs_and_peak_to_peak_from_one_max_and_one_min():
+    rng = np.random.default_rng(16)
+    for case in range(300):
+        y = random_signal(rng, random_span(rng))
+        if case % 4 == 0:
+            y = -np.abs(y) if case % 8 else np.abs(y)
+        highest, lowest = float(np.max(y)), float(np.min(y))
+        assert same_bits(max(highest, -lowest), float(np.max(np.abs(y))))
+        assert same_bits(highest - lowest, float(np.ptp(y)))
+
+
+def test_envelope_fits_are_those_of_the_reference_helpers_and_of_shared_times(monkeypatch):
+    """envelope_fit against itself with the reference helpers put back, and each signal of a
+    phase fitted on the phase's shared times against the signal fitted alone."""
+    rng = np.random.default_rng(17)
+    cases = []
+    for case in range(120):
+        t = random_span(rng, low=10)
+        signals = [random_signal(rng, t) for _ in range(3)]
+        rest = signals[0].copy()
+        rest[t.size // 2:] = rest[t.size // 2]  # came to rest: fitted on a prefix
+        signals += [rest, rng.normal() * np.exp(-rng.uniform(0.1, 5.0) * (t - t[0]))]
+        cases.append((t, signals))
+    fitted = []
+    for t, signals in cases:
+        shared = verdicts._SharedTimes(t) if t.size >= 16 else None
+        for y in signals:
+            alone = envelope_fit(t, y)
+            assert repr(verdicts._envelope_fit(t, y, shared)) == repr(alone)
+            fitted.append(repr(alone))
+    assert len({fit.split(',')[0] for fit in fitted}) >= 4  # several trends exercised
+    monkeypatch.setattr(verdicts, '_dominant_period',
+                        lambda t, y, floor, periods, times=None:
+                        reference_dominant_period(t, y, floor, periods))
+    monkeypatch.setattr(verdicts, '_alternating_extrema', reference_alternating_extrema)
+    reference = [repr(envelope_fit(t, y)) for t, signals in cases for y in signals]
+    assert reference == fitted
+
+
+def test_plant_stop_finds_the_first_sample_not_finite_as_the_stacked_state_does():
+    rng = np.random.default_rng(18)
+    for case in range(60):
+        run = contact_run(duration=2.0)
+        for _ in range(int(rng.integers(0, 3))):
+            name = str(rng.choice(['theta', 'theta_dot', 'x', 'x_dot', 'force', 'q', 'q_dot']))
+            getattr(run, name)[int(rng.integers(0, run.t.size))] = \
+                rng.choice([np.nan, np.inf, -np.inf])
+        state = np.column_stack([run.theta, run.theta_dot, run.x, run.x_dot, run.force,
+                                 run.q, run.q_dot])
+        bad = np.flatnonzero(~np.all(np.isfinite(state), axis=1))
+        expected = f'state not finite from t = {run.t[bad[0]]:.6g} s' if bad.size else None
+        assert plant_stop(run) == expected, case
