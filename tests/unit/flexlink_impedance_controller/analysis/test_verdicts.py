@@ -504,3 +504,15 @@ def test_plant_stop_finds_the_first_sample_not_finite_as_the_stacked_state_does(
         bad = np.flatnonzero(~np.all(np.isfinite(state), axis=1))
         expected = f'state not finite from t = {run.t[bad[0]]:.6g} s' if bad.size else None
         assert plant_stop(run) == expected, case
+
+
+def test_rows_finite_is_np_all_of_np_isfinite_along_the_rows():
+    rng = np.random.default_rng(19)
+    for case in range(200):
+        array = rng.normal(size=(int(rng.integers(0, 3000)), int(rng.integers(0, 7))))
+        for _ in range(int(rng.integers(0, 20))):
+            if array.size:
+                array.flat[int(rng.integers(0, array.size))] = \
+                    rng.choice([np.nan, np.inf, -np.inf])
+        view = array[int(rng.integers(0, 5)):]  # a slice, as assess_phase gives
+        assert same_bits(verdicts._rows_finite(view), np.all(np.isfinite(view), axis=1)), case

@@ -703,6 +703,15 @@ def phase_bounds(run: 'RunData') -> int:
     return boundary
 
 
+def _rows_finite(array):
+    """``np.all(np.isfinite(array), axis=1)`` of a 2-D array, column by column (the same
+    booleans; NumPy's reduction over a short last axis is slow)."""
+    finite = np.ones(array.shape[0], dtype=bool)
+    for column in range(array.shape[1]):
+        finite &= np.isfinite(array[:, column])
+    return finite
+
+
 def plant_stop(run: 'RunData') -> Optional[str]:
     """Why the plant stopped (it diverged), or None.
 
@@ -721,7 +730,7 @@ def plant_stop(run: 'RunData') -> Optional[str]:
     for column in (run.theta_dot, run.x, run.x_dot, run.force):
         finite &= np.isfinite(column)
     for modes in (run.q, run.q_dot):
-        finite &= np.all(np.isfinite(modes), axis=1)
+        finite &= _rows_finite(modes)
     bad = np.flatnonzero(~finite)
     if bad.size:
         return f'state not finite from t = {run.t[bad[0]]:.6g} s'
@@ -841,7 +850,7 @@ def assess_phase(run: 'RunData', phase: str, start: int, stop: int, final: Final
     ends_run = stop == t.size
     a, b = _last_stretch(run, start, stop)
     # The envelopes up to the first sample that is not finite (a diverged state).
-    bad = np.flatnonzero(~(np.all(np.isfinite(run.q[a:b]), axis=1) & np.isfinite(run.x[a:b])))
+    bad = np.flatnonzero(~(_rows_finite(run.q[a:b]) & np.isfinite(run.x[a:b])))
     b = a + int(bad[0]) if bad.size else b
     fits = {}
     span = t[a:b]
