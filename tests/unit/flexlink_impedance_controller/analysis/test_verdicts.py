@@ -115,6 +115,11 @@ def test_rest_monotone_and_too_short():
     t = times(10.0)
     assert envelope_fit(t, np.full(t.size, 0.3)).trend is Trend.AT_REST
     assert envelope_fit(t, np.zeros(t.size)).trend is Trend.AT_REST
+    # A peak-to-peak just above the floor (1e-10 of max |y|), every sample within the floor
+    # of the last one: at rest (it raised IndexError).
+    blip = np.ones(t.size)
+    blip[0], blip[1] = 1.0 + 0.9e-10, 1.0 - 0.9e-10
+    assert envelope_fit(t, blip).trend is Trend.AT_REST
     # Decayed to rest in the first half: judged on the last half of its motion.
     fit = envelope_fit(t, np.exp(-4.0 * t) * np.sin(2 * np.pi * 3 * t))
     assert fit.trend is Trend.DECAYING and fit.decay_rate_per_s == pytest.approx(4.0, rel=1e-3)

@@ -508,6 +508,8 @@ def _envelope_fit(t, y, shared, growth_tolerance=GROWTH_TOLERANCE_PER_S,
     # A signal that came to rest (within the floor of its last value) is judged on its
     # motion before that.
     moving = np.flatnonzero(np.abs(y - y[-1]) > level)
+    if moving.size == 0:  # within the floor of its last value throughout (ptp up to 2 floors)
+        return EnvelopeFit(Trend.AT_REST)
     stop = t.size
     if moving[-1] + 1 < t.size and moving[-1] + 1 >= 16:
         stop = int(moving[-1]) + 1
