@@ -9,7 +9,8 @@ depth). At instants drawn from a seeded ``random.Random``:
   file, no open chunk left), readable, whose messages are per topic an exact prefix of what
   was sent (deserialised stamps and values compared);
 * SIGKILL: ``flexlink bag repair`` exits 0 and the repaired bag is readable and a prefix of
-  what was sent, missing at most the data of the open chunk (one ``split.period``).
+  what was sent, missing at most the data of the open chunk (one ``split.period``) of the
+  topic furthest on (``recorder_progress`` is its newest stamp).
 """
 
 import random
@@ -177,14 +178,16 @@ def test_sigkill_at_a_random_instant_then_repair(graph, tmp_path, after):
     kept = assert_prefix(out, sent)
     # Of what the recorder had written when the kill came, at most the open chunk (one
     # split.period of stamps) is lost; what was still on its way to it (at most the
-    # flow-control window) never reached it. One step of slack: the topics of the newest
-    # step are written one after the other.
+    # flow-control window) never reached it. recorder_progress is the newest stamp written
+    # of any per-step topic, so both bounds are on the topic furthest on: DDS delivers each
+    # topic on its own, and on a loaded machine one topic reached the recorder 0.65 s after
+    # the others (every topic is still an exact prefix of what was sent, checked above).
+    # One step of slack: the topics of the newest step are written one after the other.
     assert written_ns >= 0
-    for topic in TOPICS:
-        if topic is contract.SCENARIO_EVENTS:
-            continue
-        kept_ns = kept[topic.name] * STEP_NS  # stamps 0 .. kept_ns - 1 step are on disk
-        assert written_ns + STEP_NS - kept_ns <= contract.seconds_to_ns(PERIOD) + STEP_NS, \
-            (topic.name, written_ns, kept_ns)
-        assert len(sent[topic.name]) * STEP_NS - kept_ns <= \
-            contract.seconds_to_ns(PERIOD) + (WINDOW + 1) * STEP_NS, topic.name
+    furthest = max((topic for topic in TOPICS if topic is not contract.SCENARIO_EVENTS),
+                   key=lambda topic: kept[topic.name])
+    kept_ns = kept[furthest.name] * STEP_NS  # stamps 0 .. kept_ns - 1 step are on disk
+    assert written_ns + STEP_NS - kept_ns <= contract.seconds_to_ns(PERIOD) + STEP_NS, \
+        (furthest.name, written_ns, kept_ns)
+    assert len(sent[furthest.name]) * STEP_NS - kept_ns <= \
+        contract.seconds_to_ns(PERIOD) + (WINDOW + 1) * STEP_NS, furthest.name
