@@ -310,10 +310,11 @@ class FlexiblePlant:
     def copy(self) -> 'FlexiblePlant':
         """A plant in this one's state and configuration that steps on its own.
 
-        The plant never changes its matrices in place (:meth:`set_wall` and the steps bind new
-        ones), so the copy shares them and copies what does change in place: the state vector
-        and the list of contact events. It steps as a ``copy.deepcopy`` of the plant does,
-        without copying the propagators and event grids.
+        The plant never changes its arrays in place (:meth:`set_wall` and the steps bind new
+        ones), so the copy shares its matrices; it copies the list of contact events, which
+        the steps extend in place, and its own state vector (a small array, so that no code
+        written later can make one plant's state the other's). It steps as a
+        ``copy.deepcopy`` of the plant does, without copying the propagators and event grids.
         """
         twin = copy.copy(self)
         twin._w = self._w.copy()

@@ -151,6 +151,15 @@ def test_case_c_k8_divergence_with_gate_hits():
     assert first > 0
     reference = run_batch(scenario, duration=40.0)
     assert_same(fast.run, reference.run, stop=first + 1)
+    # The run ended early: its arrays hold its own steps, not the buffers of the 40 s asked.
+    size = fast.run.t.size
+    assert size < 40_000
+    n_states = 2 * fast.run.n_modes + 2
+    for name in ('t', 'theta', 'q', 'q_dot', 'x', 'force', 'u', 'x_d'):
+        root = getattr(fast.run, name)
+        while root.base is not None:
+            root = root.base
+        assert root.nbytes <= 8 * n_states * size, name  # at most the states of its steps
 
 
 def test_small_command_limit_gate(case_a):
