@@ -5,6 +5,7 @@ Small grids and short runs: each point is checked against the batch engine run t
 cluster on 127.0.0.1 (two worker processes) and always closes it.
 """
 
+from concurrent.futures import CancelledError
 import json
 
 from hypothesis import given, HealthCheck, settings, strategies as st
@@ -18,8 +19,8 @@ from flexlink_impedance_controller.scenario.schema import load_scenario
 from flexlink_impedance_controller.design.errors import DesignError
 from flexlink_impedance_controller.runs.folder import json_ready
 from flexlink_impedance_controller.experiments.simulated_sweep import (
-    Axis, _evaluate_point, grid_points, grid_values, parse_axis, read_results, RESULTS_FILE,
-    run_simsweep, _settling_time, SimSweep)
+    Axis, _dask_results, _evaluate_point, grid_points, grid_values, parse_axis, read_results,
+    RESULTS_FILE, run_simsweep, _settling_time, SimSweep)
 from flexlink_impedance_controller.runs.parameters import resolve_run
 from flexlink_impedance_controller.experiments.simulated_sweep_linear import (
     linear_spectral_radius, point_linear_radius)
@@ -354,3 +355,60 @@ def test_property_a_drawn_point_is_its_batch_run(sweep, wall, stiffness, delay):
                         refused_commands=sum(result.faults.values()))
     for key, value in expected.items():
         assert record[key] == value, key
+
+
+class _Scattered:
+    def __init__(self, value, token):
+        self.value, self.token = value, token
+
+
+class _Task:
+    def __init__(self, client, function, data, args):
+        self.client, self.function, self.data, self.args = client, function, data, args
+
+    def result(self):
+        if self.data.token in self.client.lost:
+            raise CancelledError(f'{self.function.__name__} cancelled for reason: lost '
+                                 'dependencies.')
+        records = self.function(self.data.value, *self.args)
+        self.client.lost.add(1)  # the first scattered scenario goes with its worker
+        return records
+
+    def release(self):
+        pass
+
+
+class _LosingClient:
+    """The part of a Dask client the sweep uses, run in this process, whose cluster loses
+    the workers holding the first scattered scenario after its first task: every task on it
+    is then cancelled (as the scheduler cancels tasks with lost dependencies)."""
+
+    def __init__(self):
+        self.scatters, self.lost = 0, set()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def scatter(self, value, broadcast=False):
+        self.scatters += 1
+        return _Scattered(value, self.scatters)
+
+    def submit(self, function, data, *args, pure=True):
+        return _Task(self, function, data, args)
+
+
+def test_tasks_cancelled_for_a_lost_scattered_scenario_run_on_it_scattered_again(sweep, serial):
+    missing = list(enumerate(grid_points(sweep.axes, sweep.points)))
+    client = _LosingClient()
+    chunks = [[point] for point in missing]
+    records = [record for chunk in _dask_results(sweep, chunks, client, window=4)
+               for record in chunk]
+    # scattered once more for the loss (not once per cancelled task), every point once
+    assert client.scatters == 2
+    assert [record['index'] for record in records] == sorted(serial)
+    assert {record.pop('index'): record for record in records} == {
+        index: {key: value for key, value in record.items() if key != 'index'}
+        for index, record in serial.items()}

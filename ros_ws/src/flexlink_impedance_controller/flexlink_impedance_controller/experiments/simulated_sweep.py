@@ -15,6 +15,7 @@ maps of a sweep, with the linear sampled loop's boundary drawn on them, are in
 :mod:`.simulated_sweep_maps`.
 """
 
+from concurrent.futures import CancelledError
 from dataclasses import dataclass, field
 from enum import Enum
 import hashlib
@@ -663,29 +664,32 @@ def _dask_results(sweep, chunks, client, window, attempts=4):
     At most ``window`` chunks are in flight. A chunk whose task failed for a reason outside
     the computation (its worker died: the scheduler reruns such tasks itself, up to its
     ``allowed-failures``; after that, or on a lost connection, the chunk is submitted again
-    here) is retried up to ``attempts`` times. The client is closed at the end.
+    here) is retried up to ``attempts`` times. A task the scheduler cancels for lost
+    dependencies (the workers that held the scattered scenario were lost) is submitted again
+    on the scenario scattered anew, once per loss. The client is closed at the end.
     """
     with client:
-        scenario = client.scatter(sweep.run_scenario, broadcast=True)
+        scattered = [client.scatter(sweep.run_scenario, broadcast=True)]
         pending = []
         chunks = iter(chunks)
 
         def submit(chunk):
             # pure=False: every chunk is its own task, never merged with an equal one.
+            scenario = scattered[-1]
             return client.submit(_evaluate_chunk, scenario, chunk, None, sweep.params_file,
-                                 pure=False)
+                                 pure=False), scenario
 
         def fill():
             while len(pending) < window:
                 chunk = next(chunks, None)
                 if chunk is None:
                     return
-                pending.append([chunk, submit(chunk), 1])
+                pending.append([chunk, *submit(chunk), 1])
 
         fill()
         while pending:
             entry = pending[0]
-            chunk, future, tried = entry
+            chunk, future, scenario, tried = entry
             try:
                 records = future.result()
             except (ParameterError, DesignError, ScenarioError, PlantDiverged):
@@ -694,7 +698,12 @@ def _dask_results(sweep, chunks, client, window, attempts=4):
                 if tried >= attempts:
                     raise RuntimeError(f'chunk of points {chunk[0][0]}..{chunk[-1][0]} failed '
                                        f'{tried} times on the cluster: {error}') from error
-                entry[1], entry[2] = submit(chunk), tried + 1
+                if isinstance(error, CancelledError) and scenario is scattered[-1]:
+                    # Cancelled for lost dependencies: the scattered scenario is gone with
+                    # its workers, and every task on it fails the same way.
+                    scattered.append(client.scatter(sweep.run_scenario, broadcast=True))
+                entry[1], entry[2] = submit(chunk)
+                entry[3] = tried + 1
                 continue
             future.release()
             pending.pop(0)
