@@ -19,11 +19,14 @@
    subprocess.
 5. What bounds those sweeps from below: the same command with 4 points (the command's own
    time: imports, the compiled functions loaded, the pool, the tables and maps), and a
-   seeded sample of the 2,500-point grid run in this process, each point's CPU time and
-   the time of its compiled steps alone (``_advance``, the loop that stays bit-identical to
-   the reference by calling the same BLAS products). ``4-point wall + points x compiled
+   seeded sample of the 2,500-point grid run in this process, each point's CPU time, the
+   time of its compiled steps alone (``_advance``, the loop that stays bit-identical to the
+   reference by calling the same BLAS products) and of its verdicts' FFTs alone (the
+   spectrum the dominant-period search is defined on). ``4-point wall + points x compiled
    steps per point / workers`` is what a sweep takes with everything else (the verdicts,
-   the set-up, the records) at zero cost.
+   the set-up, the records) at zero cost; ``points x (compiled steps + FFTs) per point /
+   workers`` what it takes with only the arithmetic that bit identity with ``flexlink
+   batch`` fixes, start-up excluded too.
 
 OpenBLAS threads are limited to one (unless ``OPENBLAS_NUM_THREADS`` is set). The load
 average is printed with the figures: on a machine shared with other jobs they are upper
@@ -189,8 +192,12 @@ def sweep_wall(points):
 
 def sweep_point_costs(sample=200, seed=0):
     """Per point of the README's 2,500-point grid, ``sample`` drawn points in this process:
-    ``(mean CPU ms, mean ms in the compiled steps, points run)`` (refused points count with
-    their cost; the compiled steps are timed around each call of ``_advance``)."""
+    ``(mean CPU ms, mean ms in the compiled steps, mean ms in the verdicts' FFTs, points
+    run)`` (refused points count with their cost). The compiled steps are timed around each
+    call of ``_advance``, the FFTs around each ``numpy.fft.rfft`` (only the verdicts'
+    dominant-period search calls it): the two parts of a point whose arithmetic bit identity
+    with ``flexlink batch`` fixes (the BLAS products of the reference engine, the spectrum
+    the verdicts are defined on)."""
     import random
     from flexlink_impedance_controller.experiments import simulated_sweep
     from flexlink_impedance_controller.runs import compiled_engine
@@ -200,24 +207,28 @@ def sweep_point_costs(sample=200, seed=0):
     points = list(enumerate(simulated_sweep.grid_points(axes, 2500)))
     drawn = random.Random(seed).sample(points, sample)
     simulated_sweep._evaluate_chunk(scenario, drawn[:4], 10.0)  # loaded and warmed first
-    advance = compiled_engine._advance
-    spent = [0.0]
+    spent = {'steps': 0.0, 'fft': 0.0}
 
-    def timed(*args):
-        start = time.perf_counter()
-        try:
-            return advance(*args)
-        finally:
-            spent[0] += time.perf_counter() - start
-    compiled_engine._advance = timed
+    def timed(function, part):
+        def call(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                spent[part] += time.perf_counter() - start
+        return call
+    advance, rfft = compiled_engine._advance, np.fft.rfft
+    compiled_engine._advance = timed(advance, 'steps')
+    np.fft.rfft = timed(rfft, 'fft')
     try:
         start = time.process_time()
         records = simulated_sweep._evaluate_chunk(scenario, drawn, 10.0)
         cpu = time.process_time() - start
     finally:
-        compiled_engine._advance = advance
+        compiled_engine._advance, np.fft.rfft = advance, rfft
     ran = sum(record['status'] == 'ok' for record in records)
-    return 1e3 * cpu / sample, 1e3 * spent[0] / sample, ran
+    return (1e3 * cpu / sample, 1e3 * spent['steps'] / sample, 1e3 * spent['fft'] / sample,
+            ran)
 
 
 def main():
@@ -236,7 +247,7 @@ def main():
     loads['laws'] = load_average()
     per_step = 1.0 / (max(factors) * 1000.0)
     ratio = floor / per_step
-    point_cpu, point_steps, ran = sweep_point_costs()
+    point_cpu, point_steps, point_fft, ran = sweep_point_costs()
     loads['points'] = load_average()
     fixed, _ = sweep_wall(4)
     sweeps = {}
@@ -273,13 +284,15 @@ def main():
             missed.append(f'sweep {points}')
     print(f'sweep points, 200 drawn from the 2,500-point grid ({ran} run, the rest refused), '
           f'one process: {point_cpu:.1f} ms of CPU per point, of which the compiled steps '
-          f'{point_steps:.1f} ms (load after {loads["points"]}); the command with 4 points: '
-          f'{fixed:.1f} s wall')
+          f'{point_steps:.1f} ms and the FFTs of its verdicts {point_fft:.1f} ms (load after '
+          f'{loads["points"]}); the command with 4 points: {fixed:.1f} s wall')
     for points, target in sorted(TARGET_SWEEP.items()):
         bound = fixed + points * point_steps * 1e-3 / SWEEP_WORKERS
-        print(f'  {points} points on {SWEEP_WORKERS} processes with all but the compiled steps '
-              f'at zero cost: {bound:.1f} s (target <= {target:.0f} s); at the CPU per point: '
-              f'{fixed + points * point_cpu * 1e-3 / SWEEP_WORKERS:.1f} s')
+        floor_only = points * (point_steps + point_fft) * 1e-3 / SWEEP_WORKERS
+        print(f'  {points} points on {SWEEP_WORKERS} processes (target <= {target:.0f} s): '
+              f'{fixed + points * point_cpu * 1e-3 / SWEEP_WORKERS:.1f} s at the CPU per point; '
+              f'{bound:.1f} s with all but the compiled steps at zero cost; {floor_only:.1f} s '
+              f'for the compiled steps and the FFTs alone, start-up excluded')
     if missed:
         print('MISSED: ' + ', '.join(missed))
         return 1
