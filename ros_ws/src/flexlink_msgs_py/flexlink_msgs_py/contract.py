@@ -397,8 +397,10 @@ def build_clock(t_ns: int) -> Any:
 
 #: History depth of every contract topic. Reliable delivery with this depth never drops a
 #: message as long as no subscriber lags by more than this many messages; the plant's
-#: ``sync.recorder_window`` keeps the bag recorder within that bound (flow control). The rclpy
-#: profile is built by :func:`flexlink_msgs_py.ros.qos.qos_profile`.
+#: ``sync.recorder_window`` keeps the topic furthest on in the bag within that bound (flow
+#: control), and each other topic within it while it is less than ``QOS_DEPTH -
+#: sync.recorder_window`` steps behind that one. The rclpy profile is built by
+#: :func:`flexlink_msgs_py.ros.qos.qos_profile`.
 QOS_DEPTH = 2000
 
 #: The same profile written into bag metadata (``offered_qos_profiles``), as rosbag2 expects.

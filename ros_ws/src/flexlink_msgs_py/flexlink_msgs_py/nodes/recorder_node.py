@@ -2,8 +2,12 @@
 
 Subscriptions are raw (the serialized CDR bytes go to disk untouched), reliable, volatile,
 keep-last ``contract.QOS_DEPTH``: the recorder never drops as long as it stays within
-``QOS_DEPTH`` messages of the publishers, which the plant's flow control
-(``sync.recorder_window``) guarantees using ``recorder_progress``.
+``QOS_DEPTH`` messages of the publishers. The plant's flow control (``sync.recorder_window``)
+bounds the topic furthest on: ``recorder_progress`` is the newest per-step stamp written, of
+any topic. DDS delivers each topic on its own, so another can reach the recorder later (the
+command 646 steps behind the others, seen once under load); it loses nothing while it stays
+less than ``QOS_DEPTH - sync.recorder_window`` steps (1,500 in ``flexlink run``) behind that
+one, and would lose its oldest messages beyond (docs/bags.md).
 
 Draining
 --------
